@@ -1,0 +1,121 @@
+"""Frozen configuration of the creature and its world, with validation.
+
+Lengths are in cube edges (``cube_edge`` defaults to 1), masses in kg, times in s.
+The physics constants the paper does not give (it used jinngine) are named fields;
+``docs/physics.md`` records how their defaults were chosen.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value; the message names the field."""
+
+
+def _check(condition: bool, name: str, value: object, requirement: str) -> None:
+    if not condition:
+        raise ConfigError(f"{name}={value!r} is invalid: {requirement}")
+
+
+def check_fields(config: object, rules: dict[str, tuple[str, object, object]]) -> None:
+    """Validates numeric fields of a dataclass against ``(kind, low, high)`` rules.
+
+    ``kind`` is ``"int"`` or ``"float"``; ``low``/``high`` are inclusive bounds or None.
+    Booleans are never accepted as numbers, and floats must be finite.
+
+    Raises:
+        ConfigError: naming the first field that breaks its rule.
+    """
+    for name, (kind, low, high) in rules.items():
+        value = getattr(config, name)
+        if kind == "int":
+            _check(isinstance(value, int) and not isinstance(value, bool), name, value, "must be an int")
+        else:
+            _check(
+                isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
+                name, value, "must be a finite number",
+            )
+        if low is not None:
+            _check(value >= low, name, value, f"must be >= {low}")
+        if high is not None:
+            _check(value <= high, name, value, f"must be <= {high}")
+
+
+@dataclass(frozen=True)
+class CreatureConfig:
+    """The creature, the arena and the episode. Every field has the project default."""
+
+    n_units: int = 10
+    """Number of cubes in the chain (2..100)."""
+    cube_edge: float = 1.0
+    """Edge length ``a`` of a cube; lengths in the paper are in cube edges."""
+    gap_fraction: float = 0.2
+    """Gap between neighbouring cubes as a fraction of the edge (paper: one fifth)."""
+    cube_mass: float = 1.0
+    """Mass of one cube (kg)."""
+    friction: float = 0.6
+    """Sliding friction coefficient of every geom (floor, walls, cubes)."""
+    force_scale: float = 20.0
+    """Newtons per unit of force magnitude: a pattern force ``+X`` is ``force_scale`` N."""
+    joint_damping: float = 0.5
+    """Damping of each ball joint (N·m·s/rad)."""
+    timestep: float = 0.005
+    """MuJoCo time step (s)."""
+    t_eval: float = 2.0
+    """Clock period ``T_eval``: one interval = phase P then phase N, each ``t_eval/2``."""
+    arena_size: float = 40.0
+    """Side of the square arena, inside the walls (cube edges). (choice: the paper gives none)"""
+    wall_height: float = 2.0
+    """Height of the four walls (cube edges)."""
+    max_intervals: int = 50
+    """Episode length in intervals; reaching it is a truncation, never a termination."""
+    perturbation_probability: float = 0.0
+    """Probability, per clock phase, of an angular impulse on one random unit (0 = off)."""
+    perturbation_strength: float = 2.0
+    """Magnitude of a perturbation's angular impulse (N·m·s)."""
+
+    def __post_init__(self) -> None:
+        check_fields(self, {
+            "n_units": ("int", 2, 100),
+            "cube_edge": ("float", 1e-3, None),
+            "gap_fraction": ("float", 0.01, 1.0),
+            "cube_mass": ("float", 1e-6, None),
+            "friction": ("float", 0.0, None),
+            "force_scale": ("float", 0.0, None),
+            "joint_damping": ("float", 0.0, None),
+            "timestep": ("float", 1e-5, 0.05),
+            "t_eval": ("float", 1e-3, None),
+            "arena_size": ("float", 1e-3, None),
+            "wall_height": ("float", 1e-3, None),
+            "max_intervals": ("int", 1, None),
+            "perturbation_probability": ("float", 0.0, 1.0),
+            "perturbation_strength": ("float", 0.0, None),
+        })
+        steps = self.t_eval / 2 / self.timestep
+        _check(abs(steps - round(steps)) < 1e-6 and round(steps) >= 1, "t_eval", self.t_eval,
+               f"t_eval/2 must be a whole number of time steps ({self.timestep} s)")
+        length = self.n_units * self.cube_edge * (1 + self.gap_fraction)
+        _check(length < self.arena_size - 2 * self.cube_edge, "arena_size", self.arena_size,
+               f"must leave room for a chain of length {length:.2f} plus a cube either side")
+
+    @property
+    def gap(self) -> float:
+        """Gap between neighbouring cubes."""
+        return self.cube_edge * self.gap_fraction
+
+    @property
+    def steps_per_phase(self) -> int:
+        """Physics steps in one clock phase (``t_eval/2``)."""
+        return round(self.t_eval / 2 / self.timestep)
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: object) -> "CreatureConfig":
+        """Builds a config from keyword arguments, naming any unknown field."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise ConfigError(f"unknown config field(s) {unknown}; known: {sorted(known)}")
+        return cls(**kwargs)  # type: ignore[arg-type]

@@ -1,0 +1,49 @@
+"""Small file helpers: fail early on unwritable paths, write atomically."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+
+def ensure_writable(path: str | os.PathLike, what: str = "output") -> Path:
+    """Checks, before any work is done, that ``path`` can be written.
+
+    Creates missing parent folders; leaves an existing file as it was. Atomic writes
+    need a temporary file beside the target, so that is checked too.
+
+    Raises:
+        OSError: naming the path and why it cannot be written.
+    """
+    target = Path(path)
+    if target.is_dir():
+        raise IsADirectoryError(f"{what} path {str(target)!r} is a directory")
+    existed = target.exists()
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with open(target, "a"):
+            pass
+        probe = tempfile.NamedTemporaryFile(dir=target.parent, prefix=f".{target.name}.", delete=True)
+        probe.close()
+    except OSError as exc:
+        raise OSError(f"{what} path {str(target)!r} cannot be written: {exc.strerror or exc}") from None
+    finally:
+        if not existed and target.exists() and target.stat().st_size == 0:
+            target.unlink()
+    return target
+
+
+def write_json(path: str | os.PathLike, obj: object) -> None:
+    """Writes ``obj`` as indented JSON, atomically (a temporary file, then a rename)."""
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as handle:
+            json.dump(obj, handle, indent=2)
+            handle.write("\n")
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
