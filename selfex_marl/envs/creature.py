@@ -42,8 +42,8 @@ frame) when one hit the cube; ``physics_error`` when the simulation blew up.
 
 Episode end
     Truncation after ``max_intervals`` intervals (a time limit is never a
-    termination), or at once when the physics blows up (MuJoCo's bad-acceleration
-    warning or a non-finite state); then every info carries ``physics_error`` and the
+    termination), or at once when the physics blows up (MuJoCo's warning that it met a
+    bad position, velocity or acceleration and reset, or a non-finite state); then every info carries ``physics_error`` and the
     observations are the last finite ones. There is no termination.
 """
 
@@ -65,6 +65,9 @@ OBS_SIZE = 14
 CLOCK_INDEX = 13
 PHASES = ("P", "N")
 CLOCK_VALUES = (1.0, -1.0)
+_INSTABILITY_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC,
+)
 _OBS_LOW = np.array([-1.0] * 4 + [-np.inf] * 9 + [-1.0])
 _OBS_HIGH = np.array([1.0] * 4 + [np.inf] * 9 + [1.0])
 
@@ -150,10 +153,11 @@ class CreatureEnv(ParallelEnv):
         interval = self._step_count // 2
         energy = np.abs(forces).sum(axis=1)
         start = self._positions()
-        warnings_before = self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+        warnings_before = self._instability_warnings()
+        phase_start = self.data.time
         self.data.ctrl[:] = forces.ravel()
         perturbations = self._simulate_phase()
-        error = self._physics_error(warnings_before)
+        error = self._physics_error(warnings_before, phase_start)
         self._step_count += 1
         infos: dict[str, dict[str, Any]] = {}
         if error is not None:
@@ -278,11 +282,16 @@ class CreatureEnv(ParallelEnv):
             mujoco.mj_step(self.model, self.data, nstep=steps - 1)
         return {unit: impulse}
 
-    def _physics_error(self, warnings_before: int) -> str | None:
-        if self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > warnings_before:
-            return f"physics blow-up: MuJoCo's bad-acceleration warning at t={self.data.time:.3f} s"
+    def _instability_warnings(self) -> int:
+        """Counts MuJoCo's warnings that it reset an unstable simulation."""
+        return sum(self.data.warning[w].number for w in _INSTABILITY_WARNINGS)
+
+    def _physics_error(self, warnings_before: int, phase_start: float) -> str | None:
+        where = f"in the phase starting at t={phase_start:.3f} s"
+        if self._instability_warnings() > warnings_before:
+            return f"physics blow-up: MuJoCo warned of a bad position, velocity or acceleration {where}"
         if not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))):
-            return f"physics blow-up: non-finite state at t={self.data.time:.3f} s"
+            return f"physics blow-up: non-finite state {where}"
         return None
 
     def _positions(self) -> NDArray[np.float64]:

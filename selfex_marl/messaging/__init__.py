@@ -1,0 +1,51 @@
+"""What crosses between agents, and how: messages, the neighbour bus, socket frames (SPEC §4)."""
+
+from __future__ import annotations
+
+from selfex_marl.messaging.bus import (
+    BusClosed,
+    ChainTopology,
+    DeliveryTimeout,
+    InProcessTransport,
+    Inbox,
+    Mailbox,
+    MessageBus,
+    TopologyError,
+    Transport,
+)
+from selfex_marl.messaging.framing import FrameError, FrameTimeout, encode_frame, read_frame, write_frame
+from selfex_marl.messaging.messages import (
+    ROUNDS,
+    Message,
+    MessageError,
+    Round,
+    Stimulation,
+    Suppression,
+    message_from_bytes,
+    message_from_dict,
+)
+
+__all__ = [
+    "ROUNDS",
+    "BusClosed",
+    "ChainTopology",
+    "DeliveryTimeout",
+    "FrameError",
+    "FrameTimeout",
+    "InProcessTransport",
+    "Inbox",
+    "Mailbox",
+    "Message",
+    "MessageBus",
+    "MessageError",
+    "Round",
+    "Stimulation",
+    "Suppression",
+    "TopologyError",
+    "Transport",
+    "encode_frame",
+    "message_from_bytes",
+    "message_from_dict",
+    "read_frame",
+    "write_frame",
+]

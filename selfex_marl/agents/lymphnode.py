@@ -1,0 +1,507 @@
+"""One unit's immune network: the SelfEx lymphnode (Algorithm 1, eq. 1-3; SPEC §3-4).
+
+A :class:`Lymphnode` knows only its own antibodies, its own observations and the
+messages of its chain neighbours; it holds no reference to another node or to the
+simulator. A runner drives every node through one interval in this order, each step
+for all nodes before the next where messages are involved:
+
+1. ``select_initial(q)`` - first interval only: roulette on eq. 1(b) among the nearest.
+2. ``action(phase)`` - the selected antibody's force for phase P (0) or N (1).
+3. ``evaluate(ΔS_o)`` - feedback s, δ; internal pair events.
+4. ``signals(t)`` -> deliver -> ``receive_signals(msgs)`` - cross pair events (Figure 4).
+5. ``amounts(t)`` -> deliver -> ``receive_amounts(msgs)`` - affinity-weighted sums.
+6. ``adapt(q)`` - eq. 2 update, α / β mutations (eq. 3), next selection.
+
+Calls out of this order raise ``RuntimeError``. Amounts are computed from the
+concentrations of the end of the interval before any node adapts (a Jacobi update), so
+the order in which nodes are visited does not matter.
+
+Affinities are counters (SPEC §3 'Affinity as counters'). Internally, for antibodies i, j
+of this node: ``T[i, j]`` pair events (symmetric), ``D[i, j]`` δ of the last one,
+``P[i, j]`` = P[i→j]. Towards each neighbour an edge table indexed [own i, neighbour j]
+holds T, D, ``P_out`` = P[i→j] and ``P_in`` = P[j→i]; the neighbour keeps the same
+table transposed (its P_out is our P_in), updated from the same signals with the same
+operations, so the two copies are exactly equal.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from selfex_marl.agents import equations as eq
+from selfex_marl.agents.antibody import ORIGIN_ALPHA, ORIGIN_BETA, Repertoire
+from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.messaging.messages import Message, MessageError, Stimulation, Suppression
+
+_CYCLE = ("evaluate", "signals", "receive_signals", "amounts", "receive_amounts", "adapt")
+_UNIT_NORM_TOLERANCE = 1e-6
+
+Forces = tuple[tuple[float, float, float], tuple[float, float, float]]
+
+
+@dataclass(frozen=True, slots=True)
+class Feedback:
+    """The evaluation of the selected antibody in one interval (Algorithm 1, EVALUATE)."""
+
+    sign: int
+    """+1 if ΔS_o >= ΔS_exp of the selected antibody, else -1."""
+    delta: float
+    """δ = |ΔS_o − ΔS_exp|."""
+
+
+@dataclass(frozen=True, slots=True)
+class AdaptReport:
+    """What :meth:`Lymphnode.adapt` did, for telemetry."""
+
+    alpha: bool
+    """An α mutation happened."""
+    beta: bool
+    """A β mutation (and the reset) happened."""
+    new_ids: tuple[int, ...]
+    """Ids of the new antibodies: (α,) or (α, β)."""
+    alpha_parents: tuple[int, ...]
+    """Ids of the tied antibodies averaged by α; empty without α."""
+    beta_parent: int | None
+    """Id of the antibody selected during the interval, mutated by β; None without β."""
+    new_actions: tuple[Forces, ...]
+    """Force per phase (P, N) of each new antibody, in the order of ``new_ids``."""
+    selected: int
+    """Antibody selected for the next interval."""
+    p_beta: float | None
+    """P_β of eq. 3 drawn against after α; None without α."""
+
+
+class PairCounters(NamedTuple):
+    """Copies of the internal counters, indexed [i, j] over the node's antibodies."""
+
+    pair_count: NDArray[np.int64]
+    """T[i, j] (symmetric)."""
+    last_delta: NDArray[np.float64]
+    """D[i, j] (symmetric)."""
+    positive: NDArray[np.int64]
+    """P[i→j]."""
+
+
+class EdgeCounters(NamedTuple):
+    """Copies of the cross-pair counters towards one neighbour, indexed [own i, neighbour j]."""
+
+    pair_count: NDArray[np.int64]
+    """T[i, j]."""
+    last_delta: NDArray[np.float64]
+    """D[i, j]."""
+    positive_out: NDArray[np.int64]
+    """P[i→j]: own antibody i towards the neighbour's j."""
+    positive_in: NDArray[np.int64]
+    """P[j→i]: the neighbour's antibody j towards own i."""
+
+
+@dataclass(slots=True)
+class _EdgeTable:
+    """Mutable cross-pair counters towards one neighbour, indexed [own i, neighbour j]."""
+
+    pair_count: NDArray[np.int64]
+    last_delta: NDArray[np.float64]
+    positive_out: NDArray[np.int64]
+    positive_in: NDArray[np.int64]
+
+    @classmethod
+    def zeros(cls, rows: int, cols: int) -> _EdgeTable:
+        ints = np.zeros((rows, cols), dtype=np.int64)
+        return cls(ints, np.zeros((rows, cols)), ints.copy(), ints.copy())
+
+    def resized(self, rows: int, cols: int) -> _EdgeTable:
+        """Returns the table padded with zeros to (rows, cols); counts never shrink."""
+        return _EdgeTable(*(_pad(a, rows, cols) for a in self.view()))
+
+    def view(self) -> EdgeCounters:
+        return EdgeCounters(self.pair_count, self.last_delta, self.positive_out, self.positive_in)
+
+    def own_event(self, x: int, neighbour_selected: int, feedback: Feedback) -> None:
+        """Own selected x with feedback vs every unselected antibody of the neighbour."""
+        cols = np.arange(self.pair_count.shape[1]) != neighbour_selected
+        self.pair_count[x, cols] += 1
+        self.last_delta[x, cols] = feedback.delta
+        # s = +1: the neighbour's y raise affinity to x; s = -1: x raises it towards them
+        (self.positive_in if feedback.sign > 0 else self.positive_out)[x, cols] += 1
+
+    def neighbour_event(self, z: int, own_selected: int, feedback: Feedback) -> None:
+        """The neighbour's selected z with feedback vs every unselected own antibody."""
+        rows = np.arange(self.pair_count.shape[0]) != own_selected
+        self.pair_count[rows, z] += 1
+        self.last_delta[rows, z] = feedback.delta
+        (self.positive_out if feedback.sign > 0 else self.positive_in)[rows, z] += 1
+
+
+class Lymphnode:
+    """The immune network of one unit: internal network plus its edges to the neighbours.
+
+    Args:
+        agent_id: this unit's agent id, e.g. ``"unit_3"``.
+        repertoire: the seeded antibodies, ``config.n_antibodies`` of them.
+        neighbours: agent ids of the chain neighbours (0, 1 or 2).
+        config: the constants.
+        rng: the node's own generator: roulette of the first selection and β draws.
+
+    Raises:
+        ValueError: wrong repertoire size, or a neighbour list with duplicates or itself.
+    """
+
+    def __init__(
+        self,
+        agent_id: str,
+        repertoire: Repertoire,
+        neighbours: Sequence[str],
+        config: SelfExConfig,
+        rng: np.random.Generator,
+    ) -> None:
+        if len(repertoire) != config.n_antibodies:
+            raise ValueError(
+                f"{agent_id}: repertoire has {len(repertoire)} antibodies, config.n_antibodies is {config.n_antibodies}"
+            )
+        if len(set(neighbours)) != len(neighbours) or agent_id in neighbours:
+            raise ValueError(f"{agent_id}: neighbours must be distinct other agents, got {list(neighbours)}")
+        self.agent_id = agent_id
+        # lower chain index first: the order of processing and of the outgoing messages
+        self.neighbours: tuple[str, ...] = tuple(sorted(neighbours, key=_chain_key))
+        self._config = config
+        self._rng = rng
+        self._repertoire = repertoire
+        self._initial_count = len(repertoire)  # N of eq. 3
+        self._selected: int | None = None
+        self._feedback: Feedback | None = None
+        self._reset_pending = False  # β since the last signals
+        self._mutations = [0, 0]
+        self._interval = -1
+        self._next = "select_initial"
+        self._ext_stimulation = np.zeros(0)
+        self._ext_suppression = np.zeros(0)
+        self._edges = {nb: _EdgeTable.zeros(len(repertoire), 0) for nb in self.neighbours}
+        self._reset_network()
+
+    # ----- read-only views -------------------------------------------------------------
+
+    @property
+    def repertoire(self) -> Repertoire:
+        """The antibodies (an immutable value)."""
+        return self._repertoire
+
+    @property
+    def antibody_count(self) -> int:
+        """M, the current number of antibodies."""
+        return len(self._repertoire)
+
+    @property
+    def selected(self) -> int | None:
+        """Id of the selected antibody; None before :meth:`select_initial`."""
+        return self._selected
+
+    @property
+    def concentrations(self) -> NDArray[np.float64]:
+        """A copy of c per antibody."""
+        return self._concentration.copy()
+
+    @property
+    def concentrations_updated(self) -> bool:
+        """Whether eq. 2 has updated the concentrations since the start or the last β reset."""
+        return self._updated
+
+    @property
+    def feedback(self) -> Feedback | None:
+        """The feedback of the last :meth:`evaluate`."""
+        return self._feedback
+
+    @property
+    def mutation_counts(self) -> tuple[int, int]:
+        """How many (α, β) mutations happened so far."""
+        return self._mutations[0], self._mutations[1]
+
+    def internal_counters(self) -> PairCounters:
+        """Copies of the internal T, D, P."""
+        return PairCounters(self._pair_count.copy(), self._last_delta.copy(), self._positive.copy())
+
+    def edge_table(self, neighbour: str) -> EdgeCounters:
+        """Copies of T, D, P_out, P_in towards ``neighbour``, indexed [own i, neighbour j]."""
+        return EdgeCounters(*(a.copy() for a in self._edges[neighbour].view()))
+
+    # ----- the interval ----------------------------------------------------------------
+
+    def select_initial(self, orientation: ArrayLike) -> int:
+        """Eq. 1: roulette on f among the ``roulette_k`` nearest antibodies to ``orientation``.
+
+        Uniform among them when every f is 0. Only for the first interval.
+
+        Returns:
+            The selected antibody id.
+        """
+        self._expect("select_initial")
+        rep = self._repertoire
+        distance = eq.orientation_distance(rep.conditions, _quaternion(orientation))  # eq. 1(a)
+        k = len(rep) if self._config.roulette_k is None else min(self._config.roulette_k, len(rep))
+        nearest = np.argsort(distance, kind="stable")[:k]
+        f = eq.fitness(rep.expected_distance[nearest], rep.energy[nearest])  # eq. 1(b)
+        total = f.sum()
+        self._selected = int(nearest[self._rng.choice(k, p=f / total if total > 0 else None)])
+        self._next = "evaluate"
+        return self._selected
+
+    def action(self, phase: int) -> NDArray[np.float64]:
+        """A copy of the selected antibody's (3,) force for phase 0 (P) or 1 (N), paper frame."""
+        if self._selected is None:
+            raise RuntimeError(f"{self.agent_id}: no antibody selected yet; call select_initial() first")
+        if phase not in (0, 1):
+            raise ValueError(f"phase must be 0 (P) or 1 (N), got {phase!r}")
+        return self._repertoire.actions[self._selected, phase].copy()
+
+    def evaluate(self, observed_distance: float) -> Feedback:
+        """Feedback of the selected antibody for ΔS_o; applies the internal pair events.
+
+        The selected x and every other antibody y form a pair event: T, D updated; s = +1
+        raises P[y→x], s = -1 raises P[x→y].
+        """
+        self._expect("evaluate")
+        if not np.isfinite(observed_distance) or observed_distance < 0:
+            raise ValueError(f"observed_distance must be finite and >= 0, got {observed_distance!r}")
+        x = self._selected
+        expected = float(self._repertoire.expected_distance[x])
+        self._feedback = Feedback(1 if observed_distance >= expected else -1, abs(float(observed_distance) - expected))
+        others = np.arange(self.antibody_count) != x
+        for a, b in ((x, others), (others, x)):
+            self._pair_count[a, b] += 1
+            self._last_delta[a, b] = self._feedback.delta
+        if self._feedback.sign > 0:
+            self._positive[others, x] += 1
+        else:
+            self._positive[x, others] += 1
+        self._next = "signals"
+        return self._feedback
+
+    def signals(self, interval: int) -> list[Message]:
+        """Signal round: to each neighbour a Stimulation (s = +1) or Suppression (s = -1)."""
+        self._expect("signals")
+        kind = Stimulation if self._feedback.sign > 0 else Suppression
+        out: list[Message] = [
+            kind(
+                sender=self.agent_id,
+                receiver=nb,
+                interval=interval,
+                round="signal",
+                antibody=self._selected,
+                delta=self._feedback.delta,
+                antibody_count=self.antibody_count,
+                reset=self._reset_pending,
+            )
+            for nb in self.neighbours
+        ]
+        self._interval = interval
+        self._reset_pending = False
+        self._next = "receive_signals"
+        return out
+
+    def receive_signals(self, messages: Sequence[Message]) -> None:
+        """Applies the neighbours' signals: resets, growth, then both cross pair events.
+
+        Raises:
+            MessageError: not exactly one signal of this interval from each neighbour, or
+                an inconsistent antibody count or id.
+        """
+        self._expect("receive_signals")
+        inbox = self._inbox(messages, "signal")
+        for nb in self.neighbours:
+            if len(inbox[nb]) != 1:
+                raise MessageError(f"{self.agent_id}: expected one signal from {nb}, got {len(inbox[nb])}")
+            msg = inbox[nb][0]
+            if msg.antibody_count < self._edges[nb].pair_count.shape[1]:
+                raise MessageError(f"{self.agent_id}: {nb} announced {msg.antibody_count} antibodies, fewer than before")
+            if not 0 <= msg.antibody < msg.antibody_count:
+                raise MessageError(f"{self.agent_id}: {nb} selected antibody {msg.antibody} of {msg.antibody_count}")
+        x = self._selected
+        for nb in self.neighbours:
+            msg = inbox[nb][0]
+            if msg.reset:  # the neighbour reset its network: our mirrored entries for it too
+                self._edges[nb] = _EdgeTable.zeros(self.antibody_count, msg.antibody_count)
+            table = self._edges[nb] = self._edges[nb].resized(self.antibody_count, msg.antibody_count)
+            theirs = Feedback(1 if isinstance(msg, Stimulation) else -1, msg.delta)
+            # canonical order, lower chain index first, identical on both sides
+            if _chain_key(self.agent_id) < _chain_key(nb):
+                table.own_event(x, msg.antibody, self._feedback)
+                table.neighbour_event(msg.antibody, x, theirs)
+            else:
+                table.neighbour_event(msg.antibody, x, theirs)
+                table.own_event(x, msg.antibody, self._feedback)
+        self._next = "amounts"
+
+    def amounts(self, interval: int) -> list[Message]:
+        """Amounts round: to each neighbour, for each of its antibodies y, a Stimulation
+        with Σ_x r[x→y] c_x and a Suppression with Σ_x r[y→x] c_x over own x.
+
+        Uses the concentrations before this interval's update (Jacobi).
+        """
+        self._expect("amounts")
+        if interval != self._interval:
+            raise ValueError(f"{self.agent_id}: amounts for interval {interval}, signals were for {self._interval}")
+        out: list[Message] = []
+        c = self._concentration
+        for nb in self.neighbours:
+            t = self._edges[nb]
+            r_out = eq.affinity(t.positive_out, t.pair_count, t.last_delta)  # eq. 2(b), r[x→y]
+            r_in = eq.affinity(t.positive_in, t.pair_count, t.last_delta)  # eq. 2(b), r[y→x]
+            common = {"sender": self.agent_id, "receiver": nb, "interval": interval, "round": "amounts"}
+            out.append(Stimulation(**common, amounts=tuple((r_out.T @ c).tolist())))
+            out.append(Suppression(**common, amounts=tuple((r_in.T @ c).tolist())))
+        self._next = "receive_amounts"
+        return out
+
+    def receive_amounts(self, messages: Sequence[Message]) -> None:
+        """Stores the summed external stimulation and suppression sums for :meth:`adapt`.
+
+        Raises:
+            MessageError: not one Stimulation and one Suppression of this interval from
+                each neighbour, or a length other than this node's antibody count.
+        """
+        self._expect("receive_amounts")
+        inbox = self._inbox(messages, "amounts")
+        stimulation, suppression = np.zeros(self.antibody_count), np.zeros(self.antibody_count)
+        for nb in self.neighbours:  # fixed order: the same float sums whatever the delivery order
+            kinds = sorted(type(m).TYPE for m in inbox[nb])
+            if kinds != ["Stimulation", "Suppression"]:
+                raise MessageError(f"{self.agent_id}: expected one Stimulation and one Suppression from {nb}, got {kinds}")
+            for msg in inbox[nb]:
+                if len(msg.amounts) != self.antibody_count:
+                    raise MessageError(
+                        f"{self.agent_id}: {nb} sent {len(msg.amounts)} amounts for {self.antibody_count} antibodies"
+                    )
+                if isinstance(msg, Stimulation):
+                    stimulation += msg.amounts
+                else:
+                    suppression += msg.amounts
+        self._ext_stimulation, self._ext_suppression = stimulation, suppression
+        self._next = "adapt"
+
+    def adapt(self, orientation: ArrayLike) -> AdaptReport:
+        """Eq. 2 update of the concentrations, then α / β (eq. 3) and the next selection.
+
+        Args:
+            orientation: the unit's orientation q' at the end of the interval.
+        """
+        self._expect("adapt")
+        cfg, rep, c = self._config, self._repertoire, self._concentration
+        q = _quaternion(orientation)
+        r = eq.affinity(self._positive, self._pair_count, self._last_delta)  # eq. 2(b), r[i→j]
+        distance = eq.orientation_distance(rep.conditions, q)  # eq. 1(a)
+        terms = {
+            "concentration": c, "distance": distance, "energy": rep.energy, "k_p": cfg.k_p,
+            "k_n": cfg.k_n, "k_env": cfg.k_env, "k_decay": cfg.k_decay, "environment_term": cfg.environment_term,
+        }
+        c_int = eq.concentration_rate(r.T @ c, r @ c, **terms)  # eq. 2(a) over own antibodies
+        # eq. 2(a) over the neighbours' antibodies: the received sums times own c_i inside
+        c_ext = eq.concentration_rate(self._ext_stimulation, self._ext_suppression, **terms)
+        self._stimulus = self._stimulus + eq.combined_rate(c_int, c_ext, cfg.k_int, cfg.k_ext)  # eq. 2(c)
+        self._concentration = eq.squash(self._stimulus)
+        self._updated = True
+        self._next = "evaluate"
+        return self._meta_dynamics(q)
+
+    # ----- internals -------------------------------------------------------------------
+
+    def _meta_dynamics(self, q: NDArray[np.float64]) -> AdaptReport:
+        """α when the top concentration is tied, β inside it with P_β (eq. 3); selection."""
+        tied = eq.tied_at_top(self._concentration, self._config.tie_tolerance)
+        if not self._config.mutation or len(tied) < 2:
+            self._selected = int(np.argmax(self._concentration))
+            return AdaptReport(
+                alpha=False, beta=False, new_ids=(), alpha_parents=(), beta_parent=None,
+                new_actions=(), selected=self._selected, p_beta=None,
+            )
+        rep, last = self._repertoire, self._selected
+        alpha = self._add(  # condition = current orientation, the rest averaged over the tied
+            q, eq.alpha_action(rep.actions[tied]), rep.expected_distance[tied].mean(),
+            rep.energy[tied].mean(), ORIGIN_ALPHA,
+        )
+        self._mutations[0] += 1
+        p_beta = eq.beta_probability(self.antibody_count, self._initial_count, self._config.k_a)  # eq. 3
+        new_ids = (alpha,)
+        beta_parent = None
+        if self._rng.random() < p_beta:
+            beta_parent = last
+            beta = self._add(  # condition and utility of the last selected, its action mutated
+                rep.conditions[last], eq.beta_action(rep.actions[last]), rep.expected_distance[last],
+                rep.energy[last], ORIGIN_BETA,
+            )
+            new_ids = (alpha, beta)
+            self._mutations[1] += 1
+            self._initial_count = self.antibody_count  # N := M
+            self._reset_network()
+            self._reset_pending = True
+        self._selected = new_ids[-1]
+        actions = tuple(tuple(tuple(phase) for phase in self._repertoire.actions[i].tolist()) for i in new_ids)
+        return AdaptReport(
+            alpha=True, beta=beta_parent is not None, new_ids=new_ids, alpha_parents=tuple(tied.tolist()),
+            beta_parent=beta_parent, new_actions=actions, selected=self._selected, p_beta=p_beta,
+        )
+
+    def _add(self, condition: ArrayLike, action: ArrayLike, expected_distance: float, energy: float, origin: int) -> int:
+        """Appends an antibody with A = initial_stimulus and zero counters; returns its id."""
+        self._repertoire = self._repertoire.append(condition, action, float(expected_distance), float(energy), origin)
+        m = self.antibody_count
+        self._stimulus = np.append(self._stimulus, self._config.initial_stimulus)
+        self._concentration = np.append(self._concentration, eq.squash(self._config.initial_stimulus))
+        self._pair_count, self._last_delta, self._positive = (
+            _pad(a, m, m) for a in (self._pair_count, self._last_delta, self._positive)
+        )
+        for nb, table in self._edges.items():
+            self._edges[nb] = table.resized(m, table.pair_count.shape[1])
+        return m - 1
+
+    def _reset_network(self) -> None:
+        """Stimuli, concentrations and every counter back to their initial values."""
+        m = self.antibody_count
+        self._stimulus = np.full(m, float(self._config.initial_stimulus))
+        self._concentration = eq.squash(self._stimulus)
+        self._pair_count = np.zeros((m, m), dtype=np.int64)
+        self._last_delta = np.zeros((m, m))
+        self._positive = np.zeros((m, m), dtype=np.int64)
+        for nb, table in self._edges.items():
+            self._edges[nb] = _EdgeTable.zeros(m, table.pair_count.shape[1])
+        self._updated = False
+
+    def _expect(self, step: str) -> None:
+        if step != self._next:
+            raise RuntimeError(f"{self.agent_id}: {step}() called out of order; {self._next}() comes next")
+
+    def _inbox(self, messages: Sequence[Message], round_: str) -> dict[str, list[Message]]:
+        """Groups this interval's messages of one round by sender, refusing any other."""
+        inbox: dict[str, list[Message]] = {nb: [] for nb in self.neighbours}
+        for msg in messages:
+            if msg.receiver != self.agent_id or msg.sender not in inbox:
+                raise MessageError(f"{self.agent_id}: message from {msg.sender} to {msg.receiver} is not for this node")
+            if msg.round != round_ or msg.interval != self._interval:
+                raise MessageError(
+                    f"{self.agent_id}: expected round {round_!r} of interval {self._interval}, "
+                    f"got {msg.round!r} of {msg.interval}"
+                )
+            inbox[msg.sender].append(msg)
+        return inbox
+
+
+def _chain_key(agent_id: str) -> tuple[str, int, str]:
+    """Orders agent ids by chain index: ``unit_2`` < ``unit_10``; a total order on any ids."""
+    match = re.fullmatch(r"(.*?)(\d+)", agent_id)
+    return (match[1], int(match[2]), agent_id) if match else (agent_id, -1, agent_id)
+
+
+def _quaternion(orientation: ArrayLike) -> NDArray[np.float64]:
+    q = np.asarray(orientation, dtype=np.float64)
+    if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > _UNIT_NORM_TOLERANCE:
+        raise ValueError(f"orientation must be a finite unit quaternion (w, x, y, z), got {q}")
+    return q
+
+
+def _pad(array: NDArray, rows: int, cols: int) -> NDArray:
+    """Zero-pads a 2-d array at the bottom and right to (rows, cols)."""
+    return np.pad(array, ((0, rows - array.shape[0]), (0, cols - array.shape[1])))

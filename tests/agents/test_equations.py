@@ -1,0 +1,152 @@
+"""Hand-computed values for every SelfEx equation (the arithmetic is in the comments)."""
+
+from __future__ import annotations
+
+import ast
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from selfex_marl.agents import equations as eq
+
+S = math.sqrt(0.5)  # cos 45° = sin 45°
+
+
+def test_orientation_distance_hand_values() -> None:
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    quarter_x = np.array([S, S, 0.0, 0.0])  # 90° about x: q·identity = cos 45°
+    half_y = np.array([0.0, 0.0, 1.0, 0.0])  # 180° about y: q·identity = 0
+    rows = np.stack([identity, -identity, quarter_x, half_y])
+    # 2(1-1) = 0; |−1| = 1 -> 0 (q and −q are one rotation); 2(1 − 0.7071068) = 0.5857864; 2(1 − 0) = 2
+    np.testing.assert_allclose(eq.orientation_distance(rows, identity), [0.0, 0.0, 2 - 2 * S, 2.0], atol=1e-15)
+    # q = quarter_x, q' = (S, 0, S, 0): dot = S·S = 0.5 -> d = 2(1 − 0.5) = 1
+    assert eq.orientation_distance(quarter_x, [S, 0.0, S, 0.0]) == pytest.approx(1.0)
+
+
+def test_orientation_distance_never_negative() -> None:
+    q = np.array([1.0 + 1e-15, 0.0, 0.0, 0.0])  # a rounded unit quaternion: q·q = 1 + 2e-15 > 1
+    assert eq.orientation_distance(q, q) == 0.0
+
+
+def test_fitness_hand_values() -> None:
+    # 0.3 / (1 + 2) = 0.1; 0.5 / (1 + 0) = 0.5; 0 / (1 + 1) = 0
+    np.testing.assert_allclose(eq.fitness([0.3, 0.5, 0.0], [2.0, 0.0, 1.0]), [0.1, 0.5, 0.0])
+
+
+def test_affinity_counters_hand_values() -> None:
+    positive = np.array([[0, 2], [1, 0]])
+    pairs = np.array([[0, 4], [2, 0]])
+    last = np.array([[0.0, 0.5], [0.25, 0.0]])
+    # r[0,1] = 2/4 · 1.5 = 0.75; r[1,0] = 1/2 · 1.25 = 0.625; diagonal: T = 0 -> r = 0
+    np.testing.assert_allclose(eq.affinity(positive, pairs, last), [[0.0, 0.75], [0.625, 0.0]])
+
+
+def test_affinity_zero_where_no_pair_event_even_with_delta() -> None:
+    assert eq.affinity([[0]], [[0]], [[0.9]])[0, 0] == 0.0
+
+
+@pytest.mark.parametrize(
+    ("term", "expected"),
+    [
+        # 1·2·0.5 − 0.85·1·0.5 + 0.5·0.5/(1+1) − 0.25·0.5 = 1 − 0.425 + 0.125 − 0.125 = 0.575
+        ("distance", 0.575),
+        # the environment term uses 2 − d = 1.5: 0.5·1.5/2 = 0.375 -> 1 − 0.425 + 0.375 − 0.125 = 0.825
+        ("similarity", 0.825),
+    ],
+)
+def test_concentration_rate_hand_values(term: str, expected: float) -> None:
+    got = eq.concentration_rate(
+        [2.0], [1.0], [0.5], [0.5], [1.0], k_p=1.0, k_n=0.85, k_env=0.5, k_decay=0.25, environment_term=term
+    )
+    np.testing.assert_allclose(got, [expected])
+
+
+def test_concentration_rate_terms_scale_with_their_constant() -> None:
+    base = {"stimulation": 0.0, "suppression": 0.0, "concentration": 0.8, "distance": 0.0, "energy": 0.0}
+    # only decay is left: −K_d c = −0.25 · 0.8 = −0.2
+    assert eq.concentration_rate(**base, k_p=9.0, k_n=9.0, k_env=9.0, k_decay=0.25) == pytest.approx(-0.2)
+    # only suppression: −K_n U c = −2 · 3 · 0.8 = −4.8
+    got = eq.concentration_rate(**{**base, "suppression": 3.0}, k_p=9.0, k_n=2.0, k_env=9.0, k_decay=0.0)
+    assert got == pytest.approx(-4.8)
+
+
+def test_combined_rate_hand_value() -> None:
+    # 0.45 · 1 + 0.55 · 2 = 0.45 + 1.1 = 1.55
+    assert eq.combined_rate(1.0, 2.0, 0.45, 0.55) == pytest.approx(1.55)
+
+
+def test_squash_hand_values() -> None:
+    # A = 0.5 -> 1/(1 + e^0) = 0.5; A = 1.5 -> 1/(1 + e^−1) = 0.7310586; A = −0.5 -> 1/(1 + e) = 0.2689414
+    np.testing.assert_allclose(eq.squash([0.5, 1.5, -0.5]), [0.5, 0.7310585786300049, 0.2689414213699951])
+
+
+def test_squash_extreme_stimulus_without_warnings() -> None:
+    with np.errstate(all="raise"):
+        np.testing.assert_array_equal(eq.squash([-1e4, 1e4]), [0.0, 1.0])
+
+
+@pytest.mark.parametrize(
+    ("m", "n", "k_a", "expected"),
+    [
+        (50, 50, 3.0, 0.0),  # (50 − 50)/3 = 0
+        (51, 50, 3.0, 1 / 3),  # 1/3
+        (52, 50, 3.0, 2 / 3),  # 2/3
+        (53, 50, 3.0, 1.0),  # 3/3 = 1
+        (60, 50, 3.0, 1.0),  # 10/3 clipped to 1
+        (49, 50, 3.0, 0.0),  # −1/3 clipped to 0
+    ],
+)
+def test_beta_probability(m: int, n: int, k_a: float, expected: float) -> None:
+    assert eq.beta_probability(m, n, k_a) == pytest.approx(expected)
+
+
+def test_tied_at_top_within_tolerance_only() -> None:
+    # 0.9 − 0.89995 = 5e-5 <= 1e-4: tied; 0.9 − 0.8998 = 2e-4 > 1e-4: not tied
+    np.testing.assert_array_equal(eq.tied_at_top([0.89995, 0.9, 0.8998], 1e-4), [0, 1])
+    np.testing.assert_array_equal(eq.tied_at_top([0.5, 0.9, 0.8998], 1e-4), [1])
+
+
+def test_alpha_action_paper_example() -> None:
+    # paper: P (0, 0, −1) and (0, 1, 0) -> (0, 0.5, −0.5); N (1, 0, 0) and (0, 0, 0) -> (0.5, 0, 0)
+    parents = [[[0.0, 0.0, -1.0], [1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]]
+    np.testing.assert_array_equal(eq.alpha_action(parents), [[0.0, 0.5, -0.5], [0.5, 0.0, 0.0]])
+
+
+def test_alpha_action_three_parents() -> None:
+    # x: (1 + 0 + 0.5)/3 = 0.5; z: (0 − 1 + 0.25)/3 = −0.25
+    parents = np.zeros((3, 2, 3))
+    parents[:, 0, 0] = [1.0, 0.0, 0.5]
+    parents[:, 1, 2] = [0.0, -1.0, 0.25]
+    np.testing.assert_allclose(eq.alpha_action(parents), [[0.5, 0.0, 0.0], [0.0, 0.0, -0.25]])
+
+
+def test_beta_action_paper_example_and_zero_phase() -> None:
+    # paper: (0.8, 0.2, 0) -> (−0.8, 0, 0); a phase without force stays zero
+    got = eq.beta_action([[0.8, 0.2, 0.0], [0.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(got, [[-0.8, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    assert not np.any(np.signbit(got[1])), "zero must stay +0.0"
+
+
+@pytest.mark.parametrize(
+    ("phase", "expected"),
+    [
+        ([0.0, 0.0, -1.0], [0.0, 0.0, 1.0]),  # negative dominant: sign flips to +
+        ([0.5, -0.5, 0.0], [-0.5, 0.0, 0.0]),  # tie |x| = |y|: x, the first, wins
+        ([0.0, -0.4, 0.4], [0.0, 0.4, 0.0]),  # tie |y| = |z|: y wins
+        ([0.1, -0.3, 0.2], [0.0, 0.3, 0.0]),  # dominant y = −0.3 -> +0.3
+    ],
+)
+def test_beta_action_dominant_component_and_ties(phase: list[float], expected: list[float]) -> None:
+    np.testing.assert_array_equal(eq.beta_action([phase, phase]), [expected, expected])
+
+
+def test_agents_package_never_imports_mujoco() -> None:
+    package = Path(eq.__file__).parent
+    for path in package.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom):
+                names = [node.module or ""]
+            assert not any(n.split(".")[0] == "mujoco" for n in names), f"{path.name} imports mujoco"
