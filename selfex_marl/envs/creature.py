@@ -60,11 +60,10 @@ from pettingzoo import ParallelEnv
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import build_model, unit_name
 from selfex_marl.envs.rendering import FrameRenderer, HumanViewer
+from selfex_marl.observation import (
+    ANGULAR_VELOCITY, CLOCK_INDEX, CLOCK_VALUES, LINEAR_VELOCITY, OBS_SIZE, ORIENTATION, PHASES, POSITION,
+)
 
-OBS_SIZE = 14
-CLOCK_INDEX = 13
-PHASES = ("P", "N")
-CLOCK_VALUES = (1.0, -1.0)
 _INSTABILITY_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC,
 )
@@ -304,10 +303,10 @@ class CreatureEnv(ParallelEnv):
         offset = self.data.xpos[ids] - self.data.subtree_com[self.model.body_rootid[ids]]
         linear = self.data.cvel[ids, 3:] + np.cross(angular, offset)
         obs = np.empty((len(ids), OBS_SIZE))
-        obs[:, 0:4] = self.data.xquat[ids]
-        obs[:, 4:7] = self.data.xpos[ids]
-        obs[:, 7:10] = linear
-        obs[:, 10:13] = angular
+        obs[:, ORIENTATION] = self.data.xquat[ids]
+        obs[:, POSITION] = self.data.xpos[ids]
+        obs[:, LINEAR_VELOCITY] = linear
+        obs[:, ANGULAR_VELOCITY] = angular
         obs[:, CLOCK_INDEX] = clock
         return obs
 

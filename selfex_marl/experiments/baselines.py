@@ -6,25 +6,16 @@ import argparse
 from dataclasses import replace
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.envs.creature import CLOCK_INDEX, CreatureEnv
 from selfex_marl.experiments.io import ensure_writable, write_json
 from selfex_marl.experiments.metrics import EpisodeMetrics
 from selfex_marl.experiments.paper import TABLE_2
-from selfex_marl.patterns import PATTERN_NAMES, PatternController
+from selfex_marl.experiments.runner import run_episode
+from selfex_marl.patterns import PATTERN_NAMES
 
 
 def run_pattern(name: str, config: CreatureConfig, seed: int = 0) -> EpisodeMetrics:
-    """Plays pattern ``name`` for ``config.max_intervals`` intervals; returns the measures."""
-    env = CreatureEnv(config)
-    controllers = {a: PatternController.for_unit(name, i, config.n_units) for i, a in enumerate(env.possible_agents)}
-    metrics = EpisodeMetrics(tuple(env.possible_agents))
-    observations, _ = env.reset(seed=seed)
-    while env.agents:
-        actions = {a: controllers[a].act(observations[a][CLOCK_INDEX]) for a in env.agents}
-        observations, _, _, _, infos = env.step(actions)
-        metrics.add_step(infos)
-    env.close()
-    return metrics
+    """Plays pattern ``name`` for ``config.max_intervals`` intervals through the runner; returns the measures."""
+    return run_episode(name, config, seed).metrics
 
 
 def format_table(results: dict[str, dict[str, float]]) -> str:

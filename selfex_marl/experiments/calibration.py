@@ -92,17 +92,18 @@ class SearchRange:
 
 SEARCH_SPACE: tuple[SearchRange, ...] = (
     SearchRange(
-        "force_scale", 3.0, 20.0,
-        why="newtons per unit of force; the cube weighs m g = 9.81 N, and the interesting "
-            "regime is around the sliding (μ m g) and tipping (~ m g) thresholds",
+        "force_scale", 6.0, 16.0,
+        why="newtons per unit of force; the cube weighs m g = 9.81 N. Below ~6 N no pattern "
+            "moves at all (every force is under the sliding threshold μ m g); above ~16 N the "
+            "+Y forces throw the cubes up and the chain tumbles (avgΔS > 1)",
     ),
     SearchRange(
-        "friction", 0.3, 1.5,
-        why="sliding friction of every geom; below 0.3 the chain skates, above 1.5 the "
-            "cubes tip before they slide",
+        "friction", 0.5, 1.6,
+        why="sliding friction of every geom; below 0.5 the chain skates (Type5 > 1 edge per "
+            "interval at any force that moves Type1), above ~1.5 nothing slides",
     ),
     SearchRange(
-        "joint_damping", 0.05, 10.0, log=True,
+        "joint_damping", 0.1, 10.0, log=True,
         why="ball-joint damping (N·m·s/rad); it damps twisting and bending between "
             "neighbours, from barely to strongly",
     ),

@@ -481,6 +481,11 @@ class MessageBus:
             self._closed = reason
             self.transport.close(reason)
 
+    @property
+    def recording(self) -> bool:
+        """Whether delivered messages are kept for :meth:`traffic`."""
+        return self._record
+
     def traffic(self) -> tuple[Message, ...]:
         """Returns every delivered message, in an order independent of scheduling.
 
