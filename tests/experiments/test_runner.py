@@ -1,0 +1,184 @@
+"""The runner and the agents: determinism, decentralisation at the message level, faults."""
+
+from __future__ import annotations
+
+import gc
+import json
+import subprocess
+import sys
+import time
+import types
+
+import numpy as np
+import pytest
+
+from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.link import IntervalReport
+from selfex_marl.agents.lymphnode import Lymphnode
+from selfex_marl.agents.unit_agents import SelfExAgent, UnitAgent
+from selfex_marl.config import CreatureConfig
+from selfex_marl.envs.creature import CreatureEnv
+from selfex_marl.experiments.pre_experiment import PreExperimentConfig, run_pre_experiment
+from selfex_marl.experiments.runner import EpisodeRunner, make_selfex_agents, run_episode
+from selfex_marl.messaging.bus import MessageBus
+from selfex_marl.messaging.messages import Stimulation, Suppression, message_from_bytes
+
+N_UNITS = 4
+PHYSICS = CreatureConfig(n_units=N_UNITS, max_intervals=6)
+
+
+@pytest.fixture(scope="module")
+def repertoires(tmp_path_factory):
+    settings = PreExperimentConfig(intervals_per_pattern=10)
+    return run_pre_experiment(PHYSICS, settings=settings, cache_dir=tmp_path_factory.mktemp("cache")).repertoires
+
+
+def selfex_run(repertoires, seed=0, **kwargs):
+    return run_episode("selfex", PHYSICS, seed, repertoires=repertoires, record_messages=True, **kwargs)
+
+
+def test_same_seed_identical_run_bit_for_bit(repertoires):
+    first, second = selfex_run(repertoires), selfex_run(repertoires)
+    assert json.dumps(first.to_json()) == json.dumps(second.to_json())
+    assert [m.to_bytes() for m in first.traffic] == [m.to_bytes() for m in second.traffic]
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(first.positions, second.positions))
+    assert first.reports == second.reports
+    assert first.metrics.intervals == 6 and first.failure is None
+
+
+def test_only_stimulation_and_suppression_cross_and_only_between_neighbours(repertoires):
+    result = selfex_run(repertoires)
+    assert result.traffic, "a SelfEx run must exchange messages"
+    index = {f"unit_{i}": i for i in range(N_UNITS)}
+    for message in result.traffic:
+        assert type(message) in (Stimulation, Suppression)
+        assert abs(index[message.sender] - index[message.receiver]) == 1
+        assert message_from_bytes(message.to_bytes()) == message
+    edges = 2 * (N_UNITS - 1)  # directed neighbour pairs
+    per_interval = edges * 1 + edges * 2  # one signal and two amounts per directed pair
+    assert len(result.traffic) == per_interval * result.metrics.intervals
+
+
+def test_pattern_agents_exchange_no_messages():
+    result = run_episode("Type3", PHYSICS, 0, record_messages=True)
+    assert result.traffic == ()
+    assert result.mutations == {"alpha": 0, "beta": 0}
+
+
+def reachable(root, limit=200_000):
+    """Every object reachable from ``root`` by references, not entering modules, classes or code."""
+    seen, stack = {id(root): root}, [root]
+    stop = (types.ModuleType, type, types.FunctionType, types.BuiltinFunctionType, types.CodeType)
+    while stack and len(seen) < limit:
+        for ref in gc.get_referents(stack.pop()):
+            if id(ref) not in seen and not isinstance(ref, stop):
+                seen[id(ref)] = ref
+                stack.append(ref)
+    return seen
+
+
+def test_no_reference_from_one_agent_reaches_another_agents_lymphnode(repertoires):
+    env = CreatureEnv(PHYSICS)
+    bus = MessageBus(env.possible_agents, record=True)
+    agents = make_selfex_agents(env.possible_agents, repertoires, SelfExConfig(), bus, seed=0)
+    EpisodeRunner(env, agents, bus).run("selfex", 0)  # after a run, with full mailboxes
+    nodes = {a: agent._node for a, agent in agents.items()}
+    for name, agent in agents.items():
+        found = reachable(agent)
+        assert id(nodes[name]) in found  # the walk does follow the agent's own state
+        for other, node in nodes.items():
+            if other != name:
+                assert id(node) not in found, f"{name} can reach {other}'s lymphnode"
+                assert id(agents[other]) not in found, f"{name} can reach agent {other}"
+        assert id(env) not in found and id(env.data) not in found
+
+
+class CrashingAgent(UnitAgent):
+    """Wraps an agent and raises at the end of a chosen interval."""
+
+    def __init__(self, inner: UnitAgent, crash_at: int) -> None:
+        super().__init__(inner.agent_id)
+        self.inner, self.crash_at = inner, crash_at
+
+    def act(self, observation):
+        return self.inner.act(observation)
+
+    async def end_interval(self, command) -> IntervalReport:
+        if command.interval == self.crash_at:
+            raise ZeroDivisionError("lymph overflow")
+        return await self.inner.end_interval(command)
+
+
+def test_an_agent_that_raises_stops_the_run_naming_it_and_keeps_the_measured_intervals(repertoires):
+    env = CreatureEnv(PHYSICS)
+    bus = MessageBus(env.possible_agents, timeout=5.0)
+    agents = make_selfex_agents(env.possible_agents, repertoires, SelfExConfig(), bus, seed=0)
+    agents["unit_2"] = CrashingAgent(agents["unit_2"], crash_at=3)
+    start = time.monotonic()
+    result = EpisodeRunner(env, agents, bus, reply_timeout=5.0).run("selfex", 0)
+    assert time.monotonic() - start < 5.0  # bounded: the bus wakes the neighbours at once
+    assert "unit_2" in result.failure and "ZeroDivisionError: lymph overflow" in result.failure
+    assert result.metrics.intervals == 4  # intervals 0..3 were measured before the crash
+    assert result.to_json()["intervals"] == 4 and len(result.to_json()["per_interval"]["energy"]) == 4
+
+
+class SilentAgent(UnitAgent):
+    def act(self, observation):
+        return np.zeros(3, np.float32)
+
+    async def end_interval(self, command):
+        await __import__("asyncio").sleep(3600)
+
+
+def test_an_agent_that_never_answers_fails_the_run_in_bounded_time():
+    env = CreatureEnv(PHYSICS)
+    agents = {a: SilentAgent(a) for a in env.possible_agents}
+    start = time.monotonic()
+    result = EpisodeRunner(env, agents, reply_timeout=0.3).run("silent", 0)
+    assert time.monotonic() - start < 3.0
+    assert "no reply" in result.failure and result.metrics.intervals == 1
+
+
+def test_unknown_controller_is_refused():
+    with pytest.raises(ValueError, match="Type9"):
+        run_episode("Type9", PHYSICS)
+
+
+def test_selfex_needs_repertoires():
+    with pytest.raises(ValueError, match="pre-experiment"):
+        run_episode("selfex", PHYSICS)
+
+
+def test_pre_experiment_is_cached_and_reproducible(tmp_path):
+    settings = PreExperimentConfig(intervals_per_pattern=10)
+    physics = CreatureConfig(n_units=3)
+    first = run_pre_experiment(physics, settings=settings, cache_dir=tmp_path)
+    second = run_pre_experiment(physics, settings=settings, cache_dir=tmp_path)
+    assert not first.from_cache and second.from_cache and first.cache_path == second.cache_path
+    fresh = run_pre_experiment(physics, settings=settings, cache_dir=tmp_path / "other")
+    for a, b, c in zip(first.repertoires, second.repertoires, fresh.repertoires):
+        assert len(a) == 50
+        assert a.conditions.tobytes() == b.conditions.tobytes() == c.conditions.tobytes()
+        assert a.expected_distance.tobytes() == c.expected_distance.tobytes()
+    other_physics = run_pre_experiment(CreatureConfig(n_units=3, friction=0.9), settings=settings, cache_dir=tmp_path)
+    assert other_physics.cache_path != first.cache_path
+
+
+def test_cli_run_end_to_end(tmp_path):
+    out, messages = tmp_path / "run.json", tmp_path / "messages.jsonl"
+    command = [sys.executable, "-m", "selfex_marl.experiments.cli", "--physics", "n_units=3", "run",
+               "--controller", "selfex", "--intervals", "3", "--seed", "1", "--json", str(out),
+               "--messages", str(messages), "--cache-dir", str(tmp_path / "cache")]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert "pre-experiment: ran now" in result.stdout and "interval    2" in result.stdout
+    data = json.loads(out.read_text())
+    assert set(data) >= {"controller", "seed", "intervals", "energy", "avg_delta_s", "per_interval", "mutations"}
+    assert data["controller"] == "selfex" and data["seed"] == 1 and data["intervals"] == 3
+    assert set(data["mutations"]) == {"alpha", "beta"}
+    lines = [json.loads(line) for line in messages.read_text().splitlines()]
+    assert len(lines) == 3 * (2 * 2 + 4 * 2)
+    assert all({"interval", "type", "sender", "receiver"} <= set(line) for line in lines)
+    again = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert "pre-experiment: cached" in again.stdout
+    assert json.loads(out.read_text()) == data  # the same run, from the cache
