@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import ClassVar, Literal
 
 Round = Literal["signal", "amounts"]
@@ -60,7 +60,11 @@ class _Message:
 
     def to_dict(self) -> dict:
         """Returns the message as a JSON-ready dict with its ``type``."""
-        return {"type": self.TYPE, **asdict(self), "amounts": list(self.amounts)}
+        return {
+            "type": self.TYPE, "sender": self.sender, "receiver": self.receiver, "interval": self.interval,
+            "round": self.round, "antibody": self.antibody, "delta": self.delta,
+            "antibody_count": self.antibody_count, "reset": self.reset, "amounts": list(self.amounts),
+        }
 
     def to_bytes(self) -> bytes:
         """Serialises the message (UTF-8 JSON; floats round-trip exactly)."""
@@ -115,13 +119,11 @@ def message_from_dict(obj: object) -> Message:
     if not isinstance(fields["delta"], (int, float)) or isinstance(fields["delta"], bool):
         raise MessageError(f"{kind}.delta must be a number, got {fields['delta']!r}")
     amounts = fields["amounts"]
-    if not isinstance(amounts, list) or not all(
-        isinstance(a, (int, float)) and not isinstance(a, bool) for a in amounts
-    ):
+    if not isinstance(amounts, list) or not all(type(a) in (int, float) for a in amounts):
         raise MessageError(f"{kind}.amounts must be a list of numbers")
     fields["delta"] = float(fields["delta"])
-    fields["amounts"] = tuple(float(a) for a in amounts)
-    if not math.isfinite(fields["delta"]) or not all(math.isfinite(a) for a in fields["amounts"]):
+    fields["amounts"] = tuple(map(float, amounts))
+    if not (math.isfinite(fields["delta"]) and all(map(math.isfinite, fields["amounts"]))):
         raise MessageError(f"{kind} carries a non-finite number")
     return MESSAGE_TYPES[kind](**fields)
 
