@@ -166,9 +166,9 @@ class Lymphnode:
             )
         if len(set(neighbours)) != len(neighbours) or agent_id in neighbours:
             raise ValueError(f"{agent_id}: neighbours must be distinct other agents, got {list(neighbours)}")
-        self.agent_id = agent_id
+        self._agent_id = agent_id
         # lower chain index first: the order of processing and of the outgoing messages
-        self.neighbours: tuple[str, ...] = tuple(sorted(neighbours, key=_chain_key))
+        self._neighbours = tuple(sorted(neighbours, key=_chain_key))
         self._config = config
         self._rng = rng
         self._repertoire = repertoire
@@ -185,6 +185,16 @@ class Lymphnode:
         self._reset_network()
 
     # ----- read-only views -------------------------------------------------------------
+
+    @property
+    def agent_id(self) -> str:
+        """This unit's agent id."""
+        return self._agent_id
+
+    @property
+    def neighbours(self) -> tuple[str, ...]:
+        """The neighbours' agent ids, lower chain index first."""
+        return self._neighbours
 
     @property
     def repertoire(self) -> Repertoire:
@@ -386,6 +396,9 @@ class Lymphnode:
     def adapt(self, orientation: ArrayLike) -> AdaptReport:
         """Eq. 2 update of the concentrations, then α / β (eq. 3) and the next selection.
 
+        α is checked on the updated concentrations only, never on the all-equal initial
+        or freshly reset ones.
+
         Args:
             orientation: the unit's orientation q' at the end of the interval.
         """
@@ -503,5 +516,9 @@ def _quaternion(orientation: ArrayLike) -> NDArray[np.float64]:
 
 
 def _pad(array: NDArray, rows: int, cols: int) -> NDArray:
-    """Zero-pads a 2-d array at the bottom and right to (rows, cols)."""
-    return np.pad(array, ((0, rows - array.shape[0]), (0, cols - array.shape[1])))
+    """Zero-pads a 2-d array at the bottom and right to (rows, cols); the array itself if it fits."""
+    if array.shape == (rows, cols):
+        return array
+    out = np.zeros((rows, cols), dtype=array.dtype)
+    out[: array.shape[0], : array.shape[1]] = array
+    return out

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -83,7 +84,8 @@ def test_squash_hand_values() -> None:
 
 
 def test_squash_extreme_stimulus_without_warnings() -> None:
-    with np.errstate(all="raise"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # an overflow RuntimeWarning would fail here
         np.testing.assert_array_equal(eq.squash([-1e4, 1e4]), [0.0, 1.0])
 
 

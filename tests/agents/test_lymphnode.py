@@ -1,0 +1,676 @@
+"""Lymphnode: selection, affinity counters, the two-round protocol, eq. 2 update, α / β.
+
+Chains are driven by scripted observations (ΔS_o and orientations drawn once from a
+seeded rng), and every message makes a round trip through bytes on its way.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from selfex_marl.agents import (
+    ORIGIN_ALPHA,
+    ORIGIN_BETA,
+    AdaptReport,
+    Lymphnode,
+    Repertoire,
+    SelfExConfig,
+)
+from selfex_marl.agents import equations as eq
+from selfex_marl.messaging.messages import Message, MessageError, Stimulation, Suppression, message_from_bytes
+
+S = math.sqrt(0.5)
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+QUARTER_X = np.array([S, S, 0.0, 0.0])  # d(IDENTITY, QUARTER_X) = 2 − √2
+HALF_Y = np.array([0.0, 0.0, 1.0, 0.0])  # d(IDENTITY, HALF_Y) = 2
+
+
+# ----- building and driving chains ---------------------------------------------------------
+
+
+def unit_quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
+    q = rng.normal(size=(n, 4))
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def random_repertoire(rng: np.random.Generator, m: int) -> Repertoire:
+    raw = rng.normal(size=(m, 2, 3)) * (rng.random((m, 2, 3)) < 0.6)
+    l1 = np.abs(raw).sum(axis=2, keepdims=True)
+    actions = raw / np.maximum(l1, 1e-12) * rng.random((m, 2, 1))  # |m|_1 < 1 per phase
+    return Repertoire(
+        conditions=unit_quaternions(rng, m),
+        actions=actions,
+        expected_distance=rng.uniform(0.05, 0.5, m),
+        energy=np.abs(actions).sum(axis=(1, 2)),
+        origin=np.arange(m) % 5,
+    )
+
+
+def make_chain(n: int, m: int, seed: int, configs: SelfExConfig | Sequence[SelfExConfig]) -> list[Lymphnode]:
+    if isinstance(configs, SelfExConfig):
+        configs = [configs] * n
+    ids = [f"unit_{k}" for k in range(n)]
+    return [
+        Lymphnode(
+            ids[k],
+            random_repertoire(np.random.default_rng([seed, k, 0]), m),
+            [ids[j] for j in (k - 1, k + 1) if 0 <= j < n],
+            configs[k],
+            np.random.default_rng([seed, k, 1]),
+        )
+        for k in range(n)
+    ]
+
+
+@dataclass(frozen=True)
+class Script:
+    """Scripted observations: the start orientation, then per interval ΔS_o and q' per node."""
+
+    start: np.ndarray  # (n, 4)
+    observed: np.ndarray  # (T, n)
+    orientation: np.ndarray  # (T, n, 4)
+
+    @classmethod
+    def random(cls, n: int, intervals: int, seed: int) -> Script:
+        rng = np.random.default_rng(seed)
+        return cls(
+            unit_quaternions(rng, n),
+            rng.uniform(0.0, 0.6, (intervals, n)),
+            unit_quaternions(rng, intervals * n).reshape(intervals, n, 4),
+        )
+
+
+def by_bytes(messages: list[Message]) -> list[Message]:
+    return [message_from_bytes(m.to_bytes()) for m in messages]
+
+
+def start(nodes: list[Lymphnode], script: Script) -> None:
+    for k, node in enumerate(nodes):
+        node.select_initial(script.start[k])
+
+
+def step(
+    nodes: list[Lymphnode],
+    t: int,
+    script: Script,
+    shuffle: np.random.Generator | None = None,
+    after_signals: Callable[[list[Lymphnode]], None] | None = None,
+) -> list[AdaptReport]:
+    """One interval for every node, each phase for all nodes before the next.
+
+    With ``shuffle``, each phase visits the nodes in a random order and messages arrive
+    in a random order.
+    """
+    n = len(nodes)
+
+    def order() -> list[int]:
+        return list(shuffle.permutation(n)) if shuffle is not None else list(range(n))
+
+    def deliver(messages: list[Message], k: int) -> list[Message]:
+        mine = [m for m in by_bytes(messages) if m.receiver == nodes[k].agent_id]
+        return [mine[i] for i in shuffle.permutation(len(mine))] if shuffle is not None else mine
+
+    for k in order():
+        for phase in (0, 1):
+            nodes[k].action(phase)
+        nodes[k].evaluate(script.observed[t, k])
+    signals = [m for k in order() for m in nodes[k].signals(t)]
+    for k in order():
+        nodes[k].receive_signals(deliver(signals, k))
+    if after_signals is not None:
+        after_signals(nodes)
+    amounts = [m for k in order() for m in nodes[k].amounts(t)]
+    reports: dict[int, AdaptReport] = {}
+    for k in order():
+        nodes[k].receive_amounts(deliver(amounts, k))
+        reports[k] = nodes[k].adapt(script.orientation[t, k])
+    return [reports[k] for k in range(n)]
+
+
+def assert_mirrored(nodes: list[Lymphnode]) -> None:
+    """Each cross-pair table is the transpose of the neighbour's, P_out and P_in swapped."""
+    for a, b in zip(nodes, nodes[1:]):
+        ab, ba = a.edge_table(b.agent_id), b.edge_table(a.agent_id)
+        np.testing.assert_array_equal(ab.pair_count, ba.pair_count.T)
+        np.testing.assert_array_equal(ab.last_delta, ba.last_delta.T)
+        np.testing.assert_array_equal(ab.positive_out, ba.positive_in.T)
+        np.testing.assert_array_equal(ab.positive_in, ba.positive_out.T)
+
+
+def fixed_repertoire(
+    conditions: Sequence, expected: Sequence[float], energy: Sequence[float], actions: np.ndarray | None = None
+) -> Repertoire:
+    m = len(expected)
+    return Repertoire(
+        conditions=np.asarray(conditions, dtype=float),
+        actions=np.zeros((m, 2, 3)) if actions is None else actions,
+        expected_distance=expected,
+        energy=energy,
+        origin=np.arange(m) % 5,
+    )
+
+
+# ----- eq. 1: first selection, feedback ----------------------------------------------------
+
+
+def roulette_node(seed: int, roulette_k: int | None, expected: Sequence[float]) -> Lymphnode:
+    # distances to IDENTITY: 0, 0, then 2 − √2 and 2 for the rest
+    conditions = [IDENTITY, IDENTITY, QUARTER_X, QUARTER_X, HALF_Y, HALF_Y]
+    rep = fixed_repertoire(conditions, expected, [0.0, 1.0, 0.0, 1.0, 2.0, 0.0])
+    cfg = SelfExConfig(n_antibodies=6, antibodies_per_pattern=1, roulette_k=roulette_k)
+    return Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(seed))
+
+
+def test_roulette_only_among_the_k_nearest_and_never_zero_fitness() -> None:
+    # k = 2: candidates 0 and 1; f_1 = 0 / (1 + 1) = 0, so 0 always wins, even though 2..5 are fitter
+    picks = {roulette_node(s, 2, [0.1, 0.0, 0.9, 0.9, 0.9, 0.9]).select_initial(IDENTITY) for s in range(200)}
+    assert picks == {0}
+
+
+def test_roulette_uniform_when_all_fitness_zero() -> None:
+    picks = [roulette_node(s, 2, [0.0, 0.0, 0.9, 0.9, 0.9, 0.9]).select_initial(IDENTITY) for s in range(400)]
+    assert set(picks) == {0, 1} and 150 < picks.count(0) < 250
+
+
+def test_roulette_over_all_is_fitness_proportionate() -> None:
+    expected = [0.1, 0.2, 0.3, 0.2, 0.3, 0.0]
+    f = np.array(expected) / (1.0 + np.array([0.0, 1.0, 0.0, 1.0, 2.0, 0.0]))  # eq. 1(b): 0.1, 0.1, 0.3, 0.1, 0.1, 0
+    picks = [roulette_node(s, None, expected).select_initial(IDENTITY) for s in range(2000)]
+    freq = np.bincount(picks, minlength=6) / len(picks)
+    np.testing.assert_allclose(freq, f / f.sum(), atol=0.035)  # 1/7, 1/7, 3/7, 1/7, 1/7, 0
+
+
+def test_action_is_a_copy_of_the_selected_phase() -> None:
+    actions = np.zeros((3, 2, 3))
+    actions[1] = [[0.0, 0.5, -0.5], [1.0, 0.0, 0.0]]
+    rep = fixed_repertoire([IDENTITY, QUARTER_X, HALF_Y], [0.1, 0.1, 0.1], [0.0, 0.0, 0.0], actions)
+    cfg = SelfExConfig(n_antibodies=3, antibodies_per_pattern=1, roulette_k=1)
+    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(0))
+    assert node.select_initial(QUARTER_X) == 1  # the only candidate with k = 1 is the nearest
+    p = node.action(0)
+    np.testing.assert_array_equal(p, [0.0, 0.5, -0.5])
+    np.testing.assert_array_equal(node.action(1), [1.0, 0.0, 0.0])
+    p[0] = 9.0
+    np.testing.assert_array_equal(node.action(0), [0.0, 0.5, -0.5])
+    with pytest.raises(ValueError, match="phase"):
+        node.action(2)
+
+
+@pytest.mark.parametrize(
+    ("observed", "sign", "delta"),
+    [(0.375, 1, 0.125), (0.25, 1, 0.0), (0.0, -1, 0.25)],  # ΔS_exp = 0.25; ΔS_o = ΔS_exp counts as positive
+)
+def test_feedback(observed: float, sign: int, delta: float) -> None:
+    rep = fixed_repertoire([IDENTITY, HALF_Y], [0.25, 0.5], [0.0, 0.0])
+    cfg = SelfExConfig(n_antibodies=2, antibodies_per_pattern=1, roulette_k=1)
+    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(0))
+    node.select_initial(IDENTITY)
+    fb = node.evaluate(observed)
+    assert (fb.sign, fb.delta) == (sign, delta) and node.feedback == fb
+
+
+# ----- eq. 2(b): affinity counters -------------------------------------------------------------
+
+
+def hand_chain() -> list[Lymphnode]:
+    """3 nodes x 3 antibodies; selected A:0, B:1, C:2 via roulette_k = 1 at that condition."""
+    cfg = SelfExConfig(n_antibodies=3, antibodies_per_pattern=1, roulette_k=1, mutation=False)
+    conditions = [IDENTITY, QUARTER_X, HALF_Y]
+    expected = [[0.25, 0.1, 0.1], [0.1, 0.5, 0.1], [0.1, 0.1, 0.125]]
+    ids = ["unit_0", "unit_1", "unit_2"]
+    nodes = [
+        Lymphnode(ids[k], fixed_repertoire(conditions, expected[k], [0.0, 1.0, 2.0]),
+                  [ids[j] for j in (k - 1, k + 1) if 0 <= j < 3], cfg, np.random.default_rng(k))
+        for k in range(3)
+    ]
+    for k, node in enumerate(nodes):
+        assert node.select_initial(conditions[k]) == k
+    return nodes
+
+
+def test_signals_carry_feedback_of_the_selected() -> None:
+    a, b, c = hand_chain()
+    for node, observed in zip((a, b, c), (0.375, 0.25, 0.625)):
+        node.evaluate(observed)
+    (to_b,) = a.signals(0)
+    assert to_b == Stimulation("unit_0", "unit_1", 0, "signal", antibody=0, delta=0.125, antibody_count=3)
+    to_a, to_c = b.signals(0)
+    assert to_a == Suppression("unit_1", "unit_0", 0, "signal", antibody=1, delta=0.25, antibody_count=3)
+    assert to_c.receiver == "unit_2" and isinstance(to_c, Suppression)
+
+
+def test_counters_after_one_interval_by_hand() -> None:
+    a, b, c = hand_chain()
+    # A: ΔS_o 0.375 vs 0.25 -> s = +1, δ = 0.125; B: 0.25 vs 0.5 -> −1, 0.25; C: 0.625 vs 0.125 -> +1, 0.5
+    for node, observed in zip((a, b, c), (0.375, 0.25, 0.625)):
+        node.evaluate(observed)
+    signals = by_bytes(a.signals(0) + b.signals(0) + c.signals(0))
+    for node in (a, b, c):
+        node.receive_signals([m for m in signals if m.receiver == node.agent_id])
+
+    # internal A: x = 0 with 1 and 2; s = +1 -> P[1→0] = P[2→0] = 1
+    ia = a.internal_counters()
+    np.testing.assert_array_equal(ia.pair_count, [[0, 1, 1], [1, 0, 0], [1, 0, 0]])
+    np.testing.assert_array_equal(ia.last_delta, [[0, 0.125, 0.125], [0.125, 0, 0], [0.125, 0, 0]])
+    np.testing.assert_array_equal(ia.positive, [[0, 0, 0], [1, 0, 0], [1, 0, 0]])
+    # internal B: x = 1, s = −1 -> P[1→0] = P[1→2] = 1
+    ib = b.internal_counters()
+    np.testing.assert_array_equal(ib.pair_count, [[0, 1, 0], [1, 0, 1], [0, 1, 0]])
+    np.testing.assert_array_equal(ib.positive, [[0, 0, 0], [1, 0, 1], [0, 0, 0]])
+    # internal C: x = 2, s = +1 -> P[0→2] = P[1→2] = 1
+    np.testing.assert_array_equal(c.internal_counters().positive, [[0, 0, 1], [0, 0, 1], [0, 0, 0]])
+
+    # A–B, rows A, cols B. A's event: A0 (+1) with B's unselected 0, 2 -> B0, B2 raise to A0 (P_in).
+    # B's event: B1 (−1) with A's unselected 1, 2 -> B1 raises towards A1, A2 (P_in too: B -> A).
+    ab = a.edge_table("unit_1")
+    np.testing.assert_array_equal(ab.pair_count, [[1, 0, 1], [0, 1, 0], [0, 1, 0]])
+    np.testing.assert_array_equal(ab.last_delta, [[0.125, 0, 0.125], [0, 0.25, 0], [0, 0.25, 0]])
+    np.testing.assert_array_equal(ab.positive_out, np.zeros((3, 3)))
+    np.testing.assert_array_equal(ab.positive_in, [[1, 0, 1], [0, 1, 0], [0, 1, 0]])
+    # B–C, rows B, cols C. B's event: B1 (−1) with C0, C1 -> B1 raises towards them (P_out).
+    # C's event: C2 (+1) with B's unselected 0, 2 -> B0, B2 raise to C2 (P_out).
+    bc = b.edge_table("unit_2")
+    np.testing.assert_array_equal(bc.pair_count, [[0, 0, 1], [1, 1, 0], [0, 0, 1]])
+    np.testing.assert_array_equal(bc.last_delta, [[0, 0, 0.5], [0.25, 0.25, 0], [0, 0, 0.5]])
+    np.testing.assert_array_equal(bc.positive_out, [[0, 0, 1], [1, 1, 0], [0, 0, 1]])
+    np.testing.assert_array_equal(bc.positive_in, np.zeros((3, 3)))
+    assert_mirrored([a, b, c])
+
+
+def test_counters_match_a_reference_over_a_scripted_run() -> None:
+    """A plain-Python reading of SPEC §3's pair events, against the vectorised node."""
+    n, m, intervals = 3, 5, 8
+    nodes = make_chain(n, m, seed=11, configs=SelfExConfig(n_antibodies=m, antibodies_per_pattern=1, mutation=False))
+    script = Script.random(n, intervals, seed=12)
+    pair_count: dict[frozenset, int] = defaultdict(int)
+    last_delta: dict[frozenset, float] = {}
+    positive: dict[tuple, int] = defaultdict(int)  # (raiser, target) of (node, antibody)
+
+    def event(x: tuple, y: tuple, sign: int, delta: float) -> None:
+        pair_count[frozenset((x, y))] += 1
+        last_delta[frozenset((x, y))] = delta
+        positive[(y, x) if sign > 0 else (x, y)] += 1
+
+    start(nodes, script)
+    signs = set()
+    for t in range(intervals):
+        sel = [node.selected for node in nodes]
+        step(nodes, t, script)
+        for a in range(n):
+            expected = nodes[a].repertoire.expected_distance[sel[a]]
+            sign = 1 if script.observed[t, a] >= expected else -1
+            signs.add(sign)
+            delta = abs(script.observed[t, a] - expected)
+            for y in range(m):
+                if y != sel[a]:
+                    event((a, sel[a]), (a, y), sign, delta)
+                for b in (a - 1, a + 1):
+                    if 0 <= b < n and y != sel[b]:
+                        event((a, sel[a]), (b, y), sign, delta)
+    assert signs == {-1, 1}
+
+    def table(a: int, b: int) -> tuple[np.ndarray, ...]:
+        cells = [[((a, i), (b, j)) for j in range(m)] for i in range(m)]
+        return (
+            np.array([[pair_count[frozenset(p)] for p in row] for row in cells]),
+            np.array([[last_delta.get(frozenset(p), 0.0) for p in row] for row in cells]),
+            np.array([[positive[p] for p in row] for row in cells]),
+            np.array([[positive[p[::-1]] for p in row] for row in cells]),
+        )
+
+    for a, node in enumerate(nodes):
+        t_ref, d_ref, p_ref, _ = table(a, a)
+        np.testing.assert_array_equal(node.internal_counters().pair_count, t_ref)
+        np.testing.assert_array_equal(node.internal_counters().last_delta, d_ref)
+        np.testing.assert_array_equal(node.internal_counters().positive, p_ref)
+        for b in (a - 1, a + 1):
+            if 0 <= b < n:
+                for got, ref in zip(node.edge_table(f"unit_{b}"), table(a, b)):
+                    np.testing.assert_array_equal(got, ref)
+
+
+# ----- eq. 2(a), 2(c): amounts and the concentration update ----------------------------------------
+
+
+@pytest.mark.parametrize("term", ["distance", "similarity"])
+def test_amounts_and_update_follow_eq2(term: str) -> None:
+    cfg = SelfExConfig(n_antibodies=6, antibodies_per_pattern=1, mutation=False, environment_term=term)
+    nodes = make_chain(3, 6, seed=21, configs=cfg)
+    script = Script.random(3, 3, seed=22)
+    start(nodes, script)
+    step(nodes, 0, script)  # so that concentrations differ from c_init
+    step(nodes, 1, script)
+    before = [node.concentrations for node in nodes]
+    for k, node in enumerate(nodes):
+        node.evaluate(script.observed[2, k])
+    signals = [msg for node in nodes for msg in node.signals(2)]
+    for node in nodes:
+        node.receive_signals([msg for msg in signals if msg.receiver == node.agent_id])
+    amounts = [msg for node in nodes for msg in node.amounts(2)]
+
+    # the middle node's sums, from the senders' tables and concentrations (edge tables [sender, receiver])
+    mid, c = nodes[1], before[1]
+    stim, supp = np.zeros(6), np.zeros(6)
+    for k in (0, 2):
+        tab = nodes[k].edge_table("unit_1")
+        to_mid = eq.affinity(tab.positive_out, tab.pair_count, tab.last_delta).T @ before[k]  # Σ_x r[x→y] c_x
+        from_mid = eq.affinity(tab.positive_in, tab.pair_count, tab.last_delta).T @ before[k]  # Σ_x r[y→x] c_x
+        sent = {type(msg): msg.amounts for msg in amounts if msg.sender == f"unit_{k}" and msg.receiver == "unit_1"}
+        np.testing.assert_allclose(sent[Stimulation], to_mid, rtol=1e-15)
+        np.testing.assert_allclose(sent[Suppression], from_mid, rtol=1e-15)
+        stim, supp = stim + to_mid, supp + from_mid
+    assert stim.any() and supp.any()
+
+    for node in nodes:
+        node.receive_amounts([msg for msg in amounts if msg.receiver == node.agent_id])
+        node.adapt(script.orientation[2, nodes.index(node)])
+
+    ic = mid.internal_counters()
+    r = np.divide(ic.positive, ic.pair_count, out=np.zeros((6, 6)), where=ic.pair_count > 0) * (1 + ic.last_delta)
+    rep = mid.repertoire
+    d = 2 * (1 - np.abs(rep.conditions @ script.orientation[2, 1]))
+    env = 0.5 * (d if term == "distance" else 2 - d) / (1 + rep.energy)
+    c_int = 1.0 * c * (r.T @ c) - 0.85 * c * (r @ c) + env - 0.25 * c
+    c_ext = 1.0 * c * stim - 0.85 * c * supp + env - 0.25 * c
+    a_before = 0.5 - np.log(1 / c - 1)  # invert c = 1/(1 + e^{0.5 − A})
+    stimulus = a_before + 0.45 * c_int + 0.55 * c_ext
+    np.testing.assert_allclose(mid.concentrations, 1 / (1 + np.exp(0.5 - stimulus)), rtol=1e-10)
+
+
+# ----- cross tables stay mirrored; mutations --------------------------------------------------------
+
+
+def test_mirrored_tables_stay_transposes_through_mutations() -> None:
+    n, intervals = 5, 12
+    configs = [  # tolerance 1: α every interval; 0: (almost) never
+        SelfExConfig(n_antibodies=5, antibodies_per_pattern=1, tie_tolerance=tol, k_a=2.0) for tol in (1.0, 0.0, 1.0, 1.0, 0.0)
+    ]
+    nodes = make_chain(n, 5, seed=31, configs=configs)
+    script = Script.random(n, intervals, seed=32)
+    start(nodes, script)
+    for t in range(intervals):
+        step(nodes, t, script, after_signals=assert_mirrored)
+    counts = np.array([node.mutation_counts for node in nodes])
+    assert counts[:, 1].sum() > 0 and (counts[:, 0] > counts[:, 1]).any(), counts  # β, and α without β
+    assert any(nodes[k].edge_table(f"unit_{k+1}").pair_count.any() for k in range(n - 1))
+
+
+def exact_tie_node(
+    mutation: bool, tie_tolerance: float = 1e-4, second_energy: float = 1.0, k_a: float = 1e12
+) -> Lymphnode:
+    """No neighbours; antibodies 1 and 2 alike but for their actions (the paper's α example)."""
+    actions = np.zeros((3, 2, 3))
+    actions[1] = [[0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]
+    actions[2] = [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
+    rep = fixed_repertoire([IDENTITY, HALF_Y, HALF_Y], [0.5, 0.25, 0.25], [1.0, 1.0, second_energy], actions)
+    cfg = SelfExConfig(n_antibodies=3, antibodies_per_pattern=1, roulette_k=1, mutation=mutation,
+                       tie_tolerance=tie_tolerance, k_a=k_a)
+    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(5))
+    assert node.select_initial(IDENTITY) == 0
+    node.evaluate(0.25)  # 0.25 < 0.5: s = −1, δ = 0.25 -> P[0→1] = P[0→2] = 1, r = 1 · 1.25
+    node.signals(0)
+    node.receive_signals([])
+    assert node.amounts(0) == []
+    node.receive_amounts([])
+    return node
+
+
+def test_concentration_update_by_hand_and_alpha_paper_example() -> None:
+    node = exact_tie_node(mutation=True)
+    report = node.adapt(IDENTITY)
+    # C_int,0 = −0.85·0.5·(1.25·0.5 + 1.25·0.5) + 0 − 0.25·0.5 = −0.53125 − 0.125 = −0.65625
+    # C_ext,0 = 0 + 0 − 0.125;  ΔA_0 = 0.45·(−0.65625) + 0.55·(−0.125) = −0.3640625
+    # C_int,1 = 1·0.5·1.25·0.5 + 0.5·2/(1+1) − 0.125 = 0.3125 + 0.375 = 0.6875
+    # C_ext,1 = 0.5 − 0.125 = 0.375;  ΔA_1 = 0.45·0.6875 + 0.55·0.375 = 0.515625 (= ΔA_2)
+    expected_a = np.array([0.5 - 0.3640625, 1.015625, 1.015625, 0.5])  # the α antibody starts at A = 0.5
+    np.testing.assert_allclose(node.concentrations, 1 / (1 + np.exp(0.5 - expected_a)), rtol=1e-14)
+    # α: 1 and 2 tie at the top; P (0,0,−1) and (0,1,0) -> (0, 0.5, −0.5); N (1,0,0) and 0 -> (0.5, 0, 0)
+    assert (report.alpha, report.beta, report.new_ids, report.alpha_parents) == (True, False, (3,), (1, 2))
+    assert report.new_actions == (((0.0, 0.5, -0.5), (0.5, 0.0, 0.0)),)
+    assert report.p_beta == pytest.approx(1e-12)  # eq. 3: (4 − 3)/1e12
+    rep = node.repertoire
+    np.testing.assert_array_equal(rep.conditions[3], IDENTITY)  # the current orientation
+    assert (rep.expected_distance[3], rep.energy[3], rep.origin[3]) == (0.25, 1.0, ORIGIN_ALPHA)
+    assert node.selected == 3 and node.antibody_count == 4 and node.mutation_counts == (1, 0)
+    assert node.internal_counters().pair_count.shape == (4, 4) and not node.internal_counters().pair_count[3].any()
+
+
+def test_without_mutation_the_top_is_selected() -> None:
+    node = exact_tie_node(mutation=False)
+    report = node.adapt(IDENTITY)
+    assert not report.alpha and report.selected == node.selected == 1  # first of the tied pair
+    assert node.antibody_count == 3 and node.mutation_counts == (0, 0)
+
+
+@pytest.mark.parametrize(("tolerance", "alpha"), [(1e-4, True), (1e-7, False)])
+def test_tie_tolerance(tolerance: float, alpha: bool) -> None:
+    # EnC_2 = 1.0001 lowers ΔA_2 by (0.45 + 0.55)·(0.5 − 0.5·2/2.0001) ≈ 2.5e-5, so c_2 by ≈ 5e-6
+    node = exact_tie_node(mutation=True, tie_tolerance=tolerance, second_energy=1.0001)
+    report = node.adapt(IDENTITY)
+    gap = node.concentrations[1] - node.concentrations[2]
+    assert 1e-7 < gap < 1e-4
+    assert report.alpha is alpha and report.selected == (3 if alpha else 1)
+
+
+def force_beta_pair(seed: int, k_a: float) -> tuple[Lymphnode, Lymphnode, Script]:
+    """unit_0 ties everything (α every interval), unit_1 never mutates."""
+    mutating = SelfExConfig(n_antibodies=4, antibodies_per_pattern=1, tie_tolerance=10.0, k_a=k_a)
+    still = SelfExConfig(n_antibodies=4, antibodies_per_pattern=1, mutation=False)
+    a, b = make_chain(2, 4, seed=seed, configs=[mutating, still])
+    script = Script.random(2, 6, seed=seed + 1)
+    start([a, b], script)
+    return a, b, script
+
+
+def test_beta_creates_the_flipped_antibody_and_resets() -> None:
+    a, b, script = force_beta_pair(seed=41, k_a=0.01)
+    parent = a.selected
+    old = a.repertoire
+    report, _ = step([a, b], 0, script)
+    # eq. 3: M − N = 5 − 4 = 1 -> 1/0.01 clipped to 1
+    assert (report.alpha, report.beta, report.p_beta) == (True, True, 1.0)
+    assert report.new_ids == (4, 5) and report.alpha_parents == (0, 1, 2, 3) and report.beta_parent == parent
+    rep = a.repertoire
+    np.testing.assert_allclose(rep.actions[4], old.actions.mean(axis=0))
+    np.testing.assert_array_equal(rep.conditions[4], script.orientation[0, 0])
+    np.testing.assert_array_equal(rep.conditions[5], old.conditions[parent])
+    np.testing.assert_array_equal(rep.actions[5], eq.beta_action(old.actions[parent]))
+    assert (rep.expected_distance[5], rep.energy[5]) == (old.expected_distance[parent], old.energy[parent])
+    assert (rep.origin[4], rep.origin[5]) == (ORIGIN_ALPHA, ORIGIN_BETA)
+    assert report.new_actions[1] == tuple(map(tuple, eq.beta_action(old.actions[parent]).tolist()))
+    # reset: c back to 0.5, every counter zero, the β antibody selected
+    assert a.selected == 5 and a.mutation_counts == (1, 1) and not a.concentrations_updated
+    np.testing.assert_array_equal(a.concentrations, np.full(6, 0.5))
+    assert all(not arr.any() and arr.shape == (6, 6) for arr in a.internal_counters())
+    assert all(not arr.any() and arr.shape == (6, 4) for arr in a.edge_table("unit_1"))
+    stale = b.edge_table("unit_0")
+    assert stale.pair_count.shape == (4, 4) and stale.pair_count.any()  # b knows nothing yet
+
+    def after(nodes: list[Lymphnode]) -> None:
+        fresh = b.edge_table("unit_0")
+        # only interval 1's events: a's β antibody with b's 3 unselected, b's selected with a's 5 others
+        assert fresh.pair_count.shape == (4, 6) and fresh.pair_count.sum() == 3 + 5
+        assert_mirrored(nodes)
+
+    step([a, b], 1, script, after_signals=after)
+
+
+def test_n_becomes_m_after_beta() -> None:
+    for seed in range(50):  # P_β = 1/2 at the first α: find a run where β fires
+        a, b, script = force_beta_pair(seed=seed, k_a=2.0)
+        if step([a, b], 0, script)[0].beta:
+            break
+    else:
+        pytest.fail("no β in 50 seeds")
+    # N := M including the β antibody, so the next α has M − N = 1 and P_β = 1/2 (not 2/2)
+    assert step([a, b], 1, script)[0].p_beta == 0.5
+
+
+def test_reset_flag_announced_once_after_each_beta() -> None:
+    a, b, script = force_beta_pair(seed=51, k_a=2.0)
+    betas: list[bool] = []
+    flags: list[bool] = []
+    for t in range(6):
+        a.evaluate(script.observed[t, 0])
+        b.evaluate(script.observed[t, 1])
+        (sig_a,), (sig_b,) = a.signals(t), b.signals(t)
+        flags.append(sig_a.reset)
+        assert not sig_b.reset
+        a.receive_signals([sig_b])
+        b.receive_signals([sig_a])
+        amt_a, amt_b = a.amounts(t), b.amounts(t)
+        a.receive_amounts(amt_b)
+        b.receive_amounts(amt_a)
+        betas.append(a.adapt(script.orientation[t, 0]).beta)
+        b.adapt(script.orientation[t, 1])
+    assert flags == [False] + betas[:-1]
+    assert True in betas[:-1] and False in betas[:-1]
+
+
+# ----- decentralisation: locality and the Jacobi update ---------------------------------------------
+
+
+def test_a_perturbation_travels_one_node_per_interval() -> None:
+    n, u, t0, intervals = 7, 3, 3, 8
+    cfg = SelfExConfig(n_antibodies=8, antibodies_per_pattern=1)
+    script = Script.random(n, intervals, seed=62)
+    twins = [make_chain(n, 8, seed=61, configs=cfg) for _ in range(2)]
+    history: list[list[list[np.ndarray]]] = [[], []]
+    for chain, hist in zip(twins, history):
+        start(chain, script)
+        for t in range(intervals):
+            if t == t0 and chain is twins[1]:
+                chain[u]._stimulus = chain[u]._stimulus + 0.3  # private state, deliberately poked
+            step(chain, t, script)
+            hist.append([node.concentrations for node in chain])
+    for k in range(n):
+        same = [np.array_equal(history[0][t][k], history[1][t][k]) for t in range(intervals)]
+        first = same.index(False) if False in same else None
+        assert first == t0 + abs(k - u), f"node {k}: equal per interval {same}"
+
+
+def run_schedule(schedule: str, seed: int) -> list:
+    """The same chain run canonically, with shuffled phases, or with amounts and adapts interleaved."""
+    n, intervals = 5, 10
+    cfg = SelfExConfig(n_antibodies=5, antibodies_per_pattern=1, tie_tolerance=0.02, k_a=2.0)
+    nodes = make_chain(n, 5, seed=seed, configs=cfg)
+    script = Script.random(n, intervals, seed=seed + 1)
+    shuffler = np.random.default_rng(seed + 2)
+    start(nodes, script)
+    trace = []
+    for t in range(intervals):
+        if schedule == "interleaved":
+            reports = interleaved_step(nodes, t, script, shuffler)
+        else:
+            reports = step(nodes, t, script, shuffle=shuffler if schedule == "shuffled" else None)
+        tables = [[arr.tolist() for nb in node.neighbours for arr in node.edge_table(nb)] for node in nodes]
+        trace.append((reports, [node.concentrations.tolist() for node in nodes], tables))
+    return trace
+
+
+def interleaved_step(
+    nodes: list[Lymphnode], t: int, script: Script, shuffler: np.random.Generator
+) -> list[AdaptReport]:
+    """Each node adapts as soon as its neighbours' amounts are in, before others send theirs."""
+    index = {node.agent_id: k for k, node in enumerate(nodes)}
+    for k in shuffler.permutation(len(nodes)):
+        nodes[k].evaluate(script.observed[t, k])
+    signals = by_bytes([m for node in nodes for m in node.signals(t)])
+    for k in shuffler.permutation(len(nodes)):
+        nodes[k].receive_signals([m for m in signals if m.receiver == nodes[k].agent_id])
+    inbox: dict[int, list[Message]] = defaultdict(list)
+    sent: set[int] = set()
+    reports: dict[int, AdaptReport] = {}
+    for k in shuffler.permutation(len(nodes)):
+        for msg in by_bytes(nodes[k].amounts(t)):
+            inbox[index[msg.receiver]].append(msg)
+        sent.add(k)
+        for j in sorted(sent - set(reports)):
+            if all(index[nb] in sent for nb in nodes[j].neighbours):
+                nodes[j].receive_amounts(inbox[j])
+                reports[j] = nodes[j].adapt(script.orientation[t, j])
+    return [reports[k] for k in range(len(nodes))]
+
+
+def test_visiting_order_does_not_matter() -> None:
+    canonical = run_schedule("canonical", seed=71)
+    assert sum(r.alpha for reports, _, _ in canonical for r in reports) > 0  # mutations are part of the run
+    assert run_schedule("shuffled", seed=71) == canonical
+    assert run_schedule("interleaved", seed=71) == canonical
+
+
+# ----- protocol checks --------------------------------------------------------------------------------
+
+
+def test_calls_out_of_order_are_refused() -> None:
+    a, b = make_chain(2, 3, seed=81, configs=SelfExConfig(n_antibodies=3, antibodies_per_pattern=1))
+    with pytest.raises(RuntimeError, match="select_initial"):
+        a.evaluate(0.1)
+    with pytest.raises(RuntimeError, match="no antibody selected"):
+        a.action(0)
+    a.select_initial(IDENTITY)
+    with pytest.raises(RuntimeError, match="evaluate"):
+        a.select_initial(IDENTITY)
+    a.evaluate(0.1)
+    with pytest.raises(RuntimeError, match="signals"):
+        a.amounts(0)
+    a.signals(0)
+    with pytest.raises(RuntimeError, match="receive_signals"):
+        a.adapt(IDENTITY)
+
+
+def signalled_pair() -> tuple[Lymphnode, Lymphnode, list[Message], list[Message]]:
+    a, b = make_chain(2, 3, seed=91, configs=SelfExConfig(n_antibodies=3, antibodies_per_pattern=1))
+    for node in (a, b):
+        node.select_initial(IDENTITY)
+        node.evaluate(0.2)
+    return a, b, a.signals(4), b.signals(4)
+
+
+def test_foreign_or_missing_signals_are_refused() -> None:
+    a, _, _, from_b = signalled_pair()
+    (sig,) = from_b
+    stranger = Stimulation("unit_7", "unit_0", 4, "signal", antibody=0, delta=0.1, antibody_count=3)
+    wrong_interval = Stimulation("unit_1", "unit_0", 3, "signal", antibody=0, delta=0.1, antibody_count=3)
+    bad_id = Stimulation("unit_1", "unit_0", 4, "signal", antibody=3, delta=0.1, antibody_count=3)
+    for messages, match in [
+        ([sig, stranger], "not for this node"),
+        ([], "expected one signal"),
+        ([sig, sig], "expected one signal"),
+        ([wrong_interval], "interval 4"),
+        ([bad_id], "selected antibody 3 of 3"),
+    ]:
+        with pytest.raises(MessageError, match=match):
+            a.receive_signals(messages)
+    a.receive_signals(from_b)  # a refused batch leaves the node ready for the right one
+
+
+def test_amounts_of_the_wrong_length_are_refused() -> None:
+    a, b, from_a, from_b = signalled_pair()
+    a.receive_signals(from_b)
+    b.receive_signals(from_a)
+    a.amounts(4)
+    good = b.amounts(4)
+    short = [type(m)(m.sender, m.receiver, m.interval, "amounts", amounts=m.amounts[:2]) for m in good]
+    with pytest.raises(MessageError, match="2 amounts for 3 antibodies"):
+        a.receive_amounts(short)
+    with pytest.raises(MessageError, match="one Stimulation and one Suppression"):
+        a.receive_amounts(good[:1])
+    a.receive_amounts(good)
+
+
+def test_constructor_checks() -> None:
+    rep = random_repertoire(np.random.default_rng(0), 4)
+    with pytest.raises(ValueError, match="n_antibodies is 50"):
+        Lymphnode("unit_0", rep, [], SelfExConfig(), np.random.default_rng(0))
+    cfg = SelfExConfig(n_antibodies=4, antibodies_per_pattern=1)
+    with pytest.raises(ValueError, match="neighbours"):
+        Lymphnode("unit_0", rep, ["unit_0"], cfg, np.random.default_rng(0))
+    node = Lymphnode("unit_10", rep, ["unit_11", "unit_9"], cfg, np.random.default_rng(0))
+    assert node.neighbours == ("unit_9", "unit_11")  # chain order, not string order
