@@ -7,7 +7,7 @@ import warnings
 import mujoco
 import numpy as np
 import pytest
-from pettingzoo.test import api_test, parallel_api_test
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
 
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.envs import creature_v0
@@ -28,6 +28,19 @@ def test_pettingzoo_parallel_api(n_units):
 @pytest.mark.parametrize("n_units", [10, 3])
 def test_pettingzoo_aec_api(n_units):
     api_test(creature_v0.env(n_units=n_units, max_intervals=4), num_cycles=10)
+
+
+def test_pettingzoo_seed_tests():
+    parallel_seed_test(lambda: creature_v0.parallel_env(n_units=3, max_intervals=3, perturbation_probability=0.5), 6)
+    seed_test(lambda: creature_v0.env(n_units=3, max_intervals=3, perturbation_probability=0.5), 6)
+
+
+def test_pettingzoo_render_test(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # human mode without a display warns
+        render_test(lambda render_mode=None: creature_v0.env(n_units=3, max_intervals=2, render_mode=render_mode))
 
 
 def test_raw_env_is_the_unwrapped_aec_env():
