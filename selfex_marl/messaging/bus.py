@@ -47,7 +47,7 @@ _EXACT_TYPES = (Stimulation, Suppression)
 
 
 class TopologyError(MessageError):
-    """An unknown agent id, or a message to an agent that is not a chain neighbour."""
+    """A bad chain, an unknown agent id, or a message to an agent that is not a chain neighbour."""
 
 
 class DeliveryTimeout(TimeoutError):
@@ -239,7 +239,8 @@ class Inbox:
         return list(batch.values())
 
     def _check_order(self, key: tuple[int, int], interval: int, round: Round) -> None:
-        """Raises unless the inbox is open and (interval, round) is the next round with messages."""
+        """Raises unless the inbox is open, ``key`` follows the last round received, and no
+        earlier round holds messages never received."""
         if self._closed is not None:
             raise BusClosed(self._closed)
         if self._received is not None and key <= self._received:

@@ -137,13 +137,26 @@ def test_a_refused_send_delivers_nothing(case):
     asyncio.run(main())
 
 
-def test_the_receiver_gets_a_copy_not_the_senders_object():
+class Tagged(float):
+    """A float that carries a reference."""
+
+    lymphnode = None
+
+
+class TaggedId(str):
+    """An id that carries a reference."""
+
+    lymphnode = None
+
+
+def test_the_receiver_gets_plain_values_not_the_senders_objects():
     async def main():
         bus = MessageBus(AGENTS)
-        sent = amounts("unit_0", "unit_1")
+        sent = Stimulation(TaggedId("unit_0"), "unit_1", 0, "amounts", amounts=(Tagged(1 / 3), 2.0))
         await bus.mailbox("unit_0").send(sent)
         (got,) = await bus.mailbox("unit_1").receive(0, "amounts", 1)
         assert got == sent and got is not sent and type(got) is Stimulation
+        assert type(got.sender) is str and [type(a) for a in got.amounts] == [float, float]
 
     asyncio.run(main())
 
@@ -207,8 +220,11 @@ def test_recorded_traffic_is_identical_whatever_the_schedule():
 
 
 def test_traffic_needs_recording():
+    assert MessageBus(AGENTS, record=True).recording
+    bus = MessageBus(AGENTS)
+    assert not bus.recording
     with pytest.raises(RuntimeError, match="record=True"):
-        MessageBus(AGENTS).traffic()
+        bus.traffic()
 
 
 def test_early_messages_of_later_rounds_are_kept():
@@ -318,8 +334,8 @@ def test_receive_times_out_with_a_clear_error_and_keeps_what_arrived():
             await me.receive(4, "signal", 2)
         assert 0.15 <= time.monotonic() - start < 1.0
         error = info.value
-        for text in ["unit_1", "0.2 s", "2 message(s)", "interval 4", "'signal'", "1 arrived", "Stimulation from unit_0"]:
-            assert text in str(error)
+        words = ["unit_1", "0.2 s", "2 message(s)", "interval 4", "'signal'", "1 arrived", "Stimulation from unit_0"]
+        assert all(word in str(error) for word in words), str(error)
         assert (error.agent, error.interval, error.round, error.expected) == ("unit_1", 4, "signal", 2)
         assert error.arrived == (("unit_0", "Stimulation"),)
         assert isinstance(error, TimeoutError)
