@@ -55,8 +55,9 @@ class _Message:
     def __post_init__(self) -> None:
         if self.round not in ROUNDS:
             raise MessageError(f"{self.TYPE}.round must be one of {ROUNDS}, got {self.round!r}")
-        if not isinstance(self.amounts, tuple):
-            object.__setattr__(self, "amounts", tuple(float(a) for a in self.amounts))
+        object.__setattr__(self, "amounts", tuple(map(float, self.amounts)))
+        if not (math.isfinite(self.delta) and all(map(math.isfinite, self.amounts))):
+            raise MessageError(f"{self.TYPE} from {self.sender!r} carries a non-finite number")
 
     def to_dict(self) -> dict:
         """Returns the message as a JSON-ready dict with its ``type``."""
@@ -68,7 +69,7 @@ class _Message:
 
     def to_bytes(self) -> bytes:
         """Serialises the message (UTF-8 JSON; floats round-trip exactly)."""
-        return json.dumps(self.to_dict(), separators=(",", ":"), allow_nan=True).encode()
+        return json.dumps(self.to_dict(), separators=(",", ":"), allow_nan=False).encode()
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,6 +137,6 @@ def message_from_bytes(payload: bytes) -> Message:
     """
     try:
         obj = json.loads(payload.decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # bad UTF-8 or JSON, huge ints, deep nesting
         raise MessageError(f"malformed message bytes: {exc}") from None
     return message_from_dict(obj)

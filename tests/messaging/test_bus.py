@@ -112,7 +112,6 @@ REFUSED = {
     "lookalike": (Lookalike("unit_1", "unit_2", 0, "signal"), MessageError, ["unit_1", "unit_2", "Lookalike"]),
     "subclass": (Smuggler("unit_1", "unit_2", 0, "signal"), MessageError, ["unit_1", "unit_2", "Smuggler"]),
     "forged sender": (signal("unit_0", "unit_2"), MessageError, ["unit_1", "unit_2", "'unit_0'"]),
-    "NaN": (signal("unit_1", "unit_2", delta=float("nan")), MessageError, ["unit_1", "unit_2", "bytes"]),
     "float interval": (signal("unit_1", "unit_0", interval=0.0), MessageError, ["unit_1", "unit_0", "interval"]),
 }
 

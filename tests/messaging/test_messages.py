@@ -136,6 +136,23 @@ def test_non_finite_numbers_are_refused(token, name):
         message_from_bytes(text.replace(target, replacement).encode())
 
 
+@pytest.mark.parametrize("fields", [{"delta": float("nan")}, {"amounts": (1.0, float("inf"))}])
+def test_non_finite_numbers_are_refused_on_construction(fields):
+    with pytest.raises(MessageError, match="non-finite"):
+        _signal(**fields)
+
+
+def test_amounts_become_a_tuple_of_plain_floats():
+    message = _signal(amounts=[1, 2.5])
+    assert message.amounts == (1.0, 2.5) and all(type(a) is float for a in message.amounts)
+
+
+def test_a_huge_integer_is_a_message_error():
+    text = _signal().to_bytes().decode().replace('"interval":3', '"interval":' + "9" * 5000)
+    with pytest.raises(MessageError):
+        message_from_bytes(text.encode())
+
+
 def test_a_bad_round_is_refused_on_construction():
     with pytest.raises(MessageError, match="round"):
         _signal(round="external")
