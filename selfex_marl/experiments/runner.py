@@ -53,6 +53,13 @@ class EpisodeObserver:
     def on_end(self, result: "EpisodeResult") -> None:
         """Once, with the final result (also after a failure)."""
 
+    def on_fault(self, event: dict[str, Any]) -> None:
+        """When a fault happens (only over the tcp transport, :mod:`selfex_marl.distributed`).
+
+        ``event`` is one entry of :attr:`EpisodeResult.faults`, e.g.
+        ``{"agent": "unit_4", "interval": 3, "kind": "kill"}``.
+        """
+
 
 @dataclass
 class EpisodeResult:
@@ -66,6 +73,14 @@ class EpisodeResult:
     reports: list[dict[str, IntervalReport]] = field(default_factory=list)
     traffic: tuple[Message, ...] = ()
     failure: str | None = None
+    faults: list[dict[str, Any]] = field(default_factory=list)
+    """Agents lost during the run and the links their neighbours gave up (tcp transport only)."""
+
+    def __repr__(self) -> str:
+        # short on purpose: asyncio reprs finished tasks (with their result) on shutdown,
+        # and the full dataclass repr of thousands of arrays cost ~0.1 s per run
+        return (f"EpisodeResult(controller={self.controller!r}, seed={self.seed}, "
+                f"intervals={self.metrics.intervals}, failure={self.failure!r})")
 
     @property
     def mutations(self) -> dict[str, int]:
@@ -87,6 +102,7 @@ class EpisodeResult:
             "mutations": self.mutations,
             "failure": self.failure,
             "physics_error": self.metrics.physics_error,
+            "faults": [dict(event) for event in self.faults],
         }
 
 
@@ -118,7 +134,7 @@ class EpisodeRunner:
     async def _run(self, controller: str, seed: int) -> EpisodeResult:
         env = self.env
         result = EpisodeResult(controller, seed, EpisodeMetrics(tuple(env.possible_agents)))
-        tasks = [asyncio.create_task(self.agents[a].serve(self._links[a]), name=a) for a in env.possible_agents]
+        tasks = await self._start_agents()
         try:
             observations, _ = env.reset(seed=seed)
             result.positions.append(env.data.xpos[1:].copy())
@@ -148,8 +164,7 @@ class EpisodeRunner:
             result.failure = str(exc)
         finally:
             await self._stop(tasks)
-            if self.bus is not None and self.bus.recording:
-                result.traffic = self.bus.traffic()
+            self._collect(result)
             for observer in self.observers:
                 observer.on_end(result)
         return result
@@ -185,6 +200,15 @@ class EpisodeRunner:
         if failure is not None:
             raise AgentFailed(f"agent {failure.agent} failed: {failure.error}")
         return replies
+
+    async def _start_agents(self) -> list[asyncio.Task]:
+        """Starts one task per agent serving its link; :meth:`_stop` ends them."""
+        return [asyncio.create_task(self.agents[a].serve(self._links[a]), name=a) for a in self.env.possible_agents]
+
+    def _collect(self, result: EpisodeResult) -> None:
+        """Adds what the agents' side logged to ``result``: the bus traffic when recording."""
+        if self.bus is not None and self.bus.recording:
+            result.traffic = self.bus.traffic()
 
     async def _stop(self, tasks: list[asyncio.Task]) -> None:
         for link in self._links.values():

@@ -191,6 +191,24 @@ class Inbox:
         batch[slot] = message
         self._wake()
 
+    def discard(self, sender: str) -> int:
+        """Forgets every pending message from ``sender``, a neighbour whose link was lost.
+
+        Its messages then no longer count towards a receive, whose count the owner lowers.
+
+        Returns:
+            How many messages were dropped.
+        """
+        dropped = 0
+        for key in list(self._pending):
+            batch = self._pending[key]
+            for slot in [s for s in batch if s[0] == sender]:
+                del batch[slot]
+                dropped += 1
+            if not batch:
+                del self._pending[key]
+        return dropped
+
     def close(self, reason: str) -> None:
         """Makes the pending and every later :meth:`take` and :meth:`put` raise :class:`BusClosed`."""
         if self._closed is None:

@@ -96,7 +96,5 @@ async def read_frame(
         raise FrameTimeout(f"no complete frame within {timeout:g} s") from None
     try:
         return message_from_bytes(payload)
-    # message_from_bytes lets ValueError (an int of over 4300 digits) and RecursionError
-    # (deeply nested JSON) out besides MessageError; neither may bring a reader down.
-    except (ValueError, RecursionError) as exc:
+    except MessageError as exc:
         raise FrameError(f"bad {length}-byte frame: {exc}") from None

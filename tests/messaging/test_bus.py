@@ -112,7 +112,6 @@ REFUSED = {
     "lookalike": (Lookalike("unit_1", "unit_2", 0, "signal"), MessageError, ["unit_1", "unit_2", "Lookalike"]),
     "subclass": (Smuggler("unit_1", "unit_2", 0, "signal"), MessageError, ["unit_1", "unit_2", "Smuggler"]),
     "forged sender": (signal("unit_0", "unit_2"), MessageError, ["unit_1", "unit_2", "'unit_0'"]),
-    "float interval": (signal("unit_1", "unit_0", interval=0.0), MessageError, ["unit_1", "unit_0", "interval"]),
 }
 
 
@@ -151,7 +150,9 @@ class TaggedId(str):
 def test_the_receiver_gets_plain_values_not_the_senders_objects():
     async def main():
         bus = MessageBus(AGENTS)
-        sent = Stimulation(TaggedId("unit_0"), "unit_1", 0, "amounts", amounts=(Tagged(1 / 3), 2.0))
+        with pytest.raises(MessageError, match="must be str"):
+            Stimulation(TaggedId("unit_0"), "unit_1", 0, "amounts")  # an id that could carry a reference
+        sent = Stimulation("unit_0", "unit_1", 0, "amounts", amounts=(Tagged(1 / 3), 2.0))
         await bus.mailbox("unit_0").send(sent)
         (got,) = await bus.mailbox("unit_1").receive(0, "amounts", 1)
         assert got == sent and got is not sent and type(got) is Stimulation

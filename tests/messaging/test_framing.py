@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import json
 import struct
 import time
 
@@ -67,14 +66,19 @@ def test_round_trip_over_a_tcp_connection():
     assert [type(m) for m in echoed] == [type(m) for m in MESSAGES]
 
 
+def _with_type_code(code: int) -> bytes:
+    wire = bytearray(MESSAGES[0].to_bytes())
+    wire[3] = code  # after the magic and the version
+    return bytes(wire)
+
+
 BAD_PAYLOADS = {
-    "malformed json": b'{"type": "Stimulation", "sender":',
-    "not utf-8": b"\xff\xfe\xfd",
-    "unknown type": json.dumps({**MESSAGES[0].to_dict(), "type": "Concentration"}).encode(),
-    "missing field": json.dumps({k: v for k, v in MESSAGES[0].to_dict().items() if k != "delta"}).encode(),
+    "malformed": b'{"type": "Stimulation", "sender":',
+    "not a message": b"\xff\xfe\xfd",
+    "unknown type": _with_type_code(42),
+    "truncated body": MESSAGES[0].to_bytes()[:-3],
     "empty": b"",
-    "huge int": MESSAGES[0].to_bytes().replace(b'"interval":0', b'"interval":' + b"9" * 5000),
-    "deep nesting": b"[" * 200_000,
+    "trailing bytes": MESSAGES[0].to_bytes() + b"\x00" * 200_000,
 }
 
 
@@ -115,9 +119,9 @@ def test_a_server_reads_on_after_bad_frames_of_valid_length():
     assert seen[0] == MESSAGES[0] and seen[-2:] == [MESSAGES[3], None]
     errors = dict(zip(BAD_PAYLOADS, seen[1:-2], strict=True))
     assert all(type(e) is FrameError for e in errors.values())
-    assert "malformed" in str(errors["malformed json"])
-    assert "unknown message type 'Concentration'" in str(errors["unknown type"])
-    assert "missing ['delta']" in str(errors["missing field"])
+    assert "malformed" in str(errors["malformed"])
+    assert "unknown message type code 42" in str(errors["unknown type"])
+    assert "announces" in str(errors["truncated body"]) and "announces" in str(errors["trailing bytes"])
 
 
 def _reader(*chunks: bytes, eof: bool) -> asyncio.StreamReader:

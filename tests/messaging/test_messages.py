@@ -5,10 +5,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import struct
 
 import pytest
 
-from selfex_marl.messaging import MessageError, Stimulation, Suppression, message_from_bytes
+from selfex_marl.messaging import MessageError, Stimulation, Suppression, message_from_bytes, message_from_dict
 
 
 def _signal(kind=Stimulation, **fields):
@@ -21,9 +22,8 @@ def _amounts(kind=Suppression, amounts=(1 / 3, 2.0)):
     return kind(sender="unit_2", receiver="unit_1", interval=5, round="amounts", amounts=amounts)
 
 
-def _payload(message, **changes) -> bytes:
-    obj = {**message.to_dict(), **changes}
-    return json.dumps(obj).encode()
+def _payload(message, **changes) -> dict:
+    return {**message.to_dict(), **changes}
 
 
 @pytest.mark.parametrize(
@@ -59,31 +59,66 @@ def test_messages_are_immutable_values():
 
 
 def test_the_type_tag_decides_the_class():
-    payload = _payload(_signal(Stimulation), type="Suppression")
-    assert type(message_from_bytes(payload)) is Suppression
+    assert type(message_from_dict(_payload(_signal(Stimulation), type="Suppression"))) is Suppression
+    wire = bytearray(_signal(Stimulation).to_bytes())
+    wire[3] = Suppression.CODE  # the type code follows the magic and the version
+    assert type(message_from_bytes(bytes(wire))) is Suppression
+
+
+def test_the_log_form_round_trips_through_json():
+    for message in (_signal(), _amounts(amounts=(1 / 3, -0.0, 1e-300))):
+        assert message_from_dict(json.loads(json.dumps(message.to_dict()))) == message
+
+
+def _corrupt(offset: int, value: int) -> bytes:
+    wire = bytearray(_signal().to_bytes())
+    wire[offset] = value
+    return bytes(wire)
 
 
 @pytest.mark.parametrize(
-    "payload",
-    [b"", b"not json", b"\xff\xfe", b'{"type": "Stimulation"', b"[]", b'"Stimulation"', b"null"],
-    ids=["empty", "text", "not-utf8", "unclosed", "list", "string", "null"],
+    ("payload", "reason"),
+    [
+        (b"", "shorter than"),
+        (b"not a message at all", "shorter than"),
+        (_signal().to_bytes()[:-1], "announces"),
+        (_signal().to_bytes() + b"\x00", "announces"),
+        (_amounts().to_bytes()[:-8], "announces"),
+        (_corrupt(0, ord("Z")), "magic"),
+        (_corrupt(2, 9), "version"),
+        (_corrupt(4, 7), "round code"),
+        (_corrupt(5, 2), "reset flag"),
+        (_signal(sender="\u00e9").to_bytes().replace("\u00e9".encode(), b"\xff\xfe"), "UTF-8"),
+    ],
+    ids=["empty", "short", "truncated", "trailing", "missing-amount", "magic", "version", "round", "reset", "utf8"],
 )
-def test_malformed_bytes_are_refused(payload):
-    with pytest.raises(MessageError):
+def test_malformed_bytes_are_refused(payload, reason):
+    with pytest.raises(MessageError, match=reason):
         message_from_bytes(payload)
+
+
+@pytest.mark.parametrize("code", [0, 3, 255])
+def test_unknown_type_code_is_refused(code):
+    with pytest.raises(MessageError, match="unknown message type code"):
+        message_from_bytes(_corrupt(3, code))
+
+
+def test_non_bytes_are_refused():
+    with pytest.raises(MessageError, match="bytes"):
+        message_from_bytes(_signal().to_dict())  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("kind", ["Antibody", "stimulation", "", None, 1])
 def test_unknown_type_is_refused(kind):
     with pytest.raises(MessageError, match="unknown message type"):
-        message_from_bytes(_payload(_signal(), type=kind))
+        message_from_dict(_payload(_signal(), type=kind))
 
 
 def test_missing_type_is_refused():
     obj = _signal().to_dict()
     del obj["type"]
     with pytest.raises(MessageError, match="unknown message type"):
-        message_from_bytes(json.dumps(obj).encode())
+        message_from_dict(obj)
 
 
 @pytest.mark.parametrize("name", ["sender", "receiver", "interval", "round", "delta", "amounts", "reset"])
@@ -91,12 +126,12 @@ def test_missing_field_is_refused(name):
     obj = _signal().to_dict()
     del obj[name]
     with pytest.raises(MessageError, match=f"missing \\['{name}'\\]"):
-        message_from_bytes(json.dumps(obj).encode())
+        message_from_dict(obj)
 
 
 def test_extra_field_is_refused():
     with pytest.raises(MessageError, match="unexpected \\['concentration'\\]"):
-        message_from_bytes(_payload(_signal(), concentration=0.5))
+        message_from_dict(_payload(_signal(), concentration=0.5))
 
 
 @pytest.mark.parametrize(
@@ -122,18 +157,24 @@ def test_extra_field_is_refused():
 )
 def test_wrong_field_type_is_refused(name, value):
     with pytest.raises(MessageError):
-        message_from_bytes(_payload(_signal(), **{name: value}))
+        message_from_dict(_payload(_signal(), **{name: value}))
 
 
-@pytest.mark.parametrize("token", ["NaN", "Infinity", "-Infinity"])
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
 @pytest.mark.parametrize("name", ["delta", "amounts"])
-def test_non_finite_numbers_are_refused(token, name):
-    text = _signal(amounts=(0.0,)).to_bytes().decode()
-    target = '"delta":0.25' if name == "delta" else '"amounts":[0.0]'
-    replacement = f'"delta":{token}' if name == "delta" else f'"amounts":[{token}]'
-    assert target in text
+def test_non_finite_numbers_in_bytes_are_refused(value, name):
+    good = _amounts(amounts=(0.5,)) if name == "amounts" else _signal(delta=0.5)
+    wire = good.to_bytes()
+    bad = wire.replace(struct.pack("<d", 0.5), struct.pack("<d", value))
+    assert bad != wire
     with pytest.raises(MessageError, match="non-finite"):
-        message_from_bytes(text.replace(target, replacement).encode())
+        message_from_bytes(bad)
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_non_finite_numbers_in_a_log_line_are_refused(value):
+    with pytest.raises(MessageError, match="non-finite"):
+        message_from_dict(_payload(_signal(), delta=value))
 
 
 @pytest.mark.parametrize("fields", [{"delta": float("nan")}, {"amounts": (1.0, float("inf"))}])
@@ -147,10 +188,9 @@ def test_amounts_become_a_tuple_of_plain_floats():
     assert message.amounts == (1.0, 2.5) and all(type(a) is float for a in message.amounts)
 
 
-def test_a_huge_integer_is_a_message_error():
-    text = _signal().to_bytes().decode().replace('"interval":3', '"interval":' + "9" * 5000)
-    with pytest.raises(MessageError):
-        message_from_bytes(text.encode())
+def test_an_int_beyond_64_bits_does_not_fit_the_wire():
+    with pytest.raises(MessageError, match="wire format"):
+        _signal(interval=2**70).to_bytes()
 
 
 def test_a_bad_round_is_refused_on_construction():
