@@ -44,11 +44,12 @@ def affinity(positive_count: ArrayLike, pair_count: ArrayLike, last_delta: Array
 
     Returns:
         r[i, j], i's affinity towards j, in [0, 1 + D].
+
+    P counts a subset of the pair events, so P <= T, and P = 0 where T = 0: dividing by
+    max(T, 1) gives exactly P / T where T > 0 and 0 elsewhere, without a masked divide.
     """
-    p = np.asarray(positive_count, dtype=np.float64)
-    t = np.asarray(pair_count, dtype=np.float64)
-    ratio = np.divide(p, t, out=np.zeros(np.broadcast_shapes(p.shape, t.shape)), where=t > 0)
-    return ratio * (1.0 + np.asarray(last_delta, dtype=np.float64))
+    p, t = np.asarray(positive_count), np.asarray(pair_count)
+    return p / np.maximum(t, 1) * (1.0 + np.asarray(last_delta, dtype=np.float64))
 
 
 def concentration_rate(

@@ -124,18 +124,28 @@ class _EdgeTable:
 
     def own_event(self, x: int, neighbour_selected: int, feedback: Feedback) -> None:
         """Own selected x with feedback vs every unselected antibody of the neighbour."""
-        cols = np.arange(self.pair_count.shape[1]) != neighbour_selected
-        self.pair_count[x, cols] += 1
-        self.last_delta[x, cols] = feedback.delta
         # s = +1: the neighbour's y raise affinity to x; s = -1: x raises it towards them
-        (self.positive_in if feedback.sign > 0 else self.positive_out)[x, cols] += 1
+        positive = self.positive_in if feedback.sign > 0 else self.positive_out
+        _event(self.pair_count[x], self.last_delta[x], positive[x], neighbour_selected, feedback.delta)
 
     def neighbour_event(self, z: int, own_selected: int, feedback: Feedback) -> None:
         """The neighbour's selected z with feedback vs every unselected own antibody."""
-        rows = np.arange(self.pair_count.shape[0]) != own_selected
-        self.pair_count[rows, z] += 1
-        self.last_delta[rows, z] = feedback.delta
-        (self.positive_out if feedback.sign > 0 else self.positive_in)[rows, z] += 1
+        positive = self.positive_out if feedback.sign > 0 else self.positive_in
+        _event(self.pair_count[:, z], self.last_delta[:, z], positive[:, z], own_selected, feedback.delta)
+
+
+def _event(pair_count: NDArray, last_delta: NDArray, positive: NDArray, excluded: int, delta: float) -> None:
+    """One pair event between a selected antibody and every entry of these views but ``excluded``.
+
+    Whole-view updates and one correction are much faster than boolean-mask indexing.
+    """
+    kept = last_delta[excluded]
+    pair_count += 1
+    positive += 1
+    last_delta[:] = delta
+    pair_count[excluded] -= 1
+    positive[excluded] -= 1
+    last_delta[excluded] = kept
 
 
 class Lymphnode:
@@ -169,6 +179,7 @@ class Lymphnode:
         self._agent_id = agent_id
         # lower chain index first: the order of processing and of the outgoing messages
         self._neighbours = tuple(sorted(neighbours, key=_chain_key))
+        self._own_event_first = {nb: _chain_key(agent_id) < _chain_key(nb) for nb in self._neighbours}
         self._config = config
         self._rng = rng
         self._repertoire = repertoire
@@ -239,6 +250,22 @@ class Lymphnode:
         """Copies of T, D, P_out, P_in towards ``neighbour``, indexed [own i, neighbour j]."""
         return EdgeCounters(*(a.copy() for a in self._edges[neighbour].view()))
 
+    def drop_neighbour(self, neighbour: str) -> None:
+        """Forgets ``neighbour`` for the rest of the run: its link was lost (a fault).
+
+        From the next message on, nothing is sent to or expected from it and its edge table
+        is gone; what it already contributed (applied signals, received amounts) stays.
+        The edge tables towards the other neighbours are not touched, so each stays the
+        mirror of that neighbour's copy. Allowed at any step of the cycle.
+
+        Raises:
+            ValueError: ``neighbour`` is not a current neighbour.
+        """
+        if neighbour not in self.neighbours:
+            raise ValueError(f"{self.agent_id}: {neighbour!r} is not a neighbour (neighbours: {list(self.neighbours)})")
+        self._neighbours = tuple(nb for nb in self._neighbours if nb != neighbour)
+        del self._edges[neighbour]
+
     # ----- the interval ----------------------------------------------------------------
 
     def select_initial(self, orientation: ArrayLike) -> int:
@@ -280,14 +307,20 @@ class Lymphnode:
         x = self._selected
         expected = float(self._repertoire.expected_distance[x])
         self._feedback = Feedback(1 if observed_distance >= expected else -1, abs(float(observed_distance) - expected))
-        others = np.arange(self.antibody_count) != x
-        for a, b in ((x, others), (others, x)):
-            self._pair_count[a, b] += 1
-            self._last_delta[a, b] = self._feedback.delta
+        delta = self._feedback.delta
+        pair, last, positive = self._pair_count, self._last_delta, self._positive
+        kept = last[x, x]  # x is not paired with itself: whole row and column, then undo (x, x)
+        pair[x] += 1
+        pair[:, x] += 1
+        pair[x, x] -= 2
+        last[x] = delta
+        last[:, x] = delta
+        last[x, x] = kept
         if self._feedback.sign > 0:
-            self._positive[others, x] += 1
+            positive[:, x] += 1
         else:
-            self._positive[x, others] += 1
+            positive[x] += 1
+        positive[x, x] -= 1
         self._next = "signals"
         return self._feedback
 
@@ -338,7 +371,7 @@ class Lymphnode:
             table = self._edges[nb] = self._edges[nb].resized(self.antibody_count, msg.antibody_count)
             theirs = Feedback(1 if isinstance(msg, Stimulation) else -1, msg.delta)
             # canonical order, lower chain index first, identical on both sides
-            if _chain_key(self.agent_id) < _chain_key(nb):
+            if self._own_event_first[nb]:
                 table.own_event(x, msg.antibody, self._feedback)
                 table.neighbour_event(msg.antibody, x, theirs)
             else:
@@ -359,11 +392,11 @@ class Lymphnode:
         c = self._concentration
         for nb in self.neighbours:
             t = self._edges[nb]
-            r_out = eq.affinity(t.positive_out, t.pair_count, t.last_delta)  # eq. 2(b), r[x→y]
-            r_in = eq.affinity(t.positive_in, t.pair_count, t.last_delta)  # eq. 2(b), r[y→x]
+            # eq. 2(b), r[x→y] and r[y→x] in one call; then Σ_x r[x→y] c_x and Σ_x r[y→x] c_x
+            sums = c @ eq.affinity(np.stack((t.positive_out, t.positive_in)), t.pair_count, t.last_delta)
             common = {"sender": self.agent_id, "receiver": nb, "interval": interval, "round": "amounts"}
-            out.append(Stimulation(**common, amounts=tuple((r_out.T @ c).tolist())))
-            out.append(Suppression(**common, amounts=tuple((r_in.T @ c).tolist())))
+            out.append(Stimulation(**common, amounts=tuple(sums[0].tolist())))
+            out.append(Suppression(**common, amounts=tuple(sums[1].tolist())))
         self._next = "receive_amounts"
         return out
 

@@ -17,6 +17,7 @@ from selfex_marl.agents.link import (
 )
 from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.messaging.bus import Mailbox
+from selfex_marl.messaging.messages import Message, Round
 from selfex_marl.observation import CLOCK_INDEX, ORIENTATION, phase_of
 from selfex_marl.patterns import PatternController
 
@@ -83,13 +84,12 @@ class SelfExAgent(UnitAgent):
     async def end_interval(self, command: EndInterval) -> IntervalReport:
         node, mailbox = self._node, self._mailbox
         feedback = node.evaluate(command.delta_s)  # EVALUATE
-        neighbours = len(node.neighbours)
         for message in node.signals(command.interval):
             await mailbox.send(message)
-        node.receive_signals(await mailbox.receive(command.interval, "signal", neighbours))
+        node.receive_signals(await self._receive(command.interval, "signal", 1))
         for message in node.amounts(command.interval):
             await mailbox.send(message)
-        node.receive_amounts(await mailbox.receive(command.interval, "amounts", 2 * neighbours))
+        node.receive_amounts(await self._receive(command.interval, "amounts", 2))
         report = node.adapt(command.observation[ORIENTATION])  # concentrations, α, β, select
         return IntervalReport(
             selected=report.selected, feedback=feedback.sign,
@@ -98,3 +98,11 @@ class SelfExAgent(UnitAgent):
             alpha_parents=report.alpha_parents, beta_parent=report.beta_parent,
             new_actions=report.new_actions,
         )
+
+    async def _receive(self, interval: int, round: Round, per_neighbour: int) -> tuple[Message, ...]:
+        """Waits for ``per_neighbour`` messages of (interval, round) from each of the node's neighbours.
+
+        The seam where an agent over a lossy transport handles a neighbour that is gone
+        (:mod:`selfex_marl.distributed.agent_process`).
+        """
+        return await self._mailbox.receive(interval, round, per_neighbour * len(self._node.neighbours))

@@ -674,3 +674,4 @@ def test_constructor_checks() -> None:
         Lymphnode("unit_0", rep, ["unit_0"], cfg, np.random.default_rng(0))
     node = Lymphnode("unit_10", rep, ["unit_11", "unit_9"], cfg, np.random.default_rng(0))
     assert node.neighbours == ("unit_9", "unit_11")  # chain order, not string order
+
