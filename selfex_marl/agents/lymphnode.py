@@ -80,24 +80,24 @@ class AdaptReport:
 class PairCounters(NamedTuple):
     """Copies of the internal counters, indexed [i, j] over the node's antibodies."""
 
-    pair_count: NDArray[np.int64]
+    pair_count: NDArray[np.float64]
     """T[i, j] (symmetric)."""
     last_delta: NDArray[np.float64]
     """D[i, j] (symmetric)."""
-    positive: NDArray[np.int64]
+    positive: NDArray[np.float64]
     """P[i→j]."""
 
 
 class EdgeCounters(NamedTuple):
     """Copies of the cross-pair counters towards one neighbour, indexed [own i, neighbour j]."""
 
-    pair_count: NDArray[np.int64]
+    pair_count: NDArray[np.float64]
     """T[i, j]."""
     last_delta: NDArray[np.float64]
     """D[i, j]."""
-    positive_out: NDArray[np.int64]
+    positive_out: NDArray[np.float64]
     """P[i→j]: own antibody i towards the neighbour's j."""
-    positive_in: NDArray[np.int64]
+    positive_in: NDArray[np.float64]
     """P[j→i]: the neighbour's antibody j towards own i."""
 
 
@@ -105,15 +105,14 @@ class EdgeCounters(NamedTuple):
 class _EdgeTable:
     """Mutable cross-pair counters towards one neighbour, indexed [own i, neighbour j]."""
 
-    pair_count: NDArray[np.int64]
+    pair_count: NDArray[np.float64]
     last_delta: NDArray[np.float64]
-    positive_out: NDArray[np.int64]
-    positive_in: NDArray[np.int64]
+    positive_out: NDArray[np.float64]
+    positive_in: NDArray[np.float64]
 
     @classmethod
     def zeros(cls, rows: int, cols: int) -> _EdgeTable:
-        ints = np.zeros((rows, cols), dtype=np.int64)
-        return cls(ints, np.zeros((rows, cols)), ints.copy(), ints.copy())
+        return cls(*(np.zeros((rows, cols)) for _ in range(4)))
 
     def resized(self, rows: int, cols: int) -> _EdgeTable:
         """Returns the table padded with zeros to (rows, cols); counts never shrink."""
@@ -392,8 +391,10 @@ class Lymphnode:
         c = self._concentration
         for nb in self.neighbours:
             t = self._edges[nb]
-            # eq. 2(b), r[x→y] and r[y→x] in one call; then Σ_x r[x→y] c_x and Σ_x r[y→x] c_x
-            sums = c @ eq.affinity(np.stack((t.positive_out, t.positive_in)), t.pair_count, t.last_delta)
+            sums = (  # eq. 2(b): Σ_x r[x→y] c_x and Σ_x r[y→x] c_x over own x
+                c @ eq.affinity(t.positive_out, t.pair_count, t.last_delta),
+                c @ eq.affinity(t.positive_in, t.pair_count, t.last_delta),
+            )
             common = {"sender": self.agent_id, "receiver": nb, "interval": interval, "round": "amounts"}
             out.append(Stimulation(**common, amounts=tuple(sums[0].tolist())))
             out.append(Suppression(**common, amounts=tuple(sums[1].tolist())))
@@ -509,9 +510,10 @@ class Lymphnode:
         m = self.antibody_count
         self._stimulus = np.full(m, float(self._config.initial_stimulus))
         self._concentration = eq.squash(self._stimulus)
-        self._pair_count = np.zeros((m, m), dtype=np.int64)
+        # counts are kept as float64 (exact below 2**53): eq. 2(b) then divides without conversions
+        self._pair_count = np.zeros((m, m))
         self._last_delta = np.zeros((m, m))
-        self._positive = np.zeros((m, m), dtype=np.int64)
+        self._positive = np.zeros((m, m))
         for nb, table in self._edges.items():
             self._edges[nb] = _EdgeTable.zeros(m, table.pair_count.shape[1])
         self._updated = False
