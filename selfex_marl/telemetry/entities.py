@@ -1,0 +1,67 @@
+"""Entity paths and timeline names of a recording (``docs/telemetry.md`` describes each).
+
+Names only, no rerun import: tests and tools can read a recording by these names.
+"""
+
+from __future__ import annotations
+
+APPLICATION_ID = "selfex_marl"
+"""Application id of every recording the recorder writes."""
+
+SIM_TIME = "sim_time"
+"""Duration timeline: MuJoCo's ``data.time`` (s)."""
+PHASE = "phase"
+"""Sequence timeline: clock phases simulated so far (0 at reset, k + 1 after the k-th step);
+``sim_time == phase * t_eval / 2``."""
+INTERVAL = "interval"
+"""Sequence timeline: the interval a row belongs to (0 at reset and in the first interval)."""
+
+WORLD = "/world"
+ARENA = "/world/arena"
+UNITS = "/world/units"
+CENTRE_OF_MASS = "/world/centre_of_mass"
+TRAJECTORY = "/world/trajectory"
+MESSAGES = "/world/messages"
+PERTURBATION_ARROWS = "/world/perturbations"
+
+CONFIG = "/config"
+
+METRICS = "/metrics"
+ENERGY_TOTAL = "/metrics/energy_total"
+AVG_DELTA_S = "/metrics/avg_delta_s"
+UNIT_ENERGY = "/metrics/unit_energy"
+UNIT_DELTA_S = "/metrics/unit_delta_s"
+WALL_CONTACTS = "/metrics/wall_contacts"
+
+IMMUNE = "/immune"
+
+EVENTS = "/events"
+MUTATIONS = "/events/mutations"
+PERTURBATIONS = "/events/perturbations"
+WALL_CONTACT_EVENTS = "/events/wall_contacts"
+RUN_EVENTS = "/events/run"
+
+
+def arena_geom(name: str) -> str:
+    """Entity of an arena geom (``floor``, ``wall_east``, ...), named as in MuJoCo."""
+    return f"{ARENA}/{name}"
+
+
+def unit(agent: str) -> str:
+    """Entity of one cube: its box, moved by its pose (``/world/units/unit_3``)."""
+    return f"{UNITS}/{agent}"
+
+
+def concentration(agent: str) -> str:
+    """Entity of a unit's antibody concentrations: one series per antibody."""
+    return f"{IMMUNE}/{agent}/concentration"
+
+
+def selected(agent: str) -> str:
+    """Entity of a unit's selected antibody (its id), coloured by the feedback sign."""
+    return f"{IMMUNE}/{agent}/selected"
+
+
+def feedback(agent: str) -> str:
+    """Entity of the feedback sign (+1/-1) of the antibody a unit tested in the interval."""
+    return f"{IMMUNE}/{agent}/feedback"

@@ -1,0 +1,182 @@
+"""The recording read back without a viewer: ids, blueprint, entities, rows, values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from selfex_marl.envs.creature_model import WALLS
+from selfex_marl.messaging.messages import Stimulation, Suppression
+from selfex_marl.telemetry import RunRecorder, TelemetryConfig, entities
+from selfex_marl.telemetry.recorder import STIMULATION_COLOUR, SUPPRESSION_COLOUR, message_arrows
+
+AGENTS = ("unit_0", "unit_1", "unit_2")
+
+
+def test_recording_id_application_and_blueprint(recorded):
+    recording = recorded.recording
+    assert recording.recording_id == recorded.recorder.recording_id
+    assert recording.application_id == entities.APPLICATION_ID
+    assert recording.blueprints == 1
+
+
+def test_entity_set(recorded):
+    expected = {
+        entities.WORLD, *(entities.arena_geom(g) for g in ("floor", *WALLS)),
+        *(entities.unit(a) for a in AGENTS), entities.CENTRE_OF_MASS, entities.TRAJECTORY, entities.MESSAGES,
+        entities.PERTURBATION_ARROWS, entities.CONFIG, entities.ENERGY_TOTAL, entities.AVG_DELTA_S,
+        entities.UNIT_ENERGY, entities.UNIT_DELTA_S, entities.WALL_CONTACTS,
+        *(f(a) for a in AGENTS for f in (entities.concentration, entities.selected, entities.feedback)),
+        entities.MUTATIONS, entities.PERTURBATIONS, entities.WALL_CONTACT_EVENTS, entities.RUN_EVENTS,
+    }
+    assert recorded.recording.entities - {"/__properties"} == expected
+
+
+def test_row_counts(recorded):
+    recording, result, probe = recorded.recording, recorded.result, recorded.probe
+    steps, intervals = probe.steps, result.metrics.intervals
+    assert (steps, intervals) == (2 * 12, 12) and result.failure is None
+    for agent in AGENTS:
+        assert recording.rows(entities.unit(agent)) == steps + 1  # reset, then every step
+        for entity in (entities.concentration(agent), entities.selected(agent), entities.feedback(agent)):
+            assert recording.rows(entity) == intervals
+    assert recording.rows(entities.CENTRE_OF_MASS) == steps + 1
+    for entity in (entities.UNIT_ENERGY, entities.WALL_CONTACTS, entities.PERTURBATION_ARROWS):
+        assert recording.rows(entity) == steps
+    for entity in (entities.ENERGY_TOTAL, entities.AVG_DELTA_S, entities.UNIT_DELTA_S):
+        assert recording.rows(entity) == intervals
+    assert recording.rows(entities.RUN_EVENTS) == 1
+    assert recording.rows(entities.PERTURBATIONS) == probe.perturbations > 0
+
+
+def test_last_pose_equals_the_simulator(recorded):
+    recording, probe = recorded.recording, recorded.probe
+    for i, agent in enumerate(AGENTS):
+        translation = recording.column(entities.unit(agent), "Transform3D:translation")[-1][0]
+        quaternion = recording.column(entities.unit(agent), "Transform3D:quaternion")[-1][0]
+        np.testing.assert_allclose(translation, probe.final_xpos[i], atol=1e-5)
+        w, x, y, z = probe.final_xquat[i]
+        np.testing.assert_allclose(quaternion, [x, y, z, w], atol=1e-5)  # rerun is xyzw, MuJoCo wxyz
+        np.testing.assert_allclose(translation, recorded.result.positions[-1][i], atol=1e-5)
+
+
+def test_metrics_match_the_result(recorded):
+    recording, metrics = recorded.recording, recorded.result.metrics
+    energy = [row[0] for row in recording.column(entities.ENERGY_TOTAL, "Scalars:scalars")]
+    avg = [row[0] for row in recording.column(entities.AVG_DELTA_S, "Scalars:scalars")]
+    np.testing.assert_allclose(energy, metrics.energy)
+    np.testing.assert_allclose(avg, metrics.avg_delta_s)
+    np.testing.assert_allclose(recording.column(entities.UNIT_DELTA_S, "Scalars:scalars"), metrics.unit_delta_s)
+
+
+def test_immune_state_matches_the_reports(recorded):
+    recording, reports = recorded.recording, recorded.result.reports
+    for agent in AGENTS:
+        concentrations = recording.column(entities.concentration(agent), "Scalars:scalars")
+        assert [len(c) for c in concentrations] == [len(r[agent].concentrations) for r in reports]
+        np.testing.assert_allclose(concentrations[-1], reports[-1][agent].concentrations)
+        selected = [row[0] for row in recording.column(entities.selected(agent), "Scalars:scalars")]
+        assert selected == [r[agent].selected for r in reports]
+        feedback = [row[0] for row in recording.column(entities.feedback(agent), "Scalars:scalars")]
+        assert feedback == [r[agent].feedback for r in reports]
+
+
+def test_mutation_events_are_logged(recorded):
+    mutations = recorded.result.mutations
+    assert mutations["alpha"] > 0 and mutations["beta"] > 0  # this seed mutates: the check below means something
+    texts = [row[0] for row in recorded.recording.column(entities.MUTATIONS, "TextLog:text")]
+    assert len(texts) == mutations["alpha"] + mutations["beta"]
+    assert sum("α mutation" in t for t in texts) == mutations["alpha"]
+    first = next((agent, r) for row in recorded.result.reports for agent, r in row.items() if r.alpha)
+    assert any(t.startswith(f"{first[0]} α mutation") and f"antibody {first[1].new_ids[0]}" in t for t in texts)
+
+
+def test_wall_contacts_match_the_simulator(recorded):
+    counts = [row[0] for row in recorded.recording.column(entities.WALL_CONTACTS, "Scalars:scalars")]
+    assert counts == recorded.probe.wall_contacts
+    assert sum(counts) > 0  # the small arena makes the creature touch a wall
+    assert recorded.recording.rows(entities.WALL_CONTACT_EVENTS) >= 1
+
+
+def test_one_arrow_per_message(recorded):
+    traffic = recorded.result.traffic
+    assert len(traffic) > 0
+    vectors = recorded.recording.column(entities.MESSAGES, "Arrows3D:vectors")
+    assert sum(len(row) for row in vectors) == len(traffic)
+    assert len(vectors) == recorded.result.metrics.intervals  # one row per interval end
+    colours = [c for row in recorded.recording.column(entities.MESSAGES, "Arrows3D:colors") for c in row]
+    stimulations = sum(isinstance(m, Stimulation) for m in traffic)
+    assert 0 < stimulations < len(traffic)
+    assert len(set(colours)) == 2
+
+
+def test_static_scene_and_config(recorded):
+    static = recorded.recording.static
+    boxes = static[entities.unit("unit_1")][0].column("Boxes3D:half_sizes").to_pylist()
+    assert boxes == [[[0.5, 0.5, 0.5]]]  # MuJoCo's size is already a half size
+    wall = static[entities.arena_geom("wall_east")][0]
+    assert wall.column("Boxes3D:centers").to_pylist() == [[[3.5, 0.0, 1.0]]]  # arena/2 + half the thickness
+    assert wall.column("Boxes3D:half_sizes").to_pylist() == [[[0.5, 4.0, 1.0]]]
+    assert "ViewCoordinates:xyz" in static[entities.WORLD][0].schema.names
+    text = static[entities.CONFIG][-1].column("TextDocument:text").to_pylist()[-1][0]  # the last row logged wins
+    assert '"n_units": 3' in text and '"max_intervals": 12' in text and "SelfExConfig" in text
+    strip = static[entities.TRAJECTORY][0].column("LineStrips3D:strips").to_pylist()[0][0]
+    assert len(strip) == recorded.probe.steps + 1
+
+
+def test_timelines_are_consistent(recorded):
+    (batch, *_) = recorded.recording.temporal[entities.unit("unit_0")]
+    sim_time = batch.column("sim_time").cast("int64").to_numpy() / 1e9
+    phase = batch.column("phase").to_numpy()
+    np.testing.assert_allclose(sim_time, phase * 1.0)  # sim_time == phase * t_eval / 2, t_eval = 2 s
+    interval = batch.column("interval").to_numpy()
+    assert list(interval) == [0] + [k // 2 for k in range(len(interval) - 1)]  # reset, then each step's interval
+
+
+def test_pose_every_logs_fewer_poses_and_always_the_last(tmp_path, recorder_run, rrd_reader, probe_class):
+    probe = probe_class()
+    result, _ = recorder_run(tmp_path / "sparse.rrd", intervals=5, settings=TelemetryConfig(pose_every=4),
+                             observers=[probe])
+    recording = rrd_reader(tmp_path / "sparse.rrd")
+    phases = sorted(p for b in recording.temporal[entities.unit("unit_2")] for p in b.column("phase").to_pylist())
+    assert phases == [0, 4, 8, 10]  # reset, every 4th step, and the last of 10 steps
+    translation = recording.column(entities.unit("unit_2"), "Transform3D:translation")[-1][0]
+    np.testing.assert_allclose(translation, probe.final_xpos[2], atol=1e-5)
+    assert recording.rows(entities.UNIT_ENERGY) == 10  # per-step measures are not thinned
+
+
+def test_small_flushes_give_the_same_rows(tmp_path, recorder_run, rrd_reader):
+    result, _ = recorder_run(tmp_path / "flushy.rrd", intervals=4, settings=TelemetryConfig(flush_every=3))
+    recording = rrd_reader(tmp_path / "flushy.rrd")
+    assert recording.rows(entities.unit("unit_0")) == 9
+    assert recording.rows(entities.UNIT_ENERGY) == 8
+    assert recording.rows(entities.ENERGY_TOTAL) == 4
+    assert sum(len(r) for r in recording.column(entities.MESSAGES, "Arrows3D:vectors")) == len(result.traffic)
+
+
+def test_pattern_run_has_no_immune_entities(tmp_path, recorder_run, rrd_reader):
+    result, _ = recorder_run(tmp_path / "pattern.rrd", intervals=2, controller="Type1")
+    recording = rrd_reader(tmp_path / "pattern.rrd")
+    assert not any(e.startswith(entities.IMMUNE) for e in recording.entities)
+    assert entities.MESSAGES not in recording.entities and not result.traffic
+    assert recording.rows(entities.ENERGY_TOTAL) == 2
+
+
+def test_message_arrows_colour_and_separate_the_messages():
+    positions = np.array([[0.0, 0.0, 0.5], [1.2, 0.0, 0.5]])
+    index = {"unit_0": 0, "unit_1": 1}
+    stim = Stimulation("unit_0", "unit_1", 3, "signal", antibody=1, antibody_count=10)
+    back = Stimulation("unit_1", "unit_0", 3, "signal", antibody=2, antibody_count=10)
+    supp = Suppression("unit_0", "unit_1", 3, "amounts", amounts=(0.1,) * 10)
+    origins, vectors, colours = message_arrows([stim, back, supp], positions, index, edge=1.0)
+    np.testing.assert_allclose(vectors[0], [0.72, 0.0, 0.0])  # towards the receiver
+    np.testing.assert_allclose(vectors[1], -vectors[0])
+    assert origins[0][1] != origins[1][1]  # opposite directions on opposite sides
+    assert origins[2][2] > origins[0][2]  # the amounts round above the signal round
+    assert [tuple(c) for c in colours] == [STIMULATION_COLOUR, STIMULATION_COLOUR, SUPPRESSION_COLOUR]
+
+
+@pytest.mark.parametrize("field, value", [("pose_every", 0), ("flush_every", 1.5), ("messages", "yes")])
+def test_telemetry_config_is_validated(field, value):
+    with pytest.raises(ValueError, match=field):
+        TelemetryConfig(**{field: value})
