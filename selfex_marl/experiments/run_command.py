@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 from pathlib import Path
 
@@ -11,6 +12,8 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.io import ensure_writable, write_json
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.experiments.runner import CONTROLLERS, EpisodeObserver, EpisodeResult, run_episode
+
+TRANSPORTS = ("inprocess", "tcp")
 
 
 class _IntervalPrinter(EpisodeObserver):
@@ -33,33 +36,77 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", metavar="PATH", help="write the run's summary and per-interval measures")
     parser.add_argument("--messages", metavar="PATH", help="write every message as a JSON line")
+    parser.add_argument("--rrd", metavar="PATH", help="record the run for the rerun viewer (open with: rerun PATH)")
     parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
+    parser.add_argument("--transport", choices=TRANSPORTS, default="inprocess",
+                        help="inprocess: one asyncio task per agent; tcp: one OS process per lymphnode "
+                             "(SelfEx only; same result, see docs/distributed.md)")
+    parser.add_argument("--inject-fault", metavar="KIND:AGENT@INTERVAL", action="append", default=[],
+                        help="tcp only, repeatable: e.g. kill:unit_4@3 kills unit_4's process at the start of "
+                             "interval 3; the unit turns passive and the run goes on")
     parser.set_defaults(handler=main)
+
+
+def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
+    """Returns the faults to inject, refusing what the transport cannot do."""
+    from selfex_marl.distributed.faults import check_faults, parse_fault
+
+    if args.transport == "tcp" and args.controller != "selfex":
+        raise ValueError(f"--transport tcp runs SelfEx lymphnodes; {args.controller} exchanges no messages, "
+                         "run it in-process")
+    if args.inject_fault and args.transport != "tcp":
+        raise ValueError("--inject-fault needs --transport tcp (in-process agents share one process)")
+    agents = [f"unit_{i}" for i in range(config.n_units)]
+    return list(check_faults([parse_fault(text) for text in args.inject_fault], agents, args.intervals))
+
+
+def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faults, **kwargs) -> EpisodeResult:
+    """Runs the episode in-process, or with one process per lymphnode (``--transport tcp``)."""
+    if args.transport == "tcp":
+        from selfex_marl.distributed.env_server import run_episode_tcp
+
+        kwargs.pop("repertoires")
+        return run_episode_tcp(config, repertoire_path, args.seed, faults=faults, **kwargs)
+    return run_episode(args.controller, config, args.seed, **kwargs)
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex run``."""
     if args.intervals < 1:
         raise ValueError(f"--intervals must be >= 1, got {args.intervals}")
-    for option in ("json", "messages"):
+    faults = _check_transport(args, config)
+    for option in ("json", "messages", "rrd"):
         if getattr(args, option):
             ensure_writable(getattr(args, option), f"--{option}")
-    repertoires = None
+    repertoires = repertoire_path = None
     if args.controller == "selfex":
         pre = run_pre_experiment(config, SelfExConfig(), cache_dir=args.cache_dir)
         print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
-        repertoires = pre.repertoires
-    result = run_episode(
-        args.controller, config, args.seed, intervals=args.intervals, repertoires=repertoires,
-        record_messages=bool(args.messages), observers=[_IntervalPrinter()],
-    )
+        repertoires, repertoire_path = pre.repertoires, pre.cache_path
+    observers: list[EpisodeObserver] = [_IntervalPrinter()]
+    with contextlib.ExitStack() as telemetry:  # closes the .rrd file even on an error or Ctrl-C
+        if args.rrd:
+            from selfex_marl.telemetry import RunRecorder  # rerun is slow to import: only when asked
+
+            observers.append(telemetry.enter_context(RunRecorder(
+                args.rrd, config, controller=args.controller, seed=args.seed,
+                selfex_config=SelfExConfig() if args.controller == "selfex" else None,
+            )))
+        result = _run(
+            args, config, repertoire_path, faults, intervals=args.intervals, repertoires=repertoires,
+            record_messages=bool(args.messages or args.rrd), observers=observers,
+        )
     summary = result.metrics.summary()
     print(f"{args.controller}: {result.metrics.intervals} intervals, mean EnC_tot {summary['energy']:.3f}, "
           f"mean avgΔS {summary['avg_delta_s']:.4f}, mutations α {result.mutations['alpha']} β {result.mutations['beta']}")
+    for event in result.faults:
+        print("fault: " + ", ".join(f"{key} {value}" for key, value in event.items()))
     if args.json:
         write_json(args.json, result.to_json())
     if args.messages:
         write_messages(args.messages, result)
+    if args.rrd:
+        print(f"telemetry: {args.rrd} (open it with: rerun {args.rrd})")
     for problem in (result.failure, result.metrics.physics_error):
         if problem:
             print(f"run stopped early: {problem}")
