@@ -1,8 +1,10 @@
 """Frozen configuration of the creature and its world, with validation.
 
 Lengths are in cube edges (``cube_edge`` defaults to 1), masses in kg, times in s.
-The physics constants the paper does not give (it used jinngine) are named fields;
-``docs/physics.md`` records how their defaults were chosen.
+The physics constants the paper does not give (it used jinngine) are named fields; the
+four marked *calibrated* come from ``selfex calibrate`` (``docs/calibration.md``) and are
+kept to full precision, because the patterns respond chaotically to them: rounding
+``force_scale`` to 15.83 changes Type5's avgΔS from 0.19 to 0.51.
 """
 
 from __future__ import annotations
@@ -56,12 +58,14 @@ class CreatureConfig:
     """Gap between neighbouring cubes as a fraction of the edge (paper: one fifth)."""
     cube_mass: float = 1.0
     """Mass of one cube (kg)."""
-    friction: float = 0.6
-    """Sliding friction coefficient of every geom (floor, walls, cubes)."""
-    force_scale: float = 20.0
-    """Newtons per unit of force magnitude: a pattern force ``+X`` is ``force_scale`` N."""
-    joint_damping: float = 0.5
-    """Damping of each ball joint (N·m·s/rad)."""
+    friction: float = 1.0991585642167236
+    """Sliding friction coefficient of every geom (floor, walls, cubes). (calibrated)"""
+    force_scale: float = 15.828946737862111
+    """Newtons per unit of force magnitude: a pattern force ``+X`` is ``force_scale`` N. (calibrated)"""
+    joint_damping: float = 0.8374496868436812
+    """Damping of each ball joint (N·m·s/rad). (calibrated)"""
+    viscosity: float = 1.221430991248057
+    """Viscosity of the medium (MuJoCo ``option.viscosity``): a drag on every moving cube. (calibrated)"""
     timestep: float = 0.005
     """MuJoCo time step (s)."""
     t_eval: float = 2.0
@@ -86,6 +90,7 @@ class CreatureConfig:
             "friction": ("float", 0.0, None),
             "force_scale": ("float", 0.0, None),
             "joint_damping": ("float", 0.0, None),
+            "viscosity": ("float", 0.0, None),
             "timestep": ("float", 1e-5, 0.05),
             "t_eval": ("float", 1e-3, None),
             "arena_size": ("float", 1e-3, None),

@@ -36,6 +36,7 @@ def build_spec(config: CreatureConfig) -> mujoco.MjSpec:
     spec = mujoco.MjSpec()
     spec.modelname = f"selfex_creature_{config.n_units}"
     spec.option.timestep = config.timestep
+    spec.option.viscosity = config.viscosity
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_FILTERPARENT
     _add_arena(spec, config)

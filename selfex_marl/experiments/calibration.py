@@ -6,16 +6,17 @@ creature by about Table 2's amounts (avgΔS 0.26, 0.21, 0.21, 0.33, 0.25 cube ed
 interval), and for a command that reproduces the search. This module is that command.
 
 Why optuna: it is a well-kept, widely used library for exactly this kind of black-box
-search over a few continuous constants; its TPE sampler copes with the rough, stick-slip
-landscape here (the measures jump when a force crosses a friction or tipping threshold)
-far better than a grid of the same budget; a seeded sampler makes the search
-reproducible; and its own storage (``sqlite:///calibration.db``) keeps every trial on
-disk, so an interrupted or too-short search resumes where it stopped by rerunning the
-same command (``load_if_exists``) instead of starting over.
+search over a few continuous constants; its TPE sampler spends the budget where the fit
+is good instead of on a fixed grid, which matters on the rough, stick-slip landscape here
+(the measures jump when a force crosses a friction or tipping threshold, see
+``docs/calibration.md``); a seeded sampler makes the search reproducible; and its own
+storage (``sqlite:///calibration.db``) keeps every trial on disk, so an interrupted or
+too-short search resumes where it stopped by rerunning the same command
+(``load_if_exists``) instead of starting over.
 
 What is searched (:data:`SEARCH_SPACE`) and what is not:
 
-* ``force_scale``, ``friction`` and ``joint_damping`` are searched.
+* ``force_scale``, ``friction``, ``joint_damping`` and ``viscosity`` are searched.
 * ``cube_mass`` stays at 1 kg: with gravity fixed, the motion depends on the force only
   through the acceleration ``F/m`` it gives (and on friction only through the ratio of a
   force to the weight ``m g``), so scaling the mass and ``force_scale`` together changes
@@ -106,6 +107,11 @@ SEARCH_SPACE: tuple[SearchRange, ...] = (
         "joint_damping", 0.1, 10.0, log=True,
         why="ball-joint damping (N·m·s/rad); it damps twisting and bending between "
             "neighbours, from barely to strongly",
+    ),
+    SearchRange(
+        "viscosity", 0.05, 3.0, log=True,
+        why="drag of the medium (MuJoCo option.viscosity); it smooths the stick-slip and "
+            "tipping jumps, and was the one extra knob that clearly improved the fit",
     ),
 )
 """The constants searched, with their ranges. ``cube_mass`` and ``timestep`` are fixed

@@ -18,8 +18,13 @@ from selfex_marl.experiments.pre_experiment import PreExperimentConfig, run_pre_
 from selfex_marl.experiments.runner import EpisodeObserver, EpisodeResult, run_episode
 from selfex_marl.telemetry import RunRecorder, TelemetryConfig
 
-SELFEX = SelfExConfig(n_antibodies=10, antibodies_per_pattern=2)  # 2 x 5 patterns: cheap to seed
-PHYSICS = CreatureConfig(n_units=3, arena_size=6.0, perturbation_probability=0.3)  # small arena: walls get hit
+SELFEX = SelfExConfig(  # 2 x 5 patterns: cheap to seed; a wide tie tolerance and a small K_a make α and β
+    n_antibodies=10, antibodies_per_pattern=2, tie_tolerance=0.05, k_a=1.0,  # happen whatever the physics
+)
+PHYSICS = CreatureConfig(  # a lively creature (strong forces, no drag) in a small arena: walls get hit
+    n_units=3, arena_size=6.0, perturbation_probability=0.3,
+    force_scale=20.0, friction=0.6, joint_damping=0.5, viscosity=0.0,
+)
 INTERVALS = 12
 
 

@@ -1,0 +1,193 @@
+"""The calibration objective, the resumable optuna study, and ``selfex calibrate`` end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import optuna
+import pytest
+
+from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments import calibration
+from selfex_marl.experiments.calibration import (
+    PAPER_TARGETS,
+    PHYSICS_ERROR_PENALTY,
+    SEARCH_SPACE,
+    CalibrationPhysicsError,
+    calibration_error,
+    physics_flags,
+    relative_errors,
+    run_study,
+)
+from selfex_marl.experiments.paper import TABLE_2
+from selfex_marl.patterns import PATTERN_NAMES
+
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+
+# -- the objective, by hand ---------------------------------------------------------------
+
+def test_targets_are_table_2_pattern_rows():
+    assert PAPER_TARGETS == {name: TABLE_2[name]["avg_delta_s"] for name in PATTERN_NAMES}
+    assert PAPER_TARGETS["Type4"] == 0.33 and "SelfEx" not in PAPER_TARGETS
+
+
+def test_error_is_zero_on_a_match():
+    assert calibration_error(PAPER_TARGETS, PAPER_TARGETS) == 0.0
+    assert calibration_error({"a": 0.0}, {"a": 0.0}) == 0.0  # both at the floor
+
+
+def test_error_hand_values():
+    targets = {"a": 1.0, "b": 2.0}
+    # a is e times too mobile: (ln e)^2 = 1; b matches: mean (1 + 0) / 2
+    assert calibration_error({"a": math.e, "b": 2.0}, targets) == pytest.approx(0.5)
+    # b is e^2 times too still: (ln e^-2)^2 = 4; mean (0 + 4) / 2
+    assert calibration_error({"a": 1.0, "b": 2.0 / math.e**2}, targets) == pytest.approx(2.0)
+    # a creature that does not move counts as the floor: (ln(0.01 / 1))^2 / 2
+    assert calibration_error({"a": 0.0, "b": 2.0}, targets, floor=0.01) == pytest.approx(math.log(0.01) ** 2 / 2)
+    # extra measured patterns are ignored
+    assert calibration_error({"a": 1.0, "b": 2.0, "c": 9.0}, targets) == 0.0
+
+
+def test_error_is_symmetric_in_factor_and_monotone():
+    targets = {"a": 0.25}
+    factors = [1.0, 1.1, 1.5, 2.0, 4.0, 10.0]
+    over = [calibration_error({"a": 0.25 * k}, targets) for k in factors]
+    under = [calibration_error({"a": 0.25 / k}, targets) for k in factors]
+    assert over == pytest.approx(under)
+    assert all(x < y for x, y in zip(over, over[1:]))
+
+
+def test_error_refuses_missing_or_bad_values():
+    with pytest.raises(ValueError, match="Type3"):
+        calibration_error({"Type1": 0.2}, {"Type1": 0.2, "Type3": 0.2})
+    with pytest.raises(ValueError, match="finite"):
+        calibration_error({"a": float("nan")}, {"a": 0.2})
+    with pytest.raises(ValueError, match="no targets"):
+        calibration_error({}, {})
+
+
+def test_relative_errors_hand_values():
+    errors = relative_errors({"a": 0.3, "b": 0.15}, {"a": 0.25, "b": 0.2})
+    assert errors == pytest.approx({"a": 0.2, "b": -0.25})
+    with pytest.raises(ValueError, match="b"):
+        relative_errors({"a": 0.3}, {"a": 0.25, "b": 0.2})
+
+
+def test_search_space_fields_exist_and_mass_is_not_searched():
+    names = {r.name for r in SEARCH_SPACE}
+    assert names <= set(CreatureConfig.__dataclass_fields__)
+    assert "cube_mass" not in names and "timestep" not in names
+    assert all(r.low < r.high for r in SEARCH_SPACE)
+
+
+def test_physics_flags_reproduce_the_values():
+    flags = physics_flags({"force_scale": 9.5, "friction": 1.0})
+    assert flags == "--physics force_scale=9.5 --physics friction=1.0"
+
+
+# -- the study, with a fast stand-in for the physics --------------------------------------
+
+def _fake_measure(config, intervals, seed=0):
+    """A smooth stand-in: every pattern moves in proportion to force over friction."""
+    value = 0.05 * config.force_scale / config.friction / (1 + 0.01 * config.joint_damping)
+    return {name: value for name in PATTERN_NAMES}
+
+
+def test_study_is_seeded_and_resumes_without_replaying(monkeypatch, tmp_path):
+    monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
+    first = run_study(12, storage=None, study_name="s", intervals=3, seed=7)
+    again = run_study(12, storage=None, study_name="s", intervals=3, seed=7)
+    assert [t.params for t in first.trials] == [t.params for t in again.trials]
+
+    storage = f"sqlite:///{tmp_path / 'fake.db'}"
+    base = CreatureConfig(force_scale=10.0, friction=1.0, joint_damping=0.5, viscosity=0.5)
+    run_study(6, storage=storage, study_name="s", intervals=3, seed=7, base=base)
+    resumed = run_study(6, storage=storage, study_name="s", intervals=3, seed=7, base=base)
+    assert len(resumed.trials) == 12
+    params = [tuple(sorted(t.params.items())) for t in resumed.trials]
+    assert len(set(params)) == 12  # the second call did not replay the first one's points
+    # the first trial of a fresh study is the base config's own constants, as a reference
+    assert resumed.trials[0].params == {"force_scale": 10.0, "friction": 1.0, "joint_damping": 0.5, "viscosity": 0.5}
+
+
+def test_base_constants_outside_the_space_are_not_enqueued(monkeypatch):
+    monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
+    base = CreatureConfig(force_scale=1000.0)
+    study = run_study(1, storage=None, study_name="s", intervals=3, seed=0, base=base)
+    assert study.trials[0].params["force_scale"] != 1000.0
+
+
+def test_a_physics_blow_up_is_a_penalty_not_a_crash(monkeypatch):
+    def blow_up(config, intervals, seed=0):
+        raise CalibrationPhysicsError("Type5: physics blow-up")
+
+    monkeypatch.setattr(calibration, "measure_patterns", blow_up)
+    study = run_study(2, storage=None, study_name="s", intervals=3, seed=0)
+    assert [t.value for t in study.trials] == [PHYSICS_ERROR_PENALTY] * 2
+    assert "Type5" in study.trials[0].user_attrs["physics_error"]
+    with pytest.raises(ValueError, match="no completed trial"):
+        calibration.best_report(study)
+
+
+def test_resuming_with_other_settings_is_refused(monkeypatch, tmp_path):
+    monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
+    storage = f"sqlite:///{tmp_path / 'settings.db'}"
+    run_study(1, storage=storage, study_name="s", intervals=3, seed=0)
+    with pytest.raises(ValueError, match="intervals"):
+        run_study(1, storage=storage, study_name="s", intervals=4, seed=0)
+    with pytest.raises(ValueError, match="config"):
+        run_study(1, storage=storage, study_name="s", intervals=3, seed=0, base=CreatureConfig(n_units=5))
+
+
+# -- the real physics, on a toy budget ----------------------------------------------------
+
+def test_run_study_on_the_real_physics_resumes(tmp_path):
+    storage = f"sqlite:///{tmp_path / 'calibration.db'}"
+    study = run_study(2, storage=storage, study_name="toy", intervals=2, seed=0)
+    assert len(study.trials) == 2
+    study = run_study(1, storage=storage, study_name="toy", intervals=2, seed=0)
+    assert len(study.trials) == 3
+    report = calibration.best_report(study)
+    assert set(report["measured"]) == set(PATTERN_NAMES)
+    assert report["error"] == pytest.approx(calibration_error(report["measured"], PAPER_TARGETS))
+    assert report["relative_errors"] == pytest.approx(relative_errors(report["measured"], PAPER_TARGETS))
+
+
+def _selfex(*args: str) -> subprocess.CompletedProcess:
+    script = Path(sys.executable).with_name("selfex")
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "selfex_marl.experiments.cli"]
+    return subprocess.run([*command, *args], capture_output=True, text=True, timeout=120)
+
+
+def test_cli_end_to_end(tmp_path):
+    database = tmp_path / "nested" / "cal.db"
+    out = tmp_path / "best.json"
+    args = ["calibrate", "--trials", "1", "--intervals", "1", "--storage", f"sqlite:///{database}",
+            "--json", str(out)]
+    result = _selfex(*args)
+    assert result.returncode == 0, result.stderr
+    assert database.exists()
+    report = json.loads(out.read_text())
+    assert set(report["params"]) == {r.name for r in SEARCH_SPACE}
+    assert report["trials"] == 1
+    for name in PATTERN_NAMES:
+        assert f"| {name} |" in result.stdout
+    assert physics_flags(report["params"]) in result.stdout
+    # the same storage resumes the study
+    result = _selfex(*args)
+    assert result.returncode == 0, result.stderr
+    assert json.loads(out.read_text())["trials"] == 2
+
+
+def test_cli_refuses_an_unwritable_storage_before_running(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    result = _selfex("calibrate", "--trials", "5", "--storage", f"sqlite:///{blocker / 'cal.db'}")
+    assert result.returncode == 2
+    assert "--storage" in result.stderr and "cannot be written" in result.stderr
+    assert "trial 0" not in result.stdout
