@@ -6,6 +6,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from dataclasses import fields
+
+from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.experiments import baselines, calibration, pre_experiment, reproduce, run_command
 
@@ -13,10 +16,14 @@ COMMANDS = (baselines, run_command, pre_experiment, calibration, reproduce)
 """Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""
 
 
-def _physics_override(text: str) -> tuple[str, object]:
+def _override(text: str) -> tuple[str, object]:
+    """Parses ``FIELD=VALUE``: an int, a float, true/false, none, or else a string."""
     key, sep, value = text.partition("=")
     if not sep:
         raise argparse.ArgumentTypeError(f"expected FIELD=VALUE, got {text!r}")
+    words = {"true": True, "false": False, "none": None}
+    if value.lower() in words:
+        return key, words[value.lower()]
     for cast in (int, float):
         try:
             return key, cast(value)
@@ -25,12 +32,25 @@ def _physics_override(text: str) -> tuple[str, object]:
     return key, value
 
 
+def selfex_config_from(overrides: Sequence[tuple[str, object]]) -> SelfExConfig:
+    """Builds a :class:`SelfExConfig` from ``--selfex`` overrides, naming any unknown field."""
+    known = {f.name for f in fields(SelfExConfig)}
+    unknown = sorted({key for key, _ in overrides} - known)
+    if unknown:
+        raise ConfigError(f"unknown SelfEx config field(s) {unknown}; known: {sorted(known)}")
+    return SelfExConfig(**dict(overrides))
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Returns the parser of every sub-command."""
     parser = argparse.ArgumentParser(prog="selfex", description=__doc__)
     parser.add_argument(
-        "--physics", metavar="FIELD=VALUE", action="append", type=_physics_override, default=[],
+        "--physics", metavar="FIELD=VALUE", action="append", type=_override, default=[],
         help="override a CreatureConfig field, e.g. --physics force_scale=12 (repeatable)",
+    )
+    parser.add_argument(
+        "--selfex", metavar="FIELD=VALUE", action="append", type=_override, default=[],
+        help="override a SelfExConfig field, e.g. --selfex k_ext=0 or --selfex roulette_k=none (repeatable)",
     )
     subparsers = parser.add_subparsers(dest="command", required=True)
     for module in COMMANDS:
@@ -43,6 +63,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         config = CreatureConfig.from_kwargs(**dict(args.physics))
+        args.selfex_config = selfex_config_from(args.selfex)
         return args.handler(args, config)
     except (ConfigError, ValueError, OSError) as exc:
         print(f"selfex {args.command}: error: {exc}", file=sys.stderr)

@@ -42,3 +42,15 @@ def test_physics_override_and_bad_value_are_named():
     assert result.returncode == 2 and "n_units" in result.stderr
     result = selfex("--physics", "bogus=1", "baselines", "--intervals", "1")
     assert result.returncode == 2 and "bogus" in result.stderr
+
+
+def test_selfex_override_is_parsed_and_bad_fields_are_named():
+    from selfex_marl.experiments.cli import _override, selfex_config_from
+
+    assert _override("roulette_k=none") == ("roulette_k", None)
+    assert _override("mutation=false") == ("mutation", False)
+    assert _override("k_ext=0") == ("k_ext", 0)
+    config = selfex_config_from([_override("k_ext=0"), _override("environment_term=similarity")])
+    assert config.k_ext == 0 and config.environment_term == "similarity"
+    result = selfex("--selfex", "k_exp=1", "run", "--intervals", "1")
+    assert result.returncode == 2 and "k_exp" in result.stderr
