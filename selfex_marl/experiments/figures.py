@@ -1,0 +1,159 @@
+"""Figures 5-7 of the paper, redrawn from ``selfex reproduce``'s run records, as PNG.
+
+Why matplotlib: the figures are static pictures that go into ``docs/`` and must be
+redrawn the same way from saved runs on any machine, headless; matplotlib is already a
+dependency, its Agg backend needs no display, and its 3D axes draw Figure 5 the way the
+paper does. (rerun, the project's telemetry viewer, is for watching a run live, not for
+figures in a document.)
+
+Figure 5 choice: the paper plots the XZ ground plane against time with time as the
+vertical axis, so we draw a 3D plot, X and Z on the floor, time (intervals) going up.
+Each trajectory is the creature's centre (the mean of its cubes' centres).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: no display needed, same pixels everywhere
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
+
+from selfex_marl.experiments.tables import centroid_xz  # noqa: E402
+
+SELFEX_COLOUR = "tab:blue"
+WALL_COLOUR = "tab:red"
+
+
+def _times(xz: np.ndarray) -> np.ndarray:
+    """Time of each recorded position, in intervals (two steps per interval)."""
+    return np.arange(len(xz)) / 2.0
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def figure5(path: Path, patterns: dict[str, dict[str, Any]], selfex: dict[str, Any], edge: float) -> Path:
+    """Trajectories of the five patterns (black) and of one SelfEx run (blue): XZ against time."""
+    fig = plt.figure(figsize=(7.5, 7.5))
+    ax = fig.add_subplot(projection="3d")
+    for name, record in patterns.items():
+        xz = centroid_xz(record) / edge
+        t = _times(xz)
+        ax.plot(xz[:, 0], xz[:, 1], t, color="black", linewidth=1.2)
+        ax.text(xz[-1, 0], xz[-1, 1], t[-1], f" {name}", color="black", fontsize=8)
+    xz = centroid_xz(selfex) / edge
+    t = _times(xz)
+    ax.plot(xz[:, 0], xz[:, 1], t, color=SELFEX_COLOUR, linewidth=2.0, label=f"SelfEx (seed {selfex['spec']['seed']})")
+    ax.text(xz[-1, 0], xz[-1, 1], t[-1], " SelfEx", color=SELFEX_COLOUR, fontsize=9)
+    ax.plot([], [], color="black", label="pre-coded patterns")
+    ax.set_xlabel("X (cube edges)")
+    ax.set_ylabel("Z (cube edges)")
+    ax.set_zlabel("time (intervals)")
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(6))
+    ax.view_init(elev=18, azim=-60)
+    ax.legend(loc="upper left")
+    ax.set_title(f"Figure 5: {int(t[-1])}-interval trajectories of the creature's centre")
+    return _save(fig, path)
+
+
+def _draw_arena(ax: plt.Axes, arena_size: float, edge: float) -> None:
+    half = arena_size / 2 / edge
+    ax.add_patch(Rectangle((-half, -half), 2 * half, 2 * half, fill=False, edgecolor=WALL_COLOUR, linewidth=3))
+    ax.set_xlim(-half - 1, half + 1)
+    ax.set_ylim(-half - 1, half + 1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("X (cube edges)")
+    ax.set_ylabel("Z (cube edges)")
+
+
+def _draw_run(ax: plt.Axes, record: dict[str, Any], edge: float, snapshots: int, colourbar: bool) -> None:
+    units = np.asarray(record["unit_xz"], dtype=float) / edge
+    xz = units.mean(axis=1)
+    t = _times(xz)
+    segments = np.stack([xz[:-1], xz[1:]], axis=1)
+    line = LineCollection(segments, cmap="viridis", linewidth=1.8, zorder=2)
+    line.set_array(t[1:])
+    ax.add_collection(line)
+    for step in np.linspace(0, len(units) - 1, snapshots).astype(int):
+        ax.plot(units[step, :, 0], units[step, :, 1], "-o", color="0.5", markersize=2, linewidth=0.8, alpha=0.7)
+    contact = np.flatnonzero(record["walls"]["contact"]) + 1  # contact[i] is read after step i
+    if len(contact):
+        ax.plot(xz[contact, 0], xz[contact, 1], "x", color=WALL_COLOUR, markersize=4, alpha=0.5, zorder=1,
+                label="unit touches a wall (centre shown)")
+        ax.legend(loc="lower right", fontsize=7)
+    ax.plot(*xz[0], "o", color="black", markersize=4)
+    low, high = units.reshape(-1, 2).min(axis=0) - 1, units.reshape(-1, 2).max(axis=0) + 1
+    (x0, x1), (z0, z1) = ax.get_xlim(), ax.get_ylim()
+    ax.set_xlim(min(x0, low[0]), max(x1, high[0]))  # a run that left the arena stays in view
+    ax.set_ylim(min(z0, low[1]), max(z1, high[1]))
+    if colourbar:
+        plt.colorbar(line, ax=ax, label="time (intervals)", shrink=0.8)
+
+
+def figure6(path: Path, record: dict[str, Any], arena_size: float, edge: float) -> Path:
+    """The long SelfEx run in the XZ plane, walls in red; grey: the chain at a few instants."""
+    fig, ax = plt.subplots(figsize=(7.5, 7))
+    _draw_arena(ax, arena_size, edge)
+    _draw_run(ax, record, edge, snapshots=8, colourbar=True)
+    ax.set_title(f"Figure 6: SelfEx over {record['result']['intervals']} intervals (walls in red)")
+    return _save(fig, path)
+
+
+def figure6_all(path: Path, records: Sequence[dict[str, Any]], arena_size: float, edge: float) -> Path:
+    """Every long run (SelfEx and the patterns) side by side, for the obstacle comparison."""
+    columns = 3
+    rows = -(-len(records) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(5 * columns, 5 * rows), squeeze=False)
+    for ax, record in zip(axes.flat, records):
+        _draw_arena(ax, arena_size, edge)
+        _draw_run(ax, record, edge, snapshots=5, colourbar=False)
+        ax.set_title(f"{record['spec']['label']}, {record['result']['intervals']} intervals")
+    for ax in list(axes.flat)[len(records):]:
+        ax.set_visible(False)
+    fig.suptitle("Long runs in the arena (colour: time, red x: a unit touches a wall)")
+    return _save(fig, path)
+
+
+def figure7(path: Path, selfex: Sequence[dict[str, Any]], patterns: dict[str, dict[str, Any]]) -> Path:
+    """EnC_tot over time of SelfEx (every run and their mean) against Type3 and Type2/Type5."""
+    fig, (per_interval, cumulative) = plt.subplots(1, 2, figsize=(12, 4.5))
+    length = min(len(r["result"]["per_interval"]["energy"]) for r in selfex)
+    energies = np.array([r["result"]["per_interval"]["energy"][:length] for r in selfex])
+    t = np.arange(1, length + 1)
+    for row in energies:
+        per_interval.plot(t, row, color=SELFEX_COLOUR, alpha=0.2, linewidth=0.8)
+        cumulative.plot(t, np.cumsum(row), color=SELFEX_COLOUR, alpha=0.2, linewidth=0.8)
+    mean = energies.mean(axis=0)
+    per_interval.plot(t, mean, color=SELFEX_COLOUR, linewidth=2.2, zorder=3,
+                      label=f"SelfEx, mean of {len(selfex)} runs")
+    cumulative.plot(t, np.cumsum(energies, axis=1).mean(axis=0), color=SELFEX_COLOUR, linewidth=2.2, zorder=3,
+                    label=f"SelfEx, mean of {len(selfex)} runs")
+    styles = {"Type3": ("tab:green", "-"), "Type2": ("tab:red", "--"), "Type5": ("tab:orange", ":")}
+    for name, (colour, style) in styles.items():
+        if name not in patterns:
+            continue
+        series = np.asarray(patterns[name]["result"]["per_interval"]["energy"][:length])
+        tt = np.arange(1, len(series) + 1)
+        per_interval.plot(tt, series, color=colour, linestyle=style, linewidth=1.8, label=name)
+        cumulative.plot(tt, np.cumsum(series), color=colour, linestyle=style, linewidth=1.8, label=name)
+    per_interval.set_xlabel("interval")
+    per_interval.set_ylabel("EnC_tot per interval")
+    per_interval.set_title("Figure 7: energy per interval")
+    per_interval.legend(fontsize=8)
+    cumulative.set_xlabel("interval")
+    cumulative.set_ylabel("EnC_tot, cumulative")
+    cumulative.set_title("energy consumed so far")
+    cumulative.legend(fontsize=8)
+    return _save(fig, path)

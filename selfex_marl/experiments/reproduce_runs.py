@@ -1,0 +1,204 @@
+"""The runs of ``selfex reproduce``: what to run, how one run is keyed, run and saved.
+
+Every run is described by a :class:`RunSpec`, a plain value that crosses to a worker
+process. A worker plays it through :func:`~selfex_marl.experiments.runner.run_episode`
+with a :class:`~selfex_marl.experiments.obstacles.WallContactObserver` and writes one
+JSON file (atomically) the moment it finishes; the file stores a key, a digest of
+everything the result depends on, so a later ``reproduce`` reuses exactly the files
+whose key still matches and reruns the others.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import signal
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from selfex_marl import __version__
+from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.config import CreatureConfig
+from selfex_marl.envs.frames import ground_xz
+from selfex_marl.experiments.io import write_json
+from selfex_marl.experiments.obstacles import WallContactObserver
+from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.experiments.runner import run_episode
+from selfex_marl.patterns import PATTERN_NAMES
+
+RECORD_FORMAT = 1
+"""Bumped whenever what a run file holds changes, so old files are recomputed."""
+
+CODE_PATHS = (
+    "config.py", "patterns.py", "observation.py", "envs", "agents", "messaging",
+    "experiments/runner.py", "experiments/metrics.py", "experiments/pre_experiment.py",
+    "experiments/obstacles.py", "experiments/reproduce_runs.py",
+)
+"""The package sources a run executes (relative to the package): their digest is part of
+a run's key, so editing the simulation or SelfEx invalidates saved runs, and editing the
+tables, the figures or unrelated modules does not."""
+
+TABLE = "table"
+LONG = "long"
+
+
+@dataclass(frozen=True)
+class Row:
+    """One row of the comparison: a pattern, SelfEx, or a SelfEx ablation."""
+
+    label: str
+    """Short id, used in file names and the CSV."""
+    title: str
+    """What the Markdown table shows."""
+    controller: str
+    """``"selfex"`` or a pattern name."""
+    selfex_changes: tuple[tuple[str, object], ...] = ()
+    """SelfExConfig fields changed from the base configuration (ablations)."""
+
+    def selfex_config(self, base: SelfExConfig) -> SelfExConfig | None:
+        """The SelfEx constants of this row, or None for a pattern."""
+        if self.controller != "selfex":
+            return None
+        return replace(base, **dict(self.selfex_changes))
+
+
+PATTERN_ROWS = tuple(Row(name, name, name) for name in PATTERN_NAMES)
+SELFEX_ROW = Row("SelfEx", "SelfEx", "selfex")
+ABLATION_ROWS = (
+    Row("SelfEx-internal", "SelfEx, internal network only (K_ext = 0)", "selfex", (("k_ext", 0.0),)),
+    Row("SelfEx-external", "SelfEx, external network only (K_int = 0)", "selfex", (("k_int", 0.0),)),
+    Row("SelfEx-no-mutation", "SelfEx without α/β mutation", "selfex", (("mutation", False),)),
+)
+ROWS = (*PATTERN_ROWS, SELFEX_ROW, *ABLATION_ROWS)
+ROWS_BY_LABEL = {row.label: row for row in ROWS}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One episode to run: a row, a seed, a length."""
+
+    label: str
+    controller: str
+    seed: int
+    intervals: int
+    length: str
+    """``"table"`` (Table 2 and the ablations) or ``"long"`` (Figure 6 and the walls)."""
+    physics: CreatureConfig
+    selfex: SelfExConfig | None
+    pre_experiment_key: str | None
+    """The pre-experiment cache the repertoires come from (SelfEx only)."""
+    code: str = ""
+    """:func:`code_digest` of the sources that ran it, taken once by the parent."""
+
+    @property
+    def file_name(self) -> str:
+        """The run file's name under ``runs/``."""
+        return f"{self.label}-{self.length}-seed{self.seed}.json"
+
+    def describe(self) -> dict[str, Any]:
+        """Everything the result depends on, as JSON-ready values."""
+        return {
+            "label": self.label, "controller": self.controller, "seed": self.seed,
+            "intervals": self.intervals, "length": self.length,
+            "physics": asdict(replace(self.physics, max_intervals=self.intervals)),
+            "selfex": asdict(self.selfex) if self.selfex is not None else None,
+            "pre_experiment": self.pre_experiment_key,
+            "format": RECORD_FORMAT, "version": __version__, "code": self.code,
+        }
+
+    @property
+    def key(self) -> str:
+        """A digest of :meth:`describe`: equal keys, equal results."""
+        blob = json.dumps(self.describe(), sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def code_digest(root: Path | None = None) -> str:
+    """A digest of the sources in :data:`CODE_PATHS` (file names and contents)."""
+    root = root or Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for entry in CODE_PATHS:
+        path = root / entry
+        for source in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
+            digest.update(str(source.relative_to(root)).encode() + b"\0" + source.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
+def plan_runs(
+    physics: CreatureConfig, selfex: SelfExConfig, runs: int, intervals: int, long_intervals: int,
+    pre_experiment_key: str, code: str = "",
+) -> list[RunSpec]:
+    """Every run of a reproduction, in the order they are reported.
+
+    Patterns are deterministic without perturbations (the paper's footnote 2), so they run
+    once (seed 0) unless ``physics`` turns perturbations on; then they run over every seed.
+    """
+    pattern_seeds = range(runs) if physics.perturbation_probability > 0 else range(1)
+    specs: list[RunSpec] = []
+
+    def add(row: Row, seed: int, length: str) -> None:
+        config = row.selfex_config(selfex)
+        specs.append(RunSpec(
+            row.label, row.controller, seed, intervals if length == TABLE else long_intervals, length,
+            physics, config, pre_experiment_key if config is not None else None, code,
+        ))
+
+    for row in PATTERN_ROWS:
+        for seed in pattern_seeds:
+            add(row, seed, TABLE)
+    for row in (SELFEX_ROW, *ABLATION_ROWS):
+        for seed in range(runs):
+            add(row, seed, TABLE)
+    for row in (SELFEX_ROW, *PATTERN_ROWS):
+        add(row, 0, LONG)
+    return specs
+
+
+def load_record(path: Path, key: str) -> dict[str, Any] | None:
+    """The run file at ``path`` if it exists, parses, and holds ``key``; else None."""
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(record, dict) or record.get("key") != key:
+        return None
+    return record
+
+
+def ignore_sigint() -> None:
+    """Worker initialiser: Ctrl-C is the parent's to handle (it stops the workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def execute_run(spec: RunSpec, path: str, cache_dir: str | None) -> dict[str, Any]:
+    """Plays ``spec``, writes its record to ``path`` atomically and returns it.
+
+    SelfEx repertoires come from the pre-experiment cache, which the parent filled
+    before starting the workers.
+    """
+    started = time.perf_counter()
+    repertoires = None
+    if spec.selfex is not None:
+        pre = run_pre_experiment(spec.physics, spec.selfex, cache_dir=Path(cache_dir) if cache_dir else None)
+        repertoires = pre.repertoires
+    walls = WallContactObserver()
+    result = run_episode(
+        spec.controller, spec.physics, spec.seed, intervals=spec.intervals,
+        selfex_config=spec.selfex, repertoires=repertoires, observers=[walls],
+    )
+    unit_xz = np.round(ground_xz(np.stack(result.positions)), 5)
+    record = {
+        "key": spec.key,
+        "spec": spec.describe(),
+        "result": result.to_json(),
+        "unit_xz": unit_xz.tolist(),
+        "walls": {"contact": walls.contact, "units_in_contact": walls.units_in_contact,
+                  "clearance": [round(c, 5) for c in walls.clearance]},
+        "wall_seconds": round(time.perf_counter() - started, 3),
+    }
+    write_json(path, record)
+    return record

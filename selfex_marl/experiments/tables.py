@@ -1,0 +1,244 @@
+"""Tables of ``selfex reproduce``: Table 2 beside the paper's, the ablations, the walls.
+
+Inputs are the run records written by :mod:`selfex_marl.experiments.reproduce_runs`.
+Lengths are reported in cube edges; σ is the sample standard deviation over runs
+(ddof = 1; the paper does not say which it used), shown only where there are two runs
+or more (a deterministic pattern has one).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments import obstacles
+from selfex_marl.experiments.paper import TABLE_2, TABLE_2_SELFEX_STD
+from selfex_marl.experiments.reproduce_runs import ABLATION_ROWS, PATTERN_ROWS, SELFEX_ROW, Row
+
+CSV_FIELDS = (
+    "section", "label", "title", "runs", "intervals", "failures",
+    "energy_mean", "energy_std", "avg_delta_s_mean", "avg_delta_s_std", "net_travel_mean", "net_travel_std",
+    "at_wall_fraction",
+    "alpha_mean", "beta_mean",
+    "paper_energy", "paper_energy_std", "paper_avg_delta_s", "paper_avg_delta_s_std",
+)
+
+
+def centroid_xz(record: dict[str, Any]) -> np.ndarray:
+    """The creature's centre (mean of its cubes) in the paper's XZ plane, per step (steps, 2)."""
+    return np.asarray(record["unit_xz"], dtype=float).mean(axis=1)
+
+
+def net_travel(record: dict[str, Any], edge: float) -> float:
+    """Straight-line distance of the creature's centre from start to end, per interval (cube edges).
+
+    avgΔS counts every unit's displacement, wiggling included; this counts progress only.
+    """
+    intervals = record["result"]["intervals"]
+    if not intervals:
+        return math.nan
+    xz = centroid_xz(record)
+    return float(np.linalg.norm(xz[2 * intervals] - xz[0]) / edge / intervals)
+
+
+def at_wall_fraction(record: dict[str, Any]) -> float:
+    """Share of the run's intervals spent at a wall (see :mod:`~selfex_marl.experiments.obstacles`)."""
+    per_interval = record["result"]["per_interval"]["avg_delta_s"]
+    if not per_interval:
+        return math.nan
+    walls = record["walls"]
+    return obstacles.summarise(walls["contact"], walls["clearance"], per_interval, 0.0)["at_wall_intervals"] / len(
+        per_interval)
+
+
+def _mean_std(values: Sequence[float]) -> tuple[float, float]:
+    finite = [v for v in values if math.isfinite(v)]
+    if not finite:
+        return math.nan, math.nan
+    mean = float(np.mean(finite))
+    std = float(np.std(finite, ddof=1)) if len(finite) > 1 else math.nan
+    return mean, std
+
+
+def row_stats(row: Row, records: Sequence[dict[str, Any]], edge: float) -> dict[str, Any]:
+    """Mean and σ over the runs of one row (per-run values are means over intervals)."""
+    energy = _mean_std([r["result"]["energy"] for r in records])
+    delta_s = _mean_std([r["result"]["avg_delta_s"] / edge for r in records])
+    travel = _mean_std([net_travel(r, edge) for r in records])
+    failures = sum(1 for r in records if r["result"]["failure"] or r["result"]["physics_error"])
+    paper = TABLE_2.get(row.label, {})
+    paper_std = TABLE_2_SELFEX_STD if row is SELFEX_ROW else {}
+    return {
+        "label": row.label, "title": row.title, "runs": len(records),
+        "intervals": sorted({r["result"]["intervals"] for r in records}),
+        "failures": failures,
+        "energy_mean": energy[0], "energy_std": energy[1],
+        "avg_delta_s_mean": delta_s[0], "avg_delta_s_std": delta_s[1],
+        "net_travel_mean": travel[0], "net_travel_std": travel[1],
+        "at_wall_fraction": _mean_std([at_wall_fraction(r) for r in records])[0],
+        "alpha_mean": float(np.mean([r["result"]["mutations"]["alpha"] for r in records])) if records else math.nan,
+        "beta_mean": float(np.mean([r["result"]["mutations"]["beta"] for r in records])) if records else math.nan,
+        "paper_energy": paper.get("energy", math.nan), "paper_energy_std": paper_std.get("energy", math.nan),
+        "paper_avg_delta_s": paper.get("avg_delta_s", math.nan),
+        "paper_avg_delta_s_std": paper_std.get("avg_delta_s", math.nan),
+    }
+
+
+def _pm(mean: float, std: float, digits: int) -> str:
+    if not math.isfinite(mean):
+        return "—"
+    if not math.isfinite(std):
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+def _percent(fraction: float) -> str:
+    return "—" if not math.isfinite(fraction) else f"{100 * fraction:.0f} %"
+
+
+def _runs_cell(stats: dict[str, Any]) -> str:
+    cell = str(stats["runs"])
+    if stats["failures"]:
+        cell += f" ({stats['failures']} stopped early)"
+    return cell
+
+
+def header_lines(physics: CreatureConfig, settings: dict[str, Any]) -> list[str]:
+    """The Markdown lines that say what produced a table: the physics and the run settings."""
+    fields = ", ".join(f"`{k}={v}`" for k, v in asdict(physics).items() if k != "max_intervals")
+    lines = [f"- {name}: {value}" for name, value in settings.items()]
+    lines.append(f"- CreatureConfig: {fields}")
+    return lines
+
+
+def format_table2(pattern_stats: Iterable[dict], selfex_stats: dict, ablation_stats: Iterable[dict],
+                  header: Sequence[str]) -> str:
+    """Table 2 (patterns, SelfEx) beside the paper's, then the ablations, as Markdown."""
+    lines = [
+        "# Table 2, reproduced", "",
+        "Per time interval, averaged over the creature: EnC_tot (energy summed over units) and avgΔS "
+        "(ΔS averaged over units, cube edges); mean ± σ over runs (σ: sample, ddof = 1). "
+        "*Net travel* is the creature centre's start-to-end distance per interval: progress "
+        "without the wiggle that avgΔS also counts. *At wall*: share of intervals with a unit touching "
+        "or within one edge of a wall (see obstacles.md); where it is large, the walls, not the "
+        "controller, bound the measures. Patterns are deterministic, so one run each.", "",
+        *header, "",
+        "## Patterns and SelfEx", "",
+        "| MP | runs | EnC_tot | paper | avgΔS | paper | net travel | at wall |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for s in [*pattern_stats, selfex_stats]:
+        lines.append(
+            f"| {s['title']} | {_runs_cell(s)} | {_pm(s['energy_mean'], s['energy_std'], 2)} "
+            f"| {_pm(s['paper_energy'], s['paper_energy_std'], 2)} "
+            f"| {_pm(s['avg_delta_s_mean'], s['avg_delta_s_std'], 3)} "
+            f"| {_pm(s['paper_avg_delta_s'], s['paper_avg_delta_s_std'], 3)} "
+            f"| {_pm(s['net_travel_mean'], s['net_travel_std'], 3)} | {_percent(s['at_wall_fraction'])} |"
+        )
+    lines += [
+        "", "## Ablations (not in the paper)", "",
+        "Same seeds and intervals as SelfEx above; α, β = mean mutations per run (whole creature).", "",
+        "| variant | runs | EnC_tot | avgΔS | net travel | at wall | α | β |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for s in [selfex_stats, *ablation_stats]:
+        lines.append(
+            f"| {s['title']} | {_runs_cell(s)} | {_pm(s['energy_mean'], s['energy_std'], 2)} "
+            f"| {_pm(s['avg_delta_s_mean'], s['avg_delta_s_std'], 3)} "
+            f"| {_pm(s['net_travel_mean'], s['net_travel_std'], 3)} | {_percent(s['at_wall_fraction'])} "
+            f"| {s['alpha_mean']:.1f} | {s['beta_mean']:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def format_csv(sections: Sequence[tuple[str, Sequence[dict]]]) -> str:
+    """All rows, one per line, with the paper's values where it has them (empty otherwise)."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=CSV_FIELDS, lineterminator="\n")
+    writer.writeheader()
+    for section, rows in sections:
+        for s in rows:
+            cells = {"section": section}
+            for name in CSV_FIELDS[1:]:
+                value = s[name]
+                if isinstance(value, list):
+                    value = "/".join(str(v) for v in value)
+                elif isinstance(value, float):
+                    value = "" if not math.isfinite(value) else f"{value:.6g}"
+                cells[name] = value
+            writer.writerow(cells)
+    return buffer.getvalue()
+
+
+def build_tables(records: dict[str, list[dict[str, Any]]], edge: float) -> dict[str, Any]:
+    """Stats of every row, grouped as the tables show them (rows without records are empty)."""
+    return {
+        "patterns": [row_stats(row, records.get(row.label, []), edge) for row in PATTERN_ROWS],
+        "selfex": row_stats(SELFEX_ROW, records.get(SELFEX_ROW.label, []), edge),
+        "ablations": [row_stats(row, records.get(row.label, []), edge) for row in ABLATION_ROWS],
+    }
+
+
+def write_table2(out: Path, stats: dict[str, Any], header: Sequence[str]) -> tuple[Path, Path]:
+    """Writes ``table2.md`` and ``table2.csv`` under ``out``; returns their paths."""
+    md, table_csv = out / "table2.md", out / "table2.csv"
+    write_text(md, format_table2(stats["patterns"], stats["selfex"], stats["ablations"], header))
+    write_text(table_csv, format_csv([
+        ("table2", [*stats["patterns"], stats["selfex"]]), ("ablation", stats["ablations"]),
+    ]))
+    return md, table_csv
+
+
+def obstacle_stats(record: dict[str, Any], edge: float, threshold: float) -> dict[str, Any]:
+    """Obstacle measures of one (long) run, plus how far it got; ``threshold`` in cube edges."""
+    per_interval = [v / edge for v in record["result"]["per_interval"]["avg_delta_s"]]
+    summary = obstacles.summarise(record["walls"]["contact"], record["walls"]["clearance"], per_interval, threshold)
+    xz = centroid_xz(record)
+    reached = np.linalg.norm(xz - xz[0], axis=1).max() / edge if len(xz) else math.nan
+    return {
+        "label": record["spec"]["label"], "intervals": len(per_interval), **summary,
+        "net_travel": float(np.linalg.norm(xz[-1] - xz[0]) / edge), "farthest": float(reached),
+        "stopped_early": record["result"]["failure"] or record["result"]["physics_error"],
+    }
+
+
+def format_obstacles(rows: Sequence[dict[str, Any]], threshold: float, arena_size: float, header: Sequence[str]) -> str:
+    """The obstacle-avoidance table as Markdown."""
+    lines = [
+        "# Obstacle avoidance, measured", "",
+        f"Long runs (SelfEx, seed 0, and each pattern) in a square arena of {arena_size:g} edges, "
+        "starting at its centre. Steps are clock phases (two per interval), read at phase ends. "
+        "A *contact step* ends with a unit touching a wall; an interval is *at the wall* when "
+        "it has a contact step or a unit ends a step within one edge of a wall; *stuck* = at "
+        f"the wall with avgΔS < {threshold:g} edges; a *visit* is a run of at-the-wall intervals, "
+        "an *escape* a visit that ends before the run does (the creature stepped back). "
+        "*Outside*: steps ending with a unit's centre past a wall's face (through or over it: "
+        "a physics problem). *Farthest*: the creature centre's largest distance from its start (edges).", "",
+        *header, "",
+        "| run | intervals | contact steps | contact intervals | at-wall intervals | visits | escapes "
+        "| stuck intervals | longest stuck | first contact | outside | net travel | farthest |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        first = "—" if r["first_contact_interval"] is None else str(r["first_contact_interval"])
+        name = r["label"] + (" (stopped early)" if r["stopped_early"] else "")
+        lines.append(
+            f"| {name} | {r['intervals']} | {r['contact_steps']} | {r['contact_intervals']} "
+            f"| {r['at_wall_intervals']} | {r['visits']} | {r['escapes']} | {r['stuck_intervals']} "
+            f"| {r['longest_stuck']} | {first} | {r['outside_steps']} | {r['net_travel']:.2f} | {r['farthest']:.2f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_text(path: Path, text: str) -> None:
+    """Writes ``text`` atomically (a temporary file beside it, then a rename)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
