@@ -7,7 +7,6 @@ import contextlib
 import json
 from pathlib import Path
 
-from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.io import ensure_writable, write_json
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
@@ -80,7 +79,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
             ensure_writable(getattr(args, option), f"--{option}")
     repertoires = repertoire_path = None
     if args.controller == "selfex":
-        pre = run_pre_experiment(config, SelfExConfig(), cache_dir=args.cache_dir)
+        pre = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir)
         print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
         repertoires, repertoire_path = pre.repertoires, pre.cache_path
     observers: list[EpisodeObserver] = [_IntervalPrinter()]
@@ -90,10 +89,11 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
 
             observers.append(telemetry.enter_context(RunRecorder(
                 args.rrd, config, controller=args.controller, seed=args.seed,
-                selfex_config=SelfExConfig() if args.controller == "selfex" else None,
+                selfex_config=args.selfex_config if args.controller == "selfex" else None,
             )))
         result = _run(
             args, config, repertoire_path, faults, intervals=args.intervals, repertoires=repertoires,
+            selfex_config=args.selfex_config if args.controller == "selfex" else None,
             record_messages=bool(args.messages or args.rrd), observers=observers,
         )
     summary = result.metrics.summary()

@@ -1,0 +1,306 @@
+"""One SelfEx agent in its own OS process: ``python -m selfex_marl.distributed.agent_process``.
+
+The process builds its own lymphnode from the cached pre-experiment file (its unit's
+repertoire), the :class:`~selfex_marl.agents.config.SelfExConfig` and its seed stream
+(``SeedSequence(seed).spawn(n)[unit]``, as :func:`~selfex_marl.experiments.runner.make_selfex_agents`
+does), then:
+
+1. listens for its neighbours on 127.0.0.1 and connects to the environment (``Hello``);
+2. gets ``Setup`` (the chain and its neighbours' ports), links to its neighbours
+   (:class:`~selfex_marl.distributed.tcp_transport.TcpTransport`), answers ``Ready``;
+3. serves the environment's commands with :meth:`~selfex_marl.agents.unit_agents.UnitAgent.serve`
+   until ``Stop``, the end of the environment's stream, or ``idle_timeout`` without a command.
+
+It imports no physics. Exit status: 0 after ``Stop``, 1 on a failure (reported to the
+environment first when possible), 2 on bad arguments or an unreadable repertoire.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import ctypes
+import dataclasses
+import json
+import os
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from selfex_marl.agents.antibody import Repertoire
+from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.link import Command, EndInterval, Failure, IntervalReport, Reply, Stop
+from selfex_marl.agents.lymphnode import Lymphnode
+from selfex_marl.agents.unit_agents import SelfExAgent
+from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
+from selfex_marl.distributed.wire import (
+    Hello, IdleWatch, Ready, ReportEnvelope, Setup, WireError, decode_to_agent, drain, encode, read_frame_payload,
+)
+from selfex_marl.messaging.bus import ChainTopology, DeliveryTimeout, Mailbox, MessageBus
+from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, FrameError
+from selfex_marl.messaging.messages import Message, Round
+
+
+def load_unit_repertoire(path: str | os.PathLike, unit: int) -> Repertoire:
+    """Reads unit ``unit``'s repertoire from a pre-experiment cache file (``pre_experiment-*.npz``).
+
+    Raises:
+        OSError: the file cannot be read.
+        KeyError: the file has no repertoire for ``unit``.
+    """
+    names = [f.name for f in dataclasses.fields(Repertoire)]
+    with np.load(path) as data:
+        return Repertoire(**{name: data[f"{unit}_{name}"] for name in names})
+
+
+def _log(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+class AgentLink:
+    """The agent's end of its link to the environment, over one TCP connection.
+
+    Has the agent-side interface of :class:`~selfex_marl.agents.link.QueueLink`
+    (``receive`` / ``reply``), so :meth:`UnitAgent.serve` runs on it unchanged.
+
+    Args:
+        agent: this agent's id.
+        reader, writer: the connection to the environment.
+        idle_timeout: seconds to wait for a command before giving up on the environment.
+        max_frame: largest accepted payload, in bytes.
+        annotate: returns what an interval's reply carries besides the report: the
+            messages sent and the neighbour links given up during the interval.
+    """
+
+    def __init__(
+        self, agent: str, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *, idle_timeout: float,
+        max_frame: int = DEFAULT_MAX_SIZE,
+        annotate: Callable[[], tuple[tuple[Message, ...], dict[str, str]]] = lambda: ((), {}),
+    ) -> None:
+        self.agent = agent
+        self._reader, self._writer = reader, writer
+        self.idle_timeout = idle_timeout
+        self.max_frame = max_frame
+        self.annotate = annotate
+        self.errors: list[str] = []
+        self._interval = -1
+        self._watch = IdleWatch(writer, idle_timeout, lambda: self._refuse(
+            f"{agent}: no frame from the environment within {idle_timeout:g} s; giving up its link"))
+
+    async def read(self) -> Setup | Command:
+        """The next well-formed frame from the environment; ``Stop`` when it is gone.
+
+        A malformed frame, or one of an unknown type, is refused (logged) and skipped.
+        """
+        while True:
+            try:
+                payload = await read_frame_payload(self._reader, max_size=self.max_frame)
+                self._watch.touch()
+            except FrameError as exc:  # the stream is inside a frame: nothing more can be read
+                self._refuse(f"{self.agent}: gave up the environment link: {exc}")
+                return Stop()
+            except (ConnectionError, OSError) as exc:
+                self._refuse(f"{self.agent}: lost the environment link: {exc}")
+                return Stop()
+            if payload is None:
+                return Stop()  # the environment closed: the episode is over
+            try:
+                return decode_to_agent(payload)
+            except WireError as exc:
+                self._refuse(f"{self.agent}: refused a frame from the environment: {exc}")
+
+    async def receive(self) -> Command:
+        """Agent side: the next command."""
+        command = await self.read()
+        if isinstance(command, Setup):
+            self._refuse(f"{self.agent}: refused a second Setup")
+            return await self.receive()
+        if isinstance(command, EndInterval):
+            self._interval = command.interval
+        return command
+
+    async def reply(self, reply: Reply | Hello | Ready) -> None:
+        """Agent side: answers the last command (an interval's report with its annotations)."""
+        if isinstance(reply, IntervalReport):
+            sent, dropped = self.annotate()
+            reply = ReportEnvelope(self._interval, reply, sent, dropped)
+        self._writer.write(encode(reply))
+        await drain(self._writer, self.idle_timeout)
+
+    def close(self) -> None:
+        """Closes the link to the environment."""
+        self._watch.stop()
+        self._writer.close()
+
+    def _refuse(self, line: str) -> None:
+        self.errors.append(line)
+        _log(line)
+
+
+class NetworkedSelfExAgent(SelfExAgent):
+    """A :class:`SelfExAgent` whose neighbours may go away (their process died or went silent).
+
+    A lost neighbour is dropped from the lymphnode (:meth:`Lymphnode.drop_neighbour`) and
+    its pending messages from the inbox; the agent carries on with the neighbours it has.
+    A receive waits until every remaining neighbour's messages are in, a link is lost
+    (then it drops that neighbour and waits for the rest), or the bus timeout passes
+    (then it drops the neighbours that stayed silent, closing their links).
+    """
+
+    def __init__(
+        self, agent_id: str, lymphnode: Lymphnode, mailbox: Mailbox, transport: TcpTransport, silence_timeout: float,
+    ) -> None:
+        super().__init__(agent_id, lymphnode, mailbox)
+        self.silence_timeout = silence_timeout
+        """The bus timeout: how long a receive waits before dropping the silent neighbours."""
+        self._transport = transport
+        self._dropped: dict[str, str] = {}
+
+    def take_dropped(self) -> dict[str, str]:
+        """Returns and forgets the neighbours dropped since the last call, with why."""
+        dropped, self._dropped = self._dropped, {}
+        return dropped
+
+    async def end_interval(self, command: EndInterval) -> IntervalReport:
+        self._drop_lost()
+        return await super().end_interval(command)
+
+    def _drop_lost(self) -> None:
+        for neighbour, reason in self._transport.lost.items():
+            if neighbour in self._node.neighbours:
+                self._node.drop_neighbour(neighbour)
+                self._transport.inbox(self.agent_id).discard(neighbour)
+                self._dropped[neighbour] = reason
+
+    async def _receive(self, interval: int, round: Round, per_neighbour: int) -> tuple[Message, ...]:
+        while True:
+            loss = self._transport.loss_signal()  # before the check, so no loss slips between
+            self._drop_lost()
+            receive = asyncio.ensure_future(super()._receive(interval, round, per_neighbour))
+            lost = asyncio.ensure_future(loss.wait())
+            try:
+                await asyncio.wait({receive, lost}, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                lost.cancel()
+                if not receive.done():
+                    receive.cancel()
+                    await asyncio.gather(receive, return_exceptions=True)
+            if receive.cancelled():
+                continue  # a link was lost: drop it and wait for the others
+            try:
+                return receive.result()
+            except DeliveryTimeout as exc:
+                arrived = [sender for sender, _ in exc.arrived]
+                for neighbour in self._node.neighbours:
+                    if arrived.count(neighbour) < per_neighbour:
+                        self._transport.drop(
+                            neighbour, f"silent for {self.silence_timeout:g} s in interval {interval} round {round!r}",
+                        )
+
+
+async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: SelfExConfig) -> int:
+    """Connects, links to the neighbours, serves; returns the exit status."""
+    agent = args.agent
+    transport = TcpTransport(agent, max_frame=args.max_frame, handshake_timeout=args.connect_timeout,
+                             idle_timeout=args.idle_timeout, record=args.record)
+    writer = link = None
+    try:
+        port = await transport.listen()
+        async with asyncio.timeout(args.connect_timeout):
+            reader, writer = await asyncio.open_connection(HOST, args.env_port)
+        link = AgentLink(agent, reader, writer, idle_timeout=args.idle_timeout, max_frame=args.max_frame)
+        await link.reply(Hello(agent, os.getpid(), port))
+        async with asyncio.timeout(args.connect_timeout):
+            setup = await link.read()
+        if not isinstance(setup, Setup):
+            _log(f"{agent}: expected Setup from the environment, got {type(setup).__name__}")
+            return 1
+        try:
+            topology = ChainTopology(setup.agents)
+            if topology.index(agent) != args.unit:
+                raise ValueError(f"{agent} is at position {topology.index(agent)} of the chain, not {args.unit}")
+            neighbours = topology.neighbours(agent)
+            if set(setup.peers) != set(neighbours):
+                raise ValueError(f"Setup gives ports for {sorted(setup.peers)}, the neighbours are {list(neighbours)}")
+            higher = {nb: setup.peers[nb] for nb in neighbours if topology.index(nb) > args.unit}
+            lower = [nb for nb in neighbours if topology.index(nb) < args.unit]
+            await transport.connect(higher, lower, args.connect_timeout)
+        except (PeerTimeout, ValueError, OSError) as exc:
+            await link.reply(Failure(agent, f"{type(exc).__name__}: {exc}"))
+            return 1
+        streams = np.random.SeedSequence(args.seed).spawn(len(setup.agents))  # as make_selfex_agents
+        node = Lymphnode(agent, repertoire, neighbours, config, np.random.default_rng(streams[args.unit]))
+        bus = MessageBus(setup.agents, timeout=args.neighbour_timeout, transport=transport)
+        unit_agent = NetworkedSelfExAgent(agent, node, bus.mailbox(agent), transport, args.neighbour_timeout)
+        link.annotate = lambda: (transport.take_sent(), unit_agent.take_dropped())
+        await link.reply(Ready())
+        try:
+            await unit_agent.serve(link)
+        except Exception:  # noqa: BLE001 - serve() has reported it to the environment
+            return 1
+        return 0
+    except TimeoutError:
+        _log(f"{agent}: the environment did not answer within {args.connect_timeout:g} s")
+        return 1
+    except (ConnectionError, OSError) as exc:
+        _log(f"{agent}: lost the environment: {exc}")
+        return 1
+    finally:
+        transport.close("agent process ends")
+        if link is not None:
+            link.close()
+        elif writer is not None:
+            writer.close()
+
+
+def _die_with_parent(parent: int) -> None:
+    """Asks Linux to kill this process when its parent dies (no orphans even on SIGKILL)."""
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if parent and os.getppid() != parent:  # it died before we asked
+        os._exit(1)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Returns the parser of the agent process's command line."""
+    parser = argparse.ArgumentParser(prog="python -m selfex_marl.distributed.agent_process", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env-port", type=int, required=True, help="port of the environment on 127.0.0.1")
+    parser.add_argument("--agent", required=True, help="this agent's id, e.g. unit_3")
+    parser.add_argument("--unit", type=int, required=True, help="its index in the chain")
+    parser.add_argument("--repertoires", type=Path, required=True, help="pre-experiment cache file (.npz)")
+    parser.add_argument("--seed", type=int, required=True, help="the run's seed")
+    parser.add_argument("--selfex-config", default="{}", help="SelfExConfig fields as a JSON object")
+    parser.add_argument("--record", action="store_true", help="report every message sent")
+    parser.add_argument("--neighbour-timeout", type=float, default=5.0, help="s to wait for a neighbour's messages")
+    parser.add_argument("--connect-timeout", type=float, default=10.0, help="s to connect and link at start")
+    parser.add_argument("--idle-timeout", type=float, default=300.0, help="s without a frame before a link is lost")
+    parser.add_argument("--max-frame", type=int, default=DEFAULT_MAX_SIZE, help="largest accepted frame, bytes")
+    parser.add_argument("--parent-pid", type=int, default=0, help="exit at once if this is not our parent")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the agent process."""
+    args = build_parser().parse_args(argv)
+    _die_with_parent(args.parent_pid)
+    try:
+        config = SelfExConfig(**json.loads(args.selfex_config))
+        repertoire = load_unit_repertoire(args.repertoires, args.unit)
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        _log(f"{args.agent}: cannot build the lymphnode: {type(exc).__name__}: {exc}")
+        return 2
+    try:
+        return asyncio.run(run_agent(args, repertoire, config))
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,539 @@
+"""The environment's side of a tcp run: agent processes, their links, the same runner loop.
+
+:class:`TcpEpisodeRunner` is an :class:`~selfex_marl.experiments.runner.EpisodeRunner`
+whose agents live in their own processes
+(:mod:`selfex_marl.distributed.agent_process`). It keeps the runner's loop (reset, one
+``Observe`` per phase, one ``EndInterval`` per interval, deadlines, failures) and changes
+only how agents start and stop and what a link is: an :class:`EnvLink` over one TCP
+connection, with the ``commands`` / ``replies`` interface of
+:class:`~selfex_marl.agents.link.QueueLink` that the runner's ``_ask`` uses.
+
+Startup: listen on 127.0.0.1; start one process per unit (each in its own session, so a
+Ctrl-C reaches only this process, which then stops them); accept one ``Hello`` per agent
+from the process it started (pid checked; any other connection is refused); send each its
+``Setup``; wait for every ``Ready``. Each step has a deadline, and an agent process that
+exits early or does not connect fails the start with :class:`TcpStartupError` naming it,
+after every process was stopped.
+
+Faults: an agent killed by an injected fault, or whose connection is lost, is passive from
+then on (zero force, no more commands) and the run goes on; the event is in
+:attr:`EpisodeResult.faults` and goes to every observer's ``on_fault``. An agent that
+*reports* a failure, or does not answer in time, ends the run as in-process.
+
+Cleanup: on every way out (the end, an error, Ctrl-C) the live agents get ``Stop``; those
+not gone within ``stop_timeout`` get SIGTERM, then SIGKILL, to their process group.
+Agents also exit when the environment's connection ends, and on Linux are killed by the
+kernel if this process dies (``PR_SET_PDEATHSIG``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.link import Action, EndInterval, Failure, Observe, Stop
+from selfex_marl.config import CreatureConfig
+from selfex_marl.distributed.faults import Fault, check_faults
+from selfex_marl.distributed.tcp_transport import HOST
+from selfex_marl.distributed.wire import (
+    Hello, IdleWatch, Ready, ReportEnvelope, Setup, WireError, decode_to_env, encode, read_frame_payload, read_payload,
+)
+from selfex_marl.envs.creature import CreatureEnv
+from selfex_marl.experiments.runner import EpisodeObserver, EpisodeResult, EpisodeRunner
+from selfex_marl.messaging.bus import ChainTopology
+from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, FrameError
+from selfex_marl.messaging.messages import ROUNDS, Message, MessageError
+
+_PASSIVE_FORCE = np.zeros(3, dtype=np.float32)
+_POLL = 0.01  # s between two looks at a process that should exit
+
+
+class TcpStartupError(ConnectionError):
+    """The agent processes could not all be started, connected and linked in time."""
+
+
+@dataclass(frozen=True, slots=True)
+class LinkLost:
+    """Put in an :class:`EnvLink`'s replies when its connection ends: the agent is gone."""
+
+    agent: str
+    reason: str
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+class _CommandSink:
+    """``put_nowait`` of a queue, writing the command to the agent's socket at once."""
+
+    def __init__(self, writer: asyncio.StreamWriter) -> None:
+        self._writer = writer
+
+    def put_nowait(self, command: Any) -> None:
+        if not self._writer.is_closing():
+            self._writer.write(encode(command))
+
+
+class _Replies:
+    """One agent's replies: ``put_nowait`` and ``get`` of a queue, where ``get`` returns a future.
+
+    The runner waits on ``asyncio.ensure_future(replies.get())`` for every agent and
+    command; a future needs no task per wait, unlike ``asyncio.Queue.get``.
+    """
+
+    def __init__(self) -> None:
+        self._items: collections.deque[Any] = collections.deque()
+        self._waiter: asyncio.Future[Any] | None = None
+
+    def put_nowait(self, item: Any) -> None:
+        waiter, self._waiter = self._waiter, None
+        if waiter is not None and not waiter.done():  # a cancelled wait leaves the item queued
+            waiter.set_result(item)
+        else:
+            self._items.append(item)
+
+    def get(self) -> asyncio.Future[Any]:
+        future = asyncio.get_running_loop().create_future()
+        if self._items:
+            future.set_result(self._items.popleft())
+        else:
+            self._waiter = future
+        return future
+
+
+class EnvLink:
+    """The environment's end of one agent's link: ``commands.put_nowait`` and ``replies.get``.
+
+    A reader task decodes every frame from the agent. Replies go to :attr:`replies`; an
+    interval report's annotations (messages sent, neighbours dropped) go to ``on_report``.
+    A frame that is malformed or of an unknown type is refused (logged) and skipped; one
+    that desynchronises the stream (oversized, truncated), or the end of the stream, ends
+    the link with a :class:`LinkLost` in :attr:`replies`.
+    """
+
+    def __init__(
+        self, agent: str, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *,
+        on_report: Callable[[str, ReportEnvelope], None], idle_timeout: float, max_frame: int,
+        log: Callable[[str], None],
+    ) -> None:
+        self.agent = agent
+        self.commands = _CommandSink(writer)
+        self.replies = _Replies()
+        self._writer = writer
+        self._on_report, self._log = on_report, log
+        self.errors: list[str] = []
+        self._task = asyncio.create_task(self._read(reader, idle_timeout, max_frame), name=f"env<-{agent}")
+
+    async def _read(self, reader: asyncio.StreamReader, idle_timeout: float, max_frame: int) -> None:
+        reason = "the connection closed"
+        watch = IdleWatch(self._writer, idle_timeout, lambda: self._refuse(
+            f"environment: no frame from {self.agent} within {idle_timeout:g} s; closing its link"))
+        while True:
+            try:
+                payload = await read_frame_payload(reader, max_size=max_frame)
+                watch.touch()
+            except FrameError as exc:
+                reason = str(exc)
+                self._refuse(f"environment: refused a frame from {self.agent}: {exc}; closing its link")
+                break
+            except (ConnectionError, OSError) as exc:
+                reason = f"{type(exc).__name__}: {exc}"
+                break
+            if payload is None:
+                break
+            try:
+                reply = decode_to_env(payload)
+                if isinstance(reply, Hello):
+                    raise WireError("a second Hello")
+                if isinstance(reply, Failure) and reply.agent != self.agent:
+                    raise WireError(f"a Failure naming {reply.agent!r}")
+            except (MessageError, ValueError, RecursionError) as exc:  # the stream is at a frame boundary
+                self._refuse(f"environment: refused a frame from {self.agent}: {exc}")
+                continue
+            if isinstance(reply, ReportEnvelope):
+                self._on_report(self.agent, reply)
+                reply = reply.report
+            self.replies.put_nowait(reply)
+        watch.stop()
+        if watch.fired:
+            reason = f"no frame within {idle_timeout:g} s"
+        self._writer.close()
+        self.replies.put_nowait(LinkLost(self.agent, reason))
+
+    def _refuse(self, line: str) -> None:
+        self.errors.append(line)
+        self._log(line)
+
+    async def close(self) -> None:
+        """Closes the connection and ends the reader."""
+        self._writer.close()
+        self._task.cancel()
+        await asyncio.gather(self._task, return_exceptions=True)
+
+
+class AgentProcesses:
+    """The agent processes of one run, each in its own session (process group).
+
+    Args:
+        commands: agent id -> the command line that starts it.
+    """
+
+    def __init__(self, commands: dict[str, list[str]]) -> None:
+        self.procs: dict[str, subprocess.Popen] = {}
+        try:
+            for agent, command in commands.items():
+                self.procs[agent] = subprocess.Popen(
+                    command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, start_new_session=True,
+                )
+        except BaseException:
+            self.kill_all()
+            raise
+
+    def exited(self, agent: str) -> int | None:
+        """The exit status of ``agent``'s process, or None while it runs."""
+        return self.procs[agent].poll()
+
+    def signal(self, agent: str, sig: int) -> None:
+        """Sends ``sig`` to ``agent``'s process group (its process and anything it started)."""
+        proc = self.procs[agent]
+        if proc.poll() is None:
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    async def wait(self, agents: Sequence[str], timeout: float) -> list[str]:
+        """Waits up to ``timeout`` s for the processes of ``agents`` to exit; returns those still running."""
+        deadline = time.monotonic() + timeout
+        running = [a for a in agents if self.exited(a) is None]
+        while running and time.monotonic() < deadline:
+            await asyncio.sleep(_POLL)
+            running = [a for a in running if self.exited(a) is None]
+        return running
+
+    async def kill(self, agent: str, timeout: float = 5.0) -> None:
+        """SIGKILLs ``agent``'s process group and waits (bounded) until the process is gone."""
+        self.signal(agent, signal.SIGKILL)
+        if await self.wait([agent], timeout):
+            raise RuntimeError(f"{agent}'s process survived SIGKILL for {timeout:g} s")
+
+    async def shutdown(self, grace: float) -> None:
+        """Lets the processes exit for ``grace`` s, then SIGTERM, then SIGKILL."""
+        running = await self.wait(list(self.procs), grace)
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            for agent in running:
+                self.signal(agent, sig)
+            running = await self.wait(running, 2.0)
+        self.kill_all()
+
+    def kill_all(self) -> None:
+        """SIGKILLs and reaps every process still running (synchronous: the last resort)."""
+        for agent, proc in self.procs.items():
+            if proc.poll() is None:
+                self.signal(agent, signal.SIGKILL)
+                try:
+                    proc.wait(timeout=5.0)
+                except subprocess.TimeoutExpired:
+                    _stderr(f"environment: {agent} (pid {proc.pid}) survived SIGKILL")
+
+    def alive(self) -> list[int]:
+        """Pids of the processes still running."""
+        return [proc.pid for proc in self.procs.values() if proc.poll() is None]
+
+
+def agent_command(
+    agent: str, unit: int, *, env_port: int, repertoire_path: Path, seed: int, selfex_config: SelfExConfig,
+    record: bool, neighbour_timeout: float, connect_timeout: float, idle_timeout: float, max_frame: int,
+) -> list[str]:
+    """The command line that starts one agent process."""
+    command = [
+        sys.executable, "-m", "selfex_marl.distributed.agent_process", "--env-port", str(env_port),
+        "--agent", agent, "--unit", str(unit), "--repertoires", str(repertoire_path), "--seed", str(seed),
+        "--selfex-config", json.dumps(asdict(selfex_config)), "--neighbour-timeout", repr(neighbour_timeout),
+        "--connect-timeout", repr(connect_timeout), "--idle-timeout", repr(idle_timeout),
+        "--max-frame", str(max_frame), "--parent-pid", str(os.getpid()),
+    ]
+    return command + (["--record"] if record else [])
+
+
+class TcpEpisodeRunner(EpisodeRunner):
+    """Drives ``env`` with one SelfEx agent process per unit, over TCP on 127.0.0.1.
+
+    Args:
+        env: the creature; its ``max_intervals`` sets the episode length.
+        repertoire_path: the pre-experiment cache file the agents read their repertoires from.
+        selfex_config: the lymphnodes' constants.
+        record: collect every message for :attr:`EpisodeResult.traffic`.
+        reply_timeout: seconds to wait for all agents' replies to one command.
+        observers: the runner's observers (they also get ``on_fault``).
+        faults: faults to inject (see :mod:`selfex_marl.distributed.faults`).
+        neighbour_timeout: seconds an agent waits for a neighbour's messages before it
+            drops that neighbour; keep it below ``reply_timeout``.
+        connect_timeout: seconds for every agent to connect, and again to link up.
+        handshake_timeout: seconds a new connection has to send its ``Hello``.
+        idle_timeout: seconds a link may carry nothing before it counts as lost.
+        stop_timeout: seconds the agents get to exit after ``Stop`` before SIGTERM / SIGKILL.
+        max_frame: largest accepted frame payload, bytes.
+        command_for: agent id, unit index, env port -> its command line; replaces
+            :func:`agent_command` (tests use it to start a peer that never connects).
+        on_listening: called with the environment's port once it listens (tests).
+    """
+
+    def __init__(
+        self, env: CreatureEnv, repertoire_path: str | os.PathLike, selfex_config: SelfExConfig | None = None, *,
+        record: bool = False, reply_timeout: float = 30.0, observers: Sequence[EpisodeObserver] = (),
+        faults: Sequence[Fault] = (), neighbour_timeout: float = 5.0, connect_timeout: float = 30.0,
+        handshake_timeout: float = 5.0, idle_timeout: float = 300.0, stop_timeout: float = 3.0, max_frame: int = DEFAULT_MAX_SIZE,
+        command_for: Callable[[str, int, int], list[str]] | None = None,
+        on_listening: Callable[[int], None] | None = None, log: Callable[[str], None] = _stderr,
+    ) -> None:
+        super().__init__(env, {a: None for a in env.possible_agents}, None, reply_timeout, observers)  # type: ignore[misc]
+        self.repertoire_path = Path(repertoire_path)
+        self.selfex_config = selfex_config or SelfExConfig()
+        self.record = record
+        self.faults = check_faults(faults, env.possible_agents, env.config.max_intervals)
+        self.neighbour_timeout, self.connect_timeout = neighbour_timeout, connect_timeout
+        self.handshake_timeout = handshake_timeout
+        self.idle_timeout, self.stop_timeout, self.max_frame = idle_timeout, stop_timeout, max_frame
+        self._command_for, self._on_listening, self._log = command_for, on_listening, log
+        self.errors: list[str] = []
+        """Refused connections and frames, as text."""
+        self.processes: AgentProcesses | None = None
+        self._topology = ChainTopology(env.possible_agents)
+        self._seed = 0
+        self._reset_state()
+
+    def _reset_state(self) -> None:
+        self._links: dict[str, EnvLink] = {}  # type: ignore[assignment]
+        self._hellos: dict[str, asyncio.Future[Hello]] = {}
+        self._passive: set[str] = set()
+        self._traffic: list[Message] = []
+        self._events: list[dict[str, Any]] = []
+        self._observes = 0
+        self._interval = 0
+
+    def run(self, controller: str, seed: int) -> EpisodeResult:
+        """Runs one episode; every agent process is gone when this returns or raises."""
+        self._seed = seed
+        self._reset_state()
+        try:
+            return super().run(controller, seed)
+        finally:
+            if self.processes is not None:
+                self.processes.kill_all()
+
+    # ----- startup ----------------------------------------------------------------------
+
+    async def _start_agents(self) -> list[asyncio.Task]:
+        loop = asyncio.get_running_loop()
+        agents = self.env.possible_agents
+        self._hellos = {a: loop.create_future() for a in agents}
+        server = await asyncio.start_server(self._on_connection, HOST, 0)
+        try:
+            port = server.sockets[0].getsockname()[1]
+            if self._on_listening is not None:
+                self._on_listening(port)
+            self.processes = AgentProcesses({a: self._command(a, i, port) for i, a in enumerate(agents)})
+            hellos = await self._await_hellos()
+            server.close()
+            for agent in agents:
+                peers = {nb: hellos[nb].port for nb in self._topology.neighbours(agent)}
+                self._links[agent].commands.put_nowait(Setup(tuple(agents), peers))
+            await self._await_ready()
+        except BaseException as exc:
+            server.close()
+            await self._shutdown(grace=0.0)  # nobody was told to stop: no point waiting
+            if isinstance(exc, TimeoutError):
+                raise TcpStartupError(str(exc)) from None
+            raise
+        return []
+
+    def _command(self, agent: str, unit: int, port: int) -> list[str]:
+        if self._command_for is not None:
+            return self._command_for(agent, unit, port)
+        return agent_command(
+            agent, unit, env_port=port, repertoire_path=self.repertoire_path, seed=self._seed,
+            selfex_config=self.selfex_config, record=self.record, neighbour_timeout=self.neighbour_timeout,
+            connect_timeout=self.connect_timeout, idle_timeout=self.idle_timeout, max_frame=self.max_frame,
+        )
+
+    async def _on_connection(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        peer = writer.get_extra_info("peername")
+        try:
+            payload = await read_payload(reader, max_size=self.max_frame, timeout=self.handshake_timeout)
+            if payload is None:
+                raise WireError("the connection closed before its Hello")
+            hello = decode_to_env(payload)
+            if not isinstance(hello, Hello):
+                raise WireError(f"expected Hello, got {type(hello).__name__}")
+            future = self._hellos.get(hello.agent)
+            if future is None or future.done():
+                raise WireError(f"{hello.agent!r} is not an agent of this run, or is connected already")
+            pid = self.processes.procs[hello.agent].pid if self.processes else None
+            if hello.pid != pid:
+                raise WireError(f"{hello.agent!r} claims pid {hello.pid}, its process is {pid}")
+        except (FrameError, MessageError, ValueError) as exc:
+            self._refuse(f"environment: refused a connection from {peer}: {exc}")
+            writer.close()
+            return
+        except asyncio.CancelledError:  # the run ended first; Python 3.11 would log a cancelled handler
+            writer.close()
+            return
+        self._links[hello.agent] = EnvLink(
+            hello.agent, reader, writer, on_report=self._on_report, idle_timeout=self.idle_timeout,
+            max_frame=self.max_frame, log=self._refuse,
+        )
+        future.set_result(hello)
+
+    async def _await_hellos(self) -> dict[str, Hello]:
+        """Waits until every agent said Hello; fails fast when a process exits first."""
+        deadline = time.monotonic() + self.connect_timeout
+        while True:
+            waiting = [a for a, f in self._hellos.items() if not f.done()]
+            if not waiting:
+                return {a: f.result() for a, f in self._hellos.items()}
+            for agent in waiting:
+                status = self.processes.exited(agent)
+                if status is not None:
+                    raise TcpStartupError(
+                        f"{agent}'s process exited with status {status} before connecting (its stderr says why)")
+            if time.monotonic() >= deadline:
+                raise TcpStartupError(
+                    f"agent(s) {waiting} did not connect to the environment within {self.connect_timeout:g} s")
+            await asyncio.wait([self._hellos[a] for a in waiting], timeout=0.05)
+
+    async def _await_ready(self) -> None:
+        """Waits for every agent's Ready; a Failure or a lost link fails the start."""
+        problems = []
+        try:
+            async with asyncio.timeout(self.connect_timeout):
+                for agent, link in self._links.items():
+                    reply = await link.replies.get()
+                    if isinstance(reply, Failure):
+                        problems.append(f"{agent}: {reply.error}")
+                    elif isinstance(reply, LinkLost):
+                        problems.append(f"{agent}: its link ended ({reply.reason})")
+                    elif not isinstance(reply, Ready):
+                        problems.append(f"{agent}: expected Ready, got {type(reply).__name__}")
+        except TimeoutError:
+            raise TcpStartupError(
+                f"the agents did not link to their neighbours within {self.connect_timeout:g} s; "
+                f"{'; '.join(problems) or 'none reported a problem'}"
+            ) from None
+        if problems:
+            raise TcpStartupError("agents could not link to their neighbours: " + "; ".join(problems))
+
+    # ----- the episode ------------------------------------------------------------------
+
+    async def _ask(self, commands: dict[str, Any]) -> dict[str, Any]:
+        first = next(iter(commands.values()))
+        if isinstance(first, Observe):
+            self._interval = self._observes // 2
+            if self._observes % 2 == 0:
+                await self._inject(self._interval)
+            self._observes += 1
+        elif isinstance(first, EndInterval):
+            self._interval = first.interval
+        replies = await super()._ask({a: c for a, c in commands.items() if a not in self._passive})
+        for agent, reply in list(replies.items()):
+            if isinstance(reply, LinkLost):
+                del replies[agent]
+                self._make_passive(agent, "lost", reply.reason)
+        if isinstance(first, Observe):
+            for agent in commands:
+                replies.setdefault(agent, Action(_PASSIVE_FORCE.copy()))
+        return replies
+
+    async def _inject(self, interval: int) -> None:
+        for fault in self.faults:
+            if fault.interval == interval and fault.kind == "kill" and fault.agent not in self._passive:
+                await self.processes.kill(fault.agent)
+                self._make_passive(fault.agent, "kill", "killed by an injected fault")
+
+    def _make_passive(self, agent: str, kind: str, reason: str) -> None:
+        self._passive.add(agent)
+        self._log(f"environment: {agent} is passive from interval {self._interval} on: {reason}")
+        self._event({"agent": agent, "interval": self._interval, "kind": kind})
+
+    def _on_report(self, agent: str, envelope: ReportEnvelope) -> None:
+        self._traffic.extend(envelope.sent)
+        for neighbour, reason in envelope.dropped.items():
+            self._log(f"environment: {agent} dropped its link to {neighbour} in interval {envelope.interval}: {reason}")
+            self._event({"agent": agent, "interval": envelope.interval, "kind": "neighbour_lost",
+                         "neighbour": neighbour})
+
+    def _event(self, event: dict[str, Any]) -> None:
+        self._events.append(event)
+        for observer in self.observers:
+            observer.on_fault(dict(event))
+
+    def _refuse(self, line: str) -> None:
+        self.errors.append(line)
+        self._log(line)
+
+    # ----- the end ----------------------------------------------------------------------
+
+    def _collect(self, result: EpisodeResult) -> None:
+        index = self._topology.index
+        rank = {"kill": 0, "lost": 0, "neighbour_lost": 1}
+        result.faults = sorted(self._events, key=lambda e: (
+            e["interval"], rank.get(e["kind"], 2), index(e["agent"]), index(e.get("neighbour", e["agent"]))))
+        if self.record:  # the order of MessageBus.traffic()
+            result.traffic = tuple(sorted(self._traffic, key=lambda m: (
+                m.interval, ROUNDS.index(m.round), index(m.sender), index(m.receiver), m.TYPE)))
+
+    async def _stop(self, tasks: list[asyncio.Task]) -> None:
+        for agent, link in self._links.items():
+            if agent not in self._passive:
+                link.commands.put_nowait(Stop())
+        await self._shutdown(self.stop_timeout)
+
+    async def _shutdown(self, grace: float) -> None:
+        if self.processes is not None:
+            await self.processes.shutdown(grace)
+        await asyncio.gather(*(link.close() for link in self._links.values()))
+
+
+def run_episode_tcp(
+    config: CreatureConfig, repertoire_path: str | os.PathLike, seed: int = 0, *, intervals: int | None = None,
+    selfex_config: SelfExConfig | None = None, record_messages: bool = False,
+    observers: Sequence[EpisodeObserver] = (), reply_timeout: float = 30.0, faults: Sequence[Fault] = (),
+    **options: Any,
+) -> EpisodeResult:
+    """Runs one SelfEx episode with one process per lymphnode (``selfex run --transport tcp``).
+
+    Gives the result of :func:`~selfex_marl.experiments.runner.run_episode` for the same
+    seed, bit for bit, when no fault happens.
+
+    Args:
+        options: further :class:`TcpEpisodeRunner` arguments (timeouts, ``max_frame``).
+
+    Raises:
+        TcpStartupError: the agents could not be started, connected or linked in time.
+        ValueError: a fault that does not fit the run.
+    """
+    if intervals is not None:
+        config = replace(config, max_intervals=intervals)
+    env = CreatureEnv(config)
+    try:
+        runner = TcpEpisodeRunner(
+            env, repertoire_path, selfex_config, record=record_messages, reply_timeout=reply_timeout,
+            observers=observers, faults=faults, **options,
+        )
+        return runner.run("selfex", seed)
+    finally:
+        env.close()

@@ -1,0 +1,52 @@
+"""Fixtures of the tcp tests: a tiny pre-experiment, and a check that no process is left behind."""
+
+from __future__ import annotations
+
+import time
+
+import psutil
+import pytest
+
+from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments.pre_experiment import PreExperimentConfig, run_pre_experiment
+
+N_UNITS = 4
+PHYSICS = CreatureConfig(n_units=N_UNITS, max_intervals=5)
+
+
+@pytest.fixture(scope="session")
+def pre(tmp_path_factory):
+    """The pre-experiment of :data:`PHYSICS` (tests use the same 4 units), short, cached in a temp folder."""
+    settings = PreExperimentConfig(intervals_per_pattern=10)
+    return run_pre_experiment(PHYSICS, settings=settings, cache_dir=tmp_path_factory.mktemp("cache"))
+
+
+def live_children() -> list[psutil.Process]:
+    """This process's descendants that are still running (not zombies)."""
+    alive = []
+    for child in psutil.Process().children(recursive=True):
+        try:
+            if child.status() != psutil.STATUS_ZOMBIE:
+                alive.append(child)
+        except psutil.NoSuchProcess:
+            pass
+    return alive
+
+
+@pytest.fixture(autouse=True)
+def no_process_left_behind():
+    """Fails a test that leaves a child process running (or a zombie nobody reaped)."""
+    before = {p.pid for p in psutil.Process().children(recursive=True)}
+    yield
+    deadline = time.monotonic() + 2.0
+    while (left := [p for p in psutil.Process().children(recursive=True) if p.pid not in before]) \
+            and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not left, f"processes left behind: {[describe(p) for p in left]}"
+
+
+def describe(process: psutil.Process) -> str:
+    try:
+        return f"{process.pid} {process.status()} {' '.join(process.cmdline()[-6:])}"
+    except psutil.Error:
+        return f"{process.pid} (gone or a zombie)"

@@ -1,0 +1,216 @@
+"""Whole runs with one process per lymphnode: equal to in-process, faults, startup failures, cleanup."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+import psutil
+import pytest
+
+from selfex_marl.config import CreatureConfig
+from selfex_marl.distributed.env_server import TcpEpisodeRunner, TcpStartupError, agent_command, run_episode_tcp
+from selfex_marl.distributed.faults import Fault
+from selfex_marl.distributed.wire import Hello, encode
+from selfex_marl.envs.creature import CreatureEnv
+from selfex_marl.experiments.cli import main as cli_main
+from selfex_marl.experiments.runner import EpisodeObserver, run_episode
+
+N_UNITS = 4
+PHYSICS = CreatureConfig(n_units=N_UNITS, max_intervals=5)  # the physics of conftest's pre fixture
+INTERVALS = PHYSICS.max_intervals
+
+
+class ForceLog(EpisodeObserver):
+    """Keeps every applied force, and every fault event."""
+
+    def __init__(self) -> None:
+        self.forces: list[dict[str, np.ndarray]] = []
+        self.faults: list[dict] = []
+
+    def on_step(self, env, infos) -> None:
+        self.forces.append({a: info["applied_force"] for a, info in infos.items()})
+
+    def on_fault(self, event) -> None:
+        self.faults.append(event)
+
+
+@pytest.fixture(scope="module")
+def inprocess(pre):
+    return run_episode("selfex", PHYSICS, 3, repertoires=pre.repertoires, record_messages=True)
+
+
+def test_tcp_gives_the_in_process_run_bit_for_bit(pre, inprocess):
+    tcp = run_episode_tcp(PHYSICS, pre.cache_path, 3, record_messages=True)
+    assert tcp.failure is None and tcp.metrics.intervals == INTERVALS
+    assert json.dumps(tcp.to_json()) == json.dumps(inprocess.to_json())
+    assert [m.to_bytes() for m in tcp.traffic] == [m.to_bytes() for m in inprocess.traffic]
+    assert tcp.reports == inprocess.reports  # selections, concentrations, mutations of every node
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(tcp.positions, inprocess.positions))
+    assert tcp.to_json()["faults"] == []
+
+
+def test_a_killed_unit_turns_passive_its_neighbours_carry_on_and_the_run_ends(pre, inprocess):
+    log = ForceLog()
+    start = time.monotonic()
+    result = run_episode_tcp(PHYSICS, pre.cache_path, 3, record_messages=True, observers=[log],
+                             faults=[Fault("kill", "unit_2", 2)])
+    assert time.monotonic() - start < 20
+    assert result.failure is None and result.metrics.intervals == INTERVALS  # all intervals ran
+    expected = [{"agent": "unit_2", "interval": 2, "kind": "kill"},
+                {"agent": "unit_1", "interval": 2, "kind": "neighbour_lost", "neighbour": "unit_2"},
+                {"agent": "unit_3", "interval": 2, "kind": "neighbour_lost", "neighbour": "unit_2"}]
+    assert result.to_json()["faults"] == expected
+    assert sorted(log.faults, key=str) == sorted(expected, key=str)  # the observer hook saw them too
+    # passive: zero force from interval 2 on (steps 4, 5, ...)
+    assert all(not step["unit_2"].any() for step in log.forces[4:])
+    # before the kill, exactly the fault-free run
+    early = [m.to_bytes() for m in result.traffic if m.interval < 2]
+    assert early == [m.to_bytes() for m in inprocess.traffic if m.interval < 2]
+    # from the kill on, nobody talks to unit_2, and the others go on talking every interval
+    late = [m for m in result.traffic if m.interval >= 2]
+    assert not [m for m in late if "unit_2" in (m.sender, m.receiver)]
+    pairs = {(m.interval, m.sender, m.receiver) for m in late}
+    for interval in range(2, INTERVALS):
+        assert {(interval, "unit_0", "unit_1"), (interval, "unit_1", "unit_0"),
+                (interval, "unit_3", "unit_2")} - pairs == {(interval, "unit_3", "unit_2")}
+    for row in result.reports[2:]:
+        assert set(row) == {"unit_0", "unit_1", "unit_3"}  # the neighbours adapted every interval
+
+
+def test_strangers_at_the_environments_port_are_refused_and_the_run_is_unchanged(pre, inprocess):
+    """Malformed, unknown-type, impersonating and oversized frames at a live environment."""
+    replies = []
+
+    def attack(port: int) -> None:
+        def send(data: bytes) -> None:
+            with socket.create_connection(("127.0.0.1", port), timeout=2) as sock:
+                sock.sendall(data)
+                sock.settimeout(2)
+                replies.append(sock.recv(16))  # b"" once the environment closed it
+
+        for payload in [b"\x0e{bad}", b'\x0e{"agent": 7, "pid": 1, "port": 9}', b"\x03", b"\xff"]:
+            send(struct.pack(">I", len(payload)) + payload)
+        send(encode(Hello("unit_0", 1, 9)))  # a well-formed Hello, from the wrong process
+        send(struct.pack(">I", 1 << 31))  # oversized
+
+    errors = []
+    env = CreatureEnv(PHYSICS)
+    runner = TcpEpisodeRunner(env, pre.cache_path, record=True, log=errors.append,
+                              on_listening=lambda port: threading.Thread(target=attack, args=(port,)).start())
+    result = runner.run("selfex", 3)
+    env.close()
+    assert json.dumps(result.to_json()) == json.dumps(inprocess.to_json())
+    assert [m.to_bytes() for m in result.traffic] == [m.to_bytes() for m in inprocess.traffic]
+    refused = [e for e in runner.errors if "refused a connection" in e]
+    assert len(refused) == 6 and replies == [b""] * 6
+    for text in ["malformed agent->env Hello frame", "Hello.agent must be str", "claims pid 1",
+                 "unknown agent->env frame kind 3 (Stop)", "kind 255 (not a kind of this protocol)",
+                 "more than max_size"]:
+        assert any(text in e for e in refused), text
+
+
+def sleeper(agent, unit, port):
+    return [sys.executable, "-c", "import time; time.sleep(60)"]
+
+
+def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre):
+    env = CreatureEnv(PHYSICS)
+
+    def command_for(agent, unit, port):
+        if agent == "unit_1":
+            return sleeper(agent, unit, port)
+        return agent_command(agent, unit, env_port=port, repertoire_path=pre.cache_path, seed=0,
+                             selfex_config=runner.selfex_config, record=False, neighbour_timeout=1.0,
+                             connect_timeout=1.5, idle_timeout=10.0, max_frame=1 << 20)
+
+    runner = TcpEpisodeRunner(env, pre.cache_path, connect_timeout=1.5, command_for=command_for)
+    start = time.monotonic()
+    with pytest.raises(TcpStartupError, match=r"\['unit_1'\] did not connect to the environment within 1.5 s"):
+        runner.run("selfex", 0)
+    assert time.monotonic() - start < 8
+    assert runner.processes.alive() == []  # the sleeper was killed too
+    env.close()
+
+
+def test_an_agent_that_exits_before_connecting_is_named(pre):
+    env = CreatureEnv(PHYSICS)
+    runner = TcpEpisodeRunner(env, "/nonexistent/pre_experiment.npz", connect_timeout=20)
+    start = time.monotonic()
+    with pytest.raises(TcpStartupError, match=r"process exited with status 2 before connecting"):
+        runner.run("selfex", 0)
+    assert time.monotonic() - start < 10
+    env.close()
+
+
+class Explodes(EpisodeObserver):
+    def __init__(self, exc: BaseException) -> None:
+        self.exc = exc
+
+    def on_interval(self, interval, reports, metrics) -> None:
+        if interval == 1:
+            raise self.exc
+
+
+@pytest.mark.parametrize("exc", [RuntimeError("observer bug"), KeyboardInterrupt()])
+def test_processes_are_cleaned_up_when_the_run_raises(pre, exc):
+    pids = []
+    env = CreatureEnv(PHYSICS)
+    runner = TcpEpisodeRunner(env, pre.cache_path, observers=[Explodes(exc)],
+                              on_listening=lambda port: pids.append(os.getpid()))
+    with pytest.raises(type(exc)):
+        runner.run("selfex", 0)
+    env.close()
+    assert len(runner.processes.procs) == N_UNITS and runner.processes.alive() == []
+
+
+def cli(*args, cache):
+    return [sys.executable, "-m", "selfex_marl.experiments.cli", "--physics", "n_units=3", "run",
+            "--intervals", "3", "--cache-dir", str(cache), *args]
+
+
+def test_cli_tcp_equals_in_process_refuses_bad_faults_and_ctrl_c_leaves_no_orphans(tmp_path, capsys):
+    cache = tmp_path / "cache"
+    outputs = {}
+    for transport in ("inprocess", "tcp"):
+        json_path, messages = tmp_path / f"{transport}.json", tmp_path / f"{transport}.jsonl"
+        done = subprocess.run(cli("--transport", transport, "--json", str(json_path), "--messages", str(messages),
+                                  cache=cache), capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        outputs[transport] = (json_path.read_bytes(), messages.read_bytes())
+    assert outputs["tcp"] == outputs["inprocess"]
+
+    for args, error in [(["--inject-fault", "kill:unit_1@1"], "--inject-fault needs --transport tcp"),
+                        (["--transport", "tcp", "--inject-fault", "kill:unit_7@1"], "no agent 'unit_7'"),
+                        (["--transport", "tcp", "--inject-fault", "kill:unit_1@3"], "interval must be in 0..2"),
+                        (["--transport", "tcp", "--controller", "Type2"], "--transport tcp runs SelfEx")]:
+        assert cli_main(cli(*args, cache=cache)[3:]) == 2
+        assert error in capsys.readouterr().err
+
+    run = subprocess.Popen(cli("--transport", "tcp", "--intervals", "500", cache=cache), stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        line = ""
+        while "interval    1" not in line:
+            line = run.stdout.readline()
+            assert line, run.stderr.read()
+        agents = psutil.Process(run.pid).children()
+        assert len(agents) == 3
+        run.send_signal(signal.SIGINT)
+        assert run.wait(timeout=20) == 130
+        assert "interrupted" in run.stderr.read()
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait()
+    psutil.wait_procs(agents, timeout=5)
+    assert not [p for p in agents if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]

@@ -1,0 +1,183 @@
+"""The neighbour links: a live receiver refuses bad frames and goes on; waits are bounded."""
+
+from __future__ import annotations
+
+import asyncio
+import struct
+import time
+
+import numpy as np
+import pytest
+
+from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.lymphnode import Lymphnode
+from selfex_marl.distributed.env_server import EnvLink, LinkLost
+from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
+from selfex_marl.distributed.wire import PeerHello, Setup, encode
+from selfex_marl.agents.link import Action, Failure
+from selfex_marl.messaging.bus import Inbox
+from selfex_marl.messaging.framing import encode_frame
+from selfex_marl.messaging.messages import Stimulation, Suppression
+
+
+def frame(payload: bytes) -> bytes:
+    return struct.pack(">I", len(payload)) + payload
+
+
+def signal(sender: str, receiver: str, interval: int = 0) -> Stimulation:
+    return Stimulation(sender, receiver, interval, "signal", antibody=1, delta=0.5, antibody_count=50)
+
+
+async def wait_for(condition, timeout: float = 2.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "condition not met in time"
+        await asyncio.sleep(0.01)
+
+
+def test_malformed_unknown_and_oversized_frames_are_refused_and_the_receiver_still_serves():
+    """unit_1 accepts unit_0 (the test) and dials unit_2 (the test's server)."""
+
+    async def main():
+        errors = []
+        transport = TcpTransport("unit_1", max_frame=4096, log=errors.append)
+        port = await transport.listen()
+        upper_links = []
+
+        async def upper(reader, writer):  # plays unit_2: reads the PeerHello, then talks
+            upper_links.append((reader, writer))
+
+        server = await asyncio.start_server(upper, HOST, 0)
+        upper_port = server.sockets[0].getsockname()[1]
+        lower_reader, lower_writer = await asyncio.open_connection(HOST, port)
+        lower_writer.write(encode(PeerHello("unit_0")))
+        await transport.connect({"unit_2": upper_port}, ["unit_0"], timeout=2.0)
+
+        # on the unit_0 link: each bad frame is refused, the link goes on
+        unknown = bytearray(signal("unit_0", "unit_1").to_bytes())
+        unknown[3] = 9  # the type code: neither Stimulation (1) nor Suppression (2)
+        for bad in [b"{garbage", bytes(unknown), encode(PeerHello("unit_0"))[4:],
+                    signal("unit_2", "unit_1").to_bytes(),  # forged sender on unit_0's link
+                    signal("unit_0", "unit_3").to_bytes()]:  # not for unit_1
+            lower_writer.write(frame(bad))
+        lower_writer.write(encode_frame(signal("unit_0", "unit_1")))
+        await lower_writer.drain()
+        inbox = transport.inbox("unit_1")
+        received = await inbox.take(0, "signal", 1, timeout=2.0)
+        assert received == [signal("unit_0", "unit_1")]
+        assert len(errors) == 5 and all("unit_1: refused a frame from unit_0" in e for e in errors)
+        assert "malformed message" in errors[0] and "unknown message type code 9" in errors[1]
+        assert "malformed message" in errors[2]  # a second handshake is not a message
+        assert "from unit_2 to unit_1 on the link unit_0 -> unit_1" in errors[3]
+        assert transport.lost == {}
+
+        # on the unit_2 link: an oversized frame leaves the stream mid-frame, so that link closes
+        (upper_reader, upper_writer), = upper_links
+        assert (await upper_reader.readexactly(4 + len(encode(PeerHello("unit_1"))) - 4))
+        upper_writer.write(struct.pack(">I", 1 << 30))
+        await upper_writer.drain()
+        await wait_for(lambda: "unit_2" in transport.lost)
+        assert "more than max_size=4096" in transport.lost["unit_2"]
+        assert any("refused a frame from unit_2" in e and "closing the link" in e for e in errors)
+        assert await upper_reader.read() == b""  # unit_1 closed it: unit_2 notices too
+
+        # ...and unit_1 still serves unit_0, and drops (does not send) messages to unit_2
+        await transport.deliver(Suppression("unit_1", "unit_2", 0, "amounts", amounts=(1.0,)))
+        await transport.deliver(signal("unit_1", "unit_0"))
+        assert struct.unpack(">I", await lower_reader.readexactly(4))[0] == len(signal("unit_1", "unit_0").to_bytes())
+        lower_writer.write(encode_frame(Suppression("unit_0", "unit_1", 0, "amounts", amounts=(0.5,))))
+        await lower_writer.drain()
+        assert len(await inbox.take(0, "amounts", 1, timeout=2.0)) == 1
+        transport.close("test over")
+        lower_writer.close()
+        upper_writer.close()
+        server.close()
+
+    asyncio.run(main())
+
+
+def test_a_stranger_is_refused_without_harm():
+    async def main():
+        errors = []
+        transport = TcpTransport("unit_1", handshake_timeout=0.3, log=errors.append)
+        port = await transport.listen()
+        connect = asyncio.ensure_future(transport.connect({}, ["unit_0"], timeout=3.0))
+        for hello in [PeerHello("unit_7"), None]:  # a non-neighbour, then one that says nothing
+            _, writer = await asyncio.open_connection(HOST, port)
+            if hello is not None:
+                writer.write(encode(hello))
+            await wait_for(lambda: len(errors) == (1 if hello else 2))
+            writer.close()
+        assert "'unit_7' is not an expected neighbour" in errors[0]
+        assert "no complete frame within 0.3 s" in errors[1]
+        _, writer = await asyncio.open_connection(HOST, port)
+        writer.write(encode(PeerHello("unit_0")))
+        await asyncio.wait_for(connect, 2.0)  # the real neighbour still gets in
+        transport.close("test over")
+        writer.close()
+
+    asyncio.run(main())
+
+
+def test_a_neighbour_that_never_connects_fails_in_bounded_time_naming_it():
+    async def main():
+        transport = TcpTransport("unit_1")
+        await transport.listen()
+        start = time.monotonic()
+        with pytest.raises(PeerTimeout, match=r"unit_1: neighbour\(s\) \['unit_0'\] did not connect within 0.3 s"):
+            await transport.connect({}, ["unit_0"], timeout=0.3)
+        assert time.monotonic() - start < 1.0
+        transport.close("test over")
+
+    asyncio.run(main())
+
+
+def test_the_env_link_refuses_bad_frames_and_reports_a_lost_agent():
+    async def main():
+        accepted = asyncio.get_running_loop().create_future()
+        server = await asyncio.start_server(lambda r, w: accepted.set_result((r, w)), HOST, 0)
+        reader, writer = await asyncio.open_connection(HOST, server.sockets[0].getsockname()[1])
+        agent_reader, agent_writer = await accepted
+        errors = []
+        link = EnvLink("unit_3", reader, writer, on_report=lambda *a: None, idle_timeout=5.0, max_frame=4096,
+                       log=errors.append)
+        force = np.array([0.0, 1.0, 0.0], np.float32)
+        agent_writer.write(frame(b"\x00\x01") + encode(Setup(("unit_3",), {}))
+                           + encode(Failure("unit_4", "x")) + encode(Action(force)))
+        reply = await asyncio.wait_for(link.replies.get(), 2.0)
+        assert isinstance(reply, Action) and reply.force.tobytes() == force.tobytes()
+        assert len(errors) == 3 and "unknown agent->env frame kind 4 (Setup)" in errors[1]
+        assert "a Failure naming 'unit_4'" in errors[2]
+        agent_writer.write(struct.pack(">I", 1 << 20))  # over max_frame
+        lost = await asyncio.wait_for(link.replies.get(), 2.0)
+        assert isinstance(lost, LinkLost) and "more than max_size=4096" in lost.reason
+        await link.close()
+        agent_writer.close()
+        server.close()
+
+    asyncio.run(main())
+
+
+def test_inbox_discard_forgets_a_lost_senders_pending_messages():
+    inbox = Inbox("unit_1")
+    inbox.put(signal("unit_0", "unit_1"))
+    inbox.put(signal("unit_2", "unit_1"))
+    inbox.put(Stimulation("unit_2", "unit_1", 0, "amounts", amounts=(1.0,)))
+    assert inbox.discard("unit_2") == 2 and inbox.discard("unit_2") == 0
+    assert asyncio.run(inbox.take(0, "signal", 1, timeout=1.0)) == [signal("unit_0", "unit_1")]
+
+
+def test_drop_neighbour_keeps_the_other_edge_and_the_cycle(pre):
+    rng = np.random.default_rng(0)
+    node = Lymphnode("unit_1", pre.repertoires[1], ["unit_0", "unit_2"], SelfExConfig(), rng)
+    before = node.edge_table("unit_0")
+    node.drop_neighbour("unit_2")
+    assert node.neighbours == ("unit_0",)
+    assert all(np.array_equal(a, b) for a, b in zip(before, node.edge_table("unit_0")))
+    with pytest.raises(KeyError):
+        node.edge_table("unit_2")
+    with pytest.raises(ValueError, match="'unit_2' is not a neighbour"):
+        node.drop_neighbour("unit_2")
+    node.select_initial([1.0, 0.0, 0.0, 0.0])
+    node.evaluate(0.1)
+    assert [m.receiver for m in node.signals(0)] == ["unit_0"]
