@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
+
+PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 
 
 def ensure_writable(path: str | os.PathLike, what: str = "output") -> Path:
@@ -47,3 +51,16 @@ def write_json(path: str | os.PathLike, obj: object) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def code_digest(paths: Sequence[str], root: Path = PACKAGE_ROOT) -> str:
+    """A digest of the package sources at ``paths`` (files or folders, relative to the package).
+
+    Part of every cache key, so that editing the code a result came from invalidates it.
+    """
+    digest = hashlib.sha256()
+    for entry in paths:
+        path = root / entry
+        for source in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
+            digest.update(str(source.relative_to(root)).encode() + b"\0" + source.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]

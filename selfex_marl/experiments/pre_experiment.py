@@ -10,8 +10,8 @@ for every unit and interval we record the orientation at the start, the unit's a
 its ΔS and its energy, and :func:`~selfex_marl.agents.seeding.seed_repertoire` picks
 ``antibodies_per_pattern`` records per pattern spread over orientations.
 
-The result depends only on the physics, these settings and the seed, so it is cached on
-disk under a key made of all three (``selfex pre-experiment`` says where).
+The result depends only on the physics, these settings, the seed and the code, so it is
+cached on disk under a key made of all four (``selfex pre-experiment`` says where).
 """
 
 from __future__ import annotations
@@ -25,17 +25,22 @@ from pathlib import Path
 
 import numpy as np
 
-from selfex_marl import __version__
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.seeding import PatternRecords, seed_repertoire
 from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.creature import CreatureEnv
+from selfex_marl.experiments.io import code_digest
 from selfex_marl.observation import ORIENTATION
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 
 CACHE_ENV = "SELFEX_CACHE_DIR"
 _REPERTOIRE_FIELDS = ("conditions", "actions", "expected_distance", "energy", "origin")
+CODE_PATHS = (
+    "config.py", "patterns.py", "observation.py", "envs", "agents/antibody.py", "agents/seeding.py",
+    "agents/equations.py", "experiments/pre_experiment.py",
+)
+"""The sources the repertoires come from: their digest is part of the cache key."""
 
 
 @dataclass(frozen=True)
@@ -75,13 +80,14 @@ def default_cache_dir() -> Path:
 
 
 def cache_key(physics: CreatureConfig, settings: PreExperimentConfig, selfex: SelfExConfig) -> str:
-    """A digest of everything the repertoires depend on (episode length and perturbations excluded)."""
+    """A digest of everything the repertoires depend on: physics (not the episode length or
+    the episode's perturbations), these settings, and the code that makes them."""
     physics_fields = asdict(physics)
     for name in ("max_intervals", "perturbation_probability", "perturbation_strength"):
         physics_fields.pop(name)
     blob = json.dumps({
         "physics": physics_fields, "settings": asdict(settings),
-        "antibodies_per_pattern": selfex.antibodies_per_pattern, "version": __version__,
+        "antibodies_per_pattern": selfex.antibodies_per_pattern, "code": code_digest(CODE_PATHS),
     }, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 

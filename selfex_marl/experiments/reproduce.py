@@ -41,10 +41,10 @@ from tqdm import tqdm
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import figures, tables
-from selfex_marl.experiments.io import ensure_writable, write_json
+from selfex_marl.experiments.io import code_digest, ensure_writable, write_json
 from selfex_marl.experiments.pre_experiment import PreExperimentConfig, cache_key, run_pre_experiment
 from selfex_marl.experiments.reproduce_runs import (
-    LONG, PATTERN_ROWS, SELFEX_ROW, TABLE, RunSpec, code_digest, execute_run, ignore_sigint, load_record,
+    CODE_PATHS, LONG, PATTERN_ROWS, SELFEX_ROW, TABLE, RunSpec, execute_run, ignore_sigint, load_record,
     plan_runs,
 )
 
@@ -165,7 +165,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     pre_key = cache_key(config, PreExperimentConfig(), selfex)
     print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
 
-    specs = plan_runs(config, selfex, args.runs, args.intervals, args.long_intervals, pre_key, code_digest())
+    specs = plan_runs(config, selfex, args.runs, args.intervals, args.long_intervals, pre_key, code_digest(CODE_PATHS))
     records: dict[str, dict[str, Any]] = {}
     todo: list[tuple[RunSpec, Path]] = []
     for spec in specs:

@@ -117,17 +117,6 @@ class RunSpec:
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
-def code_digest(root: Path | None = None) -> str:
-    """A digest of the sources in :data:`CODE_PATHS` (file names and contents)."""
-    root = root or Path(__file__).resolve().parent.parent
-    digest = hashlib.sha256()
-    for entry in CODE_PATHS:
-        path = root / entry
-        for source in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
-            digest.update(str(source.relative_to(root)).encode() + b"\0" + source.read_bytes() + b"\0")
-    return digest.hexdigest()[:16]
-
-
 def plan_runs(
     physics: CreatureConfig, selfex: SelfExConfig, runs: int, intervals: int, long_intervals: int,
     pre_experiment_key: str, code: str = "",

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 import types
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -182,3 +183,14 @@ def test_cli_run_end_to_end(tmp_path):
     again = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert "pre-experiment: cached" in again.stdout
     assert json.loads(out.read_text()) == data  # the same run, from the cache
+
+
+def test_pre_experiment_cache_key_covers_the_code(monkeypatch):
+    from selfex_marl.experiments import pre_experiment
+
+    physics, settings = CreatureConfig(n_units=3), PreExperimentConfig()
+    before = pre_experiment.cache_key(physics, settings, SelfExConfig())
+    monkeypatch.setattr(pre_experiment, "code_digest", lambda paths: "edited")
+    assert pre_experiment.cache_key(physics, settings, SelfExConfig()) != before
+    assert pre_experiment.cache_key(physics, settings, SelfExConfig()) == pre_experiment.cache_key(
+        replace(physics, max_intervals=7, perturbation_probability=0.3), settings, SelfExConfig())
