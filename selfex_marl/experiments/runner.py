@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.agents.link import Action, EndInterval, Failure, IntervalReport, Observe, QueueLink, Stop
+from selfex_marl.agents.link import EndInterval, Failure, IntervalReport, Observe, QueueLink, Stop
 from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.unit_agents import PatternAgent, SelfExAgent, UnitAgent

@@ -26,7 +26,7 @@ from selfex_marl.experiments import cli  # noqa: E402
 from selfex_marl.experiments.obstacles import (  # noqa: E402
     WallContactObserver, flag_runs, interval_flags, stuck_intervals, summarise,
 )
-from selfex_marl.experiments.reproduce_runs import ROWS, RunSpec, load_record, plan_runs  # noqa: E402
+from selfex_marl.experiments.reproduce_runs import ROWS, load_record, plan_runs  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 
 TINY = ("--physics", "n_units=3", "--selfex", "k_a=4",

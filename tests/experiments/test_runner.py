@@ -15,8 +15,7 @@ import pytest
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import IntervalReport
-from selfex_marl.agents.lymphnode import Lymphnode
-from selfex_marl.agents.unit_agents import SelfExAgent, UnitAgent
+from selfex_marl.agents.unit_agents import UnitAgent
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.pre_experiment import PreExperimentConfig, run_pre_experiment

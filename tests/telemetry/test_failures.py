@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import asyncio
 import os
 import signal
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from selfex_marl.agents.link import EndInterval

@@ -7,7 +7,7 @@ import pytest
 
 from selfex_marl.envs.creature_model import WALLS
 from selfex_marl.messaging.messages import Stimulation, Suppression
-from selfex_marl.telemetry import RunRecorder, TelemetryConfig, entities
+from selfex_marl.telemetry import TelemetryConfig, entities
 from selfex_marl.telemetry.recorder import STIMULATION_COLOUR, SUPPRESSION_COLOUR, message_arrows
 
 AGENTS = ("unit_0", "unit_1", "unit_2")
