@@ -30,7 +30,8 @@ import mujoco
 import numpy as np
 
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.envs.creature_model import WALLS, unit_name
+from selfex_marl.envs.contacts import WallContacts
+from selfex_marl.envs.creature_model import unit_name
 from selfex_marl.experiments.runner import EpisodeObserver
 
 OUTSIDE = -0.5
@@ -51,15 +52,10 @@ class WallContactObserver(EpisodeObserver):
         self.contact: list[bool] = []
         self.units_in_contact: list[int] = []
         self.clearance: list[float] = []
-        self._walls: frozenset[int] = frozenset()
-        self._units: dict[int, int] = {}
 
     def on_reset(self, env: CreatureEnv) -> None:
         model = env.model
-        self._walls = frozenset(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, w) for w in WALLS)
-        self._units = {
-            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, unit_name(i)): i for i in range(env.config.n_units)
-        }
+        self._wall_contacts = WallContacts(model, env.config.n_units).find
         self._half = env.config.arena_size / 2
         self._edge = env.config.cube_edge
         self._bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, unit_name(i))
@@ -70,13 +66,7 @@ class WallContactObserver(EpisodeObserver):
 
     def on_step(self, env: CreatureEnv, infos: dict[str, dict[str, Any]]) -> None:
         data = env.data
-        touching: set[int] = set()
-        ncon = data.ncon
-        for g1, g2 in zip(data.contact.geom1[:ncon], data.contact.geom2[:ncon]):
-            if g1 in self._walls and g2 in self._units:
-                touching.add(self._units[g2])
-            elif g2 in self._walls and g1 in self._units:
-                touching.add(self._units[g1])
+        touching = {unit for unit, _ in self._wall_contacts(data)[1]}
         self.contact.append(bool(touching))
         self.units_in_contact.append(len(touching))
         xy = data.xpos[self._bodies, :2]

@@ -41,6 +41,7 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import IntervalReport
 from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.creature import CreatureEnv
+from selfex_marl.envs.contacts import WallContacts
 from selfex_marl.envs.creature_model import WALLS, unit_name
 from selfex_marl.experiments.io import ensure_writable
 from selfex_marl.experiments.metrics import EpisodeMetrics
@@ -257,13 +258,7 @@ class RunRecorder(EpisodeObserver):
         log_scene(self._recording, model, self.agents)
         self._body_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, a) for a in self.agents])
         self._root = int(model.body_rootid[self._body_ids[0]])  # the chain is one tree: its subtree is the creature
-        def geom(name: str) -> int:
-            return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
-
-        self._geom_unit = np.full(model.ngeom, -1)  # geom id -> unit index, or -1
-        self._geom_unit[[geom(a) for a in self.agents]] = range(len(self.agents))
-        self._geom_wall = np.full(model.ngeom, -1)  # geom id -> index in WALLS, or -1
-        self._geom_wall[[geom(w) for w in WALLS]] = range(len(WALLS))
+        self._wall_contacts = WallContacts(model, len(self.agents)).find
         self._perturbations_on = env.config.perturbation_probability > 0.0
         self._time, self._phase, self._interval = float(env.data.time), 0, 0
         pose = self._read_pose(env.data)
@@ -358,22 +353,6 @@ class RunRecorder(EpisodeObserver):
         """Each cube's centre and quaternion (w, x, y, z), and the creature's centre of mass."""
         ids = self._body_ids
         return data.xpos[ids].copy(), data.xquat[ids].copy(), data.subtree_com[self._root].copy()
-
-    def _wall_contacts(self, data: mujoco.MjData) -> tuple[int, frozenset[tuple[int, int]]]:
-        """Counts the contacts between a cube and a wall; returns them and the (unit, wall) pairs."""
-        if data.ncon == 0:
-            return 0, frozenset()
-        contacts = data.contact
-        geoms = contacts.geom
-        units, walls = self._geom_unit[geoms], self._geom_wall[geoms]
-        first_is_unit = (units[:, 0] >= 0) & (walls[:, 1] >= 0)
-        hit = (first_is_unit | ((units[:, 1] >= 0) & (walls[:, 0] >= 0))) & (contacts.exclude == 0)
-        count = int(hit.sum())
-        if not count:
-            return 0, frozenset()
-        unit = np.where(first_is_unit, units[:, 0], units[:, 1])[hit]
-        wall = np.where(first_is_unit, walls[:, 1], walls[:, 0])[hit]
-        return count, frozenset(zip(unit.tolist(), wall.tolist()))
 
     def _text(self, entity: str, text: str, level: str, time: float | None = None, phase: int | None = None) -> None:
         rows = self._texts.setdefault(entity, _Rows("text", "level"))
