@@ -49,7 +49,7 @@ Episode end
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import mujoco
 import numpy as np
@@ -102,6 +102,8 @@ class CreatureEnv(ParallelEnv):
         self._phase_energy = np.zeros(n)
         self._frame_renderer: FrameRenderer | None = None
         self._viewer: HumanViewer | None = None
+        self._substep_hook: Callable[[mujoco.MjData], None] | None = None
+        self._substep_every = 1
 
     # -- PettingZoo API -------------------------------------------------------------
 
@@ -219,6 +221,21 @@ class CreatureEnv(ParallelEnv):
             self._viewer.close()
             self._viewer = None
 
+    def set_substep_hook(self, hook: Callable[[mujoco.MjData], None] | None, every: int = 1) -> None:
+        """Calls ``hook(data)`` every ``every`` physics steps inside each phase, e.g. to log poses.
+
+        The physics is unchanged: a phase runs the same ``mj_step`` sequence, in chunks.
+        After ``mj_step``, ``data.xpos`` and the like are one physics step behind ``qpos``;
+        a hook may call ``mj_kinematics`` (derived quantities only) but must not change the
+        state. ``None`` removes the hook.
+
+        Raises:
+            ValueError: ``every`` is not a positive int.
+        """
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+            raise ValueError(f"every must be a positive int, got {every!r}")
+        self._substep_hook, self._substep_every = hook, every
+
     # -- helpers ----------------------------------------------------------------------
 
     @property
@@ -268,7 +285,7 @@ class CreatureEnv(ParallelEnv):
         steps = self.config.steps_per_phase
         cfg = self.config
         if cfg.perturbation_probability == 0.0 or self.np_random.random() >= cfg.perturbation_probability:
-            mujoco.mj_step(self.model, self.data, nstep=steps)
+            self._advance(steps)
             return {}
         unit = int(self.np_random.integers(cfg.n_units))
         direction = self.np_random.normal(size=3)
@@ -277,9 +294,22 @@ class CreatureEnv(ParallelEnv):
         self.data.xfrc_applied[body, 3:] = impulse / cfg.timestep  # an angular impulse over one step
         mujoco.mj_step(self.model, self.data)
         self.data.xfrc_applied[body, 3:] = 0.0
-        if steps > 1:
-            mujoco.mj_step(self.model, self.data, nstep=steps - 1)
+        self._advance(steps - 1)
         return {unit: impulse}
+
+    def _advance(self, steps: int) -> None:
+        """Runs ``steps`` physics steps, calling the substep hook between chunks."""
+        if self._substep_hook is None:
+            if steps:
+                mujoco.mj_step(self.model, self.data, nstep=steps)
+            return
+        done = 0
+        while done < steps:
+            chunk = min(self._substep_every, steps - done)
+            mujoco.mj_step(self.model, self.data, nstep=chunk)
+            done += chunk
+            if done < steps:  # the phase's end is the step's own observation
+                self._substep_hook(self.data)
 
     def _instability_warnings(self) -> int:
         """Counts MuJoCo's warnings that it reset an unstable simulation."""

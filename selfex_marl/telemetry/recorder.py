@@ -9,12 +9,11 @@ exception or Ctrl-C still leaves a complete, readable recording::
         result = run_episode("selfex", config, 0, repertoires=repertoires,
                              record_messages=True, observers=[recorder])
 
-Rate. The environment shows its state only between steps, once per clock phase
-(``t_eval / 2`` of simulated time: 1 s by default), and the recorder reads ``env.data``
-only in the runner's hooks. So poses are logged at most once per step
-(``TelemetryConfig.pose_every = 1``, 1 Hz by default) and wall contacts are sampled at the
-end of each step; the viewer shows each pose until the next. Smoother playback needs a
-hook inside the env's physics loop (see ``docs/telemetry.md``).
+Rate. Poses are logged at the end of every step (one clock phase, 1 s by default) and,
+for smooth playback, ``TelemetryConfig.pose_rate`` times per simulated second inside each
+phase (default 25), through the env's substep hook (:meth:`CreatureEnv.set_substep_hook`),
+which leaves the physics unchanged. Wall contacts and the other per-step data are
+sampled at the end of each step.
 
 Cost. Rows are buffered in numpy-friendly lists and sent every
 ``TelemetryConfig.flush_every`` steps with ``send_columns`` (one ``rr.log`` costs about
@@ -61,16 +60,19 @@ class TelemetryConfig:
     """What the recorder logs, and how often it sends."""
 
     pose_every: int = 1
-    """Log the cubes' poses every this many steps. 1 = every step (one clock phase,
-    ``t_eval / 2`` = 1 s by default), the finest the runner's hooks can see. The last
-    step's pose is always logged."""
+    """Log the cubes' poses at the end of every this many steps (one step = one clock
+    phase, ``t_eval / 2`` = 1 s by default). The last step's pose is always logged."""
+    pose_rate: float = 25.0
+    """Poses per simulated second *inside* each phase, read through the env's substep
+    hook (the physics is unchanged), for smooth playback; 0 = only at step ends."""
     flush_every: int = 200
     """Steps between two batches sent with ``send_columns``; ``close`` sends the rest."""
     messages: bool = True
     """Log the run's messages (``result.traffic``) as arrows between the cubes."""
 
     def __post_init__(self) -> None:
-        check_fields(self, {"pose_every": ("int", 1, None), "flush_every": ("int", 1, None)})
+        check_fields(self, {"pose_every": ("int", 1, None), "flush_every": ("int", 1, None),
+                            "pose_rate": ("float", 0.0, None)})
         if not isinstance(self.messages, bool):
             raise ValueError(f"messages must be a bool, got {self.messages!r}")
 
@@ -107,6 +109,20 @@ class _Rows:
         self.interval.clear()
         for values in self.fields.values():
             values.clear()
+
+
+def substep_every(config: CreatureConfig, settings: TelemetryConfig) -> int | None:
+    """Physics steps between two poses inside a phase, or None when poses come only at step ends."""
+    if settings.pose_rate <= 0:
+        return None
+    every = max(1, round(1.0 / (settings.pose_rate * config.timestep)))
+    return every if every < config.steps_per_phase else None
+
+
+def poses_per_step(config: CreatureConfig, settings: TelemetryConfig) -> int:
+    """How many poses one step logs: one per chunk of physics between substep hooks."""
+    every = substep_every(config, settings)
+    return 1 if every is None else -(-config.steps_per_phase // every)
 
 
 def message_arrows(
@@ -192,6 +208,7 @@ class RunRecorder(EpisodeObserver):
         self._time, self._phase, self._interval = 0.0, 0, 0
         self._poses = _Rows("position", "quaternion", "centre")
         self._pending_pose: tuple[float, int, int, tuple[NDArray[np.float64], ...]] | None = None
+        self._hooked_env: CreatureEnv | None = None
         self._steps = _Rows("energy", "contacts")
         self._perturbation_rows = _Rows("origins", "vectors")
         self._intervals = _Rows("energy_total", "avg_delta_s", "unit_delta_s")
@@ -258,6 +275,11 @@ class RunRecorder(EpisodeObserver):
         log_scene(self._recording, model, self.agents)
         self._body_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, a) for a in self.agents])
         self._root = int(model.body_rootid[self._body_ids[0]])  # the chain is one tree: its subtree is the creature
+        self._model = model
+        every = substep_every(env.config, self.settings)
+        if every is not None:
+            env.set_substep_hook(self._on_substep, every)
+            self._hooked_env = env
         self._wall_contacts = WallContacts(model, len(self.agents)).find
         self._perturbations_on = env.config.perturbation_probability > 0.0
         self._time, self._phase, self._interval = float(env.data.time), 0, 0
@@ -328,11 +350,23 @@ class RunRecorder(EpisodeObserver):
                            f"{report.beta_parent} mutated -> antibody {report.new_ids[1]}, "
                            f"P {_vector(action[0])} N {_vector(action[1])}; network reset", "WARN")
 
+    def _on_substep(self, data: mujoco.MjData) -> None:
+        """Buffers a pose from inside a phase (the env's substep hook)."""
+        mujoco.mj_kinematics(self._model, data)  # derived quantities only: the next mj_step redoes them
+        mujoco.mj_comPos(self._model, data)
+        position, quaternion, centre = self._read_pose(data)
+        self._poses.add(float(data.time), self._phase, self._phase // 2,
+                        position=position, quaternion=quaternion, centre=centre)
+        self._centre_path.append(centre)
+
     def on_end(self, result: EpisodeResult) -> None:
         """Logs the last pose if it was skipped, and the messages; sends everything.
 
         ``close`` logs how the run ended: it also knows of an exception that ends it.
         """
+        if self._hooked_env is not None:
+            self._hooked_env.set_substep_hook(None)
+            self._hooked_env = None
         if self._pending_pose is not None:
             time, phase, interval, pose = self._pending_pose
             self._poses.add(time, phase, interval, position=pose[0], quaternion=pose[1], centre=pose[2])

@@ -316,3 +316,32 @@ def test_unknown_agent_space_is_refused():
     env = creature_v0.parallel_env(n_units=2)
     with pytest.raises(ValueError, match="unit_5"):
         env.action_space("unit_5")
+
+
+def test_substep_hook_sees_the_inside_of_a_phase_and_changes_no_physics():
+    def episode(hook_every):
+        env = creature_v0.parallel_env(n_units=3, max_intervals=2, perturbation_probability=0.5)
+        times = []
+        if hook_every:
+            def hook(data):
+                mujoco.mj_kinematics(env.model, data)  # allowed: derived quantities only
+                times.append(data.time)
+            env.set_substep_hook(hook, hook_every)
+        env.reset(seed=1)
+        forces = pattern_actions("Type5", 3)
+        for step in range(4):
+            env.step({a: forces[i, step % 2] for i, a in enumerate(env.agents)})
+        return env.data.qpos.copy(), times
+
+    plain, _ = episode(0)
+    hooked, times = episode(40)
+    assert plain.tobytes() == hooked.tobytes()
+    steps = CreatureConfig().steps_per_phase
+    assert len(times) >= 4 * (steps // 40 - 1)  # a few calls inside every phase
+    assert times == sorted(times) and times[0] < CreatureConfig().t_eval / 2
+
+
+def test_substep_hook_every_must_be_positive():
+    env = creature_v0.parallel_env(n_units=2)
+    with pytest.raises(ValueError, match="every"):
+        env.set_substep_hook(lambda data: None, 0)

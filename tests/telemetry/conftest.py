@@ -109,7 +109,11 @@ class RecordedRun:
 
 def record_run(path: Path, repertoires, *, intervals: int = INTERVALS, settings: TelemetryConfig | None = None,
                observers=(), controller: str = "selfex", physics: CreatureConfig = PHYSICS):
-    """Runs and records one small episode; returns ``(result, recorder)``."""
+    """Runs and records one small episode; returns ``(result, recorder)``.
+
+    Poses only at step ends unless ``settings`` says otherwise, so counts are per step.
+    """
+    settings = settings or TelemetryConfig(pose_rate=0.0)
     with RunRecorder(path, physics, controller=controller, seed=0, selfex_config=SELFEX, settings=settings) as recorder:
         result = run_episode(controller, physics, 0, intervals=intervals, selfex_config=SELFEX,
                              repertoires=repertoires, record_messages=True, observers=[recorder, *observers])

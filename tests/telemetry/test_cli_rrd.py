@@ -10,7 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from selfex_marl.telemetry import entities
+from selfex_marl.config import CreatureConfig
+from selfex_marl.telemetry import TelemetryConfig, entities
+from selfex_marl.telemetry.recorder import poses_per_step
 
 
 def selfex(*args: str) -> subprocess.CompletedProcess:
@@ -26,7 +28,7 @@ def test_run_with_rrd_records_the_run_and_its_messages(tmp_path, rrd_reader):
     assert f"rerun {path}" in result.stdout
     recording = rrd_reader(path)
     assert recording.blueprints == 1
-    assert recording.rows(entities.unit("unit_2")) == 7
+    assert recording.rows(entities.unit("unit_2")) == 1 + 6 * poses_per_step(CreatureConfig(n_units=3), TelemetryConfig())  # 25 poses per simulated second
     assert recording.rows(entities.concentration("unit_0")) == 3
     arrows = sum(len(row) for row in recording.column(entities.MESSAGES, "Arrows3D:vectors"))
     (ended,) = [row[0] for row in recording.column(entities.RUN_EVENTS, "TextLog:text")]

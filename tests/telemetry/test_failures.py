@@ -13,7 +13,8 @@ from selfex_marl.agents.link import EndInterval
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.runner import EpisodeObserver, EpisodeRunner, make_pattern_agents
-from selfex_marl.telemetry import RunRecorder, entities
+from selfex_marl.telemetry import RunRecorder, TelemetryConfig, entities
+from selfex_marl.telemetry.recorder import poses_per_step
 
 
 class RaiseAt(EpisodeObserver):
@@ -64,7 +65,7 @@ def test_a_failing_agent_is_recorded(tmp_path, rrd_reader):
     recording = rrd_reader(path)
     (text,) = _run_events(recording)
     assert text.startswith("run stopped early: agent unit_1 failed")
-    assert recording.rows(entities.unit("unit_2")) == 1 + 4
+    assert recording.rows(entities.unit("unit_2")) == 1 + 4 * poses_per_step(config, TelemetryConfig())
 
 
 def test_ctrl_c_on_the_command_line_leaves_a_readable_file(tmp_path, rrd_reader):

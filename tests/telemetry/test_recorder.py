@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import WALLS
 from selfex_marl.messaging.messages import Stimulation, Suppression
 from selfex_marl.telemetry import TelemetryConfig, entities
-from selfex_marl.telemetry.recorder import STIMULATION_COLOUR, SUPPRESSION_COLOUR, message_arrows
+from selfex_marl.telemetry.recorder import STIMULATION_COLOUR, SUPPRESSION_COLOUR, message_arrows, poses_per_step
 
 AGENTS = ("unit_0", "unit_1", "unit_2")
 
@@ -135,7 +136,7 @@ def test_timelines_are_consistent(recorded):
 
 def test_pose_every_logs_fewer_poses_and_always_the_last(tmp_path, recorder_run, rrd_reader, probe_class):
     probe = probe_class()
-    result, _ = recorder_run(tmp_path / "sparse.rrd", intervals=5, settings=TelemetryConfig(pose_every=4),
+    result, _ = recorder_run(tmp_path / "sparse.rrd", intervals=5, settings=TelemetryConfig(pose_every=4, pose_rate=0.0),
                              observers=[probe])
     recording = rrd_reader(tmp_path / "sparse.rrd")
     phases = sorted(p for b in recording.temporal[entities.unit("unit_2")] for p in b.column("phase").to_pylist())
@@ -145,8 +146,25 @@ def test_pose_every_logs_fewer_poses_and_always_the_last(tmp_path, recorder_run,
     assert recording.rows(entities.UNIT_ENERGY) == 10  # per-step measures are not thinned
 
 
+def test_poses_inside_each_phase_at_the_pose_rate_without_changing_the_physics(
+        tmp_path, recorder_run, rrd_reader, probe_class):
+    settings = TelemetryConfig(pose_rate=25.0)
+    smooth_probe, plain_probe = probe_class(), probe_class()
+    recorder_run(tmp_path / "smooth.rrd", intervals=2, settings=settings, observers=[smooth_probe])
+    recorder_run(tmp_path / "plain.rrd", intervals=2, settings=TelemetryConfig(pose_rate=0.0), observers=[plain_probe])
+    assert smooth_probe.final_xpos.tobytes() == plain_probe.final_xpos.tobytes()  # the hook changed no physics
+    recording = rrd_reader(tmp_path / "smooth.rrd")
+    per_step = poses_per_step(CreatureConfig(n_units=3), settings)
+    assert per_step == 25  # 200 steps of 5 ms per phase, a pose every 8
+    assert recording.rows(entities.unit("unit_1")) == 1 + 4 * per_step
+    times = recording.column(entities.unit("unit_1"), "Transform3D:translation", timeline="sim_time")
+    assert len(times) == 1 + 4 * per_step
+    translation = recording.column(entities.unit("unit_1"), "Transform3D:translation")[-1][0]
+    np.testing.assert_allclose(translation, smooth_probe.final_xpos[1], atol=1e-5)
+
+
 def test_small_flushes_give_the_same_rows(tmp_path, recorder_run, rrd_reader):
-    result, _ = recorder_run(tmp_path / "flushy.rrd", intervals=4, settings=TelemetryConfig(flush_every=3))
+    result, _ = recorder_run(tmp_path / "flushy.rrd", intervals=4, settings=TelemetryConfig(flush_every=3, pose_rate=0.0))
     recording = rrd_reader(tmp_path / "flushy.rrd")
     assert recording.rows(entities.unit("unit_0")) == 9
     assert recording.rows(entities.UNIT_ENERGY) == 8
