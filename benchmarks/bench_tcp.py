@@ -144,7 +144,8 @@ def main() -> None:
         figures[n] = (wall, cpu)
         print(f"{n:>5}  {median(lambda p: p['in_wall']):>13.2f} {median(lambda p: p['tcp_wall']):>7.2f} {wall:>8.2f}  "
               f"{median(lambda p: p['in_cpu']):>12.2f} {median(lambda p: p['tcp_cpu']):>7.2f} {cpu:>8.2f}  "
-              f"{median(lambda p: p['fixed'] / 1e3):>16.2f}", flush=True)
+              f"{median(lambda p: p['fixed'] / 1e3):>16.2f}   wall overhead per pair: "
+              + ", ".join(f"{(p['tcp_wall'] - p['in_wall']) * 1e3:.1f}" for p in pairs), flush=True)
     print(f"load average now {os.getloadavg()[0]:.1f}")
     if 10 in figures:
         wall, cpu = figures[10]

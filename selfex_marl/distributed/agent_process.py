@@ -35,12 +35,11 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import Command, EndInterval, Failure, IntervalReport, Reply, Stop
 from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.agents.unit_agents import SelfExAgent
+from selfex_marl.distributed.connection import FrameConnection, FutureQueue
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
-from selfex_marl.distributed.wire import (
-    Hello, IdleWatch, Ready, ReportEnvelope, Setup, WireError, decode_to_agent, drain, encode, read_frame_payload,
-)
+from selfex_marl.distributed.wire import Hello, Ready, ReportEnvelope, Setup, WireError, decode_to_agent, encode
 from selfex_marl.messaging.bus import ChainTopology, DeliveryTimeout, Mailbox, MessageBus
-from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, FrameError
+from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
 from selfex_marl.messaging.messages import Message, Round
 
 
@@ -60,53 +59,52 @@ def _log(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+class _Ended:
+    """Put in the link's queue when the connection to the environment ends."""
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+
+
 class AgentLink:
     """The agent's end of its link to the environment, over one TCP connection.
 
     Has the agent-side interface of :class:`~selfex_marl.agents.link.QueueLink`
-    (``receive`` / ``reply``), so :meth:`UnitAgent.serve` runs on it unchanged.
+    (``receive`` / ``reply``), so :meth:`UnitAgent.serve` runs on it unchanged. The wait
+    for a command is bounded by the connection's idle timeout: a silent environment ends
+    the link, and the episode with it.
 
     Args:
         agent: this agent's id.
-        reader, writer: the connection to the environment.
-        idle_timeout: seconds to wait for a command before giving up on the environment.
-        max_frame: largest accepted payload, in bytes.
+        connection: the connection to the environment.
         annotate: returns what an interval's reply carries besides the report: the
             messages sent and the neighbour links given up during the interval.
     """
 
     def __init__(
-        self, agent: str, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *, idle_timeout: float,
-        max_frame: int = DEFAULT_MAX_SIZE,
+        self, agent: str, connection: FrameConnection, *,
         annotate: Callable[[], tuple[tuple[Message, ...], dict[str, str]]] = lambda: ((), {}),
     ) -> None:
         self.agent = agent
-        self._reader, self._writer = reader, writer
-        self.idle_timeout = idle_timeout
-        self.max_frame = max_frame
         self.annotate = annotate
         self.errors: list[str] = []
+        self._connection = connection
+        self._frames = FutureQueue()
         self._interval = -1
-        self._watch = IdleWatch(writer, idle_timeout, lambda: self._refuse(
-            f"{agent}: no frame from the environment within {idle_timeout:g} s; giving up its link"))
+        connection.set_handlers(self._frames.put_nowait, lambda reason: self._frames.put_nowait(_Ended(reason)))
 
     async def read(self) -> Setup | Command:
         """The next well-formed frame from the environment; ``Stop`` when it is gone.
 
-        A malformed frame, or one of an unknown type, is refused (logged) and skipped.
+        A malformed frame, or one of an unknown kind, is refused (logged) and skipped.
         """
         while True:
-            try:
-                payload = await read_frame_payload(self._reader, max_size=self.max_frame)
-                self._watch.touch()
-            except FrameError as exc:  # the stream is inside a frame: nothing more can be read
-                self._refuse(f"{self.agent}: gave up the environment link: {exc}")
+            payload = await self._frames.get()
+            if isinstance(payload, _Ended):
+                if payload.reason != "the connection closed":  # a normal end says nothing
+                    self._refuse(f"{self.agent}: gave up the environment link: {payload.reason}")
+                self._frames.put_nowait(payload)  # every later read ends too
                 return Stop()
-            except (ConnectionError, OSError) as exc:
-                self._refuse(f"{self.agent}: lost the environment link: {exc}")
-                return Stop()
-            if payload is None:
-                return Stop()  # the environment closed: the episode is over
             try:
                 return decode_to_agent(payload)
             except WireError as exc:
@@ -115,9 +113,9 @@ class AgentLink:
     async def receive(self) -> Command:
         """Agent side: the next command."""
         command = await self.read()
-        if isinstance(command, Setup):
+        while isinstance(command, Setup):
             self._refuse(f"{self.agent}: refused a second Setup")
-            return await self.receive()
+            command = await self.read()
         if isinstance(command, EndInterval):
             self._interval = command.interval
         return command
@@ -127,13 +125,12 @@ class AgentLink:
         if isinstance(reply, IntervalReport):
             sent, dropped = self.annotate()
             reply = ReportEnvelope(self._interval, reply, sent, dropped)
-        self._writer.write(encode(reply))
-        await drain(self._writer, self.idle_timeout)
+        if not self._connection.write(encode(reply)):
+            raise ConnectionError(f"{self.agent}: the environment link is closed")
 
     def close(self) -> None:
         """Closes the link to the environment."""
-        self._watch.stop()
-        self._writer.close()
+        self._connection.close()
 
     def _refuse(self, line: str) -> None:
         self.errors.append(line)
@@ -176,29 +173,35 @@ class NetworkedSelfExAgent(SelfExAgent):
                 self._dropped[neighbour] = reason
 
     async def _receive(self, interval: int, round: Round, per_neighbour: int) -> tuple[Message, ...]:
-        while True:
-            loss = self._transport.loss_signal()  # before the check, so no loss slips between
-            self._drop_lost()
-            receive = asyncio.ensure_future(super()._receive(interval, round, per_neighbour))
-            lost = asyncio.ensure_future(loss.wait())
-            try:
-                await asyncio.wait({receive, lost}, return_when=asyncio.FIRST_COMPLETED)
-            finally:
-                lost.cancel()
-                if not receive.done():
-                    receive.cancel()
-                    await asyncio.gather(receive, return_exceptions=True)
-            if receive.cancelled():
-                continue  # a link was lost: drop it and wait for the others
-            try:
-                return receive.result()
-            except DeliveryTimeout as exc:
-                arrived = [sender for sender, _ in exc.arrived]
-                for neighbour in self._node.neighbours:
-                    if arrived.count(neighbour) < per_neighbour:
-                        self._transport.drop(
-                            neighbour, f"silent for {self.silence_timeout:g} s in interval {interval} round {round!r}",
-                        )
+        task = asyncio.current_task()
+        state = {"waiting": False, "interrupted": False}
+
+        def interrupt() -> None:  # a link was lost while we wait: stop, drop it, wait for the others
+            if state["waiting"] and not state["interrupted"]:
+                state["interrupted"] = True
+                task.cancel()
+
+        unregister = self._transport.on_loss(interrupt)
+        try:
+            while True:
+                self._drop_lost()
+                state["interrupted"], state["waiting"] = False, True
+                try:
+                    return await super()._receive(interval, round, per_neighbour)
+                except asyncio.CancelledError:
+                    if not state["interrupted"] or task.uncancel() > 0:  # cancelled from outside: pass it on
+                        raise
+                except DeliveryTimeout as exc:
+                    state["waiting"] = False
+                    arrived = [sender for sender, _ in exc.arrived]
+                    for neighbour in self._node.neighbours:
+                        if arrived.count(neighbour) < per_neighbour:
+                            self._transport.drop(neighbour, f"silent for {self.silence_timeout:g} s in interval "
+                                                            f"{interval} round {round!r}")
+                finally:
+                    state["waiting"] = False
+        finally:
+            unregister()
 
 
 async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: SelfExConfig) -> int:
@@ -206,12 +209,13 @@ async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: Se
     agent = args.agent
     transport = TcpTransport(agent, max_frame=args.max_frame, handshake_timeout=args.connect_timeout,
                              idle_timeout=args.idle_timeout, record=args.record)
-    writer = link = None
+    link = None
     try:
         port = await transport.listen()
         async with asyncio.timeout(args.connect_timeout):
-            reader, writer = await asyncio.open_connection(HOST, args.env_port)
-        link = AgentLink(agent, reader, writer, idle_timeout=args.idle_timeout, max_frame=args.max_frame)
+            _, connection = await asyncio.get_running_loop().create_connection(
+                lambda: FrameConnection(max_size=args.max_frame, idle_timeout=args.idle_timeout), HOST, args.env_port)
+        link = AgentLink(agent, connection)
         await link.reply(Hello(agent, os.getpid(), port))
         async with asyncio.timeout(args.connect_timeout):
             setup = await link.read()
@@ -252,8 +256,6 @@ async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: Se
         transport.close("agent process ends")
         if link is not None:
             link.close()
-        elif writer is not None:
-            writer.close()
 
 
 def _die_with_parent(parent: int) -> None:

@@ -29,7 +29,6 @@ kernel if this process dies (``PR_SET_PDEATHSIG``).
 from __future__ import annotations
 
 import asyncio
-import collections
 import json
 import os
 import signal
@@ -46,15 +45,14 @@ import numpy as np
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import Action, EndInterval, Failure, Observe, Stop
 from selfex_marl.config import CreatureConfig
+from selfex_marl.distributed.connection import FrameConnection, FutureQueue
 from selfex_marl.distributed.faults import Fault, check_faults
 from selfex_marl.distributed.tcp_transport import HOST
-from selfex_marl.distributed.wire import (
-    Hello, IdleWatch, Ready, ReportEnvelope, Setup, WireError, decode_to_env, encode, read_frame_payload, read_payload,
-)
+from selfex_marl.distributed.wire import Hello, Ready, ReportEnvelope, Setup, WireError, decode_to_env, encode
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.runner import EpisodeObserver, EpisodeResult, EpisodeRunner
 from selfex_marl.messaging.bus import ChainTopology
-from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, FrameError
+from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
 from selfex_marl.messaging.messages import ROUNDS, Message, MessageError
 
 _PASSIVE_FORCE = np.zeros(3, dtype=np.float32)
@@ -78,111 +76,64 @@ def _stderr(line: str) -> None:
 
 
 class _CommandSink:
-    """``put_nowait`` of a queue, writing the command to the agent's socket at once."""
+    """``put_nowait`` of a queue, writing the command to the agent's connection at once."""
 
-    def __init__(self, writer: asyncio.StreamWriter) -> None:
-        self._writer = writer
+    def __init__(self, connection: FrameConnection) -> None:
+        self._connection = connection
 
     def put_nowait(self, command: Any) -> None:
-        if not self._writer.is_closing():
-            self._writer.write(encode(command))
-
-
-class _Replies:
-    """One agent's replies: ``put_nowait`` and ``get`` of a queue, where ``get`` returns a future.
-
-    The runner waits on ``asyncio.ensure_future(replies.get())`` for every agent and
-    command; a future needs no task per wait, unlike ``asyncio.Queue.get``.
-    """
-
-    def __init__(self) -> None:
-        self._items: collections.deque[Any] = collections.deque()
-        self._waiter: asyncio.Future[Any] | None = None
-
-    def put_nowait(self, item: Any) -> None:
-        waiter, self._waiter = self._waiter, None
-        if waiter is not None and not waiter.done():  # a cancelled wait leaves the item queued
-            waiter.set_result(item)
-        else:
-            self._items.append(item)
-
-    def get(self) -> asyncio.Future[Any]:
-        future = asyncio.get_running_loop().create_future()
-        if self._items:
-            future.set_result(self._items.popleft())
-        else:
-            self._waiter = future
-        return future
+        self._connection.write(encode(command))
 
 
 class EnvLink:
     """The environment's end of one agent's link: ``commands.put_nowait`` and ``replies.get``.
 
-    A reader task decodes every frame from the agent. Replies go to :attr:`replies`; an
+    Each frame from the agent is decoded as it arrives. Replies go to :attr:`replies`; an
     interval report's annotations (messages sent, neighbours dropped) go to ``on_report``.
-    A frame that is malformed or of an unknown type is refused (logged) and skipped; one
-    that desynchronises the stream (oversized, truncated), or the end of the stream, ends
-    the link with a :class:`LinkLost` in :attr:`replies`.
+    A frame that is malformed or of an unknown kind is refused (logged) and skipped; one
+    that desynchronises the stream (oversized, truncated), no frame for the connection's
+    idle timeout, or the end of the stream, ends the link with a :class:`LinkLost` in
+    :attr:`replies`.
     """
 
     def __init__(
-        self, agent: str, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *,
-        on_report: Callable[[str, ReportEnvelope], None], idle_timeout: float, max_frame: int,
+        self, agent: str, connection: FrameConnection, *, on_report: Callable[[str, ReportEnvelope], None],
         log: Callable[[str], None],
     ) -> None:
         self.agent = agent
-        self.commands = _CommandSink(writer)
-        self.replies = _Replies()
-        self._writer = writer
-        self._on_report, self._log = on_report, log
+        self.commands = _CommandSink(connection)
+        self.replies = FutureQueue()
         self.errors: list[str] = []
-        self._task = asyncio.create_task(self._read(reader, idle_timeout, max_frame), name=f"env<-{agent}")
+        self._connection, self._on_report, self._log = connection, on_report, log
+        connection.set_handlers(self._on_frame, self._on_end)
 
-    async def _read(self, reader: asyncio.StreamReader, idle_timeout: float, max_frame: int) -> None:
-        reason = "the connection closed"
-        watch = IdleWatch(self._writer, idle_timeout, lambda: self._refuse(
-            f"environment: no frame from {self.agent} within {idle_timeout:g} s; closing its link"))
-        while True:
-            try:
-                payload = await read_frame_payload(reader, max_size=max_frame)
-                watch.touch()
-            except FrameError as exc:
-                reason = str(exc)
-                self._refuse(f"environment: refused a frame from {self.agent}: {exc}; closing its link")
-                break
-            except (ConnectionError, OSError) as exc:
-                reason = f"{type(exc).__name__}: {exc}"
-                break
-            if payload is None:
-                break
-            try:
-                reply = decode_to_env(payload)
-                if isinstance(reply, Hello):
-                    raise WireError("a second Hello")
-                if isinstance(reply, Failure) and reply.agent != self.agent:
-                    raise WireError(f"a Failure naming {reply.agent!r}")
-            except (MessageError, ValueError, RecursionError) as exc:  # the stream is at a frame boundary
-                self._refuse(f"environment: refused a frame from {self.agent}: {exc}")
-                continue
-            if isinstance(reply, ReportEnvelope):
-                self._on_report(self.agent, reply)
-                reply = reply.report
-            self.replies.put_nowait(reply)
-        watch.stop()
-        if watch.fired:
-            reason = f"no frame within {idle_timeout:g} s"
-        self._writer.close()
+    def _on_frame(self, payload: bytes) -> None:
+        try:
+            reply = decode_to_env(payload)
+            if isinstance(reply, Hello):
+                raise WireError("a second Hello")
+            if isinstance(reply, Failure) and reply.agent != self.agent:
+                raise WireError(f"a Failure naming {reply.agent!r}")
+        except (MessageError, ValueError, RecursionError) as exc:  # the stream is at a frame boundary
+            self._refuse(f"environment: refused a frame from {self.agent}: {exc}")
+            return
+        if isinstance(reply, ReportEnvelope):
+            self._on_report(self.agent, reply)
+            reply = reply.report
+        self.replies.put_nowait(reply)
+
+    def _on_end(self, reason: str) -> None:
+        if reason.startswith(("frame declares", "truncated")):
+            self._refuse(f"environment: refused a frame from {self.agent}: {reason}; closing its link")
         self.replies.put_nowait(LinkLost(self.agent, reason))
 
     def _refuse(self, line: str) -> None:
         self.errors.append(line)
         self._log(line)
 
-    async def close(self) -> None:
-        """Closes the connection and ends the reader."""
-        self._writer.close()
-        self._task.cancel()
-        await asyncio.gather(self._task, return_exceptions=True)
+    def close(self) -> None:
+        """Closes the connection."""
+        self._connection.close()
 
 
 class AgentProcesses:
@@ -291,17 +242,20 @@ class TcpEpisodeRunner(EpisodeRunner):
         command_for: agent id, unit index, env port -> its command line; replaces
             :func:`agent_command` (tests use it to start a peer that never connects).
         on_listening: called with the environment's port once it listens (tests).
+        log: where refusals, losses and passive agents are reported, one line each (stderr).
     """
 
     def __init__(
         self, env: CreatureEnv, repertoire_path: str | os.PathLike, selfex_config: SelfExConfig | None = None, *,
         record: bool = False, reply_timeout: float = 30.0, observers: Sequence[EpisodeObserver] = (),
         faults: Sequence[Fault] = (), neighbour_timeout: float = 5.0, connect_timeout: float = 30.0,
-        handshake_timeout: float = 5.0, idle_timeout: float = 300.0, stop_timeout: float = 3.0, max_frame: int = DEFAULT_MAX_SIZE,
+        handshake_timeout: float = 5.0, idle_timeout: float = 300.0, stop_timeout: float = 3.0,
+        max_frame: int = DEFAULT_MAX_SIZE,
         command_for: Callable[[str, int, int], list[str]] | None = None,
         on_listening: Callable[[int], None] | None = None, log: Callable[[str], None] = _stderr,
     ) -> None:
-        super().__init__(env, {a: None for a in env.possible_agents}, None, reply_timeout, observers)  # type: ignore[misc]
+        # the agents live in their processes: the runner gets their ids only
+        super().__init__(env, dict.fromkeys(env.possible_agents), None, reply_timeout, observers)  # type: ignore[arg-type]
         self.repertoire_path = Path(repertoire_path)
         self.selfex_config = selfex_config or SelfExConfig()
         self.record = record
@@ -323,12 +277,14 @@ class TcpEpisodeRunner(EpisodeRunner):
         self._passive: set[str] = set()
         self._traffic: list[Message] = []
         self._events: list[dict[str, Any]] = []
+        self._notified = 0
         self._observes = 0
         self._interval = 0
 
     def run(self, controller: str, seed: int) -> EpisodeResult:
         """Runs one episode; every agent process is gone when this returns or raises."""
         self._seed = seed
+        self.processes = None
         self._reset_state()
         try:
             return super().run(controller, seed)
@@ -342,7 +298,7 @@ class TcpEpisodeRunner(EpisodeRunner):
         loop = asyncio.get_running_loop()
         agents = self.env.possible_agents
         self._hellos = {a: loop.create_future() for a in agents}
-        server = await asyncio.start_server(self._on_connection, HOST, 0)
+        server = await loop.create_server(self._accepted, HOST, 0)
         try:
             port = server.sockets[0].getsockname()[1]
             if self._on_listening is not None:
@@ -371,33 +327,43 @@ class TcpEpisodeRunner(EpisodeRunner):
             connect_timeout=self.connect_timeout, idle_timeout=self.idle_timeout, max_frame=self.max_frame,
         )
 
-    async def _on_connection(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        peer = writer.get_extra_info("peername")
-        try:
-            payload = await read_payload(reader, max_size=self.max_frame, timeout=self.handshake_timeout)
-            if payload is None:
-                raise WireError("the connection closed before its Hello")
-            hello = decode_to_env(payload)
-            if not isinstance(hello, Hello):
-                raise WireError(f"expected Hello, got {type(hello).__name__}")
-            future = self._hellos.get(hello.agent)
-            if future is None or future.done():
-                raise WireError(f"{hello.agent!r} is not an agent of this run, or is connected already")
-            pid = self.processes.procs[hello.agent].pid if self.processes else None
-            if hello.pid != pid:
-                raise WireError(f"{hello.agent!r} claims pid {hello.pid}, its process is {pid}")
-        except (FrameError, MessageError, ValueError) as exc:
-            self._refuse(f"environment: refused a connection from {peer}: {exc}")
-            writer.close()
-            return
-        except asyncio.CancelledError:  # the run ended first; Python 3.11 would log a cancelled handler
-            writer.close()
-            return
-        self._links[hello.agent] = EnvLink(
-            hello.agent, reader, writer, on_report=self._on_report, idle_timeout=self.idle_timeout,
-            max_frame=self.max_frame, log=self._refuse,
+    def _accepted(self) -> FrameConnection:
+        """A new connection: it has ``handshake_timeout`` to say Hello from a process of this run."""
+        connection = FrameConnection(
+            max_size=self.max_frame, idle_timeout=self.idle_timeout, max_buffer=16 * self.max_frame,
+            deadline=(self.handshake_timeout, f"no Hello within {self.handshake_timeout:g} s"),
         )
-        future.set_result(hello)
+        refused: list[str] = []
+
+        def refuse(reason: str) -> None:
+            refused.append(reason)
+            self._refuse(f"environment: refused a connection from {connection.peer}: {reason}")
+            connection.abort(reason)
+
+        def on_frame(payload: bytes) -> None:
+            try:
+                hello = decode_to_env(payload)
+                if not isinstance(hello, Hello):
+                    raise WireError(f"expected Hello, got {type(hello).__name__}")
+                future = self._hellos.get(hello.agent)
+                if future is None or future.done():
+                    raise WireError(f"{hello.agent!r} is not an agent of this run, or is connected already")
+                pid = self.processes.procs[hello.agent].pid if self.processes else None
+                if hello.pid != pid:
+                    raise WireError(f"{hello.agent!r} claims pid {hello.pid}, its process is {pid}")
+            except (MessageError, ValueError, RecursionError) as exc:
+                refuse(str(exc))
+                return
+            connection.cancel_deadline()
+            self._links[hello.agent] = EnvLink(hello.agent, connection, on_report=self._on_report, log=self._refuse)
+            future.set_result(hello)
+
+        def on_end(reason: str) -> None:  # before a Hello was accepted
+            if not refused:
+                self._refuse(f"environment: refused a connection from {connection.peer}: {reason}")
+
+        connection.set_handlers(on_frame, on_end)
+        return connection
 
     async def _await_hellos(self) -> dict[str, Hello]:
         """Waits until every agent said Hello; fails fast when a process exits first."""
@@ -453,6 +419,7 @@ class TcpEpisodeRunner(EpisodeRunner):
             if isinstance(reply, LinkLost):
                 del replies[agent]
                 self._make_passive(agent, "lost", reply.reason)
+        self._notify()
         if isinstance(first, Observe):
             for agent in commands:
                 replies.setdefault(agent, Action(_PASSIVE_FORCE.copy()))
@@ -463,6 +430,7 @@ class TcpEpisodeRunner(EpisodeRunner):
             if fault.interval == interval and fault.kind == "kill" and fault.agent not in self._passive:
                 await self.processes.kill(fault.agent)
                 self._make_passive(fault.agent, "kill", "killed by an injected fault")
+        self._notify()
 
     def _make_passive(self, agent: str, kind: str, reason: str) -> None:
         self._passive.add(agent)
@@ -470,6 +438,7 @@ class TcpEpisodeRunner(EpisodeRunner):
         self._event({"agent": agent, "interval": self._interval, "kind": kind})
 
     def _on_report(self, agent: str, envelope: ReportEnvelope) -> None:
+        """Called by a link's reader: only records (observers are told from the run's own task)."""
         self._traffic.extend(envelope.sent)
         for neighbour, reason in envelope.dropped.items():
             self._log(f"environment: {agent} dropped its link to {neighbour} in interval {envelope.interval}: {reason}")
@@ -478,8 +447,13 @@ class TcpEpisodeRunner(EpisodeRunner):
 
     def _event(self, event: dict[str, Any]) -> None:
         self._events.append(event)
-        for observer in self.observers:
-            observer.on_fault(dict(event))
+
+    def _notify(self) -> None:
+        """Tells the observers about the events since the last call."""
+        for event in self._events[self._notified:]:
+            for observer in self.observers:
+                observer.on_fault(dict(event))
+        self._notified = len(self._events)
 
     def _refuse(self, line: str) -> None:
         self.errors.append(line)
@@ -505,7 +479,8 @@ class TcpEpisodeRunner(EpisodeRunner):
     async def _shutdown(self, grace: float) -> None:
         if self.processes is not None:
             await self.processes.shutdown(grace)
-        await asyncio.gather(*(link.close() for link in self._links.values()))
+        for link in self._links.values():
+            link.close()
 
 
 def run_episode_tcp(

@@ -52,9 +52,11 @@ def check_faults(faults: Iterable[Fault], agents: Sequence[str], intervals: int)
     for fault in faults:
         spec = f"{fault.kind}:{fault.agent}@{fault.interval}"
         if fault.agent not in agents:
-            raise ValueError(f"--inject-fault {spec}: no agent {fault.agent!r}; the agents are {agents[0]}..{agents[-1]}")
+            raise ValueError(
+                f"--inject-fault {spec}: no agent {fault.agent!r}; the agents are {agents[0]}..{agents[-1]}")
         if not 0 <= fault.interval < intervals:
-            raise ValueError(f"--inject-fault {spec}: interval must be in 0..{intervals - 1} for a {intervals}-interval run")
+            raise ValueError(
+                f"--inject-fault {spec}: interval must be in 0..{intervals - 1} for a {intervals}-interval run")
     killed = [f.agent for f in faults if f.kind == "kill"]
     twice = sorted({a for a in killed if killed.count(a) > 1})
     if twice:

@@ -6,51 +6,42 @@ big-endian payload length, then the payload. Neighbour links carry, after one
 :class:`~selfex_marl.messaging.messages.Suppression` exactly as ``to_bytes`` writes them.
 The link between the environment and an agent carries the commands and replies of
 :mod:`selfex_marl.agents.link` plus three startup envelopes. An envelope's payload is one
-kind byte, then a body whose layout the kind fixes: the per-phase ones are fixed-size
-little-endian binary, the rare ones a UTF-8 JSON object.
+kind byte, then a body whose layout the kind fixes: little-endian binary for the ones of
+every phase and interval, a UTF-8 JSON object for the rare ones.
 
-====== =============== =========== ========================================================
-code   kind            direction   body
-====== =============== =========== ========================================================
-1      Observe         env->agent  14 × f64: the observation
-2      EndInterval     env->agent  i64 interval, f64 ΔS, f64 energy, 14 × f64 observation
-3      Stop            env->agent  empty
-4      Setup           env->agent  JSON: agents (chain order), peers (neighbour id -> port)
-11     Action          agent->env  3 × f32: the force
-12     IntervalReport  agent->env  JSON: interval, report (the IntervalReport fields, with
-                                   concentrations as an array), sent (each message sent
-                                   this interval as base64 of its ``to_bytes``, when
-                                   recording), dropped (neighbour id -> why its link was
-                                   given up during this interval)
-13     Failure         agent->env  JSON: agent, error
-14     Hello           agent->env  JSON: agent, pid, port (its neighbour listener)
-15     Ready           agent->env  empty
+====== =============== ============ =======================================================
+code   kind            direction    body
+====== =============== ============ =======================================================
+1      Observe         env->agent   14 × f64: the observation
+2      EndInterval     env->agent   i64 interval, f64 ΔS, f64 energy, 14 × f64 observation
+3      Stop            env->agent   empty
+4      Setup           env->agent   JSON: agents (chain order), peers (neighbour id -> port)
+11     Action          agent->env   3 × f32: the force
+12     IntervalReport  agent->env   binary (:data:`_REPORT_HEAD`): interval, the
+                                    IntervalReport fields, the messages sent this interval
+                                    (each its ``to_bytes``; only when recording) and
+                                    ``dropped`` (JSON: neighbour id -> why its link was
+                                    given up during this interval; empty when none)
+13     Failure         agent->env   JSON: agent, error
+14     Hello           agent->env   JSON: agent, pid, port (its neighbour listener)
+15     Ready           agent->env   empty
 21     PeerHello       agent->agent JSON: agent (the first frame on a neighbour link)
-====== =============== =========== ========================================================
+====== =============== ============ =======================================================
 
-Floats travel as their IEEE bytes (arrays in JSON as ``{"dtype", "shape", "data":
-base64}``), so an observation arrives bit for bit; the few floats written as JSON numbers
-(the new antibodies' actions) round-trip exactly too (``repr``). Decoding is strict: a kind
-not allowed in that direction, a binary body of the wrong length, a missing or extra JSON
-field, a field of the wrong type, or an array of another dtype or shape is refused with
-:class:`WireError`.
+Floats travel as their IEEE bytes, so an observation, a ΔS or a concentration arrives bit
+for bit. Decoding is strict: a kind not allowed in that direction, a binary body whose
+length is not the one its layout and counts announce, an out-of-range flag, a missing or
+extra JSON field, or a field of the wrong type is refused with :class:`WireError`.
 
-:func:`read_payload` reads one frame's raw payload. Unlike
-:func:`~selfex_marl.messaging.framing.read_frame` it does not decode, and its errors say
-where the stream stands: :class:`FrameTooLarge`, :class:`FrameTruncated` and
-:class:`~selfex_marl.messaging.framing.FrameTimeout` leave it unusable (close it); a
-:class:`WireError` or :class:`~selfex_marl.messaging.messages.MessageError` raised while
-decoding a payload that was read whole leaves it at the next frame boundary.
+Frames are read by :class:`~selfex_marl.distributed.connection.FrameConnection`; a
+:class:`WireError` (or :class:`~selfex_marl.messaging.messages.MessageError`) raised while
+decoding a payload leaves the stream at the next frame boundary, so the link goes on.
 """
 
 from __future__ import annotations
 
-import asyncio
-import base64
-import binascii
 import json
 import struct
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -58,23 +49,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from selfex_marl.agents.link import Action, Command, EndInterval, Failure, IntervalReport, Observe, Reply, Stop
-from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, FrameError, FrameTimeout
+from selfex_marl.distributed.connection import encode_payload
+from selfex_marl.messaging.framing import FrameError
 from selfex_marl.messaging.messages import Message, message_from_bytes
 from selfex_marl.observation import OBS_SIZE
-
-_HEADER = struct.Struct(">I")  # the framing module's header: 4-byte big-endian length
 
 
 class WireError(FrameError):
     """A payload that is not a valid envelope for this direction (the stream is still usable)."""
-
-
-class FrameTooLarge(FrameError):
-    """A frame declared more bytes than the reader accepts; its body was not read."""
-
-
-class FrameTruncated(FrameError):
-    """The stream ended inside a frame."""
 
 
 # ----- startup envelopes ---------------------------------------------------------------
@@ -122,99 +104,6 @@ class ReportEnvelope:
     """Neighbour id -> why the agent gave up its link during this interval."""
 
 
-# ----- frames ------------------------------------------------------------------------
-
-
-def encode_payload(payload: bytes) -> bytes:
-    """Returns ``payload`` as one frame (the layout of :func:`~selfex_marl.messaging.framing.encode_frame`)."""
-    if len(payload) > 0xFFFFFFFF:
-        raise FrameError(f"a {len(payload)}-byte payload does not fit a 4-byte length")
-    return _HEADER.pack(len(payload)) + payload
-
-
-async def read_payload(
-    reader: asyncio.StreamReader, *, max_size: int = DEFAULT_MAX_SIZE, timeout: float
-) -> bytes | None:
-    """Reads one frame and returns its raw payload, or ``None`` at a clean end of stream.
-
-    Raises:
-        FrameTooLarge: the declared length exceeds ``max_size`` (body not read).
-        FrameTruncated: the stream ended inside the frame.
-        FrameTimeout: the frame was not complete within ``timeout`` seconds.
-    """
-    try:
-        async with asyncio.timeout(timeout):
-            return await read_frame_payload(reader, max_size=max_size)
-    except TimeoutError:
-        raise FrameTimeout(f"no complete frame within {timeout:g} s") from None
-
-
-class IdleWatch:
-    """Closes a connection that carried no complete frame for ``timeout`` seconds.
-
-    The bound on the waits of a link's reader, at the cost of one timer per ``timeout``
-    rather than one per frame (a per-read ``asyncio.timeout`` costs more than decoding a
-    small frame). Call :meth:`touch` after every frame; :meth:`stop` when the link ends.
-
-    Args:
-        writer: the connection to close.
-        timeout: seconds without a frame.
-        on_idle: called once, before the connection is closed.
-    """
-
-    def __init__(self, writer: asyncio.StreamWriter, timeout: float, on_idle: Callable[[], None]) -> None:
-        self._writer, self.timeout, self._on_idle = writer, timeout, on_idle
-        self._loop = asyncio.get_running_loop()
-        self._last = self._loop.time()
-        self._handle: asyncio.TimerHandle | None = self._loop.call_later(timeout, self._check)
-        self.fired = False
-
-    def touch(self) -> None:
-        """A frame arrived."""
-        self._last = self._loop.time()
-
-    def stop(self) -> None:
-        """The link ended: no more checks."""
-        if self._handle is not None:
-            self._handle.cancel()
-            self._handle = None
-
-    def _check(self) -> None:
-        left = self._last + self.timeout - self._loop.time()
-        if left > 0:
-            self._handle = self._loop.call_later(left, self._check)
-            return
-        self._handle = None
-        self.fired = True
-        self._on_idle()
-        self._writer.close()
-
-
-async def read_frame_payload(reader: asyncio.StreamReader, *, max_size: int = DEFAULT_MAX_SIZE) -> bytes | None:
-    """:func:`read_payload` without a timeout, for a reader bounded by an :class:`IdleWatch`."""
-    try:
-        header = await reader.readexactly(_HEADER.size)
-    except asyncio.IncompleteReadError as exc:
-        if not exc.partial:
-            return None
-        raise FrameTruncated(f"truncated frame: the stream ended after {len(exc.partial)} header bytes") from None
-    (length,) = _HEADER.unpack(header)
-    if length > max_size:
-        raise FrameTooLarge(f"frame declares {length} bytes, more than max_size={max_size}; body not read")
-    try:
-        return await reader.readexactly(length)
-    except asyncio.IncompleteReadError as exc:
-        raise FrameTruncated(
-            f"truncated frame: the stream ended after {len(exc.partial)} of {length} payload bytes") from None
-
-
-async def drain(writer: asyncio.StreamWriter, timeout: float) -> None:
-    """Waits, at most ``timeout`` s, until ``writer`` sent what it buffered (at once if it did)."""
-    if writer.transport.get_write_buffer_size():
-        async with asyncio.timeout(timeout):
-            await writer.drain()
-
-
 # ----- encoding ----------------------------------------------------------------------
 
 OBSERVE, END_INTERVAL, STOP, SETUP = 1, 2, 3, 4
@@ -226,11 +115,11 @@ KIND_NAMES = {OBSERVE: "Observe", END_INTERVAL: "EndInterval", STOP: "Stop", SET
 _OBSERVATION = struct.Struct(f"<{OBS_SIZE}d")
 _END_INTERVAL = struct.Struct(f"<qdd{OBS_SIZE}d")
 _FORCE = struct.Struct("<3f")
-
-
-def _array(values: NDArray, dtype: str) -> dict[str, Any]:
-    array = np.ascontiguousarray(values, dtype=dtype)
-    return {"dtype": dtype, "shape": list(array.shape), "data": base64.b64encode(array.tobytes()).decode("ascii")}
+_REPORT_HEAD = struct.Struct("<qqbBBqIIIIII")
+"""interval, selected (-1 = None), feedback, alpha, beta, beta_parent (-1 = None), then the counts of:
+concentrations (f64 each), new_ids and alpha_parents (i64 each), new_actions (6 f64 each),
+sent messages (u32 length + ``to_bytes`` each), and the bytes of ``dropped`` (UTF-8 JSON, empty = none)."""
+_SENT_LENGTH = struct.Struct("<I")
 
 
 def _json(kind: int, obj: dict[str, Any]) -> bytes:
@@ -244,14 +133,23 @@ def _observation_bytes(observation: NDArray) -> bytes:
     return array.tobytes()
 
 
-def _report_dict(report: IntervalReport) -> dict[str, Any]:
-    return {
-        "selected": report.selected, "feedback": report.feedback,
-        "concentrations": _array(np.asarray(report.concentrations, dtype=np.float64).reshape(-1), "<f8"),
-        "alpha": report.alpha, "beta": report.beta, "new_ids": list(report.new_ids),
-        "alpha_parents": list(report.alpha_parents), "beta_parent": report.beta_parent,
-        "new_actions": [[list(phase) for phase in action] for action in report.new_actions],
-    }
+def _pack_report(envelope: ReportEnvelope) -> bytes:
+    """The binary body of an ``IntervalReport`` envelope (layout in :data:`_REPORT_HEAD`)."""
+    report = envelope.report
+    concentrations = np.ascontiguousarray(report.concentrations, dtype="<f8").reshape(-1)
+    actions = np.ascontiguousarray(report.new_actions, dtype="<f8").reshape(-1)
+    if actions.size != 6 * len(report.new_actions):
+        raise WireError("IntervalReport.new_actions must be (P, N) pairs of 3 floats")
+    sent = [m.to_bytes() for m in envelope.sent]
+    dropped = json.dumps(envelope.dropped, separators=(",", ":")).encode() if envelope.dropped else b""
+    head = _REPORT_HEAD.pack(
+        envelope.interval, -1 if report.selected is None else report.selected, report.feedback, report.alpha,
+        report.beta, -1 if report.beta_parent is None else report.beta_parent, concentrations.size,
+        len(report.new_ids), len(report.alpha_parents), len(report.new_actions), len(sent), len(dropped),
+    )
+    ints = np.array([*report.new_ids, *report.alpha_parents], dtype="<i8").tobytes()
+    return b"".join([head, concentrations.tobytes(), ints, actions.tobytes(),
+                     *(_SENT_LENGTH.pack(len(m)) + m for m in sent), dropped])
 
 
 def encode(item: Command | Reply | Hello | Setup | Ready | PeerHello | ReportEnvelope) -> bytes:
@@ -271,10 +169,7 @@ def encode(item: Command | Reply | Hello | Setup | Ready | PeerHello | ReportEnv
         head = struct.pack("<qdd", item.interval, item.delta_s, item.energy)
         payload = bytes((END_INTERVAL,)) + head + _observation_bytes(item.observation)
     elif isinstance(item, ReportEnvelope):
-        payload = _json(INTERVAL_REPORT, {
-            "interval": item.interval, "report": _report_dict(item.report),
-            "sent": [base64.b64encode(m.to_bytes()).decode("ascii") for m in item.sent], "dropped": dict(item.dropped),
-        })
+        payload = bytes((INTERVAL_REPORT,)) + _pack_report(item)
     elif isinstance(item, Stop):
         payload = bytes((STOP,))
     elif isinstance(item, Ready):
@@ -300,12 +195,8 @@ _BINARY_SIZES = {OBSERVE: _OBSERVATION.size, END_INTERVAL: _END_INTERVAL.size, S
                  READY: 0}
 _FIELDS: dict[int, tuple[str, ...]] = {
     SETUP: ("agents", "peers"), HELLO: ("agent", "pid", "port"), FAILURE: ("agent", "error"),
-    INTERVAL_REPORT: ("interval", "report", "sent", "dropped"), PEER_HELLO: ("agent",),
+    PEER_HELLO: ("agent",),
 }
-_REPORT_FIELDS = ("selected", "feedback", "concentrations", "alpha", "beta", "new_ids", "alpha_parents",
-                  "beta_parent", "new_actions")
-
-
 def _kind(payload: bytes, allowed: tuple[int, ...], direction: str) -> tuple[int, bytes]:
     """Returns the kind byte and the body; checks the kind and, for a binary body, its size."""
     if not payload:
@@ -343,58 +234,56 @@ def _typed(kind: str, name: str, value: Any, typ: type | tuple[type, ...]) -> An
     return value
 
 
-def _number(kind: str, name: str, value: Any) -> float:
-    return float(_typed(kind, name, value, (int, float)))
-
-
-def _int_list(kind: str, name: str, value: Any) -> tuple[int, ...]:
-    _typed(kind, name, value, list)
-    return tuple(_typed(kind, name, v, int) for v in value)
-
-
-def _decode_array(kind: str, name: str, value: Any, dtype: str) -> NDArray:
-    """A 1-d array object of ``dtype`` (any length)."""
-    _typed(kind, name, value, dict)
-    if set(value) != {"dtype", "shape", "data"}:
-        raise WireError(f"{kind}.{name} must be an array object with dtype, shape, data")
-    if value["dtype"] != dtype:
-        raise WireError(f"{kind}.{name} must have dtype {dtype!r}, got {value['dtype']!r}")
-    shape = value["shape"]
-    if not (isinstance(shape, list) and len(shape) == 1 and type(shape[0]) is int and shape[0] >= 0):
-        raise WireError(f"{kind}.{name} must be 1-d, got shape {shape!r}")
-    try:
-        raw = base64.b64decode(_typed(kind, name, value["data"], str), validate=True)
-    except (binascii.Error, ValueError) as exc:
-        raise WireError(f"{kind}.{name}: bad base64 data: {exc}") from None
-    if len(raw) != shape[0] * np.dtype(dtype).itemsize:
-        raise WireError(f"{kind}.{name}: {len(raw)} data bytes for shape {shape} of {dtype}")
-    return np.frombuffer(raw, dtype=dtype).astype(np.dtype(dtype).newbyteorder("="))
-
-
-def _decode_report(value: Any) -> IntervalReport:
-    kind = "IntervalReport.report"
-    _typed("IntervalReport", "report", value, dict)
-    if set(value) != set(_REPORT_FIELDS):
-        raise WireError(f"{kind} fields wrong: expected {list(_REPORT_FIELDS)}, got {sorted(value)}")
-    selected, beta_parent = value["selected"], value["beta_parent"]
-    for name, item in (("selected", selected), ("beta_parent", beta_parent)):
-        if item is not None:
-            _typed(kind, name, item, int)
-    actions = _typed(kind, "new_actions", value["new_actions"], list)
-    new_actions = []
-    for action in actions:
-        if not (isinstance(action, list) and len(action) == 2
-                and all(isinstance(p, list) and len(p) == 3 for p in action)):
-            raise WireError(f"{kind}.new_actions must be a list of [[x, y, z], [x, y, z]], got {action!r}")
-        new_actions.append(tuple(tuple(_number(kind, "new_actions", v) for v in phase) for phase in action))
-    return IntervalReport(
-        selected=selected, feedback=_typed(kind, "feedback", value["feedback"], int),
-        concentrations=tuple(_decode_array(kind, "concentrations", value["concentrations"], "<f8").tolist()),
-        alpha=_typed(kind, "alpha", value["alpha"], bool), beta=_typed(kind, "beta", value["beta"], bool),
-        new_ids=_int_list(kind, "new_ids", value["new_ids"]),
-        alpha_parents=_int_list(kind, "alpha_parents", value["alpha_parents"]),
-        beta_parent=beta_parent, new_actions=tuple(new_actions),
+def _unpack_report(body: bytes) -> ReportEnvelope:
+    """Reads :func:`_pack_report`'s layout, checking every length and value."""
+    kind = "IntervalReport"
+    if len(body) < _REPORT_HEAD.size:
+        raise WireError(f"an {kind} body has at least {_REPORT_HEAD.size} bytes, got {len(body)}")
+    (interval, selected, feedback, alpha, beta, beta_parent, n_conc, n_ids, n_parents, n_actions, n_sent,
+     n_dropped) = _REPORT_HEAD.unpack_from(body)
+    if selected < -1 or beta_parent < -1 or feedback not in (-1, 0, 1) or alpha > 1 or beta > 1:
+        raise WireError(f"{kind}: bad selected {selected}, beta_parent {beta_parent}, feedback {feedback} "
+                        f"or flags {alpha}/{beta}")
+    offset = _REPORT_HEAD.size
+    fixed = 8 * (n_conc + n_ids + n_parents + 6 * n_actions)
+    if len(body) < offset + fixed + n_dropped:
+        raise WireError(f"an {kind} body announces more bytes than its {len(body)}")
+    concentrations = np.frombuffer(body, "<f8", n_conc, offset)
+    ints = np.frombuffer(body, "<i8", n_ids + n_parents, offset + 8 * n_conc)
+    actions = np.frombuffer(body, "<f8", 6 * n_actions, offset + 8 * (n_conc + n_ids + n_parents))
+    offset += fixed
+    sent = []
+    for _ in range(n_sent):
+        if len(body) < offset + _SENT_LENGTH.size:
+            raise WireError(f"an {kind} body ends inside its sent messages")
+        (length,) = _SENT_LENGTH.unpack_from(body, offset)
+        offset += _SENT_LENGTH.size
+        if len(body) < offset + length:
+            raise WireError(f"an {kind} body ends inside its sent messages")
+        try:
+            sent.append(message_from_bytes(body[offset:offset + length]))
+        except ValueError as exc:  # MessageError is a ValueError
+            raise WireError(f"{kind}.sent holds a bad message: {exc}") from None
+        offset += length
+    if len(body) != offset + n_dropped:
+        raise WireError(f"an {kind} body has {len(body)} bytes, its counts announce {offset + n_dropped}")
+    dropped = {}
+    if n_dropped:
+        try:
+            dropped = json.loads(body[offset:].decode())
+        except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+            raise WireError(f"{kind}.dropped is not JSON: {exc}") from None
+        if not (isinstance(dropped, dict) and all(isinstance(k, str) and isinstance(v, str)
+                                                  for k, v in dropped.items())):
+            raise WireError(f"{kind}.dropped must map neighbour ids to reasons, got {dropped!r}")
+    report = IntervalReport(
+        selected=None if selected == -1 else selected, feedback=feedback,
+        concentrations=tuple(concentrations.tolist()), alpha=bool(alpha), beta=bool(beta),
+        new_ids=tuple(ints[:n_ids].tolist()), alpha_parents=tuple(ints[n_ids:].tolist()),
+        beta_parent=None if beta_parent == -1 else beta_parent,
+        new_actions=tuple(tuple(tuple(phase) for phase in action) for action in actions.reshape(-1, 2, 3).tolist()),
     )
+    return ReportEnvelope(interval, report, tuple(sent), dropped)
 
 
 def _port(kind: str, name: str, value: Any) -> int:
@@ -440,21 +329,9 @@ def decode_to_env(payload: bytes) -> Hello | Ready | Action | ReportEnvelope | F
         return Action(np.frombuffer(body, dtype="<f4").astype(np.float32))
     if kind == READY:
         return Ready()
-    f = _parse_json(kind, body, "agent->env")
     if kind == INTERVAL_REPORT:
-        sent = []
-        for item in _typed("IntervalReport", "sent", f["sent"], list):
-            try:
-                sent.append(message_from_bytes(base64.b64decode(_typed("IntervalReport", "sent", item, str),
-                                                                validate=True)))
-            except (binascii.Error, ValueError) as exc:  # MessageError is a ValueError
-                raise WireError(f"IntervalReport.sent holds a bad message: {exc}") from None
-        dropped = _typed("IntervalReport", "dropped", f["dropped"], dict)
-        return ReportEnvelope(
-            _typed("IntervalReport", "interval", f["interval"], int), _decode_report(f["report"]), tuple(sent),
-            {_typed("IntervalReport", "dropped", k, str): _typed("IntervalReport", "dropped", v, str)
-             for k, v in dropped.items()},
-        )
+        return _unpack_report(body)
+    f = _parse_json(kind, body, "agent->env")
     if kind == FAILURE:
         return Failure(_typed("Failure", "agent", f["agent"], str), _typed("Failure", "error", f["error"], str))
     return Hello(_typed("Hello", "agent", f["agent"], str), _typed("Hello", "pid", f["pid"], int),

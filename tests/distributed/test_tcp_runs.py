@@ -11,7 +11,6 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import replace
 
 import numpy as np
 import psutil
@@ -22,7 +21,6 @@ from selfex_marl.distributed.env_server import TcpEpisodeRunner, TcpStartupError
 from selfex_marl.distributed.faults import Fault
 from selfex_marl.distributed.wire import Hello, encode
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.cli import main as cli_main
 from selfex_marl.experiments.runner import EpisodeObserver, run_episode
 
 N_UNITS = 4
@@ -179,6 +177,8 @@ def cli(*args, cache):
 
 
 def test_cli_tcp_equals_in_process_refuses_bad_faults_and_ctrl_c_leaves_no_orphans(tmp_path, capsys):
+    from selfex_marl.experiments.cli import main as cli_main
+
     cache = tmp_path / "cache"
     outputs = {}
     for transport in ("inprocess", "tcp"):
@@ -212,5 +212,7 @@ def test_cli_tcp_equals_in_process_refuses_bad_faults_and_ctrl_c_leaves_no_orpha
         if run.poll() is None:
             run.kill()
             run.wait()
+        run.stdout.close()
+        run.stderr.close()
     psutil.wait_procs(agents, timeout=5)
     assert not [p for p in agents if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.link import Action, Failure
 from selfex_marl.agents.lymphnode import Lymphnode
+from selfex_marl.distributed.connection import FrameConnection
 from selfex_marl.distributed.env_server import EnvLink, LinkLost
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
 from selfex_marl.distributed.wire import PeerHello, Setup, encode
-from selfex_marl.agents.link import Action, Failure
 from selfex_marl.messaging.bus import Inbox
 from selfex_marl.messaging.framing import encode_frame
 from selfex_marl.messaging.messages import Stimulation, Suppression
@@ -109,7 +110,7 @@ def test_a_stranger_is_refused_without_harm():
             await wait_for(lambda: len(errors) == (1 if hello else 2))
             writer.close()
         assert "'unit_7' is not an expected neighbour" in errors[0]
-        assert "no complete frame within 0.3 s" in errors[1]
+        assert "not linked within 0.3 s" in errors[1]
         _, writer = await asyncio.open_connection(HOST, port)
         writer.write(encode(PeerHello("unit_0")))
         await asyncio.wait_for(connect, 2.0)  # the real neighbour still gets in
@@ -136,11 +137,11 @@ def test_the_env_link_refuses_bad_frames_and_reports_a_lost_agent():
     async def main():
         accepted = asyncio.get_running_loop().create_future()
         server = await asyncio.start_server(lambda r, w: accepted.set_result((r, w)), HOST, 0)
-        reader, writer = await asyncio.open_connection(HOST, server.sockets[0].getsockname()[1])
+        _, connection = await asyncio.get_running_loop().create_connection(
+            lambda: FrameConnection(max_size=4096), HOST, server.sockets[0].getsockname()[1])
         agent_reader, agent_writer = await accepted
         errors = []
-        link = EnvLink("unit_3", reader, writer, on_report=lambda *a: None, idle_timeout=5.0, max_frame=4096,
-                       log=errors.append)
+        link = EnvLink("unit_3", connection, on_report=lambda *a: None, log=errors.append)
         force = np.array([0.0, 1.0, 0.0], np.float32)
         agent_writer.write(frame(b"\x00\x01") + encode(Setup(("unit_3",), {}))
                            + encode(Failure("unit_4", "x")) + encode(Action(force)))
@@ -151,8 +152,28 @@ def test_the_env_link_refuses_bad_frames_and_reports_a_lost_agent():
         agent_writer.write(struct.pack(">I", 1 << 20))  # over max_frame
         lost = await asyncio.wait_for(link.replies.get(), 2.0)
         assert isinstance(lost, LinkLost) and "more than max_size=4096" in lost.reason
-        await link.close()
+        assert "closing its link" in errors[3]
+        assert await agent_reader.read() == b""  # the environment closed it
+        link.close()
         agent_writer.close()
+        server.close()
+
+    asyncio.run(main())
+
+
+def test_a_connection_is_closed_after_its_idle_timeout_and_bad_handshakes_are_bounded():
+    async def main():
+        ends = []
+        accepted = asyncio.get_running_loop().create_future()
+        server = await asyncio.start_server(lambda r, w: accepted.set_result((r, w)), HOST, 0)
+        _, connection = await asyncio.get_running_loop().create_connection(
+            lambda: FrameConnection(idle_timeout=0.3), HOST, server.sockets[0].getsockname()[1])
+        connection.set_handlers(lambda payload: None, ends.append)
+        reader, writer = await accepted
+        start = time.monotonic()
+        assert await asyncio.wait_for(reader.read(), 2.0) == b""
+        assert 0.25 < time.monotonic() - start < 1.5 and ends == ["no frame within 0.3 s"]
+        writer.close()
         server.close()
 
     asyncio.run(main())
@@ -181,3 +202,56 @@ def test_drop_neighbour_keeps_the_other_edge_and_the_cycle(pre):
     node.select_initial([1.0, 0.0, 0.0, 0.0])
     node.evaluate(0.1)
     assert [m.receiver for m in node.signals(0)] == ["unit_0"]
+
+
+def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carries_on(pre):
+    """unit_1 between a neighbour that goes silent mid-exchange (unit_0) and one that answers (unit_2)."""
+    from selfex_marl.agents.link import EndInterval
+    from selfex_marl.distributed.agent_process import NetworkedSelfExAgent
+    from selfex_marl.messaging.bus import MessageBus
+    from selfex_marl.messaging.framing import read_frame
+
+    async def main():
+        transport = TcpTransport("unit_1", log=lambda line: None)
+        port = await transport.listen()
+        ends = {}
+        for neighbour in ("unit_0", "unit_2"):
+            reader, writer = await asyncio.open_connection(HOST, port)
+            writer.write(encode(PeerHello(neighbour)))
+            ends[neighbour] = (reader, writer)
+        await transport.connect({}, ["unit_0", "unit_2"], timeout=2.0)
+        bus = MessageBus(["unit_0", "unit_1", "unit_2"], timeout=0.3, transport=transport)
+        node = Lymphnode("unit_1", pre.repertoires[1], ["unit_0", "unit_2"], SelfExConfig(), np.random.default_rng(0))
+        agent = NetworkedSelfExAgent("unit_1", node, bus.mailbox("unit_1"), transport, silence_timeout=0.3)
+        observation = np.zeros(14)
+        observation[0], observation[13] = 1.0, 1.0
+        agent.act(observation)
+        m = node.antibody_count
+        for neighbour in ("unit_0", "unit_2"):  # both signal...
+            ends[neighbour][1].write(encode_frame(Stimulation(neighbour, "unit_1", 0, "signal", antibody=0, delta=0.1,
+                                                              antibody_count=50)))
+        _, writer = ends["unit_2"]  # ...but only unit_2 sends its amounts
+        for kind in (Stimulation, Suppression):
+            writer.write(encode_frame(kind("unit_2", "unit_1", 0, "amounts", amounts=(0.01,) * m)))
+        start = time.monotonic()
+        report = await asyncio.wait_for(agent.end_interval(EndInterval(0, 0.2, 1.0, observation)), 3.0)
+        assert 0.3 <= time.monotonic() - start < 1.5  # bounded by the bus timeout
+        assert report.selected is not None and node.neighbours == ("unit_2",)
+        assert agent.take_dropped() == {"unit_0": "silent for 0.3 s in interval 0 round 'amounts'"}
+        reader, _ = ends["unit_0"]
+        got = [await read_frame(reader, timeout=1.0) for _ in range(3)]  # unit_1's signal and amounts...
+        assert [g.round for g in got] == ["signal", "amounts", "amounts"]
+        assert await reader.read() == b""  # ...then it closed the link: unit_0 notices too
+        # the next interval goes on with unit_2 alone
+        writer.write(encode_frame(Suppression("unit_2", "unit_1", 1, "signal", antibody=1, delta=0.3,
+                                              antibody_count=50)))
+        for kind in (Stimulation, Suppression):
+            writer.write(encode_frame(kind("unit_2", "unit_1", 1, "amounts", amounts=(0.02,) * node.antibody_count)))
+        agent.act(observation)
+        await asyncio.wait_for(agent.end_interval(EndInterval(1, 0.1, 1.0, observation)), 2.0)
+        assert agent.take_dropped() == {}
+        transport.close("test over")
+        for _, w in ends.values():
+            w.close()
+
+    asyncio.run(main())

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import struct
 
 import numpy as np
@@ -11,7 +10,15 @@ import pytest
 from selfex_marl.agents.link import Action, EndInterval, Failure, IntervalReport, Observe, Stop
 from selfex_marl.distributed.faults import Fault, check_faults, parse_fault
 from selfex_marl.distributed.wire import (
-    Hello, PeerHello, Ready, ReportEnvelope, Setup, WireError, decode_peer_hello, decode_to_agent, decode_to_env,
+    Hello,
+    PeerHello,
+    Ready,
+    ReportEnvelope,
+    Setup,
+    WireError,
+    decode_peer_hello,
+    decode_to_agent,
+    decode_to_env,
     encode,
 )
 from selfex_marl.messaging.messages import Stimulation, Suppression
@@ -56,7 +63,8 @@ def test_replies_round_trip_exactly():
     envelope = decode_to_env(payload(ReportEnvelope(4, report, sent, {"unit_2": "the connection closed"})))
     assert envelope == ReportEnvelope(4, report, sent, {"unit_2": "the connection closed"})
     assert decode_to_env(payload(ReportEnvelope(0, IntervalReport()))).report == IntervalReport()
-    assert decode_to_env(payload(Failure("unit_1", "ZeroDivisionError: x"))) == Failure("unit_1", "ZeroDivisionError: x")
+    failure = Failure("unit_1", "ZeroDivisionError: x")
+    assert decode_to_env(payload(failure)) == failure
     assert decode_to_env(payload(Hello("unit_1", 1234, 40000))) == Hello("unit_1", 1234, 40000)
     assert decode_to_env(payload(Ready())) == Ready()
     setup = decode_to_agent(payload(Setup(("unit_0", "unit_1"), {"unit_0": 5000})))
@@ -64,10 +72,14 @@ def test_replies_round_trip_exactly():
     assert decode_peer_hello(payload(PeerHello("unit_3"))) == PeerHello("unit_3")
 
 
-def report_json(**changes) -> bytes:
-    body = json.loads(payload(ReportEnvelope(0, IntervalReport(concentrations=(0.5,))))[1:])
-    body.update(changes)
-    return b"\x0c" + json.dumps(body).encode()
+def report_body(**changes) -> bytes:
+    """An IntervalReport body with some head fields changed (see wire._REPORT_HEAD)."""
+    envelope = ReportEnvelope(2, IntervalReport(selected=1, feedback=1, concentrations=(0.5, 0.25)))
+    body = payload(envelope)[1:]
+    head = dict(zip(["interval", "selected", "feedback", "alpha", "beta", "beta_parent", "n_conc", "n_ids",
+                     "n_parents", "n_actions", "n_sent", "n_dropped"], struct.unpack_from("<qqbBBqIIIIII", body)))
+    head.update(changes)
+    return b"\x0c" + struct.pack("<qqbBBqIIIIII", *head.values()) + body[struct.calcsize("<qqbBBqIIIIII"):]
 
 
 @pytest.mark.parametrize("bad, match", [
@@ -98,14 +110,16 @@ def test_bad_env_frames_are_refused_with_a_clear_error(bad, match):
     (b'\x0e{"agent": "unit_1", "pid": 1, "port": 70000}', "must be a TCP port"),
     (b'\x0e{"agent": "unit_1", "pid": true, "port": 7000}', "Hello.pid must be int"),
     (b'\x0d{"agent": "unit_1"}', "missing \\['error'\\]"),
-    (b'\x0c{"interval": 0, "sent": [], "dropped": {}, "report": {"selected": 1}}', "report fields wrong"),
-    (report_json(sent=["AAAA"]), "IntervalReport.sent holds a bad message"),
-    (report_json(sent=["not base64!"]), "IntervalReport.sent holds a bad message"),
-    (report_json(dropped={"unit_2": 3}), "IntervalReport.dropped must be str"),
-    (report_json(report={**json.loads(report_json()[1:])["report"],
-                         "concentrations": {"dtype": "<f4", "shape": [1], "data": "AAAAAA=="}}), "dtype '<f8'"),
-    (report_json(report={**json.loads(report_json()[1:])["report"],
-                         "concentrations": {"dtype": "<f8", "shape": [2], "data": "AAAAAAAAAAA="}}), "data bytes"),
+    (b"\x0c" + bytes(10), f"IntervalReport body has at least {struct.calcsize('<qqbBBqIIIIII')} bytes, got 10"),
+    (report_body(n_conc=3), "announces more bytes"),
+    (report_body(n_conc=1), "its counts announce"),
+    (report_body(feedback=2), "bad selected 1, beta_parent -1, feedback 2"),
+    (report_body(alpha=7), "flags 7/0"),
+    (report_body(selected=-5), "bad selected -5"),
+    (report_body(n_sent=1), "ends inside its sent messages"),
+    (payload(ReportEnvelope(0, IntervalReport(), dropped={"unit_2": "x"}))[:-3], "announces more bytes"),
+    (report_body(n_sent=1) + struct.pack("<I", 5) + b"abcde", "holds a bad message: malformed message"),
+    (report_body(n_dropped=2) + b"[]", "dropped must map neighbour ids to reasons"),
 ])
 def test_bad_agent_frames_are_refused(bad, match):
     with pytest.raises(WireError, match=match):
