@@ -40,6 +40,7 @@ MUTATIONS = "/events/mutations"
 PERTURBATIONS = "/events/perturbations"
 WALL_CONTACT_EVENTS = "/events/wall_contacts"
 RUN_EVENTS = "/events/run"
+FAULTS = "/events/faults"
 
 
 def arena_geom(name: str) -> str:

@@ -350,6 +350,11 @@ class RunRecorder(EpisodeObserver):
                            f"{report.beta_parent} mutated -> antibody {report.new_ids[1]}, "
                            f"P {_vector(action[0])} N {_vector(action[1])}; network reset", "WARN")
 
+    def on_fault(self, event: dict[str, Any]) -> None:
+        """Logs a fault (a killed or lost agent process, a neighbour link given up; tcp transport)."""
+        details = ", ".join(f"{key} {value}" for key, value in event.items())
+        self._text(entities.FAULTS, f"fault: {details}", "ERROR")
+
     def _on_substep(self, data: mujoco.MjData) -> None:
         """Buffers a pose from inside a phase (the env's substep hook)."""
         mujoco.mj_kinematics(self._model, data)  # derived quantities only: the next mj_step redoes them

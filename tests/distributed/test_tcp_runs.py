@@ -216,3 +216,20 @@ def test_cli_tcp_equals_in_process_refuses_bad_faults_and_ctrl_c_leaves_no_orpha
         run.stderr.close()
     psutil.wait_procs(agents, timeout=5)
     assert not [p for p in agents if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+
+
+def test_a_fault_is_in_the_rerun_log(pre, tmp_path):
+    from rerun.chunk import RrdReader
+
+    from selfex_marl.telemetry import RunRecorder, entities
+
+    path = tmp_path / "fault.rrd"
+    with RunRecorder(path, PHYSICS, controller="selfex", seed=3) as recorder:
+        result = run_episode_tcp(PHYSICS, pre.cache_path, 3, record_messages=True, observers=[recorder],
+                                 faults=[Fault("kill", "unit_1", 1)])
+    assert result.metrics.intervals == INTERVALS
+    texts = [text for chunk in RrdReader(path).stream() if chunk.entity_path == entities.FAULTS
+             for text in chunk.to_record_batch().column("TextLog:text").to_pylist()]
+    flat = [t[0] if isinstance(t, list) else t for t in texts]
+    assert len(flat) == len(result.faults) == 3  # the kill and both neighbours' lost links
+    assert any("agent unit_1" in t and "kind kill" in t for t in flat)
