@@ -193,5 +193,11 @@ def message_from_bytes(payload: bytes) -> Message:
     except UnicodeDecodeError:
         raise MessageError("malformed message: an agent id is not UTF-8") from None
     amounts = struct.unpack_from(f"<{count}d", payload, start + sender_len + receiver_len)
-    return _BY_CODE[code](sender, receiver, interval, ROUNDS[round_code], antibody, delta,
-                          antibody_count, bool(reset), amounts)
+    if not (math.isfinite(delta) and all(map(math.isfinite, amounts))):
+        raise MessageError(f"{_BY_CODE[code].TYPE} from {sender!r} carries a non-finite number")
+    # every field has its type by construction of the format: skip __post_init__'s checks
+    message = object.__new__(_BY_CODE[code])
+    values = (sender, receiver, interval, ROUNDS[round_code], antibody, delta, antibody_count, bool(reset), amounts)
+    for name, value in zip(_FIELDS, values):
+        object.__setattr__(message, name, value)
+    return message
