@@ -38,7 +38,10 @@ import psutil
 from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.env_server import TcpEpisodeRunner
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.pre_experiment import PreExperimentConfig, run_pre_experiment
+from selfex_marl.experiments.pre_experiment import (
+    PreExperimentConfig,
+    run_pre_experiment,
+)
 from selfex_marl.experiments.runner import EpisodeObserver, run_episode
 
 

@@ -2,7 +2,13 @@
 
 from selfex_marl.agents.antibody import ORIGIN_ALPHA, ORIGIN_BETA, Repertoire
 from selfex_marl.agents.config import ENVIRONMENT_TERMS, EnvironmentTerm, SelfExConfig
-from selfex_marl.agents.lymphnode import AdaptReport, EdgeCounters, Feedback, Lymphnode, PairCounters
+from selfex_marl.agents.lymphnode import (
+    AdaptReport,
+    EdgeCounters,
+    Feedback,
+    Lymphnode,
+    PairCounters,
+)
 from selfex_marl.agents.seeding import PatternRecords, seed_repertoire
 
 __all__ = [

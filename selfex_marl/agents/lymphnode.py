@@ -37,9 +37,13 @@ from numpy.typing import ArrayLike, NDArray
 from selfex_marl.agents import equations as eq
 from selfex_marl.agents.antibody import ORIGIN_ALPHA, ORIGIN_BETA, Repertoire
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.messaging.messages import Message, MessageError, Stimulation, Suppression
+from selfex_marl.messaging.messages import (
+    Message,
+    MessageError,
+    Stimulation,
+    Suppression,
+)
 
-_CYCLE = ("evaluate", "signals", "receive_signals", "amounts", "receive_amounts", "adapt")
 _UNIT_NORM_TOLERANCE = 1e-6
 
 Forces = tuple[tuple[float, float, float], tuple[float, float, float]]

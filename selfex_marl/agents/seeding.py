@@ -100,3 +100,12 @@ def _farthest_points(orientations: NDArray[np.float64], count: int, rng: np.rand
         nearest = np.minimum(nearest, orientation_distance(orientations, orientations[picked[-1]]))
         nearest[picked[-1]] = -np.inf
     return np.array(picked)
+
+
+def unit_generator(seed: int, n_units: int, unit: int) -> np.random.Generator:
+    """The generator of unit ``unit``'s lymphnode for a run seeded with ``seed``.
+
+    One rule for every transport, so that a run in one process and a run with one process
+    per lymphnode draw the same numbers.
+    """
+    return np.random.default_rng(np.random.SeedSequence(seed).spawn(n_units)[unit])

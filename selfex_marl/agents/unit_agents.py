@@ -13,7 +13,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from selfex_marl.agents.link import (
-    Action, EndInterval, Failure, IntervalReport, Observe, QueueLink, Stop,
+    Action,
+    EndInterval,
+    Failure,
+    IntervalReport,
+    Observe,
+    QueueLink,
+    Stop,
 )
 from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.messaging.bus import Mailbox

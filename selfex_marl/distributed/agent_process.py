@@ -32,13 +32,34 @@ import numpy as np
 
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.agents.link import Command, EndInterval, Failure, IntervalReport, Reply, Stop
+from selfex_marl.agents.link import (
+    Command,
+    EndInterval,
+    Failure,
+    IntervalReport,
+    Reply,
+    Stop,
+)
 from selfex_marl.agents.lymphnode import Lymphnode
+from selfex_marl.agents.seeding import unit_generator
 from selfex_marl.agents.unit_agents import SelfExAgent
 from selfex_marl.distributed.connection import FrameConnection, FutureQueue
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
-from selfex_marl.distributed.wire import Hello, Ready, ReportEnvelope, Setup, WireError, decode_to_agent, encode
-from selfex_marl.messaging.bus import ChainTopology, DeliveryTimeout, Mailbox, MessageBus
+from selfex_marl.distributed.wire import (
+    Hello,
+    Ready,
+    ReportEnvelope,
+    Setup,
+    WireError,
+    decode_to_agent,
+    encode,
+)
+from selfex_marl.messaging.bus import (
+    ChainTopology,
+    DeliveryTimeout,
+    Mailbox,
+    MessageBus,
+)
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
 from selfex_marl.messaging.messages import Message, Round
 
@@ -235,8 +256,7 @@ async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: Se
         except (PeerTimeout, ValueError, OSError) as exc:
             await link.reply(Failure(agent, f"{type(exc).__name__}: {exc}"))
             return 1
-        streams = np.random.SeedSequence(args.seed).spawn(len(setup.agents))  # as make_selfex_agents
-        node = Lymphnode(agent, repertoire, neighbours, config, np.random.default_rng(streams[args.unit]))
+        node = Lymphnode(agent, repertoire, neighbours, config, unit_generator(args.seed, len(setup.agents), args.unit))
         bus = MessageBus(setup.agents, timeout=args.neighbour_timeout, transport=transport)
         unit_agent = NetworkedSelfExAgent(agent, node, bus.mailbox(agent), transport, args.neighbour_timeout)
         link.annotate = lambda: (transport.take_sent(), unit_agent.take_dropped())

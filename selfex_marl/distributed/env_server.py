@@ -48,7 +48,15 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.connection import FrameConnection, FutureQueue
 from selfex_marl.distributed.faults import Fault, check_faults
 from selfex_marl.distributed.tcp_transport import HOST
-from selfex_marl.distributed.wire import Hello, Ready, ReportEnvelope, Setup, WireError, decode_to_env, encode
+from selfex_marl.distributed.wire import (
+    Hello,
+    Ready,
+    ReportEnvelope,
+    Setup,
+    WireError,
+    decode_to_env,
+    encode,
+)
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.runner import EpisodeObserver, EpisodeResult, EpisodeRunner
 from selfex_marl.messaging.bus import ChainTopology

@@ -48,7 +48,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from selfex_marl.agents.link import Action, Command, EndInterval, Failure, IntervalReport, Observe, Reply, Stop
+from selfex_marl.agents.link import (
+    Action,
+    Command,
+    EndInterval,
+    Failure,
+    IntervalReport,
+    Observe,
+    Reply,
+    Stop,
+)
 from selfex_marl.distributed.connection import encode_payload
 from selfex_marl.messaging.framing import FrameError
 from selfex_marl.messaging.messages import Message, message_from_bytes

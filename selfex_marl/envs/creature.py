@@ -61,7 +61,14 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import build_model, unit_name
 from selfex_marl.envs.rendering import FrameRenderer, HumanViewer
 from selfex_marl.observation import (
-    ANGULAR_VELOCITY, CLOCK_INDEX, CLOCK_VALUES, LINEAR_VELOCITY, OBS_SIZE, ORIENTATION, PHASES, POSITION,
+    ANGULAR_VELOCITY,
+    CLOCK_INDEX,
+    CLOCK_VALUES,
+    LINEAR_VELOCITY,
+    OBS_SIZE,
+    ORIENTATION,
+    PHASES,
+    POSITION,
 )
 
 _INSTABILITY_WARNINGS = (

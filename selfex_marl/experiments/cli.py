@@ -5,12 +5,17 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-
 from dataclasses import fields
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import ConfigError, CreatureConfig
-from selfex_marl.experiments import baselines, calibration, pre_experiment, reproduce, run_command
+from selfex_marl.experiments import (
+    baselines,
+    calibration,
+    pre_experiment,
+    reproduce,
+    run_command,
+)
 
 COMMANDS = (baselines, run_command, pre_experiment, calibration, reproduce)
 """Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""

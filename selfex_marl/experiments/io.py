@@ -39,18 +39,22 @@ def ensure_writable(path: str | os.PathLike, what: str = "output") -> Path:
     return target
 
 
-def write_json(path: str | os.PathLike, obj: object) -> None:
-    """Writes ``obj`` as indented JSON, atomically (a temporary file, then a rename)."""
+def write_text(path: str | os.PathLike, text: str) -> None:
+    """Writes ``text`` atomically: a temporary file beside the target, then a rename."""
     target = Path(path)
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as handle:
-            json.dump(obj, handle, indent=2)
-            handle.write("\n")
+            handle.write(text)
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_json(path: str | os.PathLike, obj: object) -> None:
+    """Writes ``obj`` as indented JSON, atomically."""
+    write_text(path, json.dumps(obj, indent=2) + "\n")
 
 
 def code_digest(paths: Sequence[str], root: Path = PACKAGE_ROOT) -> str:

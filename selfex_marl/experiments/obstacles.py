@@ -29,8 +29,8 @@ from typing import Any, Sequence
 import mujoco
 import numpy as np
 
-from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.contacts import WallContacts
+from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import unit_name
 from selfex_marl.experiments.runner import EpisodeObserver
 

@@ -20,6 +20,7 @@ import argparse
 import hashlib
 import json
 import os
+import tempfile
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -72,6 +73,8 @@ class PreExperimentResult:
     repertoires: tuple[Repertoire, ...]
     cache_path: Path
     from_cache: bool
+    key: str
+    """The cache key (:func:`cache_key`): what the repertoires depend on."""
 
 
 def default_cache_dir() -> Path:
@@ -142,22 +145,28 @@ def run_pre_experiment(
         raise ValueError(
             f"n_antibodies={selfex.n_antibodies} must equal antibodies_per_pattern x {len(PATTERN_NAMES)} patterns")
     directory = cache_dir or default_cache_dir()
-    path = directory / f"pre_experiment-{cache_key(physics, settings, selfex)}.npz"
+    key = cache_key(physics, settings, selfex)
+    path = directory / f"pre_experiment-{key}.npz"
     if path.exists() and not refresh:
-        return PreExperimentResult(_load(path, physics.n_units), path, True)
+        return PreExperimentResult(_load(path, physics.n_units), path, True, key)
     records = record_patterns(physics, settings)
     rng = np.random.default_rng(settings.seed)
     repertoires = tuple(seed_repertoire(unit_records, selfex.antibodies_per_pattern, rng) for unit_records in records)
     directory.mkdir(parents=True, exist_ok=True)
     _save(path, repertoires)
-    return PreExperimentResult(repertoires, path, False)
+    return PreExperimentResult(repertoires, path, False, key)
 
 
 def _save(path: Path, repertoires: tuple[Repertoire, ...]) -> None:
     arrays = {f"{i}_{name}": getattr(r, name) for i, r in enumerate(repertoires) for name in _REPERTOIRE_FIELDS}
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            np.savez(handle, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def _load(path: Path, n_units: int) -> tuple[Repertoire, ...]:
@@ -175,7 +184,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex pre-experiment``."""
-    result = run_pre_experiment(config, cache_dir=args.cache_dir, refresh=args.refresh)
+    result = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir, refresh=args.refresh)
     state = "found in cache" if result.from_cache else "ran and cached"
     counts = sorted({len(r) for r in result.repertoires})
     print(f"pre-experiment {state}: {result.cache_path}")

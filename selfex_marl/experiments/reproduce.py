@@ -41,10 +41,23 @@ from tqdm import tqdm
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import figures, tables
-from selfex_marl.experiments.io import code_digest, ensure_writable, write_json
-from selfex_marl.experiments.pre_experiment import PreExperimentConfig, cache_key, run_pre_experiment
+from selfex_marl.experiments.io import (
+    code_digest,
+    ensure_writable,
+    write_json,
+    write_text,
+)
+from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.experiments.reproduce_runs import (
-    CODE_PATHS, LONG, PATTERN_ROWS, SELFEX_ROW, TABLE, RunSpec, execute_run, ignore_sigint, load_record,
+    CODE_PATHS,
+    LONG,
+    PATTERN_ROWS,
+    SELFEX_ROW,
+    TABLE,
+    RunSpec,
+    execute_run,
+    ignore_sigint,
+    load_record,
     plan_runs,
 )
 
@@ -160,12 +173,11 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     out: Path = args.out
     runs_dir = prepare_out(out)
     started = time.perf_counter()
-    selfex = getattr(args, "selfex_config", None) or SelfExConfig()  # ``selfex --selfex FIELD=VALUE``
+    selfex = args.selfex_config  # ``selfex --selfex FIELD=VALUE``
     pre = run_pre_experiment(config, selfex, cache_dir=args.cache_dir)
-    pre_key = cache_key(config, PreExperimentConfig(), selfex)
     print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
 
-    specs = plan_runs(config, selfex, args.runs, args.intervals, args.long_intervals, pre_key, code_digest(CODE_PATHS))
+    specs = plan_runs(config, selfex, args.runs, args.intervals, args.long_intervals, pre.key, code_digest(CODE_PATHS))
     records: dict[str, dict[str, Any]] = {}
     todo: list[tuple[RunSpec, Path]] = []
     for spec in specs:
@@ -231,7 +243,7 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: argpar
     long_order = [SELFEX_ROW.label, *(row.label for row in PATTERN_ROWS)]
     obstacle_rows = [tables.obstacle_stats(long_runs[label], edge, args.stuck_threshold)
                      for label in long_order if label in long_runs]
-    tables.write_text(out / "obstacles.md",
+    write_text(out / "obstacles.md",
                       tables.format_obstacles(obstacle_rows, args.stuck_threshold, config.arena_size, header))
 
     written = []

@@ -74,7 +74,6 @@ ABLATION_ROWS = (
     Row("SelfEx-no-mutation", "SelfEx without α/β mutation", "selfex", (("mutation", False),)),
 )
 ROWS = (*PATTERN_ROWS, SELFEX_ROW, *ABLATION_ROWS)
-ROWS_BY_LABEL = {row.label: row for row in ROWS}
 
 
 @dataclass(frozen=True)

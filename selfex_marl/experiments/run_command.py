@@ -8,9 +8,15 @@ import json
 from pathlib import Path
 
 from selfex_marl.config import CreatureConfig
+from selfex_marl.envs.creature_model import unit_name
 from selfex_marl.experiments.io import ensure_writable, write_json
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.runner import CONTROLLERS, EpisodeObserver, EpisodeResult, run_episode
+from selfex_marl.experiments.runner import (
+    CONTROLLERS,
+    EpisodeObserver,
+    EpisodeResult,
+    run_episode,
+)
 
 TRANSPORTS = ("inprocess", "tcp")
 
@@ -55,7 +61,7 @@ def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
                          "run it in-process")
     if args.inject_fault and args.transport != "tcp":
         raise ValueError("--inject-fault needs --transport tcp (in-process agents share one process)")
-    agents = [f"unit_{i}" for i in range(config.n_units)]
+    agents = [unit_name(i) for i in range(config.n_units)]
     return list(check_faults([parse_fault(text) for text in args.inject_fault], agents, args.intervals))
 
 
@@ -85,7 +91,9 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     observers: list[EpisodeObserver] = [_IntervalPrinter()]
     with contextlib.ExitStack() as telemetry:  # closes the .rrd file even on an error or Ctrl-C
         if args.rrd:
-            from selfex_marl.telemetry import RunRecorder  # rerun is slow to import: only when asked
+            from selfex_marl.telemetry import (
+                RunRecorder,  # rerun is slow to import: only when asked
+            )
 
             observers.append(telemetry.enter_context(RunRecorder(
                 args.rrd, config, controller=args.controller, seed=args.seed,

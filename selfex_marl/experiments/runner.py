@@ -19,10 +19,18 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.agents.link import EndInterval, Failure, IntervalReport, Observe, QueueLink, Stop
-from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.agents.antibody import Repertoire
+from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.link import (
+    EndInterval,
+    Failure,
+    IntervalReport,
+    Observe,
+    QueueLink,
+    Stop,
+)
+from selfex_marl.agents.lymphnode import Lymphnode
+from selfex_marl.agents.seeding import unit_generator
 from selfex_marl.agents.unit_agents import PatternAgent, SelfExAgent, UnitAgent
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
@@ -228,11 +236,10 @@ def make_selfex_agents(
     agents: Sequence[str], repertoires: Sequence[Repertoire], config: SelfExConfig, bus: MessageBus, seed: int,
 ) -> dict[str, UnitAgent]:
     """One :class:`SelfExAgent` per unit, each with its own lymphnode, generator and mailbox."""
-    streams = np.random.SeedSequence(seed).spawn(len(agents))
     made: dict[str, UnitAgent] = {}
     for i, agent in enumerate(agents):
         node = Lymphnode(agent, repertoires[i], bus.topology.neighbours(agent), config,
-                         np.random.default_rng(streams[i]))
+                         unit_generator(seed, len(agents), i))
         made[agent] = SelfExAgent(agent, node, bus.mailbox(agent))
     return made
 

@@ -19,8 +19,14 @@ import numpy as np
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import obstacles
+from selfex_marl.experiments.io import write_text
 from selfex_marl.experiments.paper import TABLE_2, TABLE_2_SELFEX_STD
-from selfex_marl.experiments.reproduce_runs import ABLATION_ROWS, PATTERN_ROWS, SELFEX_ROW, Row
+from selfex_marl.experiments.reproduce_runs import (
+    ABLATION_ROWS,
+    PATTERN_ROWS,
+    SELFEX_ROW,
+    Row,
+)
 
 CSV_FIELDS = (
     "section", "label", "title", "runs", "intervals", "failures",
@@ -235,10 +241,3 @@ def format_obstacles(rows: Sequence[dict[str, Any]], threshold: float, arena_siz
             f"| {r['longest_stuck']} | {first} | {r['outside_steps']} | {r['net_travel']:.2f} | {r['farthest']:.2f} |"
         )
     return "\n".join(lines) + "\n"
-
-
-def write_text(path: Path, text: str) -> None:
-    """Writes ``text`` atomically (a temporary file beside it, then a rename)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)

@@ -6,14 +6,20 @@ from selfex_marl.messaging.bus import (
     BusClosed,
     ChainTopology,
     DeliveryTimeout,
-    InProcessTransport,
     Inbox,
+    InProcessTransport,
     Mailbox,
     MessageBus,
     TopologyError,
     Transport,
 )
-from selfex_marl.messaging.framing import FrameError, FrameTimeout, encode_frame, read_frame, write_frame
+from selfex_marl.messaging.framing import (
+    FrameError,
+    FrameTimeout,
+    encode_frame,
+    read_frame,
+    write_frame,
+)
 from selfex_marl.messaging.messages import (
     ROUNDS,
     Message,

@@ -27,11 +27,11 @@ PERTURBATION_ARROWS = "/world/perturbations"
 CONFIG = "/config"
 
 METRICS = "/metrics"
-ENERGY_TOTAL = "/metrics/energy_total"
-AVG_DELTA_S = "/metrics/avg_delta_s"
-UNIT_ENERGY = "/metrics/unit_energy"
-UNIT_DELTA_S = "/metrics/unit_delta_s"
-WALL_CONTACTS = "/metrics/wall_contacts"
+ENERGY_TOTAL = f"{METRICS}/energy_total"
+AVG_DELTA_S = f"{METRICS}/avg_delta_s"
+UNIT_ENERGY = f"{METRICS}/unit_energy"
+UNIT_DELTA_S = f"{METRICS}/unit_delta_s"
+WALL_CONTACTS = f"{METRICS}/wall_contacts"
 
 IMMUNE = "/immune"
 

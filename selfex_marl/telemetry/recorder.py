@@ -39,8 +39,8 @@ from numpy.typing import NDArray
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import IntervalReport
 from selfex_marl.config import CreatureConfig, check_fields
-from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.contacts import WallContacts
+from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import WALLS, unit_name
 from selfex_marl.experiments.io import ensure_writable
 from selfex_marl.experiments.metrics import EpisodeMetrics

@@ -23,7 +23,13 @@ from selfex_marl.agents import (
     SelfExConfig,
 )
 from selfex_marl.agents import equations as eq
-from selfex_marl.messaging.messages import Message, MessageError, Stimulation, Suppression, message_from_bytes
+from selfex_marl.messaging.messages import (
+    Message,
+    MessageError,
+    Stimulation,
+    Suppression,
+    message_from_bytes,
+)
 
 S = math.sqrt(0.5)
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])

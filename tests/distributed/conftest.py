@@ -8,7 +8,10 @@ import psutil
 import pytest
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.pre_experiment import PreExperimentConfig, run_pre_experiment
+from selfex_marl.experiments.pre_experiment import (
+    PreExperimentConfig,
+    run_pre_experiment,
+)
 
 N_UNITS = 4
 PHYSICS = CreatureConfig(n_units=N_UNITS, max_intervals=5)

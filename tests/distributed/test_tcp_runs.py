@@ -17,7 +17,12 @@ import psutil
 import pytest
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.distributed.env_server import TcpEpisodeRunner, TcpStartupError, agent_command, run_episode_tcp
+from selfex_marl.distributed.env_server import (
+    TcpEpisodeRunner,
+    TcpStartupError,
+    agent_command,
+    run_episode_tcp,
+)
 from selfex_marl.distributed.faults import Fault
 from selfex_marl.distributed.wire import Hello, encode
 from selfex_marl.envs.creature import CreatureEnv

@@ -7,7 +7,14 @@ import struct
 import numpy as np
 import pytest
 
-from selfex_marl.agents.link import Action, EndInterval, Failure, IntervalReport, Observe, Stop
+from selfex_marl.agents.link import (
+    Action,
+    EndInterval,
+    Failure,
+    IntervalReport,
+    Observe,
+    Stop,
+)
 from selfex_marl.distributed.faults import Fault, check_faults, parse_fault
 from selfex_marl.distributed.wire import (
     Hello,

@@ -7,7 +7,13 @@ import warnings
 import mujoco
 import numpy as np
 import pytest
-from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
+from pettingzoo.test import (
+    api_test,
+    parallel_api_test,
+    parallel_seed_test,
+    render_test,
+    seed_test,
+)
 
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.envs import creature_v0

@@ -8,7 +8,12 @@ import pytest
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import AXES, WALLS, build_model
-from selfex_marl.envs.frames import PAPER_TO_MUJOCO, ground_xz, mujoco_to_paper, paper_to_mujoco
+from selfex_marl.envs.frames import (
+    PAPER_TO_MUJOCO,
+    ground_xz,
+    mujoco_to_paper,
+    paper_to_mujoco,
+)
 
 
 @pytest.mark.parametrize("n", [3, 10])

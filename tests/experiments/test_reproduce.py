@@ -24,7 +24,11 @@ from selfex_marl.config import CreatureConfig  # noqa: E402
 from selfex_marl.envs.creature import CreatureEnv  # noqa: E402
 from selfex_marl.experiments import cli  # noqa: E402
 from selfex_marl.experiments.obstacles import (  # noqa: E402
-    WallContactObserver, flag_runs, interval_flags, stuck_intervals, summarise,
+    WallContactObserver,
+    flag_runs,
+    interval_flags,
+    stuck_intervals,
+    summarise,
 )
 from selfex_marl.experiments.reproduce_runs import ROWS, load_record, plan_runs  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402

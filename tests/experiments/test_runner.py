@@ -18,8 +18,15 @@ from selfex_marl.agents.link import IntervalReport
 from selfex_marl.agents.unit_agents import UnitAgent
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.pre_experiment import PreExperimentConfig, run_pre_experiment
-from selfex_marl.experiments.runner import EpisodeRunner, make_selfex_agents, run_episode
+from selfex_marl.experiments.pre_experiment import (
+    PreExperimentConfig,
+    run_pre_experiment,
+)
+from selfex_marl.experiments.runner import (
+    EpisodeRunner,
+    make_selfex_agents,
+    run_episode,
+)
 from selfex_marl.messaging.bus import MessageBus
 from selfex_marl.messaging.messages import Stimulation, Suppression, message_from_bytes
 

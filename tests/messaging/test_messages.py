@@ -9,7 +9,13 @@ import struct
 
 import pytest
 
-from selfex_marl.messaging import MessageError, Stimulation, Suppression, message_from_bytes, message_from_dict
+from selfex_marl.messaging import (
+    MessageError,
+    Stimulation,
+    Suppression,
+    message_from_bytes,
+    message_from_dict,
+)
 
 
 def _signal(kind=Stimulation, **fields):

@@ -14,7 +14,10 @@ from rerun.chunk import RrdReader
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.pre_experiment import PreExperimentConfig, run_pre_experiment
+from selfex_marl.experiments.pre_experiment import (
+    PreExperimentConfig,
+    run_pre_experiment,
+)
 from selfex_marl.experiments.runner import EpisodeObserver, EpisodeResult, run_episode
 from selfex_marl.telemetry import RunRecorder, TelemetryConfig
 

@@ -12,7 +12,11 @@ import pytest
 from selfex_marl.agents.link import EndInterval
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.runner import EpisodeObserver, EpisodeRunner, make_pattern_agents
+from selfex_marl.experiments.runner import (
+    EpisodeObserver,
+    EpisodeRunner,
+    make_pattern_agents,
+)
 from selfex_marl.telemetry import RunRecorder, TelemetryConfig, entities
 from selfex_marl.telemetry.recorder import poses_per_step
 

@@ -9,7 +9,12 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import WALLS
 from selfex_marl.messaging.messages import Stimulation, Suppression
 from selfex_marl.telemetry import TelemetryConfig, entities
-from selfex_marl.telemetry.recorder import STIMULATION_COLOUR, SUPPRESSION_COLOUR, message_arrows, poses_per_step
+from selfex_marl.telemetry.recorder import (
+    STIMULATION_COLOUR,
+    SUPPRESSION_COLOUR,
+    message_arrows,
+    poses_per_step,
+)
 
 AGENTS = ("unit_0", "unit_1", "unit_2")
 
