@@ -280,13 +280,11 @@ class Inbox:
 class Transport(Protocol):
     """How a validated message reaches the :class:`Inbox` of its receiver.
 
-    The seam for a socket transport: each process builds the :class:`Inbox` of its own
-    agent, ``deliver`` writes a frame to the receiver's connection
-    (:func:`~selfex_marl.messaging.framing.write_frame`), and a reader task per connection
-    puts every frame it reads (:func:`~selfex_marl.messaging.framing.read_frame`) into the
-    local inbox, closing it on a :class:`~selfex_marl.messaging.framing.FrameError`.
-    Validation happens before ``deliver`` and in :meth:`Inbox.put`, so it is the same
-    over every transport.
+    The seam for a socket transport (:class:`~selfex_marl.distributed.tcp_transport.TcpTransport`):
+    each process builds the :class:`Inbox` of its own agent, ``deliver`` writes the
+    message as a length-prefixed frame to the receiver's connection, and each connection
+    puts every frame it reads into the local inbox. Validation happens before ``deliver``
+    and in :meth:`Inbox.put`, so it is the same over every transport.
     """
 
     def inbox(self, agent: str) -> Inbox:
