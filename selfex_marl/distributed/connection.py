@@ -25,20 +25,10 @@ from __future__ import annotations
 
 import asyncio
 import collections
-import struct
 from collections.abc import Callable
 from typing import Any
 
-from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
-
-_HEADER = struct.Struct(">I")  # the framing module's header
-
-
-def encode_payload(payload: bytes) -> bytes:
-    """Returns ``payload`` as one frame (the layout of :func:`~selfex_marl.messaging.framing.encode_frame`)."""
-    if len(payload) > 0xFFFFFFFF:
-        raise ValueError(f"a {len(payload)}-byte payload does not fit a 4-byte length")
-    return _HEADER.pack(len(payload)) + payload
+from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, HEADER
 
 
 class FutureQueue:
@@ -138,15 +128,15 @@ class FrameConnection(asyncio.Protocol):
         buffer = self._buffer
         buffer += data
         start = 0
-        while self._end is None and len(buffer) - start >= _HEADER.size:
-            (length,) = _HEADER.unpack_from(buffer, start)
+        while self._end is None and len(buffer) - start >= HEADER.size:
+            (length,) = HEADER.unpack_from(buffer, start)
             if length > self.max_size:
                 self.abort(f"frame declares {length} bytes, more than max_size={self.max_size}; body not read")
                 return
-            end = start + _HEADER.size + length
+            end = start + HEADER.size + length
             if len(buffer) < end:
                 break
-            payload = bytes(buffer[start + _HEADER.size:end])
+            payload = bytes(buffer[start + HEADER.size:end])
             start = end
             self._last = self._loop.time()  # a complete frame: bytes that trickle in do not count
             if self._on_frame is None:

@@ -58,8 +58,7 @@ from selfex_marl.agents.link import (
     Reply,
     Stop,
 )
-from selfex_marl.distributed.connection import encode_payload
-from selfex_marl.messaging.framing import FrameError
+from selfex_marl.messaging.framing import FrameError, encode_payload
 from selfex_marl.messaging.messages import Message, message_from_bytes
 from selfex_marl.observation import OBS_SIZE
 

@@ -22,7 +22,8 @@ import struct
 
 from selfex_marl.messaging.messages import Message, MessageError, message_from_bytes
 
-_HEADER = struct.Struct(">I")
+HEADER = struct.Struct(">I")
+"""A frame's header: the payload's length, 4 bytes big-endian."""
 DEFAULT_MAX_SIZE = 1 << 20
 """Largest payload :func:`read_frame` accepts by default, in bytes (1 MiB)."""
 
@@ -35,16 +36,20 @@ class FrameTimeout(FrameError, TimeoutError):
     """No complete frame arrived within the read timeout."""
 
 
-def encode_frame(message: Message) -> bytes:
-    """Returns ``message`` as one frame: 4-byte big-endian length, then its bytes.
+def encode_payload(payload: bytes) -> bytes:
+    """Returns ``payload`` as one frame: its 4-byte big-endian length, then the bytes.
 
     Raises:
         FrameError: the payload does not fit a 4-byte length.
     """
-    payload = message.to_bytes()
     if len(payload) > 0xFFFFFFFF:
         raise FrameError(f"a {len(payload)}-byte payload does not fit a 4-byte length")
-    return _HEADER.pack(len(payload)) + payload
+    return HEADER.pack(len(payload)) + payload
+
+
+def encode_frame(message: Message) -> bytes:
+    """Returns ``message`` as one frame (:func:`encode_payload` of its bytes)."""
+    return encode_payload(message.to_bytes())
 
 
 async def write_frame(writer: asyncio.StreamWriter, message: Message) -> None:
@@ -75,15 +80,15 @@ async def read_frame(
     try:
         async with asyncio.timeout(timeout):
             try:
-                header = await reader.readexactly(_HEADER.size)
+                header = await reader.readexactly(HEADER.size)
             except asyncio.IncompleteReadError as exc:
                 if not exc.partial:
                     return None
                 raise FrameError(
                     f"truncated frame: the stream ended after {len(exc.partial)} of "
-                    f"{_HEADER.size} header bytes"
+                    f"{HEADER.size} header bytes"
                 ) from None
-            (length,) = _HEADER.unpack(header)
+            (length,) = HEADER.unpack(header)
             if length > max_size:
                 raise FrameError(f"frame declares {length} bytes, more than max_size={max_size}; body not read")
             try:
