@@ -6,6 +6,7 @@ import argparse
 from dataclasses import replace
 
 from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments.arguments import positive_int
 from selfex_marl.experiments.io import ensure_writable, write_json
 from selfex_marl.experiments.metrics import EpisodeMetrics
 from selfex_marl.experiments.paper import TABLE_2
@@ -36,7 +37,7 @@ def format_table(results: dict[str, dict[str, float]]) -> str:
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``baselines`` command."""
     parser = subparsers.add_parser("baselines", help="run the five pre-coded patterns (Table 2's rows)")
-    parser.add_argument("--intervals", type=int, default=50, help="intervals per pattern (default 50)")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="environment seed (default 0)")
     parser.add_argument("--json", metavar="PATH", help="write {pattern: {energy, avg_delta_s}} here")
     parser.set_defaults(handler=main)
@@ -44,8 +45,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex baselines``."""
-    if args.intervals < 1:
-        raise ValueError(f"--intervals must be >= 1, got {args.intervals}")
     if args.json:
         ensure_writable(args.json, "--json")
     config = replace(config, max_intervals=args.intervals)

@@ -47,6 +47,7 @@ from typing import Any
 import optuna
 
 from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments.arguments import positive_int
 from selfex_marl.experiments.baselines import run_pattern
 from selfex_marl.experiments.io import ensure_writable, write_json
 from selfex_marl.experiments.paper import TABLE_2
@@ -349,7 +350,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help=f"optuna storage URL; rerun with the same one to resume (default {DEFAULT_STORAGE})")
     parser.add_argument("--study-name", default=DEFAULT_STUDY_NAME,
                         help=f"study name inside the storage (default {DEFAULT_STUDY_NAME})")
-    parser.add_argument("--intervals", type=int, default=50, help="intervals per pattern (default 50)")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="seeds the sampler and the environment (default 0)")
     parser.add_argument("--json", metavar="PATH", help="write the best trial's report here")
     parser.set_defaults(handler=main)
@@ -368,8 +369,6 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex calibrate``."""
     if args.trials < 0:
         raise ValueError(f"--trials must be >= 0, got {args.trials}")
-    if args.intervals < 1:
-        raise ValueError(f"--intervals must be >= 1, got {args.intervals}")
     database = _sqlite_path(args.storage)
     if database is not None:
         ensure_writable(database, "--storage")

@@ -65,7 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``selfex`` console script."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # --help, or a bad argument (argparse printed why): return its status
+        return int(exc.code or 0)
     try:
         config = CreatureConfig.from_kwargs(**dict(args.physics))
         args.selfex_config = selfex_config_from(args.selfex)

@@ -41,6 +41,7 @@ from tqdm import tqdm
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import figures, tables
+from selfex_marl.experiments.arguments import positive_int
 from selfex_marl.experiments.io import (
     code_digest,
     ensure_writable,
@@ -70,11 +71,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "reproduce", help="the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--runs", type=int, default=10, help="SelfEx (and ablation) seeds 0..RUNS-1 (default 10)")
-    parser.add_argument("--intervals", type=int, default=50, help="intervals per Table 2 run (default 50)")
-    parser.add_argument("--long-intervals", type=int, default=190,
+    parser.add_argument("--runs", type=positive_int, default=10, help="SelfEx (and ablation) seeds 0..RUNS-1 (default 10)")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per Table 2 run (default 50)")
+    parser.add_argument("--long-intervals", type=positive_int, default=190,
                         help="intervals of the long runs: Figure 6 and the walls (default 190)")
-    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+    parser.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
                         help=f"worker processes (default all cores: {os.cpu_count()})")
     parser.add_argument("--stuck-threshold", type=float, default=0.05,
                         help="avgΔS (cube edges) below which an interval at a wall counts as stuck (default 0.05)")
@@ -89,10 +90,6 @@ def validate(args: argparse.Namespace) -> None:
     Raises:
         ValueError: naming the first bad option.
     """
-    for option in ("runs", "intervals", "long_intervals", "workers"):
-        value = getattr(args, option)
-        if value < 1:
-            raise ValueError(f"--{option.replace('_', '-')} must be >= 1, got {value}")
     if not (math.isfinite(args.stuck_threshold) and args.stuck_threshold >= 0):
         raise ValueError(f"--stuck-threshold must be a finite number >= 0, got {args.stuck_threshold}")
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import unit_name
+from selfex_marl.experiments.arguments import positive_int
 from selfex_marl.experiments.io import ensure_writable, write_json
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.experiments.runner import (
@@ -37,7 +38,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``run`` command."""
     parser = subparsers.add_parser("run", help="run one episode of SelfEx or of a pattern")
     parser.add_argument("--controller", choices=CONTROLLERS, default="selfex")
-    parser.add_argument("--intervals", type=int, default=50)
+    parser.add_argument("--intervals", type=positive_int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", metavar="PATH", help="write the run's summary and per-interval measures")
     parser.add_argument("--messages", metavar="PATH", help="write every message as a JSON line")
@@ -77,8 +78,6 @@ def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faul
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex run``."""
-    if args.intervals < 1:
-        raise ValueError(f"--intervals must be >= 1, got {args.intervals}")
     faults = _check_transport(args, config)
     for option in ("json", "messages", "rrd"):
         if getattr(args, option):
