@@ -84,6 +84,8 @@ class FrameConnection(asyncio.Protocol):
         self._kept: list[bytes] = []
         self._buffer = bytearray()
         self._end: str | None = None  # why we close, when we do
+        self.bad_frame: str | None = None
+        """Set when the stream ended on a frame that could not be read: "oversized" or "truncated"."""
         self._ended = False
         self._last = 0.0
         self._timer: asyncio.TimerHandle | None = None
@@ -131,6 +133,7 @@ class FrameConnection(asyncio.Protocol):
         while self._end is None and len(buffer) - start >= HEADER.size:
             (length,) = HEADER.unpack_from(buffer, start)
             if length > self.max_size:
+                self.bad_frame = "oversized"
                 self.abort(f"frame declares {length} bytes, more than max_size={self.max_size}; body not read")
                 return
             end = start + HEADER.size + length
@@ -157,6 +160,7 @@ class FrameConnection(asyncio.Protocol):
             if exc is not None:
                 self._end = f"{type(exc).__name__}: {exc}"
             elif self._buffer:
+                self.bad_frame = "truncated"
                 self._end = f"truncated frame: the stream ended inside a frame ({len(self._buffer)} bytes of it)"
             else:
                 self._end = "the connection closed"

@@ -131,7 +131,7 @@ class EnvLink:
         self.replies.put_nowait(reply)
 
     def _on_end(self, reason: str) -> None:
-        if reason.startswith(("frame declares", "truncated")):
+        if self._connection.bad_frame is not None:
             self._refuse(f"environment: refused a frame from {self.agent}: {reason}; closing its link")
         self.replies.put_nowait(LinkLost(self.agent, reason))
 

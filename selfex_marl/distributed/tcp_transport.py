@@ -284,7 +284,7 @@ class TcpTransport:
         # not logged here: links also end when neighbours exit at the end of a run; the
         # agent reports the neighbours it actually drops with its interval report
         self.errors.append(f"{self.agent}: lost the link to {neighbour}: {reason}")
-        if reason.startswith("frame declares"):
+        if self._links[neighbour].bad_frame == "oversized":
             self._refuse(f"{self.agent}: refused a frame from {neighbour}: {reason}; closing the link")
         self._links[neighbour].abort(reason)
         for callback in list(self._loss_callbacks):
