@@ -8,20 +8,15 @@ import psutil
 import pytest
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.pre_experiment import (
-    PreExperimentConfig,
-    run_pre_experiment,
-)
 
 N_UNITS = 4
 PHYSICS = CreatureConfig(n_units=N_UNITS, max_intervals=5)
 
 
 @pytest.fixture(scope="session")
-def pre(tmp_path_factory):
-    """The pre-experiment of :data:`PHYSICS` (tests use the same 4 units), short, cached in a temp folder."""
-    settings = PreExperimentConfig(intervals_per_pattern=10)
-    return run_pre_experiment(PHYSICS, settings=settings, cache_dir=tmp_path_factory.mktemp("cache"))
+def pre(small_pre_experiment):
+    """The pre-experiment of :data:`PHYSICS`'s 4 units (the shared one of ``tests/conftest.py``)."""
+    return small_pre_experiment
 
 
 def live_children() -> list[psutil.Process]:

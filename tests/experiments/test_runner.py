@@ -35,9 +35,8 @@ PHYSICS = CreatureConfig(n_units=N_UNITS, max_intervals=6)
 
 
 @pytest.fixture(scope="module")
-def repertoires(tmp_path_factory):
-    settings = PreExperimentConfig(intervals_per_pattern=10)
-    return run_pre_experiment(PHYSICS, settings=settings, cache_dir=tmp_path_factory.mktemp("cache")).repertoires
+def repertoires(small_pre_experiment):
+    return small_pre_experiment.repertoires
 
 
 def selfex_run(repertoires, seed=0, **kwargs):
