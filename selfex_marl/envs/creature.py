@@ -141,7 +141,7 @@ class CreatureEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self._step_count = 0
         self._observations = self._read_observations(CLOCK_VALUES[0])
-        self._interval_start = self._positions()
+        self._interval_start = self.unit_positions()
         self._phase_energy = np.zeros(self.config.n_units)
         self._render_human()
         return self._observation_dict(), {a: {} for a in self.agents}
@@ -160,7 +160,7 @@ class CreatureEnv(ParallelEnv):
         phase = self._step_count % 2
         interval = self._step_count // 2
         energy = np.abs(forces).sum(axis=1)
-        start = self._positions()
+        start = self.unit_positions()
         warnings_before = self._instability_warnings()
         phase_start = self.data.time
         self.data.ctrl[:] = forces.ravel()
@@ -174,7 +174,7 @@ class CreatureEnv(ParallelEnv):
         else:
             next_clock = CLOCK_VALUES[self._step_count % 2]
             self._observations = self._read_observations(next_clock)
-            end = self._positions()
+            end = self.unit_positions()
             moved = np.linalg.norm(end - start, axis=1)
             fitness = moved / (1.0 + energy)  # eq. 1(b), per step
             interval_done = phase == 1
@@ -330,7 +330,8 @@ class CreatureEnv(ParallelEnv):
             return f"physics blow-up: non-finite state {where}"
         return None
 
-    def _positions(self) -> NDArray[np.float64]:
+    def unit_positions(self) -> NDArray[np.float64]:
+        """Each cube's centre, shape (n_units, 3), MuJoCo axes (z up); a copy."""
         return self.data.xpos[self._body_ids].copy()
 
     def _read_observations(self, clock: float) -> NDArray[np.float64]:

@@ -145,14 +145,14 @@ class EpisodeRunner:
         tasks = await self._start_agents()
         try:
             observations, _ = env.reset(seed=seed)
-            result.positions.append(env.data.xpos[1:].copy())
+            result.positions.append(env.unit_positions())
             for observer in self.observers:
                 observer.on_reset(env)
             while env.agents:
                 replies = await self._ask({a: Observe(observations[a]) for a in env.agents})
                 actions = {a: reply.force for a, reply in replies.items()}
                 observations, _, _, _, infos = env.step(actions)
-                result.positions.append(env.data.xpos[1:].copy())
+                result.positions.append(env.unit_positions())
                 result.metrics.add_step(infos)
                 for observer in self.observers:
                     observer.on_step(env, infos)
