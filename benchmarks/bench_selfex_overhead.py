@@ -22,7 +22,7 @@ from selfex_marl.agents.unit_agents import UnitAgent
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.runner import EpisodeObserver, EpisodeRunner, run_episode
+from selfex_marl.runtime.runner import EpisodeObserver, EpisodeRunner, run_episode
 
 CLOCK = time.perf_counter
 

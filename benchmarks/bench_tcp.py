@@ -42,7 +42,7 @@ from selfex_marl.experiments.pre_experiment import (
     PreExperimentConfig,
     run_pre_experiment,
 )
-from selfex_marl.experiments.runner import EpisodeObserver, run_episode
+from selfex_marl.runtime.runner import EpisodeObserver, run_episode
 
 
 class _OutsideStepClock(EpisodeObserver):

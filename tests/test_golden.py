@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from selfex_marl.experiments.cli import main
+from selfex_marl.cli import main
 
 GOLDEN = Path(__file__).parent / "golden"
 COMMANDS = json.loads((GOLDEN / "commands.json").read_text())["commands"]

@@ -2,7 +2,7 @@
 
 The process builds its own lymphnode from the cached pre-experiment file (its unit's
 repertoire), the :class:`~selfex_marl.agents.config.SelfExConfig` and its seed stream
-(``SeedSequence(seed).spawn(n)[unit]``, as :func:`~selfex_marl.experiments.runner.make_selfex_agents`
+(``SeedSequence(seed).spawn(n)[unit]``, as :func:`~selfex_marl.runtime.runner.make_selfex_agents`
 does), then:
 
 1. listens for its neighbours on 127.0.0.1 and connects to the environment (``Hello``);

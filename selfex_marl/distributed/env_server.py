@@ -1,6 +1,6 @@
 """The environment's side of a tcp run: agent processes, their links, the same runner loop.
 
-:class:`TcpEpisodeRunner` is an :class:`~selfex_marl.experiments.runner.EpisodeRunner`
+:class:`TcpEpisodeRunner` is an :class:`~selfex_marl.runtime.runner.EpisodeRunner`
 whose agents live in their own processes
 (:mod:`selfex_marl.distributed.agent_process`). It keeps the runner's loop (reset, one
 ``Observe`` per phase, one ``EndInterval`` per interval, deadlines, failures) and changes
@@ -58,7 +58,7 @@ from selfex_marl.distributed.wire import (
     encode,
 )
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.runner import EpisodeObserver, EpisodeResult, EpisodeRunner
+from selfex_marl.runtime.runner import EpisodeObserver, EpisodeResult, EpisodeRunner
 from selfex_marl.messaging.bus import ChainTopology
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
 from selfex_marl.messaging.messages import ROUNDS, Message, MessageError
@@ -499,7 +499,7 @@ def run_episode_tcp(
 ) -> EpisodeResult:
     """Runs one SelfEx episode with one process per lymphnode (``selfex run --transport tcp``).
 
-    Gives the result of :func:`~selfex_marl.experiments.runner.run_episode` for the same
+    Gives the result of :func:`~selfex_marl.runtime.runner.run_episode` for the same
     seed, bit for bit, when no fault happens.
 
     Args:

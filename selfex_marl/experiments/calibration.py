@@ -36,20 +36,15 @@ than stopping the search.
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import optuna
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.arguments import positive_int
 from selfex_marl.experiments.baselines import run_pattern
-from selfex_marl.experiments.io import ensure_writable, write_json
 from selfex_marl.experiments.paper import TABLE_2
 from selfex_marl.patterns import PATTERN_NAMES
 
@@ -326,68 +321,3 @@ def format_report(report: Mapping[str, Any]) -> str:
         )
     lines += ["", "reproduce with:", f"  selfex {physics_flags(report['params'])} baselines"]
     return "\n".join(lines)
-
-
-def _sqlite_path(storage: str) -> Path | None:
-    """Returns the file of an ``sqlite:///`` URL (``None`` for other storages or memory)."""
-    prefix = "sqlite:///"
-    if not storage.startswith(prefix):
-        return None
-    path = storage[len(prefix):].split("?", 1)[0]
-    if not path or path == ":memory:":
-        return None
-    return Path(path)
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Registers the ``calibrate`` command."""
-    parser = subparsers.add_parser(
-        "calibrate", help="search the physics constants so the patterns match Table 2's avgΔS",
-    )
-    parser.add_argument("--trials", type=int, required=True,
-                        help="trials to add to the study (0: report the stored study)")
-    parser.add_argument("--storage", default=DEFAULT_STORAGE,
-                        help=f"optuna storage URL; rerun with the same one to resume (default {DEFAULT_STORAGE})")
-    parser.add_argument("--study-name", default=DEFAULT_STUDY_NAME,
-                        help=f"study name inside the storage (default {DEFAULT_STUDY_NAME})")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern (default 50)")
-    parser.add_argument("--seed", type=int, default=0, help="seeds the sampler and the environment (default 0)")
-    parser.add_argument("--json", metavar="PATH", help="write the best trial's report here")
-    parser.set_defaults(handler=main)
-
-
-def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
-    params = ", ".join(f"{k}={v:.4g}" for k, v in trial.params.items())
-    if "physics_error" in trial.user_attrs:
-        outcome = f"physics error ({trial.user_attrs['physics_error']})"
-    else:
-        outcome = f"error {trial.value:.5f}"
-    print(f"trial {trial.number}: {params}: {outcome}; best {study.best_value:.5f}", flush=True)
-
-
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex calibrate``."""
-    if args.trials < 0:
-        raise ValueError(f"--trials must be >= 0, got {args.trials}")
-    database = _sqlite_path(args.storage)
-    if database is not None:
-        ensure_writable(database, "--storage")
-    if args.json:
-        ensure_writable(args.json, "--json")
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = run_study(
-        args.trials, storage=args.storage, study_name=args.study_name, intervals=args.intervals,
-        seed=args.seed, base=config, callbacks=[_print_trial],
-    )
-    try:
-        report = best_report(study)
-    except ValueError as exc:
-        print(f"selfex calibrate: {exc}", file=sys.stderr)
-        return 1
-    report["storage"] = args.storage
-    print()
-    print(format_report(report))
-    if args.json:
-        write_json(args.json, report)
-        print(f"wrote {args.json}")
-    return 0

@@ -16,7 +16,6 @@ cached on disk under a key made of all four (``selfex pre-experiment`` says wher
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import os
@@ -31,7 +30,7 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.seeding import PatternRecords, seed_repertoire
 from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.io import code_digest
+from selfex_marl.runtime.io import code_digest
 from selfex_marl.observation import ORIENTATION
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 
@@ -172,21 +171,3 @@ def _save(path: Path, repertoires: tuple[Repertoire, ...]) -> None:
 def _load(path: Path, n_units: int) -> tuple[Repertoire, ...]:
     with np.load(path) as data:
         return tuple(Repertoire(**{name: data[f"{i}_{name}"] for name in _REPERTOIRE_FIELDS}) for i in range(n_units))
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Registers the ``pre-experiment`` command."""
-    parser = subparsers.add_parser("pre-experiment", help="run (or find cached) the pre-experimental phase")
-    parser.add_argument("--refresh", action="store_true", help="run it again even if cached")
-    parser.add_argument("--cache-dir", type=Path, help=f"cache folder (default ${CACHE_ENV} or ~/.cache/selfex-marl)")
-    parser.set_defaults(handler=main)
-
-
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex pre-experiment``."""
-    result = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir, refresh=args.refresh)
-    state = "found in cache" if result.from_cache else "ran and cached"
-    counts = sorted({len(r) for r in result.repertoires})
-    print(f"pre-experiment {state}: {result.cache_path}")
-    print(f"{len(result.repertoires)} units x {counts[0]} antibodies")
-    return 0

@@ -1,7 +1,7 @@
 """The runs of ``selfex reproduce``: what to run, how one run is keyed, run and saved.
 
 Every run is described by a :class:`RunSpec`, a plain value that crosses to a worker
-process. A worker plays it through :func:`~selfex_marl.experiments.runner.run_episode`
+process. A worker plays it through :func:`~selfex_marl.runtime.runner.run_episode`
 with a :class:`~selfex_marl.experiments.obstacles.WallContactObserver` and writes one
 JSON file (atomically) the moment it finishes; the file stores a key, a digest of
 everything the result depends on, so a later ``reproduce`` reuses exactly the files
@@ -24,10 +24,10 @@ from selfex_marl import __version__
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import ground_xz
-from selfex_marl.experiments.io import write_json
+from selfex_marl.runtime.io import write_json
 from selfex_marl.experiments.obstacles import WallContactObserver
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.runner import run_episode
+from selfex_marl.runtime.runner import run_episode
 from selfex_marl.patterns import PATTERN_NAMES
 
 RECORD_FORMAT = 1
@@ -35,7 +35,7 @@ RECORD_FORMAT = 1
 
 CODE_PATHS = (
     "config.py", "patterns.py", "observation.py", "envs", "agents", "messaging",
-    "experiments/runner.py", "experiments/metrics.py", "experiments/pre_experiment.py",
+    "runtime/runner.py", "runtime/metrics.py", "experiments/pre_experiment.py",
     "experiments/obstacles.py", "experiments/reproduce_runs.py",
 )
 """The package sources a run executes (relative to the package): their digest is part of

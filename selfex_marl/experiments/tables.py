@@ -19,7 +19,7 @@ import numpy as np
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import obstacles
-from selfex_marl.experiments.io import write_text
+from selfex_marl.runtime.io import write_text
 from selfex_marl.experiments.paper import TABLE_2, TABLE_2_SELFEX_STD
 from selfex_marl.experiments.reproduce_runs import (
     ABLATION_ROWS,

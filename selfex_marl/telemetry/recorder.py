@@ -1,6 +1,6 @@
 """Records one run into a rerun ``.rrd`` file, to inspect afterwards with ``rerun PATH``.
 
-:class:`RunRecorder` is an :class:`~selfex_marl.experiments.runner.EpisodeObserver` with its
+:class:`RunRecorder` is an :class:`~selfex_marl.runtime.runner.EpisodeObserver` with its
 own ``rerun.RecordingStream`` (never the global one) saving to one file. Use it as a
 context manager around the run: the file is flushed and closed on the way out, so an
 exception or Ctrl-C still leaves a complete, readable recording::
@@ -42,9 +42,9 @@ from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.contacts import WallContacts
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import WALLS, unit_name
-from selfex_marl.experiments.io import ensure_writable
-from selfex_marl.experiments.metrics import EpisodeMetrics
-from selfex_marl.experiments.runner import EpisodeObserver, EpisodeResult
+from selfex_marl.runtime.io import ensure_writable
+from selfex_marl.runtime.metrics import EpisodeMetrics
+from selfex_marl.runtime.runner import EpisodeObserver, EpisodeResult
 from selfex_marl.messaging.messages import Message, Stimulation
 from selfex_marl.telemetry import entities
 from selfex_marl.telemetry.blueprint import build_blueprint

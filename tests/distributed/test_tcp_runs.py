@@ -26,7 +26,7 @@ from selfex_marl.distributed.env_server import (
 from selfex_marl.distributed.faults import Fault
 from selfex_marl.distributed.wire import Hello, encode
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.runner import EpisodeObserver, run_episode
+from selfex_marl.runtime.runner import EpisodeObserver, run_episode
 
 N_UNITS = 4
 PHYSICS = CreatureConfig(n_units=N_UNITS, max_intervals=5)  # the physics of conftest's pre fixture
@@ -177,12 +177,12 @@ def test_processes_are_cleaned_up_when_the_run_raises(pre, exc):
 
 
 def cli(*args, cache):
-    return [sys.executable, "-m", "selfex_marl.experiments.cli", "--physics", "n_units=3", "run",
+    return [sys.executable, "-m", "selfex_marl.cli", "--physics", "n_units=3", "run",
             "--intervals", "3", "--cache-dir", str(cache), *args]
 
 
 def test_cli_tcp_equals_in_process_refuses_bad_faults_and_ctrl_c_leaves_no_orphans(tmp_path, capsys):
-    from selfex_marl.experiments.cli import main as cli_main
+    from selfex_marl.cli import main as cli_main
 
     cache = tmp_path / "cache"
     outputs = {}

@@ -160,7 +160,7 @@ def test_run_study_on_the_real_physics_resumes(tmp_path):
 
 def _selfex(*args: str) -> subprocess.CompletedProcess:
     script = Path(sys.executable).with_name("selfex")
-    command = [str(script)] if script.exists() else [sys.executable, "-m", "selfex_marl.experiments.cli"]
+    command = [str(script)] if script.exists() else [sys.executable, "-m", "selfex_marl.cli"]
     return subprocess.run([*command, *args], capture_output=True, text=True, timeout=120)
 
 

@@ -22,7 +22,7 @@ import pytest  # noqa: E402
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
 from selfex_marl.config import CreatureConfig  # noqa: E402
 from selfex_marl.envs.creature import CreatureEnv  # noqa: E402
-from selfex_marl.experiments import cli  # noqa: E402
+from selfex_marl import cli  # noqa: E402
 from selfex_marl.experiments.obstacles import (  # noqa: E402
     WallContactObserver,
     flag_runs,
@@ -41,7 +41,7 @@ FIGURES = ("figure5.png", "figure6.png", "figure6_all.png", "figure7.png")
 
 def selfex(*args: str, cache: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "SELFEX_CACHE_DIR": str(cache)}
-    return subprocess.run([sys.executable, "-m", "selfex_marl.experiments.cli", *args],
+    return subprocess.run([sys.executable, "-m", "selfex_marl.cli", *args],
                           capture_output=True, text=True, timeout=300, env=env)
 
 
@@ -128,7 +128,7 @@ def test_sigint_keeps_finished_runs_and_a_rerun_completes(tmp_path, cache):
     args = ("--physics", "n_units=3", "reproduce", "--runs", "2", "--intervals", "4",
             "--long-intervals", "24", "--workers", "1", "--out", str(out))
     env = {**os.environ, "SELFEX_CACHE_DIR": str(cache)}
-    process = subprocess.Popen([sys.executable, "-m", "selfex_marl.experiments.cli", *args],
+    process = subprocess.Popen([sys.executable, "-m", "selfex_marl.cli", *args],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     deadline = time.monotonic() + 120
     while not list((out / "runs").glob("*.json")) and time.monotonic() < deadline:

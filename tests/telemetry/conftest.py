@@ -18,7 +18,7 @@ from selfex_marl.experiments.pre_experiment import (
     PreExperimentConfig,
     run_pre_experiment,
 )
-from selfex_marl.experiments.runner import EpisodeObserver, EpisodeResult, run_episode
+from selfex_marl.runtime.runner import EpisodeObserver, EpisodeResult, run_episode
 from selfex_marl.telemetry import RunRecorder, TelemetryConfig
 
 SELFEX = SelfExConfig(  # 2 x 5 patterns: cheap to seed; a wide tie tolerance and a small K_a make α and β

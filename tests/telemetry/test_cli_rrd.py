@@ -16,7 +16,7 @@ from selfex_marl.telemetry.recorder import poses_per_step
 
 
 def selfex(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "selfex_marl.experiments.cli", *args],
+    return subprocess.run([sys.executable, "-m", "selfex_marl.cli", *args],
                           capture_output=True, text=True, timeout=300)
 
 

@@ -12,7 +12,7 @@ import pytest
 from selfex_marl.agents.link import EndInterval
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.runner import (
+from selfex_marl.runtime.runner import (
     EpisodeObserver,
     EpisodeRunner,
     make_pattern_agents,
@@ -75,7 +75,7 @@ def test_a_failing_agent_is_recorded(tmp_path, rrd_reader):
 def test_ctrl_c_on_the_command_line_leaves_a_readable_file(tmp_path, rrd_reader):
     path = tmp_path / "interrupted.rrd"
     process = subprocess.Popen(
-        [sys.executable, "-m", "selfex_marl.experiments.cli", "--physics", "n_units=3", "run",
+        [sys.executable, "-m", "selfex_marl.cli", "--physics", "n_units=3", "run",
          "--controller", "Type2", "--intervals", "100000", "--rrd", str(path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # a background shell may ignore SIGINT

@@ -11,7 +11,7 @@ from selfex_marl.patterns import PATTERN_NAMES
 
 def selfex(*args: str, cwd=None) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "selfex_marl.experiments.cli", *args],
+        [sys.executable, "-m", "selfex_marl.cli", *args],
         capture_output=True, text=True, timeout=300, cwd=cwd,
     )
 
@@ -45,7 +45,7 @@ def test_physics_override_and_bad_value_are_named():
 
 
 def test_selfex_override_is_parsed_and_bad_fields_are_named():
-    from selfex_marl.experiments.cli import _override, selfex_config_from
+    from selfex_marl.cli.main import _override, selfex_config_from
 
     assert _override("roulette_k=none") == ("roulette_k", None)
     assert _override("mutation=false") == ("mutation", False)

@@ -22,7 +22,7 @@ from selfex_marl.experiments.pre_experiment import (
     PreExperimentConfig,
     run_pre_experiment,
 )
-from selfex_marl.experiments.runner import (
+from selfex_marl.runtime.runner import (
     EpisodeRunner,
     make_selfex_agents,
     run_episode,
@@ -172,7 +172,7 @@ def test_pre_experiment_is_cached_and_reproducible(tmp_path):
 
 def test_cli_run_end_to_end(tmp_path):
     out, messages = tmp_path / "run.json", tmp_path / "messages.jsonl"
-    command = [sys.executable, "-m", "selfex_marl.experiments.cli", "--physics", "n_units=3", "run",
+    command = [sys.executable, "-m", "selfex_marl.cli", "--physics", "n_units=3", "run",
                "--controller", "selfex", "--intervals", "3", "--seed", "1", "--json", str(out),
                "--messages", str(messages), "--cache-dir", str(tmp_path / "cache")]
     result = subprocess.run(command, capture_output=True, text=True, timeout=300)

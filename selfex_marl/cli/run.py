@@ -7,12 +7,14 @@ import contextlib
 import json
 from pathlib import Path
 
+from selfex_marl.cli.arguments import positive_int
 from selfex_marl.config import CreatureConfig
+from selfex_marl.distributed.env_server import run_episode_tcp
+from selfex_marl.distributed.faults import check_faults, parse_fault
 from selfex_marl.envs.creature_model import unit_name
-from selfex_marl.experiments.arguments import positive_int
-from selfex_marl.experiments.io import ensure_writable, write_json
+from selfex_marl.runtime.io import ensure_writable, write_json
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.runner import (
+from selfex_marl.runtime.runner import (
     CONTROLLERS,
     EpisodeObserver,
     EpisodeResult,
@@ -55,8 +57,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
     """Returns the faults to inject, refusing what the transport cannot do."""
-    from selfex_marl.distributed.faults import check_faults, parse_fault
-
     if args.transport == "tcp" and args.controller != "selfex":
         raise ValueError(f"--transport tcp runs SelfEx lymphnodes; {args.controller} exchanges no messages, "
                          "run it in-process")
@@ -69,8 +69,6 @@ def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
 def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faults, **kwargs) -> EpisodeResult:
     """Runs the episode in-process, or with one process per lymphnode (``--transport tcp``)."""
     if args.transport == "tcp":
-        from selfex_marl.distributed.env_server import run_episode_tcp
-
         kwargs.pop("repertoires")
         return run_episode_tcp(config, repertoire_path, args.seed, faults=faults, **kwargs)
     return run_episode(args.controller, config, args.seed, **kwargs)

@@ -1,4 +1,4 @@
-"""The ``selfex`` command line: one sub-command per experiment module."""
+"""The ``selfex`` command line: global options, then one sub-command per module of this package."""
 
 from __future__ import annotations
 
@@ -8,16 +8,10 @@ from collections.abc import Sequence
 from dataclasses import fields
 
 from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.cli import baselines, calibrate, pre_experiment, reproduce, run
 from selfex_marl.config import ConfigError, CreatureConfig
-from selfex_marl.experiments import (
-    baselines,
-    calibration,
-    pre_experiment,
-    reproduce,
-    run_command,
-)
 
-COMMANDS = (baselines, run_command, pre_experiment, calibration, reproduce)
+COMMANDS = (baselines, run, pre_experiment, calibrate, reproduce)
 """Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""
 
 
@@ -80,6 +74,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"selfex {args.command}: interrupted", file=sys.stderr)
         return 130
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())

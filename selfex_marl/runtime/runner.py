@@ -34,7 +34,7 @@ from selfex_marl.agents.seeding import unit_generator
 from selfex_marl.agents.unit_agents import PatternAgent, SelfExAgent, UnitAgent
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.metrics import EpisodeMetrics
+from selfex_marl.runtime.metrics import EpisodeMetrics
 from selfex_marl.messaging.bus import MessageBus
 from selfex_marl.messaging.messages import Message
 from selfex_marl.patterns import PATTERN_NAMES, PatternController
