@@ -22,7 +22,7 @@ from selfex_marl.agents.unit_agents import UnitAgent
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.runtime.runner import EpisodeObserver, EpisodeRunner, run_episode
+from selfex_marl.runtime import EpisodeObserver, EpisodeRunner, InProcessPool, run_episode
 
 CLOCK = time.perf_counter
 
@@ -59,7 +59,7 @@ def time_replay(config, forces) -> tuple[float, object]:
     env = CreatureEnv(config)
     agents = {a: _ReplayAgent(a, [step[a] for step in forces]) for a in env.possible_agents}
     start = CLOCK()
-    result = EpisodeRunner(env, agents).run("replay", 0)
+    result = EpisodeRunner(env, InProcessPool(agents)).run("replay", 0)
     return CLOCK() - start, result
 
 

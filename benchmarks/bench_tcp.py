@@ -36,13 +36,13 @@ from pathlib import Path
 import psutil
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.distributed.env_server import TcpEpisodeRunner
+from selfex_marl.distributed.process_pool import ProcessPool
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.pre_experiment import (
     PreExperimentConfig,
     run_pre_experiment,
 )
-from selfex_marl.runtime.runner import EpisodeObserver, run_episode
+from selfex_marl.runtime import EpisodeObserver, EpisodeRunner, run_episode
 
 
 class _OutsideStepClock(EpisodeObserver):
@@ -107,9 +107,9 @@ def timed_pair(config: CreatureConfig, pre, seed: int) -> dict[str, float]:
     inproc = _OutsideStepClock()
     run_episode("selfex", config, seed, repertoires=pre.repertoires, observers=[inproc])
     env = CreatureEnv(config)
-    runner = None
-    tcp = _OutsideStepClock(lambda: [p.pid for p in runner.processes.procs.values()])
-    runner = TcpEpisodeRunner(env, pre.cache_path, observers=[tcp])
+    pool = ProcessPool(pre.cache_path)
+    tcp = _OutsideStepClock(lambda: [p.pid for p in pool.processes.procs.values()])
+    runner = EpisodeRunner(env, pool, observers=[tcp])
     start = time.perf_counter()
     result = runner.run("selfex", seed)
     total = time.perf_counter() - start

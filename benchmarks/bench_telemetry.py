@@ -26,7 +26,7 @@ from pathlib import Path
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.runtime.runner import run_episode
+from selfex_marl.runtime import run_episode
 from selfex_marl.telemetry import RunRecorder
 
 

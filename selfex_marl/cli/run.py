@@ -5,21 +5,17 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+from dataclasses import replace
 from pathlib import Path
 
 from selfex_marl.cli.arguments import positive_int
 from selfex_marl.config import CreatureConfig
-from selfex_marl.distributed.env_server import run_episode_tcp
+from selfex_marl.distributed.process_pool import run_episode_tcp
 from selfex_marl.distributed.faults import check_faults, parse_fault
 from selfex_marl.envs.creature_model import unit_name
 from selfex_marl.runtime.io import ensure_writable, write_json
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.runtime.runner import (
-    CONTROLLERS,
-    EpisodeObserver,
-    EpisodeResult,
-    run_episode,
-)
+from selfex_marl.runtime import CONTROLLERS, EpisodeObserver, EpisodeResult, run_episode
 
 TRANSPORTS = ("inprocess", "tcp")
 
@@ -63,7 +59,7 @@ def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
     if args.inject_fault and args.transport != "tcp":
         raise ValueError("--inject-fault needs --transport tcp (in-process agents share one process)")
     agents = [unit_name(i) for i in range(config.n_units)]
-    return list(check_faults([parse_fault(text) for text in args.inject_fault], agents, args.intervals))
+    return list(check_faults([parse_fault(text) for text in args.inject_fault], agents, config.max_intervals))
 
 
 def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faults, **kwargs) -> EpisodeResult:
@@ -76,6 +72,7 @@ def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faul
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex run``."""
+    config = replace(config, max_intervals=args.intervals)
     faults = _check_transport(args, config)
     for option in ("json", "messages", "rrd"):
         if getattr(args, option):
@@ -97,7 +94,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
                 selfex_config=args.selfex_config if args.controller == "selfex" else None,
             )))
         result = _run(
-            args, config, repertoire_path, faults, intervals=args.intervals, repertoires=repertoires,
+            args, config, repertoire_path, faults, repertoires=repertoires,
             selfex_config=args.selfex_config if args.controller == "selfex" else None,
             record_messages=bool(args.messages or args.rrd), observers=observers,
         )

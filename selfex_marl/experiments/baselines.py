@@ -5,7 +5,7 @@ from __future__ import annotations
 from selfex_marl.config import CreatureConfig
 from selfex_marl.runtime.metrics import EpisodeMetrics
 from selfex_marl.experiments.paper import TABLE_2
-from selfex_marl.runtime.runner import run_episode
+from selfex_marl.runtime import run_episode
 
 
 def run_pattern(name: str, config: CreatureConfig, seed: int = 0) -> EpisodeMetrics:

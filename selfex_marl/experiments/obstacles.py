@@ -32,7 +32,7 @@ import numpy as np
 from selfex_marl.envs.contacts import WallContacts
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import unit_name
-from selfex_marl.runtime.runner import EpisodeObserver
+from selfex_marl.runtime import EpisodeObserver
 
 OUTSIDE = -0.5
 """A clearance below this (cube edges) puts a unit's centre past a wall's inner face."""

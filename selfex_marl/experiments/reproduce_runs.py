@@ -27,7 +27,7 @@ from selfex_marl.envs.frames import ground_xz
 from selfex_marl.runtime.io import write_json
 from selfex_marl.experiments.obstacles import WallContactObserver
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.runtime.runner import run_episode
+from selfex_marl.runtime import run_episode
 from selfex_marl.patterns import PATTERN_NAMES
 
 RECORD_FORMAT = 1
@@ -175,7 +175,7 @@ def execute_run(spec: RunSpec, path: str, cache_dir: str | None) -> dict[str, An
         repertoires = pre.repertoires
     walls = WallContactObserver()
     result = run_episode(
-        spec.controller, spec.physics, spec.seed, intervals=spec.intervals,
+        spec.controller, replace(spec.physics, max_intervals=spec.intervals), spec.seed,
         selfex_config=spec.selfex, repertoires=repertoires, observers=[walls],
     )
     unit_xz = np.round(ground_xz(np.stack(result.positions)), 5)

@@ -514,15 +514,20 @@ class MessageBus:
         """
         if not self._record:
             raise RuntimeError("traffic() needs MessageBus(..., record=True)")
-        index = self.topology.index
-        return tuple(
-            sorted(
-                self._traffic,
-                key=lambda m: (*_round_key(m.interval, m.round), index(m.sender), index(m.receiver), m.TYPE),
-            )
-        )
+        return traffic_order(self._traffic, self.topology)
 
     def counts(self) -> dict[str, int]:
         """Returns how many messages were delivered: in all, per type and per round."""
         keys = ("messages", *(t.TYPE for t in _EXACT_TYPES), *ROUNDS)
         return {key: self._counts[key] for key in keys}
+
+
+def traffic_order(messages: Sequence[Message], topology: ChainTopology) -> tuple[Message, ...]:
+    """``messages`` in an order independent of scheduling (the order of :meth:`MessageBus.traffic`).
+
+    Sorted by interval, round (signal before amounts), sender chain index, receiver chain
+    index, then type.
+    """
+    index = topology.index
+    return tuple(sorted(
+        messages, key=lambda m: (*_round_key(m.interval, m.round), index(m.sender), index(m.receiver), m.TYPE)))

@@ -1,157 +1,100 @@
-"""Runs an episode: the environment on one side, one asyncio task per agent on the other.
+"""Runs an episode: the environment on one side, an agent pool on the other.
 
-Every phase each agent gets its own observation (with the clock) and answers a force;
-at the end of every interval each gets its own ΔS and energy, and SelfEx agents exchange
-stimulation and suppression with their neighbours over the bus before adapting. Pattern
-controllers run through the same runner, so their results are comparable.
+Every phase each live agent gets its own observation (with the clock) and answers a
+force; at the end of every interval each gets its own ΔS and energy, and SelfEx agents
+exchange stimulation and suppression with their neighbours before adapting. Pattern
+controllers run through the same runner, so their results are comparable. Where the
+agents live (asyncio tasks, OS processes) is the pool's business
+(:mod:`selfex_marl.runtime.pool`); the loop is the same.
 
 Nothing waits forever: every reply has a deadline, and an agent that raises closes the
 bus (its neighbours stop waiting), stops the episode, and is named in the result, which
-keeps every interval measured before.
+keeps every interval measured before. An agent the pool reports lost (an injected kill,
+a connection that ended) is passive from then on: zero force, no more commands, and the
+run goes on; the event is in :attr:`EpisodeResult.faults` and goes to every observer's
+``on_fault``.
 """
 
 from __future__ import annotations
 
 import asyncio
-from dataclasses import dataclass, field, replace
-from typing import Any, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.agents.link import (
-    EndInterval,
-    Failure,
-    IntervalReport,
-    Observe,
-    QueueLink,
-    Stop,
-)
-from selfex_marl.agents.lymphnode import Lymphnode
-from selfex_marl.agents.seeding import unit_generator
-from selfex_marl.agents.unit_agents import PatternAgent, SelfExAgent, UnitAgent
+from selfex_marl.agents.link import EndInterval, Failure, Observe
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.runtime.metrics import EpisodeMetrics
 from selfex_marl.messaging.bus import MessageBus
-from selfex_marl.messaging.messages import Message
-from selfex_marl.patterns import PATTERN_NAMES, PatternController
+from selfex_marl.patterns import PATTERN_NAMES
+from selfex_marl.runtime.metrics import EpisodeMetrics
+from selfex_marl.runtime.observer import EpisodeObserver
+from selfex_marl.runtime.pool import AgentLink, AgentLost, AgentPool, InProcessPool
+from selfex_marl.runtime.result import EpisodeResult
 
 CONTROLLERS = ("selfex", *PATTERN_NAMES)
+_PASSIVE_FORCE = np.zeros(3, dtype=np.float32)
+_FAULT_RANK = {"kill": 0, "lost": 0, "neighbour_lost": 1}
 
 
 class AgentFailed(RuntimeError):
     """An agent raised or did not answer in time."""
 
 
-class EpisodeObserver:
-    """Hooks called by the runner; subclass and override what you need (telemetry does)."""
-
-    def on_reset(self, env: CreatureEnv) -> None:
-        """After ``env.reset``."""
-
-    def on_step(self, env: CreatureEnv, infos: dict[str, dict[str, Any]]) -> None:
-        """After every ``env.step``."""
-
-    def on_interval(self, interval: int, reports: dict[str, IntervalReport], metrics: EpisodeMetrics) -> None:
-        """After every agent has adapted at the end of an interval."""
-
-    def on_end(self, result: "EpisodeResult") -> None:
-        """Once, with the final result (also after a failure)."""
-
-    def on_fault(self, event: dict[str, Any]) -> None:
-        """When a fault happens (only over the tcp transport, :mod:`selfex_marl.distributed`).
-
-        ``event`` is one entry of :attr:`EpisodeResult.faults`, e.g.
-        ``{"agent": "unit_4", "interval": 3, "kind": "kill"}``.
-        """
-
-
-@dataclass
-class EpisodeResult:
-    """What a run produced. ``to_json`` is deterministic: no wall times."""
-
-    controller: str
-    seed: int
-    metrics: EpisodeMetrics
-    positions: list[NDArray[np.float64]] = field(default_factory=list)
-    """Each cube's centre (n, 3), MuJoCo axes, at reset and after every step."""
-    reports: list[dict[str, IntervalReport]] = field(default_factory=list)
-    traffic: tuple[Message, ...] = ()
-    failure: str | None = None
-    faults: list[dict[str, Any]] = field(default_factory=list)
-    """Agents lost during the run and the links their neighbours gave up (tcp transport only)."""
-
-    def __repr__(self) -> str:
-        # short on purpose: asyncio reprs finished tasks (with their result) on shutdown,
-        # and the full dataclass repr of thousands of arrays cost ~0.1 s per run
-        return (f"EpisodeResult(controller={self.controller!r}, seed={self.seed}, "
-                f"intervals={self.metrics.intervals}, failure={self.failure!r})")
-
-    @property
-    def mutations(self) -> dict[str, int]:
-        """α and β mutations over the creature and the episode."""
-        alpha = sum(r.alpha for row in self.reports for r in row.values())
-        beta = sum(r.beta for row in self.reports for r in row.values())
-        return {"alpha": alpha, "beta": beta}
-
-    def to_json(self) -> dict[str, Any]:
-        """The run as ``selfex run --json`` writes it."""
-        summary = self.metrics.summary()
-        return {
-            "controller": self.controller,
-            "seed": self.seed,
-            "intervals": self.metrics.intervals,
-            "energy": summary["energy"],
-            "avg_delta_s": summary["avg_delta_s"],
-            "per_interval": {"energy": self.metrics.energy, "avg_delta_s": self.metrics.avg_delta_s},
-            "mutations": self.mutations,
-            "failure": self.failure,
-            "physics_error": self.metrics.physics_error,
-            "faults": [dict(event) for event in self.faults],
-        }
-
-
 class EpisodeRunner:
-    """Drives ``env`` with ``agents`` (one per env agent) connected by ``bus``.
+    """Drives ``env`` with the agents of ``pool``, one per env agent.
 
     Args:
         env: the creature; its ``max_intervals`` sets the episode length.
-        agents: agent id -> agent; each is given only its link (and its mailbox, by its maker).
-        bus: the message bus the agents' mailboxes belong to, or None if none talk.
+        pool: where the agents live (:class:`~selfex_marl.runtime.pool.InProcessPool`, or
+            :class:`~selfex_marl.distributed.process_pool.ProcessPool`).
         reply_timeout: seconds to wait for all agents' replies to one command.
+        observers: told about every reset, step, interval, fault and the end.
+        log: where a lost agent is reported, one line each (or None).
     """
 
     def __init__(
-        self, env: CreatureEnv, agents: dict[str, UnitAgent], bus: MessageBus | None = None,
-        reply_timeout: float = 30.0, observers: Sequence[EpisodeObserver] = (),
+        self, env: CreatureEnv, pool: AgentPool, reply_timeout: float = 30.0,
+        observers: Sequence[EpisodeObserver] = (), log: Callable[[str], None] | None = None,
     ) -> None:
-        if set(agents) != set(env.possible_agents):
-            raise ValueError(f"agents {sorted(agents)} do not match the env's {env.possible_agents}")
-        self.env, self.agents, self.bus = env, agents, bus
+        self.env, self.pool = env, pool
         self.reply_timeout = reply_timeout
         self.observers = tuple(observers)
-        self._links = {a: QueueLink() for a in env.possible_agents}
+        self._log = log
+        self._links: Mapping[str, AgentLink] = {}
+        self._passive: set[str] = set()
+        self._events: list[dict[str, Any]] = []
+        self._notified = 0
 
     def run(self, controller: str, seed: int) -> EpisodeResult:
-        """Runs one episode to its end or to the first failure."""
-        return asyncio.run(self._run(controller, seed))
+        """Runs one episode to its end or to the first failure; nothing of the pool runs on after it."""
+        self._passive, self._events, self._notified = set(), [], 0
+        try:
+            return asyncio.run(self._run(controller, seed))
+        finally:
+            self.pool.close()
 
     async def _run(self, controller: str, seed: int) -> EpisodeResult:
         env = self.env
         result = EpisodeResult(controller, seed, EpisodeMetrics(tuple(env.possible_agents)))
-        tasks = await self._start_agents()
+        self._links = await self.pool.start(env.possible_agents, seed)
         try:
             observations, _ = env.reset(seed=seed)
             result.positions.append(env.unit_positions())
             for observer in self.observers:
                 observer.on_reset(env)
+            step = 0
             while env.agents:
-                replies = await self._ask({a: Observe(observations[a]) for a in env.agents})
-                actions = {a: reply.force for a, reply in replies.items()}
+                interval = step // 2
+                if step % 2 == 0:
+                    await self._begin_interval(interval)
+                replies = await self._ask({a: Observe(observations[a]) for a in env.agents}, interval)
+                actions = {a: replies[a].force if a in replies else _PASSIVE_FORCE.copy() for a in env.agents}
                 observations, _, _, _, infos = env.step(actions)
+                step += 1
                 result.positions.append(env.unit_positions())
                 result.metrics.add_step(infos)
                 for observer in self.observers:
@@ -164,21 +107,29 @@ class EpisodeRunner:
                     reports = await self._ask({
                         a: EndInterval(interval, infos[a]["delta_s"], infos[a]["interval_energy"], observations[a])
                         for a in infos
-                    })
+                    }, interval)
                     result.reports.append(reports)
                     for observer in self.observers:
                         observer.on_interval(interval, reports, result.metrics)
         except AgentFailed as exc:
             result.failure = str(exc)
         finally:
-            await self._stop(tasks)
-            self._collect(result)
+            await self.pool.stop([a for a in env.possible_agents if a not in self._passive])
+            result.traffic = self.pool.traffic()
+            result.faults = self._sorted_events()
             for observer in self.observers:
                 observer.on_end(result)
         return result
 
-    async def _ask(self, commands: dict[str, Any]) -> dict[str, Any]:
-        """Sends one command to each agent; returns their replies, or raises :class:`AgentFailed`."""
+    async def _begin_interval(self, interval: int) -> None:
+        """The per-interval hook: the pool may end agents now (an injected fault)."""
+        for lost in await self.pool.begin_interval(interval):
+            self._make_passive(lost, interval)
+        self._notify()
+
+    async def _ask(self, commands: dict[str, Any], interval: int) -> dict[str, Any]:
+        """Sends one command to each live agent; returns their replies, or raises :class:`AgentFailed`."""
+        commands = {a: c for a, c in commands.items() if a not in self._passive}
         for agent, command in commands.items():
             self._links[agent].commands.put_nowait(command)
         getters = {asyncio.ensure_future(self._links[a].replies.get()): a for a in commands}
@@ -202,72 +153,64 @@ class EpisodeRunner:
                 replies[agent] = reply
                 if isinstance(reply, Failure) and failure is None:
                     failure = reply  # the first failure is the cause; the rest follow from it
-                    if self.bus is not None:
-                        self.bus.fail(reply.agent, RuntimeError(reply.error))
+                    self.pool.fail(reply)
                     deadline = min(deadline, loop.time() + 1.0)
         if failure is not None:
             raise AgentFailed(f"agent {failure.agent} failed: {failure.error}")
+        for agent, reply in list(replies.items()):
+            if isinstance(reply, AgentLost):
+                del replies[agent]
+                self._make_passive(reply, interval)
+        self._notify()
         return replies
 
-    async def _start_agents(self) -> list[asyncio.Task]:
-        """Starts one task per agent serving its link; :meth:`_stop` ends them."""
-        return [asyncio.create_task(self.agents[a].serve(self._links[a]), name=a) for a in self.env.possible_agents]
+    def _make_passive(self, lost: AgentLost, interval: int) -> None:
+        self._passive.add(lost.agent)
+        if self._log is not None:
+            self._log(f"environment: {lost.agent} is passive from interval {interval} on: {lost.reason}")
+        self._event({"agent": lost.agent, "interval": interval, "kind": lost.kind})
 
-    def _collect(self, result: EpisodeResult) -> None:
-        """Adds what the agents' side logged to ``result``: the bus traffic when recording."""
-        if self.bus is not None and self.bus.recording:
-            result.traffic = self.bus.traffic()
+    def _event(self, event: dict[str, Any]) -> None:
+        self._events.extend(self.pool.take_events())  # what the agents' side reported first
+        self._events.append(event)
 
-    async def _stop(self, tasks: list[asyncio.Task]) -> None:
-        for link in self._links.values():
-            link.commands.put_nowait(Stop())
-        done, pending = await asyncio.wait(tasks, timeout=1.0)
-        for task in pending:
-            task.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)  # failures were already reported
+    def _notify(self) -> None:
+        """Tells the observers about the events since the last call."""
+        self._events.extend(self.pool.take_events())
+        for event in self._events[self._notified:]:
+            for observer in self.observers:
+                observer.on_fault(dict(event))
+        self._notified = len(self._events)
 
-
-def make_pattern_agents(name: str, agents: Sequence[str]) -> dict[str, UnitAgent]:
-    """One :class:`PatternAgent` per unit, playing pattern ``name``."""
-    return {a: PatternAgent(a, PatternController.for_unit(name, i, len(agents))) for i, a in enumerate(agents)}
-
-
-def make_selfex_agents(
-    agents: Sequence[str], repertoires: Sequence[Repertoire], config: SelfExConfig, bus: MessageBus, seed: int,
-) -> dict[str, UnitAgent]:
-    """One :class:`SelfExAgent` per unit, each with its own lymphnode, generator and mailbox."""
-    made: dict[str, UnitAgent] = {}
-    for i, agent in enumerate(agents):
-        node = Lymphnode(agent, repertoires[i], bus.topology.neighbours(agent), config,
-                         unit_generator(seed, len(agents), i))
-        made[agent] = SelfExAgent(agent, node, bus.mailbox(agent))
-    return made
+    def _sorted_events(self) -> list[dict[str, Any]]:
+        self._events.extend(self.pool.take_events())
+        index = {agent: i for i, agent in enumerate(self.env.possible_agents)}.__getitem__
+        return sorted(self._events, key=lambda e: (
+            e["interval"], _FAULT_RANK.get(e["kind"], 2), index(e["agent"]), index(e.get("neighbour", e["agent"]))))
 
 
 def run_episode(
-    controller: str, config: CreatureConfig, seed: int = 0, *, intervals: int | None = None,
+    controller: str, config: CreatureConfig, seed: int = 0, *,
     selfex_config: SelfExConfig | None = None, repertoires: Sequence[Repertoire] | None = None,
     record_messages: bool = False, observers: Sequence[EpisodeObserver] = (), reply_timeout: float = 30.0,
 ) -> EpisodeResult:
-    """Runs one episode of ``controller`` (``"selfex"`` or a pattern name).
+    """Runs one in-process episode of ``controller`` (``"selfex"`` or a pattern name), for
+    ``config.max_intervals`` intervals.
 
     Raises:
         ValueError: unknown controller, or SelfEx without repertoires.
     """
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose from {list(CONTROLLERS)}")
-    if intervals is not None:
-        config = replace(config, max_intervals=intervals)
     env = CreatureEnv(config)
     try:
-        bus = None
         if controller == "selfex":
             if repertoires is None:
                 raise ValueError("SelfEx needs the pre-experiment's repertoires")
             bus = MessageBus(env.possible_agents, record=record_messages, timeout=reply_timeout)
-            agents = make_selfex_agents(env.possible_agents, repertoires, selfex_config or SelfExConfig(), bus, seed)
+            pool = InProcessPool.selfex(env.possible_agents, repertoires, selfex_config or SelfExConfig(), bus, seed)
         else:
-            agents = make_pattern_agents(controller, env.possible_agents)
-        return EpisodeRunner(env, agents, bus, reply_timeout, observers).run(controller, seed)
+            pool = InProcessPool.patterns(controller, env.possible_agents)
+        return EpisodeRunner(env, pool, reply_timeout, observers).run(controller, seed)
     finally:
         env.close()

@@ -44,7 +44,7 @@ from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import WALLS, unit_name
 from selfex_marl.runtime.io import ensure_writable
 from selfex_marl.runtime.metrics import EpisodeMetrics
-from selfex_marl.runtime.runner import EpisodeObserver, EpisodeResult
+from selfex_marl.runtime import EpisodeObserver, EpisodeResult
 from selfex_marl.messaging.messages import Message, Stimulation
 from selfex_marl.telemetry import entities
 from selfex_marl.telemetry.blueprint import build_blueprint

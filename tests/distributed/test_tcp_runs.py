@@ -17,8 +17,8 @@ import psutil
 import pytest
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.distributed.env_server import (
-    TcpEpisodeRunner,
+from selfex_marl.distributed.process_pool import (
+    ProcessPool,
     TcpStartupError,
     agent_command,
     run_episode_tcp,
@@ -26,7 +26,7 @@ from selfex_marl.distributed.env_server import (
 from selfex_marl.distributed.faults import Fault
 from selfex_marl.distributed.wire import Hello, encode
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.runtime.runner import EpisodeObserver, run_episode
+from selfex_marl.runtime import EpisodeObserver, EpisodeRunner, run_episode
 
 N_UNITS = 4
 PHYSICS = CreatureConfig(n_units=N_UNITS, max_intervals=5)  # the physics of conftest's pre fixture
@@ -108,13 +108,13 @@ def test_strangers_at_the_environments_port_are_refused_and_the_run_is_unchanged
 
     errors = []
     env = CreatureEnv(PHYSICS)
-    runner = TcpEpisodeRunner(env, pre.cache_path, record=True, log=errors.append,
-                              on_listening=lambda port: threading.Thread(target=attack, args=(port,)).start())
-    result = runner.run("selfex", 3)
+    pool = ProcessPool(pre.cache_path, record=True, log=errors.append,
+                       on_listening=lambda port: threading.Thread(target=attack, args=(port,)).start())
+    result = EpisodeRunner(env, pool).run("selfex", 3)
     env.close()
     assert json.dumps(result.to_json()) == json.dumps(inprocess.to_json())
     assert [m.to_bytes() for m in result.traffic] == [m.to_bytes() for m in inprocess.traffic]
-    refused = [e for e in runner.errors if "refused a connection" in e]
+    refused = [e for e in pool.errors if "refused a connection" in e]
     assert len(refused) == 6 and replies == [b""] * 6
     for text in ["malformed agent->env Hello frame", "Hello.agent must be str", "claims pid 1",
                  "unknown agent->env frame kind 3 (Stop)", "kind 255 (not a kind of this protocol)",
@@ -133,21 +133,21 @@ def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre):
         if agent == "unit_1":
             return sleeper(agent, unit, port)
         return agent_command(agent, unit, env_port=port, repertoire_path=pre.cache_path, seed=0,
-                             selfex_config=runner.selfex_config, record=False, neighbour_timeout=1.0,
+                             selfex_config=pool.selfex_config, record=False, neighbour_timeout=1.0,
                              connect_timeout=1.5, idle_timeout=10.0, max_frame=1 << 20)
 
-    runner = TcpEpisodeRunner(env, pre.cache_path, connect_timeout=1.5, command_for=command_for)
+    pool = ProcessPool(pre.cache_path, connect_timeout=1.5, command_for=command_for)
     start = time.monotonic()
     with pytest.raises(TcpStartupError, match=r"\['unit_1'\] did not connect to the environment within 1.5 s"):
-        runner.run("selfex", 0)
+        EpisodeRunner(env, pool).run("selfex", 0)
     assert time.monotonic() - start < 8
-    assert runner.processes.alive() == []  # the sleeper was killed too
+    assert pool.processes.alive() == []  # the sleeper was killed too
     env.close()
 
 
 def test_an_agent_that_exits_before_connecting_is_named(pre):
     env = CreatureEnv(PHYSICS)
-    runner = TcpEpisodeRunner(env, "/nonexistent/pre_experiment.npz", connect_timeout=20)
+    runner = EpisodeRunner(env, ProcessPool("/nonexistent/pre_experiment.npz", connect_timeout=20))
     start = time.monotonic()
     with pytest.raises(TcpStartupError, match=r"process exited with status 2 before connecting"):
         runner.run("selfex", 0)
@@ -168,12 +168,11 @@ class Explodes(EpisodeObserver):
 def test_processes_are_cleaned_up_when_the_run_raises(pre, exc):
     pids = []
     env = CreatureEnv(PHYSICS)
-    runner = TcpEpisodeRunner(env, pre.cache_path, observers=[Explodes(exc)],
-                              on_listening=lambda port: pids.append(os.getpid()))
+    pool = ProcessPool(pre.cache_path, on_listening=lambda port: pids.append(os.getpid()))
     with pytest.raises(type(exc)):
-        runner.run("selfex", 0)
+        EpisodeRunner(env, pool, observers=[Explodes(exc)]).run("selfex", 0)
     env.close()
-    assert len(runner.processes.procs) == N_UNITS and runner.processes.alive() == []
+    assert len(pool.processes.procs) == N_UNITS and pool.processes.alive() == []
 
 
 def cli(*args, cache):

@@ -13,12 +13,13 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import Action, Failure
 from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.distributed.connection import FrameConnection
-from selfex_marl.distributed.env_server import EnvLink, LinkLost
+from selfex_marl.distributed.process_pool import EnvLink
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
 from selfex_marl.distributed.wire import PeerHello, Setup, encode
 from selfex_marl.messaging.bus import Inbox
 from selfex_marl.messaging.framing import encode_frame
 from selfex_marl.messaging.messages import Stimulation, Suppression
+from selfex_marl.runtime.pool import AgentLost
 
 
 def frame(payload: bytes) -> bytes:
@@ -151,7 +152,7 @@ def test_the_env_link_refuses_bad_frames_and_reports_a_lost_agent():
         assert "a Failure naming 'unit_4'" in errors[2]
         agent_writer.write(struct.pack(">I", 1 << 20))  # over max_frame
         lost = await asyncio.wait_for(link.replies.get(), 2.0)
-        assert isinstance(lost, LinkLost) and "more than max_size=4096" in lost.reason
+        assert isinstance(lost, AgentLost) and "more than max_size=4096" in lost.reason
         assert "closing its link" in errors[3]
         assert await agent_reader.read() == b""  # the environment closed it
         link.close()

@@ -22,13 +22,10 @@ from selfex_marl.experiments.pre_experiment import (
     PreExperimentConfig,
     run_pre_experiment,
 )
-from selfex_marl.runtime.runner import (
-    EpisodeRunner,
-    make_selfex_agents,
-    run_episode,
-)
+from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.messaging.bus import MessageBus
 from selfex_marl.messaging.messages import Stimulation, Suppression, message_from_bytes
+from selfex_marl.runtime import EpisodeRunner, InProcessPool, run_episode
 
 N_UNITS = 4
 PHYSICS = CreatureConfig(n_units=N_UNITS, max_intervals=6)
@@ -86,15 +83,15 @@ def reachable(root, limit=200_000):
 def test_no_reference_from_one_agent_reaches_another_agents_lymphnode(repertoires):
     env = CreatureEnv(PHYSICS)
     bus = MessageBus(env.possible_agents, record=True)
-    agents = make_selfex_agents(env.possible_agents, repertoires, SelfExConfig(), bus, seed=0)
-    EpisodeRunner(env, agents, bus).run("selfex", 0)  # after a run, with full mailboxes
-    nodes = {a: agent._node for a, agent in agents.items()}
+    pool = InProcessPool.selfex(env.possible_agents, repertoires, SelfExConfig(), bus, seed=0)
+    EpisodeRunner(env, pool).run("selfex", 0)  # after a run, with full mailboxes
+    agents = pool.agents
     for name, agent in agents.items():
         found = reachable(agent)
-        assert id(nodes[name]) in found  # the walk does follow the agent's own state
-        for other, node in nodes.items():
+        nodes = [ref.agent_id for ref in found.values() if isinstance(ref, Lymphnode)]
+        assert nodes == [name]  # the walk does follow the agent's own state, and finds no other lymphnode
+        for other in agents:
             if other != name:
-                assert id(node) not in found, f"{name} can reach {other}'s lymphnode"
                 assert id(agents[other]) not in found, f"{name} can reach agent {other}"
         assert id(env) not in found and id(env.data) not in found
 
@@ -118,10 +115,10 @@ class CrashingAgent(UnitAgent):
 def test_an_agent_that_raises_stops_the_run_naming_it_and_keeps_the_measured_intervals(repertoires):
     env = CreatureEnv(PHYSICS)
     bus = MessageBus(env.possible_agents, timeout=5.0)
-    agents = make_selfex_agents(env.possible_agents, repertoires, SelfExConfig(), bus, seed=0)
+    agents = InProcessPool.selfex(env.possible_agents, repertoires, SelfExConfig(), bus, seed=0).agents
     agents["unit_2"] = CrashingAgent(agents["unit_2"], crash_at=3)
     start = time.monotonic()
-    result = EpisodeRunner(env, agents, bus, reply_timeout=5.0).run("selfex", 0)
+    result = EpisodeRunner(env, InProcessPool(agents, bus), reply_timeout=5.0).run("selfex", 0)
     assert time.monotonic() - start < 5.0  # bounded: the bus wakes the neighbours at once
     assert "unit_2" in result.failure and "ZeroDivisionError: lymph overflow" in result.failure
     assert result.metrics.intervals == 4  # intervals 0..3 were measured before the crash
@@ -140,7 +137,7 @@ def test_an_agent_that_never_answers_fails_the_run_in_bounded_time():
     env = CreatureEnv(PHYSICS)
     agents = {a: SilentAgent(a) for a in env.possible_agents}
     start = time.monotonic()
-    result = EpisodeRunner(env, agents, reply_timeout=0.3).run("silent", 0)
+    result = EpisodeRunner(env, InProcessPool(agents), reply_timeout=0.3).run("silent", 0)
     assert time.monotonic() - start < 3.0
     assert "no reply" in result.failure and result.metrics.intervals == 1
 

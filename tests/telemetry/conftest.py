@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import mujoco
@@ -18,7 +18,7 @@ from selfex_marl.experiments.pre_experiment import (
     PreExperimentConfig,
     run_pre_experiment,
 )
-from selfex_marl.runtime.runner import EpisodeObserver, EpisodeResult, run_episode
+from selfex_marl.runtime import EpisodeObserver, EpisodeResult, run_episode
 from selfex_marl.telemetry import RunRecorder, TelemetryConfig
 
 SELFEX = SelfExConfig(  # 2 x 5 patterns: cheap to seed; a wide tie tolerance and a small K_a make α and β
@@ -118,7 +118,7 @@ def record_run(path: Path, repertoires, *, intervals: int = INTERVALS, settings:
     """
     settings = settings or TelemetryConfig(pose_rate=0.0)
     with RunRecorder(path, physics, controller=controller, seed=0, selfex_config=SELFEX, settings=settings) as recorder:
-        result = run_episode(controller, physics, 0, intervals=intervals, selfex_config=SELFEX,
+        result = run_episode(controller, replace(physics, max_intervals=intervals), 0, selfex_config=SELFEX,
                              repertoires=repertoires, record_messages=True, observers=[recorder, *observers])
     return result, recorder
 

@@ -12,11 +12,7 @@ import pytest
 from selfex_marl.agents.link import EndInterval
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.runtime.runner import (
-    EpisodeObserver,
-    EpisodeRunner,
-    make_pattern_agents,
-)
+from selfex_marl.runtime import EpisodeObserver, EpisodeRunner, InProcessPool
 from selfex_marl.telemetry import RunRecorder, TelemetryConfig, entities
 from selfex_marl.telemetry.recorder import poses_per_step
 
@@ -54,7 +50,8 @@ def test_an_exception_mid_run_leaves_a_readable_file(tmp_path, recorder_run, rrd
 def test_a_failing_agent_is_recorded(tmp_path, rrd_reader):
     config = CreatureConfig(n_units=3, max_intervals=6)
     env = CreatureEnv(config)
-    agents = make_pattern_agents("Type1", env.possible_agents)
+    pool = InProcessPool.patterns("Type1", env.possible_agents)
+    agents = pool.agents
 
     async def broken_end_interval(command: EndInterval):
         if command.interval == 1:
@@ -64,7 +61,7 @@ def test_a_failing_agent_is_recorded(tmp_path, rrd_reader):
     agents["unit_1"].end_interval = broken_end_interval
     path = tmp_path / "failed.rrd"
     with RunRecorder(path, config, controller="Type1", seed=0) as recorder:
-        result = EpisodeRunner(env, agents, observers=[recorder]).run("Type1", 0)
+        result = EpisodeRunner(env, pool, observers=[recorder]).run("Type1", 0)
     assert "unit_1" in result.failure
     recording = rrd_reader(path)
     (text,) = _run_events(recording)

@@ -1,12 +1,10 @@
-"""The environment's side of a tcp run: agent processes, their links, the same runner loop.
+"""The environment's side of a tcp run: a pool of agent processes and their links.
 
-:class:`TcpEpisodeRunner` is an :class:`~selfex_marl.runtime.runner.EpisodeRunner`
-whose agents live in their own processes
-(:mod:`selfex_marl.distributed.agent_process`). It keeps the runner's loop (reset, one
-``Observe`` per phase, one ``EndInterval`` per interval, deadlines, failures) and changes
-only how agents start and stop and what a link is: an :class:`EnvLink` over one TCP
-connection, with the ``commands`` / ``replies`` interface of
-:class:`~selfex_marl.agents.link.QueueLink` that the runner's ``_ask`` uses.
+:class:`ProcessPool` is an :class:`~selfex_marl.runtime.pool.AgentPool` whose agents live
+in their own processes (:mod:`selfex_marl.distributed.agent_process`); the
+:class:`~selfex_marl.runtime.runner.EpisodeRunner` drives it exactly as it drives the
+in-process pool (reset, one ``Observe`` per phase, one ``EndInterval`` per interval,
+deadlines, failures). A link is an :class:`EnvLink` over one TCP connection.
 
 Startup: listen on 127.0.0.1; start one process per unit (each in its own session, so a
 Ctrl-C reaches only this process, which then stops them); accept one ``Hello`` per agent
@@ -15,10 +13,10 @@ from the process it started (pid checked; any other connection is refused); send
 exits early or does not connect fails the start with :class:`TcpStartupError` naming it,
 after every process was stopped.
 
-Faults: an agent killed by an injected fault, or whose connection is lost, is passive from
-then on (zero force, no more commands) and the run goes on; the event is in
-:attr:`EpisodeResult.faults` and goes to every observer's ``on_fault``. An agent that
-*reports* a failure, or does not answer in time, ends the run as in-process.
+Faults: the pool's per-interval hook (:meth:`ProcessPool.begin_interval`) SIGKILLs the
+agents an injected fault hits; those, and an agent whose connection is lost, the runner
+treats as passive from then on (zero force, no more commands) and the run goes on. An
+agent that *reports* a failure, or does not answer in time, ends the run as in-process.
 
 Cleanup: on every way out (the end, an error, Ctrl-C) the live agents get ``Stop``; those
 not gone within ``stop_timeout`` get SIGTERM, then SIGKILL, to their process group.
@@ -36,14 +34,12 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.agents.link import Action, EndInterval, Failure, Observe, Stop
+from selfex_marl.agents.link import Failure, Stop
 from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.connection import FrameConnection, FutureQueue
 from selfex_marl.distributed.faults import Fault, check_faults
@@ -58,25 +54,19 @@ from selfex_marl.distributed.wire import (
     encode,
 )
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.runtime.runner import EpisodeObserver, EpisodeResult, EpisodeRunner
-from selfex_marl.messaging.bus import ChainTopology
+from selfex_marl.messaging.bus import ChainTopology, traffic_order
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
-from selfex_marl.messaging.messages import ROUNDS, Message, MessageError
+from selfex_marl.messaging.messages import Message, MessageError
+from selfex_marl.runtime.observer import EpisodeObserver
+from selfex_marl.runtime.pool import AgentLost
+from selfex_marl.runtime.result import EpisodeResult
+from selfex_marl.runtime.runner import EpisodeRunner
 
-_PASSIVE_FORCE = np.zeros(3, dtype=np.float32)
 _POLL = 0.01  # s between two looks at a process that should exit
 
 
 class TcpStartupError(ConnectionError):
     """The agent processes could not all be started, connected and linked in time."""
-
-
-@dataclass(frozen=True, slots=True)
-class LinkLost:
-    """Put in an :class:`EnvLink`'s replies when its connection ends: the agent is gone."""
-
-    agent: str
-    reason: str
 
 
 def _stderr(line: str) -> None:
@@ -100,7 +90,7 @@ class EnvLink:
     interval report's annotations (messages sent, neighbours dropped) go to ``on_report``.
     A frame that is malformed or of an unknown kind is refused (logged) and skipped; one
     that desynchronises the stream (oversized, truncated), no frame for the connection's
-    idle timeout, or the end of the stream, ends the link with a :class:`LinkLost` in
+    idle timeout, or the end of the stream, ends the link with a :class:`~selfex_marl.runtime.pool.AgentLost` in
     :attr:`replies`.
     """
 
@@ -133,7 +123,7 @@ class EnvLink:
     def _on_end(self, reason: str) -> None:
         if self._connection.bad_frame is not None:
             self._refuse(f"environment: refused a frame from {self.agent}: {reason}; closing its link")
-        self.replies.put_nowait(LinkLost(self.agent, reason))
+        self.replies.put_nowait(AgentLost(self.agent, reason))
 
     def _refuse(self, line: str) -> None:
         self.errors.append(line)
@@ -229,19 +219,17 @@ def agent_command(
     return command + (["--record"] if record else [])
 
 
-class TcpEpisodeRunner(EpisodeRunner):
-    """Drives ``env`` with one SelfEx agent process per unit, over TCP on 127.0.0.1.
+class ProcessPool:
+    """An :class:`~selfex_marl.runtime.pool.AgentPool` of one SelfEx agent process per unit, over TCP on 127.0.0.1.
 
     Args:
-        env: the creature; its ``max_intervals`` sets the episode length.
         repertoire_path: the pre-experiment cache file the agents read their repertoires from.
         selfex_config: the lymphnodes' constants.
         record: collect every message for :attr:`EpisodeResult.traffic`.
-        reply_timeout: seconds to wait for all agents' replies to one command.
-        observers: the runner's observers (they also get ``on_fault``).
-        faults: faults to inject (see :mod:`selfex_marl.distributed.faults`).
+        faults: faults to inject, checked against the run by
+            :func:`~selfex_marl.distributed.faults.check_faults`.
         neighbour_timeout: seconds an agent waits for a neighbour's messages before it
-            drops that neighbour; keep it below ``reply_timeout``.
+            drops that neighbour; keep it below the runner's ``reply_timeout``.
         connect_timeout: seconds for every agent to connect, and again to link up.
         handshake_timeout: seconds a new connection has to send its ``Hello``.
         idle_timeout: seconds a link may carry nothing before it counts as lost.
@@ -254,57 +242,43 @@ class TcpEpisodeRunner(EpisodeRunner):
     """
 
     def __init__(
-        self, env: CreatureEnv, repertoire_path: str | os.PathLike, selfex_config: SelfExConfig | None = None, *,
-        record: bool = False, reply_timeout: float = 30.0, observers: Sequence[EpisodeObserver] = (),
-        faults: Sequence[Fault] = (), neighbour_timeout: float = 5.0, connect_timeout: float = 30.0,
-        handshake_timeout: float = 5.0, idle_timeout: float = 300.0, stop_timeout: float = 3.0,
-        max_frame: int = DEFAULT_MAX_SIZE,
+        self, repertoire_path: str | os.PathLike, selfex_config: SelfExConfig | None = None, *,
+        record: bool = False, faults: Sequence[Fault] = (), neighbour_timeout: float = 5.0,
+        connect_timeout: float = 30.0, handshake_timeout: float = 5.0, idle_timeout: float = 300.0,
+        stop_timeout: float = 3.0, max_frame: int = DEFAULT_MAX_SIZE,
         command_for: Callable[[str, int, int], list[str]] | None = None,
         on_listening: Callable[[int], None] | None = None, log: Callable[[str], None] = _stderr,
     ) -> None:
-        # the agents live in their processes: the runner gets their ids only
-        super().__init__(env, dict.fromkeys(env.possible_agents), None, reply_timeout, observers)  # type: ignore[arg-type]
         self.repertoire_path = Path(repertoire_path)
         self.selfex_config = selfex_config or SelfExConfig()
         self.record = record
-        self.faults = check_faults(faults, env.possible_agents, env.config.max_intervals)
+        self.faults = tuple(faults)
         self.neighbour_timeout, self.connect_timeout = neighbour_timeout, connect_timeout
         self.handshake_timeout = handshake_timeout
         self.idle_timeout, self.stop_timeout, self.max_frame = idle_timeout, stop_timeout, max_frame
-        self._command_for, self._on_listening, self._log = command_for, on_listening, log
+        self._command_for, self._on_listening, self.log = command_for, on_listening, log
         self.errors: list[str] = []
         """Refused connections and frames, as text."""
         self.processes: AgentProcesses | None = None
-        self._topology = ChainTopology(env.possible_agents)
-        self._seed = 0
-        self._reset_state()
-
-    def _reset_state(self) -> None:
-        self._links: dict[str, EnvLink] = {}  # type: ignore[assignment]
+        self._links: dict[str, EnvLink] = {}
         self._hellos: dict[str, asyncio.Future[Hello]] = {}
-        self._passive: set[str] = set()
         self._traffic: list[Message] = []
         self._events: list[dict[str, Any]] = []
-        self._notified = 0
-        self._observes = 0
-        self._interval = 0
-
-    def run(self, controller: str, seed: int) -> EpisodeResult:
-        """Runs one episode; every agent process is gone when this returns or raises."""
-        self._seed = seed
-        self.processes = None
-        self._reset_state()
-        try:
-            return super().run(controller, seed)
-        finally:
-            if self.processes is not None:
-                self.processes.kill_all()
+        self._topology: ChainTopology | None = None
+        self._seed = 0
 
     # ----- startup ----------------------------------------------------------------------
 
-    async def _start_agents(self) -> list[asyncio.Task]:
+    async def start(self, agents: Sequence[str], seed: int) -> dict[str, EnvLink]:
+        """Starts the processes, accepts their Hellos, sends each its Setup, waits for every Ready.
+
+        Raises:
+            TcpStartupError: naming the agent that could not be started, connected or linked
+                (every process is stopped first).
+        """
         loop = asyncio.get_running_loop()
-        agents = self.env.possible_agents
+        self._topology, self._seed = ChainTopology(agents), seed
+        self._links, self._traffic, self._events, self.processes = {}, [], [], None
         self._hellos = {a: loop.create_future() for a in agents}
         server = await loop.create_server(self._accepted, HOST, 0)
         try:
@@ -321,10 +295,11 @@ class TcpEpisodeRunner(EpisodeRunner):
         except BaseException as exc:
             server.close()
             await self._shutdown(grace=0.0)  # nobody was told to stop: no point waiting
+            self.close()
             if isinstance(exc, TimeoutError):
                 raise TcpStartupError(str(exc)) from None
             raise
-        return []
+        return self._links
 
     def _command(self, agent: str, unit: int, port: int) -> list[str]:
         if self._command_for is not None:
@@ -399,7 +374,7 @@ class TcpEpisodeRunner(EpisodeRunner):
                     reply = await link.replies.get()
                     if isinstance(reply, Failure):
                         problems.append(f"{agent}: {reply.error}")
-                    elif isinstance(reply, LinkLost):
+                    elif isinstance(reply, AgentLost):
                         problems.append(f"{agent}: its link ended ({reply.reason})")
                     elif not isinstance(reply, Ready):
                         problems.append(f"{agent}: expected Ready, got {type(reply).__name__}")
@@ -413,75 +388,42 @@ class TcpEpisodeRunner(EpisodeRunner):
 
     # ----- the episode ------------------------------------------------------------------
 
-    async def _ask(self, commands: dict[str, Any]) -> dict[str, Any]:
-        first = next(iter(commands.values()))
-        if isinstance(first, Observe):
-            self._interval = self._observes // 2
-            if self._observes % 2 == 0:
-                await self._inject(self._interval)
-            self._observes += 1
-        elif isinstance(first, EndInterval):
-            self._interval = first.interval
-        replies = await super()._ask({a: c for a, c in commands.items() if a not in self._passive})
-        for agent, reply in list(replies.items()):
-            if isinstance(reply, LinkLost):
-                del replies[agent]
-                self._make_passive(agent, "lost", reply.reason)
-        self._notify()
-        if isinstance(first, Observe):
-            for agent in commands:
-                replies.setdefault(agent, Action(_PASSIVE_FORCE.copy()))
-        return replies
-
-    async def _inject(self, interval: int) -> None:
+    async def begin_interval(self, interval: int) -> list[AgentLost]:
+        """Injects this interval's faults: SIGKILLs the agents they hit; returns them."""
+        killed = []
         for fault in self.faults:
-            if fault.interval == interval and fault.kind == "kill" and fault.agent not in self._passive:
+            if fault.interval == interval and fault.kind == "kill":
                 await self.processes.kill(fault.agent)
-                self._make_passive(fault.agent, "kill", "killed by an injected fault")
-        self._notify()
+                killed.append(AgentLost(fault.agent, "killed by an injected fault", "kill"))
+        return killed
 
-    def _make_passive(self, agent: str, kind: str, reason: str) -> None:
-        self._passive.add(agent)
-        self._log(f"environment: {agent} is passive from interval {self._interval} on: {reason}")
-        self._event({"agent": agent, "interval": self._interval, "kind": kind})
+    def fail(self, failure: Failure) -> None:
+        """Nothing to do: the agents' neighbour links end when the failed process exits."""
+
+    def take_events(self) -> list[dict[str, Any]]:
+        events, self._events = self._events, []
+        return events
 
     def _on_report(self, agent: str, envelope: ReportEnvelope) -> None:
-        """Called by a link's reader: only records (observers are told from the run's own task)."""
+        """Called by a link's reader: only records (the runner tells the observers from its own task)."""
         self._traffic.extend(envelope.sent)
         for neighbour, reason in envelope.dropped.items():
-            self._log(f"environment: {agent} dropped its link to {neighbour} in interval {envelope.interval}: {reason}")
-            self._event({"agent": agent, "interval": envelope.interval, "kind": "neighbour_lost",
-                         "neighbour": neighbour})
-
-    def _event(self, event: dict[str, Any]) -> None:
-        self._events.append(event)
-
-    def _notify(self) -> None:
-        """Tells the observers about the events since the last call."""
-        for event in self._events[self._notified:]:
-            for observer in self.observers:
-                observer.on_fault(dict(event))
-        self._notified = len(self._events)
+            self.log(f"environment: {agent} dropped its link to {neighbour} in interval {envelope.interval}: {reason}")
+            self._events.append({"agent": agent, "interval": envelope.interval, "kind": "neighbour_lost",
+                                 "neighbour": neighbour})
 
     def _refuse(self, line: str) -> None:
         self.errors.append(line)
-        self._log(line)
+        self.log(line)
 
     # ----- the end ----------------------------------------------------------------------
 
-    def _collect(self, result: EpisodeResult) -> None:
-        index = self._topology.index
-        rank = {"kill": 0, "lost": 0, "neighbour_lost": 1}
-        result.faults = sorted(self._events, key=lambda e: (
-            e["interval"], rank.get(e["kind"], 2), index(e["agent"]), index(e.get("neighbour", e["agent"]))))
-        if self.record:  # the order of MessageBus.traffic()
-            result.traffic = tuple(sorted(self._traffic, key=lambda m: (
-                m.interval, ROUNDS.index(m.round), index(m.sender), index(m.receiver), m.TYPE)))
+    def traffic(self) -> tuple[Message, ...]:
+        return traffic_order(self._traffic, self._topology) if self.record else ()
 
-    async def _stop(self, tasks: list[asyncio.Task]) -> None:
-        for agent, link in self._links.items():
-            if agent not in self._passive:
-                link.commands.put_nowait(Stop())
+    async def stop(self, live: Sequence[str]) -> None:
+        for agent in live:
+            self._links[agent].commands.put_nowait(Stop())
         await self._shutdown(self.stop_timeout)
 
     async def _shutdown(self, grace: float) -> None:
@@ -490,33 +432,35 @@ class TcpEpisodeRunner(EpisodeRunner):
         for link in self._links.values():
             link.close()
 
+    def close(self) -> None:
+        """SIGKILLs any agent process still running (the last resort, after the event loop ended)."""
+        if self.processes is not None:
+            self.processes.kill_all()
+
 
 def run_episode_tcp(
-    config: CreatureConfig, repertoire_path: str | os.PathLike, seed: int = 0, *, intervals: int | None = None,
+    config: CreatureConfig, repertoire_path: str | os.PathLike, seed: int = 0, *,
     selfex_config: SelfExConfig | None = None, record_messages: bool = False,
     observers: Sequence[EpisodeObserver] = (), reply_timeout: float = 30.0, faults: Sequence[Fault] = (),
     **options: Any,
 ) -> EpisodeResult:
-    """Runs one SelfEx episode with one process per lymphnode (``selfex run --transport tcp``).
+    """Runs one SelfEx episode with one process per lymphnode (``selfex run --transport tcp``),
+    for ``config.max_intervals`` intervals.
 
     Gives the result of :func:`~selfex_marl.runtime.runner.run_episode` for the same
     seed, bit for bit, when no fault happens.
 
     Args:
-        options: further :class:`TcpEpisodeRunner` arguments (timeouts, ``max_frame``).
+        options: further :class:`ProcessPool` arguments (timeouts, ``max_frame``, ``log``).
 
     Raises:
         TcpStartupError: the agents could not be started, connected or linked in time.
         ValueError: a fault that does not fit the run.
     """
-    if intervals is not None:
-        config = replace(config, max_intervals=intervals)
     env = CreatureEnv(config)
     try:
-        runner = TcpEpisodeRunner(
-            env, repertoire_path, selfex_config, record=record_messages, reply_timeout=reply_timeout,
-            observers=observers, faults=faults, **options,
-        )
-        return runner.run("selfex", seed)
+        pool = ProcessPool(repertoire_path, selfex_config, record=record_messages,
+                           faults=check_faults(faults, env.possible_agents, config.max_intervals), **options)
+        return EpisodeRunner(env, pool, reply_timeout, observers, log=pool.log).run("selfex", seed)
     finally:
         env.close()
