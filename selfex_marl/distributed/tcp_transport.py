@@ -35,7 +35,8 @@ from selfex_marl.distributed.connection import FrameConnection
 from selfex_marl.distributed.wire import PeerHello, WireError, decode_peer_hello, encode
 from selfex_marl.messaging.bus import BusClosed, Inbox, TopologyError
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, encode_frame
-from selfex_marl.messaging.messages import Message, MessageError, message_from_bytes
+from selfex_marl.messaging.messages import SELFEX_MESSAGES, Message, MessageError
+from selfex_marl.messaging.schema import MessageSet
 
 HOST = "127.0.0.1"
 
@@ -53,6 +54,7 @@ class TcpTransport:
 
     Args:
         agent: id of the agent that lives in this process.
+        messages: the controller's message types: a frame of any other type is refused.
         max_frame: largest accepted payload, in bytes.
         handshake_timeout: seconds a new connection has to send its ``PeerHello`` (and,
             if it calls before this agent knows its neighbours, to be accepted).
@@ -62,7 +64,7 @@ class TcpTransport:
     """
 
     def __init__(
-        self, agent: str, *, max_frame: int = DEFAULT_MAX_SIZE, handshake_timeout: float = 5.0,
+        self, agent: str, *, messages: MessageSet = SELFEX_MESSAGES, max_frame: int = DEFAULT_MAX_SIZE, handshake_timeout: float = 5.0,
         idle_timeout: float = 300.0, record: bool = False, log: Callable[[str], None] = _stderr,
     ) -> None:
         self.agent = agent
@@ -73,7 +75,8 @@ class TcpTransport:
         """Every refused connection or frame, and every lost link, as text."""
         self._log = log
         self._record = record
-        self._inbox = Inbox(agent)
+        self._messages = messages
+        self._inbox = Inbox(agent, messages)
         self._links: dict[str, FrameConnection] = {}
         self._expected: dict[str, asyncio.Future[None]] | None = None  # None until connect() knows them
         self._early: list[tuple[FrameConnection, PeerHello, Callable[[str], None]]] = []  # before connect()
@@ -245,7 +248,7 @@ class TcpTransport:
     def _on_message(self, neighbour: str, payload: bytes) -> None:
         """Puts one frame from ``neighbour`` into the inbox, or refuses it (the link goes on)."""
         try:
-            message = message_from_bytes(payload)
+            message = self._messages.from_bytes(payload)
             if message.sender != neighbour or message.receiver != self.agent:
                 raise MessageError(
                     f"a {message.TYPE} from {message.sender} to {message.receiver} on the link "

@@ -59,7 +59,8 @@ from selfex_marl.agents.link import (
     Stop,
 )
 from selfex_marl.messaging.framing import FrameError, encode_payload
-from selfex_marl.messaging.messages import Message, message_from_bytes
+from selfex_marl.messaging.messages import SELFEX_MESSAGES, Message
+from selfex_marl.messaging.schema import MessageSet
 from selfex_marl.observation import OBS_SIZE
 
 
@@ -242,7 +243,7 @@ def _typed(kind: str, name: str, value: Any, typ: type | tuple[type, ...]) -> An
     return value
 
 
-def _unpack_report(body: bytes) -> ReportEnvelope:
+def _unpack_report(body: bytes, messages: MessageSet) -> ReportEnvelope:
     """Reads :func:`_pack_report`'s layout, checking every length and value."""
     kind = "IntervalReport"
     if len(body) < _REPORT_HEAD.size:
@@ -269,7 +270,7 @@ def _unpack_report(body: bytes) -> ReportEnvelope:
         if len(body) < offset + length:
             raise WireError(f"an {kind} body ends inside its sent messages")
         try:
-            sent.append(message_from_bytes(body[offset:offset + length]))
+            sent.append(messages.from_bytes(body[offset:offset + length]))
         except ValueError as exc:  # MessageError is a ValueError
             raise WireError(f"{kind}.sent holds a bad message: {exc}") from None
         offset += length
@@ -325,7 +326,9 @@ def decode_to_agent(payload: bytes) -> Setup | Command:
     return Setup(agents, {_typed("Setup", "peers", k, str): _port("Setup", "peers", v) for k, v in peers.items()})
 
 
-def decode_to_env(payload: bytes) -> Hello | Ready | Action | ReportEnvelope | Failure:
+def decode_to_env(
+    payload: bytes, messages: MessageSet = SELFEX_MESSAGES,
+) -> Hello | Ready | Action | ReportEnvelope | Failure:
     """Decodes a frame an agent sent to the environment.
 
     Raises:
@@ -338,7 +341,7 @@ def decode_to_env(payload: bytes) -> Hello | Ready | Action | ReportEnvelope | F
     if kind == READY:
         return Ready()
     if kind == INTERVAL_REPORT:
-        return _unpack_report(body)
+        return _unpack_report(body, messages)
     f = _parse_json(kind, body, "agent->env")
     if kind == FAILURE:
         return Failure(_typed("Failure", "agent", f["agent"], str), _typed("Failure", "error", f["error"], str))

@@ -1,4 +1,4 @@
-"""What crosses between agents, and how: messages, the neighbour bus, socket frames (SPEC §4)."""
+"""What crosses between agents, and how: declared message types, the neighbour bus, socket frames."""
 
 from __future__ import annotations
 
@@ -20,19 +20,23 @@ from selfex_marl.messaging.framing import (
     read_frame,
     write_frame,
 )
+from selfex_marl.messaging.errors import MessageError
 from selfex_marl.messaging.messages import (
     ROUNDS,
+    SELFEX_MESSAGES,
     Message,
-    MessageError,
     Round,
     Stimulation,
     Suppression,
     message_from_bytes,
     message_from_dict,
 )
+from selfex_marl.messaging.schema import NO_MESSAGES, MessageSet, WireMessage, message_format
 
 __all__ = [
+    "NO_MESSAGES",
     "ROUNDS",
+    "SELFEX_MESSAGES",
     "BusClosed",
     "ChainTopology",
     "DeliveryTimeout",
@@ -44,13 +48,16 @@ __all__ = [
     "Message",
     "MessageBus",
     "MessageError",
+    "MessageSet",
     "Round",
     "Stimulation",
     "Suppression",
     "TopologyError",
     "Transport",
+    "WireMessage",
     "encode_frame",
     "message_from_bytes",
+    "message_format",
     "message_from_dict",
     "read_frame",
     "write_frame",

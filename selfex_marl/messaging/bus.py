@@ -1,10 +1,12 @@
 """The asyncio message bus between chain neighbours (SPEC §4).
 
 Each agent holds exactly one :class:`Mailbox`, from :meth:`MessageBus.mailbox`. It can
-send only a :class:`~selfex_marl.messaging.messages.Stimulation` or
-:class:`~selfex_marl.messaging.messages.Suppression` (exact types) naming itself as the
-sender and a chain neighbour as the receiver, and receive the messages of one interval
-and round in an order that does not depend on scheduling.
+send only a message of a type its controller declared (a
+:class:`~selfex_marl.messaging.schema.MessageSet`; SelfEx's is
+:data:`~selfex_marl.messaging.messages.SELFEX_MESSAGES`, ``Stimulation`` and
+``Suppression``), exact types, naming itself as the sender and a chain neighbour as the
+receiver, and receive the messages of one interval and round in an order that does not
+depend on scheduling.
 
 Layers, from the agent down:
 
@@ -33,17 +35,11 @@ from collections import Counter
 from collections.abc import Sequence
 from typing import Protocol
 
-from selfex_marl.messaging.messages import (
-    ROUNDS,
-    Message,
-    MessageError,
-    Round,
-    Stimulation,
-    Suppression,
-    message_from_bytes,
-)
+from selfex_marl.messaging.errors import MessageError
+from selfex_marl.messaging.messages import SELFEX_MESSAGES
+from selfex_marl.messaging.schema import MessageSet, WireMessage
 
-_EXACT_TYPES = (Stimulation, Suppression)
+Message = WireMessage
 
 
 class TopologyError(MessageError):
@@ -65,7 +61,7 @@ class DeliveryTimeout(TimeoutError):
         self,
         agent: str,
         interval: int,
-        round: Round,
+        round: str | None,
         expected: int,
         arrived: tuple[tuple[str, str], ...],
         timeout: float,
@@ -142,9 +138,9 @@ class ChainTopology:
         return f"ChainTopology({list(self.agents)!r})"
 
 
-def _round_key(interval: int, round: Round) -> tuple[int, int]:
-    """Returns the position of (interval, round) in the exchange: signal before amounts."""
-    return interval, ROUNDS.index(round)
+def _message_key(messages: MessageSet, message: Message) -> tuple[int, int]:
+    """Returns the position of a message's (interval, round) in the exchange (e.g. signal before amounts)."""
+    return message.interval, messages.round_of(message)  # type: ignore[attr-defined]
 
 
 class Inbox:
@@ -156,10 +152,12 @@ class Inbox:
 
     Args:
         owner: id of the agent the inbox belongs to.
+        messages: the message types of the controller (their rounds fix the order).
     """
 
-    def __init__(self, owner: str) -> None:
+    def __init__(self, owner: str, messages: MessageSet = SELFEX_MESSAGES) -> None:
         self.owner = owner
+        self.messages = messages
         self._pending: dict[tuple[int, int], dict[tuple[str, str], Message]] = {}
         self._received: tuple[int, int] | None = None
         self._waiter: weakref.ref[asyncio.Future[None]] | None = None
@@ -175,18 +173,18 @@ class Inbox:
         """
         if self._closed is not None:
             raise BusClosed(self._closed)
-        key = _round_key(message.interval, message.round)
+        key = _message_key(self.messages, message)
         slot = (message.sender, message.TYPE)
         if self._received is not None and key <= self._received:
             raise MessageError(
                 f"{message.sender} -> {self.owner}: late {message.TYPE} for interval "
-                f"{message.interval} round {message.round!r}; {self.owner} has already received it"
+                f"{message.interval} round {self._round(message)!r}; {self.owner} has already received it"
             )
         batch = self._pending.setdefault(key, {})
         if slot in batch:
             raise MessageError(
                 f"{message.sender} -> {self.owner}: second {message.TYPE} for interval "
-                f"{message.interval} round {message.round!r}"
+                f"{message.interval} round {self._round(message)!r}"
             )
         batch[slot] = message
         self._wake()
@@ -215,7 +213,10 @@ class Inbox:
             self._closed = reason
         self._wake()
 
-    async def take(self, interval: int, round: Round, count: int, timeout: float) -> list[Message]:
+    def _round(self, message: Message) -> str | None:
+        return getattr(message, "round", None)
+
+    async def take(self, interval: int, round: str | None, count: int, timeout: float) -> list[Message]:
         """Waits until ``count`` messages of (interval, round) arrived and removes them.
 
         Returns:
@@ -229,7 +230,7 @@ class Inbox:
                 never received, or more than ``count`` arrived.
             RuntimeError: another receive on this inbox is pending.
         """
-        key = _round_key(interval, round)
+        key = interval, self.messages.round_index(round)
         self._check_order(key, interval, round)
         if self._waiter is not None:
             raise RuntimeError(f"{self.owner} has a receive pending already")
@@ -256,7 +257,7 @@ class Inbox:
             )
         return list(batch.values())
 
-    def _check_order(self, key: tuple[int, int], interval: int, round: Round) -> None:
+    def _check_order(self, key: tuple[int, int], interval: int, round: str | None) -> None:
         """Raises unless the inbox is open, ``key`` follows the last round received, and no
         earlier round holds messages never received."""
         if self._closed is not None:
@@ -264,11 +265,11 @@ class Inbox:
         if self._received is not None and key <= self._received:
             raise MessageError(
                 f"{self.owner} already received up to interval {self._received[0]} round "
-                f"{ROUNDS[self._received[1]]!r}; cannot receive interval {interval} round {round!r}"
+                f"{self.messages.round_name(self._received[1])!r}; cannot receive interval {interval} round {round!r}"
             )
         skipped = sorted(k for k in self._pending if k < key)
         if skipped:
-            rounds = [f"interval {i} round {ROUNDS[r]!r}" for i, r in skipped]
+            rounds = [f"interval {i} round {self.messages.round_name(r)!r}" for i, r in skipped]
             raise MessageError(f"{self.owner} never received the messages of {', '.join(rounds)}")
 
     def _wake(self) -> None:
@@ -310,10 +311,11 @@ class InProcessTransport:
 
     Args:
         agents: ids of all agents; each gets an inbox.
+        messages: the message types of the controller.
     """
 
-    def __init__(self, agents: Sequence[str]) -> None:
-        self._inboxes = {agent: Inbox(agent) for agent in agents}
+    def __init__(self, agents: Sequence[str], messages: MessageSet = SELFEX_MESSAGES) -> None:
+        self._inboxes = {agent: Inbox(agent, messages) for agent in agents}
 
     def inbox(self, agent: str) -> Inbox:
         """Returns the inbox of ``agent``."""
@@ -351,17 +353,26 @@ class Mailbox:
         sender's object.
 
         Raises:
-            MessageError: ``message`` is not exactly a ``Stimulation`` or ``Suppression``,
-                names another sender, does not survive a round trip through bytes, or the
+            MessageError: ``message`` is not exactly one of the declared types, names
+                another sender, does not survive a round trip through bytes, or the
                 receiver's inbox refused it (duplicate or late).
             TopologyError: the receiver is unknown, the sender itself, or not a neighbour.
             BusClosed: the bus was closed or failed.
         """
+        try:
+            await self._bus._deliver(self._check(message))
+        except MessageError as exc:
+            self._bus._refused.append(str(exc))
+            raise
+
+    def _check(self, message: Message) -> Message:
+        """Returns the wire copy of ``message``, or raises why it may not be sent."""
         receiver = getattr(message, "receiver", None)
-        if type(message) not in _EXACT_TYPES:
+        messages = self._bus.messages
+        if type(message) not in messages.types:
             raise MessageError(
-                f"{self.agent} -> {receiver!r}: refused a {type(message).__qualname__}; only "
-                "Stimulation and Suppression (exact types) may cross between agents"
+                f"{self.agent} -> {receiver!r}: refused a {type(message).__qualname__}; only the "
+                f"declared message types ({messages.describe()}; exact types) may cross between agents"
             )
         if message.sender != self.agent:
             raise MessageError(
@@ -376,17 +387,21 @@ class Mailbox:
             else:
                 why = f"not a chain neighbour (neighbours: {list(self.neighbours)})"
             raise TopologyError(f"{self.agent} -> {receiver!r}: refused a {message.TYPE}: {why}")
-        await self._bus._deliver(_wire_copy(message))
+        return _wire_copy(messages, message)
 
-    async def receive(self, interval: int, round: Round, count: int) -> tuple[Message, ...]:
+    async def receive(
+        self, interval: int, round: str | None = None, count: int | None = None
+    ) -> tuple[Message, ...]:
         """Waits for the ``count`` messages of (interval, round) addressed to the owner.
 
         Messages of later rounds that arrive first are kept until asked for. Rounds must
-        be received in order (interval by interval, signal before amounts).
+        be received in order (interval by interval, in the order of the declared rounds,
+        e.g. signal before amounts). ``round`` is ``None`` for message types without a
+        round; ``count`` is one message per neighbour when omitted.
 
         Returns:
-            The messages sorted by sender chain index, then type (``Stimulation`` before
-            ``Suppression``), whatever order they arrived in.
+            The messages sorted by sender chain index, then type name (``Stimulation``
+            before ``Suppression``), whatever order they arrived in.
 
         Raises:
             DeliveryTimeout: not all arrived within the bus timeout.
@@ -396,8 +411,9 @@ class Mailbox:
         """
         if isinstance(interval, bool) or not isinstance(interval, int):
             raise MessageError(f"interval must be an int, got {interval!r}")
-        if round not in ROUNDS:
-            raise MessageError(f"round must be one of {ROUNDS}, got {round!r}")
+        self._bus.messages.round_index(round)
+        if count is None:
+            count = len(self.neighbours)
         if isinstance(count, bool) or not isinstance(count, int) or count < 0:
             raise MessageError(f"count must be a non-negative int, got {count!r}")
         batch = await self._inbox.take(interval, round, count, self._bus.timeout)
@@ -408,14 +424,14 @@ class Mailbox:
         return f"Mailbox({self.agent!r})"
 
 
-def _wire_copy(message: Message) -> Message:
+def _wire_copy(messages: MessageSet, message: Message) -> Message:
     """Returns ``message`` as the receiving end of a socket would decode it.
 
     Raises:
         MessageError: the message would not survive the wire (e.g. a NaN, a float interval).
     """
     try:
-        return message_from_bytes(message.to_bytes())
+        return messages.from_bytes(message.to_bytes())
     except (ValueError, TypeError) as exc:  # MessageError is a ValueError
         raise MessageError(
             f"{message.sender} -> {message.receiver!r}: refused a {message.TYPE} that does not "
@@ -424,10 +440,11 @@ def _wire_copy(message: Message) -> Message:
 
 
 class MessageBus:
-    """Carries stimulation and suppression messages between chain neighbours.
+    """Carries the declared messages of a controller between chain neighbours.
 
     Args:
         agents: agent ids in chain order.
+        messages: the only message types that may cross (SelfEx's by default).
         record: keep every delivered message for :meth:`traffic`.
         timeout: seconds a :meth:`Mailbox.receive` waits before :class:`DeliveryTimeout`.
         transport: how messages reach inboxes; an :class:`InProcessTransport` over
@@ -442,6 +459,7 @@ class MessageBus:
         self,
         agents: Sequence[str],
         *,
+        messages: MessageSet = SELFEX_MESSAGES,
         record: bool = False,
         timeout: float = 10.0,
         transport: Transport | None = None,
@@ -450,9 +468,12 @@ class MessageBus:
             raise ValueError(f"timeout must be a positive number of seconds, got {timeout!r}")
         self.topology = ChainTopology(agents)
         self.timeout = float(timeout)
+        self.messages = messages
+        """The message types that may cross."""
         self.transport: Transport = (
-            InProcessTransport(self.topology.agents) if transport is None else transport
+            InProcessTransport(self.topology.agents, messages) if transport is None else transport
         )
+        self._refused: list[str] = []
         self._record = record
         self._traffic: list[Message] = []
         self._counts: Counter[str] = Counter()
@@ -477,7 +498,7 @@ class MessageBus:
         if self._closed is not None:
             raise BusClosed(self._closed)
         await self.transport.deliver(message)
-        self._counts.update(("messages", message.TYPE, message.round))
+        self._counts.update(("messages", message.TYPE, *([message.round] if self.messages.rounds else [])))
         if self._record:
             self._traffic.append(message)
 
@@ -514,20 +535,26 @@ class MessageBus:
         """
         if not self._record:
             raise RuntimeError("traffic() needs MessageBus(..., record=True)")
-        return traffic_order(self._traffic, self.topology)
+        return traffic_order(self._traffic, self.topology, self.messages)
+
+    def refused(self) -> tuple[str, ...]:
+        """Why each send the bus refused was refused, in order (even when the agent caught the error)."""
+        return tuple(self._refused)
 
     def counts(self) -> dict[str, int]:
         """Returns how many messages were delivered: in all, per type and per round."""
-        keys = ("messages", *(t.TYPE for t in _EXACT_TYPES), *ROUNDS)
+        keys = ("messages", *(t.TYPE for t in self.messages.types), *self.messages.rounds)
         return {key: self._counts[key] for key in keys}
 
 
-def traffic_order(messages: Sequence[Message], topology: ChainTopology) -> tuple[Message, ...]:
+def traffic_order(
+    messages: Sequence[Message], topology: ChainTopology, message_set: MessageSet = SELFEX_MESSAGES,
+) -> tuple[Message, ...]:
     """``messages`` in an order independent of scheduling (the order of :meth:`MessageBus.traffic`).
 
-    Sorted by interval, round (signal before amounts), sender chain index, receiver chain
-    index, then type.
+    Sorted by interval, round (in ``message_set``'s order, e.g. signal before amounts),
+    sender chain index, receiver chain index, then type.
     """
     index = topology.index
-    return tuple(sorted(
-        messages, key=lambda m: (*_round_key(m.interval, m.round), index(m.sender), index(m.receiver), m.TYPE)))
+    return tuple(sorted(messages, key=lambda m: (
+        *_message_key(message_set, m), index(m.sender), index(m.receiver), m.TYPE)))

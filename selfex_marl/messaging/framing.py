@@ -20,7 +20,9 @@ from __future__ import annotations
 import asyncio
 import struct
 
-from selfex_marl.messaging.messages import Message, MessageError, message_from_bytes
+from selfex_marl.messaging.errors import MessageError
+from selfex_marl.messaging.messages import SELFEX_MESSAGES, Message
+from selfex_marl.messaging.schema import MessageSet
 
 HEADER = struct.Struct(">I")
 """A frame's header: the payload's length, 4 bytes big-endian."""
@@ -59,7 +61,8 @@ async def write_frame(writer: asyncio.StreamWriter, message: Message) -> None:
 
 
 async def read_frame(
-    reader: asyncio.StreamReader, *, max_size: int = DEFAULT_MAX_SIZE, timeout: float | None
+    reader: asyncio.StreamReader, *, max_size: int = DEFAULT_MAX_SIZE, timeout: float | None,
+    messages: MessageSet = SELFEX_MESSAGES,
 ) -> Message | None:
     """Reads one frame and decodes its message.
 
@@ -68,6 +71,7 @@ async def read_frame(
         max_size: largest accepted payload in bytes; a larger declared length is refused
             before any of the body is read.
         timeout: seconds allowed for the whole frame, or ``None`` to wait without limit.
+        messages: the message types a payload may hold.
 
     Returns:
         The message, or ``None`` when the stream ended cleanly at a frame boundary.
@@ -100,6 +104,6 @@ async def read_frame(
     except TimeoutError:
         raise FrameTimeout(f"no complete frame within {timeout:g} s") from None
     try:
-        return message_from_bytes(payload)
+        return messages.from_bytes(payload)
     except MessageError as exc:
         raise FrameError(f"bad {length}-byte frame: {exc}") from None

@@ -1,0 +1,134 @@
+"""Declared message types: the derived binary format, its checks, and the bus enforcing a set."""
+
+from __future__ import annotations
+
+import asyncio
+import struct
+from dataclasses import dataclass
+from typing import ClassVar, Literal
+
+import pytest
+
+from selfex_marl.messaging import MessageBus, MessageError, MessageSet, TopologyError, WireMessage
+from selfex_marl.messaging.messages import SELFEX_MESSAGES, Stimulation
+
+
+@dataclass(frozen=True, slots=True)
+class Probe(WireMessage):
+    CODE: ClassVar[int] = 7
+    sender: str
+    receiver: str
+    interval: int
+    phase: float
+    count: int
+    flag: bool
+    mode: Literal["a", "b", "c"]
+    position: tuple[float, float, float]
+    history: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Ping(WireMessage):
+    CODE: ClassVar[int] = 1
+    sender: str
+    receiver: str
+    interval: int
+    value: float
+
+
+def _probe(**changes) -> Probe:
+    fields = dict(sender="unit_0", receiver="unit_1", interval=3, phase=0.25, count=-2, flag=True, mode="b",
+                  position=(1.0, -2.5, 1e-300), history=(0.1, 2.0))
+    return Probe(**{**fields, **changes})
+
+
+def test_the_derived_layout_is_grouped_by_kind_in_declaration_order():
+    wire = _probe().to_bytes()
+    head = struct.Struct("<2sBB" + "BB" + "HH" + "qq" + "dddd" + "I")
+    assert head.unpack_from(wire) == (b"SX", 1, 7, 1, 1, 6, 6, 3, -2, 0.25, 1.0, -2.5, 1e-300, 2)
+    assert wire[head.size:] == b"unit_0unit_1" + struct.pack("<2d", 0.1, 2.0)
+
+
+def test_every_kind_round_trips_through_bytes_and_dicts():
+    messages = MessageSet((Probe, Ping))
+    for message in (_probe(), _probe(history=(), mode="c", flag=False), Ping("unit_2", "unit_1", 0, 1 / 3)):
+        assert messages.from_bytes(message.to_bytes()) == message
+        assert messages.from_dict(message.to_dict()) == message
+
+
+def test_values_are_normalised_and_checked_when_built():
+    message = _probe(phase=1, position=[1, 2, 3])
+    assert type(message.phase) is float and message.position == (1.0, 2.0, 3.0)
+    for changes, reason in [
+        ({"sender": 1}, "sender must be str"), ({"count": 1.0}, "count must be an int"),
+        ({"flag": 1}, "flag must be a bool"), ({"mode": "d"}, "mode must be one of"),
+        ({"phase": "0.5"}, "phase must be a number"), ({"position": (1.0, 2.0)}, "must hold 3 floats"),
+        ({"history": (1.0, True)}, "history must be a sequence of numbers"),
+        ({"phase": float("nan")}, "non-finite"), ({"history": (float("inf"),)}, "non-finite"),
+    ]:
+        with pytest.raises(MessageError, match=reason):
+            _probe(**changes)
+
+
+@pytest.mark.parametrize(("offset", "value", "reason"), [(0, ord("Z"), "magic"), (3, 9, "unknown message type code"),
+                                                         (4, 2, "flag flag 2"), (5, 3, "mode code 3")])
+def test_corrupt_bytes_are_refused_with_the_reason(offset, value, reason):
+    wire = bytearray(_probe().to_bytes())
+    wire[offset] = value
+    with pytest.raises(MessageError, match=reason):
+        MessageSet((Probe,)).from_bytes(bytes(wire))
+
+
+def test_a_set_decodes_only_its_own_types():
+    with pytest.raises(MessageError, match=r"unknown message type code 7; allowed: \[1, 2\]"):
+        SELFEX_MESSAGES.from_bytes(_probe().to_bytes())
+    with pytest.raises(MessageError, match="unknown message type 'Probe'"):
+        SELFEX_MESSAGES.from_dict(_probe().to_dict())
+
+
+def _declare(annotations: dict, code: int = 3, frozen: bool = True) -> type:
+    namespace = {"__annotations__": {"CODE": "ClassVar[int]", **annotations}, "CODE": code}
+    cls = type("Bad", (WireMessage,), namespace)
+    return dataclass(frozen=frozen, slots=True)(cls)
+
+
+@pytest.mark.parametrize(("annotations", "kwargs", "reason"), [
+    ({"sender": str, "receiver": str, "interval": int, "data": list}, {}, "Bad.data: a message field must be"),
+    ({"sender": str, "receiver": str, "interval": int, "data": dict[str, float]}, {}, "a message field must be"),
+    ({"sender": str, "receiver": str}, {}, "needs the field interval"),
+    ({"sender": str, "interval": int}, {}, "needs the field receiver"),
+    ({"sender": str, "receiver": str, "interval": int, "round": str}, {}, "round must be a Literal"),
+    ({"sender": str, "receiver": str, "interval": int}, {"code": 0}, "CODE must be an int in 1..255"),
+    ({"sender": str, "receiver": str, "interval": int}, {"frozen": False}, "must be a frozen dataclass"),
+])
+def test_a_type_that_breaks_a_rule_is_refused_with_the_rule(annotations, kwargs, reason):
+    with pytest.raises(MessageError, match=reason):
+        MessageSet((_declare(annotations, **kwargs),))
+
+
+def test_a_set_refuses_shared_codes_and_mixed_rounds():
+    with pytest.raises(MessageError, match="distinct codes"):
+        MessageSet((Ping, Stimulation))
+    with pytest.raises(MessageError, match="round field or none"):
+        MessageSet((Probe, Stimulation))
+    assert SELFEX_MESSAGES.rounds == ("signal", "amounts") and MessageSet((Probe, Ping)).rounds == ()
+
+
+def test_the_bus_enforces_the_declared_set_and_receives_without_rounds():
+    async def main():
+        bus = MessageBus(["unit_0", "unit_1", "unit_2"], messages=MessageSet((Ping,)), record=True)
+        a, b, c = (bus.mailbox(f"unit_{i}") for i in range(3))
+        await a.send(Ping("unit_0", "unit_1", 0, 0.5))
+        await c.send(Ping("unit_2", "unit_1", 0, 1.5))
+        got = await b.receive(0)  # one message per neighbour, the only round
+        with pytest.raises(MessageError, match=r"refused a Stimulation; only the declared message types \(Ping \(1\)"):
+            await a.send(Stimulation("unit_0", "unit_1", 1, "signal"))
+        with pytest.raises(TopologyError, match="not a chain neighbour"):
+            await a.send(Ping("unit_0", "unit_2", 1, 0.0))
+        with pytest.raises(MessageError, match=r"round must be one of \(None,\)"):
+            await b.receive(1, "signal")
+        return got, bus
+    got, bus = asyncio.run(main())
+    assert [m.value for m in got] == [0.5, 1.5]
+    assert bus.counts() == {"messages": 2, "Ping": 2}
+    assert len(bus.refused()) == 2 and "Stimulation" in bus.refused()[0]
