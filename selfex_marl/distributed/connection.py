@@ -1,9 +1,9 @@
 """One TCP connection read as frames, by an asyncio protocol: no reader task, no per-read timer.
 
 Every link of the tcp transport (environment <-> agent, agent <-> neighbour) is a
-:class:`FrameConnection`. Bytes are split into the frames of
-:mod:`selfex_marl.messaging.framing` (4-byte big-endian length, then the payload) as they
-arrive, and each payload is handed to the connection's handler at once, inside the event
+:class:`FrameConnection`. Bytes are split into frames (4-byte big-endian length, then the
+payload) as they arrive by the one decoder, :class:`~selfex_marl.messaging.framing.FrameDecoder`,
+and each payload is handed to the connection's handler at once, inside the event
 loop's read callback: a frame costs no task switch and no timer. Frames that arrive
 before a handler is set (a peer may talk right after its handshake) are kept and handed
 over when it is.
@@ -28,7 +28,7 @@ import collections
 from collections.abc import Callable
 from typing import Any
 
-from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, HEADER
+from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, FrameDecoder
 
 
 class FutureQueue:
@@ -66,14 +66,16 @@ class FrameConnection(asyncio.Protocol):
     Args:
         max_size: largest accepted payload, in bytes.
         idle_timeout: seconds without a complete frame before the connection is closed.
-        max_buffer: unsent bytes beyond which a peer that does not read is given up.
+        max_buffer: unsent bytes beyond which a peer that does not read is given up
+            (default ``16 * max_size``).
         deadline: ``(seconds, reason)``: abort with ``reason`` that long after the connection
             is made unless :meth:`cancel_deadline` is called first (a handshake's bound).
     """
 
     def __init__(self, *, max_size: int = DEFAULT_MAX_SIZE, idle_timeout: float = 300.0,
-                 max_buffer: int = 16 * DEFAULT_MAX_SIZE, deadline: tuple[float, str] | None = None) -> None:
-        self.max_size, self.idle_timeout, self.max_buffer = max_size, idle_timeout, max_buffer
+                 max_buffer: int | None = None, deadline: tuple[float, str] | None = None) -> None:
+        self.max_size, self.idle_timeout = max_size, idle_timeout
+        self.max_buffer = 16 * max_size if max_buffer is None else max_buffer
         self._deadline_spec = deadline
         self._deadline: asyncio.TimerHandle | None = None
         self.transport: asyncio.Transport | None = None
@@ -82,7 +84,7 @@ class FrameConnection(asyncio.Protocol):
         self._on_frame: Callable[[bytes], None] | None = None
         self._on_end: Callable[[str], None] | None = None
         self._kept: list[bytes] = []
-        self._buffer = bytearray()
+        self._decoder = FrameDecoder(max_size)
         self._end: str | None = None  # why we close, when we do
         self.bad_frame: str | None = None
         """Set when the stream ended on a frame that could not be read: "oversized" or "truncated"."""
@@ -127,26 +129,17 @@ class FrameConnection(asyncio.Protocol):
             self._deadline = self._loop.call_later(self._deadline_spec[0], self.abort, self._deadline_spec[1])
 
     def data_received(self, data: bytes) -> None:
-        buffer = self._buffer
-        buffer += data
-        start = 0
-        while self._end is None and len(buffer) - start >= HEADER.size:
-            (length,) = HEADER.unpack_from(buffer, start)
-            if length > self.max_size:
-                self.bad_frame = "oversized"
-                self.abort(f"frame declares {length} bytes, more than max_size={self.max_size}; body not read")
+        for payload in self._decoder.feed(data):
+            if self._end is not None:  # a handler closed the connection: read no further
                 return
-            end = start + HEADER.size + length
-            if len(buffer) < end:
-                break
-            payload = bytes(buffer[start + HEADER.size:end])
-            start = end
             self._last = self._loop.time()  # a complete frame: bytes that trickle in do not count
             if self._on_frame is None:
                 self._kept.append(payload)
             else:
                 self._on_frame(payload)
-        del buffer[:start]
+        if self._decoder.error is not None and self._end is None:
+            self.bad_frame = "oversized"
+            self.abort(self._decoder.error)
 
     def eof_received(self) -> bool:
         return False  # close our end too
@@ -159,9 +152,9 @@ class FrameConnection(asyncio.Protocol):
         if self._end is None:
             if exc is not None:
                 self._end = f"{type(exc).__name__}: {exc}"
-            elif self._buffer:
+            elif self._decoder.pending:
                 self.bad_frame = "truncated"
-                self._end = f"truncated frame: the stream ended inside a frame ({len(self._buffer)} bytes of it)"
+                self._end = f"truncated frame: the stream ended inside a frame ({self._decoder.pending} bytes of it)"
             else:
                 self._end = "the connection closed"
         self._ended = True

@@ -313,7 +313,7 @@ class ProcessPool:
     def _accepted(self) -> FrameConnection:
         """A new connection: it has ``handshake_timeout`` to say Hello from a process of this run."""
         connection = FrameConnection(
-            max_size=self.max_frame, idle_timeout=self.idle_timeout, max_buffer=16 * self.max_frame,
+            max_size=self.max_frame, idle_timeout=self.idle_timeout,
             deadline=(self.handshake_timeout, f"no Hello within {self.handshake_timeout:g} s"),
         )
         refused: list[str] = []

@@ -34,7 +34,7 @@ from collections.abc import Callable, Collection, Mapping
 from selfex_marl.distributed.connection import FrameConnection
 from selfex_marl.distributed.wire import PeerHello, WireError, decode_peer_hello, encode
 from selfex_marl.messaging.bus import BusClosed, Inbox, TopologyError
-from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, encode_frame
+from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, encode_payload
 from selfex_marl.messaging.messages import Message, MessageError, message_from_bytes
 
 HOST = "127.0.0.1"
@@ -87,8 +87,7 @@ class TcpTransport:
         self._closed: str | None = None
 
     def _connection(self) -> FrameConnection:
-        return FrameConnection(max_size=self.max_frame, idle_timeout=self.idle_timeout,
-                               max_buffer=16 * self.max_frame)
+        return FrameConnection(max_size=self.max_frame, idle_timeout=self.idle_timeout)
 
     # ----- the Transport protocol -------------------------------------------------------
 
@@ -102,8 +101,8 @@ class TcpTransport:
             raise TopologyError(f"the inbox of {agent} is not in this process (it holds {self.agent})")
         return self._inbox
 
-    async def deliver(self, message: Message) -> None:
-        """Queues ``message`` as one frame on its receiver's connection.
+    async def deliver(self, message: Message, payload: bytes) -> None:
+        """Queues ``payload`` (the bytes of ``message``) as one frame on its receiver's connection.
 
         The frames queued before the agent next waits go out together, one write per
         link (a round's Stimulation and Suppression to a neighbour cost one wake-up of
@@ -121,7 +120,7 @@ class TcpTransport:
             return
         if receiver not in self._links:
             raise TopologyError(f"{self.agent} has no link to {receiver!r}")
-        self._outgoing.setdefault(receiver, []).append(encode_frame(message))
+        self._outgoing.setdefault(receiver, []).append(encode_payload(payload))
         if not self._flush_scheduled:
             self._flush_scheduled = True
             asyncio.get_running_loop().call_soon(self._flush)
@@ -193,7 +192,7 @@ class TcpTransport:
     def _accepted(self) -> FrameConnection:
         """A new incoming connection: it has ``handshake_timeout`` to say who it is and be linked."""
         connection = FrameConnection(
-            max_size=self.max_frame, idle_timeout=self.idle_timeout, max_buffer=16 * self.max_frame,
+            max_size=self.max_frame, idle_timeout=self.idle_timeout,
             deadline=(self.handshake_timeout, f"not linked within {self.handshake_timeout:g} s"),
         )
         self._handshaking.add(connection)

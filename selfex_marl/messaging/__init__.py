@@ -13,13 +13,7 @@ from selfex_marl.messaging.bus import (
     TopologyError,
     Transport,
 )
-from selfex_marl.messaging.framing import (
-    FrameError,
-    FrameTimeout,
-    encode_frame,
-    read_frame,
-    write_frame,
-)
+from selfex_marl.messaging.framing import FrameDecoder, FrameError, encode_payload
 from selfex_marl.messaging.messages import (
     ROUNDS,
     Message,
@@ -36,8 +30,8 @@ __all__ = [
     "BusClosed",
     "ChainTopology",
     "DeliveryTimeout",
+    "FrameDecoder",
     "FrameError",
-    "FrameTimeout",
     "InProcessTransport",
     "Inbox",
     "Mailbox",
@@ -49,9 +43,7 @@ __all__ = [
     "Suppression",
     "TopologyError",
     "Transport",
-    "encode_frame",
+    "encode_payload",
     "message_from_bytes",
     "message_from_dict",
-    "read_frame",
-    "write_frame",
 ]

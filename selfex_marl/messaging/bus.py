@@ -291,8 +291,9 @@ class Transport(Protocol):
         """Returns the inbox of ``agent``, which must live in this process."""
         ...
 
-    async def deliver(self, message: Message) -> None:
-        """Puts ``message`` into the inbox of ``message.receiver``.
+    async def deliver(self, message: Message, payload: bytes) -> None:
+        """Puts ``message`` into the inbox of ``message.receiver``; ``payload`` is its bytes,
+        encoded once by :meth:`Mailbox.send`, for a transport that writes them.
 
         Raises:
             BusClosed: the transport was closed.
@@ -319,7 +320,7 @@ class InProcessTransport:
         """Returns the inbox of ``agent``."""
         return self._inboxes[agent]
 
-    async def deliver(self, message: Message) -> None:
+    async def deliver(self, message: Message, payload: bytes) -> None:
         """Puts ``message`` into the inbox of its receiver (see :meth:`Inbox.put`)."""
         self._inboxes[message.receiver].put(message)
 
@@ -376,7 +377,7 @@ class Mailbox:
             else:
                 why = f"not a chain neighbour (neighbours: {list(self.neighbours)})"
             raise TopologyError(f"{self.agent} -> {receiver!r}: refused a {message.TYPE}: {why}")
-        await self._bus._deliver(_wire_copy(message))
+        await self._bus._deliver(*_wire_copy(message))
 
     async def receive(self, interval: int, round: Round, count: int) -> tuple[Message, ...]:
         """Waits for the ``count`` messages of (interval, round) addressed to the owner.
@@ -408,14 +409,15 @@ class Mailbox:
         return f"Mailbox({self.agent!r})"
 
 
-def _wire_copy(message: Message) -> Message:
-    """Returns ``message`` as the receiving end of a socket would decode it.
+def _wire_copy(message: Message) -> tuple[Message, bytes]:
+    """Returns ``message`` as the receiving end of a socket would decode it, and its bytes.
 
     Raises:
         MessageError: the message would not survive the wire (e.g. a NaN, a float interval).
     """
     try:
-        return message_from_bytes(message.to_bytes())
+        payload = message.to_bytes()
+        return message_from_bytes(payload), payload
     except (ValueError, TypeError) as exc:  # MessageError is a ValueError
         raise MessageError(
             f"{message.sender} -> {message.receiver!r}: refused a {message.TYPE} that does not "
@@ -472,11 +474,11 @@ class MessageBus:
         self._handed_out.add(agent)
         return Mailbox(self, agent)
 
-    async def _deliver(self, message: Message) -> None:
+    async def _deliver(self, message: Message, payload: bytes) -> None:
         """Delivers a message validated by :meth:`Mailbox.send`, then counts and records it."""
         if self._closed is not None:
             raise BusClosed(self._closed)
-        await self.transport.deliver(message)
+        await self.transport.deliver(message, payload)
         self._counts.update(("messages", message.TYPE, message.round))
         if self._record:
             self._traffic.append(message)

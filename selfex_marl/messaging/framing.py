@@ -1,39 +1,27 @@
-"""Length-prefixed frames: messages over a byte stream such as a TCP socket.
+"""Length-prefixed frames: payloads over a byte stream such as a TCP socket.
 
-A frame is a 4-byte big-endian payload length followed by the payload,
-:meth:`~selfex_marl.messaging.messages.Stimulation.to_bytes` of one message.
-
-Where the stream stands after :func:`read_frame` raises:
-
-* A bad payload of a valid declared length (malformed JSON, unknown type, a wrong
-  field): the whole frame was consumed, so the stream is at the next frame boundary and
-  the reader may go on reading.
-* An oversized declared length: the body was not read, so the stream is inside a
-  frame; close the connection.
-* A truncated frame: the stream has ended.
-* A timeout (:class:`FrameTimeout`): part of a frame may have been consumed; close the
-  connection.
+A frame is a 4-byte big-endian payload length followed by the payload (on a neighbour
+link, :meth:`~selfex_marl.messaging.messages.Stimulation.to_bytes` of one message).
+:func:`encode_payload` writes one; a :class:`FrameDecoder` reads them back from the
+bytes as they arrive, in pieces of any size. The decoder is pure (no I/O, no clock):
+:class:`~selfex_marl.distributed.connection.FrameConnection` feeds it what the socket
+reads, and decoding each payload is the caller's business.
 """
 
 from __future__ import annotations
 
-import asyncio
 import struct
 
-from selfex_marl.messaging.messages import Message, MessageError, message_from_bytes
+from selfex_marl.messaging.messages import MessageError
 
 HEADER = struct.Struct(">I")
 """A frame's header: the payload's length, 4 bytes big-endian."""
 DEFAULT_MAX_SIZE = 1 << 20
-"""Largest payload :func:`read_frame` accepts by default, in bytes (1 MiB)."""
+"""Largest payload a :class:`FrameDecoder` accepts by default, in bytes (1 MiB)."""
 
 
 class FrameError(MessageError):
-    """A frame that is oversized, truncated, or does not hold a valid message."""
-
-
-class FrameTimeout(FrameError, TimeoutError):
-    """No complete frame arrived within the read timeout."""
+    """A frame that is oversized, or a payload that does not hold a valid message or envelope."""
 
 
 def encode_payload(payload: bytes) -> bytes:
@@ -47,59 +35,47 @@ def encode_payload(payload: bytes) -> bytes:
     return HEADER.pack(len(payload)) + payload
 
 
-def encode_frame(message: Message) -> bytes:
-    """Returns ``message`` as one frame (:func:`encode_payload` of its bytes)."""
-    return encode_payload(message.to_bytes())
-
-
-async def write_frame(writer: asyncio.StreamWriter, message: Message) -> None:
-    """Writes ``message`` as one frame and waits until the writer drained."""
-    writer.write(encode_frame(message))
-    await writer.drain()
-
-
-async def read_frame(
-    reader: asyncio.StreamReader, *, max_size: int = DEFAULT_MAX_SIZE, timeout: float | None
-) -> Message | None:
-    """Reads one frame and decodes its message.
+class FrameDecoder:
+    """Splits a byte stream into frame payloads.
 
     Args:
-        reader: the stream to read from.
         max_size: largest accepted payload in bytes; a larger declared length is refused
-            before any of the body is read.
-        timeout: seconds allowed for the whole frame, or ``None`` to wait without limit.
-
-    Returns:
-        The message, or ``None`` when the stream ended cleanly at a frame boundary.
-
-    Raises:
-        FrameError: oversized declared length, truncated frame, or a payload that is
-            not a valid message (see the module docstring for where the stream stands).
-        FrameTimeout: the frame was not complete within ``timeout``.
+            before any of its body is read.
     """
-    try:
-        async with asyncio.timeout(timeout):
-            try:
-                header = await reader.readexactly(HEADER.size)
-            except asyncio.IncompleteReadError as exc:
-                if not exc.partial:
-                    return None
-                raise FrameError(
-                    f"truncated frame: the stream ended after {len(exc.partial)} of "
-                    f"{HEADER.size} header bytes"
-                ) from None
-            (length,) = HEADER.unpack(header)
-            if length > max_size:
-                raise FrameError(f"frame declares {length} bytes, more than max_size={max_size}; body not read")
-            try:
-                payload = await reader.readexactly(length)
-            except asyncio.IncompleteReadError as exc:
-                raise FrameError(
-                    f"truncated frame: the stream ended after {len(exc.partial)} of {length} payload bytes"
-                ) from None
-    except TimeoutError:
-        raise FrameTimeout(f"no complete frame within {timeout:g} s") from None
-    try:
-        return message_from_bytes(payload)
-    except MessageError as exc:
-        raise FrameError(f"bad {length}-byte frame: {exc}") from None
+
+    def __init__(self, max_size: int = DEFAULT_MAX_SIZE) -> None:
+        self.max_size = max_size
+        self.error: str | None = None
+        """Why the stream can no longer be read (an oversized frame), or None."""
+        self._buffer = bytearray()
+
+    def feed(self, data: bytes) -> list[bytes]:
+        """Adds ``data``; returns the payloads of the frames it completed, in order.
+
+        A frame that declares more than ``max_size`` bytes stops the decoder: the payloads
+        before it are returned, :attr:`error` says why, and later calls return nothing
+        (the stream is inside a frame, for good).
+        """
+        if self.error is not None:
+            return []
+        buffer = self._buffer
+        buffer += data
+        payloads: list[bytes] = []
+        start = 0
+        while len(buffer) - start >= HEADER.size:
+            (length,) = HEADER.unpack_from(buffer, start)
+            if length > self.max_size:
+                self.error = f"frame declares {length} bytes, more than max_size={self.max_size}; body not read"
+                break
+            end = start + HEADER.size + length
+            if len(buffer) < end:
+                break
+            payloads.append(bytes(buffer[start + HEADER.size:end]))
+            start = end
+        del buffer[:start]
+        return payloads
+
+    @property
+    def pending(self) -> int:
+        """Bytes of an incomplete frame held back: more than 0 when the stream ends means truncated."""
+        return len(self._buffer)

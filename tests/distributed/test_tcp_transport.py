@@ -17,13 +17,26 @@ from selfex_marl.distributed.process_pool import EnvLink
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
 from selfex_marl.distributed.wire import PeerHello, Setup, encode
 from selfex_marl.messaging.bus import Inbox
-from selfex_marl.messaging.framing import encode_frame
-from selfex_marl.messaging.messages import Stimulation, Suppression
+from selfex_marl.messaging.framing import FrameDecoder, encode_payload
+from selfex_marl.messaging.messages import Stimulation, Suppression, message_from_bytes
 from selfex_marl.runtime.pool import AgentLost
 
 
-def frame(payload: bytes) -> bytes:
-    return struct.pack(">I", len(payload)) + payload
+def message_frame(message) -> bytes:
+    """``message`` as one frame on a neighbour link."""
+    return encode_payload(message.to_bytes())
+
+
+async def read_messages(reader: asyncio.StreamReader, count: int, timeout: float) -> list:
+    """Reads ``count`` framed messages from a raw stream (the decoder the connections use)."""
+    decoder, payloads = FrameDecoder(), []
+    async with asyncio.timeout(timeout):
+        while len(payloads) < count:
+            data = await reader.read(65536)
+            assert data, "the stream ended"
+            payloads += decoder.feed(data)
+    assert len(payloads) == count and decoder.pending == 0
+    return [message_from_bytes(p) for p in payloads]
 
 
 def signal(sender: str, receiver: str, interval: int = 0) -> Stimulation:
@@ -61,8 +74,8 @@ def test_malformed_unknown_and_oversized_frames_are_refused_and_the_receiver_sti
         for bad in [b"{garbage", bytes(unknown), encode(PeerHello("unit_0"))[4:],
                     signal("unit_2", "unit_1").to_bytes(),  # forged sender on unit_0's link
                     signal("unit_0", "unit_3").to_bytes()]:  # not for unit_1
-            lower_writer.write(frame(bad))
-        lower_writer.write(encode_frame(signal("unit_0", "unit_1")))
+            lower_writer.write(encode_payload(bad))
+        lower_writer.write(message_frame(signal("unit_0", "unit_1")))
         await lower_writer.drain()
         inbox = transport.inbox("unit_1")
         received = await inbox.take(0, "signal", 1, timeout=2.0)
@@ -84,10 +97,10 @@ def test_malformed_unknown_and_oversized_frames_are_refused_and_the_receiver_sti
         assert await upper_reader.read() == b""  # unit_1 closed it: unit_2 notices too
 
         # ...and unit_1 still serves unit_0, and drops (does not send) messages to unit_2
-        await transport.deliver(Suppression("unit_1", "unit_2", 0, "amounts", amounts=(1.0,)))
-        await transport.deliver(signal("unit_1", "unit_0"))
+        for message in (Suppression("unit_1", "unit_2", 0, "amounts", amounts=(1.0,)), signal("unit_1", "unit_0")):
+            await transport.deliver(message, message.to_bytes())
         assert struct.unpack(">I", await lower_reader.readexactly(4))[0] == len(signal("unit_1", "unit_0").to_bytes())
-        lower_writer.write(encode_frame(Suppression("unit_0", "unit_1", 0, "amounts", amounts=(0.5,))))
+        lower_writer.write(message_frame(Suppression("unit_0", "unit_1", 0, "amounts", amounts=(0.5,))))
         await lower_writer.drain()
         assert len(await inbox.take(0, "amounts", 1, timeout=2.0)) == 1
         transport.close("test over")
@@ -144,7 +157,7 @@ def test_the_env_link_refuses_bad_frames_and_reports_a_lost_agent():
         errors = []
         link = EnvLink("unit_3", connection, on_report=lambda *a: None, log=errors.append)
         force = np.array([0.0, 1.0, 0.0], np.float32)
-        agent_writer.write(frame(b"\x00\x01") + encode(Setup(("unit_3",), {}))
+        agent_writer.write(encode_payload(b"\x00\x01") + encode(Setup(("unit_3",), {}))
                            + encode(Failure("unit_4", "x")) + encode(Action(force)))
         reply = await asyncio.wait_for(link.replies.get(), 2.0)
         assert isinstance(reply, Action) and reply.force.tobytes() == force.tobytes()
@@ -210,7 +223,6 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
     from selfex_marl.agents.link import EndInterval
     from selfex_marl.distributed.agent_process import NetworkedSelfExAgent
     from selfex_marl.messaging.bus import MessageBus
-    from selfex_marl.messaging.framing import read_frame
 
     async def main():
         transport = TcpTransport("unit_1", log=lambda line: None)
@@ -229,25 +241,25 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
         agent.act(observation)
         m = node.antibody_count
         for neighbour in ("unit_0", "unit_2"):  # both signal...
-            ends[neighbour][1].write(encode_frame(Stimulation(neighbour, "unit_1", 0, "signal", antibody=0, delta=0.1,
+            ends[neighbour][1].write(message_frame(Stimulation(neighbour, "unit_1", 0, "signal", antibody=0, delta=0.1,
                                                               antibody_count=50)))
         _, writer = ends["unit_2"]  # ...but only unit_2 sends its amounts
         for kind in (Stimulation, Suppression):
-            writer.write(encode_frame(kind("unit_2", "unit_1", 0, "amounts", amounts=(0.01,) * m)))
+            writer.write(message_frame(kind("unit_2", "unit_1", 0, "amounts", amounts=(0.01,) * m)))
         start = time.monotonic()
         report = await asyncio.wait_for(agent.end_interval(EndInterval(0, 0.2, 1.0, observation)), 3.0)
         assert 0.3 <= time.monotonic() - start < 1.5  # bounded by the bus timeout
         assert report.selected is not None and node.neighbours == ("unit_2",)
         assert agent.take_dropped() == {"unit_0": "silent for 0.3 s in interval 0 round 'amounts'"}
         reader, _ = ends["unit_0"]
-        got = [await read_frame(reader, timeout=1.0) for _ in range(3)]  # unit_1's signal and amounts...
+        got = await read_messages(reader, 3, timeout=1.0)  # unit_1's signal and amounts...
         assert [g.round for g in got] == ["signal", "amounts", "amounts"]
         assert await reader.read() == b""  # ...then it closed the link: unit_0 notices too
         # the next interval goes on with unit_2 alone
-        writer.write(encode_frame(Suppression("unit_2", "unit_1", 1, "signal", antibody=1, delta=0.3,
+        writer.write(message_frame(Suppression("unit_2", "unit_1", 1, "signal", antibody=1, delta=0.3,
                                               antibody_count=50)))
         for kind in (Stimulation, Suppression):
-            writer.write(encode_frame(kind("unit_2", "unit_1", 1, "amounts", amounts=(0.02,) * node.antibody_count)))
+            writer.write(message_frame(kind("unit_2", "unit_1", 1, "amounts", amounts=(0.02,) * node.antibody_count)))
         agent.act(observation)
         await asyncio.wait_for(agent.end_interval(EndInterval(1, 0.1, 1.0, observation)), 2.0)
         assert agent.take_dropped() == {}
