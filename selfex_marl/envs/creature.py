@@ -334,6 +334,22 @@ class CreatureEnv(ParallelEnv):
         """Each cube's centre, shape (n_units, 3), MuJoCo axes (z up); a copy."""
         return self.data.xpos[self._body_ids].copy()
 
+    def unit_poses(self, *, refresh: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Each cube's centre (n_units, 3) and orientation (n_units, 4; w, x, y, z), and the
+        creature's centre of mass (3,), MuJoCo axes; copies.
+
+        Args:
+            refresh: recompute the derived kinematics first (``mj_kinematics``, ``mj_comPos``),
+                as a substep hook must: ``mj_step`` leaves them one step behind. The state
+                is unchanged.
+        """
+        if refresh:
+            mujoco.mj_kinematics(self.model, self.data)
+            mujoco.mj_comPos(self.model, self.data)
+        ids = self._body_ids
+        root = self.model.body_rootid[ids[0]]  # the chain is one tree: its subtree is the creature
+        return self.data.xpos[ids].copy(), self.data.xquat[ids].copy(), self.data.subtree_com[root].copy()
+
     def _read_observations(self, clock: float) -> NDArray[np.float64]:
         mujoco.mj_forward(self.model, self.data)  # mj_step leaves xpos/cvel one step behind qpos
         ids = self._body_ids

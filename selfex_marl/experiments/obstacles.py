@@ -26,12 +26,10 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
-import mujoco
 import numpy as np
 
 from selfex_marl.envs.contacts import WallContacts
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.envs.creature_model import unit_name
 from selfex_marl.runtime import EpisodeObserver
 
 OUTSIDE = -0.5
@@ -58,8 +56,6 @@ class WallContactObserver(EpisodeObserver):
         self._wall_contacts = WallContacts(model, env.config.n_units).find
         self._half = env.config.arena_size / 2
         self._edge = env.config.cube_edge
-        self._bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, unit_name(i))
-                        for i in range(env.config.n_units)]
         self.contact.clear()
         self.units_in_contact.clear()
         self.clearance.clear()
@@ -69,7 +65,7 @@ class WallContactObserver(EpisodeObserver):
         touching = {unit for unit, _ in self._wall_contacts(data)[1]}
         self.contact.append(bool(touching))
         self.units_in_contact.append(len(touching))
-        xy = data.xpos[self._bodies, :2]
+        xy = env.unit_positions()[:, :2]
         gap = self._half - np.abs(xy)  # centre to the wall face, along x and y (the arena is centred)
         self.clearance.append(float((gap.min() - self._edge / 2) / self._edge))
 

@@ -273,9 +273,6 @@ class RunRecorder(EpisodeObserver):
         if env.config != self.config:
             self._log_config(env.config)
         log_scene(self._recording, model, self.agents)
-        self._body_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, a) for a in self.agents])
-        self._root = int(model.body_rootid[self._body_ids[0]])  # the chain is one tree: its subtree is the creature
-        self._model = model
         every = substep_every(env.config, self.settings)
         if every is not None:
             env.set_substep_hook(self._on_substep, every)
@@ -283,7 +280,7 @@ class RunRecorder(EpisodeObserver):
         self._wall_contacts = WallContacts(model, len(self.agents)).find
         self._perturbations_on = env.config.perturbation_probability > 0.0
         self._time, self._phase, self._interval = float(env.data.time), 0, 0
-        pose = self._read_pose(env.data)
+        pose = env.unit_poses()
         self._poses.add(self._time, 0, 0, position=pose[0], quaternion=pose[1], centre=pose[2])
         self._centre_path.append(pose[2])
         self._last_position = pose[0]
@@ -297,7 +294,7 @@ class RunRecorder(EpisodeObserver):
         if "physics_error" in first:  # the state is not to be trusted: log why and nothing else
             self._text(entities.RUN_EVENTS, first["physics_error"], "ERROR")
             return
-        pose = self._read_pose(env.data)
+        pose = env.unit_poses()
         self._centre_path.append(pose[2])
         if self._phase % self.settings.pose_every == 0:
             self._poses.add(self._time, self._phase, interval, position=pose[0], quaternion=pose[1], centre=pose[2])
@@ -357,9 +354,7 @@ class RunRecorder(EpisodeObserver):
 
     def _on_substep(self, data: mujoco.MjData) -> None:
         """Buffers a pose from inside a phase (the env's substep hook)."""
-        mujoco.mj_kinematics(self._model, data)  # derived quantities only: the next mj_step redoes them
-        mujoco.mj_comPos(self._model, data)
-        position, quaternion, centre = self._read_pose(data)
+        position, quaternion, centre = self._hooked_env.unit_poses(refresh=True)
         self._poses.add(float(data.time), self._phase, self._phase // 2,
                         position=position, quaternion=quaternion, centre=centre)
         self._centre_path.append(centre)
@@ -387,11 +382,6 @@ class RunRecorder(EpisodeObserver):
         self._flush()
 
     # -- helpers -----------------------------------------------------------------------
-
-    def _read_pose(self, data: mujoco.MjData) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """Each cube's centre and quaternion (w, x, y, z), and the creature's centre of mass."""
-        ids = self._body_ids
-        return data.xpos[ids].copy(), data.xquat[ids].copy(), data.subtree_com[self._root].copy()
 
     def _text(self, entity: str, text: str, level: str, time: float | None = None, phase: int | None = None) -> None:
         rows = self._texts.setdefault(entity, _Rows("text", "level"))

@@ -18,7 +18,6 @@ from pettingzoo.test import (
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.envs import creature_v0
 from selfex_marl.envs.creature import CLOCK_INDEX, OBS_SIZE, CreatureEnv
-from selfex_marl.experiments.baselines import run_pattern
 from selfex_marl.patterns import PATTERN_NAMES, TABLE_1_ENERGY, pattern_actions
 
 
@@ -188,8 +187,28 @@ def test_reward_is_the_fitness_of_the_step():
 
 @pytest.mark.parametrize("name", PATTERN_NAMES)
 def test_table_1_energies_per_interval(name):
-    metrics = run_pattern(name, CreatureConfig(max_intervals=2))
-    assert metrics.energy == [TABLE_1_ENERGY[name]] * 2
+    env = CreatureEnv(CreatureConfig(max_intervals=2))
+    env.reset(seed=0)
+    forces = pattern_actions(name, env.config.n_units)
+    energies, step = [], 0
+    while env.agents:
+        _, _, _, _, infos = env.step({a: forces[i, step % 2] for i, a in enumerate(env.possible_agents)})
+        step += 1
+        if step % 2 == 0:
+            energies.append(sum(infos[a]["interval_energy"] for a in env.possible_agents))
+    env.close()
+    assert energies == [TABLE_1_ENERGY[name]] * 2
+
+
+def test_unit_poses_are_the_cubes_centres_orientations_and_their_centre_of_mass():
+    env = CreatureEnv(CreatureConfig(n_units=3, max_intervals=1))
+    env.reset(seed=0)
+    env.step({a: np.array([1.0, 0.0, 0.0], np.float32) for a in env.agents})
+    positions, quaternions, centre = env.unit_poses(refresh=True)
+    np.testing.assert_array_equal(positions, env.unit_positions())
+    np.testing.assert_allclose(np.linalg.norm(quaternions, axis=1), 1.0)
+    np.testing.assert_allclose(centre, positions.mean(axis=0))  # three equal masses, nothing else moves
+    env.close()
 
 
 def test_truncation_after_max_intervals_never_termination():
