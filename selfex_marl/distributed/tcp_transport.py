@@ -12,7 +12,7 @@ naming the caller; a connection that does not send one within ``handshake_timeou
 names an agent that is not an expected neighbour, is refused and closed.
 
 On a link (a :class:`~selfex_marl.distributed.connection.FrameConnection`), each frame is
-decoded with :func:`~selfex_marl.messaging.messages.message_from_bytes` as it arrives and
+decoded with its :class:`~selfex_marl.messaging.schema.MessageSet` as it arrives and
 put into the agent's inbox. A payload that is not a message, or a message with a sender
 or receiver other than the link's, is refused (logged in :attr:`TcpTransport.errors`) and
 the link goes on; an oversized frame leaves the stream inside a frame, so the link is
@@ -34,7 +34,7 @@ from collections.abc import Callable, Collection, Mapping
 from selfex_marl.distributed.connection import FrameConnection
 from selfex_marl.distributed.wire import PeerHello, WireError, decode_peer_hello, encode
 from selfex_marl.messaging.bus import BusClosed, Inbox, TopologyError
-from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, encode_frame
+from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, encode_payload
 from selfex_marl.messaging.messages import SELFEX_MESSAGES, Message, MessageError
 from selfex_marl.messaging.schema import MessageSet
 
@@ -90,8 +90,7 @@ class TcpTransport:
         self._closed: str | None = None
 
     def _connection(self) -> FrameConnection:
-        return FrameConnection(max_size=self.max_frame, idle_timeout=self.idle_timeout,
-                               max_buffer=16 * self.max_frame)
+        return FrameConnection(max_size=self.max_frame, idle_timeout=self.idle_timeout)
 
     # ----- the Transport protocol -------------------------------------------------------
 
@@ -105,8 +104,8 @@ class TcpTransport:
             raise TopologyError(f"the inbox of {agent} is not in this process (it holds {self.agent})")
         return self._inbox
 
-    async def deliver(self, message: Message) -> None:
-        """Queues ``message`` as one frame on its receiver's connection.
+    async def deliver(self, message: Message, payload: bytes) -> None:
+        """Queues ``payload`` (the bytes of ``message``) as one frame on its receiver's connection.
 
         The frames queued before the agent next waits go out together, one write per
         link (a round's Stimulation and Suppression to a neighbour cost one wake-up of
@@ -124,7 +123,7 @@ class TcpTransport:
             return
         if receiver not in self._links:
             raise TopologyError(f"{self.agent} has no link to {receiver!r}")
-        self._outgoing.setdefault(receiver, []).append(encode_frame(message))
+        self._outgoing.setdefault(receiver, []).append(encode_payload(payload))
         if not self._flush_scheduled:
             self._flush_scheduled = True
             asyncio.get_running_loop().call_soon(self._flush)
@@ -196,7 +195,7 @@ class TcpTransport:
     def _accepted(self) -> FrameConnection:
         """A new incoming connection: it has ``handshake_timeout`` to say who it is and be linked."""
         connection = FrameConnection(
-            max_size=self.max_frame, idle_timeout=self.idle_timeout, max_buffer=16 * self.max_frame,
+            max_size=self.max_frame, idle_timeout=self.idle_timeout,
             deadline=(self.handshake_timeout, f"not linked within {self.handshake_timeout:g} s"),
         )
         self._handshaking.add(connection)

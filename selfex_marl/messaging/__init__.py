@@ -13,14 +13,8 @@ from selfex_marl.messaging.bus import (
     TopologyError,
     Transport,
 )
-from selfex_marl.messaging.framing import (
-    FrameError,
-    FrameTimeout,
-    encode_frame,
-    read_frame,
-    write_frame,
-)
 from selfex_marl.messaging.errors import MessageError
+from selfex_marl.messaging.framing import FrameDecoder, FrameError, encode_payload
 from selfex_marl.messaging.messages import (
     ROUNDS,
     SELFEX_MESSAGES,
@@ -40,8 +34,8 @@ __all__ = [
     "BusClosed",
     "ChainTopology",
     "DeliveryTimeout",
+    "FrameDecoder",
     "FrameError",
-    "FrameTimeout",
     "InProcessTransport",
     "Inbox",
     "Mailbox",
@@ -55,10 +49,8 @@ __all__ = [
     "TopologyError",
     "Transport",
     "WireMessage",
-    "encode_frame",
+    "encode_payload",
     "message_from_bytes",
     "message_format",
     "message_from_dict",
-    "read_frame",
-    "write_frame",
 ]

@@ -292,8 +292,9 @@ class Transport(Protocol):
         """Returns the inbox of ``agent``, which must live in this process."""
         ...
 
-    async def deliver(self, message: Message) -> None:
-        """Puts ``message`` into the inbox of ``message.receiver``.
+    async def deliver(self, message: Message, payload: bytes) -> None:
+        """Puts ``message`` into the inbox of ``message.receiver``; ``payload`` is its bytes,
+        encoded once by :meth:`Mailbox.send`, for a transport that writes them.
 
         Raises:
             BusClosed: the transport was closed.
@@ -321,7 +322,7 @@ class InProcessTransport:
         """Returns the inbox of ``agent``."""
         return self._inboxes[agent]
 
-    async def deliver(self, message: Message) -> None:
+    async def deliver(self, message: Message, payload: bytes) -> None:
         """Puts ``message`` into the inbox of its receiver (see :meth:`Inbox.put`)."""
         self._inboxes[message.receiver].put(message)
 
@@ -360,13 +361,13 @@ class Mailbox:
             BusClosed: the bus was closed or failed.
         """
         try:
-            await self._bus._deliver(self._check(message))
+            await self._bus._deliver(*self._check(message))
         except MessageError as exc:
             self._bus._refused.append(str(exc))
             raise
 
-    def _check(self, message: Message) -> Message:
-        """Returns the wire copy of ``message``, or raises why it may not be sent."""
+    def _check(self, message: Message) -> tuple[Message, bytes]:
+        """Returns the wire copy of ``message`` and its bytes, or raises why it may not be sent."""
         receiver = getattr(message, "receiver", None)
         messages = self._bus.messages
         if type(message) not in messages.types:
@@ -424,14 +425,15 @@ class Mailbox:
         return f"Mailbox({self.agent!r})"
 
 
-def _wire_copy(messages: MessageSet, message: Message) -> Message:
-    """Returns ``message`` as the receiving end of a socket would decode it.
+def _wire_copy(messages: MessageSet, message: Message) -> tuple[Message, bytes]:
+    """Returns ``message`` as the receiving end of a socket would decode it, and its bytes.
 
     Raises:
         MessageError: the message would not survive the wire (e.g. a NaN, a float interval).
     """
     try:
-        return messages.from_bytes(message.to_bytes())
+        payload = message.to_bytes()
+        return messages.from_bytes(payload), payload
     except (ValueError, TypeError) as exc:  # MessageError is a ValueError
         raise MessageError(
             f"{message.sender} -> {message.receiver!r}: refused a {message.TYPE} that does not "
@@ -493,11 +495,11 @@ class MessageBus:
         self._handed_out.add(agent)
         return Mailbox(self, agent)
 
-    async def _deliver(self, message: Message) -> None:
+    async def _deliver(self, message: Message, payload: bytes) -> None:
         """Delivers a message validated by :meth:`Mailbox.send`, then counts and records it."""
         if self._closed is not None:
             raise BusClosed(self._closed)
-        await self.transport.deliver(message)
+        await self.transport.deliver(message, payload)
         self._counts.update(("messages", message.TYPE, *([message.round] if self.messages.rounds else [])))
         if self._record:
             self._traffic.append(message)
