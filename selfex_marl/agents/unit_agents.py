@@ -1,4 +1,5 @@
-"""Agents: one object per unit, each given only its own observation, the clock and its mailbox.
+"""The built-in controllers on the public API (:mod:`selfex_marl.agents.controller`):
+SelfEx (one lymphnode per unit) and the Table 1 patterns.
 
 An agent holds no reference to another agent, to the environment or to any shared
 structure: its only ways out are its :class:`~selfex_marl.agents.link.QueueLink` to the
@@ -7,55 +8,23 @@ environment and, for SelfEx, its :class:`~selfex_marl.messaging.bus.Mailbox`.
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import fields
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from selfex_marl.agents.link import (
-    Action,
-    EndInterval,
-    Failure,
-    IntervalReport,
-    Observe,
-    QueueLink,
-    Stop,
-)
+from selfex_marl.agents.antibody import Repertoire
+from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.controller import UnitAgent, unit_rng
+from selfex_marl.agents.link import EndInterval, IntervalReport
 from selfex_marl.agents.lymphnode import Lymphnode
-from selfex_marl.messaging.bus import Mailbox
-from selfex_marl.messaging.messages import Message, Round
+from selfex_marl.messaging.bus import ChainTopology
+from selfex_marl.messaging.messages import SELFEX_MESSAGES, Message, Round
 from selfex_marl.observation import CLOCK_INDEX, ORIENTATION, phase_of
-from selfex_marl.patterns import PatternController
-
-
-class UnitAgent(ABC):
-    """A controller of one unit, driven through its link by the environment."""
-
-    def __init__(self, agent_id: str) -> None:
-        self.agent_id = agent_id
-
-    @abstractmethod
-    def act(self, observation: NDArray[np.float64]) -> NDArray[np.float32]:
-        """Returns the force (paper axes, unit frame) for the phase the clock shows."""
-
-    @abstractmethod
-    async def end_interval(self, command: EndInterval) -> IntervalReport:
-        """Adapts at the end of an interval (exchanging messages if the agent talks)."""
-
-    async def serve(self, link: QueueLink) -> None:
-        """Answers the environment's commands until ``Stop``; a raised error is reported, not lost."""
-        try:
-            while True:
-                command = await link.receive()
-                if isinstance(command, Stop):
-                    return
-                if isinstance(command, Observe):
-                    await link.reply(Action(self.act(command.observation)))
-                else:
-                    await link.reply(await self.end_interval(command))
-        except Exception as exc:  # noqa: BLE001 - any failure becomes a report naming this agent
-            await link.reply(Failure(self.agent_id, f"{type(exc).__name__}: {exc}"))
-            raise
+from selfex_marl.patterns import PATTERN_NAMES, PatternController
 
 
 class PatternAgent(UnitAgent):
@@ -75,10 +44,11 @@ class PatternAgent(UnitAgent):
 class SelfExAgent(UnitAgent):
     """A unit with its own lymphnode, talking only to its chain neighbours (Algorithm 1)."""
 
-    def __init__(self, agent_id: str, lymphnode: Lymphnode, mailbox: Mailbox) -> None:
+    MESSAGES = SELFEX_MESSAGES
+
+    def __init__(self, agent_id: str, lymphnode: Lymphnode) -> None:
         super().__init__(agent_id)
         self._node = lymphnode
-        self._mailbox = mailbox
         self._started = False
 
     def act(self, observation: NDArray[np.float64]) -> NDArray[np.float32]:
@@ -88,7 +58,7 @@ class SelfExAgent(UnitAgent):
         return self._node.action(phase_of(observation)).astype(np.float32)  # TEST
 
     async def end_interval(self, command: EndInterval) -> IntervalReport:
-        node, mailbox = self._node, self._mailbox
+        node, mailbox = self._node, self.mailbox
         feedback = node.evaluate(command.delta_s)  # EVALUATE
         for message in node.signals(command.interval):
             await mailbox.send(message)
@@ -111,4 +81,83 @@ class SelfExAgent(UnitAgent):
         The seam where an agent over a lossy transport handles a neighbour that is gone
         (:mod:`selfex_marl.distributed.agent_process`).
         """
-        return await self._mailbox.receive(interval, round, per_neighbour * len(self._node.neighbours))
+        return await self.mailbox.receive(interval, round, per_neighbour * len(self._node.neighbours))
+
+
+class PatternFactory:
+    """The controller of one Table 1 pattern: ``PatternFactory("Type1")(agent_ids, topology, seed, config)``.
+
+    Unit ``i`` of the chain plays column ``floor(i * 10 / n)`` of the table; the seed and
+    ``config`` are unused (a pattern is fixed).
+
+    Raises:
+        KeyError: ``name`` is not a pattern of Table 1.
+    """
+
+    def __init__(self, name: str) -> None:
+        if name not in PATTERN_NAMES:
+            raise KeyError(f"unknown pattern {name!r}; known: {list(PATTERN_NAMES)}")
+        self.name = name
+
+    def __call__(
+        self, agent_ids: Sequence[str], topology: ChainTopology, seed: int, config: Mapping[str, Any],
+    ) -> dict[str, UnitAgent]:
+        n = len(topology.agents)
+        return {a: PatternAgent(a, PatternController.for_unit(self.name, topology.index(a), n)) for a in agent_ids}
+
+    def __repr__(self) -> str:
+        return f"PatternFactory({self.name!r})"
+
+
+def selfex_config_of(config: Mapping[str, Any]) -> SelfExConfig:
+    """The :class:`SelfExConfig` in a SelfEx controller config (``config["selfex"]``: the
+    config itself, a dict of its fields, or absent for the defaults).
+
+    Raises:
+        ValueError: an unknown field.
+    """
+    value = config.get("selfex")
+    if value is None or isinstance(value, SelfExConfig):
+        return value or SelfExConfig()
+    known = {f.name for f in fields(SelfExConfig)}
+    unknown = sorted(set(value) - known)
+    if unknown:
+        raise ValueError(f"unknown SelfEx config field(s) {unknown}; known: {sorted(known)}")
+    return SelfExConfig(**value)
+
+
+def make_selfex_agents(
+    agent_ids: Sequence[str], topology: ChainTopology, seed: int, config: Mapping[str, Any],
+) -> dict[str, UnitAgent]:
+    """The SelfEx controller: one :class:`SelfExAgent` per unit, each with its own lymphnode.
+
+    Args:
+        agent_ids: the units to build.
+        topology: the chain (each lymphnode knows its neighbours' ids).
+        seed: the run's seed; each lymphnode draws from its own stream (:func:`unit_rng`).
+        config: ``"repertoires"``: the pre-experiment's cache file (a path; each unit reads
+            its own arrays) or the repertoires in chain order; ``"selfex"``: see
+            :func:`selfex_config_of`.
+
+    Raises:
+        ValueError: no repertoires, or a bad SelfEx config.
+    """
+    selfex = selfex_config_of(config)
+    source = config.get("repertoires")
+    if source is None:
+        raise ValueError("SelfEx needs the pre-experiment's repertoires (config['repertoires'])")
+    made: dict[str, UnitAgent] = {}
+    for agent in agent_ids:
+        unit = topology.index(agent)
+        repertoire = _unit_repertoire(source, unit)
+        node = Lymphnode(agent, repertoire, topology.neighbours(agent), selfex, unit_rng(seed, topology, agent))
+        made[agent] = SelfExAgent(agent, node)
+    return made
+
+
+def _unit_repertoire(source: str | os.PathLike | Sequence[Repertoire], unit: int) -> Repertoire:
+    if isinstance(source, (str, os.PathLike)):
+        from selfex_marl.agents import repertoire_store
+
+        return repertoire_store.load_unit(source, unit)
+    return source[unit]

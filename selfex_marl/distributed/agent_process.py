@@ -57,7 +57,6 @@ from selfex_marl.distributed.wire import (
 from selfex_marl.messaging.bus import (
     ChainTopology,
     DeliveryTimeout,
-    Mailbox,
     MessageBus,
 )
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
@@ -169,9 +168,9 @@ class NetworkedSelfExAgent(SelfExAgent):
     """
 
     def __init__(
-        self, agent_id: str, lymphnode: Lymphnode, mailbox: Mailbox, transport: TcpTransport, silence_timeout: float,
+        self, agent_id: str, lymphnode: Lymphnode, transport: TcpTransport, silence_timeout: float,
     ) -> None:
-        super().__init__(agent_id, lymphnode, mailbox)
+        super().__init__(agent_id, lymphnode)
         self.silence_timeout = silence_timeout
         """The bus timeout: how long a receive waits before dropping the silent neighbours."""
         self._transport = transport
@@ -258,7 +257,8 @@ async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: Se
             return 1
         node = Lymphnode(agent, repertoire, neighbours, config, unit_generator(args.seed, len(setup.agents), args.unit))
         bus = MessageBus(setup.agents, timeout=args.neighbour_timeout, transport=transport)
-        unit_agent = NetworkedSelfExAgent(agent, node, bus.mailbox(agent), transport, args.neighbour_timeout)
+        unit_agent = NetworkedSelfExAgent(agent, node, transport, args.neighbour_timeout)
+        unit_agent.connect(bus.mailbox(agent))
         link.annotate = lambda: (transport.take_sent(), unit_agent.take_dropped())
         await link.reply(Ready())
         try:

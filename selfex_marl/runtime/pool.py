@@ -21,15 +21,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from selfex_marl.agents.antibody import Repertoire
-from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.controller import ControllerFactory, UnitAgent, build_agents
 from selfex_marl.agents.link import Command, Failure, QueueLink, Reply, Stop
-from selfex_marl.agents.lymphnode import Lymphnode
-from selfex_marl.agents.seeding import unit_generator
-from selfex_marl.agents.unit_agents import PatternAgent, SelfExAgent, UnitAgent
-from selfex_marl.messaging.bus import MessageBus
+from selfex_marl.messaging.bus import ChainTopology, MessageBus
 from selfex_marl.messaging.messages import Message
-from selfex_marl.patterns import PatternController
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,19 +103,34 @@ class InProcessPool:
         self._links: dict[str, QueueLink] = {}
 
     @classmethod
-    def patterns(cls, name: str, agents: Sequence[str]) -> InProcessPool:
-        """One :class:`PatternAgent` per unit, playing pattern ``name``."""
-        return cls({a: PatternAgent(a, PatternController.for_unit(name, i, len(agents))) for i, a in enumerate(agents)})
+    def from_factory(
+        cls, factory: ControllerFactory, agents: Sequence[str], seed: int, config: Mapping[str, Any], *,
+        record: bool = False, timeout: float = 10.0, name: str = "the controller",
+    ) -> InProcessPool:
+        """Builds every agent with ``factory`` and, if they talk, the bus of their declared
+        message types, connecting each agent to its own mailbox.
 
-    @classmethod
-    def selfex(cls, agents: Sequence[str], repertoires: Sequence[Repertoire], config: SelfExConfig,
-               bus: MessageBus, seed: int) -> InProcessPool:
-        """One :class:`SelfExAgent` per unit, each with its own lymphnode, generator and mailbox."""
-        made: dict[str, UnitAgent] = {}
-        for i, agent in enumerate(agents):
-            node = Lymphnode(agent, repertoires[i], bus.topology.neighbours(agent), config,
-                             unit_generator(seed, len(agents), i))
-            made[agent] = SelfExAgent(agent, node, bus.mailbox(agent))
+        Args:
+            factory: ``make_agents(agent_ids, topology, seed, config)``
+                (:mod:`selfex_marl.agents.controller`).
+            agents: the agent ids, in chain order.
+            seed: the run's seed.
+            config: the controller's options.
+            record: keep every message for :meth:`traffic`.
+            timeout: the bus timeout (seconds a receive waits).
+            name: the controller's name, for error messages.
+
+        Raises:
+            ValueError: the factory built something else than one agent per id (see
+                :func:`~selfex_marl.agents.controller.build_agents`).
+        """
+        topology = ChainTopology(agents)
+        made, messages = build_agents(factory, topology.agents, topology, seed, config, name=name)
+        bus = None
+        if messages.types:
+            bus = MessageBus(topology.agents, messages=messages, record=record, timeout=timeout)
+            for agent_id, agent in made.items():
+                agent.connect(bus.mailbox(agent_id))
         return cls(made, bus)
 
     async def start(self, agents: Sequence[str], seed: int) -> Mapping[str, AgentLink]:

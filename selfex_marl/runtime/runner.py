@@ -26,16 +26,16 @@ import numpy as np
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import EndInterval, Failure, Observe
+from selfex_marl.agents.registry import BUILTIN, resolve_controller
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.messaging.bus import MessageBus
-from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.runtime.metrics import EpisodeMetrics
 from selfex_marl.runtime.observer import EpisodeObserver
 from selfex_marl.runtime.pool import AgentLink, AgentLost, AgentPool, InProcessPool
 from selfex_marl.runtime.result import EpisodeResult
 
-CONTROLLERS = ("selfex", *PATTERN_NAMES)
+CONTROLLERS = tuple(BUILTIN)
+"""The built-in controllers' names (any other installed or importable one runs too)."""
 _PASSIVE_FORCE = np.zeros(3, dtype=np.float32)
 _FAULT_RANK = {"kill": 0, "lost": 0, "neighbour_lost": 1}
 
@@ -189,28 +189,57 @@ class EpisodeRunner:
             e["interval"], _FAULT_RANK.get(e["kind"], 2), index(e["agent"]), index(e.get("neighbour", e["agent"]))))
 
 
+def controller_config(
+    controller: str, options: Mapping[str, Any] | None = None, *,
+    selfex_config: SelfExConfig | None = None, repertoires: Any = None,
+) -> dict[str, Any]:
+    """The config a controller's factory gets: ``options``, and for SelfEx its two settings.
+
+    ``selfex_config`` and ``repertoires`` (the pre-experiment's repertoires or their cache
+    file) go under ``"selfex"`` and ``"repertoires"``, the keys
+    :func:`~selfex_marl.agents.unit_agents.make_selfex_agents` reads; other controllers
+    get ``options`` alone.
+    """
+    config = dict(options or {})
+    if controller == "selfex":
+        if selfex_config is not None:
+            config["selfex"] = selfex_config
+        if repertoires is not None:
+            config["repertoires"] = repertoires
+    return config
+
+
 def run_episode(
-    controller: str, config: CreatureConfig, seed: int = 0, *,
+    controller: str, config: CreatureConfig, seed: int = 0, *, options: Mapping[str, Any] | None = None,
     selfex_config: SelfExConfig | None = None, repertoires: Sequence[Repertoire] | None = None,
     record_messages: bool = False, observers: Sequence[EpisodeObserver] = (), reply_timeout: float = 30.0,
 ) -> EpisodeResult:
-    """Runs one in-process episode of ``controller`` (``"selfex"`` or a pattern name), for
-    ``config.max_intervals`` intervals.
+    """Runs one in-process episode of ``controller``, for ``config.max_intervals`` intervals.
+
+    Args:
+        controller: a name :func:`~selfex_marl.agents.registry.resolve_controller` knows:
+            ``"selfex"``, a pattern, an installed entry point, or ``"module:factory"``.
+        config: the creature.
+        seed: the run's seed (physics perturbations and the controller's own streams).
+        options: the controller's config (what its factory gets as ``config``).
+        selfex_config: SelfEx's settings (SelfEx only; see :func:`controller_config`).
+        repertoires: the pre-experiment's repertoires (SelfEx only).
+        record_messages: keep every message (``result.traffic``).
+        observers: told about every reset, step, interval, fault and the end.
+        reply_timeout: seconds to wait for all agents' replies to one command.
 
     Raises:
-        ValueError: unknown controller, or SelfEx without repertoires.
+        ValueError: unknown controller, a factory that does not build one agent per
+            unit, or SelfEx without repertoires.
     """
-    if controller not in CONTROLLERS:
-        raise ValueError(f"unknown controller {controller!r}; choose from {list(CONTROLLERS)}")
+    found = resolve_controller(controller)
     env = CreatureEnv(config)
     try:
-        if controller == "selfex":
-            if repertoires is None:
-                raise ValueError("SelfEx needs the pre-experiment's repertoires")
-            bus = MessageBus(env.possible_agents, record=record_messages, timeout=reply_timeout)
-            pool = InProcessPool.selfex(env.possible_agents, repertoires, selfex_config or SelfExConfig(), bus, seed)
-        else:
-            pool = InProcessPool.patterns(controller, env.possible_agents)
+        pool = InProcessPool.from_factory(
+            found.factory, env.possible_agents, seed,
+            controller_config(controller, options, selfex_config=selfex_config, repertoires=repertoires),
+            record=record_messages, timeout=reply_timeout, name=f"controller {controller!r}",
+        )
         return EpisodeRunner(env, pool, reply_timeout, observers).run(controller, seed)
     finally:
         env.close()

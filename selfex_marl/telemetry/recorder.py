@@ -147,7 +147,7 @@ def message_arrows(
     senders = np.array([index[m.sender] for m in messages], dtype=np.int64)
     receivers = np.array([index[m.receiver] for m in messages], dtype=np.int64)
     stimulation = np.array([isinstance(m, Stimulation) for m in messages], dtype=bool)
-    signal = np.array([m.round == "signal" for m in messages], dtype=bool)
+    signal = np.array([getattr(m, "round", None) == "signal" for m in messages], dtype=bool)
     start = positions[senders]
     along = positions[receivers] - start
     side = np.cross(along, up)

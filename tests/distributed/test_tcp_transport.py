@@ -235,7 +235,8 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
         await transport.connect({}, ["unit_0", "unit_2"], timeout=2.0)
         bus = MessageBus(["unit_0", "unit_1", "unit_2"], timeout=0.3, transport=transport)
         node = Lymphnode("unit_1", pre.repertoires[1], ["unit_0", "unit_2"], SelfExConfig(), np.random.default_rng(0))
-        agent = NetworkedSelfExAgent("unit_1", node, bus.mailbox("unit_1"), transport, silence_timeout=0.3)
+        agent = NetworkedSelfExAgent("unit_1", node, transport, silence_timeout=0.3)
+        agent.connect(bus.mailbox("unit_1"))
         observation = np.zeros(14)
         observation[0], observation[13] = 1.0, 1.0
         agent.act(observation)

@@ -15,7 +15,7 @@ import pytest
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import IntervalReport
-from selfex_marl.agents.unit_agents import UnitAgent
+from selfex_marl.agents.unit_agents import UnitAgent, make_selfex_agents
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.pre_experiment import (
@@ -82,8 +82,8 @@ def reachable(root, limit=200_000):
 
 def test_no_reference_from_one_agent_reaches_another_agents_lymphnode(repertoires):
     env = CreatureEnv(PHYSICS)
-    bus = MessageBus(env.possible_agents, record=True)
-    pool = InProcessPool.selfex(env.possible_agents, repertoires, SelfExConfig(), bus, seed=0)
+    pool = InProcessPool.from_factory(make_selfex_agents, env.possible_agents, 0, {"repertoires": repertoires},
+                                      record=True)
     EpisodeRunner(env, pool).run("selfex", 0)  # after a run, with full mailboxes
     agents = pool.agents
     for name, agent in agents.items():
@@ -114,11 +114,12 @@ class CrashingAgent(UnitAgent):
 
 def test_an_agent_that_raises_stops_the_run_naming_it_and_keeps_the_measured_intervals(repertoires):
     env = CreatureEnv(PHYSICS)
-    bus = MessageBus(env.possible_agents, timeout=5.0)
-    agents = InProcessPool.selfex(env.possible_agents, repertoires, SelfExConfig(), bus, seed=0).agents
+    pool = InProcessPool.from_factory(make_selfex_agents, env.possible_agents, 0, {"repertoires": repertoires},
+                                      timeout=5.0)
+    agents = pool.agents
     agents["unit_2"] = CrashingAgent(agents["unit_2"], crash_at=3)
     start = time.monotonic()
-    result = EpisodeRunner(env, InProcessPool(agents, bus), reply_timeout=5.0).run("selfex", 0)
+    result = EpisodeRunner(env, InProcessPool(agents, pool.bus), reply_timeout=5.0).run("selfex", 0)
     assert time.monotonic() - start < 5.0  # bounded: the bus wakes the neighbours at once
     assert "unit_2" in result.failure and "ZeroDivisionError: lymph overflow" in result.failure
     assert result.metrics.intervals == 4  # intervals 0..3 were measured before the crash

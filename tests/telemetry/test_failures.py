@@ -10,6 +10,7 @@ import sys
 import pytest
 
 from selfex_marl.agents.link import EndInterval
+from selfex_marl.agents.unit_agents import PatternFactory
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.runtime import EpisodeObserver, EpisodeRunner, InProcessPool
@@ -50,7 +51,7 @@ def test_an_exception_mid_run_leaves_a_readable_file(tmp_path, recorder_run, rrd
 def test_a_failing_agent_is_recorded(tmp_path, rrd_reader):
     config = CreatureConfig(n_units=3, max_intervals=6)
     env = CreatureEnv(config)
-    pool = InProcessPool.patterns("Type1", env.possible_agents)
+    pool = InProcessPool.from_factory(PatternFactory("Type1"), env.possible_agents, 0, {})
     agents = pool.agents
 
     async def broken_end_interval(command: EndInterval):
