@@ -2,7 +2,7 @@
 
 Floors, lowest first: the shared modules (``config``, ``patterns``, ``observation``);
 ``envs`` (the world) and ``messaging``; ``agents``; ``runtime``; ``distributed`` and
-``telemetry``; ``experiments``; ``cli``. A module may import its own floor and those below.
+``telemetry``; ``experiments`` and ``testing`` (the decentralisation kit); ``cli``. A module may import its own floor and those below.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ FLOOR = {
     "agents": 2,
     "runtime": 3,
     "distributed": 4, "telemetry": 4,
-    "experiments": 5,
+    "experiments": 5, "testing": 5,
     "cli": 6,
 }
 CONTROLLERS = {"agents", "messaging", "runtime", "distributed", "telemetry", "experiments", "cli"}

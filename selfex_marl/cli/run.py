@@ -1,4 +1,4 @@
-"""``selfex run``: one episode of SelfEx or of a pattern, measured interval by interval."""
+"""``selfex run``: one episode of a controller (SelfEx, a pattern, or your own), measured interval by interval."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
-from selfex_marl.cli.arguments import positive_int
+from selfex_marl.agents.registry import resolve_controller
+from selfex_marl.cli.arguments import json_object, positive_int
 from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.process_pool import run_episode_tcp
 from selfex_marl.distributed.faults import check_faults, parse_fault
@@ -34,8 +35,13 @@ def write_messages(path: str | Path, result: EpisodeResult) -> None:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``run`` command."""
-    parser = subparsers.add_parser("run", help="run one episode of SelfEx or of a pattern")
-    parser.add_argument("--controller", choices=CONTROLLERS, default="selfex")
+    parser = subparsers.add_parser("run", help="run one episode of SelfEx, a pattern, or your own controller")
+    parser.add_argument("--controller", metavar="NAME", default="selfex",
+                        help=f"built-in ({', '.join(CONTROLLERS)}), an installed entry point in the group "
+                             "selfex_marl.controllers, or package.module:factory (default selfex; "
+                             "see docs/controllers.md)")
+    parser.add_argument("--controller-config", metavar="JSON", type=json_object, default={},
+                        help="the controller's options, a JSON object (what its factory gets as config)")
     parser.add_argument("--intervals", type=positive_int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", metavar="PATH", help="write the run's summary and per-interval measures")
@@ -66,6 +72,7 @@ def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faul
     """Runs the episode in-process, or with one process per lymphnode (``--transport tcp``)."""
     if args.transport == "tcp":
         kwargs.pop("repertoires")
+        kwargs.pop("options")
         return run_episode_tcp(config, repertoire_path, args.seed, faults=faults, **kwargs)
     return run_episode(args.controller, config, args.seed, **kwargs)
 
@@ -73,6 +80,7 @@ def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faul
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex run``."""
     config = replace(config, max_intervals=args.intervals)
+    resolve_controller(args.controller)  # an unknown or broken controller stops here, before anything runs
     faults = _check_transport(args, config)
     for option in ("json", "messages", "rrd"):
         if getattr(args, option):
@@ -94,7 +102,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
                 selfex_config=args.selfex_config if args.controller == "selfex" else None,
             )))
         result = _run(
-            args, config, repertoire_path, faults, repertoires=repertoires,
+            args, config, repertoire_path, faults, repertoires=repertoires, options=args.controller_config,
             selfex_config=args.selfex_config if args.controller == "selfex" else None,
             record_messages=bool(args.messages or args.rrd), observers=observers,
         )
