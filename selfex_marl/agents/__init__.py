@@ -1,5 +1,6 @@
 """The immune side of SelfEx: antibodies, lymphnodes and their seeding; no physics here."""
 
+from selfex_marl.agents import repertoire_store
 from selfex_marl.agents.antibody import ORIGIN_ALPHA, ORIGIN_BETA, Repertoire
 from selfex_marl.agents.config import ENVIRONMENT_TERMS, EnvironmentTerm, SelfExConfig
 from selfex_marl.agents.lymphnode import (
@@ -24,5 +25,6 @@ __all__ = [
     "PatternRecords",
     "Repertoire",
     "SelfExConfig",
+    "repertoire_store",
     "seed_repertoire",
 ]

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Literal
+
+from selfex_marl.config import ConfigError, check_fields
 
 EnvironmentTerm = Literal["distance", "similarity"]
 ENVIRONMENT_TERMS: tuple[EnvironmentTerm, ...] = ("distance", "similarity")
@@ -15,7 +16,8 @@ class SelfExConfig:
     """Constants of the immune network of one unit.
 
     Raises:
-        ValueError: from ``__post_init__``, naming the field, when a value is out of range.
+        ConfigError: from ``__post_init__``, naming the field, when a value is out of range
+            (a ``ValueError``; the one validator is :func:`selfex_marl.config.check_fields`).
     """
 
     n_antibodies: int = 50
@@ -50,38 +52,22 @@ class SelfExConfig:
     """False disables α and β mutations (ablations): the top antibody is always selected."""
 
     def __post_init__(self) -> None:
-        _check_int("n_antibodies", self.n_antibodies, minimum=1)
-        _check_int("antibodies_per_pattern", self.antibodies_per_pattern, minimum=1)
+        check_fields(self, {
+            "n_antibodies": ("int", 1, None),
+            "antibodies_per_pattern": ("int", 1, None),
+            "initial_stimulus": ("float", None, None),
+            **dict.fromkeys(("k_p", "k_n", "k_env", "k_decay", "k_int", "k_ext", "tie_tolerance"), ("float", 0.0, None)),
+            "k_a": ("float", 0.0, None),
+            **({} if self.roulette_k is None else {"roulette_k": ("int", 1, None)}),
+        })
         if self.n_antibodies % self.antibodies_per_pattern:
-            raise ValueError(
+            raise ConfigError(
                 f"n_antibodies ({self.n_antibodies}) must be a multiple of "
                 f"antibodies_per_pattern ({self.antibodies_per_pattern})"
             )
-        _check_float("initial_stimulus", self.initial_stimulus)
-        for name in ("k_p", "k_n", "k_env", "k_decay", "k_int", "k_ext", "tie_tolerance"):
-            _check_float(name, getattr(self, name), minimum=0.0)
-        _check_float("k_a", self.k_a, minimum=0.0)
         if self.k_a == 0.0:
-            raise ValueError("k_a must be > 0, got 0.0")
-        if self.roulette_k is not None:
-            _check_int("roulette_k", self.roulette_k, minimum=1)
+            raise ConfigError("k_a=0.0 is invalid: must be > 0")
         if self.environment_term not in ENVIRONMENT_TERMS:
-            raise ValueError(f"environment_term must be one of {ENVIRONMENT_TERMS}, got {self.environment_term!r}")
+            raise ConfigError(f"environment_term must be one of {ENVIRONMENT_TERMS}, got {self.environment_term!r}")
         if not isinstance(self.mutation, bool):
-            raise ValueError(f"mutation must be a bool, got {self.mutation!r}")
-
-
-def _check_int(name: str, value: object, minimum: int) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
-
-
-def _check_float(name: str, value: object, minimum: float = -math.inf) -> None:
-    if (
-        not isinstance(value, (int, float))
-        or isinstance(value, bool)
-        or not math.isfinite(value)
-        or value < minimum
-    ):
-        bound = "" if minimum == -math.inf else f" >= {minimum}"
-        raise ValueError(f"{name} must be a finite number{bound}, got {value!r}")
+            raise ConfigError(f"mutation must be a bool, got {self.mutation!r}")

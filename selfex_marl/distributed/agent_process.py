@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import ctypes
-import dataclasses
 import json
 import os
 import signal
@@ -28,8 +27,8 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import numpy as np
 
+from selfex_marl.agents import repertoire_store
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import (
@@ -43,7 +42,7 @@ from selfex_marl.agents.link import (
 from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.agents.seeding import unit_generator
 from selfex_marl.agents.unit_agents import SelfExAgent
-from selfex_marl.distributed.connection import FrameConnection, FutureQueue
+from selfex_marl.distributed.connection import FrameConnection, FutureQueue, RefusalLog, stderr_line
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
 from selfex_marl.distributed.wire import (
     Hello,
@@ -62,22 +61,6 @@ from selfex_marl.messaging.bus import (
 )
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
 from selfex_marl.messaging.messages import Message, Round
-
-
-def load_unit_repertoire(path: str | os.PathLike, unit: int) -> Repertoire:
-    """Reads unit ``unit``'s repertoire from a pre-experiment cache file (``pre_experiment-*.npz``).
-
-    Raises:
-        OSError: the file cannot be read.
-        KeyError: the file has no repertoire for ``unit``.
-    """
-    names = [f.name for f in dataclasses.fields(Repertoire)]
-    with np.load(path) as data:
-        return Repertoire(**{name: data[f"{unit}_{name}"] for name in names})
-
-
-def _log(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
 
 
 class _Ended:
@@ -108,7 +91,8 @@ class AgentLink:
     ) -> None:
         self.agent = agent
         self.annotate = annotate
-        self.errors: list[str] = []
+        self._refuse = RefusalLog()
+        self.errors = self._refuse.lines
         self._connection = connection
         self._frames = FutureQueue()
         self._interval = -1
@@ -152,10 +136,6 @@ class AgentLink:
     def close(self) -> None:
         """Closes the link to the environment."""
         self._connection.close()
-
-    def _refuse(self, line: str) -> None:
-        self.errors.append(line)
-        _log(line)
 
 
 class NetworkedSelfExAgent(SelfExAgent):
@@ -241,7 +221,7 @@ async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: Se
         async with asyncio.timeout(args.connect_timeout):
             setup = await link.read()
         if not isinstance(setup, Setup):
-            _log(f"{agent}: expected Setup from the environment, got {type(setup).__name__}")
+            stderr_line(f"{agent}: expected Setup from the environment, got {type(setup).__name__}")
             return 1
         try:
             topology = ChainTopology(setup.agents)
@@ -267,10 +247,10 @@ async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: Se
             return 1
         return 0
     except TimeoutError:
-        _log(f"{agent}: the environment did not answer within {args.connect_timeout:g} s")
+        stderr_line(f"{agent}: the environment did not answer within {args.connect_timeout:g} s")
         return 1
     except (ConnectionError, OSError) as exc:
-        _log(f"{agent}: lost the environment: {exc}")
+        stderr_line(f"{agent}: lost the environment: {exc}")
         return 1
     finally:
         transport.close("agent process ends")
@@ -314,9 +294,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     _die_with_parent(args.parent_pid)
     try:
         config = SelfExConfig(**json.loads(args.selfex_config))
-        repertoire = load_unit_repertoire(args.repertoires, args.unit)
+        repertoire = repertoire_store.load_unit(args.repertoires, args.unit)
     except (OSError, KeyError, ValueError, TypeError) as exc:
-        _log(f"{args.agent}: cannot build the lymphnode: {type(exc).__name__}: {exc}")
+        stderr_line(f"{args.agent}: cannot build the lymphnode: {type(exc).__name__}: {exc}")
         return 2
     try:
         return asyncio.run(run_agent(args, repertoire, config))

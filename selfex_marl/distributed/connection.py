@@ -25,10 +25,12 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import sys
 from collections.abc import Callable
 from typing import Any
 
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, FrameDecoder
+from selfex_marl.messaging.messages import MessageError
 
 
 class FutureQueue:
@@ -207,3 +209,58 @@ class FrameConnection(asyncio.Protocol):
         on_end, self._on_end = self._on_end, None
         if on_end is not None:
             on_end(self._end or "the connection closed")
+
+
+def stderr_line(line: str) -> None:
+    """The default log of every side of the tcp transport: one line on stderr."""
+    print(line, file=sys.stderr, flush=True)
+
+
+class RefusalLog:
+    """What one side of the tcp transport refused or lost: kept as text, and logged.
+
+    Call it with a line; :attr:`lines` holds them all.
+    """
+
+    def __init__(self, log: Callable[[str], None] = stderr_line) -> None:
+        self.lines: list[str] = []
+        self.log = log
+
+    def __call__(self, line: str) -> None:
+        self.lines.append(line)
+        self.log(line)
+
+
+def accept_handshake(
+    connection: FrameConnection, *, who: str, on_first: Callable[[bytes, Callable[[str], None]], None],
+    report: Callable[[str], None], on_end: Callable[[], None] | None = None,
+) -> None:
+    """Makes the first frame of a new incoming ``connection`` its caller's introduction.
+
+    ``on_first(payload, refuse)`` decodes and checks it: it raises (``MessageError``,
+    ``ValueError``) or calls ``refuse(reason)`` to refuse the caller, or hands the
+    connection on (setting its own handlers). A refused connection is aborted; a refusal,
+    or the end of the connection before it was handed on, is reported as
+    ``"{who}: refused a connection from {peer}: {reason}"`` (once). ``on_end`` is called
+    first when the connection ends before it was handed on.
+    """
+    refused: list[str] = []
+
+    def refuse(reason: str) -> None:
+        refused.append(reason)
+        report(f"{who}: refused a connection from {connection.peer}: {reason}")
+        connection.abort(reason)
+
+    def on_frame(payload: bytes) -> None:
+        try:
+            on_first(payload, refuse)
+        except (MessageError, ValueError, RecursionError) as exc:  # WireError is a MessageError
+            refuse(str(exc))
+
+    def ended(reason: str) -> None:
+        if on_end is not None:
+            on_end()
+        if not refused:
+            report(f"{who}: refused a connection from {connection.peer}: {reason}")
+
+    connection.set_handlers(on_frame, ended)

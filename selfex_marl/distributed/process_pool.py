@@ -41,7 +41,13 @@ from typing import Any
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import Failure, Stop
 from selfex_marl.config import CreatureConfig
-from selfex_marl.distributed.connection import FrameConnection, FutureQueue
+from selfex_marl.distributed.connection import (
+    FrameConnection,
+    FutureQueue,
+    RefusalLog,
+    accept_handshake,
+    stderr_line,
+)
 from selfex_marl.distributed.faults import Fault, check_faults
 from selfex_marl.distributed.tcp_transport import HOST
 from selfex_marl.distributed.wire import (
@@ -67,10 +73,6 @@ _POLL = 0.01  # s between two looks at a process that should exit
 
 class TcpStartupError(ConnectionError):
     """The agent processes could not all be started, connected and linked in time."""
-
-
-def _stderr(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
 
 
 class _CommandSink:
@@ -101,8 +103,9 @@ class EnvLink:
         self.agent = agent
         self.commands = _CommandSink(connection)
         self.replies = FutureQueue()
-        self.errors: list[str] = []
-        self._connection, self._on_report, self._log = connection, on_report, log
+        self._refuse = RefusalLog(log)
+        self.errors = self._refuse.lines
+        self._connection, self._on_report = connection, on_report
         connection.set_handlers(self._on_frame, self._on_end)
 
     def _on_frame(self, payload: bytes) -> None:
@@ -124,10 +127,6 @@ class EnvLink:
         if self._connection.bad_frame is not None:
             self._refuse(f"environment: refused a frame from {self.agent}: {reason}; closing its link")
         self.replies.put_nowait(AgentLost(self.agent, reason))
-
-    def _refuse(self, line: str) -> None:
-        self.errors.append(line)
-        self._log(line)
 
     def close(self) -> None:
         """Closes the connection."""
@@ -197,7 +196,7 @@ class AgentProcesses:
                 try:
                     proc.wait(timeout=5.0)
                 except subprocess.TimeoutExpired:
-                    _stderr(f"environment: {agent} (pid {proc.pid}) survived SIGKILL")
+                    stderr_line(f"environment: {agent} (pid {proc.pid}) survived SIGKILL")
 
     def alive(self) -> list[int]:
         """Pids of the processes still running."""
@@ -247,7 +246,7 @@ class ProcessPool:
         connect_timeout: float = 30.0, handshake_timeout: float = 5.0, idle_timeout: float = 300.0,
         stop_timeout: float = 3.0, max_frame: int = DEFAULT_MAX_SIZE,
         command_for: Callable[[str, int, int], list[str]] | None = None,
-        on_listening: Callable[[int], None] | None = None, log: Callable[[str], None] = _stderr,
+        on_listening: Callable[[int], None] | None = None, log: Callable[[str], None] = stderr_line,
     ) -> None:
         self.repertoire_path = Path(repertoire_path)
         self.selfex_config = selfex_config or SelfExConfig()
@@ -257,7 +256,8 @@ class ProcessPool:
         self.handshake_timeout = handshake_timeout
         self.idle_timeout, self.stop_timeout, self.max_frame = idle_timeout, stop_timeout, max_frame
         self._command_for, self._on_listening, self.log = command_for, on_listening, log
-        self.errors: list[str] = []
+        self._refuse = RefusalLog(log)
+        self.errors = self._refuse.lines
         """Refused connections and frames, as text."""
         self.processes: AgentProcesses | None = None
         self._links: dict[str, EnvLink] = {}
@@ -316,36 +316,22 @@ class ProcessPool:
             max_size=self.max_frame, idle_timeout=self.idle_timeout,
             deadline=(self.handshake_timeout, f"no Hello within {self.handshake_timeout:g} s"),
         )
-        refused: list[str] = []
 
-        def refuse(reason: str) -> None:
-            refused.append(reason)
-            self._refuse(f"environment: refused a connection from {connection.peer}: {reason}")
-            connection.abort(reason)
-
-        def on_frame(payload: bytes) -> None:
-            try:
-                hello = decode_to_env(payload)
-                if not isinstance(hello, Hello):
-                    raise WireError(f"expected Hello, got {type(hello).__name__}")
-                future = self._hellos.get(hello.agent)
-                if future is None or future.done():
-                    raise WireError(f"{hello.agent!r} is not an agent of this run, or is connected already")
-                pid = self.processes.procs[hello.agent].pid if self.processes else None
-                if hello.pid != pid:
-                    raise WireError(f"{hello.agent!r} claims pid {hello.pid}, its process is {pid}")
-            except (MessageError, ValueError, RecursionError) as exc:
-                refuse(str(exc))
-                return
+        def on_first(payload: bytes, refuse: Callable[[str], None]) -> None:
+            hello = decode_to_env(payload)
+            if not isinstance(hello, Hello):
+                raise WireError(f"expected Hello, got {type(hello).__name__}")
+            future = self._hellos.get(hello.agent)
+            if future is None or future.done():
+                raise WireError(f"{hello.agent!r} is not an agent of this run, or is connected already")
+            pid = self.processes.procs[hello.agent].pid if self.processes else None
+            if hello.pid != pid:
+                raise WireError(f"{hello.agent!r} claims pid {hello.pid}, its process is {pid}")
             connection.cancel_deadline()
             self._links[hello.agent] = EnvLink(hello.agent, connection, on_report=self._on_report, log=self._refuse)
             future.set_result(hello)
 
-        def on_end(reason: str) -> None:  # before a Hello was accepted
-            if not refused:
-                self._refuse(f"environment: refused a connection from {connection.peer}: {reason}")
-
-        connection.set_handlers(on_frame, on_end)
+        accept_handshake(connection, who="environment", on_first=on_first, report=self._refuse)
         return connection
 
     async def _await_hellos(self) -> dict[str, Hello]:
@@ -411,10 +397,6 @@ class ProcessPool:
             self.log(f"environment: {agent} dropped its link to {neighbour} in interval {envelope.interval}: {reason}")
             self._events.append({"agent": agent, "interval": envelope.interval, "kind": "neighbour_lost",
                                  "neighbour": neighbour})
-
-    def _refuse(self, line: str) -> None:
-        self.errors.append(line)
-        self.log(line)
 
     # ----- the end ----------------------------------------------------------------------
 

@@ -28,11 +28,10 @@ logged, and the callbacks registered with :meth:`TcpTransport.on_loss` are calle
 from __future__ import annotations
 
 import asyncio
-import sys
 from collections.abc import Callable, Collection, Mapping
 
-from selfex_marl.distributed.connection import FrameConnection
-from selfex_marl.distributed.wire import PeerHello, WireError, decode_peer_hello, encode
+from selfex_marl.distributed.connection import FrameConnection, RefusalLog, accept_handshake, stderr_line
+from selfex_marl.distributed.wire import PeerHello, decode_peer_hello, encode
 from selfex_marl.messaging.bus import BusClosed, Inbox, TopologyError
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, encode_payload
 from selfex_marl.messaging.messages import Message, MessageError, message_from_bytes
@@ -42,10 +41,6 @@ HOST = "127.0.0.1"
 
 class PeerTimeout(TimeoutError):
     """A neighbour did not connect, or did not introduce itself, in time."""
-
-
-def _stderr(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
 
 
 class TcpTransport:
@@ -63,15 +58,15 @@ class TcpTransport:
 
     def __init__(
         self, agent: str, *, max_frame: int = DEFAULT_MAX_SIZE, handshake_timeout: float = 5.0,
-        idle_timeout: float = 300.0, record: bool = False, log: Callable[[str], None] = _stderr,
+        idle_timeout: float = 300.0, record: bool = False, log: Callable[[str], None] = stderr_line,
     ) -> None:
         self.agent = agent
         self.max_frame = max_frame
         self.handshake_timeout = handshake_timeout
         self.idle_timeout = idle_timeout
-        self.errors: list[str] = []
+        self._refuse = RefusalLog(log)
+        self.errors = self._refuse.lines
         """Every refused connection or frame, and every lost link, as text."""
-        self._log = log
         self._record = record
         self._inbox = Inbox(agent)
         self._links: dict[str, FrameConnection] = {}
@@ -196,32 +191,20 @@ class TcpTransport:
             deadline=(self.handshake_timeout, f"not linked within {self.handshake_timeout:g} s"),
         )
         self._handshaking.add(connection)
-        refused: list[str] = []
 
-        def refuse(reason: str) -> None:
-            refused.append(reason)
-            self._refuse(f"{self.agent}: refused a connection from {connection.peer}: {reason}")
-            connection.abort(reason)
-
-        def on_frame(payload: bytes) -> None:
-            try:
-                hello = decode_peer_hello(payload)
-            except WireError as exc:
-                refuse(str(exc))
-                return
+        def on_first(payload: bytes, refuse: Callable[[str], None]) -> None:
+            hello = decode_peer_hello(payload)
             if self._expected is None:  # a neighbour may call before our own Setup arrived
                 connection.hold()  # its later frames wait for connect()
                 self._early.append((connection, hello, refuse))
             else:
                 self._on_hello(connection, hello, refuse)
 
-        def on_end(reason: str) -> None:
+        def on_end() -> None:
             self._handshaking.discard(connection)
             self._early = [e for e in self._early if e[0] is not connection]
-            if not refused:
-                self._refuse(f"{self.agent}: refused a connection from {connection.peer}: {reason}")
 
-        connection.set_handlers(on_frame, on_end)
+        accept_handshake(connection, who=self.agent, on_first=on_first, report=self._refuse, on_end=on_end)
         return connection
 
     def _on_hello(self, connection: FrameConnection, hello: PeerHello, refuse: Callable[[str], None]) -> None:
@@ -255,10 +238,6 @@ class TcpTransport:
             pass
         except (MessageError, ValueError, TypeError) as exc:
             self._refuse(f"{self.agent}: refused a frame from {neighbour}: {exc}")
-
-    def _refuse(self, line: str) -> None:
-        self.errors.append(line)
-        self._log(line)
 
     # ----- losses -----------------------------------------------------------------------
 

@@ -39,17 +39,26 @@ def ensure_writable(path: str | os.PathLike, what: str = "output") -> Path:
     return target
 
 
-def write_text(path: str | os.PathLike, text: str) -> None:
-    """Writes ``text`` atomically: a temporary file beside the target, then a rename."""
+def write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Writes ``data`` atomically: a temporary file beside the target, then a rename.
+
+    A reader sees the old file or the new one, never a part; an error leaves no temporary
+    file behind.
+    """
     target = Path(path)
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_text(path: str | os.PathLike, text: str) -> None:
+    """Writes ``text`` (UTF-8) atomically (:func:`write_bytes`)."""
+    write_bytes(path, text.encode())
 
 
 def write_json(path: str | os.PathLike, obj: object) -> None:
