@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from selfex_marl.agents import repertoire_store
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.controller import UnitAgent, unit_rng
@@ -157,7 +158,5 @@ def make_selfex_agents(
 
 def _unit_repertoire(source: str | os.PathLike | Sequence[Repertoire], unit: int) -> Repertoire:
     if isinstance(source, (str, os.PathLike)):
-        from selfex_marl.agents import repertoire_store
-
         return repertoire_store.load_unit(source, unit)
     return source[unit]
