@@ -36,7 +36,7 @@ from pathlib import Path
 import psutil
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.distributed.process_pool import ProcessPool
+from selfex_marl.distributed.process_pool import ProcessPool, selfex_tcp_config
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.pre_experiment import (
     PreExperimentConfig,
@@ -107,7 +107,7 @@ def timed_pair(config: CreatureConfig, pre, seed: int) -> dict[str, float]:
     inproc = _OutsideStepClock()
     run_episode("selfex", config, seed, repertoires=pre.repertoires, observers=[inproc])
     env = CreatureEnv(config)
-    pool = ProcessPool(pre.cache_path)
+    pool = ProcessPool("selfex", selfex_tcp_config(pre.cache_path))
     tcp = _OutsideStepClock(lambda: [p.pid for p in pool.processes.procs.values()])
     runner = EpisodeRunner(env, pool, observers=[tcp])
     start = time.perf_counter()

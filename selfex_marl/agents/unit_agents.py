@@ -52,6 +52,11 @@ class SelfExAgent(UnitAgent):
         self._node = lymphnode
         self._started = False
 
+    @property
+    def lymphnode(self) -> Lymphnode:
+        """The unit's own immune network."""
+        return self._node
+
     def act(self, observation: NDArray[np.float64]) -> NDArray[np.float32]:
         if not self._started:  # Sensing: current orientation -> select antibody (eq. 1)
             self._node.select_initial(observation[ORIENTATION])

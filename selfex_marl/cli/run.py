@@ -11,7 +11,7 @@ from pathlib import Path
 from selfex_marl.agents.registry import resolve_controller
 from selfex_marl.cli.arguments import json_object, positive_int
 from selfex_marl.config import CreatureConfig
-from selfex_marl.distributed.process_pool import run_episode_tcp
+from selfex_marl.distributed.process_pool import run_controller_tcp, selfex_tcp_config
 from selfex_marl.distributed.faults import check_faults, parse_fault
 from selfex_marl.envs.creature_model import unit_name
 from selfex_marl.runtime.io import ensure_writable, write_json
@@ -49,8 +49,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--rrd", metavar="PATH", help="record the run for the rerun viewer (open with: rerun PATH)")
     parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
     parser.add_argument("--transport", choices=TRANSPORTS, default="inprocess",
-                        help="inprocess: one asyncio task per agent; tcp: one OS process per lymphnode "
-                             "(SelfEx only; same result, see docs/distributed.md)")
+                        help="inprocess: one asyncio task per agent; tcp: one OS process per unit "
+                             "(same result, see docs/distributed.md)")
     parser.add_argument("--inject-fault", metavar="KIND:AGENT@INTERVAL", action="append", default=[],
                         help="tcp only, repeatable: e.g. kill:unit_4@3 kills unit_4's process at the start of "
                              "interval 3; the unit turns passive and the run goes on")
@@ -59,9 +59,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
     """Returns the faults to inject, refusing what the transport cannot do."""
-    if args.transport == "tcp" and args.controller != "selfex":
-        raise ValueError(f"--transport tcp runs SelfEx lymphnodes; {args.controller} exchanges no messages, "
-                         "run it in-process")
     if args.inject_fault and args.transport != "tcp":
         raise ValueError("--inject-fault needs --transport tcp (in-process agents share one process)")
     agents = [unit_name(i) for i in range(config.n_units)]
@@ -69,11 +66,14 @@ def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
 
 
 def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faults, **kwargs) -> EpisodeResult:
-    """Runs the episode in-process, or with one process per lymphnode (``--transport tcp``)."""
+    """Runs the episode in-process, or with one process per unit (``--transport tcp``)."""
     if args.transport == "tcp":
         kwargs.pop("repertoires")
-        kwargs.pop("options")
-        return run_episode_tcp(config, repertoire_path, args.seed, faults=faults, **kwargs)
+        options = kwargs.pop("options")
+        selfex_config = kwargs.pop("selfex_config")
+        if args.controller == "selfex":
+            options = {**options, **selfex_tcp_config(repertoire_path, selfex_config)}
+        return run_controller_tcp(args.controller, config, args.seed, options, faults=faults, **kwargs)
     return run_episode(args.controller, config, args.seed, **kwargs)
 
 

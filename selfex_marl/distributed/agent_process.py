@@ -1,9 +1,11 @@
-"""One SelfEx agent in its own OS process: ``python -m selfex_marl.distributed.agent_process``.
+"""One agent in its own OS process: ``python -m selfex_marl.distributed.agent_process``.
 
-The process builds its own lymphnode from the cached pre-experiment file (its unit's
-repertoire), the :class:`~selfex_marl.agents.config.SelfExConfig` and its seed stream
-(``SeedSequence(seed).spawn(n)[unit]``, as :func:`~selfex_marl.runtime.runner.make_selfex_agents`
-does), then:
+The process resolves its controller by name (``--controller``: a built-in, an entry
+point, ``module:factory``) and builds its own unit with the controller's factory, given
+only its own id, the chain, the run's seed and the controller's config (``--config``,
+JSON), exactly as the in-process pool calls it (SelfEx: its lymphnode from the
+pre-experiment cache file named in the config, its seed stream
+``SeedSequence(seed).spawn(n)[unit]``). Then it:
 
 1. listens for its neighbours on 127.0.0.1 and connects to the environment (``Hello``);
 2. gets ``Setup`` (the chain and its neighbours' ports), links to its neighbours
@@ -11,8 +13,12 @@ does), then:
 3. serves the environment's commands with :meth:`~selfex_marl.agents.unit_agents.UnitAgent.serve`
    until ``Stop``, the end of the environment's stream, or ``idle_timeout`` without a command.
 
+A SelfEx agent runs as a :class:`NetworkedSelfExAgent`, which carries on when a
+neighbour is lost; any other controller's agent runs as its factory built it (a lost
+neighbour makes its receive time out, which stops the run).
+
 It imports no physics. Exit status: 0 after ``Stop``, 1 on a failure (reported to the
-environment first when possible), 2 on bad arguments or an unreadable repertoire.
+environment first when possible), 2 on bad arguments or a unit that cannot be built.
 """
 
 from __future__ import annotations
@@ -25,12 +31,9 @@ import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
 
 
-from selfex_marl.agents import repertoire_store
-from selfex_marl.agents.antibody import Repertoire
-from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.controller import UnitAgent, build_agents
 from selfex_marl.agents.link import (
     Command,
     EndInterval,
@@ -40,7 +43,7 @@ from selfex_marl.agents.link import (
     Stop,
 )
 from selfex_marl.agents.lymphnode import Lymphnode
-from selfex_marl.agents.seeding import unit_generator
+from selfex_marl.agents.registry import resolve_controller
 from selfex_marl.agents.unit_agents import SelfExAgent
 from selfex_marl.distributed.connection import FrameConnection, FutureQueue, RefusalLog, stderr_line
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
@@ -60,6 +63,7 @@ from selfex_marl.messaging.bus import (
 )
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
 from selfex_marl.messaging.messages import Message, Round
+from selfex_marl.messaging.schema import MessageSet
 
 
 class _Ended:
@@ -204,11 +208,12 @@ class NetworkedSelfExAgent(SelfExAgent):
             unregister()
 
 
-async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: SelfExConfig) -> int:
+async def run_agent(args: argparse.Namespace, unit_agent: UnitAgent, messages: MessageSet) -> int:
     """Connects, links to the neighbours, serves; returns the exit status."""
     agent = args.agent
-    transport = TcpTransport(agent, max_frame=args.max_frame, handshake_timeout=args.connect_timeout,
-                             idle_timeout=args.idle_timeout, record=args.record)
+    transport = TcpTransport(agent, messages=messages, max_frame=args.max_frame,
+                             handshake_timeout=args.connect_timeout, idle_timeout=args.idle_timeout,
+                             record=args.record)
     link = None
     try:
         port = await transport.listen()
@@ -224,6 +229,8 @@ async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: Se
             return 1
         try:
             topology = ChainTopology(setup.agents)
+            if list(setup.agents) != args.agents:
+                raise ValueError(f"Setup gives the chain {list(setup.agents)}, this process was started for {args.agents}")
             if topology.index(agent) != args.unit:
                 raise ValueError(f"{agent} is at position {topology.index(agent)} of the chain, not {args.unit}")
             neighbours = topology.neighbours(agent)
@@ -235,11 +242,13 @@ async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: Se
         except (PeerTimeout, ValueError, OSError) as exc:
             await link.reply(Failure(agent, f"{type(exc).__name__}: {exc}"))
             return 1
-        node = Lymphnode(agent, repertoire, neighbours, config, unit_generator(args.seed, len(setup.agents), args.unit))
-        bus = MessageBus(setup.agents, timeout=args.neighbour_timeout, transport=transport)
-        unit_agent = NetworkedSelfExAgent(agent, node, transport, args.neighbour_timeout)
-        unit_agent.connect(bus.mailbox(agent))
-        link.annotate = lambda: (transport.take_sent(), unit_agent.take_dropped())
+        if isinstance(unit_agent, SelfExAgent):
+            unit_agent = NetworkedSelfExAgent(agent, unit_agent.lymphnode, transport, args.neighbour_timeout)
+        if messages.types:
+            bus = MessageBus(setup.agents, messages=messages, timeout=args.neighbour_timeout, transport=transport)
+            unit_agent.connect(bus.mailbox(agent))
+        take_dropped = getattr(unit_agent, "take_dropped", dict)
+        link.annotate = lambda: (transport.take_sent(), take_dropped())
         await link.reply(Ready())
         try:
             await unit_agent.serve(link)
@@ -276,9 +285,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--env-port", type=int, required=True, help="port of the environment on 127.0.0.1")
     parser.add_argument("--agent", required=True, help="this agent's id, e.g. unit_3")
     parser.add_argument("--unit", type=int, required=True, help="its index in the chain")
-    parser.add_argument("--repertoires", type=Path, required=True, help="pre-experiment cache file (.npz)")
+    parser.add_argument("--agents", type=lambda text: text.split(","), required=True,
+                        help="the chain's agent ids, comma-separated, in chain order")
+    parser.add_argument("--controller", default="selfex", help="the controller's name (as selfex run --controller)")
+    parser.add_argument("--config", default="{}", help="the controller's config, a JSON object")
     parser.add_argument("--seed", type=int, required=True, help="the run's seed")
-    parser.add_argument("--selfex-config", default="{}", help="SelfExConfig fields as a JSON object")
     parser.add_argument("--record", action="store_true", help="report every message sent")
     parser.add_argument("--neighbour-timeout", type=float, default=5.0, help="s to wait for a neighbour's messages")
     parser.add_argument("--connect-timeout", type=float, default=10.0, help="s to connect and link at start")
@@ -293,13 +304,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _die_with_parent(args.parent_pid)
     try:
-        config = SelfExConfig(**json.loads(args.selfex_config))
-        repertoire = repertoire_store.load_unit(args.repertoires, args.unit)
-    except (OSError, KeyError, ValueError, TypeError) as exc:
-        stderr_line(f"{args.agent}: cannot build the lymphnode: {type(exc).__name__}: {exc}")
+        topology = ChainTopology(args.agents)
+        if topology.index(args.agent) != args.unit:
+            raise ValueError(f"{args.agent} is at position {topology.index(args.agent)} of the chain, not {args.unit}")
+        factory = resolve_controller(args.controller).factory
+        agents, messages = build_agents(factory, [args.agent], topology, args.seed, json.loads(args.config),
+                                        name=f"controller {args.controller!r}")
+    except Exception as exc:  # noqa: BLE001 - whatever the factory raised, named, with exit status 2
+        stderr_line(f"{args.agent}: cannot build its unit: {type(exc).__name__}: {exc}")
         return 2
     try:
-        return asyncio.run(run_agent(args, repertoire, config))
+        return asyncio.run(run_agent(args, agents[args.agent], messages))
     except KeyboardInterrupt:
         return 130
 

@@ -33,13 +33,14 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict
-from pathlib import Path
 from typing import Any
 
 from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.controller import build_agents
 from selfex_marl.agents.link import Failure, Stop
+from selfex_marl.agents.registry import resolve_controller
 from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.connection import (
     FrameConnection,
@@ -62,7 +63,8 @@ from selfex_marl.distributed.wire import (
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.messaging.bus import ChainTopology, traffic_order
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
-from selfex_marl.messaging.messages import Message, MessageError
+from selfex_marl.messaging.messages import SELFEX_MESSAGES, Message, MessageError
+from selfex_marl.messaging.schema import NO_MESSAGES, MessageSet
 from selfex_marl.runtime.observer import EpisodeObserver
 from selfex_marl.runtime.pool import AgentLost
 from selfex_marl.runtime.result import EpisodeResult
@@ -98,8 +100,9 @@ class EnvLink:
 
     def __init__(
         self, agent: str, connection: FrameConnection, *, on_report: Callable[[str, ReportEnvelope], None],
-        log: Callable[[str], None],
+        log: Callable[[str], None], messages: MessageSet = SELFEX_MESSAGES,
     ) -> None:
+        self._messages = messages
         self.agent = agent
         self.commands = _CommandSink(connection)
         self.replies = FutureQueue()
@@ -110,7 +113,7 @@ class EnvLink:
 
     def _on_frame(self, payload: bytes) -> None:
         try:
-            reply = decode_to_env(payload)
+            reply = decode_to_env(payload, self._messages)
             if isinstance(reply, Hello):
                 raise WireError("a second Hello")
             if isinstance(reply, Failure) and reply.agent != self.agent:
@@ -204,14 +207,14 @@ class AgentProcesses:
 
 
 def agent_command(
-    agent: str, unit: int, *, env_port: int, repertoire_path: Path, seed: int, selfex_config: SelfExConfig,
-    record: bool, neighbour_timeout: float, connect_timeout: float, idle_timeout: float, max_frame: int,
+    agent: str, unit: int, *, env_port: int, agents: Sequence[str], controller: str, config: Mapping[str, Any],
+    seed: int, record: bool, neighbour_timeout: float, connect_timeout: float, idle_timeout: float, max_frame: int,
 ) -> list[str]:
     """The command line that starts one agent process."""
     command = [
         sys.executable, "-m", "selfex_marl.distributed.agent_process", "--env-port", str(env_port),
-        "--agent", agent, "--unit", str(unit), "--repertoires", str(repertoire_path), "--seed", str(seed),
-        "--selfex-config", json.dumps(asdict(selfex_config)), "--neighbour-timeout", repr(neighbour_timeout),
+        "--agent", agent, "--unit", str(unit), "--agents", ",".join(agents), "--controller", controller,
+        "--config", json.dumps(config), "--seed", str(seed), "--neighbour-timeout", repr(neighbour_timeout),
         "--connect-timeout", repr(connect_timeout), "--idle-timeout", repr(idle_timeout),
         "--max-frame", str(max_frame), "--parent-pid", str(os.getpid()),
     ]
@@ -219,11 +222,17 @@ def agent_command(
 
 
 class ProcessPool:
-    """An :class:`~selfex_marl.runtime.pool.AgentPool` of one SelfEx agent process per unit, over TCP on 127.0.0.1.
+    """An :class:`~selfex_marl.runtime.pool.AgentPool` of one agent process per unit, over TCP on 127.0.0.1.
+
+    Each process builds its own unit with the controller's factory
+    (:mod:`selfex_marl.distributed.agent_process`). Before starting them, the pool calls
+    the factory once here for every unit, to refuse a broken controller early and to
+    learn the message types the agents declared (it decodes their reports with them);
+    those agents are dropped at once.
 
     Args:
-        repertoire_path: the pre-experiment cache file the agents read their repertoires from.
-        selfex_config: the lymphnodes' constants.
+        controller: the controller's name (:func:`~selfex_marl.agents.registry.resolve_controller`).
+        config: the controller's config, JSON-ready (it crosses to every process).
         record: collect every message for :attr:`EpisodeResult.traffic`.
         faults: faults to inject, checked against the run by
             :func:`~selfex_marl.distributed.faults.check_faults`.
@@ -241,15 +250,21 @@ class ProcessPool:
     """
 
     def __init__(
-        self, repertoire_path: str | os.PathLike, selfex_config: SelfExConfig | None = None, *,
+        self, controller: str = "selfex", config: Mapping[str, Any] | None = None, *,
         record: bool = False, faults: Sequence[Fault] = (), neighbour_timeout: float = 5.0,
         connect_timeout: float = 30.0, handshake_timeout: float = 5.0, idle_timeout: float = 300.0,
         stop_timeout: float = 3.0, max_frame: int = DEFAULT_MAX_SIZE,
         command_for: Callable[[str, int, int], list[str]] | None = None,
         on_listening: Callable[[int], None] | None = None, log: Callable[[str], None] = stderr_line,
     ) -> None:
-        self.repertoire_path = Path(repertoire_path)
-        self.selfex_config = selfex_config or SelfExConfig()
+        self.controller = controller
+        self.config = dict(config or {})
+        try:
+            json.dumps(self.config)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"the config of controller {controller!r} must be JSON-ready for tcp: {exc}") from None
+        self.messages = NO_MESSAGES
+        """The message types the agents declared (known once :meth:`start` built them)."""
         self.record = record
         self.faults = tuple(faults)
         self.neighbour_timeout, self.connect_timeout = neighbour_timeout, connect_timeout
@@ -278,6 +293,9 @@ class ProcessPool:
         """
         loop = asyncio.get_running_loop()
         self._topology, self._seed = ChainTopology(agents), seed
+        factory = resolve_controller(self.controller).factory
+        _, self.messages = build_agents(factory, self._topology.agents, self._topology, seed, self.config,
+                                        name=f"controller {self.controller!r}")
         self._links, self._traffic, self._events, self.processes = {}, [], [], None
         self._hellos = {a: loop.create_future() for a in agents}
         server = await loop.create_server(self._accepted, HOST, 0)
@@ -305,8 +323,8 @@ class ProcessPool:
         if self._command_for is not None:
             return self._command_for(agent, unit, port)
         return agent_command(
-            agent, unit, env_port=port, repertoire_path=self.repertoire_path, seed=self._seed,
-            selfex_config=self.selfex_config, record=self.record, neighbour_timeout=self.neighbour_timeout,
+            agent, unit, env_port=port, agents=self._topology.agents, controller=self.controller,
+            config=self.config, seed=self._seed, record=self.record, neighbour_timeout=self.neighbour_timeout,
             connect_timeout=self.connect_timeout, idle_timeout=self.idle_timeout, max_frame=self.max_frame,
         )
 
@@ -328,7 +346,8 @@ class ProcessPool:
             if hello.pid != pid:
                 raise WireError(f"{hello.agent!r} claims pid {hello.pid}, its process is {pid}")
             connection.cancel_deadline()
-            self._links[hello.agent] = EnvLink(hello.agent, connection, on_report=self._on_report, log=self._refuse)
+            self._links[hello.agent] = EnvLink(hello.agent, connection, on_report=self._on_report, log=self._refuse,
+                                               messages=self.messages)
             future.set_result(hello)
 
         accept_handshake(connection, who="environment", on_first=on_first, report=self._refuse)
@@ -401,7 +420,7 @@ class ProcessPool:
     # ----- the end ----------------------------------------------------------------------
 
     def traffic(self) -> tuple[Message, ...]:
-        return traffic_order(self._traffic, self._topology) if self.record else ()
+        return traffic_order(self._traffic, self._topology, self.messages) if self.record else ()
 
     async def stop(self, live: Sequence[str]) -> None:
         for agent in live:
@@ -420,29 +439,47 @@ class ProcessPool:
             self.processes.kill_all()
 
 
-def run_episode_tcp(
-    config: CreatureConfig, repertoire_path: str | os.PathLike, seed: int = 0, *,
-    selfex_config: SelfExConfig | None = None, record_messages: bool = False,
-    observers: Sequence[EpisodeObserver] = (), reply_timeout: float = 30.0, faults: Sequence[Fault] = (),
-    **options: Any,
+def run_controller_tcp(
+    controller: str, physics: CreatureConfig, seed: int = 0, options: Mapping[str, Any] | None = None, *,
+    record_messages: bool = False, observers: Sequence[EpisodeObserver] = (), reply_timeout: float = 30.0,
+    faults: Sequence[Fault] = (), **pool_options: Any,
 ) -> EpisodeResult:
-    """Runs one SelfEx episode with one process per lymphnode (``selfex run --transport tcp``),
-    for ``config.max_intervals`` intervals.
+    """Runs one episode of ``controller`` with one process per unit (``selfex run --transport tcp``),
+    for ``physics.max_intervals`` intervals.
 
     Gives the result of :func:`~selfex_marl.runtime.runner.run_episode` for the same
-    seed, bit for bit, when no fault happens.
+    controller, config and seed, bit for bit, when no fault happens.
 
     Args:
-        options: further :class:`ProcessPool` arguments (timeouts, ``max_frame``, ``log``).
+        controller: the controller's name (the agent processes resolve it too).
+        physics: the creature.
+        seed: the run's seed.
+        options: the controller's config, JSON-ready.
+        pool_options: further :class:`ProcessPool` arguments (timeouts, ``max_frame``, ``log``).
 
     Raises:
         TcpStartupError: the agents could not be started, connected or linked in time.
-        ValueError: a fault that does not fit the run.
+        ValueError: an unknown controller, a config that is not JSON-ready, a fault that
+            does not fit the run.
     """
-    env = CreatureEnv(config)
+    env = CreatureEnv(physics)
     try:
-        pool = ProcessPool(repertoire_path, selfex_config, record=record_messages,
-                           faults=check_faults(faults, env.possible_agents, config.max_intervals), **options)
-        return EpisodeRunner(env, pool, reply_timeout, observers, log=pool.log).run("selfex", seed)
+        pool = ProcessPool(controller, options, record=record_messages,
+                           faults=check_faults(faults, env.possible_agents, physics.max_intervals), **pool_options)
+        return EpisodeRunner(env, pool, reply_timeout, observers, log=pool.log).run(controller, seed)
     finally:
         env.close()
+
+
+def selfex_tcp_config(repertoire_path: str | os.PathLike, selfex_config: SelfExConfig | None = None) -> dict[str, Any]:
+    """SelfEx's config as it crosses to the agent processes: the cache file's path and the constants."""
+    return {"repertoires": str(repertoire_path), "selfex": asdict(selfex_config or SelfExConfig())}
+
+
+def run_episode_tcp(
+    config: CreatureConfig, repertoire_path: str | os.PathLike, seed: int = 0, *,
+    selfex_config: SelfExConfig | None = None, **options: Any,
+) -> EpisodeResult:
+    """Runs one SelfEx episode with one process per lymphnode: :func:`run_controller_tcp` of
+    ``"selfex"`` with the repertoires of the cache file ``repertoire_path``."""
+    return run_controller_tcp("selfex", config, seed, selfex_tcp_config(repertoire_path, selfex_config), **options)

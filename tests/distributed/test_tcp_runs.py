@@ -22,6 +22,7 @@ from selfex_marl.distributed.process_pool import (
     TcpStartupError,
     agent_command,
     run_episode_tcp,
+    selfex_tcp_config,
 )
 from selfex_marl.distributed.faults import Fault
 from selfex_marl.distributed.wire import Hello, encode
@@ -108,7 +109,7 @@ def test_strangers_at_the_environments_port_are_refused_and_the_run_is_unchanged
 
     errors = []
     env = CreatureEnv(PHYSICS)
-    pool = ProcessPool(pre.cache_path, record=True, log=errors.append,
+    pool = ProcessPool("selfex", selfex_tcp_config(pre.cache_path), record=True, log=errors.append,
                        on_listening=lambda port: threading.Thread(target=attack, args=(port,)).start())
     result = EpisodeRunner(env, pool).run("selfex", 3)
     env.close()
@@ -132,11 +133,11 @@ def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre):
     def command_for(agent, unit, port):
         if agent == "unit_1":
             return sleeper(agent, unit, port)
-        return agent_command(agent, unit, env_port=port, repertoire_path=pre.cache_path, seed=0,
-                             selfex_config=pool.selfex_config, record=False, neighbour_timeout=1.0,
+        return agent_command(agent, unit, env_port=port, agents=env.possible_agents, controller="selfex",
+                             config=pool.config, seed=0, record=False, neighbour_timeout=1.0,
                              connect_timeout=1.5, idle_timeout=10.0, max_frame=1 << 20)
 
-    pool = ProcessPool(pre.cache_path, connect_timeout=1.5, command_for=command_for)
+    pool = ProcessPool("selfex", selfex_tcp_config(pre.cache_path), connect_timeout=1.5, command_for=command_for)
     start = time.monotonic()
     with pytest.raises(TcpStartupError, match=r"\['unit_1'\] did not connect to the environment within 1.5 s"):
         EpisodeRunner(env, pool).run("selfex", 0)
@@ -147,12 +148,29 @@ def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre):
 
 def test_an_agent_that_exits_before_connecting_is_named(pre):
     env = CreatureEnv(PHYSICS)
-    runner = EpisodeRunner(env, ProcessPool("/nonexistent/pre_experiment.npz", connect_timeout=20))
+
+    def command_for(agent, unit, port):  # this process cannot build its unit: it exits with status 2
+        return agent_command(agent, unit, env_port=port, agents=env.possible_agents, controller="selfex",
+                             config={"repertoires": "/nonexistent/pre_experiment.npz"}, seed=0, record=False,
+                             neighbour_timeout=1.0, connect_timeout=20, idle_timeout=10.0, max_frame=1 << 20)
+
+    pool = ProcessPool("selfex", selfex_tcp_config(pre.cache_path), connect_timeout=20, command_for=command_for)
     start = time.monotonic()
     with pytest.raises(TcpStartupError, match=r"process exited with status 2 before connecting"):
-        runner.run("selfex", 0)
+        EpisodeRunner(env, pool).run("selfex", 0)
     assert time.monotonic() - start < 10
     env.close()
+
+
+def test_a_controller_that_cannot_be_built_fails_before_any_process_starts():
+    env = CreatureEnv(PHYSICS)
+    pool = ProcessPool("selfex", {"repertoires": "/nonexistent/pre_experiment.npz"})
+    with pytest.raises(FileNotFoundError):
+        EpisodeRunner(env, pool).run("selfex", 0)
+    assert pool.processes is None
+    env.close()
+    with pytest.raises(ValueError, match="JSON-ready"):
+        ProcessPool("selfex", {"repertoires": object()})
 
 
 class Explodes(EpisodeObserver):
@@ -168,7 +186,7 @@ class Explodes(EpisodeObserver):
 def test_processes_are_cleaned_up_when_the_run_raises(pre, exc):
     pids = []
     env = CreatureEnv(PHYSICS)
-    pool = ProcessPool(pre.cache_path, on_listening=lambda port: pids.append(os.getpid()))
+    pool = ProcessPool("selfex", selfex_tcp_config(pre.cache_path), on_listening=lambda port: pids.append(os.getpid()))
     with pytest.raises(type(exc)):
         EpisodeRunner(env, pool, observers=[Explodes(exc)]).run("selfex", 0)
     env.close()
@@ -196,7 +214,7 @@ def test_cli_tcp_equals_in_process_refuses_bad_faults_and_ctrl_c_leaves_no_orpha
     for args, error in [(["--inject-fault", "kill:unit_1@1"], "--inject-fault needs --transport tcp"),
                         (["--transport", "tcp", "--inject-fault", "kill:unit_7@1"], "no agent 'unit_7'"),
                         (["--transport", "tcp", "--inject-fault", "kill:unit_1@3"], "interval must be in 0..2"),
-                        (["--transport", "tcp", "--controller", "Type2"], "--transport tcp runs SelfEx")]:
+                        (["--transport", "tcp", "--controller", "nope"], "unknown controller 'nope'")]:
         assert cli_main(cli(*args, cache=cache)[3:]) == 2
         assert error in capsys.readouterr().err
 
