@@ -130,6 +130,7 @@ def check_decentralised(
     if not (isinstance(intervals, int) and intervals >= 1):
         raise ValueError(f"intervals must be an int >= 1, got {intervals!r}")
     label, make = _resolve(factory, name)
+    tcp_name = _importable_name(factory, label) if transport == "tcp" else None
     physics = replace(physics or CreatureConfig(), n_units=n_units, max_intervals=intervals)
     config = dict(config or {})
     report = DecentralisationReport(label, n_units, intervals, transport)
@@ -153,7 +154,7 @@ def check_decentralised(
     if transport == "tcp":
         from selfex_marl.distributed.process_pool import run_controller_tcp  # processes only when asked
 
-        tcp = run_controller_tcp(_importable_name(factory, label), physics, seed, config,
+        tcp = run_controller_tcp(tcp_name, physics, seed, config,
                                  record_messages=True, reply_timeout=reply_timeout)
         if tcp.failure:
             raise DecentralisationError("tcp", f"{label}: the tcp run stopped: {tcp.failure}")
@@ -162,6 +163,7 @@ def check_decentralised(
     report.messages = len(first.traffic)
     for message in first.traffic:
         report.message_types[message.TYPE] = report.message_types.get(message.TYPE, 0) + 1
+    report.message_types = dict(sorted(report.message_types.items()))
     return report
 
 
@@ -270,6 +272,11 @@ def _walk(root: UnitAgent) -> dict[int, tuple[object, int | None, str]]:
                 next_queue.append(child)
         queue = next_queue
     return seen
+
+
+def reachable(agent: UnitAgent) -> list[object]:
+    """Every object the reference walk reaches from ``agent`` (see the module docstring)."""
+    return [obj for obj, _, _ in _walk(agent).values()]
 
 
 def _path(seen: dict[int, tuple[object, int | None, str]], target: int) -> str:

@@ -1,4 +1,8 @@
-"""Whole runs with one process per lymphnode: equal to in-process, faults, startup failures, cleanup."""
+"""Whole runs with one process per lymphnode: faults, startup failures, cleanup.
+
+That a tcp run equals the in-process run bit for bit is the kit's tcp check
+(tests/testing/test_kit.py) and the golden files (tests/test_golden.py).
+"""
 
 from __future__ import annotations
 
@@ -51,16 +55,6 @@ class ForceLog(EpisodeObserver):
 @pytest.fixture(scope="module")
 def inprocess(pre):
     return run_episode("selfex", PHYSICS, 3, repertoires=pre.repertoires, record_messages=True)
-
-
-def test_tcp_gives_the_in_process_run_bit_for_bit(pre, inprocess):
-    tcp = run_episode_tcp(PHYSICS, pre.cache_path, 3, record_messages=True)
-    assert tcp.failure is None and tcp.metrics.intervals == INTERVALS
-    assert json.dumps(tcp.to_json()) == json.dumps(inprocess.to_json())
-    assert [m.to_bytes() for m in tcp.traffic] == [m.to_bytes() for m in inprocess.traffic]
-    assert tcp.reports == inprocess.reports  # selections, concentrations, mutations of every node
-    assert all(a.tobytes() == b.tobytes() for a, b in zip(tcp.positions, inprocess.positions))
-    assert tcp.to_json()["faults"] == []
 
 
 def test_a_killed_unit_turns_passive_its_neighbours_carry_on_and_the_run_ends(pre, inprocess):

@@ -1,13 +1,15 @@
-"""The runner and the agents: determinism, decentralisation at the message level, faults."""
+"""The runner and the agents: failures, unknown controllers, the pre-experiment cache, the CLI.
+
+Determinism, the reference walk, the traffic and the round trips of SelfEx and the
+patterns are checked by the decentralisation kit (tests/testing/test_kit.py).
+"""
 
 from __future__ import annotations
 
-import gc
 import json
 import subprocess
 import sys
 import time
-import types
 from dataclasses import replace
 
 import numpy as np
@@ -22,9 +24,6 @@ from selfex_marl.experiments.pre_experiment import (
     PreExperimentConfig,
     run_pre_experiment,
 )
-from selfex_marl.agents.lymphnode import Lymphnode
-from selfex_marl.messaging.bus import MessageBus
-from selfex_marl.messaging.messages import Stimulation, Suppression, message_from_bytes
 from selfex_marl.runtime import EpisodeRunner, InProcessPool, run_episode
 
 N_UNITS = 4
@@ -34,66 +33,6 @@ PHYSICS = CreatureConfig(n_units=N_UNITS, max_intervals=6)
 @pytest.fixture(scope="module")
 def repertoires(small_pre_experiment):
     return small_pre_experiment.repertoires
-
-
-def selfex_run(repertoires, seed=0, **kwargs):
-    return run_episode("selfex", PHYSICS, seed, repertoires=repertoires, record_messages=True, **kwargs)
-
-
-def test_same_seed_identical_run_bit_for_bit(repertoires):
-    first, second = selfex_run(repertoires), selfex_run(repertoires)
-    assert json.dumps(first.to_json()) == json.dumps(second.to_json())
-    assert [m.to_bytes() for m in first.traffic] == [m.to_bytes() for m in second.traffic]
-    assert all(a.tobytes() == b.tobytes() for a, b in zip(first.positions, second.positions))
-    assert first.reports == second.reports
-    assert first.metrics.intervals == 6 and first.failure is None
-
-
-def test_only_stimulation_and_suppression_cross_and_only_between_neighbours(repertoires):
-    result = selfex_run(repertoires)
-    assert result.traffic, "a SelfEx run must exchange messages"
-    index = {f"unit_{i}": i for i in range(N_UNITS)}
-    for message in result.traffic:
-        assert type(message) in (Stimulation, Suppression)
-        assert abs(index[message.sender] - index[message.receiver]) == 1
-        assert message_from_bytes(message.to_bytes()) == message
-    edges = 2 * (N_UNITS - 1)  # directed neighbour pairs
-    per_interval = edges * 1 + edges * 2  # one signal and two amounts per directed pair
-    assert len(result.traffic) == per_interval * result.metrics.intervals
-
-
-def test_pattern_agents_exchange_no_messages():
-    result = run_episode("Type3", PHYSICS, 0, record_messages=True)
-    assert result.traffic == ()
-    assert result.mutations == {"alpha": 0, "beta": 0}
-
-
-def reachable(root, limit=200_000):
-    """Every object reachable from ``root`` by references, not entering modules, classes or code."""
-    seen, stack = {id(root): root}, [root]
-    stop = (types.ModuleType, type, types.FunctionType, types.BuiltinFunctionType, types.CodeType)
-    while stack and len(seen) < limit:
-        for ref in gc.get_referents(stack.pop()):
-            if id(ref) not in seen and not isinstance(ref, stop):
-                seen[id(ref)] = ref
-                stack.append(ref)
-    return seen
-
-
-def test_no_reference_from_one_agent_reaches_another_agents_lymphnode(repertoires):
-    env = CreatureEnv(PHYSICS)
-    pool = InProcessPool.from_factory(make_selfex_agents, env.possible_agents, 0, {"repertoires": repertoires},
-                                      record=True)
-    EpisodeRunner(env, pool).run("selfex", 0)  # after a run, with full mailboxes
-    agents = pool.agents
-    for name, agent in agents.items():
-        found = reachable(agent)
-        nodes = [ref.agent_id for ref in found.values() if isinstance(ref, Lymphnode)]
-        assert nodes == [name]  # the walk does follow the agent's own state, and finds no other lymphnode
-        for other in agents:
-            if other != name:
-                assert id(agents[other]) not in found, f"{name} can reach agent {other}"
-        assert id(env) not in found and id(env.data) not in found
 
 
 class CrashingAgent(UnitAgent):
