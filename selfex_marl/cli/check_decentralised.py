@@ -1,0 +1,51 @@
+"""``selfex check-decentralised``: the decentralisation kit (:mod:`selfex_marl.testing`) on one controller."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import asdict, replace
+from pathlib import Path
+
+from selfex_marl.agents.registry import resolve_controller
+from selfex_marl.cli.arguments import json_object, positive_int
+from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.testing import TRANSPORTS, DecentralisationError, check_decentralised
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Registers the ``check-decentralised`` command."""
+    parser = subparsers.add_parser(
+        "check-decentralised", help="check that a controller is decentralised (references, traffic, round trips, "
+                                    "determinism, tcp)", description=__doc__)
+    parser.add_argument("--controller", metavar="NAME", required=True,
+                        help="as selfex run --controller: a built-in, an entry point, or package.module:factory")
+    parser.add_argument("--controller-config", metavar="JSON", type=json_object, default={},
+                        help="the controller's options, a JSON object")
+    parser.add_argument("--units", type=int, default=3, help="units of the creature (>= 3, default 3)")
+    parser.add_argument("--intervals", type=positive_int, default=3, help="intervals per run (default 3)")
+    parser.add_argument("--transport", choices=TRANSPORTS, default="tcp",
+                        help="tcp (default): also compare with one process per unit; inprocess: skip that")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder (SelfEx)")
+    parser.set_defaults(handler=main)
+
+
+def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+    """Runs ``selfex check-decentralised``: 0 when every check passed, 1 when one failed."""
+    resolve_controller(args.controller)
+    physics = replace(config, n_units=args.units)
+    options = dict(args.controller_config)
+    if args.controller == "selfex":
+        pre = run_pre_experiment(physics, args.selfex_config, cache_dir=args.cache_dir)
+        print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
+        options.update(repertoires=str(pre.cache_path), selfex=asdict(args.selfex_config))
+    try:
+        report = check_decentralised(args.controller, n_units=args.units, intervals=args.intervals,
+                                     transport=args.transport, seed=args.seed, config=options, physics=physics)
+    except DecentralisationError as exc:
+        print(f"NOT decentralised: {args.controller}: {exc}")
+        return 1
+    print(report.summary())
+    return 0
+
