@@ -15,7 +15,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import reproduce
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.experiments.reproduce import INTERRUPTED, prepare_out, report, run_all
-from selfex_marl.experiments.reproduce_runs import CODE_PATHS, RunSpec, load_record, plan_runs
+from selfex_marl.experiments.reproduce_runs import CODE_PATHS, RunSpec, extra_rows, load_record, plan_runs
 from selfex_marl.runtime.io import code_digest, write_json
 
 
@@ -35,6 +35,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="avgΔS (cube edges) below which an interval at a wall counts as stuck (default 0.05)")
     parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
     parser.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
+    parser.add_argument("--controller", metavar="NAME", action="append", default=[],
+                        help="repeatable: an extra row for another controller (an entry point or "
+                             "package.module:factory), run over the SelfEx seeds; see docs/controllers.md")
     parser.set_defaults(handler=main)
 
 
@@ -51,6 +54,7 @@ def validate(args: argparse.Namespace) -> None:
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex reproduce``."""
     validate(args)
+    extra = extra_rows(args.controller)
     out: Path = args.out
     runs_dir = prepare_out(out)
     started = time.perf_counter()
@@ -58,7 +62,8 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     pre = run_pre_experiment(config, selfex, cache_dir=args.cache_dir)
     print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
 
-    specs = plan_runs(config, selfex, args.runs, args.intervals, args.long_intervals, pre.key, code_digest(CODE_PATHS))
+    specs = plan_runs(config, selfex, args.runs, args.intervals, args.long_intervals, pre.key, code_digest(CODE_PATHS),
+                      extra)
     records: dict[str, dict[str, Any]] = {}
     todo: list[tuple[RunSpec, Path]] = []
     for spec in specs:
@@ -82,7 +87,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         return INTERRUPTED
     records.update(computed)
 
-    summary = report(out, config, selfex, args, specs, records, pre)
+    summary = report(out, config, selfex, args, specs, records, pre, extra)
     summary.update({
         "wall_seconds": round(time.perf_counter() - started, 1), "runs_reused": reused,
         "runs_computed": len(computed), "errors": errors,

@@ -43,6 +43,7 @@ from selfex_marl.experiments.reproduce_runs import (
     PATTERN_ROWS,
     SELFEX_ROW,
     TABLE,
+    Row,
     RunSpec,
     execute_run,
     ignore_sigint,
@@ -122,7 +123,8 @@ def run_all(todo: list[tuple[RunSpec, Path]], workers: int, cache_dir: Path | No
 
 
 def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
-           specs: list[RunSpec], records: dict[str, dict[str, Any]], pre: Any) -> dict[str, Any]:
+           specs: list[RunSpec], records: dict[str, dict[str, Any]], pre: Any,
+           extra: tuple[Row, ...] = ()) -> dict[str, Any]:
     """Writes the tables and figures from the records; returns the summary (without timings).
 
     ``args`` holds the options ``runs``, ``intervals``, ``long_intervals``, ``workers`` and
@@ -147,7 +149,7 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
         "SelfExConfig": ", ".join(f"`{k}={v}`" for k, v in asdict(selfex).items()),
     }
     header = tables.header_lines(config, settings)
-    stats = tables.build_tables(by_label, edge)
+    stats = tables.build_tables(by_label, edge, extra)
     tables.write_table2(out, stats, header)
 
     long_order = [SELFEX_ROW.label, *(row.label for row in PATTERN_ROWS)]

@@ -11,6 +11,7 @@ whose key still matches and reruns the others.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import signal
 import time
@@ -22,6 +23,7 @@ import numpy as np
 
 from selfex_marl import __version__
 from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.registry import BUILTIN, resolve_controller
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import ground_xz
 from selfex_marl.runtime.io import write_json
@@ -55,7 +57,7 @@ class Row:
     title: str
     """What the Markdown table shows."""
     controller: str
-    """``"selfex"`` or a pattern name."""
+    """``"selfex"``, a pattern name, or another controller's name (an extra row)."""
     selfex_changes: tuple[tuple[str, object], ...] = ()
     """SelfExConfig fields changed from the base configuration (ablations)."""
 
@@ -76,6 +78,37 @@ ABLATION_ROWS = (
 ROWS = (*PATTERN_ROWS, SELFEX_ROW, *ABLATION_ROWS)
 
 
+def extra_rows(controllers: list[str] | tuple[str, ...]) -> tuple[Row, ...]:
+    """One row per further controller (``selfex reproduce --controller NAME``), checked now.
+
+    Raises:
+        ValueError: an unknown or unloadable controller, a built-in (it has its row), or a
+            name given twice.
+    """
+    for name in controllers:
+        if name in BUILTIN:
+            raise ValueError(f"--controller {name}: a built-in controller has its own row already")
+        resolve_controller(name)
+    if len(set(controllers)) != len(controllers):
+        raise ValueError(f"--controller given twice: {sorted(n for n in controllers if controllers.count(n) > 1)}")
+    return tuple(Row(name.replace(":", "-").replace("/", "-"), name, name) for name in controllers)
+
+
+def controller_code(name: str) -> str:
+    """A digest of the source file of a controller that is not part of this package ("" for a built-in).
+
+    Part of a run's key, so editing your controller reruns its rows.
+    """
+    if name in BUILTIN:
+        return ""
+    factory = resolve_controller(name).factory
+    try:
+        source = Path(inspect.getsourcefile(factory) or "").read_bytes()
+    except (TypeError, OSError):
+        return "unknown"
+    return hashlib.sha256(source).hexdigest()[:20]
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """One episode to run: a row, a seed, a length."""
@@ -92,6 +125,8 @@ class RunSpec:
     """The pre-experiment cache the repertoires come from (SelfEx only)."""
     code: str = ""
     """:func:`code_digest` of the sources that ran it, taken once by the parent."""
+    controller_code: str = ""
+    """:func:`controller_code` of a controller outside the package."""
 
     @property
     def file_name(self) -> str:
@@ -107,6 +142,7 @@ class RunSpec:
             "selfex": asdict(self.selfex) if self.selfex is not None else None,
             "pre_experiment": self.pre_experiment_key,
             "format": RECORD_FORMAT, "version": __version__, "code": self.code,
+            **({"controller_code": self.controller_code} if self.controller_code else {}),
         }
 
     @property
@@ -118,12 +154,13 @@ class RunSpec:
 
 def plan_runs(
     physics: CreatureConfig, selfex: SelfExConfig, runs: int, intervals: int, long_intervals: int,
-    pre_experiment_key: str, code: str = "",
+    pre_experiment_key: str, code: str = "", extra: tuple[Row, ...] = (),
 ) -> list[RunSpec]:
     """Every run of a reproduction, in the order they are reported.
 
     Patterns are deterministic without perturbations (the paper's footnote 2), so they run
     once (seed 0) unless ``physics`` turns perturbations on; then they run over every seed.
+    The ``extra`` rows (other controllers) run over every seed, at Table 2's length.
     """
     pattern_seeds = range(runs) if physics.perturbation_probability > 0 else range(1)
     specs: list[RunSpec] = []
@@ -133,12 +170,16 @@ def plan_runs(
         specs.append(RunSpec(
             row.label, row.controller, seed, intervals if length == TABLE else long_intervals, length,
             physics, config, pre_experiment_key if config is not None else None, code,
+            controller_code(row.controller),
         ))
 
     for row in PATTERN_ROWS:
         for seed in pattern_seeds:
             add(row, seed, TABLE)
     for row in (SELFEX_ROW, *ABLATION_ROWS):
+        for seed in range(runs):
+            add(row, seed, TABLE)
+    for row in extra:
         for seed in range(runs):
             add(row, seed, TABLE)
     for row in (SELFEX_ROW, *PATTERN_ROWS):

@@ -125,8 +125,9 @@ def header_lines(physics: CreatureConfig, settings: dict[str, Any]) -> list[str]
 
 
 def format_table2(pattern_stats: Iterable[dict], selfex_stats: dict, ablation_stats: Iterable[dict],
-                  header: Sequence[str]) -> str:
-    """Table 2 (patterns, SelfEx) beside the paper's, then the ablations, as Markdown."""
+                  header: Sequence[str], other_stats: Sequence[dict] = ()) -> str:
+    """Table 2 (patterns, SelfEx) beside the paper's, then the ablations and any other
+    controllers (``selfex reproduce --controller NAME``), as Markdown."""
     lines = [
         "# Table 2, reproduced", "",
         "Per time interval, averaged over the creature: EnC_tot (energy summed over units) and avgΔS "
@@ -161,6 +162,19 @@ def format_table2(pattern_stats: Iterable[dict], selfex_stats: dict, ablation_st
             f"| {_pm(s['net_travel_mean'], s['net_travel_std'], 3)} | {_percent(s['at_wall_fraction'])} "
             f"| {s['alpha_mean']:.1f} | {s['beta_mean']:.1f} |"
         )
+    if other_stats:
+        lines += [
+            "", "## Other controllers (not in the paper)", "",
+            "Same creature, seeds and intervals as SelfEx above (`selfex reproduce --controller NAME`).", "",
+            "| controller | runs | EnC_tot | avgΔS | net travel | at wall |",
+            "|---|---:|---:|---:|---:|---:|",
+        ]
+        for s in [selfex_stats, *other_stats]:
+            lines.append(
+                f"| {s['title']} | {_runs_cell(s)} | {_pm(s['energy_mean'], s['energy_std'], 2)} "
+                f"| {_pm(s['avg_delta_s_mean'], s['avg_delta_s_std'], 3)} "
+                f"| {_pm(s['net_travel_mean'], s['net_travel_std'], 3)} | {_percent(s['at_wall_fraction'])} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -183,21 +197,23 @@ def format_csv(sections: Sequence[tuple[str, Sequence[dict]]]) -> str:
     return buffer.getvalue()
 
 
-def build_tables(records: dict[str, list[dict[str, Any]]], edge: float) -> dict[str, Any]:
+def build_tables(records: dict[str, list[dict[str, Any]]], edge: float, extra: Sequence[Row] = ()) -> dict[str, Any]:
     """Stats of every row, grouped as the tables show them (rows without records are empty)."""
     return {
         "patterns": [row_stats(row, records.get(row.label, []), edge) for row in PATTERN_ROWS],
         "selfex": row_stats(SELFEX_ROW, records.get(SELFEX_ROW.label, []), edge),
         "ablations": [row_stats(row, records.get(row.label, []), edge) for row in ABLATION_ROWS],
+        "others": [row_stats(row, records.get(row.label, []), edge) for row in extra],
     }
 
 
 def write_table2(out: Path, stats: dict[str, Any], header: Sequence[str]) -> tuple[Path, Path]:
     """Writes ``table2.md`` and ``table2.csv`` under ``out``; returns their paths."""
     md, table_csv = out / "table2.md", out / "table2.csv"
-    write_text(md, format_table2(stats["patterns"], stats["selfex"], stats["ablations"], header))
+    others = stats.get("others", [])
+    write_text(md, format_table2(stats["patterns"], stats["selfex"], stats["ablations"], header, others))
     write_text(table_csv, format_csv([
-        ("table2", [*stats["patterns"], stats["selfex"]]), ("ablation", stats["ablations"]),
+        ("table2", [*stats["patterns"], stats["selfex"]]), ("ablation", stats["ablations"]), ("other", others),
     ]))
     return md, table_csv
 

@@ -30,17 +30,19 @@ from selfex_marl.experiments.obstacles import (  # noqa: E402
     stuck_intervals,
     summarise,
 )
-from selfex_marl.experiments.reproduce_runs import ROWS, load_record, plan_runs  # noqa: E402
+from selfex_marl.experiments.reproduce_runs import ROWS, extra_rows, load_record, plan_runs  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 
+EXAMPLE = Path(__file__).parents[2] / "examples" / "phase_oscillator"
+OTHER = "phase_oscillator:make_agents"  # the example controller, an extra row
 TINY = ("--physics", "n_units=3", "--selfex", "k_a=4",
-        "reproduce", "--runs", "2", "--intervals", "4", "--long-intervals", "6")
+        "reproduce", "--runs", "2", "--intervals", "4", "--long-intervals", "6", "--controller", OTHER)
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("figure5.png", "figure6.png", "figure6_all.png", "figure7.png")
 
 
 def selfex(*args: str, cache: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "SELFEX_CACHE_DIR": str(cache)}
+    env = {**os.environ, "SELFEX_CACHE_DIR": str(cache), "PYTHONPATH": str(EXAMPLE)}
     return subprocess.run([sys.executable, "-m", "selfex_marl.cli", *args],
                           capture_output=True, text=True, timeout=300, env=env)
 
@@ -62,8 +64,9 @@ def test_writes_every_output(tiny):
     out, result = tiny
     for name in ("table2.md", "table2.csv", "obstacles.md", "summary.json", *FIGURES):
         assert (out / name).is_file(), name
-    assert len(list((out / "runs").glob("*.json"))) == 5 + 4 * 2 + 6  # patterns, SelfEx + 3 ablations x 2, long
-    assert "19 to compute" in result.stdout
+    # patterns, (SelfEx + 3 ablations + the other controller) x 2, long
+    assert len(list((out / "runs").glob("*.json"))) == 5 + 5 * 2 + 6
+    assert "21 to compute" in result.stdout
 
 
 def test_table_has_every_row_beside_the_paper(tiny):
@@ -75,8 +78,10 @@ def test_table_has_every_row_beside_the_paper(tiny):
     assert "`n_units=3`" in text and "`force_scale=" in text  # the physics the numbers came from
     assert "`k_a=4`" in text  # and the SelfEx constants, --selfex included
     rows = list(csv.DictReader((out / "table2.csv").open()))
-    assert [r["label"] for r in rows] == [row.label for row in ROWS]
-    assert {r["section"] for r in rows} == {"table2", "ablation"}
+    assert [r["label"] for r in rows] == [row.label for row in ROWS] + ["phase_oscillator-make_agents"]
+    assert {r["section"] for r in rows} == {"table2", "ablation", "other"}
+    other = text[text.index("## Other controllers"):]
+    assert f"| {OTHER} | 2 |" in other and "| SelfEx | 2 |" in other
     by_label = {r["label"]: r for r in rows}
     assert float(by_label["Type3"]["energy_mean"]) > 0 and by_label["Type3"]["paper_energy"] == "10"
     assert by_label["SelfEx-no-mutation"]["alpha_mean"] == "0"  # mutations off means none happened
@@ -100,7 +105,7 @@ def test_summary_and_obstacles(tiny):
     assert summary["physics"]["n_units"] == 3 and summary["settings"]["runs"] == 2
     assert [row["label"] for row in summary["obstacles"]] == ["SelfEx", *PATTERN_NAMES]
     assert all(row["intervals"] == 6 for row in summary["obstacles"])
-    assert summary["errors"] == [] and summary["runs_computed"] == 19
+    assert summary["errors"] == [] and summary["runs_computed"] == 21
     text = (out / "obstacles.md").read_text()
     assert all(f"| {name} | 6 |" in text for name in ("SelfEx", *PATTERN_NAMES))
 
@@ -114,7 +119,7 @@ def test_resume_recomputes_only_the_missing_run(tiny, cache):
     mtimes = {p.name: p.stat().st_mtime_ns for p in runs.glob("*.json")}
     result = selfex(*TINY, "--out", str(out), cache=cache)
     assert result.returncode == 0, result.stderr
-    assert "18 reused" in result.stdout and "1 to compute" in result.stdout
+    assert "20 reused" in result.stdout and "1 to compute" in result.stdout
     assert [line for line in result.stdout.splitlines() if line.startswith("computing")] == [
         "computing SelfEx-table-seed1.json"]
     assert {p.name: p.stat().st_mtime_ns for p in runs.glob("*.json") if p != missing} == mtimes
@@ -160,6 +165,8 @@ def test_bad_arguments_and_unwritable_out_are_refused_before_running(tmp_path, c
         (("reproduce", "--stuck-threshold", "-1", "--out", str(tmp_path / "a")), "--stuck-threshold"),
         (("reproduce", "--out", str(blocker)), "not a folder"),
         (("reproduce", "--out", str(blocker / "sub")), "cannot be written"),
+        (("reproduce", "--controller", "nope", "--out", str(tmp_path / "a")), "unknown controller 'nope'"),
+        (("reproduce", "--controller", "Type1", "--out", str(tmp_path / "a")), "has its own row already"),
     ):
         assert cli.main(list(args)) == 2, args  # in-process: the same entry point, quicker
         captured = capsys.readouterr()
@@ -168,7 +175,8 @@ def test_bad_arguments_and_unwritable_out_are_refused_before_running(tmp_path, c
     assert not (tmp_path / "a").exists()
 
 
-def test_run_keys_follow_what_the_result_depends_on(tmp_path):
+def test_run_keys_follow_what_the_result_depends_on(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(Path(__file__).parents[1] / "testing"))  # breakers, a controller outside
     physics, selfex_config = CreatureConfig(n_units=3), SelfExConfig()
     specs = plan_runs(physics, selfex_config, 2, 4, 6, "prekey")
     assert len(specs) == len({s.file_name for s in specs}) == 19
@@ -186,6 +194,12 @@ def test_run_keys_follow_what_the_result_depends_on(tmp_path):
     path.write_text(json.dumps({"key": spec.key}))
     assert load_record(path, spec.key) == {"key": spec.key}
     assert load_record(path, "other") is None
+    extra = extra_rows(["breakers:make_polite"])
+    with_extra = plan_runs(physics, selfex_config, 2, 4, 6, "prekey", extra=extra)
+    assert [s.file_name for s in with_extra if s.label == "breakers-make_polite"] == [
+        "breakers-make_polite-table-seed0.json", "breakers-make_polite-table-seed1.json"]
+    other = next(s for s in with_extra if s.label == "breakers-make_polite")
+    assert other.controller_code and other.key != replace(other, controller_code="edited").key
     perturbed = plan_runs(replace(physics, perturbation_probability=0.5), selfex_config, 2, 4, 6, "k")
     assert sum(1 for s in perturbed if s.label == "Type1" and s.length == "table") == 2
 
