@@ -26,7 +26,6 @@ operations, so the two copies are exactly equal.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -37,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from selfex_marl.agents import equations as eq
 from selfex_marl.agents.antibody import ORIGIN_ALPHA, ORIGIN_BETA, Repertoire
 from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.messaging.bus import ChainTopology
 from selfex_marl.messaging.messages import (
     Message,
     MessageError,
@@ -157,19 +157,20 @@ class Lymphnode:
     Args:
         agent_id: this unit's agent id, e.g. ``"unit_3"``.
         repertoire: the seeded antibodies, ``config.n_antibodies`` of them.
-        neighbours: agent ids of the chain neighbours (0, 1 or 2).
+        chain: the chain of agent ids: the node's neighbours and their order (ids only).
         config: the constants.
         rng: the node's own generator: roulette of the first selection and β draws.
 
     Raises:
-        ValueError: wrong repertoire size, or a neighbour list with duplicates or itself.
+        ValueError: wrong repertoire size.
+        TopologyError: ``agent_id`` is not in ``chain``.
     """
 
     def __init__(
         self,
         agent_id: str,
         repertoire: Repertoire,
-        neighbours: Sequence[str],
+        chain: ChainTopology,
         config: SelfExConfig,
         rng: np.random.Generator,
     ) -> None:
@@ -177,12 +178,10 @@ class Lymphnode:
             raise ValueError(
                 f"{agent_id}: repertoire has {len(repertoire)} antibodies, config.n_antibodies is {config.n_antibodies}"
             )
-        if len(set(neighbours)) != len(neighbours) or agent_id in neighbours:
-            raise ValueError(f"{agent_id}: neighbours must be distinct other agents, got {list(neighbours)}")
         self._agent_id = agent_id
         # lower chain index first: the order of processing and of the outgoing messages
-        self._neighbours = tuple(sorted(neighbours, key=_chain_key))
-        self._own_event_first = {nb: _chain_key(agent_id) < _chain_key(nb) for nb in self._neighbours}
+        self._neighbours = chain.neighbours(agent_id)
+        self._own_event_first = {nb: chain.index(agent_id) < chain.index(nb) for nb in self._neighbours}
         self._config = config
         self._rng = rng
         self._repertoire = repertoire
@@ -527,11 +526,14 @@ class Lymphnode:
             raise RuntimeError(f"{self.agent_id}: {step}() called out of order; {self._next}() comes next")
 
     def _inbox(self, messages: Sequence[Message], round_: str) -> dict[str, list[Message]]:
-        """Groups this interval's messages of one round by sender, refusing any other."""
+        """Groups this interval's messages of one round by sender, refusing any other.
+
+        The receiver is not checked again: :meth:`Mailbox.send` delivered only to it.
+        """
         inbox: dict[str, list[Message]] = {nb: [] for nb in self.neighbours}
         for msg in messages:
-            if msg.receiver != self.agent_id or msg.sender not in inbox:
-                raise MessageError(f"{self.agent_id}: message from {msg.sender} to {msg.receiver} is not for this node")
+            if msg.sender not in inbox:
+                raise MessageError(f"{self.agent_id}: a message from {msg.sender}, not a neighbour of this node")
             if msg.round != round_ or msg.interval != self._interval:
                 raise MessageError(
                     f"{self.agent_id}: expected round {round_!r} of interval {self._interval}, "
@@ -539,12 +541,6 @@ class Lymphnode:
                 )
             inbox[msg.sender].append(msg)
         return inbox
-
-
-def _chain_key(agent_id: str) -> tuple[str, int, str]:
-    """Orders agent ids by chain index: ``unit_2`` < ``unit_10``; a total order on any ids."""
-    match = re.fullmatch(r"(.*?)(\d+)", agent_id)
-    return (match[1], int(match[2]), agent_id) if match else (agent_id, -1, agent_id)
 
 
 def _quaternion(orientation: ArrayLike) -> NDArray[np.float64]:

@@ -236,7 +236,7 @@ async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: Se
         except (PeerTimeout, ValueError, OSError) as exc:
             await link.reply(Failure(agent, f"{type(exc).__name__}: {exc}"))
             return 1
-        node = Lymphnode(agent, repertoire, neighbours, config, unit_generator(args.seed, len(setup.agents), args.unit))
+        node = Lymphnode(agent, repertoire, topology, config, unit_generator(args.seed, len(setup.agents), args.unit))
         bus = MessageBus(setup.agents, timeout=args.neighbour_timeout, transport=transport)
         unit_agent = NetworkedSelfExAgent(agent, node, bus.mailbox(agent), transport, args.neighbour_timeout)
         link.annotate = lambda: (transport.take_sent(), unit_agent.take_dropped())

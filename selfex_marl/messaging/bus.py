@@ -392,15 +392,9 @@ class Mailbox:
         Raises:
             DeliveryTimeout: not all arrived within the bus timeout.
             BusClosed: the bus was or gets closed, or an agent failed.
-            MessageError: a bad argument, a round received already or skipped, or more
-                than ``count`` messages.
+            MessageError: a round received already or skipped, or more than ``count``
+                messages.
         """
-        if isinstance(interval, bool) or not isinstance(interval, int):
-            raise MessageError(f"interval must be an int, got {interval!r}")
-        if round not in ROUNDS:
-            raise MessageError(f"round must be one of {ROUNDS}, got {round!r}")
-        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
-            raise MessageError(f"count must be a non-negative int, got {count!r}")
         batch = await self._inbox.take(interval, round, count, self._bus.timeout)
         index = self._bus.topology.index
         return tuple(sorted(batch, key=lambda m: (index(m.sender), m.TYPE)))

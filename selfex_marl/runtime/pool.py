@@ -118,7 +118,7 @@ class InProcessPool:
         """One :class:`SelfExAgent` per unit, each with its own lymphnode, generator and mailbox."""
         made: dict[str, UnitAgent] = {}
         for i, agent in enumerate(agents):
-            node = Lymphnode(agent, repertoires[i], bus.topology.neighbours(agent), config,
+            node = Lymphnode(agent, repertoires[i], bus.topology, config,
                              unit_generator(seed, len(agents), i))
             made[agent] = SelfExAgent(agent, node, bus.mailbox(agent))
         return cls(made, bus)

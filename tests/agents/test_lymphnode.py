@@ -23,6 +23,7 @@ from selfex_marl.agents import (
     SelfExConfig,
 )
 from selfex_marl.agents import equations as eq
+from selfex_marl.messaging.bus import ChainTopology, TopologyError
 from selfex_marl.messaging.messages import (
     Message,
     MessageError,
@@ -35,6 +36,7 @@ S = math.sqrt(0.5)
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 QUARTER_X = np.array([S, S, 0.0, 0.0])  # d(IDENTITY, QUARTER_X) = 2 − √2
 HALF_Y = np.array([0.0, 0.0, 1.0, 0.0])  # d(IDENTITY, HALF_Y) = 2
+ALONE = ChainTopology(["unit_0"])  # a chain of one: no neighbours
 
 
 # ----- building and driving chains ---------------------------------------------------------
@@ -66,7 +68,7 @@ def make_chain(n: int, m: int, seed: int, configs: SelfExConfig | Sequence[SelfE
         Lymphnode(
             ids[k],
             random_repertoire(np.random.default_rng([seed, k, 0]), m),
-            [ids[j] for j in (k - 1, k + 1) if 0 <= j < n],
+            ChainTopology(ids),
             configs[k],
             np.random.default_rng([seed, k, 1]),
         )
@@ -170,7 +172,7 @@ def roulette_node(seed: int, roulette_k: int | None, expected: Sequence[float]) 
     conditions = [IDENTITY, IDENTITY, QUARTER_X, QUARTER_X, HALF_Y, HALF_Y]
     rep = fixed_repertoire(conditions, expected, [0.0, 1.0, 0.0, 1.0, 2.0, 0.0])
     cfg = SelfExConfig(n_antibodies=6, antibodies_per_pattern=1, roulette_k=roulette_k)
-    return Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(seed))
+    return Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(seed))
 
 
 def test_roulette_only_among_the_k_nearest_and_never_zero_fitness() -> None:
@@ -197,7 +199,7 @@ def test_action_is_a_copy_of_the_selected_phase() -> None:
     actions[1] = [[0.0, 0.5, -0.5], [1.0, 0.0, 0.0]]
     rep = fixed_repertoire([IDENTITY, QUARTER_X, HALF_Y], [0.1, 0.1, 0.1], [0.0, 0.0, 0.0], actions)
     cfg = SelfExConfig(n_antibodies=3, antibodies_per_pattern=1, roulette_k=1)
-    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(0))
+    node = Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(0))
     assert node.select_initial(QUARTER_X) == 1  # the only candidate with k = 1 is the nearest
     p = node.action(0)
     np.testing.assert_array_equal(p, [0.0, 0.5, -0.5])
@@ -215,7 +217,7 @@ def test_action_is_a_copy_of_the_selected_phase() -> None:
 def test_feedback(observed: float, sign: int, delta: float) -> None:
     rep = fixed_repertoire([IDENTITY, HALF_Y], [0.25, 0.5], [0.0, 0.0])
     cfg = SelfExConfig(n_antibodies=2, antibodies_per_pattern=1, roulette_k=1)
-    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(0))
+    node = Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(0))
     node.select_initial(IDENTITY)
     fb = node.evaluate(observed)
     assert (fb.sign, fb.delta) == (sign, delta) and node.feedback == fb
@@ -232,7 +234,7 @@ def hand_chain() -> list[Lymphnode]:
     ids = ["unit_0", "unit_1", "unit_2"]
     nodes = [
         Lymphnode(ids[k], fixed_repertoire(conditions, expected[k], [0.0, 1.0, 2.0]),
-                  [ids[j] for j in (k - 1, k + 1) if 0 <= j < 3], cfg, np.random.default_rng(k))
+                  ChainTopology(ids), cfg, np.random.default_rng(k))
         for k in range(3)
     ]
     for k, node in enumerate(nodes):
@@ -417,7 +419,7 @@ def exact_tie_node(
     rep = fixed_repertoire([IDENTITY, HALF_Y, HALF_Y], [0.5, 0.25, 0.25], [1.0, 1.0, second_energy], actions)
     cfg = SelfExConfig(n_antibodies=3, antibodies_per_pattern=1, roulette_k=1, mutation=mutation,
                        tie_tolerance=tie_tolerance, k_a=k_a)
-    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(5))
+    node = Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(5))
     assert node.select_initial(IDENTITY) == 0
     node.evaluate(0.25)  # 0.25 < 0.5: s = −1, δ = 0.25 -> P[0→1] = P[0→2] = 1, r = 1 · 1.25
     node.signals(0)
@@ -646,7 +648,7 @@ def test_foreign_or_missing_signals_are_refused() -> None:
     wrong_interval = Stimulation("unit_1", "unit_0", 3, "signal", antibody=0, delta=0.1, antibody_count=3)
     bad_id = Stimulation("unit_1", "unit_0", 4, "signal", antibody=3, delta=0.1, antibody_count=3)
     for messages, match in [
-        ([sig, stranger], "not for this node"),
+        ([sig, stranger], "from unit_7, not a neighbour"),
         ([], "expected one signal"),
         ([sig, sig], "expected one signal"),
         ([wrong_interval], "interval 4"),
@@ -674,10 +676,10 @@ def test_amounts_of_the_wrong_length_are_refused() -> None:
 def test_constructor_checks() -> None:
     rep = random_repertoire(np.random.default_rng(0), 4)
     with pytest.raises(ValueError, match="n_antibodies is 50"):
-        Lymphnode("unit_0", rep, [], SelfExConfig(), np.random.default_rng(0))
+        Lymphnode("unit_0", rep, ALONE, SelfExConfig(), np.random.default_rng(0))
     cfg = SelfExConfig(n_antibodies=4, antibodies_per_pattern=1)
-    with pytest.raises(ValueError, match="neighbours"):
-        Lymphnode("unit_0", rep, ["unit_0"], cfg, np.random.default_rng(0))
-    node = Lymphnode("unit_10", rep, ["unit_11", "unit_9"], cfg, np.random.default_rng(0))
-    assert node.neighbours == ("unit_9", "unit_11")  # chain order, not string order
+    with pytest.raises(TopologyError, match="unknown agent 'unit_5'"):
+        Lymphnode("unit_5", rep, ALONE, cfg, np.random.default_rng(0))
+    node = Lymphnode("c", rep, ChainTopology(["b", "c", "a"]), cfg, np.random.default_rng(0))
+    assert node.neighbours == ("b", "a")  # the chain's order, not the ids' string order
 

@@ -16,7 +16,7 @@ from selfex_marl.distributed.connection import FrameConnection
 from selfex_marl.distributed.process_pool import EnvLink
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
 from selfex_marl.distributed.wire import PeerHello, Setup, encode
-from selfex_marl.messaging.bus import Inbox
+from selfex_marl.messaging.bus import ChainTopology, Inbox
 from selfex_marl.messaging.framing import FrameDecoder, encode_payload
 from selfex_marl.messaging.messages import Stimulation, Suppression, message_from_bytes
 from selfex_marl.runtime.pool import AgentLost
@@ -204,7 +204,7 @@ def test_inbox_discard_forgets_a_lost_senders_pending_messages():
 
 def test_drop_neighbour_keeps_the_other_edge_and_the_cycle(pre):
     rng = np.random.default_rng(0)
-    node = Lymphnode("unit_1", pre.repertoires[1], ["unit_0", "unit_2"], SelfExConfig(), rng)
+    node = Lymphnode("unit_1", pre.repertoires[1], ChainTopology(["unit_0", "unit_1", "unit_2"]), SelfExConfig(), rng)
     before = node.edge_table("unit_0")
     node.drop_neighbour("unit_2")
     assert node.neighbours == ("unit_0",)
@@ -234,7 +234,8 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
             ends[neighbour] = (reader, writer)
         await transport.connect({}, ["unit_0", "unit_2"], timeout=2.0)
         bus = MessageBus(["unit_0", "unit_1", "unit_2"], timeout=0.3, transport=transport)
-        node = Lymphnode("unit_1", pre.repertoires[1], ["unit_0", "unit_2"], SelfExConfig(), np.random.default_rng(0))
+        chain = ChainTopology(["unit_0", "unit_1", "unit_2"])
+        node = Lymphnode("unit_1", pre.repertoires[1], chain, SelfExConfig(), np.random.default_rng(0))
         agent = NetworkedSelfExAgent("unit_1", node, bus.mailbox("unit_1"), transport, silence_timeout=0.3)
         observation = np.zeros(14)
         observation[0], observation[13] = 1.0, 1.0

@@ -315,12 +315,6 @@ def test_a_second_pending_receive_is_refused():
     asyncio.run(main())
 
 
-@pytest.mark.parametrize(("interval", "round_", "count"), [(0.0, "signal", 1), (0, "external", 1), (0, "signal", -1)])
-def test_bad_receive_arguments_are_refused(interval, round_, count):
-    with pytest.raises(MessageError):
-        asyncio.run(MessageBus(AGENTS).mailbox("unit_0").receive(interval, round_, count))
-
-
 # --- time -------------------------------------------------------------------------------
 
 
