@@ -4,7 +4,6 @@ from selfex_marl.agents import repertoire_store
 from selfex_marl.agents.antibody import ORIGIN_ALPHA, ORIGIN_BETA, Repertoire
 from selfex_marl.agents.config import ENVIRONMENT_TERMS, EnvironmentTerm, SelfExConfig
 from selfex_marl.agents.lymphnode import (
-    AdaptReport,
     EdgeCounters,
     Feedback,
     Lymphnode,
@@ -16,7 +15,6 @@ __all__ = [
     "ENVIRONMENT_TERMS",
     "ORIGIN_ALPHA",
     "ORIGIN_BETA",
-    "AdaptReport",
     "EdgeCounters",
     "EnvironmentTerm",
     "Feedback",

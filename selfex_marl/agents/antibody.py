@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 ORIGIN_ALPHA = -1
-"""``origin`` of an antibody created by an α mutation (its parents are in the AdaptReport)."""
+"""``origin`` of an antibody created by an α mutation (its parents are in the IntervalReport)."""
 ORIGIN_BETA = -2
 """``origin`` of an antibody created by a β mutation."""
 

@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from selfex_marl.agents import equations as eq
 from selfex_marl.agents.antibody import ORIGIN_ALPHA, ORIGIN_BETA, Repertoire
 from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.link import IntervalReport
 from selfex_marl.messaging.bus import ChainTopology
 from selfex_marl.messaging.messages import (
     Message,
@@ -46,9 +47,6 @@ from selfex_marl.messaging.messages import (
 
 _UNIT_NORM_TOLERANCE = 1e-6
 
-Forces = tuple[tuple[float, float, float], tuple[float, float, float]]
-
-
 @dataclass(frozen=True, slots=True)
 class Feedback:
     """The evaluation of the selected antibody in one interval (Algorithm 1, EVALUATE)."""
@@ -57,28 +55,6 @@ class Feedback:
     """+1 if ΔS_o >= ΔS_exp of the selected antibody, else -1."""
     delta: float
     """δ = |ΔS_o − ΔS_exp|."""
-
-
-@dataclass(frozen=True, slots=True)
-class AdaptReport:
-    """What :meth:`Lymphnode.adapt` did, for telemetry."""
-
-    alpha: bool
-    """An α mutation happened."""
-    beta: bool
-    """A β mutation (and the reset) happened."""
-    new_ids: tuple[int, ...]
-    """Ids of the new antibodies: (α,) or (α, β)."""
-    alpha_parents: tuple[int, ...]
-    """Ids of the tied antibodies averaged by α; empty without α."""
-    beta_parent: int | None
-    """Id of the antibody selected during the interval, mutated by β; None without β."""
-    new_actions: tuple[Forces, ...]
-    """Force per phase (P, N) of each new antibody, in the order of ``new_ids``."""
-    selected: int
-    """Antibody selected for the next interval."""
-    p_beta: float | None
-    """P_β of eq. 3 drawn against after α; None without α."""
 
 
 class PairCounters(NamedTuple):
@@ -190,6 +166,7 @@ class Lymphnode:
         self._feedback: Feedback | None = None
         self._reset_pending = False  # β since the last signals
         self._mutations = [0, 0]
+        self._p_beta: float | None = None
         self._interval = -1
         self._next = "select_initial"
         self._ext_stimulation = np.zeros(0)
@@ -238,6 +215,11 @@ class Lymphnode:
     def feedback(self) -> Feedback | None:
         """The feedback of the last :meth:`evaluate`."""
         return self._feedback
+
+    @property
+    def p_beta(self) -> float | None:
+        """P_β of eq. 3 that the last α mutation drew β against; None before any α."""
+        return self._p_beta
 
     @property
     def mutation_counts(self) -> tuple[int, int]:
@@ -430,8 +412,12 @@ class Lymphnode:
         self._ext_stimulation, self._ext_suppression = stimulation, suppression
         self._next = "adapt"
 
-    def adapt(self, orientation: ArrayLike) -> AdaptReport:
+    def adapt(self, orientation: ArrayLike) -> IntervalReport:
         """Eq. 2 update of the concentrations, then α / β (eq. 3) and the next selection.
+
+        Returns:
+            The interval's account: the next selection, the feedback sign of the tested
+            antibody, the concentrations after the update and what α / β made.
 
         α is checked on the updated concentrations only, never on the all-equal initial
         or freshly reset ones.
@@ -459,22 +445,19 @@ class Lymphnode:
 
     # ----- internals -------------------------------------------------------------------
 
-    def _meta_dynamics(self, q: NDArray[np.float64]) -> AdaptReport:
+    def _meta_dynamics(self, q: NDArray[np.float64]) -> IntervalReport:
         """α when the top concentration is tied, β inside it with P_β (eq. 3); selection."""
         tied = eq.tied_at_top(self._concentration, self._config.tie_tolerance)
         if not self._config.mutation or len(tied) < 2:
             self._selected = int(np.argmax(self._concentration))
-            return AdaptReport(
-                alpha=False, beta=False, new_ids=(), alpha_parents=(), beta_parent=None,
-                new_actions=(), selected=self._selected, p_beta=None,
-            )
+            return self._report()
         rep, last = self._repertoire, self._selected
         alpha = self._add(  # condition = current orientation, the rest averaged over the tied
             q, eq.alpha_action(rep.actions[tied]), rep.expected_distance[tied].mean(),
             rep.energy[tied].mean(), ORIGIN_ALPHA,
         )
         self._mutations[0] += 1
-        p_beta = eq.beta_probability(self.antibody_count, self._initial_count, self._config.k_a)  # eq. 3
+        p_beta = self._p_beta = eq.beta_probability(self.antibody_count, self._initial_count, self._config.k_a)  # eq. 3
         new_ids = (alpha,)
         beta_parent = None
         if self._rng.random() < p_beta:
@@ -490,10 +473,13 @@ class Lymphnode:
             self._reset_pending = True
         self._selected = new_ids[-1]
         actions = tuple(tuple(tuple(phase) for phase in self._repertoire.actions[i].tolist()) for i in new_ids)
-        return AdaptReport(
-            alpha=True, beta=beta_parent is not None, new_ids=new_ids, alpha_parents=tuple(tied.tolist()),
-            beta_parent=beta_parent, new_actions=actions, selected=self._selected, p_beta=p_beta,
-        )
+        return self._report(alpha=True, beta=beta_parent is not None, new_ids=new_ids,
+                            alpha_parents=tuple(tied.tolist()), beta_parent=beta_parent, new_actions=actions)
+
+    def _report(self, **mutations: object) -> IntervalReport:
+        """The interval's :class:`IntervalReport`, with what α / β made (none by default)."""
+        return IntervalReport(selected=self._selected, feedback=self._feedback.sign,
+                              concentrations=tuple(self._concentration.tolist()), **mutations)
 
     def _add(self, condition: ArrayLike, action: ArrayLike, expected_distance: float, energy: float, origin: int) -> int:
         """Appends an antibody with A = initial_stimulus and zero counters; returns its id."""

@@ -89,21 +89,14 @@ class SelfExAgent(UnitAgent):
 
     async def end_interval(self, command: EndInterval) -> IntervalReport:
         node, mailbox = self._node, self._mailbox
-        feedback = node.evaluate(command.delta_s)  # EVALUATE
+        node.evaluate(command.delta_s)  # EVALUATE
         for message in node.signals(command.interval):
             await mailbox.send(message)
         node.receive_signals(await self._receive(command.interval, "signal", 1))
         for message in node.amounts(command.interval):
             await mailbox.send(message)
         node.receive_amounts(await self._receive(command.interval, "amounts", 2))
-        report = node.adapt(command.observation[ORIENTATION])  # concentrations, α, β, select
-        return IntervalReport(
-            selected=report.selected, feedback=feedback.sign,
-            concentrations=tuple(node.concentrations.tolist()),
-            alpha=report.alpha, beta=report.beta, new_ids=report.new_ids,
-            alpha_parents=report.alpha_parents, beta_parent=report.beta_parent,
-            new_actions=report.new_actions,
-        )
+        return node.adapt(command.observation[ORIENTATION])  # concentrations, α, β, select
 
     async def _receive(self, interval: int, round: Round, per_neighbour: int) -> tuple[Message, ...]:
         """Waits for ``per_neighbour`` messages of (interval, round) from each of the node's neighbours.

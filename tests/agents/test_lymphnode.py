@@ -17,12 +17,12 @@ import pytest
 from selfex_marl.agents import (
     ORIGIN_ALPHA,
     ORIGIN_BETA,
-    AdaptReport,
     Lymphnode,
     Repertoire,
     SelfExConfig,
 )
 from selfex_marl.agents import equations as eq
+from selfex_marl.agents.link import IntervalReport
 from selfex_marl.messaging.bus import ChainTopology, TopologyError
 from selfex_marl.messaging.messages import (
     Message,
@@ -109,7 +109,7 @@ def step(
     script: Script,
     shuffle: np.random.Generator | None = None,
     after_signals: Callable[[list[Lymphnode]], None] | None = None,
-) -> list[AdaptReport]:
+) -> list[IntervalReport]:
     """One interval for every node, each phase for all nodes before the next.
 
     With ``shuffle``, each phase visits the nodes in a random order and messages arrive
@@ -134,7 +134,7 @@ def step(
     if after_signals is not None:
         after_signals(nodes)
     amounts = [m for k in order() for m in nodes[k].amounts(t)]
-    reports: dict[int, AdaptReport] = {}
+    reports: dict[int, IntervalReport] = {}
     for k in order():
         nodes[k].receive_amounts(deliver(amounts, k))
         reports[k] = nodes[k].adapt(script.orientation[t, k])
@@ -441,7 +441,9 @@ def test_concentration_update_by_hand_and_alpha_paper_example() -> None:
     # α: 1 and 2 tie at the top; P (0,0,−1) and (0,1,0) -> (0, 0.5, −0.5); N (1,0,0) and 0 -> (0.5, 0, 0)
     assert (report.alpha, report.beta, report.new_ids, report.alpha_parents) == (True, False, (3,), (1, 2))
     assert report.new_actions == (((0.0, 0.5, -0.5), (0.5, 0.0, 0.0)),)
-    assert report.p_beta == pytest.approx(1e-12)  # eq. 3: (4 − 3)/1e12
+    assert node.p_beta == pytest.approx(1e-12)  # eq. 3: (4 − 3)/1e12
+    assert report.feedback == -1 and report.concentrations == tuple(node.concentrations.tolist())
+    assert report.selected == 3
     rep = node.repertoire
     np.testing.assert_array_equal(rep.conditions[3], IDENTITY)  # the current orientation
     assert (rep.expected_distance[3], rep.energy[3], rep.origin[3]) == (0.25, 1.0, ORIGIN_ALPHA)
@@ -482,7 +484,7 @@ def test_beta_creates_the_flipped_antibody_and_resets() -> None:
     old = a.repertoire
     report, _ = step([a, b], 0, script)
     # eq. 3: M − N = 5 − 4 = 1 -> 1/0.01 clipped to 1
-    assert (report.alpha, report.beta, report.p_beta) == (True, True, 1.0)
+    assert (report.alpha, report.beta, a.p_beta) == (True, True, 1.0)
     assert report.new_ids == (4, 5) and report.alpha_parents == (0, 1, 2, 3) and report.beta_parent == parent
     rep = a.repertoire
     np.testing.assert_allclose(rep.actions[4], old.actions.mean(axis=0))
@@ -517,7 +519,8 @@ def test_n_becomes_m_after_beta() -> None:
     else:
         pytest.fail("no β in 50 seeds")
     # N := M including the β antibody, so the next α has M − N = 1 and P_β = 1/2 (not 2/2)
-    assert step([a, b], 1, script)[0].p_beta == 0.5
+    report = step([a, b], 1, script)[0]
+    assert report.alpha and a.p_beta == 0.5
 
 
 def test_reset_flag_announced_once_after_each_beta() -> None:
@@ -584,7 +587,7 @@ def run_schedule(schedule: str, seed: int) -> list:
 
 def interleaved_step(
     nodes: list[Lymphnode], t: int, script: Script, shuffler: np.random.Generator
-) -> list[AdaptReport]:
+) -> list[IntervalReport]:
     """Each node adapts as soon as its neighbours' amounts are in, before others send theirs."""
     index = {node.agent_id: k for k, node in enumerate(nodes)}
     for k in shuffler.permutation(len(nodes)):
@@ -594,7 +597,7 @@ def interleaved_step(
         nodes[k].receive_signals([m for m in signals if m.receiver == nodes[k].agent_id])
     inbox: dict[int, list[Message]] = defaultdict(list)
     sent: set[int] = set()
-    reports: dict[int, AdaptReport] = {}
+    reports: dict[int, IntervalReport] = {}
     for k in shuffler.permutation(len(nodes)):
         for msg in by_bytes(nodes[k].amounts(t)):
             inbox[index[msg.receiver]].append(msg)
