@@ -34,6 +34,8 @@ UNIT_DELTA_S = f"{METRICS}/unit_delta_s"
 WALL_CONTACTS = f"{METRICS}/wall_contacts"
 
 IMMUNE = "/immune"
+IMMUNE_HEAT_MAP = f"{IMMUNE}/concentrations"
+"""Every unit's concentrations as one tensor per interval: row = unit, column = antibody id."""
 
 EVENTS = "/events"
 MUTATIONS = "/events/mutations"
@@ -54,7 +56,7 @@ def unit(agent: str) -> str:
 
 
 def concentration(agent: str) -> str:
-    """Entity of a unit's antibody concentrations: one series per antibody."""
+    """Entity of a unit's antibody concentrations: a bar chart, one bar per antibody id."""
     return f"{IMMUNE}/{agent}/concentration"
 
 

@@ -47,11 +47,12 @@ from selfex_marl.experiments.metrics import EpisodeMetrics
 from selfex_marl.experiments.runner import EpisodeObserver, EpisodeResult
 from selfex_marl.messaging.messages import Message, Stimulation
 from selfex_marl.telemetry import entities
-from selfex_marl.telemetry.blueprint import build_blueprint
+from selfex_marl.telemetry.blueprint import recording_blueprint
 from selfex_marl.telemetry.scene import log_scene, wxyz_to_xyzw
 
 STIMULATION_COLOUR = (40, 180, 70)
 SUPPRESSION_COLOUR = (220, 50, 50)
+BAR_COLOUR = (90, 160, 230)
 _FEEDBACK_COLOURS = {1: STIMULATION_COLOUR, -1: SUPPRESSION_COLOUR, 0: (150, 150, 150)}
 
 
@@ -161,6 +162,14 @@ def message_arrows(
     return origins, vectors, colours
 
 
+def heat_map(concentrations: Sequence[Sequence[float]]) -> NDArray[np.float64]:
+    """Every unit's concentrations as one matrix: row = unit, column = antibody id, 0 where a unit has none."""
+    matrix = np.zeros((len(concentrations), max(len(c) for c in concentrations)))
+    for row, values in zip(matrix, concentrations):
+        row[:len(values)] = values
+    return matrix
+
+
 def _vector(values: Sequence[float]) -> str:
     return "(" + ", ".join(f"{v:+.2f}" for v in values) + ")"
 
@@ -197,7 +206,7 @@ class RunRecorder(EpisodeObserver):
             raise OSError(f"rrd path {str(self.path)!r} cannot be written: rerun logging is disabled "
                           "(RERUN=off in the environment)")
         try:
-            stream.save(self.path, default_blueprint=build_blueprint(self.agents, immune=controller == "selfex"))
+            stream.save(self.path, default_blueprint=recording_blueprint(config, controller))
         except RuntimeError as exc:  # rerun reports a file it cannot create this way
             raise OSError(f"rrd path {str(self.path)!r} cannot be written: {exc}") from None
         self._recording = stream
@@ -213,7 +222,7 @@ class RunRecorder(EpisodeObserver):
         self._perturbation_rows = _Rows("origins", "vectors")
         self._intervals = _Rows("energy_total", "avg_delta_s", "unit_delta_s")
         self._immune = {agent: _Rows("concentration", "selected", "feedback") for agent in self.agents}
-        self._named_antibodies = dict.fromkeys(self.agents, 0)
+        self._heat_map = _Rows("concentrations")
         self._texts: dict[str, _Rows] = {}
         self._interval_ends: dict[int, tuple[float, int, NDArray[np.float64]]] = {}
         self._centre_path: list[NDArray[np.float64]] = []
@@ -332,8 +341,10 @@ class RunRecorder(EpisodeObserver):
         unit_energy, unit_delta_s = metrics.unit_energy[-1], metrics.unit_delta_s[-1]
         self._intervals.add(*at, energy_total=float(sum(unit_energy)),  # as EpisodeMetrics.energy
                             avg_delta_s=float(np.mean(unit_delta_s)), unit_delta_s=list(unit_delta_s))
+        concentrations: list[Sequence[float]] = []
         for agent in self.agents:
             report = reports.get(agent)
+            concentrations.append(report.concentrations if report is not None else ())
             if report is None:
                 continue
             if report.concentrations and report.selected is not None:
@@ -349,6 +360,8 @@ class RunRecorder(EpisodeObserver):
                 self._text(entities.MUTATIONS, f"{agent} β mutation in interval {interval}: antibody "
                            f"{report.beta_parent} mutated -> antibody {report.new_ids[1]}, "
                            f"P {_vector(action[0])} N {_vector(action[1])}; network reset", "WARN")
+        if any(concentrations):
+            self._heat_map.add(*at, concentrations=heat_map(concentrations))
 
     def on_fault(self, event: dict[str, Any]) -> None:
         """Logs a fault (a killed or lost agent process, a neighbour link given up; tcp transport)."""
@@ -487,24 +500,31 @@ class RunRecorder(EpisodeObserver):
         for agent, rows in self._immune.items():
             if rows:
                 self._flush_immune(agent, rows)
+        if self._heat_map:
+            self._log_rows(entities.IMMUNE_HEAT_MAP, self._heat_map, lambda matrix: rr.Tensor(
+                matrix, dim_names=("unit", "antibody")), "concentrations")
+            self._heat_map.clear()
         for entity, rows in self._texts.items():
             if rows:
                 send(entity, indexes=rows.indexes(),
                      columns=rr.TextLog.columns(text=rows.fields["text"], level=rows.fields["level"]))
                 rows.clear()
 
+    def _log_rows(self, entity: str, rows: _Rows, archetype: Any, field: str) -> None:
+        """Logs one row at a time (tensors of a growing length cannot go in one column)."""
+        stream = self._recording
+        for time, phase, interval, value in zip(rows.time, rows.phase, rows.interval, rows.fields[field]):
+            stream.set_time(entities.SIM_TIME, duration=time)
+            stream.set_time(entities.PHASE, sequence=phase)
+            stream.set_time(entities.INTERVAL, sequence=interval)
+            stream.log(entity, archetype(value))
+        stream.reset_time()
+
     def _flush_immune(self, agent: str, rows: _Rows) -> None:
         send = self._recording.send_columns
         indexes = rows.indexes()
-        concentrations = rows.fields["concentration"]
-        lengths = [len(c) for c in concentrations]
-        send(entities.concentration(agent), indexes=indexes, columns=rr.Scalars.columns(
-            scalars=np.concatenate([np.asarray(c, dtype=np.float64) for c in concentrations])).partition(lengths))
-        width = max(lengths)
-        if width > self._named_antibodies[agent]:  # antibodies only ever get added: name the new series
-            self._recording.log(entities.concentration(agent), rr.SeriesLines(
-                names=[f"antibody {j}" for j in range(width)], widths=1.0), static=True)
-            self._named_antibodies[agent] = width
+        self._log_rows(entities.concentration(agent), rows, lambda values: rr.BarChart(
+            np.asarray(values, dtype=np.float64), color=BAR_COLOUR), "concentration")
         feedback = rows.fields["feedback"]
         colours = np.array([_FEEDBACK_COLOURS.get(int(np.sign(f)), _FEEDBACK_COLOURS[0]) for f in feedback],
                            dtype=np.uint8)

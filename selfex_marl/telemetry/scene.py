@@ -35,7 +35,8 @@ def log_scene(recording: rr.RecordingStream, model: mujoco.MjModel, agents: Sequ
     """Logs, as static data, the world's axes, the floor, the walls and every cube's box.
 
     Geometry is read from the compiled model, so it is what MuJoCo simulates. A cube's
-    box is logged in its body frame on :func:`entities.unit`, which its pose moves.
+    box is logged in its body frame on :func:`entities.unit`, which its pose moves, and
+    labelled with its index in the chain (``unit_3``'s box reads 3).
     """
     recording.log(entities.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)  # MuJoCo: right-handed, z up
     for name in (_FLOOR, *WALLS):
@@ -52,10 +53,10 @@ def log_scene(recording: rr.RecordingStream, model: mujoco.MjModel, agents: Sequ
             half_sizes=[half], centers=[centre], quaternions=[wxyz_to_xyzw(model.geom_quat[geom])],
             colors=[_rgba(model, geom)], fill_mode="solid",
         ), static=True)
-    for agent in agents:
+    for index, agent in enumerate(agents):  # labelled by index only: ten "unit_i" labels pile up
         geom = _geom_id(model, agent)
         recording.log(entities.unit(agent), rr.Boxes3D(
             half_sizes=[model.geom_size[geom]], centers=[model.geom_pos[geom]],
             quaternions=[wxyz_to_xyzw(model.geom_quat[geom])], colors=[_rgba(model, geom)],
-            fill_mode="solid", labels=[agent],
+            fill_mode="solid", labels=[str(index)],
         ), static=True)

@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import rerun.blueprint as rrb
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import WALLS
 from selfex_marl.messaging.messages import Stimulation, Suppression
 from selfex_marl.telemetry import TelemetryConfig, entities
+from selfex_marl.telemetry.blueprint import build_blueprint
 from selfex_marl.telemetry.recorder import (
     STIMULATION_COLOUR,
     SUPPRESSION_COLOUR,
+    heat_map,
     message_arrows,
     poses_per_step,
 )
@@ -33,6 +36,7 @@ def test_entity_set(recorded):
         entities.PERTURBATION_ARROWS, entities.CONFIG, entities.ENERGY_TOTAL, entities.AVG_DELTA_S,
         entities.UNIT_ENERGY, entities.UNIT_DELTA_S, entities.WALL_CONTACTS,
         *(f(a) for a in AGENTS for f in (entities.concentration, entities.selected, entities.feedback)),
+        entities.IMMUNE_HEAT_MAP,
         entities.MUTATIONS, entities.PERTURBATIONS, entities.WALL_CONTACT_EVENTS, entities.RUN_EVENTS,
     }
     assert recorded.recording.entities - {"/__properties"} == expected
@@ -46,6 +50,7 @@ def test_row_counts(recorded):
         assert recording.rows(entities.unit(agent)) == steps + 1  # reset, then every step
         for entity in (entities.concentration(agent), entities.selected(agent), entities.feedback(agent)):
             assert recording.rows(entity) == intervals
+    assert recording.rows(entities.IMMUNE_HEAT_MAP) == intervals
     assert recording.rows(entities.CENTRE_OF_MASS) == steps + 1
     for entity in (entities.UNIT_ENERGY, entities.WALL_CONTACTS, entities.PERTURBATION_ARROWS):
         assert recording.rows(entity) == steps
@@ -78,13 +83,49 @@ def test_metrics_match_the_result(recorded):
 def test_immune_state_matches_the_reports(recorded):
     recording, reports = recorded.recording, recorded.result.reports
     for agent in AGENTS:
-        concentrations = recording.column(entities.concentration(agent), "Scalars:scalars")
-        assert [len(c) for c in concentrations] == [len(r[agent].concentrations) for r in reports]
-        np.testing.assert_allclose(concentrations[-1], reports[-1][agent].concentrations)
+        bars = [row[0] for row in recording.column(entities.concentration(agent), "BarChart:values")]
+        assert [bar["shape"] for bar in bars] == [[len(r[agent].concentrations)] for r in reports]
+        np.testing.assert_allclose(bars[-1]["buffer"], reports[-1][agent].concentrations)
         selected = [row[0] for row in recording.column(entities.selected(agent), "Scalars:scalars")]
         assert selected == [r[agent].selected for r in reports]
         feedback = [row[0] for row in recording.column(entities.feedback(agent), "Scalars:scalars")]
         assert feedback == [r[agent].feedback for r in reports]
+
+
+def test_heat_map_holds_every_units_concentrations(recorded):
+    recording, reports = recorded.recording, recorded.result.reports
+    maps = [row[0] for row in recording.column(entities.IMMUNE_HEAT_MAP, "Tensor:data")]
+    for tensor, row in zip(maps, reports):
+        width = max(len(row[agent].concentrations) for agent in AGENTS)
+        assert tensor["shape"] == [len(AGENTS), width] and tensor["names"] == ["unit", "antibody"]
+    matrix = np.reshape(maps[-1]["buffer"], maps[-1]["shape"])
+    for i, agent in enumerate(AGENTS):  # row i = unit i, zero-padded past its last antibody
+        values = reports[-1][agent].concentrations
+        np.testing.assert_allclose(matrix[i, :len(values)], values)
+        assert not matrix[i, len(values):].any()
+    assert len({len(r[a].concentrations) for r in reports for a in AGENTS}) > 1  # mutations grew the vectors
+
+
+def test_heat_map_pads_short_rows():
+    np.testing.assert_array_equal(heat_map([[0.5, 0.2], [0.1, 0.3, 0.9], ()]),
+                                  [[0.5, 0.2, 0.0], [0.1, 0.3, 0.9], [0.0, 0.0, 0.0]])
+
+
+def test_blueprint_frames_the_creature_and_fits_the_views():
+    blueprint = build_blueprint(AGENTS, length=3.3)
+    (left, right) = blueprint.root_container.contents
+    camera = left.contents[0]
+    assert isinstance(camera, rrb.Spatial3DView) and camera.origin == entities.WORLD
+    eye = camera.properties["EyeControls3D"]
+    assert eye.tracking_entity.as_arrow_array().to_pylist() == [entities.unit("unit_1")]  # the middle cube
+    assert np.linalg.norm(eye.position.as_arrow_array().to_pylist()[0]) > 3.3  # back far enough for the chain
+    views = {type(v).__name__: v for v in right.contents}
+    assert views["TensorView"].origin == entities.IMMUNE_HEAT_MAP
+    tabs = right.contents[-1]
+    assert [tab.name for tab in tabs.contents] == list(AGENTS)
+    assert isinstance(tabs.contents[0].contents[0], rrb.BarChartView)
+    assert build_blueprint(AGENTS, length=3.3, immune=False).root_container.contents[1].contents[1].origin == \
+        entities.UNIT_DELTA_S
 
 
 def test_mutation_events_are_logged(recorded):
