@@ -12,12 +12,13 @@ from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.experiments import (
     baselines,
     calibration,
+    demo,
     pre_experiment,
     reproduce,
     run_command,
 )
 
-COMMANDS = (baselines, run_command, pre_experiment, calibration, reproduce)
+COMMANDS = (demo, baselines, run_command, pre_experiment, calibration, reproduce)
 """Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""
 
 

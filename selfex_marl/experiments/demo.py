@@ -1,0 +1,114 @@
+"""``selfex demo``: the five patterns and SelfEx side by side on a short budget, SelfEx recorded.
+
+The quick start's command: a small Table 2 beside the paper's (one seed, a few dozen
+intervals, where the paper averages 10 SelfEx runs), a rerun recording of the SelfEx
+run with every message between the units, and the line that opens it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments.arguments import positive_int
+from selfex_marl.experiments.baselines import format_table
+from selfex_marl.experiments.io import ensure_writable, write_json, write_text
+from selfex_marl.experiments.paper import TABLE_2_SELFEX_STD
+from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.experiments.runner import EpisodeObserver, run_episode
+from selfex_marl.patterns import PATTERN_NAMES
+
+EXAMPLE = "example: selfex demo --intervals 50 --seed 1 --out out/demo-seed1"
+
+
+class _Progress(EpisodeObserver):
+    """Advances a progress bar by one per interval."""
+
+    def __init__(self, bar: tqdm) -> None:
+        self.bar = bar
+
+    def on_interval(self, interval, reports, metrics) -> None:
+        self.bar.update(1)
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Registers the ``demo`` command."""
+    parser = subparsers.add_parser(
+        "demo", help="the quick start: the five patterns and SelfEx side by side, SelfEx recorded for rerun",
+        description=__doc__.split("\n\n")[0].removeprefix("``selfex demo``: "), epilog=EXAMPLE,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--intervals", type=positive_int, default=50,
+                        help="intervals per run (one interval = T_eval = 2 s simulated)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every run (the environment and SelfEx)")
+    parser.add_argument("--out", type=Path, default=Path("out/demo"),
+                        help="folder for selfex.rrd (the recording), table.md and results.json")
+    parser.add_argument("--cache-dir", type=Path, default=None,
+                        help="pre-experiment cache folder (default: the user's cache, see pre-experiment --help)")
+    parser.set_defaults(handler=main)
+
+
+def _viewer_command(rrd: Path) -> str:
+    """The command that opens ``rrd``: the ``rerun`` installed beside this Python, else the one on PATH."""
+    beside = Path(sys.executable).parent / "rerun"
+    if not beside.exists() or shutil.which("rerun") == str(beside):
+        return f"rerun {rrd}"
+    viewer = os.path.relpath(beside) if beside.is_relative_to(Path.cwd()) else str(beside)
+    return f"{viewer} {rrd}"
+
+
+def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+    """Runs ``selfex demo``."""
+    rrd, table_path, json_path = (ensure_writable(args.out / name, "--out")
+                                  for name in ("selfex.rrd", "table.md", "results.json"))
+    from selfex_marl.telemetry import RunRecorder  # rerun is slow to import: after the checks
+
+    print(f"selfex demo: Table 1's five patterns and SelfEx, {args.intervals} intervals each "
+          f"({args.intervals * config.t_eval:g} s simulated), seed {args.seed}, {config.n_units} units")
+    pre = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir)
+    print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
+    results, failures = {}, 0
+    with tqdm(total=args.intervals * (len(PATTERN_NAMES) + 1), desc="demo", unit="interval",
+              file=sys.stderr, dynamic_ncols=True) as bar:
+        for name in (*PATTERN_NAMES, "selfex"):
+            bar.set_postfix_str(name)
+            observers: list[EpisodeObserver] = [_Progress(bar)]
+            if name == "selfex":
+                with RunRecorder(rrd, config, controller=name, seed=args.seed,
+                                 selfex_config=args.selfex_config) as recorder:
+                    result = run_episode(name, config, args.seed, intervals=args.intervals,
+                                         selfex_config=args.selfex_config, repertoires=pre.repertoires,
+                                         record_messages=True, observers=[*observers, recorder])
+            else:
+                result = run_episode(name, config, args.seed, intervals=args.intervals, observers=observers)
+            for problem in (result.failure, result.metrics.physics_error):
+                if problem:
+                    failures += 1
+                    tqdm.write(f"{name}: stopped early after {result.metrics.intervals} intervals: {problem}",
+                               file=sys.stderr)
+            results["SelfEx" if name == "selfex" else name] = {
+                **result.metrics.summary(), "intervals": result.metrics.intervals, "seed": args.seed,
+                **({"mutations": result.mutations, "messages": len(result.traffic)} if name == "selfex" else {}),
+            }
+    table = "\n".join([
+        f"Mean per interval over {args.intervals} intervals, seed {args.seed}; the paper's columns are "
+        f"Table 2 (SelfEx: the mean of 10 runs, σ {TABLE_2_SELFEX_STD['energy']} and "
+        f"{TABLE_2_SELFEX_STD['avg_delta_s']}).", "",
+        format_table(results), "",
+    ])
+    print(table)
+    selfex = results["SelfEx"]
+    print(f"SelfEx: {selfex['mutations']['alpha']} α and {selfex['mutations']['beta']} β mutations, "
+          f"{selfex['messages']} messages")
+    write_text(table_path, table)
+    write_json(json_path, results)
+    print(f"wrote {table_path} and {json_path}")
+    print(f"SelfEx recording: {rrd}\nopen it with: {_viewer_command(rrd)}")
+    print("the whole comparison (10 runs, 50 and 190 intervals, figures): selfex reproduce --out out/reproduce")
+    return 1 if failures else 0
