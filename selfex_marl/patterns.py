@@ -7,7 +7,7 @@ entries, and the creature's ``EnC_tot`` per interval is 12, 15, 10, 12, 15.
 
 For a chain of ``n`` units other than 10, unit ``i`` plays the column
 ``floor(i * 10 / n)`` of the table: the table is stretched (or sampled) over the chain by
-relative position (choice, SPEC §2).
+relative position (a choice, ``docs/environment.md``).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The antibodies of one lymphnode as a struct of arrays (SPEC §3 'State').
+"""The antibodies of one lymphnode as a struct of arrays (``docs/selfex.md``, "State").
 
 An antibody is ⟨condition, action, expected utility⟩: condition = an orientation q of
 the unit, action = the force per clock phase in the unit's own (paper) frame, utility =

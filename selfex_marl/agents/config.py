@@ -1,4 +1,4 @@
-"""Constants of one SelfEx lymphnode, with the paper's values as defaults (SPEC §3)."""
+"""Constants of one SelfEx lymphnode, with the paper's values as defaults (``docs/selfex.md``)."""
 
 from __future__ import annotations
 

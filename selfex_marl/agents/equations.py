@@ -35,7 +35,7 @@ def fitness(expected_distance: ArrayLike, energy: ArrayLike) -> NDArray[np.float
 
 
 def affinity(positive_count: ArrayLike, pair_count: ArrayLike, last_delta: ArrayLike) -> NDArray[np.float64]:
-    """Eq. 2(b) as counters (SPEC §3): r = P / T · (1 + D), and r = 0 where T = 0.
+    """Eq. 2(b) as counters (``docs/selfex.md``): r = P / T · (1 + D), and r = 0 where T = 0.
 
     Args:
         positive_count: P[i→j], how often i raised its affinity towards j.

@@ -1,4 +1,4 @@
-"""One unit's immune network: the SelfEx lymphnode (Algorithm 1, eq. 1-3; SPEC §3-4).
+"""One unit's immune network: the SelfEx lymphnode (Algorithm 1, eq. 1-3; ``docs/selfex.md``).
 
 A :class:`Lymphnode` knows only its own antibodies, its own observations and the
 messages of its chain neighbours; it holds no reference to another node or to the
@@ -16,7 +16,7 @@ Calls out of this order raise ``RuntimeError``. Amounts are computed from the
 concentrations of the end of the interval before any node adapts (a Jacobi update), so
 the order in which nodes are visited does not matter.
 
-Affinities are counters (SPEC §3 'Affinity as counters'). Internally, for antibodies i, j
+Affinities are counters (a choice, ``docs/selfex.md``). Internally, for antibodies i, j
 of this node: ``T[i, j]`` pair events (symmetric), ``D[i, j]`` δ of the last one,
 ``P[i, j]`` = P[i→j]. Towards each neighbour an edge table indexed [own i, neighbour j]
 holds T, D, ``P_out`` = P[i→j] and ``P_in`` = P[j→i]; the neighbour keeps the same

@@ -1,4 +1,4 @@
-"""Seeding one lymphnode from the pre-experimental phase (SPEC §3 'Initialisation').
+"""Seeding one lymphnode from the pre-experimental phase (``docs/selfex.md``, "The pre-experimental phase").
 
 Each pattern was run with random perturbations; every interval gave one record of the
 unit's orientation at its start, the observed ΔS and the energy. Per pattern, a few

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 FAULT_KINDS = ("kill",)
 """``kill``: SIGKILL the agent's process just before the first phase of the interval."""
 
-_SPEC = re.compile(r"(?P<kind>[a-z]+):(?P<agent>[A-Za-z_][\w]*)@(?P<interval>-?\d+)")
+_FAULT_PATTERN = re.compile(r"(?P<kind>[a-z]+):(?P<agent>[A-Za-z_][\w]*)@(?P<interval>-?\d+)")
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,7 +34,7 @@ def parse_fault(text: str) -> Fault:
     Raises:
         ValueError: not of that form, or an unknown kind.
     """
-    match = _SPEC.fullmatch(text.strip())
+    match = _FAULT_PATTERN.fullmatch(text.strip())
     if match is None:
         raise ValueError(f"--inject-fault {text!r}: expected KIND:AGENT@INTERVAL, e.g. kill:unit_4@3")
     if match["kind"] not in FAULT_KINDS:

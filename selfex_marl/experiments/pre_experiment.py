@@ -1,4 +1,4 @@
-"""The pre-experimental phase: seeds every lymphnode from the five patterns (SPEC §3).
+"""The pre-experimental phase: seeds every lymphnode from the five patterns (``docs/selfex.md``).
 
 "each of the movement patterns described earlier are tested for a variable length of
 time (in terms of multiples of T_eval) to determine utility values. During this phase,

@@ -1,4 +1,4 @@
-"""``selfex reproduce``: the paper's experiments (SPEC §5) end to end, resumable.
+"""``selfex reproduce``: the paper's experiments (``docs/reproduction.md``) end to end, resumable.
 
 What it runs (with ``--runs R``, ``--intervals T``, ``--long-intervals L``):
 

@@ -1,4 +1,4 @@
-"""What crosses between agents, and how: messages, the neighbour bus, socket frames (SPEC §4)."""
+"""What crosses between agents, and how: messages, the neighbour bus, socket frames (``docs/decentralisation.md``)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The asyncio message bus between chain neighbours (SPEC §4).
+"""The asyncio message bus between chain neighbours (``docs/decentralisation.md``).
 
 Each agent holds exactly one :class:`Mailbox`, from :meth:`MessageBus.mailbox`. It can
 send only a :class:`~selfex_marl.messaging.messages.Stimulation` or

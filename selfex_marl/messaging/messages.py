@@ -2,7 +2,7 @@
 
 Both are frozen dataclasses of ids and numbers, checked when built. A message belongs
 to one of two rounds of the external-network exchange at the end of an interval
-(SPEC §4):
+(``docs/decentralisation.md``):
 
 * ``"signal"`` (Figure 4): the sender's selected antibody got positive (``Stimulation``)
   or negative (``Suppression``) feedback. Carries the selected antibody's id, ``δ``,

@@ -290,7 +290,7 @@ def test_counters_after_one_interval_by_hand() -> None:
 
 
 def test_counters_match_a_reference_over_a_scripted_run() -> None:
-    """A plain-Python reading of SPEC §3's pair events, against the vectorised node."""
+    """A plain-Python reading of the pair events (docs/selfex.md), against the vectorised node."""
     n, m, intervals = 3, 5, 8
     nodes = make_chain(n, m, seed=11, configs=SelfExConfig(n_antibodies=m, antibodies_per_pattern=1, mutation=False))
     script = Script.random(n, intervals, seed=12)
