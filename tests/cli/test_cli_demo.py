@@ -15,7 +15,7 @@ from selfex_marl.telemetry import entities
 def test_demo_compares_patterns_and_selfex_and_records_selfex(tmp_path):
     out = tmp_path / "demo"
     result = subprocess.run(
-        [sys.executable, "-m", "selfex_marl.experiments.cli", "--physics", "n_units=3", "demo", "--intervals", "2",
+        [sys.executable, "-m", "selfex_marl.cli", "--physics", "n_units=3", "demo", "--intervals", "2",
          "--seed", "3", "--out", str(out), "--cache-dir", str(tmp_path / "cache")],
         capture_output=True, text=True, timeout=300,
     )
