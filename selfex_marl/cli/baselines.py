@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from selfex_marl.cli.arguments import positive_int
+from selfex_marl.cli.arguments import add_command, positive_int
+from selfex_marl.cli.progress import IntervalProgress, progress_bar
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.baselines import format_table, run_pattern
 from selfex_marl.patterns import PATTERN_NAMES
@@ -14,9 +15,14 @@ from selfex_marl.runtime.io import ensure_writable, write_json
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``baselines`` command."""
-    parser = subparsers.add_parser("baselines", help="run the five pre-coded patterns (Table 2's rows)")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern (default 50)")
-    parser.add_argument("--seed", type=int, default=0, help="environment seed (default 0)")
+    parser = add_command(
+        subparsers, "baselines", summary="run the five pre-coded patterns (Table 2's rows)",
+        description="Runs each pattern of Table 1 and prints its mean EnC_tot and avgΔS per interval beside "
+                    "the paper's Table 2.",
+        examples=["selfex baselines --intervals 50 --json out/baselines.json"],
+    )
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern")
+    parser.add_argument("--seed", type=int, default=0, help="environment seed (perturbations, if any are on)")
     parser.add_argument("--json", metavar="PATH", help="write {pattern: {energy, avg_delta_s}} here")
     parser.set_defaults(handler=main)
 
@@ -27,11 +33,13 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         ensure_writable(args.json, "--json")
     config = replace(config, max_intervals=args.intervals)
     results = {}
-    for name in PATTERN_NAMES:
-        metrics = run_pattern(name, config, seed=args.seed)
-        if metrics.physics_error:
-            print(f"{name}: {metrics.physics_error} after {metrics.intervals} intervals")
-        results[name] = metrics.summary()
+    with progress_bar(args.intervals * len(PATTERN_NAMES), "baselines") as bar:
+        for name in PATTERN_NAMES:
+            bar.set_postfix_str(name)
+            metrics = run_pattern(name, config, seed=args.seed, observers=[IntervalProgress(bar)])
+            if metrics.physics_error:
+                bar.write(f"{name}: {metrics.physics_error} after {metrics.intervals} intervals")
+            results[name] = metrics.summary()
     print(format_table(results))
     if args.json:
         write_json(args.json, results)

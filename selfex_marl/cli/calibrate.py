@@ -8,7 +8,7 @@ from pathlib import Path
 
 import optuna
 
-from selfex_marl.cli.arguments import positive_int
+from selfex_marl.cli.arguments import add_command, positive_int
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.calibration import (
     DEFAULT_STORAGE,
@@ -33,17 +33,21 @@ def _sqlite_path(storage: str) -> Path | None:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``calibrate`` command."""
-    parser = subparsers.add_parser(
-        "calibrate", help="search the physics constants so the patterns match Table 2's avgΔS",
+    parser = add_command(
+        subparsers, "calibrate", summary="search the physics constants so the patterns match Table 2's avgΔS",
+        description="Searches the physics constants with optuna so that the five patterns move the creature by "
+                    "Table 2's avgΔS; resumable: rerun with the same --storage and --study-name to go on "
+                    "(docs/calibration.md).",
+        examples=["selfex calibrate --trials 50", "selfex calibrate --trials 0   # report the stored study"],
     )
     parser.add_argument("--trials", type=int, required=True,
                         help="trials to add to the study (0: report the stored study)")
     parser.add_argument("--storage", default=DEFAULT_STORAGE,
-                        help=f"optuna storage URL; rerun with the same one to resume (default {DEFAULT_STORAGE})")
+                        help="optuna storage URL; rerun with the same one to resume")
     parser.add_argument("--study-name", default=DEFAULT_STUDY_NAME,
-                        help=f"study name inside the storage (default {DEFAULT_STUDY_NAME})")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern (default 50)")
-    parser.add_argument("--seed", type=int, default=0, help="seeds the sampler and the environment (default 0)")
+                        help="study name inside the storage")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern")
+    parser.add_argument("--seed", type=int, default=0, help="seeds the sampler and the environment")
     parser.add_argument("--json", metavar="PATH", help="write the best trial's report here")
     parser.set_defaults(handler=main)
 

@@ -8,45 +8,29 @@ import shutil
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
-from selfex_marl.cli.arguments import positive_int
+from selfex_marl.cli.arguments import add_cache_dir, add_command, positive_int
+from selfex_marl.cli.progress import IntervalProgress, progress_bar
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.baselines import format_table
 from selfex_marl.experiments.demo import CONTROLLERS, run_demo
 from selfex_marl.experiments.paper import TABLE_2_SELFEX_STD
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.runtime.io import ensure_writable, write_json, write_text
-from selfex_marl.runtime.runner import EpisodeObserver
-
-EXAMPLE = "example: selfex demo --intervals 50 --seed 1 --out out/demo-seed1"
-
-
-class _Progress(EpisodeObserver):
-    """Advances a progress bar by one per interval."""
-
-    def __init__(self, bar: tqdm) -> None:
-        self.bar = bar
-
-    def on_interval(self, interval, reports, metrics) -> None:
-        self.bar.update(1)
-
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``demo`` command."""
-    parser = subparsers.add_parser(
-        "demo", help="the quick start: the five patterns and SelfEx side by side, SelfEx recorded for rerun",
+    parser = add_command(
+        subparsers, "demo", summary="the quick start: the five patterns and SelfEx side by side, SelfEx recorded",
         description="Runs Table 1's five patterns and SelfEx on one seed, prints their EnC_tot and avgΔS beside "
                     "the paper's Table 2, and records the SelfEx run for rerun's viewer.",
-        epilog=EXAMPLE, formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        examples=["selfex demo", "selfex demo --intervals 50 --seed 1 --out out/demo-seed1"],
     )
     parser.add_argument("--intervals", type=positive_int, default=50,
-                        help="intervals per run (one interval = T_eval = 2 s simulated)")
+                        help="intervals per run, each T_eval = 2 s simulated")
     parser.add_argument("--seed", type=int, default=0, help="seed of every run (the environment and SelfEx)")
     parser.add_argument("--out", type=Path, default=Path("out/demo"),
                         help="folder for selfex.rrd (the recording), table.md and results.json")
-    parser.add_argument("--cache-dir", type=Path, default=None,
-                        help="pre-experiment cache folder (None: $SELFEX_CACHE_DIR or ~/.cache/selfex-marl)")
+    add_cache_dir(parser)
     parser.set_defaults(handler=main)
 
 
@@ -67,10 +51,9 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
           f"({args.intervals * config.t_eval:g} s simulated), seed {args.seed}, {config.n_units} units")
     pre = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir)
     print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
-    with tqdm(total=args.intervals * len(CONTROLLERS), desc="demo", unit="interval", file=sys.stderr,
-              dynamic_ncols=True) as bar:
+    with progress_bar(args.intervals * len(CONTROLLERS), "demo") as bar:
         result = run_demo(config, args.selfex_config, pre.repertoires, intervals=args.intervals, seed=args.seed,
-                          rrd=rrd, observers=[_Progress(bar)], on_start=bar.set_postfix_str)
+                          rrd=rrd, observers=[IntervalProgress(bar)], on_start=bar.set_postfix_str)
     for problem in result.problems:
         print(problem, file=sys.stderr)
     table = "\n".join([

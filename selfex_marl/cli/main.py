@@ -9,7 +9,13 @@ from dataclasses import fields
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli import baselines, calibrate, demo, pre_experiment, reproduce, run
+from selfex_marl.cli.arguments import HelpFormatter, plain
 from selfex_marl.config import ConfigError, CreatureConfig
+
+DESCRIPTION = ("A chain of cubes in MuJoCo driven by SelfEx, the decentralised idiotypic-network controller of "
+               "Capodieci, Hart & Cabri (ALIFE 14), against the paper's pre-coded movement patterns. "
+               "Start with: selfex demo.")
+"""What ``selfex --help`` says first."""
 
 COMMANDS = (demo, baselines, run, pre_experiment, calibrate, reproduce)
 """Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""
@@ -42,7 +48,12 @@ def selfex_config_from(overrides: Sequence[tuple[str, object]]) -> SelfExConfig:
 
 def build_parser() -> argparse.ArgumentParser:
     """Returns the parser of every sub-command."""
-    parser = argparse.ArgumentParser(prog="selfex", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="selfex", formatter_class=HelpFormatter, description=plain(DESCRIPTION),
+        epilog="examples:\n  selfex demo\n  selfex --physics n_units=5 run --intervals 20 --rrd out/five.rrd\n"
+               "  selfex --selfex k_ext=0 run   # the internal network only\n"
+               "  selfex COMMAND --help         # each command's options and an example",
+    )
     parser.add_argument(
         "--physics", metavar="FIELD=VALUE", action="append", type=_override, default=[],
         help="override a CreatureConfig field, e.g. --physics force_scale=12 (repeatable)",
@@ -51,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--selfex", metavar="FIELD=VALUE", action="append", type=_override, default=[],
         help="override a SelfExConfig field, e.g. --selfex k_ext=0 or --selfex roulette_k=none (repeatable)",
     )
-    subparsers = parser.add_subparsers(dest="command", required=True)
+    subparsers = parser.add_subparsers(dest="command", required=True, title="commands", metavar="COMMAND")
     for module in COMMANDS:
         module.add_parser(subparsers)
     return parser

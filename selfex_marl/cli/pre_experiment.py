@@ -5,15 +5,22 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from selfex_marl.cli.arguments import add_cache_dir, add_command
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.pre_experiment import CACHE_ENV, run_pre_experiment
+from selfex_marl.experiments.pre_experiment import run_pre_experiment
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``pre-experiment`` command."""
-    parser = subparsers.add_parser("pre-experiment", help="run (or find cached) the pre-experimental phase")
+    parser = add_command(
+        subparsers, "pre-experiment", summary="run (or find cached) the pre-experimental phase",
+        description="Runs each pattern with random perturbations and seeds every unit's lymphnode from what it "
+                    "saw (or finds the result cached for this physics and these SelfEx constants), and says "
+                    "where the cache is.",
+        examples=["selfex pre-experiment --refresh"],
+    )
     parser.add_argument("--refresh", action="store_true", help="run it again even if cached")
-    parser.add_argument("--cache-dir", type=Path, help=f"cache folder (default ${CACHE_ENV} or ~/.cache/selfex-marl)")
+    add_cache_dir(parser)
     parser.set_defaults(handler=main)
 
 

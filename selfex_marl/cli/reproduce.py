@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from selfex_marl.cli.arguments import positive_int
+from selfex_marl.cli.arguments import add_cache_dir, add_command, positive_int
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import reproduce
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
@@ -21,19 +21,21 @@ from selfex_marl.runtime.io import code_digest, write_json
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``reproduce`` command."""
-    parser = subparsers.add_parser(
-        "reproduce", help="the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)",
-        description=reproduce.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    parser = add_command(
+        subparsers, "reproduce", summary="the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)",
+        description=reproduce.__doc__,
+        examples=["selfex reproduce --out out/reproduce", "selfex reproduce --out out/quick --runs 2 --intervals 10 "
+                  "--long-intervals 20   # a few minutes"],
     )
-    parser.add_argument("--runs", type=positive_int, default=10, help="SelfEx (and ablation) seeds 0..RUNS-1 (default 10)")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per Table 2 run (default 50)")
+    parser.add_argument("--runs", type=positive_int, default=10, help="SelfEx (and ablation) seeds 0..RUNS-1")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per Table 2 run")
     parser.add_argument("--long-intervals", type=positive_int, default=190,
-                        help="intervals of the long runs: Figure 6 and the walls (default 190)")
+                        help="intervals of the long runs: Figure 6 and the walls")
     parser.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
-                        help=f"worker processes (default all cores: {os.cpu_count()})")
+                        help="worker processes (the default is this machine's core count)")
     parser.add_argument("--stuck-threshold", type=float, default=0.05,
-                        help="avgΔS (cube edges) below which an interval at a wall counts as stuck (default 0.05)")
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
+                        help="avgΔS (cube edges) below which an interval at a wall counts as stuck")
+    add_cache_dir(parser)
     parser.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
     parser.set_defaults(handler=main)
 

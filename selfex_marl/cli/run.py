@@ -7,7 +7,7 @@ import contextlib
 import json
 from pathlib import Path
 
-from selfex_marl.cli.arguments import positive_int
+from selfex_marl.cli.arguments import add_cache_dir, add_command, positive_int
 from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.env_server import run_episode_tcp
 from selfex_marl.distributed.faults import check_faults, parse_fault
@@ -38,14 +38,24 @@ def write_messages(path: str | Path, result: EpisodeResult) -> None:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``run`` command."""
-    parser = subparsers.add_parser("run", help="run one episode of SelfEx or of a pattern")
-    parser.add_argument("--controller", choices=CONTROLLERS, default="selfex")
-    parser.add_argument("--intervals", type=positive_int, default=50)
-    parser.add_argument("--seed", type=int, default=0)
+    parser = add_command(
+        subparsers, "run", summary="run one episode of SelfEx or of a pattern, measured interval by interval",
+        description="Runs one episode of SelfEx or of one of Table 1's patterns through the asyncio runner and "
+                    "prints EnC_tot and avgΔS per interval and a summary.",
+        examples=["selfex run --controller selfex --intervals 50 --seed 0 --rrd out/run.rrd",
+                  "selfex run --controller Type3 --intervals 20 --json out/type3.json",
+                  "selfex run --transport tcp --inject-fault kill:unit_4@3"],
+    )
+    parser.add_argument("--controller", choices=CONTROLLERS, default="selfex",
+                        help="selfex: one SelfEx lymphnode per unit; Type1..Type5: a pre-coded pattern of Table 1")
+    parser.add_argument("--intervals", type=positive_int, default=50,
+                        help="intervals to run, each T_eval = 2 s simulated")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seeds the environment (perturbations) and SelfEx's first roulette selection")
     parser.add_argument("--json", metavar="PATH", help="write the run's summary and per-interval measures")
     parser.add_argument("--messages", metavar="PATH", help="write every message as a JSON line")
     parser.add_argument("--rrd", metavar="PATH", help="record the run for the rerun viewer (open with: rerun PATH)")
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
+    add_cache_dir(parser)
     parser.add_argument("--transport", choices=TRANSPORTS, default="inprocess",
                         help="inprocess: one asyncio task per agent; tcp: one OS process per lymphnode "
                              "(SelfEx only; same result, see docs/distributed.md)")

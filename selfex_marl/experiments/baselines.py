@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from selfex_marl.config import CreatureConfig
 from selfex_marl.runtime.metrics import EpisodeMetrics
 from selfex_marl.experiments.paper import TABLE_2
-from selfex_marl.runtime.runner import run_episode
+from selfex_marl.runtime.runner import EpisodeObserver, run_episode
 
 
-def run_pattern(name: str, config: CreatureConfig, seed: int = 0) -> EpisodeMetrics:
+def run_pattern(name: str, config: CreatureConfig, seed: int = 0,
+                observers: Sequence[EpisodeObserver] = ()) -> EpisodeMetrics:
     """Plays pattern ``name`` for ``config.max_intervals`` intervals through the runner; returns the measures."""
-    return run_episode(name, config, seed).metrics
+    return run_episode(name, config, seed, observers=observers).metrics
 
 
 def format_table(results: dict[str, dict[str, float]]) -> str:

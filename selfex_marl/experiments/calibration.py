@@ -299,6 +299,20 @@ def physics_flags(params: Mapping[str, float]) -> str:
     return " ".join(f"--physics {name}={value!r}" for name, value in params.items())
 
 
+def reproduce_command(report: Mapping[str, Any]) -> str:
+    """The ``selfex baselines`` command line that measures the best trial again.
+
+    It sets the searched constants, every fixed config field the study ran with that
+    differs from the defaults, and the study's intervals and seed: all a score depends on.
+    """
+    settings = report.get("settings") or {}
+    defaults = asdict(CreatureConfig())
+    fixed = {k: v for k, v in settings.get("config", {}).items() if defaults.get(k) != v}
+    flags = physics_flags({**fixed, **report["params"]})
+    tail = " ".join(f"--{name} {settings[name]}" for name in ("intervals", "seed") if name in settings)
+    return " ".join(part for part in ("selfex", flags, "baselines", tail) if part)
+
+
 def format_report(report: Mapping[str, Any]) -> str:
     """Formats :func:`best_report` for the terminal."""
     lines = [
@@ -319,5 +333,5 @@ def format_report(report: Mapping[str, Any]) -> str:
             f"| {name} | {report['measured'][name]:.3f} | {target:.2f} "
             f"| {report['relative_errors'][name]:+.1%} |"
         )
-    lines += ["", "reproduce with:", f"  selfex {physics_flags(report['params'])} baselines"]
+    lines += ["", "reproduce with:", f"  {reproduce_command(report)}"]
     return "\n".join(lines)

@@ -126,34 +126,60 @@ def figure6_all(path: Path, records: Sequence[dict[str, Any]], arena_size: float
     return _save(fig, path)
 
 
+PATTERN_STYLES = {  # Figure 7's patterns: the cheapest, then the costliest two
+    "Type3": {"color": "tab:green", "linestyle": "-", "marker": "s"},
+    "Type2": {"color": "tab:red", "linestyle": "--", "marker": "^"},
+    "Type5": {"color": "tab:orange", "linestyle": ":", "marker": "o"},
+}
+
+
+def selfex_label(runs: int) -> str:
+    """Legend label of SelfEx's thick line: the run itself, or the mean of several."""
+    return "SelfEx, one run" if runs == 1 else f"SelfEx, mean of {runs} runs"
+
+
 def figure7(path: Path, selfex: Sequence[dict[str, Any]], patterns: dict[str, dict[str, Any]]) -> Path:
-    """EnC_tot over time of SelfEx (every run and their mean) against Type3 and Type2/Type5."""
+    """EnC_tot over time of SelfEx (every run and their mean) against Type3 and Type2/Type5.
+
+    One legend, under both plots, off the data. Patterns whose lines coincide (Type2 and
+    Type5 both spend 15 per interval) are told apart by their markers, set at staggered
+    intervals, and their labels say which they coincide with.
+    """
     fig, (per_interval, cumulative) = plt.subplots(1, 2, figsize=(12, 4.5))
     length = min(len(r["result"]["per_interval"]["energy"]) for r in selfex)
     energies = np.array([r["result"]["per_interval"]["energy"][:length] for r in selfex])
     t = np.arange(1, length + 1)
-    for row in energies:
-        per_interval.plot(t, row, color=SELFEX_COLOUR, alpha=0.2, linewidth=0.8)
-        cumulative.plot(t, np.cumsum(row), color=SELFEX_COLOUR, alpha=0.2, linewidth=0.8)
-    mean = energies.mean(axis=0)
-    per_interval.plot(t, mean, color=SELFEX_COLOUR, linewidth=2.2, zorder=3,
-                      label=f"SelfEx, mean of {len(selfex)} runs")
-    cumulative.plot(t, np.cumsum(energies, axis=1).mean(axis=0), color=SELFEX_COLOUR, linewidth=2.2, zorder=3,
-                    label=f"SelfEx, mean of {len(selfex)} runs")
-    styles = {"Type3": ("tab:green", "-"), "Type2": ("tab:red", "--"), "Type5": ("tab:orange", ":")}
-    for name, (colour, style) in styles.items():
+    if len(selfex) > 1:
+        for i, row in enumerate(energies):
+            label = "SelfEx, each run" if i == 0 else None
+            per_interval.plot(t, row, color=SELFEX_COLOUR, alpha=0.2, linewidth=0.8, label=label)
+            cumulative.plot(t, np.cumsum(row), color=SELFEX_COLOUR, alpha=0.2, linewidth=0.8)
+    per_interval.plot(t, energies.mean(axis=0), color=SELFEX_COLOUR, linewidth=2.2, zorder=3,
+                      label=selfex_label(len(selfex)))
+    cumulative.plot(t, np.cumsum(energies, axis=1).mean(axis=0), color=SELFEX_COLOUR, linewidth=2.2, zorder=3)
+    drawn: dict[str, np.ndarray] = {}
+    every = max(1, length // 10)
+    for offset, (name, style) in enumerate(PATTERN_STYLES.items()):
         if name not in patterns:
             continue
-        series = np.asarray(patterns[name]["result"]["per_interval"]["energy"][:length])
+        series = np.asarray(patterns[name]["result"]["per_interval"]["energy"][:length], dtype=float)
+        same = [other for other, values in drawn.items() if np.array_equal(values, series)]
+        label = f"{name} (same line as {', '.join(same)})" if same else name
+        drawn[name] = series
         tt = np.arange(1, len(series) + 1)
-        per_interval.plot(tt, series, color=colour, linestyle=style, linewidth=1.8, label=name)
-        cumulative.plot(tt, np.cumsum(series), color=colour, linestyle=style, linewidth=1.8, label=name)
+        marks = {"markevery": (offset * every // len(PATTERN_STYLES), every), "markersize": 6, "linewidth": 1.8}
+        per_interval.plot(tt, series, label=label, **style, **marks)
+        cumulative.plot(tt, np.cumsum(series), **style, **marks)
     per_interval.set_xlabel("interval")
     per_interval.set_ylabel("EnC_tot per interval")
     per_interval.set_title("Figure 7: energy per interval")
-    per_interval.legend(fontsize=8)
     cumulative.set_xlabel("interval")
     cumulative.set_ylabel("EnC_tot, cumulative")
     cumulative.set_title("energy consumed so far")
-    cumulative.legend(fontsize=8)
+    for ax in (per_interval, cumulative):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    handles, labels = per_interval.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=9, frameon=False,
+               bbox_to_anchor=(0.5, -0.02))
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     return _save(fig, path)

@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import asdict
 from pathlib import Path
 
 import optuna
@@ -20,6 +21,7 @@ from selfex_marl.experiments.calibration import (
     CalibrationPhysicsError,
     calibration_error,
     physics_flags,
+    reproduce_command,
     relative_errors,
     run_study,
 )
@@ -88,6 +90,13 @@ def test_search_space_fields_exist_and_mass_is_not_searched():
 def test_physics_flags_reproduce_the_values():
     flags = physics_flags({"force_scale": 9.5, "friction": 1.0})
     assert flags == "--physics force_scale=9.5 --physics friction=1.0"
+
+
+def test_reproduce_command_carries_everything_the_score_depends_on():
+    fixed = {k: v for k, v in asdict(CreatureConfig()).items() if k not in {r.name for r in SEARCH_SPACE}}
+    report = {"params": {"force_scale": 9.5}, "settings": {"intervals": 7, "seed": 2, "config": {**fixed, "n_units": 5}}}
+    assert reproduce_command(report) == ("selfex --physics n_units=5 --physics force_scale=9.5 baselines "
+                                         "--intervals 7 --seed 2")
 
 
 # -- the study, with a fast stand-in for the physics --------------------------------------
@@ -178,6 +187,14 @@ def test_cli_end_to_end(tmp_path):
     for name in PATTERN_NAMES:
         assert f"| {name} |" in result.stdout
     assert physics_flags(report["params"]) in result.stdout
+    command = result.stdout.split("reproduce with:\n", 1)[1].split("\n", 1)[0].split()
+    assert command[0] == "selfex" and command[-4:] == ["--intervals", "1", "--seed", "0"]
+    again = _selfex(*command[1:])  # the printed line gives the best trial's numbers again
+    assert again.returncode == 0, again.stderr
+    for name in PATTERN_NAMES:
+        assert f"| {name} | {report['measured'][name]:.3f} |" in result.stdout
+        row = next(line for line in again.stdout.splitlines() if line.startswith(f"| {name} |"))
+        assert row.split("|")[4].strip() == f"{report['measured'][name]:.3f}"
     # the same storage resumes the study
     result = _selfex(*args)
     assert result.returncode == 0, result.stderr
