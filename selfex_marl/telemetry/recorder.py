@@ -162,9 +162,12 @@ def message_arrows(
     return origins, vectors, colours
 
 
-def heat_map(concentrations: Sequence[Sequence[float]]) -> NDArray[np.float64]:
-    """Every unit's concentrations as one matrix: row = unit, column = antibody id, 0 where a unit has none."""
-    matrix = np.zeros((len(concentrations), max(len(c) for c in concentrations)))
+def heat_map(concentrations: Sequence[Sequence[float]]) -> NDArray[np.float32]:
+    """Every unit's concentrations as one matrix: row = unit, column = antibody id, 0 where a unit has none.
+
+    float32, as the bar charts: pictures need no more, and the file stays half as big.
+    """
+    matrix = np.zeros((len(concentrations), max(len(c) for c in concentrations)), dtype=np.float32)
     for row, values in zip(matrix, concentrations):
         row[:len(values)] = values
     return matrix
@@ -524,7 +527,7 @@ class RunRecorder(EpisodeObserver):
         send = self._recording.send_columns
         indexes = rows.indexes()
         self._log_rows(entities.concentration(agent), rows, lambda values: rr.BarChart(
-            np.asarray(values, dtype=np.float64), color=BAR_COLOUR), "concentration")
+            np.asarray(values, dtype=np.float32), color=BAR_COLOUR), "concentration")
         feedback = rows.fields["feedback"]
         colours = np.array([_FEEDBACK_COLOURS.get(int(np.sign(f)), _FEEDBACK_COLOURS[0]) for f in feedback],
                            dtype=np.uint8)

@@ -85,7 +85,7 @@ def test_immune_state_matches_the_reports(recorded):
     for agent in AGENTS:
         bars = [row[0] for row in recording.column(entities.concentration(agent), "BarChart:values")]
         assert [bar["shape"] for bar in bars] == [[len(r[agent].concentrations)] for r in reports]
-        np.testing.assert_allclose(bars[-1]["buffer"], reports[-1][agent].concentrations)
+        np.testing.assert_allclose(bars[-1]["buffer"], reports[-1][agent].concentrations, rtol=1e-6)  # float32
         selected = [row[0] for row in recording.column(entities.selected(agent), "Scalars:scalars")]
         assert selected == [r[agent].selected for r in reports]
         feedback = [row[0] for row in recording.column(entities.feedback(agent), "Scalars:scalars")]
@@ -101,14 +101,14 @@ def test_heat_map_holds_every_units_concentrations(recorded):
     matrix = np.reshape(maps[-1]["buffer"], maps[-1]["shape"])
     for i, agent in enumerate(AGENTS):  # row i = unit i, zero-padded past its last antibody
         values = reports[-1][agent].concentrations
-        np.testing.assert_allclose(matrix[i, :len(values)], values)
+        np.testing.assert_allclose(matrix[i, :len(values)], values, rtol=1e-6)
         assert not matrix[i, len(values):].any()
     assert len({len(r[a].concentrations) for r in reports for a in AGENTS}) > 1  # mutations grew the vectors
 
 
 def test_heat_map_pads_short_rows():
-    np.testing.assert_array_equal(heat_map([[0.5, 0.2], [0.1, 0.3, 0.9], ()]),
-                                  [[0.5, 0.2, 0.0], [0.1, 0.3, 0.9], [0.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(heat_map([[0.5, 0.25], [0.125, 0.375, 0.75], ()]),  # exact in float32
+                                  [[0.5, 0.25, 0.0], [0.125, 0.375, 0.75], [0.0, 0.0, 0.0]])
 
 
 def test_blueprint_frames_the_creature_and_fits_the_views():
