@@ -149,6 +149,9 @@ class CreatureEnv(ParallelEnv):
     def step(self, actions: Mapping[str, Any]):
         """Applies one force per agent for one clock phase (see the module doc).
 
+        Like Gymnasium's MuJoCo environments: simulate, observe, reward, info; a physics
+        blow-up takes its own path (:meth:`_blow_up`).
+
         Raises:
             ValueError: an action is not finite, of the wrong shape or not numeric, for an
                 unknown agent, or a live agent has none. Raised before anything is applied.
@@ -157,50 +160,25 @@ class CreatureEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         forces = self._validated_forces(actions)
-        phase = self._step_count % 2
-        interval = self._step_count // 2
-        energy = np.abs(forces).sum(axis=1)
+        phase, interval = self._step_count % 2, self._step_count // 2
         start = self.unit_positions()
-        warnings_before = self._instability_warnings()
-        phase_start = self.data.time
-        self.data.ctrl[:] = forces.ravel()
-        perturbations = self._simulate_phase()
-        error = self._physics_error(warnings_before, phase_start)
+        perturbations, error = self._simulate(forces)
         self._step_count += 1
-        infos: dict[str, dict[str, Any]] = {}
         if error is not None:
-            rewards = {a: 0.0 for a in self.agents}
-            infos = {a: {"phase": PHASES[phase], "interval": interval, "physics_error": error} for a in self.agents}
-        else:
-            next_clock = CLOCK_VALUES[self._step_count % 2]
-            self._observations = self._read_observations(next_clock)
-            end = self.unit_positions()
-            moved = np.linalg.norm(end - start, axis=1)
-            fitness = moved / (1.0 + energy)  # eq. 1(b), per step
-            interval_done = phase == 1
-            delta_s = np.linalg.norm(end - self._interval_start, axis=1) if interval_done else None
-            rewards = {}
-            for agent in self.agents:
-                i = self._index[agent]
-                rewards[agent] = float(fitness[i])
-                info = {
-                    "phase": PHASES[phase], "interval": interval, "energy": float(energy[i]),
-                    "applied_force": forces[i].copy(),
-                }
-                if interval_done:
-                    info["delta_s"] = float(delta_s[i])
-                    info["interval_energy"] = float(self._phase_energy[i] + energy[i])
-                if i in perturbations:
-                    info["perturbation"] = perturbations[i]
-                infos[agent] = info
-            if interval_done:
-                self._interval_start = end
-            self._phase_energy = energy
+            return self._blow_up(error, phase, interval)
+        self._observations = self._read_observations(self.clock)
+        end = self.unit_positions()
+        energy = np.abs(forces).sum(axis=1)
+        rewards = self._rewards(start, end, energy)
+        infos = self._infos(phase, interval, forces, energy, end, perturbations)
+        if phase == 1:
+            self._interval_start = end
+        self._phase_energy = energy
         time_up = self._step_count >= 2 * self.config.max_intervals
-        truncations = {a: error is not None or time_up for a in self.agents}
+        truncations = {a: time_up for a in self.agents}
         terminations = {a: False for a in self.agents}
         observations = self._observation_dict()
-        if error is not None or time_up:
+        if time_up:
             self.agents = []
         self._render_human()
         return observations, rewards, terminations, truncations, infos
@@ -286,6 +264,52 @@ class CreatureEnv(ParallelEnv):
         over = norm > 1.0
         forces[over] /= norm[over, None]  # the paper's M_g <= 1
         return forces
+
+    def _simulate(self, forces: NDArray[np.float64]) -> tuple[dict[int, NDArray[np.float64]], str | None]:
+        """Applies ``forces`` for one phase; returns the perturbations and the blow-up, if any."""
+        warnings_before = self._instability_warnings()
+        phase_start = self.data.time
+        self.data.ctrl[:] = forces.ravel()
+        perturbations = self._simulate_phase()
+        return perturbations, self._physics_error(warnings_before, phase_start)
+
+    def _rewards(self, start: NDArray[np.float64], end: NDArray[np.float64],
+                 energy: NDArray[np.float64]) -> dict[str, float]:
+        """Each agent's fitness of the step: ``ΔS_phase / (1 + EnC_phase)``, eq. 1(b)."""
+        moved = np.linalg.norm(end - start, axis=1)
+        fitness = moved / (1.0 + energy)  # eq. 1(b), per step
+        return {a: float(fitness[self._index[a]]) for a in self.agents}
+
+    def _infos(self, phase: int, interval: int, forces: NDArray[np.float64], energy: NDArray[np.float64],
+               end: NDArray[np.float64], perturbations: dict[int, NDArray[np.float64]]) -> dict[str, dict[str, Any]]:
+        """Each agent's info for the step just taken (see the module doc)."""
+        interval_done = phase == 1
+        delta_s = np.linalg.norm(end - self._interval_start, axis=1) if interval_done else None
+        infos = {}
+        for agent in self.agents:
+            i = self._index[agent]
+            info = {
+                "phase": PHASES[phase], "interval": interval, "energy": float(energy[i]),
+                "applied_force": forces[i].copy(),
+            }
+            if interval_done:
+                info["delta_s"] = float(delta_s[i])
+                info["interval_energy"] = float(self._phase_energy[i] + energy[i])
+            if i in perturbations:
+                info["perturbation"] = perturbations[i]
+            infos[agent] = info
+        return infos
+
+    def _blow_up(self, error: str, phase: int, interval: int):
+        """Ends the episode after a physics blow-up: truncation, reward 0, the last finite observations."""
+        agents, self.agents = self.agents, []
+        observations = {a: self._observations[self._index[a]].copy() for a in agents}
+        rewards = {a: 0.0 for a in agents}
+        terminations = {a: False for a in agents}
+        truncations = {a: True for a in agents}
+        infos = {a: {"phase": PHASES[phase], "interval": interval, "physics_error": error} for a in agents}
+        self._render_human()
+        return observations, rewards, terminations, truncations, infos
 
     def _simulate_phase(self) -> dict[int, NDArray[np.float64]]:
         """Runs one phase of physics; returns the perturbations applied, by unit index."""
