@@ -74,6 +74,8 @@ from selfex_marl.observation import (
 _INSTABILITY_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC,
 )
+CHUNK_STEPS = 100
+"""Most physics steps per call into MuJoCo (about 7 ms for 10 cubes): the signal latency."""
 _OBS_LOW = np.array([-1.0] * 4 + [-np.inf] * 9 + [-1.0])
 _OBS_HIGH = np.array([1.0] * 4 + [np.inf] * 9 + [1.0])
 
@@ -128,13 +130,15 @@ class CreatureEnv(ParallelEnv):
         """Puts the chain at rest, straight along x in the middle of the arena.
 
         Args:
-            seed: seeds the generator used for perturbations.
+            seed: seeds the generator used for perturbations. Without one, the generator
+                goes on from where it was (Gymnasium's convention): ``reset(seed=0)``
+                then ``reset()`` gives the same two episodes every time.
             options: unused; accepted for API compatibility.
 
         Returns:
             ``(observations, infos)``, as PettingZoo specifies.
         """
-        if seed is not None or self._step_count == 0:
+        if seed is not None:  # Gymnasium's convention: without a seed the stream goes on
             self.np_random = np.random.default_rng(seed)
         mujoco.mj_resetData(self.model, self.data)
         mujoco.mj_forward(self.model, self.data)
@@ -156,13 +160,20 @@ class CreatureEnv(ParallelEnv):
             ValueError: an action is not finite, of the wrong shape or not numeric, for an
                 unknown agent, or a live agent has none. Raised before anything is applied.
             RuntimeError: the episode is over (call ``reset``).
+
+        An exception inside the physics (``KeyboardInterrupt`` between two chunks, see
+        :meth:`_advance`) ends the episode too: the next ``step`` asks for a ``reset``.
         """
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         forces = self._validated_forces(actions)
         phase, interval = self._step_count % 2, self._step_count // 2
         start = self.unit_positions()
-        perturbations, error = self._simulate(forces)
+        try:
+            perturbations, error = self._simulate(forces)
+        except BaseException:  # e.g. Ctrl-C between two chunks: the phase is half run
+            self.agents = []
+            raise
         self._step_count += 1
         if error is not None:
             return self._blow_up(error, phase, interval)
@@ -248,22 +259,11 @@ class CreatureEnv(ParallelEnv):
             i = self._agent_index(agent)
             if agent not in self.agents:
                 raise ValueError(f"agent {agent!r} is not live in this episode")
-            try:
-                vector = np.asarray(action, dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"action for {agent!r} cannot be cast to float: {exc}") from None
-            if vector.shape != (3,):
-                raise ValueError(f"action for {agent!r} has shape {vector.shape}; expected (3,)")
-            if not np.all(np.isfinite(vector)):
-                raise ValueError(f"action for {agent!r} is not finite: {vector.tolist()}")
-            forces[i] = vector
+            forces[i] = _real_vector(agent, action)
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"no action for live agent(s) {missing}")
-        norm = np.abs(forces).sum(axis=1)
-        over = norm > 1.0
-        forces[over] /= norm[over, None]  # the paper's M_g <= 1
-        return forces
+        return limit_l1(forces)
 
     def _simulate(self, forces: NDArray[np.float64]) -> tuple[dict[int, NDArray[np.float64]], str | None]:
         """Applies ``forces`` for one phase; returns the perturbations and the blow-up, if any."""
@@ -329,18 +329,20 @@ class CreatureEnv(ParallelEnv):
         return {unit: impulse}
 
     def _advance(self, steps: int) -> None:
-        """Runs ``steps`` physics steps, calling the substep hook between chunks."""
-        if self._substep_hook is None:
-            if steps:
-                mujoco.mj_step(self.model, self.data, nstep=steps)
-            return
+        """Runs ``steps`` physics steps, calling the substep hook every ``every`` of them.
+
+        MuJoCo runs at most :data:`CHUNK_STEPS` steps per call, so that Python handles
+        a signal (Ctrl-C, a SIGTERM handler) within a chunk's time even in a long phase.
+        ``mj_step(nstep=k)`` is ``k`` single steps: chunking changes nothing, bit for bit.
+        """
+        every = self._substep_every if self._substep_hook is not None else steps
         done = 0
         while done < steps:
-            chunk = min(self._substep_every, steps - done)
+            chunk = min(CHUNK_STEPS, every - done % every, steps - done)
             mujoco.mj_step(self.model, self.data, nstep=chunk)
             done += chunk
-            if done < steps:  # the phase's end is the step's own observation
-                self._substep_hook(self.data)
+            if self._substep_hook is not None and done % every == 0 and done < steps:
+                self._substep_hook(self.data)  # the phase's end is the step's own observation
 
     def _instability_warnings(self) -> int:
         """Counts MuJoCo's warnings that it reset an unstable simulation."""
@@ -381,3 +383,43 @@ class CreatureEnv(ParallelEnv):
         if self._viewer is None:
             self._viewer = HumanViewer(self.model, self.data)
         self._viewer.sync()
+
+
+def _real_vector(agent: str, action: Any) -> NDArray[np.float64]:
+    """Returns ``action`` as a finite float64 vector of shape (3,), or raises naming ``agent``.
+
+    Only booleans, integers and floats are accepted: a complex, string or object array is
+    refused rather than cast (a cast would drop an imaginary part or parse text).
+    """
+    try:
+        array = np.asarray(action)
+    except Exception as exc:  # noqa: BLE001 - any failure to make an array is the caller's bad input
+        raise ValueError(f"action for {agent!r} is not an array of numbers: {exc}") from None
+    if array.dtype.kind not in "biuf":
+        raise ValueError(f"action for {agent!r} must hold real numbers (bool, int or float), "
+                         f"got dtype {array.dtype}: {action!r}")
+    if array.shape != (3,):
+        raise ValueError(f"action for {agent!r} has shape {array.shape}; expected (3,)")
+    with np.errstate(over="ignore"):  # a float128 beyond float64's range becomes inf: refused below
+        vector = array.astype(np.float64)
+    if not np.all(np.isfinite(vector)):
+        raise ValueError(f"action for {agent!r} is not finite: {array.tolist()}")
+    return vector
+
+
+def limit_l1(forces: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Scales each row whose L1 norm exceeds 1 down to norm 1, in place (the paper's ``M_g <= 1``).
+
+    Scale-safe: a row whose norm overflows (``[1e308, 1e308, 0]``) is first divided by
+    its largest magnitude, so it keeps its direction instead of becoming zero. The
+    result's norm is 1 to within rounding (at most a few ulps above).
+    """
+    with np.errstate(over="ignore"):
+        norm = np.abs(forces).sum(axis=1)
+    huge = ~np.isfinite(norm)
+    if np.any(huge):
+        forces[huge] /= np.abs(forces[huge]).max(axis=1, keepdims=True)
+        norm[huge] = np.abs(forces[huge]).sum(axis=1)
+    over = norm > 1.0
+    forces[over] /= norm[over, None]  # the paper's M_g <= 1
+    return forces

@@ -17,7 +17,7 @@ from pettingzoo.test import (
 
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.envs import creature_v0
-from selfex_marl.envs.creature import CLOCK_INDEX, OBS_SIZE, CreatureEnv
+from selfex_marl.envs.creature import CHUNK_STEPS, CLOCK_INDEX, OBS_SIZE, CreatureEnv
 from selfex_marl.experiments.baselines import run_pattern
 from selfex_marl.patterns import PATTERN_NAMES, TABLE_1_ENERGY, pattern_actions
 
@@ -78,9 +78,11 @@ def test_same_seed_same_actions_identical_episode_bit_for_bit():
     assert any(a.tobytes() != b.tobytes() for a, b in zip(first, other))
 
 
-def test_env_adds_nothing_to_the_physics_of_a_bare_mujoco_loop():
+@pytest.mark.parametrize("t_eval", [2.0, 2.5])  # 200 steps a phase, and 250: more than CHUNK_STEPS
+def test_env_adds_nothing_to_the_physics_of_a_bare_mujoco_loop(t_eval):
     """Without perturbations the env's state equals a bare mj_step loop's, bit for bit."""
-    config = CreatureConfig(n_units=4, max_intervals=3)
+    config = CreatureConfig(n_units=4, max_intervals=3, t_eval=t_eval)
+    assert t_eval == 2.0 or config.steps_per_phase > CHUNK_STEPS
     env = CreatureEnv(config)
     env.reset(seed=0)
     model, data = env.model, mujoco.MjData(env.model)
@@ -204,6 +206,35 @@ def test_truncation_after_max_intervals_never_termination():
         env.step({})
 
 
+def perturbed_episodes(resets, reset_twice=False):
+    """The perturbations seen over successive episodes, one ``reset(**kwargs)`` each."""
+    env = creature_v0.parallel_env(n_units=3, max_intervals=3, perturbation_probability=0.5)
+    episodes = []
+    for kwargs in resets:
+        env.reset(**kwargs)
+        if reset_twice:
+            env.reset()
+        hits = []
+        while env.agents:
+            _, _, _, _, infos = env.step(zero_actions(env))
+            hits += [(a, tuple(info["perturbation"])) for a, info in infos.items() if "perturbation" in info]
+        episodes.append(hits)
+    return episodes
+
+
+def test_reset_without_seed_continues_the_seeded_stream():
+    """Gymnasium's convention: reset(seed=0), reset() is the same sequence every time."""
+    first = perturbed_episodes([{"seed": 0}, {}, {}])
+    assert perturbed_episodes([{"seed": 0}, {}, {}]) == first
+    assert first[1] != first[0] and first[2] != first[1]  # the stream goes on; it does not restart
+    assert perturbed_episodes([{"seed": 0}], reset_twice=True) == perturbed_episodes([{"seed": 0}], reset_twice=True)
+
+
+def test_reset_with_a_seed_after_some_steps_reseeds():
+    episodes = perturbed_episodes([{"seed": 5}, {"seed": 5}, {"seed": 6}])
+    assert episodes[0] == episodes[1] != episodes[2]
+
+
 def test_perturbations_are_off_by_default_and_seeded_when_on():
     env = creature_v0.parallel_env(n_units=3, max_intervals=3)
     env.reset(seed=0)
@@ -223,7 +254,11 @@ BAD_ACTIONS = [
     ({"unit_1": [np.inf, 0, 0]}, "unit_1.*not finite"),
     ({"unit_1": [0.1, 0.2]}, r"unit_1.*shape \(2,\)"),
     ({"unit_1": np.zeros((1, 3))}, r"unit_1.*shape \(1, 3\)"),
-    ({"unit_1": ["a", "b", "c"]}, "unit_1.*cannot be cast"),
+    ({"unit_1": ["a", "b", "c"]}, "unit_1.*real numbers"),
+    ({"unit_1": ["1", "2", "3"]}, "unit_1.*real numbers"),  # numpy would parse the text
+    ({"unit_1": np.array([1j, 0, 0])}, "unit_1.*real numbers.*complex"),  # a cast would drop 1j
+    ({"unit_1": np.array([0.1, 0, 0], dtype=object)}, "unit_1.*real numbers.*object"),
+    ({"unit_1": [0.1, [0], 0]}, "unit_1"),
     ({"unit_1": None}, "unit_1"),
     ({"unit_7": [0, 0, 0]}, "unknown agent 'unit_7'"),
 ]
@@ -243,6 +278,16 @@ def test_bad_action_is_refused_before_anything_is_applied(override, message):
     assert env.data.ctrl.tobytes() == ctrl.tobytes() and env.clock == clock
     _, _, _, _, infos = env.step(zero_actions(env))  # the next valid step works
     assert infos["unit_0"]["phase"] == "N"
+
+
+def test_huge_action_keeps_its_direction_instead_of_overflowing_to_zero():
+    env = creature_v0.parallel_env(n_units=2)
+    env.reset(seed=0)
+    actions = {"unit_0": np.array([1e308, 1e308, 0.0]), "unit_1": np.array([-3e38, 0, 1e38], np.float32)}
+    _, _, _, _, infos = env.step(actions)
+    np.testing.assert_array_equal(infos["unit_0"]["applied_force"], [0.5, 0.5, 0.0])
+    np.testing.assert_allclose(infos["unit_1"]["applied_force"], [-0.75, 0.0, 0.25], rtol=1e-6)
+    assert infos["unit_0"]["energy"] == 1.0
 
 
 def test_missing_live_agent_is_refused():
