@@ -13,6 +13,10 @@ import math
 from dataclasses import dataclass, fields
 
 
+REWARDS = ("paper", "planar")
+"""The env's reward choices: see :attr:`CreatureConfig.reward`."""
+
+
 class ConfigError(ValueError):
     """An invalid configuration value; the message names the field."""
 
@@ -80,6 +84,11 @@ class CreatureConfig:
     """Probability, per clock phase, of an angular impulse on one random unit (0 = off)."""
     perturbation_strength: float = 2.0
     """Magnitude of a perturbation's angular impulse (N·m·s)."""
+    reward: str = "paper"
+    """The env's per-step reward, eq. 1(b)'s ``ΔS / (1 + EnC)`` with ``ΔS`` either
+    ``"paper"``: the Euclidean displacement (the paper's ΔS, Table 2's metric), or
+    ``"planar"``: the displacement on the ground plane, so lifting off earns nothing
+    (for learners: see docs/environment.md). ``info["delta_s"]`` is always the paper's."""
 
     def __post_init__(self) -> None:
         check_fields(self, {
@@ -99,6 +108,7 @@ class CreatureConfig:
             "perturbation_probability": ("float", 0.0, 1.0),
             "perturbation_strength": ("float", 0.0, None),
         })
+        _check(self.reward in REWARDS, "reward", self.reward, f"must be one of {list(REWARDS)}")
         steps = self.t_eval / 2 / self.timestep
         _check(abs(steps - round(steps)) < 1e-6 and round(steps) >= 1, "t_eval", self.t_eval,
                f"t_eval/2 must be a whole number of time steps ({self.timestep} s)")

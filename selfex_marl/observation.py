@@ -16,6 +16,12 @@ LINEAR_VELOCITY = slice(7, 10)
 ANGULAR_VELOCITY = slice(10, 13)
 CLOCK_INDEX = 13
 """+1: the coming step is phase P; -1: phase N."""
+LINEAR_VELOCITY_LIMIT = 10.0
+"""Bound of each linear velocity component, in cube edges per second (observations are
+clipped to it). The calibrated creature moves at under 1 edge/s; a fall from 5 edges
+reaches about 10."""
+ANGULAR_VELOCITY_LIMIT = 20.0
+"""Bound of each angular velocity component, rad/s (observations are clipped to it)."""
 PHASES = ("P", "N")
 CLOCK_VALUES = (1.0, -1.0)
 

@@ -9,7 +9,10 @@ Step
     P step followed by one N step. The clock is an environment-level signal, the only
     variable every agent shares.
 
-Observation (per agent, ``float64``, shape (14,)): the agent's own cube only.
+Observation (per agent, ``float64``, shape (14,)): the agent's own cube only, within
+finite bounds (:func:`observation_bounds`: positions from the arena, velocities limited
+by :data:`~selfex_marl.observation.LINEAR_VELOCITY_LIMIT` and
+:data:`~selfex_marl.observation.ANGULAR_VELOCITY_LIMIT`) and clipped to them.
 
     ======  ==========================================================
     index   content
@@ -31,8 +34,9 @@ If its L1 norm ``|mx|+|my|+|mz|`` exceeds 1 it is scaled down to norm 1 (the pap
 A force of 1 is ``force_scale`` newtons.
 
 Reward (per agent, per step): eq. 1(b)'s fitness of the step, ``ΔS / (1 + EnC)``, with
-``ΔS`` the cube's displacement during the phase and ``EnC`` its energy (L1 norm of the
-applied force) in the phase.
+``ΔS`` the cube's displacement during the phase (``config.reward``: ``"paper"``, the
+Euclidean one; ``"planar"``, on the ground plane only) and ``EnC`` its energy (L1 norm of
+the applied force) in the phase.
 
 Infos (per agent): ``phase`` ("P"/"N") and ``interval`` of the step just taken,
 ``energy`` (this phase), ``applied_force``; after each N step also ``delta_s`` (the
@@ -41,10 +45,13 @@ and ``interval_energy`` (P + N, in [0, 2]). ``perturbation`` (the angular impuls
 frame) when one hit the cube; ``physics_error`` when the simulation blew up.
 
 Episode end
-    Truncation after ``max_intervals`` intervals (a time limit is never a
-    termination), or at once when the physics blows up (MuJoCo's warning that it met a
+    Truncation after ``max_cycles`` steps (PettingZoo's name; one cycle is one step,
+    i.e. one clock phase; default ``2 * max_intervals``): a time limit is never a
+    termination; or at once when the physics blows up (MuJoCo's warning that it met a
     bad position, velocity or acceleration and reset, or a non-finite state); then every info carries ``physics_error`` and the
     observations are the last finite ones. There is no termination.
+
+Rendering: ``render_fps`` is one frame per step at simulated speed, ``2 / t_eval``.
 """
 
 from __future__ import annotations
@@ -59,12 +66,15 @@ from pettingzoo import ParallelEnv
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import build_model, unit_name
+from selfex_marl.envs.frames import ground_xz
 from selfex_marl.envs.rendering import FrameRenderer, HumanViewer
 from selfex_marl.observation import (
     ANGULAR_VELOCITY,
+    ANGULAR_VELOCITY_LIMIT,
     CLOCK_INDEX,
     CLOCK_VALUES,
     LINEAR_VELOCITY,
+    LINEAR_VELOCITY_LIMIT,
     OBS_SIZE,
     ORIENTATION,
     PHASES,
@@ -76,19 +86,35 @@ _INSTABILITY_WARNINGS = (
 )
 CHUNK_STEPS = 100
 """Most physics steps per call into MuJoCo (about 7 ms for 10 cubes): the signal latency."""
-_OBS_LOW = np.array([-1.0] * 4 + [-np.inf] * 9 + [-1.0])
-_OBS_HIGH = np.array([1.0] * 4 + [np.inf] * 9 + [1.0])
 
 
 class CreatureEnv(ParallelEnv):
     """A chain of cubes on a walled floor; one PettingZoo agent per cube (see module doc)."""
 
-    metadata = {"name": "creature_v0", "render_modes": ["human", "rgb_array"], "render_fps": 30}
+    metadata = {"name": "creature_v0", "render_modes": ["human", "rgb_array"], "render_fps": 1.0}
+    """``render_fps`` is set per env to one frame per step at simulated speed: ``2 / t_eval``."""
 
-    def __init__(self, config: CreatureConfig | None = None, render_mode: str | None = None) -> None:
+    def __init__(self, config: CreatureConfig | None = None, render_mode: str | None = None,
+                 max_cycles: int | None = None) -> None:
+        """Builds the creature.
+
+        Args:
+            config: the creature, its world and the episode; the defaults if None.
+            render_mode: ``"rgb_array"``, ``"human"`` or None.
+            max_cycles: PettingZoo's episode length in cycles, one cycle being one
+                ``step()`` (one clock phase); truncation after that many. None: the
+                config's ``max_intervals`` (``2 * max_intervals`` cycles).
+
+        Raises:
+            ValueError: an unknown ``render_mode`` or a ``max_cycles`` that is not a positive int.
+        """
         self.config = config if config is not None else CreatureConfig()
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is invalid; use one of {self.metadata['render_modes']} or None")
+        if max_cycles is not None and (isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1):
+            raise ValueError(f"max_cycles={max_cycles!r} is invalid: must be a positive int or None")
+        self.max_cycles = max_cycles if max_cycles is not None else 2 * self.config.max_intervals
+        self.metadata = {**self.metadata, "render_fps": 1.0 / (self.config.t_eval / 2)}
         self.render_mode = render_mode
         self.model = build_model(self.config)
         self.data = mujoco.MjData(self.model)
@@ -99,11 +125,15 @@ class CreatureEnv(ParallelEnv):
         self._body_ids = np.array([
             mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, a) for a in self.possible_agents
         ])
-        self._observation_space = spaces.Box(_OBS_LOW, _OBS_HIGH, dtype=np.float64)
+        self._obs_low, self._obs_high = observation_bounds(self.config)
+        self._observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float64)
         self._action_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
         self.observation_spaces = {a: self._observation_space for a in self.possible_agents}
         self.action_spaces = {a: self._action_space for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (n * (OBS_SIZE - 1) + 1,), dtype=np.float64)
+        self.state_space = spaces.Box(
+            np.append(np.tile(self._obs_low[:CLOCK_INDEX], n), -1.0),
+            np.append(np.tile(self._obs_high[:CLOCK_INDEX], n), 1.0), dtype=np.float64,
+        )
         self.np_random = np.random.default_rng()
         self._step_count = 0
         self._observations = np.zeros((n, OBS_SIZE))
@@ -185,7 +215,7 @@ class CreatureEnv(ParallelEnv):
         if phase == 1:
             self._interval_start = end
         self._phase_energy = energy
-        time_up = self._step_count >= 2 * self.config.max_intervals
+        time_up = self._step_count >= self.max_cycles
         truncations = {a: time_up for a in self.agents}
         terminations = {a: False for a in self.agents}
         observations = self._observation_dict()
@@ -275,8 +305,11 @@ class CreatureEnv(ParallelEnv):
 
     def _rewards(self, start: NDArray[np.float64], end: NDArray[np.float64],
                  energy: NDArray[np.float64]) -> dict[str, float]:
-        """Each agent's fitness of the step: ``ΔS_phase / (1 + EnC_phase)``, eq. 1(b)."""
-        moved = np.linalg.norm(end - start, axis=1)
+        """Each agent's fitness of the step, ``ΔS_phase / (1 + EnC_phase)`` (eq. 1(b)), ΔS as ``config.reward`` says."""
+        if self.config.reward == "planar":  # ground-plane displacement: lifting off earns nothing
+            moved = np.linalg.norm(ground_xz(end) - ground_xz(start), axis=1)
+        else:  # "paper": the Euclidean ΔS
+            moved = np.linalg.norm(end - start, axis=1)
         fitness = moved / (1.0 + energy)  # eq. 1(b), per step
         return {a: float(fitness[self._index[a]]) for a in self.agents}
 
@@ -372,7 +405,7 @@ class CreatureEnv(ParallelEnv):
         obs[:, LINEAR_VELOCITY] = linear
         obs[:, ANGULAR_VELOCITY] = angular
         obs[:, CLOCK_INDEX] = clock
-        return obs
+        return np.clip(obs, self._obs_low, self._obs_high, out=obs)  # within the documented bounds
 
     def _observation_dict(self) -> dict[str, NDArray[np.float64]]:
         return {a: self._observations[self._index[a]].copy() for a in self.agents}
@@ -423,3 +456,21 @@ def limit_l1(forces: NDArray[np.float64]) -> NDArray[np.float64]:
     over = norm > 1.0
     forces[over] /= norm[over, None]  # the paper's M_g <= 1
     return forces
+
+
+def observation_bounds(config: CreatureConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The observation space's finite bounds (low, high), shape (14,); observations are clipped to them.
+
+    Quaternion and clock in [-1, 1]; each position coordinate within ``arena_size / 2``
+    plus the chain's length (inside the walls, or standing up, it never gets there);
+    velocities within :data:`LINEAR_VELOCITY_LIMIT` cube edges per second and
+    :data:`ANGULAR_VELOCITY_LIMIT` rad/s.
+    """
+    reach = config.arena_size / 2 + config.n_units * (config.cube_edge + config.gap)
+    high = np.empty(OBS_SIZE)
+    high[ORIENTATION] = 1.0
+    high[POSITION] = reach
+    high[LINEAR_VELOCITY] = LINEAR_VELOCITY_LIMIT * config.cube_edge
+    high[ANGULAR_VELOCITY] = ANGULAR_VELOCITY_LIMIT
+    high[CLOCK_INDEX] = 1.0
+    return -high, high

@@ -5,7 +5,8 @@
 * :func:`env` — :func:`raw_env` with PettingZoo's order-enforcing wrapper.
 
 Keyword arguments are the fields of :class:`~selfex_marl.config.CreatureConfig`
-(``n_units=3``, ``force_scale=...``), plus ``render_mode``.
+(``n_units=3``, ``force_scale=...``), plus ``render_mode`` and PettingZoo's ``max_cycles``
+(the episode length in steps, one step being one clock phase; default ``2 * max_intervals``).
 """
 
 from __future__ import annotations
@@ -20,16 +21,16 @@ from selfex_marl.envs.creature import CreatureEnv
 __all__ = ["CreatureEnv", "env", "parallel_env", "raw_env"]
 
 
-def parallel_env(render_mode: str | None = None, **config: object) -> CreatureEnv:
+def parallel_env(render_mode: str | None = None, max_cycles: int | None = None, **config: object) -> CreatureEnv:
     """Returns the creature as a ``ParallelEnv``; ``config`` are :class:`CreatureConfig` fields."""
-    return CreatureEnv(CreatureConfig.from_kwargs(**config), render_mode=render_mode)
+    return CreatureEnv(CreatureConfig.from_kwargs(**config), render_mode=render_mode, max_cycles=max_cycles)
 
 
-def raw_env(render_mode: str | None = None, **config: object) -> AECEnv:
+def raw_env(render_mode: str | None = None, max_cycles: int | None = None, **config: object) -> AECEnv:
     """Returns the creature as an AEC env without wrappers."""
-    return parallel_to_aec_wrapper(parallel_env(render_mode=render_mode, **config))
+    return parallel_to_aec_wrapper(parallel_env(render_mode=render_mode, max_cycles=max_cycles, **config))
 
 
-def env(render_mode: str | None = None, **config: object) -> AECEnv:
+def env(render_mode: str | None = None, max_cycles: int | None = None, **config: object) -> AECEnv:
     """Returns the creature as an AEC env with PettingZoo's usual order-enforcing wrapper."""
-    return wrappers.OrderEnforcingWrapper(raw_env(render_mode=render_mode, **config))
+    return wrappers.OrderEnforcingWrapper(raw_env(render_mode=render_mode, max_cycles=max_cycles, **config))

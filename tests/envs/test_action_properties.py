@@ -63,7 +63,9 @@ def test_any_action_is_refused_cleanly_or_applied_with_l1_at_most_one(action):
 def test_a_finite_real_action_is_applied_in_its_own_direction(action):
     force = check_action(action)
     vector = action.astype(np.float64)
-    if np.abs(vector).sum() <= 1.0:
+    with np.errstate(over="ignore"):
+        within = np.abs(vector).sum() <= 1.0
+    if within:
         np.testing.assert_array_equal(force, vector)  # within the limit: applied as given
     else:
         unit = vector / np.abs(vector).max()  # scale-safe reference for the direction

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from pettingzoo.test import (
     api_test,
+    max_cycles_test,
     parallel_api_test,
     parallel_seed_test,
     render_test,
@@ -47,6 +48,33 @@ def test_pettingzoo_render_test(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # human mode without a display warns
         render_test(lambda render_mode=None: creature_v0.env(n_units=3, max_intervals=2, render_mode=render_mode))
+
+
+def test_pettingzoo_max_cycles_test():
+    max_cycles_test(creature_v0)
+
+
+def test_max_cycles_counts_steps_not_intervals():
+    env = creature_v0.parallel_env(n_units=2, max_cycles=3, max_intervals=50)
+    env.reset(seed=0)
+    for step in range(3):
+        _, _, _, truncations, infos = env.step(zero_actions(env))
+        assert all(truncations.values()) == (step == 2)
+    assert infos["unit_0"]["phase"] == "P" and "delta_s" not in infos["unit_0"]  # mid-interval
+    assert env.agents == []
+    assert creature_v0.parallel_env(n_units=2, max_intervals=7).max_cycles == 14
+
+
+@pytest.mark.parametrize("value", [0, -1, 2.5, True, "4"])
+def test_bad_max_cycles_is_refused(value):
+    with pytest.raises(ValueError, match="max_cycles"):
+        creature_v0.parallel_env(n_units=2, max_cycles=value)
+
+
+def test_render_fps_plays_one_frame_per_step_at_simulated_speed():
+    assert creature_v0.parallel_env(n_units=2).metadata["render_fps"] == 1.0  # a phase is 1 s
+    assert creature_v0.parallel_env(n_units=2, t_eval=0.5).metadata["render_fps"] == 4.0
+    assert CreatureEnv.metadata["render_fps"] == 1.0  # the class's own dict is not changed per env
 
 
 def test_raw_env_is_the_unwrapped_aec_env():
@@ -123,6 +151,38 @@ def test_velocities_match_mujoco_object_velocity():
     np.testing.assert_allclose(observations["unit_2"][7:10], velocity[3:], atol=1e-12)
 
 
+def test_observation_bounds_are_finite_and_observations_are_clipped_to_them():
+    env = creature_v0.parallel_env(n_units=3, viscosity=0.0)
+    space = env.observation_space("unit_0")
+    assert np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))
+    reach = 40.0 / 2 + 3 * 1.2  # half the arena plus the chain's length
+    np.testing.assert_array_equal(space.high, [1] * 4 + [reach] * 3 + [10.0] * 3 + [20.0] * 3 + [1])
+    np.testing.assert_array_equal(space.low, -space.high)
+    assert np.all(np.isfinite(env.state_space.low)) and env.state_space.shape == (3 * 13 + 1,)
+    env.reset(seed=0)
+    env.data.qpos[2] = 1000.0  # far above the arena, flying along +x at 50 edges/s
+    env.data.qvel[0] = 50.0
+    observations, *_ = env.step(zero_actions(env))
+    obs = observations["unit_0"]
+    assert obs[6] == reach and obs[7] == 10.0  # clipped to the bounds
+    assert env.unit_positions()[0, 2] > 990.0  # the simulation itself is not clipped
+    assert all(space.contains(o) for o in observations.values())
+    assert env.state_space.contains(env.state())
+
+
+@pytest.mark.parametrize("name", PATTERN_NAMES)
+def test_patterns_stay_well_inside_the_observation_bounds(name):
+    env = creature_v0.parallel_env(max_intervals=10)
+    env.reset(seed=0)
+    high = env.observation_space("unit_0").high
+    forces = pattern_actions(name, 10)
+    while env.agents:
+        observations, *_ = env.step({a: forces[i, 0 if env.clock > 0 else 1]
+                                     for i, a in enumerate(env.agents)})
+        for obs in observations.values():
+            assert np.all(np.abs(obs[4:13]) < high[4:13] / 2)
+
+
 def test_observations_do_not_share_memory():
     env = creature_v0.parallel_env(n_units=2)
     observations, _ = env.reset(seed=0)
@@ -186,6 +246,33 @@ def test_reward_is_the_fitness_of_the_step():
     moved = np.linalg.norm(env.data.xpos[1:] - start, axis=1)
     for i, agent in enumerate(env.possible_agents):
         assert rewards[agent] == pytest.approx(moved[i] / (1 + infos[agent]["energy"]))  # eq. 1(b)
+
+
+def test_planar_reward_pays_nothing_for_lifting_off():
+    lift = {a: np.array([0, 1, 0], np.float32) for a in ("unit_0", "unit_1")}  # paper +Y = up
+    rewards = {}
+    for reward in ("paper", "planar"):
+        env = creature_v0.parallel_env(n_units=2, force_scale=30.0, reward=reward)
+        env.reset(seed=0)
+        start = env.unit_positions()
+        _, rewards[reward], _, _, infos = env.step(lift)
+        moved = env.unit_positions() - start
+        expected = {"paper": np.linalg.norm(moved, axis=1), "planar": np.linalg.norm(moved[:, :2], axis=1)}[reward]
+        for i, agent in enumerate(env.possible_agents):
+            assert rewards[reward][agent] == pytest.approx(expected[i] / (1 + infos[agent]["energy"]))
+    assert all(rewards["paper"][a] > 0.5 for a in rewards["paper"])  # it rose by more than an edge
+    assert all(rewards["planar"][a] < 0.05 * rewards["paper"][a] for a in rewards["paper"])
+
+
+def test_planar_reward_keeps_the_papers_delta_s_in_infos():
+    infos = {}
+    for reward in ("paper", "planar"):
+        env = creature_v0.parallel_env(n_units=3, reward=reward)
+        env.reset(seed=0)
+        forces = pattern_actions("Type5", 3)
+        for step in range(2):
+            _, _, _, _, infos[reward] = env.step({a: forces[i, step] for i, a in enumerate(env.agents)})
+    assert [i["delta_s"] for i in infos["paper"].values()] == [i["delta_s"] for i in infos["planar"].values()]
 
 
 @pytest.mark.parametrize("name", PATTERN_NAMES)
@@ -302,6 +389,7 @@ def test_missing_live_agent_is_refused():
 @pytest.mark.parametrize("field,value", [
     ("n_units", 1), ("n_units", 101), ("n_units", 2.5), ("timestep", -0.01), ("friction", float("nan")),
     ("t_eval", 0.0123), ("max_intervals", 0), ("perturbation_probability", 1.5), ("arena_size", 5.0),
+    ("reward", "flying"), ("reward", None),
 ])
 def test_invalid_config_names_the_field(field, value):
     with pytest.raises(ConfigError, match=field):

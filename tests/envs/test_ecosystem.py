@@ -27,3 +27,12 @@ def test_supersuit_vector_env_runs_an_episode():
         observations, rewards, terminations, truncations, _ = vec.step(np.zeros((6, 3), np.float32))
     assert rewards.shape == (6,) and not terminations.any()
     vec.close()
+
+
+def test_supersuit_normalize_obs_accepts_the_env():
+    env = ss.normalize_obs_v0(creature_v0.parallel_env(n_units=3, max_intervals=2))
+    observations, _ = env.reset(seed=0)
+    observations, *_ = env.step({a: np.array([1, 0, 0], np.float32) for a in env.agents})
+    for obs in observations.values():
+        assert np.all((obs >= 0.0) & (obs <= 1.0))
+        assert obs[13] == 0.0  # the clock: -1 (phase N next) maps to 0
