@@ -414,7 +414,7 @@ class CreatureEnv(ParallelEnv):
         if self.render_mode != "human":
             return
         if self._viewer is None:
-            self._viewer = HumanViewer(self.model, self.data)
+            self._viewer = HumanViewer(self.model, self.data, self.metadata["render_fps"])
         self._viewer.sync()
 
 

@@ -9,6 +9,7 @@ import ctypes.util
 import importlib
 import os
 import sys
+import time
 import warnings
 
 import mujoco
@@ -156,13 +157,16 @@ def display_available() -> bool:
 class HumanViewer:
     """MuJoCo's passive viewer, framed like ``rgb_array`` frames (:class:`ChainCamera`).
 
-    Its camera follows the chain; the user can still turn and zoom it. Without a display
-    it warns once and does nothing.
+    Its camera follows the chain; the user can still turn and zoom it. It shows at most
+    ``fps`` frames per second, so that one frame per step plays at simulated speed.
+    Without a display it warns once and does nothing.
     """
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, fps: float) -> None:
         self._handle = None
         self._data = data
+        self._period = 1.0 / fps
+        self._last_sync: float | None = None
         self._framing = ChainCamera(model)
         if not display_available():
             warnings.warn("render_mode='human' needs a display (no DISPLAY/WAYLAND_DISPLAY); "
@@ -178,11 +182,14 @@ class HumanViewer:
             warnings.warn(f"could not open MuJoCo's viewer ({exc}); not rendering", RuntimeWarning, stacklevel=3)
 
     def sync(self) -> None:
-        """Shows the current state, if a window is open."""
+        """Shows the current state, if a window is open, no sooner than a frame period after the last."""
         if self._handle is not None and self._handle.is_running():
+            if self._last_sync is not None:
+                time.sleep(max(0.0, self._last_sync + self._period - time.monotonic()))
             with self._handle.lock():
                 self._framing.aim(self._handle.cam, self._data)
             self._handle.sync()
+            self._last_sync = time.monotonic()
 
     def close(self) -> None:
         """Closes the window, if one is open."""
