@@ -248,6 +248,30 @@ def test_reward_is_the_fitness_of_the_step():
         assert rewards[agent] == pytest.approx(moved[i] / (1 + infos[agent]["energy"]))  # eq. 1(b)
 
 
+def test_delta_s_is_the_distance_from_the_intervals_start_to_its_end():
+    env = creature_v0.parallel_env(n_units=3)
+    env.reset(seed=0)
+    forces = pattern_actions("Type5", 3)
+    phases, intervals = [], []
+    for step in range(4):
+        if step % 2 == 0:
+            start = env.unit_positions()
+        _, _, _, _, infos = env.step({a: forces[i, step % 2] for i, a in enumerate(env.agents)})
+        phases.append(infos["unit_0"]["phase"])
+        intervals.append(infos["unit_0"]["interval"])
+    end = env.unit_positions()
+    for i, agent in enumerate(env.possible_agents):
+        assert infos[agent]["delta_s"] == pytest.approx(np.linalg.norm(end[i] - start[i]), rel=1e-12)
+        assert infos[agent]["delta_s"] > 0.01  # Type5 moves every unit
+    assert phases == ["P", "N", "P", "N"] and intervals == [0, 0, 1, 1]
+
+
+def test_action_space_is_the_papers_unit_box():
+    space = creature_v0.parallel_env(n_units=2).action_space("unit_1")
+    assert space.shape == (3,) and space.dtype == np.float32
+    assert np.all(space.low == -1.0) and np.all(space.high == 1.0)
+
+
 def test_planar_reward_pays_nothing_for_lifting_off():
     lift = {a: np.array([0, 1, 0], np.float32) for a in ("unit_0", "unit_1")}  # paper +Y = up
     rewards = {}
@@ -409,6 +433,8 @@ def test_physics_blow_up_truncates_with_an_info_and_no_nan():
         {a: np.array([1, 0, 0], np.float32) for a in env.agents})
     assert all(truncations.values()) and not any(terminations.values())
     assert all("physics blow-up" in info["physics_error"] for info in infos.values())
+    assert rewards == {a: 0.0 for a in infos}
+    assert all(info["phase"] == "P" and info["interval"] == 0 for info in infos.values())
     assert all(np.all(np.isfinite(o)) for o in observations.values())
     np.testing.assert_array_equal(observations["unit_0"], before)  # the last finite observation
     assert env.agents == []
