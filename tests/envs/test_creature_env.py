@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from pettingzoo.test import (
     api_test,
+    max_cycles_test,
     parallel_api_test,
     parallel_seed_test,
     render_test,
@@ -17,7 +18,7 @@ from pettingzoo.test import (
 
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.envs import creature_v0
-from selfex_marl.envs.creature import CLOCK_INDEX, OBS_SIZE, CreatureEnv
+from selfex_marl.envs.creature import CHUNK_STEPS, CLOCK_INDEX, OBS_SIZE, CreatureEnv
 from selfex_marl.patterns import PATTERN_NAMES, TABLE_1_ENERGY, pattern_actions
 
 
@@ -46,6 +47,33 @@ def test_pettingzoo_render_test(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # human mode without a display warns
         render_test(lambda render_mode=None: creature_v0.env(n_units=3, max_intervals=2, render_mode=render_mode))
+
+
+def test_pettingzoo_max_cycles_test():
+    max_cycles_test(creature_v0)
+
+
+def test_max_cycles_counts_steps_not_intervals():
+    env = creature_v0.parallel_env(n_units=2, max_cycles=3, max_intervals=50)
+    env.reset(seed=0)
+    for step in range(3):
+        _, _, _, truncations, infos = env.step(zero_actions(env))
+        assert all(truncations.values()) == (step == 2)
+    assert infos["unit_0"]["phase"] == "P" and "delta_s" not in infos["unit_0"]  # mid-interval
+    assert env.agents == []
+    assert creature_v0.parallel_env(n_units=2, max_intervals=7).max_cycles == 14
+
+
+@pytest.mark.parametrize("value", [0, -1, 2.5, True, "4"])
+def test_bad_max_cycles_is_refused(value):
+    with pytest.raises(ValueError, match="max_cycles"):
+        creature_v0.parallel_env(n_units=2, max_cycles=value)
+
+
+def test_render_fps_plays_one_frame_per_step_at_simulated_speed():
+    assert creature_v0.parallel_env(n_units=2).metadata["render_fps"] == 1.0  # a phase is 1 s
+    assert creature_v0.parallel_env(n_units=2, t_eval=0.5).metadata["render_fps"] == 4.0
+    assert CreatureEnv.metadata["render_fps"] == 1.0  # the class's own dict is not changed per env
 
 
 def test_raw_env_is_the_unwrapped_aec_env():
@@ -77,9 +105,11 @@ def test_same_seed_same_actions_identical_episode_bit_for_bit():
     assert any(a.tobytes() != b.tobytes() for a, b in zip(first, other))
 
 
-def test_env_adds_nothing_to_the_physics_of_a_bare_mujoco_loop():
+@pytest.mark.parametrize("t_eval", [2.0, 2.5])  # 200 steps a phase, and 250: more than CHUNK_STEPS
+def test_env_adds_nothing_to_the_physics_of_a_bare_mujoco_loop(t_eval):
     """Without perturbations the env's state equals a bare mj_step loop's, bit for bit."""
-    config = CreatureConfig(n_units=4, max_intervals=3)
+    config = CreatureConfig(n_units=4, max_intervals=3, t_eval=t_eval)
+    assert t_eval == 2.0 or config.steps_per_phase > CHUNK_STEPS
     env = CreatureEnv(config)
     env.reset(seed=0)
     model, data = env.model, mujoco.MjData(env.model)
@@ -118,6 +148,38 @@ def test_velocities_match_mujoco_object_velocity():
     mujoco.mj_objectVelocity(env.model, env.data, mujoco.mjtObj.mjOBJ_BODY, body, velocity, 0)
     np.testing.assert_allclose(observations["unit_2"][10:13], velocity[:3], atol=1e-12)
     np.testing.assert_allclose(observations["unit_2"][7:10], velocity[3:], atol=1e-12)
+
+
+def test_observation_bounds_are_finite_and_observations_are_clipped_to_them():
+    env = creature_v0.parallel_env(n_units=3, viscosity=0.0)
+    space = env.observation_space("unit_0")
+    assert np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))
+    reach = 40.0 / 2 + 3 * 1.2  # half the arena plus the chain's length
+    np.testing.assert_array_equal(space.high, [1] * 4 + [reach] * 3 + [10.0] * 3 + [20.0] * 3 + [1])
+    np.testing.assert_array_equal(space.low, -space.high)
+    assert np.all(np.isfinite(env.state_space.low)) and env.state_space.shape == (3 * 13 + 1,)
+    env.reset(seed=0)
+    env.data.qpos[2] = 1000.0  # far above the arena, flying along +x at 50 edges/s
+    env.data.qvel[0] = 50.0
+    observations, *_ = env.step(zero_actions(env))
+    obs = observations["unit_0"]
+    assert obs[6] == reach and obs[7] == 10.0  # clipped to the bounds
+    assert env.unit_positions()[0, 2] > 990.0  # the simulation itself is not clipped
+    assert all(space.contains(o) for o in observations.values())
+    assert env.state_space.contains(env.state())
+
+
+@pytest.mark.parametrize("name", PATTERN_NAMES)
+def test_patterns_stay_well_inside_the_observation_bounds(name):
+    env = creature_v0.parallel_env(max_intervals=10)
+    env.reset(seed=0)
+    high = env.observation_space("unit_0").high
+    forces = pattern_actions(name, 10)
+    while env.agents:
+        observations, *_ = env.step({a: forces[i, 0 if env.clock > 0 else 1]
+                                     for i, a in enumerate(env.agents)})
+        for obs in observations.values():
+            assert np.all(np.abs(obs[4:13]) < high[4:13] / 2)
 
 
 def test_observations_do_not_share_memory():
@@ -185,6 +247,57 @@ def test_reward_is_the_fitness_of_the_step():
         assert rewards[agent] == pytest.approx(moved[i] / (1 + infos[agent]["energy"]))  # eq. 1(b)
 
 
+def test_delta_s_is_the_distance_from_the_intervals_start_to_its_end():
+    env = creature_v0.parallel_env(n_units=3)
+    env.reset(seed=0)
+    forces = pattern_actions("Type5", 3)
+    phases, intervals = [], []
+    for step in range(4):
+        if step % 2 == 0:
+            start = env.unit_positions()
+        _, _, _, _, infos = env.step({a: forces[i, step % 2] for i, a in enumerate(env.agents)})
+        phases.append(infos["unit_0"]["phase"])
+        intervals.append(infos["unit_0"]["interval"])
+    end = env.unit_positions()
+    for i, agent in enumerate(env.possible_agents):
+        assert infos[agent]["delta_s"] == pytest.approx(np.linalg.norm(end[i] - start[i]), rel=1e-12)
+        assert infos[agent]["delta_s"] > 0.01  # Type5 moves every unit
+    assert phases == ["P", "N", "P", "N"] and intervals == [0, 0, 1, 1]
+
+
+def test_action_space_is_the_papers_unit_box():
+    space = creature_v0.parallel_env(n_units=2).action_space("unit_1")
+    assert space.shape == (3,) and space.dtype == np.float32
+    assert np.all(space.low == -1.0) and np.all(space.high == 1.0)
+
+
+def test_planar_reward_pays_nothing_for_lifting_off():
+    lift = {a: np.array([0, 1, 0], np.float32) for a in ("unit_0", "unit_1")}  # paper +Y = up
+    rewards = {}
+    for reward in ("paper", "planar"):
+        env = creature_v0.parallel_env(n_units=2, force_scale=30.0, reward=reward)
+        env.reset(seed=0)
+        start = env.unit_positions()
+        _, rewards[reward], _, _, infos = env.step(lift)
+        moved = env.unit_positions() - start
+        expected = {"paper": np.linalg.norm(moved, axis=1), "planar": np.linalg.norm(moved[:, :2], axis=1)}[reward]
+        for i, agent in enumerate(env.possible_agents):
+            assert rewards[reward][agent] == pytest.approx(expected[i] / (1 + infos[agent]["energy"]))
+    assert all(rewards["paper"][a] > 0.5 for a in rewards["paper"])  # it rose by more than an edge
+    assert all(rewards["planar"][a] < 0.05 * rewards["paper"][a] for a in rewards["paper"])
+
+
+def test_planar_reward_keeps_the_papers_delta_s_in_infos():
+    infos = {}
+    for reward in ("paper", "planar"):
+        env = creature_v0.parallel_env(n_units=3, reward=reward)
+        env.reset(seed=0)
+        forces = pattern_actions("Type5", 3)
+        for step in range(2):
+            _, _, _, _, infos[reward] = env.step({a: forces[i, step] for i, a in enumerate(env.agents)})
+    assert [i["delta_s"] for i in infos["paper"].values()] == [i["delta_s"] for i in infos["planar"].values()]
+
+
 @pytest.mark.parametrize("name", PATTERN_NAMES)
 def test_table_1_energies_per_interval(name):
     env = CreatureEnv(CreatureConfig(max_intervals=2))
@@ -223,6 +336,35 @@ def test_truncation_after_max_intervals_never_termination():
         env.step({})
 
 
+def perturbed_episodes(resets, reset_twice=False):
+    """The perturbations seen over successive episodes, one ``reset(**kwargs)`` each."""
+    env = creature_v0.parallel_env(n_units=3, max_intervals=3, perturbation_probability=0.5)
+    episodes = []
+    for kwargs in resets:
+        env.reset(**kwargs)
+        if reset_twice:
+            env.reset()
+        hits = []
+        while env.agents:
+            _, _, _, _, infos = env.step(zero_actions(env))
+            hits += [(a, tuple(info["perturbation"])) for a, info in infos.items() if "perturbation" in info]
+        episodes.append(hits)
+    return episodes
+
+
+def test_reset_without_seed_continues_the_seeded_stream():
+    """Gymnasium's convention: reset(seed=0), reset() is the same sequence every time."""
+    first = perturbed_episodes([{"seed": 0}, {}, {}])
+    assert perturbed_episodes([{"seed": 0}, {}, {}]) == first
+    assert first[1] != first[0] and first[2] != first[1]  # the stream goes on; it does not restart
+    assert perturbed_episodes([{"seed": 0}], reset_twice=True) == perturbed_episodes([{"seed": 0}], reset_twice=True)
+
+
+def test_reset_with_a_seed_after_some_steps_reseeds():
+    episodes = perturbed_episodes([{"seed": 5}, {"seed": 5}, {"seed": 6}])
+    assert episodes[0] == episodes[1] != episodes[2]
+
+
 def test_perturbations_are_off_by_default_and_seeded_when_on():
     env = creature_v0.parallel_env(n_units=3, max_intervals=3)
     env.reset(seed=0)
@@ -242,7 +384,11 @@ BAD_ACTIONS = [
     ({"unit_1": [np.inf, 0, 0]}, "unit_1.*not finite"),
     ({"unit_1": [0.1, 0.2]}, r"unit_1.*shape \(2,\)"),
     ({"unit_1": np.zeros((1, 3))}, r"unit_1.*shape \(1, 3\)"),
-    ({"unit_1": ["a", "b", "c"]}, "unit_1.*cannot be cast"),
+    ({"unit_1": ["a", "b", "c"]}, "unit_1.*real numbers"),
+    ({"unit_1": ["1", "2", "3"]}, "unit_1.*real numbers"),  # numpy would parse the text
+    ({"unit_1": np.array([1j, 0, 0])}, "unit_1.*real numbers.*complex"),  # a cast would drop 1j
+    ({"unit_1": np.array([0.1, 0, 0], dtype=object)}, "unit_1.*real numbers.*object"),
+    ({"unit_1": [0.1, [0], 0]}, "unit_1"),
     ({"unit_1": None}, "unit_1"),
     ({"unit_7": [0, 0, 0]}, "unknown agent 'unit_7'"),
 ]
@@ -264,6 +410,16 @@ def test_bad_action_is_refused_before_anything_is_applied(override, message):
     assert infos["unit_0"]["phase"] == "N"
 
 
+def test_huge_action_keeps_its_direction_instead_of_overflowing_to_zero():
+    env = creature_v0.parallel_env(n_units=2)
+    env.reset(seed=0)
+    actions = {"unit_0": np.array([1e308, 1e308, 0.0]), "unit_1": np.array([-3e38, 0, 1e38], np.float32)}
+    _, _, _, _, infos = env.step(actions)
+    np.testing.assert_array_equal(infos["unit_0"]["applied_force"], [0.5, 0.5, 0.0])
+    np.testing.assert_allclose(infos["unit_1"]["applied_force"], [-0.75, 0.0, 0.25], rtol=1e-6)
+    assert infos["unit_0"]["energy"] == 1.0
+
+
 def test_missing_live_agent_is_refused():
     env = creature_v0.parallel_env(n_units=3)
     env.reset(seed=0)
@@ -276,6 +432,7 @@ def test_missing_live_agent_is_refused():
 @pytest.mark.parametrize("field,value", [
     ("n_units", 1), ("n_units", 101), ("n_units", 2.5), ("timestep", -0.01), ("friction", float("nan")),
     ("t_eval", 0.0123), ("max_intervals", 0), ("perturbation_probability", 1.5), ("arena_size", 5.0),
+    ("reward", "flying"), ("reward", None),
 ])
 def test_invalid_config_names_the_field(field, value):
     with pytest.raises(ConfigError, match=field):
@@ -295,6 +452,8 @@ def test_physics_blow_up_truncates_with_an_info_and_no_nan():
         {a: np.array([1, 0, 0], np.float32) for a in env.agents})
     assert all(truncations.values()) and not any(terminations.values())
     assert all("physics blow-up" in info["physics_error"] for info in infos.values())
+    assert rewards == {a: 0.0 for a in infos}
+    assert all(info["phase"] == "P" and info["interval"] == 0 for info in infos.values())
     assert all(np.all(np.isfinite(o)) for o in observations.values())
     np.testing.assert_array_equal(observations["unit_0"], before)  # the last finite observation
     assert env.agents == []
