@@ -6,7 +6,7 @@ import sys
 
 from tqdm import tqdm
 
-from selfex_marl.runtime.runner import EpisodeObserver
+from selfex_marl.runtime import EpisodeObserver
 
 
 def progress_bar(total: int, description: str) -> tqdm:

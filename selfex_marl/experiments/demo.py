@@ -8,7 +8,7 @@ between the units. ``selfex demo`` (``selfex_marl.cli.demo``) runs it and prints
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +16,7 @@ from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.patterns import PATTERN_NAMES
-from selfex_marl.runtime.runner import EpisodeObserver, run_episode
+from selfex_marl.runtime import EpisodeObserver, run_episode
 from selfex_marl.telemetry import RunRecorder
 
 CONTROLLERS = (*PATTERN_NAMES, "selfex")
@@ -51,15 +51,16 @@ def run_demo(
         on_start: called with each controller's name before its run.
     """
     result = DemoResult()
+    config = replace(config, max_intervals=intervals)
     for name in CONTROLLERS:
         if on_start is not None:
             on_start(name)
         if name == "selfex":
             with RunRecorder(rrd, config, controller=name, seed=seed, selfex_config=selfex_config) as recorder:
-                run = run_episode(name, config, seed, intervals=intervals, selfex_config=selfex_config,
+                run = run_episode(name, config, seed, selfex_config=selfex_config,
                                   repertoires=repertoires, record_messages=True, observers=[*observers, recorder])
         else:
-            run = run_episode(name, config, seed, intervals=intervals, observers=observers)
+            run = run_episode(name, config, seed, observers=observers)
         for problem in (run.failure, run.metrics.physics_error):
             if problem:
                 result.problems.append(f"{name}: stopped early after {run.metrics.intervals} intervals: {problem}")
