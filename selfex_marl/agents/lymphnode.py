@@ -69,7 +69,11 @@ class PairCounters(NamedTuple):
 
 
 class EdgeCounters(NamedTuple):
-    """Copies of the cross-pair counters towards one neighbour, indexed [own i, neighbour j]."""
+    """The cross-pair counters towards one neighbour, indexed [own i, neighbour j].
+
+    The node updates its own tables' arrays in place; :meth:`Lymphnode.edge_table` hands
+    out copies.
+    """
 
     pair_count: NDArray[np.float64]
     """T[i, j]."""
@@ -80,26 +84,13 @@ class EdgeCounters(NamedTuple):
     positive_in: NDArray[np.float64]
     """P[j→i]: the neighbour's antibody j towards own i."""
 
-
-@dataclass(slots=True)
-class _EdgeTable:
-    """Mutable cross-pair counters towards one neighbour, indexed [own i, neighbour j]."""
-
-    pair_count: NDArray[np.float64]
-    last_delta: NDArray[np.float64]
-    positive_out: NDArray[np.float64]
-    positive_in: NDArray[np.float64]
-
     @classmethod
-    def zeros(cls, rows: int, cols: int) -> _EdgeTable:
+    def zeros(cls, rows: int, cols: int) -> EdgeCounters:
         return cls(*(np.zeros((rows, cols)) for _ in range(4)))
 
-    def resized(self, rows: int, cols: int) -> _EdgeTable:
+    def resized(self, rows: int, cols: int) -> EdgeCounters:
         """Returns the table padded with zeros to (rows, cols); counts never shrink."""
-        return _EdgeTable(*(_pad(a, rows, cols) for a in self.view()))
-
-    def view(self) -> EdgeCounters:
-        return EdgeCounters(self.pair_count, self.last_delta, self.positive_out, self.positive_in)
+        return EdgeCounters(*(_pad(a, rows, cols) for a in self))
 
     def own_event(self, x: int, neighbour_selected: int, feedback: Feedback) -> None:
         """Own selected x with feedback vs every unselected antibody of the neighbour."""
@@ -171,7 +162,7 @@ class Lymphnode:
         self._next = "select_initial"
         self._ext_stimulation = np.zeros(0)
         self._ext_suppression = np.zeros(0)
-        self._edges = {nb: _EdgeTable.zeros(len(repertoire), 0) for nb in self.neighbours}
+        self._edges = {nb: EdgeCounters.zeros(len(repertoire), 0) for nb in self.neighbours}
         self._reset_network()
 
     # ----- read-only views -------------------------------------------------------------
@@ -232,7 +223,7 @@ class Lymphnode:
 
     def edge_table(self, neighbour: str) -> EdgeCounters:
         """Copies of T, D, P_out, P_in towards ``neighbour``, indexed [own i, neighbour j]."""
-        return EdgeCounters(*(a.copy() for a in self._edges[neighbour].view()))
+        return EdgeCounters(*(a.copy() for a in self._edges[neighbour]))
 
     def drop_neighbour(self, neighbour: str) -> None:
         """Forgets ``neighbour`` for the rest of the run: its link was lost (a fault).
@@ -351,7 +342,7 @@ class Lymphnode:
         for nb in self.neighbours:
             msg = inbox[nb][0]
             if msg.reset:  # the neighbour reset its network: our mirrored entries for it too
-                self._edges[nb] = _EdgeTable.zeros(self.antibody_count, msg.antibody_count)
+                self._edges[nb] = EdgeCounters.zeros(self.antibody_count, msg.antibody_count)
             table = self._edges[nb] = self._edges[nb].resized(self.antibody_count, msg.antibody_count)
             theirs = Feedback(1 if isinstance(msg, Stimulation) else -1, msg.delta)
             # canonical order, lower chain index first, identical on both sides
@@ -504,7 +495,7 @@ class Lymphnode:
         self._last_delta = np.zeros((m, m))
         self._positive = np.zeros((m, m))
         for nb, table in self._edges.items():
-            self._edges[nb] = _EdgeTable.zeros(m, table.pair_count.shape[1])
+            self._edges[nb] = EdgeCounters.zeros(m, table.pair_count.shape[1])
         self._updated = False
 
     def _expect(self, step: str) -> None:
