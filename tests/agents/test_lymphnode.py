@@ -551,14 +551,15 @@ def test_a_perturbation_travels_one_node_per_interval() -> None:
     n, u, t0, intervals = 7, 3, 3, 8
     cfg = SelfExConfig(n_antibodies=8, antibodies_per_pattern=1)
     script = Script.random(n, intervals, seed=62)
+    # the twin sees one other orientation: unit u's q' at the end of interval t0 (its own input only)
+    perturbed = Script(script.start, script.observed, script.orientation.copy())
+    perturbed.orientation[t0, u] = unit_quaternions(np.random.default_rng(63), 1)[0]
     twins = [make_chain(n, 8, seed=61, configs=cfg) for _ in range(2)]
     history: list[list[list[np.ndarray]]] = [[], []]
-    for chain, hist in zip(twins, history):
+    for chain, hist, seen in zip(twins, history, (script, perturbed)):
         start(chain, script)
         for t in range(intervals):
-            if t == t0 and chain is twins[1]:
-                chain[u]._stimulus = chain[u]._stimulus + 0.3  # private state, deliberately poked
-            step(chain, t, script)
+            step(chain, t, seen)
             hist.append([node.concentrations for node in chain])
     for k in range(n):
         same = [np.array_equal(history[0][t][k], history[1][t][k]) for t in range(intervals)]
