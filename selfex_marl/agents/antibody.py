@@ -1,4 +1,4 @@
-"""The antibodies of one lymphnode as a struct of arrays (SPEC §3 'State').
+"""The antibodies of one lymphnode as a struct of arrays (``docs/selfex.md``, "State").
 
 An antibody is ⟨condition, action, expected utility⟩: condition = an orientation q of
 the unit, action = the force per clock phase in the unit's own (paper) frame, utility =
@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 ORIGIN_ALPHA = -1
-"""``origin`` of an antibody created by an α mutation (its parents are in the AdaptReport)."""
+"""``origin`` of an antibody created by an α mutation (its parents are in the IntervalReport)."""
 ORIGIN_BETA = -2
 """``origin`` of an antibody created by a β mutation."""
 

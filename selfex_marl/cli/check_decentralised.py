@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import asdict, replace
-from pathlib import Path
 
 from selfex_marl.agents.registry import resolve_controller
-from selfex_marl.cli.arguments import json_object, positive_int
+from selfex_marl.cli.arguments import add_cache_dir, add_command, json_object, positive_int
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.testing import TRANSPORTS, DecentralisationError, check_decentralised
@@ -15,19 +14,24 @@ from selfex_marl.testing import TRANSPORTS, DecentralisationError, check_decentr
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``check-decentralised`` command."""
-    parser = subparsers.add_parser(
-        "check-decentralised", help="check that a controller is decentralised (references, traffic, round trips, "
-                                    "determinism, tcp)", description=__doc__)
+    parser = add_command(
+        subparsers, "check-decentralised",
+        summary="check that a controller is decentralised (references, traffic, round trips, determinism, tcp)",
+        description=__doc__ + "\n\nExit status 0 when every check passed, 1 when one failed (the message says "
+                              "what the controller did), 2 on bad arguments. See docs/controllers.md.",
+        examples=["selfex check-decentralised --controller selfex",
+                  "selfex check-decentralised --controller mypackage.controller:make_agents --transport inprocess"],
+    )
     parser.add_argument("--controller", metavar="NAME", required=True,
                         help="as selfex run --controller: a built-in, an entry point, or package.module:factory")
     parser.add_argument("--controller-config", metavar="JSON", type=json_object, default={},
                         help="the controller's options, a JSON object")
-    parser.add_argument("--units", type=int, default=3, help="units of the creature (>= 3, default 3)")
-    parser.add_argument("--intervals", type=positive_int, default=3, help="intervals per run (default 3)")
+    parser.add_argument("--units", type=int, default=3, help="units of the creature (>= 3)")
+    parser.add_argument("--intervals", type=positive_int, default=3, help="intervals per run")
     parser.add_argument("--transport", choices=TRANSPORTS, default="tcp",
-                        help="tcp (default): also compare with one process per unit; inprocess: skip that")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder (SelfEx)")
+                        help="tcp: also compare with one process per unit; inprocess: skip that")
+    parser.add_argument("--seed", type=int, default=0, help="the runs' seed")
+    add_cache_dir(parser)
     parser.set_defaults(handler=main)
 
 

@@ -9,7 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from selfex_marl.agents.registry import resolve_controller
-from selfex_marl.cli.arguments import json_object, positive_int
+from selfex_marl.cli.arguments import add_cache_dir, add_command, json_object, positive_int
 from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.process_pool import run_controller_tcp, selfex_tcp_config
 from selfex_marl.distributed.faults import check_faults, parse_fault
@@ -35,19 +35,32 @@ def write_messages(path: str | Path, result: EpisodeResult) -> None:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``run`` command."""
-    parser = subparsers.add_parser("run", help="run one episode of SelfEx, a pattern, or your own controller")
+    parser = add_command(
+        subparsers, "run", summary="run one episode of a controller (SelfEx, a pattern, your own), measured interval "
+                                   "by interval",
+        description="Runs one episode of SelfEx, of one of Table 1's patterns, or of any controller found by name "
+                    "(docs/controllers.md) through the asyncio runner and prints EnC_tot and avgΔS per interval "
+                    "and a summary.",
+        examples=["selfex run --controller selfex --intervals 50 --seed 0 --rrd out/run.rrd",
+                  "selfex run --controller Type3 --intervals 20 --json out/type3.json",
+                  "selfex run --controller mypackage.controller:make_agents --controller-config '{\"gain\": 2}'",
+                  "selfex run --transport tcp --inject-fault kill:unit_4@3"],
+    )
     parser.add_argument("--controller", metavar="NAME", default="selfex",
-                        help=f"built-in ({', '.join(CONTROLLERS)}), an installed entry point in the group "
-                             "selfex_marl.controllers, or package.module:factory (default selfex; "
-                             "see docs/controllers.md)")
+                        help=f"a built-in ({', '.join(CONTROLLERS)}: one SelfEx lymphnode per unit, or a pattern "
+                             "of Table 1), an installed entry point in the group selfex_marl.controllers, or "
+                             "package.module:factory (see docs/controllers.md)")
     parser.add_argument("--controller-config", metavar="JSON", type=json_object, default={},
                         help="the controller's options, a JSON object (what its factory gets as config)")
-    parser.add_argument("--intervals", type=positive_int, default=50)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--intervals", type=positive_int, default=50,
+                        help="intervals to run, each T_eval = 2 s simulated")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seeds the environment (perturbations) and the controller (SelfEx: its first roulette "
+                             "selection)")
     parser.add_argument("--json", metavar="PATH", help="write the run's summary and per-interval measures")
     parser.add_argument("--messages", metavar="PATH", help="write every message as a JSON line")
     parser.add_argument("--rrd", metavar="PATH", help="record the run for the rerun viewer (open with: rerun PATH)")
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
+    add_cache_dir(parser)
     parser.add_argument("--transport", choices=TRANSPORTS, default="inprocess",
                         help="inprocess: one asyncio task per agent; tcp: one OS process per unit "
                              "(same result, see docs/distributed.md)")

@@ -1,4 +1,5 @@
-"""What crosses between agents, and how: declared message types, the neighbour bus, socket frames."""
+"""What crosses between agents, and how: declared message types, the neighbour bus, socket frames
+(``docs/decentralisation.md``)."""
 
 from __future__ import annotations
 

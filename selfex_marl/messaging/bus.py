@@ -1,4 +1,4 @@
-"""The asyncio message bus between chain neighbours (SPEC §4).
+"""The asyncio message bus between chain neighbours (``docs/decentralisation.md``).
 
 Each agent holds exactly one :class:`Mailbox`, from :meth:`MessageBus.mailbox`. It can
 send only a message of a type its controller declared (a
@@ -407,16 +407,11 @@ class Mailbox:
         Raises:
             DeliveryTimeout: not all arrived within the bus timeout.
             BusClosed: the bus was or gets closed, or an agent failed.
-            MessageError: a bad argument, a round received already or skipped, or more
-                than ``count`` messages.
+            MessageError: a round received already or skipped, or more than ``count``
+                messages.
         """
-        if isinstance(interval, bool) or not isinstance(interval, int):
-            raise MessageError(f"interval must be an int, got {interval!r}")
-        self._bus.messages.round_index(round)
         if count is None:
             count = len(self.neighbours)
-        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
-            raise MessageError(f"count must be a non-negative int, got {count!r}")
         batch = await self._inbox.take(interval, round, count, self._bus.timeout)
         index = self._bus.topology.index
         return tuple(sorted(batch, key=lambda m: (index(m.sender), m.TYPE)))

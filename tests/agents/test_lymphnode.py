@@ -17,12 +17,13 @@ import pytest
 from selfex_marl.agents import (
     ORIGIN_ALPHA,
     ORIGIN_BETA,
-    AdaptReport,
     Lymphnode,
     Repertoire,
     SelfExConfig,
 )
 from selfex_marl.agents import equations as eq
+from selfex_marl.agents.link import IntervalReport
+from selfex_marl.messaging.bus import ChainTopology, TopologyError
 from selfex_marl.messaging.messages import (
     Message,
     MessageError,
@@ -35,6 +36,7 @@ S = math.sqrt(0.5)
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 QUARTER_X = np.array([S, S, 0.0, 0.0])  # d(IDENTITY, QUARTER_X) = 2 − √2
 HALF_Y = np.array([0.0, 0.0, 1.0, 0.0])  # d(IDENTITY, HALF_Y) = 2
+ALONE = ChainTopology(["unit_0"])  # a chain of one: no neighbours
 
 
 # ----- building and driving chains ---------------------------------------------------------
@@ -66,7 +68,7 @@ def make_chain(n: int, m: int, seed: int, configs: SelfExConfig | Sequence[SelfE
         Lymphnode(
             ids[k],
             random_repertoire(np.random.default_rng([seed, k, 0]), m),
-            [ids[j] for j in (k - 1, k + 1) if 0 <= j < n],
+            ChainTopology(ids),
             configs[k],
             np.random.default_rng([seed, k, 1]),
         )
@@ -107,7 +109,7 @@ def step(
     script: Script,
     shuffle: np.random.Generator | None = None,
     after_signals: Callable[[list[Lymphnode]], None] | None = None,
-) -> list[AdaptReport]:
+) -> list[IntervalReport]:
     """One interval for every node, each phase for all nodes before the next.
 
     With ``shuffle``, each phase visits the nodes in a random order and messages arrive
@@ -132,7 +134,7 @@ def step(
     if after_signals is not None:
         after_signals(nodes)
     amounts = [m for k in order() for m in nodes[k].amounts(t)]
-    reports: dict[int, AdaptReport] = {}
+    reports: dict[int, IntervalReport] = {}
     for k in order():
         nodes[k].receive_amounts(deliver(amounts, k))
         reports[k] = nodes[k].adapt(script.orientation[t, k])
@@ -170,7 +172,7 @@ def roulette_node(seed: int, roulette_k: int | None, expected: Sequence[float]) 
     conditions = [IDENTITY, IDENTITY, QUARTER_X, QUARTER_X, HALF_Y, HALF_Y]
     rep = fixed_repertoire(conditions, expected, [0.0, 1.0, 0.0, 1.0, 2.0, 0.0])
     cfg = SelfExConfig(n_antibodies=6, antibodies_per_pattern=1, roulette_k=roulette_k)
-    return Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(seed))
+    return Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(seed))
 
 
 def test_roulette_only_among_the_k_nearest_and_never_zero_fitness() -> None:
@@ -197,7 +199,7 @@ def test_action_is_a_copy_of_the_selected_phase() -> None:
     actions[1] = [[0.0, 0.5, -0.5], [1.0, 0.0, 0.0]]
     rep = fixed_repertoire([IDENTITY, QUARTER_X, HALF_Y], [0.1, 0.1, 0.1], [0.0, 0.0, 0.0], actions)
     cfg = SelfExConfig(n_antibodies=3, antibodies_per_pattern=1, roulette_k=1)
-    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(0))
+    node = Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(0))
     assert node.select_initial(QUARTER_X) == 1  # the only candidate with k = 1 is the nearest
     p = node.action(0)
     np.testing.assert_array_equal(p, [0.0, 0.5, -0.5])
@@ -215,7 +217,7 @@ def test_action_is_a_copy_of_the_selected_phase() -> None:
 def test_feedback(observed: float, sign: int, delta: float) -> None:
     rep = fixed_repertoire([IDENTITY, HALF_Y], [0.25, 0.5], [0.0, 0.0])
     cfg = SelfExConfig(n_antibodies=2, antibodies_per_pattern=1, roulette_k=1)
-    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(0))
+    node = Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(0))
     node.select_initial(IDENTITY)
     fb = node.evaluate(observed)
     assert (fb.sign, fb.delta) == (sign, delta) and node.feedback == fb
@@ -232,7 +234,7 @@ def hand_chain() -> list[Lymphnode]:
     ids = ["unit_0", "unit_1", "unit_2"]
     nodes = [
         Lymphnode(ids[k], fixed_repertoire(conditions, expected[k], [0.0, 1.0, 2.0]),
-                  [ids[j] for j in (k - 1, k + 1) if 0 <= j < 3], cfg, np.random.default_rng(k))
+                  ChainTopology(ids), cfg, np.random.default_rng(k))
         for k in range(3)
     ]
     for k, node in enumerate(nodes):
@@ -290,7 +292,7 @@ def test_counters_after_one_interval_by_hand() -> None:
 
 
 def test_counters_match_a_reference_over_a_scripted_run() -> None:
-    """A plain-Python reading of SPEC §3's pair events, against the vectorised node."""
+    """A plain-Python reading of the pair events (docs/selfex.md), against the vectorised node."""
     n, m, intervals = 3, 5, 8
     nodes = make_chain(n, m, seed=11, configs=SelfExConfig(n_antibodies=m, antibodies_per_pattern=1, mutation=False))
     script = Script.random(n, intervals, seed=12)
@@ -417,7 +419,7 @@ def exact_tie_node(
     rep = fixed_repertoire([IDENTITY, HALF_Y, HALF_Y], [0.5, 0.25, 0.25], [1.0, 1.0, second_energy], actions)
     cfg = SelfExConfig(n_antibodies=3, antibodies_per_pattern=1, roulette_k=1, mutation=mutation,
                        tie_tolerance=tie_tolerance, k_a=k_a)
-    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(5))
+    node = Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(5))
     assert node.select_initial(IDENTITY) == 0
     node.evaluate(0.25)  # 0.25 < 0.5: s = −1, δ = 0.25 -> P[0→1] = P[0→2] = 1, r = 1 · 1.25
     node.signals(0)
@@ -439,7 +441,9 @@ def test_concentration_update_by_hand_and_alpha_paper_example() -> None:
     # α: 1 and 2 tie at the top; P (0,0,−1) and (0,1,0) -> (0, 0.5, −0.5); N (1,0,0) and 0 -> (0.5, 0, 0)
     assert (report.alpha, report.beta, report.new_ids, report.alpha_parents) == (True, False, (3,), (1, 2))
     assert report.new_actions == (((0.0, 0.5, -0.5), (0.5, 0.0, 0.0)),)
-    assert report.p_beta == pytest.approx(1e-12)  # eq. 3: (4 − 3)/1e12
+    assert node.p_beta == pytest.approx(1e-12)  # eq. 3: (4 − 3)/1e12
+    assert report.feedback == -1 and report.concentrations == tuple(node.concentrations.tolist())
+    assert report.selected == 3
     rep = node.repertoire
     np.testing.assert_array_equal(rep.conditions[3], IDENTITY)  # the current orientation
     assert (rep.expected_distance[3], rep.energy[3], rep.origin[3]) == (0.25, 1.0, ORIGIN_ALPHA)
@@ -480,7 +484,7 @@ def test_beta_creates_the_flipped_antibody_and_resets() -> None:
     old = a.repertoire
     report, _ = step([a, b], 0, script)
     # eq. 3: M − N = 5 − 4 = 1 -> 1/0.01 clipped to 1
-    assert (report.alpha, report.beta, report.p_beta) == (True, True, 1.0)
+    assert (report.alpha, report.beta, a.p_beta) == (True, True, 1.0)
     assert report.new_ids == (4, 5) and report.alpha_parents == (0, 1, 2, 3) and report.beta_parent == parent
     rep = a.repertoire
     np.testing.assert_allclose(rep.actions[4], old.actions.mean(axis=0))
@@ -515,7 +519,8 @@ def test_n_becomes_m_after_beta() -> None:
     else:
         pytest.fail("no β in 50 seeds")
     # N := M including the β antibody, so the next α has M − N = 1 and P_β = 1/2 (not 2/2)
-    assert step([a, b], 1, script)[0].p_beta == 0.5
+    report = step([a, b], 1, script)[0]
+    assert report.alpha and a.p_beta == 0.5
 
 
 def test_reset_flag_announced_once_after_each_beta() -> None:
@@ -546,14 +551,15 @@ def test_a_perturbation_travels_one_node_per_interval() -> None:
     n, u, t0, intervals = 7, 3, 3, 8
     cfg = SelfExConfig(n_antibodies=8, antibodies_per_pattern=1)
     script = Script.random(n, intervals, seed=62)
+    # the twin sees one other orientation: unit u's q' at the end of interval t0 (its own input only)
+    perturbed = Script(script.start, script.observed, script.orientation.copy())
+    perturbed.orientation[t0, u] = unit_quaternions(np.random.default_rng(63), 1)[0]
     twins = [make_chain(n, 8, seed=61, configs=cfg) for _ in range(2)]
     history: list[list[list[np.ndarray]]] = [[], []]
-    for chain, hist in zip(twins, history):
+    for chain, hist, seen in zip(twins, history, (script, perturbed)):
         start(chain, script)
         for t in range(intervals):
-            if t == t0 and chain is twins[1]:
-                chain[u]._stimulus = chain[u]._stimulus + 0.3  # private state, deliberately poked
-            step(chain, t, script)
+            step(chain, t, seen)
             hist.append([node.concentrations for node in chain])
     for k in range(n):
         same = [np.array_equal(history[0][t][k], history[1][t][k]) for t in range(intervals)]
@@ -582,7 +588,7 @@ def run_schedule(schedule: str, seed: int) -> list:
 
 def interleaved_step(
     nodes: list[Lymphnode], t: int, script: Script, shuffler: np.random.Generator
-) -> list[AdaptReport]:
+) -> list[IntervalReport]:
     """Each node adapts as soon as its neighbours' amounts are in, before others send theirs."""
     index = {node.agent_id: k for k, node in enumerate(nodes)}
     for k in shuffler.permutation(len(nodes)):
@@ -592,7 +598,7 @@ def interleaved_step(
         nodes[k].receive_signals([m for m in signals if m.receiver == nodes[k].agent_id])
     inbox: dict[int, list[Message]] = defaultdict(list)
     sent: set[int] = set()
-    reports: dict[int, AdaptReport] = {}
+    reports: dict[int, IntervalReport] = {}
     for k in shuffler.permutation(len(nodes)):
         for msg in by_bytes(nodes[k].amounts(t)):
             inbox[index[msg.receiver]].append(msg)
@@ -646,7 +652,7 @@ def test_foreign_or_missing_signals_are_refused() -> None:
     wrong_interval = Stimulation("unit_1", "unit_0", 3, "signal", antibody=0, delta=0.1, antibody_count=3)
     bad_id = Stimulation("unit_1", "unit_0", 4, "signal", antibody=3, delta=0.1, antibody_count=3)
     for messages, match in [
-        ([sig, stranger], "not for this node"),
+        ([sig, stranger], "from unit_7, not a neighbour"),
         ([], "expected one signal"),
         ([sig, sig], "expected one signal"),
         ([wrong_interval], "interval 4"),
@@ -674,10 +680,10 @@ def test_amounts_of_the_wrong_length_are_refused() -> None:
 def test_constructor_checks() -> None:
     rep = random_repertoire(np.random.default_rng(0), 4)
     with pytest.raises(ValueError, match="n_antibodies is 50"):
-        Lymphnode("unit_0", rep, [], SelfExConfig(), np.random.default_rng(0))
+        Lymphnode("unit_0", rep, ALONE, SelfExConfig(), np.random.default_rng(0))
     cfg = SelfExConfig(n_antibodies=4, antibodies_per_pattern=1)
-    with pytest.raises(ValueError, match="neighbours"):
-        Lymphnode("unit_0", rep, ["unit_0"], cfg, np.random.default_rng(0))
-    node = Lymphnode("unit_10", rep, ["unit_11", "unit_9"], cfg, np.random.default_rng(0))
-    assert node.neighbours == ("unit_9", "unit_11")  # chain order, not string order
+    with pytest.raises(TopologyError, match="unknown agent 'unit_5'"):
+        Lymphnode("unit_5", rep, ALONE, cfg, np.random.default_rng(0))
+    node = Lymphnode("c", rep, ChainTopology(["b", "c", "a"]), cfg, np.random.default_rng(0))
+    assert node.neighbours == ("b", "a")  # the chain's order, not the ids' string order
 
