@@ -1,8 +1,9 @@
 """An example controller for selfex-marl: one phase-coupled oscillator per cube.
 
-Each cube keeps a phase θ. In phase P of the clock it pushes along
-``(cos θ, 0, sin θ)`` (paper axes, its own frame), in phase N the opposite way, so every
-force has magnitude 1 like Table 1's. At the end of every interval it
+Each cube keeps a phase θ. In phase P of the clock it pushes along ±Y by the sign of
+cos θ, in phase N along ±Z by the sign of sin θ (paper axes, its own frame): one unit
+force per phase, like Table 1's entries, so its energy is 2 per interval. At the end of
+every interval it
 
 1. sends its phase to each chain neighbour (one ``Phase`` message each),
 2. receives theirs, and moves its phase towards a fixed lag behind each (Kuramoto
@@ -59,8 +60,12 @@ class OscillatorAgent(UnitAgent):
         self._last_delta_s: float | None = None
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        sign = 1.0 if observation[CLOCK_INDEX] > 0 else -1.0
-        return np.array([sign * math.cos(self.phase), 0.0, sign * math.sin(self.phase)], dtype=np.float32)
+        force = np.zeros(3, dtype=np.float32)
+        if observation[CLOCK_INDEX] > 0:  # phase P: ±Y
+            force[1] = 1.0 if math.cos(self.phase) >= 0 else -1.0
+        else:  # phase N: ±Z
+            force[2] = 1.0 if math.sin(self.phase) >= 0 else -1.0
+        return force
 
     async def end_interval(self, command) -> None:
         for neighbour in self.neighbours:
