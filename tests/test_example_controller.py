@@ -74,3 +74,14 @@ def test_a_bad_option_is_named(installed, capsys):
 def test_the_kit_passes_it(installed):
     report = check_decentralised("oscillator", n_units=3, intervals=3, transport="tcp")
     assert report.message_types == {"Phase": 12}
+
+
+def test_its_messages_are_drawn_in_their_own_colour(installed):
+    import numpy as np
+
+    from phase_oscillator import Phase
+    from selfex_marl.telemetry.recorder import OTHER_MESSAGE_COLOUR, message_arrows
+
+    positions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    _, _, colours = message_arrows([Phase("unit_0", "unit_1", 0, 0.5)], positions, {"unit_0": 0, "unit_1": 1}, 1.0)
+    assert colours.tolist() == [list(OTHER_MESSAGE_COLOUR)]

@@ -45,13 +45,15 @@ from selfex_marl.envs.creature_model import WALLS, unit_name
 from selfex_marl.runtime.io import ensure_writable
 from selfex_marl.runtime.metrics import EpisodeMetrics
 from selfex_marl.runtime import EpisodeObserver, EpisodeResult
-from selfex_marl.messaging.messages import Message, Stimulation
+from selfex_marl.messaging.messages import Message, Stimulation, Suppression
 from selfex_marl.telemetry import entities
 from selfex_marl.telemetry.blueprint import recording_blueprint
 from selfex_marl.telemetry.scene import log_scene, wxyz_to_xyzw
 
 STIMULATION_COLOUR = (40, 180, 70)
 SUPPRESSION_COLOUR = (220, 50, 50)
+OTHER_MESSAGE_COLOUR = (70, 130, 220)
+"""Arrows of another controller's message types (docs/controllers.md)."""
 BAR_COLOUR = (90, 160, 230)
 _FEEDBACK_COLOURS = {1: STIMULATION_COLOUR, -1: SUPPRESSION_COLOUR, 0: (150, 150, 150)}
 
@@ -158,7 +160,9 @@ def message_arrows(
     shift = edge * np.where(stimulation, 0.12, 0.28)[:, None]
     origins = start + 0.2 * along + shift * side + lift * up
     vectors = 0.6 * along
-    colours = np.where(stimulation[:, None], STIMULATION_COLOUR, SUPPRESSION_COLOUR).astype(np.uint8)
+    suppression = np.array([isinstance(m, Suppression) for m in messages], dtype=bool)
+    colours = np.where(stimulation[:, None], STIMULATION_COLOUR,
+                       np.where(suppression[:, None], SUPPRESSION_COLOUR, OTHER_MESSAGE_COLOUR)).astype(np.uint8)
     return origins, vectors, colours
 
 
