@@ -35,7 +35,7 @@ RECORD_FORMAT = 1
 
 CODE_PATHS = (
     "config.py", "patterns.py", "observation.py", "envs", "agents", "messaging",
-    "runtime/runner.py", "runtime/metrics.py", "experiments/pre_experiment.py",
+    "runtime", "experiments/pre_experiment.py",
     "experiments/obstacles.py", "experiments/reproduce_runs.py",
 )
 """The package sources a run executes (relative to the package): their digest is part of
