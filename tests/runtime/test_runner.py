@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.agents.link import IntervalReport
+from selfex_marl.agents.link import IntervalReport, Stop
 from selfex_marl.agents.unit_agents import UnitAgent
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
@@ -25,7 +25,7 @@ from selfex_marl.experiments.pre_experiment import (
 from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.messaging.bus import MessageBus
 from selfex_marl.messaging.messages import Stimulation, Suppression, message_from_bytes
-from selfex_marl.runtime import EpisodeRunner, InProcessPool, run_episode
+from selfex_marl.runtime import AgentLost, EpisodeObserver, EpisodeRunner, InProcessPool, run_episode
 
 N_UNITS = 4
 PHYSICS = CreatureConfig(n_units=N_UNITS, max_intervals=6)
@@ -196,3 +196,65 @@ def test_pre_experiment_cache_key_covers_the_code(monkeypatch):
     assert pre_experiment.cache_key(physics, settings, SelfExConfig()) != before
     assert pre_experiment.cache_key(physics, settings, SelfExConfig()) == pre_experiment.cache_key(
         replace(physics, max_intervals=7, perturbation_probability=0.3), settings, SelfExConfig())
+
+
+class LosingPool:
+    """An agent pool by composition over another: ends one agent at the start of an interval."""
+
+    def __init__(self, inner: InProcessPool, agent: str, interval: int) -> None:
+        self.inner, self.agent, self.interval = inner, agent, interval
+        self.links = {}
+
+    async def start(self, agents, seed):
+        self.links = await self.inner.start(agents, seed)
+        return self.links
+
+    async def begin_interval(self, interval):
+        if interval != self.interval:
+            return ()
+        self.links[self.agent].commands.put_nowait(Stop())  # its task ends: the agent is gone
+        return (AgentLost(self.agent, "ended by the test", "kill"),)
+
+    def fail(self, failure):
+        self.inner.fail(failure)
+
+    def take_events(self):
+        return self.inner.take_events()
+
+    async def stop(self, live):
+        assert self.agent not in live
+        await self.inner.stop(live)
+
+    def traffic(self):
+        return self.inner.traffic()
+
+    def close(self):
+        self.inner.close()
+
+
+class Faults(EpisodeObserver):
+    def __init__(self) -> None:
+        self.events, self.forces = [], []
+
+    def on_step(self, env, infos) -> None:
+        self.forces.append({a: info["applied_force"] for a, info in infos.items()})
+
+    def on_fault(self, event) -> None:
+        self.events.append(event)
+
+
+def test_any_pool_drives_the_runner_and_an_agent_it_ends_is_passive_from_then_on():
+    env = CreatureEnv(CreatureConfig(n_units=3, max_intervals=3))
+    seen = Faults()
+    pool = LosingPool(InProcessPool.patterns("Type1", env.possible_agents), "unit_1", interval=1)
+    result = EpisodeRunner(env, pool, observers=[seen]).run("Type1", 0)
+    env.close()
+    assert result.failure is None and result.metrics.intervals == 3
+    assert result.faults == seen.events == [{"agent": "unit_1", "interval": 1, "kind": "kill"}]
+    assert [sorted(reports) for reports in result.reports] == [
+        ["unit_0", "unit_1", "unit_2"], ["unit_0", "unit_2"], ["unit_0", "unit_2"]]
+    for step, forces in enumerate(seen.forces):  # two steps per interval; Type1 pushes every unit in phase P
+        assert np.any(forces["unit_0"] != 0) or step % 2 == 1
+        if step >= 2:
+            np.testing.assert_array_equal(forces["unit_1"], np.zeros(3))
+    assert np.any(seen.forces[0]["unit_1"] != 0)  # before the fault it played its part
