@@ -56,7 +56,8 @@ class SelfExConfig:
             "n_antibodies": ("int", 1, None),
             "antibodies_per_pattern": ("int", 1, None),
             "initial_stimulus": ("float", None, None),
-            **dict.fromkeys(("k_p", "k_n", "k_env", "k_decay", "k_int", "k_ext", "tie_tolerance"), ("float", 0.0, None)),
+            **dict.fromkeys(("k_p", "k_n", "k_env", "k_decay", "k_int", "k_ext", "tie_tolerance"),
+                            ("float", 0.0, None)),
             "k_a": ("float", 0.0, None),
             **({} if self.roulette_k is None else {"roulette_k": ("int", 1, None)}),
         })

@@ -448,7 +448,8 @@ class Lymphnode:
             rep.energy[tied].mean(), ORIGIN_ALPHA,
         )
         self._mutations[0] += 1
-        p_beta = self._p_beta = eq.beta_probability(self.antibody_count, self._initial_count, self._config.k_a)  # eq. 3
+        p_beta = eq.beta_probability(self.antibody_count, self._initial_count, self._config.k_a)  # eq. 3
+        self._p_beta = p_beta
         new_ids = (alpha,)
         beta_parent = None
         if self._rng.random() < p_beta:

@@ -393,7 +393,7 @@ class CreatureEnv(ParallelEnv):
         """Each cube's centre, shape (n_units, 3), MuJoCo axes (z up); a copy."""
         return self.data.xpos[self._body_ids].copy()
 
-    def unit_poses(self, *, refresh: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    def unit_poses(self, *, refresh: bool = False) -> tuple[NDArray[np.float64], ...]:
         """Each cube's centre (n_units, 3) and orientation (n_units, 4; w, x, y, z), and the
         creature's centre of mass (3,), MuJoCo axes; copies.
 
