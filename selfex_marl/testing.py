@@ -126,7 +126,8 @@ def check_decentralised(
     if transport not in TRANSPORTS:
         raise ValueError(f"transport must be one of {TRANSPORTS}, got {transport!r}")
     if not (isinstance(n_units, int) and n_units >= 3):
-        raise ValueError(f"n_units must be an int >= 3 (a unit with two neighbours, a pair that is not), got {n_units!r}")
+        raise ValueError(
+            f"n_units must be an int >= 3 (a unit with two neighbours, a pair that is not), got {n_units!r}")
     if not (isinstance(intervals, int) and intervals >= 1):
         raise ValueError(f"intervals must be an int >= 1, got {intervals!r}")
     label, make = _resolve(factory, name)
@@ -140,7 +141,8 @@ def check_decentralised(
         raise DecentralisationError("run", f"{label}: the run stopped: {first.failure}")
     refused = pool.bus.refused() if pool.bus is not None else ()
     if refused:
-        raise DecentralisationError("traffic", f"{label}: the bus refused {len(refused)} send(s); the first: {refused[0]}")
+        raise DecentralisationError(
+            "traffic", f"{label}: the bus refused {len(refused)} send(s); the first: {refused[0]}")
     report.objects_walked = check_references(pool.agents, forbidden=(pool, pool.bus))
     report.checks.append("references")
     messages = pool.bus.messages if pool.bus is not None else MessageSet(())
@@ -349,7 +351,8 @@ def check_traffic(traffic: tuple[WireMessage, ...], topology: ChainTopology, mes
     for message in traffic:
         if type(message) not in messages.types:
             raise DecentralisationError("traffic", (
-                f"{message.sender} sent a {type(message).__qualname__}, not one of the declared types "  # type: ignore[attr-defined]
+                f"{message.sender} sent a {type(message).__qualname__}, "  # type: ignore[attr-defined]
+                f"not one of the declared types "
                 f"({messages.describe()})"))
         sender, receiver = message.sender, message.receiver  # type: ignore[attr-defined]
         if receiver not in topology.neighbours(sender):

@@ -230,7 +230,8 @@ async def run_agent(args: argparse.Namespace, unit_agent: UnitAgent, messages: M
         try:
             topology = ChainTopology(setup.agents)
             if list(setup.agents) != args.agents:
-                raise ValueError(f"Setup gives the chain {list(setup.agents)}, this process was started for {args.agents}")
+                raise ValueError(f"Setup gives the chain {list(setup.agents)}, "
+                                 f"this process was started for {args.agents}")
             if topology.index(agent) != args.unit:
                 raise ValueError(f"{agent} is at position {topology.index(agent)} of the chain, not {args.unit}")
             neighbours = topology.neighbours(agent)

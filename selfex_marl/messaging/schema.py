@@ -173,7 +173,8 @@ class MessageFormat:
             raise MessageError(f"{owner}.round must be a Literal of round names")
         self.rounds: tuple[str, ...] = next((f.choices for f in self.fields if f.name == "round"), ())
         """The round names of the ``round`` field, or ``()`` for a type without one."""
-        group = {kind: [f for f in self.fields if f.kind in kind] for kind in ("choice bool", "id", "int", "float fixed", "array")}
+        kinds_by_group = ("choice bool", "id", "int", "float fixed", "array")
+        group = {kinds: [f for f in self.fields if f.kind in kinds.split()] for kinds in kinds_by_group}
         self._small, self._ids, self._ints = group["choice bool"], group["id"], group["int"]
         self._floats, self._arrays = group["float fixed"], group["array"]
         self._id_names = tuple(f.name for f in self._ids)
@@ -222,7 +223,8 @@ class MessageFormat:
                 finite = finite and all(map(math.isfinite, floats))
                 normalised.append((f.name, floats))
         if not finite:
-            raise MessageError(f"{owner} from {message.sender!r} carries a non-finite number")  # type: ignore[attr-defined]
+            sender = getattr(message, "sender", None)
+            raise MessageError(f"{owner} from {sender!r} carries a non-finite number")
         return normalised
 
     # -- bytes ----------------------------------------------------------------------------
@@ -421,7 +423,8 @@ class MessageSet:
         if magic != MAGIC or version != VERSION:
             raise MessageError(f"malformed message: bad magic/version {magic!r}/{version}")
         if code not in self._by_code:
-            raise MessageError(f"unknown message type code {code}; allowed: {sorted(self._by_code)} ({self.describe()})")
+            raise MessageError(
+                f"unknown message type code {code}; allowed: {sorted(self._by_code)} ({self.describe()})")
         return self._by_code[code].decode(payload)
 
     def from_dict(self, obj: object) -> WireMessage:

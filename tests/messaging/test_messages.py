@@ -97,7 +97,8 @@ def _corrupt(offset: int, value: int) -> bytes:
         (_corrupt(5, 2), "reset flag"),
         (_signal(sender="\u00e9").to_bytes().replace("\u00e9".encode(), b"\xff\xfe"), "UTF-8"),
     ],
-    ids=["empty", "garbage", "short", "truncated", "trailing", "missing-amount", "magic", "version", "round", "reset", "utf8"],
+    ids=["empty", "garbage", "short", "truncated", "trailing", "missing-amount", "magic", "version", "round", "reset",
+         "utf8"],
 )
 def test_malformed_bytes_are_refused(payload, reason):
     with pytest.raises(MessageError, match=reason):

@@ -186,7 +186,8 @@ class Faults(EpisodeObserver):
 def test_any_pool_drives_the_runner_and_an_agent_it_ends_is_passive_from_then_on():
     env = CreatureEnv(CreatureConfig(n_units=3, max_intervals=3))
     seen = Faults()
-    pool = LosingPool(InProcessPool.from_factory(PatternFactory("Type1"), env.possible_agents, 0, {}), "unit_1", interval=1)
+    patterns = InProcessPool.from_factory(PatternFactory("Type1"), env.possible_agents, 0, {})
+    pool = LosingPool(patterns, "unit_1", interval=1)
     result = EpisodeRunner(env, pool, observers=[seen]).run("Type1", 0)
     env.close()
     assert result.failure is None and result.metrics.intervals == 3
