@@ -1,20 +1,26 @@
-"""The immune side of SelfEx: antibodies, lymphnodes and their seeding; no physics here."""
+"""The agents: the public controller API (``controller.py``: :class:`UnitAgent`, the
+factory signature, :func:`unit_rng`), controllers found by name (``registry.py``), and
+the immune side of SelfEx: antibodies, lymphnodes and their seeding; no physics here."""
 
 from selfex_marl.agents import repertoire_store
 from selfex_marl.agents.antibody import ORIGIN_ALPHA, ORIGIN_BETA, Repertoire
 from selfex_marl.agents.config import ENVIRONMENT_TERMS, EnvironmentTerm, SelfExConfig
+from selfex_marl.agents.controller import ControllerFactory, UnitAgent, unit_rng
 from selfex_marl.agents.lymphnode import (
     EdgeCounters,
     Feedback,
     Lymphnode,
     PairCounters,
 )
+from selfex_marl.agents.registry import ENTRY_POINT_GROUP, resolve_controller
 from selfex_marl.agents.seeding import PatternRecords, seed_repertoire
 
 __all__ = [
+    "ENTRY_POINT_GROUP",
     "ENVIRONMENT_TERMS",
     "ORIGIN_ALPHA",
     "ORIGIN_BETA",
+    "ControllerFactory",
     "EdgeCounters",
     "EnvironmentTerm",
     "Feedback",
@@ -23,6 +29,9 @@ __all__ = [
     "PatternRecords",
     "Repertoire",
     "SelfExConfig",
+    "UnitAgent",
     "repertoire_store",
+    "resolve_controller",
     "seed_repertoire",
+    "unit_rng",
 ]

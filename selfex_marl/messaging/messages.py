@@ -1,4 +1,4 @@
-"""The only two things that may cross between agents: stimulation and suppression.
+"""SelfEx's two message types, the only things that cross between its agents: stimulation and suppression.
 
 Both are frozen dataclasses of ids and numbers, checked when built. A message belongs
 to one of two rounds of the external-network exchange at the end of an interval
