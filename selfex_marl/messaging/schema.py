@@ -59,6 +59,7 @@ from selfex_marl.messaging.errors import MessageError
 MAGIC, VERSION = b"SX", 1
 _PREFIX = "<2sBB"
 _PREFIX_SIZE = struct.calcsize(_PREFIX)
+_PLAIN_NUMBERS = frozenset((float, int))
 ENVELOPE = ("sender", "receiver", "interval")
 """The fields every message type has: who sends, to whom, at the end of which interval."""
 
@@ -81,8 +82,7 @@ class WireMessage:
         cls.TYPE = cls.__name__
 
     def __post_init__(self) -> None:
-        for name, value in message_format(type(self)).check(self):
-            object.__setattr__(self, name, value)
+        message_format(type(self)).check(self)
 
     def to_bytes(self) -> bytes:
         """Serialises the message in its binary format (floats round-trip exactly).
@@ -139,10 +139,14 @@ def _is_number(value: object) -> bool:
 
 
 def _finite_floats(owner: str, name: str, value: object) -> tuple[float, ...]:
-    if isinstance(value, (str, bytes, dict)) or not isinstance(value, Iterable):
+    """``value`` as a tuple of floats (finiteness is the caller's), or :class:`MessageError`."""
+    if type(value) is tuple or type(value) is list:
+        items = value
+    elif isinstance(value, (str, bytes, dict)) or not isinstance(value, Iterable):
         raise MessageError(f"{owner}.{name} must be a sequence of numbers, got {value!r}")
-    items = tuple(value)
-    if not all(type(v) is float for v in items) and not all(map(_is_number, items)):  # not bool, not nested
+    else:
+        items = tuple(value)
+    if not set(map(type, items)) <= _PLAIN_NUMBERS and not all(map(_is_number, items)):  # not bool, not nested
         raise MessageError(f"{owner}.{name} must be a sequence of numbers, got {value!r}")
     return tuple(map(float, items))
 
@@ -185,135 +189,15 @@ class MessageFormat:
             + "".join("d" * (f.length or 1) for f in self._floats) + "I" * len(self._arrays)
         )
         self._header = struct.Struct(_PREFIX + layout)
+        self.check, self.encode, self.decode = _compile(self)
+        """``check(message)`` validates and normalises a new message in place (raising
+        :class:`MessageError` naming the field); ``encode(message)`` returns its bytes
+        (raising when a field does not fit the format); ``decode(payload)`` reads a message
+        of this type (the type code was read already), each malformation named."""
 
-    # -- building -----------------------------------------------------------------------
-
-    def check(self, message: WireMessage) -> list[tuple[str, Any]]:
-        """Checks every field of a new message; returns the normalised values to store.
-
-        Raises:
-            MessageError: a field of the wrong type, an unknown round name, a non-finite number.
-        """
-        owner, normalised, finite = self.type_name, [], True
-        for f in self.fields:
-            value = getattr(message, f.name)
-            kind = f.kind
-            if kind == "id":
-                if type(value) is not str:
-                    raise MessageError(f"{owner}.{f.name} must be str, got {value!r}")
-            elif kind == "int":
-                if not isinstance(value, int) or isinstance(value, bool):
-                    raise MessageError(f"{owner}.{f.name} must be an int, got {value!r}")
-            elif kind == "bool":
-                if type(value) is not bool:
-                    raise MessageError(f"{owner}.{f.name} must be a bool, got {value!r}")
-            elif kind == "choice":
-                if type(value) is not str or value not in f.choices:
-                    raise MessageError(f"{owner}.{f.name} must be one of {f.choices}, got {value!r}")
-            elif kind == "float":
-                if not _is_number(value):
-                    raise MessageError(f"{owner}.{f.name} must be a number, got {value!r}")
-                value = float(value)
-                finite = finite and math.isfinite(value)
-                normalised.append((f.name, value))
-            else:
-                floats = _finite_floats(owner, f.name, value)
-                if kind == "fixed" and len(floats) != f.length:
-                    raise MessageError(f"{owner}.{f.name} must hold {f.length} floats, got {len(floats)}")
-                finite = finite and all(map(math.isfinite, floats))
-                normalised.append((f.name, floats))
-        if not finite:
-            sender = getattr(message, "sender", None)
-            raise MessageError(f"{owner} from {sender!r} carries a non-finite number")
-        return normalised
-
-    # -- bytes ----------------------------------------------------------------------------
-
-    def encode(self, message: WireMessage) -> bytes:
-        """Returns the message's bytes (see the module docstring for the layout).
-
-        Raises:
-            MessageError: a field does not fit the format.
-        """
-        get = message.__getattribute__
-        ids = [get(name).encode() for name in self._id_names]
-        values: list[Any] = [MAGIC, VERSION, self.code]
-        for f in self._small:
-            values.append(f.choices.index(get(f.name)) if f.kind == "choice" else get(f.name))
-        values.extend(map(len, ids))
-        values.extend(get(name) for name in self._int_names)
-        for f in self._floats:
-            value = get(f.name)
-            values.extend(value) if f.kind == "fixed" else values.append(value)
-        arrays = [get(name) for name in self._array_names]
-        values.extend(map(len, arrays))
-        try:
-            header = self._header.pack(*values)
-        except struct.error as exc:
-            raise MessageError(f"{self.type_name} from {get('sender')!r} does not fit the wire format: {exc}") from None
-        return b"".join((header, *ids, *(struct.pack(f"<{len(a)}d", *a) for a in arrays)))
-
-    def decode(self, payload: bytes | bytearray | memoryview) -> WireMessage:
-        """Reads a message of this type from its bytes (the type code was read already).
-
-        Raises:
-            MessageError: the bytes are not a valid message of this type (each reason named).
-        """
-        size = self._header.size
-        if len(payload) < size:
-            raise MessageError(f"malformed {self.type_name}: {len(payload)} bytes, shorter than the {size}-byte header")
-        values = self._header.unpack_from(payload)
-        out: dict[str, Any] = {}
-        i = 3
-        for f in self._small:
-            raw = values[i]
-            i += 1
-            if f.kind == "bool":
-                if raw > 1:
-                    raise MessageError(f"malformed {self.type_name}: {f.name} flag {raw}")
-                out[f.name] = raw == 1
-            elif raw >= len(f.choices):
-                raise MessageError(f"malformed {self.type_name}: {f.name} code {raw}")
-            else:
-                out[f.name] = f.choices[raw]
-        id_lengths = values[i:i + len(self._ids)]
-        i += len(self._ids)
-        for name in self._int_names:
-            out[name] = values[i]
-            i += 1
-        floats_start = i
-        for f in self._floats:
-            if f.kind == "fixed":
-                out[f.name] = values[i:i + f.length]
-                i += f.length
-            else:
-                out[f.name] = values[i]
-                i += 1
-        floats = values[floats_start:i]
-        counts = values[i:]
-        expected = size + sum(id_lengths) + 8 * sum(counts)
-        if len(payload) != expected:
-            raise MessageError(f"malformed {self.type_name}: {len(payload)} bytes, the header announces {expected}")
-        offset = size
-        try:
-            for name, length in zip(self._id_names, id_lengths):
-                out[name] = bytes(payload[offset:offset + length]).decode()
-                offset += length
-        except UnicodeDecodeError:
-            raise MessageError(f"malformed {self.type_name}: an agent id is not UTF-8") from None
-        finite = all(map(math.isfinite, floats))
-        for name, count in zip(self._array_names, counts):
-            array = struct.unpack_from(f"<{count}d", payload, offset)
-            offset += 8 * count
-            finite = finite and all(map(math.isfinite, array))
-            out[name] = array
-        if not finite:
-            raise MessageError(f"{self.type_name} from {out.get('sender')!r} carries a non-finite number")
-        # every field has its type by construction of the format: skip __post_init__'s checks
-        message = object.__new__(self.cls)
-        for name in self.names:
-            object.__setattr__(message, name, out[name])
-        return message
+    # check(message), encode(message) -> bytes, decode(payload) -> message: compiled in
+    # __init__ by _compile (as dataclasses compiles __init__), one straight-line function
+    # per type, for speed: a message is built, encoded and decoded once per hop.
 
     # -- log lines ------------------------------------------------------------------------
 
@@ -330,6 +214,108 @@ class MessageFormat:
             if f.kind in ("fixed", "array") and not isinstance(values[f.name], list):
                 raise MessageError(f"{self.type_name}.{f.name} must be a list of numbers")
         return self.cls(**values)
+
+
+def _compile(fmt: MessageFormat) -> tuple[Any, Any, Any]:
+    """Returns the check, encode and decode functions of ``fmt``, compiled from generated source."""
+    owner = fmt.type_name
+    env: dict[str, Any] = {
+        "MessageError": MessageError, "isfinite": math.isfinite, "is_number": _is_number,
+        "finite_floats": _finite_floats, "setattr": object.__setattr__, "new": object.__new__, "cls": fmt.cls,
+        "struct_error": struct.error, "pack": fmt._header.pack, "unpack_from": fmt._header.unpack_from,
+        "pack_floats": lambda values: struct.pack(f"<{len(values)}d", *values),
+        "unpack_floats": lambda count, payload, offset: struct.unpack_from(f"<{count}d", payload, offset),
+        "MAGIC": MAGIC, "VERSION": VERSION, "CODE": fmt.code, "SIZE": fmt._header.size,
+    }
+    for f in fmt.fields:
+        if f.kind == "choice":
+            env[f"choices_{f.name}"], env[f"index_{f.name}"] = f.choices, {c: i for i, c in enumerate(f.choices)}
+    check = ["def check(m):", "    finite = True"]
+    for f in fmt.fields:
+        n, get = f.name, f"m.{f.name}"
+        fail = f'raise MessageError(f"{owner}.{n} must be '
+        if f.kind == "id":
+            check.append(f'    if type({get}) is not str: {fail}str, got {{{get}!r}}")')
+        elif f.kind == "int":
+            check.append(f'    if not isinstance({get}, int) or isinstance({get}, bool): {fail}an int, got {{{get}!r}}")')
+        elif f.kind == "bool":
+            check.append(f'    if type({get}) is not bool: {fail}a bool, got {{{get}!r}}")')
+        elif f.kind == "choice":
+            check.append(f'    if type({get}) is not str or {get} not in choices_{n}: '
+                         f'{fail}one of {{choices_{n}}}, got {{{get}!r}}")')
+        elif f.kind == "float":
+            check += [f"    v = {get}", f'    if not is_number(v): {fail}a number, got {{v!r}}")',
+                      "    v = float(v)", "    finite = finite and isfinite(v)", f'    setattr(m, "{n}", v)']
+        else:
+            check.append(f'    v = finite_floats("{owner}", "{n}", {get})')
+            if f.kind == "fixed":
+                check.append(f'    if len(v) != {f.length}: '
+                             f'raise MessageError(f"{owner}.{n} must hold {f.length} floats, got {{len(v)}}")')
+            check += ["    finite = finite and all(map(isfinite, v))", f'    setattr(m, "{n}", v)']
+    check.append(f'    if not finite: raise MessageError(f"{owner} from {{m.sender!r}} carries a non-finite number")')
+
+    small = [f"index_{f.name}[m.{f.name}]" if f.kind == "choice" else f"m.{f.name}" for f in fmt._small]
+    floats = [f"*m.{f.name}" if f.kind == "fixed" else f"m.{f.name}" for f in fmt._floats]
+    encode = ["def encode(m):"]
+    encode += [f"    id{i} = m.{n}.encode()" for i, n in enumerate(fmt._id_names)]
+    encode += [f"    a{i} = m.{n}" for i, n in enumerate(fmt._array_names)]
+    values = ["MAGIC", "VERSION", "CODE", *small, *(f"len(id{i})" for i in range(len(fmt._ids))),
+              *(f"m.{n}" for n in fmt._int_names), *floats, *(f"len(a{i})" for i in range(len(fmt._arrays)))]
+    encode += ["    try:", f"        header = pack({', '.join(values)})", "    except struct_error as exc:",
+               f'        raise MessageError(f"{owner} from {{m.sender!r}} does not fit the wire format: {{exc}}") '
+               "from None"]
+    parts = ["header", *(f"id{i}" for i in range(len(fmt._ids))),
+             *(f"pack_floats(a{i})" for i in range(len(fmt._arrays)))]
+    encode.append(f"    return b''.join(({', '.join(parts)},))")
+
+    names: dict[str, str] = {}
+    header_vars = ["_", "_", "_"]
+    for i, f in enumerate(fmt._small):
+        header_vars.append(f"s{i}")
+    header_vars += [f"l{i}" for i in range(len(fmt._ids))]
+    for i, n in enumerate(fmt._int_names):
+        header_vars.append(f"i{i}")
+        names[n] = f"i{i}"
+    for i, f in enumerate(fmt._floats):
+        if f.kind == "fixed":
+            header_vars += [f"f{i}_{k}" for k in range(f.length)]
+            names[f.name] = "(" + "".join(f"f{i}_{k}, " for k in range(f.length)) + ")"
+        else:
+            header_vars.append(f"f{i}")
+            names[f.name] = f"f{i}"
+    header_vars += [f"c{i}" for i in range(len(fmt._arrays))]
+    decode = ["def decode(payload):", "    if len(payload) < SIZE:",
+              f'        raise MessageError(f"malformed {owner}: {{len(payload)}} bytes, shorter than the '
+              f'{{SIZE}}-byte header")', f"    ({', '.join(header_vars)},) = unpack_from(payload)"]
+    for i, f in enumerate(fmt._small):
+        if f.kind == "bool":
+            decode += [f'    if s{i} > 1: raise MessageError(f"malformed {owner}: {f.name} flag {{s{i}}}")']
+            names[f.name] = f"s{i} == 1"
+        else:
+            decode += [f"    if s{i} >= {len(f.choices)}: "
+                       f'raise MessageError(f"malformed {owner}: {f.name} code {{s{i}}}")']
+            names[f.name] = f"choices_{f.name}[s{i}]"
+    sizes = ["SIZE", *(f"l{i}" for i in range(len(fmt._ids))), *(f"8 * c{i}" for i in range(len(fmt._arrays)))]
+    decode += [f"    expected = {' + '.join(sizes)}", "    if len(payload) != expected:",
+               f'        raise MessageError(f"malformed {owner}: {{len(payload)}} bytes, the header announces '
+               f'{{expected}}")', "    o = SIZE", "    try:"]
+    for i, n in enumerate(fmt._id_names):
+        decode += [f"        d{i} = bytes(payload[o:o + l{i}]).decode()", f"        o += l{i}"]
+        names[n] = f"d{i}"
+    decode += ["    except UnicodeDecodeError:",
+               f'        raise MessageError("malformed {owner}: an agent id is not UTF-8") from None']
+    for i, n in enumerate(fmt._array_names):
+        decode += [f"    a{i} = unpack_floats(c{i}, payload, o)", f"    o += 8 * c{i}"]
+        names[n] = f"a{i}"
+    finite = [f"isfinite(f{i})" if f.kind == "float" else f"all(map(isfinite, {names[f.name]}))"
+              for i, f in enumerate(fmt._floats)] + [f"all(map(isfinite, a{i}))" for i in range(len(fmt._arrays))]
+    if finite:
+        decode += [f"    if not ({' and '.join(finite)}):",
+                   f'        raise MessageError(f"{owner} from {{{names["sender"]}!r}} carries a non-finite number")']
+    # every field has its type by construction of the format: skip __post_init__'s checks
+    decode += ["    m = new(cls)", *(f'    setattr(m, "{n}", {names[n]})' for n in fmt.names), "    return m"]
+    exec(compile("\n".join(check + encode + decode) + "\n", f"<message format {owner}>", "exec"), env)  # noqa: S102
+    return env["check"], env["encode"], env["decode"]
 
 
 @cache
