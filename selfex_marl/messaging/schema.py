@@ -360,9 +360,6 @@ class MessageSet:
         """The types as ``Name (code)``, for error messages."""
         return ", ".join(f"{t.__name__} ({getattr(t, 'CODE', '?')})" for t in self.types) or "none"
 
-    def __contains__(self, cls: object) -> bool:
-        return cls in self.types
-
     def __eq__(self, other: object) -> bool:
         return isinstance(other, MessageSet) and other.types == self.types
 
