@@ -50,7 +50,8 @@ from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.runtime.io import write_json
 from selfex_marl.runtime.metrics import EpisodeMetrics
-from selfex_marl.runtime.runner import EpisodeObserver, run_episode
+from selfex_marl.runtime.observer import EpisodeObserver
+from selfex_marl.runtime.runner import run_episode
 
 REWARDS = ("planar", "paper")
 
