@@ -44,7 +44,6 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.envs import creature_v0
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.patterns import PATTERN_NAMES
