@@ -133,6 +133,21 @@ def train(config: CreatureConfig, timesteps: int, seed: int, creatures: int = 2,
     return model, curve, model.num_timesteps / (time.perf_counter() - start)
 
 
+def vec_env_speed(config: CreatureConfig, steps: int, creatures: int = 2) -> float:
+    """Agent-steps per second of the same vector env with random actions and no learning."""
+    vec = make_agents_vec_env(config, creatures)
+    vec.seed(0)
+    vec.reset()
+    rng = np.random.default_rng(0)
+    start = time.perf_counter()
+    for _ in range(steps):
+        vec.step_async(rng.uniform(-1, 1, (vec.num_envs, 3)).astype(np.float32))
+        vec.step_wait()
+    rate = steps * vec.num_envs / (time.perf_counter() - start)
+    vec.close()
+    return rate
+
+
 class HeightObserver(EpisodeObserver):
     """Tracks the highest cube centre of an episode (cube edges above the floor)."""
 
@@ -203,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
                                "timesteps": args.timesteps, "seed": args.seed, "policies": {}, "controllers": {}}
     curves = {}
     evaluation = replace(physics, max_intervals=args.eval_intervals)
+    results["env_agent_steps_per_second"] = vec_env_speed(replace(physics, max_intervals=args.train_intervals), 100)
+    print(f"vector env alone: {results['env_agent_steps_per_second']:.0f} agent-steps/s", flush=True)
     for reward in REWARDS:
         model, curve, rate = train(replace(physics, reward=reward, max_intervals=args.train_intervals),
                                    args.timesteps, args.seed)
