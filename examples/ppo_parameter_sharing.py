@@ -22,8 +22,9 @@ Usage (needs the ``rl`` extra: ``pip install -e '.[rl]'``; see the README for a 
         --figure docs/figures/ppo_learning_curve.png --json docs/marl-results.json
 
 trains once with ``reward="planar"`` and once with ``reward="paper"``, then measures each
-learned policy (deterministic actions) beside the five patterns and SelfEx with the
-project's own measures, EnC_tot and avgΔS (docs/marl.md shows the results).
+learned policy (deterministic actions), a policy that lifts every unit, the five patterns
+and SelfEx with the project's own measures, EnC_tot and avgΔS, and the height reached
+(docs/marl.md shows the results).
 """
 
 from __future__ import annotations
@@ -158,20 +159,40 @@ class HeightObserver(EpisodeObserver):
         self.highest = max(self.highest, float(env.unit_positions()[:, 2].max() / env.config.cube_edge))
 
 
-def evaluate_policy(model: PPO, config: CreatureConfig) -> dict[str, float]:
-    """One episode of the learned policy, deterministic actions; EnC_tot, avgΔS and the height reached."""
-    env = CreatureEnv(config)
-    normalise: Callable[[np.ndarray], np.ndarray] = model.get_env().normalize_obs
-    observations, _ = env.reset(seed=0)
-    metrics, height = EpisodeMetrics(tuple(env.possible_agents)), HeightObserver()
-    while env.agents:
-        batch = np.stack([observations[a] for a in env.agents])
-        actions, _ = model.predict(normalise(batch), deterministic=True)
-        observations, _, _, _, infos = env.step(dict(zip(env.agents, actions)))
+def evaluate_policy(act: Callable[[np.ndarray], np.ndarray], config: CreatureConfig) -> dict[str, float]:
+    """One episode of a policy; EnC_tot, avgΔS, the height reached, and each reward's return.
+
+    ``act`` maps the live agents' observations (agents x 14) to their actions. The episode
+    runs in one env per reward, in lockstep: the reward does not change the physics, so
+    both see the same trajectory, and each reports its own return (mean over agents).
+    """
+    envs = {reward: CreatureEnv(replace(config, reward=reward)) for reward in REWARDS}
+    observations = {reward: env.reset(seed=0)[0] for reward, env in envs.items()}
+    returns = dict.fromkeys(REWARDS, 0.0)
+    first = envs[REWARDS[0]]
+    metrics, height = EpisodeMetrics(tuple(first.possible_agents)), HeightObserver()
+    while first.agents:
+        actions = dict(zip(first.agents, act(np.stack([observations[REWARDS[0]][a] for a in first.agents]))))
+        for reward, env in envs.items():
+            observations[reward], rewards, _, _, infos = env.step(actions)
+            returns[reward] += float(np.mean(list(rewards.values())))
         metrics.add_step(infos)
-        height.on_step(env, infos)
-    env.close()
-    return {**metrics.summary(), "highest": height.highest, "intervals": metrics.intervals}
+        height.on_step(first, infos)
+    for env in envs.values():
+        env.close()
+    return {**metrics.summary(), "highest": height.highest, "intervals": metrics.intervals,
+            **{f"return_{reward}": value for reward, value in returns.items()}}
+
+
+def ppo_actor(model: PPO) -> Callable[[np.ndarray], np.ndarray]:
+    """The learned policy's deterministic actions, on observations normalised as in training."""
+    normalise = model.get_env().normalize_obs
+    return lambda batch: model.predict(normalise(batch), deterministic=True)[0]
+
+
+def lift(batch: np.ndarray) -> np.ndarray:
+    """Every unit pushes paper +Y (up) with all its force: the flying the Euclidean reward pays for."""
+    return np.tile(np.array([0.0, 1.0, 0.0], np.float32), (len(batch), 1))
 
 
 def evaluate_controller(name: str, config: CreatureConfig, seed: int, repertoires=None) -> dict[str, float]:
@@ -224,18 +245,21 @@ def main(argv: list[str] | None = None) -> int:
         model, curve, rate = train(replace(physics, reward=reward, max_intervals=args.train_intervals),
                                    args.timesteps, args.seed)
         curves[reward] = curve.points
-        measured = evaluate_policy(model, replace(evaluation, reward=reward))
+        measured = evaluate_policy(ppo_actor(model), evaluation)
         results["policies"][reward] = {**measured, "agent_steps_per_second": rate, "curve": curve.points}
         print(f"PPO reward={reward}: {rate:.0f} agent-steps/s; EnC_tot {measured['energy']:.2f}, "
               f"avgΔS {measured['avg_delta_s']:.3f}, highest {measured['highest']:.1f} edges", flush=True)
+    results["policies"]["lift"] = evaluate_policy(lift, evaluation)
     for name in PATTERN_NAMES:
         results["controllers"][name] = evaluate_controller(name, evaluation, 0)
     repertoires = run_pre_experiment(evaluation).repertoires
     selfex = [evaluate_controller("selfex", evaluation, seed, repertoires) for seed in range(args.selfex_seeds)]
     results["controllers"]["SelfEx"] = {key: float(np.mean([run[key] for run in selfex])) for key in selfex[0]}
     results["controllers"]["SelfEx"]["seeds"] = args.selfex_seeds
-    for name, row in results["controllers"].items():
-        print(f"{name}: EnC_tot {row['energy']:.2f}, avgΔS {row['avg_delta_s']:.3f}, highest {row['highest']:.1f}")
+    for name, row in {**results["policies"], **results["controllers"]}.items():
+        returns = "".join(f", return {r} {row[f'return_{r}']:.2f}" for r in REWARDS if f"return_{r}" in row)
+        print(f"{name}: EnC_tot {row['energy']:.2f}, avgΔS {row['avg_delta_s']:.3f}, "
+              f"highest {row['highest']:.1f} edges{returns}")
     plot_curves(curves, args.figure)
     write_json(args.json, results)
     return 0

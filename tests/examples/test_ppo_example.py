@@ -45,5 +45,11 @@ def test_seeded_training_runs_and_repeats_bit_for_bit(example):
     assert curve.points and all(np.isfinite(p["mean_return"]) for p in curve.points)
     for a, b in zip(first.policy.state_dict().values(), second.policy.state_dict().values()):
         assert a.numpy().tobytes() == b.numpy().tobytes()
-    measured = example.evaluate_policy(first, CreatureConfig(n_units=3, max_intervals=2))
+    measured = example.evaluate_policy(example.ppo_actor(first), CreatureConfig(n_units=3, max_intervals=2))
     assert measured["intervals"] == 2 and 0 <= measured["energy"] <= 2 * 3
+
+
+def test_lifting_pays_under_the_paper_reward_and_not_the_planar_one(example):
+    measured = example.evaluate_policy(example.lift, CreatureConfig(n_units=3, max_intervals=3))
+    assert measured["energy"] == 3 * 2 and measured["highest"] > 2.0  # it flies
+    assert measured["return_paper"] > 1.0 and measured["return_planar"] < 0.05 * measured["return_paper"]
