@@ -34,6 +34,7 @@ from typing import Any
 import mujoco
 import numpy as np
 import rerun as rr
+from rerun.components import ColorBatch, TensorData, TensorDataBatch
 from numpy.typing import NDArray
 
 from selfex_marl.agents.config import SelfExConfig
@@ -443,6 +444,8 @@ class RunRecorder(EpisodeObserver):
                 log(entities.selected(agent), rr.SeriesPoints(names="selected antibody", markers="circle",
                                                               marker_sizes=3.0), static=True)
                 log(entities.feedback(agent), rr.SeriesPoints(names="feedback sign", markers="circle"), static=True)
+                log(entities.concentration(agent), [ColorBatch(BAR_COLOUR).described(rr.BarChart.descriptor_color())],
+                    static=True)
 
     def _flush(self) -> None:
         """Sends every buffered row with ``send_columns``, one call per entity."""
@@ -494,8 +497,8 @@ class RunRecorder(EpisodeObserver):
             if rows:
                 self._flush_immune(agent, rows)
         if self._heat_map:
-            self._log_rows(entities.IMMUNE_HEAT_MAP, self._heat_map, lambda matrix: rr.Tensor(
-                matrix, dim_names=("unit", "antibody")), "concentrations")
+            self._log_tensors(entities.IMMUNE_HEAT_MAP, self._heat_map, "concentrations",
+                              rr.Tensor.descriptor_data(), dim_names=("unit", "antibody"))
             self._heat_map.clear()
         for entity, rows in self._texts.items():
             if rows:
@@ -503,21 +506,26 @@ class RunRecorder(EpisodeObserver):
                      columns=rr.TextLog.columns(text=rows.fields["text"], level=rows.fields["level"]))
                 rows.clear()
 
-    def _log_rows(self, entity: str, rows: _Rows, archetype: Any, field: str) -> None:
-        """Logs one row at a time (tensors of a growing length cannot go in one column)."""
+    def _log_tensors(self, entity: str, rows: _Rows, field: str, descriptor: rr.ComponentDescriptor,
+                     dim_names: Sequence[str] | None = None) -> None:
+        """Logs one float32 tensor per row: tensors of a growing length cannot share a column.
+
+        The component batch is built directly: an archetype (``rr.BarChart``, ``rr.Tensor``)
+        costs two to three times as much CPU per row.
+        """
         stream = self._recording
         for time, phase, interval, value in zip(rows.time, rows.phase, rows.interval, rows.fields[field]):
             stream.set_time(entities.SIM_TIME, duration=time)
             stream.set_time(entities.PHASE, sequence=phase)
             stream.set_time(entities.INTERVAL, sequence=interval)
-            stream.log(entity, archetype(value))
+            stream.log(entity, [TensorDataBatch(TensorData(array=np.asarray(value, dtype=np.float32),
+                                                                  dim_names=dim_names)).described(descriptor)])
         stream.reset_time()
 
     def _flush_immune(self, agent: str, rows: _Rows) -> None:
         send = self._recording.send_columns
         indexes = rows.indexes()
-        self._log_rows(entities.concentration(agent), rows, lambda values: rr.BarChart(
-            np.asarray(values, dtype=np.float32), color=BAR_COLOUR), "concentration")
+        self._log_tensors(entities.concentration(agent), rows, "concentration", rr.BarChart.descriptor_values())
         feedback = rows.fields["feedback"]
         colours = np.array([_FEEDBACK_COLOURS.get(int(np.sign(f)), _FEEDBACK_COLOURS[0]) for f in feedback],
                            dtype=np.uint8)
