@@ -19,11 +19,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import ctypes
 import dataclasses
 import json
 import os
-import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -45,6 +43,7 @@ from selfex_marl.agents.seeding import unit_generator
 from selfex_marl.agents.unit_agents import SelfExAgent
 from selfex_marl.distributed.connection import FrameConnection, FutureQueue
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
+from selfex_marl.experiments.termination import die_with_parent
 from selfex_marl.distributed.wire import (
     Hello,
     Ready,
@@ -278,17 +277,6 @@ async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: Se
             link.close()
 
 
-def _die_with_parent(parent: int) -> None:
-    """Asks Linux to kill this process when its parent dies (no orphans even on SIGKILL)."""
-    if sys.platform.startswith("linux"):
-        try:
-            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-    if parent and os.getppid() != parent:  # it died before we asked
-        os._exit(1)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """Returns the parser of the agent process's command line."""
     parser = argparse.ArgumentParser(prog="python -m selfex_marl.distributed.agent_process", description=__doc__,
@@ -311,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the agent process."""
     args = build_parser().parse_args(argv)
-    _die_with_parent(args.parent_pid)
+    die_with_parent(args.parent_pid)
     try:
         config = SelfExConfig(**json.loads(args.selfex_config))
         repertoire = load_unit_repertoire(args.repertoires, args.unit)

@@ -6,7 +6,7 @@ import argparse
 from dataclasses import replace
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.arguments import positive_int
+from selfex_marl.experiments.arguments import non_negative_int, path_argument, positive_int
 from selfex_marl.experiments.io import ensure_writable, write_json
 from selfex_marl.experiments.metrics import EpisodeMetrics
 from selfex_marl.experiments.paper import TABLE_2
@@ -38,14 +38,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``baselines`` command."""
     parser = subparsers.add_parser("baselines", help="run the five pre-coded patterns (Table 2's rows)")
     parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern (default 50)")
-    parser.add_argument("--seed", type=int, default=0, help="environment seed (default 0)")
-    parser.add_argument("--json", metavar="PATH", help="write {pattern: {energy, avg_delta_s}} here")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="environment seed (default 0)")
+    parser.add_argument("--json", metavar="PATH", type=path_argument, help="write {pattern: {energy, avg_delta_s}} here")
     parser.set_defaults(handler=main)
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex baselines``."""
-    if args.json:
+    if args.json is not None:
         ensure_writable(args.json, "--json")
     config = replace(config, max_intervals=args.intervals)
     results = {}
@@ -55,7 +55,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
             print(f"{name}: {metrics.physics_error} after {metrics.intervals} intervals")
         results[name] = metrics.summary()
     print(format_table(results))
-    if args.json:
+    if args.json is not None:
         write_json(args.json, results)
         print(f"wrote {args.json}")
     return 0

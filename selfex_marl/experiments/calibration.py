@@ -45,11 +45,17 @@ from pathlib import Path
 from typing import Any
 
 import optuna
+from sqlalchemy.exc import SQLAlchemyError
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.arguments import positive_int
+from selfex_marl.experiments.arguments import (
+    check_distinct_outputs,
+    non_negative_int,
+    path_argument,
+    positive_int,
+)
 from selfex_marl.experiments.baselines import run_pattern
-from selfex_marl.experiments.io import ensure_writable, write_json
+from selfex_marl.experiments.io import ensure_writable, exclusive_lock, write_json
 from selfex_marl.experiments.paper import TABLE_2
 from selfex_marl.patterns import PATTERN_NAMES
 
@@ -221,7 +227,7 @@ def _fixed_settings(base: CreatureConfig, intervals: int, seed: int) -> dict[str
 
 def run_study(
     trials: int,
-    storage: str | None = DEFAULT_STORAGE,
+    storage: str | optuna.storages.BaseStorage | None = DEFAULT_STORAGE,
     study_name: str = DEFAULT_STUDY_NAME,
     intervals: int = 50,
     seed: int = 0,
@@ -230,7 +236,7 @@ def run_study(
 ) -> optuna.Study:
     """Runs ``trials`` more trials of the calibration study; returns the study.
 
-    A study in ``storage`` (an optuna storage URL; ``None`` keeps it in memory) under
+    A study in ``storage`` (an optuna storage or its URL; ``None`` keeps it in memory) under
     ``study_name`` is continued, not restarted. On a fresh study the first trial is the
     base config's own constants, when they lie in :data:`SEARCH_SPACE`, as a reference.
 
@@ -258,7 +264,7 @@ def run_study(
     elif stored != settings:
         changed = sorted(k for k in settings if stored.get(k) != settings[k])
         raise ValueError(
-            f"study {study_name!r} in {storage} was run with other {', '.join(changed)} "
+            f"study {study_name!r} was run with other {', '.join(changed)} "
             f"({ {k: stored.get(k) for k in changed} }); use another --study-name or storage"
         )
     if not study.trials:
@@ -339,20 +345,53 @@ def _sqlite_path(storage: str) -> Path | None:
     return Path(path)
 
 
+def open_storage(url: str, must_hold: str | None = None) -> optuna.storages.BaseStorage:
+    """Opens the optuna storage at ``url`` (creating an ``sqlite:///`` file if missing).
+
+    Two ``calibrate`` runs opening a new sqlite file at once would both create its tables
+    (one fails with "table studies already exists"), so the opening holds a lock file
+    beside it (``.NAME.lock``).
+
+    Args:
+        must_hold: a study name the storage must already hold (``--trials 0`` reports
+            one); a new file is then not created.
+
+    Raises:
+        ValueError: the URL cannot be parsed or opened, the file is not a database, or it
+            holds no study ``must_hold``; the message names the URL.
+    """
+    database = _sqlite_path(url)
+    if must_hold is not None and database is not None and not database.exists():
+        raise ValueError(f"--storage {url!r}: no such file, so no study {must_hold!r} to report")
+    try:
+        if database is None:
+            storage = optuna.storages.RDBStorage(url)
+        else:
+            with exclusive_lock(database.parent / f".{database.name}.lock", f"--storage {url!r}", wait=True):
+                storage = optuna.storages.RDBStorage(url)
+    except (SQLAlchemyError, ImportError, ValueError, TypeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"--storage {url!r} cannot be opened: {first}") from None
+    if must_hold is not None and must_hold not in {s.study_name for s in storage.get_all_studies()}:
+        raise ValueError(f"--storage {url!r} holds no study {must_hold!r} to report (--trials 0 adds none)")
+    return storage
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``calibrate`` command."""
     parser = subparsers.add_parser(
         "calibrate", help="search the physics constants so the patterns match Table 2's avgΔS",
     )
-    parser.add_argument("--trials", type=int, required=True,
+    parser.add_argument("--trials", type=non_negative_int, required=True,
                         help="trials to add to the study (0: report the stored study)")
     parser.add_argument("--storage", default=DEFAULT_STORAGE,
                         help=f"optuna storage URL; rerun with the same one to resume (default {DEFAULT_STORAGE})")
     parser.add_argument("--study-name", default=DEFAULT_STUDY_NAME,
                         help=f"study name inside the storage (default {DEFAULT_STUDY_NAME})")
     parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern (default 50)")
-    parser.add_argument("--seed", type=int, default=0, help="seeds the sampler and the environment (default 0)")
-    parser.add_argument("--json", metavar="PATH", help="write the best trial's report here")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="seeds the sampler and the environment (default 0)")
+    parser.add_argument("--json", metavar="PATH", type=path_argument, help="write the best trial's report here")
     parser.set_defaults(handler=main)
 
 
@@ -366,17 +405,17 @@ def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex calibrate``."""
-    if args.trials < 0:
-        raise ValueError(f"--trials must be >= 0, got {args.trials}")
+    """Runs ``selfex calibrate``; every check (storage, paths) comes before the first trial."""
     database = _sqlite_path(args.storage)
+    check_distinct_outputs({"--storage": database, "--json": args.json})
     if database is not None:
         ensure_writable(database, "--storage")
-    if args.json:
+    if args.json is not None:
         ensure_writable(args.json, "--json")
+    storage = open_storage(args.storage, must_hold=args.study_name if args.trials == 0 else None)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = run_study(
-        args.trials, storage=args.storage, study_name=args.study_name, intervals=args.intervals,
+        args.trials, storage=storage, study_name=args.study_name, intervals=args.intervals,
         seed=args.seed, base=config, callbacks=[_print_trial],
     )
     try:
@@ -387,7 +426,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     report["storage"] = args.storage
     print()
     print(format_report(report))
-    if args.json:
+    if args.json is not None:
         write_json(args.json, report)
         print(f"wrote {args.json}")
     return 0

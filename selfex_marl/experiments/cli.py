@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 from dataclasses import fields
 
@@ -16,6 +17,7 @@ from selfex_marl.experiments import (
     reproduce,
     run_command,
 )
+from selfex_marl.experiments.termination import exit_status, sigterm_as_interrupt
 
 COMMANDS = (baselines, run_command, pre_experiment, calibration, reproduce)
 """Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""
@@ -70,15 +72,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help, or a bad argument (argparse printed why): return its status
         return int(exc.code or 0)
     try:
-        config = CreatureConfig.from_kwargs(**dict(args.physics))
-        args.selfex_config = selfex_config_from(args.selfex)
-        return args.handler(args, config)
+        with sigterm_as_interrupt(), warnings.catch_warnings():  # SIGTERM handled like Ctrl-C, exit 143
+            # a warning (e.g. a pre-experiment cache being rebuilt) as one line naming the command
+            warnings.showwarning = lambda message, *_, **__: print(
+                f"selfex {args.command}: warning: {message}", file=sys.stderr)
+            config = CreatureConfig.from_kwargs(**dict(args.physics))
+            args.selfex_config = selfex_config_from(args.selfex)
+            return args.handler(args, config)
     except (ConfigError, ValueError, OSError) as exc:
         print(f"selfex {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"selfex {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as interrupt:
+        status = exit_status(interrupt)
+        print(f"selfex {args.command}: {'terminated' if status != 130 else 'interrupted'}", file=sys.stderr)
+        return status
 
 
 if __name__ == "__main__":

@@ -11,7 +11,10 @@ its ΔS and its energy, and :func:`~selfex_marl.agents.seeding.seed_repertoire` 
 ``antibodies_per_pattern`` records per pattern spread over orientations.
 
 The result depends only on the physics, these settings, the seed and the code, so it is
-cached on disk under a key made of all four (``selfex pre-experiment`` says where).
+cached on disk under a key made of all four (``selfex pre-experiment`` says where). The
+file also holds its key and is checked when read (every array there, with its shape and
+dtype, and a valid repertoire); a file that fails, truncated, emptied or overwritten, is
+rebuilt with a warning that names it.
 """
 
 from __future__ import annotations
@@ -20,8 +23,10 @@ import argparse
 import hashlib
 import json
 import os
-import tempfile
-from dataclasses import asdict, dataclass, replace
+import warnings
+import zipfile
+import zlib
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +36,7 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.seeding import PatternRecords, seed_repertoire
 from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.io import code_digest
+from selfex_marl.experiments.io import code_digest, ensure_writable, open_output
 from selfex_marl.observation import ORIENTATION
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 
@@ -42,6 +47,22 @@ CODE_PATHS = (
     "agents/equations.py", "experiments/pre_experiment.py",
 )
 """The sources the repertoires come from: their digest is part of the cache key."""
+
+
+class PhysicsBlowUp(ValueError):
+    """The simulation blew up during the pre-experiment: these physics constants cannot seed SelfEx."""
+
+
+class CacheWarning(UserWarning):
+    """A pre-experiment cache file could not be read and is being rebuilt."""
+
+
+def physics_overrides(physics: CreatureConfig) -> str:
+    """The fields of ``physics`` that differ from the defaults, as ``--physics`` would set them."""
+    default = CreatureConfig()
+    changed = [f"{f.name}={getattr(physics, f.name)!r}" for f in fields(physics)
+               if getattr(physics, f.name) != getattr(default, f.name)]
+    return ", ".join(changed) if changed else "the default physics"
 
 
 @dataclass(frozen=True)
@@ -114,9 +135,12 @@ def record_patterns(physics: CreatureConfig, settings: PreExperimentConfig) -> l
                 starts.append(np.stack([observations[a][ORIENTATION] for a in env.possible_agents]))
             observations, _, _, _, infos = env.step({a: forces[i, step % 2] for i, a in enumerate(env.agents)})
             step += 1
-            if any("physics_error" in info for info in infos.values()):
-                starts.pop()
-                break
+            errors = [info["physics_error"] for info in infos.values() if "physics_error" in info]
+            if errors:
+                env.close()
+                raise PhysicsBlowUp(
+                    f"the pre-experiment stopped at pattern {name}, interval {(step - 1) // 2}: {errors[0]}; "
+                    f"physics: {physics_overrides(physics)}; change the --physics values")
             if step % 2 == 0:
                 distances.append([infos[a]["delta_s"] for a in env.possible_agents])
                 energies.append([infos[a]["interval_energy"] for a in env.possible_agents])
@@ -136,8 +160,13 @@ def run_pre_experiment(
 ) -> PreExperimentResult:
     """Returns each unit's initial repertoire, from the cache when it holds this key.
 
+    A cache file that cannot be read or fails its checks is rebuilt, with a
+    :class:`CacheWarning` naming it.
+
     Raises:
-        ValueError: a pattern produced fewer intervals than antibodies are needed (blow-up).
+        PhysicsBlowUp: the simulation blew up under one of the patterns (a ValueError).
+        ValueError: ``n_antibodies`` is not ``antibodies_per_pattern`` per pattern.
+        OSError: the cache file cannot be written (checked before the phase runs).
     """
     selfex = selfex or SelfExConfig()
     settings = settings or PreExperimentConfig()
@@ -148,30 +177,51 @@ def run_pre_experiment(
     key = cache_key(physics, settings, selfex)
     path = directory / f"pre_experiment-{key}.npz"
     if path.exists() and not refresh:
-        return PreExperimentResult(_load(path, physics.n_units), path, True, key)
+        try:
+            return PreExperimentResult(_load(path, physics.n_units, key, selfex.n_antibodies), path, True, key)
+        except CacheError as exc:
+            warnings.warn(f"pre-experiment cache {str(path)!r} is unreadable ({exc}); rebuilding it",
+                          CacheWarning, stacklevel=2)
+    ensure_writable(path, "pre-experiment cache (--cache-dir or $" + CACHE_ENV + ")")
     records = record_patterns(physics, settings)
     rng = np.random.default_rng(settings.seed)
     repertoires = tuple(seed_repertoire(unit_records, selfex.antibodies_per_pattern, rng) for unit_records in records)
-    directory.mkdir(parents=True, exist_ok=True)
-    _save(path, repertoires)
+    _save(path, repertoires, key)
     return PreExperimentResult(repertoires, path, False, key)
 
 
-def _save(path: Path, repertoires: tuple[Repertoire, ...]) -> None:
+class CacheError(ValueError):
+    """A cache file that cannot be read, or holds other than what its name promises."""
+
+
+def _save(path: Path, repertoires: tuple[Repertoire, ...], key: str) -> None:
     arrays = {f"{i}_{name}": getattr(r, name) for i, r in enumerate(repertoires) for name in _REPERTOIRE_FIELDS}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
+    with open_output(path, "wb") as handle:
+        np.savez(handle, key=np.array(key), **arrays)
+
+
+def _load(path: Path, n_units: int, key: str, n_antibodies: int) -> tuple[Repertoire, ...]:
+    """Reads and checks a cache file: its key, its arrays (exactly those expected), the repertoires.
+
+    Raises:
+        CacheError: saying what is wrong with the file.
+    """
     try:
-        with os.fdopen(fd, "wb") as handle:
-            np.savez(handle, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        with np.load(path, allow_pickle=False) as data:
+            if "key" not in data.files or str(data["key"]) != key:
+                raise CacheError("no key, or another key than its name's")
+            expected = {"key", *(f"{i}_{name}" for i in range(n_units) for name in _REPERTOIRE_FIELDS)}
+            if set(data.files) != expected:
+                raise CacheError(f"arrays {sorted(set(data.files) ^ expected)} missing or unexpected")
+            repertoires = tuple(Repertoire(**{name: data[f"{i}_{name}"] for name in _REPERTOIRE_FIELDS})
+                                for i in range(n_units))
+    except CacheError:
         raise
-
-
-def _load(path: Path, n_units: int) -> tuple[Repertoire, ...]:
-    with np.load(path) as data:
-        return tuple(Repertoire(**{name: data[f"{i}_{name}"] for name in _REPERTOIRE_FIELDS}) for i in range(n_units))
+    except (OSError, ValueError, TypeError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        raise CacheError(f"not a readable .npz file: {type(exc).__name__}") from None
+    if any(len(r) != n_antibodies for r in repertoires):
+        raise CacheError(f"repertoires of {sorted({len(r) for r in repertoires})} antibodies, not {n_antibodies}")
+    return repertoires
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

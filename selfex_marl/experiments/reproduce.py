@@ -20,7 +20,9 @@ holds the same key (a digest of physics, SelfEx constants, seed, length, pre-exp
 and the sources that run it) is not run again, so an interrupted reproduction resumes
 where it stopped; edit the simulation or SelfEx sources and the key changes, so those
 runs are redone. Ctrl-C cancels what has not started, stops the workers, keeps every
-finished run file, and exits with 130.
+finished run file, and exits with 130; SIGTERM does the same and exits with 143. A
+second ``reproduce`` on the same ``--out`` while one runs is refused (a lock file,
+``--out/.reproduce.lock``), instead of both computing every run.
 """
 
 from __future__ import annotations
@@ -41,10 +43,11 @@ from tqdm import tqdm
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import figures, tables
-from selfex_marl.experiments.arguments import positive_int
+from selfex_marl.experiments.arguments import path_argument, positive_int
 from selfex_marl.experiments.io import (
     code_digest,
     ensure_writable,
+    exclusive_lock,
     write_json,
     write_text,
 )
@@ -57,12 +60,14 @@ from selfex_marl.experiments.reproduce_runs import (
     TABLE,
     RunSpec,
     execute_run,
-    ignore_sigint,
+    init_worker,
     load_record,
     plan_runs,
 )
+from selfex_marl.experiments.termination import describe, exit_status
 
-INTERRUPTED = 130
+LOCK_FILE = ".reproduce.lock"
+"""Under ``--out``: held (``flock``) while a reproduction writes there; a second one is refused."""
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -79,8 +84,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help=f"worker processes (default all cores: {os.cpu_count()})")
     parser.add_argument("--stuck-threshold", type=float, default=0.05,
                         help="avgΔS (cube edges) below which an interval at a wall counts as stuck (default 0.05)")
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
-    parser.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
+    parser.add_argument("--cache-dir", type=path_argument, help="pre-experiment cache folder")
+    parser.add_argument("--out", type=path_argument, required=True, help="output folder (created if missing)")
     parser.set_defaults(handler=main)
 
 
@@ -95,7 +100,7 @@ def validate(args: argparse.Namespace) -> None:
 
 
 def prepare_out(out: Path) -> Path:
-    """Checks ``out`` can hold the results, creates ``out/runs``, removes stale temporary files.
+    """Checks ``out`` can hold the results and creates ``out/runs``.
 
     Raises:
         OSError: ``out`` is a file or cannot be written.
@@ -106,9 +111,13 @@ def prepare_out(out: Path) -> Path:
     runs = out / "runs"
     runs.mkdir(exist_ok=True)
     ensure_writable(runs / ".probe.json", "--out")
-    for stale in runs.glob(".*.tmp"):  # left by a worker stopped mid-write
-        stale.unlink(missing_ok=True)
     return runs
+
+
+def remove_stale(runs: Path) -> None:
+    """Removes the temporary files a worker stopped mid-write left (only under the lock)."""
+    for stale in runs.glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
 
 
 def _stop_pool(pool: ProcessPoolExecutor, futures: dict[Future, RunSpec]) -> None:
@@ -139,7 +148,7 @@ def run_all(todo: list[tuple[RunSpec, Path]], workers: int, cache_dir: Path | No
     todo = sorted(todo, key=lambda item: -item[0].intervals)
     bar = tqdm(total=total, initial=done, desc="reproduce", unit="run", file=sys.stderr, dynamic_ncols=True)
     pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=get_context("spawn"),
-                               initializer=ignore_sigint)
+                               initializer=init_worker, initargs=(os.getpid(),))
     futures: dict[Future, RunSpec] = {}
     try:
         for spec, path in todo:
@@ -165,10 +174,20 @@ def run_all(todo: list[tuple[RunSpec, Path]], workers: int, cache_dir: Path | No
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex reproduce``."""
+    """Runs ``selfex reproduce``, refusing an ``--out`` another reproduction is writing to.
+
+    Raises:
+        BlockingIOError: another ``selfex reproduce`` holds ``--out``'s lock.
+    """
     validate(args)
     out: Path = args.out
     runs_dir = prepare_out(out)
+    with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}"):
+        remove_stale(runs_dir)
+        return _reproduce(args, config, out, runs_dir)
+
+
+def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs_dir: Path) -> int:
     started = time.perf_counter()
     selfex = args.selfex_config  # ``selfex --selfex FIELD=VALUE``
     pre = run_pre_experiment(config, selfex, cache_dir=args.cache_dir)
@@ -191,11 +210,11 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         print(f"computing {spec.file_name}")
     try:
         computed, errors = run_all(todo, args.workers, args.cache_dir, reused, len(specs))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as interrupt:
         finished = sum(1 for spec in specs if load_record(runs_dir / spec.file_name, spec.key) is not None)
-        print(f"interrupted: {finished} of {len(specs)} runs are saved in {runs_dir}; "
+        print(f"{describe(interrupt)}: {finished} of {len(specs)} runs are saved in {runs_dir}; "
               f"run the same command again to finish", file=sys.stderr)
-        return INTERRUPTED
+        return exit_status(interrupt)
     records.update(computed)
 
     summary = report(out, config, selfex, args, specs, records, pre)

@@ -28,6 +28,7 @@ from selfex_marl.experiments.io import write_json
 from selfex_marl.experiments.obstacles import WallContactObserver
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.experiments.runner import run_episode
+from selfex_marl.experiments.termination import die_with_parent
 from selfex_marl.patterns import PATTERN_NAMES
 
 RECORD_FORMAT = 1
@@ -157,9 +158,11 @@ def load_record(path: Path, key: str) -> dict[str, Any] | None:
     return record
 
 
-def ignore_sigint() -> None:
-    """Worker initialiser: Ctrl-C is the parent's to handle (it stops the workers)."""
+def init_worker(parent: int) -> None:
+    """Worker initialiser: Ctrl-C is the parent's to handle (it stops the workers), and the
+    worker dies with the parent (``parent``, its pid), even when that is SIGKILLed."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent)
 
 
 def execute_run(spec: RunSpec, path: str, cache_dir: str | None) -> dict[str, Any]:

@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 from pathlib import Path
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import unit_name
-from selfex_marl.experiments.arguments import positive_int
-from selfex_marl.experiments.io import ensure_writable, write_json
+from selfex_marl.experiments.arguments import (
+    check_distinct_outputs,
+    non_negative_int,
+    path_argument,
+    positive_int,
+)
+from selfex_marl.experiments.io import dumps, ensure_writable, open_output, write_json
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.experiments.runner import (
     CONTROLLERS,
@@ -28,10 +32,10 @@ class _IntervalPrinter(EpisodeObserver):
 
 
 def write_messages(path: str | Path, result: EpisodeResult) -> None:
-    """Writes every message of the run as one JSON object per line."""
-    with open(path, "w") as handle:
+    """Writes every message of the run as one strict JSON object per line (:func:`~selfex_marl.experiments.io.open_output`)."""
+    with open_output(path) as handle:
         for message in result.traffic:
-            handle.write(json.dumps(message.to_dict(), separators=(",", ":")) + "\n")
+            handle.write(dumps(message.to_dict(), separators=(",", ":")) + "\n")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -39,11 +43,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("run", help="run one episode of SelfEx or of a pattern")
     parser.add_argument("--controller", choices=CONTROLLERS, default="selfex")
     parser.add_argument("--intervals", type=positive_int, default=50)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--json", metavar="PATH", help="write the run's summary and per-interval measures")
-    parser.add_argument("--messages", metavar="PATH", help="write every message as a JSON line")
-    parser.add_argument("--rrd", metavar="PATH", help="record the run for the rerun viewer (open with: rerun PATH)")
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
+    parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--json", metavar="PATH", type=path_argument,
+                        help="write the run's summary and per-interval measures")
+    parser.add_argument("--messages", metavar="PATH", type=path_argument, help="write every message as a JSON line")
+    parser.add_argument("--rrd", metavar="PATH", type=path_argument,
+                        help="record the run for the rerun viewer (open with: rerun PATH)")
+    parser.add_argument("--cache-dir", type=path_argument, help="pre-experiment cache folder")
     parser.add_argument("--transport", choices=TRANSPORTS, default="inprocess",
                         help="inprocess: one asyncio task per agent; tcp: one OS process per lymphnode "
                              "(SelfEx only; same result, see docs/distributed.md)")
@@ -79,9 +85,15 @@ def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faul
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex run``."""
     faults = _check_transport(args, config)
-    for option in ("json", "messages", "rrd"):
-        if getattr(args, option):
-            ensure_writable(getattr(args, option), f"--{option}")
+    outputs = {f"--{option}": getattr(args, option) for option in ("json", "messages", "rrd")}
+    check_distinct_outputs(outputs)
+    for option, path in outputs.items():
+        if path is not None:
+            ensure_writable(path, option)
+    if args.rrd is not None:
+        from selfex_marl.telemetry.recorder import check_rerun_enabled  # rerun is slow to import: only when asked
+
+        check_rerun_enabled()
     repertoires = repertoire_path = None
     if args.controller == "selfex":
         pre = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir)
@@ -108,9 +120,9 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
           f"mean avgΔS {summary['avg_delta_s']:.4f}, mutations α {result.mutations['alpha']} β {result.mutations['beta']}")
     for event in result.faults:
         print("fault: " + ", ".join(f"{key} {value}" for key, value in event.items()))
-    if args.json:
+    if args.json is not None:
         write_json(args.json, result.to_json())
-    if args.messages:
+    if args.messages is not None:
         write_messages(args.messages, result)
     if args.rrd:
         print(f"telemetry: {args.rrd} (open it with: rerun {args.rrd})")

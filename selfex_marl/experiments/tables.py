@@ -64,8 +64,13 @@ def at_wall_fraction(record: dict[str, Any]) -> float:
         per_interval)
 
 
-def _mean_std(values: Sequence[float]) -> tuple[float, float]:
-    finite = [v for v in values if math.isfinite(v)]
+def _number(value: float | None) -> float:
+    """A measure read from a run file: ``null`` (undefined, e.g. no interval finished) is NaN."""
+    return math.nan if value is None else float(value)
+
+
+def _mean_std(values: Sequence[float | None]) -> tuple[float, float]:
+    finite = [v for v in map(_number, values) if math.isfinite(v)]
     if not finite:
         return math.nan, math.nan
     mean = float(np.mean(finite))
@@ -76,7 +81,7 @@ def _mean_std(values: Sequence[float]) -> tuple[float, float]:
 def row_stats(row: Row, records: Sequence[dict[str, Any]], edge: float) -> dict[str, Any]:
     """Mean and σ over the runs of one row (per-run values are means over intervals)."""
     energy = _mean_std([r["result"]["energy"] for r in records])
-    delta_s = _mean_std([r["result"]["avg_delta_s"] / edge for r in records])
+    delta_s = _mean_std([_number(r["result"]["avg_delta_s"]) / edge for r in records])
     travel = _mean_std([net_travel(r, edge) for r in records])
     failures = sum(1 for r in records if r["result"]["failure"] or r["result"]["physics_error"])
     paper = TABLE_2.get(row.label, {})

@@ -43,6 +43,7 @@ from selfex_marl.envs.contacts import WallContacts
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import WALLS, unit_name
 from selfex_marl.experiments.io import ensure_writable
+from selfex_marl.experiments.termination import describe
 from selfex_marl.experiments.metrics import EpisodeMetrics
 from selfex_marl.experiments.runner import EpisodeObserver, EpisodeResult
 from selfex_marl.messaging.messages import Message, Stimulation
@@ -165,6 +166,16 @@ def _vector(values: Sequence[float]) -> str:
     return "(" + ", ".join(f"{v:+.2f}" for v in values) + ")"
 
 
+def check_rerun_enabled() -> None:
+    """Refuses to record when rerun logging is disabled (``RERUN=off`` would silently write nothing).
+
+    Raises:
+        OSError: saying so; ``selfex run --rrd`` calls it before any work.
+    """
+    if not rr.RecordingStream(entities.APPLICATION_ID).is_enabled():
+        raise OSError("--rrd cannot be recorded: rerun logging is disabled (RERUN=off in the environment)")
+
+
 class RunRecorder(EpisodeObserver):
     """Writes one run to an ``.rrd`` file: scene, poses, measures, immune state, events, messages.
 
@@ -192,10 +203,8 @@ class RunRecorder(EpisodeObserver):
         self.controller, self.seed, self.selfex_config = controller, seed, selfex_config
         self.agents = tuple(unit_name(i) for i in range(config.n_units))
         self.recording_id = recording_id or str(uuid.uuid4())
+        check_rerun_enabled()
         stream = rr.RecordingStream(entities.APPLICATION_ID, recording_id=self.recording_id)
-        if not stream.is_enabled():  # RERUN=off would silently write nothing
-            raise OSError(f"rrd path {str(self.path)!r} cannot be written: rerun logging is disabled "
-                          "(RERUN=off in the environment)")
         try:
             stream.save(self.path, default_blueprint=build_blueprint(self.agents, immune=controller == "selfex"))
         except RuntimeError as exc:  # rerun reports a file it cannot create this way
@@ -247,8 +256,7 @@ class RunRecorder(EpisodeObserver):
         self._closed = True
         try:
             if error is not None:
-                interrupted = isinstance(error, KeyboardInterrupt)
-                reason = "interrupted (Ctrl-C)" if interrupted else f"{type(error).__name__}: {error}"
+                reason = describe(error) if isinstance(error, KeyboardInterrupt) else f"{type(error).__name__}: {error}"
                 so_far = f"; {self._summary}" if self._summary else ""
                 self._text(entities.RUN_EVENTS, f"run aborted: {reason}{so_far}", "ERROR")
             elif self._problem:

@@ -72,7 +72,11 @@ def test_a_failing_agent_is_recorded(tmp_path, rrd_reader):
     assert recording.rows(entities.unit("unit_2")) == 1 + 4 * poses_per_step(config, TelemetryConfig())
 
 
-def test_ctrl_c_on_the_command_line_leaves_a_readable_file(tmp_path, rrd_reader):
+@pytest.mark.parametrize(("sig", "status", "reason"), [
+    (signal.SIGINT, 130, "interrupted (Ctrl-C)"),
+    (signal.SIGTERM, 143, "terminated (SIGTERM)"),  # what timeout, Docker and systemd send
+])
+def test_ctrl_c_or_sigterm_on_the_command_line_leaves_a_readable_file(tmp_path, rrd_reader, sig, status, reason):
     path = tmp_path / "interrupted.rrd"
     process = subprocess.Popen(
         [sys.executable, "-m", "selfex_marl.experiments.cli", "--physics", "n_units=3", "run",
@@ -84,15 +88,15 @@ def test_ctrl_c_on_the_command_line_leaves_a_readable_file(tmp_path, rrd_reader)
         for line in process.stdout:
             if line.startswith("interval    3"):
                 break
-        process.send_signal(signal.SIGINT)
+        process.send_signal(sig)
         _, stderr = process.communicate(timeout=30)
     finally:
         process.kill()
-    assert process.returncode == 130, stderr
+    assert process.returncode == status, stderr
     recording = rrd_reader(path)
     (text,) = _run_events(recording)
-    assert text.startswith("run aborted: interrupted (Ctrl-C)")
-    assert recording.rows(entities.ENERGY_TOTAL) >= 4
+    assert text.startswith(f"run aborted: {reason}")
+    assert recording.rows(entities.ENERGY_TOTAL) >= 3  # intervals 0-2 at least (3 was printed as the signal came)
 
 
 def test_an_unwritable_path_is_refused_before_anything_runs(tmp_path):
