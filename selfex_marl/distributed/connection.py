@@ -1,9 +1,9 @@
 """One TCP connection read as frames, by an asyncio protocol: no reader task, no per-read timer.
 
 Every link of the tcp transport (environment <-> agent, agent <-> neighbour) is a
-:class:`FrameConnection`. Bytes are split into the frames of
-:mod:`selfex_marl.messaging.framing` (4-byte big-endian length, then the payload) as they
-arrive, and each payload is handed to the connection's handler at once, inside the event
+:class:`FrameConnection`. Bytes are split into frames (4-byte big-endian length, then the
+payload) as they arrive by the one decoder, :class:`~selfex_marl.messaging.framing.FrameDecoder`,
+and each payload is handed to the connection's handler at once, inside the event
 loop's read callback: a frame costs no task switch and no timer. Frames that arrive
 before a handler is set (a peer may talk right after its handshake) are kept and handed
 over when it is.
@@ -25,10 +25,12 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import sys
 from collections.abc import Callable
 from typing import Any
 
-from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, HEADER
+from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, FrameDecoder
+from selfex_marl.messaging.messages import MessageError
 
 
 class FutureQueue:
@@ -66,14 +68,16 @@ class FrameConnection(asyncio.Protocol):
     Args:
         max_size: largest accepted payload, in bytes.
         idle_timeout: seconds without a complete frame before the connection is closed.
-        max_buffer: unsent bytes beyond which a peer that does not read is given up.
+        max_buffer: unsent bytes beyond which a peer that does not read is given up
+            (default ``16 * max_size``).
         deadline: ``(seconds, reason)``: abort with ``reason`` that long after the connection
             is made unless :meth:`cancel_deadline` is called first (a handshake's bound).
     """
 
     def __init__(self, *, max_size: int = DEFAULT_MAX_SIZE, idle_timeout: float = 300.0,
-                 max_buffer: int = 16 * DEFAULT_MAX_SIZE, deadline: tuple[float, str] | None = None) -> None:
-        self.max_size, self.idle_timeout, self.max_buffer = max_size, idle_timeout, max_buffer
+                 max_buffer: int | None = None, deadline: tuple[float, str] | None = None) -> None:
+        self.max_size, self.idle_timeout = max_size, idle_timeout
+        self.max_buffer = 16 * max_size if max_buffer is None else max_buffer
         self._deadline_spec = deadline
         self._deadline: asyncio.TimerHandle | None = None
         self.transport: asyncio.Transport | None = None
@@ -82,7 +86,7 @@ class FrameConnection(asyncio.Protocol):
         self._on_frame: Callable[[bytes], None] | None = None
         self._on_end: Callable[[str], None] | None = None
         self._kept: list[bytes] = []
-        self._buffer = bytearray()
+        self._decoder = FrameDecoder(max_size)
         self._end: str | None = None  # why we close, when we do
         self.bad_frame: str | None = None
         """Set when the stream ended on a frame that could not be read: "oversized" or "truncated"."""
@@ -127,26 +131,17 @@ class FrameConnection(asyncio.Protocol):
             self._deadline = self._loop.call_later(self._deadline_spec[0], self.abort, self._deadline_spec[1])
 
     def data_received(self, data: bytes) -> None:
-        buffer = self._buffer
-        buffer += data
-        start = 0
-        while self._end is None and len(buffer) - start >= HEADER.size:
-            (length,) = HEADER.unpack_from(buffer, start)
-            if length > self.max_size:
-                self.bad_frame = "oversized"
-                self.abort(f"frame declares {length} bytes, more than max_size={self.max_size}; body not read")
+        for payload in self._decoder.feed(data):
+            if self._end is not None:  # a handler closed the connection: read no further
                 return
-            end = start + HEADER.size + length
-            if len(buffer) < end:
-                break
-            payload = bytes(buffer[start + HEADER.size:end])
-            start = end
             self._last = self._loop.time()  # a complete frame: bytes that trickle in do not count
             if self._on_frame is None:
                 self._kept.append(payload)
             else:
                 self._on_frame(payload)
-        del buffer[:start]
+        if self._decoder.error is not None and self._end is None:
+            self.bad_frame = "oversized"
+            self.abort(self._decoder.error)
 
     def eof_received(self) -> bool:
         return False  # close our end too
@@ -159,9 +154,9 @@ class FrameConnection(asyncio.Protocol):
         if self._end is None:
             if exc is not None:
                 self._end = f"{type(exc).__name__}: {exc}"
-            elif self._buffer:
+            elif self._decoder.pending:
                 self.bad_frame = "truncated"
-                self._end = f"truncated frame: the stream ended inside a frame ({len(self._buffer)} bytes of it)"
+                self._end = f"truncated frame: the stream ended inside a frame ({self._decoder.pending} bytes of it)"
             else:
                 self._end = "the connection closed"
         self._ended = True
@@ -214,3 +209,58 @@ class FrameConnection(asyncio.Protocol):
         on_end, self._on_end = self._on_end, None
         if on_end is not None:
             on_end(self._end or "the connection closed")
+
+
+def stderr_line(line: str) -> None:
+    """The default log of every side of the tcp transport: one line on stderr."""
+    print(line, file=sys.stderr, flush=True)
+
+
+class RefusalLog:
+    """What one side of the tcp transport refused or lost: kept as text, and logged.
+
+    Call it with a line; :attr:`lines` holds them all.
+    """
+
+    def __init__(self, log: Callable[[str], None] = stderr_line) -> None:
+        self.lines: list[str] = []
+        self.log = log
+
+    def __call__(self, line: str) -> None:
+        self.lines.append(line)
+        self.log(line)
+
+
+def accept_handshake(
+    connection: FrameConnection, *, who: str, on_first: Callable[[bytes, Callable[[str], None]], None],
+    report: Callable[[str], None], on_end: Callable[[], None] | None = None,
+) -> None:
+    """Makes the first frame of a new incoming ``connection`` its caller's introduction.
+
+    ``on_first(payload, refuse)`` decodes and checks it: it raises (``MessageError``,
+    ``ValueError``) or calls ``refuse(reason)`` to refuse the caller, or hands the
+    connection on (setting its own handlers). A refused connection is aborted; a refusal,
+    or the end of the connection before it was handed on, is reported as
+    ``"{who}: refused a connection from {peer}: {reason}"`` (once). ``on_end`` is called
+    first when the connection ends before it was handed on.
+    """
+    refused: list[str] = []
+
+    def refuse(reason: str) -> None:
+        refused.append(reason)
+        report(f"{who}: refused a connection from {connection.peer}: {reason}")
+        connection.abort(reason)
+
+    def on_frame(payload: bytes) -> None:
+        try:
+            on_first(payload, refuse)
+        except (MessageError, ValueError, RecursionError) as exc:  # WireError is a MessageError
+            refuse(str(exc))
+
+    def ended(reason: str) -> None:
+        if on_end is not None:
+            on_end()
+        if not refused:
+            report(f"{who}: refused a connection from {connection.peer}: {reason}")
+
+    connection.set_handlers(on_frame, ended)

@@ -9,7 +9,10 @@ Step
     P step followed by one N step. The clock is an environment-level signal, the only
     variable every agent shares.
 
-Observation (per agent, ``float64``, shape (14,)): the agent's own cube only.
+Observation (per agent, ``float64``, shape (14,)): the agent's own cube only, within
+finite bounds (:func:`observation_bounds`: positions from the arena, velocities limited
+by :data:`~selfex_marl.observation.LINEAR_VELOCITY_LIMIT` and
+:data:`~selfex_marl.observation.ANGULAR_VELOCITY_LIMIT`) and clipped to them.
 
     ======  ==========================================================
     index   content
@@ -31,8 +34,9 @@ If its L1 norm ``|mx|+|my|+|mz|`` exceeds 1 it is scaled down to norm 1 (the pap
 A force of 1 is ``force_scale`` newtons.
 
 Reward (per agent, per step): eq. 1(b)'s fitness of the step, ``ΔS / (1 + EnC)``, with
-``ΔS`` the cube's displacement during the phase and ``EnC`` its energy (L1 norm of the
-applied force) in the phase.
+``ΔS`` the cube's displacement during the phase (``config.reward``: ``"paper"``, the
+Euclidean one; ``"planar"``, on the ground plane only) and ``EnC`` its energy (L1 norm of
+the applied force) in the phase.
 
 Infos (per agent): ``phase`` ("P"/"N") and ``interval`` of the step just taken,
 ``energy`` (this phase), ``applied_force``; after each N step also ``delta_s`` (the
@@ -41,10 +45,13 @@ and ``interval_energy`` (P + N, in [0, 2]). ``perturbation`` (the angular impuls
 frame) when one hit the cube; ``physics_error`` when the simulation blew up.
 
 Episode end
-    Truncation after ``max_intervals`` intervals (a time limit is never a
-    termination), or at once when the physics blows up (MuJoCo's warning that it met a
+    Truncation after ``max_cycles`` steps (PettingZoo's name; one cycle is one step,
+    i.e. one clock phase; default ``2 * max_intervals``): a time limit is never a
+    termination; or at once when the physics blows up (MuJoCo's warning that it met a
     bad position, velocity or acceleration and reset, or a non-finite state); then every info carries ``physics_error`` and the
     observations are the last finite ones. There is no termination.
+
+Rendering: ``render_fps`` is one frame per step at simulated speed, ``2 / t_eval``.
 """
 
 from __future__ import annotations
@@ -59,12 +66,15 @@ from pettingzoo import ParallelEnv
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import build_model, unit_name
+from selfex_marl.envs.frames import ground_xz
 from selfex_marl.envs.rendering import FrameRenderer, HumanViewer
 from selfex_marl.observation import (
     ANGULAR_VELOCITY,
+    ANGULAR_VELOCITY_LIMIT,
     CLOCK_INDEX,
     CLOCK_VALUES,
     LINEAR_VELOCITY,
+    LINEAR_VELOCITY_LIMIT,
     OBS_SIZE,
     ORIENTATION,
     PHASES,
@@ -74,19 +84,37 @@ from selfex_marl.observation import (
 _INSTABILITY_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC,
 )
-_OBS_LOW = np.array([-1.0] * 4 + [-np.inf] * 9 + [-1.0])
-_OBS_HIGH = np.array([1.0] * 4 + [np.inf] * 9 + [1.0])
+CHUNK_STEPS = 100
+"""Most physics steps per call into MuJoCo (about 7 ms for 10 cubes): the signal latency."""
 
 
 class CreatureEnv(ParallelEnv):
     """A chain of cubes on a walled floor; one PettingZoo agent per cube (see module doc)."""
 
-    metadata = {"name": "creature_v0", "render_modes": ["human", "rgb_array"], "render_fps": 30}
+    metadata = {"name": "creature_v0", "render_modes": ["human", "rgb_array"], "render_fps": 1.0}
+    """``render_fps`` is set per env to one frame per step at simulated speed: ``2 / t_eval``."""
 
-    def __init__(self, config: CreatureConfig | None = None, render_mode: str | None = None) -> None:
+    def __init__(self, config: CreatureConfig | None = None, render_mode: str | None = None,
+                 max_cycles: int | None = None) -> None:
+        """Builds the creature.
+
+        Args:
+            config: the creature, its world and the episode; the defaults if None.
+            render_mode: ``"rgb_array"``, ``"human"`` or None.
+            max_cycles: PettingZoo's episode length in cycles, one cycle being one
+                ``step()`` (one clock phase); truncation after that many. None: the
+                config's ``max_intervals`` (``2 * max_intervals`` cycles).
+
+        Raises:
+            ValueError: an unknown ``render_mode`` or a ``max_cycles`` that is not a positive int.
+        """
         self.config = config if config is not None else CreatureConfig()
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is invalid; use one of {self.metadata['render_modes']} or None")
+        if max_cycles is not None and (isinstance(max_cycles, bool) or not isinstance(max_cycles, int) or max_cycles < 1):
+            raise ValueError(f"max_cycles={max_cycles!r} is invalid: must be a positive int or None")
+        self.max_cycles = max_cycles if max_cycles is not None else 2 * self.config.max_intervals
+        self.metadata = {**self.metadata, "render_fps": 1.0 / (self.config.t_eval / 2)}
         self.render_mode = render_mode
         self.model = build_model(self.config)
         self.data = mujoco.MjData(self.model)
@@ -97,11 +125,15 @@ class CreatureEnv(ParallelEnv):
         self._body_ids = np.array([
             mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, a) for a in self.possible_agents
         ])
-        self._observation_space = spaces.Box(_OBS_LOW, _OBS_HIGH, dtype=np.float64)
+        self._obs_low, self._obs_high = observation_bounds(self.config)
+        self._observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float64)
         self._action_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
         self.observation_spaces = {a: self._observation_space for a in self.possible_agents}
         self.action_spaces = {a: self._action_space for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (n * (OBS_SIZE - 1) + 1,), dtype=np.float64)
+        self.state_space = spaces.Box(
+            np.append(np.tile(self._obs_low[:CLOCK_INDEX], n), -1.0),
+            np.append(np.tile(self._obs_high[:CLOCK_INDEX], n), 1.0), dtype=np.float64,
+        )
         self.np_random = np.random.default_rng()
         self._step_count = 0
         self._observations = np.zeros((n, OBS_SIZE))
@@ -128,13 +160,15 @@ class CreatureEnv(ParallelEnv):
         """Puts the chain at rest, straight along x in the middle of the arena.
 
         Args:
-            seed: seeds the generator used for perturbations.
+            seed: seeds the generator used for perturbations. Without one, the generator
+                goes on from where it was (Gymnasium's convention): ``reset(seed=0)``
+                then ``reset()`` gives the same two episodes every time.
             options: unused; accepted for API compatibility.
 
         Returns:
             ``(observations, infos)``, as PettingZoo specifies.
         """
-        if seed is not None or self._step_count == 0:
+        if seed is not None:  # Gymnasium's convention: without a seed the stream goes on
             self.np_random = np.random.default_rng(seed)
         mujoco.mj_resetData(self.model, self.data)
         mujoco.mj_forward(self.model, self.data)
@@ -149,58 +183,43 @@ class CreatureEnv(ParallelEnv):
     def step(self, actions: Mapping[str, Any]):
         """Applies one force per agent for one clock phase (see the module doc).
 
+        Like Gymnasium's MuJoCo environments: simulate, observe, reward, info; a physics
+        blow-up takes its own path (:meth:`_blow_up`).
+
         Raises:
             ValueError: an action is not finite, of the wrong shape or not numeric, for an
                 unknown agent, or a live agent has none. Raised before anything is applied.
             RuntimeError: the episode is over (call ``reset``).
+
+        An exception inside the physics (``KeyboardInterrupt`` between two chunks, see
+        :meth:`_advance`) ends the episode too: the next ``step`` asks for a ``reset``.
         """
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         forces = self._validated_forces(actions)
-        phase = self._step_count % 2
-        interval = self._step_count // 2
-        energy = np.abs(forces).sum(axis=1)
+        phase, interval = self._step_count % 2, self._step_count // 2
         start = self.unit_positions()
-        warnings_before = self._instability_warnings()
-        phase_start = self.data.time
-        self.data.ctrl[:] = forces.ravel()
-        perturbations = self._simulate_phase()
-        error = self._physics_error(warnings_before, phase_start)
+        try:
+            perturbations, error = self._simulate(forces)
+        except BaseException:  # e.g. Ctrl-C between two chunks: the phase is half run
+            self.agents = []
+            raise
         self._step_count += 1
-        infos: dict[str, dict[str, Any]] = {}
         if error is not None:
-            rewards = {a: 0.0 for a in self.agents}
-            infos = {a: {"phase": PHASES[phase], "interval": interval, "physics_error": error} for a in self.agents}
-        else:
-            next_clock = CLOCK_VALUES[self._step_count % 2]
-            self._observations = self._read_observations(next_clock)
-            end = self.unit_positions()
-            moved = np.linalg.norm(end - start, axis=1)
-            fitness = moved / (1.0 + energy)  # eq. 1(b), per step
-            interval_done = phase == 1
-            delta_s = np.linalg.norm(end - self._interval_start, axis=1) if interval_done else None
-            rewards = {}
-            for agent in self.agents:
-                i = self._index[agent]
-                rewards[agent] = float(fitness[i])
-                info = {
-                    "phase": PHASES[phase], "interval": interval, "energy": float(energy[i]),
-                    "applied_force": forces[i].copy(),
-                }
-                if interval_done:
-                    info["delta_s"] = float(delta_s[i])
-                    info["interval_energy"] = float(self._phase_energy[i] + energy[i])
-                if i in perturbations:
-                    info["perturbation"] = perturbations[i]
-                infos[agent] = info
-            if interval_done:
-                self._interval_start = end
-            self._phase_energy = energy
-        time_up = self._step_count >= 2 * self.config.max_intervals
-        truncations = {a: error is not None or time_up for a in self.agents}
+            return self._blow_up(error, phase, interval)
+        self._observations = self._read_observations(self.clock)
+        end = self.unit_positions()
+        energy = np.abs(forces).sum(axis=1)
+        rewards = self._rewards(start, end, energy)
+        infos = self._infos(phase, interval, forces, energy, end, perturbations)
+        if phase == 1:
+            self._interval_start = end
+        self._phase_energy = energy
+        time_up = self._step_count >= self.max_cycles
+        truncations = {a: time_up for a in self.agents}
         terminations = {a: False for a in self.agents}
         observations = self._observation_dict()
-        if error is not None or time_up:
+        if time_up:
             self.agents = []
         self._render_human()
         return observations, rewards, terminations, truncations, infos
@@ -270,22 +289,60 @@ class CreatureEnv(ParallelEnv):
             i = self._agent_index(agent)
             if agent not in self.agents:
                 raise ValueError(f"agent {agent!r} is not live in this episode")
-            try:
-                vector = np.asarray(action, dtype=np.float64)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"action for {agent!r} cannot be cast to float: {exc}") from None
-            if vector.shape != (3,):
-                raise ValueError(f"action for {agent!r} has shape {vector.shape}; expected (3,)")
-            if not np.all(np.isfinite(vector)):
-                raise ValueError(f"action for {agent!r} is not finite: {vector.tolist()}")
-            forces[i] = vector
+            forces[i] = _real_vector(agent, action)
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"no action for live agent(s) {missing}")
-        norm = np.abs(forces).sum(axis=1)
-        over = norm > 1.0
-        forces[over] /= norm[over, None]  # the paper's M_g <= 1
-        return forces
+        return limit_l1(forces)
+
+    def _simulate(self, forces: NDArray[np.float64]) -> tuple[dict[int, NDArray[np.float64]], str | None]:
+        """Applies ``forces`` for one phase; returns the perturbations and the blow-up, if any."""
+        warnings_before = self._instability_warnings()
+        phase_start = self.data.time
+        self.data.ctrl[:] = forces.ravel()
+        perturbations = self._simulate_phase()
+        return perturbations, self._physics_error(warnings_before, phase_start)
+
+    def _rewards(self, start: NDArray[np.float64], end: NDArray[np.float64],
+                 energy: NDArray[np.float64]) -> dict[str, float]:
+        """Each agent's fitness of the step, ``ΔS_phase / (1 + EnC_phase)`` (eq. 1(b)), ΔS as ``config.reward`` says."""
+        if self.config.reward == "planar":  # ground-plane displacement: lifting off earns nothing
+            moved = np.linalg.norm(ground_xz(end) - ground_xz(start), axis=1)
+        else:  # "paper": the Euclidean ΔS
+            moved = np.linalg.norm(end - start, axis=1)
+        fitness = moved / (1.0 + energy)  # eq. 1(b), per step
+        return {a: float(fitness[self._index[a]]) for a in self.agents}
+
+    def _infos(self, phase: int, interval: int, forces: NDArray[np.float64], energy: NDArray[np.float64],
+               end: NDArray[np.float64], perturbations: dict[int, NDArray[np.float64]]) -> dict[str, dict[str, Any]]:
+        """Each agent's info for the step just taken (see the module doc)."""
+        interval_done = phase == 1
+        delta_s = np.linalg.norm(end - self._interval_start, axis=1) if interval_done else None
+        infos = {}
+        for agent in self.agents:
+            i = self._index[agent]
+            info = {
+                "phase": PHASES[phase], "interval": interval, "energy": float(energy[i]),
+                "applied_force": forces[i].copy(),
+            }
+            if interval_done:
+                info["delta_s"] = float(delta_s[i])
+                info["interval_energy"] = float(self._phase_energy[i] + energy[i])
+            if i in perturbations:
+                info["perturbation"] = perturbations[i]
+            infos[agent] = info
+        return infos
+
+    def _blow_up(self, error: str, phase: int, interval: int):
+        """Ends the episode after a physics blow-up: truncation, reward 0, the last finite observations."""
+        agents, self.agents = self.agents, []
+        observations = {a: self._observations[self._index[a]].copy() for a in agents}
+        rewards = {a: 0.0 for a in agents}
+        terminations = {a: False for a in agents}
+        truncations = {a: True for a in agents}
+        infos = {a: {"phase": PHASES[phase], "interval": interval, "physics_error": error} for a in agents}
+        self._render_human()
+        return observations, rewards, terminations, truncations, infos
 
     def _simulate_phase(self) -> dict[int, NDArray[np.float64]]:
         """Runs one phase of physics; returns the perturbations applied, by unit index."""
@@ -305,18 +362,20 @@ class CreatureEnv(ParallelEnv):
         return {unit: impulse}
 
     def _advance(self, steps: int) -> None:
-        """Runs ``steps`` physics steps, calling the substep hook between chunks."""
-        if self._substep_hook is None:
-            if steps:
-                mujoco.mj_step(self.model, self.data, nstep=steps)
-            return
+        """Runs ``steps`` physics steps, calling the substep hook every ``every`` of them.
+
+        MuJoCo runs at most :data:`CHUNK_STEPS` steps per call, so that Python handles
+        a signal (Ctrl-C, a SIGTERM handler) within a chunk's time even in a long phase.
+        ``mj_step(nstep=k)`` is ``k`` single steps: chunking changes nothing, bit for bit.
+        """
+        every = self._substep_every if self._substep_hook is not None else steps
         done = 0
         while done < steps:
-            chunk = min(self._substep_every, steps - done)
+            chunk = min(CHUNK_STEPS, every - done % every, steps - done)
             mujoco.mj_step(self.model, self.data, nstep=chunk)
             done += chunk
-            if done < steps:  # the phase's end is the step's own observation
-                self._substep_hook(self.data)
+            if self._substep_hook is not None and done % every == 0 and done < steps:
+                self._substep_hook(self.data)  # the phase's end is the step's own observation
 
     def _instability_warnings(self) -> int:
         """Counts MuJoCo's warnings that it reset an unstable simulation."""
@@ -334,6 +393,22 @@ class CreatureEnv(ParallelEnv):
         """Each cube's centre, shape (n_units, 3), MuJoCo axes (z up); a copy."""
         return self.data.xpos[self._body_ids].copy()
 
+    def unit_poses(self, *, refresh: bool = False) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Each cube's centre (n_units, 3) and orientation (n_units, 4; w, x, y, z), and the
+        creature's centre of mass (3,), MuJoCo axes; copies.
+
+        Args:
+            refresh: recompute the derived kinematics first (``mj_kinematics``, ``mj_comPos``),
+                as a substep hook must: ``mj_step`` leaves them one step behind. The state
+                is unchanged.
+        """
+        if refresh:
+            mujoco.mj_kinematics(self.model, self.data)
+            mujoco.mj_comPos(self.model, self.data)
+        ids = self._body_ids
+        root = self.model.body_rootid[ids[0]]  # the chain is one tree: its subtree is the creature
+        return self.data.xpos[ids].copy(), self.data.xquat[ids].copy(), self.data.subtree_com[root].copy()
+
     def _read_observations(self, clock: float) -> NDArray[np.float64]:
         mujoco.mj_forward(self.model, self.data)  # mj_step leaves xpos/cvel one step behind qpos
         ids = self._body_ids
@@ -346,7 +421,7 @@ class CreatureEnv(ParallelEnv):
         obs[:, LINEAR_VELOCITY] = linear
         obs[:, ANGULAR_VELOCITY] = angular
         obs[:, CLOCK_INDEX] = clock
-        return obs
+        return np.clip(obs, self._obs_low, self._obs_high, out=obs)  # within the documented bounds
 
     def _observation_dict(self) -> dict[str, NDArray[np.float64]]:
         return {a: self._observations[self._index[a]].copy() for a in self.agents}
@@ -355,5 +430,63 @@ class CreatureEnv(ParallelEnv):
         if self.render_mode != "human":
             return
         if self._viewer is None:
-            self._viewer = HumanViewer(self.model, self.data)
+            self._viewer = HumanViewer(self.model, self.data, self.metadata["render_fps"])
         self._viewer.sync()
+
+
+def _real_vector(agent: str, action: Any) -> NDArray[np.float64]:
+    """Returns ``action`` as a finite float64 vector of shape (3,), or raises naming ``agent``.
+
+    Only booleans, integers and floats are accepted: a complex, string or object array is
+    refused rather than cast (a cast would drop an imaginary part or parse text).
+    """
+    try:
+        array = np.asarray(action)
+    except Exception as exc:  # noqa: BLE001 - any failure to make an array is the caller's bad input
+        raise ValueError(f"action for {agent!r} is not an array of numbers: {exc}") from None
+    if array.dtype.kind not in "biuf":
+        raise ValueError(f"action for {agent!r} must hold real numbers (bool, int or float), "
+                         f"got dtype {array.dtype}: {action!r}")
+    if array.shape != (3,):
+        raise ValueError(f"action for {agent!r} has shape {array.shape}; expected (3,)")
+    with np.errstate(over="ignore"):  # a float128 beyond float64's range becomes inf: refused below
+        vector = array.astype(np.float64)
+    if not np.all(np.isfinite(vector)):
+        raise ValueError(f"action for {agent!r} is not finite: {array.tolist()}")
+    return vector
+
+
+def limit_l1(forces: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Scales each row whose L1 norm exceeds 1 down to norm 1, in place (the paper's ``M_g <= 1``).
+
+    Scale-safe: a row whose norm overflows (``[1e308, 1e308, 0]``) is first divided by
+    its largest magnitude, so it keeps its direction instead of becoming zero. The
+    result's norm is 1 to within rounding (at most a few ulps above).
+    """
+    with np.errstate(over="ignore"):
+        norm = np.abs(forces).sum(axis=1)
+    huge = ~np.isfinite(norm)
+    if np.any(huge):
+        forces[huge] /= np.abs(forces[huge]).max(axis=1, keepdims=True)
+        norm[huge] = np.abs(forces[huge]).sum(axis=1)
+    over = norm > 1.0
+    forces[over] /= norm[over, None]  # the paper's M_g <= 1
+    return forces
+
+
+def observation_bounds(config: CreatureConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The observation space's finite bounds (low, high), shape (14,); observations are clipped to them.
+
+    Quaternion and clock in [-1, 1]; each position coordinate within ``arena_size / 2``
+    plus the chain's length (inside the walls, or standing up, it never gets there);
+    velocities within :data:`LINEAR_VELOCITY_LIMIT` cube edges per second and
+    :data:`ANGULAR_VELOCITY_LIMIT` rad/s.
+    """
+    reach = config.arena_size / 2 + config.n_units * (config.cube_edge + config.gap)
+    high = np.empty(OBS_SIZE)
+    high[ORIENTATION] = 1.0
+    high[POSITION] = reach
+    high[LINEAR_VELOCITY] = LINEAR_VELOCITY_LIMIT * config.cube_edge
+    high[ANGULAR_VELOCITY] = ANGULAR_VELOCITY_LIMIT
+    high[CLOCK_INDEX] = 1.0
+    return -high, high

@@ -19,32 +19,29 @@ rebuilt with a warning that names it.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import os
 import warnings
-import zipfile
-import zlib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
 
+from selfex_marl.agents import repertoire_store
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.seeding import PatternRecords, seed_repertoire
 from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.io import code_digest, ensure_writable, open_output
 from selfex_marl.observation import ORIENTATION
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
+from selfex_marl.runtime.io import code_digest, ensure_writable, write_bytes
 
 CACHE_ENV = "SELFEX_CACHE_DIR"
-_REPERTOIRE_FIELDS = ("conditions", "actions", "expected_distance", "energy", "origin")
 CODE_PATHS = (
     "config.py", "patterns.py", "observation.py", "envs", "agents/antibody.py", "agents/seeding.py",
-    "agents/equations.py", "experiments/pre_experiment.py",
+    "agents/equations.py", "agents/repertoire_store.py", "experiments/pre_experiment.py",
 )
 """The sources the repertoires come from: their digest is part of the cache key."""
 
@@ -178,65 +175,14 @@ def run_pre_experiment(
     path = directory / f"pre_experiment-{key}.npz"
     if path.exists() and not refresh:
         try:
-            return PreExperimentResult(_load(path, physics.n_units, key, selfex.n_antibodies), path, True, key)
-        except CacheError as exc:
+            return PreExperimentResult(repertoire_store.load_checked(path, physics.n_units, key, selfex.n_antibodies),
+                                       path, True, key)
+        except repertoire_store.CorruptStore as exc:
             warnings.warn(f"pre-experiment cache {str(path)!r} is unreadable ({exc}); rebuilding it",
                           CacheWarning, stacklevel=2)
     ensure_writable(path, "pre-experiment cache (--cache-dir or $" + CACHE_ENV + ")")
     records = record_patterns(physics, settings)
     rng = np.random.default_rng(settings.seed)
     repertoires = tuple(seed_repertoire(unit_records, selfex.antibodies_per_pattern, rng) for unit_records in records)
-    _save(path, repertoires, key)
+    write_bytes(path, repertoire_store.encode(repertoires, key))
     return PreExperimentResult(repertoires, path, False, key)
-
-
-class CacheError(ValueError):
-    """A cache file that cannot be read, or holds other than what its name promises."""
-
-
-def _save(path: Path, repertoires: tuple[Repertoire, ...], key: str) -> None:
-    arrays = {f"{i}_{name}": getattr(r, name) for i, r in enumerate(repertoires) for name in _REPERTOIRE_FIELDS}
-    with open_output(path, "wb") as handle:
-        np.savez(handle, key=np.array(key), **arrays)
-
-
-def _load(path: Path, n_units: int, key: str, n_antibodies: int) -> tuple[Repertoire, ...]:
-    """Reads and checks a cache file: its key, its arrays (exactly those expected), the repertoires.
-
-    Raises:
-        CacheError: saying what is wrong with the file.
-    """
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if "key" not in data.files or str(data["key"]) != key:
-                raise CacheError("no key, or another key than its name's")
-            expected = {"key", *(f"{i}_{name}" for i in range(n_units) for name in _REPERTOIRE_FIELDS)}
-            if set(data.files) != expected:
-                raise CacheError(f"arrays {sorted(set(data.files) ^ expected)} missing or unexpected")
-            repertoires = tuple(Repertoire(**{name: data[f"{i}_{name}"] for name in _REPERTOIRE_FIELDS})
-                                for i in range(n_units))
-    except CacheError:
-        raise
-    except (OSError, ValueError, TypeError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
-        raise CacheError(f"not a readable .npz file: {type(exc).__name__}") from None
-    if any(len(r) != n_antibodies for r in repertoires):
-        raise CacheError(f"repertoires of {sorted({len(r) for r in repertoires})} antibodies, not {n_antibodies}")
-    return repertoires
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Registers the ``pre-experiment`` command."""
-    parser = subparsers.add_parser("pre-experiment", help="run (or find cached) the pre-experimental phase")
-    parser.add_argument("--refresh", action="store_true", help="run it again even if cached")
-    parser.add_argument("--cache-dir", type=Path, help=f"cache folder (default ${CACHE_ENV} or ~/.cache/selfex-marl)")
-    parser.set_defaults(handler=main)
-
-
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex pre-experiment``."""
-    result = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir, refresh=args.refresh)
-    state = "found in cache" if result.from_cache else "ran and cached"
-    counts = sorted({len(r) for r in result.repertoires})
-    print(f"pre-experiment {state}: {result.cache_path}")
-    print(f"{len(result.repertoires)} units x {counts[0]} antibodies")
-    return 0

@@ -1,7 +1,7 @@
 """The runs of ``selfex reproduce``: what to run, how one run is keyed, run and saved.
 
 Every run is described by a :class:`RunSpec`, a plain value that crosses to a worker
-process. A worker plays it through :func:`~selfex_marl.experiments.runner.run_episode`
+process. A worker plays it through :func:`~selfex_marl.runtime.runner.run_episode`
 with a :class:`~selfex_marl.experiments.obstacles.WallContactObserver` and writes one
 JSON file (atomically) the moment it finishes; the file stores a key, a digest of
 everything the result depends on, so a later ``reproduce`` reuses exactly the files
@@ -24,19 +24,19 @@ from selfex_marl import __version__
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import ground_xz
-from selfex_marl.experiments.io import write_json
 from selfex_marl.experiments.obstacles import WallContactObserver
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.runner import run_episode
-from selfex_marl.experiments.termination import die_with_parent
 from selfex_marl.patterns import PATTERN_NAMES
+from selfex_marl.runtime import run_episode
+from selfex_marl.runtime.io import write_json
+from selfex_marl.runtime.termination import die_with_parent
 
 RECORD_FORMAT = 1
 """Bumped whenever what a run file holds changes, so old files are recomputed."""
 
 CODE_PATHS = (
     "config.py", "patterns.py", "observation.py", "envs", "agents", "messaging",
-    "experiments/runner.py", "experiments/metrics.py", "experiments/pre_experiment.py",
+    "runtime/runner.py", "runtime/metrics.py", "experiments/pre_experiment.py",
     "experiments/obstacles.py", "experiments/reproduce_runs.py",
 )
 """The package sources a run executes (relative to the package): their digest is part of
@@ -178,7 +178,7 @@ def execute_run(spec: RunSpec, path: str, cache_dir: str | None) -> dict[str, An
         repertoires = pre.repertoires
     walls = WallContactObserver()
     result = run_episode(
-        spec.controller, spec.physics, spec.seed, intervals=spec.intervals,
+        spec.controller, replace(spec.physics, max_intervals=spec.intervals), spec.seed,
         selfex_config=spec.selfex, repertoires=repertoires, observers=[walls],
     )
     unit_xz = np.round(ground_xz(np.stack(result.positions)), 5)

@@ -8,9 +8,13 @@ import numpy as np
 import pytest
 
 from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.cli import main
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import cli
-from selfex_marl.experiments.pre_experiment import CacheWarning, PreExperimentConfig, run_pre_experiment
+from selfex_marl.experiments.pre_experiment import (
+    CacheWarning,
+    PreExperimentConfig,
+    run_pre_experiment,
+)
 
 PHYSICS = CreatureConfig(n_units=2)
 SELFEX = SelfExConfig(n_antibodies=10, antibodies_per_pattern=2)
@@ -105,7 +109,7 @@ def test_the_command_prints_one_warning_line_and_goes_on(tmp_path, capsys):
             "run", "--intervals", "1", "--cache-dir", str(tmp_path)]
     first = run_pre_experiment(PHYSICS, SELFEX, cache_dir=tmp_path)  # the command's default settings
     first.cache_path.write_bytes(b"garbage")
-    assert cli.main(argv) == 0
+    assert main(argv) == 0
     err = capsys.readouterr().err
     assert f"selfex run: warning: pre-experiment cache {str(first.cache_path)!r} is unreadable" in err
     assert "Traceback" not in err

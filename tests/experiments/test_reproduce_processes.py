@@ -19,7 +19,7 @@ ARGS = ("--physics", "n_units=3", "reproduce", "--runs", "1", "--intervals", "3"
 def _start(tmp_path) -> tuple[subprocess.Popen, list[psutil.Process]]:
     """Starts a reproduction and waits until both workers run; returns it and its descendants."""
     env = {**os.environ, "SELFEX_CACHE_DIR": str(tmp_path / "cache")}
-    process = subprocess.Popen([sys.executable, "-m", "selfex_marl.experiments.cli", *ARGS,
+    process = subprocess.Popen([sys.executable, "-m", "selfex_marl.cli", *ARGS,
                                 "--out", str(tmp_path / "out")],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     deadline = time.monotonic() + 120

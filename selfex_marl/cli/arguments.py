@@ -7,7 +7,7 @@ import os
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from selfex_marl.experiments.io import writes_in_place
+from selfex_marl.runtime.io import writes_in_place
 
 
 def int_at_least(low: int) -> Callable[[str], int]:

@@ -6,14 +6,19 @@ import os
 import sqlite3
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
 from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.cli import calibrate as calibration
+from selfex_marl.cli import main
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import calibration, cli, pre_experiment
-from selfex_marl.experiments.pre_experiment import PhysicsBlowUp, PreExperimentConfig, run_pre_experiment
+from selfex_marl.experiments import pre_experiment
+from selfex_marl.experiments.pre_experiment import (
+    PhysicsBlowUp,
+    PreExperimentConfig,
+    run_pre_experiment,
+)
 
 SMALL = ("--physics", "n_units=3")
 
@@ -28,7 +33,7 @@ def no_pre_experiment(monkeypatch):
 
 def refused(capsys, *argv: str) -> str:
     """Runs ``selfex argv`` in-process; returns its error line, asserting exit 2 and no traceback."""
-    assert cli.main(list(argv)) == 2
+    assert main(list(argv)) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
     return err.strip().splitlines()[-1]
@@ -122,7 +127,7 @@ def test_bad_storage_urls_and_broken_databases_are_named(tmp_path, capsys, url):
 
 def test_concurrent_openings_of_a_new_database_all_succeed(tmp_path):
     url = f"sqlite:///{tmp_path / 'race.db'}"
-    code = "import sys; from selfex_marl.experiments.calibration import open_storage; open_storage(sys.argv[1])"
+    code = "import sys; from selfex_marl.cli.calibrate import open_storage; open_storage(sys.argv[1])"
     processes = [subprocess.Popen([sys.executable, "-c", code, url], stderr=subprocess.PIPE, text=True)
                  for _ in range(4)]
     errors = [p.communicate(timeout=120)[1] for p in processes]
@@ -133,13 +138,13 @@ def test_concurrent_openings_of_a_new_database_all_succeed(tmp_path):
 def test_a_second_reproduce_on_one_out_is_refused(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
-    code = ("import sys, time; from selfex_marl.experiments.io import exclusive_lock\n"
+    code = ("import sys, time; from selfex_marl.runtime.io import exclusive_lock\n"
             "with exclusive_lock(sys.argv[1], 'x'):\n    print('held', flush=True); time.sleep(60)")
     holder = subprocess.Popen([sys.executable, "-c", code, str(out / ".reproduce.lock")],
                               stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline() == "held\n"
-        second = subprocess.run([sys.executable, "-m", "selfex_marl.experiments.cli", *SMALL, "reproduce",
+        second = subprocess.run([sys.executable, "-m", "selfex_marl.cli", *SMALL, "reproduce",
                                  "--out", str(out), "--cache-dir", str(tmp_path / "cache")],
                                 capture_output=True, text=True, timeout=120)
     finally:

@@ -13,7 +13,7 @@ import threading
 import numpy as np
 import pytest
 
-from selfex_marl.experiments.io import (
+from selfex_marl.runtime.io import (
     dumps,
     ensure_writable,
     exclusive_lock,
@@ -46,7 +46,7 @@ def test_dev_null_and_dev_stdout_are_written_in_place():
 
 
 def test_dev_stdout_reaches_the_callers_pipe_and_a_redirected_file_keeps_its_inode(tmp_path):
-    code = "from selfex_marl.experiments.io import write_json; write_json('/dev/stdout', {'x': [1, 2]})"
+    code = "from selfex_marl.runtime.io import write_json; write_json('/dev/stdout', {'x': [1, 2]})"
     piped = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert json.loads(piped.stdout) == {"x": [1, 2]}
     target = tmp_path / "out.json"
@@ -114,7 +114,7 @@ def test_json_is_strict_null_for_undefined_values(tmp_path):
 
 def test_a_second_holder_of_a_lock_is_refused_with_the_first_ones_pid(tmp_path):
     lock = tmp_path / ".lock"
-    code = ("import sys, time; from selfex_marl.experiments.io import exclusive_lock\n"
+    code = ("import sys, time; from selfex_marl.runtime.io import exclusive_lock\n"
             "with exclusive_lock(sys.argv[1], 'x'):\n    print('held', flush=True); time.sleep(60)")
     holder = subprocess.Popen([sys.executable, "-c", code, str(lock)], stdout=subprocess.PIPE, text=True)
     try:

@@ -4,24 +4,22 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+from dataclasses import replace
 from pathlib import Path
 
-from selfex_marl.config import CreatureConfig
-from selfex_marl.envs.creature_model import unit_name
-from selfex_marl.experiments.arguments import (
+from selfex_marl.cli.arguments import (
     check_distinct_outputs,
     non_negative_int,
     path_argument,
     positive_int,
 )
-from selfex_marl.experiments.io import dumps, ensure_writable, open_output, write_json
+from selfex_marl.config import CreatureConfig
+from selfex_marl.distributed.faults import check_faults, parse_fault
+from selfex_marl.distributed.process_pool import run_episode_tcp
+from selfex_marl.envs.creature_model import unit_name
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.runner import (
-    CONTROLLERS,
-    EpisodeObserver,
-    EpisodeResult,
-    run_episode,
-)
+from selfex_marl.runtime import CONTROLLERS, EpisodeObserver, EpisodeResult, run_episode
+from selfex_marl.runtime.io import dumps, ensure_writable, open_output, write_json
 
 TRANSPORTS = ("inprocess", "tcp")
 
@@ -32,7 +30,7 @@ class _IntervalPrinter(EpisodeObserver):
 
 
 def write_messages(path: str | Path, result: EpisodeResult) -> None:
-    """Writes every message of the run as one strict JSON object per line (:func:`~selfex_marl.experiments.io.open_output`)."""
+    """Writes every message of the run as one strict JSON object per line (:func:`~selfex_marl.runtime.io.open_output`)."""
     with open_output(path) as handle:
         for message in result.traffic:
             handle.write(dumps(message.to_dict(), separators=(",", ":")) + "\n")
@@ -61,22 +59,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
     """Returns the faults to inject, refusing what the transport cannot do."""
-    from selfex_marl.distributed.faults import check_faults, parse_fault
-
     if args.transport == "tcp" and args.controller != "selfex":
         raise ValueError(f"--transport tcp runs SelfEx lymphnodes; {args.controller} exchanges no messages, "
                          "run it in-process")
     if args.inject_fault and args.transport != "tcp":
         raise ValueError("--inject-fault needs --transport tcp (in-process agents share one process)")
     agents = [unit_name(i) for i in range(config.n_units)]
-    return list(check_faults([parse_fault(text) for text in args.inject_fault], agents, args.intervals))
+    return list(check_faults([parse_fault(text) for text in args.inject_fault], agents, config.max_intervals))
 
 
 def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faults, **kwargs) -> EpisodeResult:
     """Runs the episode in-process, or with one process per lymphnode (``--transport tcp``)."""
     if args.transport == "tcp":
-        from selfex_marl.distributed.env_server import run_episode_tcp
-
         kwargs.pop("repertoires")
         return run_episode_tcp(config, repertoire_path, args.seed, faults=faults, **kwargs)
     return run_episode(args.controller, config, args.seed, **kwargs)
@@ -84,6 +78,7 @@ def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faul
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex run``."""
+    config = replace(config, max_intervals=args.intervals)
     faults = _check_transport(args, config)
     outputs = {f"--{option}": getattr(args, option) for option in ("json", "messages", "rrd")}
     check_distinct_outputs(outputs)
@@ -91,7 +86,9 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         if path is not None:
             ensure_writable(path, option)
     if args.rrd is not None:
-        from selfex_marl.telemetry.recorder import check_rerun_enabled  # rerun is slow to import: only when asked
+        from selfex_marl.telemetry.recorder import (
+            check_rerun_enabled,  # rerun is slow to import: only when asked
+        )
 
         check_rerun_enabled()
     repertoires = repertoire_path = None
@@ -111,7 +108,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
                 selfex_config=args.selfex_config if args.controller == "selfex" else None,
             )))
         result = _run(
-            args, config, repertoire_path, faults, intervals=args.intervals, repertoires=repertoires,
+            args, config, repertoire_path, faults, repertoires=repertoires,
             selfex_config=args.selfex_config if args.controller == "selfex" else None,
             record_messages=bool(args.messages or args.rrd), observers=observers,
         )

@@ -127,10 +127,16 @@ def open_output(path: str | os.PathLike, mode: str = "w") -> Iterator[IO[Any]]:
         raise
 
 
+def write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Writes ``data`` to ``path`` through :func:`open_output`: a reader sees the old file or the
+    new one, never a part; an error leaves no temporary file behind."""
+    with open_output(path, "wb") as handle:
+        handle.write(data)
+
+
 def write_text(path: str | os.PathLike, text: str) -> None:
-    """Writes ``text`` to ``path`` through :func:`open_output`."""
-    with open_output(path) as handle:
-        handle.write(text)
+    """Writes ``text`` (UTF-8) to ``path`` (:func:`write_bytes`)."""
+    write_bytes(path, text.encode())
 
 
 def strict_json(obj: Any) -> Any:

@@ -1,0 +1,88 @@
+"""The one file format of repertoires: one ``.npz`` holding every unit's antibodies.
+
+The pre-experiment writes it (its cache), and both the in-process runs and each agent
+process of a tcp run read it back: :func:`load_all` for every unit, :func:`load_unit` for
+one. Array ``"{unit}_{field}"`` holds field ``field`` of unit ``unit``'s
+:class:`~selfex_marl.agents.antibody.Repertoire`. :func:`encode` returns the file's
+bytes; the caller writes them (atomically: :func:`selfex_marl.runtime.io.write_bytes`).
+A file may also hold a ``"key"`` (what the repertoires were made from), which
+:func:`load_checked` compares, with every array, before trusting the file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+import zipfile
+import zlib
+from collections.abc import Sequence
+
+import numpy as np
+
+from selfex_marl.agents.antibody import Repertoire
+
+FIELDS = tuple(f.name for f in dataclasses.fields(Repertoire))
+"""The arrays of one repertoire, in the file under ``"{unit}_{field}"``."""
+
+
+class CorruptStore(ValueError):
+    """A file that cannot be read as a repertoire store, or holds other than what was asked for."""
+
+
+def encode(repertoires: Sequence[Repertoire], key: str | None = None) -> bytes:
+    """Returns the ``.npz`` bytes holding ``repertoires`` (unit 0 first), and ``key`` if given."""
+    arrays = {f"{unit}_{name}": getattr(r, name) for unit, r in enumerate(repertoires) for name in FIELDS}
+    if key is not None:
+        arrays["key"] = np.array(key)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def load_unit(path: str | os.PathLike, unit: int) -> Repertoire:
+    """Reads unit ``unit``'s repertoire.
+
+    Raises:
+        OSError: the file cannot be read.
+        KeyError: the file has no repertoire for ``unit``.
+    """
+    with np.load(path) as data:
+        return Repertoire(**{name: data[f"{unit}_{name}"] for name in FIELDS})
+
+
+def load_all(path: str | os.PathLike, n_units: int) -> tuple[Repertoire, ...]:
+    """Reads the repertoires of units ``0 .. n_units - 1``.
+
+    Raises:
+        OSError: the file cannot be read.
+        KeyError: the file holds fewer units.
+    """
+    with np.load(path) as data:
+        return tuple(Repertoire(**{name: data[f"{unit}_{name}"] for name in FIELDS}) for unit in range(n_units))
+
+
+def load_checked(path: str | os.PathLike, n_units: int, key: str, n_antibodies: int) -> tuple[Repertoire, ...]:
+    """:func:`load_all`, trusting the file only if it holds ``key``, exactly the arrays of
+    ``n_units`` units (no pickled objects) and valid repertoires of ``n_antibodies`` each.
+
+    Raises:
+        CorruptStore: saying what is wrong (truncated, empty, not an ``.npz``, another key,
+            missing or extra arrays, bad values); never numpy's advice to unpickle.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if "key" not in data.files or str(data["key"]) != key:
+                raise CorruptStore("no key, or another key than its name's")
+            expected = {"key", *(f"{unit}_{name}" for unit in range(n_units) for name in FIELDS)}
+            if set(data.files) != expected:
+                raise CorruptStore(f"arrays {sorted(set(data.files) ^ expected)} missing or unexpected")
+            repertoires = tuple(Repertoire(**{name: data[f"{unit}_{name}"] for name in FIELDS})
+                                for unit in range(n_units))
+    except CorruptStore:
+        raise
+    except (OSError, ValueError, TypeError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        raise CorruptStore(f"not a readable .npz file: {type(exc).__name__}") from None
+    if any(len(r) != n_antibodies for r in repertoires):
+        raise CorruptStore(f"repertoires of {sorted({len(r) for r in repertoires})} antibodies, not {n_antibodies}")
+    return repertoires

@@ -1,0 +1,124 @@
+"""``selfex calibrate``: searches the physics constants so the patterns match Table 2's avgΔS."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import optuna
+from sqlalchemy.exc import SQLAlchemyError
+
+from selfex_marl.cli.arguments import (
+    check_distinct_outputs,
+    non_negative_int,
+    path_argument,
+    positive_int,
+)
+from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments.calibration import (
+    DEFAULT_STORAGE,
+    DEFAULT_STUDY_NAME,
+    best_report,
+    format_report,
+    run_study,
+)
+from selfex_marl.runtime.io import ensure_writable, exclusive_lock, write_json
+
+
+def _sqlite_path(storage: str) -> Path | None:
+    """Returns the file of an ``sqlite:///`` URL (``None`` for other storages or memory)."""
+    prefix = "sqlite:///"
+    if not storage.startswith(prefix):
+        return None
+    path = storage[len(prefix):].split("?", 1)[0]
+    if not path or path == ":memory:":
+        return None
+    return Path(path)
+
+
+def open_storage(url: str, must_hold: str | None = None) -> optuna.storages.BaseStorage:
+    """Opens the optuna storage at ``url`` (creating an ``sqlite:///`` file if missing).
+
+    Two ``calibrate`` runs opening a new sqlite file at once would both create its tables
+    (one fails with "table studies already exists"), so the opening holds a lock file
+    beside it (``.NAME.lock``).
+
+    Args:
+        must_hold: a study name the storage must already hold (``--trials 0`` reports
+            one); a new file is then not created.
+
+    Raises:
+        ValueError: the URL cannot be parsed or opened, the file is not a database, or it
+            holds no study ``must_hold``; the message names the URL.
+    """
+    database = _sqlite_path(url)
+    if must_hold is not None and database is not None and not database.exists():
+        raise ValueError(f"--storage {url!r}: no such file, so no study {must_hold!r} to report")
+    try:
+        if database is None:
+            storage = optuna.storages.RDBStorage(url)
+        else:
+            with exclusive_lock(database.parent / f".{database.name}.lock", f"--storage {url!r}", wait=True):
+                storage = optuna.storages.RDBStorage(url)
+    except (SQLAlchemyError, ImportError, ValueError, TypeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"--storage {url!r} cannot be opened: {first}") from None
+    if must_hold is not None and must_hold not in {s.study_name for s in storage.get_all_studies()}:
+        raise ValueError(f"--storage {url!r} holds no study {must_hold!r} to report (--trials 0 adds none)")
+    return storage
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Registers the ``calibrate`` command."""
+    parser = subparsers.add_parser(
+        "calibrate", help="search the physics constants so the patterns match Table 2's avgΔS",
+    )
+    parser.add_argument("--trials", type=non_negative_int, required=True,
+                        help="trials to add to the study (0: report the stored study)")
+    parser.add_argument("--storage", default=DEFAULT_STORAGE,
+                        help=f"optuna storage URL; rerun with the same one to resume (default {DEFAULT_STORAGE})")
+    parser.add_argument("--study-name", default=DEFAULT_STUDY_NAME,
+                        help=f"study name inside the storage (default {DEFAULT_STUDY_NAME})")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern (default 50)")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="seeds the sampler and the environment (default 0)")
+    parser.add_argument("--json", metavar="PATH", type=path_argument, help="write the best trial's report here")
+    parser.set_defaults(handler=main)
+
+
+def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+    params = ", ".join(f"{k}={v:.4g}" for k, v in trial.params.items())
+    if "physics_error" in trial.user_attrs:
+        outcome = f"physics error ({trial.user_attrs['physics_error']})"
+    else:
+        outcome = f"error {trial.value:.5f}"
+    print(f"trial {trial.number}: {params}: {outcome}; best {study.best_value:.5f}", flush=True)
+
+
+def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+    """Runs ``selfex calibrate``; every check (storage, paths) comes before the first trial."""
+    database = _sqlite_path(args.storage)
+    check_distinct_outputs({"--storage": database, "--json": args.json})
+    if database is not None:
+        ensure_writable(database, "--storage")
+    if args.json is not None:
+        ensure_writable(args.json, "--json")
+    storage = open_storage(args.storage, must_hold=args.study_name if args.trials == 0 else None)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = run_study(
+        args.trials, storage=storage, study_name=args.study_name, intervals=args.intervals,
+        seed=args.seed, base=config, callbacks=[_print_trial],
+    )
+    try:
+        report = best_report(study)
+    except ValueError as exc:
+        print(f"selfex calibrate: {exc}", file=sys.stderr)
+        return 1
+    report["storage"] = args.storage
+    print()
+    print(format_report(report))
+    if args.json is not None:
+        write_json(args.json, report)
+        print(f"wrote {args.json}")
+    return 0
