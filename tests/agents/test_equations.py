@@ -152,3 +152,27 @@ def test_agents_package_never_imports_mujoco() -> None:
             if isinstance(node, ast.ImportFrom):
                 names = [node.module or ""]
             assert not any(n.split(".")[0] == "mujoco" for n in names), f"{path.name} imports mujoco"
+
+
+# ----- cases mutation testing found missing (docs/reliability.md) ------------------------------------
+
+
+def test_beta_action_keeps_each_phase_apart() -> None:
+    # two different phases: P's dominant is x (0.8), N's is z (|−0.5|); each flipped, the rest zeroed
+    np.testing.assert_array_equal(eq.beta_action([[0.8, 0.2, 0.1], [0.3, 0.1, -0.5]]),
+                                  [[-0.8, 0.0, 0.0], [0.0, 0.0, 0.5]])
+
+
+def test_tied_at_top_includes_the_exact_bound() -> None:
+    np.testing.assert_array_equal(eq.tied_at_top([0.9, 0.9, 0.5], 0.0), [0, 1])  # tolerance 0: exact ties only
+    np.testing.assert_array_equal(eq.tied_at_top([1.0, 0.75, 0.5], 0.25), [0, 1])  # 1 − 0.25 = 0.75 exactly
+
+
+def test_combined_rate_multiplies_each_rate_by_its_constant() -> None:
+    # 0.5 · 2 + 0.25 · 4 = 2 (a divide would give 0.25 + 0.0625)
+    assert eq.combined_rate(2.0, 4.0, 0.5, 0.25) == 2.0
+
+
+def test_affinity_of_a_single_pair_event() -> None:
+    # T = 1, P = 1, D = 0.5: r = 1/1 · 1.5 (max(T, 1) must not raise T = 1 to anything)
+    assert eq.affinity([[1]], [[1]], [[0.5]])[0, 0] == 1.5

@@ -681,3 +681,79 @@ def test_constructor_checks() -> None:
     node = Lymphnode("unit_10", rep, ["unit_11", "unit_9"], cfg, np.random.default_rng(0))
     assert node.neighbours == ("unit_9", "unit_11")  # chain order, not string order
 
+
+
+# ----- what mutation testing found untested (docs/reliability.md) ---------------------------------
+
+
+@pytest.mark.parametrize("observed", [-0.1, math.nan, math.inf])
+def test_evaluate_refuses_a_negative_or_non_finite_distance(observed: float) -> None:
+    node = Lymphnode("unit_0", fixed_repertoire([IDENTITY], [0.5], [1.0]), [],
+                     SelfExConfig(n_antibodies=1, antibodies_per_pattern=1), np.random.default_rng(0))
+    node.select_initial(IDENTITY)
+    with pytest.raises(ValueError, match="observed_distance must be finite and >= 0"):
+        node.evaluate(observed)
+    assert node.evaluate(0.0).sign == -1  # refused without a step taken: evaluate is still next
+
+
+@pytest.mark.parametrize("orientation", [[math.nan, 0.0, 0.0, 0.0], [0.5, 0.5, 0.5, math.inf], [1.0, 1.0, 0.0, 0.0],
+                                         [1.0, 0.0, 0.0]])
+def test_an_orientation_that_is_not_a_finite_unit_quaternion_is_refused(orientation) -> None:
+    node = exact_tie_node(mutation=True)
+    with pytest.raises(ValueError, match="finite unit quaternion"):
+        node.adapt(orientation)
+    fresh = Lymphnode("unit_0", fixed_repertoire([IDENTITY], [0.5], [1.0]), [],
+                      SelfExConfig(n_antibodies=1, antibodies_per_pattern=1), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="finite unit quaternion"):
+        fresh.select_initial(orientation)
+
+
+def test_every_beta_mutation_is_counted() -> None:
+    a, b, script = force_beta_pair(seed=41, k_a=0.01)  # P_β = 1 at every α
+    reports = [step([a, b], t, script)[0] for t in range(3)]
+    assert [r.beta for r in reports] == [True, True, True]
+    assert a.mutation_counts == (3, 3)
+
+
+def test_concentrations_are_marked_updated_after_adapt_without_beta() -> None:
+    node = exact_tie_node(mutation=False)
+    assert not node.concentrations_updated
+    node.adapt(IDENTITY)
+    assert node.concentrations_updated
+
+
+def test_the_report_without_mutation_names_no_new_antibody() -> None:
+    report = exact_tie_node(mutation=False).adapt(IDENTITY)
+    assert report == AdaptReport(alpha=False, beta=False, new_ids=(), alpha_parents=(), beta_parent=None,
+                                 new_actions=(), selected=1, p_beta=None)
+
+
+def test_ties_among_the_nearest_keep_the_repertoires_order() -> None:
+    # 17 antibodies (past numpy's small-array insertion sort): HALF_Y at 0, 3, 6, ..., IDENTITY elsewhere.
+    # The 3 nearest to IDENTITY, in order, are 1, 2, 4 (a stable sort); only 4 has a non-zero fitness.
+    conditions = [HALF_Y if i % 3 == 0 else IDENTITY for i in range(17)]
+    expected = [0.5 if i == 4 else 0.0 for i in range(17)]
+    rep = fixed_repertoire(conditions, expected, [1.0] * 17)
+    cfg = SelfExConfig(n_antibodies=17, antibodies_per_pattern=1, roulette_k=3)
+    chosen = {Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(seed)).select_initial(IDENTITY)
+              for seed in range(20)}
+    assert chosen == {4}
+
+
+def test_drop_neighbour_forgets_it_and_keeps_the_other_edge() -> None:
+    nodes = make_chain(3, 4, seed=3, configs=SelfExConfig(n_antibodies=4, antibodies_per_pattern=1))
+    script = Script.random(3, 2, seed=4)
+    start(nodes, script)
+    step(nodes, 0, script)
+    middle = nodes[1]
+    kept = middle.edge_table("unit_2")
+    middle.drop_neighbour("unit_0")
+    assert middle.neighbours == ("unit_2",)
+    with pytest.raises(KeyError):
+        middle.edge_table("unit_0")
+    for old, new in zip(kept, middle.edge_table("unit_2"), strict=True):
+        np.testing.assert_array_equal(old, new)
+    middle.evaluate(script.observed[1, 1])
+    assert [m.receiver for m in middle.signals(1)] == ["unit_2"]
+    with pytest.raises(ValueError, match="'unit_0' is not a neighbour"):
+        middle.drop_neighbour("unit_0")

@@ -202,3 +202,25 @@ def test_an_int_beyond_64_bits_does_not_fit_the_wire():
 def test_a_bad_round_is_refused_on_construction():
     with pytest.raises(MessageError, match="round"):
         _signal(round="external")
+
+
+def test_the_wire_format_byte_for_byte():
+    # "SX", version 1, code (Stimulation 1, Suppression 2), round (signal 0, amounts 1), reset,
+    # len(sender), len(receiver) as u16, interval, antibody, antibody_count as i64, delta f64, count u32
+    stim = Stimulation("u1", "u2", 3, "signal", antibody=4, delta=0.5, antibody_count=7, reset=True)
+    assert stim.to_bytes().hex() == (
+        "5358" "01" "01" "00" "01" "0200" "0200" "0300000000000000" "0400000000000000" "0700000000000000"
+        "000000000000e03f" "00000000" + b"u1u2".hex())
+    supp = Suppression("u2", "u1", 0, "amounts", amounts=(1.0, -2.0))
+    assert supp.to_bytes().hex() == (
+        "5358" "01" "02" "01" "00" "0200" "0200" "0000000000000000" "ffffffffffffffff" "0000000000000000"
+        "0000000000000000" "02000000" + b"u2u1".hex() + "000000000000f03f" "00000000000000c0")
+    assert message_from_bytes(bytes.fromhex(supp.to_bytes().hex())) == supp
+
+
+@pytest.mark.parametrize("round_code", [2, 255])
+def test_an_unknown_round_code_is_a_message_error(round_code):
+    payload = bytearray(Stimulation("u1", "u2", 0, "signal").to_bytes())
+    payload[4] = round_code
+    with pytest.raises(MessageError, match=f"round code {round_code}"):
+        message_from_bytes(bytes(payload))
