@@ -11,7 +11,7 @@ from dataclasses import fields
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli import baselines, calibrate, pre_experiment, reproduce, run
 from selfex_marl.config import ConfigError, CreatureConfig
-from selfex_marl.runtime.termination import exit_status, sigterm_as_interrupt
+from selfex_marl.processes import exit_status, sigterm_as_interrupt
 
 COMMANDS = (baselines, run, pre_experiment, calibrate, reproduce)
 """Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""

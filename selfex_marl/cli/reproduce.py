@@ -27,8 +27,8 @@ from selfex_marl.experiments.reproduce_runs import (
     load_record,
     plan_runs,
 )
+from selfex_marl.processes import describe, exit_status
 from selfex_marl.runtime.io import code_digest, exclusive_lock, write_json
-from selfex_marl.runtime.termination import describe, exit_status
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -3,16 +3,18 @@
 The process builds its own lymphnode from the cached pre-experiment file (its unit's
 repertoire), the :class:`~selfex_marl.agents.config.SelfExConfig` and its seed stream
 (``SeedSequence(seed).spawn(n)[unit]``, as :func:`~selfex_marl.runtime.runner.make_selfex_agents`
-does), then:
+does), then reads the run's secret from its standard input (:mod:`~selfex_marl.distributed.auth`) and:
 
-1. listens for its neighbours on 127.0.0.1 and connects to the environment (``Hello``);
+1. listens for its neighbours on 127.0.0.1 and connects to the environment (``Hello``,
+   with the proof of the secret);
 2. gets ``Setup`` (the chain and its neighbours' ports), links to its neighbours
    (:class:`~selfex_marl.distributed.tcp_transport.TcpTransport`), answers ``Ready``;
 3. serves the environment's commands with :meth:`~selfex_marl.agents.unit_agents.UnitAgent.serve`
    until ``Stop``, the end of the environment's stream, or ``idle_timeout`` without a command.
 
 It imports no physics. Exit status: 0 after ``Stop``, 1 on a failure (reported to the
-environment first when possible), 2 on bad arguments or an unreadable repertoire.
+environment first when possible), 2 on bad arguments, no secret on standard input or an
+unreadable repertoire.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import argparse
 import asyncio
 import json
 import os
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -38,6 +41,7 @@ from selfex_marl.agents.link import (
 from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.agents.seeding import unit_generator
 from selfex_marl.agents.unit_agents import SelfExAgent
+from selfex_marl.distributed.auth import hello_proof, read_secret
 from selfex_marl.distributed.connection import (
     FrameConnection,
     FutureQueue,
@@ -62,7 +66,7 @@ from selfex_marl.messaging.bus import (
 )
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
 from selfex_marl.messaging.messages import Message, Round
-from selfex_marl.runtime.termination import die_with_parent
+from selfex_marl.processes import die_with_parent
 
 
 class _Ended:
@@ -207,10 +211,14 @@ class NetworkedSelfExAgent(SelfExAgent):
             unregister()
 
 
-async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: SelfExConfig) -> int:
-    """Connects, links to the neighbours, serves; returns the exit status."""
+async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: SelfExConfig, secret: bytes) -> int:
+    """Connects, links to the neighbours, serves; returns the exit status.
+
+    ``secret`` (the run's, read from standard input) makes the proofs of its ``Hello`` and
+    ``PeerHello``s and checks its neighbours' (:mod:`~selfex_marl.distributed.auth`).
+    """
     agent = args.agent
-    transport = TcpTransport(agent, max_frame=args.max_frame, handshake_timeout=args.connect_timeout,
+    transport = TcpTransport(agent, secret, max_frame=args.max_frame, handshake_timeout=args.connect_timeout,
                              idle_timeout=args.idle_timeout, record=args.record)
     link = None
     try:
@@ -219,7 +227,7 @@ async def run_agent(args: argparse.Namespace, repertoire: Repertoire, config: Se
             _, connection = await asyncio.get_running_loop().create_connection(
                 lambda: FrameConnection(max_size=args.max_frame, idle_timeout=args.idle_timeout), HOST, args.env_port)
         link = AgentLink(agent, connection)
-        await link.reply(Hello(agent, os.getpid(), port))
+        await link.reply(Hello(agent, os.getpid(), port, hello_proof(secret, agent, os.getpid(), port)))
         async with asyncio.timeout(args.connect_timeout):
             setup = await link.read()
         if not isinstance(setup, Setup):
@@ -284,13 +292,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     die_with_parent(args.parent_pid)
     try:
+        secret = read_secret(sys.stdin.buffer)  # never on the command line nor in the environment
+    except ValueError as exc:
+        stderr_line(f"{args.agent}: {exc}")
+        return 2
+    try:
         config = SelfExConfig(**json.loads(args.selfex_config))
         repertoire = repertoire_store.load_unit(args.repertoires, args.unit)
     except (OSError, KeyError, ValueError, TypeError) as exc:
         stderr_line(f"{args.agent}: cannot build the lymphnode: {type(exc).__name__}: {exc}")
         return 2
     try:
-        return asyncio.run(run_agent(args, repertoire, config))
+        return asyncio.run(run_agent(args, repertoire, config, secret))
     except KeyboardInterrupt:
         return 130
 

@@ -7,8 +7,10 @@ in-process pool (reset, one ``Observe`` per phase, one ``EndInterval`` per inter
 deadlines, failures). A link is an :class:`EnvLink` over one TCP connection.
 
 Startup: listen on 127.0.0.1; start one process per unit (each in its own session, so a
-Ctrl-C reaches only this process, which then stops them); accept one ``Hello`` per agent
-from the process it started (pid checked; any other connection is refused); send each its
+Ctrl-C reaches only this process, which then stops them) and write it this run's secret on
+its standard input; accept one ``Hello`` per agent only with the proof of that secret
+(:mod:`~selfex_marl.distributed.auth`) from the process it started (pid checked too; any
+other connection is refused); send each its
 ``Setup``; wait for every ``Ready``. Each step has a deadline, and an agent process that
 exits early or does not connect fails the start with :class:`TcpStartupError` naming it,
 after every process was stopped.
@@ -41,6 +43,7 @@ from typing import Any
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import Failure, Stop
 from selfex_marl.config import CreatureConfig
+from selfex_marl.distributed.auth import hello_proof, matches, new_secret, write_secret
 from selfex_marl.distributed.connection import (
     FrameConnection,
     FutureQueue,
@@ -140,13 +143,17 @@ class AgentProcesses:
         commands: agent id -> the command line that starts it.
     """
 
-    def __init__(self, commands: dict[str, list[str]]) -> None:
+    def __init__(self, commands: dict[str, list[str]], secret: bytes) -> None:
         self.procs: dict[str, subprocess.Popen] = {}
         try:
             for agent, command in commands.items():
                 self.procs[agent] = subprocess.Popen(
-                    command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, start_new_session=True,
+                    command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, start_new_session=True,
                 )
+                try:  # the run's secret, on the one channel no other process can read
+                    write_secret(self.procs[agent].stdin, secret)
+                except BrokenPipeError:  # it exited already: _await_hellos names it
+                    pass
         except BaseException:
             self.kill_all()
             raise
@@ -260,6 +267,7 @@ class ProcessPool:
         self.errors = self._refuse.lines
         """Refused connections and frames, as text."""
         self.processes: AgentProcesses | None = None
+        self._secret = b""
         self._links: dict[str, EnvLink] = {}
         self._hellos: dict[str, asyncio.Future[Hello]] = {}
         self._traffic: list[Message] = []
@@ -279,13 +287,15 @@ class ProcessPool:
         loop = asyncio.get_running_loop()
         self._topology, self._seed = ChainTopology(agents), seed
         self._links, self._traffic, self._events, self.processes = {}, [], [], None
+        self._secret = new_secret()  # a new one every run: a proof from another run is worthless
         self._hellos = {a: loop.create_future() for a in agents}
         server = await loop.create_server(self._accepted, HOST, 0)
         try:
             port = server.sockets[0].getsockname()[1]
             if self._on_listening is not None:
                 self._on_listening(port)
-            self.processes = AgentProcesses({a: self._command(a, i, port) for i, a in enumerate(agents)})
+            self.processes = AgentProcesses({a: self._command(a, i, port) for i, a in enumerate(agents)},
+                                            self._secret)
             hellos = await self._await_hellos()
             server.close()
             for agent in agents:
@@ -311,7 +321,8 @@ class ProcessPool:
         )
 
     def _accepted(self) -> FrameConnection:
-        """A new connection: it has ``handshake_timeout`` to say Hello from a process of this run."""
+        """A new connection: it has ``handshake_timeout`` to say Hello from a process of this run,
+        with the proof of the run's secret (:mod:`~selfex_marl.distributed.auth`)."""
         connection = FrameConnection(
             max_size=self.max_frame, idle_timeout=self.idle_timeout,
             deadline=(self.handshake_timeout, f"no Hello within {self.handshake_timeout:g} s"),
@@ -324,6 +335,8 @@ class ProcessPool:
             future = self._hellos.get(hello.agent)
             if future is None or future.done():
                 raise WireError(f"{hello.agent!r} is not an agent of this run, or is connected already")
+            if not matches(hello_proof(self._secret, hello.agent, hello.pid, hello.port), hello.proof):
+                raise WireError(f"a Hello as {hello.agent!r} without proof of this run's secret")
             pid = self.processes.procs[hello.agent].pid if self.processes else None
             if hello.pid != pid:
                 raise WireError(f"{hello.agent!r} claims pid {hello.pid}, its process is {pid}")

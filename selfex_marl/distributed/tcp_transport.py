@@ -30,7 +30,13 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Callable, Collection, Mapping
 
-from selfex_marl.distributed.connection import FrameConnection, RefusalLog, accept_handshake, stderr_line
+from selfex_marl.distributed.auth import matches, peer_proof
+from selfex_marl.distributed.connection import (
+    FrameConnection,
+    RefusalLog,
+    accept_handshake,
+    stderr_line,
+)
 from selfex_marl.distributed.wire import PeerHello, decode_peer_hello, encode
 from selfex_marl.messaging.bus import BusClosed, Inbox, TopologyError
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, encode_payload
@@ -48,6 +54,8 @@ class TcpTransport:
 
     Args:
         agent: id of the agent that lives in this process.
+        secret: the run's secret (:mod:`~selfex_marl.distributed.auth`): a neighbour link is
+            made only with its proof, both ways round.
         max_frame: largest accepted payload, in bytes.
         handshake_timeout: seconds a new connection has to send its ``PeerHello`` (and,
             if it calls before this agent knows its neighbours, to be accepted).
@@ -57,10 +65,11 @@ class TcpTransport:
     """
 
     def __init__(
-        self, agent: str, *, max_frame: int = DEFAULT_MAX_SIZE, handshake_timeout: float = 5.0,
+        self, agent: str, secret: bytes, *, max_frame: int = DEFAULT_MAX_SIZE, handshake_timeout: float = 5.0,
         idle_timeout: float = 300.0, record: bool = False, log: Callable[[str], None] = stderr_line,
     ) -> None:
         self.agent = agent
+        self._secret = secret
         self.max_frame = max_frame
         self.handshake_timeout = handshake_timeout
         self.idle_timeout = idle_timeout
@@ -172,7 +181,7 @@ class TcpTransport:
                             break
                         except ConnectionRefusedError:  # bounded by the timeout around us
                             await asyncio.sleep(0.05)
-                    connection.write(encode(PeerHello(self.agent)))
+                    connection.write(encode(PeerHello(self.agent, peer_proof(self._secret, self.agent, neighbour))))
                     self._attach(neighbour, connection)
                 if self._expected:  # wait() does not cancel them on the timeout, unlike gather()
                     await asyncio.wait(list(self._expected.values()))
@@ -211,6 +220,9 @@ class TcpTransport:
         future = self._expected.get(hello.agent)
         if future is None or future.done():
             refuse(f"{hello.agent!r} is not an expected neighbour of {self.agent} (or is linked already)")
+            return
+        if not matches(peer_proof(self._secret, hello.agent, self.agent), hello.proof):
+            refuse(f"a PeerHello as {hello.agent!r} without proof of this run's secret")
             return
         connection.cancel_deadline()
         self._handshaking.discard(connection)

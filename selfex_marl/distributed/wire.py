@@ -23,9 +23,9 @@ code   kind            direction    body
                                     ``dropped`` (JSON: neighbour id -> why its link was
                                     given up during this interval; empty when none)
 13     Failure         agent->env   JSON: agent, error
-14     Hello           agent->env   JSON: agent, pid, port (its neighbour listener)
+14     Hello           agent->env   JSON: agent, pid, port (its neighbour listener), proof (auth.py)
 15     Ready           agent->env   empty
-21     PeerHello       agent->agent JSON: agent (the first frame on a neighbour link)
+21     PeerHello       agent->agent JSON: agent, proof (the first frame on a neighbour link; auth.py)
 ====== =============== ============ =======================================================
 
 Floats travel as their IEEE bytes, so an observation, a ΔS or a concentration arrives bit
@@ -78,6 +78,8 @@ class Hello:
     pid: int
     port: int
     """Port of its neighbour listener on 127.0.0.1."""
+    proof: str = ""
+    """:func:`~selfex_marl.distributed.auth.hello_proof` of the three fields with the run's secret."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +100,8 @@ class PeerHello:
     """First frame on a neighbour link: who is calling."""
 
     agent: str
+    proof: str = ""
+    """:func:`~selfex_marl.distributed.auth.peer_proof` of caller and callee with the run's secret."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -185,11 +189,11 @@ def encode(item: Command | Reply | Hello | Setup | Ready | PeerHello | ReportEnv
     elif isinstance(item, Failure):
         payload = _json(FAILURE, {"agent": item.agent, "error": item.error})
     elif isinstance(item, Hello):
-        payload = _json(HELLO, {"agent": item.agent, "pid": item.pid, "port": item.port})
+        payload = _json(HELLO, {"agent": item.agent, "pid": item.pid, "port": item.port, "proof": item.proof})
     elif isinstance(item, Setup):
         payload = _json(SETUP, {"agents": list(item.agents), "peers": dict(item.peers)})
     elif isinstance(item, PeerHello):
-        payload = _json(PEER_HELLO, {"agent": item.agent})
+        payload = _json(PEER_HELLO, {"agent": item.agent, "proof": item.proof})
     else:
         raise WireError(f"{type(item).__qualname__} is not an envelope of the tcp protocol")
     return encode_payload(payload)
@@ -202,8 +206,8 @@ _TO_ENV = (ACTION, INTERVAL_REPORT, FAILURE, HELLO, READY)
 _BINARY_SIZES = {OBSERVE: _OBSERVATION.size, END_INTERVAL: _END_INTERVAL.size, STOP: 0, ACTION: _FORCE.size,
                  READY: 0}
 _FIELDS: dict[int, tuple[str, ...]] = {
-    SETUP: ("agents", "peers"), HELLO: ("agent", "pid", "port"), FAILURE: ("agent", "error"),
-    PEER_HELLO: ("agent",),
+    SETUP: ("agents", "peers"), HELLO: ("agent", "pid", "port", "proof"), FAILURE: ("agent", "error"),
+    PEER_HELLO: ("agent", "proof"),
 }
 def _kind(payload: bytes, allowed: tuple[int, ...], direction: str) -> tuple[int, bytes]:
     """Returns the kind byte and the body; checks the kind and, for a binary body, its size."""
@@ -343,7 +347,7 @@ def decode_to_env(payload: bytes) -> Hello | Ready | Action | ReportEnvelope | F
     if kind == FAILURE:
         return Failure(_typed("Failure", "agent", f["agent"], str), _typed("Failure", "error", f["error"], str))
     return Hello(_typed("Hello", "agent", f["agent"], str), _typed("Hello", "pid", f["pid"], int),
-                 _port("Hello", "port", f["port"]))
+                 _port("Hello", "port", f["port"]), _typed("Hello", "proof", f["proof"], str))
 
 
 def decode_peer_hello(payload: bytes) -> PeerHello:
@@ -353,4 +357,5 @@ def decode_peer_hello(payload: bytes) -> PeerHello:
         WireError: anything but a well-formed ``PeerHello``.
     """
     kind, body = _kind(payload, (PEER_HELLO,), "neighbour handshake")
-    return PeerHello(_typed("PeerHello", "agent", _parse_json(kind, body, "neighbour handshake")["agent"], str))
+    f = _parse_json(kind, body, "neighbour handshake")
+    return PeerHello(_typed("PeerHello", "agent", f["agent"], str), _typed("PeerHello", "proof", f["proof"], str))

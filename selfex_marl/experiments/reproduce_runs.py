@@ -27,9 +27,9 @@ from selfex_marl.envs.frames import ground_xz
 from selfex_marl.experiments.obstacles import WallContactObserver
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.patterns import PATTERN_NAMES
+from selfex_marl.processes import die_with_parent
 from selfex_marl.runtime import run_episode
 from selfex_marl.runtime.io import write_json
-from selfex_marl.runtime.termination import die_with_parent
 
 RECORD_FORMAT = 1
 """Bumped whenever what a run file holds changes, so old files are recomputed."""

@@ -43,10 +43,10 @@ from selfex_marl.envs.contacts import WallContacts
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import WALLS, unit_name
 from selfex_marl.messaging.messages import Message, Stimulation
+from selfex_marl.processes import describe
 from selfex_marl.runtime import EpisodeObserver, EpisodeResult
 from selfex_marl.runtime.io import ensure_writable
 from selfex_marl.runtime.metrics import EpisodeMetrics
-from selfex_marl.runtime.termination import describe
 from selfex_marl.telemetry import entities
 from selfex_marl.telemetry.blueprint import build_blueprint
 from selfex_marl.telemetry.scene import log_scene, wxyz_to_xyzw

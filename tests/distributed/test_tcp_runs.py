@@ -101,10 +101,14 @@ def test_strangers_at_the_environments_port_are_refused_and_the_run_is_unchanged
                 sock.settimeout(2)
                 replies.append(sock.recv(16))  # b"" once the environment closed it
 
-        for payload in [b"\x0e{bad}", b'\x0e{"agent": 7, "pid": 1, "port": 9}', b"\x03", b"\xff"]:
+        for payload in [b"\x0e{bad}", b'\x0e{"agent": 7, "pid": 1, "port": 9, "proof": ""}', b"\x03", b"\xff"]:
             send(struct.pack(">I", len(payload)) + payload)
         send(encode(Hello("unit_0", 1, 9)))  # a well-formed Hello, from the wrong process
         send(struct.pack(">I", 1 << 31))  # oversized
+        while pool.processes is None:
+            time.sleep(0.01)
+        # the issue's attack: unit_3's real pid (as /proc shows it), but no proof of the run's secret
+        send(encode(Hello("unit_3", pool.processes.procs["unit_3"].pid, 9, proof="0" * 64)))
 
     errors = []
     env = CreatureEnv(PHYSICS)
@@ -115,8 +119,9 @@ def test_strangers_at_the_environments_port_are_refused_and_the_run_is_unchanged
     assert json.dumps(result.to_json()) == json.dumps(inprocess.to_json())
     assert [m.to_bytes() for m in result.traffic] == [m.to_bytes() for m in inprocess.traffic]
     refused = [e for e in pool.errors if "refused a connection" in e]
-    assert len(refused) == 6 and replies == [b""] * 6
-    for text in ["malformed agent->env Hello frame", "Hello.agent must be str", "claims pid 1",
+    assert len(refused) == 7 and replies == [b""] * 7
+    for text in ["malformed agent->env Hello frame", "Hello.agent must be str",
+                 "a Hello as 'unit_0' without proof of this run's secret",
                  "unknown agent->env frame kind 3 (Stop)", "kind 255 (not a kind of this protocol)",
                  "more than max_size"]:
         assert any(text in e for e in refused), text

@@ -12,6 +12,7 @@ import pytest
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import Action, Failure
 from selfex_marl.agents.lymphnode import Lymphnode
+from selfex_marl.distributed.auth import peer_proof
 from selfex_marl.distributed.connection import FrameConnection
 from selfex_marl.distributed.process_pool import EnvLink
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
@@ -20,6 +21,13 @@ from selfex_marl.messaging.bus import Inbox
 from selfex_marl.messaging.framing import FrameDecoder, encode_payload
 from selfex_marl.messaging.messages import Stimulation, Suppression, message_from_bytes
 from selfex_marl.runtime.pool import AgentLost
+
+SECRET = bytes(range(32))  # the run's secret, as the environment would hand it over
+
+
+def hello(caller: str, callee: str = "unit_1") -> PeerHello:
+    """``caller``'s PeerHello to ``callee``, with the proof of :data:`SECRET`."""
+    return PeerHello(caller, peer_proof(SECRET, caller, callee))
 
 
 def message_frame(message) -> bytes:
@@ -55,7 +63,7 @@ def test_malformed_unknown_and_oversized_frames_are_refused_and_the_receiver_sti
 
     async def main():
         errors = []
-        transport = TcpTransport("unit_1", max_frame=4096, log=errors.append)
+        transport = TcpTransport("unit_1", SECRET, max_frame=4096, log=errors.append)
         port = await transport.listen()
         upper_links = []
 
@@ -65,13 +73,13 @@ def test_malformed_unknown_and_oversized_frames_are_refused_and_the_receiver_sti
         server = await asyncio.start_server(upper, HOST, 0)
         upper_port = server.sockets[0].getsockname()[1]
         lower_reader, lower_writer = await asyncio.open_connection(HOST, port)
-        lower_writer.write(encode(PeerHello("unit_0")))
+        lower_writer.write(encode(hello("unit_0")))
         await transport.connect({"unit_2": upper_port}, ["unit_0"], timeout=2.0)
 
         # on the unit_0 link: each bad frame is refused, the link goes on
         unknown = bytearray(signal("unit_0", "unit_1").to_bytes())
         unknown[3] = 9  # the type code: neither Stimulation (1) nor Suppression (2)
-        for bad in [b"{garbage", bytes(unknown), encode(PeerHello("unit_0"))[4:],
+        for bad in [b"{garbage", bytes(unknown), encode(hello("unit_0"))[4:],
                     signal("unit_2", "unit_1").to_bytes(),  # forged sender on unit_0's link
                     signal("unit_0", "unit_3").to_bytes()]:  # not for unit_1
             lower_writer.write(encode_payload(bad))
@@ -88,7 +96,7 @@ def test_malformed_unknown_and_oversized_frames_are_refused_and_the_receiver_sti
 
         # on the unit_2 link: an oversized frame leaves the stream mid-frame, so that link closes
         (upper_reader, upper_writer), = upper_links
-        assert (await upper_reader.readexactly(4 + len(encode(PeerHello("unit_1"))) - 4))
+        assert (await upper_reader.readexactly(len(encode(hello("unit_1", "unit_2")))))
         upper_writer.write(struct.pack(">I", 1 << 30))
         await upper_writer.drain()
         await wait_for(lambda: "unit_2" in transport.lost)
@@ -114,19 +122,22 @@ def test_malformed_unknown_and_oversized_frames_are_refused_and_the_receiver_sti
 def test_a_stranger_is_refused_without_harm():
     async def main():
         errors = []
-        transport = TcpTransport("unit_1", handshake_timeout=0.3, log=errors.append)
+        transport = TcpTransport("unit_1", SECRET, handshake_timeout=0.3, log=errors.append)
         port = await transport.listen()
         connect = asyncio.ensure_future(transport.connect({}, ["unit_0"], timeout=3.0))
-        for hello in [PeerHello("unit_7"), None]:  # a non-neighbour, then one that says nothing
+        strangers = [hello("unit_7"), PeerHello("unit_0"), PeerHello("unit_0", peer_proof(b"x" * 32, "unit_0", "unit_1")),
+                     hello("unit_0", "unit_2"), None]  # non-neighbour, no proof, other secret, proof for another
+        for n, stranger in enumerate(strangers, start=1):
             _, writer = await asyncio.open_connection(HOST, port)
-            if hello is not None:
-                writer.write(encode(hello))
-            await wait_for(lambda: len(errors) == (1 if hello else 2))
+            if stranger is not None:
+                writer.write(encode(stranger))
+            await wait_for(lambda: len(errors) == n)
             writer.close()
         assert "'unit_7' is not an expected neighbour" in errors[0]
-        assert "not linked within 0.3 s" in errors[1]
+        assert all("a PeerHello as 'unit_0' without proof of this run's secret" in e for e in errors[1:4])
+        assert "not linked within 0.3 s" in errors[4]
         _, writer = await asyncio.open_connection(HOST, port)
-        writer.write(encode(PeerHello("unit_0")))
+        writer.write(encode(hello("unit_0")))
         await asyncio.wait_for(connect, 2.0)  # the real neighbour still gets in
         transport.close("test over")
         writer.close()
@@ -136,7 +147,7 @@ def test_a_stranger_is_refused_without_harm():
 
 def test_a_neighbour_that_never_connects_fails_in_bounded_time_naming_it():
     async def main():
-        transport = TcpTransport("unit_1")
+        transport = TcpTransport("unit_1", SECRET)
         await transport.listen()
         start = time.monotonic()
         with pytest.raises(PeerTimeout, match=r"unit_1: neighbour\(s\) \['unit_0'\] did not connect within 0.3 s"):
@@ -225,12 +236,12 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
     from selfex_marl.messaging.bus import MessageBus
 
     async def main():
-        transport = TcpTransport("unit_1", log=lambda line: None)
+        transport = TcpTransport("unit_1", SECRET, log=lambda line: None)
         port = await transport.listen()
         ends = {}
         for neighbour in ("unit_0", "unit_2"):
             reader, writer = await asyncio.open_connection(HOST, port)
-            writer.write(encode(PeerHello(neighbour)))
+            writer.write(encode(hello(neighbour)))
             ends[neighbour] = (reader, writer)
         await transport.connect({}, ["unit_0", "unit_2"], timeout=2.0)
         bus = MessageBus(["unit_0", "unit_1", "unit_2"], timeout=0.3, transport=transport)

@@ -72,11 +72,11 @@ def test_replies_round_trip_exactly():
     assert decode_to_env(payload(ReportEnvelope(0, IntervalReport()))).report == IntervalReport()
     failure = Failure("unit_1", "ZeroDivisionError: x")
     assert decode_to_env(payload(failure)) == failure
-    assert decode_to_env(payload(Hello("unit_1", 1234, 40000))) == Hello("unit_1", 1234, 40000)
+    assert decode_to_env(payload(Hello("unit_1", 1234, 40000, "ab" * 32))) == Hello("unit_1", 1234, 40000, "ab" * 32)
     assert decode_to_env(payload(Ready())) == Ready()
     setup = decode_to_agent(payload(Setup(("unit_0", "unit_1"), {"unit_0": 5000})))
     assert setup == Setup(("unit_0", "unit_1"), {"unit_0": 5000})
-    assert decode_peer_hello(payload(PeerHello("unit_3"))) == PeerHello("unit_3")
+    assert decode_peer_hello(payload(PeerHello("unit_3", "cd" * 32))) == PeerHello("unit_3", "cd" * 32)
 
 
 def report_body(**changes) -> bytes:
@@ -114,8 +114,10 @@ def test_bad_env_frames_are_refused_with_a_clear_error(bad, match):
 @pytest.mark.parametrize("bad, match", [
     (b"\x01" + bytes(112), "unknown agent->env frame kind 1 \\(Observe\\)"),
     (b"\x0b" + bytes(8), "Action body has 12 bytes, got 8"),
-    (b'\x0e{"agent": "unit_1", "pid": 1, "port": 70000}', "must be a TCP port"),
-    (b'\x0e{"agent": "unit_1", "pid": true, "port": 7000}', "Hello.pid must be int"),
+    (b'\x0e{"agent": "unit_1", "pid": 1, "port": 70000, "proof": ""}', "must be a TCP port"),
+    (b'\x0e{"agent": "unit_1", "pid": true, "port": 7000, "proof": ""}', "Hello.pid must be int"),
+    (b'\x0e{"agent": "unit_1", "pid": 1, "port": 7000, "proof": 5}', "Hello.proof must be str"),
+    (b'\x0e{"agent": "unit_1", "pid": 1, "port": 7000}', "missing \\['proof'\\]"),
     (b'\x0d{"agent": "unit_1"}', "missing \\['error'\\]"),
     (b"\x0c" + bytes(10), f"IntervalReport body has at least {struct.calcsize('<qqbBBqIIIIII')} bytes, got 10"),
     (report_body(n_conc=3), "announces more bytes"),

@@ -51,10 +51,15 @@ def test_sigkill_of_the_main_process_takes_its_workers_with_it(tmp_path):
 def test_sigterm_stops_the_workers_and_exits_143(tmp_path):
     process, children = _start(tmp_path)
     process.send_signal(signal.SIGTERM)  # what timeout, Docker and systemd send
-    _, stderr = process.communicate(timeout=60)
+    try:
+        _, stderr = process.communicate(timeout=60)
+    finally:
+        alive = _all_gone(children, timeout=20)
+        for orphan in alive:  # never leave them to the next test
+            orphan.kill()
     assert process.returncode == 143, stderr
     assert "Traceback" not in stderr and "terminated" in stderr, stderr
-    assert _all_gone(children, timeout=20) == []
+    assert alive == []
     saved = list((tmp_path / "out" / "runs").glob("*.json"))  # often none yet: each is whole
     assert all(json.loads(p.read_text())["key"] for p in saved)
     assert not list((tmp_path / "out" / "runs").glob(".*.tmp"))

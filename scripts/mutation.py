@@ -1,0 +1,92 @@
+"""Runs mutmut on one module at a time with that module's own tests; prints scores and survivors.
+
+Called by ``scripts/mutation`` (which installs mutmut 3.10 and runs this under ``nice``).
+Each target is mutated in a fresh temporary copy of the project (``selfex_marl/``,
+``tests/``, ``pyproject.toml``) holding a ``setup.cfg`` that names the module and its
+tests, so nothing in the worktree changes. For the environment only the mutants of
+``step`` and the action checks are counted (``functions``): the rest of creature.py is
+tested elsewhere.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+MUTMUT = Path(sys.executable).parent / "mutmut"
+TIMEOUT = int(os.environ.get("MUTATION_TIMEOUT", "1800"))
+
+
+@dataclass(frozen=True)
+class Target:
+    name: str
+    module: str
+    tests: tuple[str, ...]
+    functions: str = ""
+    """A regex the mutated function's name must match to be counted (empty: all)."""
+
+
+TARGETS = (
+    Target("equations", "selfex_marl/agents/equations.py", ("tests/agents/test_equations.py",)),
+    Target("messages", "selfex_marl/messaging/messages.py",
+           ("tests/messaging/test_messages.py", "tests/messaging/test_decoder_properties.py")),
+    Target("lymphnode", "selfex_marl/agents/lymphnode.py", ("tests/agents/test_lymphnode.py",)),
+    Target("env step", "selfex_marl/envs/creature.py",
+           ("tests/envs/test_creature_env.py", "tests/envs/test_action_properties.py"), functions=r"step|action"),
+)
+
+
+def run(target: Target) -> None:
+    with tempfile.TemporaryDirectory(prefix="selfex-mutation-") as tmp:
+        work = Path(tmp)
+        for entry in ("selfex_marl", "tests"):
+            shutil.copytree(ROOT / entry, work / entry, ignore=shutil.ignore_patterns("__pycache__"))
+        shutil.copy(ROOT / "pyproject.toml", work)
+        (work / "setup.cfg").write_text(
+            "[mutmut]\nsource_paths=selfex_marl\n"
+            f"only_mutate={target.module}\n"
+            "pytest_add_cli_args_test_selection=\n" + "".join(f"    {t}\n" for t in target.tests))
+        env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        try:
+            subprocess.run([str(MUTMUT), "run"], cwd=work, env=env, timeout=TIMEOUT,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        except subprocess.TimeoutExpired:
+            print(f"{target.name}: stopped after {TIMEOUT} s (MUTATION_TIMEOUT); scores are partial")
+        listing = subprocess.run([str(MUTMUT), "results", "--all", "true"], cwd=work, env=env,
+                                 capture_output=True, text=True).stdout
+        statuses = dict(re.findall(r"^\s*(\S+): (\S.*)$", listing, flags=re.M))
+        pattern = re.compile(target.functions)
+        counted = {name: status for name, status in statuses.items()
+                   if pattern.search(name.rsplit(".", 1)[-1].split("__mutmut_")[0])}
+        killed = sum(1 for s in counted.values() if s == "killed")
+        survived = sorted(name for name, s in counted.items() if s == "survived")
+        other = len(counted) - killed - len(survived)
+        score = killed / max(1, killed + len(survived))
+        print(f"{target.name} ({target.module}): {killed} killed, {len(survived)} survived, "
+              f"{other} other (timeout/not checked): score {score:.0%}", flush=True)
+        for name in survived:
+            diff = subprocess.run([str(MUTMUT), "show", name], cwd=work, env=env,
+                                  capture_output=True, text=True).stdout
+            changed = [line for line in diff.splitlines() if line[:1] in "+-" and line[:3] not in ("+++", "---")]
+            print(f"  {name.split('.')[-1]}: " + " -> ".join(line[1:].strip() for line in changed))
+
+
+def main(argv: list[str]) -> int:
+    chosen = [t for t in TARGETS if not argv or any(word in t.name for word in argv)]
+    if not chosen:
+        print(f"no target matches {argv}; targets: {[t.name for t in TARGETS]}", file=sys.stderr)
+        return 2
+    for target in chosen:
+        run(target)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
