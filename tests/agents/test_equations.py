@@ -176,3 +176,10 @@ def test_combined_rate_multiplies_each_rate_by_its_constant() -> None:
 def test_affinity_of_a_single_pair_event() -> None:
     # T = 1, P = 1, D = 0.5: r = 1/1 · 1.5 (max(T, 1) must not raise T = 1 to anything)
     assert eq.affinity([[1]], [[1]], [[0.5]])[0, 0] == 1.5
+
+
+def test_beta_action_takes_any_leading_shape() -> None:
+    # (..., 3): one phase alone, and a stack of (2, 3) actions, flip along the last axis only
+    np.testing.assert_array_equal(eq.beta_action([0.1, -0.7, 0.2]), [0.0, 0.7, 0.0])
+    stack = eq.beta_action([[[0.8, 0.2, 0.1], [0.3, 0.1, -0.5]], [[0.0, 0.0, 0.0], [0.0, 0.9, 0.1]]])
+    np.testing.assert_array_equal(stack, [[[-0.8, 0.0, 0.0], [0.0, 0.0, 0.5]], [[0.0, 0.0, 0.0], [0.0, -0.9, 0.0]]])
