@@ -10,13 +10,25 @@ import time
 from pathlib import Path
 from typing import Any
 
-from selfex_marl.cli.arguments import add_cache_dir, add_command, positive_int
+from selfex_marl.cli.arguments import add_cache_dir, add_command, path_argument, positive_int
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import reproduce
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.reproduce import INTERRUPTED, prepare_out, report, run_all
-from selfex_marl.experiments.reproduce_runs import CODE_PATHS, RunSpec, load_record, plan_runs
-from selfex_marl.runtime.io import code_digest, write_json
+from selfex_marl.experiments.reproduce import (
+    LOCK_FILE,
+    prepare_out,
+    remove_stale,
+    report,
+    run_all,
+)
+from selfex_marl.experiments.reproduce_runs import (
+    CODE_PATHS,
+    RunSpec,
+    load_record,
+    plan_runs,
+)
+from selfex_marl.processes import describe, exit_status
+from selfex_marl.runtime.io import code_digest, exclusive_lock, write_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -36,7 +48,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--stuck-threshold", type=float, default=0.05,
                         help="avgΔS (cube edges) below which an interval at a wall counts as stuck")
     add_cache_dir(parser)
-    parser.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
+    parser.add_argument("--out", type=path_argument, required=True, help="output folder (created if missing)")
     parser.set_defaults(handler=main)
 
 
@@ -51,10 +63,20 @@ def validate(args: argparse.Namespace) -> None:
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex reproduce``."""
+    """Runs ``selfex reproduce``, refusing an ``--out`` another reproduction is writing to.
+
+    Raises:
+        BlockingIOError: another ``selfex reproduce`` holds ``--out``'s lock.
+    """
     validate(args)
     out: Path = args.out
     runs_dir = prepare_out(out)
+    with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}"):
+        remove_stale(runs_dir)
+        return _reproduce(args, config, out, runs_dir)
+
+
+def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs_dir: Path) -> int:
     started = time.perf_counter()
     selfex = args.selfex_config  # ``selfex --selfex FIELD=VALUE``
     pre = run_pre_experiment(config, selfex, cache_dir=args.cache_dir)
@@ -77,11 +99,11 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         print(f"computing {spec.file_name}")
     try:
         computed, errors = run_all(todo, args.workers, args.cache_dir, reused, len(specs))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as interrupt:
         finished = sum(1 for spec in specs if load_record(runs_dir / spec.file_name, spec.key) is not None)
-        print(f"interrupted: {finished} of {len(specs)} runs are saved in {runs_dir}; "
+        print(f"{describe(interrupt)}: {finished} of {len(specs)} runs are saved in {runs_dir}; "
               f"run the same command again to finish", file=sys.stderr)
-        return INTERRUPTED
+        return exit_status(interrupt)
     records.update(computed)
 
     summary = report(out, config, selfex, args, specs, records, pre)

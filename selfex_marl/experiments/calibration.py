@@ -216,7 +216,7 @@ def _fixed_settings(base: CreatureConfig, intervals: int, seed: int) -> dict[str
 
 def run_study(
     trials: int,
-    storage: str | None = DEFAULT_STORAGE,
+    storage: str | optuna.storages.BaseStorage | None = DEFAULT_STORAGE,
     study_name: str = DEFAULT_STUDY_NAME,
     intervals: int = 50,
     seed: int = 0,
@@ -225,7 +225,7 @@ def run_study(
 ) -> optuna.Study:
     """Runs ``trials`` more trials of the calibration study; returns the study.
 
-    A study in ``storage`` (an optuna storage URL; ``None`` keeps it in memory) under
+    A study in ``storage`` (an optuna storage or its URL; ``None`` keeps it in memory) under
     ``study_name`` is continued, not restarted. On a fresh study the first trial is the
     base config's own constants, when they lie in :data:`SEARCH_SPACE`, as a reference.
 
@@ -253,7 +253,7 @@ def run_study(
     elif stored != settings:
         changed = sorted(k for k in settings if stored.get(k) != settings[k])
         raise ValueError(
-            f"study {study_name!r} in {storage} was run with other {', '.join(changed)} "
+            f"study {study_name!r} was run with other {', '.join(changed)} "
             f"({ {k: stored.get(k) for k in changed} }); use another --study-name or storage"
         )
     if not study.trials:

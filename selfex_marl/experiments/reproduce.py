@@ -20,11 +20,15 @@ holds the same key (a digest of physics, SelfEx constants, seed, length, pre-exp
 and the sources that run it) is not run again, so an interrupted reproduction resumes
 where it stopped; edit the simulation or SelfEx sources and the key changes, so those
 runs are redone. Ctrl-C cancels what has not started, stops the workers, keeps every
-finished run file, and exits with 130.
+finished run file, and exits with 130; SIGTERM does the same and exits with 143. A
+second ``reproduce`` on the same ``--out`` while one runs is refused (a lock file,
+``--out/.reproduce.lock``), instead of both computing every run. Workers die with the
+main process, even when it is SIGKILLed.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict
@@ -37,7 +41,6 @@ from tqdm import tqdm
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import figures, tables
-from selfex_marl.runtime.io import ensure_writable, write_text
 from selfex_marl.experiments.reproduce_runs import (
     LONG,
     PATTERN_ROWS,
@@ -45,14 +48,16 @@ from selfex_marl.experiments.reproduce_runs import (
     TABLE,
     RunSpec,
     execute_run,
-    ignore_sigint,
+    init_worker,
 )
+from selfex_marl.runtime.io import ensure_writable, write_text
 
-INTERRUPTED = 130
+LOCK_FILE = ".reproduce.lock"
+"""Under ``--out``: held (``flock``) while a reproduction writes there; a second one is refused."""
 
 
 def prepare_out(out: Path) -> Path:
-    """Checks ``out`` can hold the results, creates ``out/runs``, removes stale temporary files.
+    """Checks ``out`` can hold the results and creates ``out/runs``.
 
     Raises:
         OSError: ``out`` is a file or cannot be written.
@@ -63,9 +68,13 @@ def prepare_out(out: Path) -> Path:
     runs = out / "runs"
     runs.mkdir(exist_ok=True)
     ensure_writable(runs / ".probe.json", "--out")
-    for stale in runs.glob(".*.tmp"):  # left by a worker stopped mid-write
-        stale.unlink(missing_ok=True)
     return runs
+
+
+def remove_stale(runs: Path) -> None:
+    """Removes the temporary files a worker stopped mid-write left (call it holding :data:`LOCK_FILE`)."""
+    for stale in runs.glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
 
 
 def _stop_pool(pool: ProcessPoolExecutor, futures: dict[Future, RunSpec]) -> None:
@@ -96,7 +105,7 @@ def run_all(todo: list[tuple[RunSpec, Path]], workers: int, cache_dir: Path | No
     todo = sorted(todo, key=lambda item: -item[0].intervals)
     bar = tqdm(total=total, initial=done, desc="reproduce", unit="run", file=sys.stderr, dynamic_ncols=True)
     pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=get_context("spawn"),
-                               initializer=ignore_sigint)
+                               initializer=init_worker, initargs=(os.getpid(),))
     futures: dict[Future, RunSpec] = {}
     try:
         for spec, path in todo:

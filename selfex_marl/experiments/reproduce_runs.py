@@ -24,11 +24,12 @@ from selfex_marl import __version__
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import ground_xz
-from selfex_marl.runtime.io import write_json
 from selfex_marl.experiments.obstacles import WallContactObserver
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.runtime import run_episode
 from selfex_marl.patterns import PATTERN_NAMES
+from selfex_marl.processes import die_with_parent
+from selfex_marl.runtime import run_episode
+from selfex_marl.runtime.io import write_json
 
 RECORD_FORMAT = 1
 """Bumped whenever what a run file holds changes, so old files are recomputed."""
@@ -157,9 +158,11 @@ def load_record(path: Path, key: str) -> dict[str, Any] | None:
     return record
 
 
-def ignore_sigint() -> None:
-    """Worker initialiser: Ctrl-C is the parent's to handle (it stops the workers)."""
+def init_worker(parent: int) -> None:
+    """Worker initialiser: Ctrl-C is the parent's to handle (it stops the workers), and the
+    worker dies with the parent (``parent``, its pid), even when that is SIGKILLed."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent)
 
 
 def execute_run(spec: RunSpec, path: str, cache_dir: str | None) -> dict[str, Any]:
