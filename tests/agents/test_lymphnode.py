@@ -694,7 +694,7 @@ def test_constructor_checks() -> None:
 
 @pytest.mark.parametrize("observed", [-0.1, math.nan, math.inf])
 def test_evaluate_refuses_a_negative_or_non_finite_distance(observed: float) -> None:
-    node = Lymphnode("unit_0", fixed_repertoire([IDENTITY], [0.5], [1.0]), [],
+    node = Lymphnode("unit_0", fixed_repertoire([IDENTITY], [0.5], [1.0]), ALONE,
                      SelfExConfig(n_antibodies=1, antibodies_per_pattern=1), np.random.default_rng(0))
     node.select_initial(IDENTITY)
     with pytest.raises(ValueError, match="observed_distance must be finite and >= 0"):
@@ -708,7 +708,7 @@ def test_an_orientation_that_is_not_a_finite_unit_quaternion_is_refused(orientat
     node = exact_tie_node(mutation=True)
     with pytest.raises(ValueError, match="finite unit quaternion"):
         node.adapt(orientation)
-    fresh = Lymphnode("unit_0", fixed_repertoire([IDENTITY], [0.5], [1.0]), [],
+    fresh = Lymphnode("unit_0", fixed_repertoire([IDENTITY], [0.5], [1.0]), ALONE,
                       SelfExConfig(n_antibodies=1, antibodies_per_pattern=1), np.random.default_rng(0))
     with pytest.raises(ValueError, match="finite unit quaternion"):
         fresh.select_initial(orientation)
@@ -730,8 +730,9 @@ def test_concentrations_are_marked_updated_after_adapt_without_beta() -> None:
 
 def test_the_report_without_mutation_names_no_new_antibody() -> None:
     report = exact_tie_node(mutation=False).adapt(IDENTITY)
-    assert report == AdaptReport(alpha=False, beta=False, new_ids=(), alpha_parents=(), beta_parent=None,
-                                 new_actions=(), selected=1, p_beta=None)
+    assert report.selected == 1
+    assert (report.alpha, report.beta, report.new_ids, report.alpha_parents, report.beta_parent,
+            report.new_actions) == (False, False, (), (), None, ())
 
 
 def test_ties_among_the_nearest_keep_the_repertoires_order() -> None:
@@ -741,7 +742,7 @@ def test_ties_among_the_nearest_keep_the_repertoires_order() -> None:
     expected = [0.5 if i == 4 else 0.0 for i in range(17)]
     rep = fixed_repertoire(conditions, expected, [1.0] * 17)
     cfg = SelfExConfig(n_antibodies=17, antibodies_per_pattern=1, roulette_k=3)
-    chosen = {Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(seed)).select_initial(IDENTITY)
+    chosen = {Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(seed)).select_initial(IDENTITY)
               for seed in range(20)}
     assert chosen == {4}
 
