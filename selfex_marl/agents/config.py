@@ -8,6 +8,12 @@ from typing import Literal
 
 EnvironmentTerm = Literal["distance", "similarity"]
 ENVIRONMENT_TERMS: tuple[EnvironmentTerm, ...] = ("distance", "similarity")
+TieOn = Literal["concentration", "stimulus", "exact"]
+TIE_ON: tuple[TieOn, ...] = ("concentration", "stimulus", "exact")
+ExpectedUpdate = Literal["none", "running_mean", "last"]
+EXPECTED_UPDATES: tuple[ExpectedUpdate, ...] = ("none", "running_mean", "last")
+ExpectedSeeding = Literal["perturbed", "unperturbed", "pattern_mean"]
+EXPECTED_SEEDINGS: tuple[ExpectedSeeding, ...] = ("perturbed", "unperturbed", "pattern_mean")
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,13 +47,31 @@ class SelfExConfig:
     roulette_k: int | None = 5
     """First selection: roulette over the k nearest antibodies by eq. 1(a) (choice: 5);
     None = over all antibodies, the literal reading."""
+    tie_on: TieOn = "concentration"
+    """What α's "same concentration level" compares: ``"concentration"`` = c within
+    ``tie_tolerance`` (absolute) of the top c, the paper's noun; ``"stimulus"`` = A before
+    squashing within ``tie_tolerance`` x |A_top| of the top A (relative); ``"exact"`` = c
+    equal to the top c in float64, what the paper's Java doubles would see."""
     tie_tolerance: float = 1e-4
-    """Two concentrations within this of the top one count as tied for α (choice)."""
+    """Tolerance of the α tie: absolute on c, relative on A; unused by ``"exact"`` (choice)."""
     environment_term: EnvironmentTerm = "distance"
     """Third term of eq. 2(a): ``"distance"`` = K_D d / (1 + EnC), the literal reading;
     ``"similarity"`` = K_D (2 - d) / (1 + EnC) (choice)."""
     mutation: bool = True
     """False disables α and β mutations (ablations): the top antibody is always selected."""
+    expected_update: ExpectedUpdate = "none"
+    """ΔS_exp of the selected antibody after each evaluation: ``"none"`` keeps the seeded
+    value (the paper never updates it, the literal reading); ``"running_mean"`` averages
+    every ΔS_o observed, the seeded value counting as one; ``"last"`` = the last ΔS_o."""
+    energy_scaled_gain: bool = False
+    """True divides eq. 2(a)'s stimulation term by (1 + EnC_i), the Discussion's "the
+    increase of the antibody concentration will not be substantial if the consumed energy
+    is high"; False is eq. 2(a) as printed."""
+    expected_seeding: ExpectedSeeding = "perturbed"
+    """Where a seeded antibody's ΔS_exp comes from: ``"perturbed"`` = its own perturbed
+    pre-experiment interval (literal); ``"unperturbed"`` = the unit's mean ΔS under its
+    pattern without perturbations; ``"pattern_mean"`` = the unit's mean ΔS over all the
+    pattern's perturbed intervals."""
 
     def __post_init__(self) -> None:
         _check_int("n_antibodies", self.n_antibodies, minimum=1)
@@ -67,8 +91,13 @@ class SelfExConfig:
             _check_int("roulette_k", self.roulette_k, minimum=1)
         if self.environment_term not in ENVIRONMENT_TERMS:
             raise ValueError(f"environment_term must be one of {ENVIRONMENT_TERMS}, got {self.environment_term!r}")
-        if not isinstance(self.mutation, bool):
-            raise ValueError(f"mutation must be a bool, got {self.mutation!r}")
+        for name, choices in (("tie_on", TIE_ON), ("expected_update", EXPECTED_UPDATES),
+                              ("expected_seeding", EXPECTED_SEEDINGS)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
+        for name in ("mutation", "energy_scaled_gain"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
 
 
 def _check_int(name: str, value: object, minimum: int) -> None:

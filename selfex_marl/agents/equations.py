@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from selfex_marl.agents.config import EnvironmentTerm
+from selfex_marl.agents.config import EnvironmentTerm, ExpectedUpdate
 
 
 def orientation_distance(q: ArrayLike, q_prime: ArrayLike) -> NDArray[np.float64]:
@@ -64,6 +64,7 @@ def concentration_rate(
     k_env: float,
     k_decay: float,
     environment_term: EnvironmentTerm = "distance",
+    energy_scaled_gain: bool = False,
 ) -> NDArray[np.float64]:
     """Eq. 2(a): C_i = K_p c_i Σ_j r_ji c_j − K_n c_i Σ_k r_ik c_k + K_D e_i / (1 + EnC_i) − K_d c_i.
 
@@ -81,6 +82,8 @@ def concentration_rate(
         k_env: K_D, environment weight.
         k_decay: K_d, decay rate.
         environment_term: ``"distance"``: e = d (literal); ``"similarity"``: e = 2 − d.
+        energy_scaled_gain: divide the stimulation term by (1 + EnC_i) (the Discussion's
+            prose); False is the equation as printed.
 
     Returns:
         C_i for each antibody.
@@ -88,8 +91,11 @@ def concentration_rate(
     c = np.asarray(concentration, dtype=np.float64)
     d = np.asarray(distance, dtype=np.float64)
     environment = d if environment_term == "distance" else 2.0 - d
+    gain = k_p * np.asarray(stimulation, dtype=np.float64) * c
+    if energy_scaled_gain:
+        gain = gain / (1.0 + np.asarray(energy, dtype=np.float64))
     return (
-        k_p * np.asarray(stimulation, dtype=np.float64) * c
+        gain
         - k_n * np.asarray(suppression, dtype=np.float64) * c
         + k_env * environment / (1.0 + np.asarray(energy, dtype=np.float64))
         - k_decay * c
@@ -118,13 +124,36 @@ def beta_probability(m: int, n: int, k_a: float) -> float:
     return min(1.0, max(0.0, (m - n) / k_a))
 
 
-def tied_at_top(concentration: ArrayLike, tolerance: float) -> NDArray[np.intp]:
-    """Ids of the antibodies whose concentration is within ``tolerance`` of the highest.
+def tied_at_top(values: ArrayLike, tolerance: float, relative: bool = False) -> NDArray[np.intp]:
+    """Ids of the antibodies whose value is within ``tolerance`` of the highest, bound included.
 
     The α condition holds when this returns two or more ids.
+
+    Args:
+        values: c (or A, before squashing) per antibody.
+        tolerance: >= 0; 0 means exactly equal in float64.
+        relative: the bound is ``top − tolerance · |top|`` instead of ``top − tolerance``.
     """
-    c = np.asarray(concentration, dtype=np.float64)
-    return np.flatnonzero(c >= c.max() - tolerance)
+    v = np.asarray(values, dtype=np.float64)
+    top = v.max()
+    return np.flatnonzero(v >= top - tolerance * (abs(top) if relative else 1.0))
+
+
+def update_expected(expected: float, observed: float, count: int, rule: ExpectedUpdate) -> float:
+    """ΔS_exp of the selected antibody after observing ΔS_o (the paper is silent; a choice).
+
+    Args:
+        expected: ΔS_exp before this interval.
+        observed: ΔS_o of this interval.
+        count: how many values ``expected`` already averages (1 for a seeded antibody).
+        rule: ``"none"`` keeps ``expected``; ``"last"`` returns ``observed``;
+            ``"running_mean"`` returns the mean over ``count + 1`` values.
+    """
+    if rule == "none":
+        return expected
+    if rule == "last":
+        return observed
+    return expected + (observed - expected) / (count + 1)
 
 
 def alpha_action(actions: ArrayLike) -> NDArray[np.float64]:

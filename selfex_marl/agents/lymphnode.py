@@ -186,6 +186,8 @@ class Lymphnode:
         self._config = config
         self._rng = rng
         self._repertoire = repertoire
+        self._expected = repertoire.expected_distance.copy()  # ΔS_exp now; the repertoire keeps it at birth
+        self._observations = np.ones(len(repertoire))  # values averaged in each ΔS_exp
         self._initial_count = len(repertoire)  # N of eq. 3
         self._selected: int | None = None
         self._feedback: Feedback | None = None
@@ -214,6 +216,11 @@ class Lymphnode:
     def repertoire(self) -> Repertoire:
         """The antibodies (an immutable value)."""
         return self._repertoire
+
+    @property
+    def expected_distances(self) -> NDArray[np.float64]:
+        """A copy of ΔS_exp per antibody now (``Repertoire.expected_distance`` is the value at birth)."""
+        return self._expected.copy()
 
     @property
     def antibody_count(self) -> int:
@@ -302,14 +309,19 @@ class Lymphnode:
         """Feedback of the selected antibody for ΔS_o; applies the internal pair events.
 
         The selected x and every other antibody y form a pair event: T, D updated; s = +1
-        raises P[y→x], s = -1 raises P[x→y].
+        raises P[y→x], s = -1 raises P[x→y]. Then x's ΔS_exp is updated by
+        ``config.expected_update`` (after the feedback, which uses the value before).
         """
         self._expect("evaluate")
         if not np.isfinite(observed_distance) or observed_distance < 0:
             raise ValueError(f"observed_distance must be finite and >= 0, got {observed_distance!r}")
         x = self._selected
-        expected = float(self._repertoire.expected_distance[x])
+        expected = float(self._expected[x])
         self._feedback = Feedback(1 if observed_distance >= expected else -1, abs(float(observed_distance) - expected))
+        if self._config.expected_update != "none":  # a choice: the paper never updates ΔS_exp
+            self._expected[x] = eq.update_expected(
+                expected, float(observed_distance), int(self._observations[x]), self._config.expected_update)
+            self._observations[x] += 1
         delta = self._feedback.delta
         pair, last, positive = self._pair_count, self._last_delta, self._positive
         kept = last[x, x]  # x is not paired with itself: whole row and column, then undo (x, x)
@@ -448,6 +460,7 @@ class Lymphnode:
         terms = {
             "concentration": c, "distance": distance, "energy": rep.energy, "k_p": cfg.k_p,
             "k_n": cfg.k_n, "k_env": cfg.k_env, "k_decay": cfg.k_decay, "environment_term": cfg.environment_term,
+            "energy_scaled_gain": cfg.energy_scaled_gain,
         }
         c_int = eq.concentration_rate(r.T @ c, r @ c, **terms)  # eq. 2(a) over own antibodies
         # eq. 2(a) over the neighbours' antibodies: the received sums times own c_i inside
@@ -462,7 +475,7 @@ class Lymphnode:
 
     def _meta_dynamics(self, q: NDArray[np.float64]) -> AdaptReport:
         """α when the top concentration is tied, β inside it with P_β (eq. 3); selection."""
-        tied = eq.tied_at_top(self._concentration, self._config.tie_tolerance)
+        tied = self._tied()
         if not self._config.mutation or len(tied) < 2:
             self._selected = int(np.argmax(self._concentration))
             return AdaptReport(
@@ -471,7 +484,7 @@ class Lymphnode:
             )
         rep, last = self._repertoire, self._selected
         alpha = self._add(  # condition = current orientation, the rest averaged over the tied
-            q, eq.alpha_action(rep.actions[tied]), rep.expected_distance[tied].mean(),
+            q, eq.alpha_action(rep.actions[tied]), self._expected[tied].mean(),
             rep.energy[tied].mean(), ORIGIN_ALPHA,
         )
         self._mutations[0] += 1
@@ -481,7 +494,7 @@ class Lymphnode:
         if self._rng.random() < p_beta:
             beta_parent = last
             beta = self._add(  # condition and utility of the last selected, its action mutated
-                rep.conditions[last], eq.beta_action(rep.actions[last]), rep.expected_distance[last],
+                rep.conditions[last], eq.beta_action(rep.actions[last]), self._expected[last],
                 rep.energy[last], ORIGIN_BETA,
             )
             new_ids = (alpha, beta)
@@ -496,10 +509,21 @@ class Lymphnode:
             beta_parent=beta_parent, new_actions=actions, selected=self._selected, p_beta=p_beta,
         )
 
+    def _tied(self) -> NDArray[np.intp]:
+        """The antibodies at the top "concentration level" (α's trigger), by ``config.tie_on``."""
+        cfg = self._config
+        if cfg.tie_on == "exact":
+            return eq.tied_at_top(self._concentration, 0.0)
+        if cfg.tie_on == "stimulus":
+            return eq.tied_at_top(self._stimulus, cfg.tie_tolerance, relative=True)
+        return eq.tied_at_top(self._concentration, cfg.tie_tolerance)
+
     def _add(self, condition: ArrayLike, action: ArrayLike, expected_distance: float, energy: float, origin: int) -> int:
         """Appends an antibody with A = initial_stimulus and zero counters; returns its id."""
         self._repertoire = self._repertoire.append(condition, action, float(expected_distance), float(energy), origin)
         m = self.antibody_count
+        self._expected = np.append(self._expected, float(expected_distance))
+        self._observations = np.append(self._observations, 1.0)
         self._stimulus = np.append(self._stimulus, self._config.initial_stimulus)
         self._concentration = np.append(self._concentration, eq.squash(self._config.initial_stimulus))
         self._pair_count, self._last_delta, self._positive = (

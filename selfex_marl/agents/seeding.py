@@ -90,6 +90,20 @@ def seed_repertoire(records: Sequence[PatternRecords], per_pattern: int, rng: np
     )
 
 
+def with_pattern_expectations(repertoire: Repertoire, pattern_means: NDArray[np.float64]) -> Repertoire:
+    """The repertoire with every seeded antibody's ΔS_exp set to its pattern's mean.
+
+    Args:
+        repertoire: antibodies whose ``origin`` is a pattern id (mutants keep their value).
+        pattern_means: ΔS per pattern id, e.g. the unit's mean over a pre-experiment run.
+    """
+    means = np.asarray(pattern_means, dtype=np.float64)
+    seeded = repertoire.origin >= 0
+    expected = repertoire.expected_distance.copy()
+    expected[seeded] = means[repertoire.origin[seeded]]
+    return Repertoire(repertoire.conditions, repertoire.actions, expected, repertoire.energy, repertoire.origin)
+
+
 def _farthest_points(orientations: NDArray[np.float64], count: int, rng: np.random.Generator) -> NDArray[np.intp]:
     """Indices of ``count`` distinct rows, each the farthest (eq. 1(a)) from those already picked."""
     picked = [int(rng.integers(len(orientations)))]

@@ -8,7 +8,9 @@ interval of rotations as condition field of the antibodies."
 Each pattern runs for ``intervals_per_pattern`` intervals with random perturbations on;
 for every unit and interval we record the orientation at the start, the unit's action,
 its ΔS and its energy, and :func:`~selfex_marl.agents.seeding.seed_repertoire` picks
-``antibodies_per_pattern`` records per pattern spread over orientations.
+``antibodies_per_pattern`` records per pattern spread over orientations. Each pattern
+also runs once without perturbations; the unit's mean ΔS per pattern, perturbed and
+not, is kept beside the repertoires for ``SelfExConfig.expected_seeding``.
 
 The result depends only on the physics, these settings, the seed and the code, so it is
 cached on disk under a key made of all four (``selfex pre-experiment`` says where).
@@ -28,7 +30,7 @@ import numpy as np
 
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.agents.seeding import PatternRecords, seed_repertoire
+from selfex_marl.agents.seeding import PatternRecords, seed_repertoire, with_pattern_expectations
 from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.io import code_digest
@@ -148,17 +150,36 @@ def run_pre_experiment(
     key = cache_key(physics, settings, selfex)
     path = directory / f"pre_experiment-{key}.npz"
     if path.exists() and not refresh:
-        return PreExperimentResult(_load(path, physics.n_units), path, True, key)
+        return PreExperimentResult(_seeded(*_load(path, physics.n_units), selfex), path, True, key)
     records = record_patterns(physics, settings)
     rng = np.random.default_rng(settings.seed)
     repertoires = tuple(seed_repertoire(unit_records, selfex.antibodies_per_pattern, rng) for unit_records in records)
+    unperturbed = record_patterns(physics, replace(settings, perturbation_probability=0.0))
+    means = {
+        "perturbed": np.array([[r.observed_distance.mean() for r in unit] for unit in records]),
+        "unperturbed": np.array([[r.observed_distance.mean() for r in unit] for unit in unperturbed]),
+    }
     directory.mkdir(parents=True, exist_ok=True)
-    _save(path, repertoires)
-    return PreExperimentResult(repertoires, path, False, key)
+    _save(path, repertoires, means)
+    return PreExperimentResult(_seeded(repertoires, means, selfex), path, False, key)
 
 
-def _save(path: Path, repertoires: tuple[Repertoire, ...]) -> None:
+def _seeded(repertoires: tuple[Repertoire, ...], means: dict[str, np.ndarray],
+            selfex: SelfExConfig) -> tuple[Repertoire, ...]:
+    """The repertoires with ΔS_exp as ``selfex.expected_seeding`` reads it.
+
+    ``means[kind][unit, pattern]``: the unit's mean ΔS under the pattern, over the perturbed
+    intervals (``"perturbed"``) or a run without perturbations (``"unperturbed"``).
+    """
+    if selfex.expected_seeding == "perturbed":
+        return repertoires
+    kind = "unperturbed" if selfex.expected_seeding == "unperturbed" else "perturbed"
+    return tuple(with_pattern_expectations(rep, means[kind][unit]) for unit, rep in enumerate(repertoires))
+
+
+def _save(path: Path, repertoires: tuple[Repertoire, ...], means: dict[str, np.ndarray]) -> None:
     arrays = {f"{i}_{name}": getattr(r, name) for i, r in enumerate(repertoires) for name in _REPERTOIRE_FIELDS}
+    arrays.update({f"mean_{kind}": values for kind, values in means.items()})
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
     try:
         with os.fdopen(fd, "wb") as handle:
@@ -169,9 +190,11 @@ def _save(path: Path, repertoires: tuple[Repertoire, ...]) -> None:
         raise
 
 
-def _load(path: Path, n_units: int) -> tuple[Repertoire, ...]:
+def _load(path: Path, n_units: int) -> tuple[tuple[Repertoire, ...], dict[str, np.ndarray]]:
     with np.load(path) as data:
-        return tuple(Repertoire(**{name: data[f"{i}_{name}"] for name in _REPERTOIRE_FIELDS}) for i in range(n_units))
+        repertoires = tuple(Repertoire(**{name: data[f"{i}_{name}"] for name in _REPERTOIRE_FIELDS})
+                            for i in range(n_units))
+        return repertoires, {kind: data[f"mean_{kind}"] for kind in ("perturbed", "unperturbed")}
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

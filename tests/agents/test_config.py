@@ -16,6 +16,10 @@ def test_paper_defaults() -> None:
         1.0, 0.85, 0.5, 0.25, 0.45, 0.55, 3.0,
     )
     assert (cfg.roulette_k, cfg.tie_tolerance, cfg.environment_term, cfg.mutation) == (5, 1e-4, "distance", True)
+    # the most literal readings of the open points
+    assert (cfg.tie_on, cfg.expected_update, cfg.energy_scaled_gain, cfg.expected_seeding) == (
+        "concentration", "none", False, "perturbed",
+    )
 
 
 def test_frozen() -> None:
@@ -44,6 +48,10 @@ def test_frozen() -> None:
         ("tie_tolerance", -1e-4),
         ("environment_term", "closeness"),
         ("mutation", 1),
+        ("tie_on", "A"),
+        ("expected_update", "mean"),
+        ("expected_seeding", "clean"),
+        ("energy_scaled_gain", 0),
     ],
 )
 def test_validation_names_the_field(field: str, value: object) -> None:

@@ -110,6 +110,48 @@ def test_tied_at_top_within_tolerance_only() -> None:
     np.testing.assert_array_equal(eq.tied_at_top([0.5, 0.9, 0.8998], 1e-4), [1])
 
 
+def test_tied_at_top_tolerance_zero_is_exact_equality() -> None:
+    # 0.9 and 0.9 equal; nextafter(0.9, 0) is one ulp below and no longer tied
+    below = float(np.nextafter(0.9, 0.0))
+    np.testing.assert_array_equal(eq.tied_at_top([0.9, below, 0.9], 0.0), [0, 2])
+
+
+def test_tied_at_top_bound_is_included() -> None:
+    # absolute: 1.0 − 0.25 = 0.75 exactly (binary fractions), so 0.75 is tied and 0.7499 is not
+    np.testing.assert_array_equal(eq.tied_at_top([1.0, 0.75, 0.7499], 0.25), [0, 1])
+    # relative: 8 − 0.25·8 = 6; negative top: −4 − 0.25·4 = −5
+    np.testing.assert_array_equal(eq.tied_at_top([8.0, 6.0, 5.999], 0.25, relative=True), [0, 1])
+    np.testing.assert_array_equal(eq.tied_at_top([-4.0, -5.0, -5.001], 0.25, relative=True), [0, 1])
+
+
+def test_tied_at_top_relative_separates_saturated_stimuli() -> None:
+    # A = 40 and 40.8: both squash to c = 1.0 exactly; 0.8/40.8 ≈ 2 % > 1e-4 relative
+    a = np.array([40.0, 40.8])
+    np.testing.assert_array_equal(eq.squash(a), [1.0, 1.0])
+    np.testing.assert_array_equal(eq.tied_at_top(eq.squash(a), 1e-4), [0, 1])
+    np.testing.assert_array_equal(eq.tied_at_top(a, 1e-4, relative=True), [1])
+
+
+@pytest.mark.parametrize(
+    ("rule", "expected"),
+    [
+        ("none", 0.25),  # kept
+        ("last", 0.5),  # the last ΔS_o
+        ("running_mean", 0.375),  # 0.25 seeded + 0.375 + 0.5 observed = 1.125 / 3
+    ],
+)
+def test_update_expected_hand_values(rule: str, expected: float) -> None:
+    value = eq.update_expected(0.25, 0.375, 1, rule)  # running mean: 0.25 + 0.125/2 = 0.3125
+    assert eq.update_expected(value, 0.5, 2, rule) == expected
+
+
+def test_energy_scaled_gain_divides_the_stimulation_term_only() -> None:
+    # stimulation 1·2·0.5 = 1 becomes 1/(1 + 1) = 0.5: 0.5 − 0.425 + 0.125 − 0.125 = 0.075
+    got = eq.concentration_rate([2.0], [1.0], [0.5], [0.5], [1.0], k_p=1.0, k_n=0.85, k_env=0.5, k_decay=0.25,
+                                energy_scaled_gain=True)
+    np.testing.assert_allclose(got, [0.075])
+
+
 def test_alpha_action_paper_example() -> None:
     # paper: P (0, 0, −1) and (0, 1, 0) -> (0, 0.5, −0.5); N (1, 0, 0) and (0, 0, 0) -> (0.5, 0, 0)
     parents = [[[0.0, 0.0, -1.0], [1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]]

@@ -408,7 +408,7 @@ def test_mirrored_tables_stay_transposes_through_mutations() -> None:
 
 
 def exact_tie_node(
-    mutation: bool, tie_tolerance: float = 1e-4, second_energy: float = 1.0, k_a: float = 1e12
+    mutation: bool, tie_tolerance: float = 1e-4, second_energy: float = 1.0, k_a: float = 1e12, **config: object
 ) -> Lymphnode:
     """No neighbours; antibodies 1 and 2 alike but for their actions (the paper's α example)."""
     actions = np.zeros((3, 2, 3))
@@ -416,7 +416,7 @@ def exact_tie_node(
     actions[2] = [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
     rep = fixed_repertoire([IDENTITY, HALF_Y, HALF_Y], [0.5, 0.25, 0.25], [1.0, 1.0, second_energy], actions)
     cfg = SelfExConfig(n_antibodies=3, antibodies_per_pattern=1, roulette_k=1, mutation=mutation,
-                       tie_tolerance=tie_tolerance, k_a=k_a)
+                       tie_tolerance=tie_tolerance, k_a=k_a, **config)
     node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(5))
     assert node.select_initial(IDENTITY) == 0
     node.evaluate(0.25)  # 0.25 < 0.5: s = −1, δ = 0.25 -> P[0→1] = P[0→2] = 1, r = 1 · 1.25
@@ -462,6 +462,76 @@ def test_tie_tolerance(tolerance: float, alpha: bool) -> None:
     gap = node.concentrations[1] - node.concentrations[2]
     assert 1e-7 < gap < 1e-4
     assert report.alpha is alpha and report.selected == (3 if alpha else 1)
+
+
+@pytest.mark.parametrize(
+    ("tie_on", "tolerance", "alpha"),
+    [
+        # relative gap of A: ΔA_1 − ΔA_2 = 0.5·(1 − 2/2.0001) ≈ 2.5e-5 over A_1 = 1.015625 ≈ 2.46e-5
+        ("stimulus", 1e-4, True), ("stimulus", 1e-5, False), ("stimulus", 0.0, False),
+        ("exact", 1.0, False),  # c differ by ≈ 5e-6; the tolerance is not used
+        ("concentration", 0.0, False),
+    ],
+)
+def test_tie_modes_on_a_small_gap(tie_on: str, tolerance: float, alpha: bool) -> None:
+    node = exact_tie_node(mutation=True, tie_tolerance=tolerance, second_energy=1.0001, tie_on=tie_on)
+    report = node.adapt(IDENTITY)
+    assert report.alpha is alpha
+
+
+@pytest.mark.parametrize("tie_on", ["stimulus", "exact", "concentration"])
+def test_tie_modes_on_an_exact_tie(tie_on: str) -> None:
+    # A_1 = A_2 = 1.015625 exactly: every mode ties them, tolerance 0 included
+    report = exact_tie_node(mutation=True, tie_tolerance=0.0, tie_on=tie_on).adapt(IDENTITY)
+    assert report.alpha and report.alpha_parents == (1, 2)
+
+
+@pytest.mark.parametrize(("tie_on", "parents"), [("concentration", (0, 1, 2)), ("exact", (0, 1, 2)),
+                                                 ("stimulus", (1, 2))])
+def test_saturated_concentrations_tie_unless_judged_on_the_stimulus(tie_on: str, parents: tuple) -> None:
+    # A_init = 40: every c is 1.0 in float64. ΔA_0 = 0.45·(−0.85·(1.25 + 1.25) − 0.25) + 0.55·(−0.25) = −1.20625,
+    # ΔA_1 = ΔA_2 = 0.45·(1.25 + 0.5 − 0.25) + 0.55·(0.5 − 0.25) = 0.8125: A = 38.79375, 40.8125, 40.8125,
+    # all still c = 1.0; relative to 40.8125, A_0 is 4.9 % below (> 1e-4)
+    node = exact_tie_node(mutation=True, initial_stimulus=40.0, tie_on=tie_on)
+    report = node.adapt(IDENTITY)
+    assert report.alpha_parents == parents
+    np.testing.assert_array_equal(node.concentrations[:3], [1.0, 1.0, 1.0])
+
+
+def one_antibody_node(**config: object) -> Lymphnode:
+    rep = fixed_repertoire([IDENTITY], [0.25], [1.0])
+    cfg = SelfExConfig(n_antibodies=1, antibodies_per_pattern=1, mutation=False, **config)
+    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(0))
+    node.select_initial(IDENTITY)
+    return node
+
+
+def one_interval(node: Lymphnode, t: int, observed: float):
+    feedback = node.evaluate(observed)
+    node.signals(t)
+    node.receive_signals([])
+    node.amounts(t)
+    node.receive_amounts([])
+    node.adapt(IDENTITY)
+    return feedback
+
+
+@pytest.mark.parametrize(
+    ("rule", "after", "second_delta"),
+    [
+        ("none", [0.25, 0.25], 0.25),  # the seeded 0.25 stays; 2nd δ = |0.5 − 0.25|
+        ("last", [0.375, 0.5], 0.125),  # 2nd δ = |0.5 − 0.375|
+        ("running_mean", [0.3125, 0.375], 0.1875),  # (0.25 + 0.375)/2, then (0.25 + 0.375 + 0.5)/3; δ = 0.5 − 0.3125
+    ],
+)
+def test_expected_update_of_the_selected(rule: str, after: list[float], second_delta: float) -> None:
+    node = one_antibody_node(expected_update=rule)
+    first = one_interval(node, 0, 0.375)
+    assert (first.sign, first.delta) == (1, 0.125)  # the feedback uses ΔS_exp before the update
+    assert node.expected_distances[0] == after[0]
+    second = one_interval(node, 1, 0.5)
+    assert second.delta == second_delta and node.expected_distances[0] == after[1]
+    assert node.repertoire.expected_distance[0] == 0.25  # the value at birth
 
 
 def force_beta_pair(seed: int, k_a: float) -> tuple[Lymphnode, Lymphnode, Script]:

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from selfex_marl.agents import PatternRecords, Repertoire, seed_repertoire
+from selfex_marl.agents import ORIGIN_ALPHA, PatternRecords, Repertoire, seed_repertoire
+from selfex_marl.agents.seeding import with_pattern_expectations
 from selfex_marl.agents.equations import orientation_distance
 
 S = math.sqrt(0.5)
@@ -106,3 +107,13 @@ def test_pattern_records_validation(field: str, kwargs: dict) -> None:
     }
     with pytest.raises(ValueError, match=f"PatternRecords.{field}"):
         PatternRecords(**{**base, **kwargs})
+
+
+def test_pattern_expectations_replace_seeded_values_only() -> None:
+    rep = Repertoire(
+        conditions=np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)), actions=np.zeros((3, 2, 3)),
+        expected_distance=[0.5, 0.6, 0.7], energy=[0.0, 0.0, 0.0], origin=[1, 0, ORIGIN_ALPHA],
+    )
+    out = with_pattern_expectations(rep, [0.125, 0.25])
+    np.testing.assert_array_equal(out.expected_distance, [0.25, 0.125, 0.7])  # origin 1, origin 0, α kept
+    np.testing.assert_array_equal(rep.expected_distance, [0.5, 0.6, 0.7])  # the input is a value
