@@ -14,8 +14,9 @@ What it writes under ``--out DIR``: ``runs/*.json`` (one per run, written atomic
 the moment it finishes), ``table2.md``/``table2.csv``, ``obstacles.md``,
 ``figure5.png``, ``figure6.png``, ``figure6_all.png``, ``figure7.png``, ``summary.json``.
 
-Runs go to a process pool (``--workers``, default all cores). The pre-experiment runs
-once, here, before the pool starts; workers read its cache. A run whose file exists and
+Runs go to a process pool (``--workers``, default all cores) or to Ray (``--ray
+[ADDRESS]``, see docs/scaling.md). The pre-experiment runs once, here, before the
+workers start; workers read its cache. A run whose file exists and
 holds the same key (a digest of physics, SelfEx constants, seed, length, pre-experiment
 and the sources that run it) is not run again, so an interrupted reproduction resumes
 where it stopped; edit the simulation or SelfEx sources and the key changes, so those
@@ -30,9 +31,7 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +41,7 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import figures, tables
 from selfex_marl.experiments.arguments import positive_int
+from selfex_marl.experiments.executor import Executor, add_executor_arguments, executor_from
 from selfex_marl.experiments.io import (
     code_digest,
     ensure_writable,
@@ -56,10 +56,9 @@ from selfex_marl.experiments.reproduce_runs import (
     SELFEX_ROW,
     TABLE,
     RunSpec,
-    execute_run,
-    ignore_sigint,
     load_record,
     plan_runs,
+    run_specs,
 )
 
 INTERRUPTED = 130
@@ -75,8 +74,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per Table 2 run (default 50)")
     parser.add_argument("--long-intervals", type=positive_int, default=190,
                         help="intervals of the long runs: Figure 6 and the walls (default 190)")
-    parser.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
-                        help=f"worker processes (default all cores: {os.cpu_count()})")
+    add_executor_arguments(parser)
     parser.add_argument("--stuck-threshold", type=float, default=0.05,
                         help="avgΔS (cube edges) below which an interval at a wall counts as stuck (default 0.05)")
     parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
@@ -111,57 +109,27 @@ def prepare_out(out: Path) -> Path:
     return runs
 
 
-def _stop_pool(pool: ProcessPoolExecutor, futures: dict[Future, RunSpec]) -> None:
-    """Cancels what has not started and stops the workers; their unfinished runs are lost, none else."""
-    for future in futures:
-        future.cancel()
-    # No public way to stop running workers before Python 3.14 (terminate_workers).
-    processes = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        process.terminate()
-    for process in processes:
-        process.join(timeout=10)
-
-
-def run_all(todo: list[tuple[RunSpec, Path]], workers: int, cache_dir: Path | None, done: int,
+def run_all(todo: list[tuple[RunSpec, Path]], executor: Executor, cache_dir: Path | None, done: int,
             total: int) -> tuple[dict[str, dict[str, Any]], list[str]]:
-    """Runs ``todo`` over a process pool; returns records by file name, and errors.
+    """Runs ``todo`` on ``executor`` with a progress bar; returns records by file name, and errors.
 
     Raises:
-        KeyboardInterrupt: after stopping the pool; every run finished before is on disk.
+        KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
     """
-    records: dict[str, dict[str, Any]] = {}
-    errors: list[str] = []
     if not todo:
-        return records, errors
-    # Longest runs first: the pool finishes sooner when the big ones do not come last.
-    todo = sorted(todo, key=lambda item: -item[0].intervals)
+        return {}, []
     bar = tqdm(total=total, initial=done, desc="reproduce", unit="run", file=sys.stderr, dynamic_ncols=True)
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=get_context("spawn"),
-                               initializer=ignore_sigint)
-    futures: dict[Future, RunSpec] = {}
+
+    def progress(spec: RunSpec, record: dict[str, Any] | None) -> None:
+        if record is None:
+            tqdm.write(f"run {spec.file_name} failed", file=sys.stderr)
+        bar.update(1)
+
     try:
-        for spec, path in todo:
-            futures[pool.submit(execute_run, spec, str(path), str(cache_dir) if cache_dir else None)] = spec
-        pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                spec = futures[future]
-                try:
-                    records[spec.file_name] = future.result()
-                except Exception as exc:  # one broken run must not lose the others
-                    errors.append(f"{spec.file_name}: {type(exc).__name__}: {exc}")
-                    tqdm.write(f"run {spec.file_name} failed: {exc}", file=sys.stderr)
-                bar.update(1)
-    except KeyboardInterrupt:
-        _stop_pool(pool, futures)
+        records, errors = run_specs(executor, todo, cache_dir, progress)
+    finally:
         bar.close()
-        raise
-    pool.shutdown(wait=True)
-    bar.close()
-    return records, errors
+    return {path.name: record for path, record in records.items()}, errors
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
@@ -185,12 +153,13 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         else:
             records[spec.file_name] = record
     reused = len(records)
-    print(f"{len(specs)} runs: {reused} reused from {runs_dir}, {len(todo)} to compute "
-          f"on {min(args.workers, max(1, len(todo)))} worker(s)")
+    executor = executor_from(args)
+    print(f"{len(specs)} runs: {reused} reused from {runs_dir}, {len(todo)} to compute on {executor.describe()}")
     for spec, _ in todo:
         print(f"computing {spec.file_name}")
     try:
-        computed, errors = run_all(todo, args.workers, args.cache_dir, reused, len(specs))
+        with executor:
+            computed, errors = run_all(todo, executor, args.cache_dir, reused, len(specs))
     except KeyboardInterrupt:
         finished = sum(1 for spec in specs if load_record(runs_dir / spec.file_name, spec.key) is not None)
         print(f"interrupted: {finished} of {len(specs)} runs are saved in {runs_dir}; "
@@ -258,7 +227,7 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: argpar
     return {
         "physics": asdict(config), "selfex": asdict(selfex),
         "settings": {"runs": args.runs, "intervals": args.intervals, "long_intervals": args.long_intervals,
-                     "workers": args.workers, "stuck_threshold": args.stuck_threshold},
+                     "workers": args.workers or os.cpu_count(), "ray": args.ray, "stuck_threshold": args.stuck_threshold},
         "pre_experiment": str(pre.cache_path),
         "table2": stats,
         "obstacles": [{k: v for k, v in row.items() if k != "flags"} for row in obstacle_rows],

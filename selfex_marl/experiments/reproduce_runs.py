@@ -1,19 +1,21 @@
 """The runs of ``selfex reproduce``: what to run, how one run is keyed, run and saved.
 
 Every run is described by a :class:`RunSpec`, a plain value that crosses to a worker
-process. A worker plays it through :func:`~selfex_marl.experiments.runner.run_episode`
-with a :class:`~selfex_marl.experiments.obstacles.WallContactObserver` and writes one
-JSON file (atomically) the moment it finishes; the file stores a key, a digest of
-everything the result depends on, so a later ``reproduce`` reuses exactly the files
-whose key still matches and reruns the others.
+process. A worker (:func:`play_run`, on any :class:`~selfex_marl.experiments.executor.Executor`)
+plays it through :func:`~selfex_marl.experiments.runner.run_episode` with a
+:class:`~selfex_marl.experiments.obstacles.WallContactObserver`; :func:`run_specs` writes
+its JSON file (atomically) the moment it comes back. The file stores a key, a digest of
+everything the result depends on, so a later command reuses exactly the files whose key
+still matches and reruns the others.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import signal
 import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, as_completed
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -24,6 +26,7 @@ from selfex_marl import __version__
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import ground_xz
+from selfex_marl.experiments.executor import Executor
 from selfex_marl.experiments.io import write_json
 from selfex_marl.experiments.obstacles import WallContactObserver
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
@@ -92,6 +95,12 @@ class RunSpec:
     """The pre-experiment cache the repertoires come from (SelfEx only)."""
     code: str = ""
     """:func:`code_digest` of the sources that ran it, taken once by the parent."""
+    forces: tuple[tuple[tuple[float, ...], ...], ...] | None = None
+    """Per unit, the (P, N) forces of an open-loop controller (``controller="open-loop"``)."""
+
+    def forces_array(self) -> np.ndarray | None:
+        """:attr:`forces` as an (n, 2, 3) array, or None."""
+        return None if self.forces is None else np.array(self.forces, dtype=np.float64)
 
     @property
     def file_name(self) -> str:
@@ -107,6 +116,7 @@ class RunSpec:
             "selfex": asdict(self.selfex) if self.selfex is not None else None,
             "pre_experiment": self.pre_experiment_key,
             "format": RECORD_FORMAT, "version": __version__, "code": self.code,
+            **({"forces": self.forces} if self.forces is not None else {}),
         }
 
     @property
@@ -157,16 +167,11 @@ def load_record(path: Path, key: str) -> dict[str, Any] | None:
     return record
 
 
-def ignore_sigint() -> None:
-    """Worker initialiser: Ctrl-C is the parent's to handle (it stops the workers)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def play_run(spec: RunSpec, cache_dir: str | None) -> dict[str, Any]:
+    """Plays ``spec`` and returns its record (the caller writes it: on Ray this runs elsewhere).
 
-
-def execute_run(spec: RunSpec, path: str, cache_dir: str | None) -> dict[str, Any]:
-    """Plays ``spec``, writes its record to ``path`` atomically and returns it.
-
-    SelfEx repertoires come from the pre-experiment cache, which the parent filled
-    before starting the workers.
+    SelfEx repertoires come from the pre-experiment cache, which the parent filled before
+    starting the workers (a worker on another machine computes the same one itself).
     """
     started = time.perf_counter()
     repertoires = None
@@ -176,10 +181,10 @@ def execute_run(spec: RunSpec, path: str, cache_dir: str | None) -> dict[str, An
     walls = WallContactObserver()
     result = run_episode(
         spec.controller, spec.physics, spec.seed, intervals=spec.intervals,
-        selfex_config=spec.selfex, repertoires=repertoires, observers=[walls],
+        selfex_config=spec.selfex, repertoires=repertoires, observers=[walls], forces=spec.forces_array(),
     )
     unit_xz = np.round(ground_xz(np.stack(result.positions)), 5)
-    record = {
+    return {
         "key": spec.key,
         "spec": spec.describe(),
         "result": result.to_json(),
@@ -188,5 +193,44 @@ def execute_run(spec: RunSpec, path: str, cache_dir: str | None) -> dict[str, An
                   "clearance": [round(c, 5) for c in walls.clearance]},
         "wall_seconds": round(time.perf_counter() - started, 3),
     }
-    write_json(path, record)
-    return record
+
+
+def run_specs(
+    executor: Executor, todo: Sequence[tuple[RunSpec, Path]], cache_dir: Path | None,
+    on_done: Callable[[RunSpec, dict[str, Any] | None], None] | None = None,
+) -> tuple[dict[Path, dict[str, Any]], list[str]]:
+    """Runs ``todo`` on ``executor``; writes each record to its path (atomically) as it arrives.
+
+    Args:
+        on_done: called after each run with its record (None when it failed), e.g. a progress bar.
+
+    Returns:
+        Records by path, and one error line per run that raised (the others are kept).
+
+    Raises:
+        KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
+    """
+    records: dict[Path, dict[str, Any]] = {}
+    errors: list[str] = []
+    # Longest runs first: the workers finish sooner when the big ones do not come last.
+    ordered = sorted(todo, key=lambda item: -item[0].intervals)
+    futures: dict[Future, tuple[RunSpec, Path]] = {}
+    try:
+        for spec, path in ordered:
+            futures[executor.submit(play_run, spec, str(cache_dir) if cache_dir else None)] = (spec, path)
+        for future in as_completed(futures):
+            spec, path = futures[future]
+            try:
+                record = future.result()
+            except Exception as exc:  # one broken run must not lose the others
+                errors.append(f"{path.name}: {type(exc).__name__}: {exc}")
+                record = None
+            else:
+                write_json(path, record)
+                records[path] = record
+            if on_done is not None:
+                on_done(spec, record)
+    except KeyboardInterrupt:
+        executor.stop()
+        raise
+    return records, errors

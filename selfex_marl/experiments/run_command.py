@@ -14,6 +14,7 @@ from selfex_marl.experiments.io import ensure_writable, write_json
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.experiments.runner import (
     CONTROLLERS,
+    OPEN_LOOP,
     EpisodeObserver,
     EpisodeResult,
     run_episode,
@@ -37,7 +38,7 @@ def write_messages(path: str | Path, result: EpisodeResult) -> None:
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``run`` command."""
     parser = subparsers.add_parser("run", help="run one episode of SelfEx or of a pattern")
-    parser.add_argument("--controller", choices=CONTROLLERS, default="selfex")
+    parser.add_argument("--controller", choices=[c for c in CONTROLLERS if c != OPEN_LOOP], default="selfex")
     parser.add_argument("--intervals", type=positive_int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", metavar="PATH", help="write the run's summary and per-interval measures")

@@ -39,7 +39,9 @@ from selfex_marl.messaging.bus import MessageBus
 from selfex_marl.messaging.messages import Message
 from selfex_marl.patterns import PATTERN_NAMES, PatternController
 
-CONTROLLERS = ("selfex", *PATTERN_NAMES)
+OPEN_LOOP = "open-loop"
+"""The controller of given per-unit forces, played from the clock alone like a pattern."""
+CONTROLLERS = ("selfex", *PATTERN_NAMES, OPEN_LOOP)
 
 
 class AgentFailed(RuntimeError):
@@ -232,6 +234,11 @@ def make_pattern_agents(name: str, agents: Sequence[str]) -> dict[str, UnitAgent
     return {a: PatternAgent(a, PatternController.for_unit(name, i, len(agents))) for i, a in enumerate(agents)}
 
 
+def make_open_loop_agents(forces: NDArray[np.float64], agents: Sequence[str]) -> dict[str, UnitAgent]:
+    """One :class:`PatternAgent` per unit playing ``forces[i]``, (n, 2, 3): unit, phase (P, N), axis."""
+    return {a: PatternAgent(a, PatternController(np.array(forces[i], dtype=np.float64))) for i, a in enumerate(agents)}
+
+
 def make_selfex_agents(
     agents: Sequence[str], repertoires: Sequence[Repertoire], config: SelfExConfig, bus: MessageBus, seed: int,
 ) -> dict[str, UnitAgent]:
@@ -248,14 +255,26 @@ def run_episode(
     controller: str, config: CreatureConfig, seed: int = 0, *, intervals: int | None = None,
     selfex_config: SelfExConfig | None = None, repertoires: Sequence[Repertoire] | None = None,
     record_messages: bool = False, observers: Sequence[EpisodeObserver] = (), reply_timeout: float = 30.0,
+    forces: NDArray[np.float64] | None = None,
 ) -> EpisodeResult:
-    """Runs one episode of ``controller`` (``"selfex"`` or a pattern name).
+    """Runs one episode of ``controller`` (``"selfex"``, a pattern name or ``"open-loop"``).
+
+    Args:
+        forces: (n_units, 2, 3) per-unit (P, N) forces, |m|_1 <= 1 per phase; only and
+            always with ``controller="open-loop"``.
 
     Raises:
-        ValueError: unknown controller, or SelfEx without repertoires.
+        ValueError: unknown controller, SelfEx without repertoires, or forces missing,
+            misshapen, or given to another controller.
     """
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose from {list(CONTROLLERS)}")
+    if (forces is not None) != (controller == OPEN_LOOP):
+        raise ValueError(f"forces go with controller {OPEN_LOOP!r} and only with it (controller {controller!r})")
+    if forces is not None:
+        forces = np.asarray(forces, dtype=np.float64)
+        if forces.shape != (config.n_units, 2, 3) or not np.all(np.isfinite(forces)):
+            raise ValueError(f"forces must be finite with shape {(config.n_units, 2, 3)}, got {forces.shape}")
     if intervals is not None:
         config = replace(config, max_intervals=intervals)
     env = CreatureEnv(config)
@@ -266,6 +285,8 @@ def run_episode(
                 raise ValueError("SelfEx needs the pre-experiment's repertoires")
             bus = MessageBus(env.possible_agents, record=record_messages, timeout=reply_timeout)
             agents = make_selfex_agents(env.possible_agents, repertoires, selfex_config or SelfExConfig(), bus, seed)
+        elif controller == OPEN_LOOP:
+            agents = make_open_loop_agents(forces, env.possible_agents)
         else:
             agents = make_pattern_agents(controller, env.possible_agents)
         return EpisodeRunner(env, agents, bus, reply_timeout, observers).run(controller, seed)

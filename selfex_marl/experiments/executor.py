@@ -1,0 +1,187 @@
+"""Where runs execute: local worker processes (the default) or Ray, one interface for both.
+
+``reproduce``, ``calibrate``, ``search`` and ``upper-bound`` hand every run to an
+:class:`Executor` and wait on the :class:`concurrent.futures.Future` it returns, so the
+code that plans runs, saves them and reports progress is the same whichever executor
+runs them, and so are the results: a run is a pure function of its arguments.
+
+* :class:`LocalExecutor` - a pool of ``spawn``-ed processes on this machine (``--workers``).
+* :class:`RayExecutor` - Ray tasks (``--ray`` starts a local instance with ``--workers``
+  CPUs; ``--ray ADDRESS`` joins a running cluster, e.g. ``ray://head:10001`` or ``auto``).
+  Ray is the optional extra ``selfex-marl[ray]``. A task's function and arguments are
+  pickled to the worker and its result comes back to this process, which writes every
+  file: nothing is written on the cluster's nodes but the pre-experiment cache.
+
+Ctrl-C is the parent's: local workers ignore SIGINT, and :meth:`Executor.stop` cancels
+what has not started and stops what runs (their unfinished runs are lost, none else).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from multiprocessing import get_context
+from typing import Any
+
+from selfex_marl.experiments.arguments import positive_int
+
+LOCAL_RAY = "local"
+"""``--ray`` without an address: start a Ray instance on this machine."""
+
+
+def ignore_sigint() -> None:
+    """Worker initialiser: Ctrl-C is the parent's to handle (it stops the workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class Executor(ABC):
+    """Runs functions of picklable arguments somewhere, returning futures. A context manager."""
+
+    workers: int
+    """How many runs go at once (a search keeps this many in flight)."""
+
+    @abstractmethod
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
+        """Schedules ``fn(*args)``; ``fn`` must be importable by name (a module-level function)."""
+
+    @abstractmethod
+    def stop(self) -> None:
+        """Cancels what has not started and stops what runs; the executor is closed after."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Waits for submitted work, then frees the workers."""
+
+    def describe(self) -> str:
+        """A short description for the terminal, e.g. ``2 local processes``."""
+        return f"{self.workers} {type(self).__name__}"
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.stop()
+
+
+class LocalExecutor(Executor):
+    """A pool of ``workers`` spawned processes that ignore SIGINT.
+
+    The pool starts on the first :meth:`submit`, so an executor that is never used costs nothing.
+    """
+
+    def __init__(self, workers: int) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.workers = workers
+        self._pool: ProcessPoolExecutor | None = None
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
+                                             initializer=ignore_sigint)
+        return self._pool.submit(fn, *args)
+
+    def stop(self) -> None:
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        # No public way to stop running workers before Python 3.14 (terminate_workers).
+        processes = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            process.join(timeout=10)
+
+    def close(self) -> None:
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
+
+    def describe(self) -> str:
+        return f"{self.workers} local process{'es' if self.workers > 1 else ''}"
+
+
+class RayExecutor(Executor):
+    """Ray tasks of one CPU each, on a local instance (``address=None``) or a cluster.
+
+    Args:
+        workers: CPUs of the local instance; on a cluster, runs in flight (default: the
+            cluster's CPUs).
+        address: a Ray address (``ray://host:10001``, ``host:6379``, ``auto``) or None.
+
+    Raises:
+        RuntimeError: Ray is not installed (``pip install 'selfex-marl[ray]'``).
+    """
+
+    def __init__(self, workers: int | None, address: str | None = None) -> None:
+        try:
+            import ray
+        except ImportError as exc:
+            raise RuntimeError("--ray needs Ray: pip install 'selfex-marl[ray]'") from exc
+        self._ray = ray
+        self._started = not ray.is_initialized()
+        if self._started:
+            if address is None:
+                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                         configure_logging=False)
+            else:
+                ray.init(address=address, log_to_driver=False, configure_logging=False)
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        self.workers = workers if workers is not None else cpus
+        self._address = address
+        self._remotes: dict[Callable[..., Any], Any] = {}
+        self._refs: list[Any] = []
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
+        remote = self._remotes.get(fn)
+        if remote is None:
+            remote = self._remotes[fn] = self._ray.remote(num_cpus=1, max_retries=0)(fn)
+        ref = remote.remote(*args)
+        self._refs.append(ref)
+        return ref.future()
+
+    def stop(self) -> None:
+        for ref in self._refs:
+            try:
+                self._ray.cancel(ref, force=True)
+            except Exception:  # already finished or gone: nothing to cancel
+                pass
+        self._refs = []
+        self._shutdown()
+
+    def close(self) -> None:
+        self._refs = []
+        self._shutdown()
+
+    def _shutdown(self) -> None:
+        if self._started and self._ray.is_initialized():
+            self._ray.shutdown()
+
+    def describe(self) -> str:
+        where = "a local Ray instance" if self._address is None else f"the Ray cluster at {self._address}"
+        return f"{self.workers} Ray worker(s) on {where}"
+
+
+def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
+    """Adds ``--workers`` and ``--ray [ADDRESS]``."""
+    parser.add_argument("--workers", type=positive_int, default=None,
+                        help=f"runs at once (default all cores: {os.cpu_count()}; with --ray ADDRESS the cluster's CPUs)")
+    parser.add_argument("--ray", nargs="?", const=LOCAL_RAY, default=None, metavar="ADDRESS",
+                        help="run on Ray (pip install 'selfex-marl[ray]'): a local instance, or the cluster at ADDRESS")
+
+
+def executor_from(args: argparse.Namespace) -> Executor:
+    """The executor ``--workers`` and ``--ray`` ask for."""
+    if args.ray is None:
+        return LocalExecutor(args.workers or os.cpu_count() or 1)
+    if args.ray == LOCAL_RAY:
+        return RayExecutor(args.workers or os.cpu_count() or 1)
+    return RayExecutor(args.workers, address=args.ray)
