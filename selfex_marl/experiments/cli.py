@@ -15,9 +15,11 @@ from selfex_marl.experiments import (
     pre_experiment,
     reproduce,
     run_command,
+    search,
+    upper_bound,
 )
 
-COMMANDS = (baselines, run_command, pre_experiment, calibration, reproduce)
+COMMANDS = (baselines, run_command, pre_experiment, calibration, reproduce, search, upper_bound)
 """Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""
 
 

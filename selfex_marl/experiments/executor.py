@@ -38,6 +38,15 @@ def ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def interrupt_on_sigterm() -> None:
+    """Makes SIGTERM (``kill``) stop a long command like Ctrl-C: workers stopped, results kept."""
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
 class Executor(ABC):
     """Runs functions of picklable arguments somewhere, returning futures. A context manager."""
 

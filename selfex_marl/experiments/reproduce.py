@@ -41,7 +41,7 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import figures, tables
 from selfex_marl.experiments.arguments import positive_int
-from selfex_marl.experiments.executor import Executor, add_executor_arguments, executor_from
+from selfex_marl.experiments.executor import Executor, add_executor_arguments, executor_from, interrupt_on_sigterm
 from selfex_marl.experiments.io import (
     code_digest,
     ensure_writable,
@@ -154,6 +154,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
             records[spec.file_name] = record
     reused = len(records)
     executor = executor_from(args)
+    interrupt_on_sigterm()
     print(f"{len(specs)} runs: {reused} reused from {runs_dir}, {len(todo)} to compute on {executor.describe()}")
     for spec, _ in todo:
         print(f"computing {spec.file_name}")

@@ -1,0 +1,347 @@
+"""``selfex search``: does any setting of SelfEx's constants and readings reach the headline?
+
+A multi-objective optuna study (TPE) over SelfEx's constants and the switches of its
+open readings (:data:`SPACE`): minimise the mean EnC_tot, maximise the mean avgΔS over
+the training seeds (``--seeds``), every run ``--intervals`` intervals. Then every
+Pareto-optimal trial, and the default configuration, run on the held-out seeds
+(``--holdout-seeds``), and the patterns once (they are deterministic): ``DIR/pareto.csv``,
+``DIR/front.png`` and ``DIR/best.json`` (:mod:`~selfex_marl.experiments.search_report`).
+
+Resumable and Ctrl-C safe: the study lives in ``--storage`` (default
+``sqlite:///DIR/study.db``) and every run in ``DIR/runs/`` (a run file whose key still
+matches is never run again). ``--trials N`` is the number of completed trials wanted:
+the same command continues a stopped search to N. Trials cut short by Ctrl-C or a kill
+are marked failed and their parameters asked again first. One search process per study.
+
+K_ext is searched as 1 − K_int: scaling both by λ scales ΔA like scaling K_p, K_n, K_D
+and K_d by λ (eq. 2(c) is linear in the four), which are searched anyway.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import optuna
+from tqdm import tqdm
+
+from selfex_marl.agents.config import (
+    ENVIRONMENT_TERMS,
+    EXPECTED_SEEDINGS,
+    EXPECTED_UPDATES,
+    TIE_ON,
+    SelfExConfig,
+)
+from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments.arguments import positive_int
+from selfex_marl.experiments.executor import Executor, add_executor_arguments, executor_from, interrupt_on_sigterm
+from selfex_marl.experiments.io import code_digest, ensure_writable, write_json
+from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.experiments.reproduce_runs import CODE_PATHS, RunSpec, load_record, play_run
+from selfex_marl.experiments.search_report import write_report
+
+STUDY_NAME = "selfex-search"
+INTERRUPTED = 130
+ROULETTE_CHOICES: tuple[int | None, ...] = (1, 2, 3, 5, 10, 20, None)
+
+
+@dataclass(frozen=True)
+class Param:
+    """One searched SelfExConfig field: a float range (log or not) or a list of choices."""
+
+    name: str
+    low: float = 0.0
+    high: float = 0.0
+    log: bool = False
+    choices: tuple[Any, ...] = ()
+
+    def suggest(self, trial: optuna.Trial) -> Any:
+        if self.choices:
+            return trial.suggest_categorical(self.name, list(self.choices))
+        return trial.suggest_float(self.name, self.low, self.high, log=self.log)
+
+
+SPACE: tuple[Param, ...] = (
+    Param("k_p", 0.05, 5.0, log=True),
+    Param("k_n", 0.05, 5.0, log=True),
+    Param("k_env", 0.05, 10.0, log=True),
+    Param("k_decay", 0.01, 1.0, log=True),
+    Param("k_int", 0.0, 1.0),
+    Param("k_a", 0.5, 100.0, log=True),
+    Param("initial_stimulus", -3.0, 3.0),
+    Param("roulette_k", choices=ROULETTE_CHOICES),
+    Param("tie_tolerance", 1e-6, 0.1, log=True),
+    Param("tie_on", choices=TIE_ON),
+    Param("expected_update", choices=EXPECTED_UPDATES),
+    Param("energy_scaled_gain", choices=(False, True)),
+    Param("expected_seeding", choices=EXPECTED_SEEDINGS),
+    Param("environment_term", choices=ENVIRONMENT_TERMS),
+)
+"""What the search varies; every other SelfExConfig field keeps its default."""
+
+
+def config_of(params: dict[str, Any], base: SelfExConfig | None = None) -> SelfExConfig:
+    """The SelfExConfig of a trial's parameters (K_ext = 1 − K_int)."""
+    values = dict(params)
+    if "k_int" in values:
+        values["k_ext"] = 1.0 - values["k_int"]
+    return replace(base or SelfExConfig(), **values)
+
+
+def params_of(config: SelfExConfig) -> dict[str, Any]:
+    """The searched fields of ``config`` (to enqueue it as a trial)."""
+    return {p.name: getattr(config, p.name) for p in SPACE}
+
+
+def in_space(params: dict[str, Any]) -> bool:
+    """Whether optuna accepts ``params`` as a point of :data:`SPACE`."""
+    for p in SPACE:
+        value = params[p.name]
+        if p.choices and value not in p.choices:
+            return False
+        if not p.choices and not p.low <= value <= p.high:
+            return False
+    return True
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What every run of a search shares."""
+
+    physics: CreatureConfig
+    seeds: tuple[int, ...]
+    holdout_seeds: tuple[int, ...]
+    intervals: int
+    pre_experiment_key: str
+    code: str
+
+    def spec(self, config: SelfExConfig, seed: int) -> RunSpec:
+        return RunSpec("search", "selfex", seed, self.intervals, "table",
+                       replace(self.physics, max_intervals=self.intervals), config, self.pre_experiment_key, self.code)
+
+    def stored(self) -> dict[str, Any]:
+        """What a resumed study must share (the code may change: runs are keyed by it)."""
+        physics = asdict(self.physics)
+        physics.pop("max_intervals")
+        return {"physics": physics, "seeds": list(self.seeds), "intervals": self.intervals}
+
+
+def run_path(runs_dir: Path, spec: RunSpec) -> Path:
+    return runs_dir / f"{spec.label}-seed{spec.seed}-{spec.key}.json"
+
+
+def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Means and σ (ddof = 1) over runs of EnC_tot and avgΔS, and the per-seed values."""
+    import numpy as np
+
+    energy = [r["result"]["energy"] for r in records]
+    delta_s = [r["result"]["avg_delta_s"] for r in records]
+    std = (lambda v: float(np.std(v, ddof=1)) if len(v) > 1 else math.nan)
+    return {
+        "seeds": [r["spec"]["seed"] for r in records],
+        "energy_mean": float(np.mean(energy)), "energy_std": std(energy),
+        "avg_delta_s_mean": float(np.mean(delta_s)), "avg_delta_s_std": std(delta_s),
+        "energy": energy, "avg_delta_s": delta_s,
+    }
+
+
+def _broken(record: dict[str, Any]) -> str | None:
+    result = record["result"]
+    return result["failure"] or result["physics_error"]
+
+
+def open_study(storage: str, settings: Settings, seed: int) -> optuna.Study:
+    """Creates or loads the study; checks a loaded one was run with the same settings.
+
+    Raises:
+        ValueError: the stored study's physics, seeds or intervals differ.
+    """
+    study = optuna.create_study(storage=storage, study_name=STUDY_NAME, directions=["minimize", "maximize"],
+                                load_if_exists=True)
+    stored = study.user_attrs.get("settings")
+    if stored is None:
+        study.set_user_attr("settings", settings.stored())
+    elif stored != settings.stored():
+        changed = sorted(k for k in stored if stored[k] != settings.stored().get(k))
+        raise ValueError(f"the study in {storage} was run with other {', '.join(changed)}; "
+                         f"use another --out or --storage")
+    requeue_unfinished(study)
+    if not study.trials:
+        study.enqueue_trial(params_of(SelfExConfig()), user_attrs={"reference": "default config"})
+    study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials), constant_liar=True,
+                                               multivariate=True)
+    return study
+
+
+def requeue_unfinished(study: optuna.Study, numbers: Sequence[int] | None = None) -> int:
+    """Marks running trials (all, or ``numbers``) failed and asks their parameters again first."""
+    count = 0
+    for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        if numbers is not None and trial.number not in numbers:
+            continue
+        if trial.params:
+            study.enqueue_trial(trial.params, user_attrs=dict(trial.user_attrs), skip_if_exists=False)
+        study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
+        count += 1
+    return count
+
+
+class _Trial:
+    """A trial in flight: its runs, and what has come back."""
+
+    def __init__(self, trial: optuna.Trial, config: SelfExConfig, specs: list[tuple[RunSpec, Path]]) -> None:
+        self.trial, self.config, self.specs = trial, config, specs
+        self.records: dict[int, dict[str, Any]] = {}
+        self.errors: list[str] = []
+
+    @property
+    def done(self) -> bool:
+        return len(self.records) + len(self.errors) == len(self.specs)
+
+
+def optimise(study: optuna.Study, settings: Settings, executor: Executor, runs_dir: Path, trials: int,
+             cache_dir: Path | None, progress: bool = True) -> int:
+    """Adds trials until ``trials`` are complete; returns how many this call completed.
+
+    Raises:
+        KeyboardInterrupt: after stopping the executor and requeueing the trials in flight.
+    """
+    def complete() -> int:
+        return len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+
+    start = complete()
+    done = start
+    bar = tqdm(total=trials, initial=min(done, trials), desc="search", unit="trial", file=sys.stderr,
+               disable=not progress, dynamic_ncols=True)
+    flying: dict[int, _Trial] = {}
+    futures: dict[Future, tuple[_Trial, RunSpec, Path]] = {}
+    try:
+        while done < trials or flying:
+            while len(futures) < executor.workers and done + len(flying) < trials:
+                trial = study.ask()
+                config = config_of({p.name: p.suggest(trial) for p in SPACE})
+                entry = _Trial(trial, config, [])
+                for seed in settings.seeds:
+                    spec = settings.spec(config, seed)
+                    path = run_path(runs_dir, spec)
+                    entry.specs.append((spec, path))
+                    record = load_record(path, spec.key)
+                    if record is not None:
+                        entry.records[seed] = record
+                    else:
+                        futures[executor.submit(play_run, spec, str(cache_dir) if cache_dir else None)] = (
+                            entry, spec, path)
+                flying[trial.number] = entry
+                if entry.done:
+                    break
+            finished = [entry for entry in flying.values() if entry.done]
+            if not finished:
+                ready, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for future in ready:
+                    entry, spec, path = futures.pop(future)
+                    try:
+                        record = future.result()
+                    except Exception as exc:  # a broken run fails its trial, not the search
+                        entry.errors.append(f"seed {spec.seed}: {type(exc).__name__}: {exc}")
+                        continue
+                    write_json(path, record)
+                    entry.records[spec.seed] = record
+                finished = [entry for entry in flying.values() if entry.done]
+            for entry in finished:
+                del flying[entry.trial.number]
+                _tell(study, entry)
+                done = complete()
+                bar.update(max(0, min(done, trials) - bar.n))
+    except KeyboardInterrupt:
+        executor.stop()
+        requeue_unfinished(study, list(flying))
+        bar.close()
+        raise
+    bar.close()
+    return done - start
+
+
+def _tell(study: optuna.Study, entry: _Trial) -> None:
+    broken = [f"seed {seed}: {why}" for seed, r in entry.records.items() if (why := _broken(r))]
+    errors = entry.errors + broken
+    if errors:
+        entry.trial.set_user_attr("errors", errors)
+        study.tell(entry.trial, state=optuna.trial.TrialState.FAIL)
+        tqdm.write(f"trial {entry.trial.number} failed: {errors[0]}", file=sys.stderr)
+        return
+    stats = summarise([entry.records[spec.seed] for spec, _ in entry.specs])
+    entry.trial.set_user_attr("train", stats)
+    study.tell(entry.trial, [stats["energy_mean"], stats["avg_delta_s_mean"]])
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """An argparse ``type``: ``0,1,2`` or ``10-19`` (or both, comma-separated), distinct ints >= 0."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            low, sep, high = part.strip().partition("-")
+            seeds += list(range(int(low), int(high) + 1)) if sep else [int(low)]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seeds like 0,1,2 or 10-19, got {text!r}") from None
+    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"seeds must be distinct ints >= 0, got {text!r}")
+    return tuple(seeds)
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Registers the ``search`` command."""
+    parser = subparsers.add_parser(
+        "search", help="multi-objective search of SelfEx's constants and readings, checked on held-out seeds",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--trials", type=positive_int, required=True, help="completed trials wanted in the study")
+    parser.add_argument("--seeds", type=parse_seeds, default=(0, 1, 2), help="training seeds (default 0,1,2)")
+    parser.add_argument("--holdout-seeds", type=parse_seeds, default=tuple(range(10, 20)),
+                        help="held-out seeds for the Pareto front (default 10-19)")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per run (default 50)")
+    parser.add_argument("--sampler-seed", type=int, default=0, help="seeds TPE (default 0)")
+    parser.add_argument("--storage", help="optuna storage URL (default sqlite:///DIR/study.db)")
+    parser.add_argument("--upper-bound", type=Path, help="an upper_bound.json (selfex upper-bound) to plot")
+    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
+    parser.add_argument("--out", type=Path, required=True, help="output folder DIR")
+    add_executor_arguments(parser)
+    parser.set_defaults(handler=main)
+
+
+def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+    """Runs ``selfex search``."""
+    from selfex_marl.experiments.reproduce import prepare_out
+
+    if set(args.seeds) & set(args.holdout_seeds):
+        raise ValueError(f"--holdout-seeds must not repeat training seeds: {sorted(set(args.seeds) & set(args.holdout_seeds))}")
+    runs_dir = prepare_out(args.out)
+    storage = args.storage or f"sqlite:///{(args.out / 'study.db').resolve()}"
+    if storage.startswith("sqlite:///"):
+        ensure_writable(storage[len("sqlite:///"):], "--storage")
+    pre = run_pre_experiment(config, SelfExConfig(), cache_dir=args.cache_dir)
+    settings = Settings(config, tuple(args.seeds), tuple(args.holdout_seeds), args.intervals, pre.key,
+                        code_digest(CODE_PATHS))
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = open_study(storage, settings, args.sampler_seed)
+    executor = executor_from(args)
+    interrupt_on_sigterm()
+    print(f"search: {args.trials} trials x {len(settings.seeds)} seeds x {args.intervals} intervals on "
+          f"{executor.describe()}; study {storage}")
+    try:
+        with executor:
+            added = optimise(study, settings, executor, runs_dir, args.trials, args.cache_dir)
+            print(f"{added} trials completed now")
+            report = write_report(args.out, study, settings, executor, runs_dir, args.cache_dir, args.upper_bound)
+    except KeyboardInterrupt:
+        print(f"interrupted: finished trials are in {storage}, runs in {runs_dir}; "
+              f"the same command resumes", file=sys.stderr)
+        return INTERRUPTED
+    print(report)
+    return 0
+

@@ -1,0 +1,241 @@
+"""``selfex upper-bound``: the best open-loop controller from Table 1's pieces, found offline.
+
+How far is SelfEx from what the creature allows? A centralised search that sees the
+whole creature and the simulator (everything SelfEx's units do not) looks for the
+fixed controller with the largest avgΔS under ``EnC_tot <= 10`` (the cheapest
+pattern's energy), with CMA-ES (the ``cma`` package):
+
+* ``--mode columns`` (default): unit i plays Table 1's column i of one pattern, chosen
+  per unit (5^10 mixes; the "pieces" SelfEx's first interval combines). CMA-ES searches
+  one coordinate per unit, rounded to a pattern index (cma's ``integer_variables``).
+* ``--mode forces``: every unit's P and N force is free, |m|_1 <= 1 per phase (a
+  coordinate vector is scaled down to L1 norm 1 when above it, as the environment does),
+  started from the best column mix.
+
+A candidate over the budget is scored ``1 + (EnC_tot − 10)`` without simulating it (its
+energy is known from its forces), a feasible one ``−avgΔS`` of one run of
+``--intervals`` intervals, so every feasible candidate beats every infeasible one. The
+patterns are deterministic without perturbations, so one run (seed 0) scores a
+candidate. Every run is a cached run file (``runs/``), so a search with the same
+settings replays from disk: CMA-ES is seeded and its candidates then repeat.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments.arguments import positive_int
+from selfex_marl.experiments.executor import Executor, add_executor_arguments, executor_from, interrupt_on_sigterm
+from selfex_marl.experiments.io import code_digest, write_json
+from selfex_marl.experiments.reproduce_runs import CODE_PATHS, RunSpec, load_record, run_specs
+from selfex_marl.experiments.runner import OPEN_LOOP
+from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
+
+ENERGY_BUDGET = 10.0
+"""EnC_tot per interval allowed: Type3's, the cheapest pattern (Table 1)."""
+MODES = ("columns", "forces")
+LABEL = "upper-bound"
+
+
+def mix_forces(assignment: NDArray[np.integer], n_units: int) -> NDArray[np.float64]:
+    """Forces (n, 2, 3) of the mix where unit i plays pattern ``assignment[i]``'s column for unit i."""
+    tables = np.stack([pattern_actions(name, n_units) for name in PATTERN_NAMES])
+    return tables[np.asarray(assignment), np.arange(n_units)]
+
+
+def limit_l1(raw: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Each (..., 3) phase force scaled down to L1 norm 1 when above it (the environment's rule)."""
+    norm = np.abs(raw).sum(axis=-1, keepdims=True)
+    return raw / np.maximum(norm, 1.0)
+
+
+def energy_of(forces: NDArray[np.float64]) -> float:
+    """EnC_tot per interval of open-loop ``forces``: the L1 norms summed over units and phases."""
+    return float(np.abs(limit_l1(forces)).sum())
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One point CMA-ES asked for, decoded."""
+
+    forces: NDArray[np.float64]
+    assignment: tuple[int, ...] | None
+    """Pattern index per unit (``columns`` mode)."""
+
+    @property
+    def energy(self) -> float:
+        return energy_of(self.forces)
+
+
+def decode(x: NDArray[np.float64], mode: str, n_units: int) -> Candidate:
+    """The controller of CMA-ES coordinates ``x``."""
+    if mode == "columns":
+        assignment = np.clip(np.rint(x), 0, len(PATTERN_NAMES) - 1).astype(int)
+        return Candidate(mix_forces(assignment, n_units), tuple(int(a) for a in assignment))
+    return Candidate(limit_l1(np.asarray(x, dtype=np.float64).reshape(n_units, 2, 3)), None)
+
+
+def _spec(candidate: Candidate, physics: CreatureConfig, intervals: int, code: str) -> RunSpec:
+    forces = tuple(tuple(tuple(float(v) for v in phase) for phase in unit) for unit in np.round(candidate.forces, 12))
+    return RunSpec(LABEL, OPEN_LOOP, 0, intervals, "table", physics, None, None, code, forces)
+
+
+def search(
+    physics: CreatureConfig, executor: Executor, runs_dir: Path, *, mode: str = "columns", evaluations: int = 120,
+    intervals: int = 50, seed: int = 0, start: NDArray[np.float64] | None = None, cache_dir: Path | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Runs the CMA-ES search; returns the best feasible controller and how it was found.
+
+    Args:
+        physics: the creature (with perturbations off, one run scores a candidate).
+        executor: where the runs go; a generation's feasible candidates run in parallel.
+        runs_dir: run files, reused when their key matches.
+        mode: ``"columns"`` or ``"forces"``.
+        evaluations: simulated runs at most (infeasible or repeated candidates are free).
+        start: ``forces`` mode: the (n, 2, 3) start (default: all units Type3).
+        seed: seeds CMA-ES.
+
+    Raises:
+        ValueError: a bad mode or budget; RuntimeError: no feasible candidate was found.
+    """
+    import cma
+
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if evaluations < 1 or intervals < 1:
+        raise ValueError(f"evaluations and intervals must be >= 1, got {evaluations}, {intervals}")
+    n = physics.n_units
+    worst = 1.0 + 2.0 * n  # above every score: 1 + (EnC_tot − 10) < 1 + 2n
+    physics = replace(physics, max_intervals=intervals)
+    code = code_digest(CODE_PATHS)
+    cheapest = PATTERN_NAMES.index("Type3")
+    if mode == "columns":
+        x0, sigma0 = np.full(n, float(cheapest)), 1.5
+        options = {"bounds": [-0.49, len(PATTERN_NAMES) - 0.51], "integer_variables": list(range(n))}
+    else:
+        x0 = (start if start is not None else mix_forces(np.full(n, cheapest), n)).reshape(-1)
+        sigma0, options = 0.2, {"bounds": [-1.0, 1.0]}
+    es = cma.CMAEvolutionStrategy(x0, sigma0, {**options, "seed": seed + 1, "verbose": -9})
+    scores: dict[tuple, tuple[float, dict[str, Any] | None]] = {}
+    simulated, history, errors = 0, [], []
+    bar = tqdm(total=evaluations, desc=f"upper bound ({mode})", unit="run", file=sys.stderr, disable=not progress)
+    try:
+        while simulated < evaluations and not es.stop():
+            xs = es.ask()
+            candidates = [decode(x, mode, n) for x in xs]
+            todo = {}
+            for c in candidates:
+                key = _key(c)
+                if key in scores or key in todo:
+                    continue
+                if c.energy > ENERGY_BUDGET + 1e-9:
+                    scores[key] = (1.0 + c.energy - ENERGY_BUDGET, None)
+                elif simulated < evaluations:
+                    spec = _spec(c, physics, intervals, code)
+                    path = runs_dir / f"{LABEL}-{spec.key}.json"
+                    todo[key] = (spec, path, load_record(path, spec.key))
+                    simulated += 1
+            missing = [(spec, path) for spec, path, record in todo.values() if record is None]
+            records, failed = run_specs(executor, missing, cache_dir)
+            errors += failed
+            for key, (spec, path, record) in todo.items():
+                record = record or records.get(path)
+                ok = record is not None and not (record["result"]["failure"] or record["result"]["physics_error"])
+                scores[key] = (-record["result"]["avg_delta_s"], record) if ok else (math.inf, None)
+                bar.update(1)
+            # a candidate past the run budget, or whose run failed, scores as the worst infeasible one
+            es.tell(xs, [min(scores.get(_key(c), (worst, None))[0], worst) for c in candidates])
+            best = min(scores.values(), key=lambda item: item[0])
+            history.append({"simulated": simulated, "best_avg_delta_s": -best[0] if best[1] else None})
+    finally:
+        bar.close()
+    feasible = [(score, record) for score, record in scores.values() if record is not None]
+    if not feasible:
+        raise RuntimeError(f"upper bound: no feasible candidate in {simulated} runs ({len(errors)} errors)")
+    score, record = min(feasible, key=lambda item: (item[0], item[1]["key"]))
+    forces = np.array(record["spec"]["forces"])
+    assignment = _assignment(forces)
+    return {
+        "mode": mode, "evaluations": simulated, "intervals": intervals, "seed": seed,
+        "energy_budget": ENERGY_BUDGET, "errors": errors,
+        "best": {
+            "energy": record["result"]["energy"], "avg_delta_s": record["result"]["avg_delta_s"],
+            "assignment": [PATTERN_NAMES[a] for a in assignment] if assignment is not None else None,
+            "forces": forces.tolist(), "run": f"{LABEL}-{record['key']}.json",
+        },
+        "history": history,
+    }
+
+
+def _key(candidate: Candidate) -> tuple:
+    if candidate.assignment is not None:
+        return candidate.assignment
+    return tuple(np.round(candidate.forces, 12).reshape(-1).tolist())
+
+
+def _assignment(forces: NDArray[np.float64]) -> list[int] | None:
+    """The pattern per unit whose column these forces are, or None if they are not a mix."""
+    n = len(forces)
+    tables = np.stack([pattern_actions(name, n) for name in PATTERN_NAMES])
+    out = []
+    for unit in range(n):
+        matches = [p for p in range(len(PATTERN_NAMES)) if np.array_equal(tables[p, unit], forces[unit])]
+        if not matches:
+            return None
+        out.append(matches[0])
+    return out
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Registers the ``upper-bound`` command."""
+    parser = subparsers.add_parser(
+        "upper-bound", help="offline CMA-ES search of the best fixed mix of Table 1's pieces under EnC_tot <= 10",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--mode", choices=MODES, default="columns", help="what each unit's controller is (default columns)")
+    parser.add_argument("--evaluations", type=positive_int, default=120, help="simulated runs at most (default 120)")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per run (default 50)")
+    parser.add_argument("--seed", type=int, default=0, help="seeds CMA-ES (default 0)")
+    parser.add_argument("--start", type=Path, help="forces mode: start from the best of this upper-bound JSON")
+    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder (unused: no SelfEx here)")
+    parser.add_argument("--out", type=Path, required=True, help="output folder: upper_bound.json and runs/")
+    add_executor_arguments(parser)
+    parser.set_defaults(handler=main)
+
+
+def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+    """Runs ``selfex upper-bound``."""
+    import json
+
+    from selfex_marl.experiments.reproduce import prepare_out
+
+    runs_dir = prepare_out(args.out)
+    start = None
+    if args.start is not None:
+        start = np.array(json.loads(args.start.read_text())["best"]["forces"], dtype=np.float64)
+    interrupt_on_sigterm()
+    with executor_from(args) as executor:
+        print(f"upper bound ({args.mode}): at most {args.evaluations} runs on {executor.describe()}")
+        try:
+            result = search(config, executor, runs_dir, mode=args.mode, evaluations=args.evaluations,
+                            intervals=args.intervals, seed=args.seed, start=start, cache_dir=args.cache_dir)
+        except KeyboardInterrupt:
+            print(f"interrupted: the runs so far are in {runs_dir}; the same command resumes", file=sys.stderr)
+            return 130
+    write_json(args.out / "upper_bound.json", result)
+    best = result["best"]
+    print(f"best fixed mix: EnC_tot {best['energy']:.2f}, avgΔS {best['avg_delta_s']:.4f} "
+          f"after {result['evaluations']} runs; units play {best['assignment'] or 'free forces'}")
+    print(f"wrote {args.out / 'upper_bound.json'}")
+    return 0
