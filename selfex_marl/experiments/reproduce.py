@@ -39,7 +39,7 @@ from tqdm import tqdm
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import figures, tables
+from selfex_marl.experiments import figures, tables, upper_bound
 from selfex_marl.experiments.arguments import positive_int
 from selfex_marl.experiments.executor import Executor, add_executor_arguments, executor_from, interrupt_on_sigterm
 from selfex_marl.experiments.io import (
@@ -55,6 +55,7 @@ from selfex_marl.experiments.reproduce_runs import (
     PATTERN_ROWS,
     SELFEX_ROW,
     TABLE,
+    UPPER_BOUND_ROW,
     RunSpec,
     load_record,
     plan_runs,
@@ -77,6 +78,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_executor_arguments(parser)
     parser.add_argument("--stuck-threshold", type=float, default=0.05,
                         help="avgΔS (cube edges) below which an interval at a wall counts as stuck (default 0.05)")
+    parser.add_argument("--upper-bound-evaluations", type=int, default=120,
+                        help="runs of the offline CMA-ES search for Table 2's upper-bound row (default 120; 0: no row)")
     parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
     parser.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
     parser.set_defaults(handler=main)
@@ -90,6 +93,8 @@ def validate(args: argparse.Namespace) -> None:
     """
     if not (math.isfinite(args.stuck_threshold) and args.stuck_threshold >= 0):
         raise ValueError(f"--stuck-threshold must be a finite number >= 0, got {args.stuck_threshold}")
+    if args.upper_bound_evaluations < 0:
+        raise ValueError(f"--upper-bound-evaluations must be >= 0, got {args.upper_bound_evaluations}")
 
 
 def prepare_out(out: Path) -> Path:
@@ -158,9 +163,14 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     print(f"{len(specs)} runs: {reused} reused from {runs_dir}, {len(todo)} to compute on {executor.describe()}")
     for spec, _ in todo:
         print(f"computing {spec.file_name}")
+    bound = None
     try:
         with executor:
             computed, errors = run_all(todo, executor, args.cache_dir, reused, len(specs))
+            if args.upper_bound_evaluations > 0:
+                bound = upper_bound.search(config, executor, runs_dir, evaluations=args.upper_bound_evaluations,
+                                           intervals=args.intervals, cache_dir=args.cache_dir)
+                write_json(out / "upper_bound.json", bound)
     except KeyboardInterrupt:
         finished = sum(1 for spec in specs if load_record(runs_dir / spec.file_name, spec.key) is not None)
         print(f"interrupted: {finished} of {len(specs)} runs are saved in {runs_dir}; "
@@ -168,7 +178,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         return INTERRUPTED
     records.update(computed)
 
-    summary = report(out, config, selfex, args, specs, records, pre)
+    summary = report(out, config, selfex, args, specs, records, pre, bound, runs_dir)
     summary.update({
         "wall_seconds": round(time.perf_counter() - started, 1), "runs_reused": reused,
         "runs_computed": len(computed), "errors": errors,
@@ -183,8 +193,13 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
 
 
 def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: argparse.Namespace,
-           specs: list[RunSpec], records: dict[str, dict[str, Any]], pre: Any) -> dict[str, Any]:
-    """Writes the tables and figures from the records; returns the summary (without timings)."""
+           specs: list[RunSpec], records: dict[str, dict[str, Any]], pre: Any,
+           bound: dict[str, Any] | None = None, runs_dir: Path | None = None) -> dict[str, Any]:
+    """Writes the tables and figures from the records; returns the summary (without timings).
+
+    ``bound``: the offline search's result (:func:`upper_bound.search`); its best run file
+    under ``runs_dir`` becomes Table 2's upper-bound row.
+    """
     edge = config.cube_edge
     by_label: dict[str, list[dict[str, Any]]] = {}
     long_runs: dict[str, dict[str, Any]] = {}
@@ -196,6 +211,8 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: argpar
             by_label.setdefault(spec.label, []).append(record)
         elif spec.length == LONG:
             long_runs[spec.label] = record
+    if bound is not None:
+        by_label[UPPER_BOUND_ROW.label] = [load_record(runs_dir / bound["best"]["run"], bound["best"]["key"])]
     settings = {
         "runs": f"{args.runs} SelfEx seeds (0..{args.runs - 1}), patterns once each (deterministic)"
         if config.perturbation_probability == 0 else f"{args.runs} seeds for every row",
@@ -236,4 +253,5 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: argpar
         "figures": written,
         "runs": {spec.file_name: spec.key for spec in specs},
         "compute_seconds": round(sum(r.get("wall_seconds", 0.0) for r in records.values()), 1),
+        "upper_bound": None if bound is None else {k: bound[k] for k in ("mode", "evaluations", "best")},
     }

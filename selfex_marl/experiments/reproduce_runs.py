@@ -76,6 +76,8 @@ ABLATION_ROWS = (
     Row("SelfEx-external", "SelfEx, external network only (K_int = 0)", "selfex", (("k_int", 0.0),)),
     Row("SelfEx-no-mutation", "SelfEx without α/β mutation", "selfex", (("mutation", False),)),
 )
+UPPER_BOUND_ROW = Row("upper-bound", "best fixed mix, offline search (upper bound)", "open-loop")
+"""The open-loop mix of Table 1 columns found by ``selfex upper-bound`` (CMA-ES, EnC_tot <= 10)."""
 ROWS = (*PATTERN_ROWS, SELFEX_ROW, *ABLATION_ROWS)
 
 

@@ -25,6 +25,7 @@ from selfex_marl.experiments.reproduce_runs import (
     ABLATION_ROWS,
     PATTERN_ROWS,
     SELFEX_ROW,
+    UPPER_BOUND_ROW,
     Row,
 )
 
@@ -125,7 +126,7 @@ def header_lines(physics: CreatureConfig, settings: dict[str, Any]) -> list[str]
 
 
 def format_table2(pattern_stats: Iterable[dict], selfex_stats: dict, ablation_stats: Iterable[dict],
-                  header: Sequence[str]) -> str:
+                  header: Sequence[str], upper_bound_stats: dict | None = None) -> str:
     """Table 2 (patterns, SelfEx) beside the paper's, then the ablations, as Markdown."""
     lines = [
         "# Table 2, reproduced", "",
@@ -140,7 +141,8 @@ def format_table2(pattern_stats: Iterable[dict], selfex_stats: dict, ablation_st
         "| MP | runs | EnC_tot | paper | avgΔS | paper | net travel | at wall |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for s in [*pattern_stats, selfex_stats]:
+    main_rows = [*pattern_stats, selfex_stats] + ([upper_bound_stats] if upper_bound_stats else [])
+    for s in main_rows:
         lines.append(
             f"| {s['title']} | {_runs_cell(s)} | {_pm(s['energy_mean'], s['energy_std'], 2)} "
             f"| {_pm(s['paper_energy'], s['paper_energy_std'], 2)} "
@@ -184,10 +186,15 @@ def format_csv(sections: Sequence[tuple[str, Sequence[dict]]]) -> str:
 
 
 def build_tables(records: dict[str, list[dict[str, Any]]], edge: float) -> dict[str, Any]:
-    """Stats of every row, grouped as the tables show them (rows without records are empty)."""
+    """Stats of every row, grouped as the tables show them (rows without records are empty).
+
+    ``records[UPPER_BOUND_ROW.label]``, when present, is the offline search's best mix.
+    """
+    upper = records.get(UPPER_BOUND_ROW.label)
     return {
         "patterns": [row_stats(row, records.get(row.label, []), edge) for row in PATTERN_ROWS],
         "selfex": row_stats(SELFEX_ROW, records.get(SELFEX_ROW.label, []), edge),
+        "upper_bound": row_stats(UPPER_BOUND_ROW, upper, edge) if upper else None,
         "ablations": [row_stats(row, records.get(row.label, []), edge) for row in ABLATION_ROWS],
     }
 
@@ -195,9 +202,11 @@ def build_tables(records: dict[str, list[dict[str, Any]]], edge: float) -> dict[
 def write_table2(out: Path, stats: dict[str, Any], header: Sequence[str]) -> tuple[Path, Path]:
     """Writes ``table2.md`` and ``table2.csv`` under ``out``; returns their paths."""
     md, table_csv = out / "table2.md", out / "table2.csv"
-    write_text(md, format_table2(stats["patterns"], stats["selfex"], stats["ablations"], header))
+    upper = stats.get("upper_bound")
+    write_text(md, format_table2(stats["patterns"], stats["selfex"], stats["ablations"], header, upper))
     write_text(table_csv, format_csv([
-        ("table2", [*stats["patterns"], stats["selfex"]]), ("ablation", stats["ablations"]),
+        ("table2", [*stats["patterns"], stats["selfex"], *([upper] if upper else [])]),
+        ("ablation", stats["ablations"]),
     ]))
     return md, table_csv
 

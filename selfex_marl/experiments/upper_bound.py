@@ -172,15 +172,14 @@ def search(
         "best": {
             "energy": record["result"]["energy"], "avg_delta_s": record["result"]["avg_delta_s"],
             "assignment": [PATTERN_NAMES[a] for a in assignment] if assignment is not None else None,
-            "forces": forces.tolist(), "run": f"{LABEL}-{record['key']}.json",
+            "forces": forces.tolist(), "run": f"{LABEL}-{record['key']}.json", "key": record["key"],
         },
         "history": history,
     }
 
 
 def _key(candidate: Candidate) -> tuple:
-    if candidate.assignment is not None:
-        return candidate.assignment
+    """Candidates with equal forces are one (two patterns can share a column)."""
     return tuple(np.round(candidate.forces, 12).reshape(-1).tolist())
 
 

@@ -34,7 +34,7 @@ from selfex_marl.experiments.reproduce_runs import ROWS, load_record, plan_runs 
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 
 TINY = ("--physics", "n_units=3", "--selfex", "k_a=4",
-        "reproduce", "--runs", "2", "--intervals", "4", "--long-intervals", "6")
+        "reproduce", "--runs", "2", "--intervals", "4", "--long-intervals", "6", "--upper-bound-evaluations", "3")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("figure5.png", "figure6.png", "figure6_all.png", "figure7.png")
 
@@ -62,7 +62,9 @@ def test_writes_every_output(tiny):
     out, result = tiny
     for name in ("table2.md", "table2.csv", "obstacles.md", "summary.json", *FIGURES):
         assert (out / name).is_file(), name
-    assert len(list((out / "runs").glob("*.json"))) == 5 + 4 * 2 + 6  # patterns, SelfEx + 3 ablations x 2, long
+    assert len(list((out / "runs").glob("*.json"))) == 5 + 4 * 2 + 6 + 3  # patterns, SelfEx + 3 ablations x 2, long,
+    # and the upper bound's 3 CMA-ES runs
+    assert json.loads((out / "upper_bound.json").read_text())["evaluations"] == 3
     assert "19 to compute" in result.stdout
 
 
@@ -75,7 +77,8 @@ def test_table_has_every_row_beside_the_paper(tiny):
     assert "`n_units=3`" in text and "`force_scale=" in text  # the physics the numbers came from
     assert "`k_a=4`" in text  # and the SelfEx constants, --selfex included
     rows = list(csv.DictReader((out / "table2.csv").open()))
-    assert [r["label"] for r in rows] == [row.label for row in ROWS]
+    assert [r["label"] for r in rows] == [*PATTERN_NAMES, "SelfEx", "upper-bound", *(row.label for row in ROWS[6:])]
+    assert "| best fixed mix, offline search (upper bound) | 1 |" in text
     assert {r["section"] for r in rows} == {"table2", "ablation"}
     by_label = {r["label"]: r for r in rows}
     assert float(by_label["Type3"]["energy_mean"]) > 0 and by_label["Type3"]["paper_energy"] == "10"
@@ -126,7 +129,7 @@ def test_resume_recomputes_only_the_missing_run(tiny, cache):
 def test_sigint_keeps_finished_runs_and_a_rerun_completes(tmp_path, cache):
     out = tmp_path / "out"
     args = ("--physics", "n_units=3", "reproduce", "--runs", "2", "--intervals", "4",
-            "--long-intervals", "24", "--workers", "1", "--out", str(out))
+            "--long-intervals", "24", "--workers", "1", "--upper-bound-evaluations", "0", "--out", str(out))
     env = {**os.environ, "SELFEX_CACHE_DIR": str(cache)}
     process = subprocess.Popen([sys.executable, "-m", "selfex_marl.experiments.cli", *args],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)

@@ -1,0 +1,69 @@
+"""The executor: local processes and Ray give the same run records, bit for bit."""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+
+import pytest
+
+from selfex_marl.agents import SelfExConfig
+from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments.executor import LOCAL_RAY, LocalExecutor, RayExecutor, add_executor_arguments, executor_from
+from selfex_marl.experiments.reproduce_runs import RunSpec, run_specs
+
+PHYSICS = CreatureConfig(n_units=4)  # the shared small pre-experiment's creature
+
+
+def _specs(small_pre_experiment, tmp_path):
+    physics = replace(PHYSICS, max_intervals=3)
+    selfex = SelfExConfig(expected_update="running_mean")
+    specs = [RunSpec("SelfEx", "selfex", seed, 3, "table", physics, selfex, small_pre_experiment.key)
+             for seed in (0, 1)]
+    specs.append(RunSpec("Type2", "Type2", 0, 3, "table", physics, None, None))
+    return [(spec, tmp_path / f"{spec.label}-{spec.seed}.json") for spec in specs]
+
+
+def _comparable(records):
+    return {path.name: {k: v for k, v in r.items() if k != "wall_seconds"} for path, r in records.items()}
+
+
+def test_local_executor_writes_what_it_returns(small_pre_experiment, tmp_path) -> None:
+    todo = _specs(small_pre_experiment, tmp_path)
+    done = []
+    with LocalExecutor(2) as executor:
+        records, errors = run_specs(executor, todo, small_pre_experiment.cache_path.parent,
+                                    lambda spec, record: done.append(spec.seed))
+    assert errors == [] and len(records) == 3 and len(done) == 3
+    for _, path in todo:
+        assert path.exists()
+
+
+def test_ray_gives_the_local_results(small_pre_experiment, tmp_path) -> None:
+    pytest.importorskip("ray", reason="Ray is the optional extra selfex-marl[ray]")
+    cache = small_pre_experiment.cache_path.parent
+    (tmp_path / "local").mkdir()
+    (tmp_path / "ray").mkdir()
+    with LocalExecutor(2) as executor:
+        local, _ = run_specs(executor, _specs(small_pre_experiment, tmp_path / "local"), cache)
+    with RayExecutor(2) as executor:  # a local Ray instance with 2 CPUs
+        assert executor.workers == 2
+        remote, errors = run_specs(executor, _specs(small_pre_experiment, tmp_path / "ray"), cache)
+    assert errors == []
+    assert _comparable(remote) == _comparable(local)
+
+
+def test_arguments_choose_the_executor() -> None:
+    parser = argparse.ArgumentParser()
+    add_executor_arguments(parser)
+    assert parser.parse_args([]).ray is None
+    assert parser.parse_args(["--ray"]).ray == LOCAL_RAY
+    assert parser.parse_args(["--ray", "ray://head:10001"]).ray == "ray://head:10001"
+    executor = executor_from(parser.parse_args(["--workers", "3"]))
+    assert isinstance(executor, LocalExecutor) and executor.workers == 3
+    executor.close()  # never started: nothing to free
+
+
+def test_local_executor_refuses_no_workers() -> None:
+    with pytest.raises(ValueError, match="workers"):
+        LocalExecutor(0)
