@@ -1,4 +1,4 @@
-"""``selfex search``: does any setting of SelfEx's constants and readings reach the headline?
+"""The search (``selfex search``): does any setting of SelfEx's constants and readings reach the headline?
 
 A multi-objective optuna study (TPE) over SelfEx's constants and the switches of its
 open readings (:data:`SPACE`): minimise the mean EnC_tot, maximise the mean avgΔS over
@@ -19,7 +19,6 @@ and K_d by λ (eq. 2(c) is linear in the four), which are searched anyway.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from collections.abc import Sequence
@@ -39,15 +38,11 @@ from selfex_marl.agents.config import (
     SelfExConfig,
 )
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.arguments import positive_int
-from selfex_marl.experiments.executor import Executor, add_executor_arguments, executor_from, interrupt_on_sigterm
-from selfex_marl.experiments.io import code_digest, ensure_writable, write_json
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.reproduce_runs import CODE_PATHS, RunSpec, load_record, play_run
-from selfex_marl.experiments.search_report import write_report
+from selfex_marl.experiments.reproduce_runs import RunSpec, load_record, play_run
+from selfex_marl.runtime.executor import Executor
+from selfex_marl.runtime.io import write_json
 
 STUDY_NAME = "selfex-search"
-INTERRUPTED = 130
 ROULETTE_CHOICES: tuple[int | None, ...] = (1, 2, 3, 5, 10, 20, None)
 
 
@@ -278,70 +273,3 @@ def _tell(study: optuna.Study, entry: _Trial) -> None:
     stats = summarise([entry.records[spec.seed] for spec, _ in entry.specs])
     entry.trial.set_user_attr("train", stats)
     study.tell(entry.trial, [stats["energy_mean"], stats["avg_delta_s_mean"]])
-
-
-def parse_seeds(text: str) -> tuple[int, ...]:
-    """An argparse ``type``: ``0,1,2`` or ``10-19`` (or both, comma-separated), distinct ints >= 0."""
-    seeds: list[int] = []
-    try:
-        for part in text.split(","):
-            low, sep, high = part.strip().partition("-")
-            seeds += list(range(int(low), int(high) + 1)) if sep else [int(low)]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seeds like 0,1,2 or 10-19, got {text!r}") from None
-    if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
-        raise argparse.ArgumentTypeError(f"seeds must be distinct ints >= 0, got {text!r}")
-    return tuple(seeds)
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Registers the ``search`` command."""
-    parser = subparsers.add_parser(
-        "search", help="multi-objective search of SelfEx's constants and readings, checked on held-out seeds",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("--trials", type=positive_int, required=True, help="completed trials wanted in the study")
-    parser.add_argument("--seeds", type=parse_seeds, default=(0, 1, 2), help="training seeds (default 0,1,2)")
-    parser.add_argument("--holdout-seeds", type=parse_seeds, default=tuple(range(10, 20)),
-                        help="held-out seeds for the Pareto front (default 10-19)")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per run (default 50)")
-    parser.add_argument("--sampler-seed", type=int, default=0, help="seeds TPE (default 0)")
-    parser.add_argument("--storage", help="optuna storage URL (default sqlite:///DIR/study.db)")
-    parser.add_argument("--upper-bound", type=Path, help="an upper_bound.json (selfex upper-bound) to plot")
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
-    parser.add_argument("--out", type=Path, required=True, help="output folder DIR")
-    add_executor_arguments(parser)
-    parser.set_defaults(handler=main)
-
-
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex search``."""
-    from selfex_marl.experiments.reproduce import prepare_out
-
-    if set(args.seeds) & set(args.holdout_seeds):
-        raise ValueError(f"--holdout-seeds must not repeat training seeds: {sorted(set(args.seeds) & set(args.holdout_seeds))}")
-    runs_dir = prepare_out(args.out)
-    storage = args.storage or f"sqlite:///{(args.out / 'study.db').resolve()}"
-    if storage.startswith("sqlite:///"):
-        ensure_writable(storage[len("sqlite:///"):], "--storage")
-    pre = run_pre_experiment(config, SelfExConfig(), cache_dir=args.cache_dir)
-    settings = Settings(config, tuple(args.seeds), tuple(args.holdout_seeds), args.intervals, pre.key,
-                        code_digest(CODE_PATHS))
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = open_study(storage, settings, args.sampler_seed)
-    executor = executor_from(args)
-    interrupt_on_sigterm()
-    print(f"search: {args.trials} trials x {len(settings.seeds)} seeds x {args.intervals} intervals on "
-          f"{executor.describe()}; study {storage}")
-    try:
-        with executor:
-            added = optimise(study, settings, executor, runs_dir, args.trials, args.cache_dir)
-            print(f"{added} trials completed now")
-            report = write_report(args.out, study, settings, executor, runs_dir, args.cache_dir, args.upper_bound)
-    except KeyboardInterrupt:
-        print(f"interrupted: finished trials are in {storage}, runs in {runs_dir}; "
-              f"the same command resumes", file=sys.stderr)
-        return INTERRUPTED
-    print(report)
-    return 0
-

@@ -35,11 +35,11 @@ import optuna  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
-from selfex_marl.experiments.executor import Executor  # noqa: E402
-from selfex_marl.experiments.io import write_json, write_text  # noqa: E402
 from selfex_marl.experiments.paper import TABLE_2  # noqa: E402
 from selfex_marl.experiments.reproduce_runs import RunSpec, load_record, run_specs  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
+from selfex_marl.runtime.executor import Executor  # noqa: E402
+from selfex_marl.runtime.io import write_json, write_text  # noqa: E402
 
 if TYPE_CHECKING:
     from selfex_marl.experiments.search import Settings

@@ -1,4 +1,4 @@
-"""``selfex upper-bound``: the best open-loop controller from Table 1's pieces, found offline.
+"""The upper bound (``selfex upper-bound``): the best open-loop controller from Table 1's pieces, found offline.
 
 How far is SelfEx from what the creature allows? A centralised search that sees the
 whole creature and the simulator (everything SelfEx's units do not) looks for the
@@ -22,7 +22,6 @@ settings replays from disk: CMA-ES is seeded and its candidates then repeat.
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from dataclasses import dataclass, replace
@@ -34,11 +33,10 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.arguments import positive_int
-from selfex_marl.experiments.executor import Executor, add_executor_arguments, executor_from, interrupt_on_sigterm
-from selfex_marl.experiments.io import code_digest, write_json
 from selfex_marl.experiments.reproduce_runs import CODE_PATHS, RunSpec, load_record, run_specs
-from selfex_marl.experiments.runner import OPEN_LOOP
+from selfex_marl.runtime.executor import Executor
+from selfex_marl.runtime.io import code_digest
+from selfex_marl.runtime.runner import OPEN_LOOP
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 
 ENERGY_BUDGET = 10.0
@@ -194,47 +192,3 @@ def _assignment(forces: NDArray[np.float64]) -> list[int] | None:
             return None
         out.append(matches[0])
     return out
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Registers the ``upper-bound`` command."""
-    parser = subparsers.add_parser(
-        "upper-bound", help="offline CMA-ES search of the best fixed mix of Table 1's pieces under EnC_tot <= 10",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("--mode", choices=MODES, default="columns", help="what each unit's controller is (default columns)")
-    parser.add_argument("--evaluations", type=positive_int, default=120, help="simulated runs at most (default 120)")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per run (default 50)")
-    parser.add_argument("--seed", type=int, default=0, help="seeds CMA-ES (default 0)")
-    parser.add_argument("--start", type=Path, help="forces mode: start from the best of this upper-bound JSON")
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder (unused: no SelfEx here)")
-    parser.add_argument("--out", type=Path, required=True, help="output folder: upper_bound.json and runs/")
-    add_executor_arguments(parser)
-    parser.set_defaults(handler=main)
-
-
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex upper-bound``."""
-    import json
-
-    from selfex_marl.experiments.reproduce import prepare_out
-
-    runs_dir = prepare_out(args.out)
-    start = None
-    if args.start is not None:
-        start = np.array(json.loads(args.start.read_text())["best"]["forces"], dtype=np.float64)
-    interrupt_on_sigterm()
-    with executor_from(args) as executor:
-        print(f"upper bound ({args.mode}): at most {args.evaluations} runs on {executor.describe()}")
-        try:
-            result = search(config, executor, runs_dir, mode=args.mode, evaluations=args.evaluations,
-                            intervals=args.intervals, seed=args.seed, start=start, cache_dir=args.cache_dir)
-        except KeyboardInterrupt:
-            print(f"interrupted: the runs so far are in {runs_dir}; the same command resumes", file=sys.stderr)
-            return 130
-    write_json(args.out / "upper_bound.json", result)
-    best = result["best"]
-    print(f"best fixed mix: EnC_tot {best['energy']:.2f}, avgΔS {best['avg_delta_s']:.4f} "
-          f"after {result['evaluations']} runs; units play {best['assignment'] or 'free forces'}")
-    print(f"wrote {args.out / 'upper_bound.json'}")
-    return 0

@@ -18,7 +18,6 @@ what has not started and stops what runs (their unfinished runs are lost, none e
 
 from __future__ import annotations
 
-import argparse
 import os
 import signal
 from abc import ABC, abstractmethod
@@ -27,15 +26,24 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing import get_context
 from typing import Any
 
-from selfex_marl.experiments.arguments import positive_int
-
-LOCAL_RAY = "local"
-"""``--ray`` without an address: start a Ray instance on this machine."""
 
 
 def ignore_sigint() -> None:
     """Worker initialiser: Ctrl-C is the parent's to handle (it stops the workers)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def make_executor(workers: int | None = None, ray: str | None = None) -> Executor:
+    """Local processes (``ray=None``), a local Ray instance (``ray=""``) or the Ray cluster at ``ray``.
+
+    Args:
+        workers: runs at once; default all cores (on a cluster: its CPUs).
+    """
+    if ray is None:
+        return LocalExecutor(workers or os.cpu_count() or 1)
+    if ray == "":
+        return RayExecutor(workers or os.cpu_count() or 1)
+    return RayExecutor(workers, address=ray)
 
 
 def interrupt_on_sigterm() -> None:
@@ -177,20 +185,3 @@ class RayExecutor(Executor):
     def describe(self) -> str:
         where = "a local Ray instance" if self._address is None else f"the Ray cluster at {self._address}"
         return f"{self.workers} Ray worker(s) on {where}"
-
-
-def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
-    """Adds ``--workers`` and ``--ray [ADDRESS]``."""
-    parser.add_argument("--workers", type=positive_int, default=None,
-                        help=f"runs at once (default all cores: {os.cpu_count()}; with --ray ADDRESS the cluster's CPUs)")
-    parser.add_argument("--ray", nargs="?", const=LOCAL_RAY, default=None, metavar="ADDRESS",
-                        help="run on Ray (pip install 'selfex-marl[ray]'): a local instance, or the cluster at ADDRESS")
-
-
-def executor_from(args: argparse.Namespace) -> Executor:
-    """The executor ``--workers`` and ``--ray`` ask for."""
-    if args.ray is None:
-        return LocalExecutor(args.workers or os.cpu_count() or 1)
-    if args.ray == LOCAL_RAY:
-        return RayExecutor(args.workers or os.cpu_count() or 1)
-    return RayExecutor(args.workers, address=args.ray)

@@ -9,7 +9,8 @@ import pytest
 
 from selfex_marl.agents import SelfExConfig
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.executor import LOCAL_RAY, LocalExecutor, RayExecutor, add_executor_arguments, executor_from
+from selfex_marl.cli.arguments import LOCAL_RAY, add_executor_arguments, executor_from
+from selfex_marl.runtime.executor import LocalExecutor, RayExecutor
 from selfex_marl.experiments.reproduce_runs import RunSpec, run_specs
 
 PHYSICS = CreatureConfig(n_units=4)  # the shared small pre-experiment's creature
