@@ -10,7 +10,7 @@ fi
 STAMP="$VENV/.selfex-installed"
 if [ ! -f "$STAMP" ] || [ "$ROOT/pyproject.toml" -nt "$STAMP" ]; then
     "$VENV/bin/python" -m pip install --quiet --upgrade pip
-    "$VENV/bin/python" -m pip install --quiet -e "$ROOT[test]"
+    "$VENV/bin/python" -m pip install --quiet -e "$ROOT[test,ray]"  # ray: the Ray executor's test runs in CI
     touch "$STAMP"
 fi
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
