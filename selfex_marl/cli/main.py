@@ -8,10 +8,10 @@ from collections.abc import Sequence
 from dataclasses import fields
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.cli import baselines, calibrate, pre_experiment, reproduce, run, search, upper_bound
+from selfex_marl.cli import baselines, calibrate, pre_experiment, reproduce, run, search, upper_bound, walls
 from selfex_marl.config import ConfigError, CreatureConfig
 
-COMMANDS = (baselines, run, pre_experiment, calibrate, reproduce, search, upper_bound)
+COMMANDS = (baselines, run, pre_experiment, calibrate, reproduce, search, upper_bound, walls)
 """Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""
 
 

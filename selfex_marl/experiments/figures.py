@@ -157,3 +157,27 @@ def figure7(path: Path, selfex: Sequence[dict[str, Any]], patterns: dict[str, di
     cumulative.set_title("energy consumed so far")
     cumulative.legend(fontsize=8)
     return _save(fig, path)
+
+
+def paths_by_controller(path: Path, records: dict[str, Sequence[dict[str, Any]]], arena_size: float,
+                        edge: float) -> Path:
+    """One panel per controller: every run's centre path in the arena (a colour per run), walls in red."""
+    columns = 4
+    rows = -(-len(records) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 4.2 * rows), squeeze=False)
+    for ax, (label, runs) in zip(axes.flat, records.items()):
+        _draw_arena(ax, arena_size, edge)
+        colours = plt.cm.tab10(np.linspace(0, 1, max(len(runs), 1), endpoint=False))
+        for colour, record in zip(colours, runs):
+            xz = centroid_xz(record) / edge
+            ax.plot(xz[:, 0], xz[:, 1], color=colour, linewidth=1.0, alpha=0.85)
+            ax.plot(*xz[-1], "o", color=colour, markersize=3)
+            contact = np.flatnonzero(record["walls"]["contact"]) + 1
+            if len(contact):
+                ax.plot(xz[contact, 0], xz[contact, 1], "x", color=WALL_COLOUR, markersize=3, alpha=0.4)
+        ax.plot(0, 0, "o", color="black", markersize=4)
+        ax.set_title(f"{label}: {len(runs)} run{'s' if len(runs) > 1 else ''}", fontsize=10)
+    for ax in list(axes.flat)[len(records):]:
+        ax.set_visible(False)
+    fig.suptitle("Paths of the creature's centre (dot: end, red x: a unit touches a wall)")
+    return _save(fig, path)

@@ -1,0 +1,74 @@
+"""``selfex walls``: the command line of :mod:`selfex_marl.experiments.walls`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.cli.arguments import add_executor_arguments, executor_from, positive_int, seed_list
+from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments import walls
+from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.experiments.reproduce import INTERRUPTED, prepare_out
+from selfex_marl.experiments.reproduce_runs import CODE_PATHS
+from selfex_marl.experiments.tables import header_lines
+from selfex_marl.runtime.executor import interrupt_on_sigterm
+from selfex_marl.runtime.io import code_digest
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Registers the ``walls`` command."""
+    parser = subparsers.add_parser(
+        "walls", help="obstacle avoidance over seeds: SelfEx (default and best config) beside each pattern",
+        description=walls.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--best", type=Path, help="a best.json of selfex search: its config runs too, as 'best'")
+    parser.add_argument("--seeds", type=seed_list, default=tuple(range(10, 20)), help="seeds (default 10-19)")
+    parser.add_argument("--intervals", type=positive_int, default=190, help="intervals per run (default 190)")
+    parser.add_argument("--stuck-threshold", type=float, default=0.05,
+                        help="avgΔS (cube edges) below which an interval at a wall counts as stuck (default 0.05)")
+    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
+    parser.add_argument("--out", type=Path, required=True, help="output folder: walls.md, walls.json, walls.png, runs/")
+    add_executor_arguments(parser)
+    parser.set_defaults(handler=main)
+
+
+def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+    """Runs ``selfex walls``."""
+    runs_dir = prepare_out(args.out)
+    configs = {"SelfEx default": args.selfex_config}
+    if args.best is not None:
+        configs["SelfEx best"] = SelfExConfig(**{**json.loads(args.best.read_text())["selfex"]})
+    pre = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir)
+    plan = walls.plan(config, configs, args.seeds, args.intervals, pre.key, code_digest(CODE_PATHS))
+    total = sum(len(specs) for specs in plan.values())
+    executor = executor_from(args)
+    interrupt_on_sigterm()
+    print(f"walls: {total} runs of {args.intervals} intervals on {executor.describe()}")
+    bar = tqdm(total=total, desc="walls", unit="run", file=sys.stderr, dynamic_ncols=True)
+    try:
+        with executor:
+            records = walls.measure(executor, plan, runs_dir, args.cache_dir, lambda spec, record: bar.update(1))
+    except KeyboardInterrupt:
+        print(f"interrupted: finished runs are in {runs_dir}; the same command resumes", file=sys.stderr)
+        return INTERRUPTED
+    finally:
+        bar.close()
+    settings = {"seeds": ", ".join(map(str, args.seeds)), "intervals": args.intervals,
+                **{f"{label} SelfExConfig": ", ".join(f"`{k}={v}`" for k, v in vars_of(c).items())
+                   for label, c in configs.items()}}
+    walls.write(args.out, records, config, args.intervals, args.stuck_threshold, header_lines(config, settings))
+    print((args.out / "walls.md").read_text().split("## Every run")[0])
+    print(f"wrote {args.out}/walls.md, walls.json, walls.png")
+    return 0
+
+
+def vars_of(config: SelfExConfig) -> dict[str, object]:
+    """The fields of ``config`` that differ from the defaults."""
+    default = SelfExConfig()
+    return {f: getattr(config, f) for f in config.__dataclass_fields__ if getattr(config, f) != getattr(default, f)}
