@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from contextlib import nullcontext
 from pathlib import Path
 
 import optuna
 
-from selfex_marl.cli.arguments import positive_int
+from selfex_marl.cli.arguments import add_executor_arguments, executor_from, positive_int
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.calibration import (
     DEFAULT_STORAGE,
@@ -45,6 +46,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="seeds the sampler and the environment (default 0)")
     parser.add_argument("--json", metavar="PATH", help="write the best trial's report here")
+    add_executor_arguments(parser)  # without --workers or --ray, the patterns run here one after another
     parser.set_defaults(handler=main)
 
 
@@ -67,10 +69,12 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     if args.json:
         ensure_writable(args.json, "--json")
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = run_study(
-        args.trials, storage=args.storage, study_name=args.study_name, intervals=args.intervals,
-        seed=args.seed, base=config, callbacks=[_print_trial],
-    )
+    executor = executor_from(args) if args.workers or args.ray else None
+    with executor or nullcontext():  # an executor stops its workers on Ctrl-C
+        study = run_study(
+            args.trials, storage=args.storage, study_name=args.study_name, intervals=args.intervals,
+            seed=args.seed, base=config, callbacks=[_print_trial], executor=executor,
+        )
     try:
         report = best_report(study)
     except ValueError as exc:

@@ -47,6 +47,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.baselines import run_pattern
 from selfex_marl.experiments.paper import TABLE_2
 from selfex_marl.patterns import PATTERN_NAMES
+from selfex_marl.runtime.executor import Executor
 
 PAPER_TARGETS: dict[str, float] = {name: TABLE_2[name]["avg_delta_s"] for name in PATTERN_NAMES}
 """Table 2's avgΔS of each pre-coded pattern (cube edges per interval): what we fit."""
@@ -164,16 +165,25 @@ def relative_errors(measured: Mapping[str, float], targets: Mapping[str, float])
     return out
 
 
-def measure_patterns(config: CreatureConfig, intervals: int, seed: int = 0) -> dict[str, float]:
+def measure_patterns(config: CreatureConfig, intervals: int, seed: int = 0,
+                     executor: Executor | None = None) -> dict[str, float]:
     """Plays every pre-coded pattern for ``intervals`` intervals; returns its avgΔS.
+
+    Args:
+        executor: plays the five patterns at once; None plays them here, one after another.
 
     Raises:
         CalibrationPhysicsError: the physics blew up in some pattern (the message names it).
     """
     config = replace(config, max_intervals=intervals)
+    if executor is None:
+        runs = {name: run_pattern(name, config, seed) for name in PATTERN_NAMES}
+    else:
+        futures = {name: executor.submit(run_pattern, name, config, seed) for name in PATTERN_NAMES}
+        runs = {name: future.result() for name, future in futures.items()}
     measured = {}
     for name in PATTERN_NAMES:
-        metrics = run_pattern(name, config, seed=seed)
+        metrics = runs[name]
         if metrics.physics_error:
             raise CalibrationPhysicsError(f"{name}: {metrics.physics_error} after {metrics.intervals} intervals")
         measured[name] = metrics.summary()["avg_delta_s"]
@@ -185,7 +195,7 @@ def config_for(params: Mapping[str, float], base: CreatureConfig) -> CreatureCon
     return replace(base, **dict(params))
 
 
-def make_objective(base: CreatureConfig, intervals: int, seed: int = 0):
+def make_objective(base: CreatureConfig, intervals: int, seed: int = 0, executor: Executor | None = None):
     """Returns the optuna objective: :func:`calibration_error` of a trial's constants.
 
     Each trial stores its measured avgΔS (``measured``) and relative errors as user
@@ -196,7 +206,7 @@ def make_objective(base: CreatureConfig, intervals: int, seed: int = 0):
     def objective(trial: optuna.Trial) -> float:
         params = {r.name: r.suggest(trial) for r in SEARCH_SPACE}
         try:
-            measured = measure_patterns(config_for(params, base), intervals, seed)
+            measured = measure_patterns(config_for(params, base), intervals, seed, executor)
         except CalibrationPhysicsError as exc:
             trial.set_user_attr("physics_error", str(exc))
             return PHYSICS_ERROR_PENALTY
@@ -222,8 +232,11 @@ def run_study(
     seed: int = 0,
     base: CreatureConfig | None = None,
     callbacks: list | None = None,
+    executor: Executor | None = None,
 ) -> optuna.Study:
     """Runs ``trials`` more trials of the calibration study; returns the study.
+
+    With an ``executor`` a trial's five patterns run at once (same results).
 
     A study in ``storage`` (an optuna storage URL; ``None`` keeps it in memory) under
     ``study_name`` is continued, not restarted. On a fresh study the first trial is the
@@ -262,7 +275,7 @@ def run_study(
             study.enqueue_trial(reference, user_attrs={"reference": "base config"})
     study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials))
     if trials:
-        study.optimize(make_objective(base, intervals, seed), n_trials=trials, callbacks=callbacks)
+        study.optimize(make_objective(base, intervals, seed, executor), n_trials=trials, callbacks=callbacks)
     return study
 
 

@@ -92,7 +92,7 @@ def test_physics_flags_reproduce_the_values():
 
 # -- the study, with a fast stand-in for the physics --------------------------------------
 
-def _fake_measure(config, intervals, seed=0):
+def _fake_measure(config, intervals, seed=0, executor=None):
     """A smooth stand-in: every pattern moves in proportion to force over friction."""
     value = 0.05 * config.force_scale / config.friction / (1 + 0.01 * config.joint_damping)
     return {name: value for name in PATTERN_NAMES}
@@ -191,3 +191,12 @@ def test_cli_refuses_an_unwritable_storage_before_running(tmp_path):
     assert result.returncode == 2
     assert "--storage" in result.stderr and "cannot be written" in result.stderr
     assert "trial 0" not in result.stdout
+
+
+def test_measure_patterns_on_an_executor_gives_the_same_values() -> None:
+    from selfex_marl.experiments.calibration import measure_patterns
+    from selfex_marl.runtime.executor import LocalExecutor
+
+    config = CreatureConfig(n_units=4)
+    with LocalExecutor(2) as executor:
+        assert measure_patterns(config, 2, executor=executor) == measure_patterns(config, 2)
