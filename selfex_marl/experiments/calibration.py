@@ -206,7 +206,9 @@ def make_objective(base: CreatureConfig, intervals: int, seed: int = 0, executor
     def objective(trial: optuna.Trial) -> float:
         params = {r.name: r.suggest(trial) for r in SEARCH_SPACE}
         try:
-            measured = measure_patterns(config_for(params, base), intervals, seed, executor)
+            config = config_for(params, base)
+            measured = (measure_patterns(config, intervals, seed) if executor is None
+                        else measure_patterns(config, intervals, seed, executor=executor))
         except CalibrationPhysicsError as exc:
             trial.set_user_attr("physics_error", str(exc))
             return PHYSICS_ERROR_PENALTY

@@ -92,7 +92,7 @@ def test_physics_flags_reproduce_the_values():
 
 # -- the study, with a fast stand-in for the physics --------------------------------------
 
-def _fake_measure(config, intervals, seed=0, executor=None):
+def _fake_measure(config, intervals, seed=0):
     """A smooth stand-in: every pattern moves in proportion to force over friction."""
     value = 0.05 * config.force_scale / config.friction / (1 + 0.01 * config.joint_damping)
     return {name: value for name in PATTERN_NAMES}
