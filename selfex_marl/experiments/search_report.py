@@ -189,10 +189,10 @@ def plot_front(path: Path, trials: list, rows: list[dict[str, Any]], patterns: d
                 xerr=[_finite(r["holdout"]["energy_std"]) for r in ordered],
                 yerr=[_finite(r["holdout"]["avg_delta_s_std"]) for r in ordered],
                 fmt="s", color="tab:orange", ms=4, elinewidth=0.6, label="front, held-out seeds (± σ)")
-    for name, s in patterns.items():
+    for i, (name, s) in enumerate(patterns.items()):
         ax.scatter(s["energy_mean"], s["avg_delta_s_mean"], marker="^", color="black", zorder=3)
-        ax.annotate(name, (s["energy_mean"], s["avg_delta_s_mean"]), textcoords="offset points", xytext=(4, 4),
-                    fontsize=8)
+        ax.annotate(name, (s["energy_mean"], s["avg_delta_s_mean"]), textcoords="offset points",
+                    xytext=(4, 4 if i % 2 == 0 else -10), fontsize=8)  # alternate: Type1 and Type4 sit close
     paper = TABLE_2["SelfEx"]
     ax.scatter(paper["energy"], paper["avg_delta_s"], marker="*", s=160, color="tab:red", zorder=4,
                label=f"paper's SelfEx ({paper['energy']} / {paper['avg_delta_s']})")
