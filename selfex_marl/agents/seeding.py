@@ -7,7 +7,7 @@ records spread over orientations become antibodies.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,6 +102,21 @@ def with_pattern_expectations(repertoire: Repertoire, pattern_means: NDArray[np.
     expected = repertoire.expected_distance.copy()
     expected[seeded] = means[repertoire.origin[seeded]]
     return Repertoire(repertoire.conditions, repertoire.actions, expected, repertoire.energy, repertoire.origin)
+
+
+def expected_as(repertoire: Repertoire, seeding: str, pattern_means: Mapping[str, NDArray[np.float64]]) -> Repertoire:
+    """The repertoire with ΔS_exp as ``SelfExConfig.expected_seeding`` reads it.
+
+    Args:
+        seeding: ``"perturbed"`` (the repertoire as seeded), ``"unperturbed"`` or ``"pattern_mean"``.
+        pattern_means: ``"perturbed"`` and ``"unperturbed"`` -> this unit's mean ΔS per pattern id.
+
+    Raises:
+        KeyError: the means this reading needs are missing.
+    """
+    if seeding == "perturbed":
+        return repertoire
+    return with_pattern_expectations(repertoire, pattern_means["unperturbed" if seeding == "unperturbed" else "perturbed"])
 
 
 def _farthest_points(orientations: NDArray[np.float64], count: int, rng: np.random.Generator) -> NDArray[np.intp]:

@@ -21,26 +21,25 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from selfex_marl.agents import repertoire_store
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.agents.seeding import PatternRecords, seed_repertoire, with_pattern_expectations
+from selfex_marl.agents.seeding import PatternRecords, expected_as, seed_repertoire
 from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.runtime.io import code_digest
+from selfex_marl.runtime.io import code_digest, write_bytes
 from selfex_marl.observation import ORIENTATION
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 
 CACHE_ENV = "SELFEX_CACHE_DIR"
-_REPERTOIRE_FIELDS = ("conditions", "actions", "expected_distance", "energy", "origin")
 CODE_PATHS = (
     "config.py", "patterns.py", "observation.py", "envs", "agents/antibody.py", "agents/seeding.py",
-    "agents/equations.py", "experiments/pre_experiment.py",
+    "agents/equations.py", "agents/repertoire_store.py", "experiments/pre_experiment.py",
 )
 """The sources the repertoires come from: their digest is part of the cache key."""
 
@@ -149,7 +148,9 @@ def run_pre_experiment(
     key = cache_key(physics, settings, selfex)
     path = directory / f"pre_experiment-{key}.npz"
     if path.exists() and not refresh:
-        return PreExperimentResult(_seeded(*_load(path, physics.n_units), selfex), path, True, key)
+        repertoires = repertoire_store.load_all(path, physics.n_units)
+        means = repertoire_store.load_pattern_means(path)
+        return PreExperimentResult(_seeded(repertoires, means, selfex), path, True, key)
     records = record_patterns(physics, settings)
     rng = np.random.default_rng(settings.seed)
     repertoires = tuple(seed_repertoire(unit_records, selfex.antibodies_per_pattern, rng) for unit_records in records)
@@ -159,39 +160,12 @@ def run_pre_experiment(
         "unperturbed": np.array([[r.observed_distance.mean() for r in unit] for unit in unperturbed]),
     }
     directory.mkdir(parents=True, exist_ok=True)
-    _save(path, repertoires, means)
+    write_bytes(path, repertoire_store.encode(repertoires, means))
     return PreExperimentResult(_seeded(repertoires, means, selfex), path, False, key)
 
 
 def _seeded(repertoires: tuple[Repertoire, ...], means: dict[str, np.ndarray],
             selfex: SelfExConfig) -> tuple[Repertoire, ...]:
-    """The repertoires with ΔS_exp as ``selfex.expected_seeding`` reads it.
-
-    ``means[kind][unit, pattern]``: the unit's mean ΔS under the pattern, over the perturbed
-    intervals (``"perturbed"``) or a run without perturbations (``"unperturbed"``).
-    """
-    if selfex.expected_seeding == "perturbed":
-        return repertoires
-    kind = "unperturbed" if selfex.expected_seeding == "unperturbed" else "perturbed"
-    return tuple(with_pattern_expectations(rep, means[kind][unit]) for unit, rep in enumerate(repertoires))
-
-
-def _save(path: Path, repertoires: tuple[Repertoire, ...], means: dict[str, np.ndarray]) -> None:
-    arrays = {f"{i}_{name}": getattr(r, name) for i, r in enumerate(repertoires) for name in _REPERTOIRE_FIELDS}
-    arrays.update({f"mean_{kind}": values for kind, values in means.items()})
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            np.savez(handle, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _load(path: Path, n_units: int) -> tuple[tuple[Repertoire, ...], dict[str, np.ndarray]]:
-    with np.load(path) as data:
-        repertoires = tuple(Repertoire(**{name: data[f"{i}_{name}"] for name in _REPERTOIRE_FIELDS})
-                            for i in range(n_units))
-        return repertoires, {kind: data[f"mean_{kind}"] for kind in ("perturbed", "unperturbed")}
-
+    """The repertoires with ΔS_exp as ``selfex.expected_seeding`` reads it."""
+    return tuple(expected_as(rep, selfex.expected_seeding, {kind: m[unit] for kind, m in means.items()})
+                 for unit, rep in enumerate(repertoires))

@@ -30,7 +30,7 @@ from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import write_json
 from selfex_marl.experiments.obstacles import WallContactObserver
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.runtime.runner import run_episode
+from selfex_marl.runtime import run_episode
 from selfex_marl.patterns import PATTERN_NAMES
 
 RECORD_FORMAT = 1
@@ -182,7 +182,7 @@ def play_run(spec: RunSpec, cache_dir: str | None) -> dict[str, Any]:
         repertoires = pre.repertoires
     walls = WallContactObserver()
     result = run_episode(
-        spec.controller, spec.physics, spec.seed, intervals=spec.intervals,
+        spec.controller, replace(spec.physics, max_intervals=spec.intervals), spec.seed,
         selfex_config=spec.selfex, repertoires=repertoires, observers=[walls], forces=spec.forces_array(),
     )
     unit_xz = np.round(ground_xz(np.stack(result.positions)), 5)
