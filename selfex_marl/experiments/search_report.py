@@ -114,7 +114,7 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
     rows = []
     for trial in front:
         holdout = _stats([records[p] for p in plan[trial.number]])
-        rows.append({"trial": trial.number, "selfex": _searched(configs[trial.number]),
+        rows.append({"trial": trial.number, "selfex": asdict(configs[trial.number]),
                      "train": trial.user_attrs["train"], "holdout": holdout, "headline": judge(holdout, target)})
     default_holdout = _stats([records[p] for p in plan["default"]])
     default_train = next((t.user_attrs.get("train") for t in study.trials
@@ -146,19 +146,14 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
             f"{target['best_pattern_avg_delta_s']:.3f}).\nwrote {out}/pareto.csv, front.png, best.json")
 
 
-def _searched(config: SelfExConfig) -> dict[str, Any]:
-    from selfex_marl.experiments.search import SPACE
-
-    values = asdict(config)
-    return {name: values[name] for name in [p.name for p in SPACE] + ["k_ext"]}
-
-
 CSV_STATS = ("energy_mean", "energy_std", "avg_delta_s_mean", "avg_delta_s_std")
 
 
 def format_csv(rows: list[dict[str, Any]]) -> str:
     """``pareto.csv``: one line per front configuration."""
-    names = list(rows[0]["selfex"]) if rows else []
+    from selfex_marl.experiments.search import SPACE
+
+    names = [p.name for p in SPACE] + ["k_ext"]  # what the search varies
     header = ["trial", *names, *(f"train_{s}" for s in CSV_STATS), *(f"holdout_{s}" for s in CSV_STATS),
               "meets_headline", "shortfall"]
     buffer = io.StringIO()
