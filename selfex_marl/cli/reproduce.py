@@ -9,7 +9,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from selfex_marl.cli.arguments import add_executor_arguments, executor_from, positive_int
+from selfex_marl.cli.arguments import (
+    add_cache_dir,
+    add_command,
+    add_executor_arguments,
+    executor_from,
+    positive_int,
+)
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import reproduce, upper_bound
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
@@ -21,20 +27,22 @@ from selfex_marl.runtime.io import code_digest, write_json
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``reproduce`` command."""
-    parser = subparsers.add_parser(
-        "reproduce", help="the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)",
-        description=reproduce.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    parser = add_command(
+        subparsers, "reproduce", summary="the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)",
+        description=reproduce.__doc__,
+        examples=["selfex reproduce --out out/reproduce", "selfex reproduce --out out/quick --runs 2 --intervals 10 "
+                  "--long-intervals 20   # a few minutes"],
     )
-    parser.add_argument("--runs", type=positive_int, default=10, help="SelfEx (and ablation) seeds 0..RUNS-1 (default 10)")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per Table 2 run (default 50)")
+    parser.add_argument("--runs", type=positive_int, default=10, help="SelfEx (and ablation) seeds 0..RUNS-1")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per Table 2 run")
     parser.add_argument("--long-intervals", type=positive_int, default=190,
-                        help="intervals of the long runs: Figure 6 and the walls (default 190)")
+                        help="intervals of the long runs: Figure 6 and the walls")
     add_executor_arguments(parser)
     parser.add_argument("--stuck-threshold", type=float, default=0.05,
-                        help="avgΔS (cube edges) below which an interval at a wall counts as stuck (default 0.05)")
+                        help="avgΔS (cube edges) below which an interval at a wall counts as stuck")
     parser.add_argument("--upper-bound-evaluations", type=int, default=120,
-                        help="runs of the offline CMA-ES search for Table 2's upper-bound row (default 120; 0: no row)")
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
+                        help="runs of the offline CMA-ES search for Table 2's upper-bound row (0: no row)")
+    add_cache_dir(parser)
     parser.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
     parser.set_defaults(handler=main)
 

@@ -9,7 +9,14 @@ from pathlib import Path
 import optuna
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.cli.arguments import add_executor_arguments, executor_from, positive_int, seed_list
+from selfex_marl.cli.arguments import (
+    add_cache_dir,
+    add_command,
+    add_executor_arguments,
+    executor_from,
+    positive_int,
+    seed_list,
+)
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import search
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
@@ -22,19 +29,21 @@ from selfex_marl.runtime.io import code_digest, ensure_writable
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``search`` command."""
-    parser = subparsers.add_parser(
-        "search", help="multi-objective search of SelfEx's constants and readings, checked on held-out seeds",
-        description=search.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    parser = add_command(
+        subparsers, "search", summary="multi-objective search of SelfEx's constants and readings, checked on held-out seeds",
+        description=search.__doc__,
+        examples=["selfex search --trials 200 --seeds 0,1,2 --holdout-seeds 10-19 --out out/search --workers 2",
+                  "selfex search --trials 200 --out out/search --ray auto   # on a Ray cluster (docs/scaling.md)"],
     )
     parser.add_argument("--trials", type=positive_int, required=True, help="completed trials wanted in the study")
-    parser.add_argument("--seeds", type=seed_list, default=(0, 1, 2), help="training seeds (default 0,1,2)")
-    parser.add_argument("--holdout-seeds", type=seed_list, default=tuple(range(10, 20)),
-                        help="held-out seeds for the Pareto front (default 10-19)")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per run (default 50)")
-    parser.add_argument("--sampler-seed", type=int, default=0, help="seeds TPE (default 0)")
+    parser.add_argument("--seeds", type=seed_list, default="0,1,2", help="training seeds")
+    parser.add_argument("--holdout-seeds", type=seed_list, default="10-19",
+                        help="held-out seeds for the Pareto front")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per run")
+    parser.add_argument("--sampler-seed", type=int, default=0, help="seeds TPE")
     parser.add_argument("--storage", help="optuna storage URL (default sqlite:///DIR/study.db)")
     parser.add_argument("--upper-bound", type=Path, help="an upper_bound.json (selfex upper-bound) to plot")
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
+    add_cache_dir(parser)
     parser.add_argument("--out", type=Path, required=True, help="output folder DIR")
     add_executor_arguments(parser)
     parser.set_defaults(handler=main)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from selfex_marl.cli.arguments import add_executor_arguments, executor_from, positive_int
+from selfex_marl.cli.arguments import add_cache_dir, add_command, add_executor_arguments, executor_from, positive_int
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import upper_bound
 from selfex_marl.experiments.reproduce import prepare_out
@@ -19,16 +19,18 @@ from selfex_marl.runtime.io import write_json
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``upper-bound`` command."""
-    parser = subparsers.add_parser(
-        "upper-bound", help="offline CMA-ES search of the best fixed mix of Table 1's pieces under EnC_tot <= 10",
-        description=upper_bound.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    parser = add_command(
+        subparsers, "upper-bound", summary="offline CMA-ES search of the best fixed mix of Table 1's pieces, EnC_tot <= 10",
+        description=upper_bound.__doc__,
+        examples=["selfex upper-bound --out out/upper-bound --evaluations 120 --workers 2",
+                  "selfex upper-bound --out out/upper-bound-forces --mode forces --start out/upper-bound/upper_bound.json"],
     )
-    parser.add_argument("--mode", choices=upper_bound.MODES, default="columns", help="what each unit's controller is (default columns)")
-    parser.add_argument("--evaluations", type=positive_int, default=120, help="simulated runs at most (default 120)")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per run (default 50)")
-    parser.add_argument("--seed", type=int, default=0, help="seeds CMA-ES (default 0)")
+    parser.add_argument("--mode", choices=upper_bound.MODES, default="columns", help="what each unit's controller is")
+    parser.add_argument("--evaluations", type=positive_int, default=120, help="simulated runs at most")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per run")
+    parser.add_argument("--seed", type=int, default=0, help="seeds CMA-ES")
     parser.add_argument("--start", type=Path, help="forces mode: start from the best of this upper-bound JSON")
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder (unused: no SelfEx here)")
+    add_cache_dir(parser)
     parser.add_argument("--out", type=Path, required=True, help="output folder: upper_bound.json and runs/")
     add_executor_arguments(parser)
     parser.set_defaults(handler=main)

@@ -10,7 +10,14 @@ from pathlib import Path
 from tqdm import tqdm
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.cli.arguments import add_executor_arguments, executor_from, positive_int, seed_list
+from selfex_marl.cli.arguments import (
+    add_cache_dir,
+    add_command,
+    add_executor_arguments,
+    executor_from,
+    positive_int,
+    seed_list,
+)
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import walls
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
@@ -23,16 +30,17 @@ from selfex_marl.runtime.io import code_digest
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``walls`` command."""
-    parser = subparsers.add_parser(
-        "walls", help="obstacle avoidance over seeds: SelfEx (default and best config) beside each pattern",
-        description=walls.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    parser = add_command(
+        subparsers, "walls", summary="obstacle avoidance over seeds: SelfEx (default and best config) beside each pattern",
+        description=walls.__doc__,
+        examples=["selfex walls --best out/search/best.json --seeds 10-19 --out out/walls --workers 2"],
     )
     parser.add_argument("--best", type=Path, help="a best.json of selfex search: its config runs too, as 'best'")
-    parser.add_argument("--seeds", type=seed_list, default=tuple(range(10, 20)), help="seeds (default 10-19)")
-    parser.add_argument("--intervals", type=positive_int, default=190, help="intervals per run (default 190)")
+    parser.add_argument("--seeds", type=seed_list, default="10-19", help="seeds")
+    parser.add_argument("--intervals", type=positive_int, default=190, help="intervals per run")
     parser.add_argument("--stuck-threshold", type=float, default=0.05,
-                        help="avgΔS (cube edges) below which an interval at a wall counts as stuck (default 0.05)")
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
+                        help="avgΔS (cube edges) below which an interval at a wall counts as stuck")
+    add_cache_dir(parser)
     parser.add_argument("--out", type=Path, required=True, help="output folder: walls.md, walls.json, walls.png, runs/")
     add_executor_arguments(parser)
     parser.set_defaults(handler=main)
