@@ -206,12 +206,13 @@ def optimise(study: optuna.Study, settings: Settings, executor: Executor, runs_d
 
     Raises:
         KeyboardInterrupt: after stopping the executor and requeueing the trials in flight.
+        RuntimeError: more than max(10, trials) trials failed in this call.
     """
     def complete() -> int:
         return len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
 
     start = complete()
-    done = start
+    done, failed = start, 0
     bar = tqdm(total=trials, initial=min(done, trials), desc="search", unit="trial", file=sys.stderr,
                disable=not progress, dynamic_ncols=True)
     flying: dict[int, _Trial] = {}
@@ -250,7 +251,10 @@ def optimise(study: optuna.Study, settings: Settings, executor: Executor, runs_d
                 finished = [entry for entry in flying.values() if entry.done]
             for entry in finished:
                 del flying[entry.trial.number]
-                _tell(study, entry)
+                if not _tell(study, entry):
+                    failed += 1
+                    if failed > max(10, trials):  # e.g. every setting blows the physics up
+                        raise RuntimeError(f"{failed} trials failed in this call; see the study's 'errors' attributes")
                 done = complete()
                 bar.update(max(0, min(done, trials) - bar.n))
     except KeyboardInterrupt:
@@ -262,14 +266,16 @@ def optimise(study: optuna.Study, settings: Settings, executor: Executor, runs_d
     return done - start
 
 
-def _tell(study: optuna.Study, entry: _Trial) -> None:
+def _tell(study: optuna.Study, entry: _Trial) -> bool:
+    """Tells the study the trial's means (True), or that it failed (False)."""
     broken = [f"seed {seed}: {why}" for seed, r in entry.records.items() if (why := _broken(r))]
     errors = entry.errors + broken
     if errors:
         entry.trial.set_user_attr("errors", errors)
         study.tell(entry.trial, state=optuna.trial.TrialState.FAIL)
         tqdm.write(f"trial {entry.trial.number} failed: {errors[0]}", file=sys.stderr)
-        return
+        return False
     stats = summarise([entry.records[spec.seed] for spec, _ in entry.specs])
     entry.trial.set_user_attr("train", stats)
     study.tell(entry.trial, [stats["energy_mean"], stats["avg_delta_s_mean"]])
+    return True
