@@ -6,10 +6,11 @@ import argparse
 import os
 import re
 import textwrap
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from selfex_marl.experiments.pre_experiment import CACHE_ENV
+from selfex_marl.runtime.io import writes_in_place
 from selfex_marl.runtime.executor import Executor, make_executor
 
 LOCAL_RAY = "local"
@@ -19,15 +20,56 @@ _ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
 _LITERAL = re.compile(r"``([^`]+)``")
 
 
-def positive_int(text: str) -> int:
-    """An argparse ``type``: an int >= 1 (``--intervals``, ``--runs``, ...)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an int >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+def int_at_least(low: int) -> Callable[[str], int]:
+    """An argparse ``type``: an int >= ``low``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an int >= {low}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+
+    return parse
+
+
+positive_int = int_at_least(1)
+"""``--intervals``, ``--runs``, ``--workers``, ``--trials`` ..."""
+non_negative_int = int_at_least(0)
+"""``--seed``."""
+
+
+def path_argument(text: str) -> Path:
+    """An argparse ``type``: a non-empty path (``--json ""`` would otherwise mean "no output")."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"must be a path, got {text!r}")
+    return Path(text)
+
+
+def check_distinct_outputs(outputs: Mapping[str, str | os.PathLike | None]) -> None:
+    """Refuses two options that would write one file (``--json X --rrd X``: one output lost).
+
+    ``outputs`` maps option names to paths (None: not given). Paths are compared after
+    resolving symlinks, and hard links by inode; devices and ``/dev/stdout`` may repeat.
+
+    Raises:
+        ValueError: naming both options and the path.
+    """
+    seen: dict[tuple, str] = {}
+    for option, path in outputs.items():
+        if path is None or writes_in_place(path):
+            continue
+        real = os.path.realpath(path)
+        try:
+            status = os.stat(real)
+            identity: tuple = (status.st_dev, status.st_ino)
+        except OSError:  # not there (yet): the path is its identity
+            identity = (real,)
+        if identity in seen:
+            raise ValueError(f"{seen[identity]} and {option} name the same file {str(path)!r}: one would be lost")
+        seen[identity] = option
 
 
 def plain(text: str, width: int = 88) -> str:
@@ -71,7 +113,7 @@ def add_command(subparsers: argparse._SubParsersAction, name: str, *, summary: s
 
 def add_cache_dir(parser: argparse.ArgumentParser) -> None:
     """Adds ``--cache-dir``, the pre-experiment's cache folder."""
-    parser.add_argument("--cache-dir", type=Path, metavar="DIR",
+    parser.add_argument("--cache-dir", type=path_argument, metavar="DIR",
                         help=f"pre-experiment cache folder (none given: ${CACHE_ENV}, else ~/.cache/selfex-marl)")
 
 

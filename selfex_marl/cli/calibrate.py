@@ -8,8 +8,17 @@ from contextlib import nullcontext
 from pathlib import Path
 
 import optuna
+from sqlalchemy.exc import SQLAlchemyError
 
-from selfex_marl.cli.arguments import add_command, add_executor_arguments, executor_from, positive_int
+from selfex_marl.cli.arguments import (
+    add_command,
+    add_executor_arguments,
+    check_distinct_outputs,
+    executor_from,
+    non_negative_int,
+    path_argument,
+    positive_int,
+)
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.calibration import (
     DEFAULT_STORAGE,
@@ -18,7 +27,7 @@ from selfex_marl.experiments.calibration import (
     format_report,
     run_study,
 )
-from selfex_marl.runtime.io import ensure_writable, write_json
+from selfex_marl.runtime.io import ensure_writable, exclusive_lock, write_json
 
 
 def _sqlite_path(storage: str) -> Path | None:
@@ -32,6 +41,38 @@ def _sqlite_path(storage: str) -> Path | None:
     return Path(path)
 
 
+def open_storage(url: str, must_hold: str | None = None) -> optuna.storages.BaseStorage:
+    """Opens the optuna storage at ``url`` (creating an ``sqlite:///`` file if missing).
+
+    Two ``calibrate`` runs opening a new sqlite file at once would both create its tables
+    (one fails with "table studies already exists"), so the opening holds a lock file
+    beside it (``.NAME.lock``).
+
+    Args:
+        must_hold: a study name the storage must already hold (``--trials 0`` reports
+            one); a new file is then not created.
+
+    Raises:
+        ValueError: the URL cannot be parsed or opened, the file is not a database, or it
+            holds no study ``must_hold``; the message names the URL.
+    """
+    database = _sqlite_path(url)
+    if must_hold is not None and database is not None and not database.exists():
+        raise ValueError(f"--storage {url!r}: no such file, so no study {must_hold!r} to report")
+    try:
+        if database is None:
+            storage = optuna.storages.RDBStorage(url)
+        else:
+            with exclusive_lock(database.parent / f".{database.name}.lock", f"--storage {url!r}", wait=True):
+                storage = optuna.storages.RDBStorage(url)
+    except (SQLAlchemyError, ImportError, ValueError, TypeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"--storage {url!r} cannot be opened: {first}") from None
+    if must_hold is not None and must_hold not in {s.study_name for s in storage.get_all_studies()}:
+        raise ValueError(f"--storage {url!r} holds no study {must_hold!r} to report (--trials 0 adds none)")
+    return storage
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``calibrate`` command."""
     parser = add_command(
@@ -41,15 +82,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                     "(docs/calibration.md).",
         examples=["selfex calibrate --trials 50", "selfex calibrate --trials 0   # report the stored study"],
     )
-    parser.add_argument("--trials", type=int, required=True,
+    parser.add_argument("--trials", type=non_negative_int, required=True,
                         help="trials to add to the study (0: report the stored study)")
     parser.add_argument("--storage", default=DEFAULT_STORAGE,
                         help="optuna storage URL; rerun with the same one to resume")
     parser.add_argument("--study-name", default=DEFAULT_STUDY_NAME,
                         help="study name inside the storage")
     parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern")
-    parser.add_argument("--seed", type=int, default=0, help="seeds the sampler and the environment")
-    parser.add_argument("--json", metavar="PATH", help="write the best trial's report here")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="seeds the sampler and the environment")
+    parser.add_argument("--json", metavar="PATH", type=path_argument, help="write the best trial's report here")
     add_executor_arguments(parser)  # without --workers or --ray, the patterns run here one after another
     parser.set_defaults(handler=main)
 
@@ -64,19 +105,19 @@ def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex calibrate``."""
-    if args.trials < 0:
-        raise ValueError(f"--trials must be >= 0, got {args.trials}")
+    """Runs ``selfex calibrate``; every check (storage, paths) comes before the first trial."""
     database = _sqlite_path(args.storage)
+    check_distinct_outputs({"--storage": database, "--json": args.json})
     if database is not None:
         ensure_writable(database, "--storage")
-    if args.json:
+    if args.json is not None:
         ensure_writable(args.json, "--json")
+    storage = open_storage(args.storage, must_hold=args.study_name if args.trials == 0 else None)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     executor = executor_from(args) if args.workers or args.ray else None
     with executor or nullcontext():  # an executor stops its workers on Ctrl-C
         study = run_study(
-            args.trials, storage=args.storage, study_name=args.study_name, intervals=args.intervals,
+            args.trials, storage=storage, study_name=args.study_name, intervals=args.intervals,
             seed=args.seed, base=config, callbacks=[_print_trial], executor=executor,
         )
     try:
@@ -87,7 +128,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     report["storage"] = args.storage
     print()
     print(format_report(report))
-    if args.json:
+    if args.json is not None:
         write_json(args.json, report)
         print(f"wrote {args.json}")
     return 0

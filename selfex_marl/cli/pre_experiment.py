@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from selfex_marl.cli.arguments import add_cache_dir, add_command
 from selfex_marl.config import CreatureConfig

@@ -14,15 +14,27 @@ from selfex_marl.cli.arguments import (
     add_command,
     add_executor_arguments,
     executor_from,
+    path_argument,
     positive_int,
 )
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import reproduce, upper_bound
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.reproduce import INTERRUPTED, prepare_out, report, run_all
-from selfex_marl.experiments.reproduce_runs import CODE_PATHS, RunSpec, load_record, plan_runs
-from selfex_marl.runtime.executor import interrupt_on_sigterm
-from selfex_marl.runtime.io import code_digest, write_json
+from selfex_marl.experiments.reproduce import (
+    LOCK_FILE,
+    prepare_out,
+    remove_stale,
+    report,
+    run_all,
+)
+from selfex_marl.experiments.reproduce_runs import (
+    CODE_PATHS,
+    RunSpec,
+    load_record,
+    plan_runs,
+)
+from selfex_marl.processes import describe, exit_status
+from selfex_marl.runtime.io import code_digest, exclusive_lock, write_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -43,7 +55,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--upper-bound-evaluations", type=int, default=120,
                         help="runs of the offline CMA-ES search for Table 2's upper-bound row (0: no row)")
     add_cache_dir(parser)
-    parser.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
+    parser.add_argument("--out", type=path_argument, required=True, help="output folder (created if missing)")
     parser.set_defaults(handler=main)
 
 
@@ -60,10 +72,20 @@ def validate(args: argparse.Namespace) -> None:
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex reproduce``."""
+    """Runs ``selfex reproduce``, refusing an ``--out`` another reproduction is writing to.
+
+    Raises:
+        BlockingIOError: another ``selfex reproduce`` holds ``--out``'s lock.
+    """
     validate(args)
     out: Path = args.out
     runs_dir = prepare_out(out)
+    with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}"):
+        remove_stale(runs_dir)
+        return _reproduce(args, config, out, runs_dir)
+
+
+def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs_dir: Path) -> int:
     started = time.perf_counter()
     selfex = args.selfex_config  # ``selfex --selfex FIELD=VALUE``
     pre = run_pre_experiment(config, selfex, cache_dir=args.cache_dir)
@@ -81,7 +103,6 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
             records[spec.file_name] = record
     reused = len(records)
     executor = executor_from(args)
-    interrupt_on_sigterm()
     print(f"{len(specs)} runs: {reused} reused from {runs_dir}, {len(todo)} to compute on {executor.describe()}")
     for spec, _ in todo:
         print(f"computing {spec.file_name}")
@@ -93,11 +114,11 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
                 bound = upper_bound.search(config, executor, runs_dir, evaluations=args.upper_bound_evaluations,
                                            intervals=args.intervals, cache_dir=args.cache_dir)
                 write_json(out / "upper_bound.json", bound)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as interrupt:
         finished = sum(1 for spec in specs if load_record(runs_dir / spec.file_name, spec.key) is not None)
-        print(f"interrupted: {finished} of {len(specs)} runs are saved in {runs_dir}; "
+        print(f"{describe(interrupt)}: {finished} of {len(specs)} runs are saved in {runs_dir}; "
               f"run the same command again to finish", file=sys.stderr)
-        return INTERRUPTED
+        return exit_status(interrupt)
     records.update(computed)
 
     summary = report(out, config, selfex, args, specs, records, pre, bound, runs_dir)

@@ -20,10 +20,10 @@ from selfex_marl.cli.arguments import (
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import search
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.reproduce import INTERRUPTED, prepare_out
+from selfex_marl.experiments.reproduce import prepare_out
 from selfex_marl.experiments.reproduce_runs import CODE_PATHS
 from selfex_marl.experiments.search_report import write_report
-from selfex_marl.runtime.executor import interrupt_on_sigterm
+from selfex_marl.processes import describe, exit_status
 from selfex_marl.runtime.io import code_digest, ensure_writable
 
 
@@ -63,7 +63,6 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = search.open_study(storage, settings, args.sampler_seed)
     executor = executor_from(args)
-    interrupt_on_sigterm()
     print(f"search: {args.trials} trials x {len(settings.seeds)} seeds x {args.intervals} intervals on "
           f"{executor.describe()}; study {storage}")
     try:
@@ -71,10 +70,10 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
             added = search.optimise(study, settings, executor, runs_dir, args.trials, args.cache_dir)
             print(f"{added} trials completed now")
             report = write_report(args.out, study, settings, executor, runs_dir, args.cache_dir, args.upper_bound)
-    except KeyboardInterrupt:
-        print(f"interrupted: finished trials are in {storage}, runs in {runs_dir}; "
+    except KeyboardInterrupt as interrupt:
+        print(f"{describe(interrupt)}: finished trials are in {storage}, runs in {runs_dir}; "
               f"the same command resumes", file=sys.stderr)
-        return INTERRUPTED
+        return exit_status(interrupt)
     print(report)
     return 0
 

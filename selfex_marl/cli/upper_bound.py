@@ -13,7 +13,7 @@ from selfex_marl.cli.arguments import add_cache_dir, add_command, add_executor_a
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import upper_bound
 from selfex_marl.experiments.reproduce import prepare_out
-from selfex_marl.runtime.executor import interrupt_on_sigterm
+from selfex_marl.processes import describe, exit_status
 from selfex_marl.runtime.io import write_json
 
 
@@ -42,15 +42,15 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     start = None
     if args.start is not None:
         start = np.array(json.loads(args.start.read_text())["best"]["forces"], dtype=np.float64)
-    interrupt_on_sigterm()
     with executor_from(args) as executor:
         print(f"upper bound ({args.mode}): at most {args.evaluations} runs on {executor.describe()}")
         try:
             result = upper_bound.search(config, executor, runs_dir, mode=args.mode, evaluations=args.evaluations,
                             intervals=args.intervals, seed=args.seed, start=start, cache_dir=args.cache_dir)
-        except KeyboardInterrupt:
-            print(f"interrupted: the runs so far are in {runs_dir}; the same command resumes", file=sys.stderr)
-            return 130
+        except KeyboardInterrupt as interrupt:
+            print(f"{describe(interrupt)}: the runs so far are in {runs_dir}; the same command resumes",
+                  file=sys.stderr)
+            return exit_status(interrupt)
     write_json(args.out / "upper_bound.json", result)
     best = result["best"]
     print(f"best fixed mix: EnC_tot {best['energy']:.2f}, avgΔS {best['avg_delta_s']:.4f} "

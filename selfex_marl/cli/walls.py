@@ -21,10 +21,10 @@ from selfex_marl.cli.arguments import (
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import walls
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.reproduce import INTERRUPTED, prepare_out
+from selfex_marl.experiments.reproduce import prepare_out
 from selfex_marl.experiments.reproduce_runs import CODE_PATHS
 from selfex_marl.experiments.tables import header_lines
-from selfex_marl.runtime.executor import interrupt_on_sigterm
+from selfex_marl.processes import describe, exit_status
 from selfex_marl.runtime.io import code_digest
 
 
@@ -56,15 +56,14 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     plan = walls.plan(config, configs, args.seeds, args.intervals, pre.key, code_digest(CODE_PATHS))
     total = sum(len(specs) for specs in plan.values())
     executor = executor_from(args)
-    interrupt_on_sigterm()
     print(f"walls: {total} runs of {args.intervals} intervals on {executor.describe()}")
     bar = tqdm(total=total, desc="walls", unit="run", file=sys.stderr, dynamic_ncols=True)
     try:
         with executor:
             records = walls.measure(executor, plan, runs_dir, args.cache_dir, lambda spec, record: bar.update(1))
-    except KeyboardInterrupt:
-        print(f"interrupted: finished runs are in {runs_dir}; the same command resumes", file=sys.stderr)
-        return INTERRUPTED
+    except KeyboardInterrupt as interrupt:
+        print(f"{describe(interrupt)}: finished runs are in {runs_dir}; the same command resumes", file=sys.stderr)
+        return exit_status(interrupt)
     finally:
         bar.close()
     settings = {"seeds": ", ".join(map(str, args.seeds)), "intervals": args.intervals,

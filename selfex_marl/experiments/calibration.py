@@ -228,7 +228,7 @@ def _fixed_settings(base: CreatureConfig, intervals: int, seed: int) -> dict[str
 
 def run_study(
     trials: int,
-    storage: str | None = DEFAULT_STORAGE,
+    storage: str | optuna.storages.BaseStorage | None = DEFAULT_STORAGE,
     study_name: str = DEFAULT_STUDY_NAME,
     intervals: int = 50,
     seed: int = 0,
@@ -240,7 +240,7 @@ def run_study(
 
     With an ``executor`` a trial's five patterns run at once (same results).
 
-    A study in ``storage`` (an optuna storage URL; ``None`` keeps it in memory) under
+    A study in ``storage`` (an optuna storage or its URL; ``None`` keeps it in memory) under
     ``study_name`` is continued, not restarted. On a fresh study the first trial is the
     base config's own constants, when they lie in :data:`SEARCH_SPACE`, as a reference.
 
@@ -268,7 +268,7 @@ def run_study(
     elif stored != settings:
         changed = sorted(k for k in settings if stored.get(k) != settings[k])
         raise ValueError(
-            f"study {study_name!r} in {storage} was run with other {', '.join(changed)} "
+            f"study {study_name!r} was run with other {', '.join(changed)} "
             f"({ {k: stored.get(k) for k in changed} }); use another --study-name or storage"
         )
     if not study.trials:

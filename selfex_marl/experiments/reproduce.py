@@ -15,14 +15,16 @@ the moment it finishes), ``table2.md``/``table2.csv``, ``obstacles.md``,
 ``figure5.png``, ``figure6.png``, ``figure6_all.png``, ``figure7.png``, ``summary.json``.
 
 Runs go to a process pool (``--workers``, default all cores) or to Ray (``--ray
-[ADDRESS]``, see docs/scaling.md). The pre-experiment runs once, here, before the
-workers start; workers read its cache. Table 2's last row is the offline search's
-best fixed mix (:mod:`~selfex_marl.experiments.upper_bound`, ``--upper-bound-evaluations``). A run whose file exists and
+[ADDRESS]``, docs/scaling.md). The pre-experiment runs
+once, here, before the pool starts; workers read its cache. A run whose file exists and
 holds the same key (a digest of physics, SelfEx constants, seed, length, pre-experiment
 and the sources that run it) is not run again, so an interrupted reproduction resumes
 where it stopped; edit the simulation or SelfEx sources and the key changes, so those
 runs are redone. Ctrl-C cancels what has not started, stops the workers, keeps every
-finished run file, and exits with 130.
+finished run file, and exits with 130; SIGTERM does the same and exits with 143. A
+second ``reproduce`` on the same ``--out`` while one runs is refused (a lock file,
+``--out/.reproduce.lock``), instead of both computing every run. Workers die with the
+main process, even when it is SIGKILLed.
 """
 
 from __future__ import annotations
@@ -51,11 +53,12 @@ from selfex_marl.experiments.reproduce_runs import (
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import ensure_writable, write_text
 
-INTERRUPTED = 130
+LOCK_FILE = ".reproduce.lock"
+"""Under ``--out``: held (``flock``) while a reproduction writes there; a second one is refused."""
 
 
 def prepare_out(out: Path) -> Path:
-    """Checks ``out`` can hold the results, creates ``out/runs``, removes stale temporary files.
+    """Checks ``out`` can hold the results and creates ``out/runs``.
 
     Raises:
         OSError: ``out`` is a file or cannot be written.
@@ -66,9 +69,13 @@ def prepare_out(out: Path) -> Path:
     runs = out / "runs"
     runs.mkdir(exist_ok=True)
     ensure_writable(runs / ".probe.json", "--out")
-    for stale in runs.glob(".*.tmp"):  # left by a worker stopped mid-write
-        stale.unlink(missing_ok=True)
     return runs
+
+
+def remove_stale(runs: Path) -> None:
+    """Removes the temporary files a worker stopped mid-write left (call it holding :data:`LOCK_FILE`)."""
+    for stale in runs.glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
 
 
 def run_all(todo: list[tuple[RunSpec, Path]], executor: Executor, cache_dir: Path | None, done: int,

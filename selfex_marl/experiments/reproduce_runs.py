@@ -26,19 +26,19 @@ from selfex_marl import __version__
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import ground_xz
-from selfex_marl.runtime.executor import Executor
-from selfex_marl.runtime.io import write_json
 from selfex_marl.experiments.obstacles import WallContactObserver
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.runtime import run_episode
 from selfex_marl.patterns import PATTERN_NAMES
+from selfex_marl.runtime import run_episode
+from selfex_marl.runtime.executor import Executor
+from selfex_marl.runtime.io import write_json
 
 RECORD_FORMAT = 1
 """Bumped whenever what a run file holds changes, so old files are recomputed."""
 
 CODE_PATHS = (
     "config.py", "patterns.py", "observation.py", "envs", "agents", "messaging",
-    "runtime/runner.py", "runtime/metrics.py", "experiments/pre_experiment.py",
+    "runtime", "experiments/pre_experiment.py",
     "experiments/obstacles.py", "experiments/reproduce_runs.py",
 )
 """The package sources a run executes (relative to the package): their digest is part of

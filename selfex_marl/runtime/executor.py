@@ -12,8 +12,9 @@ runs them, and so are the results: a run is a pure function of its arguments.
   pickled to the worker and its result comes back to this process, which writes every
   file: nothing is written on the cluster's nodes but the pre-experiment cache.
 
-Ctrl-C is the parent's: local workers ignore SIGINT, and :meth:`Executor.stop` cancels
-what has not started and stops what runs (their unfinished runs are lost, none else).
+Ctrl-C (and SIGTERM, which the CLI turns into one) is the parent's: local workers ignore
+SIGINT and die with the parent even when it is SIGKILLed, and :meth:`Executor.stop`
+cancels what has not started and stops what runs (their unfinished runs are lost, none else).
 """
 
 from __future__ import annotations
@@ -26,11 +27,15 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing import get_context
 from typing import Any
 
+from selfex_marl.processes import die_with_parent
 
 
-def ignore_sigint() -> None:
-    """Worker initialiser: Ctrl-C is the parent's to handle (it stops the workers)."""
+
+def init_worker(parent: int) -> None:
+    """Worker initialiser: Ctrl-C is the parent's to handle (it stops the workers), and the
+    worker dies with the parent (``parent``, its pid), even when that is SIGKILLed."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent)
 
 
 def make_executor(workers: int | None = None, ray: str | None = None) -> Executor:
@@ -44,15 +49,6 @@ def make_executor(workers: int | None = None, ray: str | None = None) -> Executo
     if ray == "":
         return RayExecutor(workers or os.cpu_count() or 1)
     return RayExecutor(workers, address=ray)
-
-
-def interrupt_on_sigterm() -> None:
-    """Makes SIGTERM (``kill``) stop a long command like Ctrl-C: workers stopped, results kept."""
-
-    def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, handler)
 
 
 class Executor(ABC):
@@ -102,7 +98,7 @@ class LocalExecutor(Executor):
     def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
         if self._pool is None:
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
-                                             initializer=ignore_sigint)
+                                             initializer=init_worker, initargs=(os.getpid(),))
         return self._pool.submit(fn, *args)
 
     def stop(self) -> None:
