@@ -4,15 +4,21 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from selfex_marl.cli.arguments import add_cache_dir, add_command, path_argument, positive_int
+from selfex_marl.cli.arguments import (
+    add_cache_dir,
+    add_command,
+    add_executor_arguments,
+    executor_from,
+    path_argument,
+    positive_int,
+)
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import reproduce
+from selfex_marl.experiments import reproduce, upper_bound
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.experiments.reproduce import (
     LOCK_FILE,
@@ -43,10 +49,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per Table 2 run")
     parser.add_argument("--long-intervals", type=positive_int, default=190,
                         help="intervals of the long runs: Figure 6 and the walls")
-    parser.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
-                        help="worker processes (the default is this machine's core count)")
+    add_executor_arguments(parser)
     parser.add_argument("--stuck-threshold", type=float, default=0.05,
                         help="avgΔS (cube edges) below which an interval at a wall counts as stuck")
+    parser.add_argument("--upper-bound-evaluations", type=int, default=120,
+                        help="runs of the offline CMA-ES search for Table 2's upper-bound row (0: no row)")
     add_cache_dir(parser)
     parser.add_argument("--out", type=path_argument, required=True, help="output folder (created if missing)")
     parser.set_defaults(handler=main)
@@ -60,6 +67,8 @@ def validate(args: argparse.Namespace) -> None:
     """
     if not (math.isfinite(args.stuck_threshold) and args.stuck_threshold >= 0):
         raise ValueError(f"--stuck-threshold must be a finite number >= 0, got {args.stuck_threshold}")
+    if args.upper_bound_evaluations < 0:
+        raise ValueError(f"--upper-bound-evaluations must be >= 0, got {args.upper_bound_evaluations}")
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
@@ -93,12 +102,18 @@ def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs
         else:
             records[spec.file_name] = record
     reused = len(records)
-    print(f"{len(specs)} runs: {reused} reused from {runs_dir}, {len(todo)} to compute "
-          f"on {min(args.workers, max(1, len(todo)))} worker(s)")
+    executor = executor_from(args)
+    print(f"{len(specs)} runs: {reused} reused from {runs_dir}, {len(todo)} to compute on {executor.describe()}")
     for spec, _ in todo:
         print(f"computing {spec.file_name}")
+    bound = None
     try:
-        computed, errors = run_all(todo, args.workers, args.cache_dir, reused, len(specs))
+        with executor:
+            computed, errors = run_all(todo, executor, args.cache_dir, reused, len(specs))
+            if args.upper_bound_evaluations > 0:
+                bound = upper_bound.search(config, executor, runs_dir, evaluations=args.upper_bound_evaluations,
+                                           intervals=args.intervals, cache_dir=args.cache_dir)
+                write_json(out / "upper_bound.json", bound)
     except KeyboardInterrupt as interrupt:
         finished = sum(1 for spec in specs if load_record(runs_dir / spec.file_name, spec.key) is not None)
         print(f"{describe(interrupt)}: {finished} of {len(specs)} runs are saved in {runs_dir}; "
@@ -106,7 +121,7 @@ def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs
         return exit_status(interrupt)
     records.update(computed)
 
-    summary = report(out, config, selfex, args, specs, records, pre)
+    summary = report(out, config, selfex, args, specs, records, pre, bound, runs_dir)
     summary.update({
         "wall_seconds": round(time.perf_counter() - started, 1), "runs_reused": reused,
         "runs_computed": len(computed), "errors": errors,

@@ -39,7 +39,7 @@ from selfex_marl.agents.link import (
     Stop,
 )
 from selfex_marl.agents.lymphnode import Lymphnode
-from selfex_marl.agents.seeding import unit_generator
+from selfex_marl.agents.seeding import expected_as, unit_generator
 from selfex_marl.agents.unit_agents import SelfExAgent
 from selfex_marl.distributed.auth import hello_proof, read_secret
 from selfex_marl.distributed.connection import (
@@ -298,7 +298,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         config = SelfExConfig(**json.loads(args.selfex_config))
-        repertoire = repertoire_store.load_unit(args.repertoires, args.unit)
+        means = repertoire_store.load_pattern_means(args.repertoires)
+        repertoire = expected_as(repertoire_store.load_unit(args.repertoires, args.unit), config.expected_seeding,
+                                 {kind: m[args.unit] for kind, m in means.items()})
     except (OSError, KeyError, ValueError, TypeError) as exc:
         stderr_line(f"{args.agent}: cannot build the lymphnode: {type(exc).__name__}: {exc}")
         return 2
