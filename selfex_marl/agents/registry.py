@@ -3,7 +3,8 @@
 :func:`resolve_controller` turns what a user typed (``selfex run --controller NAME``) into
 a factory of the public API (:mod:`selfex_marl.agents.controller`), in this order:
 
-1. a built-in: ``selfex`` or a Table 1 pattern ``Type1`` .. ``Type5``;
+1. a built-in: ``selfex``, a Table 1 pattern ``Type1`` .. ``Type5``, or ``open-loop``
+   (given per-unit forces, ``config["forces"]``);
 2. an entry point of an installed package in the group ``selfex_marl.controllers``
    (``[project.entry-points."selfex_marl.controllers"] NAME = "package.module:make_agents"``);
 3. ``package.module:factory``: a factory importable from ``sys.path``, unpackaged.
@@ -18,12 +19,14 @@ from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 
 from selfex_marl.agents.controller import ControllerFactory
-from selfex_marl.agents.unit_agents import PatternFactory, make_selfex_agents
+from selfex_marl.agents.unit_agents import OPEN_LOOP, PatternFactory, make_open_loop_agents, make_selfex_agents
 from selfex_marl.patterns import PATTERN_NAMES
 
 ENTRY_POINT_GROUP = "selfex_marl.controllers"
 """The entry point group a package registers its controllers in."""
-BUILTIN: dict[str, ControllerFactory] = {"selfex": make_selfex_agents, **{p: PatternFactory(p) for p in PATTERN_NAMES}}
+BUILTIN: dict[str, ControllerFactory] = {
+    "selfex": make_selfex_agents, **{p: PatternFactory(p) for p in PATTERN_NAMES}, OPEN_LOOP: make_open_loop_agents,
+}
 """The controllers of this package, by name."""
 
 

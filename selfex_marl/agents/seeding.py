@@ -7,7 +7,7 @@ records spread over orientations become antibodies.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,6 +88,35 @@ def seed_repertoire(records: Sequence[PatternRecords], per_pattern: int, rng: np
         energy=np.concatenate([r.energy[i] for r, i in zip(records, picks)]),
         origin=np.repeat(patterns, per_pattern),
     )
+
+
+def with_pattern_expectations(repertoire: Repertoire, pattern_means: NDArray[np.float64]) -> Repertoire:
+    """The repertoire with every seeded antibody's ΔS_exp set to its pattern's mean.
+
+    Args:
+        repertoire: antibodies whose ``origin`` is a pattern id (mutants keep their value).
+        pattern_means: ΔS per pattern id, e.g. the unit's mean over a pre-experiment run.
+    """
+    means = np.asarray(pattern_means, dtype=np.float64)
+    seeded = repertoire.origin >= 0
+    expected = repertoire.expected_distance.copy()
+    expected[seeded] = means[repertoire.origin[seeded]]
+    return Repertoire(repertoire.conditions, repertoire.actions, expected, repertoire.energy, repertoire.origin)
+
+
+def expected_as(repertoire: Repertoire, seeding: str, pattern_means: Mapping[str, NDArray[np.float64]]) -> Repertoire:
+    """The repertoire with ΔS_exp as ``SelfExConfig.expected_seeding`` reads it.
+
+    Args:
+        seeding: ``"perturbed"`` (the repertoire as seeded), ``"unperturbed"`` or ``"pattern_mean"``.
+        pattern_means: ``"perturbed"`` and ``"unperturbed"`` -> this unit's mean ΔS per pattern id.
+
+    Raises:
+        KeyError: the means this reading needs are missing.
+    """
+    if seeding == "perturbed":
+        return repertoire
+    return with_pattern_expectations(repertoire, pattern_means["unperturbed" if seeding == "unperturbed" else "perturbed"])
 
 
 def _farthest_points(orientations: NDArray[np.float64], count: int, rng: np.random.Generator) -> NDArray[np.intp]:

@@ -22,6 +22,7 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.controller import UnitAgent, unit_rng
 from selfex_marl.agents.link import EndInterval, IntervalReport
 from selfex_marl.agents.lymphnode import Lymphnode
+from selfex_marl.agents.seeding import expected_as
 from selfex_marl.messaging.bus import ChainTopology
 from selfex_marl.messaging.messages import SELFEX_MESSAGES, Message, Round
 from selfex_marl.observation import CLOCK_INDEX, ORIENTATION, phase_of
@@ -108,6 +109,27 @@ class PatternFactory:
         return f"PatternFactory({self.name!r})"
 
 
+OPEN_LOOP = "open-loop"
+"""The controller of given per-unit forces, played from the clock alone like a pattern."""
+
+
+def make_open_loop_agents(
+    agent_ids: Sequence[str], topology: ChainTopology, seed: int, config: Mapping[str, Any],
+) -> dict[str, UnitAgent]:
+    """The open-loop controller: unit ``i`` plays ``config["forces"][i]``, its (P, N) forces.
+
+    Raises:
+        ValueError: ``config["forces"]`` missing, not finite, or not of shape (n_units, 2, 3).
+    """
+    if "forces" not in config:
+        raise ValueError(f"controller {OPEN_LOOP!r} needs config['forces'], (n_units, 2, 3) per-unit (P, N) forces")
+    forces = np.asarray(config["forces"], dtype=np.float64)
+    shape = (len(topology.agents), 2, 3)
+    if forces.shape != shape or not np.all(np.isfinite(forces)):
+        raise ValueError(f"forces must be finite with shape {shape}, got {forces.shape}")
+    return {a: PatternAgent(a, PatternController(forces[topology.index(a)].copy())) for a in agent_ids}
+
+
 def selfex_config_of(config: Mapping[str, Any]) -> SelfExConfig:
     """The :class:`SelfExConfig` in a SelfEx controller config (``config["selfex"]``: the
     config itself, a dict of its fields, or absent for the defaults).
@@ -135,8 +157,9 @@ def make_selfex_agents(
         topology: the chain (each lymphnode knows its neighbours' ids).
         seed: the run's seed; each lymphnode draws from its own stream (:func:`unit_rng`).
         config: ``"repertoires"``: the pre-experiment's cache file (a path; each unit reads
-            its own arrays) or the repertoires in chain order; ``"selfex"``: see
-            :func:`selfex_config_of`.
+            its own arrays, with ΔS_exp as ``SelfExConfig.expected_seeding`` reads it) or
+            the repertoires in chain order, ready (the pre-experiment's ``repertoires``);
+            ``"selfex"``: see :func:`selfex_config_of`.
 
     Raises:
         ValueError: no repertoires, or a bad SelfEx config.
@@ -148,13 +171,15 @@ def make_selfex_agents(
     made: dict[str, UnitAgent] = {}
     for agent in agent_ids:
         unit = topology.index(agent)
-        repertoire = _unit_repertoire(source, unit)
+        repertoire = _unit_repertoire(source, unit, selfex)
         node = Lymphnode(agent, repertoire, topology, selfex, unit_rng(seed, topology, agent))
         made[agent] = SelfExAgent(agent, node)
     return made
 
 
-def _unit_repertoire(source: str | os.PathLike | Sequence[Repertoire], unit: int) -> Repertoire:
+def _unit_repertoire(source: str | os.PathLike | Sequence[Repertoire], unit: int, selfex: SelfExConfig) -> Repertoire:
     if isinstance(source, (str, os.PathLike)):
-        return repertoire_store.load_unit(source, unit)
+        means = repertoire_store.load_pattern_means(source)
+        return expected_as(repertoire_store.load_unit(source, unit), selfex.expected_seeding,
+                           {kind: m[unit] for kind, m in means.items()})
     return source[unit]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from selfex_marl.cli.arguments import add_command, positive_int
+from selfex_marl.cli.arguments import add_command, non_negative_int, path_argument, positive_int
 from selfex_marl.cli.progress import IntervalProgress, progress_bar
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.baselines import format_table, run_pattern
@@ -22,14 +22,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         examples=["selfex baselines --intervals 50 --json out/baselines.json"],
     )
     parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern")
-    parser.add_argument("--seed", type=int, default=0, help="environment seed (perturbations, if any are on)")
-    parser.add_argument("--json", metavar="PATH", help="write {pattern: {energy, avg_delta_s}} here")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="environment seed (perturbations, if any are on)")
+    parser.add_argument("--json", metavar="PATH", type=path_argument,
+                        help="write {pattern: {energy, avg_delta_s}} here")
     parser.set_defaults(handler=main)
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex baselines``."""
-    if args.json:
+    if args.json is not None:
         ensure_writable(args.json, "--json")
     config = replace(config, max_intervals=args.intervals)
     results = {}
@@ -41,7 +43,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
                 bar.write(f"{name}: {metrics.physics_error} after {metrics.intervals} intervals")
             results[name] = metrics.summary()
     print(format_table(results))
-    if args.json:
+    if args.json is not None:
         write_json(args.json, results)
         print(f"wrote {args.json}")
     return 0

@@ -8,7 +8,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from selfex_marl.cli.arguments import add_cache_dir, add_command, positive_int
+from selfex_marl.cli.arguments import add_cache_dir, add_command, non_negative_int, path_argument, positive_int
 from selfex_marl.cli.progress import IntervalProgress, progress_bar
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.baselines import format_table
@@ -27,8 +27,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--intervals", type=positive_int, default=50,
                         help="intervals per run, each T_eval = 2 s simulated")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every run (the environment and SelfEx)")
-    parser.add_argument("--out", type=Path, default=Path("out/demo"),
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="seed of every run (the environment and SelfEx)")
+    parser.add_argument("--out", type=path_argument, default=Path("out/demo"),
                         help="folder for selfex.rrd (the recording), table.md and results.json")
     add_cache_dir(parser)
     parser.set_defaults(handler=main)

@@ -4,20 +4,33 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 from dataclasses import fields
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.cli import baselines, calibrate, check_decentralised, demo, pre_experiment, reproduce, run
+from selfex_marl.cli import (
+    baselines,
+    calibrate,
+    check_decentralised,
+    demo,
+    pre_experiment,
+    reproduce,
+    run,
+    search,
+    upper_bound,
+    walls,
+)
 from selfex_marl.cli.arguments import HelpFormatter, plain
 from selfex_marl.config import ConfigError, CreatureConfig
+from selfex_marl.processes import exit_status, sigterm_as_interrupt
 
 DESCRIPTION = ("A chain of cubes in MuJoCo driven by SelfEx, the decentralised idiotypic-network controller of "
                "Capodieci, Hart & Cabri (ALIFE 14), against the paper's pre-coded movement patterns. "
                "Start with: selfex demo.")
 """What ``selfex --help`` says first."""
 
-COMMANDS = (demo, baselines, run, check_decentralised, pre_experiment, calibrate, reproduce)
+COMMANDS = (demo, baselines, run, check_decentralised, pre_experiment, calibrate, reproduce, search, upper_bound, walls)
 """Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""
 
 
@@ -75,13 +88,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help, or a bad argument (argparse printed why): return its status
         return int(exc.code or 0)
     try:
-        config = CreatureConfig.from_kwargs(**dict(args.physics))
-        args.selfex_config = selfex_config_from(args.selfex)
-        return args.handler(args, config)
+        with sigterm_as_interrupt(), warnings.catch_warnings():  # SIGTERM handled like Ctrl-C, exit 143
+            # a warning (e.g. a pre-experiment cache being rebuilt) as one line naming the command
+            warnings.showwarning = lambda message, *_, **__: print(
+                f"selfex {args.command}: warning: {message}", file=sys.stderr)
+            config = CreatureConfig.from_kwargs(**dict(args.physics))
+            args.selfex_config = selfex_config_from(args.selfex)
+            return args.handler(args, config)
     except (ConfigError, ValueError, OSError) as exc:
         print(f"selfex {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"selfex {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as interrupt:
+        status = exit_status(interrupt)
+        print(f"selfex {args.command}: {'terminated' if status != 130 else 'interrupted'}", file=sys.stderr)
+        return status
 

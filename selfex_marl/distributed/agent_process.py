@@ -5,9 +5,11 @@ point, ``module:factory``) and builds its own unit with the controller's factory
 only its own id, the chain, the run's seed and the controller's config (``--config``,
 JSON), exactly as the in-process pool calls it (SelfEx: its lymphnode from the
 pre-experiment cache file named in the config, its seed stream
-``SeedSequence(seed).spawn(n)[unit]``). Then it:
+``SeedSequence(seed).spawn(n)[unit]``). Then it reads the run's secret from its standard
+input (:mod:`~selfex_marl.distributed.auth`) and:
 
-1. listens for its neighbours on 127.0.0.1 and connects to the environment (``Hello``);
+1. listens for its neighbours on 127.0.0.1 and connects to the environment (``Hello``,
+   with the proof of the secret);
 2. gets ``Setup`` (the chain and its neighbours' ports), links to its neighbours
    (:class:`~selfex_marl.distributed.tcp_transport.TcpTransport`), answers ``Ready``;
 3. serves the environment's commands with :meth:`~selfex_marl.agents.unit_agents.UnitAgent.serve`
@@ -18,20 +20,18 @@ neighbour is lost; any other controller's agent runs as its factory built it (a 
 neighbour makes its receive time out, which stops the run).
 
 It imports no physics. Exit status: 0 after ``Stop``, 1 on a failure (reported to the
-environment first when possible), 2 on bad arguments or a unit that cannot be built.
+environment first when possible), 2 on bad arguments, no secret on standard input or a
+unit that cannot be built.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
-import ctypes
 import json
 import os
-import signal
 import sys
 from collections.abc import Callable, Sequence
-
 
 from selfex_marl.agents.controller import UnitAgent, build_agents
 from selfex_marl.agents.link import (
@@ -45,7 +45,13 @@ from selfex_marl.agents.link import (
 from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.agents.registry import resolve_controller
 from selfex_marl.agents.unit_agents import SelfExAgent
-from selfex_marl.distributed.connection import FrameConnection, FutureQueue, RefusalLog, stderr_line
+from selfex_marl.distributed.auth import hello_proof, read_secret
+from selfex_marl.distributed.connection import (
+    FrameConnection,
+    FutureQueue,
+    RefusalLog,
+    stderr_line,
+)
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
 from selfex_marl.distributed.wire import (
     Hello,
@@ -64,6 +70,7 @@ from selfex_marl.messaging.bus import (
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
 from selfex_marl.messaging.messages import Message, Round
 from selfex_marl.messaging.schema import MessageSet
+from selfex_marl.processes import die_with_parent
 
 
 class _Ended:
@@ -208,10 +215,14 @@ class NetworkedSelfExAgent(SelfExAgent):
             unregister()
 
 
-async def run_agent(args: argparse.Namespace, unit_agent: UnitAgent, messages: MessageSet) -> int:
-    """Connects, links to the neighbours, serves; returns the exit status."""
+async def run_agent(args: argparse.Namespace, unit_agent: UnitAgent, messages: MessageSet, secret: bytes) -> int:
+    """Connects, links to the neighbours, serves; returns the exit status.
+
+    ``secret`` (the run's, read from standard input) makes the proofs of its ``Hello`` and
+    ``PeerHello``s and checks its neighbours' (:mod:`~selfex_marl.distributed.auth`).
+    """
     agent = args.agent
-    transport = TcpTransport(agent, messages=messages, max_frame=args.max_frame,
+    transport = TcpTransport(agent, secret, messages=messages, max_frame=args.max_frame,
                              handshake_timeout=args.connect_timeout, idle_timeout=args.idle_timeout,
                              record=args.record)
     link = None
@@ -221,7 +232,7 @@ async def run_agent(args: argparse.Namespace, unit_agent: UnitAgent, messages: M
             _, connection = await asyncio.get_running_loop().create_connection(
                 lambda: FrameConnection(max_size=args.max_frame, idle_timeout=args.idle_timeout), HOST, args.env_port)
         link = AgentLink(agent, connection)
-        await link.reply(Hello(agent, os.getpid(), port))
+        await link.reply(Hello(agent, os.getpid(), port, hello_proof(secret, agent, os.getpid(), port)))
         async with asyncio.timeout(args.connect_timeout):
             setup = await link.read()
         if not isinstance(setup, Setup):
@@ -268,17 +279,6 @@ async def run_agent(args: argparse.Namespace, unit_agent: UnitAgent, messages: M
             link.close()
 
 
-def _die_with_parent(parent: int) -> None:
-    """Asks Linux to kill this process when its parent dies (no orphans even on SIGKILL)."""
-    if sys.platform.startswith("linux"):
-        try:
-            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
-    if parent and os.getppid() != parent:  # it died before we asked
-        os._exit(1)
-
-
 def build_parser() -> argparse.ArgumentParser:
     """Returns the parser of the agent process's command line."""
     parser = argparse.ArgumentParser(prog="python -m selfex_marl.distributed.agent_process", description=__doc__,
@@ -303,7 +303,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the agent process."""
     args = build_parser().parse_args(argv)
-    _die_with_parent(args.parent_pid)
+    die_with_parent(args.parent_pid)
+    try:
+        secret = read_secret(sys.stdin.buffer)  # never on the command line nor in the environment
+    except ValueError as exc:
+        stderr_line(f"{args.agent}: {exc}")
+        return 2
     try:
         topology = ChainTopology(args.agents)
         if topology.index(args.agent) != args.unit:
@@ -315,7 +320,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         stderr_line(f"{args.agent}: cannot build its unit: {type(exc).__name__}: {exc}")
         return 2
     try:
-        return asyncio.run(run_agent(args, agents[args.agent], messages))
+        return asyncio.run(run_agent(args, agents[args.agent], messages, secret))
     except KeyboardInterrupt:
         return 130
 

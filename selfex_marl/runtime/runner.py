@@ -22,11 +22,13 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import EndInterval, Failure, Observe
 from selfex_marl.agents.registry import BUILTIN, resolve_controller
+from selfex_marl.agents.unit_agents import OPEN_LOOP
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.runtime.metrics import EpisodeMetrics
@@ -191,21 +193,28 @@ class EpisodeRunner:
 
 def controller_config(
     controller: str, options: Mapping[str, Any] | None = None, *,
-    selfex_config: SelfExConfig | None = None, repertoires: Any = None,
+    selfex_config: SelfExConfig | None = None, repertoires: Any = None, forces: Any = None,
 ) -> dict[str, Any]:
-    """The config a controller's factory gets: ``options``, and for SelfEx its two settings.
+    """The config a controller's factory gets: ``options``, and the built-ins' own settings.
 
-    ``selfex_config`` and ``repertoires`` (the pre-experiment's repertoires or their cache
-    file) go under ``"selfex"`` and ``"repertoires"``, the keys
-    :func:`~selfex_marl.agents.unit_agents.make_selfex_agents` reads; other controllers
-    get ``options`` alone.
+    SelfEx's ``selfex_config`` and ``repertoires`` (the pre-experiment's repertoires or
+    their cache file) go under ``"selfex"`` and ``"repertoires"``, the keys
+    :func:`~selfex_marl.agents.unit_agents.make_selfex_agents` reads; the open-loop
+    controller's ``forces`` under ``"forces"``; other controllers get ``options`` alone.
+
+    Raises:
+        ValueError: ``forces`` without the open-loop controller, or the open-loop controller without them.
     """
+    if (forces is not None) != (controller == OPEN_LOOP):
+        raise ValueError(f"forces go with controller {OPEN_LOOP!r} and only with it (controller {controller!r})")
     config = dict(options or {})
     if controller == "selfex":
         if selfex_config is not None:
             config["selfex"] = selfex_config
         if repertoires is not None:
             config["repertoires"] = repertoires
+    if forces is not None:
+        config["forces"] = forces
     return config
 
 
@@ -213,6 +222,7 @@ def run_episode(
     controller: str, config: CreatureConfig, seed: int = 0, *, options: Mapping[str, Any] | None = None,
     selfex_config: SelfExConfig | None = None, repertoires: Sequence[Repertoire] | None = None,
     record_messages: bool = False, observers: Sequence[EpisodeObserver] = (), reply_timeout: float = 30.0,
+    forces: NDArray[np.float64] | None = None,
 ) -> EpisodeResult:
     """Runs one in-process episode of ``controller``, for ``config.max_intervals`` intervals.
 
@@ -224,22 +234,25 @@ def run_episode(
         options: the controller's config (what its factory gets as ``config``).
         selfex_config: SelfEx's settings (SelfEx only; see :func:`controller_config`).
         repertoires: the pre-experiment's repertoires (SelfEx only).
+        forces: (n_units, 2, 3) per-unit (P, N) forces; only and always with
+            ``controller="open-loop"``.
         record_messages: keep every message (``result.traffic``).
         observers: told about every reset, step, interval, fault and the end.
         reply_timeout: seconds to wait for all agents' replies to one command.
 
     Raises:
         ValueError: unknown controller, a factory that does not build one agent per
-            unit, or SelfEx without repertoires.
+            unit, SelfEx without repertoires, or forces missing, misshapen, or given to
+            another controller.
     """
     found = resolve_controller(controller)
+    options = controller_config(controller, options, selfex_config=selfex_config, repertoires=repertoires,
+                                forces=forces)
     env = CreatureEnv(config)
     try:
-        pool = InProcessPool.from_factory(
-            found.factory, env.possible_agents, seed,
-            controller_config(controller, options, selfex_config=selfex_config, repertoires=repertoires),
-            record=record_messages, timeout=reply_timeout, name=f"controller {controller!r}",
-        )
+        pool = InProcessPool.from_factory(found.factory, env.possible_agents, seed, options,
+                                          record=record_messages, timeout=reply_timeout,
+                                          name=f"controller {controller!r}")
         return EpisodeRunner(env, pool, reply_timeout, observers).run(controller, seed)
     finally:
         env.close()

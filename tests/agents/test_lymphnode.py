@@ -410,7 +410,7 @@ def test_mirrored_tables_stay_transposes_through_mutations() -> None:
 
 
 def exact_tie_node(
-    mutation: bool, tie_tolerance: float = 1e-4, second_energy: float = 1.0, k_a: float = 1e12
+    mutation: bool, tie_tolerance: float = 1e-4, second_energy: float = 1.0, k_a: float = 1e12, **config: object
 ) -> Lymphnode:
     """No neighbours; antibodies 1 and 2 alike but for their actions (the paper's α example)."""
     actions = np.zeros((3, 2, 3))
@@ -418,7 +418,7 @@ def exact_tie_node(
     actions[2] = [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
     rep = fixed_repertoire([IDENTITY, HALF_Y, HALF_Y], [0.5, 0.25, 0.25], [1.0, 1.0, second_energy], actions)
     cfg = SelfExConfig(n_antibodies=3, antibodies_per_pattern=1, roulette_k=1, mutation=mutation,
-                       tie_tolerance=tie_tolerance, k_a=k_a)
+                       tie_tolerance=tie_tolerance, k_a=k_a, **config)
     node = Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(5))
     assert node.select_initial(IDENTITY) == 0
     node.evaluate(0.25)  # 0.25 < 0.5: s = −1, δ = 0.25 -> P[0→1] = P[0→2] = 1, r = 1 · 1.25
@@ -466,6 +466,76 @@ def test_tie_tolerance(tolerance: float, alpha: bool) -> None:
     gap = node.concentrations[1] - node.concentrations[2]
     assert 1e-7 < gap < 1e-4
     assert report.alpha is alpha and report.selected == (3 if alpha else 1)
+
+
+@pytest.mark.parametrize(
+    ("tie_on", "tolerance", "alpha"),
+    [
+        # relative gap of A: ΔA_1 − ΔA_2 = 0.5·(1 − 2/2.0001) ≈ 2.5e-5 over A_1 = 1.015625 ≈ 2.46e-5
+        ("stimulus", 1e-4, True), ("stimulus", 1e-5, False), ("stimulus", 0.0, False),
+        ("exact", 1.0, False),  # c differ by ≈ 5e-6; the tolerance is not used
+        ("concentration", 0.0, False),
+    ],
+)
+def test_tie_modes_on_a_small_gap(tie_on: str, tolerance: float, alpha: bool) -> None:
+    node = exact_tie_node(mutation=True, tie_tolerance=tolerance, second_energy=1.0001, tie_on=tie_on)
+    report = node.adapt(IDENTITY)
+    assert report.alpha is alpha
+
+
+@pytest.mark.parametrize("tie_on", ["stimulus", "exact", "concentration"])
+def test_tie_modes_on_an_exact_tie(tie_on: str) -> None:
+    # A_1 = A_2 = 1.015625 exactly: every mode ties them, tolerance 0 included
+    report = exact_tie_node(mutation=True, tie_tolerance=0.0, tie_on=tie_on).adapt(IDENTITY)
+    assert report.alpha and report.alpha_parents == (1, 2)
+
+
+@pytest.mark.parametrize(("tie_on", "parents"), [("concentration", (0, 1, 2)), ("exact", (0, 1, 2)),
+                                                 ("stimulus", (1, 2))])
+def test_saturated_concentrations_tie_unless_judged_on_the_stimulus(tie_on: str, parents: tuple) -> None:
+    # A_init = 40: every c is 1.0 in float64. ΔA_0 = 0.45·(−0.85·(1.25 + 1.25) − 0.25) + 0.55·(−0.25) = −1.20625,
+    # ΔA_1 = ΔA_2 = 0.45·(1.25 + 0.5 − 0.25) + 0.55·(0.5 − 0.25) = 0.8125: A = 38.79375, 40.8125, 40.8125,
+    # all still c = 1.0; relative to 40.8125, A_0 is 4.9 % below (> 1e-4)
+    node = exact_tie_node(mutation=True, initial_stimulus=40.0, tie_on=tie_on)
+    report = node.adapt(IDENTITY)
+    assert report.alpha_parents == parents
+    np.testing.assert_array_equal(node.concentrations[:3], [1.0, 1.0, 1.0])
+
+
+def one_antibody_node(**config: object) -> Lymphnode:
+    rep = fixed_repertoire([IDENTITY], [0.25], [1.0])
+    cfg = SelfExConfig(n_antibodies=1, antibodies_per_pattern=1, mutation=False, **config)
+    node = Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(0))
+    node.select_initial(IDENTITY)
+    return node
+
+
+def one_interval(node: Lymphnode, t: int, observed: float):
+    feedback = node.evaluate(observed)
+    node.signals(t)
+    node.receive_signals([])
+    node.amounts(t)
+    node.receive_amounts([])
+    node.adapt(IDENTITY)
+    return feedback
+
+
+@pytest.mark.parametrize(
+    ("rule", "after", "second_delta"),
+    [
+        ("none", [0.25, 0.25], 0.25),  # the seeded 0.25 stays; 2nd δ = |0.5 − 0.25|
+        ("last", [0.375, 0.5], 0.125),  # 2nd δ = |0.5 − 0.375|
+        ("running_mean", [0.3125, 0.375], 0.1875),  # (0.25 + 0.375)/2, then (0.25 + 0.375 + 0.5)/3; δ = 0.5 − 0.3125
+    ],
+)
+def test_expected_update_of_the_selected(rule: str, after: list[float], second_delta: float) -> None:
+    node = one_antibody_node(expected_update=rule)
+    first = one_interval(node, 0, 0.375)
+    assert (first.sign, first.delta) == (1, 0.125)  # the feedback uses ΔS_exp before the update
+    assert node.expected_distances[0] == after[0]
+    second = one_interval(node, 1, 0.5)
+    assert second.delta == second_delta and node.expected_distances[0] == after[1]
+    assert node.repertoire.expected_distance[0] == 0.25  # the value at birth
 
 
 def force_beta_pair(seed: int, k_a: float) -> tuple[Lymphnode, Lymphnode, Script]:
@@ -687,3 +757,80 @@ def test_constructor_checks() -> None:
     node = Lymphnode("c", rep, ChainTopology(["b", "c", "a"]), cfg, np.random.default_rng(0))
     assert node.neighbours == ("b", "a")  # the chain's order, not the ids' string order
 
+
+
+# ----- what mutation testing found untested (docs/reliability.md) ---------------------------------
+
+
+@pytest.mark.parametrize("observed", [-0.1, math.nan, math.inf])
+def test_evaluate_refuses_a_negative_or_non_finite_distance(observed: float) -> None:
+    node = Lymphnode("unit_0", fixed_repertoire([IDENTITY], [0.5], [1.0]), ALONE,
+                     SelfExConfig(n_antibodies=1, antibodies_per_pattern=1), np.random.default_rng(0))
+    node.select_initial(IDENTITY)
+    with pytest.raises(ValueError, match="observed_distance must be finite and >= 0"):
+        node.evaluate(observed)
+    assert node.evaluate(0.0).sign == -1  # refused without a step taken: evaluate is still next
+
+
+@pytest.mark.parametrize("orientation", [[math.nan, 0.0, 0.0, 0.0], [0.5, 0.5, 0.5, math.inf], [1.0, 1.0, 0.0, 0.0],
+                                         [1.0, 0.0, 0.0]])
+def test_an_orientation_that_is_not_a_finite_unit_quaternion_is_refused(orientation) -> None:
+    node = exact_tie_node(mutation=True)
+    with pytest.raises(ValueError, match="finite unit quaternion"):
+        node.adapt(orientation)
+    fresh = Lymphnode("unit_0", fixed_repertoire([IDENTITY], [0.5], [1.0]), ALONE,
+                      SelfExConfig(n_antibodies=1, antibodies_per_pattern=1), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="finite unit quaternion"):
+        fresh.select_initial(orientation)
+
+
+def test_every_beta_mutation_is_counted() -> None:
+    a, b, script = force_beta_pair(seed=41, k_a=0.01)  # P_β = 1 at every α
+    reports = [step([a, b], t, script)[0] for t in range(3)]
+    assert [r.beta for r in reports] == [True, True, True]
+    assert a.mutation_counts == (3, 3)
+
+
+def test_concentrations_are_marked_updated_after_adapt_without_beta() -> None:
+    node = exact_tie_node(mutation=False)
+    assert not node.concentrations_updated
+    node.adapt(IDENTITY)
+    assert node.concentrations_updated
+
+
+def test_the_report_without_mutation_names_no_new_antibody() -> None:
+    report = exact_tie_node(mutation=False).adapt(IDENTITY)
+    assert report.selected == 1
+    assert (report.alpha, report.beta, report.new_ids, report.alpha_parents, report.beta_parent,
+            report.new_actions) == (False, False, (), (), None, ())
+
+
+def test_ties_among_the_nearest_keep_the_repertoires_order() -> None:
+    # 17 antibodies (past numpy's small-array insertion sort): HALF_Y at 0, 3, 6, ..., IDENTITY elsewhere.
+    # The 3 nearest to IDENTITY, in order, are 1, 2, 4 (a stable sort); only 4 has a non-zero fitness.
+    conditions = [HALF_Y if i % 3 == 0 else IDENTITY for i in range(17)]
+    expected = [0.5 if i == 4 else 0.0 for i in range(17)]
+    rep = fixed_repertoire(conditions, expected, [1.0] * 17)
+    cfg = SelfExConfig(n_antibodies=17, antibodies_per_pattern=1, roulette_k=3)
+    chosen = {Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(seed)).select_initial(IDENTITY)
+              for seed in range(20)}
+    assert chosen == {4}
+
+
+def test_drop_neighbour_forgets_it_and_keeps_the_other_edge() -> None:
+    nodes = make_chain(3, 4, seed=3, configs=SelfExConfig(n_antibodies=4, antibodies_per_pattern=1))
+    script = Script.random(3, 2, seed=4)
+    start(nodes, script)
+    step(nodes, 0, script)
+    middle = nodes[1]
+    kept = middle.edge_table("unit_2")
+    middle.drop_neighbour("unit_0")
+    assert middle.neighbours == ("unit_2",)
+    with pytest.raises(KeyError):
+        middle.edge_table("unit_0")
+    for old, new in zip(kept, middle.edge_table("unit_2"), strict=True):
+        np.testing.assert_array_equal(old, new)
+    middle.evaluate(script.observed[1, 1])
+    assert [m.receiver for m in middle.signals(1)] == ["unit_2"]
+    with pytest.raises(ValueError, match="'unit_0' is not a neighbour"):
+        middle.drop_neighbour("unit_0")

@@ -96,10 +96,14 @@ def test_strangers_at_the_environments_port_are_refused_and_the_run_is_unchanged
                 sock.settimeout(2)
                 replies.append(sock.recv(16))  # b"" once the environment closed it
 
-        for payload in [b"\x0e{bad}", b'\x0e{"agent": 7, "pid": 1, "port": 9}', b"\x03", b"\xff"]:
+        for payload in [b"\x0e{bad}", b'\x0e{"agent": 7, "pid": 1, "port": 9, "proof": ""}', b"\x03", b"\xff"]:
             send(struct.pack(">I", len(payload)) + payload)
         send(encode(Hello("unit_0", 1, 9)))  # a well-formed Hello, from the wrong process
         send(struct.pack(">I", 1 << 31))  # oversized
+        while pool.processes is None:
+            time.sleep(0.01)
+        # the issue's attack: unit_3's real pid (as /proc shows it), but no proof of the run's secret
+        send(encode(Hello("unit_3", pool.processes.procs["unit_3"].pid, 9, proof="0" * 64)))
 
     errors = []
     env = CreatureEnv(PHYSICS)
@@ -110,8 +114,9 @@ def test_strangers_at_the_environments_port_are_refused_and_the_run_is_unchanged
     assert json.dumps(result.to_json()) == json.dumps(inprocess.to_json())
     assert [m.to_bytes() for m in result.traffic] == [m.to_bytes() for m in inprocess.traffic]
     refused = [e for e in pool.errors if "refused a connection" in e]
-    assert len(refused) == 6 and replies == [b""] * 6
-    for text in ["malformed agent->env Hello frame", "Hello.agent must be str", "claims pid 1",
+    assert len(refused) == 7 and replies == [b""] * 7
+    for text in ["malformed agent->env Hello frame", "Hello.agent must be str",
+                 "a Hello as 'unit_0' without proof of this run's secret",
                  "unknown agent->env frame kind 3 (Stop)", "kind 255 (not a kind of this protocol)",
                  "more than max_size"]:
         assert any(text in e for e in refused), text
@@ -249,3 +254,16 @@ def test_a_fault_is_in_the_rerun_log(pre, tmp_path):
     flat = [t[0] if isinstance(t, list) else t for t in texts]
     assert len(flat) == len(result.faults) == 3  # the kill and both neighbours' lost links
     assert any("agent unit_1" in t and "kind kill" in t for t in flat)
+
+
+def test_tcp_reads_the_same_expected_seeding_as_in_process(pre):
+    from selfex_marl.agents import SelfExConfig
+    from selfex_marl.experiments.pre_experiment import PreExperimentConfig, run_pre_experiment
+
+    config = SelfExConfig(expected_seeding="unperturbed", expected_update="running_mean")
+    seeded = run_pre_experiment(PHYSICS, config, settings=PreExperimentConfig(intervals_per_pattern=10),
+                                cache_dir=pre.cache_path.parent)
+    physics = CreatureConfig(n_units=N_UNITS, max_intervals=3)
+    local = run_episode("selfex", physics, 1, selfex_config=config, repertoires=seeded.repertoires)
+    tcp = run_episode_tcp(physics, pre.cache_path, 1, selfex_config=config)
+    assert json.dumps(tcp.to_json()) == json.dumps(local.to_json())
