@@ -29,6 +29,7 @@ from selfex_marl.experiments.reproduce import (
 )
 from selfex_marl.experiments.reproduce_runs import (
     CODE_PATHS,
+    Row,
     RunSpec,
     extra_rows,
     load_record,
@@ -87,10 +88,11 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     runs_dir = prepare_out(out)
     with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}"):
         remove_stale(runs_dir)
-        return _reproduce(args, config, out, runs_dir)
+        return _reproduce(args, config, out, runs_dir, extra)
 
 
-def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs_dir: Path) -> int:
+def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs_dir: Path,
+               extra: tuple[Row, ...]) -> int:
     started = time.perf_counter()
     selfex = args.selfex_config  # ``selfex --selfex FIELD=VALUE``
     pre = run_pre_experiment(config, selfex, cache_dir=args.cache_dir)
