@@ -59,19 +59,26 @@ class CreatureConfig:
     cube_mass: float = 1.0
     """Mass of one cube (kg)."""
     friction: float = 1.0991585642167236
-    """Sliding friction coefficient of every geom (floor, walls, cubes). (calibrated)"""
+    """Sliding friction coefficient between two cubes. (calibrated)"""
+    floor_friction: float = 1.0991585642167236
+    """Sliding friction coefficient of a cube on the floor or a wall (the floor's and walls'
+    geoms have the higher MuJoCo ``priority``, so theirs is the one used). (calibrated)"""
     force_scale: float = 15.828946737862111
     """Newtons per unit of force magnitude: a pattern force ``+X`` is ``force_scale`` N. (calibrated)"""
     joint_damping: float = 0.8374496868436812
-    """Damping of each ball joint (N·m·s/rad). (calibrated)"""
+    """Damping of the relative rotation of two neighbours (N·m·s/rad, about; see
+    ``creature_model._add_dampers``); 0 = none. (calibrated)"""
     viscosity: float = 1.221430991248057
     """Viscosity of the medium (MuJoCo ``option.viscosity``): a drag on every moving cube. (calibrated)"""
     timestep: float = 0.005
     """MuJoCo time step (s)."""
     t_eval: float = 2.0
     """Clock period ``T_eval``: one interval = phase P then phase N, each ``t_eval/2``."""
-    arena_size: float = 40.0
-    """Side of the square arena, inside the walls (cube edges). (choice: the paper gives none)"""
+    arena_size: float | None = None
+    """Side of the square arena, inside the walls; ``None`` (default) grows it with the
+    creature: ``max(40, 4 n_units)`` cube edges (:attr:`arena_side`), so 40 edges for the
+    paper's 10 cubes and always 10/3 times the chain's length or more. (choice: the paper
+    gives none)"""
     wall_height: float = 2.0
     """Height of the four walls (cube edges)."""
     max_intervals: int = 50
@@ -88,12 +95,12 @@ class CreatureConfig:
             "gap_fraction": ("float", 0.01, 1.0),
             "cube_mass": ("float", 1e-6, None),
             "friction": ("float", 0.0, None),
+            "floor_friction": ("float", 0.0, None),
             "force_scale": ("float", 0.0, None),
             "joint_damping": ("float", 0.0, None),
             "viscosity": ("float", 0.0, None),
             "timestep": ("float", 1e-5, 0.05),
             "t_eval": ("float", 1e-3, None),
-            "arena_size": ("float", 1e-3, None),
             "wall_height": ("float", 1e-3, None),
             "max_intervals": ("int", 1, None),
             "perturbation_probability": ("float", 0.0, 1.0),
@@ -102,14 +109,28 @@ class CreatureConfig:
         steps = self.t_eval / 2 / self.timestep
         _check(abs(steps - round(steps)) < 1e-6 and round(steps) >= 1, "t_eval", self.t_eval,
                f"t_eval/2 must be a whole number of time steps ({self.timestep} s)")
+        if self.arena_size is not None:
+            check_fields(self, {"arena_size": ("float", 1e-3, None)})
         length = self.n_units * self.cube_edge * (1 + self.gap_fraction)
-        _check(length < self.arena_size - 2 * self.cube_edge, "arena_size", self.arena_size,
+        _check(length < self.arena_side - 2 * self.cube_edge, "arena_size", self.arena_size,
                f"must leave room for a chain of length {length:.2f} plus a cube either side")
 
     @property
     def gap(self) -> float:
         """Gap between neighbouring cubes."""
         return self.cube_edge * self.gap_fraction
+
+    @property
+    def arena_side(self) -> float:
+        """Side of the square arena inside the walls: ``arena_size``, or the rule of its doc."""
+        if self.arena_size is not None:
+            return float(self.arena_size)
+        return max(40.0, 4.0 * self.n_units) * self.cube_edge
+
+    @property
+    def arena_half(self) -> float:
+        """Half of :attr:`arena_side`: the walls' inner faces are at ``±arena_half``."""
+        return self.arena_side / 2
 
     @property
     def steps_per_phase(self) -> int:

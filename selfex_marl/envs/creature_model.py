@@ -2,15 +2,26 @@
 
 Names (one scheme for MuJoCo and PettingZoo, nothing unnamed):
 
-* body, geom, site ``unit_i``; joint ``unit_i`` (the free joint of ``unit_0``, the ball
-  joint attaching ``unit_i`` to ``unit_{i-1}`` otherwise);
+* body, geom, site and free joint ``unit_i``;
+* equality ``unit_i`` (i >= 1): the ``connect`` constraint joining ``unit_i`` to
+  ``unit_{i-1}`` at the middle of the gap between them;
+* tendons ``unit_i_a`` ... ``unit_i_d`` (i >= 1, only when ``joint_damping > 0``): the
+  dampers between ``unit_{i-1}`` and ``unit_i`` (see :func:`_add_dampers`);
 * actuators ``unit_i_x``, ``unit_i_y``, ``unit_i_z``: forces along the paper's X, Y, Z
   axes of the cube's own frame, ``force_scale`` newtons per unit of control;
 * geoms ``floor``, ``wall_east``, ``wall_west``, ``wall_north``, ``wall_south``.
 
-Each ``unit_i`` body is the child of ``unit_{i-1}``, so the chain is one kinematic tree;
-the ball joint sits in the middle of the gap. MuJoCo ignores parent-child contacts by
-default; we disable that filter so that neighbouring cubes collide and limit bending.
+Maximal coordinates: every cube is a free body of the world, and each pair of
+neighbours is held by one ``connect`` equality (a ball joint: the two anchor points at
+mid-gap are kept together, rotation is free). The mass matrix is then block-diagonal
+(6x6 per cube) and a step costs the same per cube at any length, where a nested chain of
+ball joints gives a dense matrix factorised in cubic time (``docs/physics.md``).
+Neighbours collide, so bending is limited by the cubes' faces meeting, as in the paper.
+
+Friction: MuJoCo uses the larger of two geoms' friction unless one geom has a higher
+``priority``; the floor and the walls have priority 1, so a cube on the floor slides
+with ``floor_friction`` (lower or higher than ``friction``), and two cubes with
+``friction``.
 """
 
 from __future__ import annotations
@@ -24,6 +35,13 @@ from selfex_marl.envs.frames import PAPER_TO_MUJOCO
 AXES = ("x", "y", "z")
 """The paper's axis labels, in the order of an action vector."""
 WALLS = ("wall_east", "wall_west", "wall_north", "wall_south")
+DAMPERS = ("a", "b", "c", "d")
+"""Suffixes of the four damper tendons of each pair of neighbours."""
+
+LINK_SOLREF = (0.01, 1.0)
+"""``solref`` of the connect constraints: time constant 2 time steps, critically damped."""
+LINK_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
+"""``solimp`` of the connect constraints: stiff from the first millimetre (``docs/physics.md``)."""
 
 
 def unit_name(index: int) -> str:
@@ -38,7 +56,6 @@ def build_spec(config: CreatureConfig) -> mujoco.MjSpec:
     spec.option.timestep = config.timestep
     spec.option.viscosity = config.viscosity
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_FILTERPARENT
     _add_arena(spec, config)
     _add_chain(spec, config)
     return spec
@@ -49,14 +66,18 @@ def build_model(config: CreatureConfig) -> mujoco.MjModel:
     return build_spec(config).compile()
 
 
+def _friction(value: float) -> list[float]:
+    return [value, 0.005, 0.0001]
+
+
 def _add_arena(spec: mujoco.MjSpec, config: CreatureConfig) -> None:
     world = spec.worldbody
-    half = config.arena_size / 2
-    friction = [config.friction, 0.005, 0.0001]
+    half = config.arena_half
+    friction = _friction(config.floor_friction)
     world.add_light(name="sun", pos=[0, 0, 30], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     world.add_geom(
         name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half + 1, half + 1, 0.1],
-        friction=friction, rgba=[0.85, 0.85, 0.8, 1],
+        friction=friction, priority=1, rgba=[0.85, 0.85, 0.8, 1],
     )
     thickness = 0.5 * config.cube_edge
     height = config.wall_height / 2
@@ -69,28 +90,20 @@ def _add_arena(spec: mujoco.MjSpec, config: CreatureConfig) -> None:
     ):
         world.add_geom(
             name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size,
-            friction=friction, rgba=[0.8, 0.2, 0.2, 1],
+            friction=friction, priority=1, rgba=[0.8, 0.2, 0.2, 1],
         )
 
 
 def _add_chain(spec: mujoco.MjSpec, config: CreatureConfig) -> None:
     edge, pitch = config.cube_edge, config.cube_edge + config.gap
     start_x = -(config.n_units - 1) * pitch / 2  # the chain is centred in the arena
-    parent = spec.worldbody
     for i in range(config.n_units):
         name = unit_name(i)
-        pos = [start_x, 0.0, edge / 2] if i == 0 else [pitch, 0.0, 0.0]
-        body = parent.add_body(name=name, pos=pos)
-        if i == 0:
-            body.add_freejoint(name=name)
-        else:
-            body.add_joint(
-                name=name, type=mujoco.mjtJoint.mjJNT_BALL, pos=[-pitch / 2, 0, 0],
-                damping=config.joint_damping,
-            )
+        body = spec.worldbody.add_body(name=name, pos=[start_x + i * pitch, 0.0, edge / 2])
+        body.add_freejoint(name=name)
         body.add_geom(
             name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[edge / 2] * 3,
-            mass=config.cube_mass, friction=[config.friction, 0.005, 0.0001],
+            mass=config.cube_mass, friction=_friction(config.friction),
             rgba=[0.2, 0.45, 0.8, 1] if i % 2 else [0.3, 0.6, 0.9, 1],
         )
         body.add_site(name=name, size=[edge / 10] * 3)
@@ -101,4 +114,36 @@ def _add_chain(spec: mujoco.MjSpec, config: CreatureConfig) -> None:
                 name=f"{name}_{axis}", trntype=mujoco.mjtTrn.mjTRN_SITE, target=name,
                 gear=gear.tolist(), ctrllimited=True, ctrlrange=[-1.0, 1.0],
             )
-        parent = body
+        if i:
+            spec.add_equality(
+                name=name, type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_BODY,
+                name1=unit_name(i - 1), name2=name, data=[pitch / 2, 0, 0] + [0.0] * 9,
+                solref=list(LINK_SOLREF), solimp=list(LINK_SOLIMP),
+            )
+            if config.joint_damping > 0:
+                _add_dampers(spec, config, i)
+
+
+def _add_dampers(spec: mujoco.MjSpec, config: CreatureConfig, i: int) -> None:
+    """Joins ``unit_{i-1}`` and ``unit_i`` by four damped spatial tendons across the gap.
+
+    The tendons run from points of one facing face to points of the other, offset
+    ``r = a/4`` from the chain axis and crossed by a quarter turn (the point at angle θ
+    on one face to the point at θ + 90° on the other), so that a bend about either
+    transverse axis and a twist about the chain axis all change some tendon's length to
+    first order. Each damps the rate of change of its length with ``joint_damping / r²``,
+    which for a small relative rotation rate ω gives a damping torque of the order of
+    ``joint_damping · ω``, as the ball joint's damping did. No stiffness: at rest they
+    exert nothing.
+    """
+    half, r = config.cube_edge / 2, config.cube_edge / 4
+    previous, current = unit_name(i - 1), unit_name(i)
+    angles = np.arange(4) * np.pi / 2
+    for k, (suffix, angle) in enumerate(zip(DAMPERS, angles)):
+        a = [half, r * np.cos(angle), r * np.sin(angle)]
+        b = [-half, r * np.cos(angle + np.pi / 2), r * np.sin(angle + np.pi / 2)]
+        site_a = spec.body(previous).add_site(name=f"{current}_{suffix}_from", pos=a, group=5)
+        site_b = spec.body(current).add_site(name=f"{current}_{suffix}_to", pos=b, group=5)
+        tendon = spec.add_tendon(name=f"{current}_{suffix}", damping=config.joint_damping / r**2)
+        tendon.wrap_site(site_a.name)
+        tendon.wrap_site(site_b.name)

@@ -56,7 +56,7 @@ class WallContactObserver(EpisodeObserver):
     def on_reset(self, env: CreatureEnv) -> None:
         model = env.model
         self._wall_contacts = WallContacts(model, env.config.n_units).find
-        self._half = env.config.arena_size / 2
+        self._half = env.config.arena_half
         self._edge = env.config.cube_edge
         self._bodies = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, unit_name(i))
                         for i in range(env.config.n_units)]

@@ -241,7 +241,7 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: argpar
     obstacle_rows = [tables.obstacle_stats(long_runs[label], edge, args.stuck_threshold)
                      for label in long_order if label in long_runs]
     write_text(out / "obstacles.md",
-                      tables.format_obstacles(obstacle_rows, args.stuck_threshold, config.arena_size, header))
+                      tables.format_obstacles(obstacle_rows, args.stuck_threshold, config.arena_side, header))
 
     written = []
     selfex_runs = by_label.get(SELFEX_ROW.label, [])
@@ -250,11 +250,11 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: argpar
         written.append(figures.figure5(out / "figure5.png", patterns, selfex_runs[0], edge).name)
         written.append(figures.figure7(out / "figure7.png", selfex_runs, patterns).name)
     if SELFEX_ROW.label in long_runs:
-        written.append(figures.figure6(out / "figure6.png", long_runs[SELFEX_ROW.label], config.arena_size, edge).name)
+        written.append(figures.figure6(out / "figure6.png", long_runs[SELFEX_ROW.label], config.arena_side, edge).name)
     if long_runs:
         written.append(figures.figure6_all(out / "figure6_all.png", [long_runs[label] for label in long_order
                                                                     if label in long_runs],
-                                           config.arena_size, edge).name)
+                                           config.arena_side, edge).name)
     return {
         "physics": asdict(config), "selfex": asdict(selfex),
         "settings": {"runs": args.runs, "intervals": args.intervals, "long_intervals": args.long_intervals,

@@ -274,7 +274,6 @@ class RunRecorder(EpisodeObserver):
             self._log_config(env.config)
         log_scene(self._recording, model, self.agents)
         self._body_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, a) for a in self.agents])
-        self._root = int(model.body_rootid[self._body_ids[0]])  # the chain is one tree: its subtree is the creature
         self._model = model
         every = substep_every(env.config, self.settings)
         if every is not None:
@@ -391,7 +390,7 @@ class RunRecorder(EpisodeObserver):
     def _read_pose(self, data: mujoco.MjData) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Each cube's centre and quaternion (w, x, y, z), and the creature's centre of mass."""
         ids = self._body_ids
-        return data.xpos[ids].copy(), data.xquat[ids].copy(), data.subtree_com[self._root].copy()
+        return data.xpos[ids].copy(), data.xquat[ids].copy(), data.subtree_com[0].copy()  # the world's subtree: every cube
 
     def _text(self, entity: str, text: str, level: str, time: float | None = None, phase: int | None = None) -> None:
         rows = self._texts.setdefault(entity, _Rows("text", "level"))

@@ -140,9 +140,11 @@ def test_state_is_the_whole_creature():
 
 def test_force_in_the_cube_frame_moves_a_rotated_cube_the_right_way():
     """A rotated creature pushed along its own +X moves along the rotated axis in the world."""
-    env = creature_v0.parallel_env(n_units=2, friction=0.05, force_scale=20.0)
+    env = creature_v0.parallel_env(n_units=2, friction=0.05, floor_friction=0.05, force_scale=20.0)
     env.reset(seed=0)
-    env.data.qpos[3:7] = [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]  # 90° about the vertical
+    cubes = env.data.qpos.reshape(2, 7)  # one free joint per cube: position, then quaternion
+    cubes[:, :2] = np.column_stack([-cubes[:, 1], cubes[:, 0]])  # the whole chain turned 90° about the vertical
+    cubes[:, 3:] = [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]
     mujoco.mj_forward(env.model, env.data)
     start = env.data.xpos[1:].copy()
     env.step({a: np.array([1, 0, 0], np.float32) for a in env.agents})  # paper +X

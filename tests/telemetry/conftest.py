@@ -26,7 +26,7 @@ SELFEX = SelfExConfig(  # 2 x 5 patterns: cheap to seed; a wide tie tolerance an
 )
 PHYSICS = CreatureConfig(  # a lively creature (strong forces, no drag) in a small arena: walls get hit
     n_units=3, arena_size=6.0, perturbation_probability=0.3,
-    force_scale=20.0, friction=0.6, joint_damping=0.5, viscosity=0.0,
+    force_scale=20.0, friction=0.6, floor_friction=0.6, joint_damping=0.5, viscosity=0.0,
 )
 INTERVALS = 12
 
