@@ -65,6 +65,9 @@ class CreatureConfig:
     geoms have the higher MuJoCo ``priority``, so theirs is the one used). (calibrated)"""
     force_scale: float = 15.828946737862111
     """Newtons per unit of force magnitude: a pattern force ``+X`` is ``force_scale`` N. (calibrated)"""
+    scale_friction: float = 0.0
+    """Extra floor friction across the chain, as a coefficient (``envs/scale_friction.py``);
+    0 = none, isotropic MuJoCo friction only."""
     joint_damping: float = 0.8374496868436812
     """Damping of the relative rotation of two neighbours (N·m·s/rad, about; see
     ``creature_model._add_dampers``); 0 = none. (calibrated)"""
@@ -96,6 +99,7 @@ class CreatureConfig:
             "cube_mass": ("float", 1e-6, None),
             "friction": ("float", 0.0, None),
             "floor_friction": ("float", 0.0, None),
+            "scale_friction": ("float", 0.0, 2.0),
             "force_scale": ("float", 0.0, None),
             "joint_damping": ("float", 0.0, None),
             "viscosity": ("float", 0.0, None),

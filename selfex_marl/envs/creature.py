@@ -60,6 +60,7 @@ from pettingzoo import ParallelEnv
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import build_model, unit_name
 from selfex_marl.envs.rendering import FrameRenderer, HumanViewer
+from selfex_marl.envs.scale_friction import ScaleFriction
 from selfex_marl.observation import (
     ANGULAR_VELOCITY,
     CLOCK_INDEX,
@@ -111,6 +112,9 @@ class CreatureEnv(ParallelEnv):
         self._viewer: HumanViewer | None = None
         self._substep_hook: Callable[[mujoco.MjData], None] | None = None
         self._substep_every = 1
+        self._scale_friction = (
+            ScaleFriction(self.model, self.config, self._body_ids) if self.config.scale_friction > 0 else None
+        )
 
     # -- PettingZoo API -------------------------------------------------------------
 
@@ -299,7 +303,7 @@ class CreatureEnv(ParallelEnv):
         impulse = cfg.perturbation_strength * direction / np.linalg.norm(direction)
         body = self._body_ids[unit]
         self.data.xfrc_applied[body, 3:] = impulse / cfg.timestep  # an angular impulse over one step
-        mujoco.mj_step(self.model, self.data)
+        self._physics_steps(1)
         self.data.xfrc_applied[body, 3:] = 0.0
         self._advance(steps - 1)
         return {unit: impulse}
@@ -308,15 +312,22 @@ class CreatureEnv(ParallelEnv):
         """Runs ``steps`` physics steps, calling the substep hook between chunks."""
         if self._substep_hook is None:
             if steps:
-                mujoco.mj_step(self.model, self.data, nstep=steps)
+                self._physics_steps(steps)
             return
         done = 0
         while done < steps:
             chunk = min(self._substep_every, steps - done)
-            mujoco.mj_step(self.model, self.data, nstep=chunk)
+            self._physics_steps(chunk)
             done += chunk
             if done < steps:  # the phase's end is the step's own observation
                 self._substep_hook(self.data)
+
+    def _physics_steps(self, nstep: int) -> None:
+        """The one call that advances the physics: ``mj_step``, with the scale friction if on."""
+        if self._scale_friction is None:
+            mujoco.mj_step(self.model, self.data, nstep=nstep)
+        else:
+            self._scale_friction.step(self.model, self.data, nstep)
 
     def _instability_warnings(self) -> int:
         """Counts MuJoCo's warnings that it reset an unstable simulation."""

@@ -39,19 +39,21 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import mujoco
+import numpy as np
 import optuna
 
 from selfex_marl.config import CreatureConfig
+from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.arguments import positive_int
-from selfex_marl.experiments.baselines import run_pattern
 from selfex_marl.experiments.io import ensure_writable, write_json
 from selfex_marl.experiments.paper import TABLE_2
-from selfex_marl.patterns import PATTERN_NAMES
+from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 
 PAPER_TARGETS: dict[str, float] = {name: TABLE_2[name]["avg_delta_s"] for name in PATTERN_NAMES}
 """Table 2's avgΔS of each pre-coded pattern (cube edges per interval): what we fit."""
@@ -94,29 +96,100 @@ class SearchRange:
 
 SEARCH_SPACE: tuple[SearchRange, ...] = (
     SearchRange(
-        "force_scale", 6.0, 16.0,
-        why="newtons per unit of force; the cube weighs m g = 9.81 N. Below ~6 N no pattern "
-            "moves at all (every force is under the sliding threshold μ m g); above ~16 N the "
-            "+Y forces throw the cubes up and the chain tumbles (avgΔS > 1)",
+        "force_scale", 12.0, 20.0,
+        why="newtons per unit of force; the cube weighs m g = 9.81 N, and Type1's arch needs "
+            "a +Y force above the weight; above ~20 N the +Y forces throw the cubes up",
     ),
     SearchRange(
-        "friction", 0.5, 1.6,
-        why="sliding friction of every geom; below 0.5 the chain skates (Type5 > 1 edge per "
-            "interval at any force that moves Type1), above ~1.5 nothing slides",
+        "friction", 0.2, 1.5,
+        why="cube-cube friction: how the faces of bent neighbours slide on each other",
     ),
     SearchRange(
-        "joint_damping", 0.1, 10.0, log=True,
-        why="ball-joint damping (N·m·s/rad); it damps twisting and bending between "
-            "neighbours, from barely to strongly",
+        "floor_friction", 0.8, 2.0,
+        why="cube-floor (and wall) friction, used whatever the cubes' own (the floor's "
+            "priority); below ~0.8 the patterns skate (Type5 two or more times Table 2), and "
+            "near μ m g ≈ force_scale a push on the floor sticks while a lifted cube still moves",
     ),
     SearchRange(
-        "viscosity", 0.05, 3.0, log=True,
+        "joint_damping", 0.01, 3.0, log=True,
+        why="damping of neighbours' relative rotation (N·m·s/rad), from barely to strongly",
+    ),
+    SearchRange(
+        "viscosity", 0.2, 3.0, log=True,
         why="drag of the medium (MuJoCo option.viscosity); it smooths the stick-slip and "
-            "tipping jumps, and was the one extra knob that clearly improved the fit",
+            "tipping jumps",
     ),
 )
 """The constants searched, with their ranges. ``cube_mass`` and ``timestep`` are fixed
 (see the module docstring)."""
+
+
+YAW_JITTER = math.radians(10.0)
+"""A jittered start turns the whole creature by up to this about the vertical."""
+SHIFT_JITTER = 0.5
+"""... and shifts it by up to this (cube edges) along each floor axis."""
+CUBE_YAW_JITTER = math.radians(0.5)
+"""... and turns each cube by up to this about its own vertical axis."""
+DEFAULT_CONDITIONS = 3
+"""Starting conditions a trial is scored over by default (the first is the plain start)."""
+
+
+@dataclass(frozen=True)
+class StartCondition:
+    """A starting pose of the creature: the env's straight chain, moved a little.
+
+    The patterns are chaotic (a few percent of force can double a pattern's avgΔS), so a
+    constant scored from one start is a point on a rough landscape; scored over several
+    nearby starts it is a region.
+    """
+
+    yaw: float = 0.0
+    """The whole creature's turn about the vertical through the arena's centre (rad)."""
+    shift: tuple[float, float] = (0.0, 0.0)
+    """Its shift along MuJoCo x and y (cube edges)."""
+    cube_yaws: tuple[float, ...] = ()
+    """Each cube's extra turn about its own vertical axis (rad); empty = none."""
+
+    @property
+    def is_plain(self) -> bool:
+        """Whether this is the env's own start (then nothing is moved: baselines' numbers)."""
+        return self.yaw == 0.0 and self.shift == (0.0, 0.0) and not any(self.cube_yaws)
+
+    def apply(self, model: mujoco.MjModel, data: mujoco.MjData, edge: float) -> None:
+        """Moves the chain of free cubes in ``data`` to this pose (call right after reset)."""
+        if self.is_plain:
+            return
+        cubes = data.qpos.reshape(-1, 7)  # one free joint per cube: x, y, z, quaternion
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        x, y = cubes[:, 0].copy(), cubes[:, 1].copy()
+        cubes[:, 0] = c * x - s * y + self.shift[0] * edge
+        cubes[:, 1] = s * x + c * y + self.shift[1] * edge
+        yaws = np.full(len(cubes), self.yaw) + (np.asarray(self.cube_yaws) if self.cube_yaws else 0.0)
+        for quaternion, angle in zip(cubes[:, 3:], yaws):
+            turn = np.array([math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2)])
+            out = np.empty(4)
+            mujoco.mju_mulQuat(out, turn, quaternion)
+            quaternion[:] = out
+        mujoco.mj_forward(model, data)
+
+
+def start_conditions(count: int, seed: int, n_units: int) -> tuple[StartCondition, ...]:
+    """Returns ``count`` starts: the plain one, then ``count - 1`` drawn from ``seed``.
+
+    Raises:
+        ValueError: ``count`` < 1.
+    """
+    if count < 1:
+        raise ValueError(f"count must be >= 1, got {count}")
+    rng = np.random.default_rng([seed, 12])
+    out = [StartCondition()]
+    for _ in range(count - 1):
+        out.append(StartCondition(
+            yaw=float(rng.uniform(-YAW_JITTER, YAW_JITTER)),
+            shift=tuple(float(v) for v in rng.uniform(-SHIFT_JITTER, SHIFT_JITTER, 2)),
+            cube_yaws=tuple(float(v) for v in rng.uniform(-CUBE_YAW_JITTER, CUBE_YAW_JITTER, n_units)),
+        ))
+    return tuple(out)
 
 
 class CalibrationPhysicsError(RuntimeError):
@@ -169,20 +242,112 @@ def relative_errors(measured: Mapping[str, float], targets: Mapping[str, float])
     return out
 
 
-def measure_patterns(config: CreatureConfig, intervals: int, seed: int = 0) -> dict[str, float]:
-    """Plays every pre-coded pattern for ``intervals`` intervals; returns its avgΔS.
+def measure_patterns(
+    config: CreatureConfig, intervals: int, condition: StartCondition = StartCondition(), seed: int = 0,
+) -> dict[str, float]:
+    """Plays every pre-coded pattern for ``intervals`` intervals from ``condition``; returns its avgΔS.
+
+    avgΔS is the paper's: each unit's distance between its centre at the start and at the
+    end of an interval, averaged over units and intervals (cube edges). From the plain
+    start it is exactly ``selfex baselines``' number.
 
     Raises:
         CalibrationPhysicsError: the physics blew up in some pattern (the message names it).
     """
     config = replace(config, max_intervals=intervals)
+    env = CreatureEnv(config)
     measured = {}
     for name in PATTERN_NAMES:
-        metrics = run_pattern(name, config, seed=seed)
-        if metrics.physics_error:
-            raise CalibrationPhysicsError(f"{name}: {metrics.physics_error} after {metrics.intervals} intervals")
-        measured[name] = metrics.summary()["avg_delta_s"]
+        forces = pattern_actions(name, config.n_units)
+        env.reset(seed=seed)
+        condition.apply(env.model, env.data, config.cube_edge)
+        moved = 0.0
+        for interval in range(intervals):
+            start = env.unit_positions()
+            for phase in range(2):
+                _, _, _, _, infos = env.step({a: forces[i, phase] for i, a in enumerate(env.possible_agents)})
+                error = next(iter(infos.values())).get("physics_error")
+                if error:
+                    raise CalibrationPhysicsError(f"{name}: {error} after {interval} intervals")
+            moved += float(np.linalg.norm(env.unit_positions() - start, axis=1).mean())
+        measured[name] = moved / intervals / config.cube_edge
+    env.close()
     return measured
+
+
+def measure_over(
+    config: CreatureConfig, intervals: int, conditions: Sequence[StartCondition], seed: int = 0,
+) -> list[dict[str, float]]:
+    """:func:`measure_patterns` from each of ``conditions``, in order."""
+    return [measure_patterns(config, intervals, condition, seed) for condition in conditions]
+
+
+def robust_error(per_condition: Sequence[Mapping[str, float]], targets: Mapping[str, float]) -> float:
+    """Mean of :func:`calibration_error` over the starting conditions.
+
+    It is the mean squared log ratio over every (pattern, start) pair, so it grows both
+    when a pattern is off on average and when it scatters from one start to the next.
+    """
+    return sum(calibration_error(m, targets) for m in per_condition) / len(per_condition)
+
+
+def kendall_tau(a: Sequence[float], b: Sequence[float]) -> float:
+    """Kendall's τ-b rank correlation of two equally long sequences (ties counted as in τ-b).
+
+    Raises:
+        ValueError: the lengths differ or are below 2, or one sequence is all ties.
+    """
+    if len(a) != len(b) or len(a) < 2:
+        raise ValueError(f"need two sequences of the same length >= 2, got {len(a)} and {len(b)}")
+    concordant = discordant = ties_a = ties_b = 0
+    for i in range(len(a)):
+        for j in range(i + 1, len(a)):
+            da, db = np.sign(a[i] - a[j]), np.sign(b[i] - b[j])
+            if da == 0 and db == 0:
+                continue
+            if da == 0:
+                ties_a += 1
+            elif db == 0:
+                ties_b += 1
+            elif da == db:
+                concordant += 1
+            else:
+                discordant += 1
+    denominator = math.sqrt((concordant + discordant + ties_a) * (concordant + discordant + ties_b))
+    if denominator == 0:
+        raise ValueError("one sequence is all ties: τ is undefined")
+    return (concordant - discordant) / denominator
+
+
+def summarise(per_condition: Sequence[Mapping[str, float]], targets: Mapping[str, float] = PAPER_TARGETS) -> dict[str, Any]:
+    """Per-pattern mean, range, relative and log error over the starts, and the ranking.
+
+    Returns:
+        ``{"error", "kendall_tau", "patterns": {name: {"mean", "min", "max", "target",
+        "relative_error", "log_error"}}, "per_condition"}``; ``log_error`` is
+        ``|ln(mean / target)|``; ``kendall_tau`` is None when every pattern moved the same.
+    """
+    means = {name: float(np.mean([m[name] for m in per_condition])) for name in targets}
+    relative = relative_errors(means, targets)
+    patterns = {}
+    for name, target in targets.items():
+        values = [m[name] for m in per_condition]
+        patterns[name] = {
+            "mean": means[name], "min": float(min(values)), "max": float(max(values)), "target": target,
+            "relative_error": relative[name],
+            "log_error": abs(math.log(max(means[name], ERROR_FLOOR) / target)),
+        }
+    names = list(targets)
+    try:
+        tau: float | None = kendall_tau([means[n] for n in names], [targets[n] for n in names])
+    except ValueError:  # every pattern moved the same: no ranking
+        tau = None
+    return {
+        "error": robust_error(per_condition, targets),
+        "kendall_tau": tau,
+        "patterns": patterns,
+        "per_condition": [dict(m) for m in per_condition],
+    }
 
 
 def config_for(params: Mapping[str, float], base: CreatureConfig) -> CreatureConfig:
@@ -190,46 +355,48 @@ def config_for(params: Mapping[str, float], base: CreatureConfig) -> CreatureCon
     return replace(base, **dict(params))
 
 
-def make_objective(base: CreatureConfig, intervals: int, seed: int = 0):
-    """Returns the optuna objective: :func:`calibration_error` of a trial's constants.
+def make_objective(base: CreatureConfig, intervals: int, conditions: Sequence[StartCondition], seed: int = 0):
+    """Returns the optuna objective: :func:`robust_error` of a trial's constants over ``conditions``.
 
-    Each trial stores its measured avgΔS (``measured``) and relative errors as user
-    attributes, so the report needs no rerun. A physics blow-up stores ``physics_error``
-    and scores :data:`PHYSICS_ERROR_PENALTY`.
+    Each trial stores its summary (:func:`summarise`: per-pattern mean and range,
+    errors, Kendall τ) as the user attribute ``summary``, so the report needs no rerun.
+    A physics blow-up stores ``physics_error`` and scores :data:`PHYSICS_ERROR_PENALTY`.
     """
 
     def objective(trial: optuna.Trial) -> float:
         params = {r.name: r.suggest(trial) for r in SEARCH_SPACE}
         try:
-            measured = measure_patterns(config_for(params, base), intervals, seed)
+            per_condition = measure_over(config_for(params, base), intervals, conditions, seed)
         except CalibrationPhysicsError as exc:
             trial.set_user_attr("physics_error", str(exc))
             return PHYSICS_ERROR_PENALTY
-        trial.set_user_attr("measured", measured)
-        trial.set_user_attr("relative_errors", relative_errors(measured, PAPER_TARGETS))
-        return calibration_error(measured, PAPER_TARGETS)
+        summary = summarise(per_condition)
+        trial.set_user_attr("summary", summary)
+        return summary["error"]
 
     return objective
 
 
-def _fixed_settings(base: CreatureConfig, intervals: int, seed: int) -> dict[str, Any]:
+def _fixed_settings(base: CreatureConfig, intervals: int, seed: int, conditions: int) -> dict[str, Any]:
     """What, besides the searched constants, determines a trial's score."""
     searched = {r.name for r in SEARCH_SPACE}
     fixed = {k: v for k, v in asdict(base).items() if k not in searched and k != "max_intervals"}
-    return {"intervals": intervals, "seed": seed, "config": fixed}
+    return {"intervals": intervals, "seed": seed, "conditions": conditions, "config": fixed}
 
 
 def run_study(
     trials: int,
     storage: str | None = DEFAULT_STORAGE,
     study_name: str = DEFAULT_STUDY_NAME,
-    intervals: int = 50,
+    intervals: int = 25,
     seed: int = 0,
     base: CreatureConfig | None = None,
     callbacks: list | None = None,
+    conditions: int = DEFAULT_CONDITIONS,
 ) -> optuna.Study:
     """Runs ``trials`` more trials of the calibration study; returns the study.
 
+    Each trial is scored over ``conditions`` starts (:func:`start_conditions` of ``seed``).
     A study in ``storage`` (an optuna storage URL; ``None`` keeps it in memory) under
     ``study_name`` is continued, not restarted. On a fresh study the first trial is the
     base config's own constants, when they lie in :data:`SEARCH_SPACE`, as a reference.
@@ -239,16 +406,17 @@ def run_study(
     replay the random start-up points of its first call.
 
     Raises:
-        ValueError: ``trials`` or ``intervals`` is out of range, or the stored study was
-            run with other settings (intervals, seed or fixed config fields), whose scores
-            would not be comparable.
+        ValueError: ``trials``, ``intervals`` or ``conditions`` is out of range, or the
+            stored study was run with other settings (intervals, seed, conditions or fixed
+            config fields), whose scores would not be comparable.
     """
     if trials < 0:
         raise ValueError(f"trials must be >= 0, got {trials}")
     if intervals < 1:
         raise ValueError(f"intervals must be >= 1, got {intervals}")
     base = base if base is not None else CreatureConfig()
-    settings = _fixed_settings(base, intervals, seed)
+    starts = start_conditions(conditions, seed, base.n_units)
+    settings = _fixed_settings(base, intervals, seed, conditions)
     study = optuna.create_study(
         storage=storage, study_name=study_name, direction="minimize", load_if_exists=True,
     )
@@ -267,19 +435,19 @@ def run_study(
             study.enqueue_trial(reference, user_attrs={"reference": "base config"})
     study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials))
     if trials:
-        study.optimize(make_objective(base, intervals, seed), n_trials=trials, callbacks=callbacks)
+        study.optimize(make_objective(base, intervals, starts, seed), n_trials=trials, callbacks=callbacks)
     return study
 
 
 def best_report(study: optuna.Study) -> dict[str, Any]:
-    """Returns the best finite trial's constants, measures and errors, as plain data.
+    """Returns the best finite trial's constants and summary (:func:`summarise`), as plain data.
 
     Raises:
         ValueError: the study has no completed trial without a physics blow-up.
     """
     good = [
         t for t in study.trials
-        if t.state == optuna.trial.TrialState.COMPLETE and "measured" in t.user_attrs
+        if t.state == optuna.trial.TrialState.COMPLETE and "summary" in t.user_attrs
     ]
     if not good:
         raise ValueError(f"study {study.study_name!r} has no completed trial without a physics error")
@@ -291,12 +459,42 @@ def best_report(study: optuna.Study) -> dict[str, Any]:
         "physics_errors": blown,
         "settings": study.user_attrs.get("settings"),
         "best_trial": best.number,
-        "error": best.value,
         "params": dict(best.params),
-        "measured": dict(best.user_attrs["measured"]),
-        "targets": dict(PAPER_TARGETS),
-        "relative_errors": dict(best.user_attrs["relative_errors"]),
+        **best.user_attrs["summary"],
     }
+
+
+def evaluate(
+    config: CreatureConfig, intervals: int, conditions: int, seed: int = 0, sensitivity: float | None = None,
+) -> dict[str, Any]:
+    """Scores ``config`` itself over ``conditions`` starts; optionally each searched constant ±``sensitivity``.
+
+    Returns:
+        ``{"params", "settings", **summarise(...)}``, plus ``"sensitivity": {field: {"-": summary,
+        "+": summary}}`` (each constant times ``1 ∓ sensitivity``, the others unchanged).
+
+    Raises:
+        CalibrationPhysicsError: the physics blew up.
+        ValueError: ``sensitivity`` is not in (0, 1).
+    """
+    if sensitivity is not None and not 0 < sensitivity < 1:
+        raise ValueError(f"sensitivity must be in (0, 1), got {sensitivity}")
+    starts = start_conditions(conditions, seed, config.n_units)
+    params = {r.name: getattr(config, r.name) for r in SEARCH_SPACE}
+    report: dict[str, Any] = {
+        "params": params, "settings": _fixed_settings(config, intervals, seed, conditions),
+        **summarise(measure_over(config, intervals, starts, seed)),
+    }
+    if sensitivity is not None:
+        report["sensitivity_step"] = sensitivity
+        report["sensitivity"] = {
+            name: {
+                sign: summarise(measure_over(replace(config, **{name: value * factor}), intervals, starts, seed))
+                for sign, factor in (("-", 1 - sensitivity), ("+", 1 + sensitivity))
+            }
+            for name, value in params.items()
+        }
+    return report
 
 
 def physics_flags(params: Mapping[str, float]) -> str:
@@ -304,27 +502,53 @@ def physics_flags(params: Mapping[str, float]) -> str:
     return " ".join(f"--physics {name}={value!r}" for name, value in params.items())
 
 
+def _tau(value: float | None) -> str:
+    return "undefined" if value is None else f"{value:+.2f}"
+
+
+def format_summary(report: Mapping[str, Any]) -> list[str]:
+    """The per-pattern table and the ranking of a :func:`summarise`-like report."""
+    lines = [
+        "| MP | avgΔS (mean) | min-max over starts | paper | rel. error | log error |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for name, row in report["patterns"].items():
+        lines.append(
+            f"| {name} | {row['mean']:.3f} | {row['min']:.3f}-{row['max']:.3f} | {row['target']:.2f} "
+            f"| {row['relative_error']:+.1%} | {row['log_error']:.2f} |"
+        )
+    order = sorted(report["patterns"], key=lambda n: -report["patterns"][n]["mean"])
+    lines += ["", f"ranking: {' > '.join(order)}; Kendall τ against Table 2 {_tau(report['kendall_tau'])}",
+              f"error (mean squared log ratio over patterns and starts): {report['error']:.4f}"]
+    return lines
+
+
 def format_report(report: Mapping[str, Any]) -> str:
     """Formats :func:`best_report` for the terminal."""
     lines = [
         f"study {report['study_name']!r}: {report['trials']} trials "
-        f"({report['physics_errors']} physics errors); best is trial {report['best_trial']}, "
-        f"error {report['error']:.5f} (mean squared log ratio)",
+        f"({report['physics_errors']} physics errors); best is trial {report['best_trial']}",
         "",
         "best constants:",
     ]
     lines += [f"  {name} = {value!r}" for name, value in report["params"].items()]
-    lines += [
-        "",
-        "| MP | avgΔS | paper | rel. error |",
-        "|---|---:|---:|---:|",
-    ]
-    for name, target in report["targets"].items():
-        lines.append(
-            f"| {name} | {report['measured'][name]:.3f} | {target:.2f} "
-            f"| {report['relative_errors'][name]:+.1%} |"
-        )
+    lines += ["", *format_summary(report)]
     lines += ["", "reproduce with:", f"  selfex {physics_flags(report['params'])} baselines"]
+    return "\n".join(lines)
+
+
+def format_evaluation(report: Mapping[str, Any]) -> str:
+    """Formats :func:`evaluate` for the terminal."""
+    lines = [f"constants: {physics_flags(report['params'])}", "", *format_summary(report)]
+    if "sensitivity" in report:
+        step = report["sensitivity_step"]
+        names = list(report["patterns"])
+        lines += ["", f"avgΔS with one constant at ×(1 ∓ {step:g}):", "",
+                  "| constant | " + " | ".join(names) + " | τ |", "|---|" + "---:|" * (len(names) + 1)]
+        for field_name, sides in report["sensitivity"].items():
+            for sign, summary in sides.items():
+                cells = " | ".join(f"{summary['patterns'][n]['mean']:.3f}" for n in names)
+                lines.append(f"| {field_name} {sign}{step:.0%} | {cells} | {_tau(summary['kendall_tau'])} |")
     return "\n".join(lines)
 
 
@@ -344,15 +568,23 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "calibrate", help="search the physics constants so the patterns match Table 2's avgΔS",
     )
-    parser.add_argument("--trials", type=int, required=True,
-                        help="trials to add to the study (0: report the stored study)")
+    mode = parser.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--trials", type=int,
+                      help="trials to add to the study (0: report the stored study)")
+    mode.add_argument("--evaluate", action="store_true",
+                      help="score the current constants (defaults and --physics) instead of searching")
+    parser.add_argument("--sensitivity", type=float, metavar="STEP",
+                        help="with --evaluate: also each searched constant times 1 ± STEP (e.g. 0.05)")
     parser.add_argument("--storage", default=DEFAULT_STORAGE,
                         help=f"optuna storage URL; rerun with the same one to resume (default {DEFAULT_STORAGE})")
     parser.add_argument("--study-name", default=DEFAULT_STUDY_NAME,
                         help=f"study name inside the storage (default {DEFAULT_STUDY_NAME})")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern (default 50)")
-    parser.add_argument("--seed", type=int, default=0, help="seeds the sampler and the environment (default 0)")
-    parser.add_argument("--json", metavar="PATH", help="write the best trial's report here")
+    parser.add_argument("--intervals", type=positive_int, default=25, help="intervals per pattern (default 25)")
+    parser.add_argument("--conditions", type=positive_int, default=DEFAULT_CONDITIONS,
+                        help=f"starts each trial is scored over, the plain one first (default {DEFAULT_CONDITIONS})")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seeds the sampler, the jittered starts and the environment (default 0)")
+    parser.add_argument("--json", metavar="PATH", help="write the report here")
     parser.set_defaults(handler=main)
 
 
@@ -361,32 +593,40 @@ def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
     if "physics_error" in trial.user_attrs:
         outcome = f"physics error ({trial.user_attrs['physics_error']})"
     else:
-        outcome = f"error {trial.value:.5f}"
-    print(f"trial {trial.number}: {params}: {outcome}; best {study.best_value:.5f}", flush=True)
+        summary = trial.user_attrs["summary"]
+        means = " ".join(f"{row['mean']:.3f}" for row in summary["patterns"].values())
+        outcome = f"error {trial.value:.4f}, τ {_tau(summary['kendall_tau'])}, avgΔS {means}"
+    print(f"trial {trial.number}: {params}: {outcome}; best {study.best_value:.4f}", flush=True)
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex calibrate``."""
-    if args.trials < 0:
-        raise ValueError(f"--trials must be >= 0, got {args.trials}")
-    database = _sqlite_path(args.storage)
-    if database is not None:
-        ensure_writable(database, "--storage")
     if args.json:
         ensure_writable(args.json, "--json")
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = run_study(
-        args.trials, storage=args.storage, study_name=args.study_name, intervals=args.intervals,
-        seed=args.seed, base=config, callbacks=[_print_trial],
-    )
-    try:
-        report = best_report(study)
-    except ValueError as exc:
-        print(f"selfex calibrate: {exc}", file=sys.stderr)
-        return 1
-    report["storage"] = args.storage
-    print()
-    print(format_report(report))
+    if args.evaluate:
+        report = evaluate(config, args.intervals, args.conditions, args.seed, args.sensitivity)
+        print(format_evaluation(report))
+    else:
+        if args.sensitivity is not None:
+            raise ValueError("--sensitivity needs --evaluate")
+        if args.trials < 0:
+            raise ValueError(f"--trials must be >= 0, got {args.trials}")
+        database = _sqlite_path(args.storage)
+        if database is not None:
+            ensure_writable(database, "--storage")
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        study = run_study(
+            args.trials, storage=args.storage, study_name=args.study_name, intervals=args.intervals,
+            seed=args.seed, base=config, callbacks=[_print_trial], conditions=args.conditions,
+        )
+        try:
+            report = best_report(study)
+        except ValueError as exc:
+            print(f"selfex calibrate: {exc}", file=sys.stderr)
+            return 1
+        report["storage"] = args.storage
+        print()
+        print(format_report(report))
     if args.json:
         write_json(args.json, report)
         print(f"wrote {args.json}")

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import optuna
 import pytest
 
@@ -92,7 +93,7 @@ def test_physics_flags_reproduce_the_values():
 
 # -- the study, with a fast stand-in for the physics --------------------------------------
 
-def _fake_measure(config, intervals, seed=0):
+def _fake_measure(config, intervals, condition=None, seed=0):
     """A smooth stand-in: every pattern moves in proportion to force over friction."""
     value = 0.05 * config.force_scale / config.friction / (1 + 0.01 * config.joint_damping)
     return {name: value for name in PATTERN_NAMES}
@@ -105,14 +106,17 @@ def test_study_is_seeded_and_resumes_without_replaying(monkeypatch, tmp_path):
     assert [t.params for t in first.trials] == [t.params for t in again.trials]
 
     storage = f"sqlite:///{tmp_path / 'fake.db'}"
-    base = CreatureConfig(force_scale=10.0, friction=1.0, joint_damping=0.5, viscosity=0.5)
+    base = CreatureConfig(force_scale=14.0, friction=1.0, floor_friction=1.2, joint_damping=0.5, viscosity=0.5)
     run_study(6, storage=storage, study_name="s", intervals=3, seed=7, base=base)
     resumed = run_study(6, storage=storage, study_name="s", intervals=3, seed=7, base=base)
     assert len(resumed.trials) == 12
     params = [tuple(sorted(t.params.items())) for t in resumed.trials]
     assert len(set(params)) == 12  # the second call did not replay the first one's points
     # the first trial of a fresh study is the base config's own constants, as a reference
-    assert resumed.trials[0].params == {"force_scale": 10.0, "friction": 1.0, "joint_damping": 0.5, "viscosity": 0.5}
+    assert resumed.trials[0].params == {
+        "force_scale": 14.0,
+        "friction": 1.0, "floor_friction": base.floor_friction, "joint_damping": 0.5, "viscosity": 0.5,
+    }
 
 
 def test_base_constants_outside_the_space_are_not_enqueued(monkeypatch):
@@ -123,7 +127,7 @@ def test_base_constants_outside_the_space_are_not_enqueued(monkeypatch):
 
 
 def test_a_physics_blow_up_is_a_penalty_not_a_crash(monkeypatch):
-    def blow_up(config, intervals, seed=0):
+    def blow_up(config, intervals, condition=None, seed=0):
         raise CalibrationPhysicsError("Type5: physics blow-up")
 
     monkeypatch.setattr(calibration, "measure_patterns", blow_up)
@@ -153,9 +157,12 @@ def test_run_study_on_the_real_physics_resumes(tmp_path):
     study = run_study(1, storage=storage, study_name="toy", intervals=2, seed=0)
     assert len(study.trials) == 3
     report = calibration.best_report(study)
-    assert set(report["measured"]) == set(PATTERN_NAMES)
-    assert report["error"] == pytest.approx(calibration_error(report["measured"], PAPER_TARGETS))
-    assert report["relative_errors"] == pytest.approx(relative_errors(report["measured"], PAPER_TARGETS))
+    assert set(report["patterns"]) == set(PATTERN_NAMES)
+    per_condition = report["per_condition"]
+    assert len(per_condition) == calibration.DEFAULT_CONDITIONS
+    assert report["error"] == pytest.approx(
+        sum(calibration_error(m, PAPER_TARGETS) for m in per_condition) / len(per_condition))
+    assert report["error"] == pytest.approx(study.best_value)
 
 
 def _selfex(*args: str) -> subprocess.CompletedProcess:
@@ -191,3 +198,85 @@ def test_cli_refuses_an_unwritable_storage_before_running(tmp_path):
     assert result.returncode == 2
     assert "--storage" in result.stderr and "cannot be written" in result.stderr
     assert "trial 0" not in result.stdout
+
+
+# -- robust scoring: starts, ranking, evaluation --------------------------------------------
+
+def test_kendall_tau_hand_values():
+    assert calibration.kendall_tau([1, 2, 3], [10, 20, 30]) == pytest.approx(1.0)
+    assert calibration.kendall_tau([1, 2, 3], [30, 20, 10]) == pytest.approx(-1.0)
+    # pairs (0,1) concordant, (0,2) concordant, (1,2) discordant: (2 - 1) / 3
+    assert calibration.kendall_tau([1, 2, 3], [1, 3, 2]) == pytest.approx(1 / 3)
+    # Table 2's tie (Type2 = Type3): tau-b's denominator sqrt(10 * 9)
+    tau = calibration.kendall_tau([5, 4, 3, 2, 1], [0.26, 0.21, 0.21, 0.33, 0.25])
+    assert tau == pytest.approx((4 - 5) / math.sqrt(9 * 10))  # 4 concordant, 5 discordant, 1 tie in b
+    with pytest.raises(ValueError, match="ties"):
+        calibration.kendall_tau([1, 1], [1, 2])
+    with pytest.raises(ValueError, match="length"):
+        calibration.kendall_tau([1, 2], [1, 2, 3])
+
+
+def test_start_conditions_are_the_plain_start_then_small_seeded_jitters():
+    starts = calibration.start_conditions(4, seed=3, n_units=10)
+    assert starts[0].is_plain and not any(s.is_plain for s in starts[1:])
+    assert starts == calibration.start_conditions(4, seed=3, n_units=10)
+    assert starts[1:] != calibration.start_conditions(4, seed=4, n_units=10)[1:]
+    for s in starts[1:]:
+        assert abs(s.yaw) <= calibration.YAW_JITTER
+        assert max(map(abs, s.shift)) <= calibration.SHIFT_JITTER
+        assert len(s.cube_yaws) == 10 and max(map(abs, s.cube_yaws)) <= calibration.CUBE_YAW_JITTER
+    with pytest.raises(ValueError, match="count"):
+        calibration.start_conditions(0, seed=0, n_units=10)
+
+
+def test_a_start_condition_moves_the_creature_rigidly():
+    import mujoco
+    from selfex_marl.envs.creature import CreatureEnv
+
+    env = CreatureEnv(CreatureConfig(n_units=4))
+    env.reset(seed=0)
+    before = env.unit_positions()
+    condition = calibration.StartCondition(yaw=math.pi / 2, shift=(0.5, -0.25))
+    condition.apply(env.model, env.data, 1.0)
+    after = env.unit_positions()
+    np.testing.assert_allclose(after[:, 0], -before[:, 1] + 0.5, atol=1e-12)
+    np.testing.assert_allclose(after[:, 1], before[:, 0] - 0.25, atol=1e-12)
+    body = env.model.body("unit_0").id
+    np.testing.assert_allclose(env.data.xmat[body].reshape(3, 3)[:, 0], [0, 1, 0], atol=1e-12)  # x axis turned to +y
+    mujoco.mj_forward(env.model, env.data)
+    assert env.data.ncon == 4 * env.data.ncon // 4  # still resting on the floor, nothing else touched
+
+
+def test_the_plain_start_measures_what_baselines_measures():
+    config = CreatureConfig(n_units=4)
+    measured = calibration.measure_patterns(config, 2)
+    from selfex_marl.experiments.baselines import run_pattern
+    from dataclasses import replace
+    for name in ("Type1", "Type5"):
+        assert measured[name] == run_pattern(name, replace(config, max_intervals=2)).summary()["avg_delta_s"]
+
+
+def test_evaluate_reports_the_sensitivity_of_each_constant(monkeypatch):
+    monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
+    base = CreatureConfig(force_scale=10.0, friction=1.0)
+    report = calibration.evaluate(base, intervals=3, conditions=2, sensitivity=0.05)
+    assert set(report["sensitivity"]) == {r.name for r in SEARCH_SPACE}
+    fake = _fake_measure(base, 3)["Type1"]
+    assert report["patterns"]["Type1"]["mean"] == pytest.approx(fake)
+    up = report["sensitivity"]["force_scale"]["+"]["patterns"]["Type1"]["mean"]
+    assert up == pytest.approx(fake * 1.05)  # the stand-in is proportional to the force
+    assert "force_scale +5%" in calibration.format_evaluation(report)
+    with pytest.raises(ValueError, match="sensitivity"):
+        calibration.evaluate(base, intervals=3, conditions=1, sensitivity=1.5)
+
+
+def test_cli_evaluate_end_to_end(tmp_path):
+    out = tmp_path / "eval.json"
+    result = _selfex("--physics", "n_units=3", "calibrate", "--evaluate", "--intervals", "1", "--conditions", "2",
+                     "--json", str(out))
+    assert result.returncode == 0, result.stderr
+    report = json.loads(out.read_text())
+    assert len(report["per_condition"]) == 2 and "kendall_tau" in report
+    assert "Kendall τ" in result.stdout
+    result = _selfex("calibrate", "--trials", "1", "--sensitivity", "0.05")
+    assert result.returncode != 0 and "--evaluate" in result.stderr
