@@ -11,8 +11,9 @@ the cube's own x axis, the chain's axis at rest), of magnitude at most
     F = -coefficient · m g · tanh(v_across / v_slip) · across
 
 ``v_slip`` (:data:`SLIP_SPEED`) smooths the sign so that an explicit force stays stable
-at the time step (its slope ``coefficient · m g / v_slip`` times ``dt / m`` stays well
-below 1). The cube's weight stands in for its normal force: computing the contact
+at the time step (its slope ``coefficient · m g / v_slip`` times ``dt / m`` stays below
+1 for coefficients up to 2); the price is a creep below the Coulomb bound, ``v_slip ·
+artanh(F / bound)`` (a cube pushed at half the bound drifts at 0.05 m/s). The cube's weight stands in for its normal force: computing the contact
 forces each step would cost more than the physics.
 """
 
