@@ -36,12 +36,9 @@ than stopping the search.
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
-from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -50,8 +47,6 @@ import optuna
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.arguments import positive_int
-from selfex_marl.experiments.io import ensure_writable, write_json
 from selfex_marl.experiments.paper import TABLE_2
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 
@@ -502,7 +497,8 @@ def physics_flags(params: Mapping[str, float]) -> str:
     return " ".join(f"--physics {name}={value!r}" for name, value in params.items())
 
 
-def _tau(value: float | None) -> str:
+def tau_text(value: float | None) -> str:
+    """Kendall τ as text: signed, two decimals, or "undefined"."""
     return "undefined" if value is None else f"{value:+.2f}"
 
 
@@ -518,7 +514,7 @@ def format_summary(report: Mapping[str, Any]) -> list[str]:
             f"| {row['relative_error']:+.1%} | {row['log_error']:.2f} |"
         )
     order = sorted(report["patterns"], key=lambda n: -report["patterns"][n]["mean"])
-    lines += ["", f"ranking: {' > '.join(order)}; Kendall τ against Table 2 {_tau(report['kendall_tau'])}",
+    lines += ["", f"ranking: {' > '.join(order)}; Kendall τ against Table 2 {tau_text(report['kendall_tau'])}",
               f"error (mean squared log ratio over patterns and starts): {report['error']:.4f}"]
     return lines
 
@@ -548,86 +544,5 @@ def format_evaluation(report: Mapping[str, Any]) -> str:
         for field_name, sides in report["sensitivity"].items():
             for sign, summary in sides.items():
                 cells = " | ".join(f"{summary['patterns'][n]['mean']:.3f}" for n in names)
-                lines.append(f"| {field_name} {sign}{step:.0%} | {cells} | {_tau(summary['kendall_tau'])} |")
+                lines.append(f"| {field_name} {sign}{step:.0%} | {cells} | {tau_text(summary['kendall_tau'])} |")
     return "\n".join(lines)
-
-
-def _sqlite_path(storage: str) -> Path | None:
-    """Returns the file of an ``sqlite:///`` URL (``None`` for other storages or memory)."""
-    prefix = "sqlite:///"
-    if not storage.startswith(prefix):
-        return None
-    path = storage[len(prefix):].split("?", 1)[0]
-    if not path or path == ":memory:":
-        return None
-    return Path(path)
-
-
-def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Registers the ``calibrate`` command."""
-    parser = subparsers.add_parser(
-        "calibrate", help="search the physics constants so the patterns match Table 2's avgΔS",
-    )
-    mode = parser.add_mutually_exclusive_group(required=True)
-    mode.add_argument("--trials", type=int,
-                      help="trials to add to the study (0: report the stored study)")
-    mode.add_argument("--evaluate", action="store_true",
-                      help="score the current constants (defaults and --physics) instead of searching")
-    parser.add_argument("--sensitivity", type=float, metavar="STEP",
-                        help="with --evaluate: also each searched constant times 1 ± STEP (e.g. 0.05)")
-    parser.add_argument("--storage", default=DEFAULT_STORAGE,
-                        help=f"optuna storage URL; rerun with the same one to resume (default {DEFAULT_STORAGE})")
-    parser.add_argument("--study-name", default=DEFAULT_STUDY_NAME,
-                        help=f"study name inside the storage (default {DEFAULT_STUDY_NAME})")
-    parser.add_argument("--intervals", type=positive_int, default=25, help="intervals per pattern (default 25)")
-    parser.add_argument("--conditions", type=positive_int, default=DEFAULT_CONDITIONS,
-                        help=f"starts each trial is scored over, the plain one first (default {DEFAULT_CONDITIONS})")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="seeds the sampler, the jittered starts and the environment (default 0)")
-    parser.add_argument("--json", metavar="PATH", help="write the report here")
-    parser.set_defaults(handler=main)
-
-
-def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
-    params = ", ".join(f"{k}={v:.4g}" for k, v in trial.params.items())
-    if "physics_error" in trial.user_attrs:
-        outcome = f"physics error ({trial.user_attrs['physics_error']})"
-    else:
-        summary = trial.user_attrs["summary"]
-        means = " ".join(f"{row['mean']:.3f}" for row in summary["patterns"].values())
-        outcome = f"error {trial.value:.4f}, τ {_tau(summary['kendall_tau'])}, avgΔS {means}"
-    print(f"trial {trial.number}: {params}: {outcome}; best {study.best_value:.4f}", flush=True)
-
-
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex calibrate``."""
-    if args.json:
-        ensure_writable(args.json, "--json")
-    if args.evaluate:
-        report = evaluate(config, args.intervals, args.conditions, args.seed, args.sensitivity)
-        print(format_evaluation(report))
-    else:
-        if args.sensitivity is not None:
-            raise ValueError("--sensitivity needs --evaluate")
-        if args.trials < 0:
-            raise ValueError(f"--trials must be >= 0, got {args.trials}")
-        database = _sqlite_path(args.storage)
-        if database is not None:
-            ensure_writable(database, "--storage")
-        optuna.logging.set_verbosity(optuna.logging.WARNING)
-        study = run_study(
-            args.trials, storage=args.storage, study_name=args.study_name, intervals=args.intervals,
-            seed=args.seed, base=config, callbacks=[_print_trial], conditions=args.conditions,
-        )
-        try:
-            report = best_report(study)
-        except ValueError as exc:
-            print(f"selfex calibrate: {exc}", file=sys.stderr)
-            return 1
-        report["storage"] = args.storage
-        print()
-        print(format_report(report))
-    if args.json:
-        write_json(args.json, report)
-        print(f"wrote {args.json}")
-    return 0
