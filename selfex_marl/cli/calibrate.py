@@ -47,6 +47,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                       help="score the current constants (defaults and --physics) instead of searching")
     parser.add_argument("--sensitivity", type=float, metavar="STEP",
                         help="with --evaluate: also each searched constant times 1 ± STEP (e.g. 0.05)")
+    parser.add_argument("--vary", nargs="+", metavar="FIELD",
+                        help="with --sensitivity: only these searched constants (default: all)")
     parser.add_argument("--storage", default=DEFAULT_STORAGE,
                         help=f"optuna storage URL; rerun with the same one to resume (default {DEFAULT_STORAGE})")
     parser.add_argument("--study-name", default=DEFAULT_STUDY_NAME,
@@ -76,11 +78,11 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     if args.json:
         ensure_writable(args.json, "--json")
     if args.evaluate:
-        report = evaluate(config, args.intervals, args.conditions, args.seed, args.sensitivity)
+        report = evaluate(config, args.intervals, args.conditions, args.seed, args.sensitivity, args.vary)
         print(format_evaluation(report))
     else:
-        if args.sensitivity is not None:
-            raise ValueError("--sensitivity needs --evaluate")
+        if args.sensitivity is not None or args.vary:
+            raise ValueError("--sensitivity and --vary need --evaluate")
         if args.trials < 0:
             raise ValueError(f"--trials must be >= 0, got {args.trials}")
         database = _sqlite_path(args.storage)

@@ -461,23 +461,33 @@ def best_report(study: optuna.Study) -> dict[str, Any]:
 
 def evaluate(
     config: CreatureConfig, intervals: int, conditions: int, seed: int = 0, sensitivity: float | None = None,
+    vary: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Scores ``config`` itself over ``conditions`` starts; optionally each searched constant ±``sensitivity``.
 
     Returns:
-        ``{"params", "settings", **summarise(...)}``, plus ``"sensitivity": {field: {"-": summary,
+        ``{"params" (the searched constants and ``scale_friction``), "settings", **summarise(...)}``, plus ``"sensitivity": {field: {"-": summary,
         "+": summary}}`` (each constant times ``1 ∓ sensitivity``, the others unchanged).
+
+    ``vary`` limits the sensitivity to those searched constants (default: all of them), so
+    that the table can be computed in parallel processes.
 
     Raises:
         CalibrationPhysicsError: the physics blew up.
-        ValueError: ``sensitivity`` is not in (0, 1).
+        ValueError: ``sensitivity`` is not in (0, 1), or ``vary`` names a constant that is
+            not searched.
     """
     if sensitivity is not None and not 0 < sensitivity < 1:
         raise ValueError(f"sensitivity must be in (0, 1), got {sensitivity}")
+    searched = [r.name for r in SEARCH_SPACE]
+    unknown = sorted(set(vary or ()) - set(searched))
+    if unknown:
+        raise ValueError(f"cannot vary {unknown}: the searched constants are {searched}")
     starts = start_conditions(conditions, seed, config.n_units)
     params = {r.name: getattr(config, r.name) for r in SEARCH_SPACE}
+    shown = {**params, "scale_friction": config.scale_friction}  # not searched, but what it does is reported
     report: dict[str, Any] = {
-        "params": params, "settings": _fixed_settings(config, intervals, seed, conditions),
+        "params": shown, "settings": _fixed_settings(config, intervals, seed, conditions),
         **summarise(measure_over(config, intervals, starts, seed)),
     }
     if sensitivity is not None:
@@ -487,7 +497,7 @@ def evaluate(
                 sign: summarise(measure_over(replace(config, **{name: value * factor}), intervals, starts, seed))
                 for sign, factor in (("-", 1 - sensitivity), ("+", 1 + sensitivity))
             }
-            for name, value in params.items()
+            for name, value in params.items() if not vary or name in vary
         }
     return report
 

@@ -280,3 +280,11 @@ def test_cli_evaluate_end_to_end(tmp_path):
     assert "Kendall τ" in result.stdout
     result = _selfex("calibrate", "--trials", "1", "--sensitivity", "0.05")
     assert result.returncode != 0 and "--evaluate" in result.stderr
+
+
+def test_evaluate_varies_only_the_named_constants(monkeypatch):
+    monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
+    report = calibration.evaluate(CreatureConfig(), intervals=3, conditions=1, sensitivity=0.05, vary=["viscosity"])
+    assert set(report["sensitivity"]) == {"viscosity"}
+    with pytest.raises(ValueError, match="cube_mass"):
+        calibration.evaluate(CreatureConfig(), intervals=3, conditions=1, sensitivity=0.05, vary=["cube_mass"])
