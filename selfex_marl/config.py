@@ -2,9 +2,9 @@
 
 Lengths are in cube edges (``cube_edge`` defaults to 1), masses in kg, times in s.
 The physics constants the paper does not give (it used jinngine) are named fields; the
-four marked *calibrated* come from ``selfex calibrate`` (``docs/calibration.md``) and are
-kept to full precision, because the patterns respond chaotically to them: rounding
-``force_scale`` to 15.83 changes Type5's avgΔS from 0.19 to 0.51.
+five marked *calibrated* come from ``selfex calibrate`` (``docs/calibration.md``), which
+scores them over several starting conditions, so they are a region rather than a point
+and are given to the precision that matters (two or three digits).
 """
 
 from __future__ import annotations
@@ -62,20 +62,20 @@ class CreatureConfig:
     """Gap between neighbouring cubes as a fraction of the edge (paper: one fifth)."""
     cube_mass: float = 1.0
     """Mass of one cube (kg)."""
-    friction: float = 1.0991585642167236
+    friction: float = 1.2
     """Sliding friction coefficient between two cubes. (calibrated)"""
-    floor_friction: float = 1.0991585642167236
+    floor_friction: float = 1.4
     """Sliding friction coefficient of a cube on the floor or a wall (the floor's and walls'
     geoms have the higher MuJoCo ``priority``, so theirs is the one used). (calibrated)"""
-    force_scale: float = 15.828946737862111
+    force_scale: float = 19.7
     """Newtons per unit of force magnitude: a pattern force ``+X`` is ``force_scale`` N. (calibrated)"""
     scale_friction: float = 0.0
     """Extra floor friction across the chain, as a coefficient (``envs/scale_friction.py``);
     0 = none, isotropic MuJoCo friction only."""
-    joint_damping: float = 0.8374496868436812
+    joint_damping: float = 0.45
     """Damping of the relative rotation of two neighbours (N·m·s/rad, about; see
     ``creature_model._add_dampers``); 0 = none. (calibrated)"""
-    viscosity: float = 1.221430991248057
+    viscosity: float = 1.9
     """Viscosity of the medium (MuJoCo ``option.viscosity``): a drag on every moving cube. (calibrated)"""
     timestep: float = 0.005
     """MuJoCo time step (s)."""
