@@ -61,7 +61,8 @@ def test_selfex_cli_runs_an_80_cube_creature_with_no_other_argument(tmp_path):
 
 def _slide(scale_friction: float, force: list[float]) -> np.ndarray:
     """How far a straight 2-cube chain moves in one phase under ``force`` (paper axes) on every cube."""
-    env = CreatureEnv(CreatureConfig(n_units=2, floor_friction=0.4, scale_friction=scale_friction, force_scale=8.0))
+    env = CreatureEnv(CreatureConfig(n_units=2, friction=1.0, floor_friction=0.4, scale_friction=scale_friction,
+                                     force_scale=8.0, viscosity=1.0, joint_damping=0.5))
     env.reset(seed=0)
     start = env.unit_positions()
     env.step({a: np.array(force, np.float32) for a in env.agents})
