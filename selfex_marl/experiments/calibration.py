@@ -372,10 +372,14 @@ def make_objective(base: CreatureConfig, intervals: int, conditions: Sequence[St
     return objective
 
 
+_NOT_MEASURED = ("max_intervals", "reward")
+"""Config fields that do not change avgΔS: the episode length (``intervals`` sets it) and the reward."""
+
+
 def _fixed_settings(base: CreatureConfig, intervals: int, seed: int, conditions: int) -> dict[str, Any]:
     """What, besides the searched constants, determines a trial's score."""
     searched = {r.name for r in SEARCH_SPACE}
-    fixed = {k: v for k, v in asdict(base).items() if k not in searched and k != "max_intervals"}
+    fixed = {k: v for k, v in asdict(base).items() if k not in searched and k not in _NOT_MEASURED}
     return {"intervals": intervals, "seed": seed, "conditions": conditions, "config": fixed}
 
 

@@ -288,3 +288,14 @@ def test_evaluate_varies_only_the_named_constants(monkeypatch):
     assert set(report["sensitivity"]) == {"viscosity"}
     with pytest.raises(ValueError, match="cube_mass"):
         calibration.evaluate(CreatureConfig(), intervals=3, conditions=1, sensitivity=0.05, vary=["cube_mass"])
+
+
+def test_the_reward_field_does_not_block_resuming(monkeypatch, tmp_path):
+    monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
+    storage = f"sqlite:///{tmp_path / 'reward.db'}"
+    run_study(1, storage=storage, study_name="s", intervals=3, seed=0, conditions=1)
+    study = run_study(1, storage=storage, study_name="s", intervals=3, seed=0, conditions=1,
+                      base=CreatureConfig(reward="planar"))  # the reward does not change avgΔS
+    assert len(study.trials) == 2
+    with pytest.raises(ValueError, match="conditions"):
+        run_study(1, storage=storage, study_name="s", intervals=3, seed=0, conditions=2)
