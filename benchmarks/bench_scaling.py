@@ -30,7 +30,7 @@ import mujoco
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.runner import run_episode
+from selfex_marl.runtime.runner import run_episode
 from selfex_marl.patterns import pattern_actions
 
 CLOCK = time.perf_counter

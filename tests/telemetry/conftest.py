@@ -96,7 +96,7 @@ class Probe(EpisodeObserver):
 @pytest.fixture(scope="session")
 def repertoires(tmp_path_factory):
     pre = run_pre_experiment(
-        CreatureConfig(n_units=3), SELFEX, settings=PreExperimentConfig(intervals_per_pattern=10),
+        PHYSICS, SELFEX, settings=PreExperimentConfig(intervals_per_pattern=10),
         cache_dir=tmp_path_factory.mktemp("pre"),
     )
     return pre.repertoires
