@@ -4,14 +4,22 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 from dataclasses import fields
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.cli import baselines, calibrate, pre_experiment, reproduce, run
+from selfex_marl.cli import baselines, calibrate, demo, pre_experiment, reproduce, run, search, upper_bound, walls
+from selfex_marl.cli.arguments import HelpFormatter, plain
 from selfex_marl.config import ConfigError, CreatureConfig
+from selfex_marl.processes import exit_status, sigterm_as_interrupt
 
-COMMANDS = (baselines, run, pre_experiment, calibrate, reproduce)
+DESCRIPTION = ("A chain of cubes in MuJoCo driven by SelfEx, the decentralised idiotypic-network controller of "
+               "Capodieci, Hart & Cabri (ALIFE 14), against the paper's pre-coded movement patterns. "
+               "Start with: selfex demo.")
+"""What ``selfex --help`` says first."""
+
+COMMANDS = (demo, baselines, run, pre_experiment, calibrate, reproduce, search, upper_bound, walls)
 """Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""
 
 
@@ -42,7 +50,12 @@ def selfex_config_from(overrides: Sequence[tuple[str, object]]) -> SelfExConfig:
 
 def build_parser() -> argparse.ArgumentParser:
     """Returns the parser of every sub-command."""
-    parser = argparse.ArgumentParser(prog="selfex", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="selfex", formatter_class=HelpFormatter, description=plain(DESCRIPTION),
+        epilog="examples:\n  selfex demo\n  selfex --physics n_units=5 run --intervals 20 --rrd out/five.rrd\n"
+               "  selfex --selfex k_ext=0 run   # the internal network only\n"
+               "  selfex COMMAND --help         # each command's options and an example",
+    )
     parser.add_argument(
         "--physics", metavar="FIELD=VALUE", action="append", type=_override, default=[],
         help="override a CreatureConfig field, e.g. --physics force_scale=12 (repeatable)",
@@ -51,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--selfex", metavar="FIELD=VALUE", action="append", type=_override, default=[],
         help="override a SelfExConfig field, e.g. --selfex k_ext=0 or --selfex roulette_k=none (repeatable)",
     )
-    subparsers = parser.add_subparsers(dest="command", required=True)
+    subparsers = parser.add_subparsers(dest="command", required=True, title="commands", metavar="COMMAND")
     for module in COMMANDS:
         module.add_parser(subparsers)
     return parser
@@ -64,13 +77,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help, or a bad argument (argparse printed why): return its status
         return int(exc.code or 0)
     try:
-        config = CreatureConfig.from_kwargs(**dict(args.physics))
-        args.selfex_config = selfex_config_from(args.selfex)
-        return args.handler(args, config)
+        with sigterm_as_interrupt(), warnings.catch_warnings():  # SIGTERM handled like Ctrl-C, exit 143
+            # a warning (e.g. a pre-experiment cache being rebuilt) as one line naming the command
+            warnings.showwarning = lambda message, *_, **__: print(
+                f"selfex {args.command}: warning: {message}", file=sys.stderr)
+            config = CreatureConfig.from_kwargs(**dict(args.physics))
+            args.selfex_config = selfex_config_from(args.selfex)
+            return args.handler(args, config)
     except (ConfigError, ValueError, OSError) as exc:
         print(f"selfex {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"selfex {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as interrupt:
+        status = exit_status(interrupt)
+        print(f"selfex {args.command}: {'terminated' if status != 130 else 'interrupted'}", file=sys.stderr)
+        return status
 

@@ -4,37 +4,58 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from selfex_marl.cli.arguments import positive_int
+from selfex_marl.cli.arguments import (
+    add_cache_dir,
+    add_command,
+    add_executor_arguments,
+    executor_from,
+    path_argument,
+    positive_int,
+)
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import reproduce
+from selfex_marl.experiments import reproduce, upper_bound
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.reproduce import INTERRUPTED, prepare_out, report, run_all
-from selfex_marl.experiments.reproduce_runs import CODE_PATHS, RunSpec, load_record, plan_runs
-from selfex_marl.runtime.io import code_digest, write_json
+from selfex_marl.experiments.reproduce import (
+    LOCK_FILE,
+    prepare_out,
+    remove_stale,
+    report,
+    run_all,
+)
+from selfex_marl.experiments.reproduce_runs import (
+    CODE_PATHS,
+    RunSpec,
+    load_record,
+    plan_runs,
+)
+from selfex_marl.processes import describe, exit_status
+from selfex_marl.runtime.io import code_digest, exclusive_lock, write_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``reproduce`` command."""
-    parser = subparsers.add_parser(
-        "reproduce", help="the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)",
-        description=reproduce.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    parser = add_command(
+        subparsers, "reproduce", summary="the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)",
+        description=reproduce.__doc__,
+        examples=["selfex reproduce --out out/reproduce", "selfex reproduce --out out/quick --runs 2 --intervals 10 "
+                  "--long-intervals 20   # a few minutes"],
     )
-    parser.add_argument("--runs", type=positive_int, default=10, help="SelfEx (and ablation) seeds 0..RUNS-1 (default 10)")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per Table 2 run (default 50)")
+    parser.add_argument("--runs", type=positive_int, default=10, help="SelfEx (and ablation) seeds 0..RUNS-1")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per Table 2 run")
     parser.add_argument("--long-intervals", type=positive_int, default=190,
-                        help="intervals of the long runs: Figure 6 and the walls (default 190)")
-    parser.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
-                        help=f"worker processes (default all cores: {os.cpu_count()})")
+                        help="intervals of the long runs: Figure 6 and the walls")
+    add_executor_arguments(parser)
     parser.add_argument("--stuck-threshold", type=float, default=0.05,
-                        help="avgΔS (cube edges) below which an interval at a wall counts as stuck (default 0.05)")
-    parser.add_argument("--cache-dir", type=Path, help="pre-experiment cache folder")
-    parser.add_argument("--out", type=Path, required=True, help="output folder (created if missing)")
+                        help="avgΔS (cube edges) below which an interval at a wall counts as stuck")
+    parser.add_argument("--upper-bound-evaluations", type=int, default=120,
+                        help="runs of the offline CMA-ES search for Table 2's upper-bound row (0: no row)")
+    add_cache_dir(parser)
+    parser.add_argument("--out", type=path_argument, required=True, help="output folder (created if missing)")
     parser.set_defaults(handler=main)
 
 
@@ -46,13 +67,25 @@ def validate(args: argparse.Namespace) -> None:
     """
     if not (math.isfinite(args.stuck_threshold) and args.stuck_threshold >= 0):
         raise ValueError(f"--stuck-threshold must be a finite number >= 0, got {args.stuck_threshold}")
+    if args.upper_bound_evaluations < 0:
+        raise ValueError(f"--upper-bound-evaluations must be >= 0, got {args.upper_bound_evaluations}")
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex reproduce``."""
+    """Runs ``selfex reproduce``, refusing an ``--out`` another reproduction is writing to.
+
+    Raises:
+        BlockingIOError: another ``selfex reproduce`` holds ``--out``'s lock.
+    """
     validate(args)
     out: Path = args.out
     runs_dir = prepare_out(out)
+    with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}"):
+        remove_stale(runs_dir)
+        return _reproduce(args, config, out, runs_dir)
+
+
+def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs_dir: Path) -> int:
     started = time.perf_counter()
     selfex = args.selfex_config  # ``selfex --selfex FIELD=VALUE``
     pre = run_pre_experiment(config, selfex, cache_dir=args.cache_dir)
@@ -69,20 +102,26 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         else:
             records[spec.file_name] = record
     reused = len(records)
-    print(f"{len(specs)} runs: {reused} reused from {runs_dir}, {len(todo)} to compute "
-          f"on {min(args.workers, max(1, len(todo)))} worker(s)")
+    executor = executor_from(args)
+    print(f"{len(specs)} runs: {reused} reused from {runs_dir}, {len(todo)} to compute on {executor.describe()}")
     for spec, _ in todo:
         print(f"computing {spec.file_name}")
+    bound = None
     try:
-        computed, errors = run_all(todo, args.workers, args.cache_dir, reused, len(specs))
-    except KeyboardInterrupt:
+        with executor:
+            computed, errors = run_all(todo, executor, args.cache_dir, reused, len(specs))
+            if args.upper_bound_evaluations > 0:
+                bound = upper_bound.search(config, executor, runs_dir, evaluations=args.upper_bound_evaluations,
+                                           intervals=args.intervals, cache_dir=args.cache_dir)
+                write_json(out / "upper_bound.json", bound)
+    except KeyboardInterrupt as interrupt:
         finished = sum(1 for spec in specs if load_record(runs_dir / spec.file_name, spec.key) is not None)
-        print(f"interrupted: {finished} of {len(specs)} runs are saved in {runs_dir}; "
+        print(f"{describe(interrupt)}: {finished} of {len(specs)} runs are saved in {runs_dir}; "
               f"run the same command again to finish", file=sys.stderr)
-        return INTERRUPTED
+        return exit_status(interrupt)
     records.update(computed)
 
-    summary = report(out, config, selfex, args, specs, records, pre)
+    summary = report(out, config, selfex, args, specs, records, pre, bound, runs_dir)
     summary.update({
         "wall_seconds": round(time.perf_counter() - started, 1), "runs_reused": reused,
         "runs_computed": len(computed), "errors": errors,

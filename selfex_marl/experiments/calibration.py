@@ -49,6 +49,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.paper import TABLE_2
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
+from selfex_marl.runtime.executor import Executor
 
 PAPER_TARGETS: dict[str, float] = {name: TABLE_2[name]["avg_delta_s"] for name in PATTERN_NAMES}
 """Table 2's avgΔS of each pre-coded pattern (cube edges per interval): what we fit."""
@@ -272,9 +273,18 @@ def measure_patterns(
 
 def measure_over(
     config: CreatureConfig, intervals: int, conditions: Sequence[StartCondition], seed: int = 0,
+    executor: Executor | None = None,
 ) -> list[dict[str, float]]:
-    """:func:`measure_patterns` from each of ``conditions``, in order."""
-    return [measure_patterns(config, intervals, condition, seed) for condition in conditions]
+    """:func:`measure_patterns` from each of ``conditions``, in order.
+
+    Args:
+        executor: measures the starts at once (same values); None measures them here, one
+            after another.
+    """
+    if executor is None:
+        return [measure_patterns(config, intervals, condition, seed) for condition in conditions]
+    futures = [executor.submit(measure_patterns, config, intervals, condition, seed) for condition in conditions]
+    return [future.result() for future in futures]
 
 
 def robust_error(per_condition: Sequence[Mapping[str, float]], targets: Mapping[str, float]) -> float:
@@ -350,7 +360,10 @@ def config_for(params: Mapping[str, float], base: CreatureConfig) -> CreatureCon
     return replace(base, **dict(params))
 
 
-def make_objective(base: CreatureConfig, intervals: int, conditions: Sequence[StartCondition], seed: int = 0):
+def make_objective(
+    base: CreatureConfig, intervals: int, conditions: Sequence[StartCondition], seed: int = 0,
+    executor: Executor | None = None,
+):
     """Returns the optuna objective: :func:`robust_error` of a trial's constants over ``conditions``.
 
     Each trial stores its summary (:func:`summarise`: per-pattern mean and range,
@@ -361,7 +374,7 @@ def make_objective(base: CreatureConfig, intervals: int, conditions: Sequence[St
     def objective(trial: optuna.Trial) -> float:
         params = {r.name: r.suggest(trial) for r in SEARCH_SPACE}
         try:
-            per_condition = measure_over(config_for(params, base), intervals, conditions, seed)
+            per_condition = measure_over(config_for(params, base), intervals, conditions, seed, executor)
         except CalibrationPhysicsError as exc:
             trial.set_user_attr("physics_error", str(exc))
             return PHYSICS_ERROR_PENALTY
@@ -385,18 +398,20 @@ def _fixed_settings(base: CreatureConfig, intervals: int, seed: int, conditions:
 
 def run_study(
     trials: int,
-    storage: str | None = DEFAULT_STORAGE,
+    storage: str | optuna.storages.BaseStorage | None = DEFAULT_STORAGE,
     study_name: str = DEFAULT_STUDY_NAME,
     intervals: int = 25,
     seed: int = 0,
     base: CreatureConfig | None = None,
     callbacks: list | None = None,
     conditions: int = DEFAULT_CONDITIONS,
+    executor: Executor | None = None,
 ) -> optuna.Study:
     """Runs ``trials`` more trials of the calibration study; returns the study.
 
-    Each trial is scored over ``conditions`` starts (:func:`start_conditions` of ``seed``).
-    A study in ``storage`` (an optuna storage URL; ``None`` keeps it in memory) under
+    Each trial is scored over ``conditions`` starts (:func:`start_conditions` of ``seed``);
+    with an ``executor`` the starts are measured at once (same values).
+    A study in ``storage`` (an optuna storage or its URL; ``None`` keeps it in memory) under
     ``study_name`` is continued, not restarted. On a fresh study the first trial is the
     base config's own constants, when they lie in :data:`SEARCH_SPACE`, as a reference.
 
@@ -434,7 +449,7 @@ def run_study(
             study.enqueue_trial(reference, user_attrs={"reference": "base config"})
     study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials))
     if trials:
-        study.optimize(make_objective(base, intervals, starts, seed), n_trials=trials, callbacks=callbacks)
+        study.optimize(make_objective(base, intervals, starts, seed, executor), n_trials=trials, callbacks=callbacks)
     return study
 
 
@@ -465,7 +480,7 @@ def best_report(study: optuna.Study) -> dict[str, Any]:
 
 def evaluate(
     config: CreatureConfig, intervals: int, conditions: int, seed: int = 0, sensitivity: float | None = None,
-    vary: Sequence[str] | None = None,
+    vary: Sequence[str] | None = None, executor: Executor | None = None,
 ) -> dict[str, Any]:
     """Scores ``config`` itself over ``conditions`` starts; optionally each searched constant ±``sensitivity``.
 
@@ -492,13 +507,13 @@ def evaluate(
     shown = {**params, "scale_friction": config.scale_friction}  # not searched, but what it does is reported
     report: dict[str, Any] = {
         "params": shown, "settings": _fixed_settings(config, intervals, seed, conditions),
-        **summarise(measure_over(config, intervals, starts, seed)),
+        **summarise(measure_over(config, intervals, starts, seed, executor)),
     }
     if sensitivity is not None:
         report["sensitivity_step"] = sensitivity
         report["sensitivity"] = {
             name: {
-                sign: summarise(measure_over(replace(config, **{name: value * factor}), intervals, starts, seed))
+                sign: summarise(measure_over(replace(config, **{name: value * factor}), intervals, starts, seed, executor))
                 for sign, factor in (("-", 1 - sensitivity), ("+", 1 + sensitivity))
             }
             for name, value in params.items() if not vary or name in vary
@@ -509,6 +524,21 @@ def evaluate(
 def physics_flags(params: Mapping[str, float]) -> str:
     """Returns the ``--physics FIELD=VALUE`` flags that set ``params``."""
     return " ".join(f"--physics {name}={value!r}" for name, value in params.items())
+
+
+def reproduce_command(report: Mapping[str, Any]) -> str:
+    """The ``selfex calibrate --evaluate`` command line that scores the best trial again.
+
+    It sets the searched constants, every fixed config field the study ran with that
+    differs from the defaults, and the study's intervals, starts and seed: all a score
+    depends on.
+    """
+    settings = report.get("settings") or {}
+    defaults = asdict(CreatureConfig())
+    fixed = {k: v for k, v in settings.get("config", {}).items() if defaults.get(k) != v}
+    flags = physics_flags({**fixed, **report["params"]})
+    tail = " ".join(f"--{name} {settings[name]}" for name in ("intervals", "conditions", "seed") if name in settings)
+    return " ".join(part for part in ("selfex", flags, "calibrate --evaluate", tail) if part)
 
 
 def tau_text(value: float | None) -> str:
@@ -543,7 +573,7 @@ def format_report(report: Mapping[str, Any]) -> str:
     ]
     lines += [f"  {name} = {value!r}" for name, value in report["params"].items()]
     lines += ["", *format_summary(report)]
-    lines += ["", "reproduce with:", f"  selfex {physics_flags(report['params'])} baselines"]
+    lines += ["", "reproduce with:", f"  {reproduce_command(report)}"]
     return "\n".join(lines)
 
 

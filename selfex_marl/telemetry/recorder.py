@@ -34,6 +34,7 @@ from typing import Any
 import mujoco
 import numpy as np
 import rerun as rr
+from rerun.components import ColorBatch, TensorData, TensorDataBatch
 from numpy.typing import NDArray
 
 from selfex_marl.agents.config import SelfExConfig
@@ -42,16 +43,18 @@ from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.contacts import WallContacts
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import WALLS, unit_name
+from selfex_marl.messaging.messages import Message, Stimulation
+from selfex_marl.processes import describe
+from selfex_marl.runtime import EpisodeObserver, EpisodeResult
 from selfex_marl.runtime.io import ensure_writable
 from selfex_marl.runtime.metrics import EpisodeMetrics
-from selfex_marl.runtime import EpisodeObserver, EpisodeResult
-from selfex_marl.messaging.messages import Message, Stimulation
 from selfex_marl.telemetry import entities
-from selfex_marl.telemetry.blueprint import build_blueprint
+from selfex_marl.telemetry.blueprint import recording_blueprint
 from selfex_marl.telemetry.scene import log_scene, wxyz_to_xyzw
 
 STIMULATION_COLOUR = (40, 180, 70)
 SUPPRESSION_COLOUR = (220, 50, 50)
+BAR_COLOUR = (90, 160, 230)
 _FEEDBACK_COLOURS = {1: STIMULATION_COLOUR, -1: SUPPRESSION_COLOUR, 0: (150, 150, 150)}
 
 
@@ -161,8 +164,29 @@ def message_arrows(
     return origins, vectors, colours
 
 
+def heat_map(concentrations: Sequence[Sequence[float]]) -> NDArray[np.float32]:
+    """Every unit's concentrations as one matrix: row = unit, column = antibody id, 0 where a unit has none.
+
+    float32, as the bar charts: pictures need no more, and the file stays half as big.
+    """
+    matrix = np.zeros((len(concentrations), max(len(c) for c in concentrations)), dtype=np.float32)
+    for row, values in zip(matrix, concentrations):
+        row[:len(values)] = values
+    return matrix
+
+
 def _vector(values: Sequence[float]) -> str:
     return "(" + ", ".join(f"{v:+.2f}" for v in values) + ")"
+
+
+def check_rerun_enabled() -> None:
+    """Refuses to record when rerun logging is disabled (``RERUN=off`` would silently write nothing).
+
+    Raises:
+        OSError: saying so; ``selfex run --rrd`` calls it before any work.
+    """
+    if not rr.RecordingStream(entities.APPLICATION_ID).is_enabled():
+        raise OSError("--rrd cannot be recorded: rerun logging is disabled (RERUN=off in the environment)")
 
 
 class RunRecorder(EpisodeObserver):
@@ -192,12 +216,10 @@ class RunRecorder(EpisodeObserver):
         self.controller, self.seed, self.selfex_config = controller, seed, selfex_config
         self.agents = tuple(unit_name(i) for i in range(config.n_units))
         self.recording_id = recording_id or str(uuid.uuid4())
+        check_rerun_enabled()
         stream = rr.RecordingStream(entities.APPLICATION_ID, recording_id=self.recording_id)
-        if not stream.is_enabled():  # RERUN=off would silently write nothing
-            raise OSError(f"rrd path {str(self.path)!r} cannot be written: rerun logging is disabled "
-                          "(RERUN=off in the environment)")
         try:
-            stream.save(self.path, default_blueprint=build_blueprint(self.agents, immune=controller == "selfex"))
+            stream.save(self.path, default_blueprint=recording_blueprint(config, controller))
         except RuntimeError as exc:  # rerun reports a file it cannot create this way
             raise OSError(f"rrd path {str(self.path)!r} cannot be written: {exc}") from None
         self._recording = stream
@@ -213,7 +235,7 @@ class RunRecorder(EpisodeObserver):
         self._perturbation_rows = _Rows("origins", "vectors")
         self._intervals = _Rows("energy_total", "avg_delta_s", "unit_delta_s")
         self._immune = {agent: _Rows("concentration", "selected", "feedback") for agent in self.agents}
-        self._named_antibodies = dict.fromkeys(self.agents, 0)
+        self._heat_map = _Rows("concentrations")
         self._texts: dict[str, _Rows] = {}
         self._interval_ends: dict[int, tuple[float, int, NDArray[np.float64]]] = {}
         self._centre_path: list[NDArray[np.float64]] = []
@@ -247,8 +269,7 @@ class RunRecorder(EpisodeObserver):
         self._closed = True
         try:
             if error is not None:
-                interrupted = isinstance(error, KeyboardInterrupt)
-                reason = "interrupted (Ctrl-C)" if interrupted else f"{type(error).__name__}: {error}"
+                reason = describe(error) if isinstance(error, KeyboardInterrupt) else f"{type(error).__name__}: {error}"
                 so_far = f"; {self._summary}" if self._summary else ""
                 self._text(entities.RUN_EVENTS, f"run aborted: {reason}{so_far}", "ERROR")
             elif self._problem:
@@ -329,8 +350,10 @@ class RunRecorder(EpisodeObserver):
         unit_energy, unit_delta_s = metrics.unit_energy[-1], metrics.unit_delta_s[-1]
         self._intervals.add(*at, energy_total=float(sum(unit_energy)),  # as EpisodeMetrics.energy
                             avg_delta_s=float(np.mean(unit_delta_s)), unit_delta_s=list(unit_delta_s))
+        concentrations: list[Sequence[float]] = []
         for agent in self.agents:
             report = reports.get(agent)
+            concentrations.append(report.concentrations if report is not None else ())
             if report is None:
                 continue
             if report.concentrations and report.selected is not None:
@@ -346,6 +369,8 @@ class RunRecorder(EpisodeObserver):
                 self._text(entities.MUTATIONS, f"{agent} β mutation in interval {interval}: antibody "
                            f"{report.beta_parent} mutated -> antibody {report.new_ids[1]}, "
                            f"P {_vector(action[0])} N {_vector(action[1])}; network reset", "WARN")
+        if any(concentrations):
+            self._heat_map.add(*at, concentrations=heat_map(concentrations))
 
     def on_fault(self, event: dict[str, Any]) -> None:
         """Logs a fault (a killed or lost agent process, a neighbour link given up; tcp transport)."""
@@ -427,6 +452,8 @@ class RunRecorder(EpisodeObserver):
                 log(entities.selected(agent), rr.SeriesPoints(names="selected antibody", markers="circle",
                                                               marker_sizes=3.0), static=True)
                 log(entities.feedback(agent), rr.SeriesPoints(names="feedback sign", markers="circle"), static=True)
+                log(entities.concentration(agent), [ColorBatch(BAR_COLOUR).described(rr.BarChart.descriptor_color())],
+                    static=True)
 
     def _flush(self) -> None:
         """Sends every buffered row with ``send_columns``, one call per entity."""
@@ -477,24 +504,36 @@ class RunRecorder(EpisodeObserver):
         for agent, rows in self._immune.items():
             if rows:
                 self._flush_immune(agent, rows)
+        if self._heat_map:
+            self._log_tensors(entities.IMMUNE_HEAT_MAP, self._heat_map, "concentrations",
+                              rr.Tensor.descriptor_data(), dim_names=("unit", "antibody"))
+            self._heat_map.clear()
         for entity, rows in self._texts.items():
             if rows:
                 send(entity, indexes=rows.indexes(),
                      columns=rr.TextLog.columns(text=rows.fields["text"], level=rows.fields["level"]))
                 rows.clear()
 
+    def _log_tensors(self, entity: str, rows: _Rows, field: str, descriptor: rr.ComponentDescriptor,
+                     dim_names: Sequence[str] | None = None) -> None:
+        """Logs one float32 tensor per row: tensors of a growing length cannot share a column.
+
+        The component batch is built directly: an archetype (``rr.BarChart``, ``rr.Tensor``)
+        costs two to three times as much CPU per row.
+        """
+        stream = self._recording
+        for time, phase, interval, value in zip(rows.time, rows.phase, rows.interval, rows.fields[field]):
+            stream.set_time(entities.SIM_TIME, duration=time)
+            stream.set_time(entities.PHASE, sequence=phase)
+            stream.set_time(entities.INTERVAL, sequence=interval)
+            stream.log(entity, [TensorDataBatch(TensorData(array=np.asarray(value, dtype=np.float32),
+                                                                  dim_names=dim_names)).described(descriptor)])
+        stream.reset_time()
+
     def _flush_immune(self, agent: str, rows: _Rows) -> None:
         send = self._recording.send_columns
         indexes = rows.indexes()
-        concentrations = rows.fields["concentration"]
-        lengths = [len(c) for c in concentrations]
-        send(entities.concentration(agent), indexes=indexes, columns=rr.Scalars.columns(
-            scalars=np.concatenate([np.asarray(c, dtype=np.float64) for c in concentrations])).partition(lengths))
-        width = max(lengths)
-        if width > self._named_antibodies[agent]:  # antibodies only ever get added: name the new series
-            self._recording.log(entities.concentration(agent), rr.SeriesLines(
-                names=[f"antibody {j}" for j in range(width)], widths=1.0), static=True)
-            self._named_antibodies[agent] = width
+        self._log_tensors(entities.concentration(agent), rows, "concentration", rr.BarChart.descriptor_values())
         feedback = rows.fields["feedback"]
         colours = np.array([_FEEDBACK_COLOURS.get(int(np.sign(f)), _FEEDBACK_COLOURS[0]) for f in feedback],
                            dtype=np.uint8)
