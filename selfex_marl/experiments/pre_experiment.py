@@ -8,7 +8,9 @@ interval of rotations as condition field of the antibodies."
 Each pattern runs for ``intervals_per_pattern`` intervals with random perturbations on;
 for every unit and interval we record the orientation at the start, the unit's action,
 its ΔS and its energy, and :func:`~selfex_marl.agents.seeding.seed_repertoire` picks
-``antibodies_per_pattern`` records per pattern spread over orientations.
+``antibodies_per_pattern`` records per pattern spread over orientations. Each pattern
+also runs once without perturbations; the unit's mean ΔS per pattern, perturbed and
+not, is kept beside the repertoires for ``SelfExConfig.expected_seeding``.
 
 The result depends only on the physics, these settings, the seed and the code, so it is
 cached on disk under a key made of all four (``selfex pre-experiment`` says where). The
@@ -31,7 +33,7 @@ import numpy as np
 from selfex_marl.agents import repertoire_store
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.agents.seeding import PatternRecords, seed_repertoire
+from selfex_marl.agents.seeding import PatternRecords, expected_as, seed_repertoire
 from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.observation import ORIENTATION
@@ -175,8 +177,9 @@ def run_pre_experiment(
     path = directory / f"pre_experiment-{key}.npz"
     if path.exists() and not refresh:
         try:
-            return PreExperimentResult(repertoire_store.load_checked(path, physics.n_units, key, selfex.n_antibodies),
-                                       path, True, key)
+            repertoires = repertoire_store.load_checked(path, physics.n_units, key, selfex.n_antibodies)
+            means = repertoire_store.load_pattern_means(path)
+            return PreExperimentResult(_seeded(repertoires, means, selfex), path, True, key)
         except repertoire_store.CorruptStore as exc:
             warnings.warn(f"pre-experiment cache {str(path)!r} is unreadable ({exc}); rebuilding it",
                           CacheWarning, stacklevel=2)
@@ -184,5 +187,17 @@ def run_pre_experiment(
     records = record_patterns(physics, settings)
     rng = np.random.default_rng(settings.seed)
     repertoires = tuple(seed_repertoire(unit_records, selfex.antibodies_per_pattern, rng) for unit_records in records)
-    write_bytes(path, repertoire_store.encode(repertoires, key))
-    return PreExperimentResult(repertoires, path, False, key)
+    unperturbed = record_patterns(physics, replace(settings, perturbation_probability=0.0))
+    means = {
+        "perturbed": np.array([[r.observed_distance.mean() for r in unit] for unit in records]),
+        "unperturbed": np.array([[r.observed_distance.mean() for r in unit] for unit in unperturbed]),
+    }
+    write_bytes(path, repertoire_store.encode(repertoires, key, means))
+    return PreExperimentResult(_seeded(repertoires, means, selfex), path, False, key)
+
+
+def _seeded(repertoires: tuple[Repertoire, ...], means: dict[str, np.ndarray],
+            selfex: SelfExConfig) -> tuple[Repertoire, ...]:
+    """The repertoires with ΔS_exp as ``selfex.expected_seeding`` reads it."""
+    return tuple(expected_as(rep, selfex.expected_seeding, {kind: m[unit] for kind, m in means.items()})
+                 for unit, rep in enumerate(repertoires))

@@ -22,6 +22,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
@@ -35,7 +36,9 @@ from selfex_marl.runtime.observer import EpisodeObserver
 from selfex_marl.runtime.pool import AgentLink, AgentLost, AgentPool, InProcessPool
 from selfex_marl.runtime.result import EpisodeResult
 
-CONTROLLERS = ("selfex", *PATTERN_NAMES)
+OPEN_LOOP = "open-loop"
+"""The controller of given per-unit forces, played from the clock alone like a pattern."""
+CONTROLLERS = ("selfex", *PATTERN_NAMES, OPEN_LOOP)
 _PASSIVE_FORCE = np.zeros(3, dtype=np.float32)
 _FAULT_RANK = {"kill": 0, "lost": 0, "neighbour_lost": 1}
 
@@ -193,15 +196,27 @@ def run_episode(
     controller: str, config: CreatureConfig, seed: int = 0, *,
     selfex_config: SelfExConfig | None = None, repertoires: Sequence[Repertoire] | None = None,
     record_messages: bool = False, observers: Sequence[EpisodeObserver] = (), reply_timeout: float = 30.0,
+    forces: NDArray[np.float64] | None = None,
 ) -> EpisodeResult:
-    """Runs one in-process episode of ``controller`` (``"selfex"`` or a pattern name), for
-    ``config.max_intervals`` intervals.
+    """Runs one in-process episode of ``controller`` (``"selfex"``, a pattern name or
+    ``"open-loop"``), for ``config.max_intervals`` intervals.
+
+    Args:
+        forces: (n_units, 2, 3) per-unit (P, N) forces; only and always with
+            ``controller="open-loop"``.
 
     Raises:
-        ValueError: unknown controller, or SelfEx without repertoires.
+        ValueError: unknown controller, SelfEx without repertoires, or forces missing,
+            misshapen, or given to another controller.
     """
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; choose from {list(CONTROLLERS)}")
+    if (forces is not None) != (controller == OPEN_LOOP):
+        raise ValueError(f"forces go with controller {OPEN_LOOP!r} and only with it (controller {controller!r})")
+    if forces is not None:
+        forces = np.asarray(forces, dtype=np.float64)
+        if forces.shape != (config.n_units, 2, 3) or not np.all(np.isfinite(forces)):
+            raise ValueError(f"forces must be finite with shape {(config.n_units, 2, 3)}, got {forces.shape}")
     env = CreatureEnv(config)
     try:
         if controller == "selfex":
@@ -209,6 +224,8 @@ def run_episode(
                 raise ValueError("SelfEx needs the pre-experiment's repertoires")
             bus = MessageBus(env.possible_agents, record=record_messages, timeout=reply_timeout)
             pool = InProcessPool.selfex(env.possible_agents, repertoires, selfex_config or SelfExConfig(), bus, seed)
+        elif controller == OPEN_LOOP:
+            pool = InProcessPool.open_loop(forces, env.possible_agents)
         else:
             pool = InProcessPool.patterns(controller, env.possible_agents)
         return EpisodeRunner(env, pool, reply_timeout, observers).run(controller, seed)

@@ -242,3 +242,16 @@ def test_a_fault_is_in_the_rerun_log(pre, tmp_path):
     flat = [t[0] if isinstance(t, list) else t for t in texts]
     assert len(flat) == len(result.faults) == 3  # the kill and both neighbours' lost links
     assert any("agent unit_1" in t and "kind kill" in t for t in flat)
+
+
+def test_tcp_reads_the_same_expected_seeding_as_in_process(pre):
+    from selfex_marl.agents import SelfExConfig
+    from selfex_marl.experiments.pre_experiment import PreExperimentConfig, run_pre_experiment
+
+    config = SelfExConfig(expected_seeding="unperturbed", expected_update="running_mean")
+    seeded = run_pre_experiment(PHYSICS, config, settings=PreExperimentConfig(intervals_per_pattern=10),
+                                cache_dir=pre.cache_path.parent)
+    physics = CreatureConfig(n_units=N_UNITS, max_intervals=3)
+    local = run_episode("selfex", physics, 1, selfex_config=config, repertoires=seeded.repertoires)
+    tcp = run_episode_tcp(physics, pre.cache_path, 1, selfex_config=config)
+    assert json.dumps(tcp.to_json()) == json.dumps(local.to_json())
