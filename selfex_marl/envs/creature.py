@@ -68,6 +68,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import build_model, unit_name
 from selfex_marl.envs.frames import ground_xz
 from selfex_marl.envs.rendering import FrameRenderer, HumanViewer
+from selfex_marl.envs.scale_friction import ScaleFriction
 from selfex_marl.observation import (
     ANGULAR_VELOCITY,
     ANGULAR_VELOCITY_LIMIT,
@@ -143,6 +144,9 @@ class CreatureEnv(ParallelEnv):
         self._viewer: HumanViewer | None = None
         self._substep_hook: Callable[[mujoco.MjData], None] | None = None
         self._substep_every = 1
+        self._scale_friction = (
+            ScaleFriction(self.model, self.config, self._body_ids) if self.config.scale_friction > 0 else None
+        )
 
     # -- PettingZoo API -------------------------------------------------------------
 
@@ -356,7 +360,7 @@ class CreatureEnv(ParallelEnv):
         impulse = cfg.perturbation_strength * direction / np.linalg.norm(direction)
         body = self._body_ids[unit]
         self.data.xfrc_applied[body, 3:] = impulse / cfg.timestep  # an angular impulse over one step
-        mujoco.mj_step(self.model, self.data)
+        self._physics_steps(1)
         self.data.xfrc_applied[body, 3:] = 0.0
         self._advance(steps - 1)
         return {unit: impulse}
@@ -372,10 +376,17 @@ class CreatureEnv(ParallelEnv):
         done = 0
         while done < steps:
             chunk = min(CHUNK_STEPS, every - done % every, steps - done)
-            mujoco.mj_step(self.model, self.data, nstep=chunk)
+            self._physics_steps(chunk)
             done += chunk
             if self._substep_hook is not None and done % every == 0 and done < steps:
                 self._substep_hook(self.data)  # the phase's end is the step's own observation
+
+    def _physics_steps(self, nstep: int) -> None:
+        """The one call that advances the physics: ``mj_step``, with the scale friction if on."""
+        if self._scale_friction is None:
+            mujoco.mj_step(self.model, self.data, nstep=nstep)
+        else:
+            self._scale_friction.step(self.model, self.data, nstep)
 
     def _instability_warnings(self) -> int:
         """Counts MuJoCo's warnings that it reset an unstable simulation."""
@@ -406,8 +417,8 @@ class CreatureEnv(ParallelEnv):
             mujoco.mj_kinematics(self.model, self.data)
             mujoco.mj_comPos(self.model, self.data)
         ids = self._body_ids
-        root = self.model.body_rootid[ids[0]]  # the chain is one tree: its subtree is the creature
-        return self.data.xpos[ids].copy(), self.data.xquat[ids].copy(), self.data.subtree_com[root].copy()
+        # the world's subtree holds every cube (free bodies of the world), the only massive bodies
+        return self.data.xpos[ids].copy(), self.data.xquat[ids].copy(), self.data.subtree_com[0].copy()
 
     def _read_observations(self, clock: float) -> NDArray[np.float64]:
         mujoco.mj_forward(self.model, self.data)  # mj_step leaves xpos/cvel one step behind qpos
@@ -477,12 +488,12 @@ def limit_l1(forces: NDArray[np.float64]) -> NDArray[np.float64]:
 def observation_bounds(config: CreatureConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The observation space's finite bounds (low, high), shape (14,); observations are clipped to them.
 
-    Quaternion and clock in [-1, 1]; each position coordinate within ``arena_size / 2``
+    Quaternion and clock in [-1, 1]; each position coordinate within ``arena_half``
     plus the chain's length (inside the walls, or standing up, it never gets there);
     velocities within :data:`LINEAR_VELOCITY_LIMIT` cube edges per second and
     :data:`ANGULAR_VELOCITY_LIMIT` rad/s.
     """
-    reach = config.arena_size / 2 + config.n_units * (config.cube_edge + config.gap)
+    reach = config.arena_half + config.n_units * (config.cube_edge + config.gap)
     high = np.empty(OBS_SIZE)
     high[ORIENTATION] = 1.0
     high[POSITION] = reach

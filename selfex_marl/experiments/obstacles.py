@@ -54,7 +54,7 @@ class WallContactObserver(EpisodeObserver):
     def on_reset(self, env: CreatureEnv) -> None:
         model = env.model
         self._wall_contacts = WallContacts(model, env.config.n_units).find
-        self._half = env.config.arena_size / 2
+        self._half = env.config.arena_half
         self._edge = env.config.cube_edge
         self.contact.clear()
         self.units_in_contact.clear()
