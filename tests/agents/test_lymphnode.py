@@ -757,3 +757,19 @@ def test_drop_neighbour_forgets_it_and_keeps_the_other_edge() -> None:
     assert [m.receiver for m in middle.signals(1)] == ["unit_2"]
     with pytest.raises(ValueError, match="'unit_0' is not a neighbour"):
         middle.drop_neighbour("unit_0")
+
+
+def test_a_shrinking_neighbour_and_amounts_for_another_interval_are_named() -> None:
+    a, _, _, from_b = signalled_pair()
+    a.receive_signals(from_b)
+    with pytest.raises(ValueError, match="^unit_0: amounts for interval 5, signals were for 4$"):
+        a.amounts(5)
+    nodes = make_chain(2, 3, seed=5, configs=SelfExConfig(n_antibodies=3, antibodies_per_pattern=1, mutation=False))
+    script = Script.random(2, 2, seed=6)
+    start(nodes, script)
+    step(nodes, 0, script)  # unit_0 now knows unit_1's 3 antibodies
+    nodes[0].evaluate(script.observed[1, 0])
+    nodes[0].signals(1)
+    fewer = Stimulation("unit_1", "unit_0", 1, "signal", antibody=0, delta=0.1, antibody_count=2)
+    with pytest.raises(MessageError, match="^unit_0: unit_1 announced 2 antibodies, fewer than before$"):
+        nodes[0].receive_signals([fewer])
