@@ -26,7 +26,6 @@ operations, so the two copies are exactly equal.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -37,6 +36,8 @@ from numpy.typing import ArrayLike, NDArray
 from selfex_marl.agents import equations as eq
 from selfex_marl.agents.antibody import ORIGIN_ALPHA, ORIGIN_BETA, Repertoire
 from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.link import IntervalReport
+from selfex_marl.messaging.bus import ChainTopology
 from selfex_marl.messaging.messages import (
     Message,
     MessageError,
@@ -46,9 +47,6 @@ from selfex_marl.messaging.messages import (
 
 _UNIT_NORM_TOLERANCE = 1e-6
 
-Forces = tuple[tuple[float, float, float], tuple[float, float, float]]
-
-
 @dataclass(frozen=True, slots=True)
 class Feedback:
     """The evaluation of the selected antibody in one interval (Algorithm 1, EVALUATE)."""
@@ -57,28 +55,6 @@ class Feedback:
     """+1 if ΔS_o >= ΔS_exp of the selected antibody, else -1."""
     delta: float
     """δ = |ΔS_o − ΔS_exp|."""
-
-
-@dataclass(frozen=True, slots=True)
-class AdaptReport:
-    """What :meth:`Lymphnode.adapt` did, for telemetry."""
-
-    alpha: bool
-    """An α mutation happened."""
-    beta: bool
-    """A β mutation (and the reset) happened."""
-    new_ids: tuple[int, ...]
-    """Ids of the new antibodies: (α,) or (α, β)."""
-    alpha_parents: tuple[int, ...]
-    """Ids of the tied antibodies averaged by α; empty without α."""
-    beta_parent: int | None
-    """Id of the antibody selected during the interval, mutated by β; None without β."""
-    new_actions: tuple[Forces, ...]
-    """Force per phase (P, N) of each new antibody, in the order of ``new_ids``."""
-    selected: int
-    """Antibody selected for the next interval."""
-    p_beta: float | None
-    """P_β of eq. 3 drawn against after α; None without α."""
 
 
 class PairCounters(NamedTuple):
@@ -93,7 +69,11 @@ class PairCounters(NamedTuple):
 
 
 class EdgeCounters(NamedTuple):
-    """Copies of the cross-pair counters towards one neighbour, indexed [own i, neighbour j]."""
+    """The cross-pair counters towards one neighbour, indexed [own i, neighbour j].
+
+    The node updates its own tables' arrays in place; :meth:`Lymphnode.edge_table` hands
+    out copies.
+    """
 
     pair_count: NDArray[np.float64]
     """T[i, j]."""
@@ -104,26 +84,13 @@ class EdgeCounters(NamedTuple):
     positive_in: NDArray[np.float64]
     """P[j→i]: the neighbour's antibody j towards own i."""
 
-
-@dataclass(slots=True)
-class _EdgeTable:
-    """Mutable cross-pair counters towards one neighbour, indexed [own i, neighbour j]."""
-
-    pair_count: NDArray[np.float64]
-    last_delta: NDArray[np.float64]
-    positive_out: NDArray[np.float64]
-    positive_in: NDArray[np.float64]
-
     @classmethod
-    def zeros(cls, rows: int, cols: int) -> _EdgeTable:
+    def zeros(cls, rows: int, cols: int) -> EdgeCounters:
         return cls(*(np.zeros((rows, cols)) for _ in range(4)))
 
-    def resized(self, rows: int, cols: int) -> _EdgeTable:
+    def resized(self, rows: int, cols: int) -> EdgeCounters:
         """Returns the table padded with zeros to (rows, cols); counts never shrink."""
-        return _EdgeTable(*(_pad(a, rows, cols) for a in self.view()))
-
-    def view(self) -> EdgeCounters:
-        return EdgeCounters(self.pair_count, self.last_delta, self.positive_out, self.positive_in)
+        return EdgeCounters(*(_pad(a, rows, cols) for a in self))
 
     def own_event(self, x: int, neighbour_selected: int, feedback: Feedback) -> None:
         """Own selected x with feedback vs every unselected antibody of the neighbour."""
@@ -157,19 +124,20 @@ class Lymphnode:
     Args:
         agent_id: this unit's agent id, e.g. ``"unit_3"``.
         repertoire: the seeded antibodies, ``config.n_antibodies`` of them.
-        neighbours: agent ids of the chain neighbours (0, 1 or 2).
+        chain: the chain of agent ids: the node's neighbours and their order (ids only).
         config: the constants.
         rng: the node's own generator: roulette of the first selection and β draws.
 
     Raises:
-        ValueError: wrong repertoire size, or a neighbour list with duplicates or itself.
+        ValueError: wrong repertoire size.
+        TopologyError: ``agent_id`` is not in ``chain``.
     """
 
     def __init__(
         self,
         agent_id: str,
         repertoire: Repertoire,
-        neighbours: Sequence[str],
+        chain: ChainTopology,
         config: SelfExConfig,
         rng: np.random.Generator,
     ) -> None:
@@ -177,25 +145,26 @@ class Lymphnode:
             raise ValueError(
                 f"{agent_id}: repertoire has {len(repertoire)} antibodies, config.n_antibodies is {config.n_antibodies}"
             )
-        if len(set(neighbours)) != len(neighbours) or agent_id in neighbours:
-            raise ValueError(f"{agent_id}: neighbours must be distinct other agents, got {list(neighbours)}")
         self._agent_id = agent_id
         # lower chain index first: the order of processing and of the outgoing messages
-        self._neighbours = tuple(sorted(neighbours, key=_chain_key))
-        self._own_event_first = {nb: _chain_key(agent_id) < _chain_key(nb) for nb in self._neighbours}
+        self._neighbours = chain.neighbours(agent_id)
+        self._own_event_first = {nb: chain.index(agent_id) < chain.index(nb) for nb in self._neighbours}
         self._config = config
         self._rng = rng
         self._repertoire = repertoire
+        self._expected = repertoire.expected_distance.copy()  # ΔS_exp now; the repertoire keeps it at birth
+        self._observations = np.ones(len(repertoire))  # values averaged in each ΔS_exp
         self._initial_count = len(repertoire)  # N of eq. 3
         self._selected: int | None = None
         self._feedback: Feedback | None = None
         self._reset_pending = False  # β since the last signals
         self._mutations = [0, 0]
+        self._p_beta: float | None = None
         self._interval = -1
         self._next = "select_initial"
         self._ext_stimulation = np.zeros(0)
         self._ext_suppression = np.zeros(0)
-        self._edges = {nb: _EdgeTable.zeros(len(repertoire), 0) for nb in self.neighbours}
+        self._edges = {nb: EdgeCounters.zeros(len(repertoire), 0) for nb in self.neighbours}
         self._reset_network()
 
     # ----- read-only views -------------------------------------------------------------
@@ -214,6 +183,11 @@ class Lymphnode:
     def repertoire(self) -> Repertoire:
         """The antibodies (an immutable value)."""
         return self._repertoire
+
+    @property
+    def expected_distances(self) -> NDArray[np.float64]:
+        """A copy of ΔS_exp per antibody now (``Repertoire.expected_distance`` is the value at birth)."""
+        return self._expected.copy()
 
     @property
     def antibody_count(self) -> int:
@@ -241,6 +215,11 @@ class Lymphnode:
         return self._feedback
 
     @property
+    def p_beta(self) -> float | None:
+        """P_β of eq. 3 that the last α mutation drew β against; None before any α."""
+        return self._p_beta
+
+    @property
     def mutation_counts(self) -> tuple[int, int]:
         """How many (α, β) mutations happened so far."""
         return self._mutations[0], self._mutations[1]
@@ -251,7 +230,7 @@ class Lymphnode:
 
     def edge_table(self, neighbour: str) -> EdgeCounters:
         """Copies of T, D, P_out, P_in towards ``neighbour``, indexed [own i, neighbour j]."""
-        return EdgeCounters(*(a.copy() for a in self._edges[neighbour].view()))
+        return EdgeCounters(*(a.copy() for a in self._edges[neighbour]))
 
     def drop_neighbour(self, neighbour: str) -> None:
         """Forgets ``neighbour`` for the rest of the run: its link was lost (a fault).
@@ -302,14 +281,19 @@ class Lymphnode:
         """Feedback of the selected antibody for ΔS_o; applies the internal pair events.
 
         The selected x and every other antibody y form a pair event: T, D updated; s = +1
-        raises P[y→x], s = -1 raises P[x→y].
+        raises P[y→x], s = -1 raises P[x→y]. Then x's ΔS_exp is updated by
+        ``config.expected_update`` (after the feedback, which uses the value before).
         """
         self._expect("evaluate")
         if not np.isfinite(observed_distance) or observed_distance < 0:
             raise ValueError(f"observed_distance must be finite and >= 0, got {observed_distance!r}")
         x = self._selected
-        expected = float(self._repertoire.expected_distance[x])
+        expected = float(self._expected[x])
         self._feedback = Feedback(1 if observed_distance >= expected else -1, abs(float(observed_distance) - expected))
+        if self._config.expected_update != "none":  # a choice: the paper never updates ΔS_exp
+            self._expected[x] = eq.update_expected(
+                expected, float(observed_distance), int(self._observations[x]), self._config.expected_update)
+            self._observations[x] += 1
         delta = self._feedback.delta
         pair, last, positive = self._pair_count, self._last_delta, self._positive
         kept = last[x, x]  # x is not paired with itself: whole row and column, then undo (x, x)
@@ -370,7 +354,7 @@ class Lymphnode:
         for nb in self.neighbours:
             msg = inbox[nb][0]
             if msg.reset:  # the neighbour reset its network: our mirrored entries for it too
-                self._edges[nb] = _EdgeTable.zeros(self.antibody_count, msg.antibody_count)
+                self._edges[nb] = EdgeCounters.zeros(self.antibody_count, msg.antibody_count)
             table = self._edges[nb] = self._edges[nb].resized(self.antibody_count, msg.antibody_count)
             theirs = Feedback(1 if isinstance(msg, Stimulation) else -1, msg.delta)
             # canonical order, lower chain index first, identical on both sides
@@ -431,8 +415,12 @@ class Lymphnode:
         self._ext_stimulation, self._ext_suppression = stimulation, suppression
         self._next = "adapt"
 
-    def adapt(self, orientation: ArrayLike) -> AdaptReport:
+    def adapt(self, orientation: ArrayLike) -> IntervalReport:
         """Eq. 2 update of the concentrations, then α / β (eq. 3) and the next selection.
+
+        Returns:
+            The interval's account: the next selection, the feedback sign of the tested
+            antibody, the concentrations after the update and what α / β made.
 
         α is checked on the updated concentrations only, never on the all-equal initial
         or freshly reset ones.
@@ -448,6 +436,7 @@ class Lymphnode:
         terms = {
             "concentration": c, "distance": distance, "energy": rep.energy, "k_p": cfg.k_p,
             "k_n": cfg.k_n, "k_env": cfg.k_env, "k_decay": cfg.k_decay, "environment_term": cfg.environment_term,
+            "energy_scaled_gain": cfg.energy_scaled_gain,
         }
         c_int = eq.concentration_rate(r.T @ c, r @ c, **terms)  # eq. 2(a) over own antibodies
         # eq. 2(a) over the neighbours' antibodies: the received sums times own c_i inside
@@ -460,28 +449,26 @@ class Lymphnode:
 
     # ----- internals -------------------------------------------------------------------
 
-    def _meta_dynamics(self, q: NDArray[np.float64]) -> AdaptReport:
+    def _meta_dynamics(self, q: NDArray[np.float64]) -> IntervalReport:
         """α when the top concentration is tied, β inside it with P_β (eq. 3); selection."""
-        tied = eq.tied_at_top(self._concentration, self._config.tie_tolerance)
+        tied = self._tied()
         if not self._config.mutation or len(tied) < 2:
             self._selected = int(np.argmax(self._concentration))
-            return AdaptReport(
-                alpha=False, beta=False, new_ids=(), alpha_parents=(), beta_parent=None,
-                new_actions=(), selected=self._selected, p_beta=None,
-            )
+            return self._report()
         rep, last = self._repertoire, self._selected
         alpha = self._add(  # condition = current orientation, the rest averaged over the tied
-            q, eq.alpha_action(rep.actions[tied]), rep.expected_distance[tied].mean(),
+            q, eq.alpha_action(rep.actions[tied]), self._expected[tied].mean(),
             rep.energy[tied].mean(), ORIGIN_ALPHA,
         )
         self._mutations[0] += 1
         p_beta = eq.beta_probability(self.antibody_count, self._initial_count, self._config.k_a)  # eq. 3
+        self._p_beta = p_beta
         new_ids = (alpha,)
         beta_parent = None
         if self._rng.random() < p_beta:
             beta_parent = last
             beta = self._add(  # condition and utility of the last selected, its action mutated
-                rep.conditions[last], eq.beta_action(rep.actions[last]), rep.expected_distance[last],
+                rep.conditions[last], eq.beta_action(rep.actions[last]), self._expected[last],
                 rep.energy[last], ORIGIN_BETA,
             )
             new_ids = (alpha, beta)
@@ -491,15 +478,29 @@ class Lymphnode:
             self._reset_pending = True
         self._selected = new_ids[-1]
         actions = tuple(tuple(tuple(phase) for phase in self._repertoire.actions[i].tolist()) for i in new_ids)
-        return AdaptReport(
-            alpha=True, beta=beta_parent is not None, new_ids=new_ids, alpha_parents=tuple(tied.tolist()),
-            beta_parent=beta_parent, new_actions=actions, selected=self._selected, p_beta=p_beta,
-        )
+        return self._report(alpha=True, beta=beta_parent is not None, new_ids=new_ids,
+                            alpha_parents=tuple(tied.tolist()), beta_parent=beta_parent, new_actions=actions)
+
+    def _report(self, **mutations: object) -> IntervalReport:
+        """The interval's :class:`IntervalReport`, with what α / β made (none by default)."""
+        return IntervalReport(selected=self._selected, feedback=self._feedback.sign,
+                              concentrations=tuple(self._concentration.tolist()), **mutations)
+
+    def _tied(self) -> NDArray[np.intp]:
+        """The antibodies at the top "concentration level" (α's trigger), by ``config.tie_on``."""
+        cfg = self._config
+        if cfg.tie_on == "exact":
+            return eq.tied_at_top(self._concentration, 0.0)
+        if cfg.tie_on == "stimulus":
+            return eq.tied_at_top(self._stimulus, cfg.tie_tolerance, relative=True)
+        return eq.tied_at_top(self._concentration, cfg.tie_tolerance)
 
     def _add(self, condition: ArrayLike, action: ArrayLike, expected_distance: float, energy: float, origin: int) -> int:
         """Appends an antibody with A = initial_stimulus and zero counters; returns its id."""
         self._repertoire = self._repertoire.append(condition, action, float(expected_distance), float(energy), origin)
         m = self.antibody_count
+        self._expected = np.append(self._expected, float(expected_distance))
+        self._observations = np.append(self._observations, 1.0)
         self._stimulus = np.append(self._stimulus, self._config.initial_stimulus)
         self._concentration = np.append(self._concentration, eq.squash(self._config.initial_stimulus))
         self._pair_count, self._last_delta, self._positive = (
@@ -519,7 +520,7 @@ class Lymphnode:
         self._last_delta = np.zeros((m, m))
         self._positive = np.zeros((m, m))
         for nb, table in self._edges.items():
-            self._edges[nb] = _EdgeTable.zeros(m, table.pair_count.shape[1])
+            self._edges[nb] = EdgeCounters.zeros(m, table.pair_count.shape[1])
         self._updated = False
 
     def _expect(self, step: str) -> None:
@@ -527,11 +528,14 @@ class Lymphnode:
             raise RuntimeError(f"{self.agent_id}: {step}() called out of order; {self._next}() comes next")
 
     def _inbox(self, messages: Sequence[Message], round_: str) -> dict[str, list[Message]]:
-        """Groups this interval's messages of one round by sender, refusing any other."""
+        """Groups this interval's messages of one round by sender, refusing any other.
+
+        The receiver is not checked again: :meth:`Mailbox.send` delivered only to it.
+        """
         inbox: dict[str, list[Message]] = {nb: [] for nb in self.neighbours}
         for msg in messages:
-            if msg.receiver != self.agent_id or msg.sender not in inbox:
-                raise MessageError(f"{self.agent_id}: message from {msg.sender} to {msg.receiver} is not for this node")
+            if msg.sender not in inbox:
+                raise MessageError(f"{self.agent_id}: a message from {msg.sender}, not a neighbour of this node")
             if msg.round != round_ or msg.interval != self._interval:
                 raise MessageError(
                     f"{self.agent_id}: expected round {round_!r} of interval {self._interval}, "
@@ -539,12 +543,6 @@ class Lymphnode:
                 )
             inbox[msg.sender].append(msg)
         return inbox
-
-
-def _chain_key(agent_id: str) -> tuple[str, int, str]:
-    """Orders agent ids by chain index: ``unit_2`` < ``unit_10``; a total order on any ids."""
-    match = re.fullmatch(r"(.*?)(\d+)", agent_id)
-    return (match[1], int(match[2]), agent_id) if match else (agent_id, -1, agent_id)
 
 
 def _quaternion(orientation: ArrayLike) -> NDArray[np.float64]:

@@ -6,7 +6,9 @@ one. Array ``"{unit}_{field}"`` holds field ``field`` of unit ``unit``'s
 :class:`~selfex_marl.agents.antibody.Repertoire`. :func:`encode` returns the file's
 bytes; the caller writes them (atomically: :func:`selfex_marl.runtime.io.write_bytes`).
 A file may also hold a ``"key"`` (what the repertoires were made from), which
-:func:`load_checked` compares, with every array, before trusting the file.
+:func:`load_checked` compares, with every array, before trusting the file, and each
+unit's mean ΔS per pattern, perturbed and not (``"mean_perturbed"``,
+``"mean_unperturbed"``, for ``SelfExConfig.expected_seeding``; :func:`load_pattern_means`).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import io
 import os
 import zipfile
 import zlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -24,17 +26,22 @@ from selfex_marl.agents.antibody import Repertoire
 
 FIELDS = tuple(f.name for f in dataclasses.fields(Repertoire))
 """The arrays of one repertoire, in the file under ``"{unit}_{field}"``."""
+MEAN_KINDS = ("perturbed", "unperturbed")
+"""The per-pattern mean ΔS a pre-experiment cache holds, as ``"mean_{kind}"`` (n_units, n_patterns)."""
 
 
 class CorruptStore(ValueError):
     """A file that cannot be read as a repertoire store, or holds other than what was asked for."""
 
 
-def encode(repertoires: Sequence[Repertoire], key: str | None = None) -> bytes:
-    """Returns the ``.npz`` bytes holding ``repertoires`` (unit 0 first), and ``key`` if given."""
+def encode(repertoires: Sequence[Repertoire], key: str | None = None,
+           pattern_means: Mapping[str, np.ndarray] | None = None) -> bytes:
+    """Returns the ``.npz`` bytes holding ``repertoires`` (unit 0 first), and ``key`` and
+    ``pattern_means`` (kind -> (n_units, n_patterns), kinds of :data:`MEAN_KINDS`) if given."""
     arrays = {f"{unit}_{name}": getattr(r, name) for unit, r in enumerate(repertoires) for name in FIELDS}
     if key is not None:
         arrays["key"] = np.array(key)
+    arrays.update({f"mean_{kind}": np.asarray(values, dtype=np.float64) for kind, values in (pattern_means or {}).items()})
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     return buffer.getvalue()
@@ -74,7 +81,8 @@ def load_checked(path: str | os.PathLike, n_units: int, key: str, n_antibodies: 
         with np.load(path, allow_pickle=False) as data:
             if "key" not in data.files or str(data["key"]) != key:
                 raise CorruptStore("no key, or another key than its name's")
-            expected = {"key", *(f"{unit}_{name}" for unit in range(n_units) for name in FIELDS)}
+            expected = {"key", *(f"{unit}_{name}" for unit in range(n_units) for name in FIELDS),
+                        *(f"mean_{kind}" for kind in MEAN_KINDS)}
             if set(data.files) != expected:
                 raise CorruptStore(f"arrays {sorted(set(data.files) ^ expected)} missing or unexpected")
             repertoires = tuple(Repertoire(**{name: data[f"{unit}_{name}"] for name in FIELDS})
@@ -86,3 +94,9 @@ def load_checked(path: str | os.PathLike, n_units: int, key: str, n_antibodies: 
     if any(len(r) != n_antibodies for r in repertoires):
         raise CorruptStore(f"repertoires of {sorted({len(r) for r in repertoires})} antibodies, not {n_antibodies}")
     return repertoires
+
+
+def load_pattern_means(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """The per-pattern mean ΔS :func:`encode` stored: kind -> (n_units, n_patterns); empty if none."""
+    with np.load(path, allow_pickle=False) as data:
+        return {kind: data[f"mean_{kind}"] for kind in MEAN_KINDS if f"mean_{kind}" in data.files}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from contextlib import nullcontext
 from pathlib import Path
 
 import optuna
@@ -11,7 +12,9 @@ from sqlalchemy.exc import SQLAlchemyError
 
 from selfex_marl.cli.arguments import (
     add_command,
+    add_executor_arguments,
     check_distinct_outputs,
+    executor_from,
     non_negative_int,
     path_argument,
     positive_int,
@@ -88,6 +91,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="seeds the sampler and the environment")
     parser.add_argument("--json", metavar="PATH", type=path_argument, help="write the best trial's report here")
+    add_executor_arguments(parser)  # without --workers or --ray, the patterns run here one after another
     parser.set_defaults(handler=main)
 
 
@@ -110,10 +114,12 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         ensure_writable(args.json, "--json")
     storage = open_storage(args.storage, must_hold=args.study_name if args.trials == 0 else None)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = run_study(
-        args.trials, storage=storage, study_name=args.study_name, intervals=args.intervals,
-        seed=args.seed, base=config, callbacks=[_print_trial],
-    )
+    executor = executor_from(args) if args.workers or args.ray else None
+    with executor or nullcontext():  # an executor stops its workers on Ctrl-C
+        study = run_study(
+            args.trials, storage=storage, study_name=args.study_name, intervals=args.intervals,
+            seed=args.seed, base=config, callbacks=[_print_trial], executor=executor,
+        )
     try:
         report = best_report(study)
     except ValueError as exc:

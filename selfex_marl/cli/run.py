@@ -22,6 +22,7 @@ from selfex_marl.envs.creature_model import unit_name
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.runtime import CONTROLLERS, EpisodeObserver, EpisodeResult, run_episode
 from selfex_marl.runtime.io import dumps, ensure_writable, open_output, write_json
+from selfex_marl.runtime.runner import OPEN_LOOP
 
 TRANSPORTS = ("inprocess", "tcp")
 
@@ -48,7 +49,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                   "selfex run --controller Type3 --intervals 20 --json out/type3.json",
                   "selfex run --transport tcp --inject-fault kill:unit_4@3"],
     )
-    parser.add_argument("--controller", choices=CONTROLLERS, default="selfex",
+    parser.add_argument("--controller", choices=[c for c in CONTROLLERS if c != OPEN_LOOP], default="selfex",
                         help="selfex: one SelfEx lymphnode per unit; Type1..Type5: a pre-coded pattern of Table 1")
     parser.add_argument("--intervals", type=positive_int, default=50,
                         help="intervals to run, each T_eval = 2 s simulated")

@@ -14,7 +14,8 @@ What it writes under ``--out DIR``: ``runs/*.json`` (one per run, written atomic
 the moment it finishes), ``table2.md``/``table2.csv``, ``obstacles.md``,
 ``figure5.png``, ``figure6.png``, ``figure6_all.png``, ``figure7.png``, ``summary.json``.
 
-Runs go to a process pool (``--workers``, default all cores). The pre-experiment runs
+Runs go to a process pool (``--workers``, default all cores) or to Ray (``--ray
+[ADDRESS]``, docs/scaling.md). The pre-experiment runs
 once, here, before the pool starts; workers read its cache. A run whose file exists and
 holds the same key (a digest of physics, SelfEx constants, seed, length, pre-experiment
 and the sources that run it) is not run again, so an interrupted reproduction resumes
@@ -30,9 +31,7 @@ from __future__ import annotations
 
 import os
 import sys
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -46,10 +45,12 @@ from selfex_marl.experiments.reproduce_runs import (
     PATTERN_ROWS,
     SELFEX_ROW,
     TABLE,
+    UPPER_BOUND_ROW,
     RunSpec,
-    execute_run,
-    init_worker,
+    load_record,
+    run_specs,
 )
+from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import ensure_writable, write_text
 
 LOCK_FILE = ".reproduce.lock"
@@ -77,62 +78,36 @@ def remove_stale(runs: Path) -> None:
         stale.unlink(missing_ok=True)
 
 
-def _stop_pool(pool: ProcessPoolExecutor, futures: dict[Future, RunSpec]) -> None:
-    """Cancels what has not started and stops the workers; their unfinished runs are lost, none else."""
-    for future in futures:
-        future.cancel()
-    # No public way to stop running workers before Python 3.14 (terminate_workers).
-    processes = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        process.terminate()
-    for process in processes:
-        process.join(timeout=10)
-
-
-def run_all(todo: list[tuple[RunSpec, Path]], workers: int, cache_dir: Path | None, done: int,
+def run_all(todo: list[tuple[RunSpec, Path]], executor: Executor, cache_dir: Path | None, done: int,
             total: int) -> tuple[dict[str, dict[str, Any]], list[str]]:
-    """Runs ``todo`` over a process pool; returns records by file name, and errors.
+    """Runs ``todo`` on ``executor`` with a progress bar; returns records by file name, and errors.
 
     Raises:
-        KeyboardInterrupt: after stopping the pool; every run finished before is on disk.
+        KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
     """
-    records: dict[str, dict[str, Any]] = {}
-    errors: list[str] = []
     if not todo:
-        return records, errors
-    # Longest runs first: the pool finishes sooner when the big ones do not come last.
-    todo = sorted(todo, key=lambda item: -item[0].intervals)
+        return {}, []
     bar = tqdm(total=total, initial=done, desc="reproduce", unit="run", file=sys.stderr, dynamic_ncols=True)
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=get_context("spawn"),
-                               initializer=init_worker, initargs=(os.getpid(),))
-    futures: dict[Future, RunSpec] = {}
+
+    def progress(spec: RunSpec, record: dict[str, Any] | None) -> None:
+        if record is None:
+            tqdm.write(f"run {spec.file_name} failed", file=sys.stderr)
+        bar.update(1)
+
     try:
-        for spec, path in todo:
-            futures[pool.submit(execute_run, spec, str(path), str(cache_dir) if cache_dir else None)] = spec
-        pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                spec = futures[future]
-                try:
-                    records[spec.file_name] = future.result()
-                except Exception as exc:  # one broken run must not lose the others
-                    errors.append(f"{spec.file_name}: {type(exc).__name__}: {exc}")
-                    tqdm.write(f"run {spec.file_name} failed: {exc}", file=sys.stderr)
-                bar.update(1)
-    except KeyboardInterrupt:
-        _stop_pool(pool, futures)
+        records, errors = run_specs(executor, todo, cache_dir, progress)
+    finally:
         bar.close()
-        raise
-    pool.shutdown(wait=True)
-    bar.close()
-    return records, errors
+    return {path.name: record for path, record in records.items()}, errors
 
 
 def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
-           specs: list[RunSpec], records: dict[str, dict[str, Any]], pre: Any) -> dict[str, Any]:
+           specs: list[RunSpec], records: dict[str, dict[str, Any]], pre: Any,
+           bound: dict[str, Any] | None = None, runs_dir: Path | None = None) -> dict[str, Any]:
     """Writes the tables and figures from the records; returns the summary (without timings).
+
+    ``bound``: the offline search's result (:func:`upper_bound.search`); its best run file
+    under ``runs_dir`` becomes Table 2's upper-bound row.
 
     ``args`` holds the options ``runs``, ``intervals``, ``long_intervals``, ``workers`` and
     ``stuck_threshold`` (the ``selfex reproduce`` options).
@@ -148,6 +123,8 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
             by_label.setdefault(spec.label, []).append(record)
         elif spec.length == LONG:
             long_runs[spec.label] = record
+    if bound is not None:
+        by_label[UPPER_BOUND_ROW.label] = [load_record(runs_dir / bound["best"]["run"], bound["best"]["key"])]
     settings = {
         "runs": f"{args.runs} SelfEx seeds (0..{args.runs - 1}), patterns once each (deterministic)"
         if config.perturbation_probability == 0 else f"{args.runs} seeds for every row",
@@ -180,7 +157,7 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
     return {
         "physics": asdict(config), "selfex": asdict(selfex),
         "settings": {"runs": args.runs, "intervals": args.intervals, "long_intervals": args.long_intervals,
-                     "workers": args.workers, "stuck_threshold": args.stuck_threshold},
+                     "workers": args.workers or os.cpu_count(), "ray": args.ray, "stuck_threshold": args.stuck_threshold},
         "pre_experiment": str(pre.cache_path),
         "table2": stats,
         "obstacles": [{k: v for k, v in row.items() if k != "flags"} for row in obstacle_rows],
@@ -188,4 +165,5 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
         "figures": written,
         "runs": {spec.file_name: spec.key for spec in specs},
         "compute_seconds": round(sum(r.get("wall_seconds", 0.0) for r in records.values()), 1),
+        "upper_bound": None if bound is None else {k: bound[k] for k in ("mode", "evaluations", "best")},
     }

@@ -21,6 +21,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+import numpy as np
+from numpy.typing import NDArray
+
 from selfex_marl.agents.antibody import Repertoire
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import Command, Failure, QueueLink, Reply, Stop
@@ -113,12 +116,18 @@ class InProcessPool:
         return cls({a: PatternAgent(a, PatternController.for_unit(name, i, len(agents))) for i, a in enumerate(agents)})
 
     @classmethod
+    def open_loop(cls, forces: NDArray[np.float64], agents: Sequence[str]) -> InProcessPool:
+        """One :class:`PatternAgent` per unit playing ``forces[i]``, (n, 2, 3): unit, phase (P, N), axis."""
+        return cls({a: PatternAgent(a, PatternController(np.array(forces[i], dtype=np.float64)))
+                    for i, a in enumerate(agents)})
+
+    @classmethod
     def selfex(cls, agents: Sequence[str], repertoires: Sequence[Repertoire], config: SelfExConfig,
                bus: MessageBus, seed: int) -> InProcessPool:
         """One :class:`SelfExAgent` per unit, each with its own lymphnode, generator and mailbox."""
         made: dict[str, UnitAgent] = {}
         for i, agent in enumerate(agents):
-            node = Lymphnode(agent, repertoires[i], bus.topology.neighbours(agent), config,
+            node = Lymphnode(agent, repertoires[i], bus.topology, config,
                              unit_generator(seed, len(agents), i))
             made[agent] = SelfExAgent(agent, node, bus.mailbox(agent))
         return cls(made, bus)
