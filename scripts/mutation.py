@@ -4,12 +4,13 @@ Called by ``scripts/mutation`` (which installs mutmut 3.10 and runs this under `
 Each target is mutated in a fresh temporary copy of the project (``selfex_marl/``,
 ``tests/``, ``pyproject.toml``) holding a ``setup.cfg`` that names the module and its
 tests, so nothing in the worktree changes. For the environment only the mutants of
-``step`` and the action checks are counted (``functions``): the rest of creature.py is
-tested elsewhere.
+``step`` and what it calls to check actions and report (``methods``) are run and counted:
+the whole of creature.py against the env tests takes hours on two cores.
 """
 
 from __future__ import annotations
 
+import fnmatch
 import os
 import re
 import shutil
@@ -29,8 +30,13 @@ class Target:
     name: str
     module: str
     tests: tuple[str, ...]
-    functions: str = ""
-    """A regex the mutated function's name must match to be counted (empty: all)."""
+    methods: tuple[str, ...] = ()
+    """Only the mutants of these methods are run and counted (empty: the whole module)."""
+
+    @property
+    def patterns(self) -> list[str]:
+        """mutmut's names of those mutants, as ``fnmatch`` patterns."""
+        return [f"*ǁ{method}__mutmut_*" for method in self.methods]
 
 
 TARGETS = (
@@ -39,7 +45,8 @@ TARGETS = (
            ("tests/messaging/test_messages.py", "tests/messaging/test_decoder_properties.py")),
     Target("lymphnode", "selfex_marl/agents/lymphnode.py", ("tests/agents/test_lymphnode.py",)),
     Target("env step", "selfex_marl/envs/creature.py",
-           ("tests/envs/test_creature_env.py", "tests/envs/test_action_properties.py"), functions=r"step|action"),
+           ("tests/envs/test_creature_env.py", "tests/envs/test_action_properties.py"),
+           methods=("step", "_validated_forces", "_rewards", "_infos", "_blow_up")),
 )
 
 
@@ -55,16 +62,15 @@ def run(target: Target) -> None:
             "pytest_add_cli_args_test_selection=\n" + "".join(f"    {t}\n" for t in target.tests))
         env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
         try:
-            subprocess.run([str(MUTMUT), "run"], cwd=work, env=env, timeout=TIMEOUT,
+            subprocess.run([str(MUTMUT), "run", *target.patterns], cwd=work, env=env, timeout=TIMEOUT,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         except subprocess.TimeoutExpired:
             print(f"{target.name}: stopped after {TIMEOUT} s (MUTATION_TIMEOUT); scores are partial")
         listing = subprocess.run([str(MUTMUT), "results", "--all", "true"], cwd=work, env=env,
                                  capture_output=True, text=True).stdout
         statuses = dict(re.findall(r"^\s*(\S+): (\S.*)$", listing, flags=re.M))
-        pattern = re.compile(target.functions)
         counted = {name: status for name, status in statuses.items()
-                   if pattern.search(name.rsplit(".", 1)[-1].split("__mutmut_")[0])}
+                   if not target.patterns or any(fnmatch.fnmatch(name, p) for p in target.patterns)}
         killed = sum(1 for s in counted.values() if s == "killed")
         survived = sorted(name for name, s in counted.items() if s == "survived")
         other = len(counted) - killed - len(survived)
