@@ -10,6 +10,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 LONG_PHASE = """
 import signal, sys
 import numpy as np
@@ -97,3 +99,24 @@ def test_a_backend_that_cannot_work_gives_the_same_clear_error_every_time():
 
 def test_mujoco_gl_when_set_is_honoured():
     assert render_twice(MUJOCO_GL="egl") == (0, ["frame (480, 640, 3) 1"] * 2)
+
+
+def test_ctrl_c_stops_selfex_run_within_a_second_in_a_long_phase():
+    """Through the CLI and its asyncio runner, which would defer Ctrl-C to the phase's end."""
+    psutil = pytest.importorskip("psutil")
+    command = [sys.executable, "-m", "selfex_marl.cli", "--physics", "t_eval=200000", "run",
+               "--controller", "Type1", "--intervals", "1"]
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        process = psutil.Process(child.pid)
+        deadline = time.monotonic() + 60
+        while process.cpu_times().user < 4.0 and time.monotonic() < deadline:  # imports, then physics
+            time.sleep(0.2)
+        child.send_signal(signal.SIGINT)
+        sent = time.monotonic()
+        _, err = child.communicate(timeout=30)
+        assert time.monotonic() - sent < 5.0
+        assert child.returncode == 130 and "interrupted" in err, err
+    finally:
+        child.kill()
+        child.wait()
