@@ -34,6 +34,7 @@ from typing import Any
 import mujoco
 import numpy as np
 import rerun as rr
+from rerun.components import ColorBatch, TensorData, TensorDataBatch
 from numpy.typing import NDArray
 
 from selfex_marl.agents.config import SelfExConfig
@@ -42,10 +43,11 @@ from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.contacts import WallContacts
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import WALLS, unit_name
+from selfex_marl.messaging.messages import Message, Stimulation
+from selfex_marl.processes import describe
+from selfex_marl.runtime import EpisodeObserver, EpisodeResult
 from selfex_marl.runtime.io import ensure_writable
 from selfex_marl.runtime.metrics import EpisodeMetrics
-from selfex_marl.runtime import EpisodeObserver, EpisodeResult
-from selfex_marl.messaging.messages import Message, Stimulation
 from selfex_marl.telemetry import entities
 from selfex_marl.telemetry.blueprint import recording_blueprint
 from selfex_marl.telemetry.scene import log_scene, wxyz_to_xyzw
@@ -177,6 +179,16 @@ def _vector(values: Sequence[float]) -> str:
     return "(" + ", ".join(f"{v:+.2f}" for v in values) + ")"
 
 
+def check_rerun_enabled() -> None:
+    """Refuses to record when rerun logging is disabled (``RERUN=off`` would silently write nothing).
+
+    Raises:
+        OSError: saying so; ``selfex run --rrd`` calls it before any work.
+    """
+    if not rr.RecordingStream(entities.APPLICATION_ID).is_enabled():
+        raise OSError("--rrd cannot be recorded: rerun logging is disabled (RERUN=off in the environment)")
+
+
 class RunRecorder(EpisodeObserver):
     """Writes one run to an ``.rrd`` file: scene, poses, measures, immune state, events, messages.
 
@@ -204,10 +216,8 @@ class RunRecorder(EpisodeObserver):
         self.controller, self.seed, self.selfex_config = controller, seed, selfex_config
         self.agents = tuple(unit_name(i) for i in range(config.n_units))
         self.recording_id = recording_id or str(uuid.uuid4())
+        check_rerun_enabled()
         stream = rr.RecordingStream(entities.APPLICATION_ID, recording_id=self.recording_id)
-        if not stream.is_enabled():  # RERUN=off would silently write nothing
-            raise OSError(f"rrd path {str(self.path)!r} cannot be written: rerun logging is disabled "
-                          "(RERUN=off in the environment)")
         try:
             stream.save(self.path, default_blueprint=recording_blueprint(config, controller))
         except RuntimeError as exc:  # rerun reports a file it cannot create this way
@@ -259,8 +269,7 @@ class RunRecorder(EpisodeObserver):
         self._closed = True
         try:
             if error is not None:
-                interrupted = isinstance(error, KeyboardInterrupt)
-                reason = "interrupted (Ctrl-C)" if interrupted else f"{type(error).__name__}: {error}"
+                reason = describe(error) if isinstance(error, KeyboardInterrupt) else f"{type(error).__name__}: {error}"
                 so_far = f"; {self._summary}" if self._summary else ""
                 self._text(entities.RUN_EVENTS, f"run aborted: {reason}{so_far}", "ERROR")
             elif self._problem:
@@ -443,6 +452,8 @@ class RunRecorder(EpisodeObserver):
                 log(entities.selected(agent), rr.SeriesPoints(names="selected antibody", markers="circle",
                                                               marker_sizes=3.0), static=True)
                 log(entities.feedback(agent), rr.SeriesPoints(names="feedback sign", markers="circle"), static=True)
+                log(entities.concentration(agent), [ColorBatch(BAR_COLOUR).described(rr.BarChart.descriptor_color())],
+                    static=True)
 
     def _flush(self) -> None:
         """Sends every buffered row with ``send_columns``, one call per entity."""
@@ -494,8 +505,8 @@ class RunRecorder(EpisodeObserver):
             if rows:
                 self._flush_immune(agent, rows)
         if self._heat_map:
-            self._log_rows(entities.IMMUNE_HEAT_MAP, self._heat_map, lambda matrix: rr.Tensor(
-                matrix, dim_names=("unit", "antibody")), "concentrations")
+            self._log_tensors(entities.IMMUNE_HEAT_MAP, self._heat_map, "concentrations",
+                              rr.Tensor.descriptor_data(), dim_names=("unit", "antibody"))
             self._heat_map.clear()
         for entity, rows in self._texts.items():
             if rows:
@@ -503,21 +514,26 @@ class RunRecorder(EpisodeObserver):
                      columns=rr.TextLog.columns(text=rows.fields["text"], level=rows.fields["level"]))
                 rows.clear()
 
-    def _log_rows(self, entity: str, rows: _Rows, archetype: Any, field: str) -> None:
-        """Logs one row at a time (tensors of a growing length cannot go in one column)."""
+    def _log_tensors(self, entity: str, rows: _Rows, field: str, descriptor: rr.ComponentDescriptor,
+                     dim_names: Sequence[str] | None = None) -> None:
+        """Logs one float32 tensor per row: tensors of a growing length cannot share a column.
+
+        The component batch is built directly: an archetype (``rr.BarChart``, ``rr.Tensor``)
+        costs two to three times as much CPU per row.
+        """
         stream = self._recording
         for time, phase, interval, value in zip(rows.time, rows.phase, rows.interval, rows.fields[field]):
             stream.set_time(entities.SIM_TIME, duration=time)
             stream.set_time(entities.PHASE, sequence=phase)
             stream.set_time(entities.INTERVAL, sequence=interval)
-            stream.log(entity, archetype(value))
+            stream.log(entity, [TensorDataBatch(TensorData(array=np.asarray(value, dtype=np.float32),
+                                                                  dim_names=dim_names)).described(descriptor)])
         stream.reset_time()
 
     def _flush_immune(self, agent: str, rows: _Rows) -> None:
         send = self._recording.send_columns
         indexes = rows.indexes()
-        self._log_rows(entities.concentration(agent), rows, lambda values: rr.BarChart(
-            np.asarray(values, dtype=np.float32), color=BAR_COLOUR), "concentration")
+        self._log_tensors(entities.concentration(agent), rows, "concentration", rr.BarChart.descriptor_values())
         feedback = rows.fields["feedback"]
         colours = np.array([_FEEDBACK_COLOURS.get(int(np.sign(f)), _FEEDBACK_COLOURS[0]) for f in feedback],
                            dtype=np.uint8)

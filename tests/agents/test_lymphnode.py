@@ -17,12 +17,13 @@ import pytest
 from selfex_marl.agents import (
     ORIGIN_ALPHA,
     ORIGIN_BETA,
-    AdaptReport,
     Lymphnode,
     Repertoire,
     SelfExConfig,
 )
 from selfex_marl.agents import equations as eq
+from selfex_marl.agents.link import IntervalReport
+from selfex_marl.messaging.bus import ChainTopology, TopologyError
 from selfex_marl.messaging.messages import (
     Message,
     MessageError,
@@ -35,6 +36,7 @@ S = math.sqrt(0.5)
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 QUARTER_X = np.array([S, S, 0.0, 0.0])  # d(IDENTITY, QUARTER_X) = 2 − √2
 HALF_Y = np.array([0.0, 0.0, 1.0, 0.0])  # d(IDENTITY, HALF_Y) = 2
+ALONE = ChainTopology(["unit_0"])  # a chain of one: no neighbours
 
 
 # ----- building and driving chains ---------------------------------------------------------
@@ -66,7 +68,7 @@ def make_chain(n: int, m: int, seed: int, configs: SelfExConfig | Sequence[SelfE
         Lymphnode(
             ids[k],
             random_repertoire(np.random.default_rng([seed, k, 0]), m),
-            [ids[j] for j in (k - 1, k + 1) if 0 <= j < n],
+            ChainTopology(ids),
             configs[k],
             np.random.default_rng([seed, k, 1]),
         )
@@ -107,7 +109,7 @@ def step(
     script: Script,
     shuffle: np.random.Generator | None = None,
     after_signals: Callable[[list[Lymphnode]], None] | None = None,
-) -> list[AdaptReport]:
+) -> list[IntervalReport]:
     """One interval for every node, each phase for all nodes before the next.
 
     With ``shuffle``, each phase visits the nodes in a random order and messages arrive
@@ -132,7 +134,7 @@ def step(
     if after_signals is not None:
         after_signals(nodes)
     amounts = [m for k in order() for m in nodes[k].amounts(t)]
-    reports: dict[int, AdaptReport] = {}
+    reports: dict[int, IntervalReport] = {}
     for k in order():
         nodes[k].receive_amounts(deliver(amounts, k))
         reports[k] = nodes[k].adapt(script.orientation[t, k])
@@ -170,7 +172,7 @@ def roulette_node(seed: int, roulette_k: int | None, expected: Sequence[float]) 
     conditions = [IDENTITY, IDENTITY, QUARTER_X, QUARTER_X, HALF_Y, HALF_Y]
     rep = fixed_repertoire(conditions, expected, [0.0, 1.0, 0.0, 1.0, 2.0, 0.0])
     cfg = SelfExConfig(n_antibodies=6, antibodies_per_pattern=1, roulette_k=roulette_k)
-    return Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(seed))
+    return Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(seed))
 
 
 def test_roulette_only_among_the_k_nearest_and_never_zero_fitness() -> None:
@@ -197,7 +199,7 @@ def test_action_is_a_copy_of_the_selected_phase() -> None:
     actions[1] = [[0.0, 0.5, -0.5], [1.0, 0.0, 0.0]]
     rep = fixed_repertoire([IDENTITY, QUARTER_X, HALF_Y], [0.1, 0.1, 0.1], [0.0, 0.0, 0.0], actions)
     cfg = SelfExConfig(n_antibodies=3, antibodies_per_pattern=1, roulette_k=1)
-    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(0))
+    node = Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(0))
     assert node.select_initial(QUARTER_X) == 1  # the only candidate with k = 1 is the nearest
     p = node.action(0)
     np.testing.assert_array_equal(p, [0.0, 0.5, -0.5])
@@ -215,7 +217,7 @@ def test_action_is_a_copy_of_the_selected_phase() -> None:
 def test_feedback(observed: float, sign: int, delta: float) -> None:
     rep = fixed_repertoire([IDENTITY, HALF_Y], [0.25, 0.5], [0.0, 0.0])
     cfg = SelfExConfig(n_antibodies=2, antibodies_per_pattern=1, roulette_k=1)
-    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(0))
+    node = Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(0))
     node.select_initial(IDENTITY)
     fb = node.evaluate(observed)
     assert (fb.sign, fb.delta) == (sign, delta) and node.feedback == fb
@@ -232,7 +234,7 @@ def hand_chain() -> list[Lymphnode]:
     ids = ["unit_0", "unit_1", "unit_2"]
     nodes = [
         Lymphnode(ids[k], fixed_repertoire(conditions, expected[k], [0.0, 1.0, 2.0]),
-                  [ids[j] for j in (k - 1, k + 1) if 0 <= j < 3], cfg, np.random.default_rng(k))
+                  ChainTopology(ids), cfg, np.random.default_rng(k))
         for k in range(3)
     ]
     for k, node in enumerate(nodes):
@@ -408,7 +410,7 @@ def test_mirrored_tables_stay_transposes_through_mutations() -> None:
 
 
 def exact_tie_node(
-    mutation: bool, tie_tolerance: float = 1e-4, second_energy: float = 1.0, k_a: float = 1e12
+    mutation: bool, tie_tolerance: float = 1e-4, second_energy: float = 1.0, k_a: float = 1e12, **config: object
 ) -> Lymphnode:
     """No neighbours; antibodies 1 and 2 alike but for their actions (the paper's α example)."""
     actions = np.zeros((3, 2, 3))
@@ -416,8 +418,8 @@ def exact_tie_node(
     actions[2] = [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
     rep = fixed_repertoire([IDENTITY, HALF_Y, HALF_Y], [0.5, 0.25, 0.25], [1.0, 1.0, second_energy], actions)
     cfg = SelfExConfig(n_antibodies=3, antibodies_per_pattern=1, roulette_k=1, mutation=mutation,
-                       tie_tolerance=tie_tolerance, k_a=k_a)
-    node = Lymphnode("unit_0", rep, [], cfg, np.random.default_rng(5))
+                       tie_tolerance=tie_tolerance, k_a=k_a, **config)
+    node = Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(5))
     assert node.select_initial(IDENTITY) == 0
     node.evaluate(0.25)  # 0.25 < 0.5: s = −1, δ = 0.25 -> P[0→1] = P[0→2] = 1, r = 1 · 1.25
     node.signals(0)
@@ -439,7 +441,9 @@ def test_concentration_update_by_hand_and_alpha_paper_example() -> None:
     # α: 1 and 2 tie at the top; P (0,0,−1) and (0,1,0) -> (0, 0.5, −0.5); N (1,0,0) and 0 -> (0.5, 0, 0)
     assert (report.alpha, report.beta, report.new_ids, report.alpha_parents) == (True, False, (3,), (1, 2))
     assert report.new_actions == (((0.0, 0.5, -0.5), (0.5, 0.0, 0.0)),)
-    assert report.p_beta == pytest.approx(1e-12)  # eq. 3: (4 − 3)/1e12
+    assert node.p_beta == pytest.approx(1e-12)  # eq. 3: (4 − 3)/1e12
+    assert report.feedback == -1 and report.concentrations == tuple(node.concentrations.tolist())
+    assert report.selected == 3
     rep = node.repertoire
     np.testing.assert_array_equal(rep.conditions[3], IDENTITY)  # the current orientation
     assert (rep.expected_distance[3], rep.energy[3], rep.origin[3]) == (0.25, 1.0, ORIGIN_ALPHA)
@@ -464,6 +468,76 @@ def test_tie_tolerance(tolerance: float, alpha: bool) -> None:
     assert report.alpha is alpha and report.selected == (3 if alpha else 1)
 
 
+@pytest.mark.parametrize(
+    ("tie_on", "tolerance", "alpha"),
+    [
+        # relative gap of A: ΔA_1 − ΔA_2 = 0.5·(1 − 2/2.0001) ≈ 2.5e-5 over A_1 = 1.015625 ≈ 2.46e-5
+        ("stimulus", 1e-4, True), ("stimulus", 1e-5, False), ("stimulus", 0.0, False),
+        ("exact", 1.0, False),  # c differ by ≈ 5e-6; the tolerance is not used
+        ("concentration", 0.0, False),
+    ],
+)
+def test_tie_modes_on_a_small_gap(tie_on: str, tolerance: float, alpha: bool) -> None:
+    node = exact_tie_node(mutation=True, tie_tolerance=tolerance, second_energy=1.0001, tie_on=tie_on)
+    report = node.adapt(IDENTITY)
+    assert report.alpha is alpha
+
+
+@pytest.mark.parametrize("tie_on", ["stimulus", "exact", "concentration"])
+def test_tie_modes_on_an_exact_tie(tie_on: str) -> None:
+    # A_1 = A_2 = 1.015625 exactly: every mode ties them, tolerance 0 included
+    report = exact_tie_node(mutation=True, tie_tolerance=0.0, tie_on=tie_on).adapt(IDENTITY)
+    assert report.alpha and report.alpha_parents == (1, 2)
+
+
+@pytest.mark.parametrize(("tie_on", "parents"), [("concentration", (0, 1, 2)), ("exact", (0, 1, 2)),
+                                                 ("stimulus", (1, 2))])
+def test_saturated_concentrations_tie_unless_judged_on_the_stimulus(tie_on: str, parents: tuple) -> None:
+    # A_init = 40: every c is 1.0 in float64. ΔA_0 = 0.45·(−0.85·(1.25 + 1.25) − 0.25) + 0.55·(−0.25) = −1.20625,
+    # ΔA_1 = ΔA_2 = 0.45·(1.25 + 0.5 − 0.25) + 0.55·(0.5 − 0.25) = 0.8125: A = 38.79375, 40.8125, 40.8125,
+    # all still c = 1.0; relative to 40.8125, A_0 is 4.9 % below (> 1e-4)
+    node = exact_tie_node(mutation=True, initial_stimulus=40.0, tie_on=tie_on)
+    report = node.adapt(IDENTITY)
+    assert report.alpha_parents == parents
+    np.testing.assert_array_equal(node.concentrations[:3], [1.0, 1.0, 1.0])
+
+
+def one_antibody_node(**config: object) -> Lymphnode:
+    rep = fixed_repertoire([IDENTITY], [0.25], [1.0])
+    cfg = SelfExConfig(n_antibodies=1, antibodies_per_pattern=1, mutation=False, **config)
+    node = Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(0))
+    node.select_initial(IDENTITY)
+    return node
+
+
+def one_interval(node: Lymphnode, t: int, observed: float):
+    feedback = node.evaluate(observed)
+    node.signals(t)
+    node.receive_signals([])
+    node.amounts(t)
+    node.receive_amounts([])
+    node.adapt(IDENTITY)
+    return feedback
+
+
+@pytest.mark.parametrize(
+    ("rule", "after", "second_delta"),
+    [
+        ("none", [0.25, 0.25], 0.25),  # the seeded 0.25 stays; 2nd δ = |0.5 − 0.25|
+        ("last", [0.375, 0.5], 0.125),  # 2nd δ = |0.5 − 0.375|
+        ("running_mean", [0.3125, 0.375], 0.1875),  # (0.25 + 0.375)/2, then (0.25 + 0.375 + 0.5)/3; δ = 0.5 − 0.3125
+    ],
+)
+def test_expected_update_of_the_selected(rule: str, after: list[float], second_delta: float) -> None:
+    node = one_antibody_node(expected_update=rule)
+    first = one_interval(node, 0, 0.375)
+    assert (first.sign, first.delta) == (1, 0.125)  # the feedback uses ΔS_exp before the update
+    assert node.expected_distances[0] == after[0]
+    second = one_interval(node, 1, 0.5)
+    assert second.delta == second_delta and node.expected_distances[0] == after[1]
+    assert node.repertoire.expected_distance[0] == 0.25  # the value at birth
+
+
 def force_beta_pair(seed: int, k_a: float) -> tuple[Lymphnode, Lymphnode, Script]:
     """unit_0 ties everything (α every interval), unit_1 never mutates."""
     mutating = SelfExConfig(n_antibodies=4, antibodies_per_pattern=1, tie_tolerance=10.0, k_a=k_a)
@@ -480,7 +554,7 @@ def test_beta_creates_the_flipped_antibody_and_resets() -> None:
     old = a.repertoire
     report, _ = step([a, b], 0, script)
     # eq. 3: M − N = 5 − 4 = 1 -> 1/0.01 clipped to 1
-    assert (report.alpha, report.beta, report.p_beta) == (True, True, 1.0)
+    assert (report.alpha, report.beta, a.p_beta) == (True, True, 1.0)
     assert report.new_ids == (4, 5) and report.alpha_parents == (0, 1, 2, 3) and report.beta_parent == parent
     rep = a.repertoire
     np.testing.assert_allclose(rep.actions[4], old.actions.mean(axis=0))
@@ -515,7 +589,8 @@ def test_n_becomes_m_after_beta() -> None:
     else:
         pytest.fail("no β in 50 seeds")
     # N := M including the β antibody, so the next α has M − N = 1 and P_β = 1/2 (not 2/2)
-    assert step([a, b], 1, script)[0].p_beta == 0.5
+    report = step([a, b], 1, script)[0]
+    assert report.alpha and a.p_beta == 0.5
 
 
 def test_reset_flag_announced_once_after_each_beta() -> None:
@@ -546,14 +621,15 @@ def test_a_perturbation_travels_one_node_per_interval() -> None:
     n, u, t0, intervals = 7, 3, 3, 8
     cfg = SelfExConfig(n_antibodies=8, antibodies_per_pattern=1)
     script = Script.random(n, intervals, seed=62)
+    # the twin sees one other orientation: unit u's q' at the end of interval t0 (its own input only)
+    perturbed = Script(script.start, script.observed, script.orientation.copy())
+    perturbed.orientation[t0, u] = unit_quaternions(np.random.default_rng(63), 1)[0]
     twins = [make_chain(n, 8, seed=61, configs=cfg) for _ in range(2)]
     history: list[list[list[np.ndarray]]] = [[], []]
-    for chain, hist in zip(twins, history):
+    for chain, hist, seen in zip(twins, history, (script, perturbed)):
         start(chain, script)
         for t in range(intervals):
-            if t == t0 and chain is twins[1]:
-                chain[u]._stimulus = chain[u]._stimulus + 0.3  # private state, deliberately poked
-            step(chain, t, script)
+            step(chain, t, seen)
             hist.append([node.concentrations for node in chain])
     for k in range(n):
         same = [np.array_equal(history[0][t][k], history[1][t][k]) for t in range(intervals)]
@@ -582,7 +658,7 @@ def run_schedule(schedule: str, seed: int) -> list:
 
 def interleaved_step(
     nodes: list[Lymphnode], t: int, script: Script, shuffler: np.random.Generator
-) -> list[AdaptReport]:
+) -> list[IntervalReport]:
     """Each node adapts as soon as its neighbours' amounts are in, before others send theirs."""
     index = {node.agent_id: k for k, node in enumerate(nodes)}
     for k in shuffler.permutation(len(nodes)):
@@ -592,7 +668,7 @@ def interleaved_step(
         nodes[k].receive_signals([m for m in signals if m.receiver == nodes[k].agent_id])
     inbox: dict[int, list[Message]] = defaultdict(list)
     sent: set[int] = set()
-    reports: dict[int, AdaptReport] = {}
+    reports: dict[int, IntervalReport] = {}
     for k in shuffler.permutation(len(nodes)):
         for msg in by_bytes(nodes[k].amounts(t)):
             inbox[index[msg.receiver]].append(msg)
@@ -646,7 +722,7 @@ def test_foreign_or_missing_signals_are_refused() -> None:
     wrong_interval = Stimulation("unit_1", "unit_0", 3, "signal", antibody=0, delta=0.1, antibody_count=3)
     bad_id = Stimulation("unit_1", "unit_0", 4, "signal", antibody=3, delta=0.1, antibody_count=3)
     for messages, match in [
-        ([sig, stranger], "not for this node"),
+        ([sig, stranger], "from unit_7, not a neighbour"),
         ([], "expected one signal"),
         ([sig, sig], "expected one signal"),
         ([wrong_interval], "interval 4"),
@@ -674,10 +750,87 @@ def test_amounts_of_the_wrong_length_are_refused() -> None:
 def test_constructor_checks() -> None:
     rep = random_repertoire(np.random.default_rng(0), 4)
     with pytest.raises(ValueError, match="n_antibodies is 50"):
-        Lymphnode("unit_0", rep, [], SelfExConfig(), np.random.default_rng(0))
+        Lymphnode("unit_0", rep, ALONE, SelfExConfig(), np.random.default_rng(0))
     cfg = SelfExConfig(n_antibodies=4, antibodies_per_pattern=1)
-    with pytest.raises(ValueError, match="neighbours"):
-        Lymphnode("unit_0", rep, ["unit_0"], cfg, np.random.default_rng(0))
-    node = Lymphnode("unit_10", rep, ["unit_11", "unit_9"], cfg, np.random.default_rng(0))
-    assert node.neighbours == ("unit_9", "unit_11")  # chain order, not string order
+    with pytest.raises(TopologyError, match="unknown agent 'unit_5'"):
+        Lymphnode("unit_5", rep, ALONE, cfg, np.random.default_rng(0))
+    node = Lymphnode("c", rep, ChainTopology(["b", "c", "a"]), cfg, np.random.default_rng(0))
+    assert node.neighbours == ("b", "a")  # the chain's order, not the ids' string order
 
+
+
+# ----- what mutation testing found untested (docs/reliability.md) ---------------------------------
+
+
+@pytest.mark.parametrize("observed", [-0.1, math.nan, math.inf])
+def test_evaluate_refuses_a_negative_or_non_finite_distance(observed: float) -> None:
+    node = Lymphnode("unit_0", fixed_repertoire([IDENTITY], [0.5], [1.0]), ALONE,
+                     SelfExConfig(n_antibodies=1, antibodies_per_pattern=1), np.random.default_rng(0))
+    node.select_initial(IDENTITY)
+    with pytest.raises(ValueError, match="observed_distance must be finite and >= 0"):
+        node.evaluate(observed)
+    assert node.evaluate(0.0).sign == -1  # refused without a step taken: evaluate is still next
+
+
+@pytest.mark.parametrize("orientation", [[math.nan, 0.0, 0.0, 0.0], [0.5, 0.5, 0.5, math.inf], [1.0, 1.0, 0.0, 0.0],
+                                         [1.0, 0.0, 0.0]])
+def test_an_orientation_that_is_not_a_finite_unit_quaternion_is_refused(orientation) -> None:
+    node = exact_tie_node(mutation=True)
+    with pytest.raises(ValueError, match="finite unit quaternion"):
+        node.adapt(orientation)
+    fresh = Lymphnode("unit_0", fixed_repertoire([IDENTITY], [0.5], [1.0]), ALONE,
+                      SelfExConfig(n_antibodies=1, antibodies_per_pattern=1), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="finite unit quaternion"):
+        fresh.select_initial(orientation)
+
+
+def test_every_beta_mutation_is_counted() -> None:
+    a, b, script = force_beta_pair(seed=41, k_a=0.01)  # P_β = 1 at every α
+    reports = [step([a, b], t, script)[0] for t in range(3)]
+    assert [r.beta for r in reports] == [True, True, True]
+    assert a.mutation_counts == (3, 3)
+
+
+def test_concentrations_are_marked_updated_after_adapt_without_beta() -> None:
+    node = exact_tie_node(mutation=False)
+    assert not node.concentrations_updated
+    node.adapt(IDENTITY)
+    assert node.concentrations_updated
+
+
+def test_the_report_without_mutation_names_no_new_antibody() -> None:
+    report = exact_tie_node(mutation=False).adapt(IDENTITY)
+    assert report.selected == 1
+    assert (report.alpha, report.beta, report.new_ids, report.alpha_parents, report.beta_parent,
+            report.new_actions) == (False, False, (), (), None, ())
+
+
+def test_ties_among_the_nearest_keep_the_repertoires_order() -> None:
+    # 17 antibodies (past numpy's small-array insertion sort): HALF_Y at 0, 3, 6, ..., IDENTITY elsewhere.
+    # The 3 nearest to IDENTITY, in order, are 1, 2, 4 (a stable sort); only 4 has a non-zero fitness.
+    conditions = [HALF_Y if i % 3 == 0 else IDENTITY for i in range(17)]
+    expected = [0.5 if i == 4 else 0.0 for i in range(17)]
+    rep = fixed_repertoire(conditions, expected, [1.0] * 17)
+    cfg = SelfExConfig(n_antibodies=17, antibodies_per_pattern=1, roulette_k=3)
+    chosen = {Lymphnode("unit_0", rep, ALONE, cfg, np.random.default_rng(seed)).select_initial(IDENTITY)
+              for seed in range(20)}
+    assert chosen == {4}
+
+
+def test_drop_neighbour_forgets_it_and_keeps_the_other_edge() -> None:
+    nodes = make_chain(3, 4, seed=3, configs=SelfExConfig(n_antibodies=4, antibodies_per_pattern=1))
+    script = Script.random(3, 2, seed=4)
+    start(nodes, script)
+    step(nodes, 0, script)
+    middle = nodes[1]
+    kept = middle.edge_table("unit_2")
+    middle.drop_neighbour("unit_0")
+    assert middle.neighbours == ("unit_2",)
+    with pytest.raises(KeyError):
+        middle.edge_table("unit_0")
+    for old, new in zip(kept, middle.edge_table("unit_2"), strict=True):
+        np.testing.assert_array_equal(old, new)
+    middle.evaluate(script.observed[1, 1])
+    assert [m.receiver for m in middle.signals(1)] == ["unit_2"]
+    with pytest.raises(ValueError, match="'unit_0' is not a neighbour"):
+        middle.drop_neighbour("unit_0")

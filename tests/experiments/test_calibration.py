@@ -208,3 +208,12 @@ def test_cli_refuses_an_unwritable_storage_before_running(tmp_path):
     assert result.returncode == 2
     assert "--storage" in result.stderr and "cannot be written" in result.stderr
     assert "trial 0" not in result.stdout
+
+
+def test_measure_patterns_on_an_executor_gives_the_same_values() -> None:
+    from selfex_marl.experiments.calibration import measure_patterns
+    from selfex_marl.runtime.executor import LocalExecutor
+
+    config = CreatureConfig(n_units=4)
+    with LocalExecutor(2) as executor:
+        assert measure_patterns(config, 2, executor=executor) == measure_patterns(config, 2)

@@ -1,0 +1,281 @@
+"""The search (``selfex search``): does any setting of SelfEx's constants and readings reach the headline?
+
+A multi-objective optuna study (TPE) over SelfEx's constants and the switches of its
+open readings (:data:`SPACE`): minimise the mean EnC_tot, maximise the mean avgΔS over
+the training seeds (``--seeds``), every run ``--intervals`` intervals. Then every
+Pareto-optimal trial, and the default configuration, run on the held-out seeds
+(``--holdout-seeds``), and the patterns once (they are deterministic): ``DIR/pareto.csv``,
+``DIR/front.png`` and ``DIR/best.json`` (:mod:`~selfex_marl.experiments.search_report`).
+
+Resumable and Ctrl-C safe: the study lives in ``--storage`` (default
+``sqlite:///DIR/study.db``) and every run in ``DIR/runs/`` (a run file whose key still
+matches is never run again). ``--trials N`` is the number of completed trials wanted:
+the same command continues a stopped search to N. Trials cut short by Ctrl-C or a kill
+are marked failed and their parameters asked again first. One search process per study.
+
+K_ext is searched as 1 − K_int: scaling both by λ scales ΔA like scaling K_p, K_n, K_D
+and K_d by λ (eq. 2(c) is linear in the four), which are searched anyway.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import optuna
+from tqdm import tqdm
+
+from selfex_marl.agents.config import (
+    ENVIRONMENT_TERMS,
+    EXPECTED_SEEDINGS,
+    EXPECTED_UPDATES,
+    TIE_ON,
+    SelfExConfig,
+)
+from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments.reproduce_runs import RunSpec, load_record, play_run
+from selfex_marl.runtime.executor import Executor
+from selfex_marl.runtime.io import write_json
+
+STUDY_NAME = "selfex-search"
+ROULETTE_CHOICES: tuple[int | None, ...] = (1, 2, 3, 5, 10, 20, None)
+
+
+@dataclass(frozen=True)
+class Param:
+    """One searched SelfExConfig field: a float range (log or not) or a list of choices."""
+
+    name: str
+    low: float = 0.0
+    high: float = 0.0
+    log: bool = False
+    choices: tuple[Any, ...] = ()
+
+    def suggest(self, trial: optuna.Trial) -> Any:
+        if self.choices:
+            return trial.suggest_categorical(self.name, list(self.choices))
+        return trial.suggest_float(self.name, self.low, self.high, log=self.log)
+
+
+SPACE: tuple[Param, ...] = (
+    Param("k_p", 0.05, 5.0, log=True),
+    Param("k_n", 0.05, 5.0, log=True),
+    Param("k_env", 0.05, 10.0, log=True),
+    Param("k_decay", 0.01, 1.0, log=True),
+    Param("k_int", 0.0, 1.0),
+    Param("k_a", 0.5, 100.0, log=True),
+    Param("initial_stimulus", -3.0, 3.0),
+    Param("roulette_k", choices=ROULETTE_CHOICES),
+    Param("tie_tolerance", 1e-6, 0.1, log=True),
+    Param("tie_on", choices=TIE_ON),
+    Param("expected_update", choices=EXPECTED_UPDATES),
+    Param("energy_scaled_gain", choices=(False, True)),
+    Param("expected_seeding", choices=EXPECTED_SEEDINGS),
+    Param("environment_term", choices=ENVIRONMENT_TERMS),
+)
+"""What the search varies; every other SelfExConfig field keeps its default."""
+
+
+def config_of(params: dict[str, Any], base: SelfExConfig | None = None) -> SelfExConfig:
+    """The SelfExConfig of a trial's parameters (K_ext = 1 − K_int)."""
+    values = dict(params)
+    if "k_int" in values:
+        values["k_ext"] = 1.0 - values["k_int"]
+    return replace(base or SelfExConfig(), **values)
+
+
+def params_of(config: SelfExConfig) -> dict[str, Any]:
+    """The searched fields of ``config`` (to enqueue it as a trial)."""
+    return {p.name: getattr(config, p.name) for p in SPACE}
+
+
+def in_space(params: dict[str, Any]) -> bool:
+    """Whether optuna accepts ``params`` as a point of :data:`SPACE`."""
+    for p in SPACE:
+        value = params[p.name]
+        if p.choices and value not in p.choices:
+            return False
+        if not p.choices and not p.low <= value <= p.high:
+            return False
+    return True
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What every run of a search shares."""
+
+    physics: CreatureConfig
+    seeds: tuple[int, ...]
+    holdout_seeds: tuple[int, ...]
+    intervals: int
+    pre_experiment_key: str
+    code: str
+
+    def spec(self, config: SelfExConfig, seed: int) -> RunSpec:
+        return RunSpec("search", "selfex", seed, self.intervals, "table",
+                       replace(self.physics, max_intervals=self.intervals), config, self.pre_experiment_key, self.code)
+
+    def stored(self) -> dict[str, Any]:
+        """What a resumed study must share (the code may change: runs are keyed by it)."""
+        physics = asdict(self.physics)
+        physics.pop("max_intervals")
+        return {"physics": physics, "seeds": list(self.seeds), "intervals": self.intervals}
+
+
+def run_path(runs_dir: Path, spec: RunSpec) -> Path:
+    return runs_dir / f"{spec.label}-seed{spec.seed}-{spec.key}.json"
+
+
+def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Means and σ (ddof = 1) over runs of EnC_tot and avgΔS, and the per-seed values."""
+    import numpy as np
+
+    energy = [r["result"]["energy"] for r in records]
+    delta_s = [r["result"]["avg_delta_s"] for r in records]
+    std = (lambda v: float(np.std(v, ddof=1)) if len(v) > 1 else math.nan)
+    return {
+        "seeds": [r["spec"]["seed"] for r in records],
+        "energy_mean": float(np.mean(energy)), "energy_std": std(energy),
+        "avg_delta_s_mean": float(np.mean(delta_s)), "avg_delta_s_std": std(delta_s),
+        "energy": energy, "avg_delta_s": delta_s,
+    }
+
+
+def _broken(record: dict[str, Any]) -> str | None:
+    result = record["result"]
+    return result["failure"] or result["physics_error"]
+
+
+def open_study(storage: str, settings: Settings, seed: int) -> optuna.Study:
+    """Creates or loads the study; checks a loaded one was run with the same settings.
+
+    Raises:
+        ValueError: the stored study's physics, seeds or intervals differ.
+    """
+    study = optuna.create_study(storage=storage, study_name=STUDY_NAME, directions=["minimize", "maximize"],
+                                load_if_exists=True)
+    stored = study.user_attrs.get("settings")
+    if stored is None:
+        study.set_user_attr("settings", settings.stored())
+    elif stored != settings.stored():
+        changed = sorted(k for k in stored if stored[k] != settings.stored().get(k))
+        raise ValueError(f"the study in {storage} was run with other {', '.join(changed)}; "
+                         f"use another --out or --storage")
+    requeue_unfinished(study)
+    if not study.trials:
+        study.enqueue_trial(params_of(SelfExConfig()), user_attrs={"reference": "default config"})
+    study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials), constant_liar=True,
+                                               multivariate=True)
+    return study
+
+
+def requeue_unfinished(study: optuna.Study, numbers: Sequence[int] | None = None) -> int:
+    """Marks running trials (all, or ``numbers``) failed and asks their parameters again first."""
+    count = 0
+    for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        if numbers is not None and trial.number not in numbers:
+            continue
+        if trial.params:
+            study.enqueue_trial(trial.params, user_attrs=dict(trial.user_attrs), skip_if_exists=False)
+        study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
+        count += 1
+    return count
+
+
+class _Trial:
+    """A trial in flight: its runs, and what has come back."""
+
+    def __init__(self, trial: optuna.Trial, config: SelfExConfig, specs: list[tuple[RunSpec, Path]]) -> None:
+        self.trial, self.config, self.specs = trial, config, specs
+        self.records: dict[int, dict[str, Any]] = {}
+        self.errors: list[str] = []
+
+    @property
+    def done(self) -> bool:
+        return len(self.records) + len(self.errors) == len(self.specs)
+
+
+def optimise(study: optuna.Study, settings: Settings, executor: Executor, runs_dir: Path, trials: int,
+             cache_dir: Path | None, progress: bool = True) -> int:
+    """Adds trials until ``trials`` are complete; returns how many this call completed.
+
+    Raises:
+        KeyboardInterrupt: after stopping the executor and requeueing the trials in flight.
+        RuntimeError: more than max(10, trials) trials failed in this call.
+    """
+    def complete() -> int:
+        return len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+
+    start = complete()
+    done, failed = start, 0
+    bar = tqdm(total=trials, initial=min(done, trials), desc="search", unit="trial", file=sys.stderr,
+               disable=not progress, dynamic_ncols=True)
+    flying: dict[int, _Trial] = {}
+    futures: dict[Future, tuple[_Trial, RunSpec, Path]] = {}
+    try:
+        while done < trials or flying:
+            while len(futures) < executor.workers and done + len(flying) < trials:
+                trial = study.ask()
+                config = config_of({p.name: p.suggest(trial) for p in SPACE})
+                entry = _Trial(trial, config, [])
+                for seed in settings.seeds:
+                    spec = settings.spec(config, seed)
+                    path = run_path(runs_dir, spec)
+                    entry.specs.append((spec, path))
+                    record = load_record(path, spec.key)
+                    if record is not None:
+                        entry.records[seed] = record
+                    else:
+                        futures[executor.submit(play_run, spec, str(cache_dir) if cache_dir else None)] = (
+                            entry, spec, path)
+                flying[trial.number] = entry
+                if entry.done:
+                    break
+            finished = [entry for entry in flying.values() if entry.done]
+            if not finished:
+                ready, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for future in ready:
+                    entry, spec, path = futures.pop(future)
+                    try:
+                        record = future.result()
+                    except Exception as exc:  # a broken run fails its trial, not the search
+                        entry.errors.append(f"seed {spec.seed}: {type(exc).__name__}: {exc}")
+                        continue
+                    write_json(path, record)
+                    entry.records[spec.seed] = record
+                finished = [entry for entry in flying.values() if entry.done]
+            for entry in finished:
+                del flying[entry.trial.number]
+                if not _tell(study, entry):
+                    failed += 1
+                    if failed > max(10, trials):  # e.g. every setting blows the physics up
+                        raise RuntimeError(f"{failed} trials failed in this call; see the study's 'errors' attributes")
+                done = complete()
+                bar.update(max(0, min(done, trials) - bar.n))
+    except KeyboardInterrupt:
+        executor.stop()
+        requeue_unfinished(study, list(flying))
+        bar.close()
+        raise
+    bar.close()
+    return done - start
+
+
+def _tell(study: optuna.Study, entry: _Trial) -> bool:
+    """Tells the study the trial's means (True), or that it failed (False)."""
+    broken = [f"seed {seed}: {why}" for seed, r in entry.records.items() if (why := _broken(r))]
+    errors = entry.errors + broken
+    if errors:
+        entry.trial.set_user_attr("errors", errors)
+        study.tell(entry.trial, state=optuna.trial.TrialState.FAIL)
+        tqdm.write(f"trial {entry.trial.number} failed: {errors[0]}", file=sys.stderr)
+        return False
+    stats = summarise([entry.records[spec.seed] for spec, _ in entry.specs])
+    entry.trial.set_user_attr("train", stats)
+    study.tell(entry.trial, [stats["energy_mean"], stats["avg_delta_s_mean"]])
+    return True
