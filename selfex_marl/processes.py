@@ -62,6 +62,30 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt()
+
+
+@contextlib.contextmanager
+def ctrl_c_at_once() -> Iterator[None]:
+    """Within the block, Ctrl-C raises ``KeyboardInterrupt`` where the program is, as outside asyncio.
+
+    ``asyncio.run`` defers the first Ctrl-C to the task's next ``await``: during a long
+    physics phase, one synchronous ``env.step``, that is only when the phase ends. With
+    this handler in place ``asyncio.run`` installs none, and the env's chunked physics
+    stops within a chunk. Only in the main thread, and only over Python's default handler.
+    """
+    if threading.current_thread() is not threading.main_thread() \
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield
+        return
+    signal.signal(signal.SIGINT, _raise_interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 _PR_SET_PDEATHSIG = 1
 
 

@@ -18,10 +18,7 @@ run goes on; the event is in :attr:`EpisodeResult.faults` and goes to every obse
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import signal
-import threading
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -34,6 +31,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.messaging.bus import MessageBus
 from selfex_marl.patterns import PATTERN_NAMES
+from selfex_marl.processes import ctrl_c_at_once
 from selfex_marl.runtime.metrics import EpisodeMetrics
 from selfex_marl.runtime.observer import EpisodeObserver
 from selfex_marl.runtime.pool import AgentLink, AgentLost, AgentPool, InProcessPool
@@ -79,7 +77,7 @@ class EpisodeRunner:
         """Runs one episode to its end or to the first failure; nothing of the pool runs on after it."""
         self._passive, self._events, self._notified = set(), [], 0
         try:
-            with _ctrl_c_raises_at_once():
+            with ctrl_c_at_once():
                 return asyncio.run(self._run(controller, seed))
         finally:
             self.pool.close()
@@ -235,27 +233,3 @@ def run_episode(
         return EpisodeRunner(env, pool, reply_timeout, observers).run(controller, seed)
     finally:
         env.close()
-
-
-def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
-@contextlib.contextmanager
-def _ctrl_c_raises_at_once() -> Iterator[None]:
-    """Makes Ctrl-C raise ``KeyboardInterrupt`` where the program is, as outside asyncio.
-
-    ``asyncio.run`` defers the first Ctrl-C to the task's next ``await``: during a long
-    phase, a single synchronous ``env.step``, that is only when the phase ends. With a
-    handler of our own (``asyncio.run`` then installs none) the env's chunked physics
-    stops within a chunk. Only in the main thread, and only over Python's default handler.
-    """
-    if threading.current_thread() is not threading.main_thread() \
-            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        yield
-        return
-    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
