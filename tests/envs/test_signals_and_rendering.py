@@ -101,7 +101,8 @@ def test_mujoco_gl_when_set_is_honoured():
     assert render_twice(MUJOCO_GL="egl") == (0, ["frame (480, 640, 3) 1"] * 2)
 
 
-def test_ctrl_c_stops_selfex_run_within_a_second_in_a_long_phase():
+@pytest.mark.parametrize("sig,status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_stops_selfex_run_within_a_second_in_a_long_phase(sig, status):
     """Through the CLI and its asyncio runner, which would defer Ctrl-C to the phase's end."""
     psutil = pytest.importorskip("psutil")
     command = [sys.executable, "-m", "selfex_marl.cli", "--physics", "t_eval=200000", "run",
@@ -112,11 +113,11 @@ def test_ctrl_c_stops_selfex_run_within_a_second_in_a_long_phase():
         deadline = time.monotonic() + 60
         while process.cpu_times().user < 4.0 and time.monotonic() < deadline:  # imports, then physics
             time.sleep(0.2)
-        child.send_signal(signal.SIGINT)
+        child.send_signal(sig)
         sent = time.monotonic()
         _, err = child.communicate(timeout=30)
         assert time.monotonic() - sent < 5.0
-        assert child.returncode == 130 and "interrupted" in err, err
+        assert child.returncode == status and ("interrupted" in err or "terminated" in err), err
     finally:
         child.kill()
         child.wait()
