@@ -56,6 +56,7 @@ Rendering: ``render_fps`` is one frame per step at simulated speed, ``2 / t_eval
 
 from __future__ import annotations
 
+import reprlib
 from typing import Any, Callable, Mapping
 
 import mujoco
@@ -446,7 +447,7 @@ def _real_vector(agent: str, action: Any) -> NDArray[np.float64]:
         raise ValueError(f"action for {agent!r} is not an array of numbers: {exc}") from None
     if array.dtype.kind not in "biuf":
         raise ValueError(f"action for {agent!r} must hold real numbers (bool, int or float), "
-                         f"got dtype {array.dtype}: {action!r}")
+                         f"got dtype {array.dtype}: {reprlib.repr(action)}")
     if array.shape != (3,):
         raise ValueError(f"action for {agent!r} has shape {array.shape}; expected (3,)")
     with np.errstate(over="ignore"):  # a float128 beyond float64's range becomes inf: refused below
