@@ -95,7 +95,7 @@ class CreatureConfig:
     perturbation_strength: float = 2.0
     """Magnitude of a perturbation's angular impulse (N·m·s)."""
     reward: str = "paper"
-    """The env's per-step reward, eq. 1(b)'s ``ΔS / (1 + EnC)`` with ``ΔS`` either
+    """The env's reward, eq. 1(b)'s ``ΔS / (1 + EnC)`` of each interval, with ``ΔS`` either
     ``"paper"``: the Euclidean displacement (the paper's ΔS, Table 2's metric), or
     ``"planar"``: the displacement on the ground plane, so lifting off earns nothing
     (for learners: see docs/environment.md). ``info["delta_s"]`` is always the paper's."""

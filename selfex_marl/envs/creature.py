@@ -33,10 +33,11 @@ If its L1 norm ``|mx|+|my|+|mz|`` exceeds 1 it is scaled down to norm 1 (the pap
 ``M_g <= 1``); ``infos[agent]["applied_force"]`` is the force actually applied.
 A force of 1 is ``force_scale`` newtons.
 
-Reward (per agent, per step): eq. 1(b)'s fitness of the step, ``ΔS / (1 + EnC)``, with
-``ΔS`` the cube's displacement during the phase (``config.reward``: ``"paper"``, the
-Euclidean one; ``"planar"``, on the ground plane only) and ``EnC`` its energy (L1 norm of
-the applied force) in the phase.
+Reward (per agent): eq. 1(b)'s fitness of the interval, ``ΔS / (1 + EnC)``, paid at the
+interval's N step (0 at a P step), with ``ΔS`` the cube's displacement from the
+interval's start to its end (``config.reward``: ``"paper"``, the Euclidean one;
+``"planar"``, on the ground plane only) and ``EnC`` its energy over the interval (P + N,
+in [0, 2]). A move that is undone within the interval (a hop, a rocking) earns nothing.
 
 Infos (per agent): ``phase`` ("P"/"N") and ``interval`` of the step just taken,
 ``energy`` (this phase), ``applied_force``; after each N step also ``delta_s`` (the
@@ -203,7 +204,6 @@ class CreatureEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode; call reset() first")
         forces = self._validated_forces(actions)
         phase, interval = self._step_count % 2, self._step_count // 2
-        start = self.unit_positions()
         try:
             perturbations, error = self._simulate(forces)
         except BaseException:  # e.g. Ctrl-C between two chunks: the phase is half run
@@ -215,7 +215,7 @@ class CreatureEnv(ParallelEnv):
         self._observations = self._read_observations(self.clock)
         end = self.unit_positions()
         energy = np.abs(forces).sum(axis=1)
-        rewards = self._rewards(start, end, energy)
+        rewards = self._rewards(phase, end, energy)
         infos = self._infos(phase, interval, forces, energy, end, perturbations)
         if phase == 1:
             self._interval_start = end
@@ -308,14 +308,20 @@ class CreatureEnv(ParallelEnv):
         perturbations = self._simulate_phase()
         return perturbations, self._physics_error(warnings_before, phase_start)
 
-    def _rewards(self, start: NDArray[np.float64], end: NDArray[np.float64],
-                 energy: NDArray[np.float64]) -> dict[str, float]:
-        """Each agent's fitness of the step, ``ΔS_phase / (1 + EnC_phase)`` (eq. 1(b)), ΔS as ``config.reward`` says."""
+    def _rewards(self, phase: int, end: NDArray[np.float64], energy: NDArray[np.float64]) -> dict[str, float]:
+        """Each agent's eq. 1(b) fitness of the interval, ``ΔS / (1 + EnC)``, paid at its N step; 0 at a P step.
+
+        ``ΔS`` from the interval's start to its end, as ``config.reward`` says (Euclidean or
+        on the ground plane), ``EnC`` the unit's energy over the interval (P + N).
+        """
+        if phase == 0:
+            return {a: 0.0 for a in self.agents}
+        start = self._interval_start
         if self.config.reward == "planar":  # ground-plane displacement: lifting off earns nothing
             moved = np.linalg.norm(ground_xz(end) - ground_xz(start), axis=1)
         else:  # "paper": the Euclidean ΔS
             moved = np.linalg.norm(end - start, axis=1)
-        fitness = moved / (1.0 + energy)  # eq. 1(b), per step
+        fitness = moved / (1.0 + self._phase_energy + energy)  # eq. 1(b), over the interval
         return {a: float(fitness[self._index[a]]) for a in self.agents}
 
     def _infos(self, phase: int, interval: int, forces: NDArray[np.float64], energy: NDArray[np.float64],

@@ -238,15 +238,18 @@ def test_l1_norm_above_one_is_scaled_down_and_reported():
     np.testing.assert_allclose(env.data.ctrl[:3], [0.5, 0.5, 0.0])
 
 
-def test_reward_is_the_fitness_of_the_step():
+def test_reward_is_the_fitness_of_the_interval_paid_at_its_n_step():
     env = creature_v0.parallel_env(n_units=3)
     env.reset(seed=0)
-    start = env.data.xpos[1:].copy()
-    forces = pattern_actions("Type1", 3)
-    _, rewards, _, _, infos = env.step({a: forces[i, 0] for i, a in enumerate(env.agents)})
-    moved = np.linalg.norm(env.data.xpos[1:] - start, axis=1)
+    start = env.unit_positions()
+    forces = pattern_actions("Type5", 3)
+    _, p_rewards, _, _, _ = env.step({a: forces[i, 0] for i, a in enumerate(env.agents)})
+    assert p_rewards == {a: 0.0 for a in env.possible_agents}
+    _, rewards, _, _, infos = env.step({a: forces[i, 1] for i, a in enumerate(env.agents)})
+    moved = np.linalg.norm(env.unit_positions() - start, axis=1)
     for i, agent in enumerate(env.possible_agents):
-        assert rewards[agent] == pytest.approx(moved[i] / (1 + infos[agent]["energy"]))  # eq. 1(b)
+        expected = moved[i] / (1 + infos[agent]["interval_energy"])  # eq. 1(b), by hand
+        assert rewards[agent] == pytest.approx(expected, rel=1e-12) and expected > 0.005
 
 
 def test_delta_s_is_the_distance_from_the_intervals_start_to_its_end():
@@ -280,13 +283,30 @@ def test_planar_reward_pays_nothing_for_lifting_off():
         env = creature_v0.parallel_env(n_units=2, force_scale=30.0, reward=reward)
         env.reset(seed=0)
         start = env.unit_positions()
+        env.step(lift)
         _, rewards[reward], _, _, infos = env.step(lift)
         moved = env.unit_positions() - start
         expected = {"paper": np.linalg.norm(moved, axis=1), "planar": np.linalg.norm(moved[:, :2], axis=1)}[reward]
         for i, agent in enumerate(env.possible_agents):
-            assert rewards[reward][agent] == pytest.approx(expected[i] / (1 + infos[agent]["energy"]))
-    assert all(rewards["paper"][a] > 0.5 for a in rewards["paper"])  # it rose by more than an edge
+            assert rewards[reward][agent] == pytest.approx(expected[i] / (1 + infos[agent]["interval_energy"]))
+    assert all(rewards["paper"][a] > 0.5 for a in rewards["paper"])  # it rose by more than 1.5 edges
     assert all(rewards["planar"][a] < 0.05 * rewards["paper"][a] for a in rewards["paper"])
+
+
+def test_a_move_undone_within_the_interval_earns_nothing():
+    """A hop (up in P, back down in N) pays the per-phase displacement twice; eq. 1(b) pays its ΔS."""
+    env = creature_v0.parallel_env(n_units=2, force_scale=30.0)
+    env.reset(seed=0)
+    start = env.unit_positions()
+    env.step({a: np.array([0, 1, 0], np.float32) for a in env.agents})
+    high = env.unit_positions()
+    _, rewards, _, _, infos = env.step({a: np.zeros(3, np.float32) for a in env.agents})  # falls back
+    end = env.unit_positions()
+    for i, agent in enumerate(env.possible_agents):
+        up, down = np.linalg.norm(high[i] - start[i]), np.linalg.norm(end[i] - high[i])
+        assert up > 1.0 and down > 0.3 * up  # it rose, and fell back part of the way
+        assert rewards[agent] == pytest.approx(infos[agent]["delta_s"] / 2)  # EnC = 1: only the net ΔS pays
+        assert rewards[agent] < 0.5 * (up / 2 + down)  # what paying each phase's displacement would give
 
 
 def test_planar_reward_keeps_the_papers_delta_s_in_infos():
