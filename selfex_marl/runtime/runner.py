@@ -31,6 +31,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.messaging.bus import MessageBus
 from selfex_marl.patterns import PATTERN_NAMES
+from selfex_marl.processes import ctrl_c_at_once
 from selfex_marl.runtime.metrics import EpisodeMetrics
 from selfex_marl.runtime.observer import EpisodeObserver
 from selfex_marl.runtime.pool import AgentLink, AgentLost, AgentPool, InProcessPool
@@ -76,7 +77,8 @@ class EpisodeRunner:
         """Runs one episode to its end or to the first failure; nothing of the pool runs on after it."""
         self._passive, self._events, self._notified = set(), [], 0
         try:
-            return asyncio.run(self._run(controller, seed))
+            with ctrl_c_at_once():
+                return asyncio.run(self._run(controller, seed))
         finally:
             self.pool.close()
 
