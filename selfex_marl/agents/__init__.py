@@ -3,23 +3,16 @@
 from selfex_marl.agents import repertoire_store
 from selfex_marl.agents.antibody import ORIGIN_ALPHA, ORIGIN_BETA, Repertoire
 from selfex_marl.agents.config import ENVIRONMENT_TERMS, EnvironmentTerm, SelfExConfig
-from selfex_marl.agents.lymphnode import (
-    EdgeCounters,
-    Feedback,
-    Lymphnode,
-    PairCounters,
-)
+from selfex_marl.agents.lymphnode import Feedback, Lymphnode
 from selfex_marl.agents.seeding import PatternRecords, seed_repertoire
 
 __all__ = [
     "ENVIRONMENT_TERMS",
     "ORIGIN_ALPHA",
     "ORIGIN_BETA",
-    "EdgeCounters",
     "EnvironmentTerm",
     "Feedback",
     "Lymphnode",
-    "PairCounters",
     "PatternRecords",
     "Repertoire",
     "SelfExConfig",

@@ -21,7 +21,9 @@ of this node: ``T[i, j]`` pair events (symmetric), ``D[i, j]`` δ of the last on
 ``P[i, j]`` = P[i→j]. Towards each neighbour an edge table indexed [own i, neighbour j]
 holds T, D, ``P_out`` = P[i→j] and ``P_in`` = P[j→i]; the neighbour keeps the same
 table transposed (its P_out is our P_in), updated from the same signals with the same
-operations, so the two copies are exactly equal.
+operations, so the two copies are exactly equal. The public reading is the affinities
+themselves: :meth:`Lymphnode.affinities` (internal) and :meth:`Lymphnode.affinities_towards`
+/ :meth:`Lymphnode.affinities_from` (external), all indexed [from, to].
 """
 
 from __future__ import annotations
@@ -57,22 +59,11 @@ class Feedback:
     """δ = |ΔS_o − ΔS_exp|."""
 
 
-class PairCounters(NamedTuple):
-    """Copies of the internal counters, indexed [i, j] over the node's antibodies."""
-
-    pair_count: NDArray[np.float64]
-    """T[i, j] (symmetric)."""
-    last_delta: NDArray[np.float64]
-    """D[i, j] (symmetric)."""
-    positive: NDArray[np.float64]
-    """P[i→j]."""
-
-
-class EdgeCounters(NamedTuple):
+class _EdgeCounters(NamedTuple):
     """The cross-pair counters towards one neighbour, indexed [own i, neighbour j].
 
-    The node updates its own tables' arrays in place; :meth:`Lymphnode.edge_table` hands
-    out copies.
+    The node updates its own tables' arrays in place; :meth:`Lymphnode.affinities_towards`
+    and :meth:`Lymphnode.affinities_from` read them.
     """
 
     pair_count: NDArray[np.float64]
@@ -85,12 +76,12 @@ class EdgeCounters(NamedTuple):
     """P[j→i]: the neighbour's antibody j towards own i."""
 
     @classmethod
-    def zeros(cls, rows: int, cols: int) -> EdgeCounters:
+    def zeros(cls, rows: int, cols: int) -> _EdgeCounters:
         return cls(*(np.zeros((rows, cols)) for _ in range(4)))
 
-    def resized(self, rows: int, cols: int) -> EdgeCounters:
+    def resized(self, rows: int, cols: int) -> _EdgeCounters:
         """Returns the table padded with zeros to (rows, cols); counts never shrink."""
-        return EdgeCounters(*(_pad(a, rows, cols) for a in self))
+        return _EdgeCounters(*(_pad(a, rows, cols) for a in self))
 
     def own_event(self, x: int, neighbour_selected: int, feedback: Feedback) -> None:
         """Own selected x with feedback vs every unselected antibody of the neighbour."""
@@ -164,7 +155,7 @@ class Lymphnode:
         self._next = "select_initial"
         self._ext_stimulation = np.zeros(0)
         self._ext_suppression = np.zeros(0)
-        self._edges = {nb: EdgeCounters.zeros(len(repertoire), 0) for nb in self.neighbours}
+        self._edges = {nb: _EdgeCounters.zeros(len(repertoire), 0) for nb in self.neighbours}
         self._reset_network()
 
     # ----- read-only views -------------------------------------------------------------
@@ -224,27 +215,54 @@ class Lymphnode:
         """How many (α, β) mutations happened so far."""
         return self._mutations[0], self._mutations[1]
 
-    def internal_counters(self) -> PairCounters:
-        """Copies of the internal T, D, P."""
-        return PairCounters(self._pair_count.copy(), self._last_delta.copy(), self._positive.copy())
+    def affinities(self) -> NDArray[np.float64]:
+        """Eq. 2(b) over the internal network: ``r[i, j]`` = r[i→j] between own antibodies.
 
-    def edge_table(self, neighbour: str) -> EdgeCounters:
-        """Copies of T, D, P_out, P_in towards ``neighbour``, indexed [own i, neighbour j]."""
-        return EdgeCounters(*(a.copy() for a in self._edges[neighbour]))
+        A new (M, M) array, row the antibody that holds the affinity, column its target;
+        the values :meth:`adapt` uses. 0 on the diagonal and wherever i and j never formed
+        a pair event (since the start or the last β reset).
+        """
+        return eq.affinity(self._positive, self._pair_count, self._last_delta)
+
+    def affinities_towards(self, neighbour: str) -> NDArray[np.float64]:
+        """Eq. 2(b) over the external network: ``r[i, j]`` = r[i→j], own i towards ``neighbour``'s j.
+
+        A new (M, M_neighbour) array; ``neighbour.affinities_from(self)`` gives the same
+        values (both ends keep mirrored copies). The Stimulation amounts sent to
+        ``neighbour`` are ``c @ r``.
+
+        Raises:
+            ValueError: ``neighbour`` is not a current neighbour.
+        """
+        table = self._edge(neighbour)
+        return eq.affinity(table.positive_out, table.pair_count, table.last_delta)
+
+    def affinities_from(self, neighbour: str) -> NDArray[np.float64]:
+        """Eq. 2(b) over the external network: ``r[j, i]`` = r[j→i], ``neighbour``'s j towards own i.
+
+        A new (M_neighbour, M) array, row the neighbour's antibody; equal to
+        ``neighbour.affinities_towards(self)``. The Suppression amounts sent to
+        ``neighbour`` are ``r @ c``.
+
+        Raises:
+            ValueError: ``neighbour`` is not a current neighbour.
+        """
+        table = self._edge(neighbour)
+        # the transpose of the table's [own, neighbour] array: .T gives that array back to amounts()
+        return eq.affinity(table.positive_in, table.pair_count, table.last_delta).T
 
     def drop_neighbour(self, neighbour: str) -> None:
         """Forgets ``neighbour`` for the rest of the run: its link was lost (a fault).
 
-        From the next message on, nothing is sent to or expected from it and its edge table
-        is gone; what it already contributed (applied signals, received amounts) stays.
+        From the next message on, nothing is sent to or expected from it and its cross
+        affinities are gone; what it already contributed (applied signals, received amounts) stays.
         The edge tables towards the other neighbours are not touched, so each stays the
         mirror of that neighbour's copy. Allowed at any step of the cycle.
 
         Raises:
             ValueError: ``neighbour`` is not a current neighbour.
         """
-        if neighbour not in self.neighbours:
-            raise ValueError(f"{self.agent_id}: {neighbour!r} is not a neighbour (neighbours: {list(self.neighbours)})")
+        self._edge(neighbour)
         self._neighbours = tuple(nb for nb in self._neighbours if nb != neighbour)
         del self._edges[neighbour]
 
@@ -354,7 +372,7 @@ class Lymphnode:
         for nb in self.neighbours:
             msg = inbox[nb][0]
             if msg.reset:  # the neighbour reset its network: our mirrored entries for it too
-                self._edges[nb] = EdgeCounters.zeros(self.antibody_count, msg.antibody_count)
+                self._edges[nb] = _EdgeCounters.zeros(self.antibody_count, msg.antibody_count)
             table = self._edges[nb] = self._edges[nb].resized(self.antibody_count, msg.antibody_count)
             theirs = Feedback(1 if isinstance(msg, Stimulation) else -1, msg.delta)
             # canonical order, lower chain index first, identical on both sides
@@ -378,10 +396,9 @@ class Lymphnode:
         out: list[Message] = []
         c = self._concentration
         for nb in self.neighbours:
-            t = self._edges[nb]
             sums = (  # eq. 2(b): Σ_x r[x→y] c_x and Σ_x r[y→x] c_x over own x
-                c @ eq.affinity(t.positive_out, t.pair_count, t.last_delta),
-                c @ eq.affinity(t.positive_in, t.pair_count, t.last_delta),
+                c @ self.affinities_towards(nb),
+                c @ self.affinities_from(nb).T,
             )
             common = {"sender": self.agent_id, "receiver": nb, "interval": interval, "round": "amounts"}
             out.append(Stimulation(**common, amounts=tuple(sums[0].tolist())))
@@ -431,7 +448,7 @@ class Lymphnode:
         self._expect("adapt")
         cfg, rep, c = self._config, self._repertoire, self._concentration
         q = _quaternion(orientation)
-        r = eq.affinity(self._positive, self._pair_count, self._last_delta)  # eq. 2(b), r[i→j]
+        r = self.affinities()  # eq. 2(b), r[i→j]
         distance = eq.orientation_distance(rep.conditions, q)  # eq. 1(a)
         terms = {
             "concentration": c, "distance": distance, "energy": rep.energy, "k_p": cfg.k_p,
@@ -520,8 +537,14 @@ class Lymphnode:
         self._last_delta = np.zeros((m, m))
         self._positive = np.zeros((m, m))
         for nb, table in self._edges.items():
-            self._edges[nb] = EdgeCounters.zeros(m, table.pair_count.shape[1])
+            self._edges[nb] = _EdgeCounters.zeros(m, table.pair_count.shape[1])
         self._updated = False
+
+    def _edge(self, neighbour: str) -> _EdgeCounters:
+        """The cross-pair counters towards ``neighbour``; a ValueError if it is not a neighbour."""
+        if neighbour not in self._edges:
+            raise ValueError(f"{self.agent_id}: {neighbour!r} is not a neighbour (neighbours: {list(self.neighbours)})")
+        return self._edges[neighbour]
 
     def _expect(self, step: str) -> None:
         if step != self._next:

@@ -1,4 +1,4 @@
-"""Lymphnode: selection, affinity counters, the two-round protocol, eq. 2 update, α / β.
+"""Lymphnode: selection, affinities (eq. 2(b)), the two-round protocol, eq. 2 update, α / β.
 
 Chains are driven by scripted observations (ΔS_o and orientations drawn once from a
 seeded rng), and every message makes a round trip through bytes on its way.
@@ -142,13 +142,10 @@ def step(
 
 
 def assert_mirrored(nodes: list[Lymphnode]) -> None:
-    """Each cross-pair table is the transpose of the neighbour's, P_out and P_in swapped."""
+    """Both ends of each shared external network give the same cross affinities, both ways."""
     for a, b in zip(nodes, nodes[1:]):
-        ab, ba = a.edge_table(b.agent_id), b.edge_table(a.agent_id)
-        np.testing.assert_array_equal(ab.pair_count, ba.pair_count.T)
-        np.testing.assert_array_equal(ab.last_delta, ba.last_delta.T)
-        np.testing.assert_array_equal(ab.positive_out, ba.positive_in.T)
-        np.testing.assert_array_equal(ab.positive_in, ba.positive_out.T)
+        np.testing.assert_array_equal(a.affinities_towards(b.agent_id), b.affinities_from(a.agent_id))
+        np.testing.assert_array_equal(a.affinities_from(b.agent_id), b.affinities_towards(a.agent_id))
 
 
 def fixed_repertoire(
@@ -223,7 +220,7 @@ def test_feedback(observed: float, sign: int, delta: float) -> None:
     assert (fb.sign, fb.delta) == (sign, delta) and node.feedback == fb
 
 
-# ----- eq. 2(b): affinity counters -------------------------------------------------------------
+# ----- eq. 2(b): affinities -----------------------------------------------------------------------
 
 
 def hand_chain() -> list[Lymphnode]:
@@ -253,7 +250,7 @@ def test_signals_carry_feedback_of_the_selected() -> None:
     assert to_c.receiver == "unit_2" and isinstance(to_c, Suppression)
 
 
-def test_counters_after_one_interval_by_hand() -> None:
+def test_affinities_after_one_interval_by_hand() -> None:
     a, b, c = hand_chain()
     # A: ΔS_o 0.375 vs 0.25 -> s = +1, δ = 0.125; B: 0.25 vs 0.5 -> −1, 0.25; C: 0.625 vs 0.125 -> +1, 0.5
     for node, observed in zip((a, b, c), (0.375, 0.25, 0.625)):
@@ -262,85 +259,143 @@ def test_counters_after_one_interval_by_hand() -> None:
     for node in (a, b, c):
         node.receive_signals([m for m in signals if m.receiver == node.agent_id])
 
-    # internal A: x = 0 with 1 and 2; s = +1 -> P[1→0] = P[2→0] = 1
-    ia = a.internal_counters()
-    np.testing.assert_array_equal(ia.pair_count, [[0, 1, 1], [1, 0, 0], [1, 0, 0]])
-    np.testing.assert_array_equal(ia.last_delta, [[0, 0.125, 0.125], [0.125, 0, 0], [0.125, 0, 0]])
-    np.testing.assert_array_equal(ia.positive, [[0, 0, 0], [1, 0, 0], [1, 0, 0]])
-    # internal B: x = 1, s = −1 -> P[1→0] = P[1→2] = 1
-    ib = b.internal_counters()
-    np.testing.assert_array_equal(ib.pair_count, [[0, 1, 0], [1, 0, 1], [0, 1, 0]])
-    np.testing.assert_array_equal(ib.positive, [[0, 0, 0], [1, 0, 1], [0, 0, 0]])
-    # internal C: x = 2, s = +1 -> P[0→2] = P[1→2] = 1
-    np.testing.assert_array_equal(c.internal_counters().positive, [[0, 0, 1], [0, 0, 1], [0, 0, 0]])
+    # one pair event per pair (T = 1): r = 1 · (1 + δ) in the raised direction, 0 in the other
+    # internal A: x = 0 with 1 and 2; s = +1 -> 1 and 2 raise towards 0
+    np.testing.assert_array_equal(a.affinities(), [[0, 0, 0], [1.125, 0, 0], [1.125, 0, 0]])
+    # internal B: x = 1, s = −1 -> 1 raises towards 0 and 2
+    np.testing.assert_array_equal(b.affinities(), [[0, 0, 0], [1.25, 0, 1.25], [0, 0, 0]])
+    # internal C: x = 2, s = +1 -> 0 and 1 raise towards 2
+    np.testing.assert_array_equal(c.affinities(), [[0, 0, 1.5], [0, 0, 1.5], [0, 0, 0]])
 
-    # A–B, rows A, cols B. A's event: A0 (+1) with B's unselected 0, 2 -> B0, B2 raise to A0 (P_in).
-    # B's event: B1 (−1) with A's unselected 1, 2 -> B1 raises towards A1, A2 (P_in too: B -> A).
-    ab = a.edge_table("unit_1")
-    np.testing.assert_array_equal(ab.pair_count, [[1, 0, 1], [0, 1, 0], [0, 1, 0]])
-    np.testing.assert_array_equal(ab.last_delta, [[0.125, 0, 0.125], [0, 0.25, 0], [0, 0.25, 0]])
-    np.testing.assert_array_equal(ab.positive_out, np.zeros((3, 3)))
-    np.testing.assert_array_equal(ab.positive_in, [[1, 0, 1], [0, 1, 0], [0, 1, 0]])
-    # B–C, rows B, cols C. B's event: B1 (−1) with C0, C1 -> B1 raises towards them (P_out).
-    # C's event: C2 (+1) with B's unselected 0, 2 -> B0, B2 raise to C2 (P_out).
-    bc = b.edge_table("unit_2")
-    np.testing.assert_array_equal(bc.pair_count, [[0, 0, 1], [1, 1, 0], [0, 0, 1]])
-    np.testing.assert_array_equal(bc.last_delta, [[0, 0, 0.5], [0.25, 0.25, 0], [0, 0, 0.5]])
-    np.testing.assert_array_equal(bc.positive_out, [[0, 0, 1], [1, 1, 0], [0, 0, 1]])
-    np.testing.assert_array_equal(bc.positive_in, np.zeros((3, 3)))
+    # A–B. A's event: A0 (+1) with B's unselected 0, 2 -> B0, B2 raise towards A0 (δ 0.125).
+    # B's event: B1 (−1) with A's unselected 1, 2 -> B1 raises towards A1, A2 (δ 0.25). Nothing A -> B.
+    np.testing.assert_array_equal(a.affinities_towards("unit_1"), np.zeros((3, 3)))
+    np.testing.assert_array_equal(a.affinities_from("unit_1"), [[1.125, 0, 0], [0, 1.25, 1.25], [1.125, 0, 0]])
+    # B–C. B's event: B1 (−1) with C0, C1 -> B1 raises towards them (δ 0.25).
+    # C's event: C2 (+1) with B's unselected 0, 2 -> B0, B2 raise towards C2 (δ 0.5). Nothing C -> B.
+    np.testing.assert_array_equal(b.affinities_towards("unit_2"), [[0, 0, 1.5], [1.25, 1.25, 0], [0, 0, 1.5]])
+    np.testing.assert_array_equal(b.affinities_from("unit_2"), np.zeros((3, 3)))
     assert_mirrored([a, b, c])
+    with pytest.raises(ValueError, match="'unit_2' is not a neighbour"):
+        a.affinities_towards("unit_2")
+    with pytest.raises(ValueError, match="'unit_2' is not a neighbour"):
+        a.affinities_from("unit_2")
 
 
-def test_counters_match_a_reference_over_a_scripted_run() -> None:
-    """A plain-Python reading of the pair events (docs/selfex.md), against the vectorised node."""
-    n, m, intervals = 3, 5, 8
-    nodes = make_chain(n, m, seed=11, configs=SelfExConfig(n_antibodies=m, antibodies_per_pattern=1, mutation=False))
-    script = Script.random(n, intervals, seed=12)
+def test_affinities_after_a_positive_and_a_negative_event_by_hand() -> None:
+    """Cells with two pair events: T divides, the last δ counts, each sign raises its own direction."""
+    ids = ["unit_0", "unit_1"]
+    a, b = (  # every antibody at IDENTITY with ΔS_exp 0.25: roulette_k = 1 picks antibody 0
+        Lymphnode(ids[k], fixed_repertoire([IDENTITY] * m, [0.25] * m, [1.0] * m), ChainTopology(ids),
+                  SelfExConfig(n_antibodies=m, antibodies_per_pattern=1, roulette_k=1, mutation=False),
+                  np.random.default_rng(k))
+        for k, m in enumerate((2, 3))
+    )
+    # interval 0: A0 +1 (δ 0.125), B0 −1 (δ 0.25); interval 1: A0 −1 (δ 0.25), B1 +1 (δ 0.5)
+    script = Script(np.array([IDENTITY, IDENTITY]), np.array([[0.375, 0.0], [0.0, 0.75]]), np.full((2, 2, 4), IDENTITY))
+    start([a, b], script)
+    step([a, b], 0, script)
+    # A0 is stimulated by A1 and by B1, B2 (they raised towards it), A1 suppressed; B0 raised towards
+    # everything but A0, so is suppressed, and B1, B2 tie above it: the first, B1, is selected
+    assert (a.selected, b.selected) == (0, 1)
+    step([a, b], 1, script)
+
+    # internal A: {0, 1} twice: +1 raised 1 -> 0, −1 raised 0 -> 1; T = 2, D = 0.25 (the last δ)
+    np.testing.assert_array_equal(a.affinities(), [[0, 0.625], [0.625, 0]])
+    # internal B: {0, 1}: −1 raised 0 -> 1, then B1's +1 raised 0 -> 1 again: 2/2 · 1.5; {0, 2}: once, −1 (δ 0.25);
+    # {1, 2}: once, +1 raised 2 -> 1 (δ 0.5)
+    np.testing.assert_array_equal(b.affinities(), [[0, 1.5, 1.25], [0, 0, 0], [0, 1.5, 0]])
+    # cross, interval 0: A0 (+1) with B1, B2 -> they raise towards A0 (δ 0.125); B0 (−1) with A1 -> B0 -> A1 (0.25).
+    # interval 1: A0 (−1) with B0, B2 -> A0 raises towards them (δ 0.25); B1 (+1) with A1 -> A1 -> B1 (0.5).
+    # {A0, B2} twice: 1/2 · 1.25 both ways
+    np.testing.assert_array_equal(a.affinities_towards("unit_1"), [[1.25, 0, 0.625], [0, 1.5, 0]])
+    np.testing.assert_array_equal(a.affinities_from("unit_1"), [[0, 1.25], [1.125, 0], [0.625, 0]])
+    assert_mirrored([a, b])
+
+
+def test_affinity_readings_are_new_arrays() -> None:
+    a, b, c = hand_chain()
+    for node, observed in zip((a, b, c), (0.375, 0.25, 0.625)):
+        node.evaluate(observed)
+    signals = by_bytes(a.signals(0) + b.signals(0) + c.signals(0))
+    for node in (a, b, c):
+        node.receive_signals([m for m in signals if m.receiver == node.agent_id])
+    for read in (b.affinities, lambda: b.affinities_towards("unit_2"), lambda: b.affinities_from("unit_0")):
+        first = read()
+        kept = first.copy()
+        first[...] = 7.0
+        np.testing.assert_array_equal(read(), kept)
+    amounts = b.amounts(0)  # and the node's own sums are untouched
+    np.testing.assert_array_equal(amounts[2].amounts, np.full(3, 0.5) @ b.affinities_towards("unit_2"))
+
+
+@pytest.mark.parametrize(("mutation", "seed", "intervals"), [(False, 11, 8), (True, 13, 16)])
+def test_affinities_match_a_reference_over_a_scripted_run(mutation: bool, seed: int, intervals: int) -> None:
+    """A plain-Python reading of the pair events, β resets and eq. 2(b) (docs/selfex.md), every interval."""
+    n, m = 3, 5
+    configs = [SelfExConfig(n_antibodies=m, antibodies_per_pattern=1, mutation=mutation, tie_tolerance=tol, k_a=2.0)
+               for tol in (0.02, 0.0, 0.02)]  # with mutation: α now and then in units 0 and 2, β after some
+    nodes = make_chain(n, m, seed=seed, configs=configs)
+    script = Script.random(n, intervals, seed=seed + 1)
     pair_count: dict[frozenset, int] = defaultdict(int)
     last_delta: dict[frozenset, float] = {}
     positive: dict[tuple, int] = defaultdict(int)  # (raiser, target) of (node, antibody)
+    forgotten: set[frozenset] = set()  # pairs a β reset, not formed again since
+    fractions = renewed = False  # seen a pair with 0 < P[x→y] < T (T matters); one formed again after a β
 
     def event(x: tuple, y: tuple, sign: int, delta: float) -> None:
+        nonlocal renewed
+        renewed = renewed or frozenset((x, y)) in forgotten
+        forgotten.discard(frozenset((x, y)))
         pair_count[frozenset((x, y))] += 1
         last_delta[frozenset((x, y))] = delta
         positive[(y, x) if sign > 0 else (x, y)] += 1
 
+    def reset(a: int) -> None:  # β in node a: every pair with one of its antibodies forgotten, on both sides
+        forgotten.update(key for key in pair_count if any(node == a for node, _ in key))
+        for table in (pair_count, last_delta, positive):
+            for key in [key for key in table if any(node == a for node, _ in key)]:
+                del table[key]
+
+    def affinity(x: tuple, y: tuple) -> float:  # r[x→y] = P[x→y] / T · (1 + D), 0 while T = 0
+        count = pair_count[frozenset((x, y))]
+        return positive[(x, y)] / count * (1 + last_delta[frozenset((x, y))]) if count else 0.0
+
+    def reference(a: int, b: int) -> np.ndarray:  # r[(a, i)→(b, j)] indexed [i, j]
+        size = [node.antibody_count for node in nodes]
+        return np.array([[affinity((a, i), (b, j)) for j in range(size[b])] for i in range(size[a])])
+
+    def check(nodes: list[Lymphnode]) -> None:  # after the signals: both copies of a cross table up to date
+        for a, node in enumerate(nodes):
+            np.testing.assert_array_equal(node.affinities(), reference(a, a))
+            for b in (a - 1, a + 1):
+                if 0 <= b < n:
+                    np.testing.assert_array_equal(node.affinities_towards(f"unit_{b}"), reference(a, b))
+                    np.testing.assert_array_equal(node.affinities_from(f"unit_{b}"), reference(b, a))
+
     start(nodes, script)
     signs = set()
+    betas = 0
     for t in range(intervals):
         sel = [node.selected for node in nodes]
-        step(nodes, t, script)
-        for a in range(n):
+        size = [node.antibody_count for node in nodes]
+        for a in range(n):  # interval t's pair events, internal and with both neighbours
             expected = nodes[a].repertoire.expected_distance[sel[a]]
             sign = 1 if script.observed[t, a] >= expected else -1
             signs.add(sign)
             delta = abs(script.observed[t, a] - expected)
-            for y in range(m):
-                if y != sel[a]:
-                    event((a, sel[a]), (a, y), sign, delta)
-                for b in (a - 1, a + 1):
-                    if 0 <= b < n and y != sel[b]:
+            for b in (a - 1, a, a + 1):
+                for y in range(size[b]) if 0 <= b < n else ():
+                    if y != sel[b]:
                         event((a, sel[a]), (b, y), sign, delta)
-    assert signs == {-1, 1}
+        fractions = fractions or any(0 < count < pair_count[frozenset(p)] for p, count in positive.items())
+        for a, report in enumerate(step(nodes, t, script, after_signals=check)):
+            if report.beta:
+                reset(a)
+                betas += 1
+    assert signs == {-1, 1} and fractions
+    assert (betas > 1 and renewed) if mutation else sum(node.antibody_count for node in nodes) == n * m
 
-    def table(a: int, b: int) -> tuple[np.ndarray, ...]:
-        cells = [[((a, i), (b, j)) for j in range(m)] for i in range(m)]
-        return (
-            np.array([[pair_count[frozenset(p)] for p in row] for row in cells]),
-            np.array([[last_delta.get(frozenset(p), 0.0) for p in row] for row in cells]),
-            np.array([[positive[p] for p in row] for row in cells]),
-            np.array([[positive[p[::-1]] for p in row] for row in cells]),
-        )
-
-    for a, node in enumerate(nodes):
-        t_ref, d_ref, p_ref, _ = table(a, a)
-        np.testing.assert_array_equal(node.internal_counters().pair_count, t_ref)
-        np.testing.assert_array_equal(node.internal_counters().last_delta, d_ref)
-        np.testing.assert_array_equal(node.internal_counters().positive, p_ref)
-        for b in (a - 1, a + 1):
-            if 0 <= b < n:
-                for got, ref in zip(node.edge_table(f"unit_{b}"), table(a, b)):
-                    np.testing.assert_array_equal(got, ref)
 
 
 # ----- eq. 2(a), 2(c): amounts and the concentration update ----------------------------------------
@@ -362,13 +417,12 @@ def test_amounts_and_update_follow_eq2(term: str) -> None:
         node.receive_signals([msg for msg in signals if msg.receiver == node.agent_id])
     amounts = [msg for node in nodes for msg in node.amounts(2)]
 
-    # the middle node's sums, from the senders' tables and concentrations (edge tables [sender, receiver])
+    # the middle node's sums, from its own copy of each shared cross table and the senders' concentrations
     mid, c = nodes[1], before[1]
     stim, supp = np.zeros(6), np.zeros(6)
     for k in (0, 2):
-        tab = nodes[k].edge_table("unit_1")
-        to_mid = eq.affinity(tab.positive_out, tab.pair_count, tab.last_delta).T @ before[k]  # Σ_x r[x→y] c_x
-        from_mid = eq.affinity(tab.positive_in, tab.pair_count, tab.last_delta).T @ before[k]  # Σ_x r[y→x] c_x
+        to_mid = before[k] @ mid.affinities_from(f"unit_{k}")  # Σ_x r[x→y] c_x, rows x of unit_k
+        from_mid = mid.affinities_towards(f"unit_{k}") @ before[k]  # Σ_x r[y→x] c_x, rows y of mid
         sent = {type(msg): msg.amounts for msg in amounts if msg.sender == f"unit_{k}" and msg.receiver == "unit_1"}
         np.testing.assert_allclose(sent[Stimulation], to_mid, rtol=1e-15)
         np.testing.assert_allclose(sent[Suppression], from_mid, rtol=1e-15)
@@ -379,8 +433,8 @@ def test_amounts_and_update_follow_eq2(term: str) -> None:
         node.receive_amounts([msg for msg in amounts if msg.receiver == node.agent_id])
         node.adapt(script.orientation[2, nodes.index(node)])
 
-    ic = mid.internal_counters()
-    r = np.divide(ic.positive, ic.pair_count, out=np.zeros((6, 6)), where=ic.pair_count > 0) * (1 + ic.last_delta)
+    r = mid.affinities()  # r[i→j]; its values against eq. 2(b) by hand: the tests above
+    assert r.any()
     rep = mid.repertoire
     d = 2 * (1 - np.abs(rep.conditions @ script.orientation[2, 1]))
     env = 0.5 * (d if term == "distance" else 2 - d) / (1 + rep.energy)
@@ -406,7 +460,8 @@ def test_mirrored_tables_stay_transposes_through_mutations() -> None:
         step(nodes, t, script, after_signals=assert_mirrored)
     counts = np.array([node.mutation_counts for node in nodes])
     assert counts[:, 1].sum() > 0 and (counts[:, 0] > counts[:, 1]).any(), counts  # β, and α without β
-    assert any(nodes[k].edge_table(f"unit_{k+1}").pair_count.any() for k in range(n - 1))
+    assert any(nodes[k].affinities_towards(f"unit_{k+1}").any() and nodes[k].affinities_from(f"unit_{k+1}").any()
+               for k in range(n - 1))
 
 
 def exact_tie_node(
@@ -448,7 +503,8 @@ def test_concentration_update_by_hand_and_alpha_paper_example() -> None:
     np.testing.assert_array_equal(rep.conditions[3], IDENTITY)  # the current orientation
     assert (rep.expected_distance[3], rep.energy[3], rep.origin[3]) == (0.25, 1.0, ORIGIN_ALPHA)
     assert node.selected == 3 and node.antibody_count == 4 and node.mutation_counts == (1, 0)
-    assert node.internal_counters().pair_count.shape == (4, 4) and not node.internal_counters().pair_count[3].any()
+    # evaluate's 0 -> 1, 0 -> 2 (1 · 1.25) stay; the α antibody starts with no affinity either way
+    np.testing.assert_array_equal(node.affinities(), [[0, 1.25, 1.25, 0], [0] * 4, [0] * 4, [0] * 4])
 
 
 def test_without_mutation_the_top_is_selected() -> None:
@@ -564,18 +620,32 @@ def test_beta_creates_the_flipped_antibody_and_resets() -> None:
     assert (rep.expected_distance[5], rep.energy[5]) == (old.expected_distance[parent], old.energy[parent])
     assert (rep.origin[4], rep.origin[5]) == (ORIGIN_ALPHA, ORIGIN_BETA)
     assert report.new_actions[1] == tuple(map(tuple, eq.beta_action(old.actions[parent]).tolist()))
-    # reset: c back to 0.5, every counter zero, the β antibody selected
+    # reset: c back to 0.5, every affinity zero, the β antibody selected
     assert a.selected == 5 and a.mutation_counts == (1, 1) and not a.concentrations_updated
     np.testing.assert_array_equal(a.concentrations, np.full(6, 0.5))
-    assert all(not arr.any() and arr.shape == (6, 6) for arr in a.internal_counters())
-    assert all(not arr.any() and arr.shape == (6, 4) for arr in a.edge_table("unit_1"))
-    stale = b.edge_table("unit_0")
-    assert stale.pair_count.shape == (4, 4) and stale.pair_count.any()  # b knows nothing yet
+    np.testing.assert_array_equal(a.affinities(), np.zeros((6, 6)))
+    np.testing.assert_array_equal(a.affinities_towards("unit_1"), np.zeros((6, 4)))
+    np.testing.assert_array_equal(a.affinities_from("unit_1"), np.zeros((4, 6)))
+    stale = b.affinities_towards("unit_0"), b.affinities_from("unit_0")
+    assert stale[0].shape == (4, 4) and (stale[0].any() or stale[1].any())  # b knows nothing yet
 
     def after(nodes: list[Lymphnode]) -> None:
-        fresh = b.edge_table("unit_0")
-        # only interval 1's events: a's β antibody with b's 3 unselected, b's selected with a's 5 others
-        assert fresh.pair_count.shape == (4, 6) and fresh.pair_count.sum() == 3 + 5
+        # b reset its copy on a's flag: only interval 1's events, each a first one (T = 1, r = 1 + δ one way).
+        # a's β antibody x with b's unselected: s = +1 -> they raise towards x, −1 -> x towards them;
+        # b's selected y with a's other 5: s = +1 -> they raise towards y, −1 -> y towards them
+        x, y = a.selected, b.selected
+        b_others, a_others = [i for i in range(4) if i != y], [j for j in range(6) if j != x]
+        towards, from_ = np.zeros((4, 6)), np.zeros((6, 4))
+        if a.feedback.sign > 0:
+            towards[b_others, x] = 1 + a.feedback.delta
+        else:
+            from_[x, b_others] = 1 + a.feedback.delta
+        if b.feedback.sign > 0:
+            from_[a_others, y] = 1 + b.feedback.delta
+        else:
+            towards[y, a_others] = 1 + b.feedback.delta
+        np.testing.assert_array_equal(b.affinities_towards("unit_0"), towards)
+        np.testing.assert_array_equal(b.affinities_from("unit_0"), from_)
         assert_mirrored(nodes)
 
     step([a, b], 1, script, after_signals=after)
@@ -651,7 +721,9 @@ def run_schedule(schedule: str, seed: int) -> list:
             reports = interleaved_step(nodes, t, script, shuffler)
         else:
             reports = step(nodes, t, script, shuffle=shuffler if schedule == "shuffled" else None)
-        tables = [[arr.tolist() for nb in node.neighbours for arr in node.edge_table(nb)] for node in nodes]
+        tables = [[node.affinities().tolist()]
+                  + [r.tolist() for nb in node.neighbours for r in (node.affinities_towards(nb), node.affinities_from(nb))]
+                  for node in nodes]
         trace.append((reports, [node.concentrations.tolist() for node in nodes], tables))
     return trace
 
@@ -823,13 +895,16 @@ def test_drop_neighbour_forgets_it_and_keeps_the_other_edge() -> None:
     start(nodes, script)
     step(nodes, 0, script)
     middle = nodes[1]
-    kept = middle.edge_table("unit_2")
+    kept = middle.affinities_towards("unit_2"), middle.affinities_from("unit_2")
+    assert kept[0].any() or kept[1].any()
     middle.drop_neighbour("unit_0")
     assert middle.neighbours == ("unit_2",)
-    with pytest.raises(KeyError):
-        middle.edge_table("unit_0")
-    for old, new in zip(kept, middle.edge_table("unit_2"), strict=True):
-        np.testing.assert_array_equal(old, new)
+    for read in (middle.affinities_towards, middle.affinities_from):
+        with pytest.raises(ValueError, match="'unit_0' is not a neighbour"):
+            read("unit_0")
+    np.testing.assert_array_equal(middle.affinities_towards("unit_2"), kept[0])
+    np.testing.assert_array_equal(middle.affinities_from("unit_2"), kept[1])
+    assert_mirrored(nodes[1:])
     middle.evaluate(script.observed[1, 1])
     assert [m.receiver for m in middle.signals(1)] == ["unit_2"]
     with pytest.raises(ValueError, match="'unit_0' is not a neighbour"):

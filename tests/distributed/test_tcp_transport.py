@@ -216,12 +216,14 @@ def test_inbox_discard_forgets_a_lost_senders_pending_messages():
 def test_drop_neighbour_keeps_the_other_edge_and_the_cycle(pre):
     rng = np.random.default_rng(0)
     node = Lymphnode("unit_1", pre.repertoires[1], ChainTopology(["unit_0", "unit_1", "unit_2"]), SelfExConfig(), rng)
-    before = node.edge_table("unit_0")
+    before = node.affinities_towards("unit_0"), node.affinities_from("unit_0")
     node.drop_neighbour("unit_2")
     assert node.neighbours == ("unit_0",)
-    assert all(np.array_equal(a, b) for a, b in zip(before, node.edge_table("unit_0")))
-    with pytest.raises(KeyError):
-        node.edge_table("unit_2")
+    np.testing.assert_array_equal(node.affinities_towards("unit_0"), before[0])
+    np.testing.assert_array_equal(node.affinities_from("unit_0"), before[1])
+    for read in (node.affinities_towards, node.affinities_from):
+        with pytest.raises(ValueError, match="'unit_2' is not a neighbour"):
+            read("unit_2")
     with pytest.raises(ValueError, match="'unit_2' is not a neighbour"):
         node.drop_neighbour("unit_2")
     node.select_initial([1.0, 0.0, 0.0, 0.0])
