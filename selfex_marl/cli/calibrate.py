@@ -21,11 +21,15 @@ from selfex_marl.cli.arguments import (
 )
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.calibration import (
+    DEFAULT_CONDITIONS,
     DEFAULT_STORAGE,
     DEFAULT_STUDY_NAME,
     best_report,
+    evaluate,
+    format_evaluation,
     format_report,
     run_study,
+    tau_text,
 )
 from selfex_marl.runtime.io import ensure_writable, exclusive_lock, write_json
 
@@ -82,15 +86,25 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                     "(docs/calibration.md).",
         examples=["selfex calibrate --trials 50", "selfex calibrate --trials 0   # report the stored study"],
     )
-    parser.add_argument("--trials", type=non_negative_int, required=True,
-                        help="trials to add to the study (0: report the stored study)")
+    mode = parser.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--trials", type=non_negative_int,
+                      help="trials to add to the study (0: report the stored study)")
+    mode.add_argument("--evaluate", action="store_true",
+                      help="score the current constants (defaults and --physics) instead of searching")
+    parser.add_argument("--sensitivity", type=float, metavar="STEP",
+                        help="with --evaluate: also each searched constant times 1 ± STEP (e.g. 0.05)")
+    parser.add_argument("--vary", nargs="+", metavar="FIELD",
+                        help="with --sensitivity: only these searched constants (default: all)")
     parser.add_argument("--storage", default=DEFAULT_STORAGE,
                         help="optuna storage URL; rerun with the same one to resume")
     parser.add_argument("--study-name", default=DEFAULT_STUDY_NAME,
                         help="study name inside the storage")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per pattern")
-    parser.add_argument("--seed", type=non_negative_int, default=0, help="seeds the sampler and the environment")
-    parser.add_argument("--json", metavar="PATH", type=path_argument, help="write the best trial's report here")
+    parser.add_argument("--intervals", type=positive_int, default=25, help="intervals per pattern and start")
+    parser.add_argument("--conditions", type=positive_int, default=DEFAULT_CONDITIONS,
+                        help="starts each trial is scored over, the plain one first")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="seeds the sampler, the jittered starts and the environment")
+    parser.add_argument("--json", metavar="PATH", type=path_argument, help="write the report here")
     add_executor_arguments(parser)  # without --workers or --ray, the patterns run here one after another
     parser.set_defaults(handler=main)
 
@@ -100,34 +114,45 @@ def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
     if "physics_error" in trial.user_attrs:
         outcome = f"physics error ({trial.user_attrs['physics_error']})"
     else:
-        outcome = f"error {trial.value:.5f}"
-    print(f"trial {trial.number}: {params}: {outcome}; best {study.best_value:.5f}", flush=True)
+        summary = trial.user_attrs["summary"]
+        means = " ".join(f"{row['mean']:.3f}" for row in summary["patterns"].values())
+        outcome = f"error {trial.value:.4f}, τ {tau_text(summary['kendall_tau'])}, avgΔS {means}"
+    print(f"trial {trial.number}: {params}: {outcome}; best {study.best_value:.4f}", flush=True)
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex calibrate``; every check (storage, paths) comes before the first trial."""
-    database = _sqlite_path(args.storage)
+    """Runs ``selfex calibrate``; every check (storage, paths, options) comes before the first trial."""
+    if not args.evaluate and (args.sensitivity is not None or args.vary):
+        raise ValueError("--sensitivity and --vary need --evaluate")
+    database = None if args.evaluate else _sqlite_path(args.storage)
     check_distinct_outputs({"--storage": database, "--json": args.json})
     if database is not None:
         ensure_writable(database, "--storage")
     if args.json is not None:
         ensure_writable(args.json, "--json")
-    storage = open_storage(args.storage, must_hold=args.study_name if args.trials == 0 else None)
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     executor = executor_from(args) if args.workers or args.ray else None
-    with executor or nullcontext():  # an executor stops its workers on Ctrl-C
-        study = run_study(
-            args.trials, storage=storage, study_name=args.study_name, intervals=args.intervals,
-            seed=args.seed, base=config, callbacks=[_print_trial], executor=executor,
-        )
-    try:
-        report = best_report(study)
-    except ValueError as exc:
-        print(f"selfex calibrate: {exc}", file=sys.stderr)
-        return 1
-    report["storage"] = args.storage
-    print()
-    print(format_report(report))
+    if args.evaluate:
+        with executor or nullcontext():  # an executor stops its workers on Ctrl-C
+            report = evaluate(config, args.intervals, args.conditions, args.seed, args.sensitivity, args.vary,
+                              executor=executor)
+        print(format_evaluation(report))
+    else:
+        storage = open_storage(args.storage, must_hold=args.study_name if args.trials == 0 else None)
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+        with executor or nullcontext():
+            study = run_study(
+                args.trials, storage=storage, study_name=args.study_name, intervals=args.intervals,
+                seed=args.seed, base=config, callbacks=[_print_trial], conditions=args.conditions,
+                executor=executor,
+            )
+        try:
+            report = best_report(study)
+        except ValueError as exc:
+            print(f"selfex calibrate: {exc}", file=sys.stderr)
+            return 1
+        report["storage"] = args.storage
+        print()
+        print(format_report(report))
     if args.json is not None:
         write_json(args.json, report)
         print(f"wrote {args.json}")

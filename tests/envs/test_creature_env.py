@@ -159,8 +159,8 @@ def test_observation_bounds_are_finite_and_observations_are_clipped_to_them():
     np.testing.assert_array_equal(space.low, -space.high)
     assert np.all(np.isfinite(env.state_space.low)) and env.state_space.shape == (3 * 13 + 1,)
     env.reset(seed=0)
-    env.data.qpos[2] = 1000.0  # far above the arena, flying along +x at 50 edges/s
-    env.data.qvel[0] = 50.0
+    env.data.qpos.reshape(3, 7)[:, 2] = 1000.0  # every free cube far above the arena, flying along +x at 50 edges/s
+    env.data.qvel.reshape(3, 6)[:, 0] = 50.0
     observations, *_ = env.step(zero_actions(env))
     obs = observations["unit_0"]
     assert obs[6] == reach and obs[7] == 10.0  # clipped to the bounds
@@ -201,9 +201,11 @@ def test_state_is_the_whole_creature():
 
 def test_force_in_the_cube_frame_moves_a_rotated_cube_the_right_way():
     """A rotated creature pushed along its own +X moves along the rotated axis in the world."""
-    env = creature_v0.parallel_env(n_units=2, friction=0.05, force_scale=20.0)
+    env = creature_v0.parallel_env(n_units=2, friction=0.05, floor_friction=0.05, force_scale=20.0)
     env.reset(seed=0)
-    env.data.qpos[3:7] = [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]  # 90° about the vertical
+    cubes = env.data.qpos.reshape(2, 7)  # one free joint per cube: position, then quaternion
+    cubes[:, :2] = np.column_stack([-cubes[:, 1], cubes[:, 0]])  # the whole chain turned 90° about the vertical
+    cubes[:, 3:] = [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]
     mujoco.mj_forward(env.model, env.data)
     start = env.data.xpos[1:].copy()
     env.step({a: np.array([1, 0, 0], np.float32) for a in env.agents})  # paper +X
