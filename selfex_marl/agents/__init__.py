@@ -6,12 +6,7 @@ from selfex_marl.agents import repertoire_store
 from selfex_marl.agents.antibody import ORIGIN_ALPHA, ORIGIN_BETA, Repertoire
 from selfex_marl.agents.config import ENVIRONMENT_TERMS, EnvironmentTerm, SelfExConfig
 from selfex_marl.agents.controller import ControllerFactory, UnitAgent, unit_rng
-from selfex_marl.agents.lymphnode import (
-    EdgeCounters,
-    Feedback,
-    Lymphnode,
-    PairCounters,
-)
+from selfex_marl.agents.lymphnode import Feedback, Lymphnode
 from selfex_marl.agents.registry import ENTRY_POINT_GROUP, resolve_controller
 from selfex_marl.agents.seeding import PatternRecords, seed_repertoire
 
@@ -21,11 +16,9 @@ __all__ = [
     "ORIGIN_ALPHA",
     "ORIGIN_BETA",
     "ControllerFactory",
-    "EdgeCounters",
     "EnvironmentTerm",
     "Feedback",
     "Lymphnode",
-    "PairCounters",
     "PatternRecords",
     "Repertoire",
     "SelfExConfig",

@@ -33,10 +33,11 @@ If its L1 norm ``|mx|+|my|+|mz|`` exceeds 1 it is scaled down to norm 1 (the pap
 ``M_g <= 1``); ``infos[agent]["applied_force"]`` is the force actually applied.
 A force of 1 is ``force_scale`` newtons.
 
-Reward (per agent, per step): eq. 1(b)'s fitness of the step, ``ΔS / (1 + EnC)``, with
-``ΔS`` the cube's displacement during the phase (``config.reward``: ``"paper"``, the
-Euclidean one; ``"planar"``, on the ground plane only) and ``EnC`` its energy (L1 norm of
-the applied force) in the phase.
+Reward (per agent): eq. 1(b)'s fitness of the interval, ``ΔS / (1 + EnC)``, paid at the
+interval's N step (0 at a P step), with ``ΔS`` the cube's displacement from the
+interval's start to its end (``config.reward``: ``"paper"``, the Euclidean one;
+``"planar"``, on the ground plane only) and ``EnC`` its energy over the interval (P + N,
+in [0, 2]). A move that is undone within the interval (a hop, a rocking) earns nothing.
 
 Infos (per agent): ``phase`` ("P"/"N") and ``interval`` of the step just taken,
 ``energy`` (this phase), ``applied_force``; after each N step also ``delta_s`` (the
@@ -56,6 +57,7 @@ Rendering: ``render_fps`` is one frame per step at simulated speed, ``2 / t_eval
 
 from __future__ import annotations
 
+import reprlib
 from typing import Any, Callable, Mapping
 
 import mujoco
@@ -68,6 +70,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import build_model, unit_name
 from selfex_marl.envs.frames import ground_xz
 from selfex_marl.envs.rendering import FrameRenderer, HumanViewer
+from selfex_marl.envs.scale_friction import ScaleFriction
 from selfex_marl.observation import (
     ANGULAR_VELOCITY,
     ANGULAR_VELOCITY_LIMIT,
@@ -143,6 +146,9 @@ class CreatureEnv(ParallelEnv):
         self._viewer: HumanViewer | None = None
         self._substep_hook: Callable[[mujoco.MjData], None] | None = None
         self._substep_every = 1
+        self._scale_friction = (
+            ScaleFriction(self.model, self.config, self._body_ids) if self.config.scale_friction > 0 else None
+        )
 
     # -- PettingZoo API -------------------------------------------------------------
 
@@ -198,7 +204,6 @@ class CreatureEnv(ParallelEnv):
             raise RuntimeError("step() called on a finished episode; call reset() first")
         forces = self._validated_forces(actions)
         phase, interval = self._step_count % 2, self._step_count // 2
-        start = self.unit_positions()
         try:
             perturbations, error = self._simulate(forces)
         except BaseException:  # e.g. Ctrl-C between two chunks: the phase is half run
@@ -210,7 +215,7 @@ class CreatureEnv(ParallelEnv):
         self._observations = self._read_observations(self.clock)
         end = self.unit_positions()
         energy = np.abs(forces).sum(axis=1)
-        rewards = self._rewards(start, end, energy)
+        rewards = self._rewards(phase, end, energy)
         infos = self._infos(phase, interval, forces, energy, end, perturbations)
         if phase == 1:
             self._interval_start = end
@@ -303,14 +308,20 @@ class CreatureEnv(ParallelEnv):
         perturbations = self._simulate_phase()
         return perturbations, self._physics_error(warnings_before, phase_start)
 
-    def _rewards(self, start: NDArray[np.float64], end: NDArray[np.float64],
-                 energy: NDArray[np.float64]) -> dict[str, float]:
-        """Each agent's fitness of the step, ``ΔS_phase / (1 + EnC_phase)`` (eq. 1(b)), ΔS as ``config.reward`` says."""
+    def _rewards(self, phase: int, end: NDArray[np.float64], energy: NDArray[np.float64]) -> dict[str, float]:
+        """Each agent's eq. 1(b) fitness of the interval, ``ΔS / (1 + EnC)``, paid at its N step; 0 at a P step.
+
+        ``ΔS`` from the interval's start to its end, as ``config.reward`` says (Euclidean or
+        on the ground plane), ``EnC`` the unit's energy over the interval (P + N).
+        """
+        if phase == 0:
+            return {a: 0.0 for a in self.agents}
+        start = self._interval_start
         if self.config.reward == "planar":  # ground-plane displacement: lifting off earns nothing
             moved = np.linalg.norm(ground_xz(end) - ground_xz(start), axis=1)
         else:  # "paper": the Euclidean ΔS
             moved = np.linalg.norm(end - start, axis=1)
-        fitness = moved / (1.0 + energy)  # eq. 1(b), per step
+        fitness = moved / (1.0 + self._phase_energy + energy)  # eq. 1(b), over the interval
         return {a: float(fitness[self._index[a]]) for a in self.agents}
 
     def _infos(self, phase: int, interval: int, forces: NDArray[np.float64], energy: NDArray[np.float64],
@@ -356,7 +367,7 @@ class CreatureEnv(ParallelEnv):
         impulse = cfg.perturbation_strength * direction / np.linalg.norm(direction)
         body = self._body_ids[unit]
         self.data.xfrc_applied[body, 3:] = impulse / cfg.timestep  # an angular impulse over one step
-        mujoco.mj_step(self.model, self.data)
+        self._physics_steps(1)
         self.data.xfrc_applied[body, 3:] = 0.0
         self._advance(steps - 1)
         return {unit: impulse}
@@ -372,10 +383,17 @@ class CreatureEnv(ParallelEnv):
         done = 0
         while done < steps:
             chunk = min(CHUNK_STEPS, every - done % every, steps - done)
-            mujoco.mj_step(self.model, self.data, nstep=chunk)
+            self._physics_steps(chunk)
             done += chunk
             if self._substep_hook is not None and done % every == 0 and done < steps:
                 self._substep_hook(self.data)  # the phase's end is the step's own observation
+
+    def _physics_steps(self, nstep: int) -> None:
+        """The one call that advances the physics: ``mj_step``, with the scale friction if on."""
+        if self._scale_friction is None:
+            mujoco.mj_step(self.model, self.data, nstep=nstep)
+        else:
+            self._scale_friction.step(self.model, self.data, nstep)
 
     def _instability_warnings(self) -> int:
         """Counts MuJoCo's warnings that it reset an unstable simulation."""
@@ -406,8 +424,8 @@ class CreatureEnv(ParallelEnv):
             mujoco.mj_kinematics(self.model, self.data)
             mujoco.mj_comPos(self.model, self.data)
         ids = self._body_ids
-        root = self.model.body_rootid[ids[0]]  # the chain is one tree: its subtree is the creature
-        return self.data.xpos[ids].copy(), self.data.xquat[ids].copy(), self.data.subtree_com[root].copy()
+        # the world's subtree holds every cube (free bodies of the world), the only massive bodies
+        return self.data.xpos[ids].copy(), self.data.xquat[ids].copy(), self.data.subtree_com[0].copy()
 
     def _read_observations(self, clock: float) -> NDArray[np.float64]:
         mujoco.mj_forward(self.model, self.data)  # mj_step leaves xpos/cvel one step behind qpos
@@ -446,7 +464,7 @@ def _real_vector(agent: str, action: Any) -> NDArray[np.float64]:
         raise ValueError(f"action for {agent!r} is not an array of numbers: {exc}") from None
     if array.dtype.kind not in "biuf":
         raise ValueError(f"action for {agent!r} must hold real numbers (bool, int or float), "
-                         f"got dtype {array.dtype}: {action!r}")
+                         f"got dtype {array.dtype}: {reprlib.repr(action)}")
     if array.shape != (3,):
         raise ValueError(f"action for {agent!r} has shape {array.shape}; expected (3,)")
     with np.errstate(over="ignore"):  # a float128 beyond float64's range becomes inf: refused below
@@ -477,12 +495,12 @@ def limit_l1(forces: NDArray[np.float64]) -> NDArray[np.float64]:
 def observation_bounds(config: CreatureConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The observation space's finite bounds (low, high), shape (14,); observations are clipped to them.
 
-    Quaternion and clock in [-1, 1]; each position coordinate within ``arena_size / 2``
+    Quaternion and clock in [-1, 1]; each position coordinate within ``arena_half``
     plus the chain's length (inside the walls, or standing up, it never gets there);
     velocities within :data:`LINEAR_VELOCITY_LIMIT` cube edges per second and
     :data:`ANGULAR_VELOCITY_LIMIT` rad/s.
     """
-    reach = config.arena_size / 2 + config.n_units * (config.cube_edge + config.gap)
+    reach = config.arena_half + config.n_units * (config.cube_edge + config.gap)
     high = np.empty(OBS_SIZE)
     high[ORIENTATION] = 1.0
     high[POSITION] = reach

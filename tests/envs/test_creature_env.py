@@ -159,8 +159,8 @@ def test_observation_bounds_are_finite_and_observations_are_clipped_to_them():
     np.testing.assert_array_equal(space.low, -space.high)
     assert np.all(np.isfinite(env.state_space.low)) and env.state_space.shape == (3 * 13 + 1,)
     env.reset(seed=0)
-    env.data.qpos[2] = 1000.0  # far above the arena, flying along +x at 50 edges/s
-    env.data.qvel[0] = 50.0
+    env.data.qpos.reshape(3, 7)[:, 2] = 1000.0  # every free cube far above the arena, flying along +x at 50 edges/s
+    env.data.qvel.reshape(3, 6)[:, 0] = 50.0
     observations, *_ = env.step(zero_actions(env))
     obs = observations["unit_0"]
     assert obs[6] == reach and obs[7] == 10.0  # clipped to the bounds
@@ -201,9 +201,11 @@ def test_state_is_the_whole_creature():
 
 def test_force_in_the_cube_frame_moves_a_rotated_cube_the_right_way():
     """A rotated creature pushed along its own +X moves along the rotated axis in the world."""
-    env = creature_v0.parallel_env(n_units=2, friction=0.05, force_scale=20.0)
+    env = creature_v0.parallel_env(n_units=2, friction=0.05, floor_friction=0.05, force_scale=20.0)
     env.reset(seed=0)
-    env.data.qpos[3:7] = [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]  # 90° about the vertical
+    cubes = env.data.qpos.reshape(2, 7)  # one free joint per cube: position, then quaternion
+    cubes[:, :2] = np.column_stack([-cubes[:, 1], cubes[:, 0]])  # the whole chain turned 90° about the vertical
+    cubes[:, 3:] = [np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)]
     mujoco.mj_forward(env.model, env.data)
     start = env.data.xpos[1:].copy()
     env.step({a: np.array([1, 0, 0], np.float32) for a in env.agents})  # paper +X
@@ -236,15 +238,18 @@ def test_l1_norm_above_one_is_scaled_down_and_reported():
     np.testing.assert_allclose(env.data.ctrl[:3], [0.5, 0.5, 0.0])
 
 
-def test_reward_is_the_fitness_of_the_step():
+def test_reward_is_the_fitness_of_the_interval_paid_at_its_n_step():
     env = creature_v0.parallel_env(n_units=3)
     env.reset(seed=0)
-    start = env.data.xpos[1:].copy()
-    forces = pattern_actions("Type1", 3)
-    _, rewards, _, _, infos = env.step({a: forces[i, 0] for i, a in enumerate(env.agents)})
-    moved = np.linalg.norm(env.data.xpos[1:] - start, axis=1)
+    start = env.unit_positions()
+    forces = pattern_actions("Type5", 3)
+    _, p_rewards, _, _, _ = env.step({a: forces[i, 0] for i, a in enumerate(env.agents)})
+    assert p_rewards == {a: 0.0 for a in env.possible_agents}
+    _, rewards, _, _, infos = env.step({a: forces[i, 1] for i, a in enumerate(env.agents)})
+    moved = np.linalg.norm(env.unit_positions() - start, axis=1)
     for i, agent in enumerate(env.possible_agents):
-        assert rewards[agent] == pytest.approx(moved[i] / (1 + infos[agent]["energy"]))  # eq. 1(b)
+        expected = moved[i] / (1 + infos[agent]["interval_energy"])  # eq. 1(b), by hand
+        assert rewards[agent] == pytest.approx(expected, rel=1e-12) and expected > 0.005
 
 
 def test_delta_s_is_the_distance_from_the_intervals_start_to_its_end():
@@ -278,13 +283,30 @@ def test_planar_reward_pays_nothing_for_lifting_off():
         env = creature_v0.parallel_env(n_units=2, force_scale=30.0, reward=reward)
         env.reset(seed=0)
         start = env.unit_positions()
+        env.step(lift)
         _, rewards[reward], _, _, infos = env.step(lift)
         moved = env.unit_positions() - start
         expected = {"paper": np.linalg.norm(moved, axis=1), "planar": np.linalg.norm(moved[:, :2], axis=1)}[reward]
         for i, agent in enumerate(env.possible_agents):
-            assert rewards[reward][agent] == pytest.approx(expected[i] / (1 + infos[agent]["energy"]))
-    assert all(rewards["paper"][a] > 0.5 for a in rewards["paper"])  # it rose by more than an edge
+            assert rewards[reward][agent] == pytest.approx(expected[i] / (1 + infos[agent]["interval_energy"]))
+    assert all(rewards["paper"][a] > 0.5 for a in rewards["paper"])  # it rose by more than 1.5 edges
     assert all(rewards["planar"][a] < 0.05 * rewards["paper"][a] for a in rewards["paper"])
+
+
+def test_a_move_undone_within_the_interval_earns_nothing():
+    """A hop (up in P, back down in N) pays the per-phase displacement twice; eq. 1(b) pays its ΔS."""
+    env = creature_v0.parallel_env(n_units=2, force_scale=30.0)
+    env.reset(seed=0)
+    start = env.unit_positions()
+    env.step({a: np.array([0, 1, 0], np.float32) for a in env.agents})
+    high = env.unit_positions()
+    _, rewards, _, _, infos = env.step({a: np.zeros(3, np.float32) for a in env.agents})  # falls back
+    end = env.unit_positions()
+    for i, agent in enumerate(env.possible_agents):
+        up, down = np.linalg.norm(high[i] - start[i]), np.linalg.norm(end[i] - high[i])
+        assert up > 1.0 and down > 0.3 * up  # it rose, and fell back part of the way
+        assert rewards[agent] == pytest.approx(infos[agent]["delta_s"] / 2)  # EnC = 1: only the net ΔS pays
+        assert rewards[agent] < 0.5 * (up / 2 + down)  # what paying each phase's displacement would give
 
 
 def test_planar_reward_keeps_the_papers_delta_s_in_infos():
