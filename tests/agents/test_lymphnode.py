@@ -250,14 +250,22 @@ def test_signals_carry_feedback_of_the_selected() -> None:
     assert to_c.receiver == "unit_2" and isinstance(to_c, Suppression)
 
 
-def test_affinities_after_one_interval_by_hand() -> None:
+def signalled_hand_chain() -> list[Lymphnode]:
+    """:func:`hand_chain` after interval 0's signals.
+
+    A: ΔS_o 0.375 vs 0.25 -> s = +1, δ = 0.125; B: 0.25 vs 0.5 -> −1, 0.25; C: 0.625 vs 0.125 -> +1, 0.5.
+    """
     a, b, c = hand_chain()
-    # A: ΔS_o 0.375 vs 0.25 -> s = +1, δ = 0.125; B: 0.25 vs 0.5 -> −1, 0.25; C: 0.625 vs 0.125 -> +1, 0.5
     for node, observed in zip((a, b, c), (0.375, 0.25, 0.625)):
         node.evaluate(observed)
     signals = by_bytes(a.signals(0) + b.signals(0) + c.signals(0))
     for node in (a, b, c):
         node.receive_signals([m for m in signals if m.receiver == node.agent_id])
+    return [a, b, c]
+
+
+def test_affinities_after_one_interval_by_hand() -> None:
+    a, b, c = signalled_hand_chain()
 
     # one pair event per pair (T = 1): r = 1 · (1 + δ) in the raised direction, 0 in the other
     # internal A: x = 0 with 1 and 2; s = +1 -> 1 and 2 raise towards 0
@@ -314,12 +322,7 @@ def test_affinities_after_a_positive_and_a_negative_event_by_hand() -> None:
 
 
 def test_affinity_readings_are_new_arrays() -> None:
-    a, b, c = hand_chain()
-    for node, observed in zip((a, b, c), (0.375, 0.25, 0.625)):
-        node.evaluate(observed)
-    signals = by_bytes(a.signals(0) + b.signals(0) + c.signals(0))
-    for node in (a, b, c):
-        node.receive_signals([m for m in signals if m.receiver == node.agent_id])
+    _, b, _ = signalled_hand_chain()
     for read in (b.affinities, lambda: b.affinities_towards("unit_2"), lambda: b.affinities_from("unit_0")):
         first = read()
         kept = first.copy()
