@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import textwrap
@@ -70,6 +71,17 @@ def check_distinct_outputs(outputs: Mapping[str, str | os.PathLike | None]) -> N
         if identity in seen:
             raise ValueError(f"{seen[identity]} and {option} name the same file {str(path)!r}: one would be lost")
         seen[identity] = option
+
+
+def json_object(text: str) -> dict:
+    """An argparse ``type``: a JSON object (``--controller-config '{"coupling": 0.5}'``)."""
+    try:
+        value = json.loads(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"must be a JSON object, got {text!r}: {exc}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"must be a JSON object, got {type(value).__name__} {text!r}")
+    return value
 
 
 def plain(text: str, width: int = 88) -> str:

@@ -1,4 +1,4 @@
-"""``selfex run``: one episode of SelfEx or of a pattern, measured interval by interval."""
+"""``selfex run``: one episode of a controller (SelfEx, a pattern, or your own), measured interval by interval."""
 
 from __future__ import annotations
 
@@ -7,17 +7,19 @@ import contextlib
 from dataclasses import replace
 from pathlib import Path
 
+from selfex_marl.agents.registry import resolve_controller
 from selfex_marl.cli.arguments import (
     add_cache_dir,
     add_command,
     check_distinct_outputs,
+    json_object,
     non_negative_int,
     path_argument,
     positive_int,
 )
 from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.faults import check_faults, parse_fault
-from selfex_marl.distributed.process_pool import run_episode_tcp
+from selfex_marl.distributed.process_pool import run_controller_tcp, selfex_tcp_config
 from selfex_marl.envs.creature_model import unit_name
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.runtime import CONTROLLERS, EpisodeObserver, EpisodeResult, run_episode
@@ -42,26 +44,36 @@ def write_messages(path: str | Path, result: EpisodeResult) -> None:
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``run`` command."""
     parser = add_command(
-        subparsers, "run", summary="run one episode of SelfEx or of a pattern, measured interval by interval",
-        description="Runs one episode of SelfEx or of one of Table 1's patterns through the asyncio runner and "
-                    "prints EnC_tot and avgΔS per interval and a summary.",
+        subparsers, "run", summary="run one episode of a controller (SelfEx, a pattern, your own), measured interval "
+                                   "by interval",
+        description="Runs one episode of SelfEx, of one of Table 1's patterns, or of any controller found by name "
+                    "(docs/controllers.md) through the asyncio runner and prints EnC_tot and avgΔS per interval "
+                    "and a summary.",
         examples=["selfex run --controller selfex --intervals 50 --seed 0 --rrd out/run.rrd",
                   "selfex run --controller Type3 --intervals 20 --json out/type3.json",
+                  "selfex run --controller mypackage.controller:make_agents --controller-config '{\"gain\": 2}'",
                   "selfex run --transport tcp --inject-fault kill:unit_4@3"],
     )
-    parser.add_argument("--controller", choices=[c for c in CONTROLLERS if c != OPEN_LOOP], default="selfex",
-                        help="selfex: one SelfEx lymphnode per unit; Type1..Type5: a pre-coded pattern of Table 1")
+    parser.add_argument("--controller", metavar="NAME", default="selfex",
+                        help=f"a built-in ({', '.join(c for c in CONTROLLERS if c != OPEN_LOOP)}: one SelfEx "
+                             "lymphnode per unit, or a pattern of Table 1), an installed entry point in the group "
+                             "selfex_marl.controllers, or package.module:factory (see docs/controllers.md)")
+    parser.add_argument("--controller-config", metavar="JSON", type=json_object, default={},
+                        help="the controller's options, a JSON object (what its factory gets as config)")
     parser.add_argument("--intervals", type=positive_int, default=50,
                         help="intervals to run, each T_eval = 2 s simulated")
     parser.add_argument("--seed", type=non_negative_int, default=0,
-                        help="seeds the environment (perturbations) and SelfEx's first roulette selection")
-    parser.add_argument("--json", metavar="PATH", type=path_argument, help="write the run's summary and per-interval measures")
+                        help="seeds the environment (perturbations) and the controller (SelfEx: its first roulette "
+                             "selection)")
+    parser.add_argument("--json", metavar="PATH", type=path_argument,
+                        help="write the run's summary and per-interval measures")
     parser.add_argument("--messages", metavar="PATH", type=path_argument, help="write every message as a JSON line")
-    parser.add_argument("--rrd", metavar="PATH", type=path_argument, help="record the run for the rerun viewer (open with: rerun PATH)")
+    parser.add_argument("--rrd", metavar="PATH", type=path_argument,
+                        help="record the run for the rerun viewer (open with: rerun PATH)")
     add_cache_dir(parser)
     parser.add_argument("--transport", choices=TRANSPORTS, default="inprocess",
-                        help="inprocess: one asyncio task per agent; tcp: one OS process per lymphnode "
-                             "(SelfEx only; same result, see docs/distributed.md)")
+                        help="inprocess: one asyncio task per agent; tcp: one OS process per unit "
+                             "(same result, see docs/distributed.md)")
     parser.add_argument("--inject-fault", metavar="KIND:AGENT@INTERVAL", action="append", default=[],
                         help="tcp only, repeatable: e.g. kill:unit_4@3 kills unit_4's process at the start of "
                              "interval 3; the unit turns passive and the run goes on")
@@ -70,9 +82,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
     """Returns the faults to inject, refusing what the transport cannot do."""
-    if args.transport == "tcp" and args.controller != "selfex":
-        raise ValueError(f"--transport tcp runs SelfEx lymphnodes; {args.controller} exchanges no messages, "
-                         "run it in-process")
     if args.inject_fault and args.transport != "tcp":
         raise ValueError("--inject-fault needs --transport tcp (in-process agents share one process)")
     agents = [unit_name(i) for i in range(config.n_units)]
@@ -80,16 +89,21 @@ def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
 
 
 def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faults, **kwargs) -> EpisodeResult:
-    """Runs the episode in-process, or with one process per lymphnode (``--transport tcp``)."""
+    """Runs the episode in-process, or with one process per unit (``--transport tcp``)."""
     if args.transport == "tcp":
         kwargs.pop("repertoires")
-        return run_episode_tcp(config, repertoire_path, args.seed, faults=faults, **kwargs)
+        options = kwargs.pop("options")
+        selfex_config = kwargs.pop("selfex_config")
+        if args.controller == "selfex":
+            options = {**options, **selfex_tcp_config(repertoire_path, selfex_config)}
+        return run_controller_tcp(args.controller, config, args.seed, options, faults=faults, **kwargs)
     return run_episode(args.controller, config, args.seed, **kwargs)
 
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex run``."""
     config = replace(config, max_intervals=args.intervals)
+    resolve_controller(args.controller)  # an unknown or broken controller stops here, before anything runs
     faults = _check_transport(args, config)
     outputs = {f"--{option}": getattr(args, option) for option in ("json", "messages", "rrd")}
     check_distinct_outputs(outputs)
@@ -119,7 +133,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
                 selfex_config=args.selfex_config if args.controller == "selfex" else None,
             )))
         result = _run(
-            args, config, repertoire_path, faults, repertoires=repertoires,
+            args, config, repertoire_path, faults, repertoires=repertoires, options=args.controller_config,
             selfex_config=args.selfex_config if args.controller == "selfex" else None,
             record_messages=bool(args.messages or args.rrd), observers=observers,
         )

@@ -249,7 +249,8 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
         bus = MessageBus(["unit_0", "unit_1", "unit_2"], timeout=0.3, transport=transport)
         chain = ChainTopology(["unit_0", "unit_1", "unit_2"])
         node = Lymphnode("unit_1", pre.repertoires[1], chain, SelfExConfig(), np.random.default_rng(0))
-        agent = NetworkedSelfExAgent("unit_1", node, bus.mailbox("unit_1"), transport, silence_timeout=0.3)
+        agent = NetworkedSelfExAgent("unit_1", node, transport, silence_timeout=0.3)
+        agent.connect(bus.mailbox("unit_1"))
         observation = np.zeros(14)
         observation[0], observation[13] = 1.0, 1.0
         agent.act(observation)
