@@ -31,11 +31,19 @@ from selfex_marl.processes import die_with_parent
 
 
 
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
 def init_worker(parent: int) -> None:
     """Worker initialiser: Ctrl-C is the parent's to handle (it stops the workers), and the
-    worker dies with the parent (``parent``, its pid), even when that is SIGKILLed."""
+    worker dies with the parent (``parent``, its pid), even when that is SIGKILLed.
+
+    A worker starts with SIGINT and SIGTERM blocked (see :meth:`LocalExecutor.submit`);
+    they are unblocked here, so a ``terminate()`` sent meanwhile takes effect now.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     die_with_parent(parent)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
 
 
 def make_executor(workers: int | None = None, ray: str | None = None) -> Executor:
@@ -99,7 +107,14 @@ class LocalExecutor(Executor):
         if self._pool is None:
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
                                              initializer=init_worker, initargs=(os.getpid(),))
-        return self._pool.submit(fn, *args)
+        # submit may spawn a worker and write its start-up data down a pipe: a Ctrl-C or
+        # SIGTERM in the middle would cut that write and the half-started worker would die
+        # with an EOFError traceback. Both wait until the submit is done.
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+        try:
+            return self._pool.submit(fn, *args)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
 
     def stop(self) -> None:
         pool, self._pool = self._pool, None
