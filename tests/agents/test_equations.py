@@ -225,3 +225,9 @@ def test_beta_action_takes_any_leading_shape() -> None:
     np.testing.assert_array_equal(eq.beta_action([0.1, -0.7, 0.2]), [0.0, 0.7, 0.0])
     stack = eq.beta_action([[[0.8, 0.2, 0.1], [0.3, 0.1, -0.5]], [[0.0, 0.0, 0.0], [0.0, 0.9, 0.1]]])
     np.testing.assert_array_equal(stack, [[[-0.8, 0.0, 0.0], [0.0, 0.0, 0.5]], [[0.0, 0.0, 0.0], [0.0, -0.9, 0.0]]])
+
+
+def test_tied_at_top_is_absolute_unless_asked_relative() -> None:
+    # top 2, tolerance 0.5: absolute bound 1.5 leaves 1.2 out; relative bound 2 − 0.5·2 = 1 takes it in
+    np.testing.assert_array_equal(eq.tied_at_top([2.0, 1.2], 0.5), [0])
+    np.testing.assert_array_equal(eq.tied_at_top([2.0, 1.2], 0.5, relative=True), [0, 1])
