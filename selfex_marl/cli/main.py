@@ -9,7 +9,18 @@ from collections.abc import Sequence
 from dataclasses import fields
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.cli import baselines, calibrate, demo, pre_experiment, reproduce, run, search, upper_bound, walls
+from selfex_marl.cli import (
+    baselines,
+    calibrate,
+    check_decentralised,
+    demo,
+    pre_experiment,
+    reproduce,
+    run,
+    search,
+    upper_bound,
+    walls,
+)
 from selfex_marl.cli.arguments import HelpFormatter, plain
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.processes import exit_status, sigterm_as_interrupt
@@ -19,7 +30,7 @@ DESCRIPTION = ("A chain of cubes in MuJoCo driven by SelfEx, the decentralised i
                "Start with: selfex demo.")
 """What ``selfex --help`` says first."""
 
-COMMANDS = (demo, baselines, run, pre_experiment, calibrate, reproduce, search, upper_bound, walls)
+COMMANDS = (demo, baselines, run, check_decentralised, pre_experiment, calibrate, reproduce, search, upper_bound, walls)
 """Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""
 
 

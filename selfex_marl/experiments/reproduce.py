@@ -45,6 +45,7 @@ from selfex_marl.experiments.reproduce_runs import (
     PATTERN_ROWS,
     SELFEX_ROW,
     TABLE,
+    Row,
     UPPER_BOUND_ROW,
     RunSpec,
     load_record,
@@ -103,11 +104,13 @@ def run_all(todo: list[tuple[RunSpec, Path]], executor: Executor, cache_dir: Pat
 
 def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
            specs: list[RunSpec], records: dict[str, dict[str, Any]], pre: Any,
-           bound: dict[str, Any] | None = None, runs_dir: Path | None = None) -> dict[str, Any]:
+           bound: dict[str, Any] | None = None, runs_dir: Path | None = None,
+           extra: tuple[Row, ...] = ()) -> dict[str, Any]:
     """Writes the tables and figures from the records; returns the summary (without timings).
 
     ``bound``: the offline search's result (:func:`upper_bound.search`); its best run file
-    under ``runs_dir`` becomes Table 2's upper-bound row.
+    under ``runs_dir`` becomes Table 2's upper-bound row. ``extra``: the rows of other
+    controllers (``selfex reproduce --controller NAME``).
 
     ``args`` holds the options ``runs``, ``intervals``, ``long_intervals``, ``workers`` and
     ``stuck_threshold`` (the ``selfex reproduce`` options).
@@ -133,14 +136,14 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
         "SelfExConfig": ", ".join(f"`{k}={v}`" for k, v in asdict(selfex).items()),
     }
     header = tables.header_lines(config, settings)
-    stats = tables.build_tables(by_label, edge)
+    stats = tables.build_tables(by_label, edge, extra)
     tables.write_table2(out, stats, header)
 
     long_order = [SELFEX_ROW.label, *(row.label for row in PATTERN_ROWS)]
     obstacle_rows = [tables.obstacle_stats(long_runs[label], edge, args.stuck_threshold)
                      for label in long_order if label in long_runs]
     write_text(out / "obstacles.md",
-                      tables.format_obstacles(obstacle_rows, args.stuck_threshold, config.arena_size, header))
+                      tables.format_obstacles(obstacle_rows, args.stuck_threshold, config.arena_side, header))
 
     written = []
     selfex_runs = by_label.get(SELFEX_ROW.label, [])
@@ -149,11 +152,11 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
         written.append(figures.figure5(out / "figure5.png", patterns, selfex_runs[0], edge).name)
         written.append(figures.figure7(out / "figure7.png", selfex_runs, patterns).name)
     if SELFEX_ROW.label in long_runs:
-        written.append(figures.figure6(out / "figure6.png", long_runs[SELFEX_ROW.label], config.arena_size, edge).name)
+        written.append(figures.figure6(out / "figure6.png", long_runs[SELFEX_ROW.label], config.arena_side, edge).name)
     if long_runs:
         written.append(figures.figure6_all(out / "figure6_all.png", [long_runs[label] for label in long_order
                                                                     if label in long_runs],
-                                           config.arena_size, edge).name)
+                                           config.arena_side, edge).name)
     return {
         "physics": asdict(config), "selfex": asdict(selfex),
         "settings": {"runs": args.runs, "intervals": args.intervals, "long_intervals": args.long_intervals,

@@ -43,7 +43,7 @@ from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.contacts import WallContacts
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import WALLS, unit_name
-from selfex_marl.messaging.messages import Message, Stimulation
+from selfex_marl.messaging.messages import Message, Stimulation, Suppression
 from selfex_marl.processes import describe
 from selfex_marl.runtime import EpisodeObserver, EpisodeResult
 from selfex_marl.runtime.io import ensure_writable
@@ -54,6 +54,8 @@ from selfex_marl.telemetry.scene import log_scene, wxyz_to_xyzw
 
 STIMULATION_COLOUR = (40, 180, 70)
 SUPPRESSION_COLOUR = (220, 50, 50)
+OTHER_MESSAGE_COLOUR = (70, 130, 220)
+"""Arrows of another controller's message types (docs/controllers.md)."""
 BAR_COLOUR = (90, 160, 230)
 _FEEDBACK_COLOURS = {1: STIMULATION_COLOUR, -1: SUPPRESSION_COLOUR, 0: (150, 150, 150)}
 
@@ -150,7 +152,7 @@ def message_arrows(
     senders = np.array([index[m.sender] for m in messages], dtype=np.int64)
     receivers = np.array([index[m.receiver] for m in messages], dtype=np.int64)
     stimulation = np.array([isinstance(m, Stimulation) for m in messages], dtype=bool)
-    signal = np.array([m.round == "signal" for m in messages], dtype=bool)
+    signal = np.array([getattr(m, "round", None) == "signal" for m in messages], dtype=bool)
     start = positions[senders]
     along = positions[receivers] - start
     side = np.cross(along, up)
@@ -160,7 +162,9 @@ def message_arrows(
     shift = edge * np.where(stimulation, 0.12, 0.28)[:, None]
     origins = start + 0.2 * along + shift * side + lift * up
     vectors = 0.6 * along
-    colours = np.where(stimulation[:, None], STIMULATION_COLOUR, SUPPRESSION_COLOUR).astype(np.uint8)
+    suppression = np.array([isinstance(m, Suppression) for m in messages], dtype=bool)
+    colours = np.where(stimulation[:, None], STIMULATION_COLOUR,
+                       np.where(suppression[:, None], SUPPRESSION_COLOUR, OTHER_MESSAGE_COLOUR)).astype(np.uint8)
     return origins, vectors, colours
 
 
