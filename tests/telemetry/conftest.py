@@ -29,6 +29,7 @@ PHYSICS = CreatureConfig(  # a lively creature (strong forces, no drag) in a sma
     force_scale=20.0, friction=0.6, floor_friction=0.6, joint_damping=0.5, viscosity=0.0,
 )
 INTERVALS = 12
+SEED = 3  # with the frozen physics this seed's run has α and β mutations (seed 0's has none)
 
 
 @dataclass
@@ -117,8 +118,9 @@ def record_run(path: Path, repertoires, *, intervals: int = INTERVALS, settings:
     Poses only at step ends unless ``settings`` says otherwise, so counts are per step.
     """
     settings = settings or TelemetryConfig(pose_rate=0.0)
-    with RunRecorder(path, physics, controller=controller, seed=0, selfex_config=SELFEX, settings=settings) as recorder:
-        result = run_episode(controller, replace(physics, max_intervals=intervals), 0, selfex_config=SELFEX,
+    with RunRecorder(path, physics, controller=controller, seed=SEED, selfex_config=SELFEX,
+                     settings=settings) as recorder:
+        result = run_episode(controller, replace(physics, max_intervals=intervals), SEED, selfex_config=SELFEX,
                              repertoires=repertoires, record_messages=True, observers=[recorder, *observers])
     return result, recorder
 
