@@ -86,7 +86,8 @@ def _corrupt(offset: int, value: int) -> bytes:
     ("payload", "reason"),
     [
         (b"", "shorter than"),
-        (b"not a message at all", "shorter than"),
+        (b"not a message at all", "magic"),
+        (_signal().to_bytes()[:20], "shorter than"),
         (_signal().to_bytes()[:-1], "announces"),
         (_signal().to_bytes() + b"\x00", "announces"),
         (_amounts().to_bytes()[:-8], "announces"),
@@ -96,7 +97,8 @@ def _corrupt(offset: int, value: int) -> bytes:
         (_corrupt(5, 2), "reset flag"),
         (_signal(sender="\u00e9").to_bytes().replace("\u00e9".encode(), b"\xff\xfe"), "UTF-8"),
     ],
-    ids=["empty", "short", "truncated", "trailing", "missing-amount", "magic", "version", "round", "reset", "utf8"],
+    ids=["empty", "garbage", "short", "truncated", "trailing", "missing-amount", "magic", "version", "round", "reset",
+         "utf8"],
 )
 def test_malformed_bytes_are_refused(payload, reason):
     with pytest.raises(MessageError, match=reason):
@@ -224,3 +226,22 @@ def test_an_unknown_round_code_is_a_message_error(round_code):
     payload[4] = round_code
     with pytest.raises(MessageError, match=f"round code {round_code}"):
         message_from_bytes(bytes(payload))
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda: Stimulation(3, "u2", 0, "signal"), r"^Stimulation\.sender must be str, got 3$"),
+    (lambda: Suppression("u1", "u2", "0", "signal"), r"^Suppression\.interval must be an int, got '0'$"),
+    (lambda: Stimulation("u1", "u2", 0, "signal", reset=1), r"^Stimulation\.reset must be a bool, got 1$"),
+    (lambda: Stimulation("u1", "u2", 0, "signal", delta="a"), r"^Stimulation\.delta must be a number, got 'a'$"),
+    (lambda: Stimulation("u1", "u2", 0, "amounts", amounts=("x",)),
+     r"^Stimulation\.amounts must be a sequence of numbers, got \('x',\)$"),
+    (lambda: message_from_bytes("text"), r"^a message must be bytes, got str$"),
+    (lambda: message_from_bytes(Stimulation("\xe9", "u2", 0, "signal").to_bytes().replace(b"\xc3\xa9", b"\xff\xfe")),
+     r"^malformed Stimulation: an agent id is not UTF-8$"),
+    (lambda: message_from_dict([1]), r"^a message must be a JSON object, got list$"),
+    (lambda: message_from_dict({**Stimulation("u1", "u2", 0, "amounts").to_dict(), "amounts": 5}),
+     r"^Stimulation\.amounts must be a list of numbers$"),
+])
+def test_every_refusal_says_what_is_wrong(make, message):
+    with pytest.raises(MessageError, match=message):
+        make()
