@@ -1,9 +1,9 @@
 """``selfex calibrate``: search the physics constants against Table 2's pattern rows.
 
-The paper ran its creature in jinngine and gives none of its physics constants; SPEC §1
-asks for MuJoCo constants under which the five pre-coded patterns of Table 1 move the
-creature by about Table 2's amounts (avgΔS 0.26, 0.21, 0.21, 0.33, 0.25 cube edges per
-interval), and for a command that reproduces the search. This module is that command.
+The paper ran its creature in jinngine and gives none of its physics constants. We want
+MuJoCo constants under which the five pre-coded patterns of Table 1 move the creature by
+about Table 2's amounts (avgΔS 0.26, 0.21, 0.21, 0.33, 0.25 cube edges per interval),
+and a command that reproduces the search. This module is that command.
 
 Why optuna: it is a well-kept, widely used library for exactly this kind of black-box
 search over a few continuous constants; its TPE sampler spends the budget where the fit

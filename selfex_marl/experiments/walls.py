@@ -111,5 +111,5 @@ def write(out: Path, records: dict[str, list[dict[str, Any]]], physics: Creature
     summary = summarise(records, physics.cube_edge, threshold)
     write_text(out / "walls.md", format_markdown(summary, intervals, header))
     write_json(out / "walls.json", summary)
-    figures.paths_by_controller(out / "walls.png", records, physics.arena_size, physics.cube_edge)
+    figures.paths_by_controller(out / "walls.png", records, physics.arena_side, physics.cube_edge)
     return summary
