@@ -1,4 +1,5 @@
-"""What crosses between agents, and how: messages, the neighbour bus, socket frames (``docs/decentralisation.md``)."""
+"""What crosses between agents, and how: declared message types, the neighbour bus, socket frames
+(``docs/decentralisation.md``)."""
 
 from __future__ import annotations
 
@@ -13,20 +14,24 @@ from selfex_marl.messaging.bus import (
     TopologyError,
     Transport,
 )
+from selfex_marl.messaging.errors import MessageError
 from selfex_marl.messaging.framing import FrameDecoder, FrameError, encode_payload
 from selfex_marl.messaging.messages import (
     ROUNDS,
+    SELFEX_MESSAGES,
     Message,
-    MessageError,
     Round,
     Stimulation,
     Suppression,
     message_from_bytes,
     message_from_dict,
 )
+from selfex_marl.messaging.schema import NO_MESSAGES, MessageSet, WireMessage, message_format
 
 __all__ = [
+    "NO_MESSAGES",
     "ROUNDS",
+    "SELFEX_MESSAGES",
     "BusClosed",
     "ChainTopology",
     "DeliveryTimeout",
@@ -38,12 +43,15 @@ __all__ = [
     "Message",
     "MessageBus",
     "MessageError",
+    "MessageSet",
     "Round",
     "Stimulation",
     "Suppression",
     "TopologyError",
     "Transport",
+    "WireMessage",
     "encode_payload",
     "message_from_bytes",
+    "message_format",
     "message_from_dict",
 ]
