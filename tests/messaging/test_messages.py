@@ -229,15 +229,15 @@ def test_an_unknown_round_code_is_a_message_error(round_code):
 
 
 @pytest.mark.parametrize(("make", "message"), [
-    (lambda: Stimulation(3, "u2", 0, "signal"), r"^Stimulation\.sender and \.receiver must be str, got 3, 'u2'$"),
+    (lambda: Stimulation(3, "u2", 0, "signal"), r"^Stimulation\.sender must be str, got 3$"),
     (lambda: Suppression("u1", "u2", "0", "signal"), r"^Suppression\.interval must be an int, got '0'$"),
     (lambda: Stimulation("u1", "u2", 0, "signal", reset=1), r"^Stimulation\.reset must be a bool, got 1$"),
     (lambda: Stimulation("u1", "u2", 0, "signal", delta="a"), r"^Stimulation\.delta must be a number, got 'a'$"),
     (lambda: Stimulation("u1", "u2", 0, "amounts", amounts=("x",)),
-     r"^Stimulation\.amounts must be numbers, got \('x',\)$"),
+     r"^Stimulation\.amounts must be a sequence of numbers, got \('x',\)$"),
     (lambda: message_from_bytes("text"), r"^a message must be bytes, got str$"),
     (lambda: message_from_bytes(Stimulation("\xe9", "u2", 0, "signal").to_bytes().replace(b"\xc3\xa9", b"\xff\xfe")),
-     r"^malformed message: an agent id is not UTF-8$"),
+     r"^malformed Stimulation: an agent id is not UTF-8$"),
     (lambda: message_from_dict([1]), r"^a message must be a JSON object, got list$"),
     (lambda: message_from_dict({**Stimulation("u1", "u2", 0, "amounts").to_dict(), "amounts": 5}),
      r"^Stimulation\.amounts must be a list of numbers$"),
