@@ -1,7 +1,7 @@
 """``selfex calibrate``: search the physics constants against Table 2's pattern rows.
 
-The paper ran its creature in jinngine and gives none of its physics constants; SPEC §1
-asks for MuJoCo constants under which the five pre-coded patterns of Table 1 move the
+The paper ran its creature in jinngine and gives none of its physics constants; we need
+MuJoCo constants under which the five pre-coded patterns of Table 1 move the
 creature by about Table 2's amounts (avgΔS 0.26, 0.21, 0.21, 0.33, 0.25 cube edges per
 interval), and for a command that reproduces the search. This module is that command.
 
@@ -385,10 +385,14 @@ def make_objective(
     return objective
 
 
+_NOT_MEASURED = ("max_intervals", "reward")
+"""Config fields that do not change avgΔS: the episode length (``intervals`` sets it) and the reward."""
+
+
 def _fixed_settings(base: CreatureConfig, intervals: int, seed: int, conditions: int) -> dict[str, Any]:
     """What, besides the searched constants, determines a trial's score."""
     searched = {r.name for r in SEARCH_SPACE}
-    fixed = {k: v for k, v in asdict(base).items() if k not in searched and k != "max_intervals"}
+    fixed = {k: v for k, v in asdict(base).items() if k not in searched and k not in _NOT_MEASURED}
     return {"intervals": intervals, "seed": seed, "conditions": conditions, "config": fixed}
 
 

@@ -45,6 +45,7 @@ from selfex_marl.experiments.reproduce_runs import (
     PATTERN_ROWS,
     SELFEX_ROW,
     TABLE,
+    Row,
     UPPER_BOUND_ROW,
     RunSpec,
     load_record,
@@ -103,11 +104,13 @@ def run_all(todo: list[tuple[RunSpec, Path]], executor: Executor, cache_dir: Pat
 
 def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
            specs: list[RunSpec], records: dict[str, dict[str, Any]], pre: Any,
-           bound: dict[str, Any] | None = None, runs_dir: Path | None = None) -> dict[str, Any]:
+           bound: dict[str, Any] | None = None, runs_dir: Path | None = None,
+           extra: tuple[Row, ...] = ()) -> dict[str, Any]:
     """Writes the tables and figures from the records; returns the summary (without timings).
 
     ``bound``: the offline search's result (:func:`upper_bound.search`); its best run file
-    under ``runs_dir`` becomes Table 2's upper-bound row.
+    under ``runs_dir`` becomes Table 2's upper-bound row. ``extra``: the rows of other
+    controllers (``selfex reproduce --controller NAME``).
 
     ``args`` holds the options ``runs``, ``intervals``, ``long_intervals``, ``workers`` and
     ``stuck_threshold`` (the ``selfex reproduce`` options).
@@ -133,7 +136,7 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
         "SelfExConfig": ", ".join(f"`{k}={v}`" for k, v in asdict(selfex).items()),
     }
     header = tables.header_lines(config, settings)
-    stats = tables.build_tables(by_label, edge)
+    stats = tables.build_tables(by_label, edge, extra)
     tables.write_table2(out, stats, header)
 
     long_order = [SELFEX_ROW.label, *(row.label for row in PATTERN_ROWS)]

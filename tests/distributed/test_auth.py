@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import io
 import subprocess
-from pathlib import Path
 
 import pytest
 
-from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.distributed import auth
 from selfex_marl.distributed.process_pool import agent_command
 
@@ -37,9 +35,9 @@ def test_the_secret_travels_as_one_line_and_anything_else_is_refused():
 
 
 def test_an_agent_process_without_the_secret_exits_2_naming_it(tmp_path):
-    command = agent_command("unit_0", 0, env_port=9, repertoire_path=Path(tmp_path / "r.npz"), seed=0,
-                            selfex_config=SelfExConfig(), record=False, neighbour_timeout=1.0, connect_timeout=1.0,
-                            idle_timeout=1.0, max_frame=1 << 16)
+    command = agent_command("unit_0", 0, env_port=9, agents=["unit_0", "unit_1"], controller="selfex",
+                            config={"repertoires": str(tmp_path / "r.npz")}, seed=0, record=False,
+                            neighbour_timeout=1.0, connect_timeout=1.0, idle_timeout=1.0, max_frame=1 << 16)
     assert "--secret" not in " ".join(command) and SECRET.hex() not in " ".join(command)
     result = subprocess.run(command, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "unit_0: no run secret on standard input" in result.stderr
