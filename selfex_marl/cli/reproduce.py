@@ -29,7 +29,9 @@ from selfex_marl.experiments.reproduce import (
 )
 from selfex_marl.experiments.reproduce_runs import (
     CODE_PATHS,
+    Row,
     RunSpec,
+    extra_rows,
     load_record,
     plan_runs,
 )
@@ -56,6 +58,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="runs of the offline CMA-ES search for Table 2's upper-bound row (0: no row)")
     add_cache_dir(parser)
     parser.add_argument("--out", type=path_argument, required=True, help="output folder (created if missing)")
+    parser.add_argument("--controller", metavar="NAME", action="append", default=[],
+                        help="repeatable: an extra row for another controller (an entry point or "
+                             "package.module:factory), run over the SelfEx seeds; see docs/controllers.md")
     parser.set_defaults(handler=main)
 
 
@@ -78,20 +83,23 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         BlockingIOError: another ``selfex reproduce`` holds ``--out``'s lock.
     """
     validate(args)
+    extra = extra_rows(args.controller)
     out: Path = args.out
     runs_dir = prepare_out(out)
     with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}"):
         remove_stale(runs_dir)
-        return _reproduce(args, config, out, runs_dir)
+        return _reproduce(args, config, out, runs_dir, extra)
 
 
-def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs_dir: Path) -> int:
+def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs_dir: Path,
+               extra: tuple[Row, ...]) -> int:
     started = time.perf_counter()
     selfex = args.selfex_config  # ``selfex --selfex FIELD=VALUE``
     pre = run_pre_experiment(config, selfex, cache_dir=args.cache_dir)
     print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
 
-    specs = plan_runs(config, selfex, args.runs, args.intervals, args.long_intervals, pre.key, code_digest(CODE_PATHS))
+    specs = plan_runs(config, selfex, args.runs, args.intervals, args.long_intervals, pre.key, code_digest(CODE_PATHS),
+                      extra)
     records: dict[str, dict[str, Any]] = {}
     todo: list[tuple[RunSpec, Path]] = []
     for spec in specs:
@@ -121,7 +129,7 @@ def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs
         return exit_status(interrupt)
     records.update(computed)
 
-    summary = report(out, config, selfex, args, specs, records, pre, bound, runs_dir)
+    summary = report(out, config, selfex, args, specs, records, pre, bound, runs_dir, extra)
     summary.update({
         "wall_seconds": round(time.perf_counter() - started, 1), "runs_reused": reused,
         "runs_computed": len(computed), "errors": errors,

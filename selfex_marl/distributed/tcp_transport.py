@@ -12,7 +12,7 @@ naming the caller; a connection that does not send one within ``handshake_timeou
 names an agent that is not an expected neighbour, is refused and closed.
 
 On a link (a :class:`~selfex_marl.distributed.connection.FrameConnection`), each frame is
-decoded with :func:`~selfex_marl.messaging.messages.message_from_bytes` as it arrives and
+decoded with its :class:`~selfex_marl.messaging.schema.MessageSet` as it arrives and
 put into the agent's inbox. A payload that is not a message, or a message with a sender
 or receiver other than the link's, is refused (logged in :attr:`TcpTransport.errors`) and
 the link goes on; an oversized frame leaves the stream inside a frame, so the link is
@@ -40,7 +40,8 @@ from selfex_marl.distributed.connection import (
 from selfex_marl.distributed.wire import PeerHello, decode_peer_hello, encode
 from selfex_marl.messaging.bus import BusClosed, Inbox, TopologyError
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, encode_payload
-from selfex_marl.messaging.messages import Message, MessageError, message_from_bytes
+from selfex_marl.messaging.messages import SELFEX_MESSAGES, Message, MessageError
+from selfex_marl.messaging.schema import MessageSet
 
 HOST = "127.0.0.1"
 
@@ -56,6 +57,7 @@ class TcpTransport:
         agent: id of the agent that lives in this process.
         secret: the run's secret (:mod:`~selfex_marl.distributed.auth`): a neighbour link is
             made only with its proof, both ways round.
+        messages: the controller's message types: a frame of any other type is refused.
         max_frame: largest accepted payload, in bytes.
         handshake_timeout: seconds a new connection has to send its ``PeerHello`` (and,
             if it calls before this agent knows its neighbours, to be accepted).
@@ -65,8 +67,9 @@ class TcpTransport:
     """
 
     def __init__(
-        self, agent: str, secret: bytes, *, max_frame: int = DEFAULT_MAX_SIZE, handshake_timeout: float = 5.0,
-        idle_timeout: float = 300.0, record: bool = False, log: Callable[[str], None] = stderr_line,
+        self, agent: str, secret: bytes, *, messages: MessageSet = SELFEX_MESSAGES,
+        max_frame: int = DEFAULT_MAX_SIZE, handshake_timeout: float = 5.0, idle_timeout: float = 300.0,
+        record: bool = False, log: Callable[[str], None] = stderr_line,
     ) -> None:
         self.agent = agent
         self._secret = secret
@@ -77,7 +80,8 @@ class TcpTransport:
         self.errors = self._refuse.lines
         """Every refused connection or frame, and every lost link, as text."""
         self._record = record
-        self._inbox = Inbox(agent)
+        self._messages = messages
+        self._inbox = Inbox(agent, messages)
         self._links: dict[str, FrameConnection] = {}
         self._expected: dict[str, asyncio.Future[None]] | None = None  # None until connect() knows them
         self._early: list[tuple[FrameConnection, PeerHello, Callable[[str], None]]] = []  # before connect()
@@ -239,7 +243,7 @@ class TcpTransport:
     def _on_message(self, neighbour: str, payload: bytes) -> None:
         """Puts one frame from ``neighbour`` into the inbox, or refuses it (the link goes on)."""
         try:
-            message = message_from_bytes(payload)
+            message = self._messages.from_bytes(payload)
             if message.sender != neighbour or message.receiver != self.agent:
                 raise MessageError(
                     f"a {message.TYPE} from {message.sender} to {message.receiver} on the link "
