@@ -127,6 +127,10 @@ class LocalExecutor(Executor):
             process.terminate()
         for process in processes:
             process.join(timeout=10)
+        # The pool's manager thread notices the dead workers and closes its wake-up pipe;
+        # joining it here keeps that from racing Python's exit hook for the pool, which
+        # otherwise may write to the closing pipe ("OSError: Bad file descriptor" at exit).
+        pool.shutdown(wait=True)
 
     def close(self) -> None:
         pool, self._pool = self._pool, None
