@@ -25,6 +25,7 @@ def quoted() -> dict[str, list[str]]:
     search, holdout, target = best["search"], best["holdout"], best["target"]
     default = search["default"]["holdout"]
     bound = _json("upper_bound.json")["best"]
+    walls = _json("walls/walls.json")
     verdict = [
         f"{search['trials']} trials",
         f"{holdout['energy_mean']:.2f}", f"{holdout['avg_delta_s_mean']:.3f}",
@@ -32,7 +33,9 @@ def quoted() -> dict[str, list[str]]:
     ]
     return {
         "docs/selfex.md": [*verdict, f"{default['energy_mean']:.2f}", f"{default['avg_delta_s_mean']:.3f}",
-                           f"{target['best_pattern_avg_delta_s']:.3f}", f"{target['energy_limit']:.2f}"],
+                           f"{target['best_pattern_avg_delta_s']:.3f}", f"{target['energy_limit']:.2f}",
+                           f"{walls['means']['Type2']['stuck_intervals']:.0f} stuck intervals",
+                           f"{walls['means']['SelfEx default']['visits']:.0f} visits"],
         "README.md": verdict,
         "docs/reproduction.md": [f"{bound['avg_delta_s']:.3f}", f"{holdout['avg_delta_s_mean']:.3f}"],
     }
