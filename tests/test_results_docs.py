@@ -37,8 +37,18 @@ def quoted() -> dict[str, list[str]]:
                            f"{walls['means']['Type2']['stuck_intervals']:.0f} stuck intervals",
                            f"{walls['means']['SelfEx default']['visits']:.0f} visits"],
         "README.md": verdict,
-        "docs/reproduction.md": [f"{bound['avg_delta_s']:.3f}", f"{holdout['avg_delta_s_mean']:.3f}"],
+        "docs/reproduction.md": [f"{bound['avg_delta_s']:.3f}", f"{holdout['avg_delta_s_mean']:.3f}",
+                                 *reproduce_rows()],
     }
+
+
+def reproduce_rows() -> list[str]:
+    """Table 2's rows of the committed reproduce, as docs/results/reproduce/table2.md writes them."""
+    lines = (RESULTS / "reproduce" / "table2.md").read_text().splitlines()
+    start = lines.index("## Patterns and SelfEx")
+    rows = [line for line in lines[start:] if line.startswith("| Type") or line.startswith("| SelfEx |")
+            or line.startswith("| best fixed mix")]
+    return rows[:7]
 
 
 @pytest.mark.parametrize("doc", ["docs/selfex.md", "README.md", "docs/reproduction.md"])
@@ -49,7 +59,8 @@ def test_docs_quote_the_committed_results(doc: str) -> None:
 
 
 def test_the_committed_results_are_complete() -> None:
-    for name in ("search/pareto.csv", "search/front.png", "search/best.json", "upper_bound.json"):
+    for name in ("search/pareto.csv", "search/front.png", "search/best.json", "upper_bound.json",
+                 "reproduce/table2.md", "reproduce/table2.csv", "reproduce/obstacles.md", "reproduce/summary.json"):
         assert (RESULTS / name).is_file(), name
     best = _json("search/best.json")
     assert set(best) >= {"selfex", "train", "holdout", "headline"}
