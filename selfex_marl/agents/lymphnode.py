@@ -139,7 +139,6 @@ class Lymphnode:
         self._agent_id = agent_id
         # lower chain index first: the order of processing and of the outgoing messages
         self._neighbours = chain.neighbours(agent_id)
-        self._own_event_first = {nb: chain.index(agent_id) < chain.index(nb) for nb in self._neighbours}
         self._config = config
         self._rng = rng
         self._repertoire = repertoire
@@ -375,13 +374,10 @@ class Lymphnode:
                 self._edges[nb] = _EdgeCounters.zeros(self.antibody_count, msg.antibody_count)
             table = self._edges[nb] = self._edges[nb].resized(self.antibody_count, msg.antibody_count)
             theirs = Feedback(1 if isinstance(msg, Stimulation) else -1, msg.delta)
-            # canonical order, lower chain index first, identical on both sides
-            if self._own_event_first[nb]:
-                table.own_event(x, msg.antibody, self._feedback)
-                table.neighbour_event(msg.antibody, x, theirs)
-            else:
-                table.neighbour_event(msg.antibody, x, theirs)
-                table.own_event(x, msg.antibody, self._feedback)
+            # the two events touch disjoint cells (row x but (x, z); column z but (x, z)),
+            # so their order cannot change a value: both sides' copies stay equal
+            table.own_event(x, msg.antibody, self._feedback)
+            table.neighbour_event(msg.antibody, x, theirs)
         self._next = "amounts"
 
     def amounts(self, interval: int) -> list[Message]:
