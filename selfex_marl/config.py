@@ -62,20 +62,20 @@ class CreatureConfig:
     """Gap between neighbouring cubes as a fraction of the edge (paper: one fifth)."""
     cube_mass: float = 1.0
     """Mass of one cube (kg)."""
-    friction: float = 1.2
+    friction: float = 1.0
     """Sliding friction coefficient between two cubes. (calibrated)"""
-    floor_friction: float = 1.4
+    floor_friction: float = 1.28
     """Sliding friction coefficient of a cube on the floor or a wall (the floor's and walls'
     geoms have the higher MuJoCo ``priority``, so theirs is the one used). (calibrated)"""
-    force_scale: float = 19.7
+    force_scale: float = 21.2
     """Newtons per unit of force magnitude: a pattern force ``+X`` is ``force_scale`` N. (calibrated)"""
     scale_friction: float = 0.0
     """Extra floor friction across the chain, as a coefficient (``envs/scale_friction.py``);
     0 = none, isotropic MuJoCo friction only."""
-    joint_damping: float = 0.45
+    joint_damping: float = 2.5
     """Damping of the relative rotation of two neighbours (N·m·s/rad, about; see
     ``creature_model._add_dampers``); 0 = none. (calibrated)"""
-    viscosity: float = 1.9
+    viscosity: float = 2.4
     """Viscosity of the medium (MuJoCo ``option.viscosity``): a drag on every moving cube. (calibrated)"""
     timestep: float = 0.005
     """MuJoCo time step (s)."""

@@ -92,9 +92,9 @@ class SearchRange:
 
 SEARCH_SPACE: tuple[SearchRange, ...] = (
     SearchRange(
-        "force_scale", 12.0, 20.0,
+        "force_scale", 12.0, 22.0,
         why="newtons per unit of force; the cube weighs m g = 9.81 N, and Type1's arch needs "
-            "a +Y force above the weight; above ~20 N the +Y forces throw the cubes up",
+            "a +Y force above the weight",
     ),
     SearchRange(
         "friction", 0.2, 1.5,

@@ -295,7 +295,7 @@ def test_planar_reward_pays_nothing_for_lifting_off():
 
 def test_a_move_undone_within_the_interval_earns_nothing():
     """A hop (up in P, back down in N) pays the per-phase displacement twice; eq. 1(b) pays its ΔS."""
-    env = creature_v0.parallel_env(n_units=2, force_scale=30.0)
+    env = creature_v0.parallel_env(n_units=2, force_scale=30.0, viscosity=1.0)  # little drag: it falls back
     env.reset(seed=0)
     start = env.unit_positions()
     env.step({a: np.array([0, 1, 0], np.float32) for a in env.agents})
