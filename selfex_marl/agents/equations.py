@@ -7,6 +7,8 @@ interval (``expected_distance``), EnC a unit's energy in one interval (``energy`
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -48,8 +50,19 @@ def affinity(positive_count: ArrayLike, pair_count: ArrayLike, last_delta: Array
     P counts a subset of the pair events, so P <= T, and P = 0 where T = 0: dividing by
     max(T, 1) gives exactly P / T where T > 0 and 0 elsewhere, without a masked divide.
     """
-    p, t = np.asarray(positive_count), np.asarray(pair_count)
-    return p / np.maximum(t, 1) * (1.0 + np.asarray(last_delta, dtype=np.float64))
+    return affinities((positive_count,), pair_count, last_delta)[0]
+
+
+def affinities(
+    positive_counts: Sequence[ArrayLike], pair_count: ArrayLike, last_delta: ArrayLike,
+) -> list[NDArray[np.float64]]:
+    """Eq. 2(b) (:func:`affinity`) for several P over the same T and D, e.g. both directions of an edge.
+
+    max(T, 1) and 1 + D are computed once; each r is the same as :func:`affinity` gives.
+    """
+    divisor = np.maximum(np.asarray(pair_count), 1)
+    gain = 1.0 + np.asarray(last_delta, dtype=np.float64)
+    return [np.asarray(p) / divisor * gain for p in positive_counts]
 
 
 def concentration_rate(

@@ -80,7 +80,9 @@ class _EdgeCounters(NamedTuple):
         return cls(*(np.zeros((rows, cols)) for _ in range(4)))
 
     def resized(self, rows: int, cols: int) -> _EdgeCounters:
-        """Returns the table padded with zeros to (rows, cols); counts never shrink."""
+        """Returns the table padded with zeros to (rows, cols) (itself if it fits); counts never shrink."""
+        if self.pair_count.shape == (rows, cols):
+            return self
         return _EdgeCounters(*(_pad(a, rows, cols) for a in self))
 
     def own_event(self, x: int, neighbour_selected: int, feedback: Feedback) -> None:
@@ -247,8 +249,7 @@ class Lymphnode:
             ValueError: ``neighbour`` is not a current neighbour.
         """
         table = self._edge(neighbour)
-        # the transpose of the table's [own, neighbour] array: .T gives that array back to amounts()
-        return eq.affinity(table.positive_in, table.pair_count, table.last_delta).T
+        return eq.affinity(table.positive_in, table.pair_count, table.last_delta).T  # the table is [own, neighbour]
 
     def drop_neighbour(self, neighbour: str) -> None:
         """Forgets ``neighbour`` for the rest of the run: its link was lost (a fault).
@@ -392,13 +393,12 @@ class Lymphnode:
         out: list[Message] = []
         c = self._concentration
         for nb in self.neighbours:
-            sums = (  # eq. 2(b): Σ_x r[x→y] c_x and Σ_x r[y→x] c_x over own x
-                c @ self.affinities_towards(nb),
-                c @ self.affinities_from(nb).T,
-            )
+            table = self._edges[nb]
+            # eq. 2(b), both [own x, neighbour's y]: r[x→y] and r[y→x]
+            towards, from_ = eq.affinities((table.positive_out, table.positive_in), table.pair_count, table.last_delta)
             common = {"sender": self.agent_id, "receiver": nb, "interval": interval, "round": "amounts"}
-            out.append(Stimulation(**common, amounts=tuple(sums[0].tolist())))
-            out.append(Suppression(**common, amounts=tuple(sums[1].tolist())))
+            out.append(Stimulation(**common, amounts=tuple((c @ towards).tolist())))  # Σ_x r[x→y] c_x
+            out.append(Suppression(**common, amounts=tuple((c @ from_).tolist())))  # Σ_x r[y→x] c_x
         self._next = "receive_amounts"
         return out
 

@@ -44,6 +44,15 @@ def test_affinity_counters_hand_values() -> None:
     np.testing.assert_allclose(eq.affinity(positive, pairs, last), [[0.0, 0.75], [0.625, 0.0]])
 
 
+def test_affinities_share_t_and_d_and_give_each_p_its_own_r() -> None:
+    pairs = np.array([[0, 4], [2, 0]])
+    last = np.array([[0.0, 0.5], [0.25, 0.0]])
+    towards, from_ = eq.affinities(([[0, 2], [1, 0]], [[0, 1], [2, 0]]), pairs, last)
+    # from_: r[0,1] = 1/4 · 1.5 = 0.375; r[1,0] = 2/2 · 1.25 = 1.25
+    np.testing.assert_allclose(from_, [[0.0, 0.375], [1.25, 0.0]])
+    assert towards.tobytes() == eq.affinity([[0, 2], [1, 0]], pairs, last).tobytes()
+
+
 def test_affinity_zero_where_no_pair_event_even_with_delta() -> None:
     assert eq.affinity([[0]], [[0]], [[0.9]])[0, 0] == 0.0
 
