@@ -148,7 +148,7 @@ def tied_at_top(values: ArrayLike, tolerance: float, relative: bool = False) -> 
         relative: the bound is ``top − tolerance · |top|`` instead of ``top − tolerance``.
     """
     v = np.asarray(values, dtype=np.float64)
-    top = v.max()
+    top = float(v.max())  # the bound in Python floats: the same double, without numpy scalar arithmetic
     return np.flatnonzero(v >= top - tolerance * (abs(top) if relative else 1.0))
 
 

@@ -28,6 +28,7 @@ themselves: :meth:`Lymphnode.affinities` (internal) and :meth:`Lymphnode.affinit
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -303,7 +304,7 @@ class Lymphnode:
         ``config.expected_update`` (after the feedback, which uses the value before).
         """
         self._expect("evaluate")
-        if not np.isfinite(observed_distance) or observed_distance < 0:
+        if not math.isfinite(observed_distance) or observed_distance < 0:
             raise ValueError(f"observed_distance must be finite and >= 0, got {observed_distance!r}")
         x = self._selected
         expected = float(self._expected[x])
@@ -566,7 +567,8 @@ class Lymphnode:
 
 def _quaternion(orientation: ArrayLike) -> NDArray[np.float64]:
     q = np.asarray(orientation, dtype=np.float64)
-    if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > _UNIT_NORM_TOLERANCE:
+    # sqrt(q·q) is np.linalg.norm(q); a NaN or infinite component makes the comparison False
+    if q.shape != (4,) or not abs(math.sqrt(q @ q) - 1.0) <= _UNIT_NORM_TOLERANCE:
         raise ValueError(f"orientation must be a finite unit quaternion (w, x, y, z), got {q}")
     return q
 
