@@ -81,8 +81,9 @@ def concentration_rate(
 ) -> NDArray[np.float64]:
     """Eq. 2(a): C_i = K_p c_i Σ_j r_ji c_j − K_n c_i Σ_k r_ik c_k + K_D e_i / (1 + EnC_i) − K_d c_i.
 
-    Evaluated once over the own node's antibodies (C_int) and once over the neighbours'
-    (C_ext); the caller supplies the sums.
+    Evaluated over the own node's antibodies (C_int) and over the neighbours' (C_ext); the
+    caller supplies the sums, for both at once as the rows of (2, M) arrays (the other
+    arguments broadcast).
 
     Args:
         stimulation: Σ_j r[j→i] c_j for each antibody i.

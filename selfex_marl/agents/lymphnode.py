@@ -155,8 +155,8 @@ class Lymphnode:
         self._p_beta: float | None = None
         self._interval = -1
         self._next = "select_initial"
-        self._ext_stimulation = np.zeros(0)
-        self._ext_suppression = np.zeros(0)
+        # eq. 2(a)'s sums, (2, M): row 0 over own antibodies (adapt), row 1 over the neighbours' (receive_amounts)
+        self._stimulation = self._suppression = np.zeros((2, 0))
         self._edges = {nb: _EdgeCounters.zeros(len(repertoire), 0) for nb in self.neighbours}
         self._reset_network()
 
@@ -412,7 +412,7 @@ class Lymphnode:
         """
         self._expect("receive_amounts")
         inbox = self._inbox(messages, "amounts")
-        stimulation, suppression = np.zeros(self.antibody_count), np.zeros(self.antibody_count)
+        stimulation, suppression = np.zeros((2, self.antibody_count)), np.zeros((2, self.antibody_count))
         for nb in self.neighbours:  # fixed order: the same float sums whatever the delivery order
             kinds = sorted(type(m).TYPE for m in inbox[nb])
             if kinds != ["Stimulation", "Suppression"]:
@@ -423,10 +423,10 @@ class Lymphnode:
                         f"{self.agent_id}: {nb} sent {len(msg.amounts)} amounts for {self.antibody_count} antibodies"
                     )
                 if isinstance(msg, Stimulation):
-                    stimulation += msg.amounts
+                    stimulation[1] += msg.amounts
                 else:
-                    suppression += msg.amounts
-        self._ext_stimulation, self._ext_suppression = stimulation, suppression
+                    suppression[1] += msg.amounts
+        self._stimulation, self._suppression = stimulation, suppression
         self._next = "adapt"
 
     def adapt(self, orientation: ArrayLike) -> IntervalReport:
@@ -452,9 +452,12 @@ class Lymphnode:
             "k_n": cfg.k_n, "k_env": cfg.k_env, "k_decay": cfg.k_decay, "environment_term": cfg.environment_term,
             "energy_scaled_gain": cfg.energy_scaled_gain,
         }
-        c_int = eq.concentration_rate(r.T @ c, r @ c, **terms)  # eq. 2(a) over own antibodies
-        # eq. 2(a) over the neighbours' antibodies: the received sums times own c_i inside
-        c_ext = eq.concentration_rate(self._ext_stimulation, self._ext_suppression, **terms)
+        stimulation, suppression = self._stimulation, self._suppression  # row 1: the received sums
+        np.matmul(r.T, c, out=stimulation[0])  # Σ_j r[j→i] c_j over own j
+        np.matmul(r, c, out=suppression[0])  # Σ_k r[i→k] c_k over own k
+        # eq. 2(a), one call for both rows: over own antibodies (C_int) and over the
+        # neighbours' (C_ext: the received sums times own c_i inside)
+        c_int, c_ext = eq.concentration_rate(stimulation, suppression, **terms)
         self._stimulus = self._stimulus + eq.combined_rate(c_int, c_ext, cfg.k_int, cfg.k_ext)  # eq. 2(c)
         self._concentration = eq.squash(self._stimulus)
         self._updated = True

@@ -37,7 +37,7 @@ from typing import Protocol
 
 from selfex_marl.messaging.errors import MessageError
 from selfex_marl.messaging.messages import SELFEX_MESSAGES
-from selfex_marl.messaging.schema import MessageSet, WireMessage
+from selfex_marl.messaging.schema import MessageSet, WireMessage, message_format
 
 Message = WireMessage
 
@@ -388,7 +388,7 @@ class Mailbox:
             else:
                 why = f"not a chain neighbour (neighbours: {list(self.neighbours)})"
             raise TopologyError(f"{self.agent} -> {receiver!r}: refused a {message.TYPE}: {why}")
-        return _wire_copy(messages, message)
+        return _wire_copy(message)
 
     async def receive(
         self, interval: int, round: str | None = None, count: int | None = None
@@ -420,15 +420,18 @@ class Mailbox:
         return f"Mailbox({self.agent!r})"
 
 
-def _wire_copy(messages: MessageSet, message: Message) -> tuple[Message, bytes]:
+def _wire_copy(message: Message) -> tuple[Message, bytes]:
     """Returns ``message`` as the receiving end of a socket would decode it, and its bytes.
+
+    The caller checked that its type is declared, so its own format decodes the bytes.
 
     Raises:
         MessageError: the message would not survive the wire (e.g. a NaN, a float interval).
     """
     try:
-        payload = message.to_bytes()
-        return messages.from_bytes(payload), payload
+        wire = message_format(type(message))
+        payload = wire.encode(message)
+        return wire.decode(payload), payload
     except (ValueError, TypeError) as exc:  # MessageError is a ValueError
         raise MessageError(
             f"{message.sender} -> {message.receiver!r}: refused a {message.TYPE} that does not "
@@ -495,7 +498,11 @@ class MessageBus:
         if self._closed is not None:
             raise BusClosed(self._closed)
         await self.transport.deliver(message, payload)
-        self._counts.update(("messages", message.TYPE, *([message.round] if self.messages.rounds else [])))
+        counts = self._counts
+        counts["messages"] += 1
+        counts[message.TYPE] += 1
+        if self.messages.rounds:
+            counts[message.round] += 1
         if self._record:
             self._traffic.append(message)
 

@@ -60,6 +60,7 @@ MAGIC, VERSION = b"SX", 1
 _PREFIX = "<2sBB"
 _PREFIX_SIZE = struct.calcsize(_PREFIX)
 _PLAIN_NUMBERS = frozenset((float, int))
+_FLOAT = frozenset((float,))
 ENVELOPE = ("sender", "receiver", "interval")
 """The fields every message type has: who sends, to whom, at the end of which interval."""
 
@@ -146,7 +147,10 @@ def _finite_floats(owner: str, name: str, value: object) -> tuple[float, ...]:
         raise MessageError(f"{owner}.{name} must be a sequence of numbers, got {value!r}")
     else:
         items = tuple(value)
-    if not set(map(type, items)) <= _PLAIN_NUMBERS and not all(map(_is_number, items)):  # not bool, not nested
+    kinds = set(map(type, items))
+    if kinds <= _FLOAT and type(items) is tuple:  # e.g. from ndarray.tolist(): already what is kept
+        return items
+    if not kinds <= _PLAIN_NUMBERS and not all(map(_is_number, items)):  # not bool, not nested
         raise MessageError(f"{owner}.{name} must be a sequence of numbers, got {value!r}")
     return tuple(map(float, items))
 

@@ -82,6 +82,17 @@ def test_concentration_rate_terms_scale_with_their_constant() -> None:
     assert got == pytest.approx(-4.8)
 
 
+def test_concentration_rate_rows_are_separate_evaluations_bit_for_bit() -> None:
+    # C_int and C_ext as the rows of one call: each row exactly what its own call gives
+    rng = np.random.default_rng(0)
+    stimulation, suppression, c, d, energy = rng.random((2, 7)), rng.random((2, 7)), *rng.random((3, 7))
+    constants = {"k_p": 1.3, "k_n": 0.85, "k_env": 0.5, "k_decay": 0.25, "energy_scaled_gain": True}
+    both = eq.concentration_rate(stimulation, suppression, c, d, energy, **constants)
+    for row in (0, 1):
+        alone = eq.concentration_rate(stimulation[row], suppression[row], c, d, energy, **constants)
+        assert both[row].tobytes() == alone.tobytes()
+
+
 def test_combined_rate_hand_value() -> None:
     # 0.45 · 1 + 0.55 · 2 = 0.45 + 1.1 = 1.55
     assert eq.combined_rate(1.0, 2.0, 0.45, 0.55) == pytest.approx(1.55)
