@@ -51,7 +51,7 @@ import struct
 import typing
 from collections.abc import Iterable
 from dataclasses import dataclass, fields, is_dataclass
-from functools import cache
+from functools import cache, lru_cache
 from typing import Any, ClassVar, Literal
 
 from selfex_marl.messaging.errors import MessageError
@@ -220,6 +220,17 @@ class MessageFormat:
         return self.cls(**values)
 
 
+def _all_finite(values: tuple[float, ...]) -> bool:
+    """Whether every float is finite: their sum is finite only then (the exact check where it overflows)."""
+    return math.isfinite(sum(values)) or all(map(math.isfinite, values))
+
+
+@lru_cache(maxsize=256)
+def _floats(count: int) -> struct.Struct:
+    """The little-endian struct of ``count`` f64 (the cache keeps the format from being parsed per message)."""
+    return struct.Struct(f"<{count}d")
+
+
 def _compile(fmt: MessageFormat) -> tuple[Any, Any, Any]:
     """Returns the check, encode and decode functions of ``fmt``, compiled from generated source."""
     owner = fmt.type_name
@@ -227,8 +238,9 @@ def _compile(fmt: MessageFormat) -> tuple[Any, Any, Any]:
         "MessageError": MessageError, "isfinite": math.isfinite, "is_number": _is_number,
         "finite_floats": _finite_floats, "setattr": object.__setattr__, "new": object.__new__, "cls": fmt.cls,
         "struct_error": struct.error, "pack": fmt._header.pack, "unpack_from": fmt._header.unpack_from,
-        "pack_floats": lambda values: struct.pack(f"<{len(values)}d", *values),
-        "unpack_floats": lambda count, payload, offset: struct.unpack_from(f"<{count}d", payload, offset),
+        "all_finite": _all_finite,
+        "pack_floats": lambda values: _floats(len(values)).pack(*values),
+        "unpack_floats": lambda count, payload, offset: _floats(count).unpack_from(payload, offset),
         "MAGIC": MAGIC, "VERSION": VERSION, "CODE": fmt.code, "SIZE": fmt._header.size,
     }
     for f in fmt.fields:
@@ -255,7 +267,7 @@ def _compile(fmt: MessageFormat) -> tuple[Any, Any, Any]:
             if f.kind == "fixed":
                 check.append(f'    if len(v) != {f.length}: '
                              f'raise MessageError(f"{owner}.{n} must hold {f.length} floats, got {{len(v)}}")')
-            check += ["    finite = finite and all(map(isfinite, v))", f'    setattr(m, "{n}", v)']
+            check += ["    finite = finite and all_finite(v)", f'    setattr(m, "{n}", v)']
     check.append(f'    if not finite: raise MessageError(f"{owner} from {{m.sender!r}} carries a non-finite number")')
 
     small = [f"index_{f.name}[m.{f.name}]" if f.kind == "choice" else f"m.{f.name}" for f in fmt._small]
@@ -311,8 +323,8 @@ def _compile(fmt: MessageFormat) -> tuple[Any, Any, Any]:
     for i, n in enumerate(fmt._array_names):
         decode += [f"    a{i} = unpack_floats(c{i}, payload, o)", f"    o += 8 * c{i}"]
         names[n] = f"a{i}"
-    finite = [f"isfinite(f{i})" if f.kind == "float" else f"all(map(isfinite, {names[f.name]}))"
-              for i, f in enumerate(fmt._floats)] + [f"all(map(isfinite, a{i}))" for i in range(len(fmt._arrays))]
+    finite = [f"isfinite(f{i})" if f.kind == "float" else f"all_finite({names[f.name]})"
+              for i, f in enumerate(fmt._floats)] + [f"all_finite(a{i})" for i in range(len(fmt._arrays))]
     if finite:
         decode += [f"    if not ({' and '.join(finite)}):",
                    f'        raise MessageError(f"{owner} from {{{names["sender"]}!r}} carries a non-finite number")']

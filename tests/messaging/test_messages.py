@@ -191,6 +191,21 @@ def test_non_finite_numbers_are_refused_on_construction(fields):
         _signal(**fields)
 
 
+@pytest.mark.parametrize("amounts", [(math.inf, -math.inf), (1e308, 1e308, math.nan), (-1e308, -1e308, math.inf)])
+def test_non_finite_amounts_are_refused_whatever_their_sum(amounts):
+    with pytest.raises(MessageError, match="non-finite"):
+        _amounts(amounts=amounts)
+    layout, placeholder = f"<{len(amounts)}d", (0.5,) * len(amounts)
+    bad = _amounts(amounts=placeholder).to_bytes().replace(struct.pack(layout, *placeholder), struct.pack(layout, *amounts))
+    with pytest.raises(MessageError, match="non-finite"):
+        message_from_bytes(bad)
+
+
+def test_finite_amounts_whose_sum_overflows_cross_exactly():
+    message = _amounts(amounts=(1.7e308, 1.7e308, -1e-300))
+    assert message_from_bytes(message.to_bytes()) == message
+
+
 def test_amounts_become_a_tuple_of_plain_floats():
     message = _signal(amounts=[1, 2.5])
     assert message.amounts == (1.0, 2.5) and all(type(a) is float for a in message.amounts)
