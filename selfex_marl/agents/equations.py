@@ -150,7 +150,7 @@ def tied_at_top(values: ArrayLike, tolerance: float, relative: bool = False) -> 
     """
     v = np.asarray(values, dtype=np.float64)
     top = float(v.max())  # the bound in Python floats: the same double, without numpy scalar arithmetic
-    return np.flatnonzero(v >= top - tolerance * (abs(top) if relative else 1.0))
+    return np.nonzero(v >= top - tolerance * (abs(top) if relative else 1.0))[0]
 
 
 def update_expected(expected: float, observed: float, count: int, rule: ExpectedUpdate) -> float:

@@ -470,7 +470,7 @@ class Lymphnode:
         """α when the top concentration is tied, β inside it with P_β (eq. 3); selection."""
         tied = self._tied()
         if not self._config.mutation or len(tied) < 2:
-            self._selected = int(np.argmax(self._concentration))
+            self._selected = int(self._concentration.argmax())
             return self._report()
         rep, last = self._repertoire, self._selected
         alpha = self._add(  # condition = current orientation, the rest averaged over the tied
