@@ -19,9 +19,10 @@ the order in which nodes are visited does not matter.
 Affinities are counters (a choice, ``docs/selfex.md``). Internally, for antibodies i, j
 of this node: ``T[i, j]`` pair events (symmetric), ``D[i, j]`` δ of the last one,
 ``P[i, j]`` = P[i→j]. Towards each neighbour an edge table indexed [own i, neighbour j]
-holds T, D, ``P_out`` = P[i→j] and ``P_in`` = P[j→i]; the neighbour keeps the same
-table transposed (its P_out is our P_in), updated from the same signals with the same
-operations, so the two copies are exactly equal. The public reading is the affinities
+holds T, D and ``P_out`` = P[i→j]; ``P_in`` = P[j→i] is ``T − P_out``, since every cross
+pair event raises exactly one of the two. The neighbour keeps the same table transposed
+(its P_out is our P_in), updated from the same signals with the same operations, so the
+two copies are exactly equal. The public reading is the affinities
 themselves: :meth:`Lymphnode.affinities` (internal) and :meth:`Lymphnode.affinities_towards`
 / :meth:`Lymphnode.affinities_from` (external), all indexed [from, to].
 """
@@ -73,12 +74,15 @@ class _EdgeCounters(NamedTuple):
     """D[i, j]."""
     positive_out: NDArray[np.float64]
     """P[i→j]: own antibody i towards the neighbour's j."""
-    positive_in: NDArray[np.float64]
-    """P[j→i]: the neighbour's antibody j towards own i."""
+
+    @property
+    def positive_in(self) -> NDArray[np.float64]:
+        """P[j→i], the neighbour's antibody j towards own i: T − P_out (exact in float64), a new array."""
+        return self.pair_count - self.positive_out
 
     @classmethod
     def zeros(cls, rows: int, cols: int) -> _EdgeCounters:
-        return cls(*(np.zeros((rows, cols)) for _ in range(4)))
+        return cls(*(np.zeros((rows, cols)) for _ in range(3)))
 
     def resized(self, rows: int, cols: int) -> _EdgeCounters:
         """Returns the table padded with zeros to (rows, cols) (itself if it fits); counts never shrink."""
@@ -88,28 +92,30 @@ class _EdgeCounters(NamedTuple):
 
     def own_event(self, x: int, neighbour_selected: int, feedback: Feedback) -> None:
         """Own selected x with feedback vs every unselected antibody of the neighbour."""
-        # s = +1: the neighbour's y raise affinity to x; s = -1: x raises it towards them
-        positive = self.positive_in if feedback.sign > 0 else self.positive_out
-        _event(self.pair_count[x], self.last_delta[x], positive[x], neighbour_selected, feedback.delta)
+        # s = +1: the neighbour's y raise affinity to x (P_in, counted by T alone); s = -1: x raises it towards them
+        positive = None if feedback.sign > 0 else self.positive_out[x]
+        _event(self.pair_count[x], self.last_delta[x], positive, neighbour_selected, feedback.delta)
 
     def neighbour_event(self, z: int, own_selected: int, feedback: Feedback) -> None:
         """The neighbour's selected z with feedback vs every unselected own antibody."""
-        positive = self.positive_out if feedback.sign > 0 else self.positive_in
-        _event(self.pair_count[:, z], self.last_delta[:, z], positive[:, z], own_selected, feedback.delta)
+        positive = self.positive_out[:, z] if feedback.sign > 0 else None
+        _event(self.pair_count[:, z], self.last_delta[:, z], positive, own_selected, feedback.delta)
 
 
-def _event(pair_count: NDArray, last_delta: NDArray, positive: NDArray, excluded: int, delta: float) -> None:
+def _event(pair_count: NDArray, last_delta: NDArray, positive: NDArray | None, excluded: int, delta: float) -> None:
     """One pair event between a selected antibody and every entry of these views but ``excluded``.
 
+    ``positive`` is the P_out view to raise, or None when the event raises P_in (T − P_out).
     Whole-view updates and one correction are much faster than boolean-mask indexing.
     """
     kept = last_delta[excluded]
     pair_count += 1
-    positive += 1
     last_delta[:] = delta
     pair_count[excluded] -= 1
-    positive[excluded] -= 1
     last_delta[excluded] = kept
+    if positive is not None:
+        positive += 1
+        positive[excluded] -= 1
 
 
 class Lymphnode:
