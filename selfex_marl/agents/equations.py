@@ -62,7 +62,10 @@ def affinities(
     """
     divisor = np.maximum(np.asarray(pair_count), 1)
     gain = 1.0 + np.asarray(last_delta, dtype=np.float64)
-    return [np.asarray(p) / divisor * gain for p in positive_counts]
+    rates = [np.asarray(p) / divisor for p in positive_counts]
+    for r in rates:
+        r *= gain  # in place: the same products, one array less to fill
+    return rates
 
 
 def concentration_rate(
