@@ -56,10 +56,13 @@ def time_selfex(config, repertoires) -> tuple[float, object]:
 
 
 def time_replay(config, forces) -> tuple[float, object]:
-    env = CreatureEnv(config)
-    agents = {a: _ReplayAgent(a, [step[a] for step in forces]) for a in env.possible_agents}
+    agents = {a: _ReplayAgent(a, [step[a] for step in forces]) for a in forces[0]}  # the units, in chain order
     start = CLOCK()
-    result = EpisodeRunner(env, InProcessPool(agents)).run("replay", 0)
+    env = CreatureEnv(config)  # built inside the clock, as run_episode builds SelfEx's
+    try:
+        result = EpisodeRunner(env, InProcessPool(agents)).run("replay", 0)
+    finally:
+        env.close()
     return CLOCK() - start, result
 
 
