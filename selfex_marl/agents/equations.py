@@ -7,6 +7,8 @@ interval (``expected_distance``), EnC a unit's energy in one interval (``energy`
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -48,8 +50,22 @@ def affinity(positive_count: ArrayLike, pair_count: ArrayLike, last_delta: Array
     P counts a subset of the pair events, so P <= T, and P = 0 where T = 0: dividing by
     max(T, 1) gives exactly P / T where T > 0 and 0 elsewhere, without a masked divide.
     """
-    p, t = np.asarray(positive_count), np.asarray(pair_count)
-    return p / np.maximum(t, 1) * (1.0 + np.asarray(last_delta, dtype=np.float64))
+    return affinities((positive_count,), pair_count, last_delta)[0]
+
+
+def affinities(
+    positive_counts: Sequence[ArrayLike], pair_count: ArrayLike, last_delta: ArrayLike,
+) -> list[NDArray[np.float64]]:
+    """Eq. 2(b) (:func:`affinity`) for several P over the same T and D, e.g. both directions of an edge.
+
+    max(T, 1) and 1 + D are computed once; each r is the same as :func:`affinity` gives.
+    """
+    divisor = np.maximum(np.asarray(pair_count), 1)
+    gain = 1.0 + np.asarray(last_delta, dtype=np.float64)
+    rates = [np.asarray(p) / divisor for p in positive_counts]
+    for r in rates:
+        r *= gain  # in place: the same products, one array less to fill
+    return rates
 
 
 def concentration_rate(
@@ -68,8 +84,9 @@ def concentration_rate(
 ) -> NDArray[np.float64]:
     """Eq. 2(a): C_i = K_p c_i Σ_j r_ji c_j − K_n c_i Σ_k r_ik c_k + K_D e_i / (1 + EnC_i) − K_d c_i.
 
-    Evaluated once over the own node's antibodies (C_int) and once over the neighbours'
-    (C_ext); the caller supplies the sums.
+    Evaluated over the own node's antibodies (C_int) and over the neighbours' (C_ext); the
+    caller supplies the sums, for both at once as the rows of (2, M) arrays (the other
+    arguments broadcast).
 
     Args:
         stimulation: Σ_j r[j→i] c_j for each antibody i.
@@ -135,8 +152,8 @@ def tied_at_top(values: ArrayLike, tolerance: float, relative: bool = False) -> 
         relative: the bound is ``top − tolerance · |top|`` instead of ``top − tolerance``.
     """
     v = np.asarray(values, dtype=np.float64)
-    top = v.max()
-    return np.flatnonzero(v >= top - tolerance * (abs(top) if relative else 1.0))
+    top = float(v.max())  # the bound in Python floats: the same double, without numpy scalar arithmetic
+    return np.nonzero(v >= top - tolerance * (abs(top) if relative else 1.0))[0]
 
 
 def update_expected(expected: float, observed: float, count: int, rule: ExpectedUpdate) -> float:

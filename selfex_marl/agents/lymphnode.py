@@ -19,15 +19,17 @@ the order in which nodes are visited does not matter.
 Affinities are counters (a choice, ``docs/selfex.md``). Internally, for antibodies i, j
 of this node: ``T[i, j]`` pair events (symmetric), ``D[i, j]`` δ of the last one,
 ``P[i, j]`` = P[i→j]. Towards each neighbour an edge table indexed [own i, neighbour j]
-holds T, D, ``P_out`` = P[i→j] and ``P_in`` = P[j→i]; the neighbour keeps the same
-table transposed (its P_out is our P_in), updated from the same signals with the same
-operations, so the two copies are exactly equal. The public reading is the affinities
+holds T, D and ``P_out`` = P[i→j]; ``P_in`` = P[j→i] is ``T − P_out``, since every cross
+pair event raises exactly one of the two. The neighbour keeps the same table transposed
+(its P_out is our P_in), updated from the same signals with the same operations, so the
+two copies are exactly equal. The public reading is the affinities
 themselves: :meth:`Lymphnode.affinities` (internal) and :meth:`Lymphnode.affinities_towards`
 / :meth:`Lymphnode.affinities_from` (external), all indexed [from, to].
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -72,41 +74,48 @@ class _EdgeCounters(NamedTuple):
     """D[i, j]."""
     positive_out: NDArray[np.float64]
     """P[i→j]: own antibody i towards the neighbour's j."""
-    positive_in: NDArray[np.float64]
-    """P[j→i]: the neighbour's antibody j towards own i."""
+
+    @property
+    def positive_in(self) -> NDArray[np.float64]:
+        """P[j→i], the neighbour's antibody j towards own i: T − P_out (exact in float64), a new array."""
+        return self.pair_count - self.positive_out
 
     @classmethod
     def zeros(cls, rows: int, cols: int) -> _EdgeCounters:
-        return cls(*(np.zeros((rows, cols)) for _ in range(4)))
+        return cls(*(np.zeros((rows, cols)) for _ in range(3)))
 
     def resized(self, rows: int, cols: int) -> _EdgeCounters:
-        """Returns the table padded with zeros to (rows, cols); counts never shrink."""
+        """Returns the table padded with zeros to (rows, cols) (itself if it fits); counts never shrink."""
+        if self.pair_count.shape == (rows, cols):
+            return self
         return _EdgeCounters(*(_pad(a, rows, cols) for a in self))
 
     def own_event(self, x: int, neighbour_selected: int, feedback: Feedback) -> None:
         """Own selected x with feedback vs every unselected antibody of the neighbour."""
-        # s = +1: the neighbour's y raise affinity to x; s = -1: x raises it towards them
-        positive = self.positive_in if feedback.sign > 0 else self.positive_out
-        _event(self.pair_count[x], self.last_delta[x], positive[x], neighbour_selected, feedback.delta)
+        # s = +1: the neighbour's y raise affinity to x (P_in, counted by T alone); s = -1: x raises it towards them
+        positive = None if feedback.sign > 0 else self.positive_out[x]
+        _event(self.pair_count[x], self.last_delta[x], positive, neighbour_selected, feedback.delta)
 
     def neighbour_event(self, z: int, own_selected: int, feedback: Feedback) -> None:
         """The neighbour's selected z with feedback vs every unselected own antibody."""
-        positive = self.positive_out if feedback.sign > 0 else self.positive_in
-        _event(self.pair_count[:, z], self.last_delta[:, z], positive[:, z], own_selected, feedback.delta)
+        positive = self.positive_out[:, z] if feedback.sign > 0 else None
+        _event(self.pair_count[:, z], self.last_delta[:, z], positive, own_selected, feedback.delta)
 
 
-def _event(pair_count: NDArray, last_delta: NDArray, positive: NDArray, excluded: int, delta: float) -> None:
+def _event(pair_count: NDArray, last_delta: NDArray, positive: NDArray | None, excluded: int, delta: float) -> None:
     """One pair event between a selected antibody and every entry of these views but ``excluded``.
 
+    ``positive`` is the P_out view to raise, or None when the event raises P_in (T − P_out).
     Whole-view updates and one correction are much faster than boolean-mask indexing.
     """
     kept = last_delta[excluded]
     pair_count += 1
-    positive += 1
     last_delta[:] = delta
     pair_count[excluded] -= 1
-    positive[excluded] -= 1
     last_delta[excluded] = kept
+    if positive is not None:
+        positive += 1
+        positive[excluded] -= 1
 
 
 class Lymphnode:
@@ -152,8 +161,8 @@ class Lymphnode:
         self._p_beta: float | None = None
         self._interval = -1
         self._next = "select_initial"
-        self._ext_stimulation = np.zeros(0)
-        self._ext_suppression = np.zeros(0)
+        # eq. 2(a)'s sums, (2, M): row 0 over own antibodies (adapt), row 1 over the neighbours' (receive_amounts)
+        self._stimulation = self._suppression = np.zeros((2, 0))
         self._edges = {nb: _EdgeCounters.zeros(len(repertoire), 0) for nb in self.neighbours}
         self._reset_network()
 
@@ -247,8 +256,7 @@ class Lymphnode:
             ValueError: ``neighbour`` is not a current neighbour.
         """
         table = self._edge(neighbour)
-        # the transpose of the table's [own, neighbour] array: .T gives that array back to amounts()
-        return eq.affinity(table.positive_in, table.pair_count, table.last_delta).T
+        return eq.affinity(table.positive_in, table.pair_count, table.last_delta).T  # the table is [own, neighbour]
 
     def drop_neighbour(self, neighbour: str) -> None:
         """Forgets ``neighbour`` for the rest of the run: its link was lost (a fault).
@@ -302,7 +310,7 @@ class Lymphnode:
         ``config.expected_update`` (after the feedback, which uses the value before).
         """
         self._expect("evaluate")
-        if not np.isfinite(observed_distance) or observed_distance < 0:
+        if not math.isfinite(observed_distance) or observed_distance < 0:
             raise ValueError(f"observed_distance must be finite and >= 0, got {observed_distance!r}")
         x = self._selected
         expected = float(self._expected[x])
@@ -392,13 +400,12 @@ class Lymphnode:
         out: list[Message] = []
         c = self._concentration
         for nb in self.neighbours:
-            sums = (  # eq. 2(b): Σ_x r[x→y] c_x and Σ_x r[y→x] c_x over own x
-                c @ self.affinities_towards(nb),
-                c @ self.affinities_from(nb).T,
-            )
+            table = self._edges[nb]
+            # eq. 2(b), both [own x, neighbour's y]: r[x→y] and r[y→x]
+            towards, from_ = eq.affinities((table.positive_out, table.positive_in), table.pair_count, table.last_delta)
             common = {"sender": self.agent_id, "receiver": nb, "interval": interval, "round": "amounts"}
-            out.append(Stimulation(**common, amounts=tuple(sums[0].tolist())))
-            out.append(Suppression(**common, amounts=tuple(sums[1].tolist())))
+            out.append(Stimulation(**common, amounts=tuple((c @ towards).tolist())))  # Σ_x r[x→y] c_x
+            out.append(Suppression(**common, amounts=tuple((c @ from_).tolist())))  # Σ_x r[y→x] c_x
         self._next = "receive_amounts"
         return out
 
@@ -411,7 +418,7 @@ class Lymphnode:
         """
         self._expect("receive_amounts")
         inbox = self._inbox(messages, "amounts")
-        stimulation, suppression = np.zeros(self.antibody_count), np.zeros(self.antibody_count)
+        stimulation, suppression = np.zeros((2, self.antibody_count)), np.zeros((2, self.antibody_count))
         for nb in self.neighbours:  # fixed order: the same float sums whatever the delivery order
             kinds = sorted(type(m).TYPE for m in inbox[nb])
             if kinds != ["Stimulation", "Suppression"]:
@@ -422,10 +429,10 @@ class Lymphnode:
                         f"{self.agent_id}: {nb} sent {len(msg.amounts)} amounts for {self.antibody_count} antibodies"
                     )
                 if isinstance(msg, Stimulation):
-                    stimulation += msg.amounts
+                    stimulation[1] += msg.amounts
                 else:
-                    suppression += msg.amounts
-        self._ext_stimulation, self._ext_suppression = stimulation, suppression
+                    suppression[1] += msg.amounts
+        self._stimulation, self._suppression = stimulation, suppression
         self._next = "adapt"
 
     def adapt(self, orientation: ArrayLike) -> IntervalReport:
@@ -451,9 +458,12 @@ class Lymphnode:
             "k_n": cfg.k_n, "k_env": cfg.k_env, "k_decay": cfg.k_decay, "environment_term": cfg.environment_term,
             "energy_scaled_gain": cfg.energy_scaled_gain,
         }
-        c_int = eq.concentration_rate(r.T @ c, r @ c, **terms)  # eq. 2(a) over own antibodies
-        # eq. 2(a) over the neighbours' antibodies: the received sums times own c_i inside
-        c_ext = eq.concentration_rate(self._ext_stimulation, self._ext_suppression, **terms)
+        stimulation, suppression = self._stimulation, self._suppression  # row 1: the received sums
+        np.matmul(r.T, c, out=stimulation[0])  # Σ_j r[j→i] c_j over own j
+        np.matmul(r, c, out=suppression[0])  # Σ_k r[i→k] c_k over own k
+        # eq. 2(a), one call for both rows: over own antibodies (C_int) and over the
+        # neighbours' (C_ext: the received sums times own c_i inside)
+        c_int, c_ext = eq.concentration_rate(stimulation, suppression, **terms)
         self._stimulus = self._stimulus + eq.combined_rate(c_int, c_ext, cfg.k_int, cfg.k_ext)  # eq. 2(c)
         self._concentration = eq.squash(self._stimulus)
         self._updated = True
@@ -466,7 +476,7 @@ class Lymphnode:
         """α when the top concentration is tied, β inside it with P_β (eq. 3); selection."""
         tied = self._tied()
         if not self._config.mutation or len(tied) < 2:
-            self._selected = int(np.argmax(self._concentration))
+            self._selected = int(self._concentration.argmax())
             return self._report()
         rep, last = self._repertoire, self._selected
         alpha = self._add(  # condition = current orientation, the rest averaged over the tied
@@ -566,7 +576,8 @@ class Lymphnode:
 
 def _quaternion(orientation: ArrayLike) -> NDArray[np.float64]:
     q = np.asarray(orientation, dtype=np.float64)
-    if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > _UNIT_NORM_TOLERANCE:
+    # sqrt(q·q) is np.linalg.norm(q); a NaN or infinite component makes the comparison False
+    if q.shape != (4,) or not abs(math.sqrt(q @ q) - 1.0) <= _UNIT_NORM_TOLERANCE:
         raise ValueError(f"orientation must be a finite unit quaternion (w, x, y, z), got {q}")
     return q
 

@@ -44,6 +44,15 @@ def test_affinity_counters_hand_values() -> None:
     np.testing.assert_allclose(eq.affinity(positive, pairs, last), [[0.0, 0.75], [0.625, 0.0]])
 
 
+def test_affinities_share_t_and_d_and_give_each_p_its_own_r() -> None:
+    pairs = np.array([[0, 4], [2, 0]])
+    last = np.array([[0.0, 0.5], [0.25, 0.0]])
+    towards, from_ = eq.affinities(([[0, 2], [1, 0]], [[0, 1], [2, 0]]), pairs, last)
+    # from_: r[0,1] = 1/4 · 1.5 = 0.375; r[1,0] = 2/2 · 1.25 = 1.25
+    np.testing.assert_allclose(from_, [[0.0, 0.375], [1.25, 0.0]])
+    assert towards.tobytes() == eq.affinity([[0, 2], [1, 0]], pairs, last).tobytes()
+
+
 def test_affinity_zero_where_no_pair_event_even_with_delta() -> None:
     assert eq.affinity([[0]], [[0]], [[0.9]])[0, 0] == 0.0
 
@@ -71,6 +80,17 @@ def test_concentration_rate_terms_scale_with_their_constant() -> None:
     # only suppression: −K_n U c = −2 · 3 · 0.8 = −4.8
     got = eq.concentration_rate(**{**base, "suppression": 3.0}, k_p=9.0, k_n=2.0, k_env=9.0, k_decay=0.0)
     assert got == pytest.approx(-4.8)
+
+
+def test_concentration_rate_rows_are_separate_evaluations_bit_for_bit() -> None:
+    # C_int and C_ext as the rows of one call: each row exactly what its own call gives
+    rng = np.random.default_rng(0)
+    stimulation, suppression, c, d, energy = rng.random((2, 7)), rng.random((2, 7)), *rng.random((3, 7))
+    constants = {"k_p": 1.3, "k_n": 0.85, "k_env": 0.5, "k_decay": 0.25, "energy_scaled_gain": True}
+    both = eq.concentration_rate(stimulation, suppression, c, d, energy, **constants)
+    for row in (0, 1):
+        alone = eq.concentration_rate(stimulation[row], suppression[row], c, d, energy, **constants)
+        assert both[row].tobytes() == alone.tobytes()
 
 
 def test_combined_rate_hand_value() -> None:
