@@ -10,11 +10,14 @@ pattern's energy), with CMA-ES (the ``cma`` package):
   one coordinate per unit, rounded to a pattern index (cma's ``integer_variables``).
 * ``--mode forces``: every unit's P and N force is free, |m|_1 <= 1 per phase (a
   coordinate vector is scaled down to L1 norm 1 when above it, as the environment does),
-  started from the best column mix.
+  and a controller whose EnC_tot exceeds the budget is scaled down to it as a whole, so
+  every candidate is feasible. The start (``--start``: the best column mix) is the
+  first candidate run, so the result is never worse than it.
 
-A candidate over the budget is scored ``1 + (EnC_tot − 10)`` without simulating it (its
-energy is known from its forces), a feasible one ``−avgΔS`` of one run of
-``--intervals`` intervals, so every feasible candidate beats every infeasible one. The
+In ``columns`` mode a candidate over the budget is scored ``1 + (EnC_tot − 10)`` without
+simulating it (its energy is known from its forces); a feasible candidate scores
+``−avgΔS`` of one run of ``--intervals`` intervals, so every feasible candidate beats
+every infeasible one. The
 patterns are deterministic without perturbations, so one run (seed 0) scores a
 candidate. Every run is a cached run file (``runs/``), so a search with the same
 settings replays from disk: CMA-ES is seeded and its candidates then repeat.
@@ -80,7 +83,9 @@ def decode(x: NDArray[np.float64], mode: str, n_units: int) -> Candidate:
     if mode == "columns":
         assignment = np.clip(np.rint(x), 0, len(PATTERN_NAMES) - 1).astype(int)
         return Candidate(mix_forces(assignment, n_units), tuple(int(a) for a in assignment))
-    return Candidate(limit_l1(np.asarray(x, dtype=np.float64).reshape(n_units, 2, 3)), None)
+    forces = limit_l1(np.asarray(x, dtype=np.float64).reshape(n_units, 2, 3))
+    energy = energy_of(forces)
+    return Candidate(forces * (ENERGY_BUDGET / energy) if energy > ENERGY_BUDGET else forces, None)
 
 
 def _spec(candidate: Candidate, physics: CreatureConfig, intervals: int, code: str) -> RunSpec:
@@ -101,7 +106,7 @@ def search(
         runs_dir: run files, reused when their key matches.
         mode: ``"columns"`` or ``"forces"``.
         evaluations: simulated runs at most (infeasible or repeated candidates are free).
-        start: ``forces`` mode: the (n, 2, 3) start (default: all units Type3).
+        start: ``forces`` mode: the (n, 2, 3) start (default: all units Type3), run first.
         seed: seeds CMA-ES.
 
     Raises:
@@ -123,8 +128,10 @@ def search(
         options = {"bounds": [-0.49, len(PATTERN_NAMES) - 0.51], "integer_variables": list(range(n))}
     else:
         x0 = (start if start is not None else mix_forces(np.full(n, cheapest), n)).reshape(-1)
-        sigma0, options = 0.2, {"bounds": [-1.0, 1.0]}
+        sigma0, options = 0.2, {}  # no box: decode's L1 limit bounds each phase (a box would move the start)
     es = cma.CMAEvolutionStrategy(x0, sigma0, {**options, "seed": seed + 1, "verbose": -9})
+    if mode == "forces":
+        es.inject([x0], force=True)  # the start is run first: the search can only improve on it
     scores: dict[tuple, tuple[float, dict[str, Any] | None]] = {}
     simulated, history, errors = 0, [], []
     bar = tqdm(total=evaluations, desc=f"upper bound ({mode})", unit="run", file=sys.stderr, disable=not progress)

@@ -37,6 +37,30 @@ def test_columns_decode_rounds_and_clips() -> None:
     assert candidate.assignment == (0, 2, 4)
 
 
+def test_forces_decode_scales_a_controller_over_the_budget_down_to_it() -> None:
+    # every phase at L1 1 (after the per-phase limit): 10 units x 2 phases = 20 > 10, halved
+    x = np.tile([2.0, 0.0, 0.0], 20)
+    candidate = upper_bound.decode(x, "forces", 10)
+    assert candidate.energy == pytest.approx(upper_bound.ENERGY_BUDGET)
+    np.testing.assert_allclose(candidate.forces[..., 0], 0.5)
+    under = upper_bound.decode(np.full(60, 0.01), "forces", 10)  # L1 0.03 per phase: 0.6 in all, kept
+    np.testing.assert_allclose(under.forces, 0.01)
+
+
+def test_forces_search_runs_its_start_first_and_never_ends_below_it(tmp_path) -> None:
+    physics = CreatureConfig(n_units=4)
+    start = upper_bound.mix_forces(np.full(4, PATTERN_NAMES.index("Type2")), 4)  # EnC_tot 8 <= 10
+    (tmp_path / "alone").mkdir()
+    with LocalExecutor(2) as executor:
+        result = upper_bound.search(physics, executor, tmp_path, mode="forces", evaluations=3, intervals=2,
+                                    start=start, progress=False)
+        alone = upper_bound.search(physics, executor, tmp_path / "alone", mode="forces", evaluations=1,
+                                   intervals=2, start=start, progress=False)
+    np.testing.assert_array_equal(alone["best"]["forces"], start)  # one run: the start itself
+    assert result["best"]["avg_delta_s"] >= alone["best"]["avg_delta_s"]
+    assert result["best"]["energy"] <= upper_bound.ENERGY_BUDGET + 1e-9
+
+
 def test_tiny_search_finds_a_feasible_mix_and_replays_from_its_runs(tmp_path) -> None:
     physics = CreatureConfig(n_units=4)
     with LocalExecutor(2) as executor:
