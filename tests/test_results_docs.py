@@ -25,7 +25,6 @@ def quoted() -> dict[str, list[str]]:
     search, holdout, target = best["search"], best["holdout"], best["target"]
     default = search["default"]["holdout"]
     bound = _json("upper_bound.json")["best"]
-    walls = _json("walls/walls.json")
     verdict = [
         f"{search['trials']} trials",
         f"{holdout['energy_mean']:.2f}", f"{holdout['avg_delta_s_mean']:.3f}",
@@ -34,12 +33,23 @@ def quoted() -> dict[str, list[str]]:
     return {
         "docs/selfex.md": [*verdict, f"{default['energy_mean']:.2f}", f"{default['avg_delta_s_mean']:.3f}",
                            f"{target['best_pattern_avg_delta_s']:.3f}", f"{target['energy_limit']:.2f}",
-                           f"{walls['means']['Type2']['stuck_intervals']:.0f} stuck intervals",
-                           f"{walls['means']['SelfEx default']['visits']:.0f} visits"],
+                           *walls_rows()],
         "README.md": verdict,
         "docs/reproduction.md": [f"{bound['avg_delta_s']:.3f}", f"{holdout['avg_delta_s_mean']:.3f}",
                                  *reproduce_rows()],
     }
+
+
+def walls_rows() -> list[str]:
+    """docs/selfex.md's walls table: SelfEx's rows in both arenas, from walls/ (40 edges) and walls24/."""
+    rows = []
+    for arena, folder in (("40", "walls"), ("24", "walls24")):
+        means = _json(f"{folder}/walls.json")["means"]
+        for label in ("SelfEx default", "SelfEx best"):
+            m = means[label]
+            rows.append(f"| {arena} | {label} | {m['visits']:.1f} | {m['escapes']:.1f} | {100 * m['escape_rate']:.0f} % "
+                        f"| {m['stuck_intervals']:.1f} | {m['at_wall_intervals']:.1f} |")
+    return rows
 
 
 def reproduce_rows() -> list[str]:
@@ -60,7 +70,8 @@ def test_docs_quote_the_committed_results(doc: str) -> None:
 
 def test_the_committed_results_are_complete() -> None:
     for name in ("search/pareto.csv", "search/front.png", "search/best.json", "upper_bound.json",
-                 "reproduce/table2.md", "reproduce/table2.csv", "reproduce/obstacles.md", "reproduce/summary.json"):
+                 "reproduce/table2.md", "reproduce/table2.csv", "reproduce/obstacles.md", "reproduce/summary.json",
+                 "walls/walls.json", "walls/walls.png", "walls24/walls.json", "walls24/walls.png"):
         assert (RESULTS / name).is_file(), name
     best = _json("search/best.json")
     assert set(best) >= {"selfex", "train", "holdout", "headline"}

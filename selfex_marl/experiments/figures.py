@@ -190,7 +190,8 @@ def paths_by_controller(path: Path, records: dict[str, Sequence[dict[str, Any]]]
     """One panel per controller: every run's centre path in the arena (a colour per run), walls in red."""
     columns = 4
     rows = -(-len(records) // columns)
-    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 4.2 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 4.2 * rows), squeeze=False,
+                             layout="constrained")
     for ax, (label, runs) in zip(axes.flat, records.items()):
         _draw_arena(ax, arena_size, edge)
         colours = plt.cm.tab10(np.linspace(0, 1, max(len(runs), 1), endpoint=False))
