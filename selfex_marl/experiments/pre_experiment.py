@@ -103,10 +103,11 @@ def default_cache_dir() -> Path:
 
 
 def cache_key(physics: CreatureConfig, settings: PreExperimentConfig, selfex: SelfExConfig) -> str:
-    """A digest of everything the repertoires depend on: physics (not the episode length or
-    the episode's perturbations), these settings, and the code that makes them."""
+    """A digest of everything the repertoires depend on: physics (not the episode length,
+    the episode's perturbations or the reward: the records hold the paper's ΔS whatever the
+    reward), these settings, and the code that makes them."""
     physics_fields = asdict(physics)
-    for name in ("max_intervals", "perturbation_probability", "perturbation_strength"):
+    for name in ("max_intervals", "perturbation_probability", "perturbation_strength", "reward"):
         physics_fields.pop(name)
     blob = json.dumps({
         "physics": physics_fields, "settings": asdict(settings),

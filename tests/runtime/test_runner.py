@@ -135,7 +135,8 @@ def test_pre_experiment_cache_key_covers_the_code(monkeypatch):
     monkeypatch.setattr(pre_experiment, "code_digest", lambda paths: "edited")
     assert pre_experiment.cache_key(physics, settings, SelfExConfig()) != before
     assert pre_experiment.cache_key(physics, settings, SelfExConfig()) == pre_experiment.cache_key(
-        replace(physics, max_intervals=7, perturbation_probability=0.3), settings, SelfExConfig())
+        replace(physics, max_intervals=7, perturbation_probability=0.3, reward="planar"), settings, SelfExConfig())
+    assert pre_experiment.cache_key(replace(physics, friction=0.9), settings, SelfExConfig()) != before
 
 
 class LosingPool:
