@@ -18,14 +18,16 @@ from selfex_marl.envs.creature_model import unit_name
 from selfex_marl.telemetry import entities
 
 CAMERA_OFFSET = (0.35, -0.8, 0.55)
-"""Where the camera sits, in creature lengths, from the cube it follows (south, a little east, above)."""
+"""Where the camera sits, in creature lengths, from the centre of mass it follows (south, a little east, above)."""
 
 
-def creature_view(agents: Sequence[str], length: float) -> rrb.Spatial3DView:
-    """The 3D view: its camera follows the middle cube, far enough back to frame the whole chain.
+def creature_view(length: float) -> rrb.Spatial3DView:
+    """The 3D view: its camera follows the creature's centre of mass, far enough back to frame the whole chain.
+
+    The centre of mass is logged as a frame that only translates, so the camera follows
+    the creature as a whole rather than one cube that may roll or tip.
 
     Args:
-        agents: the unit ids, in chain order.
         length: the chain's length (m), which sets the camera's distance.
     """
     return rrb.Spatial3DView(
@@ -33,7 +35,7 @@ def creature_view(agents: Sequence[str], length: float) -> rrb.Spatial3DView:
         origin=entities.WORLD,
         eye_controls=rrb.EyeControls3D(
             position=[length * c for c in CAMERA_OFFSET], look_target=[0.0, 0.0, 0.0],
-            tracking_entity=entities.unit(agents[len(agents) // 2]),
+            tracking_entity=entities.CENTRE_OF_MASS,
         ),
     )
 
@@ -82,7 +84,7 @@ def build_blueprint(agents: Sequence[str], length: float, immune: bool = True,
                rrb.TextDocumentView(name="config", origin=entities.CONFIG)]
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(creature_view(agents, length), rrb.Tabs(*details, name="details"), row_shares=[5, 2]),
+            rrb.Vertical(creature_view(length), rrb.Tabs(*details, name="details"), row_shares=[5, 2]),
             rrb.Vertical(*right, row_shares=[2, 2, 3]),
             column_shares=[1, 1],
         ),

@@ -451,6 +451,9 @@ class RunRecorder(EpisodeObserver):
         log(entities.UNIT_ENERGY, rr.SeriesLines(names=list(self.agents)), static=True)
         log(entities.UNIT_DELTA_S, rr.SeriesLines(names=list(self.agents)), static=True)
         log(entities.WALL_CONTACTS, rr.SeriesLines(names="cube-wall contacts"), static=True)
+        # the centre of mass is a frame that only translates (the camera follows it): its dot sits at its origin
+        log(entities.CENTRE_OF_MASS, rr.Points3D([[0.0, 0.0, 0.0]], radii=0.15 * self.config.cube_edge,
+                                                 colors=[(250, 170, 30)]), static=True)
         if self.controller == "selfex":
             for agent in self.agents:
                 log(entities.selected(agent), rr.SeriesPoints(names="selected antibody", markers="circle",
@@ -470,10 +473,8 @@ class RunRecorder(EpisodeObserver):
             for i, agent in enumerate(self.agents):
                 send(entities.unit(agent), indexes=indexes,
                      columns=rr.Transform3D.columns(translation=position[:, i], quaternion=quaternion[:, i]))
-            send(entities.CENTRE_OF_MASS, indexes=indexes, columns=rr.Points3D.columns(
-                positions=np.asarray(rows.fields["centre"]), radii=np.full(len(rows), 0.15 * self.config.cube_edge),
-                colors=np.tile(np.array([250, 170, 30], dtype=np.uint8), (len(rows), 1)),
-            ))
+            send(entities.CENTRE_OF_MASS, indexes=indexes,
+                 columns=rr.Transform3D.columns(translation=np.asarray(rows.fields["centre"])))
             rows.clear()
         if self._steps:
             rows = self._steps

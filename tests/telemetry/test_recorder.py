@@ -117,7 +117,7 @@ def test_blueprint_frames_the_creature_and_fits_the_views():
     camera = left.contents[0]
     assert isinstance(camera, rrb.Spatial3DView) and camera.origin == entities.WORLD
     eye = camera.properties["EyeControls3D"]
-    assert eye.tracking_entity.as_arrow_array().to_pylist() == [entities.unit("unit_1")]  # the middle cube
+    assert eye.tracking_entity.as_arrow_array().to_pylist() == [entities.CENTRE_OF_MASS]
     assert np.linalg.norm(eye.position.as_arrow_array().to_pylist()[0]) > 3.3  # back far enough for the chain
     views = {type(v).__name__: v for v in right.contents}
     assert views["TensorView"].origin == entities.IMMUNE_HEAT_MAP
