@@ -85,3 +85,20 @@ def test_its_messages_are_drawn_in_their_own_colour(installed):
     positions = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
     _, _, colours = message_arrows([Phase("unit_0", "unit_1", 0, 0.5)], positions, {"unit_0": 0, "unit_1": 1}, 1.0)
     assert colours.tolist() == [list(OTHER_MESSAGE_COLOUR)]
+
+
+def test_over_tcp_it_carries_on_when_a_neighbour_is_killed(installed, tmp_path, capsys):
+    """Any controller, not only SelfEx: the killed unit's neighbours drop it and go on talking to the others."""
+    out, log = tmp_path / "run.json", tmp_path / "messages.jsonl"
+    argv = ["--physics", "n_units=4", "run", "--controller", "oscillator", "--intervals", "4", "--transport", "tcp",
+            "--inject-fault", "kill:unit_1@2", "--json", str(out), "--messages", str(log)]
+    assert main(argv) == 0, capsys.readouterr()
+    run = json.loads(out.read_text())
+    assert run["failure"] is None and run["intervals"] == 4
+    assert run["faults"] == [{"agent": "unit_1", "interval": 2, "kind": "kill"},
+                             {"agent": "unit_0", "interval": 2, "kind": "neighbour_lost", "neighbour": "unit_1"},
+                             {"agent": "unit_2", "interval": 2, "kind": "neighbour_lost", "neighbour": "unit_1"}]
+    sent = [json.loads(line) for line in log.read_text().splitlines()]
+    late = {(m["interval"], m["sender"], m["receiver"]) for m in sent if m["interval"] >= 2}
+    assert not [pair for pair in late if "unit_1" in pair[1:]]  # nothing reaches or leaves the dead unit
+    assert {(i, a, b) for i in (2, 3) for a, b in [("unit_2", "unit_3"), ("unit_3", "unit_2")]} <= late

@@ -88,6 +88,15 @@ class UnitAgent(ABC):
         """
         return None
 
+    def neighbour_lost(self, neighbour: str) -> None:
+        """Hears that ``neighbour``'s link was lost for good (its process died or went silent).
+
+        Called only over a transport that can lose links (``--transport tcp``), between or
+        during the agent's receives; from then on the mailbox lists, expects and delivers
+        nothing of ``neighbour``. The default does nothing: override it to forget state kept
+        per neighbour.
+        """
+
     def connect(self, mailbox: Mailbox) -> None:
         """Gives the agent its mailbox; the runner calls it once, before the first command.
 

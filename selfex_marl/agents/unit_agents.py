@@ -75,12 +75,11 @@ class SelfExAgent(UnitAgent):
         node.receive_amounts(await self._receive(command.interval, "amounts", 2))
         return node.adapt(command.observation[ORIENTATION])  # concentrations, α, β, select
 
-    async def _receive(self, interval: int, round: Round, per_neighbour: int) -> tuple[Message, ...]:
-        """Waits for ``per_neighbour`` messages of (interval, round) from each of the node's neighbours.
+    def neighbour_lost(self, neighbour: str) -> None:
+        self._node.drop_neighbour(neighbour)  # its cross affinities go; what it contributed stays
 
-        The seam where an agent over a lossy transport handles a neighbour that is gone
-        (:mod:`selfex_marl.distributed.agent_process`).
-        """
+    async def _receive(self, interval: int, round: Round, per_neighbour: int) -> tuple[Message, ...]:
+        """Waits for ``per_neighbour`` messages of (interval, round) from each of the node's neighbours."""
         return await self.mailbox.receive(interval, round, per_neighbour * len(self._node.neighbours))
 
 

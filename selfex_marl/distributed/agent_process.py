@@ -15,9 +15,10 @@ input (:mod:`~selfex_marl.distributed.auth`) and:
 3. serves the environment's commands with :meth:`~selfex_marl.agents.unit_agents.UnitAgent.serve`
    until ``Stop``, the end of the environment's stream, or ``idle_timeout`` without a command.
 
-A SelfEx agent runs as a :class:`NetworkedSelfExAgent`, which carries on when a
-neighbour is lost; any other controller's agent runs as its factory built it (a lost
-neighbour makes its receive time out, which stops the run).
+Every agent that talks gets a :class:`LossTolerantMailbox`, so any controller carries on
+when a neighbour is lost: the lost neighbour is dropped, the receives wait for the others,
+and the agent hears of it through :meth:`UnitAgent.neighbour_lost` (SelfEx drops it
+from its lymphnode).
 
 It imports no physics. Exit status: 0 after ``Stop``, 1 on a failure (reported to the
 environment first when possible), 2 on bad arguments, no secret on standard input or a
@@ -42,9 +43,7 @@ from selfex_marl.agents.link import (
     Reply,
     Stop,
 )
-from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.agents.registry import resolve_controller
-from selfex_marl.agents.unit_agents import SelfExAgent
 from selfex_marl.distributed.auth import hello_proof, read_secret
 from selfex_marl.distributed.connection import (
     FrameConnection,
@@ -65,6 +64,7 @@ from selfex_marl.distributed.wire import (
 from selfex_marl.messaging.bus import (
     ChainTopology,
     DeliveryTimeout,
+    Mailbox,
     MessageBus,
 )
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
@@ -93,14 +93,18 @@ class AgentLink:
         connection: the connection to the environment.
         annotate: returns what an interval's reply carries besides the report: the
             messages sent and the neighbour links given up during the interval.
+        before_end_interval: called when an ``EndInterval`` arrives, before the agent
+            sees it (the mailbox drops the neighbours lost since the last interval).
     """
 
     def __init__(
         self, agent: str, connection: FrameConnection, *,
         annotate: Callable[[], tuple[tuple[Message, ...], dict[str, str]]] = lambda: ((), {}),
+        before_end_interval: Callable[[], None] = lambda: None,
     ) -> None:
         self.agent = agent
         self.annotate = annotate
+        self.before_end_interval = before_end_interval
         self._refuse = RefusalLog()
         self.errors = self._refuse.lines
         self._connection = connection
@@ -133,6 +137,7 @@ class AgentLink:
             command = await self.read()
         if isinstance(command, EndInterval):
             self._interval = command.interval
+            self.before_end_interval()
         return command
 
     async def reply(self, reply: Reply | Hello | Ready) -> None:
@@ -148,42 +153,65 @@ class AgentLink:
         self._connection.close()
 
 
-class NetworkedSelfExAgent(SelfExAgent):
-    """A :class:`SelfExAgent` whose neighbours may go away (their process died or went silent).
+class LossTolerantMailbox:
+    """An agent's mailbox over tcp, whose neighbours may go away (their process died or went silent).
 
-    A lost neighbour is dropped from the lymphnode (:meth:`Lymphnode.drop_neighbour`) and
-    its pending messages from the inbox; the agent carries on with the neighbours it has.
-    A receive waits until every remaining neighbour's messages are in, a link is lost
-    (then it drops that neighbour and waits for the rest), or the bus timeout passes
-    (then it drops the neighbours that stayed silent, closing their links).
+    It has the :class:`~selfex_marl.messaging.bus.Mailbox` interface the agent uses. A
+    lost neighbour is dropped: its pending messages leave the inbox, ``neighbours`` no
+    longer lists it, a message to it is dropped by the transport, and the agent's
+    ``neighbour_lost`` hook is called once. A receive waits until every remaining
+    neighbour's messages are in, a link is lost (then it drops that neighbour and waits
+    for the rest), or the bus timeout passes (then it drops the neighbours that stayed
+    silent, closing their links).
+
+    Args:
+        mailbox: the agent's mailbox on the bus over ``transport``.
+        transport: the agent's tcp transport.
+        silence_timeout: the bus timeout: how long a receive waits before dropping the silent neighbours.
+        on_lost: called with each neighbour dropped (the agent's hook).
     """
 
-    def __init__(
-        self, agent_id: str, lymphnode: Lymphnode, transport: TcpTransport, silence_timeout: float,
-    ) -> None:
-        super().__init__(agent_id, lymphnode)
+    def __init__(self, mailbox: Mailbox, transport: TcpTransport, silence_timeout: float,
+                 on_lost: Callable[[str], None]) -> None:
+        self.agent = mailbox.agent
         self.silence_timeout = silence_timeout
-        """The bus timeout: how long a receive waits before dropping the silent neighbours."""
-        self._transport = transport
+        self._mailbox, self._transport, self._on_lost = mailbox, transport, on_lost
+        self._live = list(mailbox.neighbours)
         self._dropped: dict[str, str] = {}
+
+    @property
+    def neighbours(self) -> tuple[str, ...]:
+        """The neighbours still linked, in chain order."""
+        return tuple(self._live)
 
     def take_dropped(self) -> dict[str, str]:
         """Returns and forgets the neighbours dropped since the last call, with why."""
         dropped, self._dropped = self._dropped, {}
         return dropped
 
-    async def end_interval(self, command: EndInterval) -> IntervalReport:
-        self._drop_lost()
-        return await super().end_interval(command)
-
-    def _drop_lost(self) -> None:
+    def drop_lost(self) -> None:
+        """Drops every neighbour whose link the transport has lost since the last call."""
         for neighbour, reason in self._transport.lost.items():
-            if neighbour in self._node.neighbours:
-                self._node.drop_neighbour(neighbour)
-                self._transport.inbox(self.agent_id).discard(neighbour)
+            if neighbour in self._live:
+                self._live.remove(neighbour)
+                self._transport.inbox(self.agent).discard(neighbour)
                 self._dropped[neighbour] = reason
+                self._on_lost(neighbour)
 
-    async def _receive(self, interval: int, round: Round, per_neighbour: int) -> tuple[Message, ...]:
+    async def send(self, message: Message) -> None:
+        await self._mailbox.send(message)  # to a lost neighbour: dropped by the transport
+
+    async def receive(self, interval: int, round: Round | None = None, count: int | None = None) -> tuple[Message, ...]:
+        """Waits for the (interval, round) messages of the neighbours still linked.
+
+        ``count`` is messages per neighbour times ``len(neighbours)`` (one per neighbour
+        when omitted), as for :meth:`Mailbox.receive`; a drop lowers it by the dropped
+        neighbour's share.
+        """
+        live = len(self._live)  # the count was made for these neighbours
+        per_neighbour = 1 if count is None else count // live if live else 0
+        if count is not None and per_neighbour * live != count:
+            raise ValueError(f"{self.agent}: count {count} is not a whole number per neighbour ({live} neighbours)")
         task = asyncio.current_task()
         state = {"waiting": False, "interrupted": False}
 
@@ -195,17 +223,17 @@ class NetworkedSelfExAgent(SelfExAgent):
         unregister = self._transport.on_loss(interrupt)
         try:
             while True:
-                self._drop_lost()
+                self.drop_lost()
                 state["interrupted"], state["waiting"] = False, True
                 try:
-                    return await super()._receive(interval, round, per_neighbour)
+                    return await self._mailbox.receive(interval, round, per_neighbour * len(self._live))
                 except asyncio.CancelledError:
                     if not state["interrupted"] or task.uncancel() > 0:  # cancelled from outside: pass it on
                         raise
                 except DeliveryTimeout as exc:
                     state["waiting"] = False
                     arrived = [sender for sender, _ in exc.arrived]
-                    for neighbour in self._node.neighbours:
+                    for neighbour in self._live:
                         if arrived.count(neighbour) < per_neighbour:
                             self._transport.drop(neighbour, f"silent for {self.silence_timeout:g} s in interval "
                                                             f"{interval} round {round!r}")
@@ -254,12 +282,13 @@ async def run_agent(args: argparse.Namespace, unit_agent: UnitAgent, messages: M
         except (PeerTimeout, ValueError, OSError) as exc:
             await link.reply(Failure(agent, f"{type(exc).__name__}: {exc}"))
             return 1
-        if isinstance(unit_agent, SelfExAgent):
-            unit_agent = NetworkedSelfExAgent(agent, unit_agent.lymphnode, transport, args.neighbour_timeout)
+        take_dropped = dict
         if messages.types:
             bus = MessageBus(setup.agents, messages=messages, timeout=args.neighbour_timeout, transport=transport)
-            unit_agent.connect(bus.mailbox(agent))
-        take_dropped = getattr(unit_agent, "take_dropped", dict)
+            mailbox = LossTolerantMailbox(bus.mailbox(agent), transport, args.neighbour_timeout,
+                                          unit_agent.neighbour_lost)
+            unit_agent.connect(mailbox)
+            link.before_end_interval, take_dropped = mailbox.drop_lost, mailbox.take_dropped
         link.annotate = lambda: (transport.take_sent(), take_dropped())
         await link.reply(Ready())
         try:

@@ -234,7 +234,8 @@ def test_drop_neighbour_keeps_the_other_edge_and_the_cycle(pre):
 def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carries_on(pre):
     """unit_1 between a neighbour that goes silent mid-exchange (unit_0) and one that answers (unit_2)."""
     from selfex_marl.agents.link import EndInterval
-    from selfex_marl.distributed.agent_process import NetworkedSelfExAgent
+    from selfex_marl.agents.unit_agents import SelfExAgent
+    from selfex_marl.distributed.agent_process import LossTolerantMailbox
     from selfex_marl.messaging.bus import MessageBus
 
     async def main():
@@ -249,8 +250,9 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
         bus = MessageBus(["unit_0", "unit_1", "unit_2"], timeout=0.3, transport=transport)
         chain = ChainTopology(["unit_0", "unit_1", "unit_2"])
         node = Lymphnode("unit_1", pre.repertoires[1], chain, SelfExConfig(), np.random.default_rng(0))
-        agent = NetworkedSelfExAgent("unit_1", node, transport, silence_timeout=0.3)
-        agent.connect(bus.mailbox("unit_1"))
+        agent = SelfExAgent("unit_1", node)
+        mailbox = LossTolerantMailbox(bus.mailbox("unit_1"), transport, 0.3, agent.neighbour_lost)
+        agent.connect(mailbox)
         observation = np.zeros(14)
         observation[0], observation[13] = 1.0, 1.0
         agent.act(observation)
@@ -265,7 +267,8 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
         report = await asyncio.wait_for(agent.end_interval(EndInterval(0, 0.2, 1.0, observation)), 3.0)
         assert 0.3 <= time.monotonic() - start < 1.5  # bounded by the bus timeout
         assert report.selected is not None and node.neighbours == ("unit_2",)
-        assert agent.take_dropped() == {"unit_0": "silent for 0.3 s in interval 0 round 'amounts'"}
+        assert mailbox.take_dropped() == {"unit_0": "silent for 0.3 s in interval 0 round 'amounts'"}
+        assert mailbox.neighbours == ("unit_2",)
         reader, _ = ends["unit_0"]
         got = await read_messages(reader, 3, timeout=1.0)  # unit_1's signal and amounts...
         assert [g.round for g in got] == ["signal", "amounts", "amounts"]
@@ -277,7 +280,7 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
             writer.write(message_frame(kind("unit_2", "unit_1", 1, "amounts", amounts=(0.02,) * node.antibody_count)))
         agent.act(observation)
         await asyncio.wait_for(agent.end_interval(EndInterval(1, 0.1, 1.0, observation)), 2.0)
-        assert agent.take_dropped() == {}
+        assert mailbox.take_dropped() == {}
         transport.close("test over")
         for _, w in ends.values():
             w.close()
