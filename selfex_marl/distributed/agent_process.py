@@ -209,8 +209,13 @@ class LossTolerantMailbox:
         neighbour's share.
         """
         live = len(self._live)  # the count was made for these neighbours
-        per_neighbour = 1 if count is None else count // live if live else 0
-        if count is not None and per_neighbour * live != count:
+        if count is None:
+            per_neighbour = 1
+        elif live and count % live == 0:
+            per_neighbour = count // live
+        elif count == 0:
+            per_neighbour = 0
+        else:
             raise ValueError(f"{self.agent}: count {count} is not a whole number per neighbour ({live} neighbours)")
         task = asyncio.current_task()
         state = {"waiting": False, "interrupted": False}

@@ -57,6 +57,8 @@ SUPPRESSION_COLOUR = (220, 50, 50)
 OTHER_MESSAGE_COLOUR = (70, 130, 220)
 """Arrows of another controller's message types (docs/controllers.md)."""
 BAR_COLOUR = (90, 160, 230)
+CENTRE_COLOUR = (250, 170, 30)
+"""The creature's centre of mass and its path."""
 _FEEDBACK_COLOURS = {1: STIMULATION_COLOUR, -1: SUPPRESSION_COLOUR, 0: (150, 150, 150)}
 
 
@@ -283,7 +285,7 @@ class RunRecorder(EpisodeObserver):
             self._flush()
             if len(self._centre_path) >= 2:
                 self._recording.log(entities.TRAJECTORY, rr.LineStrips3D(
-                    [np.asarray(self._centre_path)], radii=0.04 * self.config.cube_edge, colors=[(250, 170, 30)],
+                    [np.asarray(self._centre_path)], radii=0.04 * self.config.cube_edge, colors=[CENTRE_COLOUR],
                 ), static=True)
         finally:
             self._recording.disconnect()  # writes the last rows and the footer
@@ -453,7 +455,7 @@ class RunRecorder(EpisodeObserver):
         log(entities.WALL_CONTACTS, rr.SeriesLines(names="cube-wall contacts"), static=True)
         # the centre of mass is a frame that only translates (the camera follows it): its dot sits at its origin
         log(entities.CENTRE_OF_MASS, rr.Points3D([[0.0, 0.0, 0.0]], radii=0.15 * self.config.cube_edge,
-                                                 colors=[(250, 170, 30)]), static=True)
+                                                 colors=[CENTRE_COLOUR]), static=True)
         if self.controller == "selfex":
             for agent in self.agents:
                 log(entities.selected(agent), rr.SeriesPoints(names="selected antibody", markers="circle",
