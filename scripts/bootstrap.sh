@@ -1,16 +1,36 @@
-# Sourced by scripts/selfex and scripts/test: makes .venv with the project installed.
-# Reinstalls only when pyproject.toml is newer than the last install.
+# Sourced by scripts/selfex (LOCK=run) and scripts/test (LOCK=test): makes $VENV (.venv) from the lock.
+#
+# Every call checks the installed versions against the lock the venv was built from
+# (scripts/lockcheck.py, a fraction of a second). On any difference, a version moved by hand,
+# a locked package missing or one the lock does not name, the venv is built again from scratch
+# with hashes checked, so nothing kept from an earlier install can change a result. A venv built
+# from a lock that holds every pin of the one asked for serves it too (test.txt covers run.txt).
+# LOCK_EXTRA=1 accepts packages installed beside the lock's (scripts/mutation's mutmut).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-VENV="$ROOT/.venv"
+VENV="${VENV:-$ROOT/.venv}"
 PYTHON="${PYTHON:-python3}"
-if [ ! -x "$VENV/bin/python" ]; then
+LOCK="${LOCK:-run}"
+_selfex_as_locked() {
+    local built
+    [ -x "$VENV/bin/python" ] && built="$(cat "$VENV/.selfex-lock" 2>/dev/null)" && [ -f "$ROOT/requirements/$built.txt" ] \
+        || return 1
+    "$VENV/bin/python" "$ROOT/scripts/lockcheck.py" "$ROOT/requirements/$built.txt" \
+        --covers "$ROOT/requirements/$LOCK.txt" || return 1
+    "$VENV/bin/python" "$ROOT/scripts/lockcheck.py" "$ROOT/requirements/$built.txt" ${LOCK_EXTRA:+--allow-extra} >&2 \
+        || return 1
+    # the project itself: installed editable from this checkout
+    "$VENV/bin/python" -c 'import selfex_marl, sys; sys.exit(not selfex_marl.__file__.startswith(sys.argv[1]))' \
+        "$ROOT/" 2>/dev/null
+}
+if ! _selfex_as_locked; then
+    echo "bootstrap: building $VENV from requirements/$LOCK.txt (the first time: a few minutes)" >&2
+    rm -rf "$VENV"
     "$PYTHON" -m venv "$VENV"
+    "$VENV/bin/python" -m pip install --quiet --require-hashes --no-deps -r "$ROOT/requirements/$LOCK.txt"
+    "$VENV/bin/python" -m pip install --quiet --no-deps -e "$ROOT"
+    echo "$LOCK" > "$VENV/.selfex-lock"
+    "$VENV/bin/python" "$ROOT/scripts/lockcheck.py" "$ROOT/requirements/$LOCK.txt" >&2
 fi
-STAMP="$VENV/.selfex-installed"
-if [ ! -f "$STAMP" ] || [ "$ROOT/pyproject.toml" -nt "$STAMP" ]; then
-    "$VENV/bin/python" -m pip install --quiet --upgrade pip
-    "$VENV/bin/python" -m pip install --quiet -e "$ROOT[test,ray]"  # ray: the Ray executor's test runs in CI
-    touch "$STAMP"
-fi
+unset -f _selfex_as_locked
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
