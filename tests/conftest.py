@@ -1,6 +1,9 @@
-"""Shared test settings (headless rendering) and the one small pre-experiment tests share."""
+"""Shared test settings (headless rendering), the report's versions line, and the one small
+pre-experiment tests share."""
 
+import importlib.util
 import os
+from pathlib import Path
 
 import pytest
 
@@ -13,6 +16,26 @@ from selfex_marl.experiments.pre_experiment import (  # noqa: E402
 )
 
 SMALL_CREATURE_UNITS = 4
+ROOT = Path(__file__).resolve().parent.parent
+TEST_LOCK = ROOT / "requirements" / "test.txt"
+
+
+def _lockcheck():
+    spec = importlib.util.spec_from_file_location("lockcheck", ROOT / "scripts" / "lockcheck.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def pytest_report_header(config):
+    """Says at the top of the report whether the installed versions are the lock's: a golden or
+    results test failing under other versions is read for what it is."""
+    differences = _lockcheck().drift(TEST_LOCK)
+    if not differences:
+        return f"versions: as locked ({TEST_LOCK.relative_to(ROOT)})"
+    shown = "; ".join(differences[:8]) + ("; ..." if len(differences) > 8 else "")
+    return [f"WARNING: NOT THE LOCKED VERSIONS ({len(differences)} differ from {TEST_LOCK.relative_to(ROOT)}): "
+            f"{shown}", "golden and results tests may fail for that reason alone; scripts/test installs the lock"]
 
 
 @pytest.fixture(scope="session")

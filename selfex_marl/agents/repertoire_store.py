@@ -8,13 +8,15 @@ bytes; the caller writes them (atomically: :func:`selfex_marl.runtime.io.write_b
 A file may also hold a ``"key"`` (what the repertoires were made from), which
 :func:`load_checked` compares, with every array, before trusting the file, and each
 unit's mean ΔS per pattern, perturbed and not (``"mean_perturbed"``,
-``"mean_unperturbed"``, for ``SelfExConfig.expected_seeding``; :func:`load_pattern_means`).
+``"mean_unperturbed"``, for ``SelfExConfig.expected_seeding``; :func:`load_pattern_means`),
+and what made it (``"provenance"``, a JSON text; :func:`load_provenance`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import io
+import json
 import os
 import zipfile
 import zlib
@@ -35,12 +37,15 @@ class CorruptStore(ValueError):
 
 
 def encode(repertoires: Sequence[Repertoire], key: str | None = None,
-           pattern_means: Mapping[str, np.ndarray] | None = None) -> bytes:
-    """Returns the ``.npz`` bytes holding ``repertoires`` (unit 0 first), and ``key`` and
-    ``pattern_means`` (kind -> (n_units, n_patterns), kinds of :data:`MEAN_KINDS`) if given."""
+           pattern_means: Mapping[str, np.ndarray] | None = None, provenance: Mapping | None = None) -> bytes:
+    """Returns the ``.npz`` bytes holding ``repertoires`` (unit 0 first), and ``key``,
+    ``pattern_means`` (kind -> (n_units, n_patterns), kinds of :data:`MEAN_KINDS`) and
+    ``provenance`` (JSON-ready) if given."""
     arrays = {f"{unit}_{name}": getattr(r, name) for unit, r in enumerate(repertoires) for name in FIELDS}
     if key is not None:
         arrays["key"] = np.array(key)
+    if provenance is not None:
+        arrays["provenance"] = np.array(json.dumps(provenance, sort_keys=True))
     arrays.update({f"mean_{kind}": np.asarray(values, dtype=np.float64) for kind, values in (pattern_means or {}).items()})
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
@@ -69,9 +74,9 @@ def load_all(path: str | os.PathLike, n_units: int) -> tuple[Repertoire, ...]:
         return tuple(Repertoire(**{name: data[f"{unit}_{name}"] for name in FIELDS}) for unit in range(n_units))
 
 
-def load_checked(path: str | os.PathLike, n_units: int, key: str, n_antibodies: int) -> tuple[Repertoire, ...]:
-    """:func:`load_all`, trusting the file only if it holds ``key``, exactly the arrays of
-    ``n_units`` units (no pickled objects) and valid repertoires of ``n_antibodies`` each.
+def load_checked(path: str | os.PathLike, n_units: int, key: str | None, n_antibodies: int) -> tuple[Repertoire, ...]:
+    """:func:`load_all`, trusting the file only if it holds ``key`` (None: any key), exactly the
+    arrays of ``n_units`` units (no pickled objects) and valid repertoires of ``n_antibodies`` each.
 
     Raises:
         CorruptStore: saying what is wrong (truncated, empty, not an ``.npz``, another key,
@@ -79,12 +84,13 @@ def load_checked(path: str | os.PathLike, n_units: int, key: str, n_antibodies: 
     """
     try:
         with np.load(path, allow_pickle=False) as data:
-            if "key" not in data.files or str(data["key"]) != key:
+            if "key" not in data.files or (key is not None and str(data["key"]) != key):
                 raise CorruptStore("no key, or another key than its name's")
             expected = {"key", *(f"{unit}_{name}" for unit in range(n_units) for name in FIELDS),
                         *(f"mean_{kind}" for kind in MEAN_KINDS)}
-            if set(data.files) != expected:
-                raise CorruptStore(f"arrays {sorted(set(data.files) ^ expected)} missing or unexpected")
+            if set(data.files) - {"provenance"} != expected:
+                raise CorruptStore(f"arrays {sorted((set(data.files) - {'provenance'}) ^ expected)} missing or "
+                                   f"unexpected (for {n_units} units)")
             repertoires = tuple(Repertoire(**{name: data[f"{unit}_{name}"] for name in FIELDS})
                                 for unit in range(n_units))
     except CorruptStore:
@@ -100,3 +106,9 @@ def load_pattern_means(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """The per-pattern mean ΔS :func:`encode` stored: kind -> (n_units, n_patterns); empty if none."""
     with np.load(path, allow_pickle=False) as data:
         return {kind: data[f"mean_{kind}"] for kind in MEAN_KINDS if f"mean_{kind}" in data.files}
+
+
+def load_provenance(path: str | os.PathLike) -> dict | None:
+    """What made the file (:func:`encode`'s ``provenance``), or None if it holds none."""
+    with np.load(path, allow_pickle=False) as data:
+        return json.loads(str(data["provenance"])) if "provenance" in data.files else None

@@ -10,7 +10,7 @@ from selfex_marl.cli.progress import IntervalProgress, progress_bar
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.baselines import format_table, run_pattern
 from selfex_marl.patterns import PATTERN_NAMES
-from selfex_marl.runtime.io import ensure_writable, write_json
+from selfex_marl.runtime.io import ensure_writable, write_result
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -44,6 +44,6 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
             results[name] = metrics.summary()
     print(format_table(results))
     if args.json is not None:
-        write_json(args.json, results)
+        write_result(args.json, results, config)
         print(f"wrote {args.json}")
     return 0

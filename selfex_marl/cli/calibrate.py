@@ -31,7 +31,7 @@ from selfex_marl.experiments.calibration import (
     run_study,
     tau_text,
 )
-from selfex_marl.runtime.io import ensure_writable, exclusive_lock, write_json
+from selfex_marl.runtime.io import ensure_writable, exclusive_lock, write_result
 
 
 def _sqlite_path(storage: str) -> Path | None:
@@ -143,7 +143,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
             study = run_study(
                 args.trials, storage=storage, study_name=args.study_name, intervals=args.intervals,
                 seed=args.seed, base=config, callbacks=[_print_trial], conditions=args.conditions,
-                executor=executor,
+                executor=executor, allow_version_mix=args.allow_version_mix,
             )
         try:
             report = best_report(study)
@@ -154,6 +154,6 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         print()
         print(format_report(report))
     if args.json is not None:
-        write_json(args.json, report)
+        write_result(args.json, report, config)
         print(f"wrote {args.json}")
     return 0

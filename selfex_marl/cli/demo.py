@@ -15,7 +15,7 @@ from selfex_marl.experiments.baselines import format_table
 from selfex_marl.experiments.demo import CONTROLLERS, run_demo
 from selfex_marl.experiments.paper import TABLE_2_SELFEX_STD
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
-from selfex_marl.runtime.io import ensure_writable, write_json, write_text
+from selfex_marl.runtime.io import ensure_writable, write_result, write_text
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``demo`` command."""
@@ -67,7 +67,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     print(f"SelfEx: {selfex['mutations']['alpha']} α and {selfex['mutations']['beta']} β mutations, "
           f"{selfex['messages']} messages")
     write_text(table_path, table)
-    write_json(json_path, result.rows)
+    write_result(json_path, result.rows, config, args.selfex_config)
     print(f"wrote {table_path} and {json_path}")
     print(f"SelfEx recording: {rrd}\nopen it with: {viewer_command(rrd)}")
     print("the whole comparison (10 runs, 50 and 190 intervals, figures): selfex reproduce --out out/reproduce")

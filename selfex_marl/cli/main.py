@@ -75,6 +75,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--selfex", metavar="FIELD=VALUE", action="append", type=_override, default=[],
         help="override a SelfExConfig field, e.g. --selfex k_ext=0 or --selfex roulette_k=none (repeatable)",
     )
+    parser.add_argument(
+        "--allow-version-mix", action="store_true",
+        help="add to a study or --out folder made with other MuJoCo or numpy versions (refused by default)",
+    )
     subparsers = parser.add_subparsers(dest="command", required=True, title="commands", metavar="COMMAND")
     for module in COMMANDS:
         module.add_parser(subparsers)

@@ -36,7 +36,7 @@ from selfex_marl.experiments.reproduce_runs import (
     plan_runs,
 )
 from selfex_marl.processes import describe, exit_status
-from selfex_marl.runtime.io import code_digest, exclusive_lock, write_json
+from selfex_marl.runtime.io import code_digest, exclusive_lock, write_result
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -85,7 +85,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     validate(args)
     extra = extra_rows(args.controller)
     out: Path = args.out
-    runs_dir = prepare_out(out)
+    runs_dir = prepare_out(out, args.allow_version_mix)
     with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}"):
         remove_stale(runs_dir)
         return _reproduce(args, config, out, runs_dir, extra)
@@ -121,7 +121,7 @@ def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs
             if args.upper_bound_evaluations > 0:
                 bound = upper_bound.search(config, executor, runs_dir, evaluations=args.upper_bound_evaluations,
                                            intervals=args.intervals, cache_dir=args.cache_dir)
-                write_json(out / "upper_bound.json", bound)
+                write_result(out / "upper_bound.json", bound, config)
     except KeyboardInterrupt as interrupt:
         finished = sum(1 for spec in specs if load_record(runs_dir / spec.file_name, spec.key) is not None)
         print(f"{describe(interrupt)}: {finished} of {len(specs)} runs are saved in {runs_dir}; "
@@ -134,7 +134,7 @@ def _reproduce(args: argparse.Namespace, config: CreatureConfig, out: Path, runs
         "wall_seconds": round(time.perf_counter() - started, 1), "runs_reused": reused,
         "runs_computed": len(computed), "errors": errors,
     })
-    write_json(out / "summary.json", summary)
+    write_result(out / "summary.json", summary, config, selfex)
     print((out / "table2.md").read_text())
     print(f"wrote {out}/table2.md, table2.csv, obstacles.md, figures, summary.json "
           f"({summary['wall_seconds']:.0f} s, {len(computed)} computed, {reused} reused)")

@@ -21,9 +21,9 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.faults import check_faults, parse_fault
 from selfex_marl.distributed.process_pool import run_controller_tcp, selfex_tcp_config
 from selfex_marl.envs.creature_model import unit_name
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.experiments.pre_experiment import load_repertoires, run_pre_experiment
 from selfex_marl.runtime import CONTROLLERS, EpisodeObserver, EpisodeResult, run_episode
-from selfex_marl.runtime.io import dumps, ensure_writable, open_output, write_json
+from selfex_marl.runtime.io import dumps, ensure_writable, open_output, write_result
 from selfex_marl.runtime.runner import OPEN_LOOP
 
 TRANSPORTS = ("inprocess", "tcp")
@@ -71,6 +71,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--rrd", metavar="PATH", type=path_argument,
                         help="record the run for the rerun viewer (open with: rerun PATH)")
     add_cache_dir(parser)
+    parser.add_argument("--repertoires", metavar="FILE", type=Path,
+                        help="SelfEx: start from this pre-experiment file (a cache file selfex pre-experiment "
+                             "wrote, maybe on another machine) instead of the pre-experiment")
     parser.add_argument("--transport", choices=TRANSPORTS, default="inprocess",
                         help="inprocess: one asyncio task per agent; tcp: one OS process per unit "
                              "(same result, see docs/distributed.md)")
@@ -117,7 +120,13 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
 
         check_rerun_enabled()
     repertoires = repertoire_path = None
-    if args.controller == "selfex":
+    if args.repertoires is not None and args.controller != "selfex":
+        raise ValueError(f"--repertoires goes with controller 'selfex', not {args.controller!r}")
+    if args.repertoires is not None:
+        pre = load_repertoires(args.repertoires, config, args.selfex_config)
+        print(f"repertoires: {pre.cache_path}")
+        repertoires, repertoire_path = pre.repertoires, pre.cache_path
+    elif args.controller == "selfex":
         pre = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir)
         print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
         repertoires, repertoire_path = pre.repertoires, pre.cache_path
@@ -143,7 +152,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     for event in result.faults:
         print("fault: " + ", ".join(f"{key} {value}" for key, value in event.items()))
     if args.json is not None:
-        write_json(args.json, result.to_json())
+        write_result(args.json, result.to_json(), config, args.selfex_config, args.controller_config)
     if args.messages is not None:
         write_messages(args.messages, result)
     if args.rrd:

@@ -53,7 +53,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex search``."""
     if set(args.seeds) & set(args.holdout_seeds):
         raise ValueError(f"--holdout-seeds must not repeat training seeds: {sorted(set(args.seeds) & set(args.holdout_seeds))}")
-    runs_dir = prepare_out(args.out)
+    runs_dir = prepare_out(args.out, args.allow_version_mix)
     storage = args.storage or f"sqlite:///{(args.out / 'study.db').resolve()}"
     if storage.startswith("sqlite:///"):
         ensure_writable(storage[len("sqlite:///"):], "--storage")
@@ -61,7 +61,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     settings = search.Settings(config, tuple(args.seeds), tuple(args.holdout_seeds), args.intervals, pre.key,
                         code_digest(CODE_PATHS))
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = search.open_study(storage, settings, args.sampler_seed)
+    study = search.open_study(storage, settings, args.sampler_seed, args.allow_version_mix)
     executor = executor_from(args)
     print(f"search: {args.trials} trials x {len(settings.seeds)} seeds x {args.intervals} intervals on "
           f"{executor.describe()}; study {storage}")

@@ -14,7 +14,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import upper_bound
 from selfex_marl.experiments.reproduce import prepare_out
 from selfex_marl.processes import describe, exit_status
-from selfex_marl.runtime.io import write_json
+from selfex_marl.runtime.io import write_result
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -38,7 +38,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex upper-bound``."""
-    runs_dir = prepare_out(args.out)
+    runs_dir = prepare_out(args.out, args.allow_version_mix)
     start = None
     if args.start is not None:
         start = np.array(json.loads(args.start.read_text())["best"]["forces"], dtype=np.float64)
@@ -51,7 +51,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
             print(f"{describe(interrupt)}: the runs so far are in {runs_dir}; the same command resumes",
                   file=sys.stderr)
             return exit_status(interrupt)
-    write_json(args.out / "upper_bound.json", result)
+    write_result(args.out / "upper_bound.json", result, config)
     best = result["best"]
     print(f"best fixed mix: EnC_tot {best['energy']:.2f}, avgΔS {best['avg_delta_s']:.4f} "
           f"after {result['evaluations']} runs; units play {best['assignment'] or 'free forces'}")

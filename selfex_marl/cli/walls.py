@@ -48,7 +48,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex walls``."""
-    runs_dir = prepare_out(args.out)
+    runs_dir = prepare_out(args.out, args.allow_version_mix)
     configs = {"SelfEx default": args.selfex_config}
     if args.best is not None:
         configs["SelfEx best"] = SelfExConfig(**{**json.loads(args.best.read_text())["selfex"]})

@@ -49,6 +49,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.experiments.paper import TABLE_2
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
+from selfex_marl.provenance import check_study_versions
 from selfex_marl.runtime.executor import Executor
 
 PAPER_TARGETS: dict[str, float] = {name: TABLE_2[name]["avg_delta_s"] for name in PATTERN_NAMES}
@@ -406,6 +407,7 @@ def run_study(
     callbacks: list | None = None,
     conditions: int = DEFAULT_CONDITIONS,
     executor: Executor | None = None,
+    allow_version_mix: bool = False,
 ) -> optuna.Study:
     """Runs ``trials`` more trials of the calibration study; returns the study.
 
@@ -423,6 +425,8 @@ def run_study(
         ValueError: ``trials``, ``intervals`` or ``conditions`` is out of range, or the
             stored study was run with other settings (intervals, seed, conditions or fixed
             config fields), whose scores would not be comparable.
+        VersionMismatch: the stored study was made with other MuJoCo or numpy versions
+            (unless ``allow_version_mix``).
     """
     if trials < 0:
         raise ValueError(f"trials must be >= 0, got {trials}")
@@ -443,6 +447,7 @@ def run_study(
             f"study {study_name!r} in {storage} was run with other {', '.join(changed)} "
             f"({ {k: stored.get(k) for k in changed} }); use another --study-name or storage"
         )
+    check_study_versions(study, f"study {study_name!r} in {storage}", allow_version_mix)
     if not study.trials:
         reference = {r.name: float(getattr(base, r.name)) for r in SEARCH_SPACE}
         if all(r.contains(reference[r.name]) for r in SEARCH_SPACE):

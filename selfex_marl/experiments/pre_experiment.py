@@ -38,6 +38,7 @@ from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.observation import ORIENTATION
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
+from selfex_marl.provenance import provenance, versions
 from selfex_marl.runtime.io import code_digest, ensure_writable, write_bytes
 
 CACHE_ENV = "SELFEX_CACHE_DIR"
@@ -105,13 +106,15 @@ def default_cache_dir() -> Path:
 def cache_key(physics: CreatureConfig, settings: PreExperimentConfig, selfex: SelfExConfig) -> str:
     """A digest of everything the repertoires depend on: physics (not the episode length,
     the episode's perturbations or the reward: the records hold the paper's ΔS whatever the
-    reward), these settings, and the code that makes them."""
+    reward), these settings, the code that makes them and the versions of the libraries
+    that compute them (:func:`~selfex_marl.provenance.versions`)."""
     physics_fields = asdict(physics)
     for name in ("max_intervals", "perturbation_probability", "perturbation_strength", "reward"):
         physics_fields.pop(name)
     blob = json.dumps({
         "physics": physics_fields, "settings": asdict(settings),
         "antibodies_per_pattern": selfex.antibodies_per_pattern, "code": code_digest(CODE_PATHS),
+        "versions": versions(),
     }, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -193,8 +196,30 @@ def run_pre_experiment(
         "perturbed": np.array([[r.observed_distance.mean() for r in unit] for unit in records]),
         "unperturbed": np.array([[r.observed_distance.mean() for r in unit] for unit in unperturbed]),
     }
-    write_bytes(path, repertoire_store.encode(repertoires, key, means))
+    write_bytes(path, repertoire_store.encode(repertoires, key, means, provenance(physics, settings, selfex)))
     return PreExperimentResult(_seeded(repertoires, means, selfex), path, False, key)
+
+
+def load_repertoires(path: Path, physics: CreatureConfig, selfex: SelfExConfig | None = None) -> PreExperimentResult:
+    """Each unit's initial repertoire from ``path``, a pre-experiment cache file made earlier,
+    maybe elsewhere, instead of running the pre-experiment.
+
+    The pre-experiment plays every pattern for many intervals, so its repertoires carry a
+    CPU's last bits far (another CPU gives other antibodies); runs that must match across
+    machines start from one file.
+
+    Raises:
+        ValueError: the file cannot be read, or does not hold ``physics.n_units`` repertoires
+            of ``selfex.n_antibodies`` antibodies.
+    """
+    selfex = selfex or SelfExConfig()
+    try:
+        repertoires = repertoire_store.load_checked(path, physics.n_units, None, selfex.n_antibodies)
+        means = repertoire_store.load_pattern_means(path)
+    except repertoire_store.CorruptStore as exc:
+        raise ValueError(f"--repertoires {str(path)!r} is not a pre-experiment file for this creature: {exc}") from None
+    key = hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+    return PreExperimentResult(_seeded(repertoires, means, selfex), Path(path), True, f"file-{key}")
 
 
 def _seeded(repertoires: tuple[Repertoire, ...], means: dict[str, np.ndarray],

@@ -29,6 +29,7 @@ main process, even when it is SIGKILLed.
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 from dataclasses import asdict
@@ -52,24 +53,40 @@ from selfex_marl.experiments.reproduce_runs import (
     run_specs,
 )
 from selfex_marl.runtime.executor import Executor
-from selfex_marl.runtime.io import ensure_writable, write_text
+from selfex_marl.provenance import check_versions, provenance, versions
+from selfex_marl.runtime.io import ensure_writable, write_json, write_text
 
 LOCK_FILE = ".reproduce.lock"
 """Under ``--out``: held (``flock``) while a reproduction writes there; a second one is refused."""
 
 
-def prepare_out(out: Path) -> Path:
-    """Checks ``out`` can hold the results and creates ``out/runs``.
+def prepare_out(out: Path, allow_version_mix: bool = False) -> Path:
+    """Checks ``out`` can hold the results and was made with these versions; creates ``out/runs``.
+
+    ``out/provenance.json`` records what made the folder's first run; a folder made with
+    other versions of MuJoCo or numpy (or before versions were recorded, when it already
+    holds runs) is refused, as its results would mix with these.
 
     Raises:
         OSError: ``out`` is a file or cannot be written.
+        VersionMismatch: ``out`` was made with other versions (unless ``allow_version_mix``).
     """
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"--out {str(out)!r} exists and is not a folder")
     ensure_writable(out / "summary.json", "--out")
+    stamp = out / "provenance.json"
     runs = out / "runs"
+    try:
+        recorded = json.loads(stamp.read_text()).get("provenance")
+    except FileNotFoundError:
+        recorded = None if any(runs.glob("*.json")) else versions()
+    except (OSError, ValueError, AttributeError):
+        recorded = None
+    check_versions(recorded, f"--out {str(out)!r}", allow_version_mix)
     runs.mkdir(exist_ok=True)
     ensure_writable(runs / ".probe.json", "--out")
+    if not stamp.exists():
+        write_json(stamp, {"provenance": provenance()})
     return runs
 
 

@@ -31,6 +31,7 @@ from selfex_marl.envs.frames import ground_xz
 from selfex_marl.experiments.obstacles import WallContactObserver
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.patterns import PATTERN_NAMES
+from selfex_marl.provenance import provenance, versions
 from selfex_marl.runtime import run_episode
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import write_json
@@ -145,14 +146,14 @@ class RunSpec:
         return f"{self.label}-{self.length}-seed{self.seed}.json"
 
     def describe(self) -> dict[str, Any]:
-        """Everything the result depends on, as JSON-ready values."""
+        """Everything the result depends on, as JSON-ready values (the numeric libraries' versions too)."""
         return {
             "label": self.label, "controller": self.controller, "seed": self.seed,
             "intervals": self.intervals, "length": self.length,
             "physics": asdict(replace(self.physics, max_intervals=self.intervals)),
             "selfex": asdict(self.selfex) if self.selfex is not None else None,
             "pre_experiment": self.pre_experiment_key,
-            "format": RECORD_FORMAT, "version": __version__, "code": self.code,
+            "format": RECORD_FORMAT, "version": __version__, "code": self.code, "versions": versions(),
             **({"forces": self.forces} if self.forces is not None else {}),
             **({"controller_code": self.controller_code} if self.controller_code else {}),
         }
@@ -235,6 +236,7 @@ def play_run(spec: RunSpec, cache_dir: str | None) -> dict[str, Any]:
         "walls": {"contact": walls.contact, "units_in_contact": walls.units_in_contact,
                   "clearance": [round(c, 5) for c in walls.clearance]},
         "wall_seconds": round(time.perf_counter() - started, 3),
+        "provenance": provenance(spec.describe()),
     }
 
 

@@ -40,6 +40,7 @@ from selfex_marl.agents.config import (
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.reproduce_runs import RunSpec, load_record, play_run
 from selfex_marl.runtime.executor import Executor
+from selfex_marl.provenance import check_study_versions
 from selfex_marl.runtime.io import write_json
 
 STUDY_NAME = "selfex-search"
@@ -151,11 +152,12 @@ def _broken(record: dict[str, Any]) -> str | None:
     return result["failure"] or result["physics_error"]
 
 
-def open_study(storage: str, settings: Settings, seed: int) -> optuna.Study:
-    """Creates or loads the study; checks a loaded one was run with the same settings.
+def open_study(storage: str, settings: Settings, seed: int, allow_version_mix: bool = False) -> optuna.Study:
+    """Creates or loads the study; checks a loaded one was run with the same settings and versions.
 
     Raises:
         ValueError: the stored study's physics, seeds or intervals differ.
+        VersionMismatch: it was made with other MuJoCo or numpy versions (unless ``allow_version_mix``).
     """
     study = optuna.create_study(storage=storage, study_name=STUDY_NAME, directions=["minimize", "maximize"],
                                 load_if_exists=True)
@@ -166,6 +168,7 @@ def open_study(storage: str, settings: Settings, seed: int) -> optuna.Study:
         changed = sorted(k for k in stored if stored[k] != settings.stored().get(k))
         raise ValueError(f"the study in {storage} was run with other {', '.join(changed)}; "
                          f"use another --out or --storage")
+    check_study_versions(study, f"the study in {storage}", allow_version_mix)
     requeue_unfinished(study)
     if not study.trials:
         study.enqueue_trial(params_of(SelfExConfig()), user_attrs={"reference": "default config"})

@@ -39,7 +39,7 @@ from selfex_marl.experiments.paper import TABLE_2  # noqa: E402
 from selfex_marl.experiments.reproduce_runs import RunSpec, load_record, run_specs  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 from selfex_marl.runtime.executor import Executor  # noqa: E402
-from selfex_marl.runtime.io import write_json, write_text  # noqa: E402
+from selfex_marl.runtime.io import write_result, write_text, write_with_sidecar  # noqa: E402
 
 if TYPE_CHECKING:
     from selfex_marl.experiments.search import Settings
@@ -132,8 +132,8 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
         "default": {"train": default_train, "holdout": default_holdout, "headline": judge(default_holdout, target)},
         "upper_bound": bound and {k: bound[k] for k in ("energy", "avg_delta_s", "assignment")},
     }
-    write_text(out / "pareto.csv", format_csv(rows))
-    write_json(out / "best.json", {**best, "target": target, "search": summary})
+    write_with_sidecar(out / "pareto.csv", format_csv(rows), settings.stored())
+    write_result(out / "best.json", {**best, "target": target, "search": summary}, settings.stored())
     plot_front(out / "front.png", complete, rows, patterns, default_holdout, bound, target)
     verdict = ("meets the headline on the held-out seeds" if best["headline"]["meets"] else
                f"misses the headline by {100 * best['headline']['energy_excess']:.1f} % energy and "

@@ -19,7 +19,7 @@ import numpy as np
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import obstacles
-from selfex_marl.runtime.io import write_text
+from selfex_marl.runtime.io import write_text, write_with_sidecar
 from selfex_marl.experiments.paper import TABLE_2, TABLE_2_SELFEX_STD
 from selfex_marl.experiments.reproduce_runs import (
     ABLATION_ROWS,
@@ -227,7 +227,7 @@ def write_table2(out: Path, stats: dict[str, Any], header: Sequence[str]) -> tup
     upper = stats.get("upper_bound")
     others = stats.get("others", [])
     write_text(md, format_table2(stats["patterns"], stats["selfex"], stats["ablations"], header, upper, others))
-    write_text(table_csv, format_csv([
+    write_with_sidecar(table_csv, format_csv([
         ("table2", [*stats["patterns"], stats["selfex"], *([upper] if upper else [])]),
         ("ablation", stats["ablations"]), ("other", others),
     ]))

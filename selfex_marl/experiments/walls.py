@@ -26,7 +26,7 @@ from selfex_marl.experiments.reproduce_runs import LONG, RunSpec, load_record, r
 from selfex_marl.experiments.tables import obstacle_stats
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.runtime.executor import Executor
-from selfex_marl.runtime.io import write_json, write_text
+from selfex_marl.runtime.io import write_result, write_text
 
 MEASURES = ("visits", "escapes", "stuck_intervals", "at_wall_intervals", "longest_stuck")
 
@@ -110,6 +110,6 @@ def write(out: Path, records: dict[str, list[dict[str, Any]]], physics: Creature
     """Writes ``walls.md``, ``walls.json`` and ``walls.png``; returns the summary."""
     summary = summarise(records, physics.cube_edge, threshold)
     write_text(out / "walls.md", format_markdown(summary, intervals, header))
-    write_json(out / "walls.json", summary)
+    write_result(out / "walls.json", summary, physics)
     figures.paths_by_controller(out / "walls.png", records, physics.arena_side, physics.cube_edge)
     return summary

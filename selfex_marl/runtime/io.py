@@ -25,6 +25,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from selfex_marl.provenance import provenance
+
 PACKAGE_ROOT = Path(__file__).resolve().parent.parent
 _IN_PLACE_ROOTS = ("dev", "proc")
 _STANDARD_STREAMS = {"/dev/stdin": 0, "/dev/stdout": 1, "/dev/stderr": 2}
@@ -161,6 +163,24 @@ def dumps(obj: Any, **kwargs: Any) -> str:
 def write_json(path: str | os.PathLike, obj: object) -> None:
     """Writes ``obj`` as indented, strict JSON (:func:`dumps`) through :func:`open_output`."""
     write_text(path, dumps(obj, indent=2) + "\n")
+
+
+def write_result(path: str | os.PathLike, result: dict[str, Any], *configs: Any) -> None:
+    """:func:`write_json` of a command's ``result`` with a ``"provenance"`` entry: what made it
+    (:func:`selfex_marl.provenance.provenance` of ``configs``)."""
+    write_json(path, {**result, "provenance": provenance(*configs)})
+
+
+def sidecar(path: str | os.PathLike) -> Path:
+    """Where the provenance of a file that cannot hold it (a CSV) goes: ``NAME.provenance.json`` beside it."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.provenance.json")
+
+
+def write_with_sidecar(path: str | os.PathLike, text: str, *configs: Any) -> None:
+    """:func:`write_text` of ``text``, and its provenance in :func:`sidecar` ``(path)``."""
+    write_text(path, text)
+    write_json(sidecar(path), {"file": Path(path).name, "provenance": provenance(*configs)})
 
 
 @contextlib.contextmanager
