@@ -27,6 +27,13 @@ NUMERIC_PACKAGES = ("mujoco", "numpy")
 """The libraries whose version changes the numbers: part of every cache and run key."""
 
 _PACKAGE_ROOT = Path(__file__).resolve().parent
+_command: list[str] | None = None
+
+
+def set_command(argv: list[str]) -> None:
+    """Records the command line this process runs (``selfex ...``): part of :func:`provenance`."""
+    global _command
+    _command = list(argv)
 
 
 class VersionMismatch(ValueError):
@@ -80,7 +87,8 @@ def config_digest(*configs: Any) -> str:
 
 def provenance(*configs: Any) -> dict[str, Any]:
     """What made a result now: this package's version and git state, Python, the numeric
-    libraries, the platform and CPU, and the :func:`config_digest` of ``configs``."""
+    libraries, the platform and CPU, the :func:`config_digest` of ``configs`` and the command
+    line (:func:`set_command`)."""
     return {
         "selfex_marl": __version__,
         "git": _git(),
@@ -89,6 +97,7 @@ def provenance(*configs: Any) -> dict[str, Any]:
         "platform": platform.platform(),
         "cpu": cpu_model(),
         "config_digest": config_digest(*configs),
+        **({"command": _command} if _command is not None else {}),
     }
 
 

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any, Literal
 
 from selfex_marl.config import ConfigError, check_fields
 
@@ -15,6 +16,11 @@ ExpectedUpdate = Literal["none", "running_mean", "last"]
 EXPECTED_UPDATES: tuple[ExpectedUpdate, ...] = ("none", "running_mean", "last")
 ExpectedSeeding = Literal["perturbed", "unperturbed", "pattern_mean"]
 EXPECTED_SEEDINGS: tuple[ExpectedSeeding, ...] = ("perturbed", "unperturbed", "pattern_mean")
+CHOICES: dict[str, tuple[str, ...]] = {
+    "environment_term": ENVIRONMENT_TERMS, "tie_on": TIE_ON, "expected_update": EXPECTED_UPDATES,
+    "expected_seeding": EXPECTED_SEEDINGS,
+}
+"""The fields that take one of a few words, and their words."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,12 +98,29 @@ class SelfExConfig:
             )
         if self.k_a == 0.0:
             raise ConfigError("k_a=0.0 is invalid: must be > 0")
-        if self.environment_term not in ENVIRONMENT_TERMS:
-            raise ConfigError(f"environment_term must be one of {ENVIRONMENT_TERMS}, got {self.environment_term!r}")
-        for name, choices in (("tie_on", TIE_ON), ("expected_update", EXPECTED_UPDATES),
-                              ("expected_seeding", EXPECTED_SEEDINGS)):
+        for name, choices in CHOICES.items():
             if getattr(self, name) not in choices:
                 raise ConfigError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         for name in ("mutation", "energy_scaled_gain"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{name} must be a bool, got {getattr(self, name)!r}")
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> SelfExConfig:
+        """The config of ``values``, some or all of its fields: ``--selfex`` overrides, a
+        ``best.json``'s ``"selfex"``, a controller's ``options["selfex"]``; the rest default.
+
+        ``None`` for a field whose words include ``"none"`` (``expected_update``) is that
+        word, as ``--selfex expected_update=none`` reads it.
+
+        Raises:
+            ConfigError: ``values`` is not a mapping, names an unknown field, or a value is invalid.
+        """
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"a SelfEx config must be a mapping of its fields, got {type(values).__name__}")
+        known = [f.name for f in fields(cls)]
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ConfigError(f"unknown SelfEx config field(s) {unknown}; known: {sorted(known)}")
+        return cls(**{name: "none" if value is None and "none" in CHOICES.get(name, ()) else value
+                      for name, value in values.items()})

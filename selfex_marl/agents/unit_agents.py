@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -134,16 +133,12 @@ def selfex_config_of(config: Mapping[str, Any]) -> SelfExConfig:
     config itself, a dict of its fields, or absent for the defaults).
 
     Raises:
-        ValueError: an unknown field.
+        ConfigError: an unknown field or an invalid value (a ``ValueError``).
     """
     value = config.get("selfex")
     if value is None or isinstance(value, SelfExConfig):
         return value or SelfExConfig()
-    known = {f.name for f in fields(SelfExConfig)}
-    unknown = sorted(set(value) - known)
-    if unknown:
-        raise ValueError(f"unknown SelfEx config field(s) {unknown}; known: {sorted(known)}")
-    return SelfExConfig(**value)
+    return SelfExConfig.from_dict(value)
 
 
 def make_selfex_agents(

@@ -5,20 +5,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
-import textwrap
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
+from selfex_marl.cli.help import COMMANDS, HelpFormatter, plain
 from selfex_marl.experiments.pre_experiment import CACHE_ENV
 from selfex_marl.runtime.io import writes_in_place
 from selfex_marl.runtime.executor import Executor, make_executor
 
 LOCAL_RAY = "local"
 """``--ray`` without an address: start a Ray instance on this machine."""
-
-_ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
-_LITERAL = re.compile(r"``([^`]+)``")
 
 
 def int_at_least(low: int) -> Callable[[str], int]:
@@ -84,38 +80,18 @@ def json_object(text: str) -> dict:
     return value
 
 
-def plain(text: str, width: int = 88) -> str:
-    """A docstring as terminal text: ````x```` and ``:role:`x``` become ``x``; long lines are wrapped."""
-    text = _LITERAL.sub(r"\1", _ROLE.sub(lambda m: m.group(1).rsplit(".", 1)[-1], text)).strip()
-    return "\n".join(textwrap.fill(line, width) if len(line) > width else line for line in text.splitlines())
-
-
-class HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Keeps descriptions and examples as written, and appends each option's default to its help.
-
-    An option with no default (None, a false flag, an empty list) or a required one shows none.
-    """
-
-    def _get_help_string(self, action: argparse.Action) -> str:
-        text = action.help or ""
-        default = action.default
-        if ("%(default)" in text or not action.option_strings or action.required or default is None
-                or default is argparse.SUPPRESS or default is False or default == []):
-            return text
-        return f"{text} (default: %(default)s)"
-
-
-def add_command(subparsers: argparse._SubParsersAction, name: str, *, summary: str, examples: Sequence[str],
+def add_command(subparsers: argparse._SubParsersAction, name: str, *, examples: Sequence[str],
                 description: str | None = None) -> argparse.ArgumentParser:
-    """Adds sub-command ``name``: ``summary`` in ``selfex --help``, ``examples`` at the end of its own help.
+    """Adds sub-command ``name``: its :data:`COMMANDS` line in ``selfex --help``, ``examples`` at the
+    end of its own help.
 
     Args:
         subparsers: the ``selfex`` parser's sub-parsers.
-        name: the sub-command.
-        summary: one line for ``selfex --help`` (and the description, if none is given).
+        name: the sub-command, a key of :data:`COMMANDS`.
         examples: command lines shown under "examples:", each starting with ``selfex``.
-        description: what ``selfex NAME --help`` says first (docstring markup is removed).
+        description: what ``selfex NAME --help`` says first (docstring markup is removed; default: the summary).
     """
+    summary = COMMANDS[name][1]
     label = "example:" if len(examples) == 1 else "examples:"
     return subparsers.add_parser(
         name, help=summary, description=plain(description or summary), formatter_class=HelpFormatter,

@@ -16,7 +16,7 @@ from selfex_marl.runtime.io import ensure_writable, write_result
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``baselines`` command."""
     parser = add_command(
-        subparsers, "baselines", summary="run the five pre-coded patterns (Table 2's rows)",
+        subparsers, "baselines",
         description="Runs each pattern of Table 1 and prints its mean EnC_tot and avgΔS per interval beside "
                     "the paper's Table 2.",
         examples=["selfex baselines --intervals 50 --json out/baselines.json"],

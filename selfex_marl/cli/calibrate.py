@@ -80,7 +80,7 @@ def open_storage(url: str, must_hold: str | None = None) -> optuna.storages.Base
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``calibrate`` command."""
     parser = add_command(
-        subparsers, "calibrate", summary="search the physics constants so the patterns match Table 2's avgΔS",
+        subparsers, "calibrate",
         description="Searches the physics constants with optuna so that the five patterns move the creature by "
                     "Table 2's avgΔS; resumable: rerun with the same --storage and --study-name to go on "
                     "(docs/calibration.md).",

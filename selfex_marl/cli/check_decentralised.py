@@ -16,7 +16,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``check-decentralised`` command."""
     parser = add_command(
         subparsers, "check-decentralised",
-        summary="check that a controller is decentralised (references, traffic, round trips, determinism, tcp)",
         description=__doc__ + "\n\nExit status 0 when every check passed, 1 when one failed (the message says "
                               "what the controller did), 2 on bad arguments. See docs/controllers.md.",
         examples=["selfex check-decentralised --controller selfex",

@@ -20,7 +20,7 @@ from selfex_marl.runtime.io import ensure_writable, write_result, write_text
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``demo`` command."""
     parser = add_command(
-        subparsers, "demo", summary="the quick start: the five patterns and SelfEx side by side, SelfEx recorded",
+        subparsers, "demo",
         description="Runs Table 1's five patterns and SelfEx on one seed, prints their EnC_tot and avgΔS beside "
                     "the paper's Table 2, and records the SelfEx run for rerun's viewer.",
         examples=["selfex demo", "selfex demo --intervals 50 --seed 1 --out out/demo-seed1"],

@@ -3,35 +3,25 @@
 from __future__ import annotations
 
 import argparse
+import importlib
+import json
 import sys
 import warnings
 from collections.abc import Sequence
-from dataclasses import fields
+from pathlib import Path
+from typing import TYPE_CHECKING
 
-from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.cli import (
-    baselines,
-    calibrate,
-    check_decentralised,
-    demo,
-    pre_experiment,
-    reproduce,
-    run,
-    search,
-    upper_bound,
-    walls,
-)
-from selfex_marl.cli.arguments import HelpFormatter, plain
-from selfex_marl.config import ConfigError, CreatureConfig
+from selfex_marl.cli.help import COMMANDS, HelpFormatter, plain
 from selfex_marl.processes import exit_status, sigterm_as_interrupt
+
+if TYPE_CHECKING:
+    from selfex_marl.agents.config import SelfExConfig
 
 DESCRIPTION = ("A chain of cubes in MuJoCo driven by SelfEx, the decentralised idiotypic-network controller of "
                "Capodieci, Hart & Cabri (ALIFE 14), against the paper's pre-coded movement patterns. "
                "Start with: selfex demo.")
 """What ``selfex --help`` says first."""
 
-COMMANDS = (demo, baselines, run, check_decentralised, pre_experiment, calibrate, reproduce, search, upper_bound, walls)
-"""Modules that register a sub-command with ``add_parser`` and run it with ``main(args, config)``."""
 
 
 def _override(text: str) -> tuple[str, object]:
@@ -50,17 +40,10 @@ def _override(text: str) -> tuple[str, object]:
     return key, value
 
 
-def selfex_config_from(overrides: Sequence[tuple[str, object]]) -> SelfExConfig:
-    """Builds a :class:`SelfExConfig` from ``--selfex`` overrides, naming any unknown field."""
-    known = {f.name for f in fields(SelfExConfig)}
-    unknown = sorted({key for key, _ in overrides} - known)
-    if unknown:
-        raise ConfigError(f"unknown SelfEx config field(s) {unknown}; known: {sorted(known)}")
-    return SelfExConfig(**dict(overrides))
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """Returns the parser of every sub-command."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """Returns the ``selfex`` parser: every command listed, ``command``'s module imported and its
+    options defined (each module registers its sub-command with ``add_parser`` and runs it with
+    ``main(args, config)``); the other commands' modules stay unimported."""
     parser = argparse.ArgumentParser(
         prog="selfex", formatter_class=HelpFormatter, description=plain(DESCRIPTION),
         epilog="examples:\n  selfex demo\n  selfex --physics n_units=5 run --intervals 20 --rrd out/five.rrd\n"
@@ -76,28 +59,66 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a SelfExConfig field, e.g. --selfex k_ext=0 or --selfex roulette_k=none (repeatable)",
     )
     parser.add_argument(
+        "--selfex-config", metavar="FILE", type=Path, dest="selfex_config_file",
+        help="SelfEx's constants from a JSON file: a best.json of selfex search, or {field: value}; "
+             "--selfex overrides apply on top",
+    )
+    parser.add_argument(
         "--allow-version-mix", action="store_true",
         help="add to a study or --out folder made with other MuJoCo or numpy versions (refused by default)",
     )
     subparsers = parser.add_subparsers(dest="command", required=True, title="commands", metavar="COMMAND")
-    for module in COMMANDS:
-        module.add_parser(subparsers)
+    for name, (module, summary) in COMMANDS.items():
+        if name == command:
+            importlib.import_module(f"selfex_marl.cli.{module}").add_parser(subparsers)
+        else:
+            subparsers.add_parser(name, help=summary)
     return parser
+
+
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The sub-command ``argv`` names (the first word that is one), or None."""
+    return next((word for word in argv if word in COMMANDS), None)
+
+
+def _selfex_config(args: argparse.Namespace) -> SelfExConfig:
+    """SelfEx's constants: ``--selfex-config FILE`` (a best.json's ``"selfex"``, or the fields
+    themselves), then the ``--selfex`` overrides."""
+    from selfex_marl.agents.config import SelfExConfig
+
+    values: dict[str, object] = {}
+    if args.selfex_config_file is not None:
+        try:
+            data = json.loads(args.selfex_config_file.read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"--selfex-config {str(args.selfex_config_file)!r} cannot be read as JSON: {exc}") from None
+        data = data.get("selfex", data) if isinstance(data, dict) else data
+        if not isinstance(data, dict):
+            raise ValueError(f"--selfex-config {str(args.selfex_config_file)!r} holds no SelfEx fields")
+        data.pop("provenance", None)
+        values.update(data)
+    values.update(dict(args.selfex))
+    return SelfExConfig.from_dict(values)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``selfex`` console script."""
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser(_command_in(argv)).parse_args(argv)
     except SystemExit as exc:  # --help, or a bad argument (argparse printed why): return its status
         return int(exc.code or 0)
+    from selfex_marl.config import ConfigError, CreatureConfig  # numpy: not for --help
+    from selfex_marl.provenance import set_command
+
+    set_command(["selfex", *argv])
     try:
         with sigterm_as_interrupt(), warnings.catch_warnings():  # SIGTERM handled like Ctrl-C, exit 143
             # a warning (e.g. a pre-experiment cache being rebuilt) as one line naming the command
             warnings.showwarning = lambda message, *_, **__: print(
                 f"selfex {args.command}: warning: {message}", file=sys.stderr)
             config = CreatureConfig.from_kwargs(**dict(args.physics))
-            args.selfex_config = selfex_config_from(args.selfex)
+            args.selfex_config = _selfex_config(args)
             return args.handler(args, config)
     except (ConfigError, ValueError, OSError) as exc:
         print(f"selfex {args.command}: error: {exc}", file=sys.stderr)

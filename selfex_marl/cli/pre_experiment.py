@@ -12,7 +12,7 @@ from selfex_marl.experiments.pre_experiment import run_pre_experiment
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``pre-experiment`` command."""
     parser = add_command(
-        subparsers, "pre-experiment", summary="run (or find cached) the pre-experimental phase",
+        subparsers, "pre-experiment",
         description="Runs each pattern with random perturbations and seeds every unit's lymphnode from what it "
                     "saw (or finds the result cached for this physics and these SelfEx constants), and says "
                     "where the cache is.",

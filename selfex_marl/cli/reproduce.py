@@ -42,7 +42,7 @@ from selfex_marl.runtime.io import code_digest, exclusive_lock, write_result
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``reproduce`` command."""
     parser = add_command(
-        subparsers, "reproduce", summary="the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)",
+        subparsers, "reproduce",
         description=reproduce.__doc__,
         examples=["selfex reproduce --out out/reproduce", "selfex reproduce --out out/quick --runs 2 --intervals 10 "
                   "--long-intervals 20   # a few minutes"],

@@ -44,8 +44,7 @@ def write_messages(path: str | Path, result: EpisodeResult) -> None:
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``run`` command."""
     parser = add_command(
-        subparsers, "run", summary="run one episode of a controller (SelfEx, a pattern, your own), measured interval "
-                                   "by interval",
+        subparsers, "run",
         description="Runs one episode of SelfEx, of one of Table 1's patterns, or of any controller found by name "
                     "(docs/controllers.md) through the asyncio runner and prints EnC_tot and avgΔS per interval "
                     "and a summary.",

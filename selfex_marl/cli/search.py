@@ -30,7 +30,7 @@ from selfex_marl.runtime.io import code_digest, ensure_writable
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``search`` command."""
     parser = add_command(
-        subparsers, "search", summary="multi-objective search of SelfEx's constants and readings, checked on held-out seeds",
+        subparsers, "search",
         description=search.__doc__,
         examples=["selfex search --trials 200 --seeds 0,1,2 --holdout-seeds 10-19 --out out/search --workers 2",
                   "selfex search --trials 200 --out out/search --ray auto   # on a Ray cluster (docs/scaling.md)"],

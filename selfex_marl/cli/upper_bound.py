@@ -20,7 +20,7 @@ from selfex_marl.runtime.io import write_result
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``upper-bound`` command."""
     parser = add_command(
-        subparsers, "upper-bound", summary="offline CMA-ES search of the best fixed mix of Table 1's pieces, EnC_tot <= 10",
+        subparsers, "upper-bound",
         description=upper_bound.__doc__,
         examples=["selfex upper-bound --out out/upper-bound --evaluations 120 --workers 2",
                   "selfex upper-bound --out out/upper-bound-forces --mode forces --start out/upper-bound/upper_bound.json"],

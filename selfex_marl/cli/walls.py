@@ -31,7 +31,7 @@ from selfex_marl.runtime.io import code_digest
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``walls`` command."""
     parser = add_command(
-        subparsers, "walls", summary="obstacle avoidance over seeds: SelfEx (default and best config) beside each pattern",
+        subparsers, "walls",
         description=walls.__doc__,
         examples=["selfex walls --best out/search/best.json --seeds 10-19 --out out/walls --workers 2"],
     )

@@ -23,6 +23,8 @@ def test_baselines_prints_table_2_and_writes_json(tmp_path):
     for name in PATTERN_NAMES:
         assert f"| {name} |" in result.stdout
     data = json.loads(out.read_text())
+    provenance = data.pop("provenance")
+    assert provenance["mujoco"] and provenance["numpy"] and provenance["cpu"]
     assert list(data) == list(PATTERN_NAMES)
     assert data["Type3"]["energy"] == 10.0
     assert all(set(row) == {"energy", "avg_delta_s"} and row["avg_delta_s"] >= 0 for row in data.values())
@@ -45,12 +47,14 @@ def test_physics_override_and_bad_value_are_named():
 
 
 def test_selfex_override_is_parsed_and_bad_fields_are_named():
-    from selfex_marl.cli.main import _override, selfex_config_from
+    from selfex_marl.agents.config import SelfExConfig
+    from selfex_marl.cli.main import _override
 
     assert _override("roulette_k=none") == ("roulette_k", None)
     assert _override("mutation=false") == ("mutation", False)
     assert _override("k_ext=0") == ("k_ext", 0)
-    config = selfex_config_from([_override("k_ext=0"), _override("environment_term=similarity")])
+    config = SelfExConfig.from_dict(dict([_override("k_ext=0"), _override("environment_term=similarity")]))
     assert config.k_ext == 0 and config.environment_term == "similarity"
+    assert SelfExConfig.from_dict(dict([_override("expected_update=none")])).expected_update == "none"
     result = selfex("--selfex", "k_exp=1", "run", "--intervals", "1")
     assert result.returncode == 2 and "k_exp" in result.stderr

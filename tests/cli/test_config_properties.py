@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.cli.main import _override, selfex_config_from
+from selfex_marl.cli.main import _override
 from selfex_marl.config import ConfigError, CreatureConfig
 
 EXAMPLES = 150
@@ -38,6 +38,7 @@ def check(texts, build, config_class):
         return
     assert isinstance(config, config_class)
     for key, value in dict(parsed).items():
+        value = "none" if value is None and key == "expected_update" else value  # the field's word, not Python's None
         assert getattr(config, key) == value or (value != value and getattr(config, key) != getattr(config, key))
 
 
@@ -50,7 +51,7 @@ def test_physics_overrides_are_refused_by_name_or_applied_exactly(texts):
 @settings(max_examples=EXAMPLES, deadline=None)
 @given(overrides(SelfExConfig))
 def test_selfex_overrides_are_refused_by_name_or_applied_exactly(texts):
-    check(texts, selfex_config_from, SelfExConfig)
+    check(texts, lambda parsed: SelfExConfig.from_dict(dict(parsed)), SelfExConfig)
 
 
 @settings(max_examples=EXAMPLES, deadline=None)

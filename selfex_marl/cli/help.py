@@ -1,0 +1,50 @@
+"""What ``selfex --help`` needs, and nothing heavy: the sub-commands' table and the help formatting.
+
+``selfex --help`` and a command's own ``--help`` import only this and that command's module.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import textwrap
+
+_LITERAL = re.compile(r"``([^`]+)``")
+_ROLE = re.compile(r":[a-z]+:`~?([^`]+)`")
+
+
+def plain(text: str, width: int = 88) -> str:
+    """A docstring as terminal text: ````x```` and ``:role:`x``` become ``x``; long lines are wrapped."""
+    text = _LITERAL.sub(r"\1", _ROLE.sub(lambda m: m.group(1).rsplit(".", 1)[-1], text)).strip()
+    return "\n".join(textwrap.fill(line, width) if len(line) > width else line for line in text.splitlines())
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps descriptions and examples as written, and appends each option's default to its help.
+
+    An option with no default (None, a false flag, an empty list) or a required one shows none.
+    """
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("%(default)" in text or not action.option_strings or action.required or default is None
+                or default is argparse.SUPPRESS or default is False or default == []):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("demo", "the quick start: the five patterns and SelfEx side by side, SelfEx recorded"),
+    "baselines": ("baselines", "run the five pre-coded patterns (Table 2's rows)"),
+    "run": ("run", "run one episode of a controller (SelfEx, a pattern, your own), measured interval by interval"),
+    "check-decentralised": ("check_decentralised", "check that a controller is decentralised (references, traffic, round trips, determinism, tcp)"),
+    "pre-experiment": ("pre_experiment", "run (or find cached) the pre-experimental phase"),
+    "calibrate": ("calibrate", "search the physics constants so the patterns match Table 2's avgΔS"),
+    "reproduce": ("reproduce", "the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)"),
+    "search": ("search", "multi-objective search of SelfEx's constants and readings, checked on held-out seeds"),
+    "upper-bound": ("upper_bound", "offline CMA-ES search of the best fixed mix of Table 1's pieces, EnC_tot <= 10"),
+    "walls": ("walls", "obstacle avoidance over seeds: SelfEx (default and best config) beside each pattern"),
+}
+"""Each sub-command: its module under ``selfex_marl.cli`` (imported only when it runs, or for its
+``--help``) and its line in ``selfex --help``."""

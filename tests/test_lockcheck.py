@@ -1,0 +1,42 @@
+"""scripts/lockcheck.py: what the bootstrap uses to tell whether .venv is the lock's."""
+
+from __future__ import annotations
+
+import importlib.util
+from importlib import metadata
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def lockcheck():
+    spec = importlib.util.spec_from_file_location("lockcheck", ROOT / "scripts" / "lockcheck.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_pins_read_every_locked_package(lockcheck):
+    pins = lockcheck.pins(ROOT / "requirements" / "test.txt")
+    assert pins["mujoco"] == "4.1.0"
+    assert {"numpy", "pettingzoo", "rerun-sdk", "pytest", "ray"} <= set(pins)
+
+
+def test_the_test_lock_covers_the_run_lock_with_the_same_versions(lockcheck):
+    assert lockcheck.covers(ROOT / "requirements" / "test.txt", ROOT / "requirements" / "run.txt")
+    assert not lockcheck.covers(ROOT / "requirements" / "run.txt", ROOT / "requirements" / "test.txt")
+
+
+def test_drift_names_a_moved_a_missing_and_an_extra_package(lockcheck, tmp_path):
+    numpy = metadata.version("numpy")
+    lock = tmp_path / "lock.txt"
+    lock.write_text(f"numpy=={numpy} \\\n    --hash=sha256:00\nmujoco==0.0.1\nnot-a-package-xyz==1.0\n")
+    lines = lockcheck.drift(lock)
+    assert f"mujoco {metadata.version('mujoco')} (lock: 0.0.1)" in lines
+    assert "not-a-package-xyz missing (lock: 1.0)" in lines
+    assert any(line.startswith("pettingzoo ") and "not in the lock" in line for line in lines)
+    assert not any(line.startswith("numpy") for line in lines)
+    assert not any("not in the lock" in line for line in lockcheck.drift(lock, exact=False))
