@@ -9,6 +9,8 @@ import tomllib
 from pathlib import Path
 
 import pytest
+
+from tests.golden_compare import without_provenance
 from rerun.chunk import RrdReader
 
 from selfex_marl.agents.registry import ENTRY_POINT_GROUP, available_controllers, resolve_controller
@@ -54,9 +56,10 @@ def test_selfex_run_runs_it_in_both_transports_and_records_it(installed, tmp_pat
                 "--controller-config", '{"coupling": 0.8}', "--transport", transport,
                 "--json", f"{out}.json", "--messages", f"{out}.jsonl"]
         assert main(argv + (["--rrd", f"{out}.rrd"] if transport == "inprocess" else [])) == 0, capsys.readouterr()
-        written[transport] = (Path(f"{out}.json").read_bytes(), Path(f"{out}.jsonl").read_bytes())
-    assert written["tcp"] == written["inprocess"]
-    run = json.loads(written["inprocess"][0])
+        written[transport] = (without_provenance(json.loads(Path(f"{out}.json").read_text())),
+                              Path(f"{out}.jsonl").read_bytes())
+    assert written["tcp"] == written["inprocess"]  # every bit: json's floats round-trip exactly
+    run = written["inprocess"][0]
     assert run["controller"] == "oscillator" and run["intervals"] == 3 and run["failure"] is None
     lines = [json.loads(line) for line in written["inprocess"][1].decode().splitlines()]
     assert len(lines) == 3 * 4 and {line["type"] for line in lines} == {"Phase"}  # 4 directed pairs

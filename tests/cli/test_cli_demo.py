@@ -27,6 +27,7 @@ def test_demo_compares_patterns_and_selfex_and_records_selfex(tmp_path):
         f"rerun {out / 'selfex.rrd'}")
     assert "demo: 100%" in result.stderr and "interval/s" not in result.stdout  # progress on stderr only
     data = json.loads((out / "results.json").read_text())
+    assert "demo" in data.pop("provenance")["command"]
     assert list(data) == [*PATTERN_NAMES, "SelfEx"]
     assert data["Type3"]["energy"] == 3.0  # Table 2 has 10 for ten cubes
     assert data["SelfEx"]["intervals"] == 2 and data["SelfEx"]["seed"] == 3

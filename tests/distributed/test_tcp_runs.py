@@ -20,6 +20,8 @@ import numpy as np
 import psutil
 import pytest
 
+from tests.golden_compare import without_provenance
+
 from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.process_pool import (
     ProcessPool,
@@ -207,8 +209,8 @@ def test_cli_tcp_equals_in_process_refuses_bad_faults_and_ctrl_c_leaves_no_orpha
         done = subprocess.run(cli("--transport", transport, "--json", str(json_path), "--messages", str(messages),
                                   cache=cache), capture_output=True, text=True, timeout=120)
         assert done.returncode == 0, done.stderr
-        outputs[transport] = (json_path.read_bytes(), messages.read_bytes())
-    assert outputs["tcp"] == outputs["inprocess"]
+        outputs[transport] = (without_provenance(json.loads(json_path.read_text())), messages.read_bytes())
+    assert outputs["tcp"] == outputs["inprocess"]  # every bit: json's floats round-trip exactly
 
     for args, error in [(["--inject-fault", "kill:unit_1@1"], "--inject-fault needs --transport tcp"),
                         (["--transport", "tcp", "--inject-fault", "kill:unit_7@1"], "no agent 'unit_7'"),
