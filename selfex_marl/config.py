@@ -29,7 +29,8 @@ def _check(condition: bool, name: str, value: object, requirement: str) -> None:
 def check_fields(config: object, rules: dict[str, tuple[str, object, object]]) -> None:
     """Validates numeric fields of a dataclass against ``(kind, low, high)`` rules.
 
-    ``kind`` is ``"int"`` or ``"float"``; ``low``/``high`` are inclusive bounds or None.
+    ``kind`` is ``"int"`` or ``"float"``; ``low``/``high`` are inclusive bounds or None
+    (a value out of two bounds is told the whole range).
     Booleans are never accepted as numbers, and floats must be finite.
 
     Raises:
@@ -44,10 +45,11 @@ def check_fields(config: object, rules: dict[str, tuple[str, object, object]]) -
                 isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
                 name, value, "must be a finite number",
             )
+        both = f"must be in [{low}, {high}]" if low is not None and high is not None else None
         if low is not None:
-            _check(value >= low, name, value, f"must be >= {low}")
+            _check(value >= low, name, value, both or f"must be >= {low}")
         if high is not None:
-            _check(value <= high, name, value, f"must be <= {high}")
+            _check(value <= high, name, value, both or f"must be <= {high}")
 
 
 @dataclass(frozen=True)
@@ -99,6 +101,17 @@ class CreatureConfig:
     ``"paper"``: the Euclidean displacement (the paper's ΔS, Table 2's metric), or
     ``"planar"``: the displacement on the ground plane, so lifting off earns nothing
     (for learners: see docs/environment.md). ``info["delta_s"]`` is always the paper's."""
+    observe_neighbours: int = 0
+    """How many hops of neighbours each cube observes besides itself (0..n_units-1): for
+    each hop ``k``, the pose of cube ``i - k`` and of cube ``i + k`` relative to cube ``i``,
+    in its own frame, zeros and a presence flag of 0 past the chain's ends
+    (``selfex_marl.observation``). 0 (default, the paper's): only the cube itself."""
+    reset_noise_scale: float = 0.0
+    """How far a ``reset`` moves the start from the plain straight chain, in [0, 1]: each
+    jitter of ``envs/starts.py`` (the whole creature's yaw, its shift, each cube's yaw) is
+    drawn from the env's seeded generator, uniform within this fraction of its amplitude;
+    1 is the calibration's jitter, which always leaves the chain inside the walls.
+    0 (default): the paper's plain start."""
 
     def __post_init__(self) -> None:
         check_fields(self, {
@@ -118,6 +131,8 @@ class CreatureConfig:
             "max_intervals": ("int", 1, None),
             "perturbation_probability": ("float", 0.0, 1.0),
             "perturbation_strength": ("float", 0.0, None),
+            "observe_neighbours": ("int", 0, self.n_units - 1),
+            "reset_noise_scale": ("float", 0.0, 1.0),
         })
         _check(self.reward in REWARDS, "reward", self.reward, f"must be one of {list(REWARDS)}")
         steps = self.t_eval / 2 / self.timestep

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 OBS_SIZE = 14
+"""Entries of a cube's own observation: all of it unless it observes neighbours."""
 ORIENTATION = slice(0, 4)
 """Quaternion (w, x, y, z), world frame."""
 POSITION = slice(4, 7)
@@ -22,6 +23,16 @@ clipped to it). The calibrated creature moves at under 1 edge/s; a fall from 5 e
 reaches about 10."""
 ANGULAR_VELOCITY_LIMIT = 20.0
 """Bound of each angular velocity component, rad/s (observations are clipped to it)."""
+NEIGHBOUR_SIZE = 8
+"""Entries per neighbour slot, after the cube's own (``observe_neighbours > 0``)."""
+NEIGHBOUR_POSITION = slice(0, 3)
+"""In a slot: the neighbour's centre relative to the cube's, in the cube's frame (MuJoCo's
+body axes: x along the chain at rest, z up at rest)."""
+NEIGHBOUR_ORIENTATION = slice(3, 7)
+"""In a slot: the neighbour's orientation in the cube's frame, ``conj(q_cube) * q_neighbour``
+(w, x, y, z), the sign with ``w >= 0``."""
+NEIGHBOUR_PRESENT = 7
+"""In a slot: 1 if the neighbour exists, 0 past the chain's end (then the slot is all 0)."""
 PHASES = ("P", "N")
 CLOCK_VALUES = (1.0, -1.0)
 
@@ -29,3 +40,15 @@ CLOCK_VALUES = (1.0, -1.0)
 def phase_of(observation: NDArray[np.float64]) -> int:
     """Returns 0 (phase P) or 1 (phase N) from the clock in an observation."""
     return 0 if observation[CLOCK_INDEX] > 0 else 1
+
+
+def observation_size(observe_neighbours: int) -> int:
+    """Length of an observation of a cube that observes ``observe_neighbours`` hops either side."""
+    return OBS_SIZE + 2 * observe_neighbours * NEIGHBOUR_SIZE
+
+
+def neighbour_slot(hop: int, side: int) -> slice:
+    """The slot of the neighbour ``hop`` cubes away (1, 2, ...) towards ``unit_0`` (``side`` -1)
+    or towards the other end (``side`` +1): slots go hop by hop, -1 before +1."""
+    start = OBS_SIZE + (2 * (hop - 1) + (side > 0)) * NEIGHBOUR_SIZE
+    return slice(start, start + NEIGHBOUR_SIZE)

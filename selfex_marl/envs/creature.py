@@ -71,6 +71,7 @@ from selfex_marl.envs.creature_model import build_model, unit_name
 from selfex_marl.envs.frames import ground_xz
 from selfex_marl.envs.rendering import FrameRenderer, HumanViewer
 from selfex_marl.envs.scale_friction import ScaleFriction
+from selfex_marl.envs.starts import PLAIN_START, StartCondition, draw_start
 from selfex_marl.observation import (
     ANGULAR_VELOCITY,
     ANGULAR_VELOCITY_LIMIT,
@@ -78,10 +79,16 @@ from selfex_marl.observation import (
     CLOCK_VALUES,
     LINEAR_VELOCITY,
     LINEAR_VELOCITY_LIMIT,
+    NEIGHBOUR_ORIENTATION,
+    NEIGHBOUR_POSITION,
+    NEIGHBOUR_PRESENT,
+    NEIGHBOUR_SIZE,
     OBS_SIZE,
     ORIENTATION,
     PHASES,
     POSITION,
+    neighbour_slot,
+    observation_size,
 )
 
 _INSTABILITY_WARNINGS = (
@@ -139,7 +146,9 @@ class CreatureEnv(ParallelEnv):
         )
         self.np_random = np.random.default_rng()
         self._step_count = 0
-        self._observations = np.zeros((n, OBS_SIZE))
+        self.start = PLAIN_START
+        """Where the current episode started (:meth:`reset`)."""
+        self._observations = np.zeros((n, observation_size(self.config.observe_neighbours)))
         self._interval_start = np.zeros((n, 3))
         self._phase_energy = np.zeros(n)
         self._frame_renderer: FrameRenderer | None = None
@@ -162,21 +171,36 @@ class CreatureEnv(ParallelEnv):
         self._agent_index(agent)
         return self._action_space
 
-    def reset(self, seed: int | None = None, options: dict | None = None):
-        """Puts the chain at rest, straight along x in the middle of the arena.
+    def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None):
+        """Puts the chain at rest at its start: the plain one, straight along x in the middle
+        of the arena, unless ``config.reset_noise_scale`` draws a jittered one or
+        ``options["start"]`` gives one. The start is kept in :attr:`start`.
 
         Args:
-            seed: seeds the generator used for perturbations. Without one, the generator
-                goes on from where it was (Gymnasium's convention): ``reset(seed=0)``
-                then ``reset()`` gives the same two episodes every time.
-            options: unused; accepted for API compatibility.
+            seed: seeds the generator used for the start's jitter and the perturbations.
+                Without one, the generator goes on from where it was (Gymnasium's
+                convention): ``reset(seed=0)`` then ``reset()`` gives the same two
+                episodes every time.
+            options: ``{"start": StartCondition}`` starts there, whatever
+                ``reset_noise_scale`` says (nothing is drawn; ``PLAIN_START`` is the
+                paper's start). Other keys are ignored, as PettingZoo's API test expects.
 
         Returns:
             ``(observations, infos)``, as PettingZoo specifies.
+
+        Raises:
+            ValueError: ``options["start"]`` is not a ``StartCondition`` with no
+                ``cube_yaws`` or one per cube. Raised before anything changes.
         """
+        start = self._start_option(options)
         if seed is not None:  # Gymnasium's convention: without a seed the stream goes on
             self.np_random = np.random.default_rng(seed)
+        if start is None:
+            scale = self.config.reset_noise_scale
+            start = draw_start(self.np_random, self.config.n_units, scale) if scale > 0 else PLAIN_START
+        self.start = start
         mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = start.qpos(self.model.qpos0, self.config.cube_edge)
         mujoco.mj_forward(self.model, self.data)
         self.agents = list(self.possible_agents)
         self._step_count = 0
@@ -284,6 +308,14 @@ class CreatureEnv(ParallelEnv):
             return self._index[agent]
         except (KeyError, TypeError):
             raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents[0]}..{self.possible_agents[-1]}") from None
+
+    def _start_option(self, options: Mapping[str, Any] | None) -> StartCondition | None:
+        """The start ``options`` asks for, or None; raises ValueError if it is not one for this chain."""
+        start = (options or {}).get("start")
+        n = self.config.n_units
+        if start is not None and (not isinstance(start, StartCondition) or len(start.cube_yaws) not in (0, n)):
+            raise ValueError(f"options['start'] must be a StartCondition with 0 or {n} cube_yaws, got {start!r}")
+        return start
 
     def _validated_forces(self, actions: Mapping[str, Any]) -> NDArray[np.float64]:
         """Checks every action and returns the forces (n, 3) to apply, L1-limited to 1."""
@@ -433,12 +465,15 @@ class CreatureEnv(ParallelEnv):
         angular = self.data.cvel[ids, :3]
         offset = self.data.xpos[ids] - self.data.subtree_com[self.model.body_rootid[ids]]
         linear = self.data.cvel[ids, 3:] + np.cross(angular, offset)
-        obs = np.empty((len(ids), OBS_SIZE))
+        obs = np.empty((len(ids), len(self._obs_low)))
         obs[:, ORIENTATION] = self.data.xquat[ids]
         obs[:, POSITION] = self.data.xpos[ids]
         obs[:, LINEAR_VELOCITY] = linear
         obs[:, ANGULAR_VELOCITY] = angular
         obs[:, CLOCK_INDEX] = clock
+        obs[:, OBS_SIZE:] = neighbour_poses(
+            self.data.xpos[ids], self.data.xquat[ids], self.config.observe_neighbours,
+        ).reshape(len(ids), -1)
         return np.clip(obs, self._obs_low, self._obs_high, out=obs)  # within the documented bounds
 
     def _observation_dict(self) -> dict[str, NDArray[np.float64]]:
@@ -492,19 +527,56 @@ def limit_l1(forces: NDArray[np.float64]) -> NDArray[np.float64]:
     return forces
 
 
+def neighbour_poses(positions: NDArray[np.float64], quaternions: NDArray[np.float64],
+                    hops: int) -> NDArray[np.float64]:
+    """Each cube's neighbours up to ``hops`` away in the cube's frame: shape (n, 2 hops,
+    :data:`NEIGHBOUR_SIZE`), slots in :func:`neighbour_slot`'s order, all 0 past the chain's ends.
+
+    Args:
+        positions: the cubes' centres (n, 3), world frame.
+        quaternions: their orientations (n, 4; w, x, y, z), world frame.
+    """
+    n = len(positions)
+    out = np.zeros((n, 2 * hops, NEIGHBOUR_SIZE))
+    for hop in range(1, hops + 1):
+        for side in (-1, 1):
+            cube = np.arange(hop, n) if side < 0 else np.arange(n - hop)
+            other = cube + side * hop
+            w, u = quaternions[cube, :1], -quaternions[cube, 1:]  # conj(q_cube): world to cube frame
+            d = positions[other] - positions[cube]
+            t = 2 * np.cross(u, d)
+            w2, u2 = quaternions[other, :1], quaternions[other, 1:]
+            relative = np.hstack([w * w2 - np.sum(u * u2, axis=1, keepdims=True), w * u2 + w2 * u + np.cross(u, u2)])
+            slot = np.zeros((len(cube), NEIGHBOUR_SIZE))
+            slot[:, NEIGHBOUR_POSITION] = d + w * t + np.cross(u, t)  # d rotated by conj(q_cube)
+            slot[:, NEIGHBOUR_ORIENTATION] = np.where(relative[:, :1] < 0, -relative, relative)
+            slot[:, NEIGHBOUR_PRESENT] = 1.0
+            out[cube, (neighbour_slot(hop, side).start - OBS_SIZE) // NEIGHBOUR_SIZE] = slot
+    return out
+
+
 def observation_bounds(config: CreatureConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The observation space's finite bounds (low, high), shape (14,); observations are clipped to them.
+    """The observation space's finite bounds (low, high); observations are clipped to them.
 
     Quaternion and clock in [-1, 1]; each position coordinate within ``arena_half``
     plus the chain's length (inside the walls, or standing up, it never gets there);
     velocities within :data:`LINEAR_VELOCITY_LIMIT` cube edges per second and
-    :data:`ANGULAR_VELOCITY_LIMIT` rad/s.
+    :data:`ANGULAR_VELOCITY_LIMIT` rad/s. A neighbour ``k`` hops away: each coordinate
+    within ``k`` times the distance of two neighbours' centres (``cube_edge + gap``), plus
+    a gap for the links' give; its quaternion in [-1, 1], its presence flag in [0, 1].
     """
     reach = config.arena_half + config.n_units * (config.cube_edge + config.gap)
-    high = np.empty(OBS_SIZE)
+    high = np.empty(observation_size(config.observe_neighbours))
     high[ORIENTATION] = 1.0
     high[POSITION] = reach
     high[LINEAR_VELOCITY] = LINEAR_VELOCITY_LIMIT * config.cube_edge
     high[ANGULAR_VELOCITY] = ANGULAR_VELOCITY_LIMIT
     high[CLOCK_INDEX] = 1.0
-    return -high, high
+    for hop in range(1, config.observe_neighbours + 1):
+        for side in (-1, 1):
+            slot = high[neighbour_slot(hop, side)]  # a view
+            slot[:] = 1.0  # orientation and presence
+            slot[NEIGHBOUR_POSITION] = hop * (config.cube_edge + config.gap) + config.gap
+    low = -high
+    low[OBS_SIZE + NEIGHBOUR_PRESENT::NEIGHBOUR_SIZE] = 0.0
+    return low, high

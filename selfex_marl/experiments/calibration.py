@@ -41,12 +41,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
-import mujoco
 import numpy as np
 import optuna
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
+from selfex_marl.envs.starts import PLAIN_START, StartCondition, draw_start
 from selfex_marl.experiments.paper import TABLE_2
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 from selfex_marl.runtime.executor import Executor
@@ -120,53 +120,8 @@ SEARCH_SPACE: tuple[SearchRange, ...] = (
 (see the module docstring)."""
 
 
-YAW_JITTER = math.radians(10.0)
-"""A jittered start turns the whole creature by up to this about the vertical."""
-SHIFT_JITTER = 0.5
-"""... and shifts it by up to this (cube edges) along each floor axis."""
-CUBE_YAW_JITTER = math.radians(0.5)
-"""... and turns each cube by up to this about its own vertical axis."""
 DEFAULT_CONDITIONS = 3
 """Starting conditions a trial is scored over by default (the first is the plain start)."""
-
-
-@dataclass(frozen=True)
-class StartCondition:
-    """A starting pose of the creature: the env's straight chain, moved a little.
-
-    The patterns are chaotic (a few percent of force can double a pattern's avgΔS), so a
-    constant scored from one start is a point on a rough landscape; scored over several
-    nearby starts it is a region.
-    """
-
-    yaw: float = 0.0
-    """The whole creature's turn about the vertical through the arena's centre (rad)."""
-    shift: tuple[float, float] = (0.0, 0.0)
-    """Its shift along MuJoCo x and y (cube edges)."""
-    cube_yaws: tuple[float, ...] = ()
-    """Each cube's extra turn about its own vertical axis (rad); empty = none."""
-
-    @property
-    def is_plain(self) -> bool:
-        """Whether this is the env's own start (then nothing is moved: baselines' numbers)."""
-        return self.yaw == 0.0 and self.shift == (0.0, 0.0) and not any(self.cube_yaws)
-
-    def apply(self, model: mujoco.MjModel, data: mujoco.MjData, edge: float) -> None:
-        """Moves the chain of free cubes in ``data`` to this pose (call right after reset)."""
-        if self.is_plain:
-            return
-        cubes = data.qpos.reshape(-1, 7)  # one free joint per cube: x, y, z, quaternion
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        x, y = cubes[:, 0].copy(), cubes[:, 1].copy()
-        cubes[:, 0] = c * x - s * y + self.shift[0] * edge
-        cubes[:, 1] = s * x + c * y + self.shift[1] * edge
-        yaws = np.full(len(cubes), self.yaw) + (np.asarray(self.cube_yaws) if self.cube_yaws else 0.0)
-        for quaternion, angle in zip(cubes[:, 3:], yaws):
-            turn = np.array([math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2)])
-            out = np.empty(4)
-            mujoco.mju_mulQuat(out, turn, quaternion)
-            quaternion[:] = out
-        mujoco.mj_forward(model, data)
 
 
 def start_conditions(count: int, seed: int, n_units: int) -> tuple[StartCondition, ...]:
@@ -178,14 +133,7 @@ def start_conditions(count: int, seed: int, n_units: int) -> tuple[StartConditio
     if count < 1:
         raise ValueError(f"count must be >= 1, got {count}")
     rng = np.random.default_rng([seed, 12])
-    out = [StartCondition()]
-    for _ in range(count - 1):
-        out.append(StartCondition(
-            yaw=float(rng.uniform(-YAW_JITTER, YAW_JITTER)),
-            shift=tuple(float(v) for v in rng.uniform(-SHIFT_JITTER, SHIFT_JITTER, 2)),
-            cube_yaws=tuple(float(v) for v in rng.uniform(-CUBE_YAW_JITTER, CUBE_YAW_JITTER, n_units)),
-        ))
-    return tuple(out)
+    return (PLAIN_START, *(draw_start(rng, n_units) for _ in range(count - 1)))
 
 
 class CalibrationPhysicsError(RuntimeError):
@@ -239,7 +187,7 @@ def relative_errors(measured: Mapping[str, float], targets: Mapping[str, float])
 
 
 def measure_patterns(
-    config: CreatureConfig, intervals: int, condition: StartCondition = StartCondition(), seed: int = 0,
+    config: CreatureConfig, intervals: int, condition: StartCondition = PLAIN_START, seed: int = 0,
 ) -> dict[str, float]:
     """Plays every pre-coded pattern for ``intervals`` intervals from ``condition``; returns its avgΔS.
 
@@ -255,8 +203,7 @@ def measure_patterns(
     measured = {}
     for name in PATTERN_NAMES:
         forces = pattern_actions(name, config.n_units)
-        env.reset(seed=seed)
-        condition.apply(env.model, env.data, config.cube_edge)
+        env.reset(seed=seed, options={"start": condition})
         moved = 0.0
         for interval in range(intervals):
             start = env.unit_positions()

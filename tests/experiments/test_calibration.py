@@ -14,6 +14,7 @@ import optuna
 import pytest
 
 from selfex_marl.config import CreatureConfig
+from selfex_marl.envs.starts import CUBE_YAW_JITTER, SHIFT_JITTER, YAW_JITTER
 from selfex_marl.experiments import calibration
 from selfex_marl.experiments.calibration import (
     PAPER_TARGETS,
@@ -252,29 +253,11 @@ def test_start_conditions_are_the_plain_start_then_small_seeded_jitters():
     assert starts == calibration.start_conditions(4, seed=3, n_units=10)
     assert starts[1:] != calibration.start_conditions(4, seed=4, n_units=10)[1:]
     for s in starts[1:]:
-        assert abs(s.yaw) <= calibration.YAW_JITTER
-        assert max(map(abs, s.shift)) <= calibration.SHIFT_JITTER
-        assert len(s.cube_yaws) == 10 and max(map(abs, s.cube_yaws)) <= calibration.CUBE_YAW_JITTER
+        assert abs(s.yaw) <= YAW_JITTER
+        assert max(map(abs, s.shift)) <= SHIFT_JITTER
+        assert len(s.cube_yaws) == 10 and max(map(abs, s.cube_yaws)) <= CUBE_YAW_JITTER
     with pytest.raises(ValueError, match="count"):
         calibration.start_conditions(0, seed=0, n_units=10)
-
-
-def test_a_start_condition_moves_the_creature_rigidly():
-    import mujoco
-    from selfex_marl.envs.creature import CreatureEnv
-
-    env = CreatureEnv(CreatureConfig(n_units=4))
-    env.reset(seed=0)
-    before = env.unit_positions()
-    condition = calibration.StartCondition(yaw=math.pi / 2, shift=(0.5, -0.25))
-    condition.apply(env.model, env.data, 1.0)
-    after = env.unit_positions()
-    np.testing.assert_allclose(after[:, 0], -before[:, 1] + 0.5, atol=1e-12)
-    np.testing.assert_allclose(after[:, 1], before[:, 0] - 0.25, atol=1e-12)
-    body = env.model.body("unit_0").id
-    np.testing.assert_allclose(env.data.xmat[body].reshape(3, 3)[:, 0], [0, 1, 0], atol=1e-12)  # x axis turned to +y
-    mujoco.mj_forward(env.model, env.data)
-    assert env.data.ncon == 4 * env.data.ncon // 4  # still resting on the floor, nothing else touched
 
 
 def test_the_plain_start_measures_what_baselines_measures():
