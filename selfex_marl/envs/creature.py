@@ -1,58 +1,6 @@
-"""The chain-of-cubes creature as a PettingZoo ``ParallelEnv``.
-
-Agents
-    ``unit_0`` ... ``unit_{n-1}``, one per cube, ``unit_0`` at one end of the chain.
-
-Step
-    One ``step()`` is one clock phase: ``t_eval / 2`` seconds of physics. Phases
-    alternate P, N, P, N, ...; an interval (the paper's time interval ``T_eval``) is one
-    P step followed by one N step. The clock is an environment-level signal, the only
-    variable every agent shares.
-
-Observation (per agent, ``float64``, shape (14,)): the agent's own cube only, within
-finite bounds (:func:`observation_bounds`: positions from the arena, velocities limited
-by :data:`~selfex_marl.observation.LINEAR_VELOCITY_LIMIT` and
-:data:`~selfex_marl.observation.ANGULAR_VELOCITY_LIMIT`) and clipped to them.
-
-    ======  ==========================================================
-    index   content
-    ======  ==========================================================
-    0-3     orientation quaternion ``(w, x, y, z)`` in the world frame
-    4-6     centre position in the world frame (MuJoCo axes, z up)
-    7-9     linear velocity in the world frame
-    10-12   angular velocity in the world frame
-    13      clock for the coming step: +1 = phase P, -1 = phase N
-    ======  ==========================================================
-
-    World axes are MuJoCo's (z up). The paper's ground plane XZ is MuJoCo's xy plane
-    (paper X = x, paper Z = -y: see :mod:`selfex_marl.envs.frames`).
-
-Action (per agent): ``Box(-1, 1, (3,), float32)``, the force at the cube's centre in the
-cube's own frame, with the paper's labels: X along the chain, Y up at rest, Z = X × Y.
-If its L1 norm ``|mx|+|my|+|mz|`` exceeds 1 it is scaled down to norm 1 (the paper's
-``M_g <= 1``); ``infos[agent]["applied_force"]`` is the force actually applied.
-A force of 1 is ``force_scale`` newtons.
-
-Reward (per agent): eq. 1(b)'s fitness of the interval, ``ΔS / (1 + EnC)``, paid at the
-interval's N step (0 at a P step), with ``ΔS`` the cube's displacement from the
-interval's start to its end (``config.reward``: ``"paper"``, the Euclidean one;
-``"planar"``, on the ground plane only) and ``EnC`` its energy over the interval (P + N,
-in [0, 2]). A move that is undone within the interval (a hop, a rocking) earns nothing.
-
-Infos (per agent): ``phase`` ("P"/"N") and ``interval`` of the step just taken,
-``energy`` (this phase), ``applied_force``; after each N step also ``delta_s`` (the
-cube's ΔS over the interval: distance between its centre at the start and at the end)
-and ``interval_energy`` (P + N, in [0, 2]). ``perturbation`` (the angular impulse, world
-frame) when one hit the cube; ``physics_error`` when the simulation blew up.
-
-Episode end
-    Truncation after ``max_cycles`` steps (PettingZoo's name; one cycle is one step,
-    i.e. one clock phase; default ``2 * max_intervals``): a time limit is never a
-    termination; or at once when the physics blows up (MuJoCo's warning that it met a
-    bad position, velocity or acceleration and reset, or a non-finite state); then every info carries ``physics_error`` and the
-    observations are the last finite ones. There is no termination.
-
-Rendering: ``render_fps`` is one frame per step at simulated speed, ``2 / t_eval``.
+"""The chain-of-cubes creature as a PettingZoo ``ParallelEnv``: :class:`CreatureEnv`, whose
+docstring (``help(CreatureEnv)``) gives its agents, observations, actions, rewards, infos
+and episode end; docs/environment.md has the same as tables, with the paper's words.
 """
 
 from __future__ import annotations
@@ -99,7 +47,65 @@ CHUNK_STEPS = 100
 
 
 class CreatureEnv(ParallelEnv):
-    """A chain of cubes on a walled floor; one PettingZoo agent per cube (see module doc)."""
+    """A chain of cubes on a walled floor; one PettingZoo agent per cube.
+
+    Agents
+        ``unit_0`` ... ``unit_{n-1}``, one per cube, ``unit_0`` at one end of the chain.
+
+    Step
+        One ``step()`` is one clock phase: ``t_eval / 2`` seconds of physics. Phases
+        alternate P, N, P, N, ...; an interval (the paper's time interval ``T_eval``) is
+        one P step followed by one N step. The clock is the only variable every agent shares.
+
+    Start (:meth:`reset`)
+        The paper's plain start, the chain at rest and straight along x in the middle of
+        the arena; with ``config.reset_noise_scale > 0`` a start drawn from the seed
+        (:func:`~selfex_marl.envs.starts.draw_start`); or ``options["start"]``.
+
+    Observation (per agent, ``float64``, shape ``(14 + 16 k,)`` for
+    ``k = config.observe_neighbours``, default 0), within finite bounds
+    (:func:`observation_bounds`) and clipped to them; world axes are MuJoCo's (z up; the
+    paper's ground plane XZ is MuJoCo's xy, see :mod:`selfex_marl.envs.frames`):
+
+        ======  ==========================================================
+        index   content
+        ======  ==========================================================
+        0-3     the cube's orientation quaternion ``(w, x, y, z)``, world frame
+        4-6     its centre, world frame
+        7-9     its linear velocity, world frame
+        10-12   its angular velocity, world frame
+        13      clock for the coming step: +1 = phase P, -1 = phase N
+        14-     ``2 k`` neighbour slots of 8, hop by hop, the neighbour towards
+                ``unit_0`` first (:func:`~selfex_marl.observation.neighbour_slot`):
+                its centre relative to the cube's (3) and its orientation (4, ``w >= 0``),
+                both in the cube's own frame, then 1 (it exists) or 0 (past the
+                chain's end: the whole slot is 0)
+        ======  ==========================================================
+
+    Action (per agent): ``Box(-1, 1, (3,), float32)``, the force at the cube's centre in
+    its own frame, with the paper's labels: X along the chain, Y up at rest, Z = X × Y.
+    An L1 norm ``|mx|+|my|+|mz|`` above 1 is scaled down to 1 (the paper's ``M_g <= 1``).
+    A force of 1 is ``force_scale`` newtons.
+
+    Reward (per agent): eq. 1(b)'s fitness of the interval, ``ΔS / (1 + EnC)``, paid at
+    the interval's N step (0 at a P step): ``ΔS`` the cube's displacement over the
+    interval (``config.reward``: ``"paper"``, Euclidean; ``"planar"``, on the ground
+    plane), ``EnC`` its energy over the interval (P + N, in [0, 2]).
+
+    Infos (per agent; empty after ``reset``): ``phase`` ("P"/"N") and ``interval`` of the
+    step just taken, ``energy`` (the L1 norm of the force applied this phase) and
+    ``applied_force``; after each N step also ``delta_s`` (the paper's Euclidean ΔS of the
+    interval, whatever ``reward`` says) and ``interval_energy`` (P + N); ``perturbation``
+    (the angular impulse, world frame, N·m·s) when one hit the cube; after a blow-up only
+    ``phase``, ``interval`` and ``physics_error``.
+
+    Episode end: no termination. Truncation after ``max_cycles`` steps (default
+    ``2 * max_intervals``), or at once when the physics blows up (MuJoCo warned of a bad
+    position, velocity or acceleration, or the state is not finite): then reward 0,
+    ``physics_error`` in every info, and the last finite observations.
+
+    :meth:`state` is every cube's first 13 entries (no neighbours), then the clock.
+    """
 
     metadata = {"name": "creature_v0", "render_modes": ["human", "rgb_array"], "render_fps": 1.0}
     """``render_fps`` is set per env to one frame per step at simulated speed: ``2 / t_eval``."""
@@ -211,7 +217,7 @@ class CreatureEnv(ParallelEnv):
         return self._observation_dict(), {a: {} for a in self.agents}
 
     def step(self, actions: Mapping[str, Any]):
-        """Applies one force per agent for one clock phase (see the module doc).
+        """Applies one force per agent for one clock phase (see the class doc).
 
         Like Gymnasium's MuJoCo environments: simulate, observe, reward, info; a physics
         blow-up takes its own path (:meth:`_blow_up`).
@@ -358,7 +364,7 @@ class CreatureEnv(ParallelEnv):
 
     def _infos(self, phase: int, interval: int, forces: NDArray[np.float64], energy: NDArray[np.float64],
                end: NDArray[np.float64], perturbations: dict[int, NDArray[np.float64]]) -> dict[str, dict[str, Any]]:
-        """Each agent's info for the step just taken (see the module doc)."""
+        """Each agent's info for the step just taken (see the class doc)."""
         interval_done = phase == 1
         delta_s = np.linalg.norm(end - self._interval_start, axis=1) if interval_done else None
         infos = {}
