@@ -552,7 +552,9 @@ def neighbour_poses(positions: NDArray[np.float64], quaternions: NDArray[np.floa
             d = positions[other] - positions[cube]
             t = 2 * np.cross(u, d)
             w2, u2 = quaternions[other, :1], quaternions[other, 1:]
-            relative = np.hstack([w * w2 - np.sum(u * u2, axis=1, keepdims=True), w * u2 + w2 * u + np.cross(u, u2)])
+            relative = np.hstack([  # conj(q_cube) * q_other
+                w * w2 - np.sum(u * u2, axis=1, keepdims=True), w * u2 + w2 * u + np.cross(u, u2),
+            ])
             slot = np.zeros((len(cube), NEIGHBOUR_SIZE))
             slot[:, NEIGHBOUR_POSITION] = d + w * t + np.cross(u, t)  # d rotated by conj(q_cube)
             slot[:, NEIGHBOUR_ORIENTATION] = np.where(relative[:, :1] < 0, -relative, relative)
