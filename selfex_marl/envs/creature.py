@@ -1,58 +1,6 @@
-"""The chain-of-cubes creature as a PettingZoo ``ParallelEnv``.
-
-Agents
-    ``unit_0`` ... ``unit_{n-1}``, one per cube, ``unit_0`` at one end of the chain.
-
-Step
-    One ``step()`` is one clock phase: ``t_eval / 2`` seconds of physics. Phases
-    alternate P, N, P, N, ...; an interval (the paper's time interval ``T_eval``) is one
-    P step followed by one N step. The clock is an environment-level signal, the only
-    variable every agent shares.
-
-Observation (per agent, ``float64``, shape (14,)): the agent's own cube only, within
-finite bounds (:func:`observation_bounds`: positions from the arena, velocities limited
-by :data:`~selfex_marl.observation.LINEAR_VELOCITY_LIMIT` and
-:data:`~selfex_marl.observation.ANGULAR_VELOCITY_LIMIT`) and clipped to them.
-
-    ======  ==========================================================
-    index   content
-    ======  ==========================================================
-    0-3     orientation quaternion ``(w, x, y, z)`` in the world frame
-    4-6     centre position in the world frame (MuJoCo axes, z up)
-    7-9     linear velocity in the world frame
-    10-12   angular velocity in the world frame
-    13      clock for the coming step: +1 = phase P, -1 = phase N
-    ======  ==========================================================
-
-    World axes are MuJoCo's (z up). The paper's ground plane XZ is MuJoCo's xy plane
-    (paper X = x, paper Z = -y: see :mod:`selfex_marl.envs.frames`).
-
-Action (per agent): ``Box(-1, 1, (3,), float32)``, the force at the cube's centre in the
-cube's own frame, with the paper's labels: X along the chain, Y up at rest, Z = X × Y.
-If its L1 norm ``|mx|+|my|+|mz|`` exceeds 1 it is scaled down to norm 1 (the paper's
-``M_g <= 1``); ``infos[agent]["applied_force"]`` is the force actually applied.
-A force of 1 is ``force_scale`` newtons.
-
-Reward (per agent): eq. 1(b)'s fitness of the interval, ``ΔS / (1 + EnC)``, paid at the
-interval's N step (0 at a P step), with ``ΔS`` the cube's displacement from the
-interval's start to its end (``config.reward``: ``"paper"``, the Euclidean one;
-``"planar"``, on the ground plane only) and ``EnC`` its energy over the interval (P + N,
-in [0, 2]). A move that is undone within the interval (a hop, a rocking) earns nothing.
-
-Infos (per agent): ``phase`` ("P"/"N") and ``interval`` of the step just taken,
-``energy`` (this phase), ``applied_force``; after each N step also ``delta_s`` (the
-cube's ΔS over the interval: distance between its centre at the start and at the end)
-and ``interval_energy`` (P + N, in [0, 2]). ``perturbation`` (the angular impulse, world
-frame) when one hit the cube; ``physics_error`` when the simulation blew up.
-
-Episode end
-    Truncation after ``max_cycles`` steps (PettingZoo's name; one cycle is one step,
-    i.e. one clock phase; default ``2 * max_intervals``): a time limit is never a
-    termination; or at once when the physics blows up (MuJoCo's warning that it met a
-    bad position, velocity or acceleration and reset, or a non-finite state); then every info carries ``physics_error`` and the
-    observations are the last finite ones. There is no termination.
-
-Rendering: ``render_fps`` is one frame per step at simulated speed, ``2 / t_eval``.
+"""The chain-of-cubes creature as a PettingZoo ``ParallelEnv``: :class:`CreatureEnv`, whose
+docstring (``help(CreatureEnv)``) gives its agents, observations, actions, rewards, infos
+and episode end; docs/environment.md has the same as tables, with the paper's words.
 """
 
 from __future__ import annotations
@@ -71,6 +19,7 @@ from selfex_marl.envs.creature_model import build_model, unit_name
 from selfex_marl.envs.frames import ground_xz
 from selfex_marl.envs.rendering import FrameRenderer, HumanViewer
 from selfex_marl.envs.scale_friction import ScaleFriction
+from selfex_marl.envs.starts import PLAIN_START, StartCondition, draw_start
 from selfex_marl.observation import (
     ANGULAR_VELOCITY,
     ANGULAR_VELOCITY_LIMIT,
@@ -78,10 +27,16 @@ from selfex_marl.observation import (
     CLOCK_VALUES,
     LINEAR_VELOCITY,
     LINEAR_VELOCITY_LIMIT,
+    NEIGHBOUR_ORIENTATION,
+    NEIGHBOUR_POSITION,
+    NEIGHBOUR_PRESENT,
+    NEIGHBOUR_SIZE,
     OBS_SIZE,
     ORIENTATION,
     PHASES,
     POSITION,
+    neighbour_slot,
+    observation_size,
 )
 
 _INSTABILITY_WARNINGS = (
@@ -92,7 +47,65 @@ CHUNK_STEPS = 100
 
 
 class CreatureEnv(ParallelEnv):
-    """A chain of cubes on a walled floor; one PettingZoo agent per cube (see module doc)."""
+    """A chain of cubes on a walled floor; one PettingZoo agent per cube.
+
+    Agents
+        ``unit_0`` ... ``unit_{n-1}``, one per cube, ``unit_0`` at one end of the chain.
+
+    Step
+        One ``step()`` is one clock phase: ``t_eval / 2`` seconds of physics. Phases
+        alternate P, N, P, N, ...; an interval (the paper's time interval ``T_eval``) is
+        one P step followed by one N step. The clock is the only variable every agent shares.
+
+    Start (:meth:`reset`)
+        The paper's plain start, the chain at rest and straight along x in the middle of
+        the arena; with ``config.reset_noise_scale > 0`` a start drawn from the seed
+        (:func:`~selfex_marl.envs.starts.draw_start`); or ``options["start"]``.
+
+    Observation (per agent, ``float64``, shape ``(14 + 16 k,)`` for
+    ``k = config.observe_neighbours``, default 0), within finite bounds
+    (:func:`observation_bounds`) and clipped to them; world axes are MuJoCo's (z up; the
+    paper's ground plane XZ is MuJoCo's xy, see :mod:`selfex_marl.envs.frames`):
+
+        ======  ==========================================================
+        index   content
+        ======  ==========================================================
+        0-3     the cube's orientation quaternion ``(w, x, y, z)``, world frame
+        4-6     its centre, world frame
+        7-9     its linear velocity, world frame
+        10-12   its angular velocity, world frame
+        13      clock for the coming step: +1 = phase P, -1 = phase N
+        14-     ``2 k`` neighbour slots of 8, hop by hop, the neighbour towards
+                ``unit_0`` first (:func:`~selfex_marl.observation.neighbour_slot`):
+                its centre relative to the cube's (3) and its orientation (4, ``w >= 0``),
+                both in the cube's own frame, then 1 (it exists) or 0 (past the
+                chain's end: the whole slot is 0)
+        ======  ==========================================================
+
+    Action (per agent): ``Box(-1, 1, (3,), float32)``, the force at the cube's centre in
+    its own frame, with the paper's labels: X along the chain, Y up at rest, Z = X × Y.
+    An L1 norm ``|mx|+|my|+|mz|`` above 1 is scaled down to 1 (the paper's ``M_g <= 1``).
+    A force of 1 is ``force_scale`` newtons.
+
+    Reward (per agent): eq. 1(b)'s fitness of the interval, ``ΔS / (1 + EnC)``, paid at
+    the interval's N step (0 at a P step): ``ΔS`` the cube's displacement over the
+    interval (``config.reward``: ``"paper"``, Euclidean; ``"planar"``, on the ground
+    plane), ``EnC`` its energy over the interval (P + N, in [0, 2]).
+
+    Infos (per agent; empty after ``reset``): ``phase`` ("P"/"N") and ``interval`` of the
+    step just taken, ``energy`` (the L1 norm of the force applied this phase) and
+    ``applied_force``; after each N step also ``delta_s`` (the paper's Euclidean ΔS of the
+    interval, whatever ``reward`` says) and ``interval_energy`` (P + N); ``perturbation``
+    (the angular impulse, world frame, N·m·s) when one hit the cube; after a blow-up only
+    ``phase``, ``interval`` and ``physics_error``.
+
+    Episode end: no termination. Truncation after ``max_cycles`` steps (default
+    ``2 * max_intervals``), or at once when the physics blows up (MuJoCo warned of a bad
+    position, velocity or acceleration, or the state is not finite): then reward 0,
+    ``physics_error`` in every info, and the last finite observations.
+
+    :meth:`state` is every cube's first 13 entries (no neighbours), then the clock.
+    """
 
     metadata = {"name": "creature_v0", "render_modes": ["human", "rgb_array"], "render_fps": 1.0}
     """``render_fps`` is set per env to one frame per step at simulated speed: ``2 / t_eval``."""
@@ -139,7 +152,9 @@ class CreatureEnv(ParallelEnv):
         )
         self.np_random = np.random.default_rng()
         self._step_count = 0
-        self._observations = np.zeros((n, OBS_SIZE))
+        self.start = PLAIN_START
+        """Where the current episode started (:meth:`reset`)."""
+        self._observations = np.zeros((n, observation_size(self.config.observe_neighbours)))
         self._interval_start = np.zeros((n, 3))
         self._phase_energy = np.zeros(n)
         self._frame_renderer: FrameRenderer | None = None
@@ -162,21 +177,36 @@ class CreatureEnv(ParallelEnv):
         self._agent_index(agent)
         return self._action_space
 
-    def reset(self, seed: int | None = None, options: dict | None = None):
-        """Puts the chain at rest, straight along x in the middle of the arena.
+    def reset(self, seed: int | None = None, options: Mapping[str, Any] | None = None):
+        """Puts the chain at rest at its start: the plain one, straight along x in the middle
+        of the arena, unless ``config.reset_noise_scale`` draws a jittered one or
+        ``options["start"]`` gives one. The start is kept in :attr:`start`.
 
         Args:
-            seed: seeds the generator used for perturbations. Without one, the generator
-                goes on from where it was (Gymnasium's convention): ``reset(seed=0)``
-                then ``reset()`` gives the same two episodes every time.
-            options: unused; accepted for API compatibility.
+            seed: seeds the generator used for the start's jitter and the perturbations.
+                Without one, the generator goes on from where it was (Gymnasium's
+                convention): ``reset(seed=0)`` then ``reset()`` gives the same two
+                episodes every time.
+            options: ``{"start": StartCondition}`` starts there, whatever
+                ``reset_noise_scale`` says (nothing is drawn; ``PLAIN_START`` is the
+                paper's start). Other keys are ignored, as PettingZoo's API test expects.
 
         Returns:
             ``(observations, infos)``, as PettingZoo specifies.
+
+        Raises:
+            ValueError: ``options["start"]`` is not a ``StartCondition`` with no
+                ``cube_yaws`` or one per cube. Raised before anything changes.
         """
+        start = self._start_option(options)
         if seed is not None:  # Gymnasium's convention: without a seed the stream goes on
             self.np_random = np.random.default_rng(seed)
+        if start is None:
+            scale = self.config.reset_noise_scale
+            start = draw_start(self.np_random, self.config.n_units, scale) if scale > 0 else PLAIN_START
+        self.start = start
         mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = start.qpos(self.model.qpos0, self.config.cube_edge)
         mujoco.mj_forward(self.model, self.data)
         self.agents = list(self.possible_agents)
         self._step_count = 0
@@ -187,7 +217,7 @@ class CreatureEnv(ParallelEnv):
         return self._observation_dict(), {a: {} for a in self.agents}
 
     def step(self, actions: Mapping[str, Any]):
-        """Applies one force per agent for one clock phase (see the module doc).
+        """Applies one force per agent for one clock phase (see the class doc).
 
         Like Gymnasium's MuJoCo environments: simulate, observe, reward, info; a physics
         blow-up takes its own path (:meth:`_blow_up`).
@@ -285,6 +315,14 @@ class CreatureEnv(ParallelEnv):
         except (KeyError, TypeError):
             raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents[0]}..{self.possible_agents[-1]}") from None
 
+    def _start_option(self, options: Mapping[str, Any] | None) -> StartCondition | None:
+        """The start ``options`` asks for, or None; raises ValueError if it is not one for this chain."""
+        start = (options or {}).get("start")
+        n = self.config.n_units
+        if start is not None and (not isinstance(start, StartCondition) or len(start.cube_yaws) not in (0, n)):
+            raise ValueError(f"options['start'] must be a StartCondition with 0 or {n} cube_yaws, got {start!r}")
+        return start
+
     def _validated_forces(self, actions: Mapping[str, Any]) -> NDArray[np.float64]:
         """Checks every action and returns the forces (n, 3) to apply, L1-limited to 1."""
         if not isinstance(actions, Mapping):
@@ -326,7 +364,7 @@ class CreatureEnv(ParallelEnv):
 
     def _infos(self, phase: int, interval: int, forces: NDArray[np.float64], energy: NDArray[np.float64],
                end: NDArray[np.float64], perturbations: dict[int, NDArray[np.float64]]) -> dict[str, dict[str, Any]]:
-        """Each agent's info for the step just taken (see the module doc)."""
+        """Each agent's info for the step just taken (see the class doc)."""
         interval_done = phase == 1
         delta_s = np.linalg.norm(end - self._interval_start, axis=1) if interval_done else None
         infos = {}
@@ -433,12 +471,15 @@ class CreatureEnv(ParallelEnv):
         angular = self.data.cvel[ids, :3]
         offset = self.data.xpos[ids] - self.data.subtree_com[self.model.body_rootid[ids]]
         linear = self.data.cvel[ids, 3:] + np.cross(angular, offset)
-        obs = np.empty((len(ids), OBS_SIZE))
+        obs = np.empty((len(ids), len(self._obs_low)))
         obs[:, ORIENTATION] = self.data.xquat[ids]
         obs[:, POSITION] = self.data.xpos[ids]
         obs[:, LINEAR_VELOCITY] = linear
         obs[:, ANGULAR_VELOCITY] = angular
         obs[:, CLOCK_INDEX] = clock
+        obs[:, OBS_SIZE:] = neighbour_poses(
+            self.data.xpos[ids], self.data.xquat[ids], self.config.observe_neighbours,
+        ).reshape(len(ids), -1)
         return np.clip(obs, self._obs_low, self._obs_high, out=obs)  # within the documented bounds
 
     def _observation_dict(self) -> dict[str, NDArray[np.float64]]:
@@ -492,19 +533,58 @@ def limit_l1(forces: NDArray[np.float64]) -> NDArray[np.float64]:
     return forces
 
 
+def neighbour_poses(positions: NDArray[np.float64], quaternions: NDArray[np.float64],
+                    hops: int) -> NDArray[np.float64]:
+    """Each cube's neighbours up to ``hops`` away in the cube's frame: shape (n, 2 hops,
+    :data:`NEIGHBOUR_SIZE`), slots in :func:`neighbour_slot`'s order, all 0 past the chain's ends.
+
+    Args:
+        positions: the cubes' centres (n, 3), world frame.
+        quaternions: their orientations (n, 4; w, x, y, z), world frame.
+    """
+    n = len(positions)
+    out = np.zeros((n, 2 * hops, NEIGHBOUR_SIZE))
+    for hop in range(1, hops + 1):
+        for side in (-1, 1):
+            cube = np.arange(hop, n) if side < 0 else np.arange(n - hop)
+            other = cube + side * hop
+            w, u = quaternions[cube, :1], -quaternions[cube, 1:]  # conj(q_cube): world to cube frame
+            d = positions[other] - positions[cube]
+            t = 2 * np.cross(u, d)
+            w2, u2 = quaternions[other, :1], quaternions[other, 1:]
+            relative = np.hstack([  # conj(q_cube) * q_other
+                w * w2 - np.sum(u * u2, axis=1, keepdims=True), w * u2 + w2 * u + np.cross(u, u2),
+            ])
+            slot = np.zeros((len(cube), NEIGHBOUR_SIZE))
+            slot[:, NEIGHBOUR_POSITION] = d + w * t + np.cross(u, t)  # d rotated by conj(q_cube)
+            slot[:, NEIGHBOUR_ORIENTATION] = np.where(relative[:, :1] < 0, -relative, relative)
+            slot[:, NEIGHBOUR_PRESENT] = 1.0
+            out[cube, (neighbour_slot(hop, side).start - OBS_SIZE) // NEIGHBOUR_SIZE] = slot
+    return out
+
+
 def observation_bounds(config: CreatureConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The observation space's finite bounds (low, high), shape (14,); observations are clipped to them.
+    """The observation space's finite bounds (low, high); observations are clipped to them.
 
     Quaternion and clock in [-1, 1]; each position coordinate within ``arena_half``
     plus the chain's length (inside the walls, or standing up, it never gets there);
     velocities within :data:`LINEAR_VELOCITY_LIMIT` cube edges per second and
-    :data:`ANGULAR_VELOCITY_LIMIT` rad/s.
+    :data:`ANGULAR_VELOCITY_LIMIT` rad/s. A neighbour ``k`` hops away: each coordinate
+    within ``k`` times the distance of two neighbours' centres (``cube_edge + gap``), plus
+    a gap for the links' give; its quaternion in [-1, 1], its presence flag in [0, 1].
     """
     reach = config.arena_half + config.n_units * (config.cube_edge + config.gap)
-    high = np.empty(OBS_SIZE)
+    high = np.empty(observation_size(config.observe_neighbours))
     high[ORIENTATION] = 1.0
     high[POSITION] = reach
     high[LINEAR_VELOCITY] = LINEAR_VELOCITY_LIMIT * config.cube_edge
     high[ANGULAR_VELOCITY] = ANGULAR_VELOCITY_LIMIT
     high[CLOCK_INDEX] = 1.0
-    return -high, high
+    for hop in range(1, config.observe_neighbours + 1):
+        for side in (-1, 1):
+            slot = high[neighbour_slot(hop, side)]  # a view
+            slot[:] = 1.0  # orientation and presence
+            slot[NEIGHBOUR_POSITION] = hop * (config.cube_edge + config.gap) + config.gap
+    low = -high
+    low[OBS_SIZE + NEIGHBOUR_PRESENT::NEIGHBOUR_SIZE] = 0.0
+    return low, high
