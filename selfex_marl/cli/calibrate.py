@@ -5,10 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 from contextlib import nullcontext
-from pathlib import Path
 
 import optuna
-from sqlalchemy.exc import SQLAlchemyError
 
 from selfex_marl.cli.arguments import (
     add_command,
@@ -19,6 +17,7 @@ from selfex_marl.cli.arguments import (
     path_argument,
     positive_int,
 )
+from selfex_marl.cli.storage import open_storage, sqlite_path, study_lock
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.calibration import (
     DEFAULT_CONDITIONS,
@@ -31,50 +30,7 @@ from selfex_marl.experiments.calibration import (
     run_study,
     tau_text,
 )
-from selfex_marl.runtime.io import ensure_writable, exclusive_lock, write_json
-
-
-def _sqlite_path(storage: str) -> Path | None:
-    """Returns the file of an ``sqlite:///`` URL (``None`` for other storages or memory)."""
-    prefix = "sqlite:///"
-    if not storage.startswith(prefix):
-        return None
-    path = storage[len(prefix):].split("?", 1)[0]
-    if not path or path == ":memory:":
-        return None
-    return Path(path)
-
-
-def open_storage(url: str, must_hold: str | None = None) -> optuna.storages.BaseStorage:
-    """Opens the optuna storage at ``url`` (creating an ``sqlite:///`` file if missing).
-
-    Two ``calibrate`` runs opening a new sqlite file at once would both create its tables
-    (one fails with "table studies already exists"), so the opening holds a lock file
-    beside it (``.NAME.lock``).
-
-    Args:
-        must_hold: a study name the storage must already hold (``--trials 0`` reports
-            one); a new file is then not created.
-
-    Raises:
-        ValueError: the URL cannot be parsed or opened, the file is not a database, or it
-            holds no study ``must_hold``; the message names the URL.
-    """
-    database = _sqlite_path(url)
-    if must_hold is not None and database is not None and not database.exists():
-        raise ValueError(f"--storage {url!r}: no such file, so no study {must_hold!r} to report")
-    try:
-        if database is None:
-            storage = optuna.storages.RDBStorage(url)
-        else:
-            with exclusive_lock(database.parent / f".{database.name}.lock", f"--storage {url!r}", wait=True):
-                storage = optuna.storages.RDBStorage(url)
-    except (SQLAlchemyError, ImportError, ValueError, TypeError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ValueError(f"--storage {url!r} cannot be opened: {first}") from None
-    if must_hold is not None and must_hold not in {s.study_name for s in storage.get_all_studies()}:
-        raise ValueError(f"--storage {url!r} holds no study {must_hold!r} to report (--trials 0 adds none)")
-    return storage
+from selfex_marl.runtime.io import ensure_writable, write_json
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -124,27 +80,26 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex calibrate``; every check (storage, paths, options) comes before the first trial."""
     if not args.evaluate and (args.sensitivity is not None or args.vary):
         raise ValueError("--sensitivity and --vary need --evaluate")
-    database = None if args.evaluate else _sqlite_path(args.storage)
+    database = None if args.evaluate else sqlite_path(args.storage)
     check_distinct_outputs({"--storage": database, "--json": args.json})
-    if database is not None:
-        ensure_writable(database, "--storage")
     if args.json is not None:
         ensure_writable(args.json, "--json")
-    executor = executor_from(args) if args.workers or args.ray else None
     if args.evaluate:
-        with executor or nullcontext():  # an executor stops its workers on Ctrl-C
+        with executor_from(args) if args.workers or args.ray else nullcontext() as executor:
             report = evaluate(config, args.intervals, args.conditions, args.seed, args.sensitivity, args.vary,
                               executor=executor)
         print(format_evaluation(report))
     else:
         storage = open_storage(args.storage, must_hold=args.study_name if args.trials == 0 else None)
         optuna.logging.set_verbosity(optuna.logging.WARNING)
-        with executor or nullcontext():
-            study = run_study(
-                args.trials, storage=storage, study_name=args.study_name, intervals=args.intervals,
-                seed=args.seed, base=config, callbacks=[_print_trial], conditions=args.conditions,
-                executor=executor,
-            )
+        # a report (--trials 0) only reads; adding trials holds the study, so a second run is refused
+        with study_lock(args.storage, args.study_name) if args.trials else nullcontext():
+            with executor_from(args) if args.workers or args.ray else nullcontext() as executor:
+                study = run_study(
+                    args.trials, storage=storage, study_name=args.study_name, intervals=args.intervals,
+                    seed=args.seed, base=config, callbacks=[_print_trial], conditions=args.conditions,
+                    executor=executor, holds_lock=bool(args.trials),
+                )
         try:
             report = best_report(study)
         except ValueError as exc:

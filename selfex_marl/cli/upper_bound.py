@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
-
-import numpy as np
 
 from selfex_marl.cli.arguments import add_cache_dir, add_command, add_executor_arguments, executor_from, positive_int
 from selfex_marl.config import CreatureConfig
@@ -38,10 +35,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex upper-bound``."""
+    if args.start is not None and args.mode != "forces":
+        raise ValueError("--start needs --mode forces")
+    start = None if args.start is None else upper_bound.read_best(args.start, config.n_units, "--start")["forces"]
     runs_dir = prepare_out(args.out)
-    start = None
-    if args.start is not None:
-        start = np.array(json.loads(args.start.read_text())["best"]["forces"], dtype=np.float64)
     with executor_from(args) as executor:
         print(f"upper bound ({args.mode}): at most {args.evaluations} runs on {executor.describe()}")
         try:

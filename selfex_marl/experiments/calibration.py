@@ -406,6 +406,7 @@ def run_study(
     callbacks: list | None = None,
     conditions: int = DEFAULT_CONDITIONS,
     executor: Executor | None = None,
+    holds_lock: bool = False,
 ) -> optuna.Study:
     """Runs ``trials`` more trials of the calibration study; returns the study.
 
@@ -419,10 +420,16 @@ def run_study(
     study: the same sequence of calls gives the same trials, and a resumed study does not
     replay the random start-up points of its first call.
 
+    Args:
+        holds_lock: this process holds the study (``selfex calibrate`` holds
+            :func:`~selfex_marl.cli.storage.study_lock`): a running trial is then a
+            killed process's, and is marked failed.
+
     Raises:
-        ValueError: ``trials``, ``intervals`` or ``conditions`` is out of range, or the
-            stored study was run with other settings (intervals, seed, conditions or fixed
-            config fields), whose scores would not be comparable.
+        ValueError: ``trials``, ``intervals`` or ``conditions`` is out of range, the
+            stored study is not a calibration (not one objective to minimise, or settings
+            that are not a mapping), or it was run with other settings (intervals, seed,
+            conditions or fixed config fields), whose scores would not be comparable.
     """
     if trials < 0:
         raise ValueError(f"trials must be >= 0, got {trials}")
@@ -434,15 +441,25 @@ def run_study(
     study = optuna.create_study(
         storage=storage, study_name=study_name, direction="minimize", load_if_exists=True,
     )
+    where = storage if isinstance(storage, str) else getattr(storage, "url", "the storage")
+    if study.directions != [optuna.study.StudyDirection.MINIMIZE]:
+        raise ValueError(f"study {study_name!r} in {where} is not a calibration (its objectives are "
+                         f"{[d.name.lower() for d in study.directions]}); use another --study-name or storage")
     stored = study.user_attrs.get("settings")
+    if stored is not None and not isinstance(stored, dict):
+        raise ValueError(f"study {study_name!r} in {where} is not a calibration (its settings are a "
+                         f"{type(stored).__name__}); use another --study-name or storage")
     if stored is None:
         study.set_user_attr("settings", settings)
     elif stored != settings:
         changed = sorted(k for k in settings if stored.get(k) != settings[k])
         raise ValueError(
-            f"study {study_name!r} in {storage} was run with other {', '.join(changed)} "
+            f"study {study_name!r} in {where} was run with other {', '.join(changed)} "
             f"({ {k: stored.get(k) for k in changed} }); use another --study-name or storage"
         )
+    if holds_lock:
+        for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+            study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
     if not study.trials:
         reference = {r.name: float(getattr(base, r.name)) for r in SEARCH_SPACE}
         if all(r.contains(reference[r.name]) for r in SEARCH_SPACE):
@@ -469,7 +486,7 @@ def best_report(study: optuna.Study) -> dict[str, Any]:
     blown = sum(1 for t in study.trials if "physics_error" in t.user_attrs)
     return {
         "study_name": study.study_name,
-        "trials": len(study.trials),
+        "trials": sum(1 for t in study.trials if t.state.is_finished()),
         "physics_errors": blown,
         "settings": study.user_attrs.get("settings"),
         "best_trial": best.number,

@@ -11,7 +11,8 @@ Resumable and Ctrl-C safe: the study lives in ``--storage`` (default
 ``sqlite:///DIR/study.db``) and every run in ``DIR/runs/`` (a run file whose key still
 matches is never run again). ``--trials N`` is the number of completed trials wanted:
 the same command continues a stopped search to N. Trials cut short by Ctrl-C or a kill
-are marked failed and their parameters asked again first. One search process per study.
+are marked failed and their parameters asked again first, once each. A second search on
+the same study or ``--out`` is refused while the first runs.
 
 K_ext is searched as 1 − K_int: scaling both by λ scales ΔA like scaling K_p, K_n, K_D
 and K_d by λ (eq. 2(c) is linear in the four), which are searched anyway.
@@ -151,20 +152,38 @@ def _broken(record: dict[str, Any]) -> str | None:
     return result["failure"] or result["physics_error"]
 
 
-def open_study(storage: str, settings: Settings, seed: int) -> optuna.Study:
-    """Creates or loads the study; checks a loaded one was run with the same settings.
+DIRECTIONS = [optuna.study.StudyDirection.MINIMIZE, optuna.study.StudyDirection.MAXIMIZE]
+"""EnC_tot down, avgΔS up."""
+REQUEUED_FROM = "requeued_from"
+"""User attribute of a trial asked again: the number of the trial cut short."""
+
+
+def open_study(storage: str | optuna.storages.BaseStorage, settings: Settings, seed: int) -> optuna.Study:
+    """Creates or loads the study; checks a loaded one is a search run with the same settings.
+
+    Call it holding the study (``selfex search`` holds
+    :func:`~selfex_marl.cli.storage.study_lock`): its running trials are then a stopped
+    process's, and are asked again.
 
     Raises:
-        ValueError: the stored study's physics, seeds or intervals differ.
+        ValueError: the stored study is not a search (other objectives, or settings that are
+            not a mapping), or its physics, seeds or intervals differ.
     """
+    where = storage if isinstance(storage, str) else getattr(storage, "url", "the storage")
     study = optuna.create_study(storage=storage, study_name=STUDY_NAME, directions=["minimize", "maximize"],
                                 load_if_exists=True)
+    if study.directions != DIRECTIONS:
+        raise ValueError(f"study {STUDY_NAME!r} in {where} is not a search (its objectives are "
+                         f"{[d.name.lower() for d in study.directions]}); use another --out or --storage")
     stored = study.user_attrs.get("settings")
     if stored is None:
         study.set_user_attr("settings", settings.stored())
+    elif not isinstance(stored, dict):
+        raise ValueError(f"study {STUDY_NAME!r} in {where} is not a search (its settings are a "
+                         f"{type(stored).__name__}); use another --out or --storage")
     elif stored != settings.stored():
-        changed = sorted(k for k in stored if stored[k] != settings.stored().get(k))
-        raise ValueError(f"the study in {storage} was run with other {', '.join(changed)}; "
+        changed = sorted(k for k in {*stored, *settings.stored()} if stored.get(k) != settings.stored().get(k))
+        raise ValueError(f"the study in {where} was run with other {', '.join(changed)}; "
                          f"use another --out or --storage")
     requeue_unfinished(study)
     if not study.trials:
@@ -175,13 +194,20 @@ def open_study(storage: str, settings: Settings, seed: int) -> optuna.Study:
 
 
 def requeue_unfinished(study: optuna.Study, numbers: Sequence[int] | None = None) -> int:
-    """Marks running trials (all, or ``numbers``) failed and asks their parameters again first."""
+    """Marks running trials (all, or ``numbers``) failed and asks their parameters again first.
+
+    A call cut short (a second Ctrl-C) and repeated asks each trial again once: the trial
+    asked again names the one it replaces (:data:`REQUEUED_FROM`).
+    """
+    waiting = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.WAITING,))
+    queued = {t.user_attrs.get(REQUEUED_FROM) for t in waiting}
     count = 0
     for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
         if numbers is not None and trial.number not in numbers:
             continue
-        if trial.params:
-            study.enqueue_trial(trial.params, user_attrs=dict(trial.user_attrs), skip_if_exists=False)
+        if trial.params and trial.number not in queued:
+            study.enqueue_trial(trial.params, user_attrs={**trial.user_attrs, REQUEUED_FROM: trial.number},
+                                skip_if_exists=False)
         study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
         count += 1
     return count
@@ -277,5 +303,5 @@ def _tell(study: optuna.Study, entry: _Trial) -> bool:
         return False
     stats = summarise([entry.records[spec.seed] for spec, _ in entry.specs])
     entry.trial.set_user_attr("train", stats)
-    study.tell(entry.trial, [stats["energy_mean"], stats["avg_delta_s_mean"]])
-    return True
+    told = study.tell(entry.trial, [stats["energy_mean"], stats["avg_delta_s_mean"]])
+    return told.state == optuna.trial.TrialState.COMPLETE  # optuna fails a trial whose values it refuses

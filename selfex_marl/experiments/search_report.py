@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import sys
 from dataclasses import asdict, replace
@@ -70,8 +69,11 @@ def _stats(records: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def write_report(out: Path, study: optuna.Study, settings: Settings, executor: Executor, runs_dir: Path,
-                 cache_dir: Path | None, upper_bound: Path | None = None, progress: bool = True) -> str:
+                 cache_dir: Path | None, upper_bound: dict[str, Any] | None = None, progress: bool = True) -> str:
     """Runs the held-out seeds of the front, writes the three files; returns a short text summary.
+
+    ``upper_bound`` is :func:`~selfex_marl.experiments.upper_bound.read_best` of an
+    ``upper_bound.json``, plotted beside the front (or None).
 
     Raises:
         ValueError: the study has no completed trial.
@@ -122,7 +124,6 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
     meeting = [r for r in rows if r["headline"]["meets"]]
     best = (max(meeting, key=lambda r: r["holdout"]["avg_delta_s_mean"]) if meeting
             else min(rows, key=lambda r: r["headline"]["shortfall"]))
-    bound = json.loads(upper_bound.read_text())["best"] if upper_bound else None
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     summary = {
         "trials": len(complete), "failed_trials": sum(1 for t in study.trials if t.state == optuna.trial.TrialState.FAIL),
@@ -130,11 +131,11 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
         "front_size": len(rows), "meeting_headline": len(meeting),
         "patterns": {name: {k: s[k] for k in ("energy_mean", "avg_delta_s_mean")} for name, s in patterns.items()},
         "default": {"train": default_train, "holdout": default_holdout, "headline": judge(default_holdout, target)},
-        "upper_bound": bound and {k: bound[k] for k in ("energy", "avg_delta_s", "assignment")},
+        "upper_bound": upper_bound and {k: upper_bound[k] for k in ("energy", "avg_delta_s", "assignment")},
     }
     write_text(out / "pareto.csv", format_csv(rows))
     write_json(out / "best.json", {**best, "target": target, "search": summary})
-    plot_front(out / "front.png", complete, rows, patterns, default_holdout, bound, target)
+    plot_front(out / "front.png", complete, rows, patterns, default_holdout, upper_bound, target)
     verdict = ("meets the headline on the held-out seeds" if best["headline"]["meets"] else
                f"misses the headline by {100 * best['headline']['energy_excess']:.1f} % energy and "
                f"{100 * best['headline']['avg_delta_s_gap']:.1f} % avgΔS")

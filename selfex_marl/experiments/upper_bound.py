@@ -25,6 +25,7 @@ settings replays from disk: CMA-ES is seeded and its candidates then repeat.
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from dataclasses import dataclass, replace
@@ -181,6 +182,47 @@ def search(
         },
         "history": history,
     }
+
+
+def read_best(path: Path, n_units: int, what: str) -> dict[str, Any]:
+    """The ``best`` of an ``upper_bound.json`` (what :func:`search` wrote), checked.
+
+    Returns:
+        ``{"energy", "avg_delta_s", "assignment", "forces"}``, ``forces`` an (n_units, 2, 3)
+        float array.
+
+    Raises:
+        ValueError: the file cannot be read, is not JSON, or its ``best`` lacks a finite
+            energy or avgΔS, an assignment of pattern names (or null), or finite forces of
+            shape (n_units, 2, 3); the message starts with ``what`` (the option) and the path.
+    """
+    where = f"{what} {str(path)!r}"
+    try:
+        best = json.loads(Path(path).read_text())["best"]
+        values = {key: best[key] for key in ("energy", "avg_delta_s", "assignment", "forces")}
+    except OSError as exc:
+        raise ValueError(f"{where} cannot be read: {exc.strerror or exc}") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{where} is not JSON: {exc}") from None
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"{where} is not an upper_bound.json of selfex upper-bound: no {exc} in its 'best'") from None
+    for key in ("energy", "avg_delta_s"):
+        value = values[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"{where}: best {key} must be a finite number, got {value!r}")
+    assignment = values["assignment"]
+    if assignment is not None and (not isinstance(assignment, list) or len(assignment) != n_units
+                                   or any(name not in PATTERN_NAMES for name in assignment)):
+        raise ValueError(f"{where}: best assignment must be null or {n_units} names of {list(PATTERN_NAMES)}, "
+                         f"got {assignment!r}")
+    try:
+        forces = np.array(values["forces"], dtype=np.float64)
+    except (ValueError, TypeError):
+        forces = None
+    if forces is None or forces.shape != (n_units, 2, 3) or not np.isfinite(forces).all():
+        raise ValueError(f"{where}: best forces must be {n_units} units x 2 phases x 3 finite numbers "
+                         f"(this creature has {n_units} units), got {values['forces']!r}"[:400])
+    return {**values, "forces": forces}
 
 
 def _key(candidate: Candidate) -> tuple:
