@@ -13,6 +13,10 @@ import math
 from dataclasses import dataclass, fields
 
 
+MAX_T_EVAL = 3600.0
+"""The longest clock period accepted (s): an hour of simulated time per interval, at most
+``3600 / 2 / 1e-5`` physics steps a phase (the smallest timestep), so that no config runs
+without end."""
 REWARDS = ("paper", "planar")
 """The env's reward choices: see :attr:`CreatureConfig.reward`."""
 
@@ -113,7 +117,7 @@ class CreatureConfig:
             "joint_damping": ("float", 0.0, None),
             "viscosity": ("float", 0.0, None),
             "timestep": ("float", 1e-5, 0.05),
-            "t_eval": ("float", 1e-3, None),
+            "t_eval": ("float", 1e-3, MAX_T_EVAL),
             "wall_height": ("float", 1e-3, None),
             "max_intervals": ("int", 1, None),
             "perturbation_probability": ("float", 0.0, 1.0),

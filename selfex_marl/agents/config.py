@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any, Literal
 
 from selfex_marl.config import ConfigError, check_fields
 
@@ -74,6 +75,22 @@ class SelfExConfig:
     pre-experiment interval (literal); ``"unperturbed"`` = the unit's mean ΔS under its
     pattern without perturbations; ``"pattern_mean"`` = the unit's mean ΔS over all the
     pattern's perturbed intervals."""
+
+    @classmethod
+    def from_dict(cls, mapping: Mapping[str, Any]) -> SelfExConfig:
+        """The config of ``mapping`` (field -> value; missing fields keep their defaults).
+
+        Raises:
+            ConfigError: ``mapping`` is not a mapping, names an unknown field, or holds an
+                invalid value (each named).
+        """
+        if not isinstance(mapping, Mapping):
+            raise ConfigError(f"a SelfEx config must be a mapping of field to value, got {type(mapping).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(map(str, mapping)) - known)
+        if unknown:
+            raise ConfigError(f"unknown SelfEx config field(s) {unknown}; known: {sorted(known)}")
+        return cls(**mapping)
 
     def __post_init__(self) -> None:
         check_fields(self, {

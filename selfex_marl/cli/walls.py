@@ -18,7 +18,7 @@ from selfex_marl.cli.arguments import (
     positive_int,
     seed_list,
 )
-from selfex_marl.config import CreatureConfig
+from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.experiments import walls
 from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.experiments.reproduce import prepare_out
@@ -48,10 +48,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex walls``."""
-    runs_dir = prepare_out(args.out)
     configs = {"SelfEx default": args.selfex_config}
     if args.best is not None:
-        configs["SelfEx best"] = SelfExConfig(**{**json.loads(args.best.read_text())["selfex"]})
+        configs["SelfEx best"] = read_best(args.best)
+    runs_dir = prepare_out(args.out)
     pre = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir)
     plan = walls.plan(config, configs, args.seeds, args.intervals, pre.key, code_digest(CODE_PATHS))
     total = sum(len(specs) for specs in plan.values())
@@ -73,6 +73,28 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     print((args.out / "walls.md").read_text().split("## Every run")[0])
     print(f"wrote {args.out}/walls.md, walls.json, walls.png")
     return 0
+
+
+def read_best(path: Path) -> SelfExConfig:
+    """The SelfEx config of a ``best.json`` of ``selfex search`` (its ``"selfex"`` object).
+
+    Raises:
+        ValueError: the file cannot be read, is not JSON, has no ``"selfex"`` object, or
+            that names an unknown field or an invalid value; the message names ``--best``.
+    """
+    where = f"--best {str(path)!r}"
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"{where} cannot be read: {exc.strerror or exc}") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{where} is not JSON: {exc}") from None
+    if not isinstance(data, dict) or "selfex" not in data:
+        raise ValueError(f"{where} is not a best.json of selfex search: no \"selfex\" object")
+    try:
+        return SelfExConfig.from_dict(data["selfex"])
+    except ConfigError as exc:
+        raise ValueError(f"{where}: {exc}") from None
 
 
 def vars_of(config: SelfExConfig) -> dict[str, object]:

@@ -18,7 +18,7 @@ import numpy as np
 from selfex_marl.envs import creature_v0
 if "--sigterm-handler" in sys.argv:  # what a program that cleans up on SIGTERM installs
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
-env = creature_v0.parallel_env(n_units=3, t_eval=200000.0)  # one phase: 2e7 physics steps, minutes
+env = creature_v0.parallel_env(n_units=3, t_eval=3600.0, timestep=1e-4)  # one phase: 1.8e7 physics steps, minutes
 env.reset(seed=0)
 print("stepping", flush=True)
 try:
@@ -105,7 +105,7 @@ def test_mujoco_gl_when_set_is_honoured():
 def test_a_signal_stops_selfex_run_within_a_second_in_a_long_phase(sig, status):
     """Through the CLI and its asyncio runner, which would defer Ctrl-C to the phase's end."""
     psutil = pytest.importorskip("psutil")
-    command = [sys.executable, "-m", "selfex_marl.cli", "--physics", "t_eval=200000", "run",
+    command = [sys.executable, "-m", "selfex_marl.cli", "--physics", "t_eval=3600", "--physics", "timestep=0.0001", "run",
                "--controller", "Type1", "--intervals", "1"]
     child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
