@@ -131,13 +131,40 @@ class UnitAgent(ABC):
                 if isinstance(command, Stop):
                     return
                 if isinstance(command, Observe):
-                    await link.reply(Action(np.asarray(self.act(command.observation), dtype=np.float32)))
+                    await link.reply(Action(checked_force(self.act(command.observation))))
                 else:
                     report = await self.end_interval(command)
+                    if report is not None and not isinstance(report, IntervalReport):
+                        raise TypeError(f"end_interval returned a {type(report).__name__}; "
+                                        "it must return an IntervalReport or None")
                     await link.reply(IntervalReport() if report is None else report)
         except Exception as exc:  # noqa: BLE001 - any failure becomes a report naming this agent
             await link.reply(Failure(self.agent_id, f"{type(exc).__name__}: {exc}"))
             raise
+
+
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def checked_force(force: Any) -> NDArray[np.float32]:
+    """``act``'s return value as the (3,) float32 force the environment gets.
+
+    Raises:
+        ValueError: it is not 3 real numbers, or one is NaN, infinite or beyond float32's range.
+    """
+    try:
+        values = np.asarray(force)
+    except (TypeError, ValueError):  # e.g. a ragged list
+        values = np.asarray(None)
+    if values.dtype.kind not in "biuf":
+        raise ValueError(f"act returned {force!r:.200}; it must return 3 finite numbers")
+    values = values.astype(np.float64)
+    if values.shape != (3,):
+        raise ValueError(f"act returned an array of shape {values.shape}; it must return 3 finite numbers")
+    if not (np.isfinite(values).all() and (np.abs(values) <= _FLOAT32_MAX).all()):
+        raise ValueError(f"act returned {values.tolist()}; every value must be finite and within float32's "
+                         f"range (|x| <= {_FLOAT32_MAX:.3g})")
+    return values.astype(np.float32)
 
 
 class ControllerFactory(Protocol):
@@ -164,11 +191,14 @@ def build_agents(
     """Calls ``factory`` and checks what it built; returns the agents and their message set.
 
     Raises:
-        ValueError: the factory built other agents than asked, something that is not a
+        ValueError: the factory raised (its error named), built other agents than asked, something that is not a
             :class:`UnitAgent`, an agent with another id, or agents declaring different
             message sets (each named).
     """
-    agents = factory(list(agent_ids), topology, seed, config)
+    try:
+        agents = factory(list(agent_ids), topology, seed, config)
+    except Exception as exc:  # noqa: BLE001 - a broken factory is the user's to see, with its cause
+        raise ValueError(f"the factory of {name} failed: {type(exc).__name__}: {exc}") from exc
     if not isinstance(agents, Mapping) or set(agents) != set(agent_ids):
         got = sorted(agents) if isinstance(agents, Mapping) else type(agents).__name__
         raise ValueError(f"{name} built {got}; it must return {{id: agent}} for exactly {list(agent_ids)}")

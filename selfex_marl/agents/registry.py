@@ -90,7 +90,7 @@ def resolve_controller(name: str) -> Controller:
             factory = importlib.import_module(module_name)
             for part in attribute.split("."):
                 factory = getattr(factory, part)
-        except (ImportError, AttributeError) as exc:
+        except Exception as exc:  # noqa: BLE001 - a module that raises or does not parse, as for entry points
             raise UnknownController(f"controller {name!r} could not be loaded: {type(exc).__name__}: {exc}") from exc
         return _checked(name, factory, "module:factory")
     known = ", ".join(available_controllers())

@@ -1,0 +1,3 @@
+"""A controller module that does not parse."""
+
+def make_agents(:
