@@ -69,16 +69,16 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     runs_dir = prepare_out(args.out)
     with exclusive_lock(args.out / LOCK_FILE, f"--out {str(args.out)!r}"), study_lock(storage_url, search.STUDY_NAME):
         storage = open_storage(storage_url)
-        pre = run_pre_experiment(config, SelfExConfig(), cache_dir=args.cache_dir)
-        settings = search.Settings(config, tuple(args.seeds), tuple(args.holdout_seeds), args.intervals, pre.key,
-                                   code_digest(CODE_PATHS))
-        optuna.logging.set_verbosity(optuna.logging.WARNING)
-        study = search.open_study(storage, settings, args.sampler_seed)
-        executor = executor_from(args)
-        print(f"search: {args.trials} trials x {len(settings.seeds)} seeds x {args.intervals} intervals on "
-              f"{executor.describe()}; study {storage_url}")
+        executor = executor_from(args)  # a Ray address nobody answers at is refused here, before any work
         try:
             with executor:
+                pre = run_pre_experiment(config, SelfExConfig(), cache_dir=args.cache_dir)
+                settings = search.Settings(config, tuple(args.seeds), tuple(args.holdout_seeds), args.intervals,
+                                           pre.key, code_digest(CODE_PATHS))
+                optuna.logging.set_verbosity(optuna.logging.WARNING)
+                study = search.open_study(storage, settings, args.sampler_seed)
+                print(f"search: {args.trials} trials x {len(settings.seeds)} seeds x {args.intervals} intervals on "
+                      f"{executor.describe()}; study {storage_url}")
                 added = search.optimise(study, settings, executor, runs_dir, args.trials, args.cache_dir)
                 print(f"{added} trials completed now")
                 report = write_report(args.out, study, settings, executor, runs_dir, args.cache_dir, bound)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -32,6 +33,15 @@ from selfex_marl.processes import die_with_parent
 
 
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+CONNECT_TIMEOUT = 10.0
+"""Seconds ``--ray ADDRESS`` may take to accept a connection before the command gives up."""
+
+
+class ExecutorUnavailable(OSError):
+    """The executor asked for cannot be had: Ray is not installed, or its cluster cannot be reached.
+
+    An ``OSError``, so the command line reports it in one line, exit 2.
+    """
 
 
 def init_worker(parent: int) -> None:
@@ -46,17 +56,46 @@ def init_worker(parent: int) -> None:
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
 
 
-def make_executor(workers: int | None = None, ray: str | None = None) -> Executor:
+def make_executor(workers: int | None = None, ray: str | None = None,
+                  connect_timeout: float = CONNECT_TIMEOUT) -> Executor:
     """Local processes (``ray=None``), a local Ray instance (``ray=""``) or the Ray cluster at ``ray``.
 
     Args:
         workers: runs at once; default all cores (on a cluster: its CPUs).
+        connect_timeout: seconds the cluster at ``ray`` may take to accept a connection.
+
+    Raises:
+        ExecutorUnavailable: Ray is not installed, or the cluster cannot be reached.
+        ValueError: ``ray`` is not an address Ray takes.
     """
     if ray is None:
         return LocalExecutor(workers or os.cpu_count() or 1)
     if ray == "":
         return RayExecutor(workers or os.cpu_count() or 1)
-    return RayExecutor(workers, address=ray)
+    return RayExecutor(workers, address=ray, connect_timeout=connect_timeout)
+
+
+def check_reachable(address: str, timeout: float) -> None:
+    """Checks that something accepts a connection at a Ray ``address`` (``auto`` is Ray's to find).
+
+    ``ray.init`` retries an address nobody answers at for minutes, deaf to Ctrl-C; a plain
+    connection with a deadline finds that out first.
+
+    Raises:
+        ValueError: ``address`` is not ``auto``, ``host:port`` or ``ray://host:port``.
+        ExecutorUnavailable: the connection is refused or not accepted within ``timeout``.
+    """
+    if address == "auto":
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        raise ValueError(f"--ray {address!r}: expected auto, HOST:PORT or ray://HOST:PORT")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        reason = "no answer within {:g} s".format(timeout) if isinstance(exc, TimeoutError) else exc.strerror or exc
+        raise ExecutorUnavailable(f"--ray {address!r}: cannot connect ({reason}); is a Ray cluster running there? "
+                                  "(ray status on its head node)") from None
 
 
 class Executor(ABC):
@@ -148,24 +187,35 @@ class RayExecutor(Executor):
         workers: CPUs of the local instance; on a cluster, runs in flight (default: the
             cluster's CPUs).
         address: a Ray address (``ray://host:10001``, ``host:6379``, ``auto``) or None.
+        connect_timeout: seconds ``address`` may take to accept a connection (:func:`check_reachable`).
 
     Raises:
-        RuntimeError: Ray is not installed (``pip install 'selfex-marl[ray]'``).
+        ExecutorUnavailable: Ray is not installed (``pip install 'selfex-marl[ray]'``), or
+            the cluster cannot be reached or refuses to start.
+        ValueError: ``address`` is not an address Ray takes.
     """
 
-    def __init__(self, workers: int | None, address: str | None = None) -> None:
+    def __init__(self, workers: int | None, address: str | None = None,
+                 connect_timeout: float = CONNECT_TIMEOUT) -> None:
+        if address is not None:
+            check_reachable(address, connect_timeout)
         try:
             import ray
-        except ImportError as exc:
-            raise RuntimeError("--ray needs Ray: pip install 'selfex-marl[ray]'") from exc
+        except ImportError:
+            raise ExecutorUnavailable("--ray needs Ray, which is not installed: pip install 'selfex-marl[ray]'") from None
         self._ray = ray
         self._started = not ray.is_initialized()
         if self._started:
-            if address is None:
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
-                         configure_logging=False)
-            else:
-                ray.init(address=address, log_to_driver=False, configure_logging=False)
+            try:
+                if address is None:
+                    ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                             configure_logging=False)
+                else:
+                    ray.init(address=address, log_to_driver=False, configure_logging=False)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                where = "a local Ray instance" if address is None else f"the Ray cluster at {address!r}"
+                first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+                raise ExecutorUnavailable(f"--ray: {where} could not be started or joined: {first}") from None
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.workers = workers if workers is not None else cpus
         self._address = address
