@@ -166,7 +166,8 @@ def run_pre_experiment(
     Raises:
         PhysicsBlowUp: the simulation blew up under one of the patterns (a ValueError).
         ValueError: ``n_antibodies`` is not ``antibodies_per_pattern`` per pattern.
-        OSError: the cache file cannot be written (checked before the phase runs).
+        OSError: the cache file cannot be written (checked before the phase runs), or
+            is not a regular file (a FIFO, a device, a folder).
     """
     selfex = selfex or SelfExConfig()
     settings = settings or PreExperimentConfig()
@@ -176,6 +177,9 @@ def run_pre_experiment(
     directory = cache_dir or default_cache_dir()
     key = cache_key(physics, settings, selfex)
     path = directory / f"pre_experiment-{key}.npz"
+    if path.exists() and not path.is_file():  # reading a FIFO would block, writing one too
+        raise OSError(f"pre-experiment cache {str(path)!r} is not a regular file; remove it, or choose another "
+                      f"folder with --cache-dir or ${CACHE_ENV}")
     if path.exists() and not refresh:
         try:
             repertoires = repertoire_store.load_checked(path, physics.n_units, key, selfex.n_antibodies)
