@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.cli import calibrate as calibration
+from selfex_marl.cli.storage import open_storage
 from selfex_marl.cli import main
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import pre_experiment
@@ -127,12 +127,12 @@ def test_bad_storage_urls_and_broken_databases_are_named(tmp_path, capsys, url):
 
 def test_concurrent_openings_of_a_new_database_all_succeed(tmp_path):
     url = f"sqlite:///{tmp_path / 'race.db'}"
-    code = "import sys; from selfex_marl.cli.calibrate import open_storage; open_storage(sys.argv[1])"
+    code = "import sys; from selfex_marl.cli.storage import open_storage; open_storage(sys.argv[1])"
     processes = [subprocess.Popen([sys.executable, "-c", code, url], stderr=subprocess.PIPE, text=True)
                  for _ in range(4)]
     errors = [p.communicate(timeout=120)[1] for p in processes]
     assert [p.returncode for p in processes] == [0] * 4, errors
-    assert calibration.open_storage(url).get_all_studies() == []
+    assert open_storage(url).get_all_studies() == []
 
 
 def test_a_second_reproduce_on_one_out_is_refused(tmp_path):
