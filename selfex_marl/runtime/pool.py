@@ -158,6 +158,7 @@ class _Watchdog:
     def _expire(self, signum: int, frame: object) -> None:
         held = time.monotonic() - self._tick
         if held >= self.timeout:
+            signal.setitimer(signal.ITIMER_REAL, self.timeout)  # again, should the agent swallow the error
             raise CallTimeout(f"held the event loop for over {self.timeout} s (a blocking call in act, "
                               "end_interval or the factory?)")
         signal.setitimer(signal.ITIMER_REAL, self.timeout - held)

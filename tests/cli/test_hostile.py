@@ -84,7 +84,8 @@ def test_a_told_value_optuna_refuses_fails_the_trial():
     entry.records[0] = {"spec": {"seed": 0},
                         "result": {"energy": 1.0, "avg_delta_s": 0.1, "failure": None, "physics_error": None}}
     study.tell = lambda *args, **kwargs: optuna.study.Study.tell(study, trial, [1.0])  # one value of two
-    assert search._tell(study, entry) is False
+    with pytest.warns(UserWarning, match="did not match the number of the objectives"):
+        assert search._tell(study, entry) is False
 
 
 @settings(max_examples=60, deadline=None)
@@ -116,11 +117,10 @@ def test_calibrate_refuses_a_database_whose_tables_are_not_optunas(tmp_path, cap
     import sqlite3
 
     db = tmp_path / "wrong.db"
-    with sqlite3.connect(db) as connection:
-        connection.execute("create table studies (nothing text)")
-        connection.execute("create table alembic_version (version_num text)")
-        connection.execute("insert into alembic_version values ('v3.2.0.a')")
     url = f"sqlite:///{db}"
+    optuna.storages.RDBStorage(url).engine.dispose()  # optuna's schema, then another studies table
+    with sqlite3.connect(db) as connection:
+        connection.executescript("pragma foreign_keys = off; drop table studies; create table studies (junk text);")
     line = refused(capsys, "calibrate", "--trials", "1", "--storage", url)
     assert f"--storage {url!r} cannot be opened" in line
 

@@ -28,11 +28,10 @@ def misbehaving(monkeypatch):
 
 
 @pytest.mark.parametrize(("controller", "message"), [
-    ("misbehaving:make_raising", "the factory of controller 'misbehaving:make_raising' failed: RuntimeError: "
-                                 "the factory broke"),
+    ("misbehaving:make_raising", "failed: RuntimeError: the factory broke"),
     ("raises_on_import:make_agents", "could not be loaded: RuntimeError: this module cannot be imported"),
     ("syntax_error:make_agents", "could not be loaded: SyntaxError"),
-    ("os:getcwd", "the factory of controller 'os:getcwd' failed: TypeError"),
+    ("os:getcwd", "failed: TypeError"),
 ])
 @pytest.mark.parametrize("command", ["run", "check-decentralised"])
 def test_a_broken_factory_or_module_is_named(capsys, misbehaving, controller, message, command):
@@ -41,7 +40,7 @@ def test_a_broken_factory_or_module_is_named(capsys, misbehaving, controller, me
         argv += ["--transport", "inprocess"]
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert "Traceback" not in err and message in err
+    assert "Traceback" not in err and f"{controller}" in err and message in err
 
 
 @pytest.mark.parametrize(("controller", "message"), [
@@ -57,7 +56,8 @@ def test_a_bad_answer_fails_the_agent_and_the_measured_intervals_are_written(tmp
     assert "Traceback" not in capsys.readouterr().err
     written = json.loads(out.read_text())
     assert message in written["failure"] and "unit_0" in written["failure"]
-    assert written["intervals"] >= misbehaving.BAD_FROM - 1 and len(written["per_interval"]) == written["intervals"]
+    assert written["intervals"] >= misbehaving.BAD_FROM - 1
+    assert len(written["per_interval"]["energy"]) == written["intervals"]
 
 
 def test_a_blocking_act_fails_after_the_reply_timeout(misbehaving):
@@ -66,7 +66,7 @@ def test_a_blocking_act_fails_after_the_reply_timeout(misbehaving):
                          reply_timeout=0.3)
     assert time.monotonic() - start < 5
     assert "unit_0 failed: CallTimeout: held the event loop for over 0.3 s" in result.failure
-    assert result.metrics.intervals >= misbehaving.BAD_FROM - 1
+    assert result.metrics.intervals == misbehaving.BAD_FROM
 
 
 def test_a_blocking_factory_fails_after_the_reply_timeout(misbehaving):

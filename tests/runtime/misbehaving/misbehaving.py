@@ -30,10 +30,10 @@ class _Bad(UnitAgent):
         return self.agent_id == "unit_0" and self.calls >= 2 * BAD_FROM
 
     def act(self, observation):
-        self.calls += 1
-        if self._bad() and self.blocks:
+        bad, self.calls = self._bad(), self.calls + 1
+        if bad and self.blocks:
             time.sleep(DELAY)
-        if self._bad() and self.force is not None:
+        if bad and self.force is not None:
             return self.force
         return np.array([0.1, 0.0, 0.0], dtype=np.float32)
 
