@@ -67,8 +67,8 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
                             **{f"--out's {name}": args.out / name for name in REPORT_FILES}})
     bound = None if args.upper_bound is None else read_best(args.upper_bound, config.n_units, "--upper-bound")
     runs_dir = prepare_out(args.out)
+    storage = open_storage(storage_url)
     with exclusive_lock(args.out / LOCK_FILE, f"--out {str(args.out)!r}"), study_lock(storage_url, search.STUDY_NAME):
-        storage = open_storage(storage_url)
         executor = executor_from(args)  # a Ray address nobody answers at is refused here, before any work
         try:
             with executor:
