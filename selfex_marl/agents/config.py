@@ -119,7 +119,7 @@ class SelfExConfig:
         if not isinstance(values, Mapping):
             raise ConfigError(f"a SelfEx config must be a mapping of its fields, got {type(values).__name__}")
         known = [f.name for f in fields(cls)]
-        unknown = sorted(set(values) - set(known))
+        unknown = sorted(set(map(str, values)) - set(known))
         if unknown:
             raise ConfigError(f"unknown SelfEx config field(s) {unknown}; known: {sorted(known)}")
         return cls(**{name: "none" if value is None and "none" in CHOICES.get(name, ()) else value
