@@ -1,16 +1,18 @@
 """The viewer layout saved inside every recording, sized for a 1600x1000 window.
 
-Left: the 3D view, whose camera follows the creature's middle cube, over a tab group
+Left: the 3D view, whose camera follows the creature's centre of mass, over a tab group
 (the event log, the per-unit measures, wall contacts, the config). Right: EnC_tot and
-avgΔS side by side, then, for SelfEx, the immune state of all units as one heat map and
-one tab per unit with a bar chart of its concentrations and the antibody it selected;
-for a pattern, ΔS and energy per unit.
+avgΔS side by side, then, for SelfEx, the immune state of all units as one heat map
+(with its colour scale) and one tab per unit with a bar chart of its concentrations and
+the antibody it selected; for a pattern, ΔS and energy per unit. The time cursor follows
+the data, so a file opens on the end of the run.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
+import rerun as rr
 import rerun.blueprint as rrb
 
 from selfex_marl.config import CreatureConfig
@@ -18,6 +20,8 @@ from selfex_marl.envs.creature_model import unit_name
 from selfex_marl.telemetry import entities
 
 CAMERA_OFFSET = (0.35, -0.8, 0.55)
+LEGEND_ROOM = 0.3
+"""Per-unit plots show this fraction of the run's length past its end: their legends sit there, off the lines."""
 """Where the camera sits, in creature lengths, from the centre of mass it follows (south, a little east, above)."""
 
 
@@ -40,18 +44,41 @@ def creature_view(length: float) -> rrb.Spatial3DView:
     )
 
 
-def immune_views(agents: Sequence[str]) -> list[rrb.View | rrb.Container]:
-    """The immune state: every unit at once as a heat map, then one tab per unit."""
-    heat_map = rrb.TensorView(
-        name="concentrations: unit × antibody", origin=entities.IMMUNE_HEAT_MAP,
-        scalar_mapping=rrb.TensorScalarMapping(colormap="viridis"), view_fit="fill",
+def time_axis(duration: float | None, room: float = 0.0) -> rrb.TimeAxis | None:
+    """The x axis of a plot: the whole run (``duration``, s) and ``room`` times as much past its end.
+
+    Without it the viewer, its cursor following the data, would show only the run's last stretch.
+    """
+    if duration is None:
+        return None
+    return rrb.TimeAxis(view_range=rr.TimeRange(start=rr.TimeRangeBoundary.absolute(seconds=0.0),
+                                                end=rr.TimeRangeBoundary.absolute(seconds=duration * (1.0 + room))))
+
+
+def plot(name: str, origin: str, duration: float | None, legend: bool = False) -> rrb.TimeSeriesView:
+    """A plot over the whole run; a ``legend`` sits in the top right, past the run's end, off the lines."""
+    return rrb.TimeSeriesView(
+        name=name, origin=origin, axis_x=time_axis(duration, LEGEND_ROOM if legend else 0.0),
+        plot_legend=rrb.PlotLegend("RightTop") if legend else rrb.PlotLegend(visible=False),
+    )
+
+
+def immune_views(agents: Sequence[str], duration: float | None) -> list[rrb.View | rrb.Container]:
+    """The immune state: every unit at once as a heat map over its colour scale, then one tab per unit."""
+    mapping = rrb.TensorScalarMapping(colormap=entities.HEAT_MAP_COLORMAP)
+    heat_map = rrb.Vertical(
+        rrb.TensorView(name=f"concentration: rows {agents[0]} (top) … {agents[-1]}, columns antibody id",
+                       origin=entities.IMMUNE_HEAT_MAP, scalar_mapping=mapping, view_fit="fill",
+                       slice_selection=rrb.TensorSliceSelection(width=1, height=0)),
+        rrb.TensorView(name="colour scale: concentration 0 (left) → 1 (right)", origin=entities.IMMUNE_COLOUR_SCALE,
+                       scalar_mapping=mapping, view_fit="fill", slice_selection=rrb.TensorSliceSelection(width=0)),
+        row_shares=[4, 1],
     )
     per_unit = rrb.Tabs(*(
         rrb.Vertical(
             rrb.BarChartView(name=f"{agent} concentrations", origin=entities.concentration(agent),
                              plot_legend=rrb.PlotLegend(visible=False)),
-            rrb.TimeSeriesView(name=f"{agent} selected antibody (green +, red −)",
-                               origin=entities.selected(agent), plot_legend=rrb.PlotLegend(visible=False)),
+            plot(f"{agent} selected antibody (green +, red −)", entities.selected(agent), duration),
             name=agent, row_shares=[3, 2],
         ) for agent in agents
     ), name="each unit")
@@ -59,49 +86,45 @@ def immune_views(agents: Sequence[str]) -> list[rrb.View | rrb.Container]:
 
 
 def build_blueprint(agents: Sequence[str], length: float, immune: bool = True,
-                    play_state: str = "paused") -> rrb.Blueprint:
+                    duration: float | None = None) -> rrb.Blueprint:
     """Returns the layout of a recording.
 
     Args:
         agents: the unit ids, in chain order (one immune tab each).
         length: the chain's length (m), for the camera's distance.
         immune: whether the run has immune state to show (SelfEx); pattern runs have none.
-        play_state: the time cursor when the file opens: ``"paused"`` at the start,
-            ``"following"`` at the end (the screenshots use it).
+        duration: the run's planned length (s of simulated time), which leaves room for the
+            per-unit plots' legends past its end; None lets the viewer fit the data.
     """
-    measures = rrb.Horizontal(
-        rrb.TimeSeriesView(name="EnC_tot per interval", origin=entities.ENERGY_TOTAL,
-                           plot_legend=rrb.PlotLegend(visible=False)),
-        rrb.TimeSeriesView(name="avgΔS per interval", origin=entities.AVG_DELTA_S,
-                           plot_legend=rrb.PlotLegend(visible=False)),
-    )
-    unit_energy = rrb.TimeSeriesView(name="energy per unit (per phase)", origin=entities.UNIT_ENERGY)
-    unit_delta_s = rrb.TimeSeriesView(name="ΔS per unit", origin=entities.UNIT_DELTA_S)
-    right: list[rrb.View | rrb.Container] = [measures, *immune_views(agents)] if immune else [
+    measures = rrb.Horizontal(plot("EnC_tot", entities.ENERGY_TOTAL, duration),
+                              plot("avgΔS", entities.AVG_DELTA_S, duration))
+    unit_energy = plot("energy per unit (per phase)", entities.UNIT_ENERGY, duration, legend=True)
+    unit_delta_s = plot("ΔS per unit", entities.UNIT_DELTA_S, duration, legend=True)
+    right: list[rrb.View | rrb.Container] = [measures, *immune_views(agents, duration)] if immune else [
         measures, unit_delta_s, unit_energy]
     details = [rrb.TextLogView(name="events", origin=entities.EVENTS), *([unit_energy, unit_delta_s] if immune else []),
-               rrb.TimeSeriesView(name="wall contacts", origin=entities.WALL_CONTACTS),
+               plot("wall contacts", entities.WALL_CONTACTS, duration),
                rrb.TextDocumentView(name="config", origin=entities.CONFIG)]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(creature_view(length), rrb.Tabs(*details, name="details"), row_shares=[5, 2]),
-            rrb.Vertical(*right, row_shares=[2, 2, 3]),
+            rrb.Vertical(*right, row_shares=[2, 3, 3]),
             column_shares=[1, 1],
         ),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline=entities.SIM_TIME, play_state=play_state),
+        # "following": the cursor stays at the newest data, i.e. the run's end once the file is loaded
+        rrb.TimePanel(state="collapsed", timeline=entities.SIM_TIME, play_state="following"),
     )
 
 
-def recording_blueprint(config: CreatureConfig, controller: str, play_state: str = "paused") -> rrb.Blueprint:
+def recording_blueprint(config: CreatureConfig, controller: str) -> rrb.Blueprint:
     """The layout :class:`~selfex_marl.telemetry.RunRecorder` saves for a run of ``controller`` on ``config``.
 
     Args:
-        config: the creature (its units and the chain's length).
+        config: the creature (its units, the chain's length, ``max_intervals × t_eval`` the run's length).
         controller: ``"selfex"`` (immune views) or a pattern name.
-        play_state: see :func:`build_blueprint`.
     """
     agents = [unit_name(i) for i in range(config.n_units)]
     return build_blueprint(agents, config.n_units * (config.cube_edge + config.gap), immune=controller == "selfex",
-                           play_state=play_state)
+                           duration=config.max_intervals * config.t_eval)

@@ -59,6 +59,8 @@ OTHER_MESSAGE_COLOUR = (70, 130, 220)
 BAR_COLOUR = (90, 160, 230)
 CENTRE_COLOUR = (250, 170, 30)
 """The creature's centre of mass and its path."""
+CONCENTRATION_RANGE = (0.0, 1.0)
+"""Concentrations are squashed into (0, 1): the heat map's colours span this range in every interval."""
 _FEEDBACK_COLOURS = {1: STIMULATION_COLOUR, -1: SUPPRESSION_COLOUR, 0: (150, 150, 150)}
 
 
@@ -173,7 +175,7 @@ def message_arrows(
 def heat_map(concentrations: Sequence[Sequence[float]]) -> NDArray[np.float32]:
     """Every unit's concentrations as one matrix: row = unit, column = antibody id, 0 where a unit has none.
 
-    float32, as the bar charts: pictures need no more, and the file stays half as big.
+    float32: a picture needs no more (each unit's bar chart holds the exact float64 values).
     """
     matrix = np.zeros((len(concentrations), max(len(c) for c in concentrations)), dtype=np.float32)
     for row, values in zip(matrix, concentrations):
@@ -225,9 +227,11 @@ class RunRecorder(EpisodeObserver):
         check_rerun_enabled()
         stream = rr.RecordingStream(entities.APPLICATION_ID, recording_id=self.recording_id)
         try:
-            stream.save(self.path, default_blueprint=recording_blueprint(config, controller))
+            stream.save(self.path)
         except RuntimeError as exc:  # rerun reports a file it cannot create this way
             raise OSError(f"rrd path {str(self.path)!r} cannot be written: {exc}") from None
+        # active, not only default: the viewer would otherwise keep a layout it saved for an earlier recording
+        stream.send_blueprint(recording_blueprint(config, controller), make_active=True, make_default=True)
         self._recording = stream
         self._closed = False
         stream.send_recording_name(f"{controller} seed {seed}")
@@ -425,16 +429,20 @@ class RunRecorder(EpisodeObserver):
         for message in traffic:
             by_interval[message.interval].append(message)
         rows = _Rows("origins", "vectors", "colours")
+        records: list[str] = []
         for interval in sorted(by_interval):
             time, phase, positions = self._interval_ends.get(interval, (self._time, self._phase, self._last_position))
             origins, vectors, colours = message_arrows(by_interval[interval], positions, self._index,
                                                        self.config.cube_edge)
             rows.add(time, phase, interval, origins=origins, vectors=vectors, colours=colours)
+            records += [json.dumps(message.to_dict()) for message in by_interval[interval]]
         lengths = [len(o) for o in rows.fields["origins"]]
-        self._recording.send_columns(entities.MESSAGES, indexes=rows.indexes(), columns=rr.Arrows3D.columns(
-            origins=np.concatenate(rows.fields["origins"]), vectors=np.concatenate(rows.fields["vectors"]),
-            colors=np.concatenate(rows.fields["colours"]),
-        ).partition(lengths))
+        self._recording.send_columns(entities.MESSAGES, indexes=rows.indexes(), columns=[
+            *rr.Arrows3D.columns(origins=np.concatenate(rows.fields["origins"]),
+                                 vectors=np.concatenate(rows.fields["vectors"]),
+                                 colors=np.concatenate(rows.fields["colours"])).partition(lengths),
+            *rr.AnyValues.columns(**{entities.MESSAGE_RECORD: records}).partition(lengths),
+        ])
 
     def _log_config(self, config: CreatureConfig) -> None:
         parts = [f"# {self.controller}, seed {self.seed}", "", "## CreatureConfig", "",
@@ -463,6 +471,11 @@ class RunRecorder(EpisodeObserver):
                 log(entities.feedback(agent), rr.SeriesPoints(names="feedback sign", markers="circle"), static=True)
                 log(entities.concentration(agent), [ColorBatch(BAR_COLOUR).described(rr.BarChart.descriptor_color())],
                     static=True)
+            # concentrations lie in (0, 1): one fixed colour range for every interval, shown by the scale
+            log(entities.IMMUNE_HEAT_MAP, rr.Tensor.from_fields(value_range=CONCENTRATION_RANGE), static=True)
+            log(entities.IMMUNE_COLOUR_SCALE, rr.Tensor(
+                np.linspace(*CONCENTRATION_RANGE, 101, dtype=np.float32), dim_names=("concentration",),
+                value_range=CONCENTRATION_RANGE), static=True)
 
     def _flush(self) -> None:
         """Sends every buffered row with ``send_columns``, one call per entity."""
@@ -522,8 +535,8 @@ class RunRecorder(EpisodeObserver):
                 rows.clear()
 
     def _log_tensors(self, entity: str, rows: _Rows, field: str, descriptor: rr.ComponentDescriptor,
-                     dim_names: Sequence[str] | None = None) -> None:
-        """Logs one float32 tensor per row: tensors of a growing length cannot share a column.
+                     dim_names: Sequence[str] | None = None, dtype: type = np.float32) -> None:
+        """Logs one tensor per row: tensors of a growing length cannot share a column.
 
         The component batch is built directly: an archetype (``rr.BarChart``, ``rr.Tensor``)
         costs two to three times as much CPU per row.
@@ -533,14 +546,15 @@ class RunRecorder(EpisodeObserver):
             stream.set_time(entities.SIM_TIME, duration=time)
             stream.set_time(entities.PHASE, sequence=phase)
             stream.set_time(entities.INTERVAL, sequence=interval)
-            stream.log(entity, [TensorDataBatch(TensorData(array=np.asarray(value, dtype=np.float32),
+            stream.log(entity, [TensorDataBatch(TensorData(array=np.asarray(value, dtype=dtype),
                                                                   dim_names=dim_names)).described(descriptor)])
         stream.reset_time()
 
     def _flush_immune(self, agent: str, rows: _Rows) -> None:
         send = self._recording.send_columns
         indexes = rows.indexes()
-        self._log_tensors(entities.concentration(agent), rows, "concentration", rr.BarChart.descriptor_values())
+        self._log_tensors(entities.concentration(agent), rows, "concentration", rr.BarChart.descriptor_values(),
+                          dtype=np.float64)  # the exact values, for reading back (the heat map is for the eye)
         feedback = rows.fields["feedback"]
         colours = np.array([_FEEDBACK_COLOURS.get(int(np.sign(f)), _FEEDBACK_COLOURS[0]) for f in feedback],
                            dtype=np.uint8)

@@ -10,7 +10,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import WALLS
 from selfex_marl.messaging.messages import Stimulation, Suppression
 from selfex_marl.telemetry import TelemetryConfig, entities
-from selfex_marl.telemetry.blueprint import build_blueprint
+from selfex_marl.telemetry.blueprint import LEGEND_ROOM, build_blueprint
 from selfex_marl.telemetry.recorder import (
     STIMULATION_COLOUR,
     SUPPRESSION_COLOUR,
@@ -36,7 +36,7 @@ def test_entity_set(recorded):
         entities.PERTURBATION_ARROWS, entities.CONFIG, entities.ENERGY_TOTAL, entities.AVG_DELTA_S,
         entities.UNIT_ENERGY, entities.UNIT_DELTA_S, entities.WALL_CONTACTS,
         *(f(a) for a in AGENTS for f in (entities.concentration, entities.selected, entities.feedback)),
-        entities.IMMUNE_HEAT_MAP,
+        entities.IMMUNE_HEAT_MAP, entities.IMMUNE_COLOUR_SCALE,
         entities.MUTATIONS, entities.PERTURBATIONS, entities.WALL_CONTACT_EVENTS, entities.RUN_EVENTS,
     }
     assert recorded.recording.entities - {"/__properties"} == expected
@@ -112,20 +112,45 @@ def test_heat_map_pads_short_rows():
 
 
 def test_blueprint_frames_the_creature_and_fits_the_views():
-    blueprint = build_blueprint(AGENTS, length=3.3)
+    blueprint = build_blueprint(AGENTS, length=3.3, duration=24.0)
     (left, right) = blueprint.root_container.contents
     camera = left.contents[0]
     assert isinstance(camera, rrb.Spatial3DView) and camera.origin == entities.WORLD
     eye = camera.properties["EyeControls3D"]
     assert eye.tracking_entity.as_arrow_array().to_pylist() == [entities.CENTRE_OF_MASS]
     assert np.linalg.norm(eye.position.as_arrow_array().to_pylist()[0]) > 3.3  # back far enough for the chain
-    views = {type(v).__name__: v for v in right.contents}
-    assert views["TensorView"].origin == entities.IMMUNE_HEAT_MAP
-    tabs = right.contents[-1]
+    measures, immune, tabs = right.contents
+    heat_map, scale = immune.contents
+    assert (heat_map.origin, scale.origin) == (entities.IMMUNE_HEAT_MAP, entities.IMMUNE_COLOUR_SCALE)
+    assert "unit_0 (top)" in heat_map.name and "antibody" in heat_map.name
     assert [tab.name for tab in tabs.contents] == list(AGENTS)
     assert isinstance(tabs.contents[0].contents[0], rrb.BarChartView)
     assert build_blueprint(AGENTS, length=3.3, immune=False).root_container.contents[1].contents[1].origin == \
         entities.UNIT_DELTA_S
+
+
+def view_range_end(view: rrb.TimeSeriesView) -> float:
+    """Where a plot's x axis ends (s)."""
+    (time_range,) = view.properties["TimeAxis"].view_range.as_arrow_array().to_pylist()
+    return time_range["end"] / 1e9
+
+
+def test_blueprint_opens_on_the_whole_run_with_legends_past_its_end():
+    blueprint = build_blueprint(AGENTS, length=3.3, immune=False, duration=24.0)
+    assert blueprint.time_panel.play_state == "following"  # the cursor at the run's end once the file is loaded
+    measures, unit_delta_s, unit_energy = blueprint.root_container.contents[1].contents
+    assert [view_range_end(view) for view in measures.contents] == [24.0, 24.0]
+    for view in (unit_delta_s, unit_energy):  # room past the run's end for the legend in the top right
+        assert view_range_end(view) == pytest.approx(24.0 * (1 + LEGEND_ROOM))
+        assert view.properties["PlotLegend"].corner.as_arrow_array().to_pylist() == [2]  # RightTop
+
+
+def test_heat_map_colours_span_zero_to_one_with_its_scale(recorded):
+    static = recorded.recording.static
+    assert static[entities.IMMUNE_HEAT_MAP][-1].column("Tensor:value_range").to_pylist() == [[[0.0, 1.0]]]
+    (scale,) = static[entities.IMMUNE_COLOUR_SCALE][-1].column("Tensor:data").to_pylist()[0]
+    assert scale["names"] == ["concentration"]
+    np.testing.assert_allclose(scale["buffer"], np.linspace(0.0, 1.0, 101), rtol=1e-6)
 
 
 def test_mutation_events_are_logged(recorded):
