@@ -1,7 +1,7 @@
 """``scripts/screenshots`` end to end: rerun's native viewer renders a recording, headless.
 
 Needs Xvfb and Mesa's software Vulkan driver (``apt-get install -y xvfb mesa-vulkan-drivers``)
-and takes one to three minutes (two viewer launches and a pre-experiment), so it runs only
+and takes one to three minutes (a 1-interval ``selfex demo``, a Type3 run, two viewer launches), so it runs only
 when asked: ``SELFEX_VIEWER_TESTS=1 scripts/test tests/telemetry/test_screenshots.py``.
 """
 
