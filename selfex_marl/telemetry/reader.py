@@ -42,7 +42,7 @@ def _read(path: Path) -> tuple[Any, dict[str, dict[str, _Column]], dict[str, dic
     try:
         reader = RrdReader(path)
         recordings = reader.recordings()
-        chunks = [(chunk.entity_path, chunk.is_static, chunk.to_record_batch()) for chunk in reader.stream()]
+        chunks = list(reader.stream())
     except (RuntimeError, ValueError) as exc:
         raise NotARecordingError(f"{str(path)!r} is not a readable rerun recording: {exc}") from None
     if len(recordings) != 1 or recordings[0].application_id != entities.APPLICATION_ID:
@@ -51,10 +51,14 @@ def _read(path: Path) -> tuple[Any, dict[str, dict[str, _Column]], dict[str, dic
                                  f"(application ids found: {found})")
     rows: dict[str, dict[str, list[tuple[int, int, Any]]]] = defaultdict(lambda: defaultdict(list))
     static: dict[str, dict[str, Any]] = defaultdict(dict)
-    for entity, is_static, batch in chunks:
+    for chunk in chunks:
+        entity = chunk.entity_path
+        if entity.startswith(entities.WORLD + "/") and entity != entities.MESSAGES:
+            continue  # the scene and the poses: the bulk of the file, and not read here
+        batch = chunk.to_record_batch()
         components = [name for name in batch.schema.names if name not in ("rerun.controls.RowId", "log_time")
                       and name not in (entities.SIM_TIME, entities.PHASE, entities.INTERVAL)]
-        if is_static:
+        if chunk.is_static:
             for name in components:  # the last row logged is the one that counts
                 static[entity][name] = batch.column(name).to_pylist()[-1]
             continue
