@@ -74,3 +74,5 @@ def selected(agent: str) -> str:
 def feedback(agent: str) -> str:
     """Entity of the feedback sign (+1/-1) of the antibody a unit tested in the interval."""
     return f"{IMMUNE}/{agent}/feedback"
+PROVENANCE = "provenance"
+"""The recording property (``/__properties/provenance``) saying what made the file (:mod:`selfex_marl.provenance`)."""

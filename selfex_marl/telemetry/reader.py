@@ -76,6 +76,14 @@ def _read(path: Path) -> tuple[Any, dict[str, dict[str, _Column]], dict[str, dic
     return recordings[0], columns, dict(static)
 
 
+def _decoded(text: str) -> Any:
+    """A provenance value: JSON where it was written as JSON (nested values, null), else the text."""
+    try:
+        return json.loads(text) if text[:1] in "{[" or text == "null" else text
+    except ValueError:
+        return text
+
+
 def _tensor(value: dict[str, Any]) -> NDArray[np.float64]:
     """A rerun ``TensorData`` struct (shape, names, buffer) as a numpy array."""
     return np.asarray(value["buffer"], dtype=np.float64).reshape(value["shape"])
@@ -97,6 +105,8 @@ class Recording:
             the sum of the interval's two per-phase values (NaN where no step was recorded).
         messages: every message, in the order sent within each interval, as the dict its
             ``to_dict()`` gives (``type``, ``sender``, ``receiver``, ``interval``, ``round``, ...).
+        provenance: what made the file (versions, git state, machine, command), empty if it
+            does not say.
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -104,6 +114,9 @@ class Recording:
         recording, self._columns, static = _read(self.path)
         self.recording_id: str = recording.recording_id
         self.name: str | None = static.get("/__properties", {}).get("RecordingInfo:name", [None])[0]
+        self.provenance: dict[str, Any] = {
+            key.rsplit(":", 1)[-1]: _decoded(values[0])
+            for key, values in static.get(f"/__properties/{entities.PROVENANCE}", {}).items() if values}
         # the per-unit series are named after the units, in chain order
         self.units: tuple[str, ...] = tuple(static.get(entities.UNIT_DELTA_S, {}).get("SeriesLines:names", ()))
         avg = self._column(entities.AVG_DELTA_S, "Scalars:scalars")

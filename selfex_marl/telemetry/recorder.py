@@ -45,6 +45,7 @@ from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import WALLS, unit_name
 from selfex_marl.messaging.messages import Message, Stimulation, Suppression
 from selfex_marl.processes import describe
+from selfex_marl.provenance import provenance
 from selfex_marl.runtime import EpisodeObserver, EpisodeResult
 from selfex_marl.runtime.io import ensure_writable
 from selfex_marl.runtime.metrics import EpisodeMetrics
@@ -235,6 +236,10 @@ class RunRecorder(EpisodeObserver):
         self._recording = stream
         self._closed = False
         stream.send_recording_name(f"{controller} seed {seed}")
+        # what made it, as recording properties (each value a text; nested ones as JSON)
+        stream.send_property(entities.PROVENANCE, rr.AnyValues(**{
+            key: json.dumps(value) if isinstance(value, (dict, list)) or value is None else str(value)
+            for key, value in provenance(config, selfex_config).items()}))
         self._log_config(config)
         self._index = {agent: i for i, agent in enumerate(self.agents)}
         self._time, self._phase, self._interval = 0.0, 0, 0

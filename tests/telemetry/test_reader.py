@@ -12,6 +12,7 @@ import rerun as rr
 
 from selfex_marl.agents.link import IntervalReport
 from selfex_marl.config import CreatureConfig
+from selfex_marl.provenance import versions
 from selfex_marl.runtime.metrics import EpisodeMetrics
 from selfex_marl.telemetry import NotARecordingError, RunRecorder, open_recording
 
@@ -24,6 +25,8 @@ def test_a_real_run_reads_back_as_the_run_returned_it(recorded):
     agents = metrics.agents
     assert recording.units == agents and recording.recording_id == recorded.recorder.recording_id
     assert recording.name == f"selfex seed {result.seed}"
+    assert {k: recording.provenance[k] for k in ("mujoco", "numpy")} == versions()
+    assert recording.provenance["git"] is None or "commit" in recording.provenance["git"]
     np.testing.assert_array_equal(recording.intervals, np.arange(metrics.intervals))
     np.testing.assert_array_equal(recording.energy_total, metrics.energy)
     np.testing.assert_array_equal(recording.avg_delta_s, metrics.avg_delta_s)

@@ -6,10 +6,14 @@ import numpy as np
 import pytest
 import rerun.blueprint as rrb
 
+from selfex_marl.agents.link import IntervalReport
 from selfex_marl.config import CreatureConfig
+from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import WALLS
+from selfex_marl.envs.starts import StartCondition
 from selfex_marl.messaging.messages import Stimulation, Suppression
-from selfex_marl.telemetry import TelemetryConfig, entities
+from selfex_marl.runtime.metrics import EpisodeMetrics
+from selfex_marl.telemetry import RunRecorder, TelemetryConfig, entities
 from selfex_marl.telemetry.blueprint import LEGEND_ROOM, build_blueprint
 from selfex_marl.telemetry.recorder import (
     STIMULATION_COLOUR,
@@ -29,6 +33,10 @@ def test_recording_id_application_and_blueprint(recorded):
     assert recording.blueprints == 1
 
 
+EVENT_ENTITIES = {entities.MUTATIONS, entities.WALL_CONTACT_EVENTS}
+"""Logged only when a mutation or a new wall contact happens (tested on purpose below)."""
+
+
 def test_entity_set(recorded):
     expected = {
         entities.WORLD, *(entities.arena_geom(g) for g in ("floor", *WALLS)),
@@ -36,10 +44,39 @@ def test_entity_set(recorded):
         entities.PERTURBATION_ARROWS, entities.CONFIG, entities.ENERGY_TOTAL, entities.AVG_DELTA_S,
         entities.UNIT_ENERGY, entities.UNIT_DELTA_S, entities.WALL_CONTACTS,
         *(f(a) for a in AGENTS for f in (entities.concentration, entities.selected, entities.feedback)),
-        entities.IMMUNE_HEAT_MAP, entities.IMMUNE_COLOUR_SCALE,
-        entities.MUTATIONS, entities.PERTURBATIONS, entities.WALL_CONTACT_EVENTS, entities.RUN_EVENTS,
+        entities.IMMUNE_HEAT_MAP, entities.IMMUNE_COLOUR_SCALE, entities.PERTURBATIONS, entities.RUN_EVENTS,
     }
-    assert recorded.recording.entities - {"/__properties"} == expected
+    found = recorded.recording.entities - {"/__properties", f"/__properties/{entities.PROVENANCE}"}
+    assert found - EVENT_ENTITIES == expected
+
+
+def test_a_mutation_and_a_wall_contact_are_logged_when_they_happen(tmp_path, rrd_reader):
+    """Built on purpose: the chain starts pressed into the east wall, and a report carries an α mutation."""
+    physics = CreatureConfig(n_units=3)
+    env = CreatureEnv(physics)
+    end = (physics.n_units - 1) / 2 * (physics.cube_edge + physics.gap) + physics.cube_edge / 2  # centre to end face
+    reach = physics.arena_half - end + 0.01 * physics.cube_edge  # the end face 1% of an edge into the wall
+    env.reset(seed=0, options={"start": StartCondition(shift=(reach / physics.cube_edge, 0.0))})
+    metrics = EpisodeMetrics(AGENTS)
+    mutated = IntervalReport(selected=0, feedback=1, concentrations=(0.5, 0.5, 0.1), alpha=True, new_ids=(2,),
+                             alpha_parents=(0, 1), new_actions=(((1.0, 0.0, 0.0), (0.0, 0.0, 0.0)),))
+    with RunRecorder(tmp_path / "events.rrd", physics, controller="selfex", seed=0) as recorder:
+        recorder.on_reset(env)
+        zero = {agent: np.zeros(3, dtype=np.float32) for agent in env.agents}
+        _, _, _, _, infos = env.step(zero)
+        recorder.on_step(env, infos)
+        _, _, _, _, infos = env.step(zero)
+        recorder.on_step(env, infos)
+        metrics.unit_energy.append([0.0] * 3)
+        metrics.unit_delta_s.append([0.0] * 3)
+        recorder.on_interval(0, {"unit_0": mutated}, metrics)
+    env.close()
+    recording = rrd_reader(tmp_path / "events.rrd")
+    assert EVENT_ENTITIES <= recording.entities
+    contacts = [row[0] for row in recording.column(entities.WALL_CONTACT_EVENTS, "TextLog:text")]
+    assert any(text.startswith(f"unit_{physics.n_units - 1} touches") for text in contacts), contacts
+    (mutation,) = recording.column(entities.MUTATIONS, "TextLog:text")
+    assert mutation[0].startswith("unit_0 α mutation in interval 0: tied antibodies [0, 1] -> antibody 2")
 
 
 def test_row_counts(recorded):
