@@ -135,9 +135,9 @@ class CreatureConfig:
             "max_intervals": ("int", 1, None),
             "perturbation_probability": ("float", 0.0, 1.0),
             "perturbation_strength": ("float", 0.0, None),
-            "observe_neighbours": ("int", 0, self.n_units - 1),
             "reset_noise_scale": ("float", 0.0, 1.0),
         })
+        check_fields(self, {"observe_neighbours": ("int", 0, self.n_units - 1)})  # n_units checked first
         _check(self.reward in REWARDS, "reward", self.reward, f"must be one of {list(REWARDS)}")
         steps = self.t_eval / 2 / self.timestep
         _check(abs(steps - round(steps)) < 1e-6 and round(steps) >= 1, "t_eval", self.t_eval,

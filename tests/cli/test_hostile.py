@@ -309,4 +309,4 @@ def test_a_fifo_at_the_cache_path_is_refused_not_read(tmp_path):
 # row: --physics t_eval=1e12
 def test_an_endless_clock_period_is_refused(capsys, no_pre_experiment):
     line = refused(capsys, "--physics", "n_units=3", "--physics", "t_eval=1e12", "run", "--controller", "Type1")
-    assert "t_eval=1000000000000.0 is invalid: must be <= 3600.0" in line
+    assert "t_eval=1000000000000.0 is invalid: must be in [0.001, 3600.0]" in line

@@ -166,7 +166,7 @@ def test_an_agent_that_exits_before_connecting_is_named(pre):
 def test_a_controller_that_cannot_be_built_fails_before_any_process_starts():
     env = CreatureEnv(PHYSICS)
     pool = ProcessPool("selfex", {"repertoires": "/nonexistent/pre_experiment.npz"})
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(ValueError, match="factory of controller 'selfex' failed: FileNotFoundError"):
         EpisodeRunner(env, pool).run("selfex", 0)
     assert pool.processes is None
     env.close()
