@@ -18,7 +18,7 @@ from pathlib import Path
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.runtime.executor import LocalExecutor, RayExecutor
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.runtime.pre_experiment import run_pre_experiment
 from selfex_marl.experiments.reproduce_runs import RunSpec, run_specs
 
 

@@ -29,7 +29,7 @@ import mujoco
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.runtime.pre_experiment import run_pre_experiment
 from selfex_marl.runtime.runner import run_episode
 from selfex_marl.patterns import pattern_actions
 
@@ -120,7 +120,7 @@ def selfex_costs(units: list[int], intervals: int) -> None:
             pre_s = CLOCK() - start
         with _StepTimer() as timer:
             start = CLOCK()
-            result = run_episode("selfex", config, 0, repertoires=repertoires)
+            result = run_episode("selfex", config, 0, options={"repertoires": repertoires})
             total = CLOCK() - start
         if result.failure or result.metrics.physics_error:
             print(f"| {n} | SelfEx did not finish: {result.failure or result.metrics.physics_error} |")

@@ -21,7 +21,7 @@ from selfex_marl.agents.link import IntervalReport
 from selfex_marl.agents.unit_agents import UnitAgent
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.runtime.pre_experiment import run_pre_experiment
 from selfex_marl.runtime import EpisodeObserver, EpisodeRunner, InProcessPool, run_episode
 
 CLOCK = time.perf_counter
@@ -51,7 +51,7 @@ class _ReplayAgent(UnitAgent):
 
 def time_selfex(config, repertoires) -> tuple[float, object]:
     start = CLOCK()
-    result = run_episode("selfex", config, 0, repertoires=repertoires)
+    result = run_episode("selfex", config, 0, options={"repertoires": repertoires})
     return CLOCK() - start, result
 
 
@@ -78,7 +78,7 @@ def main() -> None:
     config = CreatureConfig(max_intervals=args.intervals)
     repertoires = run_pre_experiment(config).repertoires
     recorder = _ForceRecorder()
-    reference = run_episode("selfex", config, 0, repertoires=repertoires, observers=[recorder])
+    reference = run_episode("selfex", config, 0, options={"repertoires": repertoires}, observers=[recorder])
     ratios, extra = [], []
     for _ in range(args.pairs):
         selfex_s, selfex_result = time_selfex(config, repertoires)

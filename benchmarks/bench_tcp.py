@@ -36,9 +36,9 @@ from pathlib import Path
 import psutil
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.distributed.process_pool import ProcessPool, selfex_tcp_config
+from selfex_marl.distributed.process_pool import ProcessPool
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.pre_experiment import (
+from selfex_marl.runtime.pre_experiment import (
     PreExperimentConfig,
     run_pre_experiment,
 )
@@ -105,9 +105,9 @@ def physics(n_units: int, intervals: int) -> CreatureConfig:
 def timed_pair(config: CreatureConfig, pre, seed: int) -> dict[str, float]:
     """Times one in-process and one tcp run of the same episode."""
     inproc = _OutsideStepClock()
-    run_episode("selfex", config, seed, repertoires=pre.repertoires, observers=[inproc])
+    run_episode("selfex", config, seed, options={"repertoires": pre.repertoires}, observers=[inproc])
     env = CreatureEnv(config)
-    pool = ProcessPool("selfex", selfex_tcp_config(pre.cache_path))
+    pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)})
     tcp = _OutsideStepClock(lambda: [p.pid for p in pool.processes.procs.values()])
     runner = EpisodeRunner(env, pool, observers=[tcp])
     start = time.perf_counter()

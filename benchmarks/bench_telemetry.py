@@ -25,7 +25,7 @@ from pathlib import Path
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.runtime.pre_experiment import run_pre_experiment
 from selfex_marl.runtime import run_episode
 from selfex_marl.telemetry import RunRecorder
 
@@ -33,15 +33,15 @@ from selfex_marl.telemetry import RunRecorder
 def time_plain(config: CreatureConfig, repertoires, seed: int) -> tuple[float, float]:
     """``selfex run``: returns (wall s, CPU s)."""
     wall, cpu = time.perf_counter(), time.process_time()
-    run_episode("selfex", config, seed, repertoires=repertoires)
+    run_episode("selfex", config, seed, options={"repertoires": repertoires})
     return time.perf_counter() - wall, time.process_time() - cpu
 
 
 def time_recorded(config: CreatureConfig, repertoires, seed: int, path: Path) -> tuple[float, float, int]:
     """``selfex run --rrd PATH``: returns (wall s, CPU s, steps)."""
     wall, cpu = time.perf_counter(), time.process_time()
-    with RunRecorder(path, config, controller="selfex", seed=seed, selfex_config=SelfExConfig()) as recorder:
-        result = run_episode("selfex", config, seed, repertoires=repertoires, record_messages=True,
+    with RunRecorder(path, config, controller="selfex", seed=seed) as recorder:
+        result = run_episode("selfex", config, seed, options={"repertoires": repertoires}, record_messages=True,
                              observers=[recorder])
     return time.perf_counter() - wall, time.process_time() - cpu, 2 * result.metrics.intervals
 

@@ -46,7 +46,7 @@ from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.runtime.pre_experiment import run_pre_experiment
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.runtime.io import write_json
 from selfex_marl.runtime.metrics import EpisodeMetrics
@@ -198,7 +198,7 @@ def lift(batch: np.ndarray) -> np.ndarray:
 def evaluate_controller(name: str, config: CreatureConfig, seed: int, repertoires=None) -> dict[str, float]:
     """One episode of a pattern or SelfEx through the project's runner, with the same measures."""
     height = HeightObserver()
-    result = run_episode(name, config, seed, repertoires=repertoires, observers=[height])
+    result = run_episode(name, config, seed, options={"repertoires": repertoires}, observers=[height])
     return {**result.metrics.summary(), "highest": height.highest, "intervals": result.metrics.intervals}
 
 

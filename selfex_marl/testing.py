@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from selfex_marl.agents.controller import ControllerFactory, UnitAgent
-from selfex_marl.agents.registry import resolve_controller
+from selfex_marl.runtime.registry import resolve_controller
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.messaging.bus import ChainTopology, Mailbox, MessageBus

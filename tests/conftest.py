@@ -10,7 +10,7 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from selfex_marl.config import CreatureConfig  # noqa: E402 - after MUJOCO_GL is set
-from selfex_marl.experiments.pre_experiment import (  # noqa: E402
+from selfex_marl.runtime.pre_experiment import (  # noqa: E402
     PreExperimentConfig,
     run_pre_experiment,
 )

@@ -13,7 +13,7 @@ import pytest
 from tests.golden_compare import without_provenance
 from rerun.chunk import RrdReader
 
-from selfex_marl.agents.registry import ENTRY_POINT_GROUP, available_controllers, resolve_controller
+from selfex_marl.runtime.registry import ENTRY_POINT_GROUP, available_controllers, resolve_controller
 from selfex_marl.cli import main
 from selfex_marl.telemetry import entities
 from selfex_marl.testing import check_decentralised

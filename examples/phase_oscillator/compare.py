@@ -19,9 +19,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))  # the example, importable without installing it
 
-from selfex_marl.agents.config import SelfExConfig  # noqa: E402
 from selfex_marl.config import CreatureConfig  # noqa: E402
-from selfex_marl.experiments.pre_experiment import run_pre_experiment  # noqa: E402
 from selfex_marl.runtime import run_episode  # noqa: E402
 
 ROWS = (("SelfEx", "selfex", {}), ("oscillator", "phase_oscillator:make_agents", {}),
@@ -35,12 +33,11 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     physics = replace(CreatureConfig(), max_intervals=args.intervals)
-    pre = run_pre_experiment(physics, SelfExConfig())
     rows = []
     for label, controller, options in ROWS:
         runs = []
         for seed in range(args.seeds):
-            result = run_episode(controller, physics, seed, options=options, repertoires=pre.repertoires)
+            result = run_episode(controller, physics, seed, options=options)  # SelfEx: its cached pre-experiment
             summary = result.metrics.summary()
             runs.append({"seed": seed, "energy": summary["energy"], "avg_delta_s": summary["avg_delta_s"],
                          "failure": result.failure})

@@ -1,17 +1,16 @@
 """The agents: the public controller API (``controller.py``: :class:`UnitAgent`, the
-factory signature, :func:`unit_rng`), controllers found by name (``registry.py``), and
-the immune side of SelfEx: antibodies, lymphnodes and their seeding; no physics here."""
+factory signature, :func:`unit_rng`), the built-in agents (``unit_agents.py``), and the
+immune side of SelfEx: antibodies, lymphnodes and their seeding; no physics here.
+Controllers are found by name in :mod:`selfex_marl.runtime.registry`."""
 
 from selfex_marl.agents import repertoire_store
 from selfex_marl.agents.antibody import ORIGIN_ALPHA, ORIGIN_BETA, Repertoire
 from selfex_marl.agents.config import ENVIRONMENT_TERMS, EnvironmentTerm, SelfExConfig
 from selfex_marl.agents.controller import ControllerFactory, UnitAgent, unit_rng
 from selfex_marl.agents.lymphnode import Feedback, Lymphnode
-from selfex_marl.agents.registry import ENTRY_POINT_GROUP, resolve_controller
 from selfex_marl.agents.seeding import PatternRecords, seed_repertoire
 
 __all__ = [
-    "ENTRY_POINT_GROUP",
     "ENVIRONMENT_TERMS",
     "ORIGIN_ALPHA",
     "ORIGIN_BETA",
@@ -24,7 +23,6 @@ __all__ = [
     "SelfExConfig",
     "UnitAgent",
     "repertoire_store",
-    "resolve_controller",
     "seed_repertoire",
     "unit_rng",
 ]

@@ -28,6 +28,18 @@ first command. The bus carries nothing but those types, between chain neighbours
 An agent must hold no reference to another agent, the environment or the simulator:
 only its own state, its mailbox and plain values. ``selfex_marl.testing`` checks this
 (and the rest) on any controller.
+
+A factory may also carry, as attributes (every built-in goes through this same door):
+
+* ``run_options``: the names of the run-wide settings it takes into its ``config``
+  (:data:`RUN_OPTIONS`: ``"selfex"``, SelfEx's constants from ``selfex --selfex`` and
+  ``--selfex-config``; ``"cache_dir"``, the pre-experiment's cache; ``"repertoires"``,
+  ``selfex run --repertoires``);
+* ``prepare(physics, config) -> config``: called once, in the process that starts the
+  run, before any agent is built, with the creature's config; returns the config every
+  agent gets, JSON-ready (SelfEx finds or runs its pre-experiment here);
+* ``telemetry``: what its agents' reports carry for a recording (:data:`IMMUNE_STATE`:
+  concentrations and a selected antibody, drawn as the immune views).
 """
 
 from __future__ import annotations
@@ -165,6 +177,12 @@ def checked_force(force: Any) -> NDArray[np.float32]:
         raise ValueError(f"act returned {values.tolist()}; every value must be finite and within float32's "
                          f"range (|x| <= {_FLOAT32_MAX:.3g})")
     return values.astype(np.float32)
+
+
+RUN_OPTIONS = frozenset({"selfex", "cache_dir", "repertoires"})
+"""The run-wide settings a factory may take (its ``run_options``; module docstring)."""
+IMMUNE_STATE = "immune"
+"""A ``telemetry`` trait: the agents report concentrations and a selected antibody."""
 
 
 class ControllerFactory(Protocol):

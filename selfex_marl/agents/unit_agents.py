@@ -120,7 +120,9 @@ def make_open_loop_agents(
         ValueError: ``config["forces"]`` missing, not finite, or not of shape (n_units, 2, 3).
     """
     if "forces" not in config:
-        raise ValueError(f"controller {OPEN_LOOP!r} needs config['forces'], (n_units, 2, 3) per-unit (P, N) forces")
+        raise ValueError(f"controller {OPEN_LOOP!r} plays fixed forces: give them as its option 'forces', one "
+                         "[[Px, Py, Pz], [Nx, Ny, Nz]] pair per unit (paper axes, N), e.g. --controller-config "
+                         "'{\"forces\": [[[0, 1, 0], [0, 0, 0]], ...]}' (selfex upper-bound writes such forces)")
     forces = np.asarray(config["forces"], dtype=np.float64)
     shape = (len(topology.agents), 2, 3)
     if forces.shape != shape or not np.all(np.isfinite(forces)):

@@ -6,11 +6,14 @@ import argparse
 import json
 import os
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 from selfex_marl.cli.help import COMMANDS, HelpFormatter, plain
-from selfex_marl.experiments.pre_experiment import CACHE_ENV
+from selfex_marl.runtime.pre_experiment import CACHE_ENV
 from selfex_marl.runtime.io import writes_in_place
+from selfex_marl.runtime.registry import Controller
 from selfex_marl.runtime.executor import Executor, make_executor
 
 LOCAL_RAY = "local"
@@ -103,6 +106,32 @@ def add_cache_dir(parser: argparse.ArgumentParser) -> None:
     """Adds ``--cache-dir``, the pre-experiment's cache folder."""
     parser.add_argument("--cache-dir", type=path_argument, metavar="DIR",
                         help=f"pre-experiment cache folder (none given: ${CACHE_ENV}, else ~/.cache/selfex-marl)")
+
+
+def controller_options(controller: Controller, args: argparse.Namespace, strict: bool = True) -> dict[str, Any]:
+    """The options a run of ``controller`` gets: the run-wide settings it takes (its
+    ``run_options``: ``--selfex``/``--selfex-config``, ``--cache-dir``, ``--repertoires``),
+    then ``--controller-config`` over them.
+
+    Args:
+        strict: refuse a setting given on the command line that ``controller`` does not
+            take (a command running one controller); else leave it out (several controllers).
+
+    Raises:
+        ValueError: (``strict``) a setting given that ``controller`` does not take.
+    """
+    given = {"selfex": bool(args.selfex or args.selfex_config_file), "cache_dir": args.cache_dir is not None,
+             "repertoires": getattr(args, "repertoires", None) is not None}
+    offered = {"selfex": asdict(args.selfex_config),
+               "cache_dir": None if args.cache_dir is None else str(args.cache_dir),
+               "repertoires": None if not given["repertoires"] else str(args.repertoires)}
+    refused = sorted(name for name, was_given in given.items() if was_given and not controller.takes(name)
+                     and name != "cache_dir")  # --cache-dir is harmless where unused
+    if refused and strict:
+        flags = {"selfex": "--selfex/--selfex-config", "repertoires": "--repertoires"}
+        raise ValueError(f"controller {controller.name!r} does not take {', '.join(flags[n] for n in refused)}")
+    taken = {name: value for name, value in offered.items() if value is not None and controller.takes(name)}
+    return {**taken, **getattr(args, "controller_config", {})}
 
 
 def seed_list(text: str) -> tuple[int, ...]:

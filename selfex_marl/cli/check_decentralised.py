@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import asdict, replace
+from dataclasses import replace
 
-from selfex_marl.agents.registry import resolve_controller
-from selfex_marl.cli.arguments import add_cache_dir, add_command, json_object, positive_int
+from selfex_marl.cli.arguments import add_cache_dir, add_command, controller_options, json_object, positive_int
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.runtime.registry import resolve_controller
 from selfex_marl.testing import TRANSPORTS, DecentralisationError, check_decentralised
 
 
@@ -36,13 +35,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex check-decentralised``: 0 when every check passed, 1 when one failed."""
-    resolve_controller(args.controller)
+    controller = resolve_controller(args.controller)
     physics = replace(config, n_units=args.units)
-    options = dict(args.controller_config)
-    if args.controller == "selfex":
-        pre = run_pre_experiment(physics, args.selfex_config, cache_dir=args.cache_dir)
-        print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
-        options.update(repertoires=str(pre.cache_path), selfex=asdict(args.selfex_config))
+    options = controller.prepare(physics, controller_options(controller, args))  # e.g. SelfEx's pre-experiment
     try:
         report = check_decentralised(args.controller, n_units=args.units, intervals=args.intervals,
                                      transport=args.transport, seed=args.seed, config=options, physics=physics)

@@ -8,13 +8,20 @@ import shutil
 import sys
 from pathlib import Path
 
-from selfex_marl.cli.arguments import add_cache_dir, add_command, non_negative_int, path_argument, positive_int
+from selfex_marl.cli.arguments import (
+    add_cache_dir,
+    add_command,
+    controller_options,
+    non_negative_int,
+    path_argument,
+    positive_int,
+)
 from selfex_marl.cli.progress import IntervalProgress, progress_bar
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.baselines import format_table
 from selfex_marl.experiments.demo import CONTROLLERS, run_demo
 from selfex_marl.experiments.paper import TABLE_2_SELFEX_STD
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.runtime.registry import resolve_controller
 from selfex_marl.runtime.io import ensure_writable, write_result, write_text
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -49,11 +56,10 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
                                   for name in ("selfex.rrd", "table.md", "results.json"))
     print(f"selfex demo: Table 1's five patterns and SelfEx, {args.intervals} intervals each "
           f"({args.intervals * config.t_eval:g} s simulated), seed {args.seed}, {config.n_units} units")
-    pre = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir)
-    print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
+    options = {name: controller_options(resolve_controller(name), args, strict=False) for name in CONTROLLERS}
     with progress_bar(args.intervals * len(CONTROLLERS), "demo") as bar:
-        result = run_demo(config, args.selfex_config, pre.repertoires, intervals=args.intervals, seed=args.seed,
-                          rrd=rrd, observers=[IntervalProgress(bar)], on_start=bar.set_postfix_str)
+        result = run_demo(config, options, intervals=args.intervals, seed=args.seed, rrd=rrd,
+                          observers=[IntervalProgress(bar)], on_start=bar.set_postfix_str)
     for problem in result.problems:
         print(problem, file=sys.stderr)
     table = "\n".join([

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import logging
 import sys
 import warnings
 from collections.abc import Sequence
@@ -76,6 +77,16 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _print_progress_notes() -> None:
+    """Prints the package's INFO log lines (e.g. where SelfEx's pre-experiment cache is) as plain output."""
+    logger = logging.getLogger("selfex_marl")
+    if not logger.handlers:
+        handler = logging.StreamHandler(sys.stdout)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+
+
 def _command_in(argv: Sequence[str]) -> str | None:
     """The sub-command ``argv`` names (the first word that is one), or None."""
     return next((word for word in argv if word in COMMANDS), None)
@@ -112,6 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from selfex_marl.provenance import set_command
 
     set_command(["selfex", *argv])
+    _print_progress_notes()
     try:
         with sigterm_as_interrupt(), warnings.catch_warnings():  # SIGTERM handled like Ctrl-C, exit 143
             # a warning (e.g. a pre-experiment cache being rebuilt) as one line naming the command

@@ -6,7 +6,7 @@ import argparse
 
 from selfex_marl.cli.arguments import add_cache_dir, add_command
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.runtime.pre_experiment import run_pre_experiment
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

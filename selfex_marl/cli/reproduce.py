@@ -19,7 +19,7 @@ from selfex_marl.cli.arguments import (
 )
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import reproduce, upper_bound
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.runtime.pre_experiment import run_pre_experiment
 from selfex_marl.experiments.reproduce import (
     LOCK_FILE,
     prepare_out,

@@ -5,40 +5,30 @@ from __future__ import annotations
 import argparse
 import contextlib
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
-from selfex_marl.agents.registry import resolve_controller
 from selfex_marl.cli.arguments import (
     add_cache_dir,
     add_command,
     check_distinct_outputs,
+    controller_options,
     json_object,
     non_negative_int,
     path_argument,
     positive_int,
 )
+from selfex_marl.cli.output import IntervalPrinter, print_summary, write_messages
 from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.faults import check_faults, parse_fault
-from selfex_marl.distributed.process_pool import run_controller_tcp, selfex_tcp_config
+from selfex_marl.distributed.process_pool import run_controller_tcp
 from selfex_marl.envs.creature_model import unit_name
-from selfex_marl.experiments.pre_experiment import load_repertoires, run_pre_experiment
-from selfex_marl.runtime import CONTROLLERS, EpisodeObserver, EpisodeResult, run_episode
-from selfex_marl.runtime.io import dumps, ensure_writable, open_output, write_result
-from selfex_marl.runtime.runner import OPEN_LOOP
+from selfex_marl.runtime import CONTROLLERS, EpisodeObserver, run_episode
+from selfex_marl.runtime.io import ensure_writable, write_result
+from selfex_marl.runtime.registry import resolve_controller
+from selfex_marl.agents.unit_agents import OPEN_LOOP
 
 TRANSPORTS = ("inprocess", "tcp")
-
-
-class _IntervalPrinter(EpisodeObserver):
-    def on_interval(self, interval, reports, metrics) -> None:
-        print(f"interval {interval:4d}  EnC_tot {metrics.energy[-1]:6.2f}  avgΔS {metrics.avg_delta_s[-1]:.3f}")
-
-
-def write_messages(path: str | Path, result: EpisodeResult) -> None:
-    """Writes every message of the run as one strict JSON object per line (:func:`~selfex_marl.runtime.io.open_output`)."""
-    with open_output(path) as handle:
-        for message in result.traffic:
-            handle.write(dumps(message.to_dict(), separators=(",", ":")) + "\n")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -72,7 +62,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_cache_dir(parser)
     parser.add_argument("--repertoires", metavar="FILE", type=Path,
                         help="SelfEx: start from this pre-experiment file (a cache file selfex pre-experiment "
-                             "wrote, maybe on another machine) instead of the pre-experiment")
+                             "wrote, maybe on another machine) instead of the pre-experiment (docs/reproducibility.md)")
     parser.add_argument("--transport", choices=TRANSPORTS, default="inprocess",
                         help="inprocess: one asyncio task per agent; tcp: one OS process per unit "
                              "(same result, see docs/distributed.md)")
@@ -90,73 +80,36 @@ def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
     return list(check_faults([parse_fault(text) for text in args.inject_fault], agents, config.max_intervals))
 
 
-def _run(args: argparse.Namespace, config: CreatureConfig, repertoire_path, faults, **kwargs) -> EpisodeResult:
-    """Runs the episode in-process, or with one process per unit (``--transport tcp``)."""
-    if args.transport == "tcp":
-        kwargs.pop("repertoires")
-        options = kwargs.pop("options")
-        selfex_config = kwargs.pop("selfex_config")
-        if args.controller == "selfex":
-            options = {**options, **selfex_tcp_config(repertoire_path, selfex_config)}
-        return run_controller_tcp(args.controller, config, args.seed, options, faults=faults, **kwargs)
-    return run_episode(args.controller, config, args.seed, **kwargs)
-
-
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex run``."""
-    config = replace(config, max_intervals=args.intervals)
-    resolve_controller(args.controller)  # an unknown or broken controller stops here, before anything runs
-    faults = _check_transport(args, config)
+    physics = replace(physics, max_intervals=args.intervals)
+    controller = resolve_controller(args.controller)  # an unknown or broken controller stops here
+    faults = _check_transport(args, physics)
     outputs = {f"--{option}": getattr(args, option) for option in ("json", "messages", "rrd")}
     check_distinct_outputs(outputs)
     for option, path in outputs.items():
         if path is not None:
             ensure_writable(path, option)
     if args.rrd is not None:
-        from selfex_marl.telemetry.recorder import (
-            check_rerun_enabled,  # rerun is slow to import: only when asked
-        )
+        from selfex_marl.telemetry.recorder import check_rerun_enabled  # rerun is slow to import: only when asked
 
         check_rerun_enabled()
-    repertoires = repertoire_path = None
-    if args.repertoires is not None and args.controller != "selfex":
-        raise ValueError(f"--repertoires goes with controller 'selfex', not {args.controller!r}")
-    if args.repertoires is not None:
-        pre = load_repertoires(args.repertoires, config, args.selfex_config)
-        print(f"repertoires: {pre.cache_path}")
-        repertoires, repertoire_path = pre.repertoires, pre.cache_path
-    elif args.controller == "selfex":
-        pre = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir)
-        print(f"pre-experiment: {'cached' if pre.from_cache else 'ran now'}, {pre.cache_path}")
-        repertoires, repertoire_path = pre.repertoires, pre.cache_path
-    observers: list[EpisodeObserver] = [_IntervalPrinter()]
+    options = controller.prepare(physics, controller_options(controller, args))  # e.g. SelfEx's pre-experiment
+    observers: list[EpisodeObserver] = [IntervalPrinter()]
     with contextlib.ExitStack() as telemetry:  # closes the .rrd file even on an error or Ctrl-C
         if args.rrd:
-            from selfex_marl.telemetry import (
-                RunRecorder,  # rerun is slow to import: only when asked
-            )
+            from selfex_marl.telemetry import RunRecorder  # rerun is slow to import: only when asked
 
-            observers.append(telemetry.enter_context(RunRecorder(
-                args.rrd, config, controller=args.controller, seed=args.seed,
-                selfex_config=args.selfex_config if args.controller == "selfex" else None,
-            )))
-        result = _run(
-            args, config, repertoire_path, faults, repertoires=repertoires, options=args.controller_config,
-            selfex_config=args.selfex_config if args.controller == "selfex" else None,
-            record_messages=bool(args.messages or args.rrd), observers=observers,
-        )
-    summary = result.metrics.summary()
-    print(f"{args.controller}: {result.metrics.intervals} intervals, mean EnC_tot {summary['energy']:.3f}, "
-          f"mean avgΔS {summary['avg_delta_s']:.4f}, mutations α {result.mutations['alpha']} β {result.mutations['beta']}")
-    for event in result.faults:
-        print("fault: " + ", ".join(f"{key} {value}" for key, value in event.items()))
+            observers.append(telemetry.enter_context(
+                RunRecorder(args.rrd, physics, controller=args.controller, seed=args.seed, options=options)))
+        run = partial(run_controller_tcp, faults=faults) if args.transport == "tcp" else run_episode
+        result = run(args.controller, physics, args.seed, options=options,
+                     record_messages=bool(args.messages or args.rrd), observers=observers)
+    print_summary(args.controller, result)
     if args.json is not None:
-        write_result(args.json, result.to_json(), config, args.selfex_config, args.controller_config)
+        write_result(args.json, result.to_json(), physics, options)
     if args.messages is not None:
         write_messages(args.messages, result)
     if args.rrd:
         print(f"telemetry: {args.rrd} (open it with: rerun {args.rrd})")
-    for problem in (result.failure, result.metrics.physics_error):
-        if problem:
-            print(f"run stopped early: {problem}")
     return 1 if result.failure or result.metrics.physics_error else 0

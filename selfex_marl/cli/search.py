@@ -21,7 +21,7 @@ from selfex_marl.cli.arguments import (
 from selfex_marl.cli.storage import open_storage, sqlite_path, study_lock
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import search
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
+from selfex_marl.runtime.pre_experiment import run_pre_experiment
 from selfex_marl.experiments.reproduce import prepare_out
 from selfex_marl.experiments.reproduce_runs import CODE_PATHS
 from selfex_marl.experiments.search_report import write_report

@@ -43,7 +43,7 @@ from selfex_marl.agents.link import (
     Reply,
     Stop,
 )
-from selfex_marl.agents.registry import resolve_controller
+from selfex_marl.runtime.registry import resolve_controller
 from selfex_marl.distributed.auth import hello_proof, read_secret
 from selfex_marl.distributed.connection import (
     FrameConnection,

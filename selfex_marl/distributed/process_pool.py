@@ -36,13 +36,11 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict
 from typing import Any
 
-from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.controller import build_agents
 from selfex_marl.agents.link import Failure, Stop
-from selfex_marl.agents.registry import resolve_controller
+from selfex_marl.runtime.registry import resolve_controller
 from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.auth import hello_proof, matches, new_secret, write_secret
 from selfex_marl.distributed.connection import (
@@ -238,7 +236,7 @@ class ProcessPool:
     those agents are dropped at once.
 
     Args:
-        controller: the controller's name (:func:`~selfex_marl.agents.registry.resolve_controller`).
+        controller: the controller's name (:func:`~selfex_marl.runtime.registry.resolve_controller`).
         config: the controller's config, JSON-ready (it crosses to every process).
         record: collect every message for :attr:`EpisodeResult.traffic`.
         faults: faults to inject, checked against the run by
@@ -467,7 +465,7 @@ def run_controller_tcp(
         controller: the controller's name (the agent processes resolve it too).
         physics: the creature.
         seed: the run's seed.
-        options: the controller's config, JSON-ready.
+        options: the controller's config, JSON-ready once its ``prepare`` has run.
         pool_options: further :class:`ProcessPool` arguments (timeouts, ``max_frame``, ``log``).
 
     Raises:
@@ -475,6 +473,7 @@ def run_controller_tcp(
         ValueError: an unknown controller, a config that is not JSON-ready, a fault that
             does not fit the run.
     """
+    options = resolve_controller(controller).prepare(physics, options)  # once, here: e.g. SelfEx's pre-experiment
     env = CreatureEnv(physics)
     try:
         pool = ProcessPool(controller, options, record=record_messages,
@@ -482,17 +481,3 @@ def run_controller_tcp(
         return EpisodeRunner(env, pool, reply_timeout, observers, log=pool.log).run(controller, seed)
     finally:
         env.close()
-
-
-def selfex_tcp_config(repertoire_path: str | os.PathLike, selfex_config: SelfExConfig | None = None) -> dict[str, Any]:
-    """SelfEx's config as it crosses to the agent processes: the cache file's path and the constants."""
-    return {"repertoires": str(repertoire_path), "selfex": asdict(selfex_config or SelfExConfig())}
-
-
-def run_episode_tcp(
-    config: CreatureConfig, repertoire_path: str | os.PathLike, seed: int = 0, *,
-    selfex_config: SelfExConfig | None = None, **options: Any,
-) -> EpisodeResult:
-    """Runs one SelfEx episode with one process per lymphnode: :func:`run_controller_tcp` of
-    ``"selfex"`` with the repertoires of the cache file ``repertoire_path``."""
-    return run_controller_tcp("selfex", config, seed, selfex_tcp_config(repertoire_path, selfex_config), **options)

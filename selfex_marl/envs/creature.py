@@ -338,13 +338,6 @@ class CreatureEnv(ParallelEnv):
             raise ValueError(f"no action for live agent(s) {missing}")
         return limit_l1(forces)
 
-    def _simulate(self, forces: NDArray[np.float64]) -> tuple[dict[int, NDArray[np.float64]], str | None]:
-        """Applies ``forces`` for one phase; returns the perturbations and the blow-up, if any."""
-        warnings_before = self._instability_warnings()
-        phase_start = self.data.time
-        self.data.ctrl[:] = forces.ravel()
-        perturbations = self._simulate_phase()
-        return perturbations, self._physics_error(warnings_before, phase_start)
 
     def _rewards(self, phase: int, end: NDArray[np.float64], energy: NDArray[np.float64]) -> dict[str, float]:
         """Each agent's eq. 1(b) fitness of the interval, ``ΔS / (1 + EnC)``, paid at its N step; 0 at a P step.
@@ -393,22 +386,27 @@ class CreatureEnv(ParallelEnv):
         self._render_human()
         return observations, rewards, terminations, truncations, infos
 
-    def _simulate_phase(self) -> dict[int, NDArray[np.float64]]:
-        """Runs one phase of physics; returns the perturbations applied, by unit index."""
+    def _simulate(self, forces: NDArray[np.float64]) -> tuple[dict[int, NDArray[np.float64]], str | None]:
+        """Applies ``forces`` for one phase of physics; returns the perturbations applied (by
+        unit index) and the blow-up, if any."""
+        warnings_before, phase_start = self._instability_warnings(), self.data.time
+        self.data.ctrl[:] = forces.ravel()
         steps = self.config.steps_per_phase
         cfg = self.config
+        perturbations = {}
         if cfg.perturbation_probability == 0.0 or self.np_random.random() >= cfg.perturbation_probability:
             self._advance(steps)
-            return {}
-        unit = int(self.np_random.integers(cfg.n_units))
-        direction = self.np_random.normal(size=3)
-        impulse = cfg.perturbation_strength * direction / np.linalg.norm(direction)
-        body = self._body_ids[unit]
-        self.data.xfrc_applied[body, 3:] = impulse / cfg.timestep  # an angular impulse over one step
-        self._physics_steps(1)
-        self.data.xfrc_applied[body, 3:] = 0.0
-        self._advance(steps - 1)
-        return {unit: impulse}
+        else:
+            unit = int(self.np_random.integers(cfg.n_units))
+            direction = self.np_random.normal(size=3)
+            impulse = cfg.perturbation_strength * direction / np.linalg.norm(direction)
+            body = self._body_ids[unit]
+            self.data.xfrc_applied[body, 3:] = impulse / cfg.timestep  # an angular impulse over one step
+            self._advance(1)
+            self.data.xfrc_applied[body, 3:] = 0.0
+            self._advance(steps - 1)
+            perturbations[unit] = impulse
+        return perturbations, self._physics_error(warnings_before, phase_start)
 
     def _advance(self, steps: int) -> None:
         """Runs ``steps`` physics steps, calling the substep hook every ``every`` of them.
@@ -421,17 +419,13 @@ class CreatureEnv(ParallelEnv):
         done = 0
         while done < steps:
             chunk = min(CHUNK_STEPS, every - done % every, steps - done)
-            self._physics_steps(chunk)
+            if self._scale_friction is None:  # the one place the physics advances
+                mujoco.mj_step(self.model, self.data, nstep=chunk)
+            else:
+                self._scale_friction.step(self.model, self.data, chunk)
             done += chunk
             if self._substep_hook is not None and done % every == 0 and done < steps:
                 self._substep_hook(self.data)  # the phase's end is the step's own observation
-
-    def _physics_steps(self, nstep: int) -> None:
-        """The one call that advances the physics: ``mj_step``, with the scale friction if on."""
-        if self._scale_friction is None:
-            mujoco.mj_step(self.model, self.data, nstep=nstep)
-        else:
-            self._scale_friction.step(self.model, self.data, nstep)
 
     def _instability_warnings(self) -> int:
         """Counts MuJoCo's warnings that it reset an unstable simulation."""

@@ -7,20 +7,24 @@ between the units. ``selfex demo`` (``selfex_marl.cli.demo``) runs it and prints
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import contextlib
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from selfex_marl.agents.antibody import Repertoire
-from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.runtime import EpisodeObserver, run_episode
+from selfex_marl.runtime.registry import resolve_controller
 from selfex_marl.telemetry import RunRecorder
 
 CONTROLLERS = (*PATTERN_NAMES, "selfex")
 """The demo's runs, in order: Table 1's patterns, then SelfEx."""
+RECORDED = "selfex"
+"""The run the demo records (with its messages)."""
+LABELS = {"selfex": "SelfEx"}
+"""Table 2's label of a controller, where it is not its name."""
 
 
 @dataclass
@@ -35,37 +39,35 @@ class DemoResult:
 
 
 def run_demo(
-    config: CreatureConfig, selfex_config: SelfExConfig, repertoires: Sequence[Repertoire], *, intervals: int,
-    seed: int, rrd: Path, observers: Sequence[EpisodeObserver] = (), on_start: Callable[[str], None] | None = None,
+    physics: CreatureConfig, options: Mapping[str, Mapping[str, Any]], *, intervals: int, seed: int, rrd: Path,
+    observers: Sequence[EpisodeObserver] = (), on_start: Callable[[str], None] | None = None,
 ) -> DemoResult:
-    """Runs every controller of :data:`CONTROLLERS` for ``intervals`` intervals on ``seed``; records SelfEx.
+    """Runs every controller of :data:`CONTROLLERS` for ``intervals`` intervals on ``seed``; records :data:`RECORDED`.
 
     Args:
-        config: the creature.
-        selfex_config: the lymphnodes' constants.
-        repertoires: the pre-experiment's repertoires, one per unit.
+        physics: the creature.
+        options: each controller's options by name (none: its defaults), before its ``prepare``.
         intervals: intervals per run.
         seed: the seed of every run.
-        rrd: where the SelfEx run's recording goes (replaced if it exists).
+        rrd: where the recorded run goes (replaced if it exists).
         observers: observers of every run (e.g. a progress bar).
         on_start: called with each controller's name before its run.
     """
     result = DemoResult()
-    config = replace(config, max_intervals=intervals)
+    physics = replace(physics, max_intervals=intervals)
     for name in CONTROLLERS:
         if on_start is not None:
             on_start(name)
-        if name == "selfex":
-            with RunRecorder(rrd, config, controller=name, seed=seed, selfex_config=selfex_config) as recorder:
-                run = run_episode(name, config, seed, selfex_config=selfex_config,
-                                  repertoires=repertoires, record_messages=True, observers=[*observers, recorder])
-        else:
-            run = run_episode(name, config, seed, observers=observers)
+        prepared = resolve_controller(name).prepare(physics, options.get(name))
+        with RunRecorder(rrd, physics, controller=name, seed=seed, options=prepared) if name == RECORDED \
+                else contextlib.nullcontext() as recorder:
+            run = run_episode(name, physics, seed, options=prepared, record_messages=name == RECORDED,
+                              observers=[*observers, *([recorder] if recorder else [])])
         for problem in (run.failure, run.metrics.physics_error):
             if problem:
                 result.problems.append(f"{name}: stopped early after {run.metrics.intervals} intervals: {problem}")
         row = {**run.metrics.summary(), "intervals": run.metrics.intervals, "seed": seed}
-        if name == "selfex":
+        if name == RECORDED:
             row |= {"mutations": run.mutations, "messages": len(run.traffic)}
-        result.rows["SelfEx" if name == "selfex" else name] = row
+        result.rows[LABELS.get(name, name)] = row
     return result

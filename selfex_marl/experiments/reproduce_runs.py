@@ -25,11 +25,10 @@ import numpy as np
 
 from selfex_marl import __version__
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.agents.registry import BUILTIN, resolve_controller
+from selfex_marl.runtime.registry import BUILTIN, resolve_controller
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import ground_xz
 from selfex_marl.experiments.obstacles import WallContactObserver
-from selfex_marl.experiments.pre_experiment import run_pre_experiment
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.provenance import provenance, versions
 from selfex_marl.runtime import run_episode
@@ -41,7 +40,7 @@ RECORD_FORMAT = 1
 
 CODE_PATHS = (
     "config.py", "patterns.py", "observation.py", "envs", "agents", "messaging",
-    "runtime", "experiments/pre_experiment.py",
+    "runtime",
     "experiments/obstacles.py", "experiments/reproduce_runs.py",
 )
 """The package sources a run executes (relative to the package): their digest is part of
@@ -67,7 +66,7 @@ class Row:
 
     def selfex_config(self, base: SelfExConfig) -> SelfExConfig | None:
         """The SelfEx constants of this row, or None for a pattern."""
-        if self.controller != "selfex":
+        if not resolve_controller(self.controller).takes("selfex"):
             return None
         return replace(base, **dict(self.selfex_changes))
 
@@ -136,9 +135,14 @@ class RunSpec:
     controller_code: str = ""
     """:func:`controller_code` of a controller outside the package."""
 
-    def forces_array(self) -> np.ndarray | None:
-        """:attr:`forces` as an (n, 2, 3) array, or None."""
-        return None if self.forces is None else np.array(self.forces, dtype=np.float64)
+    def options(self, cache_dir: str | None = None) -> dict[str, Any]:
+        """The controller's options: SelfEx's constants and the pre-experiment's cache folder,
+        the open-loop forces, or none."""
+        if self.forces is not None:
+            return {"forces": self.forces}
+        if self.selfex is not None:
+            return {"selfex": asdict(self.selfex), **({"cache_dir": cache_dir} if cache_dir else {})}
+        return {}
 
     @property
     def file_name(self) -> str:
@@ -218,15 +222,9 @@ def play_run(spec: RunSpec, cache_dir: str | None) -> dict[str, Any]:
     starting the workers (a worker on another machine computes the same one itself).
     """
     started = time.perf_counter()
-    repertoires = None
-    if spec.selfex is not None:
-        pre = run_pre_experiment(spec.physics, spec.selfex, cache_dir=Path(cache_dir) if cache_dir else None)
-        repertoires = pre.repertoires
     walls = WallContactObserver()
-    result = run_episode(
-        spec.controller, replace(spec.physics, max_intervals=spec.intervals), spec.seed,
-        selfex_config=spec.selfex, repertoires=repertoires, observers=[walls], forces=spec.forces_array(),
-    )
+    result = run_episode(spec.controller, replace(spec.physics, max_intervals=spec.intervals), spec.seed,
+                         options=spec.options(cache_dir), observers=[walls])
     unit_xz = np.round(ground_xz(np.stack(result.positions)), 5)
     return {
         "key": spec.key,

@@ -40,7 +40,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.reproduce_runs import CODE_PATHS, RunSpec, load_record, run_specs
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import code_digest
-from selfex_marl.runtime.runner import OPEN_LOOP
+from selfex_marl.agents.unit_agents import OPEN_LOOP
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 
 ENERGY_BUDGET = 10.0

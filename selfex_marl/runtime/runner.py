@@ -22,19 +22,15 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from selfex_marl.agents.antibody import Repertoire
-from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import EndInterval, Failure, Observe
-from selfex_marl.agents.registry import BUILTIN, resolve_controller
-from selfex_marl.agents.unit_agents import OPEN_LOOP
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.processes import ctrl_c_at_once
 from selfex_marl.runtime.metrics import EpisodeMetrics
 from selfex_marl.runtime.observer import EpisodeObserver
 from selfex_marl.runtime.pool import AgentLink, AgentLost, AgentPool, InProcessPool
+from selfex_marl.runtime.registry import BUILTIN, resolve_controller
 from selfex_marl.runtime.result import EpisodeResult
 
 CONTROLLERS = tuple(BUILTIN)
@@ -193,64 +189,30 @@ class EpisodeRunner:
             e["interval"], _FAULT_RANK.get(e["kind"], 2), index(e["agent"]), index(e.get("neighbour", e["agent"]))))
 
 
-def controller_config(
-    controller: str, options: Mapping[str, Any] | None = None, *,
-    selfex_config: SelfExConfig | None = None, repertoires: Any = None, forces: Any = None,
-) -> dict[str, Any]:
-    """The config a controller's factory gets: ``options``, and the built-ins' own settings.
-
-    SelfEx's ``selfex_config`` and ``repertoires`` (the pre-experiment's repertoires or
-    their cache file) go under ``"selfex"`` and ``"repertoires"``, the keys
-    :func:`~selfex_marl.agents.unit_agents.make_selfex_agents` reads; the open-loop
-    controller's ``forces`` under ``"forces"``; other controllers get ``options`` alone.
-
-    Raises:
-        ValueError: ``forces`` without the open-loop controller, or the open-loop controller without them.
-    """
-    if (forces is not None) != (controller == OPEN_LOOP):
-        raise ValueError(f"forces go with controller {OPEN_LOOP!r} and only with it (controller {controller!r})")
-    config = dict(options or {})
-    if controller == "selfex":
-        if selfex_config is not None:
-            config["selfex"] = selfex_config
-        if repertoires is not None:
-            config["repertoires"] = repertoires
-    if forces is not None:
-        config["forces"] = forces
-    return config
-
-
 def run_episode(
-    controller: str, config: CreatureConfig, seed: int = 0, *, options: Mapping[str, Any] | None = None,
-    selfex_config: SelfExConfig | None = None, repertoires: Sequence[Repertoire] | None = None,
+    controller: str, physics: CreatureConfig, seed: int = 0, *, options: Mapping[str, Any] | None = None,
     record_messages: bool = False, observers: Sequence[EpisodeObserver] = (), reply_timeout: float = 30.0,
-    forces: NDArray[np.float64] | None = None,
 ) -> EpisodeResult:
-    """Runs one in-process episode of ``controller``, for ``config.max_intervals`` intervals.
+    """Runs one in-process episode of ``controller``, for ``physics.max_intervals`` intervals.
 
     Args:
-        controller: a name :func:`~selfex_marl.agents.registry.resolve_controller` knows:
-            ``"selfex"``, a pattern, an installed entry point, or ``"module:factory"``.
-        config: the creature.
+        controller: a name :func:`~selfex_marl.runtime.registry.resolve_controller` knows:
+            ``"selfex"``, a pattern, ``"open-loop"``, an installed entry point, or ``"module:factory"``.
+        physics: the creature.
         seed: the run's seed (physics perturbations and the controller's own streams).
-        options: the controller's config (what its factory gets as ``config``).
-        selfex_config: SelfEx's settings (SelfEx only; see :func:`controller_config`).
-        repertoires: the pre-experiment's repertoires (SelfEx only).
-        forces: (n_units, 2, 3) per-unit (P, N) forces; only and always with
-            ``controller="open-loop"``.
+        options: the controller's config, what its factory gets after its ``prepare``
+            (SelfEx: ``"selfex"``, ``"repertoires"``, ``"cache_dir"``; open-loop: ``"forces"``).
         record_messages: keep every message (``result.traffic``).
         observers: told about every reset, step, interval, fault and the end.
         reply_timeout: seconds to wait for all agents' replies to one command.
 
     Raises:
-        ValueError: unknown controller, a factory that does not build one agent per
-            unit, SelfEx without repertoires, or forces missing, misshapen, or given to
-            another controller.
+        ValueError: unknown controller, options it refuses, or a factory that does not
+            build one agent per unit.
     """
     found = resolve_controller(controller)
-    options = controller_config(controller, options, selfex_config=selfex_config, repertoires=repertoires,
-                                forces=forces)
-    env = CreatureEnv(config)
+    options = found.prepare(physics, options)
+    env = CreatureEnv(physics)
     try:
         pool = InProcessPool.from_factory(found.factory, env.possible_agents, seed, options,
                                           record=record_messages, timeout=reply_timeout,

@@ -118,13 +118,14 @@ def build_blueprint(agents: Sequence[str], length: float, immune: bool = True,
     )
 
 
-def recording_blueprint(config: CreatureConfig, controller: str) -> rrb.Blueprint:
-    """The layout :class:`~selfex_marl.telemetry.RunRecorder` saves for a run of ``controller`` on ``config``.
+def recording_blueprint(config: CreatureConfig, immune: bool) -> rrb.Blueprint:
+    """The layout :class:`~selfex_marl.telemetry.RunRecorder` saves for a run on ``config``.
 
     Args:
         config: the creature (its units, the chain's length, ``max_intervals × t_eval`` the run's length).
-        controller: ``"selfex"`` (immune views) or a pattern name.
+        immune: whether the controller's agents report immune state (its ``telemetry`` names
+            :data:`~selfex_marl.agents.controller.IMMUNE_STATE`): the immune views.
     """
     agents = [unit_name(i) for i in range(config.n_units)]
-    return build_blueprint(agents, config.n_units * (config.cube_edge + config.gap), immune=controller == "selfex",
+    return build_blueprint(agents, config.n_units * (config.cube_edge + config.gap), immune=immune,
                            duration=config.max_intervals * config.t_eval)

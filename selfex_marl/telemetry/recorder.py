@@ -5,9 +5,8 @@ own ``rerun.RecordingStream`` (never the global one) saving to one file. Use it 
 context manager around the run: the file is flushed and closed on the way out, so an
 exception or Ctrl-C still leaves a complete, readable recording::
 
-    with RunRecorder("run.rrd", config, controller="selfex", seed=0) as recorder:
-        result = run_episode("selfex", config, 0, repertoires=repertoires,
-                             record_messages=True, observers=[recorder])
+    with RunRecorder("run.rrd", physics, controller="selfex", seed=0, options=options) as recorder:
+        result = run_episode("selfex", physics, 0, options=options, record_messages=True, observers=[recorder])
 
 Rate. Poses are logged at the end of every step (one clock phase, 1 s by default) and,
 for smooth playback, ``TelemetryConfig.pose_rate`` times per simulated second inside each
@@ -25,7 +24,7 @@ from __future__ import annotations
 import json
 import uuid
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from types import TracebackType
@@ -37,7 +36,7 @@ import rerun as rr
 from rerun.components import ColorBatch, TensorData, TensorDataBatch
 from numpy.typing import NDArray
 
-from selfex_marl.agents.config import SelfExConfig
+from selfex_marl.agents.controller import IMMUNE_STATE
 from selfex_marl.agents.link import IntervalReport
 from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.contacts import WallContacts
@@ -49,6 +48,7 @@ from selfex_marl.provenance import provenance
 from selfex_marl.runtime import EpisodeObserver, EpisodeResult
 from selfex_marl.runtime.io import ensure_writable
 from selfex_marl.runtime.metrics import EpisodeMetrics
+from selfex_marl.runtime.registry import resolve_controller
 from selfex_marl.telemetry import entities
 from selfex_marl.telemetry.blueprint import recording_blueprint
 from selfex_marl.telemetry.scene import log_scene, wxyz_to_xyzw
@@ -204,9 +204,10 @@ class RunRecorder(EpisodeObserver):
     Args:
         path: the ``.rrd`` file to write (replaced if it exists).
         config: the creature's config (its ``n_units`` names the units and lays out the views).
-        controller: ``"selfex"`` or a pattern name; SelfEx runs get the immune views.
+        controller: its name; one whose factory's ``telemetry`` names ``IMMUNE_STATE`` (SelfEx)
+            gets the immune views.
         seed: the run's seed, shown with the config.
-        selfex_config: the lymphnodes' constants, shown with the config (SelfEx runs).
+        options: the controller's options, shown with the config (JSON-ready values; others by name).
         settings: what to log and how often to send.
         recording_id: the recording's id; a fresh UUID when None.
 
@@ -216,13 +217,14 @@ class RunRecorder(EpisodeObserver):
 
     def __init__(
         self, path: str | Path, config: CreatureConfig, *, controller: str, seed: int,
-        selfex_config: SelfExConfig | None = None, settings: TelemetryConfig | None = None,
+        options: Mapping[str, Any] | None = None, settings: TelemetryConfig | None = None,
         recording_id: str | None = None,
     ) -> None:
         self.path = ensure_writable(path, "rrd")
         self.config = config
         self.settings = settings or TelemetryConfig()
-        self.controller, self.seed, self.selfex_config = controller, seed, selfex_config
+        self.controller, self.seed, self.options = controller, seed, dict(options or {})
+        self.immune = resolve_controller(controller).shows(IMMUNE_STATE)  # what the controller says it reports
         self.agents = tuple(unit_name(i) for i in range(config.n_units))
         self.recording_id = recording_id or str(uuid.uuid4())
         check_rerun_enabled()
@@ -232,14 +234,14 @@ class RunRecorder(EpisodeObserver):
         except RuntimeError as exc:  # rerun reports a file it cannot create this way
             raise OSError(f"rrd path {str(self.path)!r} cannot be written: {exc}") from None
         # active, not only default: the viewer would otherwise keep a layout it saved for an earlier recording
-        stream.send_blueprint(recording_blueprint(config, controller), make_active=True, make_default=True)
+        stream.send_blueprint(recording_blueprint(config, self.immune), make_active=True, make_default=True)
         self._recording = stream
         self._closed = False
         stream.send_recording_name(f"{controller} seed {seed}")
         # what made it, as recording properties (each value a text; nested ones as JSON)
         stream.send_property(entities.PROVENANCE, rr.AnyValues(**{
             key: json.dumps(value) if isinstance(value, (dict, list)) or value is None else str(value)
-            for key, value in provenance(config, selfex_config).items()}))
+            for key, value in provenance(config, self.options).items()}))
         self._log_config(config)
         self._index = {agent: i for i, agent in enumerate(self.agents)}
         self._time, self._phase, self._interval = 0.0, 0, 0
@@ -452,8 +454,8 @@ class RunRecorder(EpisodeObserver):
     def _log_config(self, config: CreatureConfig) -> None:
         parts = [f"# {self.controller}, seed {self.seed}", "", "## CreatureConfig", "",
                  "```json", json.dumps(asdict(config), indent=2), "```"]
-        if self.selfex_config is not None:
-            parts += ["", "## SelfExConfig", "", "```json", json.dumps(asdict(self.selfex_config), indent=2), "```"]
+        if self.options:
+            parts += ["", "## Controller options", "", "```json", json.dumps(self.options, indent=2, default=lambda v: f"<{type(v).__name__}>"), "```"]
         parts += ["", "## TelemetryConfig", "", "```json", json.dumps(asdict(self.settings), indent=2), "```"]
         self._recording.log(entities.CONFIG, rr.TextDocument("\n".join(parts), media_type=rr.MediaType.MARKDOWN),
                             static=True)
@@ -469,7 +471,7 @@ class RunRecorder(EpisodeObserver):
         # the centre of mass is a frame that only translates (the camera follows it): its dot sits at its origin
         log(entities.CENTRE_OF_MASS, rr.Points3D([[0.0, 0.0, 0.0]], radii=0.15 * self.config.cube_edge,
                                                  colors=[CENTRE_COLOUR]), static=True)
-        if self.controller == "selfex":
+        if self.immune:
             for agent in self.agents:
                 log(entities.selected(agent), rr.SeriesPoints(names="selected antibody", markers="circle",
                                                               marker_sizes=3.0), static=True)

@@ -19,9 +19,10 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli import main
 from selfex_marl.cli import walls as walls_cli
 from selfex_marl.config import ConfigError, CreatureConfig
-from selfex_marl.experiments import pre_experiment, search, upper_bound
+from selfex_marl.experiments import search, upper_bound
+from selfex_marl.runtime import pre_experiment
 from selfex_marl.experiments.calibration import run_study
-from selfex_marl.experiments.pre_experiment import PreExperimentConfig, cache_key, run_pre_experiment
+from selfex_marl.runtime.pre_experiment import PreExperimentConfig, cache_key, run_pre_experiment
 from selfex_marl.runtime import executor as executors
 from selfex_marl.runtime.io import exclusive_lock
 

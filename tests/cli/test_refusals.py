@@ -13,8 +13,8 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli.storage import open_storage
 from selfex_marl.cli import main
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import pre_experiment
-from selfex_marl.experiments.pre_experiment import (
+from selfex_marl.runtime import pre_experiment
+from selfex_marl.runtime.pre_experiment import (
     PhysicsBlowUp,
     PreExperimentConfig,
     run_pre_experiment,

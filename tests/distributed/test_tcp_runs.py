@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import asdict
 
 import numpy as np
 import psutil
@@ -27,8 +28,7 @@ from selfex_marl.distributed.process_pool import (
     ProcessPool,
     TcpStartupError,
     agent_command,
-    run_episode_tcp,
-    selfex_tcp_config,
+    run_controller_tcp,
 )
 from selfex_marl.distributed.faults import Fault
 from selfex_marl.distributed.wire import Hello, encode
@@ -56,13 +56,13 @@ class ForceLog(EpisodeObserver):
 
 @pytest.fixture(scope="module")
 def inprocess(pre):
-    return run_episode("selfex", PHYSICS, 3, repertoires=pre.repertoires, record_messages=True)
+    return run_episode("selfex", PHYSICS, 3, options={"repertoires": pre.repertoires}, record_messages=True)
 
 
 def test_a_killed_unit_turns_passive_its_neighbours_carry_on_and_the_run_ends(pre, inprocess):
     log = ForceLog()
     start = time.monotonic()
-    result = run_episode_tcp(PHYSICS, pre.cache_path, 3, record_messages=True, observers=[log],
+    result = run_controller_tcp("selfex", PHYSICS, 3, {"repertoires": str(pre.cache_path)}, record_messages=True, observers=[log],
                              faults=[Fault("kill", "unit_2", 2)])
     assert time.monotonic() - start < 20
     assert result.failure is None and result.metrics.intervals == INTERVALS  # all intervals ran
@@ -109,7 +109,7 @@ def test_strangers_at_the_environments_port_are_refused_and_the_run_is_unchanged
 
     errors = []
     env = CreatureEnv(PHYSICS)
-    pool = ProcessPool("selfex", selfex_tcp_config(pre.cache_path), record=True, log=errors.append,
+    pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, record=True, log=errors.append,
                        on_listening=lambda port: threading.Thread(target=attack, args=(port,)).start())
     result = EpisodeRunner(env, pool).run("selfex", 3)
     env.close()
@@ -138,7 +138,7 @@ def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre):
                              config=pool.config, seed=0, record=False, neighbour_timeout=1.0,
                              connect_timeout=1.5, idle_timeout=10.0, max_frame=1 << 20)
 
-    pool = ProcessPool("selfex", selfex_tcp_config(pre.cache_path), connect_timeout=1.5, command_for=command_for)
+    pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, connect_timeout=1.5, command_for=command_for)
     start = time.monotonic()
     with pytest.raises(TcpStartupError, match=r"\['unit_1'\] did not connect to the environment within 1.5 s"):
         EpisodeRunner(env, pool).run("selfex", 0)
@@ -155,7 +155,7 @@ def test_an_agent_that_exits_before_connecting_is_named(pre):
                              config={"repertoires": "/nonexistent/pre_experiment.npz"}, seed=0, record=False,
                              neighbour_timeout=1.0, connect_timeout=20, idle_timeout=10.0, max_frame=1 << 20)
 
-    pool = ProcessPool("selfex", selfex_tcp_config(pre.cache_path), connect_timeout=20, command_for=command_for)
+    pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, connect_timeout=20, command_for=command_for)
     start = time.monotonic()
     with pytest.raises(TcpStartupError, match=r"process exited with status 2 before connecting"):
         EpisodeRunner(env, pool).run("selfex", 0)
@@ -187,7 +187,7 @@ class Explodes(EpisodeObserver):
 def test_processes_are_cleaned_up_when_the_run_raises(pre, exc):
     pids = []
     env = CreatureEnv(PHYSICS)
-    pool = ProcessPool("selfex", selfex_tcp_config(pre.cache_path), on_listening=lambda port: pids.append(os.getpid()))
+    pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, on_listening=lambda port: pids.append(os.getpid()))
     with pytest.raises(type(exc)):
         EpisodeRunner(env, pool, observers=[Explodes(exc)]).run("selfex", 0)
     env.close()
@@ -248,7 +248,7 @@ def test_a_fault_is_in_the_rerun_log(pre, tmp_path):
 
     path = tmp_path / "fault.rrd"
     with RunRecorder(path, PHYSICS, controller="selfex", seed=3) as recorder:
-        result = run_episode_tcp(PHYSICS, pre.cache_path, 3, record_messages=True, observers=[recorder],
+        result = run_controller_tcp("selfex", PHYSICS, 3, {"repertoires": str(pre.cache_path)}, record_messages=True, observers=[recorder],
                                  faults=[Fault("kill", "unit_1", 1)])
     assert result.metrics.intervals == INTERVALS
     texts = [text for chunk in RrdReader(path).stream() if chunk.entity_path == entities.FAULTS
@@ -260,12 +260,12 @@ def test_a_fault_is_in_the_rerun_log(pre, tmp_path):
 
 def test_tcp_reads_the_same_expected_seeding_as_in_process(pre):
     from selfex_marl.agents import SelfExConfig
-    from selfex_marl.experiments.pre_experiment import PreExperimentConfig, run_pre_experiment
+    from selfex_marl.runtime.pre_experiment import PreExperimentConfig, run_pre_experiment
 
     config = SelfExConfig(expected_seeding="unperturbed", expected_update="running_mean")
     seeded = run_pre_experiment(PHYSICS, config, settings=PreExperimentConfig(intervals_per_pattern=10),
                                 cache_dir=pre.cache_path.parent)
     physics = CreatureConfig(n_units=N_UNITS, max_intervals=3)
-    local = run_episode("selfex", physics, 1, selfex_config=config, repertoires=seeded.repertoires)
-    tcp = run_episode_tcp(physics, pre.cache_path, 1, selfex_config=config)
+    local = run_episode("selfex", physics, 1, options={"selfex": config, "repertoires": seeded.repertoires})
+    tcp = run_controller_tcp("selfex", physics, 1, {"selfex": asdict(config), "repertoires": str(pre.cache_path)})
     assert json.dumps(tcp.to_json()) == json.dumps(local.to_json())

@@ -20,7 +20,8 @@ from selfex_marl.agents.link import IntervalReport, Stop
 from selfex_marl.agents.unit_agents import PatternFactory, UnitAgent, make_selfex_agents
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.experiments.pre_experiment import (
+from selfex_marl.messaging.bus import ChainTopology
+from selfex_marl.runtime.pre_experiment import (
     PreExperimentConfig,
     run_pre_experiment,
 )
@@ -87,9 +88,15 @@ def test_unknown_controller_is_refused():
         run_episode("Type9", PHYSICS)
 
 
-def test_selfex_needs_repertoires():
-    with pytest.raises(ValueError, match="pre-experiment"):
-        run_episode("selfex", PHYSICS)
+def test_selfex_finds_its_repertoires_or_refuses_a_file_for_another_creature(small_pre_experiment, tmp_path):
+    from selfex_marl.runtime.selfex import SelfExController
+
+    with pytest.raises(ValueError, match="pre-experiment's repertoires"):
+        SelfExController()(["unit_0"], ChainTopology(("unit_0", "unit_1")), 0, {})  # the factory alone: none given
+    prepared = SelfExController().prepare(CreatureConfig(n_units=4), {"repertoires": small_pre_experiment.cache_path})
+    assert prepared["repertoires"] == str(small_pre_experiment.cache_path) and prepared["selfex"]["k_ext"] >= 0
+    with pytest.raises(ValueError, match="not a pre-experiment file for this creature"):
+        run_episode("selfex", CreatureConfig(n_units=3), options={"repertoires": small_pre_experiment.cache_path})
 
 
 def test_pre_experiment_is_cached_and_reproducible(tmp_path):
@@ -128,7 +135,7 @@ def test_cli_run_end_to_end(tmp_path):
 
 
 def test_pre_experiment_cache_key_covers_the_code(monkeypatch):
-    from selfex_marl.experiments import pre_experiment
+    from selfex_marl.runtime import pre_experiment
 
     physics, settings = CreatureConfig(n_units=3), PreExperimentConfig()
     before = pre_experiment.cache_key(physics, settings, SelfExConfig())

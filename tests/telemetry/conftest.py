@@ -14,7 +14,7 @@ from rerun.chunk import RrdReader
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.pre_experiment import (
+from selfex_marl.runtime.pre_experiment import (
     PreExperimentConfig,
     run_pre_experiment,
 )
@@ -118,10 +118,11 @@ def record_run(path: Path, repertoires, *, intervals: int = INTERVALS, settings:
     Poses only at step ends unless ``settings`` says otherwise, so counts are per step.
     """
     settings = settings or TelemetryConfig(pose_rate=0.0)
-    with RunRecorder(path, physics, controller=controller, seed=SEED, selfex_config=SELFEX,
+    options = {"selfex": SELFEX, "repertoires": repertoires} if controller == "selfex" else {}
+    with RunRecorder(path, physics, controller=controller, seed=SEED, options=options,
                      settings=settings) as recorder:
-        result = run_episode(controller, replace(physics, max_intervals=intervals), SEED, selfex_config=SELFEX,
-                             repertoires=repertoires, record_messages=True, observers=[recorder, *observers])
+        result = run_episode(controller, replace(physics, max_intervals=intervals), SEED, options=options,
+                             record_messages=True, observers=[recorder, *observers])
     return result, recorder
 
 

@@ -6,7 +6,7 @@ import numpy as np
 
 from selfex_marl.agents import SelfExConfig
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.pre_experiment import PreExperimentConfig, run_pre_experiment
+from selfex_marl.runtime.pre_experiment import PreExperimentConfig, run_pre_experiment
 
 SMALL_CREATURE_UNITS = 4  # tests/conftest.py: the shared small pre-experiment
 

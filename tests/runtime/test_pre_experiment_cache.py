@@ -10,7 +10,7 @@ import pytest
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli import main
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.pre_experiment import (
+from selfex_marl.runtime.pre_experiment import (
     CacheWarning,
     PreExperimentConfig,
     run_pre_experiment,

@@ -15,17 +15,22 @@ A built-in name wins over an entry point of the same name.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 
+from typing import Any
+
 from selfex_marl.agents.controller import ControllerFactory
-from selfex_marl.agents.unit_agents import OPEN_LOOP, PatternFactory, make_open_loop_agents, make_selfex_agents
+from selfex_marl.agents.unit_agents import OPEN_LOOP, PatternFactory, make_open_loop_agents
+from selfex_marl.config import CreatureConfig
 from selfex_marl.patterns import PATTERN_NAMES
+from selfex_marl.runtime.selfex import SelfExController
 
 ENTRY_POINT_GROUP = "selfex_marl.controllers"
 """The entry point group a package registers its controllers in."""
 BUILTIN: dict[str, ControllerFactory] = {
-    "selfex": make_selfex_agents, **{p: PatternFactory(p) for p in PATTERN_NAMES}, OPEN_LOOP: make_open_loop_agents,
+    "selfex": SelfExController(), **{p: PatternFactory(p) for p in PATTERN_NAMES}, OPEN_LOOP: make_open_loop_agents,
 }
 """The controllers of this package, by name."""
 
@@ -44,6 +49,20 @@ class Controller:
     """``make_agents(agent_ids, topology, seed, config) -> {id: agent}``."""
     source: str
     """Where it came from: ``"built-in"``, ``"entry point <value> (<distribution>)"`` or ``"module:factory"``."""
+
+    def takes(self, option: str) -> bool:
+        """Whether the factory takes the run-wide setting ``option`` (its ``run_options``)."""
+        return option in getattr(self.factory, "run_options", ())
+
+    def shows(self, trait: str) -> bool:
+        """Whether its agents' reports carry ``trait`` for a recording (its ``telemetry``)."""
+        return trait in getattr(self.factory, "telemetry", ())
+
+    def prepare(self, physics: CreatureConfig, config: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """The config its agents get: the factory's ``prepare(physics, config)``, or ``config`` itself."""
+        prepare = getattr(self.factory, "prepare", None)
+        config = dict(config or {})
+        return dict(prepare(physics, config)) if prepare is not None else config
 
 
 def _entry_points() -> dict[str, EntryPoint]:

@@ -1,0 +1,34 @@
+"""What the commands print and write beside their results: interval lines, a run's summary, its messages."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from selfex_marl.runtime import EpisodeObserver, EpisodeResult
+from selfex_marl.runtime.io import dumps, open_output
+
+
+class IntervalPrinter(EpisodeObserver):
+    """Prints EnC_tot and avgΔS at the end of every interval."""
+
+    def on_interval(self, interval, reports, metrics) -> None:
+        print(f"interval {interval:4d}  EnC_tot {metrics.energy[-1]:6.2f}  avgΔS {metrics.avg_delta_s[-1]:.3f}")
+
+
+def print_summary(controller: str, result: EpisodeResult) -> None:
+    """Prints a run's means, mutations, faults, and why it stopped early if it did."""
+    summary = result.metrics.summary()
+    print(f"{controller}: {result.metrics.intervals} intervals, mean EnC_tot {summary['energy']:.3f}, "
+          f"mean avgΔS {summary['avg_delta_s']:.4f}, mutations α {result.mutations['alpha']} β {result.mutations['beta']}")
+    for event in result.faults:
+        print("fault: " + ", ".join(f"{key} {value}" for key, value in event.items()))
+    for problem in (result.failure, result.metrics.physics_error):
+        if problem:
+            print(f"run stopped early: {problem}")
+
+
+def write_messages(path: str | Path, result: EpisodeResult) -> None:
+    """Writes every message of the run as one strict JSON object per line (:func:`~selfex_marl.runtime.io.open_output`)."""
+    with open_output(path) as handle:
+        for message in result.traffic:
+            handle.write(dumps(message.to_dict(), separators=(",", ":")) + "\n")
