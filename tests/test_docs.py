@@ -1,4 +1,5 @@
-"""The docs stand alone: they cite no file outside the repository, and their figures exist."""
+"""The docs stand alone: they cite no file outside the repository, their figures exist, and they speak
+to users, not of the team that wrote them."""
 
 from __future__ import annotations
 
@@ -22,3 +23,18 @@ def test_no_reference_to_a_spec_outside_the_repository(path):
 def test_every_image_a_page_shows_is_committed(path):
     for target in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", path.read_text()):
         assert (path.parent / target).is_file(), f"{path.name} shows {target}, which does not exist"
+
+
+INTERNAL = re.compile(r"\bengineers?\b|\bissue (?:\d+|notes)\b|\bissue's\b|\bthe issue\b|\bsessions?\b|\bi13a\b|"
+                      r"\bhelper-\d|\bthe notes\b", re.IGNORECASE)
+"""Words of how the project was made (its team, its tracker), which users do not know."""
+
+
+USER_PAGES = sorted({*DOCS, *(ROOT / "docs").rglob("*.md"), *(ROOT / "examples").rglob("*.md")})
+
+
+@pytest.mark.parametrize("path", USER_PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_the_docs_speak_to_users_not_of_the_team(path):
+    found = [(number, match.group(0)) for number, line in enumerate(path.read_text().splitlines(), 1)
+             for match in INTERNAL.finditer(line)]
+    assert not found, f"{path.relative_to(ROOT)}: {found}"
