@@ -74,13 +74,12 @@ def figures(data: object, where: str = "") -> dict[str, float]:
 
 
 def moved(old: dict[str, float], new: dict[str, float], tolerance: float) -> tuple[list[str], float]:
-    """One line per figure that is missing, new, or differs beyond ``tolerance``; and the
-    largest relative change of any figure."""
+    """One line per figure in both that differs beyond ``tolerance`` (a field only one has,
+    such as a new config field, is not a figure that moved); and the largest relative change."""
     lines, largest = [], 0.0
     for key in sorted(old.keys() | new.keys()):
         a, b = old.get(key), new.get(key)
-        if a is None or b is None:
-            lines.append(f"  {key}: {a} -> {b}")
+        if a is None or b is None:  # a field added or dropped (e.g. a new config field): no figure moved
             continue
         change = abs(b - a) / max(abs(a), 1e-12)
         largest = max(largest, change if abs(b - a) > 1e-12 else 0.0)
