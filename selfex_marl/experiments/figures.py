@@ -26,6 +26,7 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from selfex_marl.experiments.statistics import mean_interval  # noqa: E402
 from selfex_marl.experiments.tables import centroid_xz  # noqa: E402
 
 SELFEX_COLOUR = "tab:blue"
@@ -44,7 +45,8 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 
 
 def figure5(path: Path, patterns: dict[str, dict[str, Any]], selfex: dict[str, Any], edge: float) -> Path:
-    """Trajectories of the five patterns (black) and of one SelfEx run (blue): XZ against time."""
+    """Trajectories of the five patterns (black) and of one SelfEx run (blue) from one start: XZ
+    against time. An illustration: one seed of each, not the distribution Table 2 reports."""
     fig = plt.figure(figsize=(7.5, 7.5))
     ax = fig.add_subplot(projection="3d")
     for name, record in patterns.items():
@@ -64,7 +66,8 @@ def figure5(path: Path, patterns: dict[str, dict[str, Any]], selfex: dict[str, A
         axis.set_major_locator(MaxNLocator(6))
     ax.view_init(elev=18, azim=-60)
     ax.legend(loc="upper left")
-    ax.set_title(f"Figure 5: {int(t[-1])}-interval trajectories of the creature's centre")
+    ax.set_title(f"Figure 5: {int(t[-1])}-interval trajectories of the creature's centre\n"
+                 f"(an illustration: one start, seed {selfex['spec']['seed']})")
     return _save(fig, path)
 
 
@@ -139,7 +142,8 @@ def selfex_label(runs: int) -> str:
 
 
 def figure7(path: Path, selfex: Sequence[dict[str, Any]], patterns: dict[str, dict[str, Any]]) -> Path:
-    """EnC_tot over time of SelfEx (every run and their mean) against Type3 and Type2/Type5.
+    """EnC_tot over time of SelfEx (every run, their mean and its 95 % bootstrap band) against
+    Type3 and Type2/Type5 (a pattern spends the same whatever the start: one run drawn).
 
     One legend, under both plots, off the data. Patterns whose lines coincide (Type2 and
     Type5 both spend 15 per interval) are told apart by their markers, set at staggered
@@ -157,6 +161,11 @@ def figure7(path: Path, selfex: Sequence[dict[str, Any]], patterns: dict[str, di
     per_interval.plot(t, energies.mean(axis=0), color=SELFEX_COLOUR, linewidth=2.2, zorder=3,
                       label=selfex_label(len(selfex)))
     cumulative.plot(t, np.cumsum(energies, axis=1).mean(axis=0), color=SELFEX_COLOUR, linewidth=2.2, zorder=3)
+    if len(selfex) > 1:
+        for ax, series in ((per_interval, energies), (cumulative, np.cumsum(energies, axis=1))):
+            band = [mean_interval(column) for column in series.T]
+            ax.fill_between(t, [b.low for b in band], [b.high for b in band], color=SELFEX_COLOUR, alpha=0.25,
+                            linewidth=0, zorder=2, label="95 % interval of the mean" if ax is per_interval else None)
     drawn: dict[str, np.ndarray] = {}
     every = max(1, length // 10)
     for offset, (name, style) in enumerate(PATTERN_STYLES.items()):

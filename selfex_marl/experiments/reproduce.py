@@ -1,18 +1,25 @@
 """``selfex reproduce``: the paper's experiments (``docs/reproduction.md``) end to end, resumable.
 
-What it runs (with ``--runs R``, ``--intervals T``, ``--long-intervals L``):
+What it runs (with ``--runs R``, ``--intervals T``, ``--long-intervals L``), every row over
+the same R starts × seeds (seeds 0..R-1; with ``--start-noise`` above 0, the default, each
+seed draws its own jittered start, the calibration's; ``--start-noise 0`` is the paper's
+plain start, where the patterns are deterministic and run once):
 
-* the five patterns for T intervals, once each: they are deterministic (the paper's
-  footnote 2; with ``--physics perturbation_probability=...`` they run over R seeds);
-* SelfEx over seeds 0..R-1, T intervals each (Table 2, Figures 5 and 7);
-* three ablations the paper does not have, over the same seeds: the internal network
-  only (``k_ext=0``), the external network only (``k_int=0``), no mutation; each
-  changes one SelfEx constant, and ``selfex --selfex FIELD=VALUE`` sets the others;
+* the five patterns, T intervals each;
+* SelfEx with its default constants (Table 2, Figures 5 and 7), and with the constants of
+  a ``best.json`` of ``selfex search`` (``--best FILE``);
+* the best fixed mix of Table 1's columns (``--fixed-mix`` an ``upper_bound.json``, or the
+  offline search run here, ``--upper-bound-evaluations``, from the plain start);
+* three ablations the paper does not have: the internal network only (``k_ext=0``), the
+  external network only (``k_int=0``), no mutation; each changes one SelfEx constant,
+  and ``selfex --selfex FIELD=VALUE`` sets the others;
 * one long SelfEx run (seed 0) and each pattern for L intervals (Figure 6, walls).
 
 What it writes under ``--out DIR``: ``runs/*.json`` (one per run, written atomically
-the moment it finishes), ``table2.md``/``table2.csv``, ``obstacles.md``,
-``figure5.png``, ``figure6.png``, ``figure6_all.png``, ``figure7.png``, ``summary.json``.
+the moment it finishes), ``table2.md``/``table2.csv`` (each row's mean and 95 % bootstrap
+interval), ``verdict.json``/``verdict.md`` (SelfEx against each pattern, and the headline
+judged on intervals), ``obstacles.md``, ``figure5.png``, ``figure6.png``,
+``figure6_all.png``, ``figure7.png``, ``summary.json``.
 
 Runs go to a process pool (``--workers``, default all cores) or to Ray (``--ray
 [ADDRESS]``, docs/scaling.md). The pre-experiment runs
@@ -40,21 +47,21 @@ from tqdm import tqdm
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import figures, tables
+from selfex_marl.experiments import figures, tables, verdict
 from selfex_marl.experiments.reproduce_runs import (
+    BEST_ROW,
     LONG,
     PATTERN_ROWS,
     SELFEX_ROW,
     TABLE,
     Row,
-    UPPER_BOUND_ROW,
     RunSpec,
-    load_record,
     run_specs,
+    varied,
 )
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.provenance import check_versions, provenance, versions
-from selfex_marl.runtime.io import ensure_writable, write_json, write_text
+from selfex_marl.runtime.io import ensure_writable, write_json, write_result, write_text
 
 LOCK_FILE = ".reproduce.lock"
 """Under ``--out``: held (``flock``) while a reproduction writes there; a second one is refused."""
@@ -121,14 +128,11 @@ def run_all(todo: list[tuple[RunSpec, Path]], executor: Executor, cache_dir: Pat
 
 def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
            specs: list[RunSpec], records: dict[str, dict[str, Any]], pre: Any,
-           bound: dict[str, Any] | None = None, runs_dir: Path | None = None,
            extra: tuple[Row, ...] = ()) -> dict[str, Any]:
-    """Writes the tables and figures from the records; returns the summary (without timings).
+    """Writes the tables, the verdict and the figures from the records; returns the summary
+    (without timings).
 
-    ``bound``: the offline search's result (:func:`upper_bound.search`); its best run file
-    under ``runs_dir`` becomes Table 2's upper-bound row. ``extra``: the rows of other
-    controllers (``selfex reproduce --controller NAME``).
-
+    ``extra``: the rows of other controllers (``selfex reproduce --controller NAME``).
     ``args`` holds the options ``runs``, ``intervals``, ``long_intervals``, ``workers`` and
     ``stuck_threshold`` (the ``selfex reproduce`` options).
     """
@@ -143,11 +147,13 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
             by_label.setdefault(spec.label, []).append(record)
         elif spec.length == LONG:
             long_runs[spec.label] = record
-    if bound is not None:
-        by_label[UPPER_BOUND_ROW.label] = [load_record(runs_dir / bound["best"]["run"], bound["best"]["key"])]
+    start = (f"jittered, noise scale {config.reset_noise_scale:g}: each seed its own start"
+             if config.reset_noise_scale > 0 else "the paper's plain start, the same for every seed")
     settings = {
-        "runs": f"{args.runs} SelfEx seeds (0..{args.runs - 1}), patterns once each (deterministic)"
-        if config.perturbation_probability == 0 else f"{args.runs} seeds for every row",
+        "runs": f"{args.runs} seeds (0..{args.runs - 1}) for every row"
+        if varied(config) else f"{args.runs} SelfEx seeds (0..{args.runs - 1}), patterns and fixed mix once each "
+                               "(deterministic)",
+        "starts": start,
         "intervals": f"{args.intervals} per Table 2 run, {args.long_intervals} per long run",
         "pre-experiment cache": pre.cache_path.name,
         "SelfExConfig": ", ".join(f"`{k}={v}`" for k, v in asdict(selfex).items()),
@@ -155,6 +161,10 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
     header = tables.header_lines(config, settings)
     stats = tables.build_tables(by_label, edge, extra)
     tables.write_table2(out, stats, header)
+    measures = {label: tables.run_measures(runs, edge) for label, runs in by_label.items()}
+    judged = verdict.verdict(measures, [SELFEX_ROW.label, BEST_ROW.label], [row.label for row in PATTERN_ROWS])
+    write_result(out / "verdict.json", {**judged, "settings": settings}, config, selfex)
+    write_text(out / "verdict.md", verdict.format_verdict(judged))
 
     long_order = [SELFEX_ROW.label, *(row.label for row in PATTERN_ROWS)]
     obstacle_rows = [tables.obstacle_stats(long_runs[label], edge, args.stuck_threshold)
@@ -176,7 +186,7 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
                                            config.arena_side, edge).name)
     return {
         "physics": asdict(config), "selfex": asdict(selfex),
-        "settings": {"runs": args.runs, "intervals": args.intervals, "long_intervals": args.long_intervals,
+        "settings": {"runs": args.runs, "start_noise": config.reset_noise_scale, "intervals": args.intervals, "long_intervals": args.long_intervals,
                      "workers": args.workers or os.cpu_count(), "ray": args.ray, "stuck_threshold": args.stuck_threshold},
         "pre_experiment": str(pre.cache_path),
         "table2": stats,
@@ -185,5 +195,5 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
         "figures": written,
         "runs": {spec.file_name: spec.key for spec in specs},
         "compute_seconds": round(sum(r.get("wall_seconds", 0.0) for r in records.values()), 1),
-        "upper_bound": None if bound is None else {k: bound[k] for k in ("mode", "evaluations", "best")},
+        "verdict": judged["headline"],
     }

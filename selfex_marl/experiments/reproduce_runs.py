@@ -74,13 +74,16 @@ class Row:
 
 PATTERN_ROWS = tuple(Row(name, name, name) for name in PATTERN_NAMES)
 SELFEX_ROW = Row("SelfEx", "SelfEx", "selfex")
+BEST_ROW = Row("SelfEx-best", "SelfEx, best searched configuration", "selfex")
+"""SelfEx with the constants of a ``best.json`` of ``selfex search`` (``selfex reproduce --best FILE``)."""
 ABLATION_ROWS = (
     Row("SelfEx-internal", "SelfEx, internal network only (K_ext = 0)", "selfex", (("k_ext", 0.0),)),
     Row("SelfEx-external", "SelfEx, external network only (K_int = 0)", "selfex", (("k_int", 0.0),)),
     Row("SelfEx-no-mutation", "SelfEx without α/β mutation", "selfex", (("mutation", False),)),
 )
-UPPER_BOUND_ROW = Row("upper-bound", "best fixed mix, offline search (upper bound)", "open-loop")
-"""The open-loop mix of Table 1 columns found by ``selfex upper-bound`` (CMA-ES, EnC_tot <= 10)."""
+FIXED_MIX_ROW = Row("fixed-mix", "best fixed mix (offline search, plain start)", "open-loop")
+"""The open-loop mix of Table 1 columns found by ``selfex upper-bound`` (CMA-ES, EnC_tot <= 10, from
+the plain start), played from every start: an upper bound at the start it was searched on only."""
 ROWS = (*PATTERN_ROWS, SELFEX_ROW, *ABLATION_ROWS)
 
 
@@ -165,34 +168,49 @@ class RunSpec:
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
+def varied(physics: CreatureConfig) -> bool:
+    """Whether a seed changes a deterministic controller's run: a jittered start or perturbations."""
+    return physics.reset_noise_scale > 0 or physics.perturbation_probability > 0
+
+
 def plan_runs(
     physics: CreatureConfig, selfex: SelfExConfig, runs: int, intervals: int, long_intervals: int,
     pre_experiment_key: str, code: str = "", extra: tuple[Row, ...] = (),
+    best: tuple[SelfExConfig, str] | None = None, mix: np.ndarray | None = None,
 ) -> list[RunSpec]:
     """Every run of a reproduction, in the order they are reported.
 
-    Patterns are deterministic without perturbations (the paper's footnote 2), so they run
-    once (seed 0) unless ``physics`` turns perturbations on; then they run over every seed.
-    The ``extra`` rows (other controllers) run over every seed, at Table 2's length.
+    Every row runs over seeds 0..runs-1, each seed its own start when ``physics`` jitters
+    starts (``reset_noise_scale > 0``). Patterns and the fixed mix are deterministic from one
+    start without perturbations (the paper's footnote 2), so from the plain start they run
+    once (seed 0). ``best``: the best searched SelfEx constants and their pre-experiment
+    key (a :data:`BEST_ROW`); ``mix``: the (n, 2, 3) forces of the :data:`FIXED_MIX_ROW`.
     """
-    pattern_seeds = range(runs) if physics.perturbation_probability > 0 else range(1)
+    fixed_seeds = range(runs) if varied(physics) else range(1)
+    forces = None if mix is None else tuple(tuple(tuple(float(f) for f in phase) for phase in unit) for unit in mix)
     specs: list[RunSpec] = []
 
-    def add(row: Row, seed: int, length: str) -> None:
-        config = row.selfex_config(selfex)
+    def add(row: Row, seed: int, length: str, base: SelfExConfig = selfex, key: str = pre_experiment_key,
+            row_forces: tuple | None = None) -> None:
+        config = row.selfex_config(base)
         specs.append(RunSpec(
             row.label, row.controller, seed, intervals if length == TABLE else long_intervals, length,
-            physics, config, pre_experiment_key if config is not None else None, code,
-            controller_code=controller_code(row.controller),
+            physics, config, key if config is not None else None, code,
+            forces=row_forces, controller_code=controller_code(row.controller),
         ))
 
     for row in PATTERN_ROWS:
-        for seed in pattern_seeds:
+        for seed in fixed_seeds:
             add(row, seed, TABLE)
-    for row in (SELFEX_ROW, *ABLATION_ROWS):
+    for seed in range(runs):
+        add(SELFEX_ROW, seed, TABLE)
+    if best is not None:
         for seed in range(runs):
-            add(row, seed, TABLE)
-    for row in extra:
+            add(BEST_ROW, seed, TABLE, *best)
+    if forces is not None:
+        for seed in fixed_seeds:
+            add(FIXED_MIX_ROW, seed, TABLE, row_forces=forces)
+    for row in (*ABLATION_ROWS, *extra):
         for seed in range(runs):
             add(row, seed, TABLE)
     for row in (SELFEX_ROW, *PATTERN_ROWS):

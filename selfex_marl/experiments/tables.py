@@ -1,9 +1,10 @@
 """Tables of ``selfex reproduce``: Table 2 beside the paper's, the ablations, the walls.
 
 Inputs are the run records written by :mod:`selfex_marl.experiments.reproduce_runs`.
-Lengths are reported in cube edges; σ is the sample standard deviation over runs
-(ddof = 1; the paper does not say which it used), shown only where there are two runs
-or more (a deterministic pattern has one).
+Lengths are reported in cube edges. Each row gives, per measure, the mean over its runs
+and the 95 % percentile-bootstrap interval of that mean
+(:func:`~selfex_marl.experiments.statistics.mean_interval`), and σ, the sample standard
+deviation over runs (ddof = 1), beside the paper's σ.
 """
 
 from __future__ import annotations
@@ -19,19 +20,24 @@ import numpy as np
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import obstacles
+from selfex_marl.experiments.statistics import mean_interval
 from selfex_marl.runtime.io import write_text, write_with_sidecar
 from selfex_marl.experiments.paper import TABLE_2, TABLE_2_SELFEX_STD
 from selfex_marl.experiments.reproduce_runs import (
     ABLATION_ROWS,
+    BEST_ROW,
+    FIXED_MIX_ROW,
     PATTERN_ROWS,
     SELFEX_ROW,
-    UPPER_BOUND_ROW,
     Row,
 )
 
+MEASURES = ("energy", "avg_delta_s", "net_travel")
+"""The per-run measures every row reports: EnC_tot, avgΔS and net travel, per interval."""
+
 CSV_FIELDS = (
     "section", "label", "title", "runs", "intervals", "failures",
-    "energy_mean", "energy_std", "avg_delta_s_mean", "avg_delta_s_std", "net_travel_mean", "net_travel_std",
+    *(f"{measure}_{part}" for measure in ("energy", "avg_delta_s", "net_travel") for part in ("mean", "low", "high", "std")),
     "at_wall_fraction",
     "alpha_mean", "beta_mean",
     "paper_energy", "paper_energy_std", "paper_avg_delta_s", "paper_avg_delta_s_std",
@@ -70,37 +76,49 @@ def _number(value: float | None) -> float:
     return math.nan if value is None else float(value)
 
 
-def _mean_std(values: Sequence[float | None]) -> tuple[float, float]:
-    finite = [v for v in map(_number, values) if math.isfinite(v)]
-    if not finite:
-        return math.nan, math.nan
-    mean = float(np.mean(finite))
-    std = float(np.std(finite, ddof=1)) if len(finite) > 1 else math.nan
-    return mean, std
+def run_measures(records: Sequence[dict[str, Any]], edge: float) -> dict[str, list[float]]:
+    """Each run's EnC_tot, avgΔS and net travel (per interval, lengths in cube edges), by measure;
+    runs where a measure is undefined (no interval finished) are left out of it."""
+    values = {
+        "energy": [_number(r["result"]["energy"]) for r in records],
+        "avg_delta_s": [_number(r["result"]["avg_delta_s"]) / edge for r in records],
+        "net_travel": [net_travel(r, edge) for r in records],
+    }
+    return {name: [v for v in column if math.isfinite(v)] for name, column in values.items()}
+
+
+def _summary(values: Sequence[float]) -> dict[str, float]:
+    """Mean, 95 % bootstrap interval of the mean and σ (ddof = 1; NaN with one run)."""
+    if not values:
+        return {"mean": math.nan, "low": math.nan, "high": math.nan, "std": math.nan}
+    interval = mean_interval(values)
+    std = float(np.std(values, ddof=1)) if len(values) > 1 else math.nan
+    return {**interval.as_dict(), "std": std}
 
 
 def row_stats(row: Row, records: Sequence[dict[str, Any]], edge: float) -> dict[str, Any]:
-    """Mean and σ over the runs of one row (per-run values are means over intervals)."""
-    energy = _mean_std([r["result"]["energy"] for r in records])
-    delta_s = _mean_std([_number(r["result"]["avg_delta_s"]) / edge for r in records])
-    travel = _mean_std([net_travel(r, edge) for r in records])
+    """Mean, 95 % interval and σ over the runs of one row (per-run values are means over intervals)."""
+    measures = run_measures(records, edge)
     failures = sum(1 for r in records if r["result"]["failure"] or r["result"]["physics_error"])
     paper = TABLE_2.get(row.label, {})
     paper_std = TABLE_2_SELFEX_STD if row is SELFEX_ROW else {}
-    return {
+    stats: dict[str, Any] = {
         "label": row.label, "title": row.title, "runs": len(records),
         "intervals": sorted({r["result"]["intervals"] for r in records}),
         "failures": failures,
-        "energy_mean": energy[0], "energy_std": energy[1],
-        "avg_delta_s_mean": delta_s[0], "avg_delta_s_std": delta_s[1],
-        "net_travel_mean": travel[0], "net_travel_std": travel[1],
-        "at_wall_fraction": _mean_std([at_wall_fraction(r) for r in records])[0],
+    }
+    for name in MEASURES:
+        stats.update({f"{name}_{part}": value for part, value in _summary(measures[name]).items()})
+    walls = [v for v in (at_wall_fraction(r) for r in records) if math.isfinite(v)]
+    stats.update({
+        "at_wall_fraction": float(np.mean(walls)) if walls else math.nan,
         "alpha_mean": float(np.mean([r["result"]["mutations"]["alpha"] for r in records])) if records else math.nan,
         "beta_mean": float(np.mean([r["result"]["mutations"]["beta"] for r in records])) if records else math.nan,
         "paper_energy": paper.get("energy", math.nan), "paper_energy_std": paper_std.get("energy", math.nan),
         "paper_avg_delta_s": paper.get("avg_delta_s", math.nan),
         "paper_avg_delta_s_std": paper_std.get("avg_delta_s", math.nan),
-    }
+    })
+    return stats
 
 
 def _pm(mean: float, std: float, digits: int) -> str:
@@ -109,6 +127,16 @@ def _pm(mean: float, std: float, digits: int) -> str:
     if not math.isfinite(std):
         return f"{mean:.{digits}f}"
     return f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+def interval_cell(stats: dict[str, Any], measure: str, digits: int) -> str:
+    """``mean [low, high]``, or the mean alone where the interval is a point (one run, or equal runs)."""
+    mean, low, high = (stats[f"{measure}_{part}"] for part in ("mean", "low", "high"))
+    if not math.isfinite(mean):
+        return "—"
+    if round(low, digits) == round(high, digits):
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
 def _percent(fraction: float) -> str:
@@ -130,32 +158,34 @@ def header_lines(physics: CreatureConfig, settings: dict[str, Any]) -> list[str]
     return lines
 
 
-def format_table2(pattern_stats: Iterable[dict], selfex_stats: dict, ablation_stats: Iterable[dict],
-                  header: Sequence[str], upper_bound_stats: dict | None = None,
-                  other_stats: Sequence[dict] = ()) -> str:
-    """Table 2 (patterns, SelfEx) beside the paper's, then the ablations and any other
-    controllers (``selfex reproduce --controller NAME``), as Markdown."""
+def format_table2(stats: dict[str, Any], header: Sequence[str]) -> str:
+    """Table 2 (patterns, SelfEx, the best searched SelfEx, the fixed mix) beside the paper's,
+    then the ablations and any other controllers (``selfex reproduce --controller NAME``), as
+    Markdown; every cell of ours is a mean and its 95 % interval."""
+    selfex = stats["selfex"]
     lines = [
         "# Table 2, reproduced", "",
         "Per time interval, averaged over the creature: EnC_tot (energy summed over units) and avgΔS "
-        "(ΔS averaged over units, cube edges); mean ± σ over runs (σ: sample, ddof = 1). "
+        "(ΔS averaged over units, cube edges). Each cell is the mean over the row's runs and, in "
+        "brackets, the 95 % percentile-bootstrap interval of that mean (10 000 resamples); a single "
+        "number is a row whose runs all agree. The paper's columns are its mean ± σ. "
         "*Net travel* is the creature centre's start-to-end distance per interval: progress "
         "without the wiggle that avgΔS also counts. *At wall*: share of intervals with a unit touching "
         "or within one edge of a wall (see obstacles.md); where it is large, the walls, not the "
-        "controller, bound the measures. Patterns are deterministic, so one run each.", "",
+        "controller, bound the measures.", "",
         *header, "",
         "## Patterns and SelfEx", "",
         "| MP | runs | EnC_tot | paper | avgΔS | paper | net travel | at wall |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    main_rows = [*pattern_stats, selfex_stats] + ([upper_bound_stats] if upper_bound_stats else [])
+    main_rows = [*stats["patterns"], selfex, *(s for s in (stats.get("best"), stats.get("fixed_mix")) if s)]
     for s in main_rows:
         lines.append(
-            f"| {s['title']} | {_runs_cell(s)} | {_pm(s['energy_mean'], s['energy_std'], 2)} "
+            f"| {s['title']} | {_runs_cell(s)} | {interval_cell(s, 'energy', 2)} "
             f"| {_pm(s['paper_energy'], s['paper_energy_std'], 2)} "
-            f"| {_pm(s['avg_delta_s_mean'], s['avg_delta_s_std'], 3)} "
+            f"| {interval_cell(s, 'avg_delta_s', 3)} "
             f"| {_pm(s['paper_avg_delta_s'], s['paper_avg_delta_s_std'], 3)} "
-            f"| {_pm(s['net_travel_mean'], s['net_travel_std'], 3)} | {_percent(s['at_wall_fraction'])} |"
+            f"| {interval_cell(s, 'net_travel', 3)} | {_percent(s['at_wall_fraction'])} |"
         )
     lines += [
         "", "## Ablations (not in the paper)", "",
@@ -163,25 +193,25 @@ def format_table2(pattern_stats: Iterable[dict], selfex_stats: dict, ablation_st
         "| variant | runs | EnC_tot | avgΔS | net travel | at wall | α | β |",
         "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for s in [selfex_stats, *ablation_stats]:
+    for s in [selfex, *stats["ablations"]]:
         lines.append(
-            f"| {s['title']} | {_runs_cell(s)} | {_pm(s['energy_mean'], s['energy_std'], 2)} "
-            f"| {_pm(s['avg_delta_s_mean'], s['avg_delta_s_std'], 3)} "
-            f"| {_pm(s['net_travel_mean'], s['net_travel_std'], 3)} | {_percent(s['at_wall_fraction'])} "
+            f"| {s['title']} | {_runs_cell(s)} | {interval_cell(s, 'energy', 2)} "
+            f"| {interval_cell(s, 'avg_delta_s', 3)} "
+            f"| {interval_cell(s, 'net_travel', 3)} | {_percent(s['at_wall_fraction'])} "
             f"| {s['alpha_mean']:.1f} | {s['beta_mean']:.1f} |"
         )
-    if other_stats:
+    if stats.get("others"):
         lines += [
             "", "## Other controllers (not in the paper)", "",
             "Same creature, seeds and intervals as SelfEx above (`selfex reproduce --controller NAME`).", "",
             "| controller | runs | EnC_tot | avgΔS | net travel | at wall |",
             "|---|---:|---:|---:|---:|---:|",
         ]
-        for s in [selfex_stats, *other_stats]:
+        for s in [selfex, *stats["others"]]:
             lines.append(
-                f"| {s['title']} | {_runs_cell(s)} | {_pm(s['energy_mean'], s['energy_std'], 2)} "
-                f"| {_pm(s['avg_delta_s_mean'], s['avg_delta_s_std'], 3)} "
-                f"| {_pm(s['net_travel_mean'], s['net_travel_std'], 3)} | {_percent(s['at_wall_fraction'])} |"
+                f"| {s['title']} | {_runs_cell(s)} | {interval_cell(s, 'energy', 2)} "
+                f"| {interval_cell(s, 'avg_delta_s', 3)} "
+                f"| {interval_cell(s, 'net_travel', 3)} | {_percent(s['at_wall_fraction'])} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -206,16 +236,19 @@ def format_csv(sections: Sequence[tuple[str, Sequence[dict]]]) -> str:
 
 
 def build_tables(records: dict[str, list[dict[str, Any]]], edge: float, extra: Sequence[Row] = ()) -> dict[str, Any]:
-    """Stats of every row, grouped as the tables show them (rows without records are empty).
+    """Stats of every row, grouped as the tables show them (rows without records are empty;
+    the best searched SelfEx and the fixed mix are None without records).
 
-    ``records[UPPER_BOUND_ROW.label]``, when present, is the offline search's best mix;
     ``extra`` are the rows of other controllers (``selfex reproduce --controller NAME``).
     """
-    upper = records.get(UPPER_BOUND_ROW.label)
+    def optional(row: Row) -> dict[str, Any] | None:
+        return row_stats(row, records[row.label], edge) if records.get(row.label) else None
+
     return {
         "patterns": [row_stats(row, records.get(row.label, []), edge) for row in PATTERN_ROWS],
         "selfex": row_stats(SELFEX_ROW, records.get(SELFEX_ROW.label, []), edge),
-        "upper_bound": row_stats(UPPER_BOUND_ROW, upper, edge) if upper else None,
+        "best": optional(BEST_ROW),
+        "fixed_mix": optional(FIXED_MIX_ROW),
         "ablations": [row_stats(row, records.get(row.label, []), edge) for row in ABLATION_ROWS],
         "others": [row_stats(row, records.get(row.label, []), edge) for row in extra],
     }
@@ -224,12 +257,10 @@ def build_tables(records: dict[str, list[dict[str, Any]]], edge: float, extra: S
 def write_table2(out: Path, stats: dict[str, Any], header: Sequence[str]) -> tuple[Path, Path]:
     """Writes ``table2.md`` and ``table2.csv`` under ``out``; returns their paths."""
     md, table_csv = out / "table2.md", out / "table2.csv"
-    upper = stats.get("upper_bound")
-    others = stats.get("others", [])
-    write_text(md, format_table2(stats["patterns"], stats["selfex"], stats["ablations"], header, upper, others))
+    main = [*stats["patterns"], stats["selfex"], *(s for s in (stats["best"], stats["fixed_mix"]) if s)]
+    write_text(md, format_table2(stats, header))
     write_with_sidecar(table_csv, format_csv([
-        ("table2", [*stats["patterns"], stats["selfex"], *([upper] if upper else [])]),
-        ("ablation", stats["ablations"]), ("other", others),
+        ("table2", main), ("ablation", stats["ablations"]), ("other", stats["others"]),
     ]))
     return md, table_csv
 

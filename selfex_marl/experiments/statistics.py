@@ -1,0 +1,104 @@
+"""Intervals and tests for comparing controllers over runs: small, pure, numpy only.
+
+Choices, fixed here so every table states the same thing:
+
+* **Interval of a mean**: the percentile bootstrap. Resample the runs with replacement
+  :data:`RESAMPLES` times, take each resample's mean, and report the 2.5th and 97.5th
+  percentiles of those means (95 %). With one run, or runs that all agree, the interval
+  is the single value.
+* **Interval of a difference of means** (``a − b``): the same, resampling each group on
+  its own (the groups are independent runs, unpaired).
+* **One-sided p**: a permutation test of the difference of means. Pool both groups,
+  shuffle :data:`RESAMPLES` times, and count the shuffles whose difference is at least
+  the observed one; ``p = (count + 1) / (RESAMPLES + 1)`` (so never 0).
+
+Every function takes a ``seed`` for its :class:`numpy.random.Generator`: the same data
+and seed give the same interval and p, bit for bit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+RESAMPLES = 10_000
+"""Bootstrap resamples and permutation shuffles."""
+LEVEL = 0.95
+"""Coverage of every interval."""
+
+
+@dataclass(frozen=True)
+class Interval:
+    """An estimate and its interval."""
+
+    mean: float
+    low: float
+    high: float
+
+    def as_dict(self) -> dict[str, float]:
+        """``{"mean", "low", "high"}``, for JSON."""
+        return {"mean": self.mean, "low": self.low, "high": self.high}
+
+
+def _sample(values: Sequence[float], name: str) -> np.ndarray:
+    array = np.asarray(values, dtype=np.float64)
+    if array.ndim != 1 or array.size == 0:
+        raise ValueError(f"{name}: need a non-empty list of numbers, got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name}: every value must be finite, got {array.tolist()}")
+    return array
+
+
+def _bounds(estimates: np.ndarray) -> tuple[float, float]:
+    tail = 100 * (1 - LEVEL) / 2
+    low, high = np.percentile(estimates, [tail, 100 - tail])
+    return float(low), float(high)
+
+
+def _resampled_means(rng: np.random.Generator, values: np.ndarray, resamples: int) -> np.ndarray:
+    return values[rng.integers(0, values.size, size=(resamples, values.size))].mean(axis=1)
+
+
+def mean_interval(values: Sequence[float], seed: int = 0, resamples: int = RESAMPLES) -> Interval:
+    """The mean of ``values`` and its 95 % percentile-bootstrap interval.
+
+    Raises:
+        ValueError: ``values`` is empty or holds a non-finite number.
+    """
+    sample = _sample(values, "values")
+    means = _resampled_means(np.random.default_rng(seed), sample, resamples)
+    return Interval(float(sample.mean()), *_bounds(means))
+
+
+def difference_interval(a: Sequence[float], b: Sequence[float], seed: int = 0,
+                        resamples: int = RESAMPLES) -> Interval:
+    """``mean(a) − mean(b)`` and its 95 % percentile-bootstrap interval (groups resampled apart).
+
+    Raises:
+        ValueError: a group is empty or holds a non-finite number.
+    """
+    first, second = _sample(a, "a"), _sample(b, "b")
+    rng = np.random.default_rng(seed)
+    differences = _resampled_means(rng, first, resamples) - _resampled_means(rng, second, resamples)
+    return Interval(float(first.mean() - second.mean()), *_bounds(differences))
+
+
+def permutation_p(a: Sequence[float], b: Sequence[float], seed: int = 0, resamples: int = RESAMPLES) -> float:
+    """One-sided permutation p of ``mean(a) > mean(b)``: small when ``a`` is larger.
+
+    Swap the arguments for the other side.
+
+    Raises:
+        ValueError: a group is empty or holds a non-finite number.
+    """
+    first, second = _sample(a, "a"), _sample(b, "b")
+    pooled = np.concatenate([first, second])
+    observed = first.mean() - second.mean()
+    rng = np.random.default_rng(seed)
+    order = rng.permuted(np.broadcast_to(pooled, (resamples, pooled.size)), axis=1)
+    shuffled = order[:, :first.size].mean(axis=1) - order[:, first.size:].mean(axis=1)
+    # a tolerance, so that a shuffle equal to the observed difference up to rounding counts
+    count = int(np.sum(shuffled >= observed - 1e-12 * max(1.0, abs(observed))))
+    return (count + 1) / (resamples + 1)
