@@ -33,11 +33,13 @@ from selfex_marl.experiments.obstacles import (  # noqa: E402
 from selfex_marl.experiments.reproduce_runs import ROWS, extra_rows, load_record, plan_runs  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 
-EXAMPLE = Path(__file__).parents[2] / "examples" / "phase_oscillator"
+ROOT = Path(__file__).parents[2]
+EXAMPLE = ROOT / "examples" / "phase_oscillator"
+BEST = ROOT / "docs" / "results" / "search" / "best.json"
 OTHER = "phase_oscillator:make_agents"  # the example controller, an extra row
 TINY = ("--physics", "n_units=3", "--selfex", "k_a=4",
         "reproduce", "--runs", "2", "--intervals", "4", "--long-intervals", "6", "--upper-bound-evaluations", "3",
-        "--controller", OTHER)
+        "--controller", OTHER, "--best", str(BEST))
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("figure5.png", "figure6.png", "figure6_all.png", "figure7.png")
 
@@ -63,26 +65,29 @@ def tiny(tmp_path_factory, cache) -> tuple[Path, subprocess.CompletedProcess]:
 
 def test_writes_every_output(tiny):
     out, result = tiny
-    for name in ("table2.md", "table2.csv", "obstacles.md", "summary.json", *FIGURES):
+    for name in ("table2.md", "table2.csv", "verdict.json", "verdict.md", "obstacles.md", "summary.json", *FIGURES):
         assert (out / name).is_file(), name
-    # patterns, (SelfEx + 3 ablations + the other controller) x 2, long, and the upper bound's 3 CMA-ES runs
-    assert len(list((out / "runs").glob("*.json"))) == 5 + 5 * 2 + 6 + 3
+    # every row over 2 jittered starts: (5 patterns, SelfEx, best, fixed mix, 3 ablations, the other
+    # controller) x 2, the long runs, and the upper bound's 3 CMA-ES runs
+    assert len(list((out / "runs").glob("*.json"))) == 12 * 2 + 6 + 3
     assert json.loads((out / "upper_bound.json").read_text())["evaluations"] == 3
-    assert "21 to compute" in result.stdout
+    assert "30 to compute" in result.stdout
 
 
 def test_table_has_every_row_beside_the_paper(tiny):
     out, _ = tiny
     text = (out / "table2.md").read_text()
     for name in PATTERN_NAMES:
-        assert f"| {name} | 1 |" in text
+        assert f"| {name} | 2 |" in text
     assert "| SelfEx | 2 |" in text and "10.11 ± 0.13" in text  # the paper's SelfEx row beside ours
+    assert "starts: jittered, noise scale 1" in text and "`reset_noise_scale=1.0`" in text
     assert "`n_units=3`" in text and "`force_scale=" in text  # the physics the numbers came from
     assert "`k_a=4`" in text  # and the SelfEx constants, --selfex included
     rows = list(csv.DictReader((out / "table2.csv").open()))
-    assert [r["label"] for r in rows] == [*PATTERN_NAMES, "SelfEx", "upper-bound", *(row.label for row in ROWS[6:]),
-                                          "phase_oscillator-make_agents"]
-    assert "| best fixed mix, offline search (upper bound) | 1 |" in text
+    assert [r["label"] for r in rows] == [*PATTERN_NAMES, "SelfEx", "SelfEx-best", "fixed-mix",
+                                          *(row.label for row in ROWS[6:]), "phase_oscillator-make_agents"]
+    assert "| best fixed mix (offline search, plain start) | 2 |" in text
+    assert "| SelfEx, best searched configuration | 2 |" in text
     assert {r["section"] for r in rows} == {"table2", "ablation", "other"}
     other = text[text.index("## Other controllers"):]
     assert f"| {OTHER} | 2 |" in other and "| SelfEx | 2 |" in other
@@ -90,7 +95,24 @@ def test_table_has_every_row_beside_the_paper(tiny):
     assert float(by_label["Type3"]["energy_mean"]) > 0 and by_label["Type3"]["paper_energy"] == "10"
     assert by_label["SelfEx-no-mutation"]["alpha_mean"] == "0"  # mutations off means none happened
     assert by_label["SelfEx-internal"]["paper_energy"] == ""
+    for row in rows:  # every interval holds its mean
+        for measure in ("energy", "avg_delta_s", "net_travel"):
+            low, mean, high = (float(row[f"{measure}_{part}"]) for part in ("low", "mean", "high"))
+            assert low <= mean <= high, (row["label"], measure)
+    selfex_row = next(line for line in text.splitlines() if line.startswith("| SelfEx | 2 |"))
+    low, high = float(by_label["SelfEx"]["avg_delta_s_low"]), float(by_label["SelfEx"]["avg_delta_s_high"])
+    assert low < high and f"[{low:.3f}, {high:.3f}]" in selfex_row
 
+
+def test_the_verdict_compares_both_selfex_rows_with_every_pattern(tiny):
+    out, _ = tiny
+    result = json.loads((out / "verdict.json").read_text())
+    assert result["provenance"]["mujoco"] and result["runs"]["SelfEx-best"] == 2
+    assert [(c["selfex"], c["pattern"]) for c in result["comparisons"]] == [
+        (row, name) for row in ("SelfEx", "SelfEx-best") for name in PATTERN_NAMES]
+    assert set(result["headline"]) == {"SelfEx", "SelfEx-best"}
+    assert result["headline"]["SelfEx"]["headline"] in ("holds", "fails", "undecided")
+    assert "| SelfEx-best | Type5 |" in (out / "verdict.md").read_text()
 
 def test_figures_are_real_pngs(tiny):
     out, _ = tiny
@@ -109,7 +131,8 @@ def test_summary_and_obstacles(tiny):
     assert summary["physics"]["n_units"] == 3 and summary["settings"]["runs"] == 2
     assert [row["label"] for row in summary["obstacles"]] == ["SelfEx", *PATTERN_NAMES]
     assert all(row["intervals"] == 6 for row in summary["obstacles"])
-    assert summary["errors"] == [] and summary["runs_computed"] == 21
+    assert summary["errors"] == [] and summary["runs_computed"] == 30
+    assert summary["settings"]["start_noise"] == 1.0
     text = (out / "obstacles.md").read_text()
     assert all(f"| {name} | 6 |" in text for name in ("SelfEx", *PATTERN_NAMES))
 
@@ -123,7 +146,7 @@ def test_resume_recomputes_only_the_missing_run(tiny, cache):
     mtimes = {p.name: p.stat().st_mtime_ns for p in runs.glob("*.json")}
     result = selfex(*TINY, "--out", str(out), cache=cache)
     assert result.returncode == 0, result.stderr
-    assert "20 reused" in result.stdout and "1 to compute" in result.stdout
+    assert "29 reused" in result.stdout and "1 to compute" in result.stdout
     assert [line for line in result.stdout.splitlines() if line.startswith("computing")] == [
         "computing SelfEx-table-seed1.json"]
     assert {p.name: p.stat().st_mtime_ns for p in runs.glob("*.json") if p != missing} == mtimes
@@ -134,7 +157,7 @@ def test_resume_recomputes_only_the_missing_run(tiny, cache):
 
 def test_sigint_keeps_finished_runs_and_a_rerun_completes(tmp_path, cache):
     out = tmp_path / "out"
-    args = ("--physics", "n_units=3", "reproduce", "--runs", "2", "--intervals", "4",
+    args = ("--physics", "n_units=3", "reproduce", "--runs", "2", "--intervals", "4", "--start-noise", "0",
             "--long-intervals", "24", "--workers", "1", "--upper-bound-evaluations", "0", "--out", str(out))
     env = {**os.environ, "SELFEX_CACHE_DIR": str(cache)}
     process = subprocess.Popen([sys.executable, "-m", "selfex_marl.cli", *args],
@@ -158,6 +181,8 @@ def test_sigint_keeps_finished_runs_and_a_rerun_completes(tmp_path, cache):
     assert f"{len(saved)} reused" in result.stdout
     assert {p.name: p.stat().st_mtime_ns for p in (out / "runs").glob("*.json") if p.name in saved} == saved
     assert len(list((out / "runs").glob("*.json"))) == 19 and (out / "table2.md").exists()
+    text = (out / "table2.md").read_text()  # the plain start: the patterns are deterministic, one run each
+    assert "starts: the paper's plain start" in text and "| Type1 | 1 |" in text
 
 
 def test_bad_arguments_and_unwritable_out_are_refused_before_running(tmp_path, capsys):
@@ -171,6 +196,10 @@ def test_bad_arguments_and_unwritable_out_are_refused_before_running(tmp_path, c
         (("reproduce", "--out", str(blocker / "sub")), "cannot be written"),
         (("reproduce", "--controller", "nope", "--out", str(tmp_path / "a")), "unknown controller 'nope'"),
         (("reproduce", "--controller", "Type1", "--out", str(tmp_path / "a")), "has its own row already"),
+        (("reproduce", "--start-noise", "2", "--out", str(tmp_path / "a")), "--start-noise must be a number in [0, 1]"),
+        (("--physics", "reset_noise_scale=0.5", "reproduce", "--out", str(tmp_path / "a")), "--start-noise"),
+        (("reproduce", "--fixed-mix", str(blocker), "--out", str(tmp_path / "a")), "--fixed-mix"),
+        (("reproduce", "--best", str(blocker), "--out", str(tmp_path / "a")), "--best"),
     ):
         assert cli.main(list(args)) == 2, args  # in-process: the same entry point, quicker
         captured = capsys.readouterr()
@@ -206,6 +235,16 @@ def test_run_keys_follow_what_the_result_depends_on(tmp_path, monkeypatch):
     assert other.controller_code and other.key != replace(other, controller_code="edited").key
     perturbed = plan_runs(replace(physics, perturbation_probability=0.5), selfex_config, 2, 4, 6, "k")
     assert sum(1 for s in perturbed if s.label == "Type1" and s.length == "table") == 2
+    mix = np.zeros((3, 2, 3))
+    best = replace(selfex_config, k_a=1.5)
+    for noise, seeds in ((0.0, [0]), (1.0, [0, 1, 2])):
+        planned = plan_runs(replace(physics, reset_noise_scale=noise), selfex_config, 3, 4, 6, "k",
+                            best=(best, "best-key"), mix=mix)
+        table = [s for s in planned if s.length == "table"]
+        assert [s.seed for s in table if s.label == "Type1"] == [s.seed for s in table if s.label == "fixed-mix"] == seeds
+        assert {s.selfex for s in table if s.label == "SelfEx-best"} == {best}
+        assert {s.pre_experiment_key for s in table if s.label == "SelfEx-best"} == {"best-key"}
+        assert next(s for s in table if s.label == "fixed-mix").forces_array().shape == (3, 2, 3)
 
 
 # -- obstacle measures, by hand ---------------------------------------------------------

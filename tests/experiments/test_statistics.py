@@ -33,7 +33,8 @@ def test_the_same_seed_gives_the_same_numbers():
     assert mean_interval(a, seed=3) == mean_interval(a, seed=3)
     assert difference_interval(a, b, seed=3) == difference_interval(a, b, seed=3)
     assert permutation_p(a, b, seed=3) == permutation_p(a, b, seed=3)
-    assert mean_interval(a, seed=3) != mean_interval(a, seed=4)
+    wide = np.random.default_rng(0).normal(0.0, 1.0, 15)  # a seed matters where the means are many
+    assert mean_interval(wide, seed=3) != mean_interval(wide, seed=4)
 
 
 def test_a_clear_difference_has_a_small_p_on_its_side_only():
