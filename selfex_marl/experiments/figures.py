@@ -110,7 +110,8 @@ def figure6(path: Path, record: dict[str, Any], arena_size: float, edge: float) 
     fig, ax = plt.subplots(figsize=(7.5, 7))
     _draw_arena(ax, arena_size, edge)
     _draw_run(ax, record, edge, snapshots=8, colourbar=True)
-    ax.set_title(f"Figure 6: SelfEx over {record['result']['intervals']} intervals (walls in red)")
+    ax.set_title(f"Figure 6: SelfEx over {record['result']['intervals']} intervals (walls in red)\n"
+                 f"(an illustration: one start, seed {record['spec']['seed']})")
     return _save(fig, path)
 
 
@@ -125,7 +126,9 @@ def figure6_all(path: Path, records: Sequence[dict[str, Any]], arena_size: float
         ax.set_title(f"{record['spec']['label']}, {record['result']['intervals']} intervals")
     for ax in list(axes.flat)[len(records):]:
         ax.set_visible(False)
-    fig.suptitle("Long runs in the arena (colour: time, red x: a unit touches a wall)")
+    seeds = sorted({record["spec"]["seed"] for record in records})
+    fig.suptitle(f"Long runs in the arena, one start each (seed {', '.join(map(str, seeds))}): an illustration "
+                 "(colour: time, red x: a unit touches a wall)")
     return _save(fig, path)
 
 

@@ -119,20 +119,22 @@ def verdict(runs: Mapping[str, Mapping[str, Sequence[float]]], selfex_rows: Sequ
 
 def format_verdict(result: Mapping[str, Any]) -> str:
     """The comparisons and the headline as Markdown."""
+    method = result["method"]
     lines = ["# The headline, with intervals", "",
-             f"SelfEx − pattern: difference of means [{result['method']['interval']}]; p: "
-             f"{result['method']['p']} ({result['method']['resamples']} shuffles).", "",
-             "| SelfEx | pattern | avgΔS | p (larger) | net travel | p (larger) | EnC_tot | p (smaller) |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+             f"SelfEx − pattern, difference of means [{method['interval']}], and (p) the {method['p']} "
+             f"({method['resamples']} shuffles); avgΔS and net travel: p of SelfEx larger, EnC_tot: of "
+             "SelfEx smaller.", "",
+             "| SelfEx | pattern | avgΔS | net travel | EnC_tot |",
+             "|---|---|---:|---:|---:|"]
     for c in result["comparisons"]:
         cells = []
         for measure, digits in (("avg_delta_s", 3), ("net_travel", 3), ("energy", 2)):
             d = c[measure]["difference"]
-            cells += [f"{d['mean']:+.{digits}f} [{d['low']:+.{digits}f}, {d['high']:+.{digits}f}]",
-                      f"{c[measure]['p']:.3g}"]
+            cells.append(f"{d['mean']:+.{digits}f} [{d['low']:+.{digits}f}, {d['high']:+.{digits}f}] "
+                         f"(p {c[measure]['p']:.3g})")
         lines.append(f"| {c['selfex']} | {c['pattern']} | " + " | ".join(cells) + " |")
-    lines += ["", "| SelfEx | avgΔS above every pattern | EnC_tot ≤ "
-              f"{result['method']['energy_factor']} × cheapest | headline | net travel above every pattern |",
+    lines += ["", f"| SelfEx | avgΔS above every pattern | EnC_tot ≤ {method['energy_factor']} × cheapest "
+              "| headline | net travel above every pattern |",
               "|---|---|---|---|---|"]
     for row, h in result["headline"].items():
         lines.append(f"| {row} | {h['avg_delta_s_above_every_pattern']} | {h['energy_within_limit']} "
