@@ -70,5 +70,5 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     write_result(json_path, result.rows, config, args.selfex_config)
     print(f"wrote {table_path} and {json_path}")
     print(f"SelfEx recording: {rrd}\nopen it with: {viewer_command(rrd)}")
-    print("the whole comparison (10 runs, 50 and 190 intervals, figures): selfex reproduce --out out/reproduce")
+    print("the whole comparison (20 starts x seeds per controller, intervals, figures): selfex reproduce --out out/reproduce")
     return 1 if result.problems else 0
