@@ -77,13 +77,18 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+class _Printed(logging.Handler):
+    """Prints a log record's message to whatever ``sys.stdout`` is when it comes (tests replace it)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(self.format(record), flush=True)
+
+
 def _print_progress_notes() -> None:
     """Prints the package's INFO log lines (e.g. where SelfEx's pre-experiment cache is) as plain output."""
     logger = logging.getLogger("selfex_marl")
-    if not logger.handlers:
-        handler = logging.StreamHandler(sys.stdout)
-        handler.setFormatter(logging.Formatter("%(message)s"))
-        logger.addHandler(handler)
+    if not any(isinstance(handler, _Printed) for handler in logger.handlers):
+        logger.addHandler(_Printed())
         logger.setLevel(logging.INFO)
 
 

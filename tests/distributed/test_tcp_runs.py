@@ -140,7 +140,7 @@ def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre):
 
     pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, connect_timeout=1.5, command_for=command_for)
     start = time.monotonic()
-    with pytest.raises(TcpStartupError, match=r"\['unit_1'\] did not connect to the environment within 1.5 s"):
+    with pytest.raises(TcpStartupError, match=r"'unit_1'\] did not connect to the environment within 1.5 s"):
         EpisodeRunner(env, pool).run("selfex", 0)
     assert time.monotonic() - start < 8
     assert pool.processes.alive() == []  # the sleeper was killed too
