@@ -22,8 +22,8 @@ from selfex_marl.cli.storage import open_storage, sqlite_path, study_lock
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import search
 from selfex_marl.runtime.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.reproduce import prepare_out
-from selfex_marl.experiments.reproduce_runs import CODE_PATHS
+from selfex_marl.experiments.run_store import prepare_out
+from selfex_marl.experiments.run_store import CODE_PATHS
 from selfex_marl.experiments.search_report import write_report
 from selfex_marl.experiments.upper_bound import read_best
 from selfex_marl.processes import describe, exit_status

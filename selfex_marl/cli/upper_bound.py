@@ -9,7 +9,7 @@ from pathlib import Path
 from selfex_marl.cli.arguments import add_cache_dir, add_command, add_executor_arguments, executor_from, positive_int
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import upper_bound
-from selfex_marl.experiments.reproduce import prepare_out
+from selfex_marl.experiments.run_store import prepare_out
 from selfex_marl.processes import describe, exit_status
 from selfex_marl.runtime.io import write_result
 

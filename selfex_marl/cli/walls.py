@@ -21,8 +21,8 @@ from selfex_marl.cli.arguments import (
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.experiments import walls
 from selfex_marl.runtime.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.reproduce import prepare_out
-from selfex_marl.experiments.reproduce_runs import CODE_PATHS
+from selfex_marl.experiments.run_store import prepare_out
+from selfex_marl.experiments.run_store import CODE_PATHS
 from selfex_marl.experiments.tables import header_lines
 from selfex_marl.processes import describe, exit_status
 from selfex_marl.runtime.io import code_digest

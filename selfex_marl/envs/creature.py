@@ -510,12 +510,19 @@ def _real_vector(agent: str, action: Any) -> NDArray[np.float64]:
 
 
 def limit_l1(forces: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Scales each row whose L1 norm exceeds 1 down to norm 1, in place (the paper's ``M_g <= 1``).
+    """Scales each force (the last axis, 3 components) whose L1 norm exceeds 1 down to norm 1,
+    in place, and returns ``forces`` (the paper's ``M_g <= 1``; pass a copy to keep the input).
 
     Scale-safe: a row whose norm overflows (``[1e308, 1e308, 0]``) is first divided by
     its largest magnitude, so it keeps its direction instead of becoming zero. The
     result's norm is 1 to within rounding (at most a few ulps above).
     """
+    rows = forces.reshape(-1, 3)  # a view: the scaling below is in place
+    _limit_rows(rows)
+    return forces
+
+
+def _limit_rows(forces: NDArray[np.float64]) -> None:
     with np.errstate(over="ignore"):
         norm = np.abs(forces).sum(axis=1)
     huge = ~np.isfinite(norm)
@@ -524,7 +531,6 @@ def limit_l1(forces: NDArray[np.float64]) -> NDArray[np.float64]:
         norm[huge] = np.abs(forces[huge]).sum(axis=1)
     over = norm > 1.0
     forces[over] /= norm[over, None]  # the paper's M_g <= 1
-    return forces
 
 
 def neighbour_poses(positions: NDArray[np.float64], quaternions: NDArray[np.float64],

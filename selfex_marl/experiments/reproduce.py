@@ -36,106 +36,130 @@ main process, even when it is SIGKILLed.
 
 from __future__ import annotations
 
-import json
-import os
-import sys
-from dataclasses import asdict
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import figures, tables, verdict
-from selfex_marl.experiments.reproduce_runs import (
-    BEST_ROW,
+from selfex_marl.experiments import figures, tables, upper_bound, verdict
+from selfex_marl.experiments.rows import BEST_ROW, PATTERN_ROWS, SELFEX_ROW, Row, plan_runs, varied
+from selfex_marl.experiments.run_store import (
+    CODE_PATHS,
     LONG,
-    PATTERN_ROWS,
-    SELFEX_ROW,
     TABLE,
-    Row,
     RunSpec,
-    run_specs,
-    varied,
+    load_record,
+    prepare_out,
+    remove_stale,
+    run_all,
 )
 from selfex_marl.runtime.executor import Executor
-from selfex_marl.provenance import check_versions, provenance, versions
-from selfex_marl.runtime.io import ensure_writable, write_json, write_result, write_text
+from selfex_marl.runtime.io import code_digest, exclusive_lock, write_result, write_text
+from selfex_marl.runtime.pre_experiment import run_pre_experiment
+
+LOG = logging.getLogger(__name__)
 
 LOCK_FILE = ".reproduce.lock"
 """Under ``--out``: held (``flock``) while a reproduction writes there; a second one is refused."""
 
 
-def prepare_out(out: Path, allow_version_mix: bool = False) -> Path:
-    """Checks ``out`` can hold the results and was made with these versions; creates ``out/runs``.
-
-    ``out/provenance.json`` records what made the folder's first run; a folder made with
-    other versions of MuJoCo or numpy (or before versions were recorded, when it already
-    holds runs) is refused, as its results would mix with these.
+@dataclass(frozen=True)
+class Settings:
+    """What a reproduction runs: ``selfex reproduce``'s options (the starts are the physics'
+    ``reset_noise_scale``).
 
     Raises:
-        OSError: ``out`` is a file or cannot be written.
-        VersionMismatch: ``out`` was made with other versions (unless ``allow_version_mix``).
+        ValueError: naming the first setting out of range.
     """
-    if out.exists() and not out.is_dir():
-        raise NotADirectoryError(f"--out {str(out)!r} exists and is not a folder")
-    ensure_writable(out / "summary.json", "--out")
-    stamp = out / "provenance.json"
-    runs = out / "runs"
-    try:
-        recorded = json.loads(stamp.read_text()).get("provenance")
-    except FileNotFoundError:
-        recorded = None if any(runs.glob("*.json")) else versions()
-    except (OSError, ValueError, AttributeError):
-        recorded = None
-    check_versions(recorded, f"--out {str(out)!r}", allow_version_mix)
-    runs.mkdir(exist_ok=True)
-    ensure_writable(runs / ".probe.json", "--out")
-    if not stamp.exists():
-        write_json(stamp, {"provenance": provenance()})
-    return runs
+
+    runs: int = 20
+    """Starts × seeds 0..runs-1 of every row."""
+    intervals: int = 50
+    """Intervals per Table 2 run."""
+    long_intervals: int = 190
+    """Intervals of the long runs (Figure 6, the walls)."""
+    stuck_threshold: float = 0.05
+    """avgΔS (cube edges) below which an interval at a wall counts as stuck."""
+    upper_bound_evaluations: int = 120
+    """Runs of the offline search for the fixed-mix row when ``mix`` is None (0: no row)."""
+    best: SelfExConfig | None = None
+    """The best searched SelfEx constants (a ``SelfEx-best`` row), if any."""
+    mix: Any = None
+    """The (n, 2, 3) forces of the fixed-mix row, if given instead of searched."""
+    extra: tuple[Row, ...] = ()
+    """Rows of other controllers."""
+    cache_dir: Path | None = None
+    """The pre-experiment's cache folder (None: the default)."""
+
+    def __post_init__(self) -> None:
+        for name in ("runs", "intervals", "long_intervals"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {getattr(self, name)!r}")
+        if not (math.isfinite(self.stuck_threshold) and self.stuck_threshold >= 0):
+            raise ValueError(f"--stuck-threshold must be a finite number >= 0, got {self.stuck_threshold}")
+        if self.upper_bound_evaluations < 0:
+            raise ValueError(f"--upper-bound-evaluations must be >= 0, got {self.upper_bound_evaluations}")
 
 
-def remove_stale(runs: Path) -> None:
-    """Removes the temporary files a worker stopped mid-write left (call it holding :data:`LOCK_FILE`)."""
-    for stale in runs.glob(".*.tmp"):
-        stale.unlink(missing_ok=True)
-
-
-def run_all(todo: list[tuple[RunSpec, Path]], executor: Executor, cache_dir: Path | None, done: int,
-            total: int) -> tuple[dict[str, dict[str, Any]], list[str]]:
-    """Runs ``todo`` on ``executor`` with a progress bar; returns records by file name, and errors.
+def reproduce(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: Settings, executor: Executor,
+              *, allow_version_mix: bool = False) -> dict[str, Any]:
+    """Runs (or reuses) every run of the reproduction under ``out`` and writes its tables,
+    verdict, figures and ``summary.json``; returns the summary (its ``"errors"``: one line
+    per run that raised; the others are kept).
 
     Raises:
+        BlockingIOError: another reproduction holds ``out``'s lock.
+        VersionMismatch: ``out`` was made with other versions (unless ``allow_version_mix``).
         KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
     """
-    if not todo:
-        return {}, []
-    bar = tqdm(total=total, initial=done, desc="reproduce", unit="run", file=sys.stderr, dynamic_ncols=True)
+    started = time.perf_counter()
+    runs_dir = prepare_out(out, allow_version_mix)
+    with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}"):
+        remove_stale(runs_dir)
+        pre = run_pre_experiment(physics, selfex, cache_dir=settings.cache_dir)
+        LOG.info("pre-experiment: %s, %s", "cached" if pre.from_cache else "ran now", pre.cache_path)
+        best = None if settings.best is None else (
+            settings.best, run_pre_experiment(physics, settings.best, cache_dir=settings.cache_dir).key)
+        with executor:
+            mix = settings.mix
+            if mix is None and settings.upper_bound_evaluations > 0:  # searched from the plain start, as the paper's
+                bound = upper_bound.search(replace(physics, reset_noise_scale=0.0), executor, runs_dir,
+                                           evaluations=settings.upper_bound_evaluations, intervals=settings.intervals,
+                                           cache_dir=settings.cache_dir)
+                write_result(out / "upper_bound.json", bound, physics)
+                mix = bound["best"]["forces"]
+            specs = plan_runs(physics, selfex, settings.runs, settings.intervals, settings.long_intervals, pre.key,
+                              code_digest(CODE_PATHS), settings.extra, best, mix)
+            records: dict[str, dict[str, Any]] = {}
+            todo: list[tuple[RunSpec, Path]] = []
+            for spec in specs:
+                record = load_record(runs_dir / spec.file_name, spec.key)
+                if record is None:
+                    todo.append((spec, runs_dir / spec.file_name))
+                else:
+                    records[spec.file_name] = record
+            reused = len(records)
+            LOG.info("%d runs: %d reused from %s, %d to compute on %s", len(specs), reused, runs_dir, len(todo),
+                     executor.describe())
+            for spec, _ in todo:
+                LOG.info("computing %s", spec.file_name)
+            computed, errors = run_all(todo, executor, settings.cache_dir, reused, len(specs), "reproduce")
+        records.update(computed)
+        summary = report(out, physics, selfex, settings, executor.describe(), specs, records, pre)
+        summary.update({"wall_seconds": round(time.perf_counter() - started, 1), "runs_reused": reused,
+                        "runs_computed": len(computed), "errors": errors})
+        write_result(out / "summary.json", summary, physics, selfex)
+        return summary
 
-    def progress(spec: RunSpec, record: dict[str, Any] | None) -> None:
-        if record is None:
-            tqdm.write(f"run {spec.file_name} failed", file=sys.stderr)
-        bar.update(1)
 
-    try:
-        records, errors = run_specs(executor, todo, cache_dir, progress)
-    finally:
-        bar.close()
-    return {path.name: record for path, record in records.items()}, errors
-
-
-def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
-           specs: list[RunSpec], records: dict[str, dict[str, Any]], pre: Any,
-           extra: tuple[Row, ...] = ()) -> dict[str, Any]:
+def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, settings: Settings, where: str,
+           specs: list[RunSpec], records: dict[str, dict[str, Any]], pre: Any) -> dict[str, Any]:
     """Writes the tables, the verdict and the figures from the records; returns the summary
-    (without timings).
-
-    ``extra``: the rows of other controllers (``selfex reproduce --controller NAME``).
-    ``args`` holds the options ``runs``, ``intervals``, ``long_intervals``, ``workers`` and
-    ``stuck_threshold`` (the ``selfex reproduce`` options).
-    """
+    (without timings). ``where``: the executor the runs ran on."""
     edge = config.cube_edge
     by_label: dict[str, list[dict[str, Any]]] = {}
     long_runs: dict[str, dict[str, Any]] = {}
@@ -149,28 +173,28 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
             long_runs[spec.label] = record
     start = (f"jittered, noise scale {config.reset_noise_scale:g}: each seed its own start"
              if config.reset_noise_scale > 0 else "the paper's plain start, the same for every seed")
-    settings = {
-        "runs": f"{args.runs} seeds (0..{args.runs - 1}) for every row"
-        if varied(config) else f"{args.runs} SelfEx seeds (0..{args.runs - 1}), patterns and fixed mix once each "
+    described = {
+        "runs": f"{settings.runs} seeds (0..{settings.runs - 1}) for every row"
+        if varied(config) else f"{settings.runs} SelfEx seeds (0..{settings.runs - 1}), patterns and fixed mix once each "
                                "(deterministic)",
         "starts": start,
-        "intervals": f"{args.intervals} per Table 2 run, {args.long_intervals} per long run",
+        "intervals": f"{settings.intervals} per Table 2 run, {settings.long_intervals} per long run",
         "pre-experiment cache": pre.cache_path.name,
         "SelfExConfig": ", ".join(f"`{k}={v}`" for k, v in asdict(selfex).items()),
     }
-    header = tables.header_lines(config, settings)
-    stats = tables.build_tables(by_label, edge, extra)
+    header = tables.header_lines(config, described)
+    stats = tables.build_tables(by_label, edge, settings.extra)
     tables.write_table2(out, stats, header)
     measures = {label: tables.run_measures(runs, edge) for label, runs in by_label.items()}
     judged = verdict.verdict(measures, [SELFEX_ROW.label, BEST_ROW.label], [row.label for row in PATTERN_ROWS])
-    write_result(out / "verdict.json", {**judged, "settings": settings}, config, selfex)
+    write_result(out / "verdict.json", {**judged, "settings": described}, config, selfex)
     write_text(out / "verdict.md", verdict.format_verdict(judged))
 
     long_order = [SELFEX_ROW.label, *(row.label for row in PATTERN_ROWS)]
-    obstacle_rows = [tables.obstacle_stats(long_runs[label], edge, args.stuck_threshold)
+    obstacle_rows = [tables.obstacle_stats(long_runs[label], edge, settings.stuck_threshold)
                      for label in long_order if label in long_runs]
     write_text(out / "obstacles.md",
-                      tables.format_obstacles(obstacle_rows, args.stuck_threshold, config.arena_side, header))
+                      tables.format_obstacles(obstacle_rows, settings.stuck_threshold, config.arena_side, header))
 
     written = []
     selfex_runs = by_label.get(SELFEX_ROW.label, [])
@@ -186,8 +210,8 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, args: Any,
                                            config.arena_side, edge).name)
     return {
         "physics": asdict(config), "selfex": asdict(selfex),
-        "settings": {"runs": args.runs, "start_noise": config.reset_noise_scale, "intervals": args.intervals, "long_intervals": args.long_intervals,
-                     "workers": args.workers or os.cpu_count(), "ray": args.ray, "stuck_threshold": args.stuck_threshold},
+        "settings": {"runs": settings.runs, "start_noise": config.reset_noise_scale, "intervals": settings.intervals, "long_intervals": settings.long_intervals,
+                     "executor": where, "stuck_threshold": settings.stuck_threshold},
         "pre_experiment": str(pre.cache_path),
         "table2": stats,
         "obstacles": [{k: v for k, v in row.items() if k != "flags"} for row in obstacle_rows],

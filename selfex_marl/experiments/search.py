@@ -39,7 +39,7 @@ from selfex_marl.agents.config import (
     SelfExConfig,
 )
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.reproduce_runs import RunSpec, load_record, play_run
+from selfex_marl.experiments.run_store import load_record, play_run, RunSpec
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.provenance import check_study_versions
 from selfex_marl.runtime.io import write_json

@@ -35,7 +35,7 @@ from tqdm import tqdm  # noqa: E402
 
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
 from selfex_marl.experiments.paper import TABLE_2  # noqa: E402
-from selfex_marl.experiments.reproduce_runs import RunSpec, load_record, run_specs  # noqa: E402
+from selfex_marl.experiments.run_store import load_record, run_specs, RunSpec  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 from selfex_marl.runtime.executor import Executor  # noqa: E402
 from selfex_marl.runtime.io import write_result, write_text, write_with_sidecar  # noqa: E402

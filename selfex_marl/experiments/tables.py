@@ -1,6 +1,6 @@
 """Tables of ``selfex reproduce``: Table 2 beside the paper's, the ablations, the walls.
 
-Inputs are the run records written by :mod:`selfex_marl.experiments.reproduce_runs`.
+Inputs are the run records written by :mod:`selfex_marl.experiments.run_store`.
 Lengths are reported in cube edges. Each row gives, per measure, the mean over its runs
 and the 95 % percentile-bootstrap interval of that mean
 (:func:`~selfex_marl.experiments.statistics.mean_interval`), and σ, the sample standard
@@ -23,14 +23,7 @@ from selfex_marl.experiments import obstacles
 from selfex_marl.experiments.statistics import mean_interval
 from selfex_marl.runtime.io import write_text, write_with_sidecar
 from selfex_marl.experiments.paper import TABLE_2, TABLE_2_SELFEX_STD
-from selfex_marl.experiments.reproduce_runs import (
-    ABLATION_ROWS,
-    BEST_ROW,
-    FIXED_MIX_ROW,
-    PATTERN_ROWS,
-    SELFEX_ROW,
-    Row,
-)
+from selfex_marl.experiments.rows import ABLATION_ROWS, BEST_ROW, FIXED_MIX_ROW, PATTERN_ROWS, SELFEX_ROW, Row
 
 MEASURES = ("energy", "avg_delta_s", "net_travel")
 """The per-run measures every row reports: EnC_tot, avgΔS and net travel, per interval."""

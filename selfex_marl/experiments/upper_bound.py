@@ -37,10 +37,11 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.reproduce_runs import CODE_PATHS, RunSpec, load_record, run_specs
+from selfex_marl.experiments.run_store import CODE_PATHS, load_record, run_specs, RunSpec
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import code_digest
 from selfex_marl.agents.unit_agents import OPEN_LOOP
+from selfex_marl.envs.creature import limit_l1
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 
 ENERGY_BUDGET = 10.0
@@ -55,15 +56,9 @@ def mix_forces(assignment: NDArray[np.integer], n_units: int) -> NDArray[np.floa
     return tables[np.asarray(assignment), np.arange(n_units)]
 
 
-def limit_l1(raw: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Each (..., 3) phase force scaled down to L1 norm 1 when above it (the environment's rule)."""
-    norm = np.abs(raw).sum(axis=-1, keepdims=True)
-    return raw / np.maximum(norm, 1.0)
-
-
 def energy_of(forces: NDArray[np.float64]) -> float:
     """EnC_tot per interval of open-loop ``forces``: the L1 norms summed over units and phases."""
-    return float(np.abs(limit_l1(forces)).sum())
+    return float(np.abs(limit_l1(np.array(forces, dtype=np.float64))).sum())
 
 
 @dataclass(frozen=True)
@@ -84,7 +79,7 @@ def decode(x: NDArray[np.float64], mode: str, n_units: int) -> Candidate:
     if mode == "columns":
         assignment = np.clip(np.rint(x), 0, len(PATTERN_NAMES) - 1).astype(int)
         return Candidate(mix_forces(assignment, n_units), tuple(int(a) for a in assignment))
-    forces = limit_l1(np.asarray(x, dtype=np.float64).reshape(n_units, 2, 3))
+    forces = limit_l1(np.array(x, dtype=np.float64).reshape(n_units, 2, 3))
     energy = energy_of(forces)
     return Candidate(forces * (ENERGY_BUDGET / energy) if energy > ENERGY_BUDGET else forces, None)
 

@@ -22,7 +22,7 @@ import numpy as np
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import figures
-from selfex_marl.experiments.reproduce_runs import LONG, RunSpec, load_record, run_specs
+from selfex_marl.experiments.run_store import LONG, load_record, run_specs, RunSpec
 from selfex_marl.experiments.tables import obstacle_stats
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.runtime.executor import Executor

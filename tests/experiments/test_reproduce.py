@@ -30,7 +30,8 @@ from selfex_marl.experiments.obstacles import (  # noqa: E402
     stuck_intervals,
     summarise,
 )
-from selfex_marl.experiments.reproduce_runs import ROWS, extra_rows, load_record, plan_runs  # noqa: E402
+from selfex_marl.experiments.rows import ROWS, extra_rows, plan_runs
+from selfex_marl.experiments.run_store import load_record  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 
 ROOT = Path(__file__).parents[2]

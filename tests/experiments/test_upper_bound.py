@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from selfex_marl.config import CreatureConfig
+from selfex_marl.envs.creature import limit_l1
 from selfex_marl.experiments import upper_bound
 from selfex_marl.patterns import PATTERN_NAMES, TABLE_1_ENERGY, pattern_actions
 from selfex_marl.runtime.executor import LocalExecutor
@@ -28,7 +29,7 @@ def test_the_issues_greedy_mix_costs_10() -> None:
 
 def test_l1_limit_by_hand() -> None:
     # (0.5, −1, 0.5) has L1 2 -> halved; (0.25, 0, 0) is kept
-    np.testing.assert_array_equal(upper_bound.limit_l1(np.array([[0.5, -1.0, 0.5], [0.25, 0.0, 0.0]])),
+    np.testing.assert_array_equal(limit_l1(np.array([[0.5, -1.0, 0.5], [0.25, 0.0, 0.0]])),
                                   [[0.25, -0.5, 0.25], [0.25, 0.0, 0.0]])
 
 

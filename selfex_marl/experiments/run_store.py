@@ -1,4 +1,4 @@
-"""The runs of ``selfex reproduce``: what to run, how one run is keyed, run and saved.
+"""The run store every experiment shares: what one run is, how it is keyed, run and saved.
 
 Every run is described by a :class:`RunSpec`, a plain value that crosses to a worker
 process. A worker (:func:`play_run`, on any :class:`~selfex_marl.runtime.executor.Executor`)
@@ -6,7 +6,8 @@ plays it through :func:`~selfex_marl.runtime.runner.run_episode` with a
 :class:`~selfex_marl.experiments.obstacles.WallContactObserver`; :func:`run_specs` writes
 its JSON file (atomically) the moment it comes back. The file stores a key, a digest of
 everything the result depends on, so a later command reuses exactly the files whose key
-still matches and reruns the others.
+still matches and reruns the others. :func:`prepare_out` readies an ``--out`` folder
+(refusing one made with other versions), :func:`run_all` runs a list with a progress bar.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import inspect
 import json
+import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, as_completed
@@ -22,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from selfex_marl import __version__
 from selfex_marl.agents.config import SelfExConfig
@@ -29,11 +32,10 @@ from selfex_marl.runtime.registry import BUILTIN, resolve_controller
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import ground_xz
 from selfex_marl.experiments.obstacles import WallContactObserver
-from selfex_marl.patterns import PATTERN_NAMES
-from selfex_marl.provenance import provenance, versions
+from selfex_marl.provenance import check_versions, provenance, versions
 from selfex_marl.runtime import run_episode
 from selfex_marl.runtime.executor import Executor
-from selfex_marl.runtime.io import write_json
+from selfex_marl.runtime.io import ensure_writable, write_json
 
 RECORD_FORMAT = 1
 """Bumped whenever what a run file holds changes, so old files are recomputed."""
@@ -41,7 +43,7 @@ RECORD_FORMAT = 1
 CODE_PATHS = (
     "config.py", "patterns.py", "observation.py", "envs", "agents", "messaging",
     "runtime",
-    "experiments/obstacles.py", "experiments/reproduce_runs.py",
+    "experiments/obstacles.py", "experiments/run_store.py",
 )
 """The package sources a run executes (relative to the package): their digest is part of
 a run's key, so editing the simulation or SelfEx invalidates saved runs, and editing the
@@ -49,57 +51,6 @@ tables, the figures or unrelated modules does not."""
 
 TABLE = "table"
 LONG = "long"
-
-
-@dataclass(frozen=True)
-class Row:
-    """One row of the comparison: a pattern, SelfEx, or a SelfEx ablation."""
-
-    label: str
-    """Short id, used in file names and the CSV."""
-    title: str
-    """What the Markdown table shows."""
-    controller: str
-    """``"selfex"``, a pattern name, or another controller's name (an extra row)."""
-    selfex_changes: tuple[tuple[str, object], ...] = ()
-    """SelfExConfig fields changed from the base configuration (ablations)."""
-
-    def selfex_config(self, base: SelfExConfig) -> SelfExConfig | None:
-        """The SelfEx constants of this row, or None for a pattern."""
-        if not resolve_controller(self.controller).takes("selfex"):
-            return None
-        return replace(base, **dict(self.selfex_changes))
-
-
-PATTERN_ROWS = tuple(Row(name, name, name) for name in PATTERN_NAMES)
-SELFEX_ROW = Row("SelfEx", "SelfEx", "selfex")
-BEST_ROW = Row("SelfEx-best", "SelfEx, best searched configuration", "selfex")
-"""SelfEx with the constants of a ``best.json`` of ``selfex search`` (``selfex reproduce --best FILE``)."""
-ABLATION_ROWS = (
-    Row("SelfEx-internal", "SelfEx, internal network only (K_ext = 0)", "selfex", (("k_ext", 0.0),)),
-    Row("SelfEx-external", "SelfEx, external network only (K_int = 0)", "selfex", (("k_int", 0.0),)),
-    Row("SelfEx-no-mutation", "SelfEx without α/β mutation", "selfex", (("mutation", False),)),
-)
-FIXED_MIX_ROW = Row("fixed-mix", "best fixed mix (offline search, plain start)", "open-loop")
-"""The open-loop mix of Table 1 columns found by ``selfex upper-bound`` (CMA-ES, EnC_tot <= 10, from
-the plain start), played from every start: an upper bound at the start it was searched on only."""
-ROWS = (*PATTERN_ROWS, SELFEX_ROW, *ABLATION_ROWS)
-
-
-def extra_rows(controllers: list[str] | tuple[str, ...]) -> tuple[Row, ...]:
-    """One row per further controller (``selfex reproduce --controller NAME``), checked now.
-
-    Raises:
-        ValueError: an unknown or unloadable controller, a built-in (it has its row), or a
-            name given twice.
-    """
-    for name in controllers:
-        if name in BUILTIN:
-            raise ValueError(f"--controller {name}: a built-in controller has its own row already")
-        resolve_controller(name)
-    if len(set(controllers)) != len(controllers):
-        raise ValueError(f"--controller given twice: {sorted(n for n in controllers if controllers.count(n) > 1)}")
-    return tuple(Row(name.replace(":", "-").replace("/", "-"), name, name) for name in controllers)
 
 
 def controller_code(name: str) -> str:
@@ -170,56 +121,6 @@ class RunSpec:
         """A digest of :meth:`describe`: equal keys, equal results."""
         blob = json.dumps(self.describe(), sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
-
-
-def varied(physics: CreatureConfig) -> bool:
-    """Whether a seed changes a deterministic controller's run: a jittered start or perturbations."""
-    return physics.reset_noise_scale > 0 or physics.perturbation_probability > 0
-
-
-def plan_runs(
-    physics: CreatureConfig, selfex: SelfExConfig, runs: int, intervals: int, long_intervals: int,
-    pre_experiment_key: str, code: str = "", extra: tuple[Row, ...] = (),
-    best: tuple[SelfExConfig, str] | None = None, mix: np.ndarray | None = None,
-) -> list[RunSpec]:
-    """Every run of a reproduction, in the order they are reported.
-
-    Every row runs over seeds 0..runs-1, each seed its own start when ``physics`` jitters
-    starts (``reset_noise_scale > 0``). Patterns and the fixed mix are deterministic from one
-    start without perturbations (the paper's footnote 2), so from the plain start they run
-    once (seed 0). ``best``: the best searched SelfEx constants and their pre-experiment
-    key (a :data:`BEST_ROW`); ``mix``: the (n, 2, 3) forces of the :data:`FIXED_MIX_ROW`.
-    """
-    fixed_seeds = range(runs) if varied(physics) else range(1)
-    forces = None if mix is None else tuple(tuple(tuple(float(f) for f in phase) for phase in unit) for unit in mix)
-    specs: list[RunSpec] = []
-
-    def add(row: Row, seed: int, length: str, base: SelfExConfig = selfex, key: str = pre_experiment_key,
-            row_forces: tuple | None = None) -> None:
-        config = row.selfex_config(base)
-        specs.append(RunSpec(
-            row.label, row.controller, seed, intervals if length == TABLE else long_intervals, length,
-            physics, config, key if config is not None else None, code,
-            forces=row_forces, controller_code=controller_code(row.controller),
-        ))
-
-    for row in PATTERN_ROWS:
-        for seed in fixed_seeds:
-            add(row, seed, TABLE)
-    for seed in range(runs):
-        add(SELFEX_ROW, seed, TABLE)
-    if best is not None:
-        for seed in range(runs):
-            add(BEST_ROW, seed, TABLE, *best)
-    if forces is not None:
-        for seed in fixed_seeds:
-            add(FIXED_MIX_ROW, seed, TABLE, row_forces=forces)
-    for row in (*ABLATION_ROWS, *extra):
-        for seed in range(runs):
-            add(row, seed, TABLE)
-    for row in (SELFEX_ROW, *PATTERN_ROWS):
-        add(row, 0, LONG)
-    return specs
 
 
 def load_record(path: Path, key: str) -> dict[str, Any] | None:
@@ -295,3 +196,62 @@ def run_specs(
         executor.stop()
         raise
     return records, errors
+
+
+def prepare_out(out: Path, allow_version_mix: bool = False) -> Path:
+    """Checks ``out`` can hold the results and was made with these versions; creates ``out/runs``.
+
+    ``out/provenance.json`` records what made the folder's first run; a folder made with
+    other versions of MuJoCo or numpy (or before versions were recorded, when it already
+    holds runs) is refused, as its results would mix with these.
+
+    Raises:
+        OSError: ``out`` is a file or cannot be written.
+        VersionMismatch: ``out`` was made with other versions (unless ``allow_version_mix``).
+    """
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"--out {str(out)!r} exists and is not a folder")
+    ensure_writable(out / "summary.json", "--out")
+    stamp = out / "provenance.json"
+    runs = out / "runs"
+    try:
+        recorded = json.loads(stamp.read_text()).get("provenance")
+    except FileNotFoundError:
+        recorded = None if any(runs.glob("*.json")) else versions()
+    except (OSError, ValueError, AttributeError):
+        recorded = None
+    check_versions(recorded, f"--out {str(out)!r}", allow_version_mix)
+    runs.mkdir(exist_ok=True)
+    ensure_writable(runs / ".probe.json", "--out")
+    if not stamp.exists():
+        write_json(stamp, {"provenance": provenance()})
+    return runs
+
+
+def remove_stale(runs: Path) -> None:
+    """Removes the temporary files a worker stopped mid-write left (call it holding the folder's lock)."""
+    for stale in runs.glob(".*.tmp"):
+        stale.unlink(missing_ok=True)
+
+
+def run_all(todo: list[tuple[RunSpec, Path]], executor: Executor, cache_dir: Path | None, done: int,
+            total: int, label: str = "runs") -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """Runs ``todo`` on ``executor`` with a progress bar; returns records by file name, and errors.
+
+    Raises:
+        KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
+    """
+    if not todo:
+        return {}, []
+    bar = tqdm(total=total, initial=done, desc=label, unit="run", file=sys.stderr, dynamic_ncols=True)
+
+    def progress(spec: RunSpec, record: dict[str, Any] | None) -> None:
+        if record is None:
+            tqdm.write(f"run {spec.file_name} failed", file=sys.stderr)
+        bar.update(1)
+
+    try:
+        records, errors = run_specs(executor, todo, cache_dir, progress)
+    finally:
+        bar.close()
+    return {path.name: record for path, record in records.items()}, errors
