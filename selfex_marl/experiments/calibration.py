@@ -48,8 +48,9 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.starts import PLAIN_START, StartCondition, draw_start
 from selfex_marl.experiments.paper import TABLE_2
-from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
+from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.provenance import check_study_versions
+from selfex_marl.runtime.pattern_play import PatternBlowUp, play_pattern
 from selfex_marl.runtime.executor import Executor
 
 PAPER_TARGETS: dict[str, float] = {name: TABLE_2[name]["avg_delta_s"] for name in PATTERN_NAMES}
@@ -202,20 +203,15 @@ def measure_patterns(
     config = replace(config, max_intervals=intervals)
     env = CreatureEnv(config)
     measured = {}
-    for name in PATTERN_NAMES:
-        forces = pattern_actions(name, config.n_units)
-        env.reset(seed=seed, options={"start": condition})
-        moved = 0.0
-        for interval in range(intervals):
-            start = env.unit_positions()
-            for phase in range(2):
-                _, _, _, _, infos = env.step({a: forces[i, phase] for i, a in enumerate(env.possible_agents)})
-                error = next(iter(infos.values())).get("physics_error")
-                if error:
-                    raise CalibrationPhysicsError(f"{name}: {error} after {interval} intervals")
-            moved += float(np.linalg.norm(env.unit_positions() - start, axis=1).mean())
-        measured[name] = moved / intervals / config.cube_edge
-    env.close()
+    try:
+        for name in PATTERN_NAMES:
+            moved = sum(float(interval.delta_s.mean())
+                        for interval in play_pattern(env, name, seed=seed, options={"start": condition}))
+            measured[name] = moved / intervals / config.cube_edge
+    except PatternBlowUp as exc:
+        raise CalibrationPhysicsError(str(exc)) from None
+    finally:
+        env.close()
     return measured
 
 

@@ -36,9 +36,9 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.seeding import PatternRecords, expected_as, seed_repertoire
 from selfex_marl.config import CreatureConfig, check_fields
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.observation import ORIENTATION
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 from selfex_marl.provenance import provenance, versions
+from selfex_marl.runtime.pattern_play import PatternBlowUp, play_pattern
 from selfex_marl.runtime.io import code_digest, ensure_writable, write_bytes
 
 CACHE_ENV = "SELFEX_CACHE_DIR"
@@ -128,26 +128,18 @@ def record_patterns(physics: CreatureConfig, settings: PreExperimentConfig) -> l
     per_unit: list[list[PatternRecords]] = [[] for _ in range(n)]
     seeds = np.random.SeedSequence(settings.seed).generate_state(len(PATTERN_NAMES))
     for pattern_id, name in enumerate(PATTERN_NAMES):
-        forces = pattern_actions(name, n)
         env = CreatureEnv(config)
-        observations, _ = env.reset(seed=int(seeds[pattern_id]))
-        starts, distances, energies = [], [], []
-        step = 0
-        while env.agents:
-            if step % 2 == 0:
-                starts.append(np.stack([observations[a][ORIENTATION] for a in env.possible_agents]))
-            observations, _, _, _, infos = env.step({a: forces[i, step % 2] for i, a in enumerate(env.agents)})
-            step += 1
-            errors = [info["physics_error"] for info in infos.values() if "physics_error" in info]
-            if errors:
-                env.close()
-                raise PhysicsBlowUp(
-                    f"the pre-experiment stopped at pattern {name}, interval {(step - 1) // 2}: {errors[0]}; "
-                    f"physics: {physics_overrides(physics)}; change the --physics values")
-            if step % 2 == 0:
-                distances.append([infos[a]["delta_s"] for a in env.possible_agents])
-                energies.append([infos[a]["interval_energy"] for a in env.possible_agents])
-        env.close()
+        try:
+            played = list(play_pattern(env, name, seed=int(seeds[pattern_id])))
+        except PatternBlowUp as exc:
+            raise PhysicsBlowUp(
+                f"the pre-experiment stopped at pattern {name}, interval {exc.interval}: {exc.error}; "
+                f"physics: {physics_overrides(physics)}; change the --physics values") from None
+        finally:
+            env.close()
+        forces = pattern_actions(name, n)
+        starts = [i.orientations for i in played]
+        distances, energies = [i.delta_s for i in played], [i.energy for i in played]
         starts_arr, dist_arr, energy_arr = np.array(starts), np.array(distances), np.array(energies)
         for unit in range(n):
             per_unit[unit].append(PatternRecords(
