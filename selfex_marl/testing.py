@@ -5,36 +5,47 @@ biological clock" (the paper). :func:`check_decentralised` runs a controller's f
 (:mod:`selfex_marl.agents.controller`) on a short episode of a small creature and checks:
 
 1. **References** (``"references"``): after the run, walking ``gc.get_referents`` from
-   each agent (not entering modules, classes, code, function globals, nor its own
-   mailbox, the sanctioned channel) reaches no other agent, no environment or MuJoCo
-   object, and no mutable object another agent reaches too (shared state).
+   each agent, through weak references, the bases of numpy views and the attributes of
+   the classes of what it reaches (not entering modules, code, function globals, nor its
+   own mailbox, the sanctioned channel), reaches no other agent, no environment or
+   MuJoCo object, and no mutable object another agent reaches too (shared state).
 2. **Traffic** (``"traffic"``): every message crossed between chain neighbours, was
    exactly one of the declared types, and the bus refused nothing (not even a send the
-   agent caught the error of).
+   agent caught the error of; a message over its type's ``MAX_BYTES`` is refused).
 3. **Round trip** (``"round trip"``): every message seen survives bytes and its log line
    (``to_dict``) unchanged.
-4. **Determinism** (``"determinism"``): a second run with the same seed gives the same
-   result, trajectories, reports and messages, bit for bit.
-5. **Transports** (``"tcp"``, with ``transport="tcp"``): the run with one process per
-   unit gives the in-process run bit for bit.
+4. **Determinism** (``"determinism"``) and **jitter** (``"jitter"``): a second run with
+   the same seed, in which every command and every message is delayed by a random 0 to
+   ``jitter`` seconds, gives the same result, trajectories, reports and messages, bit for
+   bit (a timing channel breaks it); when it does not, a third run without delays tells
+   which of the two failed.
+6. **Transports** (``"tcp"``, the default ``transport="tcp"``): the run with one process
+   per unit gives the in-process run bit for bit (state shared outside messages breaks it).
 
 A failed check raises :class:`DecentralisationError` (an ``AssertionError``, so pytest
 shows it as a failed test) saying what the controller did, e.g. ``unit_0 can reach
-another agent, unit_1 (OscillatorAgent), via unit_0.peer``. In a test::
+another agent, unit_1 (OscillatorAgent), via unit_0.peer``; the report of a pass names
+the checks that ran and those skipped, and why. In a test::
 
     from selfex_marl.testing import check_decentralised
 
     def test_my_controller_is_decentralised():
-        check_decentralised(make_agents, n_units=3, intervals=3)
+        check_decentralised("mypackage.controller:make_agents", n_units=3, intervals=3)
 
 On the command line: ``selfex check-decentralised --controller NAME``.
+docs/controllers.md, *What the kit cannot catch*, lists the rest.
 """
 
 from __future__ import annotations
 
+import asyncio
+import enum
 import gc
 import json
+import random
+import sys
 import types
+import weakref
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, is_dataclass, replace
 from typing import Any
@@ -45,7 +56,8 @@ from selfex_marl.agents.controller import ControllerFactory, UnitAgent
 from selfex_marl.agents.registry import resolve_controller
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.messaging.bus import ChainTopology, Mailbox, MessageBus
+from selfex_marl.envs.creature_model import unit_name
+from selfex_marl.messaging.bus import ChainTopology, Mailbox, MessageBus, Transport
 from selfex_marl.messaging.schema import MessageSet, WireMessage
 from selfex_marl.runtime.pool import InProcessPool
 from selfex_marl.runtime.result import EpisodeResult
@@ -53,15 +65,21 @@ from selfex_marl.runtime.runner import EpisodeRunner
 
 TRANSPORTS = ("inprocess", "tcp")
 _WALK_LIMIT = 500_000
-_ATOMS = (str, bytes, int, float, complex, bool, type(None), range, slice)
+_ATOMS = (str, bytes, int, float, complex, bool, type(None), range, slice, enum.Enum)
+_OUTSIDE = frozenset(sys.stdlib_module_names) | {"builtins", "numpy", "mujoco"}
+"""Top-level packages whose classes' attributes the walk does not follow."""
+CHECKS = ("references", "traffic", "round trip", "determinism", "jitter", "tcp")
+JITTER_CAUSE = ("This usually means a timing channel (an agent times the stalls of another), or state shared "
+                "outside messages that one agent reads before or after another writes it")
+SHARED_STATE = ("This usually means state shared outside messages, which one process per unit does not share: "
+                "a module-level variable, a class attribute, an object found through gc or a file")
 
 
 class DecentralisationError(AssertionError):
     """A controller broke a rule of :func:`check_decentralised`.
 
     Attributes:
-        check: which check failed (``"run"``, ``"references"``, ``"traffic"``,
-            ``"round trip"``, ``"determinism"`` or ``"tcp"``).
+        check: which check failed (``"run"``, or one of :data:`CHECKS`).
     """
 
     def __init__(self, check: str, message: str) -> None:
@@ -79,6 +97,8 @@ class DecentralisationReport:
     transport: str
     checks: list[str] = field(default_factory=list)
     """The checks that ran and passed, in order."""
+    skipped: dict[str, str] = field(default_factory=dict)
+    """The checks that did not run, each with why."""
     messages: int = 0
     """Messages exchanged in the run."""
     message_types: dict[str, int] = field(default_factory=dict)
@@ -89,15 +109,16 @@ class DecentralisationReport:
     def summary(self) -> str:
         """One line: the controller, what ran, what was seen."""
         kinds = ", ".join(f"{n} {t}" for t, n in self.message_types.items()) or "no messages"
+        skipped = "".join(f"; skipped {check}: {why}" for check, why in self.skipped.items())
         return (f"{self.controller}: decentralised ({', '.join(self.checks)}) on {self.n_units} units x "
                 f"{self.intervals} intervals; {self.messages} messages ({kinds}); "
-                f"{self.objects_walked} objects walked")
+                f"{self.objects_walked} objects walked{skipped}")
 
 
 def check_decentralised(
-    factory: ControllerFactory | str, *, n_units: int = 3, intervals: int = 3, transport: str = "inprocess",
+    factory: ControllerFactory | str, *, n_units: int = 3, intervals: int = 3, transport: str = "tcp",
     seed: int = 0, config: Mapping[str, Any] | None = None, physics: CreatureConfig | None = None,
-    name: str | None = None, reply_timeout: float = 30.0,
+    name: str | None = None, reply_timeout: float = 30.0, jitter: float = 0.5,
 ) -> DecentralisationReport:
     """Runs a controller on a short episode and checks that it is decentralised (module docstring).
 
@@ -107,17 +128,20 @@ def check_decentralised(
         n_units: units of the creature (at least 3, so that some unit has two neighbours
             and some pair is not neighbours).
         intervals: intervals per run.
-        transport: ``"inprocess"``, or ``"tcp"`` to also compare with a run of one
-            process per unit (the factory must be importable by name there).
+        transport: ``"tcp"`` (the default, the strongest check) to also compare with a run
+            of one process per unit (the factory must be importable by name there), or
+            ``"inprocess"`` to skip that.
         seed: the runs' seed.
         config: the controller's config (its factory's ``config``; JSON-ready for tcp).
         physics: the creature's other settings (``n_units`` and ``max_intervals`` are
             set from the arguments); the defaults when omitted.
         name: the controller's name in the messages (derived from ``factory`` when omitted).
         reply_timeout: seconds the runner waits for every agent's reply to one command.
+        jitter: the longest random delay of a command or message in the jitter run, in
+            seconds (a timing channel coarser than that survives it); 0 skips the run.
 
     Returns:
-        What ran and what was seen.
+        What ran, what was skipped (and why), and what was seen.
 
     Raises:
         DecentralisationError: a check failed; the message says what the controller did.
@@ -130,6 +154,8 @@ def check_decentralised(
             f"n_units must be an int >= 3 (a unit with two neighbours, a pair that is not), got {n_units!r}")
     if not (isinstance(intervals, int) and intervals >= 1):
         raise ValueError(f"intervals must be an int >= 1, got {intervals!r}")
+    if not (isinstance(jitter, (int, float)) and 0 <= jitter <= 10):
+        raise ValueError(f"jitter must be a number of seconds in [0, 10], got {jitter!r}")
     label, make = _resolve(factory, name)
     tcp_name = _importable_name(factory, label) if transport == "tcp" else None
     physics = replace(physics or CreatureConfig(), n_units=n_units, max_intervals=intervals)
@@ -150,9 +176,20 @@ def check_decentralised(
     report.checks.append("traffic")
     check_round_trip(first.traffic, messages)
     report.checks.append("round trip")
-    second, _ = _run_in_process(make, label, physics, seed, config, reply_timeout)
-    _check_same(first, second, "determinism", f"{label}: two runs with seed {seed} differ")
-    report.checks.append("determinism")
+    second, _ = _run_in_process(make, label, physics, seed, config, reply_timeout, jitter=jitter)
+    if second.failure and not jitter:
+        raise DecentralisationError("determinism", f"{label}: the second run stopped: {second.failure}")
+    if second.failure or _first_difference(first, second) is not None:
+        plain = second if not jitter else _run_in_process(make, label, physics, seed, config, reply_timeout)[0]
+        _check_same(first, plain, "determinism", f"{label}: two runs with seed {seed} differ")
+        if second.failure:
+            raise DecentralisationError("jitter", f"{label}: the run with delays stopped: {second.failure}")
+        _check_same(first, second, "jitter", (
+            f"{label}: a run with every command and message delayed by a random 0 to {jitter:g} s differs"),
+            cause=JITTER_CAUSE)
+    report.checks += ["determinism", "jitter"] if jitter else ["determinism"]
+    if not jitter:
+        report.skipped["jitter"] = "jitter=0"
     if transport == "tcp":
         from selfex_marl.distributed.process_pool import run_controller_tcp  # processes only when asked
 
@@ -160,8 +197,12 @@ def check_decentralised(
                                  record_messages=True, reply_timeout=reply_timeout)
         if tcp.failure:
             raise DecentralisationError("tcp", f"{label}: the tcp run stopped: {tcp.failure}")
-        _check_same(first, tcp, "tcp", f"{label}: the tcp run differs from the in-process run")
+        _check_same(first, tcp, "tcp", f"{label}: the tcp run differs from the in-process run",
+                    cause=SHARED_STATE)
         report.checks.append("tcp")
+    else:
+        report.skipped["tcp"] = ("transport='inprocess'; state shared outside messages (a module-level variable, "
+                                 "an object found through gc) shows only with transport='tcp'")
     report.messages = len(first.traffic)
     for message in first.traffic:
         report.message_types[message.TYPE] = report.message_types.get(message.TYPE, 0) + 1
@@ -190,14 +231,73 @@ def _importable_name(factory: ControllerFactory | str, label: str) -> str:
 
 def _run_in_process(
     make: ControllerFactory, label: str, physics: CreatureConfig, seed: int, config: dict[str, Any], timeout: float,
+    jitter: float = 0.0,
 ) -> tuple[EpisodeResult, InProcessPool]:
     env = CreatureEnv(physics)
     try:
         pool = InProcessPool.from_factory(make, env.possible_agents, seed, config, record=True, timeout=timeout,
                                           name=label)
+        if jitter:
+            pool = _Jittered(pool, random.Random(seed), jitter)
         return EpisodeRunner(env, pool, timeout).run(label, seed), pool
     finally:
         env.close()
+
+
+class _Delayed:
+    """Puts each command into ``queue`` after a random delay, in the order given."""
+
+    def __init__(self, queue: Any, delay: Any) -> None:
+        self._queue, self._delay, self._due = queue, delay, 0.0
+
+    def put_nowait(self, command: Any) -> None:
+        loop = asyncio.get_running_loop()
+        self._due = max(self._due, loop.time() + self._delay())
+        loop.call_at(self._due, self._queue.put_nowait, command)
+
+
+class _DelayedLink:
+    def __init__(self, link: Any, delay: Any) -> None:
+        self.commands, self.replies = _Delayed(link.commands, delay), link.replies
+
+
+class _DelayedTransport:
+    """Delivers each message after a random delay, without holding up its sender."""
+
+    def __init__(self, inner: Transport, delay: Any) -> None:
+        self._inner, self._delay = inner, delay
+
+    def inbox(self, agent: str) -> Any:
+        return self._inner.inbox(agent)
+
+    async def deliver(self, message: WireMessage, payload: bytes) -> None:
+        asyncio.get_running_loop().call_later(self._delay(), self._put, message, payload)
+
+    def _put(self, message: WireMessage, payload: bytes) -> None:
+        try:
+            self._inner.inbox(message.receiver).put(message)  # type: ignore[attr-defined]
+        except Exception as exc:  # noqa: BLE001 - no caller left to raise to: the receivers learn it
+            self._inner.close(f"a delayed {message.TYPE} was refused: {exc}")
+
+    def close(self, reason: str) -> None:
+        self._inner.close(reason)
+
+
+class _Jittered:
+    """An in-process pool whose commands and messages arrive after random delays (0 to ``jitter`` s)."""
+
+    def __init__(self, pool: InProcessPool, rng: random.Random, jitter: float) -> None:
+        self._pool, self.agents, self.bus = pool, pool.agents, pool.bus
+        self._delay = lambda: rng.uniform(0.0, jitter)
+        if pool.bus is not None:
+            pool.bus.transport = _DelayedTransport(pool.bus.transport, self._delay)
+
+    async def start(self, agents: Any, seed: int) -> Any:
+        links = await self._pool.start(agents, seed)
+        return {agent: _DelayedLink(link, self._delay) for agent, link in links.items()}
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._pool, name)
 
 
 # ----- 1. references ---------------------------------------------------------------------
@@ -236,6 +336,14 @@ def _children(obj: object) -> Iterator[tuple[str, object]]:
         yield "<defaults>", obj.__defaults__
         yield "<kwdefaults>", obj.__kwdefaults__
         return
+    if isinstance(obj, weakref.ref):  # also the values of a WeakValueDictionary, the items of a WeakSet
+        yield "<weakref>()", obj()
+        return
+    if isinstance(obj, np.ndarray) and obj.base is not None:  # a view: what its memory belongs to
+        yield ".base", obj.base
+    if isinstance(obj, memoryview):
+        yield ".obj", obj.obj
+    yield from _class_state(type(obj))
     named: set[int] = set()
     if hasattr(obj, "__dict__") and isinstance(getattr(obj, "__dict__", None), dict):
         named.add(id(obj.__dict__))
@@ -256,8 +364,24 @@ def _children(obj: object) -> Iterator[tuple[str, object]]:
             yield f"<{type(ref).__name__}>", ref
 
 
+def _class_state(cls: type) -> Iterator[tuple[str, object]]:
+    """The class attributes an instance of ``cls`` sees that are data, not methods or descriptors.
+
+    Classes of the standard library, numpy and MuJoCo are left out, as are dunder names.
+    """
+    names: set[str] = set()
+    for owner in cls.__mro__:
+        if owner.__module__.partition(".")[0] in _OUTSIDE:
+            continue
+        for name, value in vars(owner).items():
+            if name in names or name.startswith("__") or name == "_abc_impl" or hasattr(type(value), "__get__"):
+                continue
+            names.add(name)
+            yield f".__class__.{name}", value
+
+
 def _stop(obj: object) -> bool:
-    return isinstance(obj, (types.ModuleType, type, types.CodeType, types.FrameType, Mailbox))
+    return isinstance(obj, (types.ModuleType, type, types.CodeType, types.FrameType, Mailbox, MessageSet))
 
 
 def _walk(root: UnitAgent) -> dict[int, tuple[object, int | None, str]]:
@@ -378,25 +502,83 @@ def check_round_trip(traffic: tuple[WireMessage, ...], messages: MessageSet) -> 
                 raise DecentralisationError("round trip", f"{message!r} comes back from its {form} as {copy!r}")
 
 
-# ----- 4.-5. same result -----------------------------------------------------------------
+# ----- 4.-6. the same result -----------------------------------------------------------------
 
-def _differences(a: EpisodeResult, b: EpisodeResult) -> Iterator[str]:
-    if json.dumps(a.to_json()) != json.dumps(b.to_json()):
-        yield "the measures (to_json)"
-    if len(a.positions) != len(b.positions) or any(
-            x.tobytes() != y.tobytes() for x, y in zip(a.positions, b.positions)):
-        yield "the trajectories"
-    if a.reports != b.reports:
-        yield "the interval reports"
-    if [m.to_bytes() for m in a.traffic] != [m.to_bytes() for m in b.traffic]:
-        first = next((i for i, (x, y) in enumerate(zip(a.traffic, b.traffic)) if x != y),
-                     min(len(a.traffic), len(b.traffic)))
-        yield f"the messages (from message {first} on; {len(a.traffic)} vs {len(b.traffic)})"
+_AXES = "xyz"
 
 
-def _check_same(a: EpisodeResult, b: EpisodeResult, check: str, what: str) -> None:
-    differ = list(_differences(a, b))
-    if differ:
-        raise DecentralisationError(check, f"{what}: {', '.join(differ)}")
+def _first_in_positions(a: EpisodeResult, b: EpisodeResult) -> tuple[int, str] | None:
+    for step, (x, y) in enumerate(zip(a.positions, b.positions)):
+        if x.tobytes() != y.tobytes():
+            gap = np.abs(x - y) if x.shape == y.shape else np.ones((1, 1))  # the bodies are coupled: the largest
+            unit, axis = (int(i) for i in np.unravel_index(np.argmax(np.nan_to_num(gap, nan=np.inf)), gap.shape))
+            interval, phase = max(0, step - 1) // 2, "PN"[max(0, step - 1) % 2]
+            return interval, (f"{unit_name(unit)}'s position after phase {phase}, "
+                              f"{_AXES[axis]}: {float(x[unit, axis])!r} vs {float(y[unit, axis])!r}")
+    if len(a.positions) != len(b.positions):
+        return max(0, min(len(a.positions), len(b.positions)) - 1) // 2, "the number of steps"
+    return None
 
 
+def _first_field(x: Mapping[str, Any], y: Mapping[str, Any]) -> str:
+    name = next((k for k in {**x, **y} if x.get(k) != y.get(k)), "?")
+    return f"{name}: {x.get(name)!r} vs {y.get(name)!r}"
+
+
+def _first_in_traffic(a: EpisodeResult, b: EpisodeResult) -> tuple[int, str] | None:
+    for i, (x, y) in enumerate(zip(a.traffic, b.traffic)):
+        if x.to_bytes() != y.to_bytes():
+            return x.interval, (f"message {i}, {x.sender}'s {x.TYPE} to {x.receiver}, "  # type: ignore[attr-defined]
+                                f"{_first_field(x.to_dict(), y.to_dict())}")
+    if len(a.traffic) != len(b.traffic):
+        extra = (a.traffic or b.traffic)[min(len(a.traffic), len(b.traffic)):][0]
+        return extra.interval, (f"message {min(len(a.traffic), len(b.traffic))} ({extra.sender}'s "  # type: ignore[attr-defined]
+                                f"{extra.TYPE}) is in one run only ({len(a.traffic)} vs {len(b.traffic)} messages)")
+    return None
+
+
+def _first_in_reports(a: EpisodeResult, b: EpisodeResult) -> tuple[int, str] | None:
+    for interval, (x, y) in enumerate(zip(a.reports, b.reports)):
+        for unit in sorted({*x, *y}, key=lambda u: (len(u), u)):
+            if x.get(unit) != y.get(unit):
+                fx = _report_fields(x.get(unit))
+                return interval, f"{unit}'s interval report, {_first_field(fx, _report_fields(y.get(unit)))}"
+    if len(a.reports) != len(b.reports):
+        return min(len(a.reports), len(b.reports)), "the number of interval reports"
+    return None
+
+
+def _report_fields(report: object) -> dict[str, Any]:
+    return {} if report is None else {name: getattr(report, name) for name in report.__slots__}  # type: ignore[attr-defined]
+
+
+def _first_in_measures(a: EpisodeResult, b: EpisodeResult) -> tuple[int, str] | None:
+    x, y = a.to_json(), b.to_json()
+    for name in ("energy", "avg_delta_s"):
+        for interval, (u, v) in enumerate(zip(x["per_interval"][name], y["per_interval"][name])):
+            if u != v:
+                return interval, f"the creature's {name}: {u!r} vs {v!r}"
+    if json.dumps(x) != json.dumps(y):
+        return a.metrics.intervals, f"the measures, {_first_field(x, y)}"
+    return None
+
+
+_ASPECTS = (("the trajectories", _first_in_positions), ("the messages", _first_in_traffic),
+            ("the interval reports", _first_in_reports), ("the measures (to_json)", _first_in_measures))
+"""What two runs are compared on; within one interval, in the order things happen."""
+
+
+def _first_difference(a: EpisodeResult, b: EpisodeResult) -> str | None:
+    """What differs between two runs and where first (the earliest interval), or None."""
+    found = [(first, order, aspect) for order, (aspect, find) in enumerate(_ASPECTS)
+             if (first := find(a, b)) is not None]
+    if not found:
+        return None
+    (interval, where), _, _ = min(found, key=lambda item: (item[0][0], item[1]))
+    return f"{', '.join(aspect for _, _, aspect in found)}; the first difference at interval {interval}: {where}"
+
+
+def _check_same(a: EpisodeResult, b: EpisodeResult, check: str, what: str, cause: str = "") -> None:
+    differ = _first_difference(a, b)
+    if differ is not None:
+        raise DecentralisationError(check, f"{what}: {differ}" + (f". {cause}" if cause else ""))

@@ -10,7 +10,7 @@ depend on scheduling.
 
 Layers, from the agent down:
 
-* :class:`Mailbox` validates every send (type, sender, topology, wire form) *before*
+* :class:`Mailbox` validates every send (type, sender, topology, wire form, size) *before*
   anything is delivered, and sorts what it receives.
 * :class:`MessageBus` owns the topology, the transport, the recording and the closing.
 * :class:`Transport` moves a validated message into the receiver's :class:`Inbox`.
@@ -355,8 +355,9 @@ class Mailbox:
 
         Raises:
             MessageError: ``message`` is not exactly one of the declared types, names
-                another sender, does not survive a round trip through bytes, or the
-                receiver's inbox refused it (duplicate or late).
+                another sender, does not survive a round trip through bytes, is longer
+                than its type's ``MAX_BYTES``, or the receiver's inbox refused it
+                (duplicate or late).
             TopologyError: the receiver is unknown, the sender itself, or not a neighbour.
             BusClosed: the bus was closed or failed.
         """
@@ -428,15 +429,22 @@ def _wire_copy(message: Message) -> tuple[Message, bytes]:
     Raises:
         MessageError: the message would not survive the wire (e.g. a NaN, a float interval).
     """
+    wire = message_format(type(message))
     try:
-        wire = message_format(type(message))
         payload = wire.encode(message)
-        return wire.decode(payload), payload
+        copy = wire.decode(payload)
     except (ValueError, TypeError) as exc:  # MessageError is a ValueError
         raise MessageError(
             f"{message.sender} -> {message.receiver!r}: refused a {message.TYPE} that does not "
             f"survive a round trip through bytes: {exc}"
         ) from None
+    if len(payload) > wire.max_bytes:
+        raise MessageError(
+            f"{message.sender} -> {message.receiver!r}: refused a {message.TYPE} of {len(payload)} bytes, more than "
+            f"{message.TYPE}.MAX_BYTES = {wire.max_bytes}; send what the neighbour needs, or declare the bound "
+            "the type needs"
+        )
+    return copy, payload
 
 
 class MessageBus:

@@ -23,6 +23,7 @@ format (little-endian): a fixed header ``magic "SX", version 1, type (1 = Stimul
 2 = Suppression), round (0 = signal, 1 = amounts), reset (0/1), sender length (u16),
 receiver length (u16), interval, antibody, antibody_count (i64 each), delta (f64),
 amount count (u32)``, then the UTF-8 sender and receiver ids, then the amounts as f64.
+Each is at most 64 KiB on the wire (``MAX_BYTES``), which the bus enforces.
 """
 
 from __future__ import annotations
@@ -44,6 +45,9 @@ __all__ = [
 
 @dataclass(frozen=True, slots=True)
 class _Message(WireMessage):
+    MAX_BYTES: ClassVar[int] = 1 << 16
+    """64 KiB: the amounts of about 8,000 receiver antibodies (``n_antibodies`` is 50 by default)."""
+
     sender: str
     """Agent id of the sender, e.g. ``"unit_3"``."""
     receiver: str

@@ -28,7 +28,9 @@ annotation                  value                              on the wire
 ==========================  =================================  ======================
 
 A message is checked when built (:class:`~selfex_marl.messaging.messages.MessageError`
-naming the field) and cannot be changed afterwards.
+naming the field) and cannot be changed afterwards. A type bounds the size of its
+messages on the wire with ``MAX_BYTES`` (:data:`DEFAULT_MAX_BYTES` unless declared); the
+bus refuses a larger message.
 
 Binary format (little-endian, no padding), derived from the field declarations: a header
 ``magic "SX", version 1, type code (u8)``; then the fixed-size fields grouped by kind,
@@ -61,6 +63,8 @@ _PREFIX = "<2sBB"
 _PREFIX_SIZE = struct.calcsize(_PREFIX)
 _PLAIN_NUMBERS = frozenset((float, int))
 _FLOAT = frozenset((float,))
+DEFAULT_MAX_BYTES = 1024
+"""A message type's size bound (``MAX_BYTES``) unless it declares its own."""
 ENVELOPE = ("sender", "receiver", "interval")
 """The fields every message type has: who sends, to whom, at the end of which interval."""
 
@@ -69,7 +73,8 @@ class WireMessage:
     """Base class of every message type (see the module docstring for the rules).
 
     Subclass it with ``@dataclass(frozen=True, slots=True)`` and set ``CODE`` (1-255,
-    unique within the controller's :class:`MessageSet`). ``TYPE`` is the class name.
+    unique within the controller's :class:`MessageSet`), and ``MAX_BYTES`` when a message
+    may be longer than :data:`DEFAULT_MAX_BYTES`. ``TYPE`` is the class name.
     """
 
     __slots__ = ()
@@ -77,6 +82,8 @@ class WireMessage:
     """The type's code on the wire (1-255)."""
     TYPE: ClassVar[str] = ""
     """The type's name in logs: the class name."""
+    MAX_BYTES: ClassVar[int] = DEFAULT_MAX_BYTES
+    """The largest a message of this type may be on the wire, in bytes; the bus refuses a larger one."""
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -193,6 +200,11 @@ class MessageFormat:
             + "".join("d" * (f.length or 1) for f in self._floats) + "I" * len(self._arrays)
         )
         self._header = struct.Struct(_PREFIX + layout)
+        if not (type(cls.MAX_BYTES) is int and cls.MAX_BYTES >= self._header.size):
+            raise MessageError(f"{owner}.MAX_BYTES must be an int of at least its {self._header.size}-byte header, "
+                               f"got {cls.MAX_BYTES!r}")
+        self.max_bytes: int = cls.MAX_BYTES
+        """The largest a message of this type may be on the wire, in bytes (``MAX_BYTES``)."""
         self.check, self.encode, self.decode = _compile(self)
         """``check(message)`` validates and normalises a new message in place (raising
         :class:`MessageError` naming the field); ``encode(message)`` returns its bytes

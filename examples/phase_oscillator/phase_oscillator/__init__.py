@@ -40,6 +40,7 @@ class Phase(WireMessage):
     """A cube's phase at the end of an interval, sent to one neighbour."""
 
     CODE: ClassVar[int] = 1
+    MAX_BYTES: ClassVar[int] = 128  # a 24-byte header and two ids: ample for chains of any length
     sender: str
     receiver: str
     interval: int
