@@ -86,8 +86,9 @@ def test_a_set_decodes_only_its_own_types():
         SELFEX_MESSAGES.from_dict(_probe().to_dict())
 
 
-def _declare(annotations: dict, code: int = 3, frozen: bool = True) -> type:
-    namespace = {"__annotations__": {"CODE": "ClassVar[int]", **annotations}, "CODE": code}
+def _declare(annotations: dict, code: int = 3, frozen: bool = True, max_bytes: object = 1024) -> type:
+    namespace = {"__annotations__": {"CODE": "ClassVar[int]", "MAX_BYTES": "ClassVar[int]", **annotations},
+                 "CODE": code, "MAX_BYTES": max_bytes}
     cls = type("Bad", (WireMessage,), namespace)
     return dataclass(frozen=frozen, slots=True)(cls)
 
@@ -100,6 +101,9 @@ def _declare(annotations: dict, code: int = 3, frozen: bool = True) -> type:
     ({"sender": str, "receiver": str, "interval": int, "round": str}, {}, "round must be a Literal"),
     ({"sender": str, "receiver": str, "interval": int}, {"code": 0}, "CODE must be an int in 1..255"),
     ({"sender": str, "receiver": str, "interval": int}, {"frozen": False}, "must be a frozen dataclass"),
+    ({"sender": str, "receiver": str, "interval": int}, {"max_bytes": 15},
+     "Bad.MAX_BYTES must be an int of at least its 16-byte header, got 15"),
+    ({"sender": str, "receiver": str, "interval": int}, {"max_bytes": 64.0}, "MAX_BYTES must be an int"),
 ])
 def test_a_type_that_breaks_a_rule_is_refused_with_the_rule(annotations, kwargs, reason):
     with pytest.raises(MessageError, match=reason):
@@ -132,3 +136,35 @@ def test_the_bus_enforces_the_declared_set_and_receives_without_rounds():
     assert [m.value for m in got] == [0.5, 1.5]
     assert bus.counts() == {"messages": 2, "Ping": 2}
     assert len(bus.refused()) == 2 and "Stimulation" in bus.refused()[0]
+
+
+@dataclass(frozen=True, slots=True)
+class Tight(WireMessage):
+    CODE: ClassVar[int] = 2
+    MAX_BYTES: ClassVar[int] = 56
+    sender: str
+    receiver: str
+    interval: int
+    values: tuple[float, ...]
+
+
+def test_the_bus_refuses_a_message_over_its_types_bound_naming_type_size_and_bound():
+    header = len(Tight("unit_0", "unit_1", 0, ()).to_bytes())  # a 20-byte header and two 6-byte ids
+    async def main():
+        bus = MessageBus(["unit_0", "unit_1"], messages=MessageSet((Tight,)), record=True)
+        a, b = bus.mailbox("unit_0"), bus.mailbox("unit_1")
+        await a.send(Tight("unit_0", "unit_1", 0, (1.0, 2.0, 3.0)))  # 32 + 3 * 8 bytes: exactly the bound
+        with pytest.raises(MessageError, match=(r"unit_0 -> 'unit_1': refused a Tight of 64 bytes, more than "
+                                                r"Tight\.MAX_BYTES = 56; send what the neighbour needs")):
+            await a.send(Tight("unit_0", "unit_1", 1, (1.0, 2.0, 3.0, 4.0)))
+        return await b.receive(0), bus
+    got, bus = asyncio.run(main())
+    assert header == 32 and len(got) == 1 and bus.counts()["messages"] == 1 and "64 bytes" in bus.refused()[0]
+
+
+def test_a_type_without_a_bound_gets_the_default_and_selfex_fits_many_antibodies():
+    from selfex_marl.messaging.schema import DEFAULT_MAX_BYTES, message_format
+
+    assert message_format(Ping).max_bytes == DEFAULT_MAX_BYTES == 1024
+    amounts = Stimulation("unit_10", "unit_11", 0, "amounts", amounts=(0.5,) * 8000)
+    assert len(amounts.to_bytes()) <= message_format(Stimulation).max_bytes == 1 << 16
