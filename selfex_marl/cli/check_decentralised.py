@@ -29,6 +29,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--intervals", type=positive_int, default=3, help="intervals per run")
     parser.add_argument("--transport", choices=TRANSPORTS, default="tcp",
                         help="tcp: also compare with one process per unit; inprocess: skip that")
+    parser.add_argument("--jitter", type=float, default=0.5, metavar="SECONDS",
+                        help="longest random delay of a command or message in the jitter run (0: skip that run)")
     parser.add_argument("--seed", type=int, default=0, help="the runs' seed")
     add_cache_dir(parser)
     parser.set_defaults(handler=main)
@@ -45,7 +47,8 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         options.update(repertoires=str(pre.cache_path), selfex=asdict(args.selfex_config))
     try:
         report = check_decentralised(args.controller, n_units=args.units, intervals=args.intervals,
-                                     transport=args.transport, seed=args.seed, config=options, physics=physics)
+                                     transport=args.transport, seed=args.seed, config=options, physics=physics,
+                                     jitter=args.jitter)
     except DecentralisationError as exc:
         print(f"NOT decentralised: {args.controller}: {exc}")
         return 1
