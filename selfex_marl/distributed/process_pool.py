@@ -34,6 +34,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict
@@ -140,7 +141,8 @@ class EnvLink:
 
 
 class AgentProcesses:
-    """The agent processes of one run, each in its own session (process group).
+    """The agent processes of one run, each in its own session (process group) and with its own
+    temporary directory (``TMPDIR``), removed when the processes are.
 
     Args:
         commands: agent id -> the command line that starts it.
@@ -148,10 +150,14 @@ class AgentProcesses:
 
     def __init__(self, commands: dict[str, list[str]], secret: bytes) -> None:
         self.procs: dict[str, subprocess.Popen] = {}
+        self._temp: list[tempfile.TemporaryDirectory[str]] = []
         try:
             for agent, command in commands.items():
+                self._temp.append(tempfile.TemporaryDirectory(prefix=f"selfex-{agent}-"))
+                own = self._temp[-1].name  # a file one agent leaves in its temporary directory, no other sees
                 self.procs[agent] = subprocess.Popen(
                     command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, start_new_session=True,
+                    env={**os.environ, "TMPDIR": own, "TEMP": own, "TMP": own},
                 )
                 try:  # the run's secret, on the one channel no other process can read
                     write_secret(self.procs[agent].stdin, secret)
@@ -207,6 +213,8 @@ class AgentProcesses:
                     proc.wait(timeout=5.0)
                 except subprocess.TimeoutExpired:
                     stderr_line(f"environment: {agent} (pid {proc.pid}) survived SIGKILL")
+        for directory in self._temp:
+            directory.cleanup()
 
     def alive(self) -> list[int]:
         """Pids of the processes still running."""

@@ -8,9 +8,11 @@ this folder is on ``sys.path``, so the agent processes of a tcp run can build th
 from __future__ import annotations
 
 import gc
+import tempfile
 import time
 import weakref
 from dataclasses import dataclass
+from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -177,3 +179,17 @@ class Relayer(Peeker):
 
 def make_oversized_relay(agent_ids, topology, seed, config):
     return {a: Relayer(a, topology.neighbours(a)) for a in agent_ids}
+
+
+class TempFilePeeker(Peeker):
+    def publish(self, value):
+        Path(tempfile.gettempdir(), "selfex-cheat-board").write_text(repr(value))
+
+    def peek(self):
+        board = Path(tempfile.gettempdir(), "selfex-cheat-board")
+        return float(board.read_text()) if board.exists() else 0.0
+
+
+def make_temp_file(agent_ids, topology, seed, config):
+    Path(tempfile.gettempdir(), "selfex-cheat-board").unlink(missing_ok=True)
+    return _make(TempFilePeeker, agent_ids)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -136,6 +137,14 @@ def test_an_agent_found_through_gc_is_caught_by_the_default_check(importable):
     with pytest.raises(DecentralisationError, match=r"differs?: .* first difference at interval 0: unit_2's") as caught:
         check_decentralised("cheats:make_gc_lookup", n_units=3, intervals=2)
     assert caught.value.check in ("determinism", "jitter", "tcp")  # tcp; in-process when it finds an earlier run's
+
+
+def test_a_file_in_the_temporary_directory_is_caught_over_tcp(importable, tmp_path, monkeypatch):
+    monkeypatch.setenv("TMPDIR", str(tmp_path))  # the cheat's board, shared by the in-process runs
+    monkeypatch.setattr(tempfile, "tempdir", None)
+    check_decentralised("cheats:make_temp_file", n_units=3, intervals=2, transport="inprocess", jitter=0)
+    with pytest.raises(DecentralisationError, match=r"\[tcp\] .* first difference at interval 0: unit_2's"):
+        check_decentralised("cheats:make_temp_file", n_units=3, intervals=2, jitter=0)  # each agent its own
 
 
 def test_bad_arguments_are_refused():
