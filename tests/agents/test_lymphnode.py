@@ -928,3 +928,35 @@ def test_a_shrinking_neighbour_and_amounts_for_another_interval_are_named() -> N
     fewer = Stimulation("unit_1", "unit_0", 1, "signal", antibody=0, delta=0.1, antibody_count=2)
     with pytest.raises(MessageError, match="^unit_0: unit_1 announced 2 antibodies, fewer than before$"):
         nodes[0].receive_signals([fewer])
+
+
+def test_one_pair_event_counts_the_selected_with_every_other_antibody_never_with_itself() -> None:
+    node = exact_tie_node(mutation=False)  # one evaluate, x = 0 of 3 antibodies
+    # T[x, y] = T[y, x] = 1 for y = 1, 2; T[0, 0] stays 0 (the diagonal is not a pair), as does T[1, 2]
+    np.testing.assert_array_equal(node._pair_count, [[0, 1, 1], [1, 0, 0], [1, 0, 0]])
+
+
+def test_stimulus_ties_are_judged_relative_to_the_top() -> None:
+    # A_init = 40 (see the saturated test): A_1 = 40.8125; EnC_2 = 1.004 lowers A_2 by 1 − 1/1.002 ≈ 9.98e-4.
+    # Relative bound 40.8125 · (1 − 1e-4) = 40.8084 ties A_2 (40.8115); an absolute one, 40.8124, would not
+    node = exact_tie_node(mutation=True, initial_stimulus=40.0, second_energy=1.004, tie_on="stimulus")
+    report = node.adapt(IDENTITY)
+    assert report.alpha and report.alpha_parents == (1, 2)
+
+
+class _Draw:
+    """A generator whose every ``random()`` is ``value``: the β draw at the bound."""
+
+    def __init__(self, value: float) -> None:
+        self.value = value
+
+    def random(self) -> float:
+        return self.value
+
+
+@pytest.mark.parametrize(("draw", "beta"), [(0.5, False), (math.nextafter(0.5, 0.0), True)])
+def test_beta_fires_when_the_draw_is_below_p_beta_only(draw: float, beta: bool) -> None:
+    node = exact_tie_node(mutation=True, tie_tolerance=0.0, k_a=2.0)  # α adds the 4th: P_β = (4 − 3)/2 = 0.5
+    node._rng = _Draw(draw)  # type: ignore[assignment]  # the β draw is the only one left
+    report = node.adapt(IDENTITY)
+    assert node.p_beta == 0.5 and report.alpha and report.beta is beta
