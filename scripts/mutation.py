@@ -6,6 +6,13 @@ Each target is mutated in a fresh temporary copy of the project (``selfex_marl/`
 tests, so nothing in the worktree changes. For the environment only the mutants of
 ``step`` and what it calls to check actions and report (``methods``) are run and counted:
 the whole of creature.py against the env tests takes hours on two cores.
+
+mutmut switches a mutant on inside a process that imported the module already, so a
+mutant of code that runs at import time (the wire format's encoders and decoders, which
+``schema.py`` compiles when the message types are declared) is never switched on and
+would count as a survivor. For a ``fresh`` target, every mutant mutmut did not kill is run
+again, one fresh pytest process each, with ``MUTANT_UNDER_TEST`` set before anything is
+imported.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,6 +40,8 @@ class Target:
     tests: tuple[str, ...]
     methods: tuple[str, ...] = ()
     """Only the mutants of these methods are run and counted (empty: the whole module)."""
+    fresh: bool = False
+    """Runs every mutant mutmut did not kill again in a fresh process (import-time code)."""
 
     @property
     def patterns(self) -> list[str]:
@@ -44,6 +54,10 @@ TARGETS = (
     Target("messages", "selfex_marl/messaging/messages.py",
            ("tests/messaging/test_messages.py", "tests/messaging/test_decoder_properties.py")),
     Target("lymphnode", "selfex_marl/agents/lymphnode.py", ("tests/agents/test_lymphnode.py",)),
+    Target("schema", "selfex_marl/messaging/schema.py",
+           ("tests/messaging/test_schema.py", "tests/messaging/test_messages.py",
+            "tests/messaging/test_decoder_properties.py"), fresh=True),
+    Target("framing", "selfex_marl/messaging/framing.py", ("tests/messaging/test_framing.py",), fresh=True),
     Target("env step", "selfex_marl/envs/creature.py",
            ("tests/envs/test_creature_env.py", "tests/envs/test_action_properties.py"),
            methods=("step", "_validated_forces", "_rewards", "_infos", "_blow_up")),
@@ -61,6 +75,7 @@ def run(target: Target) -> None:
             f"only_mutate={target.module}\n"
             "pytest_add_cli_args_test_selection=\n" + "".join(f"    {t}\n" for t in target.tests))
         env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        deadline = time.monotonic() + TIMEOUT
         try:
             subprocess.run([str(MUTMUT), "run", *target.patterns], cwd=work, env=env, timeout=TIMEOUT,
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -71,6 +86,11 @@ def run(target: Target) -> None:
         statuses = dict(re.findall(r"^\s*(\S+): (\S.*)$", listing, flags=re.M))
         counted = {name: status for name, status in statuses.items()
                    if not target.patterns or any(fnmatch.fnmatch(name, p) for p in target.patterns)}
+        if target.fresh and fresh_status(work, env, "", target.tests, deadline) != "survived":
+            print(f"{target.name}: the tests fail in a fresh process without a mutant; no mutant rerun")
+        elif target.fresh:
+            for name in sorted(n for n, status in counted.items() if status != "killed"):
+                counted[name] = fresh_status(work, env, name, target.tests, deadline)
         killed = sum(1 for s in counted.values() if s == "killed")
         survived = sorted(name for name, s in counted.items() if s == "survived")
         other = len(counted) - killed - len(survived)
@@ -82,6 +102,20 @@ def run(target: Target) -> None:
                                   capture_output=True, text=True).stdout
             changed = [line for line in diff.splitlines() if line[:1] in "+-" and line[:3] not in ("+++", "---")]
             print(f"  {name.split('.')[-1]}: " + " -> ".join(line[1:].strip() for line in changed))
+
+
+def fresh_status(work: Path, env: dict[str, str], mutant: str, tests: tuple[str, ...], deadline: float) -> str:
+    """Runs ``tests`` against ``mutant`` in a new process, switched on before any import: its status."""
+    left = deadline - time.monotonic()
+    if left <= 0:
+        return "not checked"
+    try:
+        done = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+                              cwd=work / "mutants", env={**env, "MUTANT_UNDER_TEST": mutant},
+                              timeout=min(left, 300), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        return "timeout"
+    return "survived" if done.returncode == 0 else "killed"  # a mutant that breaks the import is killed too
 
 
 def main(argv: list[str]) -> int:
