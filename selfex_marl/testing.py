@@ -257,6 +257,8 @@ class _Delayed:
 
 
 class _DelayedLink:
+    """An agent's link whose commands arrive late (its replies do not)."""
+
     def __init__(self, link: Any, delay: Any) -> None:
         self.commands, self.replies = _Delayed(link.commands, delay), link.replies
 

@@ -61,3 +61,28 @@ def test_a_payload_too_long_for_the_header_is_refused():
 
     with pytest.raises(FrameError, match="does not fit a 4-byte length"):
         encode_payload(Huge())
+
+
+def test_a_frame_of_exactly_max_size_is_read_one_byte_more_is_refused():
+    assert FrameDecoder(max_size=4).feed(encode_payload(b"abcd")) == [b"abcd"]
+    decoder = FrameDecoder(max_size=4)
+    assert decoder.feed(encode_payload(b"abcde")) == [] and "declares 5 bytes, more than max_size=4" in decoder.error
+
+
+class _Sized:
+    """Stands for a payload of ``size`` bytes without holding them (4 GiB would not fit a test)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __radd__(self, header: bytes) -> bytes:
+        return header
+
+
+def test_the_longest_payload_a_4_byte_length_holds_is_framed_one_more_byte_is_refused():
+    assert encode_payload(_Sized(0xFFFFFFFF)) == b"\xff\xff\xff\xff"  # type: ignore[arg-type]
+    with pytest.raises(FrameError, match="a 4294967296-byte payload does not fit a 4-byte length"):
+        encode_payload(_Sized(1 << 32))  # type: ignore[arg-type]
