@@ -624,7 +624,7 @@ def test_beta_creates_the_flipped_antibody_and_resets() -> None:
     assert (rep.origin[4], rep.origin[5]) == (ORIGIN_ALPHA, ORIGIN_BETA)
     assert report.new_actions[1] == tuple(map(tuple, eq.beta_action(old.actions[parent]).tolist()))
     # reset: c back to 0.5, every affinity zero, the β antibody selected
-    assert a.selected == 5 and a.mutation_counts == (1, 1) and not a.concentrations_updated
+    assert a.selected == 5 and a.mutation_counts == (1, 1) and a.concentrations_updated is False
     np.testing.assert_array_equal(a.concentrations, np.full(6, 0.5))
     np.testing.assert_array_equal(a.affinities(), np.zeros((6, 6)))
     np.testing.assert_array_equal(a.affinities_towards("unit_1"), np.zeros((6, 4)))
@@ -960,3 +960,17 @@ def test_beta_fires_when_the_draw_is_below_p_beta_only(draw: float, beta: bool) 
     node._rng = _Draw(draw)  # type: ignore[assignment]  # the β draw is the only one left
     report = node.adapt(IDENTITY)
     assert node.p_beta == 0.5 and report.alpha and report.beta is beta
+
+
+def test_an_alpha_antibody_starts_its_running_mean_from_one_value() -> None:
+    node = exact_tie_node(mutation=True, tie_tolerance=0.0, expected_update="running_mean")
+    report = node.adapt(IDENTITY)
+    assert report.new_ids == (3,) and node.selected == 3 and node.expected_distances[3] == 0.25  # the tied's mean
+    node.evaluate(0.75)
+    assert node.expected_distances[3] == 0.5  # (0.25 · 1 + 0.75) / 2: ΔS_exp counts as one observation
+
+
+def test_a_new_node_has_no_feedback_and_no_p_beta_yet() -> None:
+    node = Lymphnode("unit_0", random_repertoire(np.random.default_rng(0), 2), ALONE,
+                     SelfExConfig(n_antibodies=2, antibodies_per_pattern=1), np.random.default_rng(0))
+    assert node.feedback is None and node.p_beta is None
