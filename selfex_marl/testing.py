@@ -68,7 +68,6 @@ _WALK_LIMIT = 500_000
 _ATOMS = (str, bytes, int, float, complex, bool, type(None), range, slice, enum.Enum)
 _OUTSIDE = frozenset(sys.stdlib_module_names) | {"builtins", "numpy", "mujoco"}
 """Top-level packages whose classes' attributes the walk does not follow."""
-CHECKS = ("references", "traffic", "round trip", "determinism", "jitter", "tcp")
 JITTER_CAUSE = ("This usually means a timing channel (an agent times the stalls of another), or state shared "
                 "outside messages that one agent reads before or after another writes it")
 SHARED_STATE = ("This usually means state shared outside messages, which one process per unit does not share: "
@@ -79,7 +78,8 @@ class DecentralisationError(AssertionError):
     """A controller broke a rule of :func:`check_decentralised`.
 
     Attributes:
-        check: which check failed (``"run"``, or one of :data:`CHECKS`).
+        check: which check failed (``"run"``, ``"references"``, ``"traffic"``, ``"round trip"``,
+            ``"determinism"``, ``"jitter"`` or ``"tcp"``).
     """
 
     def __init__(self, check: str, message: str) -> None:
