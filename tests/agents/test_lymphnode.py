@@ -624,7 +624,7 @@ def test_beta_creates_the_flipped_antibody_and_resets() -> None:
     assert (rep.origin[4], rep.origin[5]) == (ORIGIN_ALPHA, ORIGIN_BETA)
     assert report.new_actions[1] == tuple(map(tuple, eq.beta_action(old.actions[parent]).tolist()))
     # reset: c back to 0.5, every affinity zero, the β antibody selected
-    assert a.selected == 5 and a.mutation_counts == (1, 1) and not a.concentrations_updated
+    assert a.selected == 5 and a.mutation_counts == (1, 1) and a.concentrations_updated is False
     np.testing.assert_array_equal(a.concentrations, np.full(6, 0.5))
     np.testing.assert_array_equal(a.affinities(), np.zeros((6, 6)))
     np.testing.assert_array_equal(a.affinities_towards("unit_1"), np.zeros((6, 4)))
@@ -928,3 +928,49 @@ def test_a_shrinking_neighbour_and_amounts_for_another_interval_are_named() -> N
     fewer = Stimulation("unit_1", "unit_0", 1, "signal", antibody=0, delta=0.1, antibody_count=2)
     with pytest.raises(MessageError, match="^unit_0: unit_1 announced 2 antibodies, fewer than before$"):
         nodes[0].receive_signals([fewer])
+
+
+def test_one_pair_event_counts_the_selected_with_every_other_antibody_never_with_itself() -> None:
+    node = exact_tie_node(mutation=False)  # one evaluate, x = 0 of 3 antibodies
+    # T[x, y] = T[y, x] = 1 for y = 1, 2; T[0, 0] stays 0 (the diagonal is not a pair), as does T[1, 2]
+    np.testing.assert_array_equal(node._pair_count, [[0, 1, 1], [1, 0, 0], [1, 0, 0]])
+
+
+def test_stimulus_ties_are_judged_relative_to_the_top() -> None:
+    # A_init = 40 (see the saturated test): A_1 = 40.8125; EnC_2 = 1.004 lowers A_2 by 1 − 1/1.002 ≈ 9.98e-4.
+    # Relative bound 40.8125 · (1 − 1e-4) = 40.8084 ties A_2 (40.8115); an absolute one, 40.8124, would not
+    node = exact_tie_node(mutation=True, initial_stimulus=40.0, second_energy=1.004, tie_on="stimulus")
+    report = node.adapt(IDENTITY)
+    assert report.alpha and report.alpha_parents == (1, 2)
+
+
+class _Draw:
+    """A generator whose every ``random()`` is ``value``: the β draw at the bound."""
+
+    def __init__(self, value: float) -> None:
+        self.value = value
+
+    def random(self) -> float:
+        return self.value
+
+
+@pytest.mark.parametrize(("draw", "beta"), [(0.5, False), (math.nextafter(0.5, 0.0), True)])
+def test_beta_fires_when_the_draw_is_below_p_beta_only(draw: float, beta: bool) -> None:
+    node = exact_tie_node(mutation=True, tie_tolerance=0.0, k_a=2.0)  # α adds the 4th: P_β = (4 − 3)/2 = 0.5
+    node._rng = _Draw(draw)  # type: ignore[assignment]  # the β draw is the only one left
+    report = node.adapt(IDENTITY)
+    assert node.p_beta == 0.5 and report.alpha and report.beta is beta
+
+
+def test_an_alpha_antibody_starts_its_running_mean_from_one_value() -> None:
+    node = exact_tie_node(mutation=True, tie_tolerance=0.0, expected_update="running_mean")
+    report = node.adapt(IDENTITY)
+    assert report.new_ids == (3,) and node.selected == 3 and node.expected_distances[3] == 0.25  # the tied's mean
+    node.evaluate(0.75)
+    assert node.expected_distances[3] == 0.5  # (0.25 · 1 + 0.75) / 2: ΔS_exp counts as one observation
+
+
+def test_a_new_node_has_no_feedback_and_no_p_beta_yet() -> None:
+    node = Lymphnode("unit_0", random_repertoire(np.random.default_rng(0), 2), ALONE,
+                     SelfExConfig(n_antibodies=2, antibodies_per_pattern=1), np.random.default_rng(0))
+    assert node.feedback is None and node.p_beta is None
