@@ -2,21 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 from importlib import metadata
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from tests.conftest import ROOT, _lockcheck
+
 
 
 @pytest.fixture(scope="module")
 def lockcheck():
-    spec = importlib.util.spec_from_file_location("lockcheck", ROOT / "scripts" / "lockcheck.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return _lockcheck()
 
 
 def test_pins_read_every_locked_package(lockcheck):

@@ -17,10 +17,10 @@ from hypothesis import strategies as st
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli import main
+from tests.cli.conftest import refused
 from selfex_marl.cli import walls as walls_cli
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.experiments import search, upper_bound
-from selfex_marl.runtime import pre_experiment
 from selfex_marl.experiments.calibration import run_study
 from selfex_marl.runtime.pre_experiment import PreExperimentConfig, cache_key, run_pre_experiment
 from selfex_marl.runtime import executor as executors
@@ -33,20 +33,6 @@ JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_
 """Any JSON value (and NaN, which Python's json reads and writes)."""
 
 
-@pytest.fixture
-def no_pre_experiment(monkeypatch):
-    """Fails the test if the pre-experiment's patterns start running."""
-    def refuse(*args, **kwargs):
-        raise AssertionError("the pre-experiment ran before the refusal")
-    monkeypatch.setattr(pre_experiment, "record_patterns", refuse)
-
-
-def refused(capsys, *argv: str) -> str:
-    """Runs ``selfex argv`` in-process; returns its error line, asserting exit 2 and no traceback."""
-    assert main(list(argv)) == 2
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    return err.strip().splitlines()[-1]
 
 
 def search_argv(out: Path, *extra: str) -> list[str]:

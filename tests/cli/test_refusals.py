@@ -11,9 +11,8 @@ import pytest
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli.storage import open_storage
-from selfex_marl.cli import main
+from tests.cli.conftest import refused
 from selfex_marl.config import CreatureConfig
-from selfex_marl.runtime import pre_experiment
 from selfex_marl.runtime.pre_experiment import (
     PhysicsBlowUp,
     PreExperimentConfig,
@@ -23,20 +22,6 @@ from selfex_marl.runtime.pre_experiment import (
 SMALL = ("--physics", "n_units=3")
 
 
-@pytest.fixture
-def no_pre_experiment(monkeypatch):
-    """Fails the test if the pre-experiment's patterns start running."""
-    def refuse(*args, **kwargs):
-        raise AssertionError("the pre-experiment ran before the refusal")
-    monkeypatch.setattr(pre_experiment, "record_patterns", refuse)
-
-
-def refused(capsys, *argv: str) -> str:
-    """Runs ``selfex argv`` in-process; returns its error line, asserting exit 2 and no traceback."""
-    assert main(list(argv)) == 2
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    return err.strip().splitlines()[-1]
 
 
 @pytest.mark.parametrize("second", ["--messages", "--rrd"])
