@@ -23,13 +23,10 @@ from selfex_marl.experiments.calibration import (
     DEFAULT_CONDITIONS,
     DEFAULT_STORAGE,
     DEFAULT_STUDY_NAME,
-    best_report,
     evaluate,
-    format_evaluation,
-    format_report,
     run_study,
-    tau_text,
 )
+from selfex_marl.experiments.calibration_report import best_report, format_evaluation, format_report, tau_text
 from selfex_marl.runtime.io import ensure_writable, write_result
 
 

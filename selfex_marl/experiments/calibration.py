@@ -418,31 +418,6 @@ def run_study(
     return study
 
 
-def best_report(study: optuna.Study) -> dict[str, Any]:
-    """Returns the best finite trial's constants and summary (:func:`summarise`), as plain data.
-
-    Raises:
-        ValueError: the study has no completed trial without a physics blow-up.
-    """
-    good = [
-        t for t in study.trials
-        if t.state == optuna.trial.TrialState.COMPLETE and "summary" in t.user_attrs
-    ]
-    if not good:
-        raise ValueError(f"study {study.study_name!r} has no completed trial without a physics error")
-    best = min(good, key=lambda t: (t.value, t.number))
-    blown = sum(1 for t in study.trials if "physics_error" in t.user_attrs)
-    return {
-        "study_name": study.study_name,
-        "trials": sum(1 for t in study.trials if t.state.is_finished()),
-        "physics_errors": blown,
-        "settings": study.user_attrs.get("settings"),
-        "best_trial": best.number,
-        "params": dict(best.params),
-        **best.user_attrs["summary"],
-    }
-
-
 def evaluate(
     config: CreatureConfig, intervals: int, conditions: int, seed: int = 0, sensitivity: float | None = None,
     vary: Sequence[str] | None = None, executor: Executor | None = None,
@@ -484,74 +459,3 @@ def evaluate(
             for name, value in params.items() if not vary or name in vary
         }
     return report
-
-
-def physics_flags(params: Mapping[str, float]) -> str:
-    """Returns the ``--physics FIELD=VALUE`` flags that set ``params``."""
-    return " ".join(f"--physics {name}={value!r}" for name, value in params.items())
-
-
-def reproduce_command(report: Mapping[str, Any]) -> str:
-    """The ``selfex calibrate --evaluate`` command line that scores the best trial again.
-
-    It sets the searched constants, every fixed config field the study ran with that
-    differs from the defaults, and the study's intervals, starts and seed: all a score
-    depends on.
-    """
-    settings = report.get("settings") or {}
-    defaults = asdict(CreatureConfig())
-    fixed = {k: v for k, v in settings.get("config", {}).items() if defaults.get(k) != v}
-    flags = physics_flags({**fixed, **report["params"]})
-    tail = " ".join(f"--{name} {settings[name]}" for name in ("intervals", "conditions", "seed") if name in settings)
-    return " ".join(part for part in ("selfex", flags, "calibrate --evaluate", tail) if part)
-
-
-def tau_text(value: float | None) -> str:
-    """Kendall τ as text: signed, two decimals, or "undefined"."""
-    return "undefined" if value is None else f"{value:+.2f}"
-
-
-def format_summary(report: Mapping[str, Any]) -> list[str]:
-    """The per-pattern table and the ranking of a :func:`summarise`-like report."""
-    lines = [
-        "| MP | avgΔS (mean) | min-max over starts | paper | rel. error | log error |",
-        "|---|---:|---:|---:|---:|---:|",
-    ]
-    for name, row in report["patterns"].items():
-        lines.append(
-            f"| {name} | {row['mean']:.3f} | {row['min']:.3f}-{row['max']:.3f} | {row['target']:.2f} "
-            f"| {row['relative_error']:+.1%} | {row['log_error']:.2f} |"
-        )
-    order = sorted(report["patterns"], key=lambda n: -report["patterns"][n]["mean"])
-    lines += ["", f"ranking: {' > '.join(order)}; Kendall τ against Table 2 {tau_text(report['kendall_tau'])}",
-              f"error (mean squared log ratio over patterns and starts): {report['error']:.4f}"]
-    return lines
-
-
-def format_report(report: Mapping[str, Any]) -> str:
-    """Formats :func:`best_report` for the terminal."""
-    lines = [
-        f"study {report['study_name']!r}: {report['trials']} trials "
-        f"({report['physics_errors']} physics errors); best is trial {report['best_trial']}",
-        "",
-        "best constants:",
-    ]
-    lines += [f"  {name} = {value!r}" for name, value in report["params"].items()]
-    lines += ["", *format_summary(report)]
-    lines += ["", "reproduce with:", f"  {reproduce_command(report)}"]
-    return "\n".join(lines)
-
-
-def format_evaluation(report: Mapping[str, Any]) -> str:
-    """Formats :func:`evaluate` for the terminal."""
-    lines = [f"constants: {physics_flags(report['params'])}", "", *format_summary(report)]
-    if "sensitivity" in report:
-        step = report["sensitivity_step"]
-        names = list(report["patterns"])
-        lines += ["", f"avgΔS with one constant at ×(1 ∓ {step:g}):", "",
-                  "| constant | " + " | ".join(names) + " | τ |", "|---|" + "---:|" * (len(names) + 1)]
-        for field_name, sides in report["sensitivity"].items():
-            for sign, summary in sides.items():
-                cells = " | ".join(f"{summary['patterns'][n]['mean']:.3f}" for n in names)
-                lines.append(f"| {field_name} {sign}{step:.0%} | {cells} | {tau_text(summary['kendall_tau'])} |")
-    return "\n".join(lines)

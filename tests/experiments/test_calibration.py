@@ -15,18 +15,17 @@ import pytest
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.starts import CUBE_YAW_JITTER, SHIFT_JITTER, YAW_JITTER
-from selfex_marl.experiments import calibration
+from selfex_marl.experiments import calibration, calibration_report
 from selfex_marl.experiments.calibration import (
     PAPER_TARGETS,
     PHYSICS_ERROR_PENALTY,
     SEARCH_SPACE,
     CalibrationPhysicsError,
     calibration_error,
-    physics_flags,
-    reproduce_command,
     relative_errors,
     run_study,
 )
+from selfex_marl.experiments.calibration_report import physics_flags, reproduce_command
 from selfex_marl.experiments.paper import TABLE_2
 from selfex_marl.patterns import PATTERN_NAMES
 
@@ -146,7 +145,7 @@ def test_a_physics_blow_up_is_a_penalty_not_a_crash(monkeypatch):
     assert [t.value for t in study.trials] == [PHYSICS_ERROR_PENALTY] * 2
     assert "Type5" in study.trials[0].user_attrs["physics_error"]
     with pytest.raises(ValueError, match="no completed trial"):
-        calibration.best_report(study)
+        calibration_report.best_report(study)
 
 
 def test_resuming_with_other_settings_is_refused(monkeypatch, tmp_path):
@@ -167,7 +166,7 @@ def test_run_study_on_the_real_physics_resumes(tmp_path):
     assert len(study.trials) == 2
     study = run_study(1, storage=storage, study_name="toy", intervals=2, seed=0)
     assert len(study.trials) == 3
-    report = calibration.best_report(study)
+    report = calibration_report.best_report(study)
     assert set(report["patterns"]) == set(PATTERN_NAMES)
     per_condition = report["per_condition"]
     assert len(per_condition) == calibration.DEFAULT_CONDITIONS
@@ -278,7 +277,7 @@ def test_evaluate_reports_the_sensitivity_of_each_constant(monkeypatch):
     assert report["patterns"]["Type1"]["mean"] == pytest.approx(fake)
     up = report["sensitivity"]["force_scale"]["+"]["patterns"]["Type1"]["mean"]
     assert up == pytest.approx(fake * 1.05)  # the stand-in is proportional to the force
-    assert "force_scale +5%" in calibration.format_evaluation(report)
+    assert "force_scale +5%" in calibration_report.format_evaluation(report)
     with pytest.raises(ValueError, match="sensitivity"):
         calibration.evaluate(base, intervals=3, conditions=1, sensitivity=1.5)
 
