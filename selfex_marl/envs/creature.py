@@ -300,9 +300,19 @@ class CreatureEnv(ParallelEnv):
     # -- helpers ----------------------------------------------------------------------
 
     @property
+    def steps(self) -> int:
+        """Steps (clock phases) run since the last reset: the one step counter."""
+        return self._step_count
+
+    @property
     def interval(self) -> int:
         """Index of the interval the next step belongs to."""
         return self._step_count // 2
+
+    @property
+    def phase(self) -> int:
+        """The phase of the next step: 0 (P) or 1 (N)."""
+        return self._step_count % 2
 
     @property
     def clock(self) -> float:

@@ -86,15 +86,13 @@ class EpisodeRunner:
             result.positions.append(env.unit_positions())
             for observer in self.observers:
                 observer.on_reset(env)
-            step = 0
             while env.agents:
-                interval = step // 2
-                if step % 2 == 0:
+                interval = env.interval  # the env counts the steps; the runner reads it
+                if env.phase == 0:
                     await self._begin_interval(interval)
                 replies = await self._ask({a: Observe(observations[a]) for a in env.agents}, interval)
                 actions = {a: replies[a].force if a in replies else _PASSIVE_FORCE.copy() for a in env.agents}
                 observations, _, _, _, infos = env.step(actions)
-                step += 1
                 result.positions.append(env.unit_positions())
                 result.metrics.add_step(infos)
                 for observer in self.observers:

@@ -326,7 +326,7 @@ class RunRecorder(EpisodeObserver):
     def on_step(self, env: CreatureEnv, infos: dict[str, dict[str, Any]]) -> None:
         """Buffers the step's pose, per-unit energy, wall contacts and perturbations."""
         start_time, start_phase = self._time, self._phase
-        self._time, self._phase = float(env.data.time), self._phase + 1
+        self._time, self._phase = float(env.data.time), env.steps  # the env's step counter, not one of ours
         first = next(iter(infos.values()))
         self._interval = interval = int(first["interval"])
         if "physics_error" in first:  # the state is not to be trusted: log why and nothing else
