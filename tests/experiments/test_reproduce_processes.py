@@ -25,12 +25,20 @@ def _start(tmp_path) -> tuple[subprocess.Popen, list[psutil.Process]]:
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         children = psutil.Process(process.pid).children(recursive=True)
-        workers = [c for c in children if "spawn_main" in " ".join(c.cmdline())]
+        workers = [c for c in children if "spawn_main" in _command_line(c)]
         if len(workers) >= 2:
             return process, children
         time.sleep(0.1)
     process.kill()
     pytest.fail("the workers did not start")
+
+
+def _command_line(process: psutil.Process) -> str:
+    """Its command line, or "" for one already gone or a zombie (a short-lived child such as ``git``)."""
+    try:
+        return " ".join(process.cmdline())
+    except psutil.Error:
+        return ""
 
 
 def _all_gone(processes: list[psutil.Process], timeout: float) -> list[psutil.Process]:
