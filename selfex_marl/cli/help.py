@@ -44,6 +44,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reproduce": ("reproduce", "the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)"),
     "search": ("search", "multi-objective search of SelfEx's constants and readings, checked on held-out seeds"),
     "upper-bound": ("upper_bound", "offline CMA-ES search of the best fixed mix of Table 1's pieces, EnC_tot <= 10"),
+    "train": ("train", "train the learned modular controller (one network per cube, talking to its neighbours) by CMA-ES"),
     "walls": ("walls", "obstacle avoidance over seeds: SelfEx (default and best config) beside each pattern"),
 }
 """Each sub-command: its module under ``selfex_marl.cli`` (imported only when it runs, or for its

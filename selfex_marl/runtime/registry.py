@@ -3,8 +3,9 @@
 :func:`resolve_controller` turns what a user typed (``selfex run --controller NAME``) into
 a factory of the public API (:mod:`selfex_marl.agents.controller`), in this order:
 
-1. a built-in: ``selfex``, a Table 1 pattern ``Type1`` .. ``Type5``, or ``open-loop``
-   (given per-unit forces, ``config["forces"]``);
+1. a built-in: ``selfex``, a Table 1 pattern ``Type1`` .. ``Type5``, ``open-loop``
+   (given per-unit forces, ``config["forces"]``), or ``learned`` (a shared network per
+   cube, :mod:`selfex_marl.runtime.learned`);
 2. an entry point of an installed package in the group ``selfex_marl.controllers``
    (``[project.entry-points."selfex_marl.controllers"] NAME = "package.module:make_agents"``);
 3. ``package.module:factory``: a factory importable from ``sys.path``, unpackaged.
@@ -25,12 +26,14 @@ from selfex_marl.agents.controller import ControllerFactory
 from selfex_marl.agents.unit_agents import OPEN_LOOP, PatternFactory, make_open_loop_agents
 from selfex_marl.config import CreatureConfig
 from selfex_marl.patterns import PATTERN_NAMES
+from selfex_marl.runtime.learned import LearnedController
 from selfex_marl.runtime.selfex import SelfExController
 
 ENTRY_POINT_GROUP = "selfex_marl.controllers"
 """The entry point group a package registers its controllers in."""
 BUILTIN: dict[str, ControllerFactory] = {
     "selfex": SelfExController(), **{p: PatternFactory(p) for p in PATTERN_NAMES}, OPEN_LOOP: make_open_loop_agents,
+    "learned": LearnedController(),
 }
 """The controllers of this package, by name."""
 
