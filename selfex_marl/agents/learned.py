@@ -223,6 +223,8 @@ def make_learned_agents(agent_ids: Sequence[str], topology: ChainTopology, seed:
     """
     if "weights" not in config:
         raise ValueError("the learned controller needs a policy: config 'policy' (a file) or 'weights'")
-    policy = Policy.from_flat(config["weights"], int(config["hidden"]), int(config["width"]))
-    kind = LearnedAgent if policy.width else SilentLearnedAgent
-    return {a: kind(a, topology, policy, bool(config.get("mute", False))) for a in agent_ids}
+    hidden, width = int(config["hidden"]), int(config["width"])
+    kind = LearnedAgent if width else SilentLearnedAgent
+    # each cube its own copy of the weights: no state shared between agents
+    return {a: kind(a, topology, Policy.from_flat(config["weights"], hidden, width), bool(config.get("mute", False)))
+            for a in agent_ids}
