@@ -22,17 +22,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         subparsers, "train",
         description=learned.__doc__,
         examples=["selfex train --method cma --out out/learned --generations 40 --workers 2",
-                  "selfex train --method cma --out out/learned-silent --width 0 --generations 40 --workers 2",
-                  "selfex run --controller learned --controller-config '{\"policy\": \"out/learned/policy.npz\"}'"],
+                  "selfex train --method cma --out out/learned-silent --width 0 --generations 40 --workers 2"],
     )
     parser.add_argument("--method", choices=METHODS, default="cma", help="how the shared weights are searched")
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder: policy.npz, training.json, checkpoint.pkl (resumed from)")
     parser.add_argument("--generations", type=positive_int, default=40, help="CMA-ES generations in all")
-    parser.add_argument("--popsize", type=positive_int, default=12, help="candidates per generation")
+    parser.add_argument("--popsize", type=positive_int, default=10, help="candidates per generation")
     parser.add_argument("--episodes", type=positive_int, default=2, help="episodes per candidate (jittered starts)")
-    parser.add_argument("--intervals", type=positive_int, default=30, help="intervals per episode")
-    parser.add_argument("--hidden", type=positive_int, default=8, help="hidden tanh units of the network")
+    parser.add_argument("--intervals", type=positive_int, default=20, help="intervals per episode")
+    parser.add_argument("--hidden", type=positive_int, default=4, help="hidden tanh units of the network")
     parser.add_argument("--width", type=int, default=4, help="floats per message (0: a policy that never talks)")
     parser.add_argument("--sigma", type=float, default=0.15, help="CMA-ES's initial step size")
     parser.add_argument("--start-noise", type=float, default=1.0, help="the starts' jitter (reset_noise_scale)")

@@ -59,11 +59,11 @@ OBJECTIVES = ("net_travel", "avg_delta_s")
 class TrainSettings:
     """What ``selfex train --method cma`` was asked for (the checkpoint must match it to resume)."""
 
-    hidden: int = 8
+    hidden: int = 4
     width: int = 4
-    popsize: int = 12
+    popsize: int = 10
     episodes: int = 2
-    intervals: int = 30
+    intervals: int = 20
     sigma: float = 0.15
     seed: int = 0
     start_noise: float = 1.0
