@@ -114,12 +114,13 @@ def main(argv: list[str] | None = None) -> int:
     base = replace(CreatureConfig(), max_intervals=args.intervals, reset_noise_scale=args.start_noise)
     rows = plan(args.policy, args.silent, lengths)
     prepared = {}
-    for label, n, controller, options in rows:  # SelfEx's pre-experiment, once per length, here
-        if controller == "selfex" and n not in prepared:
-            prepared[n] = resolve_controller("selfex").prepare(replace(base, n_units=n), {})
+    cached = {c for _, _, c, _ in rows if resolve_controller(c).takes("cache_dir")}  # SelfEx: its pre-experiment
+    for label, n, controller, options in rows:  # prepared once per length, here, not in every worker
+        if controller in cached and (controller, n) not in prepared:
+            prepared[controller, n] = resolve_controller(controller).prepare(replace(base, n_units=n), options)
     start = time.monotonic()
     with make_executor(args.workers) as executor:
-        futures = [[executor.submit(measure_run, c, prepared.get(n, o) if c == "selfex" else o,
+        futures = [[executor.submit(measure_run, c, prepared.get((c, n), o),
                                     replace(base, n_units=n), seed) for seed in range(args.seeds)]
                    for label, n, c, o in rows]
         bar = tqdm(total=len(rows) * args.seeds, desc="compare", unit="run", file=sys.stderr)
