@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import sqlite3
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,15 @@ from selfex_marl.runtime.io import sidecar
 from tests.conftest import ROOT, TEST_LOCK, _lockcheck
 
 FOLDERS = (ROOT / "docs" / "results", ROOT / "docs" / "demo")
-FILES = sorted(p for folder in FOLDERS for p in folder.rglob("*") if p.is_file() and p.name != "README.md"
+def _committed(folder: Path) -> list[Path]:
+    """The files git tracks under ``folder`` (every file there outside a git checkout)."""
+    listed = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-z", "--", str(folder)], capture_output=True)
+    if listed.returncode:
+        return [p for p in folder.rglob("*") if p.is_file()]
+    return [ROOT / name for name in listed.stdout.decode().split("\0") if name]
+
+
+FILES = sorted(p for folder in FOLDERS for p in _committed(folder) if p.name != "README.md"
                and not p.name.endswith(".provenance.json"))
 LOCKED = {name: _lockcheck().pins(TEST_LOCK)[name] for name in NUMERIC_PACKAGES}
 
