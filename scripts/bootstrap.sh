@@ -15,13 +15,9 @@ _selfex_as_locked() {
     local built
     [ -x "$VENV/bin/python" ] && built="$(cat "$VENV/.selfex-lock" 2>/dev/null)" && [ -f "$ROOT/requirements/$built.txt" ] \
         || return 1
+    # one interpreter start: the versions, the lock asked for, and this checkout installed editable
     "$VENV/bin/python" "$ROOT/scripts/lockcheck.py" "$ROOT/requirements/$built.txt" \
-        --covers "$ROOT/requirements/$LOCK.txt" || return 1
-    "$VENV/bin/python" "$ROOT/scripts/lockcheck.py" "$ROOT/requirements/$built.txt" ${LOCK_EXTRA:+--allow-extra} >&2 \
-        || return 1
-    # the project itself: installed editable from this checkout
-    "$VENV/bin/python" -c 'import selfex_marl, sys; sys.exit(not selfex_marl.__file__.startswith(sys.argv[1]))' \
-        "$ROOT/" 2>/dev/null
+        --covers "$ROOT/requirements/$LOCK.txt" --project "$ROOT" ${LOCK_EXTRA:+--allow-extra} >&2
 }
 if ! _selfex_as_locked; then
     echo "bootstrap: building $VENV from requirements/$LOCK.txt (the first time: a few minutes)" >&2

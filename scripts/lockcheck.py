@@ -2,7 +2,8 @@
 
     python scripts/lockcheck.py requirements/test.txt      # exit 0: as locked; 1: prints what differs
     python scripts/lockcheck.py LOCK.txt --allow-extra    # packages the lock does not name are fine
-    python scripts/lockcheck.py BUILT.txt --covers WANTED.txt   # exit 0: BUILT pins all of WANTED's
+    python scripts/lockcheck.py BUILT.txt --covers WANTED.txt --project .   # and BUILT pins all of WANTED's,
+                                                          # and the package is this checkout's
 
 ``scripts/bootstrap.sh`` runs it before every command and rebuilds ``.venv`` from the lock
 when it fails; ``tests/conftest.py`` and ``selfex_marl``'s provenance use :func:`drift` too.
@@ -10,6 +11,8 @@ when it fails; ``tests/conftest.py`` and ``selfex_marl``'s provenance use :func:
 
 from __future__ import annotations
 
+import argparse
+import importlib.util
 import re
 import sys
 from importlib import metadata
@@ -60,10 +63,27 @@ def covers(built: str | Path, wanted: str | Path) -> bool:
     return all(have.get(name) == version for name, version in pins(wanted).items())
 
 
-if __name__ == "__main__":
-    if len(sys.argv) == 4 and sys.argv[2] == "--covers":
-        sys.exit(0 if covers(sys.argv[1], sys.argv[3]) else 1)
-    differences = drift(sys.argv[1], exact="--allow-extra" not in sys.argv[2:])
-    for line in differences:
+def main(argv: list[str]) -> int:
+    """Prints every reason the running interpreter is not as ``LOCK`` built it; 1 if there is one."""
+    parser = argparse.ArgumentParser(description="Compares what is installed with a lock file.")
+    parser.add_argument("lock", type=Path, help="the lock the environment was built from")
+    parser.add_argument("--covers", type=Path, metavar="WANTED", help="also require LOCK to hold every pin of WANTED")
+    parser.add_argument("--allow-extra", action="store_true", help="packages the lock does not name are fine")
+    parser.add_argument("--project", type=Path, metavar="DIR",
+                        help="also require selfex_marl to be imported from DIR (the checkout, installed editable)")
+    args = parser.parse_args(argv)
+    reasons = drift(args.lock, exact=not args.allow_extra)
+    if args.covers is not None and not covers(args.lock, args.covers):
+        reasons.append(f"{args.lock.name} does not hold every pin of {args.covers.name}")
+    if args.project is not None:
+        spec = importlib.util.find_spec("selfex_marl")
+        origin = Path(spec.origin).resolve() if spec and spec.origin else None
+        if origin is None or not origin.is_relative_to(args.project.resolve()):
+            reasons.append(f"selfex_marl is not installed from {args.project} (found: {origin})")
+    for line in reasons:
         print(line)
-    sys.exit(1 if differences else 0)
+    return 1 if reasons else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -36,3 +36,12 @@ def test_drift_names_a_moved_a_missing_and_an_extra_package(lockcheck, tmp_path)
     assert any(line.startswith("pettingzoo ") and "not in the lock" in line for line in lines)
     assert not any(line.startswith("numpy") for line in lines)
     assert not any("not in the lock" in line for line in lockcheck.drift(lock, exact=False))
+
+
+def test_one_call_checks_the_versions_the_lock_asked_for_and_the_checkout(lockcheck, tmp_path, capsys):
+    test_lock, run_lock = ROOT / "requirements" / "test.txt", ROOT / "requirements" / "run.txt"
+    assert lockcheck.main([str(test_lock), "--covers", str(run_lock), "--project", str(ROOT)]) == 0
+    assert lockcheck.main([str(test_lock), "--covers", str(run_lock), "--project", str(tmp_path)]) == 1
+    assert "selfex_marl is not installed from" in capsys.readouterr().out
+    assert lockcheck.main([str(run_lock), "--covers", str(test_lock), "--allow-extra"]) == 1
+    assert "run.txt does not hold every pin of test.txt" in capsys.readouterr().out
