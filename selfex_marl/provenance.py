@@ -45,6 +45,7 @@ def versions() -> dict[str, str]:
     return {name: _version(name) for name in NUMERIC_PACKAGES}
 
 
+@functools.cache  # what is installed does not change while a process runs; keys ask it for every run
 def _version(name: str) -> str:
     try:
         return metadata.version(name)
