@@ -44,7 +44,7 @@ from selfex_marl.runtime.io import code_digest, ensure_writable, write_bytes
 CACHE_ENV = "SELFEX_CACHE_DIR"
 CODE_PATHS = (
     "config.py", "patterns.py", "observation.py", "envs", "agents/antibody.py", "agents/seeding.py",
-    "agents/equations.py", "agents/repertoire_store.py", "runtime/pre_experiment.py",
+    "agents/equations.py", "agents/repertoire_store.py", "runtime/pattern_play.py", "runtime/pre_experiment.py",
 )
 """The sources the repertoires come from: their digest is part of the cache key."""
 
