@@ -9,7 +9,7 @@ A file may also hold a ``"key"`` (what the repertoires were made from), which
 :func:`load_checked` compares, with every array, before trusting the file, and each
 unit's mean ΔS per pattern, perturbed and not (``"mean_perturbed"``,
 ``"mean_unperturbed"``, for ``SelfExConfig.expected_seeding``; :func:`load_pattern_means`),
-and what made it (``"provenance"``, a JSON text; :func:`load_provenance`).
+and what made it (``"provenance"``, the JSON text of :func:`selfex_marl.provenance.provenance`).
 """
 
 from __future__ import annotations
@@ -106,9 +106,3 @@ def load_pattern_means(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """The per-pattern mean ΔS :func:`encode` stored: kind -> (n_units, n_patterns); empty if none."""
     with np.load(path, allow_pickle=False) as data:
         return {kind: data[f"mean_{kind}"] for kind in MEAN_KINDS if f"mean_{kind}" in data.files}
-
-
-def load_provenance(path: str | os.PathLike) -> dict | None:
-    """What made the file (:func:`encode`'s ``provenance``), or None if it holds none."""
-    with np.load(path, allow_pickle=False) as data:
-        return json.loads(str(data["provenance"])) if "provenance" in data.files else None
