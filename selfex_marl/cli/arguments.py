@@ -134,6 +134,28 @@ def controller_options(controller: Controller, args: argparse.Namespace, strict:
     return {**taken, **getattr(args, "controller_config", {})}
 
 
+def read_selfex_fields(path: Path, option: str, *, bare: bool) -> dict[str, Any]:
+    """The SelfEx fields a file holds: the ``"selfex"`` object of a ``best.json`` of ``selfex
+    search``, or (``bare``) a JSON object of the fields themselves.
+
+    Raises:
+        ValueError: the file cannot be read, is not JSON, or holds no such object; the message names ``option``.
+    """
+    where = f"{option} {str(path)!r}"
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"{where} cannot be read: {exc.strerror or exc}") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{where} is not JSON: {exc}") from None
+    if isinstance(data, dict) and isinstance(data.get("selfex"), dict):
+        return dict(data["selfex"])
+    if bare and isinstance(data, dict) and "selfex" not in data:
+        return {key: value for key, value in data.items() if key != "provenance"}
+    raise ValueError(f"{where} is not a best.json of selfex search: no \"selfex\" object"
+                     + ("" if not bare else ", and not an object of SelfEx fields"))
+
+
 def seed_list(text: str) -> tuple[int, ...]:
     """An argparse ``type``: ``0,1,2`` or ``10-19`` (or both, comma-separated), distinct ints >= 0."""
     seeds: list[int] = []

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import logging
 import sys
 import warnings
@@ -101,20 +100,11 @@ def _selfex_config(args: argparse.Namespace) -> SelfExConfig:
     """SelfEx's constants: ``--selfex-config FILE`` (a best.json's ``"selfex"``, or the fields
     themselves), then the ``--selfex`` overrides."""
     from selfex_marl.agents.config import SelfExConfig
+    from selfex_marl.cli.arguments import read_selfex_fields
 
-    values: dict[str, object] = {}
-    if args.selfex_config_file is not None:
-        try:
-            data = json.loads(args.selfex_config_file.read_text())
-        except (OSError, ValueError) as exc:
-            raise ValueError(f"--selfex-config {str(args.selfex_config_file)!r} cannot be read as JSON: {exc}") from None
-        data = data.get("selfex", data) if isinstance(data, dict) else data
-        if not isinstance(data, dict):
-            raise ValueError(f"--selfex-config {str(args.selfex_config_file)!r} holds no SelfEx fields")
-        data.pop("provenance", None)
-        values.update(data)
-    values.update(dict(args.selfex))
-    return SelfExConfig.from_dict(values)
+    values = ({} if args.selfex_config_file is None else
+              read_selfex_fields(args.selfex_config_file, "--selfex-config", bare=True))
+    return SelfExConfig.from_dict({**values, **dict(args.selfex)})
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -16,13 +15,13 @@ from selfex_marl.cli.arguments import (
     add_executor_arguments,
     executor_from,
     positive_int,
+    read_selfex_fields,
     seed_list,
 )
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.experiments import walls
 from selfex_marl.runtime.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.run_store import prepare_out
-from selfex_marl.experiments.run_store import CODE_PATHS
+from selfex_marl.experiments.run_store import CODE_PATHS, prepare_out
 from selfex_marl.experiments.tables import header_lines
 from selfex_marl.processes import describe, exit_status
 from selfex_marl.runtime.io import code_digest
@@ -82,19 +81,11 @@ def read_best(path: Path) -> SelfExConfig:
         ValueError: the file cannot be read, is not JSON, has no ``"selfex"`` object, or
             that names an unknown field or an invalid value; the message names ``--best``.
     """
-    where = f"--best {str(path)!r}"
+    fields = read_selfex_fields(path, "--best", bare=False)
     try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise ValueError(f"{where} cannot be read: {exc.strerror or exc}") from None
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{where} is not JSON: {exc}") from None
-    if not isinstance(data, dict) or "selfex" not in data:
-        raise ValueError(f"{where} is not a best.json of selfex search: no \"selfex\" object")
-    try:
-        return SelfExConfig.from_dict(data["selfex"])
+        return SelfExConfig.from_dict(fields)
     except ConfigError as exc:
-        raise ValueError(f"{where}: {exc}") from None
+        raise ValueError(f"--best {str(path)!r}: {exc}") from None
 
 
 def vars_of(config: SelfExConfig) -> dict[str, object]:
