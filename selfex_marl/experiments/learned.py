@@ -40,6 +40,7 @@ from tqdm import tqdm
 from selfex_marl.agents.learned import Policy, save_policy
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import ground_xz
+from selfex_marl.experiments.tables import centre_travel
 from selfex_marl.provenance import provenance
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.runner import run_episode
@@ -75,10 +76,7 @@ def measure_run(controller: str, options: Mapping[str, Any], physics: CreatureCo
     result = run_episode(controller, physics, seed, options=dict(options))
     summary = result.metrics.summary()
     intervals = result.metrics.intervals
-    travel = math.nan
-    if intervals:
-        centre = ground_xz(np.stack(result.positions)).mean(axis=1)
-        travel = float(np.linalg.norm(centre[2 * intervals] - centre[0]) / physics.cube_edge / intervals)
+    travel = centre_travel(ground_xz(np.stack(result.positions)), intervals, physics.cube_edge)
     return {"seed": seed, "n_units": physics.n_units, "intervals": intervals, "energy": summary["energy"],
             "avg_delta_s": summary["avg_delta_s"], "net_travel": travel,
             "failed": bool(result.failure or result.metrics.physics_error)}

@@ -42,16 +42,22 @@ def centroid_xz(record: dict[str, Any]) -> np.ndarray:
     return np.asarray(record["unit_xz"], dtype=float).mean(axis=1)
 
 
-def net_travel(record: dict[str, Any], edge: float) -> float:
-    """Straight-line distance of the creature's centre from start to end, per interval (cube edges).
+def centre_travel(unit_xz: Any, intervals: int, edge: float) -> float:
+    """Straight-line distance of the creature's centre (the mean of its cubes, in the paper's
+    XZ plane; ``unit_xz`` per step, (steps, n, 2)) from the start to the end of ``intervals``
+    intervals, per interval (cube edges); NaN for none.
 
     avgΔS counts every unit's displacement, wiggling included; this counts progress only.
     """
-    intervals = record["result"]["intervals"]
     if not intervals:
         return math.nan
-    xz = centroid_xz(record)
+    xz = np.asarray(unit_xz, dtype=float).mean(axis=1)
     return float(np.linalg.norm(xz[2 * intervals] - xz[0]) / edge / intervals)
+
+
+def net_travel(record: dict[str, Any], edge: float) -> float:
+    """:func:`centre_travel` of a run record."""
+    return centre_travel(record["unit_xz"], record["result"]["intervals"], edge)
 
 
 def at_wall_fraction(record: dict[str, Any]) -> float:
