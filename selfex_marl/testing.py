@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 
 from selfex_marl.agents.controller import ControllerFactory, UnitAgent
-from selfex_marl.runtime.registry import resolve_controller
+from selfex_marl.runtime.registry import Controller, resolve_controller
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import unit_name
@@ -159,8 +159,7 @@ def check_decentralised(
     label, make = _resolve(factory, name)
     tcp_name = _importable_name(factory, label) if transport == "tcp" else None
     physics = replace(physics or CreatureConfig(), n_units=n_units, max_intervals=intervals)
-    prepare = getattr(make, "prepare", None)  # as the runner does: e.g. SelfEx finds its pre-experiment
-    config = dict(prepare(physics, dict(config or {})) if prepare is not None else config or {})
+    config = Controller(label, make, "checked").prepare(physics, config)  # as the runner does: SelfEx's pre-experiment
     report = DecentralisationReport(label, n_units, intervals, transport)
 
     first, pool = _run_in_process(make, label, physics, seed, config, reply_timeout)
