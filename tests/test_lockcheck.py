@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from importlib import metadata
 
 import pytest
@@ -38,10 +40,18 @@ def test_drift_names_a_moved_a_missing_and_an_extra_package(lockcheck, tmp_path)
     assert not any("not in the lock" in line for line in lockcheck.drift(lock, exact=False))
 
 
-def test_one_call_checks_the_versions_the_lock_asked_for_and_the_checkout(lockcheck, tmp_path, capsys):
-    test_lock, run_lock = ROOT / "requirements" / "test.txt", ROOT / "requirements" / "run.txt"
-    assert lockcheck.main([str(test_lock), "--covers", str(run_lock), "--project", str(ROOT)]) == 0
-    assert lockcheck.main([str(test_lock), "--covers", str(run_lock), "--project", str(tmp_path)]) == 1
-    assert "selfex_marl is not installed from" in capsys.readouterr().out
-    assert lockcheck.main([str(run_lock), "--covers", str(test_lock), "--allow-extra"]) == 1
-    assert "run.txt does not hold every pin of test.txt" in capsys.readouterr().out
+def _lockcheck_run(*argv: str) -> subprocess.CompletedProcess:
+    """``scripts/lockcheck.py`` in a fresh interpreter, as the bootstrap runs it (other tests may
+    have put paths on this process's ``sys.path``)."""
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "lockcheck.py"), *argv], capture_output=True,
+                          text=True, timeout=60)
+
+
+def test_one_call_checks_the_versions_the_lock_asked_for_and_the_checkout(tmp_path):
+    test_lock, run_lock = str(ROOT / "requirements" / "test.txt"), str(ROOT / "requirements" / "run.txt")
+    done = _lockcheck_run(test_lock, "--covers", run_lock, "--project", str(ROOT))
+    assert done.returncode == 0, done.stdout
+    done = _lockcheck_run(test_lock, "--covers", run_lock, "--project", str(tmp_path))
+    assert done.returncode == 1 and "selfex_marl is not installed from" in done.stdout
+    done = _lockcheck_run(run_lock, "--covers", test_lock, "--allow-extra")
+    assert done.returncode == 1 and "run.txt does not hold every pin of test.txt" in done.stdout
