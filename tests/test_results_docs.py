@@ -34,8 +34,10 @@ def quoted() -> dict[str, list[str]]:
     return {
         "docs/selfex.md": [*verdict, f"{default['energy_mean']:.2f}", f"{default['avg_delta_s_mean']:.3f}",
                            f"{target['best_pattern_avg_delta_s']:.3f}", f"{target['energy_limit']:.2f}",
-                           *walls_rows(), *verdict_rows(), *headline_figures()],
-        "README.md": [*verdict, *headline_figures()],
+                           *walls_rows(), *verdict_rows(), *headline_figures(),
+                           *(stuck_share(folder, label) for folder in ("walls", "walls24")
+                             for label in ("SelfEx default", "SelfEx best"))],
+        "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx best")],
         "docs/reproduction.md": [f"{bound['avg_delta_s']:.3f}", f"{holdout['avg_delta_s_mean']:.3f}",
                                  *reproduce_rows(), *headline_figures()],
     }
@@ -80,15 +82,25 @@ def verdict_rows() -> list[str]:
 
 
 def walls_rows() -> list[str]:
-    """docs/selfex.md's walls table: SelfEx's rows in both arenas, from walls/ (40 edges) and walls24/."""
+    """docs/selfex.md's walls table and the stuck shares the README quotes: SelfEx's rows in both
+    arenas, means with their intervals, from walls/ (40 edges) and walls24/."""
     rows = []
     for arena, folder in (("40", "walls"), ("24", "walls24")):
         means = _json(f"{folder}/walls.json")["means"]
         for label in ("SelfEx default", "SelfEx best"):
             m = means[label]
-            rows.append(f"| {arena} | {label} | {m['visits']:.1f} | {m['escapes']:.1f} | {100 * m['escape_rate']:.0f} % "
-                        f"| {m['stuck_intervals']:.1f} | {m['at_wall_intervals']:.1f} |")
+            cells = [interval(m[name], 1) for name in ("visits", "escapes")]
+            cells.insert(2, interval({k: 100 * v for k, v in m["escape_rate"].items()}, 0))
+            cells += [interval(m[name], 1) for name in ("stuck_intervals", "at_wall_intervals")]
+            cells.append(interval({k: 100 * v for k, v in m["stuck_share"].items()}, 0))
+            rows.append(f"| {arena} | {label} | " + " | ".join(cells) + " |")
     return rows
+
+
+def stuck_share(folder: str, label: str) -> str:
+    """A SelfEx row's stuck share as the prose quotes it: ``13 % [3, 27]``."""
+    share = _json(f"{folder}/walls.json")["means"][label]["stuck_share"]
+    return f"{100 * share['mean']:.0f} % [{100 * share['low']:.0f}, {100 * share['high']:.0f}]"
 
 
 def reproduce_rows() -> list[str]:

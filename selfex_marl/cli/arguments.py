@@ -10,7 +10,9 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli.help import COMMANDS, HelpFormatter, plain
+from selfex_marl.config import ConfigError
 from selfex_marl.runtime.pre_experiment import CACHE_ENV
 from selfex_marl.runtime.io import writes_in_place
 from selfex_marl.runtime.registry import Controller
@@ -154,6 +156,20 @@ def read_selfex_fields(path: Path, option: str, *, bare: bool) -> dict[str, Any]
         return {key: value for key, value in data.items() if key != "provenance"}
     raise ValueError(f"{where} is not a best.json of selfex search: no \"selfex\" object"
                      + ("" if not bare else ", and not an object of SelfEx fields"))
+
+
+def read_best_selfex(path: Path) -> SelfExConfig:
+    """The SelfEx constants of a ``best.json`` of ``selfex search`` (its ``"selfex"`` object).
+
+    Raises:
+        ValueError: the file cannot be read, is not JSON, has no ``"selfex"`` object, or
+            that names an unknown field or an invalid value; the message names ``--best``.
+    """
+    fields = read_selfex_fields(path, "--best", bare=False)
+    try:
+        return SelfExConfig.from_dict(fields)
+    except ConfigError as exc:
+        raise ValueError(f"--best {str(path)!r}: {exc}") from None
 
 
 def seed_list(text: str) -> tuple[int, ...]:

@@ -15,8 +15,8 @@ from selfex_marl.cli.arguments import (
     executor_from,
     path_argument,
     positive_int,
+    read_best_selfex,
 )
-from selfex_marl.cli.walls import read_best
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import reproduce, upper_bound
 from selfex_marl.experiments.rows import extra_rows
@@ -67,7 +67,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     settings = reproduce.Settings(
         runs=args.runs, intervals=args.intervals, long_intervals=args.long_intervals,
         stuck_threshold=args.stuck_threshold, upper_bound_evaluations=args.upper_bound_evaluations,
-        best=None if args.best is None else read_best(args.best),
+        best=None if args.best is None else read_best_selfex(args.best),
         mix=None if args.fixed_mix is None else upper_bound.read_best(args.fixed_mix, physics.n_units,
                                                                       "--fixed-mix")["forces"],
         extra=extra_rows(args.controller), cache_dir=args.cache_dir)  # every input checked before any work

@@ -6,6 +6,9 @@ Choices, fixed here so every table states the same thing:
   :data:`RESAMPLES` times, take each resample's mean, and report the 2.5th and 97.5th
   percentiles of those means (95 %). With one run, or runs that all agree, the interval
   is the single value.
+* **Interval of a ratio of sums** (escapes per visit, pooled over runs): the same
+  bootstrap over runs, each resample's ratio of its sums; resamples whose denominators
+  sum to 0 (no visit drawn) are left out, so the interval is conditional on there being one.
 * **Interval of a difference of means** (``a − b``): the same, resampling each group on
   its own (the groups are independent runs, unpaired).
 * **One-sided p**: a permutation test of the difference of means. Pool both groups,
@@ -70,6 +73,26 @@ def mean_interval(values: Sequence[float], seed: int = 0, resamples: int = RESAM
     sample = _sample(values, "values")
     means = _resampled_means(np.random.default_rng(seed), sample, resamples)
     return Interval(float(sample.mean()), *_bounds(means))
+
+
+def ratio_interval(numerators: Sequence[float], denominators: Sequence[float], seed: int = 0,
+                   resamples: int = RESAMPLES) -> Interval:
+    """``sum(numerators) / sum(denominators)`` (one pair per run) and its 95 % bootstrap interval
+    over runs; resamples whose denominators sum to 0 are left out.
+
+    Raises:
+        ValueError: the lists are empty, differ in length, hold a non-finite number, or the
+            denominators sum to 0 (the ratio is undefined).
+    """
+    top, bottom = _sample(numerators, "numerators"), _sample(denominators, "denominators")
+    if top.size != bottom.size:
+        raise ValueError(f"need one denominator per numerator, got {top.size} and {bottom.size}")
+    if bottom.sum() == 0:
+        raise ValueError("the denominators sum to 0: the ratio is undefined")
+    picks = np.random.default_rng(seed).integers(0, top.size, size=(resamples, top.size))
+    sums = bottom[picks].sum(axis=1)
+    defined = sums != 0
+    return Interval(float(top.sum() / bottom.sum()), *_bounds(top[picks].sum(axis=1)[defined] / sums[defined]))
 
 
 def difference_interval(a: Sequence[float], b: Sequence[float], seed: int = 0,

@@ -2,44 +2,113 @@
 
 "the creature ... is able to step back from walls" (Figure 6) was one run. Here the
 default configuration and the search's best (``best.json``) each play long runs on
-several seeds, beside each pattern (deterministic: one run), with the measures of
-:mod:`~selfex_marl.experiments.obstacles`: visits to a wall, escapes (a visit that ends
-before the run does), stuck intervals (at a wall with avgΔS below the threshold).
+several seeds, beside each pattern (deterministic from the plain start: one run), with
+the measures of :mod:`~selfex_marl.experiments.obstacles`: visits to a wall, escapes (a
+visit that ends before the run does), stuck intervals (at a wall with avgΔS below the
+threshold).
 
-Writes ``walls.md`` (one row per run, then the mean per controller), ``walls.json``
-and ``walls.png`` (each run's path in the arena, one panel per controller). Runs are
-cached under ``runs/`` like every other command's.
+Every number that compares controllers is a mean over a controller's runs with its 95 %
+bootstrap interval (:mod:`~selfex_marl.experiments.statistics`); the escape rate
+(escapes per visit) and the stuck share (stuck per at-wall interval) pool a controller's
+runs, their intervals from resampling the runs.
+
+Writes ``walls.md`` (per controller, then every run), ``walls.json`` (the settings, every
+run's measures, per controller the means and intervals) and ``walls.png`` (each run's
+path in the arena, one panel per controller). Runs are cached under ``runs/`` like every
+other command's; :func:`rebuild` writes the report again from a ``walls.json``'s per-run
+measures, without the runs or the physics.
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
+import json
+import logging
+import math
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Sequence
-
-import numpy as np
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import figures
-from selfex_marl.experiments.run_store import LONG, load_record, run_specs, RunSpec
-from selfex_marl.experiments.tables import obstacle_stats
+from selfex_marl.experiments.rows import varied
+from selfex_marl.experiments.run_store import CODE_PATHS, LONG, RunSpec, load_record, prepare_out, run_all
+from selfex_marl.experiments.statistics import mean_interval, ratio_interval
+from selfex_marl.experiments.tables import header_lines, interval_cell, obstacle_stats
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.runtime.executor import Executor
-from selfex_marl.runtime.io import write_result, write_text
+from selfex_marl.runtime.io import code_digest, write_result, write_text
+from selfex_marl.runtime.pre_experiment import run_pre_experiment
+
+LOG = logging.getLogger(__name__)
 
 MEASURES = ("visits", "escapes", "stuck_intervals", "at_wall_intervals", "longest_stuck")
+"""The per-run counts whose mean per controller the report gives."""
+RATIOS = {"escape_rate": ("escapes", "visits"), "stuck_share": ("stuck_intervals", "at_wall_intervals")}
+"""The pooled ratios per controller: (numerator, denominator) counts summed over its runs."""
+DEFAULT_LABEL, BEST_LABEL = "SelfEx default", "SelfEx best"
+_FLAGS = {"seeds": "--seeds", "intervals": "--intervals", "selfex": "--best, --selfex, --selfex-config",
+          "physics": "--physics"}
+"""Each recorded setting of ``walls.json`` and the options that set it."""
 
 
-def plan(physics: CreatureConfig, configs: dict[str, SelfExConfig], seeds: Sequence[int], intervals: int,
-         pre_experiment_key: str, code: str) -> dict[str, list[RunSpec]]:
-    """The runs per controller label: each SelfEx config on every seed, each pattern once."""
-    physics = replace(physics, max_intervals=intervals)
-    runs = {label: [RunSpec(label, "selfex", seed, intervals, LONG, physics, config, pre_experiment_key, code)
-                    for seed in seeds] for label, config in configs.items()}
-    pattern_seeds = list(seeds) if physics.perturbation_probability > 0 else [0]
+@dataclass(frozen=True)
+class Settings:
+    """What ``selfex walls`` runs: its options.
+
+    Raises:
+        ValueError: naming the first setting out of range.
+    """
+
+    seeds: tuple[int, ...] = tuple(range(10, 20))
+    """The SelfEx seeds (and the patterns', when a seed changes their run)."""
+    intervals: int = 190
+    """Intervals per run."""
+    stuck_threshold: float = 0.05
+    """avgΔS (cube edges) below which an interval at a wall counts as stuck."""
+    best: SelfExConfig | None = None
+    """The best searched SelfEx constants (a ``SelfEx best`` row), if any."""
+    cache_dir: Path | None = None
+    """The pre-experiment's cache folder (None: the default)."""
+
+    def __post_init__(self) -> None:
+        seeds = self.seeds
+        if not seeds or len(set(seeds)) != len(seeds) or not all(isinstance(s, int) and s >= 0 for s in seeds):
+            raise ValueError(f"--seeds must be distinct ints >= 0, got {seeds!r}")
+        if not isinstance(self.intervals, int) or self.intervals < 1:
+            raise ValueError(f"--intervals must be an int >= 1, got {self.intervals!r}")
+        if not (math.isfinite(self.stuck_threshold) and self.stuck_threshold >= 0):
+            raise ValueError(f"--stuck-threshold must be a finite number >= 0, got {self.stuck_threshold}")
+
+    def rows(self, selfex: SelfExConfig) -> dict[str, SelfExConfig]:
+        """The SelfEx rows by label: ``selfex`` and, if given, the best constants."""
+        return {DEFAULT_LABEL: selfex, **({BEST_LABEL: self.best} if self.best is not None else {})}
+
+    def seeds_by_label(self, physics: CreatureConfig) -> dict[str, list[int]]:
+        """The seeds each controller runs: every one for SelfEx, seed 0 alone for a pattern
+        whose run no seed changes."""
+        selfex_labels = [DEFAULT_LABEL, *([BEST_LABEL] if self.best is not None else [])]
+        pattern_seeds = list(self.seeds) if varied(physics) else [0]
+        return {**{label: list(self.seeds) for label in selfex_labels},
+                **{name: pattern_seeds for name in PATTERN_NAMES}}
+
+    def stored(self, physics: CreatureConfig, selfex: SelfExConfig) -> dict[str, Any]:
+        """What ``walls.json`` records of the settings and the physics (a rebuild must match it)."""
+        return {"seeds": list(self.seeds), "intervals": self.intervals,
+                "selfex": {label: asdict(config) for label, config in self.rows(selfex).items()},
+                "physics": asdict(replace(physics, max_intervals=self.intervals))}
+
+
+def plan(physics: CreatureConfig, rows: dict[str, tuple[SelfExConfig, str]], settings: Settings,
+         code: str) -> dict[str, list[RunSpec]]:
+    """The runs per controller label; ``rows``: each SelfEx label's constants and pre-experiment key."""
+    seeds = settings.seeds_by_label(physics)
+    physics = replace(physics, max_intervals=settings.intervals)
+    runs = {label: [RunSpec(label, "selfex", seed, settings.intervals, LONG, physics, config, key, code)
+                    for seed in seeds[label]] for label, (config, key) in rows.items()}
     for name in PATTERN_NAMES:
-        runs[name] = [RunSpec(name, name, seed, intervals, LONG, physics, None, None, code) for seed in pattern_seeds]
+        runs[name] = [RunSpec(name, name, seed, settings.intervals, LONG, physics, None, None, code)
+                      for seed in seeds[name]]
     return runs
 
 
@@ -47,54 +116,144 @@ def run_path(runs_dir: Path, spec: RunSpec) -> Path:
     return runs_dir / f"walls-{spec.label}-seed{spec.seed}-{spec.key}.json"
 
 
-def measure(executor: Executor, runs: dict[str, list[RunSpec]], runs_dir: Path, cache_dir: Path | None,
-            on_done=None) -> dict[str, list[dict[str, Any]]]:
-    """Runs what is not on disk yet; returns every record per label.
+def measure(executor: Executor, runs: dict[str, list[RunSpec]], runs_dir: Path,
+            cache_dir: Path | None) -> dict[str, list[dict[str, Any]]]:
+    """Runs what is not on disk yet (a progress bar on stderr); returns every record per label.
 
     Raises:
         RuntimeError: a run failed (the others are saved).
+        KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
     """
-    records = {path: load_record(path, spec.key) for specs in runs.values() for spec in specs
-               if (path := run_path(runs_dir, spec))}
-    todo = [(spec, run_path(runs_dir, spec)) for specs in runs.values() for spec in specs
-            if records[run_path(runs_dir, spec)] is None]
-    computed, errors = run_specs(executor, todo, cache_dir, on_done)
+    records: dict[str, dict[str, Any]] = {}
+    todo: list[tuple[RunSpec, Path]] = []
+    for spec in (spec for specs in runs.values() for spec in specs):
+        path = run_path(runs_dir, spec)
+        record = load_record(path, spec.key)
+        if record is None:
+            todo.append((spec, path))
+        else:
+            records[path.name] = record
+    total = sum(len(specs) for specs in runs.values())
+    LOG.info("walls: %d runs: %d reused from %s, %d to compute on %s", total, len(records), runs_dir, len(todo),
+             executor.describe())
+    computed, errors = run_all(todo, executor, cache_dir, len(records), total, "walls")
     if errors:
         raise RuntimeError(f"{len(errors)} run(s) failed, first: {errors[0]}")
     records.update(computed)
-    return {label: [records[run_path(runs_dir, spec)] for spec in specs] for label, specs in runs.items()}
+    return {label: [records[run_path(runs_dir, spec).name] for spec in specs] for label, specs in runs.items()}
 
 
-def summarise(records: dict[str, list[dict[str, Any]]], edge: float, threshold: float) -> dict[str, Any]:
-    """Per run and per controller (mean over its runs) the obstacle measures."""
-    per_run = {label: [obstacle_stats(r, edge, threshold) | {"seed": r["spec"]["seed"]} for r in runs]
-               for label, runs in records.items()}
-    means = {label: {m: float(np.mean([row[m] for row in rows])) for m in MEASURES} | {
-        "runs": len(rows), "escape_rate": _rate(rows)} for label, rows in per_run.items()}
+def walls(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: Settings, executor: Executor,
+          *, allow_version_mix: bool = False) -> dict[str, Any]:
+    """Runs (or reuses) every run under ``out/runs`` and writes the report; returns its summary.
+
+    Raises:
+        VersionMismatch: ``out`` was made with other versions (unless ``allow_version_mix``).
+        RuntimeError: a run failed (the others are saved).
+        KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
+    """
+    runs_dir = prepare_out(out, allow_version_mix)
+    rows = {label: (config, run_pre_experiment(physics, config, cache_dir=settings.cache_dir).key)
+            for label, config in settings.rows(selfex).items()}
+    runs = plan(physics, rows, settings, code_digest(CODE_PATHS))
+    with executor:
+        records = measure(executor, runs, runs_dir, settings.cache_dir)
+    per_run = {label: [obstacle_stats(r, physics.cube_edge, settings.stuck_threshold) | {"seed": r["spec"]["seed"]}
+                       for r in label_records] for label, label_records in records.items()}
+    summary = _write(out, summarise(per_run, settings.stuck_threshold), physics, selfex, settings)
+    figures.paths_by_controller(out / "walls.png", records, physics.arena_side, physics.cube_edge)
+    return summary
+
+
+def rebuild(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: Settings) -> dict[str, Any]:
+    """Writes ``walls.md`` and ``walls.json`` again from the per-run measures in ``out/walls.json``
+    (``walls.png`` needs the runs' paths and is left as it is); returns the summary.
+
+    The new ``walls.json`` keeps the provenance of the file its runs were measured in, as
+    ``runs_provenance``.
+
+    Raises:
+        ValueError: the file cannot be read or holds no per-run measures, or other runs,
+            settings or physics than these (named).
+    """
+    path = out / "walls.json"
+    try:
+        stored = json.loads(path.read_text())
+    except OSError as exc:
+        raise ValueError(f"{str(path)!r} cannot be read: {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise ValueError(f"{str(path)!r} is not JSON: {exc}") from None
+    if not isinstance(stored, dict) or not isinstance(stored.get("per_run"), dict):
+        raise ValueError(f"{str(path)!r} is not a walls.json: no per-run measures")
+    if stored.get("threshold") != settings.stuck_threshold:
+        raise ValueError(f"{str(path)!r} counted stuck intervals below {stored.get('threshold')} edges, not "
+                         f"--stuck-threshold {settings.stuck_threshold:g}; that needs the runs")
+    expected = settings.stored(physics, selfex)
+    if "settings" in stored:
+        differs = [f"{name} ({flags})" for name, flags in _FLAGS.items()
+                   if stored["settings"].get(name) != expected[name]]
+        if differs:
+            raise ValueError(f"{str(path)!r} was made with other {', '.join(differs)}")
+    seeds = {label: [row.get("seed") for row in rows] for label, rows in stored["per_run"].items()}
+    if seeds != settings.seeds_by_label(physics):
+        raise ValueError(f"{str(path)!r} holds the runs {seeds}, not {settings.seeds_by_label(physics)} "
+                         "(check --seeds, --best and --physics)")
+    short = [f"{label} seed {row['seed']}" for label, rows in stored["per_run"].items() for row in rows
+             if row["intervals"] != settings.intervals and not row["stopped_early"]]
+    if short:
+        raise ValueError(f"{str(path)!r} holds runs of other lengths than --intervals {settings.intervals}: {short}")
+    return _write(out, summarise(stored["per_run"], settings.stuck_threshold), physics, selfex, settings,
+                  runs_provenance=stored.get("runs_provenance", stored.get("provenance")))
+
+
+def summarise(per_run: dict[str, list[dict[str, Any]]], threshold: float) -> dict[str, Any]:
+    """Per controller the mean of each measure over its runs and its 95 % interval, and the pooled
+    ratios (None where the denominator is 0 in every run)."""
+    means = {}
+    for label, rows in per_run.items():
+        row: dict[str, Any] = {"runs": len(rows)}
+        row.update({m: mean_interval([r[m] for r in rows]).as_dict() for m in MEASURES})
+        for name, (top, bottom) in RATIOS.items():
+            try:
+                row[name] = ratio_interval([r[top] for r in rows], [r[bottom] for r in rows]).as_dict()
+            except ValueError:  # no visit (no at-wall interval) in any run: undefined
+                row[name] = None
+        means[label] = row
     return {"threshold": threshold, "per_run": per_run, "means": means}
 
 
-def _rate(rows: list[dict[str, Any]]) -> float:
-    visits = sum(r["visits"] for r in rows)
-    return sum(r["escapes"] for r in rows) / visits if visits else float("nan")
+def _cell(values: dict[str, float] | None, digits: int, scale: float = 1.0) -> str:
+    """``mean [low, high]`` times ``scale`` (the mean alone for a point, — for None)."""
+    if values is None:
+        return "—"
+    return interval_cell({f"v_{part}": scale * values[part] for part in ("mean", "low", "high")}, "v", digits)
 
 
-def format_markdown(summary: dict[str, Any], intervals: int, header: Sequence[str]) -> str:
-    """``walls.md``: the mean per controller, then every run."""
+def format_markdown(summary: dict[str, Any], intervals: int, header: Sequence[str], single: bool) -> str:
+    """``walls.md``: per controller the means with their intervals, then every run.
+
+    Args:
+        single: the patterns ran once (no seed changes their run).
+    """
     lines = [
         "# Stepping back from walls, over seeds", "",
         f"Runs of {intervals} intervals from the arena's centre. *Visit*: a run of intervals at a wall "
         "(a unit touching it or within one edge); *escape*: a visit that ends before the run does; "
-        f"*stuck*: at a wall with avgΔS < {summary['threshold']:g} edges; *escape rate*: escapes / visits. "
-        "Patterns are deterministic: one run each.", "",
+        f"*stuck*: at a wall with avgΔS < {summary['threshold']:g} edges. Each cell is the mean over a "
+        "controller's runs and its 95 % bootstrap interval (the runs resampled; the mean alone where "
+        "the interval is a point: one run, or runs that agree). *Escape rate*: escapes / visits, and "
+        "*stuck share*: stuck / at-wall intervals, each summed over the controller's runs (— : no visit)."
+        + (" Patterns are deterministic: one run each." if single else ""), "",
         *header, "",
-        "| controller | runs | visits | escapes | escape rate | stuck intervals | at-wall intervals | longest stuck |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| controller | runs | visits | escapes | escape rate, % | stuck intervals | at-wall intervals "
+        "| stuck share, % | longest stuck |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for label, m in summary["means"].items():
-        rate = "—" if not np.isfinite(m["escape_rate"]) else f"{100 * m['escape_rate']:.0f} %"
-        lines.append(f"| {label} | {m['runs']} | {m['visits']:.1f} | {m['escapes']:.1f} | {rate} "
-                     f"| {m['stuck_intervals']:.1f} | {m['at_wall_intervals']:.1f} | {m['longest_stuck']:.1f} |")
+        lines.append(f"| {label} | {m['runs']} | {_cell(m['visits'], 1)} | {_cell(m['escapes'], 1)} "
+                     f"| {_cell(m['escape_rate'], 0, 100)} | {_cell(m['stuck_intervals'], 1)} "
+                     f"| {_cell(m['at_wall_intervals'], 1)} | {_cell(m['stuck_share'], 0, 100)} "
+                     f"| {_cell(m['longest_stuck'], 1)} |")
     lines += ["", "## Every run", "",
               "| controller | seed | visits | escapes | stuck intervals | at-wall intervals | longest stuck | farthest |",
               "|---|---:|---:|---:|---:|---:|---:|---:|"]
@@ -105,11 +264,27 @@ def format_markdown(summary: dict[str, Any], intervals: int, header: Sequence[st
     return "\n".join(lines) + "\n"
 
 
-def write(out: Path, records: dict[str, list[dict[str, Any]]], physics: CreatureConfig, intervals: int,
-          threshold: float, header: Sequence[str]) -> dict[str, Any]:
-    """Writes ``walls.md``, ``walls.json`` and ``walls.png``; returns the summary."""
-    summary = summarise(records, physics.cube_edge, threshold)
-    write_text(out / "walls.md", format_markdown(summary, intervals, header))
-    write_result(out / "walls.json", summary, physics)
-    figures.paths_by_controller(out / "walls.png", records, physics.arena_side, physics.cube_edge)
-    return summary
+def changed_fields(selfex: SelfExConfig) -> dict[str, object]:
+    """The fields of ``selfex`` that differ from the defaults."""
+    default = SelfExConfig()
+    return {f: getattr(selfex, f) for f in selfex.__dataclass_fields__ if getattr(selfex, f) != getattr(default, f)}
+
+
+def _write(out: Path, summary: dict[str, Any], physics: CreatureConfig, selfex: SelfExConfig, settings: Settings,
+           runs_provenance: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Writes ``walls.md`` and ``walls.json``; returns what ``walls.json`` holds, less its provenance."""
+    rows = settings.rows(selfex)
+    described = {"seeds": ", ".join(map(str, settings.seeds)), "intervals": settings.intervals,
+                 **{f"{label} SelfExConfig": ", ".join(f"`{k}={v}`" for k, v in changed_fields(c).items())
+                    for label, c in rows.items()}}
+    if runs_provenance is not None:
+        commit = str((runs_provenance.get("git") or {}).get("commit", "unknown"))[:10]
+        described["runs measured at"] = (f"commit {commit}, MuJoCo {runs_provenance.get('mujoco', 'unknown')} "
+                                         "(this report rebuilt from their per-run measures)")
+    single = not varied(physics)
+    write_text(out / "walls.md", format_markdown(summary, settings.intervals, header_lines(physics, described),
+                                                 single))
+    result = {"settings": settings.stored(physics, selfex), **summary,
+              **({"runs_provenance": runs_provenance} if runs_provenance is not None else {})}
+    write_result(out / "walls.json", result, physics, *rows.values())
+    return result

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli import main
 from tests.cli.conftest import refused
-from selfex_marl.cli import walls as walls_cli
+from selfex_marl.cli.arguments import read_best_selfex
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.experiments import search, upper_bound
 from selfex_marl.experiments.calibration import run_study
@@ -251,7 +251,7 @@ def test_any_best_json_gives_its_config_or_a_named_refusal(tmp_path, selfex):
     path = tmp_path / "best.json"
     path.write_text(json.dumps({"selfex": selfex}))
     try:
-        config = walls_cli.read_best(path)
+        config = read_best_selfex(path)
     except ValueError as exc:
         assert str(exc).startswith(f"--best {str(path)!r}")
     else:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from selfex_marl.experiments.statistics import difference_interval, mean_interval, permutation_p
+from selfex_marl.experiments.statistics import difference_interval, mean_interval, permutation_p, ratio_interval
 from selfex_marl.experiments.tables import net_travel
 
 
@@ -74,3 +74,14 @@ def test_net_travel_is_the_centre_s_start_to_end_distance_per_interval():
     assert net_travel(record, edge=1.0) == pytest.approx(5 / 2)
     assert net_travel(record, edge=0.5) == pytest.approx(5.0)
     assert math.isnan(net_travel({"unit_xz": unit_xz[:1], "result": {"intervals": 0}}, edge=1.0))
+
+
+def test_a_ratio_interval_pools_the_runs_and_leaves_out_resamples_without_a_denominator():
+    # 3 escapes in 4 visits over three runs, one without a visit
+    ratio = ratio_interval([1, 2, 0], [2, 2, 0])
+    assert ratio.mean == 0.75 and 0.5 <= ratio.low <= ratio.mean <= ratio.high <= 1.0
+    assert ratio_interval([1.0], [4.0]).as_dict() == {"mean": 0.25, "low": 0.25, "high": 0.25}
+    with pytest.raises(ValueError, match="sum to 0"):
+        ratio_interval([0, 0], [0, 0])
+    with pytest.raises(ValueError, match="one denominator per numerator"):
+        ratio_interval([1, 2], [3])
