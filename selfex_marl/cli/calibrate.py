@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from contextlib import nullcontext
+from typing import Any
 
 import optuna
 
@@ -19,14 +20,9 @@ from selfex_marl.cli.arguments import (
 )
 from selfex_marl.cli.storage import open_storage, sqlite_path, study_lock
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.calibration import (
-    DEFAULT_CONDITIONS,
-    DEFAULT_STORAGE,
-    DEFAULT_STUDY_NAME,
-    evaluate,
-    run_study,
-)
-from selfex_marl.experiments.calibration_report import best_report, format_evaluation, format_report, tau_text
+from selfex_marl.experiments import calibration
+from selfex_marl.experiments.calibration import DEFAULT_CONDITIONS, DEFAULT_STORAGE, DEFAULT_STUDY_NAME
+from selfex_marl.experiments.calibration_report import NoFiniteTrial, format_evaluation, format_report, tau_text
 from selfex_marl.runtime.io import ensure_writable, write_result
 
 
@@ -58,7 +54,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=non_negative_int, default=0,
                         help="seeds the sampler, the jittered starts and the environment")
     parser.add_argument("--json", metavar="PATH", type=path_argument, help="write the report here")
-    add_executor_arguments(parser)  # without --workers or --ray, the patterns run here one after another
+    add_executor_arguments(parser)
     parser.set_defaults(handler=main)
 
 
@@ -73,40 +69,42 @@ def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
     print(f"trial {trial.number}: {params}: {outcome}; best {study.best_value:.4f}", flush=True)
 
 
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
-    """Runs ``selfex calibrate``; every check (storage, paths, options) comes before the first trial."""
+def _executor(args: argparse.Namespace) -> Any:
+    """The executor ``--workers``/``--ray`` ask for; without either, the patterns run here one after another."""
+    return executor_from(args) if args.workers or args.ray else nullcontext()
+
+
+def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
+    """Runs ``selfex calibrate`` (:func:`~selfex_marl.experiments.calibration.calibrate` or
+    :func:`~selfex_marl.experiments.calibration.evaluate`); every check (storage, paths,
+    options) comes before the first trial."""
     if not args.evaluate and (args.sensitivity is not None or args.vary):
         raise ValueError("--sensitivity and --vary need --evaluate")
+    settings = calibration.Settings(intervals=args.intervals, conditions=args.conditions, seed=args.seed)
     database = None if args.evaluate else sqlite_path(args.storage)
     check_distinct_outputs({"--storage": database, "--json": args.json})
     if args.json is not None:
         ensure_writable(args.json, "--json")
     if args.evaluate:
-        with executor_from(args) if args.workers or args.ray else nullcontext() as executor:
-            report = evaluate(config, args.intervals, args.conditions, args.seed, args.sensitivity, args.vary,
-                              executor=executor)
+        with _executor(args) as running:
+            report = calibration.evaluate(physics, settings, running, sensitivity=args.sensitivity, vary=args.vary)
         print(format_evaluation(report))
     else:
         storage = open_storage(args.storage, must_hold=args.study_name if args.trials == 0 else None)
         optuna.logging.set_verbosity(optuna.logging.WARNING)
         # a report (--trials 0) only reads; adding trials holds the study, so a second run is refused
-        with study_lock(args.storage, args.study_name) if args.trials else nullcontext():
-            with executor_from(args) if args.workers or args.ray else nullcontext() as executor:
-                study = run_study(
-                    args.trials, storage=storage, study_name=args.study_name, intervals=args.intervals,
-                    seed=args.seed, base=config, callbacks=[_print_trial], conditions=args.conditions,
-                    executor=executor, holds_lock=bool(args.trials),
-                    allow_version_mix=args.allow_version_mix,
-                )
-        try:
-            report = best_report(study)
-        except ValueError as exc:
-            print(f"selfex calibrate: {exc}", file=sys.stderr)
-            return 1
+        with study_lock(args.storage, args.study_name) if args.trials else nullcontext(), _executor(args) as running:
+            try:
+                report = calibration.calibrate(
+                    args.trials, storage, physics, settings, running, study_name=args.study_name,
+                    callbacks=[_print_trial], holds_lock=bool(args.trials), allow_version_mix=args.allow_version_mix)
+            except NoFiniteTrial as exc:
+                print(f"selfex calibrate: {exc}", file=sys.stderr)
+                return 1
         report["storage"] = args.storage
         print()
         print(format_report(report))
     if args.json is not None:
-        write_result(args.json, report, config)
+        write_result(args.json, report, physics)
         print(f"wrote {args.json}")
     return 0

@@ -3,7 +3,9 @@
 The paper ran its creature in jinngine and gives none of its physics constants, so this
 project searches for MuJoCo constants under which the five pre-coded patterns of Table 1
 move the creature by about Table 2's amounts (avgΔS 0.26, 0.21, 0.21, 0.33, 0.25 cube
-edges per interval). This module is the command that runs, and reproduces, the search.
+edges per interval). This module is the study: :class:`Settings` (how constants are
+scored), :func:`calibrate` (the search, resumable) and :func:`evaluate` (one set of
+constants); :mod:`~selfex_marl.experiments.calibration_report` formats what they return.
 
 Why optuna: it is a well-kept, widely used library for exactly this kind of black-box
 search over a few continuous constants; its TPE sampler spends the budget where the fit
@@ -16,7 +18,8 @@ too-short search resumes where it stopped by rerunning the same command
 
 What is searched (:data:`SEARCH_SPACE`) and what is not:
 
-* ``force_scale``, ``friction``, ``joint_damping`` and ``viscosity`` are searched.
+* ``force_scale``, ``friction``, ``floor_friction``, ``joint_damping`` and ``viscosity``
+  are searched.
 * ``cube_mass`` stays at 1 kg: with gravity fixed, the motion depends on the force only
   through the acceleration ``F/m`` it gives (and on friction only through the ratio of a
   force to the weight ``m g``), so scaling the mass and ``force_scale`` together changes
@@ -47,6 +50,7 @@ import optuna
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.starts import PLAIN_START, StartCondition, draw_start
+from selfex_marl.experiments.calibration_report import best_report
 from selfex_marl.experiments.paper import TABLE_2
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.provenance import check_study_versions
@@ -73,7 +77,7 @@ class SearchRange:
     """The range searched for one :class:`~selfex_marl.config.CreatureConfig` field."""
 
     name: str
-    """The config field."""
+    """The physics field."""
     low: float
     """Lower bound (inclusive)."""
     high: float
@@ -124,6 +128,42 @@ SEARCH_SPACE: tuple[SearchRange, ...] = (
 
 DEFAULT_CONDITIONS = 3
 """Starting conditions a trial is scored over by default (the first is the plain start)."""
+
+_NOT_MEASURED = ("max_intervals", "reward")
+"""Physics fields that do not change avgΔS: the episode length (``intervals`` sets it) and the reward."""
+
+
+@dataclass(frozen=True)
+class Settings:
+    """How a calibration scores a set of constants: ``selfex calibrate``'s options.
+
+    Raises:
+        ValueError: naming the first setting out of range.
+    """
+
+    intervals: int = 25
+    """Intervals per pattern and start."""
+    conditions: int = DEFAULT_CONDITIONS
+    """Starts each set of constants is scored over, the plain one first."""
+    seed: int = 0
+    """Seeds the sampler, the jittered starts and the environment."""
+
+    def __post_init__(self) -> None:
+        for name, low in (("intervals", 1), ("conditions", 1), ("seed", 0)):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < low:
+                raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
+
+    def starts(self, n_units: int) -> tuple[StartCondition, ...]:
+        """The starts a score is the mean over (:func:`start_conditions`)."""
+        return start_conditions(self.conditions, self.seed, n_units)
+
+    def stored(self, physics: CreatureConfig) -> dict[str, Any]:
+        """What, besides the searched constants, determines a score: a study records it, and a
+        resumed one must match it (``"config"``: the fixed physics fields)."""
+        searched = {r.name for r in SEARCH_SPACE}
+        fixed = {k: v for k, v in asdict(physics).items() if k not in searched and k not in _NOT_MEASURED}
+        return {"intervals": self.intervals, "seed": self.seed, "conditions": self.conditions, "config": fixed}
 
 
 def start_conditions(count: int, seed: int, n_units: int) -> tuple[StartCondition, ...]:
@@ -189,7 +229,7 @@ def relative_errors(measured: Mapping[str, float], targets: Mapping[str, float])
 
 
 def measure_patterns(
-    config: CreatureConfig, intervals: int, condition: StartCondition = PLAIN_START, seed: int = 0,
+    physics: CreatureConfig, intervals: int, condition: StartCondition = PLAIN_START, seed: int = 0,
 ) -> dict[str, float]:
     """Plays every pre-coded pattern for ``intervals`` intervals from ``condition``; returns its avgΔS.
 
@@ -200,14 +240,14 @@ def measure_patterns(
     Raises:
         CalibrationPhysicsError: the physics blew up in some pattern (the message names it).
     """
-    config = replace(config, max_intervals=intervals)
-    env = CreatureEnv(config)
+    physics = replace(physics, max_intervals=intervals)
+    env = CreatureEnv(physics)
     measured = {}
     try:
         for name in PATTERN_NAMES:
             moved = sum(float(interval.delta_s.mean())
                         for interval in play_pattern(env, name, seed=seed, options={"start": condition}))
-            measured[name] = moved / intervals / config.cube_edge
+            measured[name] = moved / intervals / physics.cube_edge
     except PatternBlowUp as exc:
         raise CalibrationPhysicsError(str(exc)) from None
     finally:
@@ -216,7 +256,7 @@ def measure_patterns(
 
 
 def measure_over(
-    config: CreatureConfig, intervals: int, conditions: Sequence[StartCondition], seed: int = 0,
+    physics: CreatureConfig, intervals: int, conditions: Sequence[StartCondition], seed: int = 0,
     executor: Executor | None = None,
 ) -> list[dict[str, float]]:
     """:func:`measure_patterns` from each of ``conditions``, in order.
@@ -226,8 +266,8 @@ def measure_over(
             after another.
     """
     if executor is None:
-        return [measure_patterns(config, intervals, condition, seed) for condition in conditions]
-    futures = [executor.submit(measure_patterns, config, intervals, condition, seed) for condition in conditions]
+        return [measure_patterns(physics, intervals, condition, seed) for condition in conditions]
+    futures = [executor.submit(measure_patterns, physics, intervals, condition, seed) for condition in conditions]
     return [future.result() for future in futures]
 
 
@@ -299,26 +339,22 @@ def summarise(per_condition: Sequence[Mapping[str, float]], targets: Mapping[str
     }
 
 
-def config_for(params: Mapping[str, float], base: CreatureConfig) -> CreatureConfig:
-    """Returns ``base`` with the searched fields set to ``params``."""
-    return replace(base, **dict(params))
-
-
-def make_objective(
-    base: CreatureConfig, intervals: int, conditions: Sequence[StartCondition], seed: int = 0,
-    executor: Executor | None = None,
-):
-    """Returns the optuna objective: :func:`robust_error` of a trial's constants over ``conditions``.
+def make_objective(physics: CreatureConfig, settings: Settings, executor: Executor | None = None):
+    """Returns the optuna objective: :func:`robust_error` of a trial's constants (the rest from
+    ``physics``) over the starts of ``settings``.
 
     Each trial stores its summary (:func:`summarise`: per-pattern mean and range,
     errors, Kendall τ) as the user attribute ``summary``, so the report needs no rerun.
     A physics blow-up stores ``physics_error`` and scores :data:`PHYSICS_ERROR_PENALTY`.
     """
 
+    starts = settings.starts(physics.n_units)
+
     def objective(trial: optuna.Trial) -> float:
         params = {r.name: r.suggest(trial) for r in SEARCH_SPACE}
         try:
-            per_condition = measure_over(config_for(params, base), intervals, conditions, seed, executor)
+            per_condition = measure_over(replace(physics, **params), settings.intervals, starts, settings.seed,
+                                         executor)
         except CalibrationPhysicsError as exc:
             trial.set_user_attr("physics_error", str(exc))
             return PHYSICS_ERROR_PENALTY
@@ -329,62 +365,47 @@ def make_objective(
     return objective
 
 
-_NOT_MEASURED = ("max_intervals", "reward")
-"""Config fields that do not change avgΔS: the episode length (``intervals`` sets it) and the reward."""
-
-
-def _fixed_settings(base: CreatureConfig, intervals: int, seed: int, conditions: int) -> dict[str, Any]:
-    """What, besides the searched constants, determines a trial's score."""
-    searched = {r.name for r in SEARCH_SPACE}
-    fixed = {k: v for k, v in asdict(base).items() if k not in searched and k not in _NOT_MEASURED}
-    return {"intervals": intervals, "seed": seed, "conditions": conditions, "config": fixed}
-
-
 def run_study(
     trials: int,
-    storage: str | optuna.storages.BaseStorage | None = DEFAULT_STORAGE,
-    study_name: str = DEFAULT_STUDY_NAME,
-    intervals: int = 25,
-    seed: int = 0,
-    base: CreatureConfig | None = None,
-    callbacks: list | None = None,
-    conditions: int = DEFAULT_CONDITIONS,
+    storage: str | optuna.storages.BaseStorage | None,
+    physics: CreatureConfig,
+    settings: Settings,
     executor: Executor | None = None,
+    *,
+    study_name: str = DEFAULT_STUDY_NAME,
+    callbacks: Sequence = (),
     holds_lock: bool = False,
     allow_version_mix: bool = False,
 ) -> optuna.Study:
     """Runs ``trials`` more trials of the calibration study; returns the study.
 
-    Each trial is scored over ``conditions`` starts (:func:`start_conditions` of ``seed``);
-    with an ``executor`` the starts are measured at once (same values).
-    A study in ``storage`` (an optuna storage or its URL; ``None`` keeps it in memory) under
-    ``study_name`` is continued, not restarted. On a fresh study the first trial is the
-    base config's own constants, when they lie in :data:`SEARCH_SPACE`, as a reference.
+    Each trial sets the searched constants of ``physics`` and is scored over the starts of
+    ``settings``; with an ``executor`` the starts are measured at once (same values). A
+    study in ``storage`` (an optuna storage or its URL; ``None`` keeps it in memory) under
+    ``study_name`` is continued, not restarted. On a fresh study the first trial is
+    ``physics``' own constants, when they lie in :data:`SEARCH_SPACE`, as a reference.
 
-    The TPE sampler is seeded with ``seed`` plus the number of trials already in the
-    study: the same sequence of calls gives the same trials, and a resumed study does not
-    replay the random start-up points of its first call.
+    The TPE sampler is seeded with the settings' seed plus the number of trials already in
+    the study: the same sequence of calls gives the same trials, and a resumed study does
+    not replay the random start-up points of its first call.
 
     Args:
+        callbacks: optuna's, called after each trial.
         holds_lock: this process holds the study (``selfex calibrate`` holds
             :func:`~selfex_marl.cli.storage.study_lock`): a running trial is then a
             killed process's, and is marked failed.
 
     Raises:
-        ValueError: ``trials``, ``intervals`` or ``conditions`` is out of range, the
-            stored study is not a calibration (not one objective to minimise, or settings
-            that are not a mapping), or it was run with other settings (intervals, seed,
-            conditions or fixed config fields), whose scores would not be comparable.
+        ValueError: ``trials`` is negative, the stored study is not a calibration (not one
+            objective to minimise, or settings that are not a mapping), or it was run with
+            other settings (intervals, seed, conditions or fixed physics fields), whose
+            scores would not be comparable.
         VersionMismatch: the stored study was made with other MuJoCo or numpy versions
             (unless ``allow_version_mix``).
     """
     if trials < 0:
         raise ValueError(f"trials must be >= 0, got {trials}")
-    if intervals < 1:
-        raise ValueError(f"intervals must be >= 1, got {intervals}")
-    base = base if base is not None else CreatureConfig()
-    starts = start_conditions(conditions, seed, base.n_units)
-    settings = _fixed_settings(base, intervals, seed, conditions)
+    recorded = settings.stored(physics)
     study = optuna.create_study(
         storage=storage, study_name=study_name, direction="minimize", load_if_exists=True,
     )
@@ -397,9 +418,9 @@ def run_study(
         raise ValueError(f"study {study_name!r} in {where} is not a calibration (its settings are a "
                          f"{type(stored).__name__}); use another --study-name or storage")
     if stored is None:
-        study.set_user_attr("settings", settings)
-    elif stored != settings:
-        changed = sorted(k for k in settings if stored.get(k) != settings[k])
+        study.set_user_attr("settings", recorded)
+    elif stored != recorded:
+        changed = sorted(k for k in recorded if stored.get(k) != recorded[k])
         raise ValueError(
             f"study {study_name!r} in {where} was run with other {', '.join(changed)} "
             f"({ {k: stored.get(k) for k in changed} }); use another --study-name or storage"
@@ -409,24 +430,42 @@ def run_study(
         for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
             study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
     if not study.trials:
-        reference = {r.name: float(getattr(base, r.name)) for r in SEARCH_SPACE}
+        reference = {r.name: float(getattr(physics, r.name)) for r in SEARCH_SPACE}
         if all(r.contains(reference[r.name]) for r in SEARCH_SPACE):
             study.enqueue_trial(reference, user_attrs={"reference": "base config"})
-    study.sampler = optuna.samplers.TPESampler(seed=seed + len(study.trials))
+    study.sampler = optuna.samplers.TPESampler(seed=settings.seed + len(study.trials))
     if trials:
-        study.optimize(make_objective(base, intervals, starts, seed, executor), n_trials=trials, callbacks=callbacks)
+        study.optimize(make_objective(physics, settings, executor), n_trials=trials, callbacks=list(callbacks))
     return study
 
 
-def evaluate(
-    config: CreatureConfig, intervals: int, conditions: int, seed: int = 0, sensitivity: float | None = None,
-    vary: Sequence[str] | None = None, executor: Executor | None = None,
+def calibrate(
+    trials: int, storage: str | optuna.storages.BaseStorage, physics: CreatureConfig, settings: Settings,
+    executor: Executor | None = None, *, study_name: str = DEFAULT_STUDY_NAME, callbacks: Sequence = (),
+    holds_lock: bool = False, allow_version_mix: bool = False,
 ) -> dict[str, Any]:
-    """Scores ``config`` itself over ``conditions`` starts; optionally each searched constant ±``sensitivity``.
+    """:func:`run_study`, then the best trial's report
+    (:func:`~selfex_marl.experiments.calibration_report.best_report`).
+
+    Raises:
+        NoFiniteTrial: the study has no completed trial without a physics blow-up.
+        ValueError, VersionMismatch: see :func:`run_study`.
+    """
+    study = run_study(trials, storage, physics, settings, executor, study_name=study_name, callbacks=callbacks,
+                      holds_lock=holds_lock, allow_version_mix=allow_version_mix)
+    return best_report(study)
+
+
+def evaluate(
+    physics: CreatureConfig, settings: Settings, executor: Executor | None = None, *,
+    sensitivity: float | None = None, vary: Sequence[str] | None = None,
+) -> dict[str, Any]:
+    """Scores ``physics`` itself over the starts of ``settings``; optionally each searched constant ±``sensitivity``.
 
     Returns:
-        ``{"params" (the searched constants and ``scale_friction``), "settings", **summarise(...)}``, plus ``"sensitivity": {field: {"-": summary,
-        "+": summary}}`` (each constant times ``1 ∓ sensitivity``, the others unchanged).
+        ``{"params" (the searched constants and ``scale_friction``), "settings", **summarise(...)}``,
+        plus ``"sensitivity": {field: {"-": summary, "+": summary}}`` (each constant times
+        ``1 ∓ sensitivity``, the others unchanged).
 
     ``vary`` limits the sensitivity to those searched constants (default: all of them), so
     that the table can be computed in parallel processes.
@@ -442,18 +481,19 @@ def evaluate(
     unknown = sorted(set(vary or ()) - set(searched))
     if unknown:
         raise ValueError(f"cannot vary {unknown}: the searched constants are {searched}")
-    starts = start_conditions(conditions, seed, config.n_units)
-    params = {r.name: getattr(config, r.name) for r in SEARCH_SPACE}
-    shown = {**params, "scale_friction": config.scale_friction}  # not searched, but what it does is reported
-    report: dict[str, Any] = {
-        "params": shown, "settings": _fixed_settings(config, intervals, seed, conditions),
-        **summarise(measure_over(config, intervals, starts, seed, executor)),
-    }
+    starts = settings.starts(physics.n_units)
+
+    def scored(constants: CreatureConfig) -> dict[str, Any]:
+        return summarise(measure_over(constants, settings.intervals, starts, settings.seed, executor))
+
+    params = {r.name: getattr(physics, r.name) for r in SEARCH_SPACE}
+    shown = {**params, "scale_friction": physics.scale_friction}  # not searched, but what it does is reported
+    report: dict[str, Any] = {"params": shown, "settings": settings.stored(physics), **scored(physics)}
     if sensitivity is not None:
         report["sensitivity_step"] = sensitivity
         report["sensitivity"] = {
             name: {
-                sign: summarise(measure_over(replace(config, **{name: value * factor}), intervals, starts, seed, executor))
+                sign: scored(replace(physics, **{name: value * factor}))
                 for sign, factor in (("-", 1 - sensitivity), ("+", 1 + sensitivity))
             }
             for name, value in params.items() if not vary or name in vary

@@ -15,18 +15,22 @@ import optuna
 from selfex_marl.config import CreatureConfig
 
 
+class NoFiniteTrial(ValueError):
+    """A study has no completed trial without a physics blow-up: nothing to report."""
+
+
 def best_report(study: optuna.Study) -> dict[str, Any]:
     """Returns the best finite trial's constants and summary (:func:`~selfex_marl.experiments.calibration.summarise`), as plain data.
 
     Raises:
-        ValueError: the study has no completed trial without a physics blow-up.
+        NoFiniteTrial: the study has no completed trial without a physics blow-up.
     """
     good = [
         t for t in study.trials
         if t.state == optuna.trial.TrialState.COMPLETE and "summary" in t.user_attrs
     ]
     if not good:
-        raise ValueError(f"study {study.study_name!r} has no completed trial without a physics error")
+        raise NoFiniteTrial(f"study {study.study_name!r} has no completed trial without a physics error")
     best = min(good, key=lambda t: (t.value, t.number))
     blown = sum(1 for t in study.trials if "physics_error" in t.user_attrs)
     return {
@@ -48,7 +52,7 @@ def physics_flags(params: Mapping[str, float]) -> str:
 def reproduce_command(report: Mapping[str, Any]) -> str:
     """The ``selfex calibrate --evaluate`` command line that scores the best trial again.
 
-    It sets the searched constants, every fixed config field the study ran with that
+    It sets the searched constants, every fixed physics field the study ran with that
     differs from the defaults, and the study's intervals, starts and seed: all a score
     depends on.
     """

@@ -21,7 +21,7 @@ from tests.cli.conftest import refused
 from selfex_marl.cli.arguments import read_best_selfex
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.experiments import search, upper_bound
-from selfex_marl.experiments.calibration import run_study
+from selfex_marl.experiments.calibration import Settings, run_study
 from selfex_marl.runtime.pre_experiment import PreExperimentConfig, cache_key, run_pre_experiment
 from selfex_marl.runtime import executor as executors
 from selfex_marl.runtime.io import exclusive_lock
@@ -95,7 +95,7 @@ def test_any_calibration_settings_attribute_is_refused_or_matches(stored):
     storage = optuna.storages.InMemoryStorage()
     optuna.create_study(storage=storage, study_name="table2").set_user_attr("settings", stored)
     try:
-        run_study(0, storage=storage, intervals=1, conditions=1, base=CreatureConfig(n_units=3))
+        run_study(0, storage, CreatureConfig(n_units=3), Settings(intervals=1, conditions=1))
     except ValueError as exc:
         assert "use another --study-name or storage" in str(exc)
 

@@ -23,6 +23,7 @@ from selfex_marl.experiments.calibration import (
     CalibrationPhysicsError,
     calibration_error,
     relative_errors,
+    Settings,
     run_study,
 )
 from selfex_marl.experiments.calibration_report import physics_flags, reproduce_command
@@ -111,14 +112,14 @@ def _fake_measure(config, intervals, condition=None, seed=0):
 
 def test_study_is_seeded_and_resumes_without_replaying(monkeypatch, tmp_path):
     monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
-    first = run_study(12, storage=None, study_name="s", intervals=3, seed=7)
-    again = run_study(12, storage=None, study_name="s", intervals=3, seed=7)
+    first = run_study(12, None, CreatureConfig(), Settings(intervals=3, seed=7), study_name="s")
+    again = run_study(12, None, CreatureConfig(), Settings(intervals=3, seed=7), study_name="s")
     assert [t.params for t in first.trials] == [t.params for t in again.trials]
 
     storage = f"sqlite:///{tmp_path / 'fake.db'}"
     base = CreatureConfig(force_scale=14.0, friction=1.0, floor_friction=1.2, joint_damping=0.5, viscosity=0.5)
-    run_study(6, storage=storage, study_name="s", intervals=3, seed=7, base=base)
-    resumed = run_study(6, storage=storage, study_name="s", intervals=3, seed=7, base=base)
+    run_study(6, storage, base, Settings(intervals=3, seed=7), study_name="s")
+    resumed = run_study(6, storage, base, Settings(intervals=3, seed=7), study_name="s")
     assert len(resumed.trials) == 12
     params = [tuple(sorted(t.params.items())) for t in resumed.trials]
     assert len(set(params)) == 12  # the second call did not replay the first one's points
@@ -132,7 +133,7 @@ def test_study_is_seeded_and_resumes_without_replaying(monkeypatch, tmp_path):
 def test_base_constants_outside_the_space_are_not_enqueued(monkeypatch):
     monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
     base = CreatureConfig(force_scale=1000.0)
-    study = run_study(1, storage=None, study_name="s", intervals=3, seed=0, base=base)
+    study = run_study(1, None, base, Settings(intervals=3, seed=0), study_name="s")
     assert study.trials[0].params["force_scale"] != 1000.0
 
 
@@ -141,30 +142,36 @@ def test_a_physics_blow_up_is_a_penalty_not_a_crash(monkeypatch):
         raise CalibrationPhysicsError("Type5: physics blow-up")
 
     monkeypatch.setattr(calibration, "measure_patterns", blow_up)
-    study = run_study(2, storage=None, study_name="s", intervals=3, seed=0)
+    study = run_study(2, None, CreatureConfig(), Settings(intervals=3, seed=0), study_name="s")
     assert [t.value for t in study.trials] == [PHYSICS_ERROR_PENALTY] * 2
     assert "Type5" in study.trials[0].user_attrs["physics_error"]
     with pytest.raises(ValueError, match="no completed trial"):
         calibration_report.best_report(study)
 
 
+def test_settings_out_of_range_are_named():
+    for bad in ({"intervals": 0}, {"conditions": 0}, {"seed": -1}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            Settings(**bad)
+
+
 def test_resuming_with_other_settings_is_refused(monkeypatch, tmp_path):
     monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
     storage = f"sqlite:///{tmp_path / 'settings.db'}"
-    run_study(1, storage=storage, study_name="s", intervals=3, seed=0)
+    run_study(1, storage, CreatureConfig(), Settings(intervals=3, seed=0), study_name="s")
     with pytest.raises(ValueError, match="intervals"):
-        run_study(1, storage=storage, study_name="s", intervals=4, seed=0)
+        run_study(1, storage, CreatureConfig(), Settings(intervals=4, seed=0), study_name="s")
     with pytest.raises(ValueError, match="config"):
-        run_study(1, storage=storage, study_name="s", intervals=3, seed=0, base=CreatureConfig(n_units=5))
+        run_study(1, storage, CreatureConfig(n_units=5), Settings(intervals=3, seed=0), study_name="s")
 
 
 # -- the real physics, on a toy budget ----------------------------------------------------
 
 def test_run_study_on_the_real_physics_resumes(tmp_path):
     storage = f"sqlite:///{tmp_path / 'calibration.db'}"
-    study = run_study(2, storage=storage, study_name="toy", intervals=2, seed=0)
+    study = run_study(2, storage, CreatureConfig(), Settings(intervals=2, seed=0), study_name="toy")
     assert len(study.trials) == 2
-    study = run_study(1, storage=storage, study_name="toy", intervals=2, seed=0)
+    study = run_study(1, storage, CreatureConfig(), Settings(intervals=2, seed=0), study_name="toy")
     assert len(study.trials) == 3
     report = calibration_report.best_report(study)
     assert set(report["patterns"]) == set(PATTERN_NAMES)
@@ -271,7 +278,7 @@ def test_the_plain_start_measures_what_baselines_measures():
 def test_evaluate_reports_the_sensitivity_of_each_constant(monkeypatch):
     monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
     base = CreatureConfig(force_scale=10.0, friction=1.0)
-    report = calibration.evaluate(base, intervals=3, conditions=2, sensitivity=0.05)
+    report = calibration.evaluate(base, Settings(intervals=3, conditions=2), sensitivity=0.05)
     assert set(report["sensitivity"]) == {r.name for r in SEARCH_SPACE}
     fake = _fake_measure(base, 3)["Type1"]
     assert report["patterns"]["Type1"]["mean"] == pytest.approx(fake)
@@ -279,7 +286,7 @@ def test_evaluate_reports_the_sensitivity_of_each_constant(monkeypatch):
     assert up == pytest.approx(fake * 1.05)  # the stand-in is proportional to the force
     assert "force_scale +5%" in calibration_report.format_evaluation(report)
     with pytest.raises(ValueError, match="sensitivity"):
-        calibration.evaluate(base, intervals=3, conditions=1, sensitivity=1.5)
+        calibration.evaluate(base, Settings(intervals=3, conditions=1), sensitivity=1.5)
 
 
 def test_cli_evaluate_end_to_end(tmp_path):
@@ -296,18 +303,21 @@ def test_cli_evaluate_end_to_end(tmp_path):
 
 def test_evaluate_varies_only_the_named_constants(monkeypatch):
     monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
-    report = calibration.evaluate(CreatureConfig(), intervals=3, conditions=1, sensitivity=0.05, vary=["viscosity"])
+    report = calibration.evaluate(CreatureConfig(), Settings(intervals=3, conditions=1), sensitivity=0.05,
+                                  vary=["viscosity"])
     assert set(report["sensitivity"]) == {"viscosity"}
     with pytest.raises(ValueError, match="cube_mass"):
-        calibration.evaluate(CreatureConfig(), intervals=3, conditions=1, sensitivity=0.05, vary=["cube_mass"])
+        calibration.evaluate(CreatureConfig(), Settings(intervals=3, conditions=1), sensitivity=0.05,
+                             vary=["cube_mass"])
 
 
 def test_the_reward_field_does_not_block_resuming(monkeypatch, tmp_path):
     monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
     storage = f"sqlite:///{tmp_path / 'reward.db'}"
-    run_study(1, storage=storage, study_name="s", intervals=3, seed=0, conditions=1)
-    study = run_study(1, storage=storage, study_name="s", intervals=3, seed=0, conditions=1,
-                      base=CreatureConfig(reward="planar"))  # the reward does not change avgΔS
+    run_study(1, storage, CreatureConfig(), Settings(intervals=3, conditions=1, seed=0), study_name="s")
+    # the reward does not change avgΔS
+    study = run_study(1, storage, CreatureConfig(reward="planar"), Settings(intervals=3, conditions=1, seed=0),
+                      study_name="s")
     assert len(study.trials) == 2
     with pytest.raises(ValueError, match="conditions"):
-        run_study(1, storage=storage, study_name="s", intervals=3, seed=0, conditions=2)
+        run_study(1, storage, CreatureConfig(), Settings(intervals=3, conditions=2, seed=0), study_name="s")
