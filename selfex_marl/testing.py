@@ -117,13 +117,13 @@ class DecentralisationReport:
 
 def check_decentralised(
     factory: ControllerFactory | str, *, n_units: int = 3, intervals: int = 3, transport: str = "tcp",
-    seed: int = 0, config: Mapping[str, Any] | None = None, physics: CreatureConfig | None = None,
+    seed: int = 0, options: Mapping[str, Any] | None = None, physics: CreatureConfig | None = None,
     name: str | None = None, reply_timeout: float = 30.0, jitter: float = 0.5,
 ) -> DecentralisationReport:
     """Runs a controller on a short episode and checks that it is decentralised (module docstring).
 
     Args:
-        factory: ``make_agents(agent_ids, topology, seed, config)``, or a controller name
+        factory: ``make_agents(agent_ids, topology, seed, options)``, or a controller name
             (a built-in, an entry point, ``module:factory``).
         n_units: units of the creature (at least 3, so that some unit has two neighbours
             and some pair is not neighbours).
@@ -132,7 +132,7 @@ def check_decentralised(
             of one process per unit (the factory must be importable by name there), or
             ``"inprocess"`` to skip that.
         seed: the runs' seed.
-        config: the controller's config (its factory's ``config``; JSON-ready for tcp).
+        options: the controller's options (its factory's ``options``; JSON-ready for tcp).
         physics: the creature's other settings (``n_units`` and ``max_intervals`` are
             set from the arguments); the defaults when omitted.
         name: the controller's name in the messages (derived from ``factory`` when omitted).
@@ -159,10 +159,10 @@ def check_decentralised(
     label, make = _resolve(factory, name)
     tcp_name = _importable_name(factory, label) if transport == "tcp" else None
     physics = replace(physics or CreatureConfig(), n_units=n_units, max_intervals=intervals)
-    config = Controller(label, make, "checked").prepare(physics, config)  # as the runner does: SelfEx's pre-experiment
+    options = Controller(label, make, "checked").prepare(physics, options)  # as the runner does: SelfEx's pre-experiment
     report = DecentralisationReport(label, n_units, intervals, transport)
 
-    first, pool = _run_in_process(make, label, physics, seed, config, reply_timeout)
+    first, pool = _run_in_process(make, label, physics, seed, options, reply_timeout)
     if first.failure:
         raise DecentralisationError("run", f"{label}: the run stopped: {first.failure}")
     refused = pool.bus.refused() if pool.bus is not None else ()
@@ -176,11 +176,11 @@ def check_decentralised(
     report.checks.append("traffic")
     check_round_trip(first.traffic, messages)
     report.checks.append("round trip")
-    second, _ = _run_in_process(make, label, physics, seed, config, reply_timeout, jitter=jitter)
+    second, _ = _run_in_process(make, label, physics, seed, options, reply_timeout, jitter=jitter)
     if second.failure and not jitter:
         raise DecentralisationError("determinism", f"{label}: the second run stopped: {second.failure}")
     if second.failure or _first_difference(first, second) is not None:
-        plain = second if not jitter else _run_in_process(make, label, physics, seed, config, reply_timeout)[0]
+        plain = second if not jitter else _run_in_process(make, label, physics, seed, options, reply_timeout)[0]
         _check_same(first, plain, "determinism", f"{label}: two runs with seed {seed} differ")
         if second.failure:
             raise DecentralisationError("jitter", f"{label}: the run with delays stopped: {second.failure}")
@@ -193,7 +193,7 @@ def check_decentralised(
     if transport == "tcp":
         from selfex_marl.distributed.process_pool import run_controller_tcp  # processes only when asked
 
-        tcp = run_controller_tcp(tcp_name, physics, seed, config,
+        tcp = run_controller_tcp(tcp_name, physics, seed, options,
                                  record_messages=True, reply_timeout=reply_timeout)
         if tcp.failure:
             raise DecentralisationError("tcp", f"{label}: the tcp run stopped: {tcp.failure}")
@@ -230,12 +230,12 @@ def _importable_name(factory: ControllerFactory | str, label: str) -> str:
 
 
 def _run_in_process(
-    make: ControllerFactory, label: str, physics: CreatureConfig, seed: int, config: dict[str, Any], timeout: float,
+    make: ControllerFactory, label: str, physics: CreatureConfig, seed: int, options: dict[str, Any], timeout: float,
     jitter: float = 0.0,
 ) -> tuple[EpisodeResult, InProcessPool]:
     env = CreatureEnv(physics)
     try:
-        pool = InProcessPool.from_factory(make, env.possible_agents, seed, config, record=True, timeout=timeout,
+        pool = InProcessPool.from_factory(make, env.possible_agents, seed, options, record=True, timeout=timeout,
                                           name=label)
         if jitter:
             pool = _Jittered(pool, random.Random(seed), jitter)

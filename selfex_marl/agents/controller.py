@@ -2,13 +2,13 @@
 
 A controller is a factory ::
 
-    make_agents(agent_ids, topology, seed, config) -> {agent_id: UnitAgent}
+    make_agents(agent_ids, topology, seed, options) -> {agent_id: UnitAgent}
 
 that builds the agents of ``agent_ids`` (every unit of the chain in-process; its own unit
 only in an agent process of a tcp run). ``topology`` is the whole chain
 (:class:`~selfex_marl.messaging.bus.ChainTopology`: ``topology.neighbours(id)``),
 ``seed`` the run's seed (:func:`unit_rng` gives each unit its own stream, the same in
-every transport), ``config`` the controller's options (a JSON-ready mapping over tcp:
+every transport), ``options`` the controller's options (a JSON-ready mapping over tcp:
 it crosses to every agent process).
 
 Each agent subclasses :class:`UnitAgent` and overrides:
@@ -31,12 +31,12 @@ only its own state, its mailbox and plain values. ``selfex_marl.testing`` checks
 
 A factory may also carry, as attributes (every built-in goes through this same door):
 
-* ``run_options``: the names of the run-wide settings it takes into its ``config``
+* ``run_options``: the names of the run-wide settings it takes into its ``options``
   (:data:`RUN_OPTIONS`: ``"selfex"``, SelfEx's constants from ``selfex --selfex`` and
   ``--selfex-config``; ``"cache_dir"``, the pre-experiment's cache; ``"repertoires"``,
   ``selfex run --repertoires``);
-* ``prepare(physics, config) -> config``: called once, in the process that starts the
-  run, before any agent is built, with the creature's config; returns the config every
+* ``prepare(physics, options) -> options``: called once, in the process that starts the
+  run, before any agent is built, with the creature's options; returns the options every
   agent gets, JSON-ready (SelfEx finds or runs its pre-experiment here);
 * ``telemetry``: what its agents' reports carry for a recording (:data:`IMMUNE_STATE`:
   concentrations and a selected antibody, drawn as the immune views).
@@ -186,10 +186,10 @@ IMMUNE_STATE = "immune"
 
 
 class ControllerFactory(Protocol):
-    """``make_agents(agent_ids, topology, seed, config) -> {agent_id: agent}`` (module docstring)."""
+    """``make_agents(agent_ids, topology, seed, options) -> {agent_id: agent}`` (module docstring)."""
 
     def __call__(
-        self, agent_ids: Sequence[str], topology: ChainTopology, seed: int, config: Mapping[str, Any],
+        self, agent_ids: Sequence[str], topology: ChainTopology, seed: int, options: Mapping[str, Any],
     ) -> Mapping[str, UnitAgent]: ...
 
 
@@ -204,7 +204,7 @@ def unit_rng(seed: int, topology: ChainTopology, agent_id: str) -> np.random.Gen
 
 def build_agents(
     factory: ControllerFactory, agent_ids: Sequence[str], topology: ChainTopology, seed: int,
-    config: Mapping[str, Any], *, name: str = "the controller",
+    options: Mapping[str, Any], *, name: str = "the controller",
 ) -> tuple[dict[str, UnitAgent], MessageSet]:
     """Calls ``factory`` and checks what it built; returns the agents and their message set.
 
@@ -214,7 +214,7 @@ def build_agents(
             message sets (each named).
     """
     try:
-        agents = factory(list(agent_ids), topology, seed, config)
+        agents = factory(list(agent_ids), topology, seed, options)
     except Exception as exc:  # noqa: BLE001 - a broken factory is the user's to see, with its cause
         raise ValueError(f"the factory of {name} failed: {type(exc).__name__}: {exc}") from exc
     if not isinstance(agents, Mapping) or set(agents) != set(agent_ids):

@@ -135,7 +135,7 @@ class Policy:
         return force, out[FORCE_OUTPUTS:FORCE_OUTPUTS + self.width], out[FORCE_OUTPUTS + self.width:]
 
     def to_config(self) -> dict[str, Any]:
-        """The policy as a controller config (JSON-ready: it crosses to agent processes over tcp)."""
+        """The policy as a controller options (JSON-ready: it crosses to agent processes over tcp)."""
         return {"hidden": self.hidden, "width": self.width, "weights": self.flat().tolist()}
 
 
@@ -212,19 +212,19 @@ class SilentLearnedAgent(LearnedAgent):
 
 
 def make_learned_agents(agent_ids: Sequence[str], topology: ChainTopology, seed: int,
-                        config: Mapping[str, Any]) -> dict[str, UnitAgent]:
-    """The factory: one agent per cube, all running the policy of ``config``
+                        options: Mapping[str, Any]) -> dict[str, UnitAgent]:
+    """The factory: one agent per cube, all running the policy of ``options``
     (``"hidden"``, ``"width"``, ``"weights"``: :meth:`Policy.to_config`; ``"mute"``: send zeros).
 
     The policy is deterministic: ``seed`` changes nothing but the start the env draws.
 
     Raises:
-        ValueError: no weights in ``config``, or weights of another shape.
+        ValueError: no weights in ``options``, or weights of another shape.
     """
-    if "weights" not in config:
-        raise ValueError("the learned controller needs a policy: config 'policy' (a file) or 'weights'")
-    hidden, width = int(config["hidden"]), int(config["width"])
+    if "weights" not in options:
+        raise ValueError("the learned controller needs a policy: options 'policy' (a file) or 'weights'")
+    hidden, width = int(options["hidden"]), int(options["width"])
     kind = LearnedAgent if width else SilentLearnedAgent
     # each cube its own copy of the weights: no state shared between agents
-    return {a: kind(a, topology, Policy.from_flat(config["weights"], hidden, width), bool(config.get("mute", False)))
+    return {a: kind(a, topology, Policy.from_flat(options["weights"], hidden, width), bool(options.get("mute", False)))
             for a in agent_ids}

@@ -123,9 +123,9 @@ class Lymphnode:
 
     Args:
         agent_id: this unit's agent id, e.g. ``"unit_3"``.
-        repertoire: the seeded antibodies, ``config.n_antibodies`` of them.
+        repertoire: the seeded antibodies, ``selfex.n_antibodies`` of them.
         chain: the chain of agent ids: the node's neighbours and their order (ids only).
-        config: the constants.
+        selfex: the constants.
         rng: the node's own generator: roulette of the first selection and β draws.
 
     Raises:
@@ -138,17 +138,17 @@ class Lymphnode:
         agent_id: str,
         repertoire: Repertoire,
         chain: ChainTopology,
-        config: SelfExConfig,
+        selfex: SelfExConfig,
         rng: np.random.Generator,
     ) -> None:
-        if len(repertoire) != config.n_antibodies:
+        if len(repertoire) != selfex.n_antibodies:
             raise ValueError(
-                f"{agent_id}: repertoire has {len(repertoire)} antibodies, config.n_antibodies is {config.n_antibodies}"
+                f"{agent_id}: repertoire has {len(repertoire)} antibodies, selfex.n_antibodies is {selfex.n_antibodies}"
             )
         self._agent_id = agent_id
         # lower chain index first: the order of processing and of the outgoing messages
         self._neighbours = chain.neighbours(agent_id)
-        self._config = config
+        self._selfex = selfex
         self._rng = rng
         self._repertoire = repertoire
         self._expected = repertoire.expected_distance.copy()  # ΔS_exp now; the repertoire keeps it at birth
@@ -286,7 +286,7 @@ class Lymphnode:
         self._expect("select_initial")
         rep = self._repertoire
         distance = eq.orientation_distance(rep.conditions, _quaternion(orientation))  # eq. 1(a)
-        k = len(rep) if self._config.roulette_k is None else min(self._config.roulette_k, len(rep))
+        k = len(rep) if self._selfex.roulette_k is None else min(self._selfex.roulette_k, len(rep))
         nearest = np.argsort(distance, kind="stable")[:k]
         f = eq.fitness(rep.expected_distance[nearest], rep.energy[nearest])  # eq. 1(b)
         total = f.sum()
@@ -307,7 +307,7 @@ class Lymphnode:
 
         The selected x and every other antibody y form a pair event: T, D updated; s = +1
         raises P[y→x], s = -1 raises P[x→y]. Then x's ΔS_exp is updated by
-        ``config.expected_update`` (after the feedback, which uses the value before).
+        ``selfex.expected_update`` (after the feedback, which uses the value before).
         """
         self._expect("evaluate")
         if not math.isfinite(observed_distance) or observed_distance < 0:
@@ -315,9 +315,9 @@ class Lymphnode:
         x = self._selected
         expected = float(self._expected[x])
         self._feedback = Feedback(1 if observed_distance >= expected else -1, abs(float(observed_distance) - expected))
-        if self._config.expected_update != "none":  # a choice: the paper never updates ΔS_exp
+        if self._selfex.expected_update != "none":  # a choice: the paper never updates ΔS_exp
             self._expected[x] = eq.update_expected(
-                expected, float(observed_distance), int(self._observations[x]), self._config.expected_update)
+                expected, float(observed_distance), int(self._observations[x]), self._selfex.expected_update)
             self._observations[x] += 1
         delta = self._feedback.delta
         pair, last, positive = self._pair_count, self._last_delta, self._positive
@@ -449,7 +449,7 @@ class Lymphnode:
             orientation: the unit's orientation q' at the end of the interval.
         """
         self._expect("adapt")
-        cfg, rep, c = self._config, self._repertoire, self._concentration
+        cfg, rep, c = self._selfex, self._repertoire, self._concentration
         q = _quaternion(orientation)
         r = self.affinities()  # eq. 2(b), r[i→j]
         distance = eq.orientation_distance(rep.conditions, q)  # eq. 1(a)
@@ -475,7 +475,7 @@ class Lymphnode:
     def _meta_dynamics(self, q: NDArray[np.float64]) -> IntervalReport:
         """α when the top concentration is tied, β inside it with P_β (eq. 3); selection."""
         tied = self._tied()
-        if not self._config.mutation or len(tied) < 2:
+        if not self._selfex.mutation or len(tied) < 2:
             self._selected = int(self._concentration.argmax())
             return self._report()
         rep, last = self._repertoire, self._selected
@@ -484,7 +484,7 @@ class Lymphnode:
             rep.energy[tied].mean(), ORIGIN_ALPHA,
         )
         self._mutations[0] += 1
-        p_beta = eq.beta_probability(self.antibody_count, self._initial_count, self._config.k_a)  # eq. 3
+        p_beta = eq.beta_probability(self.antibody_count, self._initial_count, self._selfex.k_a)  # eq. 3
         self._p_beta = p_beta
         new_ids = (alpha,)
         beta_parent = None
@@ -510,8 +510,8 @@ class Lymphnode:
                               concentrations=tuple(self._concentration.tolist()), **mutations)
 
     def _tied(self) -> NDArray[np.intp]:
-        """The antibodies at the top "concentration level" (α's trigger), by ``config.tie_on``."""
-        cfg = self._config
+        """The antibodies at the top "concentration level" (α's trigger), by ``selfex.tie_on``."""
+        cfg = self._selfex
         if cfg.tie_on == "exact":
             return eq.tied_at_top(self._concentration, 0.0)
         if cfg.tie_on == "stimulus":
@@ -524,8 +524,8 @@ class Lymphnode:
         m = self.antibody_count
         self._expected = np.append(self._expected, float(expected_distance))
         self._observations = np.append(self._observations, 1.0)
-        self._stimulus = np.append(self._stimulus, self._config.initial_stimulus)
-        self._concentration = np.append(self._concentration, eq.squash(self._config.initial_stimulus))
+        self._stimulus = np.append(self._stimulus, self._selfex.initial_stimulus)
+        self._concentration = np.append(self._concentration, eq.squash(self._selfex.initial_stimulus))
         self._pair_count, self._last_delta, self._positive = (
             _pad(a, m, m) for a in (self._pair_count, self._last_delta, self._positive)
         )
@@ -536,7 +536,7 @@ class Lymphnode:
     def _reset_network(self) -> None:
         """Stimuli, concentrations and every counter back to their initial values."""
         m = self.antibody_count
-        self._stimulus = np.full(m, float(self._config.initial_stimulus))
+        self._stimulus = np.full(m, float(self._selfex.initial_stimulus))
         self._concentration = eq.squash(self._stimulus)
         # counts are kept as float64 (exact below 2**53): eq. 2(b) then divides without conversions
         self._pair_count = np.zeros((m, m))

@@ -83,10 +83,10 @@ class SelfExAgent(UnitAgent):
 
 
 class PatternFactory:
-    """The controller of one Table 1 pattern: ``PatternFactory("Type1")(agent_ids, topology, seed, config)``.
+    """The controller of one Table 1 pattern: ``PatternFactory("Type1")(agent_ids, topology, seed, options)``.
 
     Unit ``i`` of the chain plays column ``floor(i * 10 / n)`` of the table; the seed and
-    ``config`` are unused (a pattern is fixed).
+    ``options`` are unused (a pattern is fixed).
 
     Raises:
         KeyError: ``name`` is not a pattern of Table 1.
@@ -98,7 +98,7 @@ class PatternFactory:
         self.name = name
 
     def __call__(
-        self, agent_ids: Sequence[str], topology: ChainTopology, seed: int, config: Mapping[str, Any],
+        self, agent_ids: Sequence[str], topology: ChainTopology, seed: int, options: Mapping[str, Any],
     ) -> dict[str, UnitAgent]:
         n = len(topology.agents)
         return {a: PatternAgent(a, PatternController.for_unit(self.name, topology.index(a), n)) for a in agent_ids}
@@ -112,39 +112,39 @@ OPEN_LOOP = "open-loop"
 
 
 def make_open_loop_agents(
-    agent_ids: Sequence[str], topology: ChainTopology, seed: int, config: Mapping[str, Any],
+    agent_ids: Sequence[str], topology: ChainTopology, seed: int, options: Mapping[str, Any],
 ) -> dict[str, UnitAgent]:
-    """The open-loop controller: unit ``i`` plays ``config["forces"][i]``, its (P, N) forces.
+    """The open-loop controller: unit ``i`` plays ``options["forces"][i]``, its (P, N) forces.
 
     Raises:
-        ValueError: ``config["forces"]`` missing, not finite, or not of shape (n_units, 2, 3).
+        ValueError: ``options["forces"]`` missing, not finite, or not of shape (n_units, 2, 3).
     """
-    if "forces" not in config:
+    if "forces" not in options:
         raise ValueError(f"controller {OPEN_LOOP!r} plays fixed forces: give them as its option 'forces', one "
                          "[[Px, Py, Pz], [Nx, Ny, Nz]] pair per unit (paper axes, N), e.g. --controller-config "
                          "'{\"forces\": [[[0, 1, 0], [0, 0, 0]], ...]}' (selfex upper-bound writes such forces)")
-    forces = np.asarray(config["forces"], dtype=np.float64)
+    forces = np.asarray(options["forces"], dtype=np.float64)
     shape = (len(topology.agents), 2, 3)
     if forces.shape != shape or not np.all(np.isfinite(forces)):
         raise ValueError(f"forces must be finite with shape {shape}, got {forces.shape}")
     return {a: PatternAgent(a, PatternController(forces[topology.index(a)].copy())) for a in agent_ids}
 
 
-def selfex_config_of(config: Mapping[str, Any]) -> SelfExConfig:
-    """The :class:`SelfExConfig` in a SelfEx controller config (``config["selfex"]``: the
-    config itself, a dict of its fields, or absent for the defaults).
+def selfex_config_of(options: Mapping[str, Any]) -> SelfExConfig:
+    """The :class:`SelfExConfig` in a SelfEx controller options (``options["selfex"]``: the
+    options itself, a dict of its fields, or absent for the defaults).
 
     Raises:
         ConfigError: an unknown field or an invalid value (a ``ValueError``).
     """
-    value = config.get("selfex")
+    value = options.get("selfex")
     if value is None or isinstance(value, SelfExConfig):
         return value or SelfExConfig()
     return SelfExConfig.from_dict(value)
 
 
 def make_selfex_agents(
-    agent_ids: Sequence[str], topology: ChainTopology, seed: int, config: Mapping[str, Any],
+    agent_ids: Sequence[str], topology: ChainTopology, seed: int, options: Mapping[str, Any],
 ) -> dict[str, UnitAgent]:
     """The SelfEx controller: one :class:`SelfExAgent` per unit, each with its own lymphnode.
 
@@ -152,18 +152,18 @@ def make_selfex_agents(
         agent_ids: the units to build.
         topology: the chain (each lymphnode knows its neighbours' ids).
         seed: the run's seed; each lymphnode draws from its own stream (:func:`unit_rng`).
-        config: ``"repertoires"``: the pre-experiment's cache file (a path; each unit reads
+        options: ``"repertoires"``: the pre-experiment's cache file (a path; each unit reads
             its own arrays, with ΔS_exp as ``SelfExConfig.expected_seeding`` reads it) or
             the repertoires in chain order, ready (the pre-experiment's ``repertoires``);
             ``"selfex"``: see :func:`selfex_config_of`.
 
     Raises:
-        ValueError: no repertoires, or a bad SelfEx config.
+        ValueError: no repertoires, or a bad SelfEx options.
     """
-    selfex = selfex_config_of(config)
-    source = config.get("repertoires")
+    selfex = selfex_config_of(options)
+    source = options.get("repertoires")
     if source is None:
-        raise ValueError("SelfEx needs the pre-experiment's repertoires (config['repertoires'])")
+        raise ValueError("SelfEx needs the pre-experiment's repertoires (options['repertoires'])")
     made: dict[str, UnitAgent] = {}
     for agent in agent_ids:
         unit = topology.index(agent)

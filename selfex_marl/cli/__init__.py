@@ -1,7 +1,7 @@
 """The ``selfex`` command line: argument parsing and one module per sub-command.
 
 Each sub-command module registers its parser with ``add_parser(subparsers)`` and runs with
-``main(args, config)``; the work itself lives in :mod:`selfex_marl.experiments`,
+``main(args, physics)``; the work itself lives in :mod:`selfex_marl.experiments`,
 :mod:`selfex_marl.runtime` and :mod:`selfex_marl.distributed`.
 """
 

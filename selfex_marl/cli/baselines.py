@@ -29,21 +29,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=main)
 
 
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex baselines``."""
     if args.json is not None:
         ensure_writable(args.json, "--json")
-    config = replace(config, max_intervals=args.intervals)
+    physics = replace(physics, max_intervals=args.intervals)
     results = {}
     with progress_bar(args.intervals * len(PATTERN_NAMES), "baselines") as bar:
         for name in PATTERN_NAMES:
             bar.set_postfix_str(name)
-            metrics = run_pattern(name, config, seed=args.seed, observers=[IntervalProgress(bar)])
+            metrics = run_pattern(name, physics, seed=args.seed, observers=[IntervalProgress(bar)])
             if metrics.physics_error:
                 bar.write(f"{name}: {metrics.physics_error} after {metrics.intervals} intervals")
             results[name] = metrics.summary()
     print(format_table(results))
     if args.json is not None:
-        write_result(args.json, results, config)
+        write_result(args.json, results, physics)
         print(f"wrote {args.json}")
     return 0

@@ -35,14 +35,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=main)
 
 
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex check-decentralised``: 0 when every check passed, 1 when one failed."""
     controller = resolve_controller(args.controller)
-    physics = replace(config, n_units=args.units)
+    physics = replace(physics, n_units=args.units)
     options = controller.prepare(physics, controller_options(controller, args))  # e.g. SelfEx's pre-experiment
     try:
         report = check_decentralised(args.controller, n_units=args.units, intervals=args.intervals,
-                                     transport=args.transport, seed=args.seed, config=options, physics=physics,
+                                     transport=args.transport, seed=args.seed, options=options, physics=physics,
                                      jitter=args.jitter)
     except DecentralisationError as exc:
         print(f"NOT decentralised: {args.controller}: {exc}")

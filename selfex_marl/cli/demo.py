@@ -50,15 +50,15 @@ def viewer_command(rrd: Path) -> str:
     return f"{viewer} {rrd}"
 
 
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex demo``."""
     rrd, table_path, json_path = (ensure_writable(args.out / name, "--out")
                                   for name in ("selfex.rrd", "table.md", "results.json"))
     print(f"selfex demo: Table 1's five patterns and SelfEx, {args.intervals} intervals each "
-          f"({args.intervals * config.t_eval:g} s simulated), seed {args.seed}, {config.n_units} units")
+          f"({args.intervals * physics.t_eval:g} s simulated), seed {args.seed}, {physics.n_units} units")
     options = {name: controller_options(resolve_controller(name), args, strict=False) for name in CONTROLLERS}
     with progress_bar(args.intervals * len(CONTROLLERS), "demo") as bar:
-        result = run_demo(config, options, intervals=args.intervals, seed=args.seed, rrd=rrd,
+        result = run_demo(physics, options, intervals=args.intervals, seed=args.seed, rrd=rrd,
                           observers=[IntervalProgress(bar)], on_start=bar.set_postfix_str)
     for problem in result.problems:
         print(problem, file=sys.stderr)
@@ -73,7 +73,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     print(f"SelfEx: {selfex['mutations']['alpha']} α and {selfex['mutations']['beta']} β mutations, "
           f"{selfex['messages']} messages")
     write_text(table_path, table)
-    write_result(json_path, result.rows, config, args.selfex_config)
+    write_result(json_path, result.rows, physics, args.selfex_config)
     print(f"wrote {table_path} and {json_path}")
     print(f"SelfEx recording: {rrd}\nopen it with: {viewer_command(rrd)}")
     print("the whole comparison (20 starts x seeds per controller, intervals, figures): selfex reproduce --out out/reproduce")

@@ -43,7 +43,7 @@ def _override(text: str) -> tuple[str, object]:
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """Returns the ``selfex`` parser: every command listed, ``command``'s module imported and its
     options defined (each module registers its sub-command with ``add_parser`` and runs it with
-    ``main(args, config)``); the other commands' modules stay unimported."""
+    ``main(args, physics)``); the other commands' modules stay unimported."""
     parser = argparse.ArgumentParser(
         prog="selfex", formatter_class=HelpFormatter, description=plain(DESCRIPTION),
         epilog="examples:\n  selfex demo\n  selfex --physics n_units=5 run --intervals 20 --rrd out/five.rrd\n"
@@ -124,9 +124,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             # a warning (e.g. a pre-experiment cache being rebuilt) as one line naming the command
             warnings.showwarning = lambda message, *_, **__: print(
                 f"selfex {args.command}: warning: {message}", file=sys.stderr)
-            config = CreatureConfig.from_kwargs(**dict(args.physics))
+            physics = CreatureConfig.from_kwargs(**dict(args.physics))
             args.selfex_config = _selfex_config(args)
-            return args.handler(args, config)
+            return args.handler(args, physics)
     except (ConfigError, ValueError, OSError) as exc:
         print(f"selfex {args.command}: error: {exc}", file=sys.stderr)
         return 2

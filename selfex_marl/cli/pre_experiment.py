@@ -23,9 +23,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=main)
 
 
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex pre-experiment``."""
-    result = run_pre_experiment(config, args.selfex_config, cache_dir=args.cache_dir, refresh=args.refresh)
+    result = run_pre_experiment(physics, args.selfex_config, cache_dir=args.cache_dir, refresh=args.refresh)
     state = "found in cache" if result.from_cache else "ran and cached"
     counts = sorted({len(r) for r in result.repertoires})
     print(f"pre-experiment {state}: {result.cache_path}")

@@ -48,7 +48,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                              "lymphnode per unit, or a pattern of Table 1), an installed entry point in the group "
                              "selfex_marl.controllers, or package.module:factory (see docs/controllers.md)")
     parser.add_argument("--controller-config", metavar="JSON", type=json_object, default={},
-                        help="the controller's options, a JSON object (what its factory gets as config)")
+                        help="the controller's options, a JSON object (what its factory gets as options)")
     parser.add_argument("--intervals", type=positive_int, default=50,
                         help="intervals to run, each T_eval = 2 s simulated")
     parser.add_argument("--seed", type=non_negative_int, default=0,
@@ -72,12 +72,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=main)
 
 
-def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
+def _check_transport(args: argparse.Namespace, physics: CreatureConfig) -> list:
     """Returns the faults to inject, refusing what the transport cannot do."""
     if args.inject_fault and args.transport != "tcp":
         raise ValueError("--inject-fault needs --transport tcp (in-process agents share one process)")
-    agents = [unit_name(i) for i in range(config.n_units)]
-    return list(check_faults([parse_fault(text) for text in args.inject_fault], agents, config.max_intervals))
+    agents = [unit_name(i) for i in range(physics.n_units)]
+    return list(check_faults([parse_fault(text) for text in args.inject_fault], agents, physics.max_intervals))
 
 
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:

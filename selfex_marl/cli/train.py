@@ -42,7 +42,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=main)
 
 
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex train``."""
     settings = learned.TrainSettings(
         hidden=args.hidden, width=args.width, popsize=args.popsize, episodes=args.episodes,
@@ -50,14 +50,14 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
         objective=args.objective)
     with executor_from(args) as executor:
         print(f"train (cma): {args.generations} generations x {args.popsize} candidates x {args.episodes} "
-              f"episodes of {args.intervals} intervals, {config.n_units} cubes, on {executor.describe()}")
+              f"episodes of {args.intervals} intervals, {physics.n_units} cubes, on {executor.describe()}")
         try:
-            record = learned.train(config, settings, args.generations, executor, args.out)
+            record = learned.train(physics, settings, args.generations, executor, args.out)
         except KeyboardInterrupt as interrupt:
             print(f"{describe(interrupt)}: the finished generations are in {args.out / 'checkpoint.pkl'}; "
                   "the same command resumes", file=sys.stderr)
             return exit_status(interrupt)
-    write_result(args.out / "training.json", record, config, settings)
+    write_result(args.out / "training.json", record, physics, settings)
     best = record["best"]
     runs = best["runs"]
     print(f"best (generation {best['generation']}): score {best['score']:.4f}; on its training episodes "

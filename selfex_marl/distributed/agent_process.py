@@ -2,9 +2,9 @@
 
 The process resolves its controller by name (``--controller``: a built-in, an entry
 point, ``module:factory``) and builds its own unit with the controller's factory, given
-only its own id, the chain, the run's seed and the controller's config (``--config``,
+only its own id, the chain, the run's seed and the controller's options (``--options``,
 JSON), exactly as the in-process pool calls it (SelfEx: its lymphnode from the
-pre-experiment cache file named in the config, its seed stream
+pre-experiment cache file named in the options, its seed stream
 ``SeedSequence(seed).spawn(n)[unit]``). Then it reads the run's secret from its standard
 input (:mod:`~selfex_marl.distributed.auth`) and:
 
@@ -323,7 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--agents", type=lambda text: text.split(","), required=True,
                         help="the chain's agent ids, comma-separated, in chain order")
     parser.add_argument("--controller", default="selfex", help="the controller's name (as selfex run --controller)")
-    parser.add_argument("--config", default="{}", help="the controller's config, a JSON object")
+    parser.add_argument("--options", default="{}", help="the controller's options, a JSON object")
     parser.add_argument("--seed", type=int, required=True, help="the run's seed")
     parser.add_argument("--record", action="store_true", help="report every message sent")
     parser.add_argument("--neighbour-timeout", type=float, default=5.0, help="s to wait for a neighbour's messages")
@@ -348,7 +348,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if topology.index(args.agent) != args.unit:
             raise ValueError(f"{args.agent} is at position {topology.index(args.agent)} of the chain, not {args.unit}")
         factory = resolve_controller(args.controller).factory
-        agents, messages = build_agents(factory, [args.agent], topology, args.seed, json.loads(args.config),
+        agents, messages = build_agents(factory, [args.agent], topology, args.seed, json.loads(args.options),
                                         name=f"controller {args.controller!r}")
     except Exception as exc:  # noqa: BLE001 - whatever the factory raised, named, with exit status 2
         stderr_line(f"{args.agent}: cannot build its unit: {type(exc).__name__}: {exc}")

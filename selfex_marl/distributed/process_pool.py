@@ -220,14 +220,14 @@ class AgentProcesses:
 
 
 def agent_command(
-    agent: str, unit: int, *, env_port: int, agents: Sequence[str], controller: str, config: Mapping[str, Any],
+    agent: str, unit: int, *, env_port: int, agents: Sequence[str], controller: str, options: Mapping[str, Any],
     seed: int, record: bool, neighbour_timeout: float, connect_timeout: float, idle_timeout: float, max_frame: int,
 ) -> list[str]:
     """The command line that starts one agent process."""
     command = [
         sys.executable, "-m", "selfex_marl.distributed.agent_process", "--env-port", str(env_port),
         "--agent", agent, "--unit", str(unit), "--agents", ",".join(agents), "--controller", controller,
-        "--config", json.dumps(config), "--seed", str(seed), "--neighbour-timeout", repr(neighbour_timeout),
+        "--options", json.dumps(options), "--seed", str(seed), "--neighbour-timeout", repr(neighbour_timeout),
         "--connect-timeout", repr(connect_timeout), "--idle-timeout", repr(idle_timeout),
         "--max-frame", str(max_frame), "--parent-pid", str(os.getpid()),
     ]
@@ -245,7 +245,7 @@ class ProcessPool:
 
     Args:
         controller: the controller's name (:func:`~selfex_marl.runtime.registry.resolve_controller`).
-        config: the controller's config, JSON-ready (it crosses to every process).
+        options: the controller's options, JSON-ready (it crosses to every process).
         record: collect every message for :attr:`EpisodeResult.traffic`.
         faults: faults to inject, checked against the run by
             :func:`~selfex_marl.distributed.faults.check_faults`.
@@ -263,7 +263,7 @@ class ProcessPool:
     """
 
     def __init__(
-        self, controller: str = "selfex", config: Mapping[str, Any] | None = None, *,
+        self, controller: str = "selfex", options: Mapping[str, Any] | None = None, *,
         record: bool = False, faults: Sequence[Fault] = (), neighbour_timeout: float = 5.0,
         connect_timeout: float = 30.0, handshake_timeout: float = 5.0, idle_timeout: float = 300.0,
         stop_timeout: float = 3.0, max_frame: int = DEFAULT_MAX_SIZE,
@@ -271,11 +271,11 @@ class ProcessPool:
         on_listening: Callable[[int], None] | None = None, log: Callable[[str], None] = stderr_line,
     ) -> None:
         self.controller = controller
-        self.config = dict(config or {})
+        self.options = dict(options or {})
         try:
-            json.dumps(self.config)
+            json.dumps(self.options)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"the config of controller {controller!r} must be JSON-ready for tcp: {exc}") from None
+            raise ValueError(f"the options of controller {controller!r} must be JSON-ready for tcp: {exc}") from None
         self.messages = NO_MESSAGES
         """The message types the agents declared (known once :meth:`start` built them)."""
         self.record = record
@@ -308,7 +308,7 @@ class ProcessPool:
         loop = asyncio.get_running_loop()
         self._topology, self._seed = ChainTopology(agents), seed
         factory = resolve_controller(self.controller).factory
-        _, self.messages = build_agents(factory, self._topology.agents, self._topology, seed, self.config,
+        _, self.messages = build_agents(factory, self._topology.agents, self._topology, seed, self.options,
                                         name=f"controller {self.controller!r}")
         self._links, self._traffic, self._events, self.processes = {}, [], [], None
         self._secret = new_secret()  # a new one every run: a proof from another run is worthless
@@ -340,7 +340,7 @@ class ProcessPool:
             return self._command_for(agent, unit, port)
         return agent_command(
             agent, unit, env_port=port, agents=self._topology.agents, controller=self.controller,
-            config=self.config, seed=self._seed, record=self.record, neighbour_timeout=self.neighbour_timeout,
+            options=self.options, seed=self._seed, record=self.record, neighbour_timeout=self.neighbour_timeout,
             connect_timeout=self.connect_timeout, idle_timeout=self.idle_timeout, max_frame=self.max_frame,
         )
 
@@ -467,18 +467,18 @@ def run_controller_tcp(
     for ``physics.max_intervals`` intervals.
 
     Gives the result of :func:`~selfex_marl.runtime.runner.run_episode` for the same
-    controller, config and seed, bit for bit, when no fault happens.
+    controller, options and seed, bit for bit, when no fault happens.
 
     Args:
         controller: the controller's name (the agent processes resolve it too).
         physics: the creature.
         seed: the run's seed.
-        options: the controller's config, JSON-ready once its ``prepare`` has run.
+        options: the controller's options, JSON-ready once its ``prepare`` has run.
         pool_options: further :class:`ProcessPool` arguments (timeouts, ``max_frame``, ``log``).
 
     Raises:
         TcpStartupError: the agents could not be started, connected or linked in time.
-        ValueError: an unknown controller, a config that is not JSON-ready, a fault that
+        ValueError: an unknown controller, a options that is not JSON-ready, a fault that
             does not fit the run.
     """
     options = resolve_controller(controller).prepare(physics, options)  # once, here: e.g. SelfEx's pre-experiment

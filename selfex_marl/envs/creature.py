@@ -573,7 +573,7 @@ def neighbour_poses(positions: NDArray[np.float64], quaternions: NDArray[np.floa
     return out
 
 
-def observation_bounds(config: CreatureConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def observation_bounds(physics: CreatureConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The observation space's finite bounds (low, high); observations are clipped to them.
 
     Quaternion and clock in [-1, 1]; each position coordinate within ``arena_half``
@@ -583,18 +583,18 @@ def observation_bounds(config: CreatureConfig) -> tuple[NDArray[np.float64], NDA
     within ``k`` times the distance of two neighbours' centres (``cube_edge + gap``), plus
     a gap for the links' give; its quaternion in [-1, 1], its presence flag in [0, 1].
     """
-    reach = config.arena_half + config.n_units * (config.cube_edge + config.gap)
-    high = np.empty(observation_size(config.observe_neighbours))
+    reach = physics.arena_half + physics.n_units * (physics.cube_edge + physics.gap)
+    high = np.empty(observation_size(physics.observe_neighbours))
     high[ORIENTATION] = 1.0
     high[POSITION] = reach
-    high[LINEAR_VELOCITY] = LINEAR_VELOCITY_LIMIT * config.cube_edge
+    high[LINEAR_VELOCITY] = LINEAR_VELOCITY_LIMIT * physics.cube_edge
     high[ANGULAR_VELOCITY] = ANGULAR_VELOCITY_LIMIT
     high[CLOCK_INDEX] = 1.0
-    for hop in range(1, config.observe_neighbours + 1):
+    for hop in range(1, physics.observe_neighbours + 1):
         for side in (-1, 1):
             slot = high[neighbour_slot(hop, side)]  # a view
             slot[:] = 1.0  # orientation and presence
-            slot[NEIGHBOUR_POSITION] = hop * (config.cube_edge + config.gap) + config.gap
+            slot[NEIGHBOUR_POSITION] = hop * (physics.cube_edge + physics.gap) + physics.gap
     low = -high
     low[OBS_SIZE + NEIGHBOUR_PRESENT::NEIGHBOUR_SIZE] = 0.0
     return low, high

@@ -49,38 +49,38 @@ def unit_name(index: int) -> str:
     return f"unit_{index}"
 
 
-def build_spec(config: CreatureConfig) -> mujoco.MjSpec:
-    """Returns an ``MjSpec`` of the arena and the chain described by ``config``."""
+def build_spec(physics: CreatureConfig) -> mujoco.MjSpec:
+    """Returns an ``MjSpec`` of the arena and the chain described by ``physics``."""
     spec = mujoco.MjSpec()
-    spec.modelname = f"selfex_creature_{config.n_units}"
-    spec.option.timestep = config.timestep
-    spec.option.viscosity = config.viscosity
+    spec.modelname = f"selfex_creature_{physics.n_units}"
+    spec.option.timestep = physics.timestep
+    spec.option.viscosity = physics.viscosity
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    _add_arena(spec, config)
-    _add_chain(spec, config)
+    _add_arena(spec, physics)
+    _add_chain(spec, physics)
     return spec
 
 
-def build_model(config: CreatureConfig) -> mujoco.MjModel:
-    """Compiles the model described by ``config``."""
-    return build_spec(config).compile()
+def build_model(physics: CreatureConfig) -> mujoco.MjModel:
+    """Compiles the model described by ``physics``."""
+    return build_spec(physics).compile()
 
 
 def _friction(value: float) -> list[float]:
     return [value, 0.005, 0.0001]
 
 
-def _add_arena(spec: mujoco.MjSpec, config: CreatureConfig) -> None:
+def _add_arena(spec: mujoco.MjSpec, physics: CreatureConfig) -> None:
     world = spec.worldbody
-    half = config.arena_half
-    friction = _friction(config.floor_friction)
+    half = physics.arena_half
+    friction = _friction(physics.floor_friction)
     world.add_light(name="sun", pos=[0, 0, 30], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     world.add_geom(
         name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half + 1, half + 1, 0.1],
         friction=friction, priority=1, rgba=[0.85, 0.85, 0.8, 1],
     )
-    thickness = 0.5 * config.cube_edge
-    height = config.wall_height / 2
+    thickness = 0.5 * physics.cube_edge
+    height = physics.wall_height / 2
     along = half + 2 * thickness
     for name, pos, size in (
         ("wall_east", [half + thickness, 0, height], [thickness, along, height]),
@@ -94,22 +94,22 @@ def _add_arena(spec: mujoco.MjSpec, config: CreatureConfig) -> None:
         )
 
 
-def _add_chain(spec: mujoco.MjSpec, config: CreatureConfig) -> None:
-    edge, pitch = config.cube_edge, config.cube_edge + config.gap
-    start_x = -(config.n_units - 1) * pitch / 2  # the chain is centred in the arena
-    for i in range(config.n_units):
+def _add_chain(spec: mujoco.MjSpec, physics: CreatureConfig) -> None:
+    edge, pitch = physics.cube_edge, physics.cube_edge + physics.gap
+    start_x = -(physics.n_units - 1) * pitch / 2  # the chain is centred in the arena
+    for i in range(physics.n_units):
         name = unit_name(i)
         body = spec.worldbody.add_body(name=name, pos=[start_x + i * pitch, 0.0, edge / 2])
         body.add_freejoint(name=name)
         body.add_geom(
             name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[edge / 2] * 3,
-            mass=config.cube_mass, friction=_friction(config.friction),
+            mass=physics.cube_mass, friction=_friction(physics.friction),
             rgba=[0.2, 0.45, 0.8, 1] if i % 2 else [0.3, 0.6, 0.9, 1],
         )
         body.add_site(name=name, size=[edge / 10] * 3)
         for axis_index, axis in enumerate(AXES):
             gear = np.zeros(6)
-            gear[:3] = config.force_scale * PAPER_TO_MUJOCO[:, axis_index]  # paper axis in the site frame
+            gear[:3] = physics.force_scale * PAPER_TO_MUJOCO[:, axis_index]  # paper axis in the site frame
             spec.add_actuator(
                 name=f"{name}_{axis}", trntype=mujoco.mjtTrn.mjTRN_SITE, target=name,
                 gear=gear.tolist(), ctrllimited=True, ctrlrange=[-1.0, 1.0],
@@ -120,11 +120,11 @@ def _add_chain(spec: mujoco.MjSpec, config: CreatureConfig) -> None:
                 name1=unit_name(i - 1), name2=name, data=[pitch / 2, 0, 0] + [0.0] * 9,
                 solref=list(LINK_SOLREF), solimp=list(LINK_SOLIMP),
             )
-            if config.joint_damping > 0:
-                _add_dampers(spec, config, i)
+            if physics.joint_damping > 0:
+                _add_dampers(spec, physics, i)
 
 
-def _add_dampers(spec: mujoco.MjSpec, config: CreatureConfig, i: int) -> None:
+def _add_dampers(spec: mujoco.MjSpec, physics: CreatureConfig, i: int) -> None:
     """Joins ``unit_{i-1}`` and ``unit_i`` by four damped spatial tendons across the gap.
 
     The tendons run from points of one facing face to points of the other, offset
@@ -136,7 +136,7 @@ def _add_dampers(spec: mujoco.MjSpec, config: CreatureConfig, i: int) -> None:
     ``joint_damping · ω``, as the ball joint's damping did. No stiffness: at rest they
     exert nothing.
     """
-    half, r = config.cube_edge / 2, config.cube_edge / 4
+    half, r = physics.cube_edge / 2, physics.cube_edge / 4
     previous, current = unit_name(i - 1), unit_name(i)
     angles = np.arange(4) * np.pi / 2
     for k, (suffix, angle) in enumerate(zip(DAMPERS, angles)):
@@ -144,6 +144,6 @@ def _add_dampers(spec: mujoco.MjSpec, config: CreatureConfig, i: int) -> None:
         b = [-half, r * np.cos(angle + np.pi / 2), r * np.sin(angle + np.pi / 2)]
         site_a = spec.body(previous).add_site(name=f"{current}_{suffix}_from", pos=a, group=5)
         site_b = spec.body(current).add_site(name=f"{current}_{suffix}_to", pos=b, group=5)
-        tendon = spec.add_tendon(name=f"{current}_{suffix}", damping=config.joint_damping / r**2)
+        tendon = spec.add_tendon(name=f"{current}_{suffix}", damping=physics.joint_damping / r**2)
         tendon.wrap_site(site_a.name)
         tendon.wrap_site(site_b.name)

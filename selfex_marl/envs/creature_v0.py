@@ -21,16 +21,16 @@ from selfex_marl.envs.creature import CreatureEnv
 __all__ = ["CreatureEnv", "env", "parallel_env", "raw_env"]
 
 
-def parallel_env(render_mode: str | None = None, max_cycles: int | None = None, **config: object) -> CreatureEnv:
-    """Returns the creature as a ``ParallelEnv``; ``config`` are :class:`CreatureConfig` fields."""
-    return CreatureEnv(CreatureConfig.from_kwargs(**config), render_mode=render_mode, max_cycles=max_cycles)
+def parallel_env(render_mode: str | None = None, max_cycles: int | None = None, **fields: object) -> CreatureEnv:
+    """Returns the creature as a ``ParallelEnv``; ``fields`` are :class:`CreatureConfig` fields."""
+    return CreatureEnv(CreatureConfig.from_kwargs(**fields), render_mode=render_mode, max_cycles=max_cycles)
 
 
-def raw_env(render_mode: str | None = None, max_cycles: int | None = None, **config: object) -> AECEnv:
+def raw_env(render_mode: str | None = None, max_cycles: int | None = None, **fields: object) -> AECEnv:
     """Returns the creature as an AEC env without wrappers."""
-    return parallel_to_aec_wrapper(parallel_env(render_mode=render_mode, max_cycles=max_cycles, **config))
+    return parallel_to_aec_wrapper(parallel_env(render_mode=render_mode, max_cycles=max_cycles, **fields))
 
 
-def env(render_mode: str | None = None, max_cycles: int | None = None, **config: object) -> AECEnv:
+def env(render_mode: str | None = None, max_cycles: int | None = None, **fields: object) -> AECEnv:
     """Returns the creature as an AEC env with PettingZoo's usual order-enforcing wrapper."""
-    return wrappers.OrderEnforcingWrapper(raw_env(render_mode=render_mode, max_cycles=max_cycles, **config))
+    return wrappers.OrderEnforcingWrapper(raw_env(render_mode=render_mode, max_cycles=max_cycles, **fields))

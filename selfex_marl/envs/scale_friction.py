@@ -33,13 +33,13 @@ class ScaleFriction:
 
     Args:
         model: the creature model.
-        config: its configuration (``scale_friction`` is the coefficient).
+        physics: its configuration (``scale_friction`` is the coefficient).
         body_ids: the cubes' body ids, in unit order.
     """
 
-    def __init__(self, model: mujoco.MjModel, config: CreatureConfig, body_ids: np.ndarray) -> None:
+    def __init__(self, model: mujoco.MjModel, physics: CreatureConfig, body_ids: np.ndarray) -> None:
         self._bodies = np.asarray(body_ids)
-        self._bound = config.scale_friction * config.cube_mass * float(-model.opt.gravity[2])
+        self._bound = physics.scale_friction * physics.cube_mass * float(-model.opt.gravity[2])
         self._floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         self._unit_of_geom = np.full(model.ngeom, -1)
         self._unit_of_geom[model.body_geomadr[self._bodies]] = np.arange(len(self._bodies))

@@ -10,10 +10,10 @@ from selfex_marl.experiments.paper import TABLE_2
 from selfex_marl.runtime import EpisodeObserver, run_episode
 
 
-def run_pattern(name: str, config: CreatureConfig, seed: int = 0,
+def run_pattern(name: str, physics: CreatureConfig, seed: int = 0,
                 observers: Sequence[EpisodeObserver] = ()) -> EpisodeMetrics:
-    """Plays pattern ``name`` for ``config.max_intervals`` intervals through the runner; returns the measures."""
-    return run_episode(name, config, seed, observers=observers).metrics
+    """Plays pattern ``name`` for ``physics.max_intervals`` intervals through the runner; returns the measures."""
+    return run_episode(name, physics, seed, observers=observers).metrics
 
 
 def format_table(results: dict[str, dict[str, float]]) -> str:

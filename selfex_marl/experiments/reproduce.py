@@ -156,11 +156,11 @@ def reproduce(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings
         return summary
 
 
-def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, settings: Settings, where: str,
+def report(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: Settings, where: str,
            specs: list[RunSpec], records: dict[str, dict[str, Any]], pre: Any) -> dict[str, Any]:
     """Writes the tables, the verdict and the figures from the records; returns the summary
     (without timings). ``where``: the executor the runs ran on."""
-    edge = config.cube_edge
+    edge = physics.cube_edge
     by_label: dict[str, list[dict[str, Any]]] = {}
     long_runs: dict[str, dict[str, Any]] = {}
     for spec in specs:
@@ -171,30 +171,30 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, settings: Se
             by_label.setdefault(spec.label, []).append(record)
         elif spec.length == LONG:
             long_runs[spec.label] = record
-    start = (f"jittered, noise scale {config.reset_noise_scale:g}: each seed its own start"
-             if config.reset_noise_scale > 0 else "the paper's plain start, the same for every seed")
+    start = (f"jittered, noise scale {physics.reset_noise_scale:g}: each seed its own start"
+             if physics.reset_noise_scale > 0 else "the paper's plain start, the same for every seed")
     described = {
         "runs": f"{settings.runs} seeds (0..{settings.runs - 1}) for every row"
-        if varied(config) else f"{settings.runs} SelfEx seeds (0..{settings.runs - 1}), patterns and fixed mix once each "
+        if varied(physics) else f"{settings.runs} SelfEx seeds (0..{settings.runs - 1}), patterns and fixed mix once each "
                                "(deterministic)",
         "starts": start,
         "intervals": f"{settings.intervals} per Table 2 run, {settings.long_intervals} per long run",
         "pre-experiment cache": pre.cache_path.name,
         "SelfExConfig": ", ".join(f"`{k}={v}`" for k, v in asdict(selfex).items()),
     }
-    header = tables.header_lines(config, described)
+    header = tables.header_lines(physics, described)
     stats = tables.build_tables(by_label, edge, settings.extra)
     tables.write_table2(out, stats, header)
     measures = {label: tables.run_measures(runs, edge) for label, runs in by_label.items()}
     judged = verdict.verdict(measures, [SELFEX_ROW.label, BEST_ROW.label], [row.label for row in PATTERN_ROWS])
-    write_result(out / "verdict.json", {**judged, "settings": described}, config, selfex)
+    write_result(out / "verdict.json", {**judged, "settings": described}, physics, selfex)
     write_text(out / "verdict.md", verdict.format_verdict(judged))
 
     long_order = [SELFEX_ROW.label, *(row.label for row in PATTERN_ROWS)]
     obstacle_rows = [tables.obstacle_stats(long_runs[label], edge, settings.stuck_threshold)
                      for label in long_order if label in long_runs]
     write_text(out / "obstacles.md",
-                      tables.format_obstacles(obstacle_rows, settings.stuck_threshold, config.arena_side, header))
+                      tables.format_obstacles(obstacle_rows, settings.stuck_threshold, physics.arena_side, header))
 
     written = []
     selfex_runs = by_label.get(SELFEX_ROW.label, [])
@@ -203,14 +203,14 @@ def report(out: Path, config: CreatureConfig, selfex: SelfExConfig, settings: Se
         written.append(figures.figure5(out / "figure5.png", patterns, selfex_runs[0], edge).name)
         written.append(figures.figure7(out / "figure7.png", selfex_runs, patterns).name)
     if SELFEX_ROW.label in long_runs:
-        written.append(figures.figure6(out / "figure6.png", long_runs[SELFEX_ROW.label], config.arena_side, edge).name)
+        written.append(figures.figure6(out / "figure6.png", long_runs[SELFEX_ROW.label], physics.arena_side, edge).name)
     if long_runs:
         written.append(figures.figure6_all(out / "figure6_all.png", [long_runs[label] for label in long_order
                                                                     if label in long_runs],
-                                           config.arena_side, edge).name)
+                                           physics.arena_side, edge).name)
     return {
-        "physics": asdict(config), "selfex": asdict(selfex),
-        "settings": {"runs": settings.runs, "start_noise": config.reset_noise_scale, "intervals": settings.intervals, "long_intervals": settings.long_intervals,
+        "physics": asdict(physics), "selfex": asdict(selfex),
+        "settings": {"runs": settings.runs, "start_noise": physics.reset_noise_scale, "intervals": settings.intervals, "long_intervals": settings.long_intervals,
                      "executor": where, "stuck_threshold": settings.stuck_threshold},
         "pre_experiment": str(pre.cache_path),
         "table2": stats,

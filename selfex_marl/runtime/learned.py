@@ -1,8 +1,8 @@
 """The learned modular controller as a built-in (``learned``), through the same door as any other.
 
 Every cube runs the same small network (:mod:`selfex_marl.agents.learned`). Its ``prepare``
-reads the policy file the config names (``"policy"``: a path; default: the policy
-committed with the package, :data:`DEFAULT_POLICY`) and puts its weights into the config,
+reads the policy file the options names (``"policy"``: a path; default: the policy
+committed with the package, :data:`DEFAULT_POLICY`) and puts its weights into the options,
 so the agents of a tcp run get them with the rest of it. ``"mute": true`` zeroes every
 message the cubes send (the talking ablation); weights given inline (``"hidden"``,
 ``"width"``, ``"weights"``, as training passes them) are used as they are.
@@ -20,36 +20,36 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.messaging.bus import ChainTopology
 
 DEFAULT_POLICY = Path(__file__).with_name("policies") / "learned.npz"
-"""The policy ``selfex run --controller learned`` runs unless the config names another
+"""The policy ``selfex run --controller learned`` runs unless the options names another
 (trained on 10 cubes; docs/learned.md says how and how well it does)."""
 KEYS = frozenset({"policy", "mute", "hidden", "width", "weights"})
 
 
-def policy_config(config: Mapping[str, Any]) -> dict[str, Any]:
-    """``config`` with the weights of its policy file inline (nothing read if they are there already).
+def policy_config(options: Mapping[str, Any]) -> dict[str, Any]:
+    """``options`` with the weights of its policy file inline (nothing read if they are there already).
 
     Raises:
         ValueError: an unknown key, or a policy file that cannot be read or is not a policy.
     """
-    unknown = sorted(set(config) - KEYS)
+    unknown = sorted(set(options) - KEYS)
     if unknown:
         raise ValueError(f"unknown learned setting(s) {unknown}; known: {sorted(KEYS)}")
-    config = dict(config)
-    if "weights" not in config:
-        path = Path(config.get("policy") or DEFAULT_POLICY)
+    options = dict(options)
+    if "weights" not in options:
+        path = Path(options.get("policy") or DEFAULT_POLICY)
         policy, _ = load_policy(path)
-        config.update(policy.to_config(), policy=str(path))
-    config["mute"] = bool(config.get("mute", False))
-    return config
+        options.update(policy.to_config(), policy=str(path))
+    options["mute"] = bool(options.get("mute", False))
+    return options
 
 
 class LearnedController:
     """The ``learned`` built-in (the controller API's factory, with ``prepare``)."""
 
     def __call__(self, agent_ids: Sequence[str], topology: ChainTopology, seed: int,
-                 config: Mapping[str, Any]) -> dict[str, UnitAgent]:
-        return make_learned_agents(agent_ids, topology, seed, policy_config(config))
+                 options: Mapping[str, Any]) -> dict[str, UnitAgent]:
+        return make_learned_agents(agent_ids, topology, seed, policy_config(options))
 
-    def prepare(self, physics: CreatureConfig, config: Mapping[str, Any]) -> dict[str, Any]:
-        """``config`` with the policy's weights inline (:func:`policy_config`)."""
-        return policy_config(config)
+    def prepare(self, physics: CreatureConfig, options: Mapping[str, Any]) -> dict[str, Any]:
+        """``options`` with the policy's weights inline (:func:`policy_config`)."""
+        return policy_config(options)

@@ -223,18 +223,18 @@ class InProcessPool:
 
     @classmethod
     def from_factory(
-        cls, factory: ControllerFactory, agents: Sequence[str], seed: int, config: Mapping[str, Any], *,
+        cls, factory: ControllerFactory, agents: Sequence[str], seed: int, options: Mapping[str, Any], *,
         record: bool = False, timeout: float = 10.0, name: str = "the controller",
     ) -> InProcessPool:
         """Builds every agent with ``factory`` and, if they talk, the bus of their declared
         message types, connecting each agent to its own mailbox.
 
         Args:
-            factory: ``make_agents(agent_ids, topology, seed, config)``
+            factory: ``make_agents(agent_ids, topology, seed, options)``
                 (:mod:`selfex_marl.agents.controller`).
             agents: the agent ids, in chain order.
             seed: the run's seed.
-            config: the controller's options.
+            options: the controller's options.
             record: keep every message for :meth:`traffic`.
             timeout: the bus timeout (seconds a receive waits), and the longest the
                 factory, or an agent's code, may hold the process.
@@ -247,7 +247,7 @@ class InProcessPool:
         """
         topology = ChainTopology(agents)
         with bounded(timeout):  # a factory that blocks fails like one that raises
-            made, messages = build_agents(factory, topology.agents, topology, seed, config, name=name)
+            made, messages = build_agents(factory, topology.agents, topology, seed, options, name=name)
         bus = None
         if messages.types:
             bus = MessageBus(topology.agents, messages=messages, record=record, timeout=timeout)

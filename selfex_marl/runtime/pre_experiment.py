@@ -122,13 +122,13 @@ def cache_key(physics: CreatureConfig, settings: PreExperimentConfig, selfex: Se
 def record_patterns(physics: CreatureConfig, settings: PreExperimentConfig) -> list[list[PatternRecords]]:
     """Runs every pattern with perturbations; returns, per unit, one record set per pattern."""
     n = physics.n_units
-    config = replace(physics, max_intervals=settings.intervals_per_pattern,
-                     perturbation_probability=settings.perturbation_probability,
-                     perturbation_strength=settings.perturbation_strength)
+    perturbed = replace(physics, max_intervals=settings.intervals_per_pattern,
+                        perturbation_probability=settings.perturbation_probability,
+                        perturbation_strength=settings.perturbation_strength)
     per_unit: list[list[PatternRecords]] = [[] for _ in range(n)]
     seeds = np.random.SeedSequence(settings.seed).generate_state(len(PATTERN_NAMES))
     for pattern_id, name in enumerate(PATTERN_NAMES):
-        env = CreatureEnv(config)
+        env = CreatureEnv(perturbed)
         try:
             played = list(play_pattern(env, name, seed=int(seeds[pattern_id])))
         except PatternBlowUp as exc:

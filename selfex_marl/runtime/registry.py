@@ -4,7 +4,7 @@
 a factory of the public API (:mod:`selfex_marl.agents.controller`), in this order:
 
 1. a built-in: ``selfex``, a Table 1 pattern ``Type1`` .. ``Type5``, ``open-loop``
-   (given per-unit forces, ``config["forces"]``), or ``learned`` (a shared network per
+   (given per-unit forces, ``options["forces"]``), or ``learned`` (a shared network per
    cube, :mod:`selfex_marl.runtime.learned`);
 2. an entry point of an installed package in the group ``selfex_marl.controllers``
    (``[project.entry-points."selfex_marl.controllers"] NAME = "package.module:make_agents"``);
@@ -49,7 +49,7 @@ class Controller:
     name: str
     """The name it was asked for (what ``selfex run --controller`` and the results show)."""
     factory: ControllerFactory
-    """``make_agents(agent_ids, topology, seed, config) -> {id: agent}``."""
+    """``make_agents(agent_ids, topology, seed, options) -> {id: agent}``."""
     source: str
     """Where it came from: ``"built-in"``, ``"entry point <value> (<distribution>)"`` or ``"module:factory"``."""
 
@@ -61,11 +61,11 @@ class Controller:
         """Whether its agents' reports carry ``trait`` for a recording (its ``telemetry``)."""
         return trait in getattr(self.factory, "telemetry", ())
 
-    def prepare(self, physics: CreatureConfig, config: Mapping[str, Any] | None = None) -> dict[str, Any]:
-        """The config its agents get: the factory's ``prepare(physics, config)``, or ``config`` itself."""
+    def prepare(self, physics: CreatureConfig, options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """The options its agents get: the factory's ``prepare(physics, options)``, or ``options`` itself."""
         prepare = getattr(self.factory, "prepare", None)
-        config = dict(config or {})
-        return dict(prepare(physics, config)) if prepare is not None else config
+        options = dict(options or {})
+        return dict(prepare(physics, options)) if prepare is not None else options
 
 
 def _entry_points() -> dict[str, EntryPoint]:
@@ -125,5 +125,5 @@ def resolve_controller(name: str) -> Controller:
 def _checked(name: str, factory: object, source: str) -> Controller:
     if not callable(factory):
         raise UnknownController(f"controller {name!r} ({source}) is a {type(factory).__name__}, not a factory "
-                                "make_agents(agent_ids, topology, seed, config)")
+                                "make_agents(agent_ids, topology, seed, options)")
     return Controller(name, factory, source)  # type: ignore[arg-type]

@@ -32,11 +32,11 @@ class SelfExController:
     telemetry = frozenset({IMMUNE_STATE})
 
     def __call__(self, agent_ids: Sequence[str], topology: ChainTopology, seed: int,
-                 config: Mapping[str, Any]) -> dict[str, UnitAgent]:
-        return make_selfex_agents(agent_ids, topology, seed, config)
+                 options: Mapping[str, Any]) -> dict[str, UnitAgent]:
+        return make_selfex_agents(agent_ids, topology, seed, options)
 
-    def prepare(self, physics: CreatureConfig, config: Mapping[str, Any]) -> dict[str, Any]:
-        """``config`` with the constants as plain values and ``"repertoires"`` a checked file:
+    def prepare(self, physics: CreatureConfig, options: Mapping[str, Any]) -> dict[str, Any]:
+        """``options`` with the constants as plain values and ``"repertoires"`` a checked file:
         the one given, or the pre-experiment's cache file (run now if not cached).
 
         Repertoires given in memory (a sequence, from the Python API) are kept as they are:
@@ -47,13 +47,13 @@ class SelfExController:
                 or a physics blow-up in the pre-experiment.
             OSError: the cache cannot be written.
         """
-        selfex = selfex_config_of(config)
-        prepared = {key: value for key, value in config.items() if key != "cache_dir"}
-        source = config.get("repertoires")
+        selfex = selfex_config_of(options)
+        prepared = {key: value for key, value in options.items() if key != "cache_dir"}
+        source = options.get("repertoires")
         if source is not None and not isinstance(source, (str, os.PathLike)):
             return {**prepared, "selfex": selfex}
         if source is None:
-            cache_dir = config.get("cache_dir")
+            cache_dir = options.get("cache_dir")
             pre = run_pre_experiment(physics, selfex, cache_dir=Path(cache_dir) if cache_dir else None)
             LOG.info("pre-experiment: %s, %s", "cached" if pre.from_cache else "ran now", pre.cache_path)
         else:

@@ -1,7 +1,7 @@
 """The viewer layout saved inside every recording, sized for a 1600x1000 window.
 
 Left: the 3D view, whose camera follows the creature's centre of mass, over a tab group
-(the event log, the per-unit measures, wall contacts, the config). Right: EnC_tot and
+(the event log, the per-unit measures, wall contacts, the CreatureConfig). Right: EnC_tot and
 avgΔS side by side, then, for SelfEx, the immune state of all units as one heat map
 (with its colour scale) and one tab per unit with a bar chart of its concentrations and
 the antibody it selected; for a pattern, ΔS and energy per unit. The time cursor follows
@@ -118,14 +118,14 @@ def build_blueprint(agents: Sequence[str], length: float, immune: bool = True,
     )
 
 
-def recording_blueprint(config: CreatureConfig, immune: bool) -> rrb.Blueprint:
-    """The layout :class:`~selfex_marl.telemetry.RunRecorder` saves for a run on ``config``.
+def recording_blueprint(physics: CreatureConfig, immune: bool) -> rrb.Blueprint:
+    """The layout :class:`~selfex_marl.telemetry.RunRecorder` saves for a run on ``physics``.
 
     Args:
-        config: the creature (its units, the chain's length, ``max_intervals × t_eval`` the run's length).
+        physics: the creature (its units, the chain's length, ``max_intervals × t_eval`` the run's length).
         immune: whether the controller's agents report immune state (its ``telemetry`` names
             :data:`~selfex_marl.agents.controller.IMMUNE_STATE`): the immune views.
     """
-    agents = [unit_name(i) for i in range(config.n_units)]
-    return build_blueprint(agents, config.n_units * (config.cube_edge + config.gap), immune=immune,
-                           duration=config.max_intervals * config.t_eval)
+    agents = [unit_name(i) for i in range(physics.n_units)]
+    return build_blueprint(agents, physics.n_units * (physics.cube_edge + physics.gap), immune=immune,
+                           duration=physics.max_intervals * physics.t_eval)

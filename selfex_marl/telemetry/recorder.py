@@ -121,17 +121,17 @@ class _Rows:
             values.clear()
 
 
-def substep_every(config: CreatureConfig, settings: TelemetryConfig) -> int | None:
+def substep_every(physics: CreatureConfig, settings: TelemetryConfig) -> int | None:
     """Physics steps between two poses inside a phase, or None when poses come only at step ends."""
     if settings.pose_rate <= 0:
         return None
-    every = max(1, round(1.0 / (settings.pose_rate * config.timestep)))
-    return every if every < config.steps_per_phase else None
+    every = max(1, round(1.0 / (settings.pose_rate * physics.timestep)))
+    return every if every < physics.steps_per_phase else None
 
 
-def poses_per_step(config: CreatureConfig, settings: TelemetryConfig) -> int:
+def poses_per_step(physics: CreatureConfig, settings: TelemetryConfig) -> int:
     """How many poses one step logs: one per chunk of physics between substep hooks."""
-    every = substep_every(config, settings)
+    every = substep_every(physics, settings)
     return 1 if every is None else -(-config.steps_per_phase // every)
 
 
@@ -203,11 +203,11 @@ class RunRecorder(EpisodeObserver):
 
     Args:
         path: the ``.rrd`` file to write (replaced if it exists).
-        config: the creature's config (its ``n_units`` names the units and lays out the views).
+        physics: the creature (its ``n_units`` names the units and lays out the views).
         controller: its name; one whose factory's ``telemetry`` names ``IMMUNE_STATE`` (SelfEx)
             gets the immune views.
-        seed: the run's seed, shown with the config.
-        options: the controller's options, shown with the config (JSON-ready values; others by name).
+        seed: the run's seed, shown with the physics.
+        options: the controller's options, shown with the physics (JSON-ready values; others by name).
         settings: what to log and how often to send.
         recording_id: the recording's id; a fresh UUID when None.
 
@@ -216,16 +216,16 @@ class RunRecorder(EpisodeObserver):
     """
 
     def __init__(
-        self, path: str | Path, config: CreatureConfig, *, controller: str, seed: int,
+        self, path: str | Path, physics: CreatureConfig, *, controller: str, seed: int,
         options: Mapping[str, Any] | None = None, settings: TelemetryConfig | None = None,
         recording_id: str | None = None,
     ) -> None:
         self.path = ensure_writable(path, "rrd")
-        self.config = config
+        self.physics = physics
         self.settings = settings or TelemetryConfig()
         self.controller, self.seed, self.options = controller, seed, dict(options or {})
         self.immune = resolve_controller(controller).shows(IMMUNE_STATE)  # what the controller says it reports
-        self.agents = tuple(unit_name(i) for i in range(config.n_units))
+        self.agents = tuple(unit_name(i) for i in range(physics.n_units))
         self.recording_id = recording_id or str(uuid.uuid4())
         check_rerun_enabled()
         stream = rr.RecordingStream(entities.APPLICATION_ID, recording_id=self.recording_id)
@@ -234,15 +234,15 @@ class RunRecorder(EpisodeObserver):
         except RuntimeError as exc:  # rerun reports a file it cannot create this way
             raise OSError(f"rrd path {str(self.path)!r} cannot be written: {exc}") from None
         # active, not only default: the viewer would otherwise keep a layout it saved for an earlier recording
-        stream.send_blueprint(recording_blueprint(config, self.immune), make_active=True, make_default=True)
+        stream.send_blueprint(recording_blueprint(physics, self.immune), make_active=True, make_default=True)
         self._recording = stream
         self._closed = False
         stream.send_recording_name(f"{controller} seed {seed}")
         # what made it, as recording properties (each value a text; nested ones as JSON)
         stream.send_property(entities.PROVENANCE, rr.AnyValues(**{
             key: json.dumps(value) if isinstance(value, (dict, list)) or value is None else str(value)
-            for key, value in provenance(config, self.options).items()}))
-        self._log_config(config)
+            for key, value in provenance(physics, self.options).items()}))
+        self._log_config(physics)
         self._index = {agent: i for i, agent in enumerate(self.agents)}
         self._time, self._phase, self._interval = 0.0, 0, 0
         self._poses = _Rows("position", "quaternion", "centre")
@@ -257,7 +257,7 @@ class RunRecorder(EpisodeObserver):
         self._interval_ends: dict[int, tuple[float, int, NDArray[np.float64]]] = {}
         self._centre_path: list[NDArray[np.float64]] = []
         self._touching: frozenset[tuple[int, int]] = frozenset()
-        self._last_position = np.zeros((config.n_units, 3))
+        self._last_position = np.zeros((physics.n_units, 3))
         self._summary: str | None = None
         self._problem: str | None = None
         self._log_series_styles()
@@ -296,7 +296,7 @@ class RunRecorder(EpisodeObserver):
             self._flush()
             if len(self._centre_path) >= 2:
                 self._recording.log(entities.TRAJECTORY, rr.LineStrips3D(
-                    [np.asarray(self._centre_path)], radii=0.04 * self.config.cube_edge, colors=[CENTRE_COLOUR],
+                    [np.asarray(self._centre_path)], radii=0.04 * self.physics.cube_edge, colors=[CENTRE_COLOUR],
                 ), static=True)
         finally:
             self._recording.disconnect()  # writes the last rows and the footer
@@ -308,7 +308,7 @@ class RunRecorder(EpisodeObserver):
         if tuple(env.possible_agents) != self.agents:
             raise ValueError(f"the env's agents {env.possible_agents} are not the recorder's {list(self.agents)}")
         model = env.model
-        if env.config != self.config:
+        if env.config != self.physics:
             self._log_config(env.config)
         log_scene(self._recording, model, self.agents)
         every = substep_every(env.config, self.settings)
@@ -440,7 +440,7 @@ class RunRecorder(EpisodeObserver):
         for interval in sorted(by_interval):
             time, phase, positions = self._interval_ends.get(interval, (self._time, self._phase, self._last_position))
             origins, vectors, colours = message_arrows(by_interval[interval], positions, self._index,
-                                                       self.config.cube_edge)
+                                                       self.physics.cube_edge)
             rows.add(time, phase, interval, origins=origins, vectors=vectors, colours=colours)
             records += [json.dumps(message.to_dict()) for message in by_interval[interval]]
         lengths = [len(o) for o in rows.fields["origins"]]
@@ -451,9 +451,9 @@ class RunRecorder(EpisodeObserver):
             *rr.AnyValues.columns(**{entities.MESSAGE_RECORD: records}).partition(lengths),
         ])
 
-    def _log_config(self, config: CreatureConfig) -> None:
+    def _log_config(self, physics: CreatureConfig) -> None:
         parts = [f"# {self.controller}, seed {self.seed}", "", "## CreatureConfig", "",
-                 "```json", json.dumps(asdict(config), indent=2), "```"]
+                 "```json", json.dumps(asdict(physics), indent=2), "```"]
         if self.options:
             parts += ["", "## Controller options", "", "```json", json.dumps(self.options, indent=2, default=lambda v: f"<{type(v).__name__}>"), "```"]
         parts += ["", "## TelemetryConfig", "", "```json", json.dumps(asdict(self.settings), indent=2), "```"]
@@ -469,7 +469,7 @@ class RunRecorder(EpisodeObserver):
         log(entities.UNIT_DELTA_S, rr.SeriesLines(names=list(self.agents)), static=True)
         log(entities.WALL_CONTACTS, rr.SeriesLines(names="cube-wall contacts"), static=True)
         # the centre of mass is a frame that only translates (the camera follows it): its dot sits at its origin
-        log(entities.CENTRE_OF_MASS, rr.Points3D([[0.0, 0.0, 0.0]], radii=0.15 * self.config.cube_edge,
+        log(entities.CENTRE_OF_MASS, rr.Points3D([[0.0, 0.0, 0.0]], radii=0.15 * self.physics.cube_edge,
                                                  colors=[CENTRE_COLOUR]), static=True)
         if self.immune:
             for agent in self.agents:

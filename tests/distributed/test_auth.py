@@ -36,7 +36,7 @@ def test_the_secret_travels_as_one_line_and_anything_else_is_refused():
 
 def test_an_agent_process_without_the_secret_exits_2_naming_it(tmp_path):
     command = agent_command("unit_0", 0, env_port=9, agents=["unit_0", "unit_1"], controller="selfex",
-                            config={"repertoires": str(tmp_path / "r.npz")}, seed=0, record=False,
+                            options={"repertoires": str(tmp_path / "r.npz")}, seed=0, record=False,
                             neighbour_timeout=1.0, connect_timeout=1.0, idle_timeout=1.0, max_frame=1 << 16)
     assert "--secret" not in " ".join(command) and SECRET.hex() not in " ".join(command)
     result = subprocess.run(command, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60)

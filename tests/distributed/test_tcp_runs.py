@@ -135,7 +135,7 @@ def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre):
         if agent == "unit_1":
             return sleeper(agent, unit, port)
         return agent_command(agent, unit, env_port=port, agents=env.possible_agents, controller="selfex",
-                             config=pool.config, seed=0, record=False, neighbour_timeout=1.0,
+                             options=pool.options, seed=0, record=False, neighbour_timeout=1.0,
                              connect_timeout=1.5, idle_timeout=10.0, max_frame=1 << 20)
 
     pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, connect_timeout=1.5, command_for=command_for)
@@ -152,7 +152,7 @@ def test_an_agent_that_exits_before_connecting_is_named(pre):
 
     def command_for(agent, unit, port):  # this process cannot build its unit: it exits with status 2
         return agent_command(agent, unit, env_port=port, agents=env.possible_agents, controller="selfex",
-                             config={"repertoires": "/nonexistent/pre_experiment.npz"}, seed=0, record=False,
+                             options={"repertoires": "/nonexistent/pre_experiment.npz"}, seed=0, record=False,
                              neighbour_timeout=1.0, connect_timeout=20, idle_timeout=10.0, max_frame=1 << 20)
 
     pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, connect_timeout=20, command_for=command_for)

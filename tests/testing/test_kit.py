@@ -32,7 +32,7 @@ def importable(monkeypatch):
 
 def test_selfex_is_decentralised_in_process_and_over_tcp(small_pre_experiment):
     report = check_decentralised("selfex", n_units=SMALL, intervals=3, transport="tcp",
-                                 config={"repertoires": str(small_pre_experiment.cache_path)})
+                                 options={"repertoires": str(small_pre_experiment.cache_path)})
     assert report.checks == ["references", "traffic", "round trip", "determinism", "jitter", "tcp"]
     assert report.skipped == {}
     edges = 2 * (SMALL - 1)  # directed neighbour pairs: one signal and two amounts each, every interval

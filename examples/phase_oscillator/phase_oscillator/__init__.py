@@ -81,17 +81,17 @@ class OscillatorAgent(UnitAgent):
 
 
 def make_agents(
-    agent_ids: Sequence[str], topology: ChainTopology, seed: int, config: Mapping[str, Any],
+    agent_ids: Sequence[str], topology: ChainTopology, seed: int, options: Mapping[str, Any],
 ) -> dict[str, OscillatorAgent]:
     """The controller's factory: one oscillator per cube, each starting at its own random phase.
 
     Raises:
-        ValueError: an unknown config key.
+        ValueError: an unknown option.
     """
-    unknown = sorted(set(config) - set(DEFAULTS))
+    unknown = sorted(set(options) - set(DEFAULTS))
     if unknown:
         raise ValueError(f"unknown oscillator setting(s) {unknown}; known: {sorted(DEFAULTS)}")
-    settings = {**DEFAULTS, **{key: float(value) for key, value in config.items()}}
+    settings = {**DEFAULTS, **{key: float(value) for key, value in options.items()}}
     return {
         agent: OscillatorAgent(agent, topology.neighbours(agent),
                                float(unit_rng(seed, topology, agent).uniform(0.0, 2 * math.pi)), settings)
