@@ -131,7 +131,7 @@ def make_open_loop_agents(
 
 
 def selfex_config_of(options: Mapping[str, Any]) -> SelfExConfig:
-    """The :class:`SelfExConfig` in a SelfEx controller options (``options["selfex"]``: the
+    """The :class:`SelfExConfig` in a SelfEx controller's options (``options["selfex"]``: the
     options itself, a dict of its fields, or absent for the defaults).
 
     Raises:

@@ -28,7 +28,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         examples=["selfex walls --best out/search/best.json --seeds 10-19 --out out/walls --workers 2",
                   "selfex walls --best out/search/best.json --out out/walls --report-only   # the report again"],
     )
-    parser.add_argument("--best", type=Path, help="a best.json of selfex search: its config runs too, as 'SelfEx best'")
+    parser.add_argument("--best", type=Path, help="a best.json of selfex search: its constants run too, as 'SelfEx best'")
     parser.add_argument("--seeds", type=seed_list, default="10-19", help="seeds")
     parser.add_argument("--intervals", type=positive_int, default=190, help="intervals per run")
     parser.add_argument("--stuck-threshold", type=float, default=0.05,

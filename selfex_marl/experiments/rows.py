@@ -94,10 +94,10 @@ def plan_runs(
 
     def add(row: Row, seed: int, length: str, base: SelfExConfig = selfex, key: str = pre_experiment_key,
             row_forces: tuple | None = None) -> None:
-        config = row.selfex_config(base)
+        row_selfex = row.selfex_config(base)
         specs.append(RunSpec(
             row.label, row.controller, seed, intervals if length == TABLE else long_intervals, length,
-            physics, config, key if config is not None else None, code,
+            physics, row_selfex, key if row_selfex is not None else None, code,
             forces=row_forces, controller_code=controller_code(row.controller),
         ))
 

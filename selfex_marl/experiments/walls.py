@@ -95,7 +95,7 @@ class Settings:
     def stored(self, physics: CreatureConfig, selfex: SelfExConfig) -> dict[str, Any]:
         """What ``walls.json`` records of the settings and the physics (a rebuild must match it)."""
         return {"seeds": list(self.seeds), "intervals": self.intervals,
-                "selfex": {label: asdict(config) for label, config in self.rows(selfex).items()},
+                "selfex": {label: asdict(row_selfex) for label, row_selfex in self.rows(selfex).items()},
                 "physics": asdict(replace(physics, max_intervals=self.intervals))}
 
 
@@ -104,8 +104,8 @@ def plan(physics: CreatureConfig, rows: dict[str, tuple[SelfExConfig, str]], set
     """The runs per controller label; ``rows``: each SelfEx label's constants and pre-experiment key."""
     seeds = settings.seeds_by_label(physics)
     physics = replace(physics, max_intervals=settings.intervals)
-    runs = {label: [RunSpec(label, "selfex", seed, settings.intervals, LONG, physics, config, key, code)
-                    for seed in seeds[label]] for label, (config, key) in rows.items()}
+    runs = {label: [RunSpec(label, "selfex", seed, settings.intervals, LONG, physics, row_selfex, key, code)
+                    for seed in seeds[label]] for label, (row_selfex, key) in rows.items()}
     for name in PATTERN_NAMES:
         runs[name] = [RunSpec(name, name, seed, settings.intervals, LONG, physics, None, None, code)
                       for seed in seeds[name]]
@@ -153,8 +153,8 @@ def walls(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: Se
         KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
     """
     runs_dir = prepare_out(out, allow_version_mix)
-    rows = {label: (config, run_pre_experiment(physics, config, cache_dir=settings.cache_dir).key)
-            for label, config in settings.rows(selfex).items()}
+    rows = {label: (row_selfex, run_pre_experiment(physics, row_selfex, cache_dir=settings.cache_dir).key)
+            for label, row_selfex in settings.rows(selfex).items()}
     runs = plan(physics, rows, settings, code_digest(CODE_PATHS))
     with executor:
         records = measure(executor, runs, runs_dir, settings.cache_dir)
@@ -275,8 +275,8 @@ def _write(out: Path, summary: dict[str, Any], physics: CreatureConfig, selfex: 
     """Writes ``walls.md`` and ``walls.json``; returns what ``walls.json`` holds, less its provenance."""
     rows = settings.rows(selfex)
     described = {"seeds": ", ".join(map(str, settings.seeds)), "intervals": settings.intervals,
-                 **{f"{label} SelfExConfig": ", ".join(f"`{k}={v}`" for k, v in changed_fields(c).items())
-                    for label, c in rows.items()}}
+                 **{f"{label} SelfExConfig": ", ".join(f"`{k}={v}`" for k, v in changed_fields(row_selfex).items())
+                    for label, row_selfex in rows.items()}}
     if runs_provenance is not None:
         commit = str((runs_provenance.get("git") or {}).get("commit", "unknown"))[:10]
         described["runs measured at"] = (f"commit {commit}, MuJoCo {runs_provenance.get('mujoco', 'unknown')} "

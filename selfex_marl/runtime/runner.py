@@ -198,7 +198,7 @@ def run_episode(
             ``"selfex"``, a pattern, ``"open-loop"``, an installed entry point, or ``"module:factory"``.
         physics: the creature.
         seed: the run's seed (physics perturbations and the controller's own streams).
-        options: the controller's config, what its factory gets after its ``prepare``
+        options: the controller's options, what its factory gets after its ``prepare``
             (SelfEx: ``"selfex"``, ``"repertoires"``, ``"cache_dir"``; open-loop: ``"forces"``).
         record_messages: keep every message (``result.traffic``).
         observers: told about every reset, step, interval, fault and the end.
