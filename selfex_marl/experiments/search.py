@@ -39,10 +39,13 @@ from selfex_marl.agents.config import (
     SelfExConfig,
 )
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.run_store import load_record, play_run, RunSpec
+from selfex_marl.experiments.constrained import ReportSettings
+from selfex_marl.experiments.run_store import CODE_PATHS, load_record, play_run, prepare_out, RunSpec
+from selfex_marl.experiments.tables import net_travel
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.provenance import check_study_versions
-from selfex_marl.runtime.io import write_json
+from selfex_marl.runtime.io import code_digest, write_json
+from selfex_marl.runtime.pre_experiment import run_pre_experiment
 
 STUDY_NAME = "selfex-search"
 ROULETTE_CHOICES: tuple[int | None, ...] = (1, 2, 3, 5, 10, 20, None)
@@ -107,6 +110,53 @@ def in_space(params: dict[str, Any]) -> bool:
     return True
 
 
+OBJECTIVES = ("pareto", "constrained")
+MEASURES = ("avg_delta_s", "net_travel")
+CONSTRAINT = "energy_excess"
+"""A constrained trial's constraint (``Trial.set_constraint``): mean EnC_tot − the energy limit, feasible when <= 0."""
+
+
+def study_name(objective: str) -> str:
+    """The optuna study of a search with ``objective``: one storage can hold one of each."""
+    return STUDY_NAME if objective == "pareto" else f"{STUDY_NAME}-{objective}"
+
+
+@dataclass(frozen=True)
+class Objective:
+    """What a study optimises.
+
+    ``pareto``: two objectives, the mean EnC_tot down and the mean avgΔS up. ``constrained``:
+    the mean ``measure`` (avgΔS or net travel) up, subject to mean EnC_tot <= ``energy_limit``
+    (the headline's 1.02 × the cheapest pattern's, measured on the training seeds), with
+    optuna's constraint handling (``Trial.set_constraint``: TPE ranks an infeasible trial
+    below every feasible one, and among infeasible ones the smaller excess higher).
+    """
+
+    kind: str = "pareto"
+    measure: str = "avg_delta_s"
+    energy_limit: float = math.inf
+
+    def __post_init__(self) -> None:
+        if self.kind not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.kind!r}")
+        if self.measure not in MEASURES:
+            raise ValueError(f"the measure must be one of {MEASURES}, got {self.measure!r}")
+        if self.constrained and not math.isfinite(self.energy_limit):
+            raise ValueError(f"a constrained search needs a finite energy limit, got {self.energy_limit}")
+
+    @property
+    def constrained(self) -> bool:
+        return self.kind == "constrained"
+
+    @property
+    def study_name(self) -> str:
+        return study_name(self.kind)
+
+    @property
+    def directions(self) -> list[optuna.study.StudyDirection]:
+        return [optuna.study.StudyDirection.MAXIMIZE] if self.constrained else DIRECTIONS
+
+
 @dataclass(frozen=True)
 class Settings:
     """What every run of a search shares."""
@@ -117,6 +167,7 @@ class Settings:
     intervals: int
     pre_experiment_key: str
     code: str
+    objective: Objective = Objective()
 
     def spec(self, config: SelfExConfig, seed: int) -> RunSpec:
         return RunSpec("search", "selfex", seed, self.intervals, "table",
@@ -126,26 +177,29 @@ class Settings:
         """What a resumed study must share (the code may change: runs are keyed by it)."""
         physics = asdict(self.physics)
         physics.pop("max_intervals")
-        return {"physics": physics, "seeds": list(self.seeds), "intervals": self.intervals}
+        stored: dict[str, Any] = {"physics": physics, "seeds": list(self.seeds), "intervals": self.intervals}
+        if self.objective.constrained:
+            stored["objective"] = asdict(self.objective)
+        return stored
 
 
 def run_path(runs_dir: Path, spec: RunSpec) -> Path:
     return runs_dir / f"{spec.label}-seed{spec.seed}-{spec.key}.json"
 
 
-def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Means and σ (ddof = 1) over runs of EnC_tot and avgΔS, and the per-seed values."""
+def summarise(records: Sequence[dict[str, Any]], edge: float = 1.0) -> dict[str, Any]:
+    """Means and σ (ddof = 1) over runs of EnC_tot, avgΔS and net travel (lengths in cube edges ``edge``),
+    and the per-seed values."""
     import numpy as np
 
-    energy = [r["result"]["energy"] for r in records]
-    delta_s = [r["result"]["avg_delta_s"] for r in records]
+    values = {"energy": [r["result"]["energy"] for r in records],
+              "avg_delta_s": [r["result"]["avg_delta_s"] / edge for r in records],
+              "net_travel": [net_travel(r, edge) for r in records]}
     std = (lambda v: float(np.std(v, ddof=1)) if len(v) > 1 else math.nan)
-    return {
-        "seeds": [r["spec"]["seed"] for r in records],
-        "energy_mean": float(np.mean(energy)), "energy_std": std(energy),
-        "avg_delta_s_mean": float(np.mean(delta_s)), "avg_delta_s_std": std(delta_s),
-        "energy": energy, "avg_delta_s": delta_s,
-    }
+    stats: dict[str, Any] = {"seeds": [r["spec"]["seed"] for r in records]}
+    for name, column in values.items():
+        stats.update({f"{name}_mean": float(np.mean(column)), f"{name}_std": std(column)})
+    return {**stats, **values}
 
 
 def _broken(record: dict[str, Any]) -> str | None:
@@ -167,22 +221,27 @@ def open_study(storage: str | optuna.storages.BaseStorage, settings: Settings, s
     :func:`~selfex_marl.cli.storage.study_lock`): its running trials are then a stopped
     process's, and are asked again.
 
+    The study is named after the objective (:attr:`Objective.study_name`), so one storage
+    can hold a Pareto and a constrained search.
+
     Raises:
         ValueError: the stored study is not a search (other objectives, or settings that are
-            not a mapping), or its physics, seeds or intervals differ.
+            not a mapping), or its physics, seeds, intervals or objective differ.
         VersionMismatch: it was made with other MuJoCo or numpy versions (unless ``allow_version_mix``).
     """
     where = storage if isinstance(storage, str) else getattr(storage, "url", "the storage")
-    study = optuna.create_study(storage=storage, study_name=STUDY_NAME, directions=["minimize", "maximize"],
-                                load_if_exists=True)
-    if study.directions != DIRECTIONS:
-        raise ValueError(f"study {STUDY_NAME!r} in {where} is not a search (its objectives are "
+    objective = settings.objective
+    name = objective.study_name
+    study = optuna.create_study(storage=storage, study_name=name,
+                                directions=[d.name.lower() for d in objective.directions], load_if_exists=True)
+    if study.directions != objective.directions:
+        raise ValueError(f"study {name!r} in {where} is not a search (its objectives are "
                          f"{[d.name.lower() for d in study.directions]}); use another --out or --storage")
     stored = study.user_attrs.get("settings")
     if stored is None:
         study.set_user_attr("settings", settings.stored())
     elif not isinstance(stored, dict):
-        raise ValueError(f"study {STUDY_NAME!r} in {where} is not a search (its settings are a "
+        raise ValueError(f"study {name!r} in {where} is not a search (its settings are a "
                          f"{type(stored).__name__}); use another --out or --storage")
     elif stored != settings.stored():
         changed = sorted(k for k in {*stored, *settings.stored()} if stored.get(k) != settings.stored().get(k))
@@ -238,10 +297,7 @@ def optimise(study: optuna.Study, settings: Settings, executor: Executor, runs_d
         KeyboardInterrupt: after stopping the executor and requeueing the trials in flight.
         RuntimeError: more than max(10, trials) trials failed in this call.
     """
-    def complete() -> int:
-        return len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
-
-    start = complete()
+    start = len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
     done, failed = start, 0
     bar = tqdm(total=trials, initial=min(done, trials), desc="search", unit="trial", file=sys.stderr,
                disable=not progress, dynamic_ncols=True)
@@ -281,11 +337,12 @@ def optimise(study: optuna.Study, settings: Settings, executor: Executor, runs_d
                 finished = [entry for entry in flying.values() if entry.done]
             for entry in finished:
                 del flying[entry.trial.number]
-                if not _tell(study, entry):
+                if _tell(study, settings, entry):
+                    done += 1  # counted here: reading every trial back after each one grows with the study
+                else:
                     failed += 1
                     if failed > max(10, trials):  # e.g. every setting blows the physics up
                         raise RuntimeError(f"{failed} trials failed in this call; see the study's 'errors' attributes")
-                done = complete()
                 bar.update(max(0, min(done, trials) - bar.n))
     except KeyboardInterrupt:
         executor.stop()
@@ -296,7 +353,7 @@ def optimise(study: optuna.Study, settings: Settings, executor: Executor, runs_d
     return done - start
 
 
-def _tell(study: optuna.Study, entry: _Trial) -> bool:
+def _tell(study: optuna.Study, settings: Settings, entry: _Trial) -> bool:
     """Tells the study the trial's means (True), or that it failed (False)."""
     broken = [f"seed {seed}: {why}" for seed, r in entry.records.items() if (why := _broken(r))]
     errors = entry.errors + broken
@@ -305,7 +362,66 @@ def _tell(study: optuna.Study, entry: _Trial) -> bool:
         study.tell(entry.trial, state=optuna.trial.TrialState.FAIL)
         tqdm.write(f"trial {entry.trial.number} failed: {errors[0]}", file=sys.stderr)
         return False
-    stats = summarise([entry.records[spec.seed] for spec, _ in entry.specs])
+    stats = summarise([entry.records[spec.seed] for spec, _ in entry.specs], settings.physics.cube_edge)
     entry.trial.set_user_attr("train", stats)
-    told = study.tell(entry.trial, [stats["energy_mean"], stats["avg_delta_s_mean"]])
+    objective = settings.objective
+    if objective.constrained:
+        entry.trial.set_constraint(CONSTRAINT, stats["energy_mean"] - objective.energy_limit)
+        told = study.tell(entry.trial, stats[f"{objective.measure}_mean"])
+    else:
+        told = study.tell(entry.trial, [stats["energy_mean"], stats["avg_delta_s_mean"]])
     return told.state == optuna.trial.TrialState.COMPLETE  # optuna fails a trial whose values it refuses
+
+
+REPORT_FILES = {"pareto": ("best.json", "pareto.csv", "front.png"),
+                "constrained": ("best.json", "search.md", "convergence.csv", "convergence.png")}
+"""What ``search`` writes in ``--out`` besides ``runs/``, by objective."""
+LOCK_FILE = ".search.lock"
+"""Under ``--out``: held (``flock``) while a search writes there; a second one is refused."""
+
+
+@dataclass(frozen=True)
+class Lane:
+    """What one ``selfex search`` is asked for (the CLI checks it and builds it)."""
+
+    objective: str
+    measure: str
+    seeds: tuple[int, ...]
+    holdout_seeds: tuple[int, ...]
+    intervals: int
+    trials: int
+    sampler_seed: int
+    report: ReportSettings
+    upper_bound: dict[str, Any] | None = None
+    cache_dir: Path | None = None
+
+
+def run(out: Path, physics: CreatureConfig, lane: Lane, storage: optuna.storages.BaseStorage, where: str,
+        executor: Executor, allow_version_mix: bool = False, progress: bool = True) -> str:
+    """The search end to end, on a study the caller holds (:func:`~selfex_marl.cli.storage.study_lock`):
+    trials, then the report (:mod:`~selfex_marl.experiments.search_report` for a Pareto search,
+    :mod:`~selfex_marl.experiments.constrained` for a constrained one). Returns the report's summary.
+
+    Raises:
+        KeyboardInterrupt: finished trials and runs are kept; the same call resumes.
+    """
+    from selfex_marl.experiments import constrained, search_report
+
+    runs_dir = prepare_out(out, allow_version_mix)
+    pre = run_pre_experiment(physics, SelfExConfig(), cache_dir=lane.cache_dir)
+    settings = Settings(physics, lane.seeds, lane.holdout_seeds, lane.intervals, pre.key, code_digest(CODE_PATHS))
+    if lane.objective == "constrained":
+        patterns = constrained.pattern_measures(settings, lane.seeds, lane.intervals, executor, runs_dir,
+                                                lane.cache_dir, progress)
+        settings = replace(settings, objective=Objective("constrained", lane.measure,
+                                                         constrained.energy_limit(patterns)))
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = open_study(storage, settings, lane.sampler_seed, allow_version_mix)
+    print(f"search ({lane.objective}): {lane.trials} trials x {len(settings.seeds)} seeds x {lane.intervals} "
+          f"intervals on {executor.describe()}; study {where}")
+    added = optimise(study, settings, executor, runs_dir, lane.trials, lane.cache_dir, progress)
+    print(f"{added} trials completed now")
+    if lane.objective == "constrained":
+        return constrained.write_report(out, study, settings, lane.report, executor, runs_dir, lane.cache_dir, progress)
+    return search_report.write_report(out, study, settings, executor, runs_dir, lane.cache_dir, lane.upper_bound,
+                                      progress)

@@ -1,0 +1,326 @@
+"""The constrained search's report (``selfex search --objective constrained``): pick on validation, report on test.
+
+Three sets of seeds (each seed its own start), kept apart:
+
+* **training** (``--seeds``): every trial's score, the mean avgΔS (or net travel) under
+  mean EnC_tot <= 1.02 × the cheapest pattern's on the same seeds (:func:`energy_limit`);
+* **validation** (``--validation-seeds``): the ``--finalists`` best feasible trials and the
+  default configuration run again; the pick is the feasible one with the largest mean
+  (:func:`pick`), or, when none is feasible there, the one with the smallest excess energy;
+* **test** (``--test-seeds``): the pick, the default and the patterns, reported as means
+  with 95 % bootstrap intervals, and the headline judged on intervals
+  (:mod:`~selfex_marl.experiments.verdict`).
+
+Validation and test runs are ``--report-intervals`` long (Table 2's length), training runs
+``--intervals``. Files under ``--out``: ``best.json`` (the pick: ``"selfex"`` is what
+``--best`` and ``--selfex-config`` read), ``search.md``, ``convergence.csv`` and
+``convergence.png`` (the best feasible training score against trials, and whether more
+trials would help: :func:`stall`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import optuna  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from selfex_marl.agents.config import SelfExConfig  # noqa: E402
+from selfex_marl.experiments import verdict  # noqa: E402
+from selfex_marl.experiments.run_store import RunSpec, load_record, run_specs  # noqa: E402
+from selfex_marl.experiments.statistics import mean_interval  # noqa: E402
+from selfex_marl.experiments.tables import run_measures  # noqa: E402
+from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
+from selfex_marl.runtime.executor import Executor  # noqa: E402
+from selfex_marl.runtime.io import write_result, write_text, write_with_sidecar  # noqa: E402
+
+if TYPE_CHECKING:
+    from selfex_marl.experiments.search import Settings
+
+MEASURE_TITLES = {"avg_delta_s": "avgΔS", "net_travel": "net travel", "energy": "EnC_tot"}
+
+
+@dataclass(frozen=True)
+class ReportSettings:
+    """The seeds and length of the validation and test phases."""
+
+    validation_seeds: tuple[int, ...]
+    test_seeds: tuple[int, ...]
+    intervals: int
+    finalists: int = 10
+
+    def check(self, training: Sequence[int]) -> None:
+        """Raises ValueError when two of the three seed sets share a seed, or ``finalists`` < 1."""
+        sets = {"--seeds": set(training), "--validation-seeds": set(self.validation_seeds),
+                "--test-seeds": set(self.test_seeds)}
+        names = list(sets)
+        for i, a in enumerate(names):
+            for b in names[i + 1:]:
+                if shared := sorted(sets[a] & sets[b]):
+                    raise ValueError(f"{a} and {b} must be apart, both have {shared}")
+        if self.finalists < 1:
+            raise ValueError(f"--finalists must be at least 1, got {self.finalists}")
+
+
+def _pattern_spec(settings: Settings, name: str, seed: int, intervals: int) -> RunSpec:
+    return RunSpec(name, name, seed, intervals, "table", replace(settings.physics, max_intervals=intervals),
+                   None, None, settings.code)
+
+
+def _selfex_spec(settings: Settings, config: SelfExConfig, seed: int, intervals: int) -> RunSpec:
+    return replace(settings.spec(config, seed), intervals=intervals,
+                   physics=replace(settings.physics, max_intervals=intervals))
+
+
+def play(specs: Sequence[RunSpec], executor: Executor, runs_dir: Path, cache_dir: Path | None, desc: str,
+         progress: bool = True) -> list[dict[str, Any]]:
+    """The records of ``specs``, in order: read from ``runs_dir`` when their key matches, else run.
+
+    Raises:
+        RuntimeError: a run failed (the others are kept on disk).
+    """
+    paths = [runs_dir / f"{spec.label}-seed{spec.seed}-{spec.key}.json" for spec in specs]
+    records = {path: load_record(path, spec.key) for spec, path in zip(specs, paths)}
+    todo = [(spec, path) for spec, path in zip(specs, paths) if records[path] is None]
+    bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc=desc, unit="run", file=sys.stderr,
+               disable=not progress or not todo, dynamic_ncols=True)
+    computed, errors = run_specs(executor, todo, cache_dir, lambda spec, record: bar.update(1))
+    bar.close()
+    if errors:
+        raise RuntimeError(f"{len(errors)} {desc} run(s) failed, first: {errors[0]}")
+    records.update(computed)
+    return [records[path] for path in paths]
+
+
+def pattern_measures(settings: Settings, seeds: Sequence[int], intervals: int, executor: Executor, runs_dir: Path,
+                     cache_dir: Path | None, progress: bool = True) -> dict[str, dict[str, list[float]]]:
+    """Per pattern, per measure, one value per seed (:func:`~selfex_marl.experiments.tables.run_measures`)."""
+    specs = [_pattern_spec(settings, name, seed, intervals) for name in PATTERN_NAMES for seed in seeds]
+    records = play(specs, executor, runs_dir, cache_dir, "patterns", progress)
+    edge = settings.physics.cube_edge
+    return {name: run_measures(records[i * len(seeds):(i + 1) * len(seeds)], edge)
+            for i, name in enumerate(PATTERN_NAMES)}
+
+
+def energy_limit(patterns: dict[str, dict[str, list[float]]]) -> float:
+    """The headline's budget: :data:`~selfex_marl.experiments.verdict.ENERGY_FACTOR` × the cheapest pattern's mean EnC_tot."""
+    return verdict.ENERGY_FACTOR * min(float(np.mean(p["energy"])) for p in patterns.values())
+
+
+def is_feasible(trial: optuna.trial.FrozenTrial) -> bool:
+    """Whether a constrained trial met its constraints (all <= 0; one without any did not)."""
+    return bool(trial.constraints) and all(c <= 0 for c in trial.constraints.values())
+
+
+def rank(trial: optuna.trial.FrozenTrial, limit: float) -> tuple[bool, float, int]:
+    """Sort key of trials, best first: feasible ones by score, then the others by excess energy."""
+    if is_feasible(trial):
+        return (False, -trial.values[0], trial.number)
+    return (True, trial.user_attrs["train"]["energy_mean"] - limit, trial.number)
+
+
+def convergence(trials: Sequence[optuna.trial.FrozenTrial], measure: str) -> list[dict[str, Any]]:
+    """One row per completed trial, in trial order: its score, mean EnC_tot, feasibility and
+    the best feasible score so far (NaN before the first feasible trial)."""
+    rows, best = [], math.nan
+    for t in sorted(trials, key=lambda t: t.number):
+        feasible = is_feasible(t)
+        if feasible and not t.values[0] <= best:  # also replaces NaN
+            best = t.values[0]
+        rows.append({"trial": t.number, "value": t.values[0], "energy": t.user_attrs["train"]["energy_mean"],
+                     "feasible": feasible, "best_feasible": best,
+                     "std": t.user_attrs["train"][f"{measure}_std"], "runs": len(t.user_attrs["train"]["seeds"])})
+    return rows
+
+
+def stall(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Whether more trials would help: the best feasible score's gain over the last quarter of
+    trials, against the noise of that best score (its standard error over the training runs,
+    σ/√runs). ``stalled`` when the gain is below the noise.
+    """
+    if not rows or not math.isfinite(rows[-1]["best_feasible"]):
+        return {"trials": len(rows), "stalled": False, "gain_last_quarter": math.nan, "noise": math.nan}
+    final = rows[-1]
+    at = rows[len(rows) - max(1, len(rows) // 4) - 1] if len(rows) > 1 else final
+    before = at["best_feasible"] if math.isfinite(at["best_feasible"]) else -math.inf
+    best_row = next(r for r in rows if r["feasible"] and r["value"] == final["best_feasible"])
+    noise = best_row["std"] / math.sqrt(best_row["runs"]) if best_row["runs"] > 1 else math.nan
+    gain = final["best_feasible"] - before
+    return {"trials": len(rows), "from_trial": at["trial"], "gain_last_quarter": gain, "noise": noise,
+            "stalled": bool(math.isfinite(noise) and gain < noise)}
+
+
+def pick(candidates: Sequence[dict[str, Any]], limit: float, measure: str) -> dict[str, Any]:
+    """The feasible candidate (validation mean EnC_tot <= ``limit``) with the largest mean
+    ``measure``; when none is feasible, the one with the smallest mean EnC_tot."""
+    feasible = [c for c in candidates if c["validation"]["energy"]["mean"] <= limit]
+    if feasible:
+        return max(feasible, key=lambda c: c["validation"][measure]["mean"])
+    return min(candidates, key=lambda c: c["validation"]["energy"]["mean"])
+
+
+def intervals_of(measures: dict[str, list[float]]) -> dict[str, dict[str, float]]:
+    """Mean and 95 % bootstrap interval of each measure."""
+    return {name: mean_interval(values).as_dict() for name, values in measures.items()}
+
+
+def write_report(out: Path, study: optuna.Study, settings: Settings, report: ReportSettings, executor: Executor,
+                 runs_dir: Path, cache_dir: Path | None, progress: bool = True) -> str:
+    """Runs the validation and test phases, writes the four files; returns a short summary.
+
+    The finalists are the best feasible trials on the training seeds, then (when fewer are
+    feasible) the least infeasible ones (:func:`rank`).
+
+    Raises:
+        ValueError: no trial is complete.
+    """
+    from selfex_marl.experiments.search import config_of
+
+    objective = settings.objective
+    measure = objective.measure
+    complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    rows = convergence(complete, measure)
+    if not complete:
+        raise ValueError("the study has no completed trial: nothing to report")
+    ranked = sorted(complete, key=lambda t: rank(t, objective.energy_limit))
+    feasible = [t for t in ranked if is_feasible(t)]
+    default = SelfExConfig()
+    finalists = [(t.number, config_of(t.params)) for t in ranked[:report.finalists]]
+    if all(config != default for _, config in finalists):
+        finalists.append(("default", default))
+    edge = settings.physics.cube_edge
+    validation_patterns = pattern_measures(settings, report.validation_seeds, report.intervals, executor, runs_dir,
+                                           cache_dir, progress)
+    limit = energy_limit(validation_patterns)
+    specs = [_selfex_spec(settings, config, seed, report.intervals)
+             for _, config in finalists for seed in report.validation_seeds]
+    records = play(specs, executor, runs_dir, cache_dir, "validation", progress)
+    n = len(report.validation_seeds)
+    by_trial = {t.number: t for t in complete}
+    candidates = []
+    for i, (number, config) in enumerate(finalists):
+        measures = run_measures(records[i * n:(i + 1) * n], edge)
+        train = by_trial[number].user_attrs["train"] if number in by_trial else None
+        candidates.append({"trial": number, "selfex": asdict(config), "train": train,
+                           "validation": intervals_of(measures)})
+    chosen = pick(candidates, limit, measure)
+    test_patterns = pattern_measures(settings, report.test_seeds, report.intervals, executor, runs_dir, cache_dir,
+                                     progress)
+    picked = default if chosen["trial"] == "default" else config_of(by_trial[chosen["trial"]].params)
+    specs = [_selfex_spec(settings, config, seed, report.intervals)
+             for config in (default, picked) for seed in report.test_seeds]
+    records = play(specs, executor, runs_dir, cache_dir, "test", progress)
+    m = len(report.test_seeds)
+    runs = {**test_patterns, "SelfEx": run_measures(records[:m], edge), "SelfEx-best": run_measures(records[m:], edge)}
+    tested = verdict.verdict(runs, ["SelfEx", "SelfEx-best"], PATTERN_NAMES)
+    summary = {
+        "objective": asdict(objective), "trials": len(complete),
+        "failed_trials": len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.FAIL,))),
+        "feasible_trials": len(feasible), "seeds": list(settings.seeds), "intervals": settings.intervals,
+        "validation_seeds": list(report.validation_seeds), "test_seeds": list(report.test_seeds),
+        "report_intervals": report.intervals, "validation_energy_limit": limit,
+        "convergence": stall(rows),
+    }
+    best = {**chosen, "test": {"intervals": {name: intervals_of(v) for name, v in runs.items()}, "verdict": tested},
+            "finalists": candidates, "search": summary}
+    stored = {**settings.stored(), "report": asdict(report)}
+    write_result(out / "best.json", best, stored)
+    write_with_sidecar(out / "convergence.csv", format_convergence(rows), stored)
+    plot_convergence(out / "convergence.png", rows, objective, test_patterns, measure)
+    text = format_report(best)
+    write_text(out / "search.md", text)  # numbers: best.json beside it
+    return text
+
+
+def format_convergence(rows: Sequence[dict[str, Any]]) -> str:
+    """``convergence.csv``: trial, score, EnC_tot, feasible, best feasible so far."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["trial", "value", "energy", "feasible", "best_feasible"])
+    for r in rows:
+        writer.writerow([r["trial"], f"{r['value']:.6g}", f"{r['energy']:.6g}", r["feasible"],
+                         "" if not math.isfinite(r["best_feasible"]) else f"{r['best_feasible']:.6g}"])
+    return buffer.getvalue()
+
+
+def _cell(interval: dict[str, float], digits: int) -> str:
+    return f"{interval['mean']:.{digits}f} [{interval['low']:.{digits}f}, {interval['high']:.{digits}f}]"
+
+
+def format_report(best: dict[str, Any]) -> str:
+    """``search.md``: the convergence, the finalists on validation, the pick and the default on test."""
+    s = best["search"]
+    measure = s["objective"]["measure"]
+    c = s["convergence"]
+    lines = [
+        "# Constrained search: pick on validation, report on test", "",
+        f"Maximise the mean {MEASURE_TITLES[measure]} subject to mean EnC_tot <= "
+        f"{s['objective']['energy_limit']:.3f} (1.02 × the cheapest pattern's) over training seeds "
+        f"{_seeds(s['seeds'])}, {s['intervals']} intervals per run: {s['trials']} trials completed "
+        f"({s['feasible_trials']} feasible, {s['failed_trials']} failed).", "",
+        f"Convergence: over the last quarter of trials (from trial {c.get('from_trial', '—')}) the best feasible "
+        f"score rose by {c['gain_last_quarter']:.4f}; the noise of that score (σ/√runs) is {c['noise']:.4f}: "
+        + ("stalled, more trials of this search are unlikely to help." if c["stalled"]
+           else "not stalled, more trials may still help."), "",
+        f"## Finalists on the validation seeds {_seeds(s['validation_seeds'])} ({s['report_intervals']} intervals; "
+        f"EnC_tot limit {s['validation_energy_limit']:.3f})", "",
+        "| trial | training score | EnC_tot | avgΔS | net travel |", "|---|---:|---:|---:|---:|",
+    ]
+    for f in best["finalists"]:
+        score = "—" if f["train"] is None else f"{f['train'][f'{measure}_mean']:.3f}"
+        v = f["validation"]
+        lines.append(f"| {f['trial']}{' (picked)' if f['trial'] == best['trial'] else ''} | {score} | "
+                     f"{_cell(v['energy'], 2)} | {_cell(v['avg_delta_s'], 3)} | {_cell(v['net_travel'], 3)} |")
+    lines += ["", f"## On the test seeds {_seeds(s['test_seeds'])} ({s['report_intervals']} intervals)", "",
+              "| controller | runs | EnC_tot | avgΔS | net travel |", "|---|---:|---:|---:|---:|"]
+    runs = best["test"]["verdict"]["runs"]
+    for name, v in best["test"]["intervals"].items():
+        lines.append(f"| {name} | {runs[name]} | {_cell(v['energy'], 2)} | {_cell(v['avg_delta_s'], 3)} | "
+                     f"{_cell(v['net_travel'], 3)} |")
+    lines += ["", "SelfEx is the default configuration, SelfEx-best the pick. Cells: mean [95 % bootstrap "
+              "interval].", "", verdict.format_verdict(best["test"]["verdict"]).replace("# ", "## ", 1)]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def _seeds(seeds: Sequence[int]) -> str:
+    contiguous = list(seeds) == list(range(seeds[0], seeds[0] + len(seeds)))
+    return f"{seeds[0]}-{seeds[-1]}" if contiguous and len(seeds) > 1 else ",".join(map(str, seeds))
+
+
+def plot_convergence(path: Path, rows: Sequence[dict[str, Any]], objective: Any,
+                     patterns: dict[str, dict[str, list[float]]], measure: str) -> Path:
+    """Every trial's training score (feasible or not), the best feasible so far, and the test patterns' means."""
+    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
+    ok = [r for r in rows if r["feasible"]]
+    over = [r for r in rows if not r["feasible"]]
+    ax.scatter([r["trial"] for r in over], [r["value"] for r in over], s=5, color="tab:red", alpha=0.25,
+               label=f"over the energy limit ({len(over)})")
+    ax.scatter([r["trial"] for r in ok], [r["value"] for r in ok], s=5, color="0.5", alpha=0.5,
+               label=f"within the limit ({len(ok)})")
+    ax.step([r["trial"] for r in rows], [r["best_feasible"] for r in rows], where="post", color="tab:blue",
+            label="best within the limit so far")
+    for name, runs in patterns.items():
+        value = float(np.mean(runs[measure]))
+        ax.axhline(value, color="black", lw=0.6, ls=":")
+        ax.annotate(f"{name} (test seeds)", (0, value), textcoords="offset points", xytext=(2, 2), fontsize=7)
+    ax.set_xlabel("trial")
+    ax.set_ylabel(f"mean {MEASURE_TITLES[measure]} per interval, training seeds")
+    ax.set_title(f"Constrained search: {MEASURE_TITLES[measure]} under EnC_tot <= {objective.energy_limit:.2f}")
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
