@@ -22,7 +22,7 @@ def _json(name: str) -> dict:
 
 def quoted() -> dict[str, list[str]]:
     """Each doc -> the strings it must contain, formatted from the result files."""
-    best = _json("search/best.json")
+    best = _json("search-pareto/best.json")
     search, holdout, target = best["search"], best["holdout"], best["target"]
     default = search["default"]["holdout"]
     bound = _json("upper_bound.json")["best"]
@@ -108,13 +108,17 @@ def test_docs_quote_the_committed_results(doc: str) -> None:
 
 
 def test_the_committed_results_are_complete() -> None:
-    for name in ("search/pareto.csv", "search/front.png", "search/best.json", "upper_bound.json",
+    for name in ("search-pareto/pareto.csv", "search-pareto/front.png", "search-pareto/best.json", "upper_bound.json",
+                 "search/best.json", "search/search.md", "search/convergence.csv", "search/convergence.png",
                  "reproduce/table2.md", "reproduce/table2.csv", "reproduce/obstacles.md", "reproduce/summary.json",
                  "verdict.json",
                  "walls/walls.json", "walls/walls.png", "walls24/walls.json", "walls24/walls.png"):
         assert (RESULTS / name).is_file(), name
+    assert set(_json("search-pareto/best.json")) >= {"selfex", "train", "holdout", "headline"}
     best = _json("search/best.json")
-    assert set(best) >= {"selfex", "train", "holdout", "headline"}
+    assert set(best) >= {"selfex", "train", "validation", "test", "search"}
+    assert best["search"]["trials"] >= 1000 and len(best["search"]["seeds"]) >= 5
+    assert len(best["search"]["test_seeds"]) >= 20
     judged = _json("verdict.json")
     assert set(judged["headline"]) == {"SelfEx", "SelfEx-best"} and len(judged["comparisons"]) == 10
     assert min(judged["runs"].values()) >= 20  # Table 2 as distributions: every row over 20 starts x seeds
