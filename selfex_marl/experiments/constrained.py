@@ -4,7 +4,8 @@ Three sets of seeds (each seed its own start), kept apart:
 
 * **training** (``--seeds``): every trial's score, the mean avgΔS (or net travel) under
   mean EnC_tot <= 1.02 × the cheapest pattern's on the same seeds (:func:`energy_limit`);
-* **validation** (``--validation-seeds``): the ``--finalists`` best feasible trials and the
+* **validation** (``--validation-seeds``): the ``--finalists`` best feasible trials (with
+  distinct training runs) and the
   default configuration run again; the pick is the feasible one with the largest mean
   (:func:`pick`), or, when none is feasible there, the one with the smallest excess energy;
 * **test** (``--test-seeds``): the pick, the default and the patterns, reported as means
@@ -131,6 +132,21 @@ def rank(trial: optuna.trial.FrozenTrial, limit: float) -> tuple[bool, float, in
     return (True, trial.user_attrs["train"]["energy_mean"] - limit, trial.number)
 
 
+def distinct(trials: Sequence[optuna.trial.FrozenTrial]) -> list[optuna.trial.FrozenTrial]:
+    """``trials`` without those whose training runs repeat an earlier one's, to the bit (the
+    first is kept): settings that differ only where they do not act, e.g. a constant of a
+    switched-off reading, play the same runs."""
+    seen: set[tuple] = set()
+    kept = []
+    for t in trials:
+        train = t.user_attrs["train"]
+        runs = tuple(zip(train["energy"], train["avg_delta_s"], train["net_travel"]))
+        if runs not in seen:
+            seen.add(runs)
+            kept.append(t)
+    return kept
+
+
 def convergence(trials: Sequence[optuna.trial.FrozenTrial], measure: str) -> list[dict[str, Any]]:
     """One row per completed trial, in trial order: its score, mean EnC_tot, feasibility and
     the best feasible score so far (NaN before the first feasible trial)."""
@@ -181,7 +197,8 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, report: Rep
     """Runs the validation and test phases, writes the four files; returns a short summary.
 
     The finalists are the best feasible trials on the training seeds, then (when fewer are
-    feasible) the least infeasible ones (:func:`rank`).
+    feasible) the least infeasible ones (:func:`rank`), each with training runs of its own
+    (:func:`distinct`).
 
     Raises:
         ValueError: no trial is complete.
@@ -197,7 +214,7 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, report: Rep
     ranked = sorted(complete, key=lambda t: rank(t, objective.energy_limit))
     feasible = [t for t in ranked if is_feasible(t)]
     default = SelfExConfig()
-    finalists = [(t.number, config_of(t.params)) for t in ranked[:report.finalists]]
+    finalists = [(t.number, config_of(t.params)) for t in distinct(ranked)[:report.finalists]]
     if all(config != default for _, config in finalists):
         finalists.append(("default", default))
     edge = settings.physics.cube_edge

@@ -156,3 +156,12 @@ def test_bad_constrained_settings_are_refused_before_any_work(tmp_path, args, me
                     "--out", str(tmp_path / "out"), cache=tmp_path / "cache")
     assert result.returncode == 2 and message in result.stderr, result.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_finalists_skip_trials_whose_runs_repeat_an_earlier_ones() -> None:
+    study = optuna.create_study(direction="maximize")
+    for energies, delta_s in [([10, 9], [0.2, 0.3]), ([10, 9], [0.2, 0.3]), ([10, 9], [0.2, 0.31])]:
+        trial = study.ask()
+        trial.set_user_attr("train", {"energy": energies, "avg_delta_s": delta_s, "net_travel": [0.1, 0.1]})
+        study.tell(trial, 0.25)
+    assert [t.number for t in constrained.distinct(study.trials)] == [0, 2]
