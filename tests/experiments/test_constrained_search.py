@@ -13,7 +13,7 @@ import optuna
 import pytest
 
 from selfex_marl.agents import SelfExConfig
-from selfex_marl.cli.walls import read_best
+from selfex_marl.cli.arguments import read_best_selfex
 from selfex_marl.experiments import constrained, search
 from selfex_marl.experiments.constrained import ReportSettings
 
@@ -130,7 +130,7 @@ def test_tiny_constrained_search_picks_on_validation_and_reports_on_test(tiny) -
     assert best["search"]["validation_seeds"] == [5, 6] and best["search"]["test_seeds"] == [7, 8, 9]
     assert best["trial"] in [f["trial"] for f in best["finalists"]]
     assert best["test"]["verdict"]["runs"] == {**{f"Type{i}": 3 for i in range(1, 6)}, "SelfEx": 3, "SelfEx-best": 3}
-    assert isinstance(read_best(out / "best.json"), SelfExConfig)  # what --best reads
+    assert isinstance(read_best_selfex(out / "best.json"), SelfExConfig)  # what --best reads
     lines = (out / "convergence.csv").read_text().splitlines()
     assert len(lines) == 4 and (out / "convergence.png").read_bytes()[:4] == b"\x89PNG"
     assert "pick on validation, report on test" in (out / "search.md").read_text()
