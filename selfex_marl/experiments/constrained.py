@@ -255,7 +255,9 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, report: Rep
     stored = {**settings.stored(), "report": asdict(report)}
     write_result(out / "best.json", best, stored)
     write_with_sidecar(out / "convergence.csv", format_convergence(rows), stored)
-    plot_convergence(out / "convergence.png", rows, objective, test_patterns, measure)
+    training_patterns = pattern_measures(settings, settings.seeds, settings.intervals, executor, runs_dir, cache_dir,
+                                         progress)  # the runs the energy limit came from: on disk already
+    plot_convergence(out / "convergence.png", rows, objective, training_patterns, measure)
     text = format_report(best)
     write_text(out / "search.md", text)  # numbers: best.json beside it
     return text
@@ -318,7 +320,8 @@ def _seeds(seeds: Sequence[int]) -> str:
 
 def plot_convergence(path: Path, rows: Sequence[dict[str, Any]], objective: Any,
                      patterns: dict[str, dict[str, list[float]]], measure: str) -> Path:
-    """Every trial's training score (feasible or not), the best feasible so far, and the test patterns' means."""
+    """Every trial's training score (feasible or not), the best feasible so far, and the patterns' means
+    on the same training seeds and length."""
     fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
     ok = [r for r in rows if r["feasible"]]
     over = [r for r in rows if not r["feasible"]]
@@ -328,12 +331,13 @@ def plot_convergence(path: Path, rows: Sequence[dict[str, Any]], objective: Any,
                label=f"within the limit ({len(ok)})")
     ax.step([r["trial"] for r in rows], [r["best_feasible"] for r in rows], where="post", color="tab:blue",
             label="best within the limit so far")
-    for name, runs in patterns.items():
+    for i, (name, runs) in enumerate(sorted(patterns.items(), key=lambda item: np.mean(item[1][measure]))):
         value = float(np.mean(runs[measure]))
         ax.axhline(value, color="black", lw=0.6, ls=":")
-        ax.annotate(f"{name} (test seeds)", (0, value), textcoords="offset points", xytext=(2, 2), fontsize=7)
+        ax.annotate(name, (1.0, value), xycoords=("axes fraction", "data"), textcoords="offset points",
+                    xytext=(3 + 30 * (i % 2), -3), fontsize=7, annotation_clip=False)  # alternate: close lines
     ax.set_xlabel("trial")
-    ax.set_ylabel(f"mean {MEASURE_TITLES[measure]} per interval, training seeds")
+    ax.set_ylabel(f"mean {MEASURE_TITLES[measure]} per interval, training seeds (dotted: the patterns)")
     ax.set_title(f"Constrained search: {MEASURE_TITLES[measure]} under EnC_tot <= {objective.energy_limit:.2f}")
     ax.legend(fontsize=7, loc="lower right")
     ax.grid(alpha=0.3)
