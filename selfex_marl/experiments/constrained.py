@@ -334,12 +334,14 @@ def plot_convergence(path: Path, rows: Sequence[dict[str, Any]], objective: Any,
     for i, (name, runs) in enumerate(sorted(patterns.items(), key=lambda item: np.mean(item[1][measure]))):
         value = float(np.mean(runs[measure]))
         ax.axhline(value, color="black", lw=0.6, ls=":")
-        ax.annotate(name, (1.0, value), xycoords=("axes fraction", "data"), textcoords="offset points",
-                    xytext=(3 + 30 * (i % 2), -3), fontsize=7, annotation_clip=False)  # alternate: close lines
+        ax.annotate(name, (0.99 - 0.07 * (i % 2), value), xycoords=("axes fraction", "data"),
+                    textcoords="offset points", xytext=(0, 2), fontsize=7, ha="right")  # alternate: close lines
+    values = [r["value"] for r in rows] + [float(np.mean(runs[measure])) for runs in patterns.values()]
+    ax.set_ylim(min(0.0, *values), 1.08 * max(values))
     ax.set_xlabel("trial")
     ax.set_ylabel(f"mean {MEASURE_TITLES[measure]} per interval, training seeds (dotted: the patterns)")
     ax.set_title(f"Constrained search: {MEASURE_TITLES[measure]} under EnC_tot <= {objective.energy_limit:.2f}")
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="lower center")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
