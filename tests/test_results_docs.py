@@ -34,7 +34,7 @@ def quoted() -> dict[str, list[str]]:
     return {
         "docs/selfex.md": [*verdict, f"{default['energy_mean']:.2f}", f"{default['avg_delta_s_mean']:.3f}",
                            f"{target['best_pattern_avg_delta_s']:.3f}", f"{target['energy_limit']:.2f}",
-                           *walls_rows(), *verdict_rows(), *headline_figures(),
+                           *walls_rows(), *verdict_rows(), *headline_figures(), *constrained_figures(),
                            *(stuck_share(folder, label) for folder in ("walls", "walls24")
                              for label in ("SelfEx default", "SelfEx best"))],
         "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx best")],
@@ -79,6 +79,20 @@ def verdict_rows() -> list[str]:
         rows.append(f"| {row} | {h['avg_delta_s_above_every_pattern']} | {h['energy_within_limit']} "
                     f"| {h['headline']} | {h['net_travel_above_every_pattern']} |")
     return rows
+
+
+def constrained_figures() -> list[str]:
+    """docs/selfex.md's account of the constrained search: its size, convergence and test-seed figures."""
+    best = _json("search/best.json")
+    search, tested = best["search"], best["test"]
+    judged = tested["verdict"]["headline"]["SelfEx-best"]
+    row = tested["intervals"]["SelfEx-best"]
+    return [f"{search['trials']} trials ({search['feasible_trials']} within the budget",
+            f"from trial {search['convergence']['from_trial']}", f"{search['convergence']['gain_last_quarter']:.4f}",
+            f"{search['convergence']['noise']:.4f}", f"trial {best['trial']}",
+            interval(row["energy"], 2), interval(row["avg_delta_s"], 3), interval(row["net_travel"], 3),
+            interval(judged["energy_margin"], 2, signed=True),
+            interval(judged["avg_delta_s_lead_over_best_pattern"], 3, signed=True)]
 
 
 def walls_rows() -> list[str]:
