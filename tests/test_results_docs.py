@@ -38,7 +38,7 @@ def quoted() -> dict[str, list[str]]:
                            *(stuck_share(folder, label) for folder in ("walls", "walls24")
                              for label in ("SelfEx default", "SelfEx best"))],
         "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx best")],
-        "docs/reproduction.md": [f"{bound['avg_delta_s']:.3f}", f"{holdout['avg_delta_s_mean']:.3f}",
+        "docs/reproduction.md": [f"{bound['avg_delta_s']:.3f}", f"trial {_json('search/best.json')['trial']}",
                                  *reproduce_rows(), *headline_figures()],
     }
 
