@@ -4,17 +4,21 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from selfex_marl.cli.help import COMMANDS, HelpFormatter, plain
+from selfex_marl.cli.help import COMMANDS, HelpFormatter, aliases_of, plain
 from selfex_marl.runtime.pre_experiment import CACHE_ENV
 from selfex_marl.runtime.io import writes_in_place
 from selfex_marl.runtime.registry import Controller
 from selfex_marl.runtime.executor import Executor, make_executor
+
+if TYPE_CHECKING:
+    from selfex_marl.config import CreatureConfig
 
 LOCAL_RAY = "local"
 """``--ray`` without an address: start a Ray instance on this machine."""
@@ -97,7 +101,8 @@ def add_command(subparsers: argparse._SubParsersAction, name: str, *, examples: 
     summary = COMMANDS[name][1]
     label = "example:" if len(examples) == 1 else "examples:"
     return subparsers.add_parser(
-        name, help=summary, description=plain(description or summary), formatter_class=HelpFormatter,
+        name, help=summary, aliases=aliases_of(name), description=plain(description or summary),
+        formatter_class=HelpFormatter,
         epilog="\n  ".join([label, *examples]),
     )
 
@@ -154,6 +159,26 @@ def read_selfex_fields(path: Path, option: str, *, bare: bool) -> dict[str, Any]
         return {key: value for key, value in data.items() if key != "provenance"}
     raise ValueError(f"{where} is not a best.json of selfex search: no \"selfex\" object"
                      + ("" if not bare else ", and not an object of SelfEx fields"))
+
+
+def add_start_noise(parser: argparse.ArgumentParser) -> None:
+    """Adds ``--start-noise``, the starts' jitter (see :func:`with_start_noise`)."""
+    parser.add_argument("--start-noise", type=float, default=1.0, metavar="SCALE",
+                        help="the starts' jitter (CreatureConfig.reset_noise_scale): 1, the calibration's, each seed "
+                             "its own start; 0, the paper's plain start for every seed")
+
+
+def with_start_noise(args: argparse.Namespace, physics: CreatureConfig) -> CreatureConfig:
+    """``physics`` with ``--start-noise`` as its ``reset_noise_scale``.
+
+    Raises:
+        ValueError: ``--start-noise`` outside [0, 1], or ``--physics reset_noise_scale`` given too.
+    """
+    if not (math.isfinite(args.start_noise) and 0 <= args.start_noise <= 1):
+        raise ValueError(f"--start-noise must be a number in [0, 1], got {args.start_noise}")
+    if any(name == "reset_noise_scale" for name, _ in args.physics):
+        raise ValueError(f"{args.command} sets the starts with --start-noise; drop --physics reset_noise_scale")
+    return replace(physics, reset_noise_scale=args.start_noise)
 
 
 def seed_list(text: str) -> tuple[int, ...]:

@@ -43,9 +43,18 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("calibrate", "search the physics constants so the patterns match Table 2's avgΔS"),
     "reproduce": ("reproduce", "the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)"),
     "search": ("search", "multi-objective search of SelfEx's constants and readings, checked on held-out seeds"),
-    "upper-bound": ("upper_bound", "offline CMA-ES search of the best fixed mix of Table 1's pieces, EnC_tot <= 10"),
+    "fixed-mix": ("fixed_mix", "offline CMA-ES search for the best fixed mix of Table 1's pieces at EnC_tot <= 10, "
+                  "over several starts, until it stalls"),
     "train": ("train", "train the learned modular controller (one network per cube, talking to its neighbours) by CMA-ES"),
     "walls": ("walls", "obstacle avoidance over seeds: SelfEx (default and best config) beside each pattern"),
 }
 """Each sub-command: its module under ``selfex_marl.cli`` (imported only when it runs, or for its
 ``--help``) and its line in ``selfex --help``."""
+
+ALIASES: dict[str, str] = {"upper-bound": "fixed-mix"}
+"""Earlier names of commands, still accepted: each maps to its command."""
+
+
+def aliases_of(name: str) -> list[str]:
+    """The earlier names of command ``name`` (:data:`ALIASES`)."""
+    return [alias for alias, command in ALIASES.items() if command == name]

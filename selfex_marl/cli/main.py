@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from selfex_marl.cli.help import COMMANDS, HelpFormatter, plain
+from selfex_marl.cli.help import ALIASES, COMMANDS, HelpFormatter, aliases_of, plain
 from selfex_marl.processes import exit_status, sigterm_as_interrupt
 
 if TYPE_CHECKING:
@@ -72,7 +72,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         if name == command:
             importlib.import_module(f"selfex_marl.cli.{module}").add_parser(subparsers)
         else:
-            subparsers.add_parser(name, help=summary)
+            subparsers.add_parser(name, help=summary, aliases=aliases_of(name))
     return parser
 
 
@@ -92,8 +92,8 @@ def _print_progress_notes() -> None:
 
 
 def _command_in(argv: Sequence[str]) -> str | None:
-    """The sub-command ``argv`` names (the first word that is one), or None."""
-    return next((word for word in argv if word in COMMANDS), None)
+    """The sub-command ``argv`` names (the first word that is one, or an alias of one), or None."""
+    return next((ALIASES.get(word, word) for word in argv if word in COMMANDS or word in ALIASES), None)
 
 
 def _selfex_config(args: argparse.Namespace) -> SelfExConfig:

@@ -3,18 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 from selfex_marl.cli.arguments import (
     add_cache_dir,
     add_command,
     add_executor_arguments,
+    add_start_noise,
     executor_from,
     path_argument,
     positive_int,
+    with_start_noise,
 )
 from selfex_marl.cli.walls import read_best
 from selfex_marl.config import CreatureConfig
@@ -32,13 +32,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                   "--long-intervals 20   # a few minutes"],
     )
     parser.add_argument("--runs", type=positive_int, default=20, help="starts × seeds 0..RUNS-1 of every row")
-    parser.add_argument("--start-noise", type=float, default=1.0, metavar="SCALE",
-                        help="the starts' jitter (CreatureConfig.reset_noise_scale): 1, the calibration's, each seed "
-                             "its own start; 0, the paper's plain start for every seed")
+    add_start_noise(parser)
     parser.add_argument("--best", type=Path, metavar="FILE",
                         help="a best.json of selfex search: its SelfEx constants get a row ('SelfEx-best')")
     parser.add_argument("--fixed-mix", type=Path, metavar="FILE",
-                        help="an upper_bound.json of selfex upper-bound: its best mix gets a row, instead of "
+                        help="a fixed_mix.json of selfex fixed-mix: its best mix found gets a row, instead of "
                              "searching one here")
     parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per Table 2 run")
     parser.add_argument("--long-intervals", type=positive_int, default=190,
@@ -46,9 +44,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_executor_arguments(parser)
     parser.add_argument("--stuck-threshold", type=float, default=0.05,
                         help="avgΔS (cube edges) below which an interval at a wall counts as stuck")
-    parser.add_argument("--upper-bound-evaluations", type=int, default=120,
-                        help="runs of the offline CMA-ES search (from the plain start) for Table 2's fixed-mix row, "
-                             "unless --fixed-mix gives one (0 and no --fixed-mix: no row)")
+    parser.add_argument("--fixed-mix-evaluations", "--upper-bound-evaluations", type=int, default=120,
+                        help="evaluations at most of the offline CMA-ES search (selfex fixed-mix's, over the starts of "
+                             "seeds 100-104, until it stalls) for Table 2's fixed-mix row, unless --fixed-mix gives "
+                             "one (0 and no --fixed-mix: no row)")
     add_cache_dir(parser)
     parser.add_argument("--out", type=path_argument, required=True, help="output folder (created if missing)")
     parser.add_argument("--controller", metavar="NAME", action="append", default=[],
@@ -59,14 +58,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex reproduce`` (:func:`~selfex_marl.experiments.reproduce.reproduce`) and prints its tables."""
-    if not (math.isfinite(args.start_noise) and 0 <= args.start_noise <= 1):
-        raise ValueError(f"--start-noise must be a number in [0, 1], got {args.start_noise}")
-    if any(name == "reset_noise_scale" for name, _ in args.physics):
-        raise ValueError("reproduce sets the starts with --start-noise; drop --physics reset_noise_scale")
-    physics = replace(physics, reset_noise_scale=args.start_noise)
+    physics = with_start_noise(args, physics)
     settings = reproduce.Settings(
         runs=args.runs, intervals=args.intervals, long_intervals=args.long_intervals,
-        stuck_threshold=args.stuck_threshold, upper_bound_evaluations=args.upper_bound_evaluations,
+        stuck_threshold=args.stuck_threshold, fixed_mix_evaluations=args.fixed_mix_evaluations,
         best=None if args.best is None else read_best(args.best),
         mix=None if args.fixed_mix is None else upper_bound.read_best(args.fixed_mix, physics.n_units,
                                                                       "--fixed-mix")["forces"],

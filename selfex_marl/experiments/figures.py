@@ -9,10 +9,13 @@ figures in a document.)
 Figure 5 choice: the paper plots the XZ ground plane against time with time as the
 vertical axis, so we draw a 3D plot, X and Z on the floor, time (intervals) going up.
 Each trajectory is the creature's centre (the mean of its cubes' centres).
+
+Also the convergence of ``selfex fixed-mix`` (:func:`plot_convergence`).
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -219,4 +222,38 @@ def paths_by_controller(path: Path, records: dict[str, Sequence[dict[str, Any]]]
     for ax in list(axes.flat)[len(records):]:
         ax.set_visible(False)
     fig.suptitle("Paths of the creature's centre (dot: end, red x: a unit touches a wall)")
+    return _save(fig, path)
+
+
+MEASURE_NAMES = {"avg_delta_s": "avgΔS", "net_travel": "net travel"}
+
+
+def plot_convergence(path: Path, result: dict[str, Any]) -> Path:
+    """The best feasible mean against evaluations of a ``selfex fixed-mix`` result, ± its standard
+    error over the starts, each evaluation's own mean, the other measure of the best, and the
+    last quarter the stopping rule looked at."""
+    curve = result["convergence"]
+    objective = result["objective"]
+    other = next(name for name in MEASURE_NAMES if name != objective)
+    x = np.array([p["evaluation"] for p in curve])
+
+    def column(name: str) -> np.ndarray:
+        return np.array([np.nan if p[name] is None else p[name] for p in curve], dtype=float)
+
+    best, se = column("best"), column("best_se")
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.scatter(x, column("value"), s=6, color="0.7", label="each evaluation's mean")
+    ax.fill_between(x, best - se, best + se, color=SELFEX_COLOUR, alpha=0.2, step="post",
+                    label="± standard error over the starts")
+    ax.step(x, best, where="post", color=SELFEX_COLOUR, label=f"best feasible mean {MEASURE_NAMES[objective]}")
+    ax.step(x, column(f"best_{other}"), where="post", color="black", linestyle="--",
+            label=f"its {MEASURE_NAMES[other]}")
+    n = len(curve)
+    ax.axvspan(n - math.ceil(n / 4), n, color="tab:orange", alpha=0.12, label="last quarter")
+    ax.set_xlabel("evaluations (candidates, each over every start)")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_ylabel("cube edges per interval")
+    ax.set_title(f"best fixed mix found ({result['mode']}, {len(result['starts'])} starts): "
+                 f"{result['stop']['reason'].split(':')[0]} after {n}", fontsize=10)
+    ax.legend(fontsize=8, loc="best")
     return _save(fig, path)

@@ -8,8 +8,9 @@ plain start, where the patterns are deterministic and run once):
 * the five patterns, T intervals each;
 * SelfEx with its default constants (Table 2, Figures 5 and 7), and with the constants of
   a ``best.json`` of ``selfex search`` (``--best FILE``);
-* the best fixed mix of Table 1's columns (``--fixed-mix`` an ``upper_bound.json``, or the
-  offline search run here, ``--upper-bound-evaluations``, from the plain start);
+* the best fixed mix found of Table 1's columns (``--fixed-mix`` a ``fixed_mix.json``, or the
+  offline search run here, ``--fixed-mix-evaluations``, over the starts of seeds 100-104,
+  apart from the rows' seeds);
 * three ablations the paper does not have: the internal network only (``k_ext=0``), the
   external network only (``k_int=0``), no mutation; each changes one SelfEx constant,
   and ``selfex --selfex FIELD=VALUE`` sets the others;
@@ -39,7 +40,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -84,8 +85,8 @@ class Settings:
     """Intervals of the long runs (Figure 6, the walls)."""
     stuck_threshold: float = 0.05
     """avgΔS (cube edges) below which an interval at a wall counts as stuck."""
-    upper_bound_evaluations: int = 120
-    """Runs of the offline search for the fixed-mix row when ``mix`` is None (0: no row)."""
+    fixed_mix_evaluations: int = 120
+    """Evaluations at most of the offline search for the fixed-mix row when ``mix`` is None (0: no row)."""
     best: SelfExConfig | None = None
     """The best searched SelfEx constants (a ``SelfEx-best`` row), if any."""
     mix: Any = None
@@ -101,8 +102,8 @@ class Settings:
                 raise ValueError(f"{name} must be an int >= 1, got {getattr(self, name)!r}")
         if not (math.isfinite(self.stuck_threshold) and self.stuck_threshold >= 0):
             raise ValueError(f"--stuck-threshold must be a finite number >= 0, got {self.stuck_threshold}")
-        if self.upper_bound_evaluations < 0:
-            raise ValueError(f"--upper-bound-evaluations must be >= 0, got {self.upper_bound_evaluations}")
+        if self.fixed_mix_evaluations < 0:
+            raise ValueError(f"--fixed-mix-evaluations must be >= 0, got {self.fixed_mix_evaluations}")
 
 
 def reproduce(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: Settings, executor: Executor,
@@ -126,12 +127,14 @@ def reproduce(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings
             settings.best, run_pre_experiment(physics, settings.best, cache_dir=settings.cache_dir).key)
         with executor:
             mix = settings.mix
-            if mix is None and settings.upper_bound_evaluations > 0:  # searched from the plain start, as the paper's
-                bound = upper_bound.search(replace(physics, reset_noise_scale=0.0), executor, runs_dir,
-                                           evaluations=settings.upper_bound_evaluations, intervals=settings.intervals,
+            if mix is None and settings.fixed_mix_evaluations > 0:  # on starts apart from the rows' seeds
+                found = upper_bound.search(physics, executor, runs_dir, intervals=settings.intervals,
+                                           evaluations=settings.fixed_mix_evaluations,
+                                           min_evaluations=min(upper_bound.MIN_EVALUATIONS,
+                                                               settings.fixed_mix_evaluations),
                                            cache_dir=settings.cache_dir)
-                write_result(out / "upper_bound.json", bound, physics)
-                mix = bound["best"]["forces"]
+                upper_bound.write_outputs(out, found, physics)
+                mix = found["best"]["forces"]
             specs = plan_runs(physics, selfex, settings.runs, settings.intervals, settings.long_intervals, pre.key,
                               code_digest(CODE_PATHS), settings.extra, best, mix)
             records: dict[str, dict[str, Any]] = {}

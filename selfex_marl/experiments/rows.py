@@ -1,7 +1,7 @@
 """The rows of ``selfex reproduce``'s Table 2 and the runs that fill them.
 
 A row is a pattern, SelfEx (its paper constants, the best searched ones, an ablation),
-the best fixed mix of Table 1's pieces, or another controller; :func:`plan_runs` turns
+the best fixed mix found of Table 1's pieces, or another controller; :func:`plan_runs` turns
 the rows into :class:`~selfex_marl.experiments.run_store.RunSpec` s on the same starts ×
 seeds.
 """
@@ -48,9 +48,9 @@ ABLATION_ROWS = (
     Row("SelfEx-external", "SelfEx, external network only (K_int = 0)", "selfex", (("k_int", 0.0),)),
     Row("SelfEx-no-mutation", "SelfEx without α/β mutation", "selfex", (("mutation", False),)),
 )
-FIXED_MIX_ROW = Row("fixed-mix", "best fixed mix (offline search, plain start)", "open-loop")
-"""The open-loop mix of Table 1 columns found by ``selfex upper-bound`` (CMA-ES, EnC_tot <= 10, from
-the plain start), played from every start: an upper bound at the start it was searched on only."""
+FIXED_MIX_ROW = Row("fixed-mix", "best fixed mix found (offline search)", "open-loop")
+"""The open-loop mix of Table 1 columns found by ``selfex fixed-mix`` (CMA-ES, EnC_tot <= 10, over
+starts apart from the rows' seeds), played from every start: the best mix that search found, not a bound."""
 ROWS = (*PATTERN_ROWS, SELFEX_ROW, *ABLATION_ROWS)
 
 

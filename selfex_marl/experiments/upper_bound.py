@@ -1,33 +1,49 @@
-"""The upper bound (``selfex upper-bound``): the best open-loop controller from Table 1's pieces, found offline.
+"""The best fixed mix found (``selfex fixed-mix``): an open-loop controller of Table 1's pieces, searched offline.
 
 How far is SelfEx from what the creature allows? A centralised search that sees the
 whole creature and the simulator (everything SelfEx's units do not) looks for the
-fixed controller with the largest avgΔS under ``EnC_tot <= 10`` (the cheapest
-pattern's energy), with CMA-ES (the ``cma`` package):
+fixed controller with the largest mean avgΔS (``objective="net_travel"``: net travel)
+under ``EnC_tot <= 10`` (the cheapest pattern's energy), with CMA-ES (the ``cma``
+package). It is the best mix this search found, not a bound: CMA-ES tries a few hundred
+of the 5^10 mixes, open-loop, on a few starts.
 
-* ``--mode columns`` (default): unit i plays Table 1's column i of one pattern, chosen
-  per unit (5^10 mixes; the "pieces" SelfEx's first interval combines). CMA-ES searches
-  one coordinate per unit, rounded to a pattern index (cma's ``integer_variables``).
-* ``--mode forces``: every unit's P and N force is free, |m|_1 <= 1 per phase (a
+* ``mode="columns"`` (default): unit i plays Table 1's column i of one pattern, chosen
+  per unit (the "pieces" SelfEx's first interval combines). CMA-ES searches one
+  coordinate per unit, rounded to a pattern index (cma's ``integer_variables``).
+* ``mode="forces"``: every unit's P and N force is free, |m|_1 <= 1 per phase (a
   coordinate vector is scaled down to L1 norm 1 when above it, as the environment does),
   and a controller whose EnC_tot exceeds the budget is scaled down to it as a whole, so
-  every candidate is feasible. The start (``--start``: the best column mix) is the
+  every candidate is feasible. The start (``start``: the best column mix) is the
   first candidate run, so the result is never worse than it.
 
-In ``columns`` mode a candidate over the budget is scored ``1 + (EnC_tot − 10)`` without
-simulating it (its energy is known from its forces); a feasible candidate scores
-``−avgΔS`` of one run of ``--intervals`` intervals, so every feasible candidate beats
-every infeasible one. The
-patterns are deterministic without perturbations, so one run (seed 0) scores a
-candidate. Every run is a cached run file (``runs/``), so a search with the same
-settings replays from disk: CMA-ES is seeded and its candidates then repeat.
+**Scoring.** An evaluation plays a candidate from every start of ``starts`` (seeds drawn
+by the physics' ``reset_noise_scale``, as ``selfex reproduce``'s rows; default seeds
+100-104, apart from reproduce's seeds 0..R-1, so Table 2 plays the mix on starts it was
+not searched on); its score is the mean over the starts. At ``reset_noise_scale=0``
+(and no perturbations) every seed is the plain start, so one run scores a candidate. A
+candidate over the energy budget is not simulated (its energy is known from its forces)
+and scores below every feasible one; it is not counted as an evaluation.
+
+**Stopping** (:func:`stalled`). After each CMA-ES generation, once ``min_evaluations``
+candidates were evaluated: with ``best(k)`` the best feasible mean after ``k``
+evaluations and ``n`` evaluated so far, the search stops when
+``best(n) − best(n − ceil(n/4)) <= SE``, the improvement over the last quarter of the
+evaluations no larger than the noise, ``SE`` being the standard error of the best
+candidate's mean over the starts (sample σ, ddof = 1, over √starts; 0 with one start).
+``evaluations`` is the most it runs.
+
+Every run is a cached run file (``runs/``), so a search with the same settings replays
+from disk: CMA-ES is seeded and its candidates then repeat.
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import math
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -36,18 +52,30 @@ import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.run_store import CODE_PATHS, load_record, run_specs, RunSpec
-from selfex_marl.runtime.executor import Executor
-from selfex_marl.runtime.io import code_digest
 from selfex_marl.agents.unit_agents import OPEN_LOOP
+from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import limit_l1
+from selfex_marl.experiments.figures import plot_convergence
+from selfex_marl.experiments.rows import varied
+from selfex_marl.experiments.run_store import CODE_PATHS, RunSpec, load_record, run_specs
+from selfex_marl.experiments.tables import net_travel
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
+from selfex_marl.runtime.executor import Executor
+from selfex_marl.runtime.io import code_digest, write_result, write_with_sidecar
 
 ENERGY_BUDGET = 10.0
 """EnC_tot per interval allowed: Type3's, the cheapest pattern (Table 1)."""
 MODES = ("columns", "forces")
-LABEL = "upper-bound"
+OBJECTIVES = ("avg_delta_s", "net_travel")
+"""What the search maximises (the mean over the starts); the other is reported beside it."""
+DEFAULT_STARTS = tuple(range(100, 105))
+MIN_EVALUATIONS = 40
+LABEL = "fixed-mix"
+FILE = "fixed_mix.json"
+STALL_RULE = ("stop after a generation, once min_evaluations were evaluated, when best(n) - best(n - ceil(n/4)) "
+              "<= the standard error over the starts of the best candidate's mean")
+CONVERGENCE_FIELDS = ("evaluation", "generation", "value", "best", "best_se", "best_avg_delta_s",
+                      "best_net_travel", "best_energy")
 
 
 def mix_forces(assignment: NDArray[np.integer], n_units: int) -> NDArray[np.float64]:
@@ -84,37 +112,83 @@ def decode(x: NDArray[np.float64], mode: str, n_units: int) -> Candidate:
     return Candidate(forces * (ENERGY_BUDGET / energy) if energy > ENERGY_BUDGET else forces, None)
 
 
-def _spec(candidate: Candidate, physics: CreatureConfig, intervals: int, code: str) -> RunSpec:
+def standard_error(values: Sequence[float]) -> float:
+    """σ (ddof = 1) over √len of ``values``: the noise of their mean; 0 for one value."""
+    return float(np.std(values, ddof=1) / math.sqrt(len(values))) if len(values) > 1 else 0.0
+
+
+def improvement_over_last_quarter(best: Sequence[float]) -> float:
+    """``best[-1] − best[n − ceil(n/4) − 1]``, ``best[k−1]`` the best value after ``k`` evaluations
+    (−inf while none was feasible): what the last quarter of the evaluations added; inf when
+    nothing feasible came before it, NaN when nothing is feasible yet."""
+    n = len(best)
+    before = best[n - math.ceil(n / 4) - 1] if n > 1 else -math.inf
+    if best[-1] == -math.inf:
+        return math.nan
+    return best[-1] - before
+
+
+def stalled(best: Sequence[float], noise: float, min_evaluations: int) -> bool:
+    """The stopping rule (the module's docstring): at least ``min_evaluations`` evaluated and
+    the last quarter's improvement (:func:`improvement_over_last_quarter`) at most ``noise``."""
+    return len(best) >= max(min_evaluations, 1) and improvement_over_last_quarter(best) <= noise
+
+
+def measure(records: Sequence[dict[str, Any]], edge: float) -> dict[str, Any]:
+    """One candidate's runs (one per start): EnC_tot, and per start, mean and standard error of
+    avgΔS and net travel (cube edges per interval)."""
+    per_start = {"avg_delta_s": [float(r["result"]["avg_delta_s"]) / edge for r in records],
+                 "net_travel": [net_travel(r, edge) for r in records]}
+    out: dict[str, Any] = {"energy": float(np.mean([r["result"]["energy"] for r in records]))}
+    for name, values in per_start.items():
+        out.update({name: float(np.mean(values)), f"{name}_se": standard_error(values)})
+    return {**out, "per_start": per_start}
+
+
+def _specs(candidate: Candidate, physics: CreatureConfig, intervals: int, code: str,
+           starts: Sequence[int]) -> list[RunSpec]:
     forces = tuple(tuple(tuple(float(v) for v in phase) for phase in unit) for unit in np.round(candidate.forces, 12))
-    return RunSpec(LABEL, OPEN_LOOP, 0, intervals, "table", physics, None, None, code, forces)
+    return [RunSpec(LABEL, OPEN_LOOP, seed, intervals, "table", physics, None, None, code, forces) for seed in starts]
 
 
 def search(
-    physics: CreatureConfig, executor: Executor, runs_dir: Path, *, mode: str = "columns", evaluations: int = 120,
-    intervals: int = 50, seed: int = 0, start: NDArray[np.float64] | None = None, cache_dir: Path | None = None,
-    progress: bool = True,
+    physics: CreatureConfig, executor: Executor, runs_dir: Path, *, mode: str = "columns",
+    objective: str = "avg_delta_s", starts: Sequence[int] = DEFAULT_STARTS, evaluations: int = 300,
+    min_evaluations: int = MIN_EVALUATIONS, intervals: int = 50, seed: int = 0,
+    start: NDArray[np.float64] | None = None, cache_dir: Path | None = None, progress: bool = True,
 ) -> dict[str, Any]:
-    """Runs the CMA-ES search; returns the best feasible controller and how it was found.
+    """Runs the CMA-ES search until it stalls; returns the best feasible mix, its convergence and why it stopped.
 
     Args:
-        physics: the creature (with perturbations off, one run scores a candidate).
-        executor: where the runs go; a generation's feasible candidates run in parallel.
+        physics: the creature; its ``reset_noise_scale`` jitters the starts.
+        executor: where the runs go; a generation's feasible candidates run in parallel, every start at once.
         runs_dir: run files, reused when their key matches.
         mode: ``"columns"`` or ``"forces"``.
-        evaluations: simulated runs at most (infeasible or repeated candidates are free).
+        objective: ``"avg_delta_s"`` or ``"net_travel"``, maximised as a mean over the starts.
+        starts: the seeds of the starts every candidate plays from.
+        evaluations: candidates evaluated at most (infeasible or repeated candidates are free).
+        min_evaluations: candidates evaluated before the stopping rule is checked.
         start: ``forces`` mode: the (n, 2, 3) start (default: all units Type3), run first.
         seed: seeds CMA-ES.
 
     Raises:
-        ValueError: a bad mode or budget; RuntimeError: no feasible candidate was found.
+        ValueError: a bad mode, objective, count or start list; RuntimeError: no feasible candidate was found.
     """
     import cma
 
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    if evaluations < 1 or intervals < 1:
-        raise ValueError(f"evaluations and intervals must be >= 1, got {evaluations}, {intervals}")
-    n = physics.n_units
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    if evaluations < 1 or intervals < 1 or min_evaluations < 0:
+        raise ValueError(f"evaluations and intervals must be >= 1 and min_evaluations >= 0, "
+                         f"got {evaluations}, {intervals}, {min_evaluations}")
+    if min_evaluations > evaluations:
+        raise ValueError(f"--min-evaluations ({min_evaluations}) must be <= --evaluations ({evaluations})")
+    if not starts or len(set(starts)) != len(starts) or min(starts) < 0:
+        raise ValueError(f"starts must be distinct seeds >= 0, got {list(starts)}")
+    starts = tuple(starts) if varied(physics) else tuple(starts[:1])  # every seed is the plain start: one run
+    n, edge = physics.n_units, physics.cube_edge
     worst = 1.0 + 2.0 * n  # above every score: 1 + (EnC_tot − 10) < 1 + 2n
     physics = replace(physics, max_intervals=intervals)
     code = code_digest(CODE_PATHS)
@@ -128,59 +202,107 @@ def search(
     es = cma.CMAEvolutionStrategy(x0, sigma0, {**options, "seed": seed + 1, "verbose": -9})
     if mode == "forces":
         es.inject([x0], force=True)  # the start is run first: the search can only improve on it
-    scores: dict[tuple, tuple[float, dict[str, Any] | None]] = {}
-    simulated, history, errors = 0, [], []
-    bar = tqdm(total=evaluations, desc=f"upper bound ({mode})", unit="run", file=sys.stderr, disable=not progress)
+    scores: dict[tuple, float] = {}
+    best: dict[str, Any] | None = None
+    curve: list[dict[str, Any]] = []
+    errors: list[str] = []
+    generation, reason = 0, "max evaluations"
+    bar = tqdm(total=evaluations * len(starts), desc=f"fixed mix ({mode})", unit="run", file=sys.stderr,
+               disable=not progress)
     try:
-        while simulated < evaluations and not es.stop():
+        while len(curve) < evaluations:
+            if es.stop():
+                reason = f"CMA-ES stopped: {dict(es.stop())}"
+                break
+            generation += 1
             xs = es.ask()
             candidates = [decode(x, mode, n) for x in xs]
-            todo = {}
+            todo: dict[tuple, tuple[Candidate, list]] = {}
             for c in candidates:
                 key = _key(c)
                 if key in scores or key in todo:
                     continue
                 if c.energy > ENERGY_BUDGET + 1e-9:
-                    scores[key] = (1.0 + c.energy - ENERGY_BUDGET, None)
-                elif simulated < evaluations:
-                    spec = _spec(c, physics, intervals, code)
-                    path = runs_dir / f"{LABEL}-{spec.key}.json"
-                    todo[key] = (spec, path, load_record(path, spec.key))
-                    simulated += 1
-            missing = [(spec, path) for spec, path, record in todo.values() if record is None]
-            records, failed = run_specs(executor, missing, cache_dir)
+                    scores[key] = 1.0 + c.energy - ENERGY_BUDGET
+                elif len(curve) + len(todo) < evaluations:
+                    todo[key] = (c, [(spec, runs_dir / f"{LABEL}-{spec.key}.json") for spec in
+                                     _specs(c, physics, intervals, code, starts)])
+            cached = {path: load_record(path, spec.key) for _, runs in todo.values() for spec, path in runs}
+            bar.update(sum(record is not None for record in cached.values()))
+            missing = [(spec, path) for _, runs in todo.values() for spec, path in runs if cached[path] is None]
+            records, failed = run_specs(executor, missing, cache_dir, lambda *_: bar.update(1))
             errors += failed
-            for key, (spec, path, record) in todo.items():
-                record = record or records.get(path)
-                ok = record is not None and not (record["result"]["failure"] or record["result"]["physics_error"])
-                scores[key] = (-record["result"]["avg_delta_s"], record) if ok else (math.inf, None)
-                bar.update(1)
-            # a candidate past the run budget, or whose run failed, scores as the worst infeasible one
-            es.tell(xs, [min(scores.get(_key(c), (worst, None))[0], worst) for c in candidates])
-            best = min(scores.values(), key=lambda item: item[0])
-            history.append({"simulated": simulated, "best_avg_delta_s": -best[0] if best[1] else None})
+            for key, (candidate, runs) in todo.items():  # in the order CMA-ES asked for them
+                found = [cached[path] or records.get(path) for _, path in runs]
+                ok = all(r is not None and not (r["result"]["failure"] or r["result"]["physics_error"]) for r in found)
+                scored = measure(found, edge) if ok else None
+                # a candidate whose run failed scores as the worst infeasible one
+                scores[key] = -scored[objective] if scored else worst
+                if scored and (best is None or scored[objective] > best[objective]):
+                    best = {**scored, "forces": candidate.forces, "evaluation": len(curve) + 1,
+                            "runs": [path.name for _, path in runs]}
+                curve.append({
+                    "evaluation": len(curve) + 1, "generation": generation,
+                    "value": scored[objective] if scored else None,
+                    **({"best": best[objective], "best_se": best[f"{objective}_se"],
+                        "best_avg_delta_s": best["avg_delta_s"], "best_net_travel": best["net_travel"],
+                        "best_energy": best["energy"]} if best else dict.fromkeys(CONVERGENCE_FIELDS[3:])),
+                })
+            es.tell(xs, [min(scores.get(_key(c), worst), worst) for c in candidates])
+            if best is not None and stalled(_best_values(curve), best[f"{objective}_se"], min_evaluations):
+                reason = "stalled"
+                break
     finally:
         bar.close()
-    feasible = [(score, record) for score, record in scores.values() if record is not None]
-    if not feasible:
-        raise RuntimeError(f"upper bound: no feasible candidate in {simulated} runs ({len(errors)} errors)")
-    score, record = min(feasible, key=lambda item: (item[0], item[1]["key"]))
-    forces = np.array(record["spec"]["forces"])
-    assignment = _assignment(forces)
+    if best is None:
+        raise RuntimeError(f"fixed mix: no feasible candidate in {len(curve)} evaluations ({len(errors)} errors)")
+    assignment = _assignment(best["forces"])
     return {
-        "mode": mode, "evaluations": simulated, "intervals": intervals, "seed": seed,
-        "energy_budget": ENERGY_BUDGET, "errors": errors,
+        "mode": mode, "objective": objective, "starts": list(starts), "start_noise": physics.reset_noise_scale,
+        "intervals": intervals, "seed": seed, "energy_budget": ENERGY_BUDGET,
+        "evaluations": len(curve), "max_evaluations": evaluations, "min_evaluations": min_evaluations,
+        "generations": generation, "errors": errors,
+        "stop": {"reason": reason, "rule": STALL_RULE,
+                 "improvement_over_last_quarter": improvement_over_last_quarter(_best_values(curve)),
+                 "noise": best[f"{objective}_se"]},
         "best": {
-            "energy": record["result"]["energy"], "avg_delta_s": record["result"]["avg_delta_s"],
+            **{k: best[k] for k in ("energy", "avg_delta_s", "avg_delta_s_se", "net_travel", "net_travel_se",
+                                    "per_start", "evaluation", "runs")},
             "assignment": [PATTERN_NAMES[a] for a in assignment] if assignment is not None else None,
-            "forces": forces.tolist(), "run": f"{LABEL}-{record['key']}.json", "key": record["key"],
+            "forces": best["forces"].tolist(),
         },
-        "history": history,
+        "convergence": curve,
     }
 
 
+def _best_values(curve: Sequence[dict[str, Any]]) -> list[float]:
+    return [-math.inf if point["best"] is None else point["best"] for point in curve]
+
+
+def convergence_csv(result: dict[str, Any]) -> str:
+    """The convergence curve of a :func:`search` result as CSV, one row per evaluation."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=CONVERGENCE_FIELDS, lineterminator="\n")
+    writer.writeheader()
+    for point in result["convergence"]:
+        writer.writerow({k: "" if v is None else (f"{v:.6g}" if isinstance(v, float) else v)
+                         for k, v in point.items()})
+    return buffer.getvalue()
+
+
+def write_outputs(out: Path, result: dict[str, Any], physics: CreatureConfig) -> list[Path]:
+    """Writes ``fixed_mix.json``, ``convergence.csv`` (with its provenance sidecar) and
+    ``convergence.png`` under ``out``; returns their paths."""
+    paths = [out / FILE, out / "convergence.csv", out / "convergence.png"]
+    write_result(paths[0], result, physics)
+    write_with_sidecar(paths[1], convergence_csv(result), physics)
+    plot_convergence(paths[2], result)
+    return paths
+
+
 def read_best(path: Path, n_units: int, what: str) -> dict[str, Any]:
-    """The ``best`` of an ``upper_bound.json`` (what :func:`search` wrote), checked.
+    """The ``best`` of a ``fixed_mix.json`` (what :func:`search` wrote, or an earlier
+    ``upper_bound.json``), checked.
 
     Returns:
         ``{"energy", "avg_delta_s", "assignment", "forces"}``, ``forces`` an (n_units, 2, 3)
@@ -200,7 +322,7 @@ def read_best(path: Path, n_units: int, what: str) -> dict[str, Any]:
     except (ValueError, UnicodeDecodeError) as exc:
         raise ValueError(f"{where} is not JSON: {exc}") from None
     except (KeyError, TypeError) as exc:
-        raise ValueError(f"{where} is not an upper_bound.json of selfex upper-bound: no {exc} in its 'best'") from None
+        raise ValueError(f"{where} is not a {FILE} of selfex fixed-mix: no {exc} in its 'best'") from None
     for key in ("energy", "avg_delta_s"):
         value = values[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):

@@ -1,4 +1,4 @@
-"""What a hostile or careless user did to search, calibrate, walls, upper-bound and run, and what they get now."""
+"""What a hostile or careless user did to search, calibrate, walls, fixed-mix and run, and what they get now."""
 
 from __future__ import annotations
 
@@ -185,7 +185,7 @@ def test_ray_not_importable_is_named(capsys, monkeypatch):
 
 @pytest.mark.parametrize(("command", "address", "message"), [
     (("calibrate", "--evaluate"), "127.0.0.1:1", "cannot connect (Connection refused)"),
-    (("upper-bound", "--out", "{tmp}/u"), "ray://127.0.0.1:1", "cannot connect (Connection refused)"),
+    (("fixed-mix", "--out", "{tmp}/u"), "ray://127.0.0.1:1", "cannot connect (Connection refused)"),
     (("calibrate", "--evaluate"), "nowhere", "expected auto, HOST:PORT or ray://HOST:PORT"),
 ])
 def test_a_ray_address_nobody_answers_at_is_refused_at_once(tmp_path, capsys, no_pre_experiment, command, address,
@@ -209,7 +209,7 @@ def test_search_reads_its_upper_bound_before_any_work(tmp_path, capsys, no_pre_e
     assert not (tmp_path / "out").exists()
 
 
-# row: walls --best with an unknown field or no "selfex"; upper-bound --start with no forces or a NaN
+# row: walls --best with an unknown field or no "selfex"; fixed-mix --start with no forces or a NaN
 @pytest.mark.parametrize(("best", "message"), [
     ({"selfex": {"k_p": 1.0, "k_typo": 2}}, "unknown SelfEx config field(s) ['k_typo']"),
     ({"train": {}}, 'no "selfex" object'),
@@ -235,14 +235,29 @@ def start_file(tmp_path: Path, forces) -> Path:
     ([[[0.0, 0.0, math.nan]] * 2] * 3, "finite numbers"),
     ([[[0.0] * 3] * 2] * 4, "this creature has 3 units"),
 ])
-def test_upper_bound_checks_start_before_any_work(tmp_path, capsys, forces, message):
+@pytest.mark.parametrize("command", ["fixed-mix", "upper-bound"])  # and by its earlier name
+def test_fixed_mix_checks_start_before_any_work(tmp_path, capsys, forces, message, command):
     path = start_file(tmp_path, forces)
-    line = refused(capsys, *SMALL, "upper-bound", "--mode", "forces", "--start", str(path), "--out", str(tmp_path / "u"))
+    line = refused(capsys, *SMALL, command, "--mode", "forces", "--start", str(path), "--out", str(tmp_path / "u"))
     assert f"--start {str(path)!r}" in line and message in line
     assert not (tmp_path / "u").exists()
     path.write_text('{"best": {}}')
-    assert "no 'energy' in its 'best'" in refused(capsys, *SMALL, "upper-bound", "--mode", "forces", "--start",
+    assert "no 'energy' in its 'best'" in refused(capsys, *SMALL, command, "--mode", "forces", "--start",
                                                   str(path), "--out", str(tmp_path / "u"))
+
+
+# row: fixed-mix --starts 3-1, 1,1 or x; --start-noise 2; --min-evaluations above --evaluations
+@pytest.mark.parametrize(("argv", "message"), [
+    (("--starts", "3-1"), "seeds must be distinct ints >= 0, got '3-1'"),
+    (("--starts", "1,1"), "seeds must be distinct ints >= 0, got '1,1'"),
+    (("--starts", "x"), "expected seeds like 0,1,2 or 10-19, got 'x'"),
+    (("--start-noise", "2"), "--start-noise must be a number in [0, 1], got 2.0"),
+    (("--evaluations", "5", "--min-evaluations", "6"), "--min-evaluations (6) must be <= --evaluations (5)"),
+    (("--start", "nowhere.json"), "--start needs --mode forces"),
+])
+def test_fixed_mix_checks_its_settings_before_any_work(tmp_path, capsys, argv, message):
+    assert message in refused(capsys, *SMALL, "fixed-mix", *argv, "--out", str(tmp_path / "u"))
+    assert not (tmp_path / "u").exists()
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

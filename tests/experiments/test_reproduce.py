@@ -39,7 +39,7 @@ EXAMPLE = ROOT / "examples" / "phase_oscillator"
 BEST = ROOT / "docs" / "results" / "search" / "best.json"
 OTHER = "phase_oscillator:make_agents"  # the example controller, an extra row
 TINY = ("--physics", "n_units=3", "--selfex", "k_a=4",
-        "reproduce", "--runs", "2", "--intervals", "4", "--long-intervals", "6", "--upper-bound-evaluations", "3",
+        "reproduce", "--runs", "2", "--intervals", "4", "--long-intervals", "6", "--fixed-mix-evaluations", "3",
         "--controller", OTHER, "--best", str(BEST))
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("figure5.png", "figure6.png", "figure6_all.png", "figure7.png")
@@ -69,9 +69,11 @@ def test_writes_every_output(tiny):
     for name in ("table2.md", "table2.csv", "verdict.json", "verdict.md", "obstacles.md", "summary.json", *FIGURES):
         assert (out / name).is_file(), name
     # every row over 2 jittered starts: (5 patterns, SelfEx, best, fixed mix, 3 ablations, the other
-    # controller) x 2, the long runs, and the upper bound's 3 CMA-ES runs
-    assert len(list((out / "runs").glob("*.json"))) == 12 * 2 + 6 + 3
-    assert json.loads((out / "upper_bound.json").read_text())["evaluations"] == 3
+    # controller) x 2, the long runs, and the fixed-mix search's 3 candidates x its 5 starts
+    assert len(list((out / "runs").glob("*.json"))) == 12 * 2 + 6 + 3 * 5
+    found = json.loads((out / "fixed_mix.json").read_text())
+    assert found["evaluations"] == 3 and found["starts"] == [100, 101, 102, 103, 104]
+    assert (out / "convergence.csv").is_file() and (out / "convergence.png").read_bytes().startswith(PNG_MAGIC)
     assert "30 to compute" in result.stdout
 
 

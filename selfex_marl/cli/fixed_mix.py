@@ -1,0 +1,89 @@
+"""``selfex fixed-mix`` (earlier ``selfex upper-bound``): the command line of :mod:`selfex_marl.experiments.upper_bound`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from selfex_marl.cli.arguments import (
+    add_cache_dir,
+    add_command,
+    add_executor_arguments,
+    add_start_noise,
+    executor_from,
+    non_negative_int,
+    path_argument,
+    positive_int,
+    seed_list,
+    with_start_noise,
+)
+from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments import upper_bound
+from selfex_marl.experiments.run_store import prepare_out
+from selfex_marl.processes import describe, exit_status
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Registers the ``fixed-mix`` command."""
+    parser = add_command(
+        subparsers, "fixed-mix",
+        description=upper_bound.__doc__,
+        examples=["selfex fixed-mix --out out/fixed-mix --starts 100-104 --intervals 25 --workers 2",
+                  "selfex fixed-mix --out out/fixed-mix-travel --objective net_travel",
+                  "selfex fixed-mix --out out/fixed-mix-forces --mode forces --start out/fixed-mix/fixed_mix.json"],
+    )
+    parser.add_argument("--mode", choices=upper_bound.MODES, default="columns", help="what each unit's controller is")
+    parser.add_argument("--objective", choices=upper_bound.OBJECTIVES, default="avg_delta_s",
+                        help="what is maximised, as a mean over the starts (the other is reported beside it)")
+    parser.add_argument("--starts", type=seed_list, metavar="SEEDS",
+                        default=f"{upper_bound.DEFAULT_STARTS[0]}-{upper_bound.DEFAULT_STARTS[-1]}",
+                        help="the seeds of the starts every candidate plays from, e.g. 100-104 or 0,3,7")
+    add_start_noise(parser)
+    parser.add_argument("--evaluations", type=positive_int, default=300,
+                        help="candidates evaluated at most (each from every start); it stops sooner when it stalls")
+    parser.add_argument("--min-evaluations", type=non_negative_int, default=upper_bound.MIN_EVALUATIONS,
+                        help="candidates evaluated before the stopping rule is checked")
+    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per run")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="seeds CMA-ES")
+    parser.add_argument("--start", type=Path, metavar="FILE",
+                        help="forces mode: CMA-ES starts from the best mix of this fixed_mix.json")
+    add_cache_dir(parser)
+    parser.add_argument("--out", type=path_argument, required=True,
+                        help="output folder: fixed_mix.json, convergence.csv, convergence.png and runs/")
+    add_executor_arguments(parser)
+    parser.set_defaults(handler=main)
+
+
+def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+    """Runs ``selfex fixed-mix``; every input is checked before the first run."""
+    physics = with_start_noise(args, config)
+    if args.start is not None and args.mode != "forces":
+        raise ValueError("--start needs --mode forces")
+    if args.min_evaluations > args.evaluations:
+        raise ValueError(f"--min-evaluations ({args.min_evaluations}) must be <= --evaluations ({args.evaluations})")
+    start = None if args.start is None else upper_bound.read_best(args.start, config.n_units, "--start")["forces"]
+    runs_dir = prepare_out(args.out, args.allow_version_mix)
+    with executor_from(args) as executor:
+        print(f"best fixed mix ({args.mode}, maximising mean {args.objective} over starts "
+              f"{','.join(map(str, args.starts))} at start noise {args.start_noise:g}): at most "
+              f"{args.evaluations} evaluations on {executor.describe()}")
+        try:
+            result = upper_bound.search(
+                physics, executor, runs_dir, mode=args.mode, objective=args.objective, starts=args.starts,
+                evaluations=args.evaluations, min_evaluations=args.min_evaluations, intervals=args.intervals,
+                seed=args.seed, start=start, cache_dir=args.cache_dir)
+        except KeyboardInterrupt as interrupt:
+            print(f"{describe(interrupt)}: the runs so far are in {runs_dir}; the same command resumes",
+                  file=sys.stderr)
+            return exit_status(interrupt)
+    paths = upper_bound.write_outputs(args.out, result, physics)
+    best, stop = result["best"], result["stop"]
+    print(f"best fixed mix found: EnC_tot {best['energy']:.2f}, avgΔS {best['avg_delta_s']:.4f} "
+          f"± {best['avg_delta_s_se']:.4f}, net travel {best['net_travel']:.4f} ± {best['net_travel_se']:.4f} "
+          f"(mean ± standard error over {len(result['starts'])} starts); units play "
+          f"{best['assignment'] or 'free forces'}")
+    print(f"{stop['reason']} after {result['evaluations']} evaluations: the last quarter improved the best by "
+          f"{stop['improvement_over_last_quarter']:.4g}, noise {stop['noise']:.4g}")
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
