@@ -3,7 +3,7 @@ that moved, old beside new. ``scripts/lock`` runs it after re-resolving; an empt
 means the new versions reproduce what the docs quote.
 
     python scripts/drift.py            # the quick results (demo, baselines, calibration defaults): ~2 min
-    python scripts/drift.py --full     # also reproduce, search, walls, upper bound: ~30 min on 2 cores
+    python scripts/drift.py --full     # also reproduce, search, walls, the fixed mix: ~45 min on 2 cores
     python scripts/drift.py --write    # then copy the new outputs over the committed ones
 
 A figure moves when it differs by more than ``--tolerance`` (relative, default 2%): the
@@ -49,19 +49,19 @@ RESULTS = (
            "defaults.json"),
     Result("docs/results/reproduce/summary.json",
            ("reproduce", "--out", "{tmp}/reproduce", "--runs", "20", "--best", "docs/results/search/best.json",
-            "--fixed-mix", "docs/results/upper_bound.json", "--upper-bound-evaluations", "0", "--workers", "2"),
+            "--fixed-mix", "docs/results/upper_bound.json", "--fixed-mix-evaluations", "0", "--workers", "2"),
            "reproduce/summary.json", full=True),
     Result("docs/results/verdict.json",
            ("reproduce", "--out", "{tmp}/reproduce", "--runs", "20", "--best", "docs/results/search/best.json",
-            "--fixed-mix", "docs/results/upper_bound.json", "--upper-bound-evaluations", "0", "--workers", "2"),
+            "--fixed-mix", "docs/results/upper_bound.json", "--fixed-mix-evaluations", "0", "--workers", "2"),
            "reproduce/verdict.json", full=True),
-    # the upper bound's search runs from the plain start whatever --runs and --start-noise say
-    Result("docs/results/upper_bound.json",
-           ("reproduce", "--out", "{tmp}/reproduce-plain", "--runs", "1", "--start-noise", "0", "--workers", "2"),
-           "reproduce-plain/upper_bound.json", full=True),
+    Result("docs/results/fixed_mix/fixed_mix.json",
+           ("fixed-mix", "--out", "{tmp}/fixed-mix", "--starts", "100-102", "--intervals", "20", "--evaluations", "300",
+            "--workers", "2"),
+           "fixed-mix/fixed_mix.json", full=True),
     Result("docs/results/search/best.json",
            ("search", "--trials", "200", "--seeds", "0,1,2", "--holdout-seeds", "10-19", "--intervals", "50",
-            "--workers", "2", "--out", "{tmp}/search", "--upper-bound", "{tmp}/reproduce-plain/upper_bound.json"),
+            "--workers", "2", "--out", "{tmp}/search", "--upper-bound", "docs/results/upper_bound.json"),
            "search/best.json", full=True),
     Result("docs/results/walls/walls.json",
            ("walls", "--best", "{tmp}/search/best.json", "--seeds", "10-19", "--workers", "2", "--out", "{tmp}/walls"),

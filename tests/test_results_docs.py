@@ -1,4 +1,4 @@
-"""The figures the docs quote from the search, the upper bound and the walls match docs/results/."""
+"""The figures the docs quote from the search, the best fixed mix found and the walls match docs/results/."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 
 import pytest
+
+from selfex_marl.experiments import upper_bound
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
@@ -25,20 +27,40 @@ def quoted() -> dict[str, list[str]]:
     best = _json("search/best.json")
     search, holdout, target = best["search"], best["holdout"], best["target"]
     default = search["default"]["holdout"]
-    bound = _json("upper_bound.json")["best"]
     verdict = [
         f"{search['trials']} trials",
         f"{holdout['energy_mean']:.2f}", f"{holdout['avg_delta_s_mean']:.3f}",
-        f"{bound['avg_delta_s']:.3f}",
+        *fixed_mix_figures(),
     ]
     return {
         "docs/selfex.md": [*verdict, f"{default['energy_mean']:.2f}", f"{default['avg_delta_s_mean']:.3f}",
                            f"{target['best_pattern_avg_delta_s']:.3f}", f"{target['energy_limit']:.2f}",
                            *walls_rows(), *verdict_rows(), *headline_figures()],
         "README.md": [*verdict, *headline_figures()],
-        "docs/reproduction.md": [f"{bound['avg_delta_s']:.3f}", f"{holdout['avg_delta_s_mean']:.3f}",
-                                 *reproduce_rows(), *headline_figures()],
+        "docs/reproduction.md": [f"{_json('upper_bound.json')['best']['avg_delta_s']:.3f}",
+                                 f"{holdout['avg_delta_s_mean']:.3f}", *reproduce_rows(), *headline_figures(),
+                                 *fixed_mix_figures(), *fixed_mix_run()],
     }
+
+
+def fixed_mix_figures() -> list[str]:
+    """The best fixed mix found (fixed_mix/fixed_mix.json): its mean avgΔS and net travel over the
+    starts, each ± its standard error, its EnC_tot and the evaluations it took."""
+    found = _json("fixed_mix/fixed_mix.json")
+    best = found["best"]
+    return [f"{best['avg_delta_s']:.3f} ± {best['avg_delta_s_se']:.3f}",
+            f"{best['net_travel']:.3f} ± {best['net_travel_se']:.3f}", f"EnC_tot {best['energy']:.2f}",
+            f"{found['evaluations']} evaluations"]
+
+
+def fixed_mix_run() -> list[str]:
+    """How docs/reproduction.md says the fixed mix was searched: the command as its provenance
+    records it, the starts and intervals, the stop and its two numbers, the mix."""
+    found = _json("fixed_mix/fixed_mix.json")
+    stop = found["stop"]
+    return [" ".join(found["provenance"]["command"]), f"{len(found['starts'])} starts",
+            f"{found['intervals']} intervals", f"{stop['improvement_over_last_quarter']:.4f}",
+            f"{stop['noise']:.4f}", ", ".join(found["best"]["assignment"])]
 
 
 def interval(values: dict, digits: int, signed: bool = False) -> str:
@@ -109,6 +131,7 @@ def test_docs_quote_the_committed_results(doc: str) -> None:
 
 def test_the_committed_results_are_complete() -> None:
     for name in ("search/pareto.csv", "search/front.png", "search/best.json", "upper_bound.json",
+                 "fixed_mix/fixed_mix.json", "fixed_mix/convergence.csv", "fixed_mix/convergence.png",
                  "reproduce/table2.md", "reproduce/table2.csv", "reproduce/obstacles.md", "reproduce/summary.json",
                  "verdict.json",
                  "walls/walls.json", "walls/walls.png", "walls24/walls.json", "walls24/walls.png"):
@@ -118,3 +141,19 @@ def test_the_committed_results_are_complete() -> None:
     judged = _json("verdict.json")
     assert set(judged["headline"]) == {"SelfEx", "SelfEx-best"} and len(judged["comparisons"]) == 10
     assert min(judged["runs"].values()) >= 20  # Table 2 as distributions: every row over 20 starts x seeds
+
+
+def test_the_committed_fixed_mix_stopped_by_its_rule_and_its_curve_is_its_json() -> None:
+    found = _json("fixed_mix/fixed_mix.json")
+    curve = found["convergence"]
+    rows = list(csv.DictReader((RESULTS / "fixed_mix" / "convergence.csv").open()))
+    assert [int(r["evaluation"]) for r in rows] == [p["evaluation"] for p in curve] == list(
+        range(1, found["evaluations"] + 1))
+    assert [float(r["best"]) for r in rows] == pytest.approx([p["best"] for p in curve], rel=1e-5)
+    best = found["best"]
+    assert curve[-1]["best"] == best[found["objective"]] and len(best["per_start"]["avg_delta_s"]) == len(
+        found["starts"]) >= 3
+    values = [p["best"] for p in curve]
+    stalled = upper_bound.stalled(values, best[f"{found['objective']}_se"], found["min_evaluations"])
+    assert (found["stop"]["reason"] == "stalled") == stalled
+    assert found["stop"]["reason"] == "stalled" or found["evaluations"] == found["max_evaluations"]

@@ -30,6 +30,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         subparsers, "fixed-mix",
         description=upper_bound.__doc__,
         examples=["selfex fixed-mix --out out/fixed-mix --starts 100-104 --intervals 25 --workers 2",
+                  "selfex fixed-mix --out out/fixed-mix-on --start docs/results/upper_bound.json   # from an earlier mix",
                   "selfex fixed-mix --out out/fixed-mix-travel --objective net_travel",
                   "selfex fixed-mix --out out/fixed-mix-forces --mode forces --start out/fixed-mix/fixed_mix.json"],
     )
@@ -47,7 +48,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per run")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="seeds CMA-ES")
     parser.add_argument("--start", type=Path, metavar="FILE",
-                        help="forces mode: CMA-ES starts from the best mix of this fixed_mix.json")
+                        help="CMA-ES starts from the best mix of this fixed_mix.json (or an earlier upper_bound.json), "
+                             "run first (none given: every unit Type3)")
     add_cache_dir(parser)
     parser.add_argument("--out", type=path_argument, required=True,
                         help="output folder: fixed_mix.json, convergence.csv, convergence.png and runs/")
@@ -58,11 +60,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def main(args: argparse.Namespace, config: CreatureConfig) -> int:
     """Runs ``selfex fixed-mix``; every input is checked before the first run."""
     physics = with_start_noise(args, config)
-    if args.start is not None and args.mode != "forces":
-        raise ValueError("--start needs --mode forces")
     if args.min_evaluations > args.evaluations:
         raise ValueError(f"--min-evaluations ({args.min_evaluations}) must be <= --evaluations ({args.evaluations})")
-    start = None if args.start is None else upper_bound.read_best(args.start, config.n_units, "--start")["forces"]
+    start = None if args.start is None else upper_bound.read_best(args.start, config.n_units, "--start")
+    if start is not None and args.mode == "columns" and start["assignment"] is None:
+        raise ValueError(f"--start {str(args.start)!r}: its best is free forces, not a mix of Table 1's columns; "
+                         "give --mode forces")
     runs_dir = prepare_out(args.out, args.allow_version_mix)
     with executor_from(args) as executor:
         print(f"best fixed mix ({args.mode}, maximising mean {args.objective} over starts "
@@ -72,7 +75,7 @@ def main(args: argparse.Namespace, config: CreatureConfig) -> int:
             result = upper_bound.search(
                 physics, executor, runs_dir, mode=args.mode, objective=args.objective, starts=args.starts,
                 evaluations=args.evaluations, min_evaluations=args.min_evaluations, intervals=args.intervals,
-                seed=args.seed, start=start, cache_dir=args.cache_dir)
+                seed=args.seed, start=None if start is None else start["forces"], cache_dir=args.cache_dir)
         except KeyboardInterrupt as interrupt:
             print(f"{describe(interrupt)}: the runs so far are in {runs_dir}; the same command resumes",
                   file=sys.stderr)

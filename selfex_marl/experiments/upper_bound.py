@@ -13,8 +13,11 @@ of the 5^10 mixes, open-loop, on a few starts.
 * ``mode="forces"``: every unit's P and N force is free, |m|_1 <= 1 per phase (a
   coordinate vector is scaled down to L1 norm 1 when above it, as the environment does),
   and a controller whose EnC_tot exceeds the budget is scaled down to it as a whole, so
-  every candidate is feasible. The start (``start``: the best column mix) is the
-  first candidate run, so the result is never worse than it.
+  every candidate is feasible.
+
+In either mode a ``start`` (e.g. the best mix of an earlier search) is CMA-ES's first mean
+and the first candidate run, so the result is never worse than it; without one the search
+starts from every unit playing Type3.
 
 **Scoring.** An evaluation plays a candidate from every start of ``starts`` (seeds drawn
 by the physics' ``reset_noise_scale``, as ``selfex reproduce``'s rows; default seeds
@@ -25,7 +28,8 @@ candidate over the energy budget is not simulated (its energy is known from its 
 and scores below every feasible one; it is not counted as an evaluation.
 
 **Stopping** (:func:`stalled`). After each CMA-ES generation, once ``min_evaluations``
-candidates were evaluated: with ``best(k)`` the best feasible mean after ``k``
+candidates were evaluated (default 100, so that the last quarter holds at least 25
+evaluations, about six generations at this dimension): with ``best(k)`` the best feasible mean after ``k``
 evaluations and ``n`` evaluated so far, the search stops when
 ``best(n) − best(n − ceil(n/4)) <= SE``, the improvement over the last quarter of the
 evaluations no larger than the noise, ``SE`` being the standard error of the best
@@ -69,7 +73,7 @@ MODES = ("columns", "forces")
 OBJECTIVES = ("avg_delta_s", "net_travel")
 """What the search maximises (the mean over the starts); the other is reported beside it."""
 DEFAULT_STARTS = tuple(range(100, 105))
-MIN_EVALUATIONS = 40
+MIN_EVALUATIONS = 100
 LABEL = "fixed-mix"
 FILE = "fixed_mix.json"
 STALL_RULE = ("stop after a generation, once min_evaluations were evaluated, when best(n) - best(n - ceil(n/4)) "
@@ -168,11 +172,13 @@ def search(
         starts: the seeds of the starts every candidate plays from.
         evaluations: candidates evaluated at most (infeasible or repeated candidates are free).
         min_evaluations: candidates evaluated before the stopping rule is checked.
-        start: ``forces`` mode: the (n, 2, 3) start (default: all units Type3), run first.
+        start: the (n, 2, 3) forces to start from and run first (default: all units Type3); in
+            ``columns`` mode a mix of Table 1's columns.
         seed: seeds CMA-ES.
 
     Raises:
-        ValueError: a bad mode, objective, count or start list; RuntimeError: no feasible candidate was found.
+        ValueError: a bad mode, objective, count or start list, or a ``columns`` start that is no mix;
+        RuntimeError: no feasible candidate was found.
     """
     import cma
 
@@ -193,15 +199,19 @@ def search(
     physics = replace(physics, max_intervals=intervals)
     code = code_digest(CODE_PATHS)
     cheapest = PATTERN_NAMES.index("Type3")
+    if start is None:
+        start = mix_forces(np.full(n, cheapest), n)
     if mode == "columns":
-        x0, sigma0 = np.full(n, float(cheapest)), 1.5
+        assignment = _assignment(start)
+        if assignment is None:
+            raise ValueError("the start is not a mix of Table 1's columns (free forces need mode 'forces')")
+        x0, sigma0 = np.array(assignment, dtype=float), 1.5
         options = {"bounds": [-0.49, len(PATTERN_NAMES) - 0.51], "integer_variables": list(range(n))}
     else:
-        x0 = (start if start is not None else mix_forces(np.full(n, cheapest), n)).reshape(-1)
+        x0 = np.asarray(start, dtype=float).reshape(-1)
         sigma0, options = 0.2, {}  # no box: decode's L1 limit bounds each phase (a box would move the start)
     es = cma.CMAEvolutionStrategy(x0, sigma0, {**options, "seed": seed + 1, "verbose": -9})
-    if mode == "forces":
-        es.inject([x0], force=True)  # the start is run first: the search can only improve on it
+    es.inject([x0], force=True)  # the start is run first: the search can only improve on it
     scores: dict[tuple, float] = {}
     best: dict[str, Any] | None = None
     curve: list[dict[str, Any]] = []

@@ -246,17 +246,21 @@ def test_fixed_mix_checks_start_before_any_work(tmp_path, capsys, forces, messag
                                                   str(path), "--out", str(tmp_path / "u"))
 
 
-# row: fixed-mix --starts 3-1, 1,1 or x; --start-noise 2; --min-evaluations above --evaluations
+# row: fixed-mix --starts 3-1, 1,1 or x; --start-noise 2; --min-evaluations above --evaluations; a --start
+# that is missing, or free forces in columns mode
 @pytest.mark.parametrize(("argv", "message"), [
     (("--starts", "3-1"), "seeds must be distinct ints >= 0, got '3-1'"),
     (("--starts", "1,1"), "seeds must be distinct ints >= 0, got '1,1'"),
     (("--starts", "x"), "expected seeds like 0,1,2 or 10-19, got 'x'"),
     (("--start-noise", "2"), "--start-noise must be a number in [0, 1], got 2.0"),
     (("--evaluations", "5", "--min-evaluations", "6"), "--min-evaluations (6) must be <= --evaluations (5)"),
-    (("--start", "nowhere.json"), "--start needs --mode forces"),
+    (("--start", "{tmp}/nowhere.json"), "--start '{tmp}/nowhere.json' cannot be read: No such file"),
+    (("--start", "{tmp}/upper_bound.json"), "its best is free forces, not a mix of Table 1's columns; give --mode forces"),
 ])
 def test_fixed_mix_checks_its_settings_before_any_work(tmp_path, capsys, argv, message):
-    assert message in refused(capsys, *SMALL, "fixed-mix", *argv, "--out", str(tmp_path / "u"))
+    start_file(tmp_path, [[[0.5, 0.0, 0.0]] * 2] * 3)  # free forces, no assignment
+    argv = [part.format(tmp=tmp_path) for part in argv]
+    assert message.format(tmp=tmp_path) in refused(capsys, *SMALL, "fixed-mix", *argv, "--out", str(tmp_path / "u"))
     assert not (tmp_path / "u").exists()
 
 

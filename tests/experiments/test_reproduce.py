@@ -89,7 +89,7 @@ def test_table_has_every_row_beside_the_paper(tiny):
     rows = list(csv.DictReader((out / "table2.csv").open()))
     assert [r["label"] for r in rows] == [*PATTERN_NAMES, "SelfEx", "SelfEx-best", "fixed-mix",
                                           *(row.label for row in ROWS[6:]), "phase_oscillator-make_agents"]
-    assert "| best fixed mix (offline search, plain start) | 2 |" in text
+    assert "| best fixed mix found (offline search) | 2 |" in text
     assert "| SelfEx, best searched configuration | 2 |" in text
     assert {r["section"] for r in rows} == {"table2", "ablation", "other"}
     other = text[text.index("## Other controllers"):]

@@ -118,6 +118,16 @@ def test_forces_search_runs_its_start_first_and_never_ends_below_it(tmp_path) ->
     assert result["starts"] == [100]  # the plain start: every seed the same, one run per candidate
 
 
+def test_a_columns_search_runs_its_start_first(tmp_path) -> None:
+    start = upper_bound.mix_forces(np.array([1, 0, 2, 3]), 4)  # Type2, Type1, Type3, Type4: EnC_tot 5
+    with LocalExecutor(2) as executor:
+        result = upper_bound.search(JITTERED, executor, tmp_path, starts=(0, 1), start=start, evaluations=2,
+                                    min_evaluations=2, intervals=1, progress=False)
+    assert result["convergence"][0]["best_energy"] == upper_bound.energy_of(start) == 5.0  # the start, first
+    with pytest.raises(ValueError, match="not a mix of Table 1's columns"):
+        upper_bound.search(JITTERED, LocalExecutor(1), tmp_path, start=np.full((4, 2, 3), 0.1))
+
+
 def test_a_search_over_starts_plays_every_candidate_from_each_and_replays_from_its_runs(tmp_path) -> None:
     with LocalExecutor(2) as executor:
         result = upper_bound.search(JITTERED, executor, tmp_path, starts=(3, 5), evaluations=3, min_evaluations=3,
