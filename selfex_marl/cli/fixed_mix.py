@@ -57,12 +57,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=main)
 
 
-def main(args: argparse.Namespace, config: CreatureConfig) -> int:
+def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex fixed-mix``; every input is checked before the first run."""
-    physics = with_start_noise(args, config)
+    physics = with_start_noise(args, physics)
     if args.min_evaluations > args.evaluations:
         raise ValueError(f"--min-evaluations ({args.min_evaluations}) must be <= --evaluations ({args.evaluations})")
-    start = None if args.start is None else upper_bound.read_best(args.start, config.n_units, "--start")
+    start = None if args.start is None else upper_bound.read_best(args.start, physics.n_units, "--start")
     if start is not None and args.mode == "columns" and start["assignment"] is None:
         raise ValueError(f"--start {str(args.start)!r}: its best is free forces, not a mix of Table 1's columns; "
                          "give --mode forces")
