@@ -24,7 +24,7 @@ def _json(name: str) -> dict:
 
 def quoted() -> dict[str, list[str]]:
     """Each doc -> the strings it must contain, formatted from the result files."""
-    best = _json("search/best.json")
+    best = _json("search-pareto/best.json")
     search, holdout, target = best["search"], best["holdout"], best["target"]
     default = search["default"]["holdout"]
     verdict = [
@@ -35,8 +35,10 @@ def quoted() -> dict[str, list[str]]:
     return {
         "docs/selfex.md": [*verdict, f"{default['energy_mean']:.2f}", f"{default['avg_delta_s_mean']:.3f}",
                            f"{target['best_pattern_avg_delta_s']:.3f}", f"{target['energy_limit']:.2f}",
-                           *walls_rows(), *verdict_rows(), *headline_figures()],
-        "README.md": [*verdict, *headline_figures()],
+                           *walls_rows(), *verdict_rows(), *headline_figures(),
+                           *(stuck_share(folder, label) for folder in ("walls", "walls24")
+                             for label in ("SelfEx default", "SelfEx best"))],
+        "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx best")],
         "docs/reproduction.md": [f"{_json('upper_bound.json')['best']['avg_delta_s']:.3f}",
                                  f"{holdout['avg_delta_s_mean']:.3f}", *reproduce_rows(), *headline_figures(),
                                  *fixed_mix_figures(), *fixed_mix_run()],
@@ -102,15 +104,25 @@ def verdict_rows() -> list[str]:
 
 
 def walls_rows() -> list[str]:
-    """docs/selfex.md's walls table: SelfEx's rows in both arenas, from walls/ (40 edges) and walls24/."""
+    """docs/selfex.md's walls table and the stuck shares the README quotes: SelfEx's rows in both
+    arenas, means with their intervals, from walls/ (40 edges) and walls24/."""
     rows = []
     for arena, folder in (("40", "walls"), ("24", "walls24")):
         means = _json(f"{folder}/walls.json")["means"]
         for label in ("SelfEx default", "SelfEx best"):
             m = means[label]
-            rows.append(f"| {arena} | {label} | {m['visits']:.1f} | {m['escapes']:.1f} | {100 * m['escape_rate']:.0f} % "
-                        f"| {m['stuck_intervals']:.1f} | {m['at_wall_intervals']:.1f} |")
+            cells = [interval(m[name], 1) for name in ("visits", "escapes")]
+            cells.insert(2, interval({k: 100 * v for k, v in m["escape_rate"].items()}, 0))
+            cells += [interval(m[name], 1) for name in ("stuck_intervals", "at_wall_intervals")]
+            cells.append(interval({k: 100 * v for k, v in m["stuck_share"].items()}, 0))
+            rows.append(f"| {arena} | {label} | " + " | ".join(cells) + " |")
     return rows
+
+
+def stuck_share(folder: str, label: str) -> str:
+    """A SelfEx row's stuck share as the prose quotes it: ``13 % [3, 27]``."""
+    share = _json(f"{folder}/walls.json")["means"][label]["stuck_share"]
+    return f"{100 * share['mean']:.0f} % [{100 * share['low']:.0f}, {100 * share['high']:.0f}]"
 
 
 def reproduce_rows() -> list[str]:
@@ -130,14 +142,18 @@ def test_docs_quote_the_committed_results(doc: str) -> None:
 
 
 def test_the_committed_results_are_complete() -> None:
-    for name in ("search/pareto.csv", "search/front.png", "search/best.json", "upper_bound.json",
+    for name in ("search-pareto/pareto.csv", "search-pareto/front.png", "search-pareto/best.json", "upper_bound.json",
+                 "search/best.json", "search/search.md", "search/convergence.csv", "search/convergence.png",
                  "fixed_mix/fixed_mix.json", "fixed_mix/convergence.csv", "fixed_mix/convergence.png",
                  "reproduce/table2.md", "reproduce/table2.csv", "reproduce/obstacles.md", "reproduce/summary.json",
                  "verdict.json",
                  "walls/walls.json", "walls/walls.png", "walls24/walls.json", "walls24/walls.png"):
         assert (RESULTS / name).is_file(), name
+    assert set(_json("search-pareto/best.json")) >= {"selfex", "train", "holdout", "headline"}
     best = _json("search/best.json")
-    assert set(best) >= {"selfex", "train", "holdout", "headline"}
+    assert set(best) >= {"selfex", "train", "validation", "test", "search"}
+    assert best["search"]["trials"] >= 1000 and len(best["search"]["seeds"]) >= 5
+    assert len(best["search"]["test_seeds"]) >= 20
     judged = _json("verdict.json")
     assert set(judged["headline"]) == {"SelfEx", "SelfEx-best"} and len(judged["comparisons"]) == 10
     assert min(judged["runs"].values()) >= 20  # Table 2 as distributions: every row over 20 starts x seeds

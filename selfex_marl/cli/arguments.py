@@ -11,7 +11,9 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli.help import COMMANDS, HelpFormatter, aliases_of, plain
+from selfex_marl.config import ConfigError
 from selfex_marl.runtime.pre_experiment import CACHE_ENV
 from selfex_marl.runtime.io import writes_in_place
 from selfex_marl.runtime.registry import Controller
@@ -179,6 +181,20 @@ def with_start_noise(args: argparse.Namespace, physics: CreatureConfig) -> Creat
     if any(name == "reset_noise_scale" for name, _ in args.physics):
         raise ValueError(f"{args.command} sets the starts with --start-noise; drop --physics reset_noise_scale")
     return replace(physics, reset_noise_scale=args.start_noise)
+
+
+def read_best_selfex(path: Path) -> SelfExConfig:
+    """The SelfEx constants of a ``best.json`` of ``selfex search`` (its ``"selfex"`` object).
+
+    Raises:
+        ValueError: the file cannot be read, is not JSON, has no ``"selfex"`` object, or
+            that names an unknown field or an invalid value; the message names ``--best``.
+    """
+    fields = read_selfex_fields(path, "--best", bare=False)
+    try:
+        return SelfExConfig.from_dict(fields)
+    except ConfigError as exc:
+        raise ValueError(f"--best {str(path)!r}: {exc}") from None
 
 
 def seed_list(text: str) -> tuple[int, ...]:
