@@ -9,18 +9,15 @@ import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli.help import COMMANDS, HelpFormatter, aliases_of, plain
-from selfex_marl.config import ConfigError
+from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.runtime.pre_experiment import CACHE_ENV
 from selfex_marl.runtime.io import writes_in_place
 from selfex_marl.runtime.registry import Controller
 from selfex_marl.runtime.executor import Executor, make_executor
-
-if TYPE_CHECKING:
-    from selfex_marl.config import CreatureConfig
 
 LOCAL_RAY = "local"
 """``--ray`` without an address: start a Ray instance on this machine."""
