@@ -1,4 +1,4 @@
-"""What a hostile or careless user did to search, calibrate, walls, upper-bound and run, and what they get now."""
+"""What a hostile or careless user did to search, calibrate, walls, fixed-mix and run, and what they get now."""
 
 from __future__ import annotations
 
@@ -68,11 +68,12 @@ def test_a_told_value_optuna_refuses_fails_the_trial():
     study = optuna.create_study(directions=["minimize", "maximize"])
     trial = study.ask()
     entry = search._Trial(trial, SelfExConfig(), [(SimpleNamespace(seed=0), None)])
-    entry.records[0] = {"spec": {"seed": 0},
-                        "result": {"energy": 1.0, "avg_delta_s": 0.1, "failure": None, "physics_error": None}}
+    entry.records[0] = {"spec": {"seed": 0}, "unit_xz": [[[0.0, 0.0]], [[0.1, 0.0]], [[0.2, 0.0]]],
+                        "result": {"energy": 1.0, "avg_delta_s": 0.1, "intervals": 1, "failure": None,
+                                   "physics_error": None}}
     study.tell = lambda *args, **kwargs: optuna.study.Study.tell(study, trial, [1.0])  # one value of two
     with pytest.warns(UserWarning, match="did not match the number of the objectives"):
-        assert search._tell(study, entry) is False
+        assert search._tell(study, settings_of(), entry) is False
 
 
 @settings(max_examples=60, deadline=None)
@@ -185,7 +186,7 @@ def test_ray_not_importable_is_named(capsys, monkeypatch):
 
 @pytest.mark.parametrize(("command", "address", "message"), [
     (("calibrate", "--evaluate"), "127.0.0.1:1", "cannot connect (Connection refused)"),
-    (("upper-bound", "--out", "{tmp}/u"), "ray://127.0.0.1:1", "cannot connect (Connection refused)"),
+    (("fixed-mix", "--out", "{tmp}/u"), "ray://127.0.0.1:1", "cannot connect (Connection refused)"),
     (("calibrate", "--evaluate"), "nowhere", "expected auto, HOST:PORT or ray://HOST:PORT"),
 ])
 def test_a_ray_address_nobody_answers_at_is_refused_at_once(tmp_path, capsys, no_pre_experiment, command, address,
@@ -209,7 +210,7 @@ def test_search_reads_its_upper_bound_before_any_work(tmp_path, capsys, no_pre_e
     assert not (tmp_path / "out").exists()
 
 
-# row: walls --best with an unknown field or no "selfex"; upper-bound --start with no forces or a NaN
+# row: walls --best with an unknown field or no "selfex"; fixed-mix --start with no forces or a NaN
 @pytest.mark.parametrize(("best", "message"), [
     ({"selfex": {"k_p": 1.0, "k_typo": 2}}, "unknown SelfEx config field(s) ['k_typo']"),
     ({"train": {}}, 'no "selfex" object'),
@@ -235,14 +236,33 @@ def start_file(tmp_path: Path, forces) -> Path:
     ([[[0.0, 0.0, math.nan]] * 2] * 3, "finite numbers"),
     ([[[0.0] * 3] * 2] * 4, "this creature has 3 units"),
 ])
-def test_upper_bound_checks_start_before_any_work(tmp_path, capsys, forces, message):
+@pytest.mark.parametrize("command", ["fixed-mix", "upper-bound"])  # and by its earlier name
+def test_fixed_mix_checks_start_before_any_work(tmp_path, capsys, forces, message, command):
     path = start_file(tmp_path, forces)
-    line = refused(capsys, *SMALL, "upper-bound", "--mode", "forces", "--start", str(path), "--out", str(tmp_path / "u"))
+    line = refused(capsys, *SMALL, command, "--mode", "forces", "--start", str(path), "--out", str(tmp_path / "u"))
     assert f"--start {str(path)!r}" in line and message in line
     assert not (tmp_path / "u").exists()
     path.write_text('{"best": {}}')
-    assert "no 'energy' in its 'best'" in refused(capsys, *SMALL, "upper-bound", "--mode", "forces", "--start",
+    assert "no 'energy' in its 'best'" in refused(capsys, *SMALL, command, "--mode", "forces", "--start",
                                                   str(path), "--out", str(tmp_path / "u"))
+
+
+# row: fixed-mix --starts 3-1, 1,1 or x; --start-noise 2; --min-evaluations above --evaluations; a --start
+# that is missing, or free forces in columns mode
+@pytest.mark.parametrize(("argv", "message"), [
+    (("--starts", "3-1"), "seeds must be distinct ints >= 0, got '3-1'"),
+    (("--starts", "1,1"), "seeds must be distinct ints >= 0, got '1,1'"),
+    (("--starts", "x"), "expected seeds like 0,1,2 or 10-19, got 'x'"),
+    (("--start-noise", "2"), "--start-noise must be a number in [0, 1], got 2.0"),
+    (("--evaluations", "5", "--min-evaluations", "6"), "--min-evaluations (6) must be <= --evaluations (5)"),
+    (("--start", "{tmp}/nowhere.json"), "--start '{tmp}/nowhere.json' cannot be read: No such file"),
+    (("--start", "{tmp}/upper_bound.json"), "its best is free forces, not a mix of Table 1's columns; give --mode forces"),
+])
+def test_fixed_mix_checks_its_settings_before_any_work(tmp_path, capsys, argv, message):
+    start_file(tmp_path, [[[0.5, 0.0, 0.0]] * 2] * 3)  # free forces, no assignment
+    argv = [part.format(tmp=tmp_path) for part in argv]
+    assert message.format(tmp=tmp_path) in refused(capsys, *SMALL, "fixed-mix", *argv, "--out", str(tmp_path / "u"))
+    assert not (tmp_path / "u").exists()
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
