@@ -21,6 +21,7 @@ from selfex_marl.cli.storage import open_storage, sqlite_path, study_lock
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import search
 from selfex_marl.experiments.constrained import ReportSettings
+from selfex_marl.experiments.run_store import prepare_out
 from selfex_marl.experiments.upper_bound import read_best
 from selfex_marl.processes import describe, exit_status
 from selfex_marl.runtime.io import exclusive_lock
@@ -82,6 +83,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     bound = None if args.upper_bound is None else read_best(args.upper_bound, physics.n_units, "--upper-bound")
     lane = search.Lane(args.objective, args.measure, tuple(seeds), tuple(args.holdout_seeds), args.intervals,
                        args.trials, args.sampler_seed, report, bound, args.cache_dir)
+    prepare_out(args.out, args.allow_version_mix)
     storage = open_storage(storage_url)
     with (exclusive_lock(args.out / search.LOCK_FILE, f"--out {str(args.out)!r}"),
           study_lock(storage_url, search.study_name(args.objective))):

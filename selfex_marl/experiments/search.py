@@ -40,7 +40,7 @@ from selfex_marl.agents.config import (
 )
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.constrained import ReportSettings
-from selfex_marl.experiments.run_store import CODE_PATHS, load_record, play_run, prepare_out, RunSpec
+from selfex_marl.experiments.run_store import CODE_PATHS, load_record, play_run, RunSpec
 from selfex_marl.experiments.tables import net_travel
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.provenance import check_study_versions
@@ -398,7 +398,8 @@ class Lane:
 
 def run(out: Path, physics: CreatureConfig, lane: Lane, storage: optuna.storages.BaseStorage, where: str,
         executor: Executor, allow_version_mix: bool = False, progress: bool = True) -> str:
-    """The search end to end, on a study the caller holds (:func:`~selfex_marl.cli.storage.study_lock`):
+    """The search end to end, in an ``out`` that :func:`~selfex_marl.experiments.run_store.prepare_out`
+    made and on a study the caller holds (:func:`~selfex_marl.cli.storage.study_lock`):
     trials, then the report (:mod:`~selfex_marl.experiments.search_report` for a Pareto search,
     :mod:`~selfex_marl.experiments.constrained` for a constrained one). Returns the report's summary.
 
@@ -407,7 +408,7 @@ def run(out: Path, physics: CreatureConfig, lane: Lane, storage: optuna.storages
     """
     from selfex_marl.experiments import constrained, search_report
 
-    runs_dir = prepare_out(out, allow_version_mix)
+    runs_dir = out / "runs"  # made by run_store.prepare_out, before the caller locked --out
     pre = run_pre_experiment(physics, SelfExConfig(), cache_dir=lane.cache_dir)
     settings = Settings(physics, lane.seeds, lane.holdout_seeds, lane.intervals, pre.key, code_digest(CODE_PATHS))
     if lane.objective == "constrained":
