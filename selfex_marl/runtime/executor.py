@@ -34,6 +34,8 @@ from selfex_marl.processes import die_with_parent
 
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 CONNECT_TIMEOUT = 10.0
+MANAGER_JOIN_TIMEOUT = 30.0
+"""Seconds :meth:`LocalExecutor.stop` waits for the pool's manager thread once its workers are dead."""
 """Seconds ``--ray ADDRESS`` may take to accept a connection before the command gives up."""
 
 
@@ -161,15 +163,22 @@ class LocalExecutor(Executor):
             return
         # No public way to stop running workers before Python 3.14 (terminate_workers).
         processes = list((getattr(pool, "_processes", None) or {}).values())
+        manager = getattr(pool, "_executor_manager_thread", None)  # shutdown() forgets it
         pool.shutdown(wait=False, cancel_futures=True)
         for process in processes:
             process.terminate()
         for process in processes:
             process.join(timeout=10)
-        # The pool's manager thread notices the dead workers and closes its wake-up pipe;
-        # joining it here keeps that from racing Python's exit hook for the pool, which
-        # otherwise may write to the closing pipe ("OSError: Bad file descriptor" at exit).
-        pool.shutdown(wait=True)
+            if process.is_alive():  # still starting, SIGTERM blocked (submit): no waiting on it
+                process.kill()
+                process.join(timeout=10)
+        # The pool's manager thread notices the dead workers and closes its wake-up pipe.
+        # Python's exit hook for pools (concurrent.futures.process._python_exit) writes to
+        # that pipe without the pool's lock: were the thread still closing it, the write
+        # could hit the closed descriptor ("OSError: [Errno 9] Bad file descriptor" at exit).
+        # Once the thread is joined the pipe is closed and the hook's write is skipped.
+        if manager is not None:
+            manager.join(timeout=MANAGER_JOIN_TIMEOUT)
 
     def close(self) -> None:
         pool, self._pool = self._pool, None

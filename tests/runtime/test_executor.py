@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import concurrent.futures.process as process_pool
+import threading
+import time
 from dataclasses import replace
 
 import pytest
@@ -68,3 +71,27 @@ def test_arguments_choose_the_executor() -> None:
 def test_local_executor_refuses_no_workers() -> None:
     with pytest.raises(ValueError, match="workers"):
         LocalExecutor(0)
+
+
+def test_stop_returns_only_once_the_pools_wakeup_pipe_is_closed(monkeypatch) -> None:
+    """Python's exit hook for process pools writes to each pool's wake-up pipe without the pool's
+    lock; were the pool's manager thread still closing that pipe (a loaded machine: SIGTERM during
+    ``reproduce``), the write could hit the closed descriptor, ``OSError: [Errno 9] Bad file
+    descriptor``. A slow close forces that ordering: ``stop`` must wait it out."""
+    slow_close = process_pool._ThreadWakeup.close
+
+    def close(self):
+        time.sleep(1.0)
+        slow_close(self)
+
+    monkeypatch.setattr(process_pool._ThreadWakeup, "close", close)
+    executor = LocalExecutor(1)
+    running = executor.submit(time.sleep, 60)
+    deadline = time.monotonic() + 60
+    while not running.running() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert running.running()
+    executor.stop()
+    managers = [t for t in threading.enumerate() if isinstance(t, process_pool._ExecutorManagerThread)]
+    assert [t for t in managers if t.is_alive()] == []
+    assert all(wakeup._closed for wakeup in process_pool._threads_wakeups.values())  # the hook writes nothing
