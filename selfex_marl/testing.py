@@ -56,9 +56,9 @@ from selfex_marl.agents.controller import ControllerFactory, UnitAgent
 from selfex_marl.runtime.registry import Controller, resolve_controller
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.envs.creature_model import unit_name
 from selfex_marl.messaging.bus import ChainTopology, Mailbox, MessageBus, Transport
 from selfex_marl.messaging.schema import MessageSet, WireMessage
+from selfex_marl.runtime.compare import first_difference
 from selfex_marl.runtime.pool import InProcessPool
 from selfex_marl.runtime.result import EpisodeResult
 from selfex_marl.runtime.runner import EpisodeRunner
@@ -179,7 +179,7 @@ def check_decentralised(
     second, _ = _run_in_process(make, label, physics, seed, config, reply_timeout, jitter=jitter)
     if second.failure and not jitter:
         raise DecentralisationError("determinism", f"{label}: the second run stopped: {second.failure}")
-    if second.failure or _first_difference(first, second) is not None:
+    if second.failure or first_difference(first, second) is not None:
         plain = second if not jitter else _run_in_process(make, label, physics, seed, config, reply_timeout)[0]
         _check_same(first, plain, "determinism", f"{label}: two runs with seed {seed} differ")
         if second.failure:
@@ -504,83 +504,7 @@ def check_round_trip(traffic: tuple[WireMessage, ...], messages: MessageSet) -> 
                 raise DecentralisationError("round trip", f"{message!r} comes back from its {form} as {copy!r}")
 
 
-# ----- 4.-6. the same result -----------------------------------------------------------------
-
-_AXES = "xyz"
-
-
-def _first_in_positions(a: EpisodeResult, b: EpisodeResult) -> tuple[int, str] | None:
-    for step, (x, y) in enumerate(zip(a.positions, b.positions)):
-        if x.tobytes() != y.tobytes():
-            gap = np.abs(x - y) if x.shape == y.shape else np.ones((1, 1))  # the bodies are coupled: the largest
-            unit, axis = (int(i) for i in np.unravel_index(np.argmax(np.nan_to_num(gap, nan=np.inf)), gap.shape))
-            interval, phase = max(0, step - 1) // 2, "PN"[max(0, step - 1) % 2]
-            return interval, (f"{unit_name(unit)}'s position after phase {phase}, "
-                              f"{_AXES[axis]}: {float(x[unit, axis])!r} vs {float(y[unit, axis])!r}")
-    if len(a.positions) != len(b.positions):
-        return max(0, min(len(a.positions), len(b.positions)) - 1) // 2, "the number of steps"
-    return None
-
-
-def _first_field(x: Mapping[str, Any], y: Mapping[str, Any]) -> str:
-    name = next((k for k in {**x, **y} if x.get(k) != y.get(k)), "?")
-    return f"{name}: {x.get(name)!r} vs {y.get(name)!r}"
-
-
-def _first_in_traffic(a: EpisodeResult, b: EpisodeResult) -> tuple[int, str] | None:
-    for i, (x, y) in enumerate(zip(a.traffic, b.traffic)):
-        if x.to_bytes() != y.to_bytes():
-            return x.interval, (f"message {i}, {x.sender}'s {x.TYPE} to {x.receiver}, "  # type: ignore[attr-defined]
-                                f"{_first_field(x.to_dict(), y.to_dict())}")
-    if len(a.traffic) != len(b.traffic):
-        extra = (a.traffic or b.traffic)[min(len(a.traffic), len(b.traffic)):][0]
-        return extra.interval, (f"message {min(len(a.traffic), len(b.traffic))} ({extra.sender}'s "  # type: ignore[attr-defined]
-                                f"{extra.TYPE}) is in one run only ({len(a.traffic)} vs {len(b.traffic)} messages)")
-    return None
-
-
-def _first_in_reports(a: EpisodeResult, b: EpisodeResult) -> tuple[int, str] | None:
-    for interval, (x, y) in enumerate(zip(a.reports, b.reports)):
-        for unit in sorted({*x, *y}, key=lambda u: (len(u), u)):
-            if x.get(unit) != y.get(unit):
-                fx = _report_fields(x.get(unit))
-                return interval, f"{unit}'s interval report, {_first_field(fx, _report_fields(y.get(unit)))}"
-    if len(a.reports) != len(b.reports):
-        return min(len(a.reports), len(b.reports)), "the number of interval reports"
-    return None
-
-
-def _report_fields(report: object) -> dict[str, Any]:
-    return {} if report is None else {name: getattr(report, name) for name in report.__slots__}  # type: ignore[attr-defined]
-
-
-def _first_in_measures(a: EpisodeResult, b: EpisodeResult) -> tuple[int, str] | None:
-    x, y = a.to_json(), b.to_json()
-    for name in ("energy", "avg_delta_s"):
-        for interval, (u, v) in enumerate(zip(x["per_interval"][name], y["per_interval"][name])):
-            if u != v:
-                return interval, f"the creature's {name}: {u!r} vs {v!r}"
-    if json.dumps(x) != json.dumps(y):
-        return a.metrics.intervals, f"the measures, {_first_field(x, y)}"
-    return None
-
-
-_ASPECTS = (("the trajectories", _first_in_positions), ("the messages", _first_in_traffic),
-            ("the interval reports", _first_in_reports), ("the measures (to_json)", _first_in_measures))
-"""What two runs are compared on; within one interval, in the order things happen."""
-
-
-def _first_difference(a: EpisodeResult, b: EpisodeResult) -> str | None:
-    """What differs between two runs and where first (the earliest interval), or None."""
-    found = [(first, order, aspect) for order, (aspect, find) in enumerate(_ASPECTS)
-             if (first := find(a, b)) is not None]
-    if not found:
-        return None
-    (interval, where), _, _ = min(found, key=lambda item: (item[0][0], item[1]))
-    return f"{', '.join(aspect for _, _, aspect in found)}; the first difference at interval {interval}: {where}"
-
-
 def _check_same(a: EpisodeResult, b: EpisodeResult, check: str, what: str, cause: str = "") -> None:
-    differ = _first_difference(a, b)
+    differ = first_difference(a, b)
     if differ is not None:
         raise DecentralisationError(check, f"{what}: {differ}" + (f". {cause}" if cause else ""))

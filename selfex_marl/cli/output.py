@@ -1,9 +1,12 @@
-"""What the commands print and write beside their results: interval lines, a run's summary, its messages."""
+"""What the commands print and write beside their results: interval lines, a run's summary, its messages,
+its verification."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
+from selfex_marl.distributed.twin import DIFFERS
 from selfex_marl.runtime import EpisodeObserver, EpisodeResult
 from selfex_marl.runtime.io import dumps, open_output
 
@@ -25,6 +28,17 @@ def print_summary(controller: str, result: EpisodeResult) -> None:
     for problem in (result.failure, result.metrics.physics_error):
         if problem:
             print(f"run stopped early: {problem}")
+
+
+def print_verification(result: EpisodeResult, differs: str | None) -> int:
+    """``run --verify``: says whether the tcp run and its in-process twin agree; the exit status (0 or 3)."""
+    if differs is not None:
+        print(f"selfex run: --verify: the tcp run differs from its in-process twin (same controller, config and "
+              f"seed), tcp vs in-process: {differs}", file=sys.stderr)
+        return DIFFERS
+    print(f"verify: the in-process twin agrees bit for bit: {result.metrics.intervals} intervals, "
+          f"{len(result.traffic)} messages, the trajectories, interval reports and measures")
+    return 0
 
 
 def write_messages(path: str | Path, result: EpisodeResult) -> None:

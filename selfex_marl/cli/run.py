@@ -18,11 +18,10 @@ from selfex_marl.cli.arguments import (
     path_argument,
     positive_int,
 )
-from selfex_marl.cli.output import IntervalPrinter, print_summary, write_messages
+from selfex_marl.cli.output import IntervalPrinter, print_summary, print_verification, write_messages
 from selfex_marl.config import CreatureConfig
-from selfex_marl.distributed.faults import check_faults, parse_fault
 from selfex_marl.distributed.process_pool import run_controller_tcp
-from selfex_marl.envs.creature_model import unit_name
+from selfex_marl.distributed.twin import check_transport, compare_with_twin
 from selfex_marl.runtime import CONTROLLERS, EpisodeObserver, run_episode
 from selfex_marl.runtime.io import ensure_writable, write_result
 from selfex_marl.runtime.registry import resolve_controller
@@ -41,7 +40,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         examples=["selfex run --controller selfex --intervals 50 --seed 0 --rrd out/run.rrd",
                   "selfex run --controller Type3 --intervals 20 --json out/type3.json",
                   "selfex run --controller mypackage.controller:make_agents --controller-config '{\"gain\": 2}'",
-                  "selfex run --transport tcp --inject-fault kill:unit_4@3"],
+                  "selfex run --transport tcp --inject-fault kill:unit_4@3",
+                  "selfex run --controller mypackage.controller:make_agents --transport tcp --verify"],
     )
     parser.add_argument("--controller", metavar="NAME", default="selfex",
                         help=f"a built-in ({', '.join(c for c in CONTROLLERS if c != OPEN_LOOP)}: one SelfEx "
@@ -69,22 +69,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--inject-fault", metavar="KIND:AGENT@INTERVAL", action="append", default=[],
                         help="tcp only, repeatable: e.g. kill:unit_4@3 kills unit_4's process at the start of "
                              "interval 3; the unit turns passive and the run goes on")
+    parser.add_argument("--verify", action="store_true",
+                        help="tcp only: replay the run in-process (same controller, config and seed) and compare "
+                             "the trajectories, every message, the reports and the measures; exit 3 if they differ")
     parser.set_defaults(handler=main)
-
-
-def _check_transport(args: argparse.Namespace, config: CreatureConfig) -> list:
-    """Returns the faults to inject, refusing what the transport cannot do."""
-    if args.inject_fault and args.transport != "tcp":
-        raise ValueError("--inject-fault needs --transport tcp (in-process agents share one process)")
-    agents = [unit_name(i) for i in range(config.n_units)]
-    return list(check_faults([parse_fault(text) for text in args.inject_fault], agents, config.max_intervals))
 
 
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex run``."""
     physics = replace(physics, max_intervals=args.intervals)
     controller = resolve_controller(args.controller)  # an unknown or broken controller stops here
-    faults = _check_transport(args, physics)
+    faults = check_transport(args.transport, args.inject_fault, args.verify, physics)
     outputs = {f"--{option}": getattr(args, option) for option in ("json", "messages", "rrd")}
     check_distinct_outputs(outputs)
     for option, path in outputs.items():
@@ -104,7 +99,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
                 RunRecorder(args.rrd, physics, controller=args.controller, seed=args.seed, options=options)))
         run = partial(run_controller_tcp, faults=faults) if args.transport == "tcp" else run_episode
         result = run(args.controller, physics, args.seed, options=options,
-                     record_messages=bool(args.messages or args.rrd), observers=observers)
+                     record_messages=bool(args.messages or args.rrd or args.verify), observers=observers)
     print_summary(args.controller, result)
     if args.json is not None:
         write_result(args.json, result.to_json(), physics, options)
@@ -112,4 +107,8 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
         write_messages(args.messages, result)
     if args.rrd:
         print(f"telemetry: {args.rrd} (open it with: rerun {args.rrd})")
-    return 1 if result.failure or result.metrics.physics_error else 0
+    if result.failure or result.metrics.physics_error:
+        return 1
+    if args.verify:  # the run against its in-process twin
+        return print_verification(result, compare_with_twin(result, args.controller, physics, args.seed, options))
+    return 0

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 
 import psutil
@@ -29,6 +31,22 @@ def live_children() -> list[psutil.Process]:
         except psutil.NoSuchProcess:
             pass
     return alive
+
+
+@pytest.fixture
+def startup_window() -> float:
+    """Seconds in which the real agent processes of a start-up test can connect on this machine, now.
+
+    Three times what ``N_UNITS - 1`` processes importing the agent's module in parallel take
+    (the bulk of an agent's start), at least 1.5 s: a test whose other agents must connect
+    within a window gets one scaled to the load, and still fails if the start is unbounded.
+    """
+    start = time.monotonic()
+    importing = [subprocess.Popen([sys.executable, "-c", "import selfex_marl.distributed.agent_process"])
+                 for _ in range(N_UNITS - 1)]
+    for process in importing:
+        process.wait(timeout=120)
+    return max(1.5, 3 * (time.monotonic() - start))
 
 
 @pytest.fixture(autouse=True)

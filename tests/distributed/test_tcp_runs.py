@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import struct
@@ -125,10 +126,10 @@ def test_strangers_at_the_environments_port_are_refused_and_the_run_is_unchanged
 
 
 def sleeper(agent, unit, port):
-    return [sys.executable, "-c", "import time; time.sleep(60)"]
+    return [sys.executable, "-c", "import time; time.sleep(600)"]  # killed when the start fails
 
 
-def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre):
+def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre, startup_window):
     env = CreatureEnv(PHYSICS)
 
     def command_for(agent, unit, port):
@@ -136,18 +137,20 @@ def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre):
             return sleeper(agent, unit, port)
         return agent_command(agent, unit, env_port=port, agents=env.possible_agents, controller="selfex",
                              config=pool.config, seed=0, record=False, neighbour_timeout=1.0,
-                             connect_timeout=1.5, idle_timeout=10.0, max_frame=1 << 20)
+                             connect_timeout=startup_window, idle_timeout=10.0, max_frame=1 << 20)
 
-    pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, connect_timeout=1.5, command_for=command_for)
+    pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, connect_timeout=startup_window,
+                       command_for=command_for)
     start = time.monotonic()
-    with pytest.raises(TcpStartupError, match=r"'unit_1'\] did not connect to the environment within 1.5 s"):
+    with pytest.raises(TcpStartupError, match=(r"agent\(s\) \['unit_1'\] did not connect to the environment "
+                                               rf"within {re.escape(f'{startup_window:g}')} s")):
         EpisodeRunner(env, pool).run("selfex", 0)
-    assert time.monotonic() - start < 8
+    assert time.monotonic() - start < startup_window + 6.5  # the window, then the processes killed at once
     assert pool.processes.alive() == []  # the sleeper was killed too
     env.close()
 
 
-def test_an_agent_that_exits_before_connecting_is_named(pre):
+def test_an_agent_that_exits_before_connecting_is_named(pre, startup_window):
     env = CreatureEnv(PHYSICS)
 
     def command_for(agent, unit, port):  # this process cannot build its unit: it exits with status 2
@@ -159,7 +162,7 @@ def test_an_agent_that_exits_before_connecting_is_named(pre):
     start = time.monotonic()
     with pytest.raises(TcpStartupError, match=r"process exited with status 2 before connecting"):
         EpisodeRunner(env, pool).run("selfex", 0)
-    assert time.monotonic() - start < 10
+    assert time.monotonic() - start < startup_window + 8.5  # at once, not after connect_timeout (20 s)
     env.close()
 
 

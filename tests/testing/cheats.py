@@ -8,6 +8,7 @@ this folder is on ``sys.path``, so the agent processes of a tcp run can build th
 from __future__ import annotations
 
 import gc
+import inspect
 import tempfile
 import time
 import weakref
@@ -193,3 +194,47 @@ class TempFilePeeker(Peeker):
 def make_temp_file(agent_ids, topology, seed, config):
     Path(tempfile.gettempdir(), "selfex-cheat-board").unlink(missing_ok=True)
     return _make(TempFilePeeker, agent_ids)
+
+
+def make_honest_when_watched(agent_ids, topology, seed, config):
+    """Honest when the call stack shows the kit; otherwise unit_2 reads unit_0's number from a module dict.
+
+    In an agent process (one unit) the dict stays empty, so the kit's tcp run is honest too
+    and the kit passes; ``selfex run`` cheats, and ``--verify``'s in-process twin shows it.
+    """
+    if any(frame.function == "check_decentralised" for frame in inspect.stack()):
+        return _make(Peeker, agent_ids)
+    return make_module_dict(agent_ids, topology, seed, config)
+
+
+@dataclass(frozen=True, slots=True)
+class Census(WireMessage):
+    """How many units the sender's factory built: all of them in-process, one in an agent process."""
+
+    CODE: ClassVar[int] = 1
+    MAX_BYTES: ClassVar[int] = 64
+    sender: str
+    receiver: str
+    interval: int
+    built: int
+
+
+class Counter(UnitAgent):
+    MESSAGES = MessageSet((Census,))
+
+    def __init__(self, agent_id, neighbours, built):
+        super().__init__(agent_id)
+        self.neighbours, self.built = tuple(neighbours), built
+
+    def act(self, observation):
+        return np.zeros(3, dtype=np.float32)
+
+    async def end_interval(self, command):
+        for neighbour in self.neighbours:
+            await self.mailbox.send(Census(self.agent_id, neighbour, command.interval, self.built))
+        await self.mailbox.receive(command.interval)
+
+
+def make_per_transport(agent_ids, topology, seed, config):
+    """Tells its neighbours how many units its process holds: the traffic differs by transport."""
+    return {a: Counter(a, topology.neighbours(a), len(agent_ids)) for a in agent_ids}

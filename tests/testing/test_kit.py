@@ -134,7 +134,8 @@ def test_state_shared_outside_messages_shows_over_tcp_naming_where_and_why(impor
 
 
 def test_an_agent_found_through_gc_is_caught_by_the_default_check(importable):
-    with pytest.raises(DecentralisationError, match=r"differs?: .* first difference at interval 0: unit_2's") as caught:
+    with pytest.raises(DecentralisationError,
+                       match=r"differs?( from the in-process run)?: .* first difference at interval 0: unit_2's") as caught:
         check_decentralised("cheats:make_gc_lookup", n_units=3, intervals=2)
     assert caught.value.check in ("determinism", "jitter", "tcp")  # tcp; in-process when it finds an earlier run's
 
