@@ -96,8 +96,8 @@ def _declare(annotations: dict, code: int = 3, frozen: bool = True, max_bytes: o
 @pytest.mark.parametrize(("annotations", "kwargs", "reason"), [
     ({"sender": str, "receiver": str, "interval": int, "data": list}, {}, "Bad.data: a message field must be"),
     ({"sender": str, "receiver": str, "interval": int, "data": dict[str, float]}, {}, "a message field must be"),
-    ({"sender": str, "receiver": str}, {}, "needs the field interval"),
-    ({"sender": str, "interval": int}, {}, "needs the field receiver"),
+    ({"sender": str, "receiver": str}, {}, "Bad needs the field interval: int$"),
+    ({"sender": str, "interval": int}, {}, "Bad needs the field receiver: str$"),
     ({"sender": str, "receiver": str, "interval": int, "round": str}, {}, "round must be a Literal"),
     ({"sender": str, "receiver": str, "interval": int}, {"code": 0}, "CODE must be an int in 1..255"),
     ({"sender": str, "receiver": str, "interval": int}, {"frozen": False}, "must be a frozen dataclass"),
@@ -108,6 +108,15 @@ def _declare(annotations: dict, code: int = 3, frozen: bool = True, max_bytes: o
 def test_a_type_that_breaks_a_rule_is_refused_with_the_rule(annotations, kwargs, reason):
     with pytest.raises(MessageError, match=reason):
         MessageSet((_declare(annotations, **kwargs),))
+
+
+def test_a_literal_holds_at_most_255_names():
+    names = [f"n{i}" for i in range(256)]
+    wide = _declare({"sender": str, "receiver": str, "interval": int, "mode": Literal[tuple(names[:255])]})
+    last = wide("unit_0", "unit_1", 0, "n254")
+    assert MessageSet((wide,)).from_bytes(last.to_bytes()) == last  # index 254 in its u8
+    with pytest.raises(MessageError, match="Bad.mode: a message field must be"):
+        MessageSet((_declare({"sender": str, "receiver": str, "interval": int, "mode": Literal[tuple(names)]}),))
 
 
 def test_a_set_refuses_shared_codes_and_mixed_rounds():
