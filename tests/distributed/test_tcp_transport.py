@@ -51,6 +51,17 @@ def signal(sender: str, receiver: str, interval: int = 0) -> Stimulation:
     return Stimulation(sender, receiver, interval, "signal", antibody=1, delta=0.5, antibody_count=50)
 
 
+def reference_timer(delay: float):
+    """Starts a timer of ``delay`` s on the running loop; returns a function giving how late it fired.
+
+    A loaded machine delays every timer of the loop alike: a bound on another timer of the
+    same delay, plus this lateness, holds however busy the machine is.
+    """
+    start, fired = time.monotonic(), []
+    asyncio.get_running_loop().call_later(delay, lambda: fired.append(time.monotonic()))
+    return lambda: fired[0] - start - delay if fired else 0.0
+
+
 async def wait_for(condition, timeout: float = 2.0) -> None:
     deadline = time.monotonic() + timeout
     while not condition():
@@ -195,9 +206,9 @@ def test_a_connection_is_closed_after_its_idle_timeout_and_bad_handshakes_are_bo
             lambda: FrameConnection(idle_timeout=0.3), HOST, server.sockets[0].getsockname()[1])
         connection.set_handlers(lambda payload: None, ends.append)
         reader, writer = await accepted
-        start = time.monotonic()
-        assert await asyncio.wait_for(reader.read(), 2.0) == b""
-        assert 0.25 < time.monotonic() - start < 1.5 and ends == ["no frame within 0.3 s"]
+        start, lag = time.monotonic(), reference_timer(0.3)
+        assert await asyncio.wait_for(reader.read(), 10.0) == b""
+        assert 0.25 < time.monotonic() - start < 1.2 + lag() and ends == ["no frame within 0.3 s"]
         writer.close()
         server.close()
 
@@ -263,9 +274,9 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
         _, writer = ends["unit_2"]  # ...but only unit_2 sends its amounts
         for kind in (Stimulation, Suppression):
             writer.write(message_frame(kind("unit_2", "unit_1", 0, "amounts", amounts=(0.01,) * m)))
-        start = time.monotonic()
-        report = await asyncio.wait_for(agent.end_interval(EndInterval(0, 0.2, 1.0, observation)), 3.0)
-        assert 0.3 <= time.monotonic() - start < 1.5  # bounded by the bus timeout
+        start, lag = time.monotonic(), reference_timer(0.3)
+        report = await asyncio.wait_for(agent.end_interval(EndInterval(0, 0.2, 1.0, observation)), 10.0)
+        assert 0.3 <= time.monotonic() - start < 1.2 + lag()  # bounded by the bus timeout
         assert report.selected is not None and node.neighbours == ("unit_2",)
         assert mailbox.take_dropped() == {"unit_0": "silent for 0.3 s in interval 0 round 'amounts'"}
         assert mailbox.neighbours == ("unit_2",)
