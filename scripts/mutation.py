@@ -17,7 +17,8 @@ switched on before the first import of it. The child runs the target's tests in 
 stops at the first failure (``-x``, no traceback: pytest would parse the megabytes of the mutated source to show one), without the conftest files (the message tests need
 none, and the root one imports MuJoCo); hypothesis is derandomised, so a run gives the same
 statuses every time. ``MUTATION_JOBS`` children run at once (default 2);
-``MUTATION_SAMPLE=N`` runs N mutants drawn with a fixed seed (0) instead of all.
+``MUTATION_SAMPLE=N`` runs N mutants drawn with a fixed seed (0) instead of all, and
+``MUTATION_ONLY=PATTERN,...`` those whose names match (a run's survivors, again).
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ MUTMUT = Path(sys.executable).parent / "mutmut"
 TIMEOUT = int(os.environ.get("MUTATION_TIMEOUT", "1800"))
 JOBS = int(os.environ.get("MUTATION_JOBS", "2"))
 SAMPLE = int(os.environ.get("MUTATION_SAMPLE", "0"))
+ONLY = [p for p in os.environ.get("MUTATION_ONLY", "").split(",") if p]
+"""Fresh targets: only the mutants whose names match one of these ``fnmatch`` patterns (e.g. last run's survivors)."""
 VERBOSE = bool(os.environ.get("MUTATION_VERBOSE"))
 MUTANT_TIMEOUT = 120
 """Seconds one fresh mutant may run (an endless loop counts as a timeout)."""
@@ -185,7 +188,7 @@ def run_fresh(target: Target, work: Path, env: dict[str, str]) -> dict[str, str]
     subprocess.run([sys.executable, "-c", GENERATE], cwd=work, env=env, check=True,
                    stdout=subprocess.DEVNULL)
     meta = json.loads((work / "mutants" / f"{target.module}.meta").read_text())
-    names = sorted(meta["exit_code_by_key"])
+    names = sorted(n for n in meta["exit_code_by_key"] if not ONLY or any(fnmatch.fnmatch(n, p) for p in ONLY))
     if SAMPLE and SAMPLE < len(names):
         print(f"{target.name}: {SAMPLE} of {len(names)} mutants, drawn with seed 0 (MUTATION_SAMPLE)")
         names = sorted(random.Random(0).sample(names, SAMPLE))

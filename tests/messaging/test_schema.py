@@ -7,6 +7,7 @@ import struct
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
+import numpy as np
 import pytest
 
 from selfex_marl.messaging import MessageBus, MessageError, MessageSet, TopologyError, WireMessage
@@ -65,9 +66,12 @@ def test_values_are_normalised_and_checked_when_built():
         ({"phase": "0.5"}, "phase must be a number"), ({"position": (1.0, 2.0)}, "must hold 3 floats"),
         ({"history": (1.0, True)}, "history must be a sequence of numbers"),
         ({"phase": float("nan")}, "non-finite"), ({"history": (float("inf"),)}, "non-finite"),
+        ({"history": {0.5: 1.0}}, "history must be a sequence of numbers"),  # a dict's keys are floats too
+        ({"history": 0.5}, "history must be a sequence of numbers"), ({"position": "abc"}, "position must be"),
     ]:
         with pytest.raises(MessageError, match=reason):
             _probe(**changes)
+    assert _probe(history=(x for x in (0.5, 1.0)), position=np.array([1.0, 2.0, 3.0])).history == (0.5, 1.0)
 
 
 @pytest.mark.parametrize(("offset", "value", "reason"), [(0, ord("Z"), "magic"), (3, 9, "unknown message type code"),
@@ -104,10 +108,30 @@ def _declare(annotations: dict, code: int = 3, frozen: bool = True, max_bytes: o
     ({"sender": str, "receiver": str, "interval": int}, {"max_bytes": 15},
      "Bad.MAX_BYTES must be an int of at least its 16-byte header, got 15"),
     ({"sender": str, "receiver": str, "interval": int}, {"max_bytes": 64.0}, "MAX_BYTES must be an int"),
+    ({"sender": str, "receiver": str, "interval": int, "data": tuple[int, int]}, {}, "Bad.data: a message field must"),
+    ({"sender": str, "receiver": str, "interval": int, "data": tuple[str, ...]}, {}, "Bad.data: a message field must"),
 ])
 def test_a_type_that_breaks_a_rule_is_refused_with_the_rule(annotations, kwargs, reason):
     with pytest.raises(MessageError, match=reason):
         MessageSet((_declare(annotations, **kwargs),))
+
+
+def test_only_a_frozen_dataclass_subclassing_wire_message_is_a_type_and_its_bound_may_be_its_header():
+    @dataclass(frozen=True, slots=True)
+    class Plain:  # a dataclass, not a WireMessage
+        CODE: ClassVar[int] = 4
+        sender: str
+        receiver: str
+        interval: int
+
+    class Undecorated(WireMessage):  # a WireMessage, not a dataclass
+        CODE: ClassVar[int] = 5
+
+    for cls in (Plain, Undecorated):
+        with pytest.raises(MessageError, match=f"{cls.__name__} is not a dataclass subclassing WireMessage"):
+            MessageSet((cls,))
+    tight = _declare({"sender": str, "receiver": str, "interval": int}, max_bytes=16)  # exactly its header
+    assert MessageSet((tight,)).from_bytes(tight("", "", 0).to_bytes()) == tight("", "", 0)
 
 
 def test_a_literal_holds_at_most_255_names():
