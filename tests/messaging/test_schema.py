@@ -90,6 +90,17 @@ def test_a_set_decodes_only_its_own_types():
         SELFEX_MESSAGES.from_dict(_probe().to_dict())
 
 
+def test_a_log_line_gives_arrays_as_lists_and_a_set_equals_only_a_set_of_the_same_types():
+    line = _probe().to_dict()
+    for field in ("position", "history"):
+        with pytest.raises(MessageError, match=f"Probe.{field} must be a list of numbers"):
+            MessageSet((Probe,)).from_dict({**line, field: tuple(line[field])})
+    assert MessageSet((Probe, Ping)) == MessageSet((Probe, Ping)) != MessageSet((Ping,))
+    assert MessageSet((Ping,)) != (Ping,)
+    assert MessageSet(()).describe() == "none" and repr(MessageSet((Ping,))) == "MessageSet(Ping (1))"
+    assert MessageSet((Ping,)).round_name(0) is None and SELFEX_MESSAGES.round_name(1) == "amounts"
+
+
 def _declare(annotations: dict, code: int = 3, frozen: bool = True, max_bytes: object = 1024) -> type:
     namespace = {"__annotations__": {"CODE": "ClassVar[int]", "MAX_BYTES": "ClassVar[int]", **annotations},
                  "CODE": code, "MAX_BYTES": max_bytes}
