@@ -7,6 +7,7 @@ import struct
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
+import numpy as np
 import pytest
 
 from selfex_marl.messaging import MessageBus, MessageError, MessageSet, TopologyError, WireMessage
@@ -65,9 +66,12 @@ def test_values_are_normalised_and_checked_when_built():
         ({"phase": "0.5"}, "phase must be a number"), ({"position": (1.0, 2.0)}, "must hold 3 floats"),
         ({"history": (1.0, True)}, "history must be a sequence of numbers"),
         ({"phase": float("nan")}, "non-finite"), ({"history": (float("inf"),)}, "non-finite"),
+        ({"history": {0.5: 1.0}}, "history must be a sequence of numbers"),  # a dict's keys are floats too
+        ({"history": 0.5}, "history must be a sequence of numbers"), ({"position": "abc"}, "position must be"),
     ]:
         with pytest.raises(MessageError, match=reason):
             _probe(**changes)
+    assert _probe(history=(x for x in (0.5, 1.0)), position=np.array([1.0, 2.0, 3.0])).history == (0.5, 1.0)
 
 
 @pytest.mark.parametrize(("offset", "value", "reason"), [(0, ord("Z"), "magic"), (3, 9, "unknown message type code"),
@@ -86,6 +90,17 @@ def test_a_set_decodes_only_its_own_types():
         SELFEX_MESSAGES.from_dict(_probe().to_dict())
 
 
+def test_a_log_line_gives_arrays_as_lists_and_a_set_equals_only_a_set_of_the_same_types():
+    line = _probe().to_dict()
+    for field in ("position", "history"):
+        with pytest.raises(MessageError, match=f"Probe.{field} must be a list of numbers"):
+            MessageSet((Probe,)).from_dict({**line, field: tuple(line[field])})
+    assert MessageSet((Probe, Ping)) == MessageSet((Probe, Ping)) != MessageSet((Ping,))
+    assert MessageSet((Ping,)) != (Ping,)
+    assert MessageSet(()).describe() == "none" and repr(MessageSet((Ping,))) == "MessageSet(Ping (1))"
+    assert MessageSet((Ping,)).round_name(0) is None and SELFEX_MESSAGES.round_name(1) == "amounts"
+
+
 def _declare(annotations: dict, code: int = 3, frozen: bool = True, max_bytes: object = 1024) -> type:
     namespace = {"__annotations__": {"CODE": "ClassVar[int]", "MAX_BYTES": "ClassVar[int]", **annotations},
                  "CODE": code, "MAX_BYTES": max_bytes}
@@ -96,18 +111,47 @@ def _declare(annotations: dict, code: int = 3, frozen: bool = True, max_bytes: o
 @pytest.mark.parametrize(("annotations", "kwargs", "reason"), [
     ({"sender": str, "receiver": str, "interval": int, "data": list}, {}, "Bad.data: a message field must be"),
     ({"sender": str, "receiver": str, "interval": int, "data": dict[str, float]}, {}, "a message field must be"),
-    ({"sender": str, "receiver": str}, {}, "needs the field interval"),
-    ({"sender": str, "interval": int}, {}, "needs the field receiver"),
+    ({"sender": str, "receiver": str}, {}, "Bad needs the field interval: int$"),
+    ({"sender": str, "interval": int}, {}, "Bad needs the field receiver: str$"),
     ({"sender": str, "receiver": str, "interval": int, "round": str}, {}, "round must be a Literal"),
     ({"sender": str, "receiver": str, "interval": int}, {"code": 0}, "CODE must be an int in 1..255"),
     ({"sender": str, "receiver": str, "interval": int}, {"frozen": False}, "must be a frozen dataclass"),
     ({"sender": str, "receiver": str, "interval": int}, {"max_bytes": 15},
      "Bad.MAX_BYTES must be an int of at least its 16-byte header, got 15"),
     ({"sender": str, "receiver": str, "interval": int}, {"max_bytes": 64.0}, "MAX_BYTES must be an int"),
+    ({"sender": str, "receiver": str, "interval": int, "data": tuple[int, int]}, {}, "Bad.data: a message field must"),
+    ({"sender": str, "receiver": str, "interval": int, "data": tuple[str, ...]}, {}, "Bad.data: a message field must"),
 ])
 def test_a_type_that_breaks_a_rule_is_refused_with_the_rule(annotations, kwargs, reason):
     with pytest.raises(MessageError, match=reason):
         MessageSet((_declare(annotations, **kwargs),))
+
+
+def test_only_a_frozen_dataclass_subclassing_wire_message_is_a_type_and_its_bound_may_be_its_header():
+    @dataclass(frozen=True, slots=True)
+    class Plain:  # a dataclass, not a WireMessage
+        CODE: ClassVar[int] = 4
+        sender: str
+        receiver: str
+        interval: int
+
+    class Undecorated(WireMessage):  # a WireMessage, not a dataclass
+        CODE: ClassVar[int] = 5
+
+    for cls in (Plain, Undecorated):
+        with pytest.raises(MessageError, match=f"{cls.__name__} is not a dataclass subclassing WireMessage"):
+            MessageSet((cls,))
+    tight = _declare({"sender": str, "receiver": str, "interval": int}, max_bytes=16)  # exactly its header
+    assert MessageSet((tight,)).from_bytes(tight("", "", 0).to_bytes()) == tight("", "", 0)
+
+
+def test_a_literal_holds_at_most_255_names():
+    names = [f"n{i}" for i in range(256)]
+    wide = _declare({"sender": str, "receiver": str, "interval": int, "mode": Literal[tuple(names[:255])]})
+    last = wide("unit_0", "unit_1", 0, "n254")
+    assert MessageSet((wide,)).from_bytes(last.to_bytes()) == last  # index 254 in its u8
+    with pytest.raises(MessageError, match="Bad.mode: a message field must be"):
+        MessageSet((_declare({"sender": str, "receiver": str, "interval": int, "mode": Literal[tuple(names)]}),))
 
 
 def test_a_set_refuses_shared_codes_and_mixed_rounds():
