@@ -132,7 +132,7 @@ def substep_every(physics: CreatureConfig, settings: TelemetryConfig) -> int | N
 def poses_per_step(physics: CreatureConfig, settings: TelemetryConfig) -> int:
     """How many poses one step logs: one per chunk of physics between substep hooks."""
     every = substep_every(physics, settings)
-    return 1 if every is None else -(-config.steps_per_phase // every)
+    return 1 if every is None else -(-physics.steps_per_phase // every)
 
 
 def message_arrows(
