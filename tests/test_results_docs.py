@@ -34,10 +34,10 @@ def quoted() -> dict[str, list[str]]:
     return {
         "docs/selfex.md": [*verdict, f"{default['energy_mean']:.2f}", f"{default['avg_delta_s_mean']:.3f}",
                            f"{target['best_pattern_avg_delta_s']:.3f}", f"{target['energy_limit']:.2f}",
-                           *walls_rows(), *verdict_rows(), *headline_figures()],
+                           *walls_rows(), *verdict_rows(), *headline_figures(), *ensemble_figures()],
         "README.md": [*verdict, *headline_figures()],
         "docs/reproduction.md": [f"{bound['avg_delta_s']:.3f}", f"{holdout['avg_delta_s_mean']:.3f}",
-                                 *reproduce_rows(), *headline_figures()],
+                                 *reproduce_rows(), *headline_figures(), *ensemble_figures()[:3]],
     }
 
 
@@ -79,6 +79,23 @@ def verdict_rows() -> list[str]:
     return rows
 
 
+def ensemble_figures() -> list[str]:
+    """The ensemble's figures the docs quote (ensemble/ensemble.json): how many physics, starts and
+    intervals; per SelfEx row how many physics the headline fails on; τ's range; on the defaults
+    (each MuJoCo version), SelfEx's avgΔS minus the farthest pattern's."""
+    result = _json("ensemble/ensemble.json")
+    found, settings = result["conclusions"], result["settings"]
+    figures = [f"{found['physics']} physics", f"{settings['runs']} starts", f"{settings['intervals']} intervals"]
+    figures += [f"fails on {counts['headline'].get('fails', 0)}" for counts in found["rows"].values()]
+    figures.append(f"{found['kendall_tau']['min']:+.2f} to {found['kendall_tau']['max']:+.2f}")
+    for member in result["members"]:
+        if member["key"] == "defaults":
+            farthest = member["ranking"][0]
+            figures += [interval(c["avg_delta_s"]["difference"], 3, signed=True) for c in member["verdict"]["comparisons"]
+                        if c["selfex"] == "SelfEx" and c["pattern"] == farthest]
+    return figures
+
+
 def walls_rows() -> list[str]:
     """docs/selfex.md's walls table: SelfEx's rows in both arenas, from walls/ (40 edges) and walls24/."""
     rows = []
@@ -118,3 +135,6 @@ def test_the_committed_results_are_complete() -> None:
     judged = _json("verdict.json")
     assert set(judged["headline"]) == {"SelfEx", "SelfEx-best"} and len(judged["comparisons"]) == 10
     assert min(judged["runs"].values()) >= 20  # Table 2 as distributions: every row over 20 starts x seeds
+    ensemble = _json("ensemble/ensemble.json")
+    assert judged["ensemble"]["physics"] == ensemble["answers"]  # verdict.json answers the headline per physics
+    assert (RESULTS / "ensemble" / "ensemble.md").is_file() and not ensemble["errors"] and not ensemble["left_out"]

@@ -42,6 +42,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pre-experiment": ("pre_experiment", "run (or find cached) the pre-experimental phase"),
     "calibrate": ("calibrate", "search the physics constants so the patterns match Table 2's avgΔS"),
     "reproduce": ("reproduce", "the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)"),
+    "ensemble": ("ensemble", "Table 2's ranking and the headline's verdict on an ensemble of plausible physics (resumable)"),
     "search": ("search", "multi-objective search of SelfEx's constants and readings, checked on held-out seeds"),
     "upper-bound": ("upper_bound", "offline CMA-ES search of the best fixed mix of Table 1's pieces, EnC_tot <= 10"),
     "train": ("train", "train the learned modular controller (one network per cube, talking to its neighbours) by CMA-ES"),

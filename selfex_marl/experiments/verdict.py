@@ -29,7 +29,7 @@ HOLDS, FAILS, UNDECIDED = "holds", "fails", "undecided"
 LARGER_IS_BETTER = {"avg_delta_s": True, "net_travel": True, "energy": False}
 
 
-def _judge(intervals: Sequence[statistics.Interval]) -> str:
+def judge(intervals: Sequence[statistics.Interval]) -> str:
     """``holds`` if every difference is surely > 0, ``fails`` if one is surely < 0 (bounds included)."""
     if all(i.low > 0 for i in intervals):
         return HOLDS
@@ -70,12 +70,12 @@ def headline(selfex: Mapping[str, Sequence[float]], patterns: Mapping[str, Mappi
     # within the limit: the limit minus SelfEx's energy is surely > 0
     margin = difference_interval(limit, selfex["energy"], seed=seed)
     best = max(patterns, key=lambda name: float(np.mean(patterns[name]["avg_delta_s"])))
-    avg_delta_s, energy = _judge(list(above.values())), _judge([margin])
+    avg_delta_s, energy = judge(list(above.values())), judge([margin])
     return {
         "avg_delta_s_above_every_pattern": avg_delta_s,
         "energy_within_limit": energy,
         "headline": _combine([avg_delta_s, energy]),
-        "net_travel_above_every_pattern": _judge(list(travel.values())),
+        "net_travel_above_every_pattern": judge(list(travel.values())),
         "cheapest_pattern": cheapest,
         "energy_limit": float(np.mean(limit)),
         "energy_margin": margin.as_dict(),
