@@ -34,7 +34,7 @@ def quoted() -> dict[str, list[str]]:
     return {
         "docs/selfex.md": [*verdict, f"{default['energy_mean']:.2f}", f"{default['avg_delta_s_mean']:.3f}",
                            f"{target['best_pattern_avg_delta_s']:.3f}", f"{target['energy_limit']:.2f}",
-                           *walls_rows(), *verdict_rows(), *headline_figures(), *ensemble_figures()],
+                           *walls_rows(), *verdict_rows(), *headline_figures(), *ensemble_figures(), *ensemble_rows()],
         "README.md": [*verdict, *headline_figures()],
         "docs/reproduction.md": [f"{bound['avg_delta_s']:.3f}", f"{holdout['avg_delta_s_mean']:.3f}",
                                  *reproduce_rows(), *headline_figures(), *ensemble_figures()[:3]],
@@ -81,19 +81,24 @@ def verdict_rows() -> list[str]:
 
 def ensemble_figures() -> list[str]:
     """The ensemble's figures the docs quote (ensemble/ensemble.json): how many physics, starts and
-    intervals; per SelfEx row how many physics the headline fails on; τ's range; on the defaults
-    (each MuJoCo version), SelfEx's avgΔS minus the farthest pattern's."""
+    intervals; how many physics the headline fails on; τ's range; on the defaults (each MuJoCo
+    version), SelfEx's avgΔS minus Type2's."""
     result = _json("ensemble/ensemble.json")
     found, settings = result["conclusions"], result["settings"]
-    figures = [f"{found['physics']} physics", f"{settings['runs']} starts", f"{settings['intervals']} intervals"]
-    figures += [f"fails on {counts['headline'].get('fails', 0)}" for counts in found["rows"].values()]
-    figures.append(f"{found['kendall_tau']['min']:+.2f} to {found['kendall_tau']['max']:+.2f}")
+    failed = found["rows"]["SelfEx"]["headline"].get("fails", 0)
+    figures = [f"{found['physics']} physics", f"{settings['runs']} starts", f"{settings['intervals']} intervals",
+               f"On all {failed} physics the headline fails" if failed == found["physics"] else f"fails on {failed}",
+               f"τ from {found['kendall_tau']['min']:+.2f} to {found['kendall_tau']['max']:+.2f}"]
     for member in result["members"]:
         if member["key"] == "defaults":
-            farthest = member["ranking"][0]
             figures += [interval(c["avg_delta_s"]["difference"], 3, signed=True) for c in member["verdict"]["comparisons"]
-                        if c["selfex"] == "SelfEx" and c["pattern"] == farthest]
+                        if c["selfex"] == "SelfEx" and c["pattern"] == "Type2"]
     return figures
+
+
+def ensemble_rows() -> list[str]:
+    """The rows of docs/results/ensemble/ensemble.md's table, as docs/selfex.md copies them."""
+    return [line for line in (RESULTS / "ensemble" / "ensemble.md").read_text().splitlines() if line.startswith("| ")]
 
 
 def walls_rows() -> list[str]:

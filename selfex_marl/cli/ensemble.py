@@ -8,7 +8,14 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from selfex_marl.cli.arguments import add_cache_dir, add_command, add_executor_arguments, executor_from, path_argument, positive_int
+from selfex_marl.cli.arguments import (
+    add_cache_dir,
+    add_command,
+    add_executor_arguments,
+    executor_from,
+    path_argument,
+    positive_int,
+)
 from selfex_marl.cli.walls import read_best
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import ensemble

@@ -251,10 +251,12 @@ def run(out: Path, chosen: Sequence[Member], ensemble: Sequence[Member], selfex:
                 write_result(folders[m.key].parent / MEMBER_FILE, summary, m.physics, selfex)
                 ran.append(summary)
     entries, left_out = gather(out, ran, ensemble, selfex, settings)
+    here_now = {e["key"] for e in entries if e["mujoco"] == versions()["mujoco"]}
     result = {
         "settings": {**plan(selfex, settings), "start_noise": ensemble[0].physics.reset_noise_scale,
                      "executor": executor.describe()},
         "members": entries, "answers": ensemble_table.answers(entries),
+        "not_run": [m.name for m in ensemble if m.key not in here_now],
         "conclusions": ensemble_table.conclusions(entries), "left_out": left_out,
         "compute_seconds": round(sum(e["compute_seconds"] for e in entries), 1),
         "wall_seconds": round(time.perf_counter() - started, 1), "runs_computed": computed, "errors": errors,

@@ -155,8 +155,8 @@ def summary_lines(found: Mapping[str, Any]) -> list[str]:
 
 
 def format_table(result: Mapping[str, Any]) -> str:
-    """``ensemble.md``: the settings, one table (two lines per physics, one per SelfEx row), the
-    conclusions and the files left out."""
+    """``ensemble.md``: the settings, one table (a line per physics and SelfEx row), the
+    conclusions, the physics not run yet and the files left out."""
     settings = result["settings"]
     paper = {name: TABLE_2[name]["avg_delta_s"] for name in PATTERN_NAMES}
     lines = [
@@ -190,6 +190,9 @@ def format_table(result: Mapping[str, Any]) -> str:
             lines.append("| " + " | ".join(cells) + " |")
             first = ["", "", "", ""]
     lines += ["", "## Does the verdict depend on the physics?", "", *summary_lines(result["conclusions"])]
+    if result["not_run"]:
+        lines += ["", "Not run yet under this MuJoCo (the same command computes them, keeping every run "
+                  "made so far): " + ", ".join(result["not_run"]) + "."]
     if result["left_out"]:
         lines += ["", "Left out:", "", *(f"- {line}" for line in result["left_out"])]
     return "\n".join(lines) + "\n"

@@ -123,13 +123,16 @@ def test_answers_and_conclusions_say_when_the_verdict_depends_on_the_physics():
 def test_the_table_has_a_line_per_physics_and_selfex_row():
     result = {"settings": {"runs": 3, "intervals": 20, "start_noise": 1.0, "best": None, "executor": "1 local process"},
               "members": [_entry("defaults", +0.05), _entry("defaults", -0.05, mujoco="4.2.0")],
-              "compute_seconds": 2.0, "wall_seconds": 3.0, "left_out": ["x/member.json: made with other settings"]}
+              "compute_seconds": 2.0, "wall_seconds": 3.0, "left_out": ["x/member.json: made with other settings"],
+              "not_run": ["viscosity +5% (2.52)"]}
     result["conclusions"] = ensemble_table.conclusions(result["members"])
     text = ensemble_table.format_table(result)
     lines = [line for line in text.splitlines() if line.startswith("| defaults")]
     assert len(lines) == 2 and "| 4.1.0 | 4 > 1 > 5 > 2 > 3 |" in lines[0] and "| 4.2.0 |" in lines[1]
     assert "↑" in lines[0] and "↓" in lines[1] and lines[0].endswith("| holds |")
     assert "Table 2: 4 > 1 > 5 > 2 = 3" in text and "differs between physics" in text and "Left out:" in text
+    assert "Not run yet under this MuJoCo (the same command computes them, keeping every run made so far): " \
+           "viscosity +5% (2.52)." in text
 
 
 def _member_file(folder: Path, entry: dict) -> None:
@@ -176,12 +179,13 @@ def _selfex(*args: str, cache: Path) -> subprocess.CompletedProcess:
 def test_a_tiny_ensemble_end_to_end_and_its_rerun_reuses_every_run(tmp_path):
     out, cache = tmp_path / "ensemble", tmp_path / "cache"
     args = ("--physics", "n_units=3", "ensemble", "--runs", "2", "--intervals", "2", "--workers", "2",
-            "--members", "defaults,viscosity-plus5", "--best", str(BEST), "--out", str(out))
+            "--members", "viscosity-plus5", "--best", str(BEST), "--out", str(out))
     first = _selfex(*args, cache=cache)
     assert first.returncode == 0, first.stderr
     result = json.loads((out / "ensemble.json").read_text())
-    assert [m["key"] for m in result["members"]] == ["defaults", "viscosity-plus5"]
-    assert result["runs_computed"] == 2 * 7 * 2 and result["provenance"]["mujoco"] == versions()["mujoco"]
+    assert [m["key"] for m in result["members"]] == ["viscosity-plus5"]
+    assert len(result["not_run"]) == len(ensemble.members(CreatureConfig(), CANDIDATES)) - 1
+    assert result["runs_computed"] == 7 * 2 and result["provenance"]["mujoco"] == versions()["mujoco"]
     for member in result["members"]:
         assert set(member["rows"]) == {*PATTERN_NAMES, "SelfEx", "SelfEx-best"}
         assert {row["runs"] for row in member["rows"].values()} == {2}
