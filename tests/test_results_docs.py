@@ -36,12 +36,13 @@ def quoted() -> dict[str, list[str]]:
         "docs/selfex.md": [*verdict, f"{default['energy_mean']:.2f}", f"{default['avg_delta_s_mean']:.3f}",
                            f"{target['best_pattern_avg_delta_s']:.3f}", f"{target['energy_limit']:.2f}",
                            *walls_rows(), *verdict_rows(), *headline_figures(), *constrained_figures(),
+                           *ensemble_figures(), *ensemble_rows(),
                            *(stuck_share(folder, label) for folder in ("walls", "walls24")
                              for label in ("SelfEx default", "SelfEx best"))],
         "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx best")],
         "docs/reproduction.md": [f"{_json('upper_bound.json')['best']['avg_delta_s']:.3f}",
                                  f"trial {_json('search/best.json')['trial']}", *reproduce_rows(), *headline_figures(),
-                                 *fixed_mix_figures(), *fixed_mix_run()],
+                                 *fixed_mix_figures(), *fixed_mix_run(), *ensemble_figures()[:3]],
     }
 
 
@@ -117,6 +118,28 @@ def constrained_figures() -> list[str]:
             interval(judged["avg_delta_s_lead_over_best_pattern"], 3, signed=True)]
 
 
+def ensemble_figures() -> list[str]:
+    """The ensemble's figures the docs quote (ensemble/ensemble.json): how many physics, starts and
+    intervals; how many physics the headline fails on; τ's range; on the defaults (each MuJoCo
+    version), SelfEx's avgΔS minus Type2's."""
+    result = _json("ensemble/ensemble.json")
+    found, settings = result["conclusions"], result["settings"]
+    failed = found["rows"]["SelfEx"]["headline"].get("fails", 0)
+    figures = [f"{found['physics']} physics", f"{settings['runs']} starts", f"{settings['intervals']} intervals",
+               f"On all {failed} physics the headline fails" if failed == found["physics"] else f"fails on {failed}",
+               f"τ from {found['kendall_tau']['min']:+.2f} to {found['kendall_tau']['max']:+.2f}"]
+    for member in result["members"]:
+        if member["key"] == "defaults":
+            figures += [interval(c["avg_delta_s"]["difference"], 3, signed=True) for c in member["verdict"]["comparisons"]
+                        if c["selfex"] == "SelfEx" and c["pattern"] == "Type2"]
+    return figures
+
+
+def ensemble_rows() -> list[str]:
+    """The rows of docs/results/ensemble/ensemble.md's table, as docs/selfex.md copies them."""
+    return [line for line in (RESULTS / "ensemble" / "ensemble.md").read_text().splitlines() if line.startswith("| ")]
+
+
 def walls_rows() -> list[str]:
     """docs/selfex.md's walls table and the stuck shares the README quotes: SelfEx's rows in both
     arenas, means with their intervals, from walls/ (40 edges) and walls24/."""
@@ -187,3 +210,7 @@ def test_the_committed_fixed_mix_stopped_by_its_rule_and_its_curve_is_its_json()
     stalled = upper_bound.stalled(values, best[f"{found['objective']}_se"], found["min_evaluations"])
     assert (found["stop"]["reason"] == "stalled") == stalled
     assert found["stop"]["reason"] == "stalled" or found["evaluations"] == found["max_evaluations"]
+
+    ensemble = _json("ensemble/ensemble.json")
+    assert judged["ensemble"]["physics"] == ensemble["answers"]  # verdict.json answers the headline per physics
+    assert (RESULTS / "ensemble" / "ensemble.md").is_file() and not ensemble["errors"] and not ensemble["left_out"]

@@ -42,6 +42,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pre-experiment": ("pre_experiment", "run (or find cached) the pre-experimental phase"),
     "calibrate": ("calibrate", "search the physics constants so the patterns match Table 2's avgΔS"),
     "reproduce": ("reproduce", "the paper's experiments: Table 2, Figures 5-7, ablations, walls (resumable)"),
+    "ensemble": ("ensemble", "Table 2's ranking and the headline's verdict on an ensemble of plausible physics (resumable)"),
     "search": ("search", "search SelfEx's constants and readings: the headline as a constrained objective, or a Pareto front"),
     "fixed-mix": ("fixed_mix", "offline CMA-ES search for the best fixed mix of Table 1's pieces at EnC_tot <= 10, "
                   "over several starts, until it stalls"),
