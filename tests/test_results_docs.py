@@ -194,6 +194,9 @@ def test_the_committed_results_are_complete() -> None:
     judged = _json("verdict.json")
     assert set(judged["headline"]) == {"SelfEx", "SelfEx-best"} and len(judged["comparisons"]) == 10
     assert min(judged["runs"].values()) >= 20  # Table 2 as distributions: every row over 20 starts x seeds
+    ensemble = _json("ensemble/ensemble.json")
+    assert judged["ensemble"]["physics"] == ensemble["answers"]  # verdict.json answers the headline per physics
+    assert (RESULTS / "ensemble" / "ensemble.md").is_file() and not ensemble["errors"] and not ensemble["left_out"]
 
 
 def test_the_committed_fixed_mix_stopped_by_its_rule_and_its_curve_is_its_json() -> None:
@@ -211,6 +214,3 @@ def test_the_committed_fixed_mix_stopped_by_its_rule_and_its_curve_is_its_json()
     assert (found["stop"]["reason"] == "stalled") == stalled
     assert found["stop"]["reason"] == "stalled" or found["evaluations"] == found["max_evaluations"]
 
-    ensemble = _json("ensemble/ensemble.json")
-    assert judged["ensemble"]["physics"] == ensemble["answers"]  # verdict.json answers the headline per physics
-    assert (RESULTS / "ensemble" / "ensemble.md").is_file() and not ensemble["errors"] and not ensemble["left_out"]

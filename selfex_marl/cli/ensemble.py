@@ -16,7 +16,7 @@ from selfex_marl.cli.arguments import (
     path_argument,
     positive_int,
 )
-from selfex_marl.cli.walls import read_best
+from selfex_marl.cli.arguments import read_best_selfex
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments import ensemble
 from selfex_marl.processes import describe, exit_status
@@ -71,7 +71,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
         raise ValueError(f"--members: unknown {unknown}; the physics are {', '.join(keys)}")
     chosen = [m for m in members if args.members is None or m.key in args.members]
     settings = ensemble.Settings(runs=args.runs, intervals=args.intervals, cache_dir=args.cache_dir,
-                                 best=None if args.best is None else read_best(args.best))
+                                 best=None if args.best is None else read_best_selfex(args.best))
     verdict = None if args.verdict is None else ensemble.read_verdict(args.verdict)  # checked before any run
     try:
         result = ensemble.run(args.out, chosen, members, args.selfex_config, settings, executor_from(args),
