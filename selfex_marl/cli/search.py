@@ -56,7 +56,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per training run")
     parser.add_argument("--sampler-seed", type=int, default=0, help="seeds TPE")
     parser.add_argument("--storage", help="optuna storage URL (default sqlite:///DIR/study.db)")
-    parser.add_argument("--upper-bound", type=Path, help="pareto: an upper_bound.json (selfex upper-bound) to plot")
+    parser.add_argument("--upper-bound", type=Path, help="pareto: a fixed_mix.json (selfex fixed-mix), its best fixed mix found plotted beside the front")
     add_cache_dir(parser)
     parser.add_argument("--out", type=Path, required=True, help="output folder DIR")
     add_executor_arguments(parser)

@@ -73,7 +73,7 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
     """Runs the held-out seeds of the front, writes the three files; returns a short text summary.
 
     ``upper_bound`` is :func:`~selfex_marl.experiments.upper_bound.read_best` of an
-    ``upper_bound.json``, plotted beside the front (or None).
+    ``fixed_mix.json`` (or an earlier ``upper_bound.json``): the best fixed mix found, plotted beside the front (or None).
 
     Raises:
         ValueError: the study has no completed trial.
@@ -174,7 +174,7 @@ def _cell(value: float) -> str:
 def plot_front(path: Path, trials: list, rows: list[dict[str, Any]], patterns: dict[str, dict[str, Any]],
                default: dict[str, Any], bound: dict[str, Any] | None, target: dict[str, float]) -> Path:
     """The EnC_tot-avgΔS plane: every trial, the training front, its held-out points, the
-    patterns, the paper's SelfEx, the default configuration, the upper bound, the headline region."""
+    patterns, the paper's SelfEx, the default configuration, the best fixed mix found, the headline region."""
     fig, ax = plt.subplots(figsize=(8, 6), dpi=110)
     ax.scatter([t.values[0] for t in trials], [t.values[1] for t in trials], s=8, color="0.8",
                label=f"trials, training seeds ({len(trials)})")
@@ -197,7 +197,7 @@ def plot_front(path: Path, trials: list, rows: list[dict[str, Any]], patterns: d
                 label="default config, held-out seeds")
     if bound is not None:
         ax.scatter(bound["energy"], bound["avg_delta_s"], marker="P", s=120, color="tab:purple", zorder=4,
-                   label="upper bound: best fixed mix, offline search")
+                   label="best fixed mix found (offline search)")
     low, _ = ax.get_xlim()
     _, high = ax.get_ylim()
     ax.fill_between([min(low, target["energy_limit"] - 1), target["energy_limit"]],

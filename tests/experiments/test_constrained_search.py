@@ -4,10 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import optuna
 import pytest
@@ -16,6 +12,7 @@ from selfex_marl.agents import SelfExConfig
 from selfex_marl.cli.arguments import read_best_selfex
 from selfex_marl.experiments import constrained, search
 from selfex_marl.experiments.constrained import ReportSettings
+from tests.experiments.test_search import selfex
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
 
@@ -97,12 +94,6 @@ def test_the_three_seed_sets_must_be_apart() -> None:
         ReportSettings((5, 6), (6,), 50).check((0,))
     with pytest.raises(ValueError, match="--finalists"):
         ReportSettings((5,), (6,), 50, finalists=0).check((0,))
-
-
-def selfex(*args: str, cache: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "SELFEX_CACHE_DIR": str(cache)}
-    return subprocess.run([sys.executable, "-m", "selfex_marl.cli", *args], capture_output=True, text=True,
-                          timeout=300, env=env)
 
 
 TINY = ("--physics", "n_units=3", "search", "--objective", "constrained", "--seeds", "0,1", "--validation-seeds",
