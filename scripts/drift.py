@@ -69,7 +69,7 @@ RESULTS = (
             "docs/results/upper_bound.json"),
            "search-pareto/best.json", full=True),
     Result("docs/results/walls/walls.json",
-           ("walls", "--best", "{tmp}/search-pareto/best.json", "--seeds", "10-19", "--workers", "2", "--out",
+           ("walls", "--best", "docs/results/search/best.json", "--seeds", "10-29", "--workers", "2", "--out",
             "{tmp}/walls"),
            "walls/walls.json", full=True),
 )

@@ -37,9 +37,8 @@ def quoted() -> dict[str, list[str]]:
                            f"{target['best_pattern_avg_delta_s']:.3f}", f"{target['energy_limit']:.2f}",
                            *walls_rows(), *verdict_rows(), *headline_figures(), *constrained_figures(),
                            *ensemble_figures(), *ensemble_rows(),
-                           *(stuck_share(folder, label) for folder in ("walls", "walls24")
-                             for label in ("SelfEx default", "SelfEx best"))],
-        "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx best")],
+                           *(stuck_share(folder, "SelfEx default") for folder in ("walls", "walls24"))],
+        "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx default")],
         "docs/reproduction.md": [f"{_json('upper_bound.json')['best']['avg_delta_s']:.3f}",
                                  f"trial {_json('search/best.json')['trial']}", *reproduce_rows(), *headline_figures(),
                                  *fixed_mix_figures(), *fixed_mix_run(), *ensemble_figures()[:3]],
@@ -149,11 +148,16 @@ def walls_rows() -> list[str]:
         for label in ("SelfEx default", "SelfEx best"):
             m = means[label]
             cells = [interval(m[name], 1) for name in ("visits", "escapes")]
-            cells.insert(2, interval({k: 100 * v for k, v in m["escape_rate"].items()}, 0))
+            cells.insert(2, percent_interval(m["escape_rate"]))
             cells += [interval(m[name], 1) for name in ("stuck_intervals", "at_wall_intervals")]
-            cells.append(interval({k: 100 * v for k, v in m["stuck_share"].items()}, 0))
+            cells.append(percent_interval(m["stuck_share"]))
             rows.append(f"| {arena} | {label} | " + " | ".join(cells) + " |")
     return rows
+
+
+def percent_interval(ratio: dict | None) -> str:
+    """A pooled ratio as the walls table writes it, in %; ``—`` for a row without any visit."""
+    return "—" if ratio is None else interval({k: 100 * v for k, v in ratio.items()}, 0)
 
 
 def stuck_share(folder: str, label: str) -> str:
