@@ -193,8 +193,12 @@ def intervals_of(measures: dict[str, list[float]]) -> dict[str, dict[str, float]
 
 
 def write_report(out: Path, study: optuna.Study, settings: Settings, report: ReportSettings, executor: Executor,
-                 runs_dir: Path, cache_dir: Path | None, progress: bool = True) -> str:
+                 runs_dir: Path, cache_dir: Path | None, training_patterns: dict[str, dict[str, list[float]]],
+                 progress: bool = True) -> str:
     """Runs the validation and test phases, writes the four files; returns a short summary.
+
+    ``training_patterns`` are :func:`pattern_measures` on the training seeds and length (the
+    runs the energy limit came from), drawn beside the convergence.
 
     The finalists are the best feasible trials on the training seeds, then (when fewer are
     feasible) the least infeasible ones (:func:`rank`), each with training runs of its own
@@ -255,8 +259,6 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, report: Rep
     stored = {**settings.stored(), "report": asdict(report)}
     write_result(out / "best.json", best, stored)
     write_with_sidecar(out / "convergence.csv", format_convergence(rows), stored)
-    training_patterns = pattern_measures(settings, settings.seeds, settings.intervals, executor, runs_dir, cache_dir,
-                                         progress)  # the runs the energy limit came from: on disk already
     plot_convergence(out / "convergence.png", rows, objective, training_patterns, measure)
     text = format_report(best)
     write_text(out / "search.md", text)  # numbers: best.json beside it

@@ -423,6 +423,7 @@ def run(out: Path, physics: CreatureConfig, lane: Lane, storage: optuna.storages
     added = optimise(study, settings, executor, runs_dir, lane.trials, lane.cache_dir, progress)
     print(f"{added} trials completed now")
     if lane.objective == "constrained":
-        return constrained.write_report(out, study, settings, lane.report, executor, runs_dir, lane.cache_dir, progress)
+        return constrained.write_report(out, study, settings, lane.report, executor, runs_dir, lane.cache_dir,
+                                        patterns, progress)
     return search_report.write_report(out, study, settings, executor, runs_dir, lane.cache_dir, lane.upper_bound,
                                       progress)
