@@ -19,6 +19,20 @@ MAX_T_EVAL = 3600.0
 without end."""
 REWARDS = ("paper", "planar")
 """The env's reward choices: see :attr:`CreatureConfig.reward`."""
+JOINTS = ("ball", "universal", "twist")
+"""The joint models between neighbours: see :attr:`CreatureConfig.joint`."""
+UNIVERSAL_AXES = ("Z", "Y")
+"""The second hinge of a universal joint, a paper axis: see :attr:`CreatureConfig.universal_axis`."""
+CONDIMS = (1, 3, 4, 6)
+"""MuJoCo's contact dimensionalities: frictionless, sliding, + torsional, + rolling."""
+CONES = ("pyramidal", "elliptic")
+"""MuJoCo's friction cones."""
+INTEGRATORS = ("implicitfast", "Euler", "implicit", "RK4")
+"""MuJoCo's integrators, by their MJCF names."""
+MUJOCO_SOLREF = (0.02, 1.0)
+"""MuJoCo's default ``solref``: a contact's time constant (s) and damping ratio."""
+MUJOCO_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
+"""MuJoCo's default ``solimp``: ``(dmin, dmax, width, midpoint, power)``."""
 
 
 class ConfigError(ValueError):
@@ -28,6 +42,24 @@ class ConfigError(ValueError):
 def _check(condition: bool, name: str, value: object, requirement: str) -> None:
     if not condition:
         raise ConfigError(f"{name}={value!r} is invalid: {requirement}")
+
+
+_VECTOR_LENGTHS = {"floor_solref": 2, "cube_solref": 2, "floor_solimp": 5, "cube_solimp": 5}
+
+
+def _check_vector(config: object, name: str) -> None:
+    """Checks a vector field (a sequence of finite numbers of its length) and stores it as a
+    tuple of floats, so a list from JSON or ``"0.02,1"`` from the command line compares equal."""
+    value, length = getattr(config, name), _VECTOR_LENGTHS[name]
+    if isinstance(value, str):
+        try:
+            value = [float(part) for part in value.split(",")]
+        except ValueError:
+            _check(False, name, getattr(config, name), f"must be {length} comma-separated numbers")
+    ok = isinstance(value, (tuple, list)) and len(value) == length and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+    _check(ok, name, getattr(config, name), f"must be {length} finite numbers")
+    object.__setattr__(config, name, tuple(float(v) for v in value))
 
 
 def check_fields(config: object, rules: dict[str, tuple[str, object, object]]) -> None:
@@ -80,11 +112,56 @@ class CreatureConfig:
     0 = none, isotropic MuJoCo friction only."""
     joint_damping: float = 2.5
     """Damping of the relative rotation of two neighbours (N·m·s/rad, about; see
-    ``creature_model._add_dampers``); 0 = none. (calibrated)"""
+    ``envs/links.py``); 0 = none. (calibrated)"""
     viscosity: float = 2.4
     """Viscosity of the medium (MuJoCo ``option.viscosity``): a drag on every moving cube. (calibrated)"""
     timestep: float = 0.005
-    """MuJoCo time step (s)."""
+    """MuJoCo time step (s); the links' ``solref`` time constant is twice it."""
+    joint: str = "ball"
+    """How neighbours are joined at the middle of their gap (``envs/links.py``): ``"ball"``
+    (rotation free about every axis; the faces' collisions limit the bend), ``"twist"``
+    (a hinge about the chain axis X only: the literal reading of "complete freedom to
+    rotate along the X axis") or ``"universal"`` (a Hooke joint: the twist about the
+    previous cube's X, then a hinge about the next cube's :attr:`universal_axis`)."""
+    universal_axis: str = "Z"
+    """The universal joint's second hinge, a paper axis of the next cube: ``"Z"``
+    (horizontal across the chain: the chain bends up and down, as Type1's arch needs,
+    and the bend on the ground is locked) or ``"Y"`` (vertical: it bends on the ground
+    and cannot arch). Used only with ``joint="universal"``."""
+    bend_limit: float | None = None
+    """Largest angle between two neighbours' chain axes, in degrees (a tendon limit,
+    whatever the joint); ``None`` (default): only the faces' collisions limit it (near
+    23° for the paper's gap)."""
+    joint_stiffness: float = 0.0
+    """Spring of the relative rotation of two neighbours back to the straight chain
+    (N·m/rad, about; the damper tendons' stiffness, ``envs/links.py``); 0 = none."""
+    floor_solref: tuple[float, float] = MUJOCO_SOLREF
+    """MuJoCo ``solref`` of a cube's contacts with the floor and walls: time constant (s,
+    at least twice the time step) and damping ratio. MuJoCo's default."""
+    floor_solimp: tuple[float, float, float, float, float] = MUJOCO_SOLIMP
+    """MuJoCo ``solimp`` of a cube's contacts with the floor and walls: ``(dmin, dmax,
+    width, midpoint, power)``; ``dmax`` near 1 is a harder contact. MuJoCo's default."""
+    cube_solref: tuple[float, float] = MUJOCO_SOLREF
+    """MuJoCo ``solref`` of two cubes' contacts (as :attr:`floor_solref`)."""
+    cube_solimp: tuple[float, float, float, float, float] = MUJOCO_SOLIMP
+    """MuJoCo ``solimp`` of two cubes' contacts (as :attr:`floor_solimp`)."""
+    condim: int = 3
+    """Contact dimensionality, every contact: 1 (frictionless), 3 (sliding friction), 4 (+
+    torsional), 6 (+ rolling)."""
+    torsional_friction: float = 0.005
+    """Torsional friction coefficient (used with ``condim`` 4 and 6). MuJoCo's default."""
+    rolling_friction: float = 0.0001
+    """Rolling friction coefficient (used with ``condim`` 6). MuJoCo's default."""
+    cone: str = "pyramidal"
+    """MuJoCo's friction cone: ``"pyramidal"`` or ``"elliptic"``."""
+    impratio: float = 1.0
+    """MuJoCo ``option.impratio``: frictional over normal impedance (above 1: friction
+    harder than the normal force; used by elliptic cones)."""
+    noslip_iterations: int = 0
+    """MuJoCo ``option.noslip_iterations``: a post-solve towards hard Coulomb friction
+    (no creep below the friction limit); 0 = off."""
+    integrator: str = "implicitfast"
+    """MuJoCo's integrator: ``"implicitfast"``, ``"Euler"``, ``"implicit"`` or ``"RK4"``."""
     t_eval: float = 2.0
     """Clock period ``T_eval``: one interval = phase P then phase N, each ``t_eval/2``."""
     arena_size: float | None = None
@@ -118,6 +195,8 @@ class CreatureConfig:
     0 (default): the paper's plain start."""
 
     def __post_init__(self) -> None:
+        for name in ("floor_solref", "floor_solimp", "cube_solref", "cube_solimp"):
+            _check_vector(self, name)
         check_fields(self, {
             "n_units": ("int", 2, 100),
             "cube_edge": ("float", 1e-3, None),
@@ -136,7 +215,30 @@ class CreatureConfig:
             "perturbation_probability": ("float", 0.0, 1.0),
             "perturbation_strength": ("float", 0.0, None),
             "reset_noise_scale": ("float", 0.0, 1.0),
+            "joint_stiffness": ("float", 0.0, None),
+            "condim": ("int", 1, 6),
+            "torsional_friction": ("float", 0.0, None),
+            "rolling_friction": ("float", 0.0, None),
+            "impratio": ("float", 1e-3, 1e3),
+            "noslip_iterations": ("int", 0, 1000),
         })
+        for name, choices in (("joint", JOINTS), ("universal_axis", UNIVERSAL_AXES), ("condim", CONDIMS),
+                              ("cone", CONES), ("integrator", INTEGRATORS)):
+            value = getattr(self, name)
+            _check(value in choices, name, value, f"must be one of {list(choices)}")
+        if self.bend_limit is not None:
+            check_fields(self, {"bend_limit": ("float", 1.0, 179.0)})
+        for name in ("floor_solref", "cube_solref"):
+            time_constant, damping_ratio = getattr(self, name)
+            _check(time_constant >= 2 * self.timestep, name, getattr(self, name),
+                   f"its time constant must be >= 2 time steps ({2 * self.timestep} s): MuJoCo would "
+                   "silently stiffen a shorter one")
+            _check(0 < damping_ratio <= 10, name, getattr(self, name), "its damping ratio must be in (0, 10]")
+        for name in ("floor_solimp", "cube_solimp"):
+            dmin, dmax, width, midpoint, power = getattr(self, name)
+            _check(0 < dmin <= dmax < 1, name, getattr(self, name), "needs 0 < dmin <= dmax < 1")
+            _check(width > 0 and 0 < midpoint < 1 and power >= 1, name, getattr(self, name),
+                   "needs width > 0, midpoint in (0, 1) and power >= 1")
         check_fields(self, {"observe_neighbours": ("int", 0, self.n_units - 1)})  # n_units checked first
         _check(self.reward in REWARDS, "reward", self.reward, f"must be one of {list(REWARDS)}")
         steps = self.t_eval / 2 / self.timestep

@@ -3,17 +3,17 @@
 Names (one scheme for MuJoCo and PettingZoo, nothing unnamed):
 
 * body, geom, site and free joint ``unit_i``;
-* equality ``unit_i`` (i >= 1): the ``connect`` constraint joining ``unit_i`` to
-  ``unit_{i-1}`` at the middle of the gap between them;
-* tendons ``unit_i_a`` ... ``unit_i_d`` (i >= 1, only when ``joint_damping > 0``): the
-  dampers between ``unit_{i-1}`` and ``unit_i`` (see :func:`_add_dampers`);
+* equalities and tendons ``unit_i...`` (i >= 1): the joint joining ``unit_i`` to
+  ``unit_{i-1}`` at the middle of the gap between them, its bend limit and spring-dampers
+  (``envs/links.py`` names each);
 * actuators ``unit_i_x``, ``unit_i_y``, ``unit_i_z``: forces along the paper's X, Y, Z
   axes of the cube's own frame, ``force_scale`` newtons per unit of control;
 * geoms ``floor``, ``wall_east``, ``wall_west``, ``wall_north``, ``wall_south``.
 
 Maximal coordinates: every cube is a free body of the world, and each pair of
-neighbours is held by one ``connect`` equality (a ball joint: the two anchor points at
-mid-gap are kept together, rotation is free). The mass matrix is then block-diagonal
+neighbours is held by equality constraints (by default one ``connect``, a ball joint: the
+two anchor points at mid-gap are kept together, rotation is free; ``joint`` picks another
+model, ``envs/links.py``). The mass matrix is then block-diagonal
 (6x6 per cube) and a step costs the same per cube at any length, where a nested chain of
 ball joints gives a dense matrix factorised in cubic time (``docs/physics.md``).
 Neighbours collide, so bending is limited by the cubes' faces meeting, as in the paper.
@@ -21,7 +21,9 @@ Neighbours collide, so bending is limited by the cubes' faces meeting, as in the
 Friction: MuJoCo uses the larger of two geoms' friction unless one geom has a higher
 ``priority``; the floor and the walls have priority 1, so a cube on the floor slides
 with ``floor_friction`` (lower or higher than ``friction``), and two cubes with
-``friction``.
+``friction``. The priority makes the floor's ``solref``/``solimp`` the contact's too, so
+``floor_solref``/``floor_solimp`` shape a cube's contacts with the floor and walls, and
+``cube_solref``/``cube_solimp`` those of two cubes.
 """
 
 from __future__ import annotations
@@ -31,17 +33,16 @@ import numpy as np
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import PAPER_TO_MUJOCO
+from selfex_marl.envs.links import add_link
 
 AXES = ("x", "y", "z")
 """The paper's axis labels, in the order of an action vector."""
 WALLS = ("wall_east", "wall_west", "wall_north", "wall_south")
-DAMPERS = ("a", "b", "c", "d")
-"""Suffixes of the four damper tendons of each pair of neighbours."""
-
-LINK_SOLREF = (0.01, 1.0)
-"""``solref`` of the connect constraints: time constant 2 time steps, critically damped."""
-LINK_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
-"""``solimp`` of the connect constraints: stiff from the first millimetre (``docs/physics.md``)."""
+INTEGRATORS = {
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST, "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT, "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+}
+CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
 
 
 def unit_name(index: int) -> str:
@@ -55,7 +56,10 @@ def build_spec(physics: CreatureConfig) -> mujoco.MjSpec:
     spec.modelname = f"selfex_creature_{physics.n_units}"
     spec.option.timestep = physics.timestep
     spec.option.viscosity = physics.viscosity
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.integrator = INTEGRATORS[physics.integrator]
+    spec.option.cone = CONES[physics.cone]
+    spec.option.impratio = physics.impratio
+    spec.option.noslip_iterations = physics.noslip_iterations
     _add_arena(spec, physics)
     _add_chain(spec, physics)
     return spec
@@ -66,18 +70,19 @@ def build_model(physics: CreatureConfig) -> mujoco.MjModel:
     return build_spec(physics).compile()
 
 
-def _friction(value: float) -> list[float]:
-    return [value, 0.005, 0.0001]
+def _friction(physics: CreatureConfig, sliding: float) -> list[float]:
+    return [sliding, physics.torsional_friction, physics.rolling_friction]
 
 
 def _add_arena(spec: mujoco.MjSpec, physics: CreatureConfig) -> None:
     world = spec.worldbody
     half = physics.arena_half
-    friction = _friction(physics.floor_friction)
+    contact = {"friction": _friction(physics, physics.floor_friction), "priority": 1, "condim": physics.condim,
+               "solref": list(physics.floor_solref), "solimp": list(physics.floor_solimp)}
     world.add_light(name="sun", pos=[0, 0, 30], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     world.add_geom(
         name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half + 1, half + 1, 0.1],
-        friction=friction, priority=1, rgba=[0.85, 0.85, 0.8, 1],
+        rgba=[0.85, 0.85, 0.8, 1], **contact,
     )
     thickness = 0.5 * physics.cube_edge
     height = physics.wall_height / 2
@@ -90,7 +95,7 @@ def _add_arena(spec: mujoco.MjSpec, physics: CreatureConfig) -> None:
     ):
         world.add_geom(
             name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size,
-            friction=friction, priority=1, rgba=[0.8, 0.2, 0.2, 1],
+            rgba=[0.8, 0.2, 0.2, 1], **contact,
         )
 
 
@@ -103,7 +108,8 @@ def _add_chain(spec: mujoco.MjSpec, physics: CreatureConfig) -> None:
         body.add_freejoint(name=name)
         body.add_geom(
             name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[edge / 2] * 3,
-            mass=physics.cube_mass, friction=_friction(physics.friction),
+            mass=physics.cube_mass, friction=_friction(physics, physics.friction), condim=physics.condim,
+            solref=list(physics.cube_solref), solimp=list(physics.cube_solimp),
             rgba=[0.2, 0.45, 0.8, 1] if i % 2 else [0.3, 0.6, 0.9, 1],
         )
         body.add_site(name=name, size=[edge / 10] * 3)
@@ -115,35 +121,4 @@ def _add_chain(spec: mujoco.MjSpec, physics: CreatureConfig) -> None:
                 gear=gear.tolist(), ctrllimited=True, ctrlrange=[-1.0, 1.0],
             )
         if i:
-            spec.add_equality(
-                name=name, type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                name1=unit_name(i - 1), name2=name, data=[pitch / 2, 0, 0] + [0.0] * 9,
-                solref=list(LINK_SOLREF), solimp=list(LINK_SOLIMP),
-            )
-            if physics.joint_damping > 0:
-                _add_dampers(spec, physics, i)
-
-
-def _add_dampers(spec: mujoco.MjSpec, physics: CreatureConfig, i: int) -> None:
-    """Joins ``unit_{i-1}`` and ``unit_i`` by four damped spatial tendons across the gap.
-
-    The tendons run from points of one facing face to points of the other, offset
-    ``r = a/4`` from the chain axis and crossed by a quarter turn (the point at angle θ
-    on one face to the point at θ + 90° on the other), so that a bend about either
-    transverse axis and a twist about the chain axis all change some tendon's length to
-    first order. Each damps the rate of change of its length with ``joint_damping / r²``,
-    which for a small relative rotation rate ω gives a damping torque of the order of
-    ``joint_damping · ω``, as the ball joint's damping did. No stiffness: at rest they
-    exert nothing.
-    """
-    half, r = physics.cube_edge / 2, physics.cube_edge / 4
-    previous, current = unit_name(i - 1), unit_name(i)
-    angles = np.arange(4) * np.pi / 2
-    for k, (suffix, angle) in enumerate(zip(DAMPERS, angles)):
-        a = [half, r * np.cos(angle), r * np.sin(angle)]
-        b = [-half, r * np.cos(angle + np.pi / 2), r * np.sin(angle + np.pi / 2)]
-        site_a = spec.body(previous).add_site(name=f"{current}_{suffix}_from", pos=a, group=5)
-        site_b = spec.body(current).add_site(name=f"{current}_{suffix}_to", pos=b, group=5)
-        tendon = spec.add_tendon(name=f"{current}_{suffix}", damping=physics.joint_damping / r**2)
-        tendon.wrap_site(site_a.name)
-        tendon.wrap_site(site_b.name)
+            add_link(spec, physics, i)
