@@ -20,9 +20,15 @@ from selfex_marl.cli.arguments import (
 )
 from selfex_marl.cli.storage import open_storage, sqlite_path, study_lock
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import calibration
+from selfex_marl.experiments import calibration, physics_family
 from selfex_marl.experiments.calibration import DEFAULT_CONDITIONS, DEFAULT_STORAGE, DEFAULT_STUDY_NAME
-from selfex_marl.experiments.calibration_report import NoFiniteTrial, format_evaluation, format_report, tau_text
+from selfex_marl.experiments.calibration_report import (
+    NoFiniteTrial,
+    format_evaluation,
+    format_family_report,
+    format_report,
+    tau_text,
+)
 from selfex_marl.runtime.io import ensure_writable, write_result
 
 
@@ -30,10 +36,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``calibrate`` command."""
     parser = add_command(
         subparsers, "calibrate",
-        description="Searches the physics constants with optuna so that the five patterns move the creature by "
-                    "Table 2's avgΔS; resumable: rerun with the same --storage and --study-name to go on "
-                    "(docs/calibration.md).",
-        examples=["selfex calibrate --trials 50", "selfex calibrate --trials 0   # report the stored study"],
+        description="Searches the physics with optuna so that the five patterns move the creature by "
+                    "Table 2's avgΔS: the five calibrated constants (--space constants) or the whole physics "
+                    "family, joint model and contacts included, with multi-fidelity pruning (--space family); "
+                    "resumable: rerun with the same --storage and --study-name to go on (docs/calibration.md).",
+        examples=["selfex calibrate --trials 50",
+                  "selfex calibrate --space family --trials 1000 --workers 2 --storage sqlite:///family.db",
+                  "selfex calibrate --trials 0   # report the stored study",
+                  "selfex calibrate --evaluate --intervals 50 --conditions 20 --seed 1 --drawn-starts --workers 2"],
     )
     mode = parser.add_mutually_exclusive_group(required=True)
     mode.add_argument("--trials", type=non_negative_int,
@@ -44,10 +54,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="with --evaluate: also each searched constant times 1 ± STEP (e.g. 0.05)")
     parser.add_argument("--vary", nargs="+", metavar="FIELD",
                         help="with --sensitivity: only these searched constants (default: all)")
+    parser.add_argument("--space", choices=("constants", "family"), default="constants",
+                        help="what --trials searches: the five calibrated constants (default) or the whole "
+                             "physics family (joint model, contacts, solver options and the constants)")
+    parser.add_argument("--rungs", type=_rungs, default=physics_family.DEFAULT_RUNGS,
+                        metavar="SxI,...",
+                        help="with --space family: the fidelities, starts x intervals, lowest first "
+                             "(default %(default)s); a trial goes on to the next only if among the best quarter")
+    parser.add_argument("--drawn-starts", action="store_true",
+                        help="with --evaluate: every start drawn from --seed, none the plain one (starts a "
+                             "search from the plain start and seed 0 never saw)")
     parser.add_argument("--storage", default=DEFAULT_STORAGE,
                         help="optuna storage URL; rerun with the same one to resume")
-    parser.add_argument("--study-name", default=DEFAULT_STUDY_NAME,
-                        help="study name inside the storage")
+    parser.add_argument("--study-name",
+                        help=f"study name inside the storage (default {DEFAULT_STUDY_NAME!r}, with --space family "
+                             f"{physics_family.DEFAULT_STUDY_NAME!r})")
     parser.add_argument("--intervals", type=positive_int, default=25, help="intervals per pattern and start")
     parser.add_argument("--conditions", type=positive_int, default=DEFAULT_CONDITIONS,
                         help="starts each trial is scored over, the plain one first")
@@ -56,6 +77,31 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--json", metavar="PATH", type=path_argument, help="write the report here")
     add_executor_arguments(parser)
     parser.set_defaults(handler=main)
+
+
+def _rungs(text: str) -> tuple[physics_family.Rung, ...]:
+    try:
+        return physics_family.parse_rungs(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _print_family_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
+    reached = physics_family.trial_summary(trial)
+    if "physics_error" in trial.user_attrs:
+        outcome = f"physics error ({trial.user_attrs['physics_error']})"
+    elif reached is None:
+        outcome = trial.state.name.lower()
+    else:
+        rung, summary = reached
+        means = " ".join(f"{row['mean']:.3f}" for row in summary["patterns"].values())
+        state = "pruned after" if trial.state == optuna.trial.TrialState.PRUNED else "scored on"
+        outcome = (f"{state} rung {rung}: largest error {summary['max_relative_error']:.0%}, "
+                   f"τ {tau_text(summary['kendall_tau'])}, avgΔS {means}")
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    best = f"; best {min(t.value for t in complete):.3f}" if complete else ""
+    print(f"trial {trial.number} ({trial.params.get('joint_model')}, {trial.user_attrs.get('seconds', 0):.0f} s): "
+          f"{outcome}{best}", flush=True)
 
 
 def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
@@ -78,9 +124,14 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex calibrate`` (:func:`~selfex_marl.experiments.calibration.calibrate` or
     :func:`~selfex_marl.experiments.calibration.evaluate`); every check (storage, paths,
     options) comes before the first trial."""
-    if not args.evaluate and (args.sensitivity is not None or args.vary):
-        raise ValueError("--sensitivity and --vary need --evaluate")
-    settings = calibration.Settings(intervals=args.intervals, conditions=args.conditions, seed=args.seed)
+    if not args.evaluate and (args.sensitivity is not None or args.vary or args.drawn_starts):
+        raise ValueError("--sensitivity, --vary and --drawn-starts need --evaluate")
+    if args.evaluate and args.space == "family":
+        raise ValueError("--evaluate scores the physics as given (--physics); --space family is for --trials")
+    if args.study_name is None:
+        args.study_name = physics_family.DEFAULT_STUDY_NAME if args.space == "family" else DEFAULT_STUDY_NAME
+    settings = calibration.Settings(intervals=args.intervals, conditions=args.conditions, seed=args.seed,
+                                    plain=not args.drawn_starts)
     database = None if args.evaluate else sqlite_path(args.storage)
     check_distinct_outputs({"--storage": database, "--json": args.json})
     if args.json is not None:
@@ -94,6 +145,20 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
         optuna.logging.set_verbosity(optuna.logging.WARNING)
         # a report (--trials 0) only reads; adding trials holds the study, so a second run is refused
         with study_lock(args.storage, args.study_name) if args.trials else nullcontext(), _executor(args) as running:
+            if args.space == "family":
+                family = physics_family.FamilySettings(rungs=args.rungs, seed=args.seed)
+                study = physics_family.run_family_study(
+                    args.trials, storage, physics, family, running, study_name=args.study_name,
+                    callbacks=[_print_family_trial], holds_lock=bool(args.trials),
+                    allow_version_mix=args.allow_version_mix)
+                report = physics_family.family_report(study)
+                report["storage"] = args.storage
+                print()
+                print(format_family_report(report))
+                if args.json is not None:
+                    write_result(args.json, report, physics)
+                    print(f"wrote {args.json}")
+                return 0
             try:
                 report = calibration.calibrate(
                     args.trials, storage, physics, settings, running, study_name=args.study_name,

@@ -39,6 +39,7 @@ than stopping the search.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
@@ -52,6 +53,7 @@ from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.starts import PLAIN_START, StartCondition, draw_start
 from selfex_marl.experiments.calibration_report import best_report
 from selfex_marl.experiments.paper import TABLE_2
+from selfex_marl.experiments.statistics import mean_interval
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.provenance import check_study_versions
 from selfex_marl.runtime.pattern_play import PatternBlowUp, play_pattern
@@ -147,6 +149,8 @@ class Settings:
     """Starts each set of constants is scored over, the plain one first."""
     seed: int = 0
     """Seeds the sampler, the jittered starts and the environment."""
+    plain: bool = True
+    """Whether the first start is the plain one (else every start is drawn)."""
 
     def __post_init__(self) -> None:
         for name, low in (("intervals", 1), ("conditions", 1), ("seed", 0)):
@@ -156,18 +160,22 @@ class Settings:
 
     def starts(self, n_units: int) -> tuple[StartCondition, ...]:
         """The starts a score is the mean over (:func:`start_conditions`)."""
-        return start_conditions(self.conditions, self.seed, n_units)
+        return start_conditions(self.conditions, self.seed, n_units, self.plain)
 
     def stored(self, physics: CreatureConfig) -> dict[str, Any]:
         """What, besides the searched constants, determines a score: a study records it, and a
-        resumed one must match it (``"config"``: the fixed physics fields)."""
+        resumed one must match it (``"config"``: the fixed physics fields, as JSON gives them back)."""
         searched = {r.name for r in SEARCH_SPACE}
         fixed = {k: v for k, v in asdict(physics).items() if k not in searched and k not in _NOT_MEASURED}
-        return {"intervals": self.intervals, "seed": self.seed, "conditions": self.conditions, "config": fixed}
+        stored = {"intervals": self.intervals, "seed": self.seed, "conditions": self.conditions,
+                  "config": json.loads(json.dumps(fixed))}
+        return stored if self.plain else {**stored, "plain": False}
 
 
-def start_conditions(count: int, seed: int, n_units: int) -> tuple[StartCondition, ...]:
-    """Returns ``count`` starts: the plain one, then ``count - 1`` drawn from ``seed``.
+def start_conditions(count: int, seed: int, n_units: int, plain: bool = True) -> tuple[StartCondition, ...]:
+    """Returns ``count`` starts: the plain one, then ``count - 1`` drawn from ``seed``;
+    without ``plain``, ``count`` drawn ones (starts a search that began from the plain one
+    never saw, for a seed it did not use).
 
     Raises:
         ValueError: ``count`` < 1.
@@ -175,7 +183,8 @@ def start_conditions(count: int, seed: int, n_units: int) -> tuple[StartConditio
     if count < 1:
         raise ValueError(f"count must be >= 1, got {count}")
     rng = np.random.default_rng([seed, 12])
-    return (PLAIN_START, *(draw_start(rng, n_units) for _ in range(count - 1)))
+    drawn = tuple(draw_start(rng, n_units) for _ in range(count - 1 if plain else count))
+    return (PLAIN_START, *drawn) if plain else drawn
 
 
 class CalibrationPhysicsError(RuntimeError):
@@ -230,8 +239,10 @@ def relative_errors(measured: Mapping[str, float], targets: Mapping[str, float])
 
 def measure_patterns(
     physics: CreatureConfig, intervals: int, condition: StartCondition = PLAIN_START, seed: int = 0,
+    names: Sequence[str] = PATTERN_NAMES,
 ) -> dict[str, float]:
-    """Plays every pre-coded pattern for ``intervals`` intervals from ``condition``; returns its avgΔS.
+    """Plays each pattern of ``names`` (default: all five) for ``intervals`` intervals from
+    ``condition``; returns its avgΔS.
 
     avgΔS is the paper's: each unit's distance between its centre at the start and at the
     end of an interval, averaged over units and intervals (cube edges). From the plain
@@ -244,7 +255,7 @@ def measure_patterns(
     env = CreatureEnv(physics)
     measured = {}
     try:
-        for name in PATTERN_NAMES:
+        for name in names:
             moved = sum(float(interval.delta_s.mean())
                         for interval in play_pattern(env, name, seed=seed, options={"start": condition}))
             measured[name] = moved / intervals / physics.cube_edge
@@ -312,9 +323,11 @@ def summarise(per_condition: Sequence[Mapping[str, float]], targets: Mapping[str
     """Per-pattern mean, range, relative and log error over the starts, and the ranking.
 
     Returns:
-        ``{"error", "kendall_tau", "patterns": {name: {"mean", "min", "max", "target",
-        "relative_error", "log_error"}}, "per_condition"}``; ``log_error`` is
-        ``|ln(mean / target)|``; ``kendall_tau`` is None when every pattern moved the same.
+        ``{"error", "max_relative_error", "kendall_tau", "patterns": {name: {"mean", "min",
+        "max", "interval", "target", "relative_error", "log_error"}}, "per_condition"}``;
+        ``interval`` is the mean's 95 % bootstrap interval over the starts (none from one
+        start); ``log_error`` is ``|ln(mean / target)|``; ``max_relative_error`` the largest
+        ``|relative_error|``; ``kendall_tau`` is None when every pattern moved the same.
     """
     means = {name: float(np.mean([m[name] for m in per_condition])) for name in targets}
     relative = relative_errors(means, targets)
@@ -323,6 +336,7 @@ def summarise(per_condition: Sequence[Mapping[str, float]], targets: Mapping[str
         values = [m[name] for m in per_condition]
         patterns[name] = {
             "mean": means[name], "min": float(min(values)), "max": float(max(values)), "target": target,
+            **({"interval": mean_interval(values).as_dict()} if len(values) > 1 else {}),
             "relative_error": relative[name],
             "log_error": abs(math.log(max(means[name], ERROR_FLOOR) / target)),
         }
@@ -333,6 +347,7 @@ def summarise(per_condition: Sequence[Mapping[str, float]], targets: Mapping[str
         tau = None
     return {
         "error": robust_error(per_condition, targets),
+        "max_relative_error": max(abs(r) for r in relative.values()),
         "kendall_tau": tau,
         "patterns": patterns,
         "per_condition": [dict(m) for m in per_condition],

@@ -6,6 +6,7 @@ The study itself (the search space, the objective, the starts) is
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from dataclasses import asdict
 from typing import Any
@@ -44,9 +45,13 @@ def best_report(study: optuna.Study) -> dict[str, Any]:
     }
 
 
-def physics_flags(params: Mapping[str, float]) -> str:
-    """Returns the ``--physics FIELD=VALUE`` flags that set ``params``."""
-    return " ".join(f"--physics {name}={value!r}" for name, value in params.items())
+def physics_flags(params: Mapping[str, Any]) -> str:
+    """Returns the ``--physics FIELD=VALUE`` flags that set ``params`` (a vector as ``a,b,...``)."""
+    def text(value: Any) -> str:
+        if isinstance(value, (list, tuple)):
+            return ",".join(repr(float(v)) for v in value)
+        return "none" if value is None else str(value) if isinstance(value, str) else repr(value)
+    return " ".join(f"--physics {name}={text(value)}" for name, value in params.items())
 
 
 def reproduce_command(report: Mapping[str, Any]) -> str:
@@ -57,8 +62,9 @@ def reproduce_command(report: Mapping[str, Any]) -> str:
     depends on.
     """
     settings = report.get("settings") or {}
-    defaults = asdict(CreatureConfig())
-    fixed = {k: v for k, v in settings.get("config", {}).items() if defaults.get(k) != v}
+    defaults = json.loads(json.dumps(asdict(CreatureConfig())))  # vectors as the study stored them
+    config = json.loads(json.dumps(settings.get("config", {})))
+    fixed = {k: v for k, v in config.items() if defaults.get(k) != v}
     flags = physics_flags({**fixed, **report["params"]})
     tail = " ".join(f"--{name} {settings[name]}" for name in ("intervals", "conditions", "seed") if name in settings)
     return " ".join(part for part in ("selfex", flags, "calibrate --evaluate", tail) if part)
@@ -71,18 +77,24 @@ def tau_text(value: float | None) -> str:
 
 def format_summary(report: Mapping[str, Any]) -> list[str]:
     """The per-pattern table and the ranking of a :func:`~selfex_marl.experiments.calibration.summarise`-like report."""
+    starts = len(report.get("per_condition", ()))
     lines = [
-        "| MP | avgΔS (mean) | min-max over starts | paper | rel. error | log error |",
+        f"| MP | avgΔS (mean [95 % interval] over {starts} starts) | min-max over starts | paper | rel. error "
+        "| log error |",
         "|---|---:|---:|---:|---:|---:|",
     ]
     for name, row in report["patterns"].items():
+        interval = row.get("interval")
+        mean = f"{row['mean']:.3f}" + (f" [{interval['low']:.3f}, {interval['high']:.3f}]" if interval else "")
         lines.append(
-            f"| {name} | {row['mean']:.3f} | {row['min']:.3f}-{row['max']:.3f} | {row['target']:.2f} "
+            f"| {name} | {mean} | {row['min']:.3f}-{row['max']:.3f} | {row['target']:.2f} "
             f"| {row['relative_error']:+.1%} | {row['log_error']:.2f} |"
         )
     order = sorted(report["patterns"], key=lambda n: -report["patterns"][n]["mean"])
     lines += ["", f"ranking: {' > '.join(order)}; Kendall τ against Table 2 {tau_text(report['kendall_tau'])}",
               f"error (mean squared log ratio over patterns and starts): {report['error']:.4f}"]
+    if "max_relative_error" in report:
+        lines.append(f"largest relative error of a pattern's mean: {report['max_relative_error']:.1%}")
     return lines
 
 
@@ -112,4 +124,34 @@ def format_evaluation(report: Mapping[str, Any]) -> str:
             for sign, summary in sides.items():
                 cells = " | ".join(f"{summary['patterns'][n]['mean']:.3f}" for n in names)
                 lines.append(f"| {field_name} {sign}{step:.0%} | {cells} | {tau_text(summary['kendall_tau'])} |")
+    return "\n".join(lines)
+
+
+def family_command(best: Mapping[str, Any], conditions: int = 20, seed: int = 1) -> str:
+    """The ``selfex calibrate --evaluate`` line that scores a family candidate on Table 2's 50
+    intervals from ``conditions`` drawn starts the search never saw (seed ``seed``)."""
+    defaults = json.loads(json.dumps(asdict(CreatureConfig())))
+    changed = {k: v for k, v in best["physics"].items() if defaults.get(k) != v}
+    return (f"selfex {physics_flags(changed)} calibrate --evaluate --intervals 50 --conditions {conditions} "
+            f"--seed {seed} --drawn-starts").replace("  ", " ")
+
+
+def format_family_report(report: Mapping[str, Any]) -> str:
+    """Formats :func:`~selfex_marl.experiments.physics_family.family_report` for the terminal."""
+    settings = report.get("settings") or {}
+    lines = [
+        f"study {report['study_name']!r}: {report['trials']} trials, rungs {', '.join(settings.get('rungs', []))} "
+        f"(starts x intervals): {report['complete']} scored on the last rung, {report['pruned']} pruned, "
+        f"{report['physics_errors']} physics errors; {report['seconds'] / 3600:.2f} h of trial wall time",
+    ]
+    best = report["best"]
+    if best is None:
+        return "\n".join(lines + ["no trial reached the last rung yet"])
+    lines += ["", "best per joint model (last rung):", "",
+              "| joint | trial | score | largest rel. error | τ | goal met |", "|---|---:|---:|---:|---:|---|"]
+    for model, entry in report["best_per_joint"].items():
+        lines.append(f"| {model} | {entry['trial']} | {entry['score']:.3f} | {entry['max_relative_error']:.1%} "
+                     f"| {tau_text(entry['kendall_tau'])} | {'yes' if entry['meets_goal'] else 'no'} |")
+    lines += ["", f"best: trial {best['trial']} ({best['params']['joint_model']}), score {best['score']:.3f}", "",
+              *format_summary(best), "", "score it on 20 starts the search never saw:", f"  {family_command(best)}"]
     return "\n".join(lines)

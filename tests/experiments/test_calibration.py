@@ -209,9 +209,9 @@ def test_cli_end_to_end(tmp_path):
     assert again.returncode == 0, again.stderr
     for name in PATTERN_NAMES:
         mean = f"{report['patterns'][name]['mean']:.3f}"
-        assert f"| {name} | {mean} |" in result.stdout
+        assert f"| {name} | {mean} [" in result.stdout  # the mean, then its interval over the starts
         row = next(line for line in again.stdout.splitlines() if line.startswith(f"| {name} |"))
-        assert row.split("|")[2].strip() == mean
+        assert row.split("|")[2].split()[0] == mean
     # the same storage resumes the study
     result = _selfex(*args)
     assert result.returncode == 0, result.stderr
