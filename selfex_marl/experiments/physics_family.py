@@ -247,12 +247,21 @@ def reference_params(physics: CreatureConfig) -> dict[str, Any] | None:
     try:
         probe = optuna.create_study()
         probe.enqueue_trial(params)
-        same = suggest_physics(probe.ask(), physics) == physics
-    except (ValueError, TypeError):
+        trial = probe.ask()
+        same = suggest_physics(trial, physics) == physics
+        inside = all(_within(trial.distributions[name], value) for name, value in trial.params.items())
+    except (ValueError, TypeError, KeyError):
         return None
     finally:
         optuna.logging.set_verbosity(verbosity)
-    return params if joint is not None and same else None
+    return params if joint is not None and same and inside else None
+
+
+def _within(distribution: optuna.distributions.BaseDistribution, value: Any) -> bool:
+    """Whether ``value`` is one the search could sample (optuna takes a fixed value outside, with a warning)."""
+    if isinstance(distribution, optuna.distributions.CategoricalDistribution):
+        return value in distribution.choices
+    return distribution.low <= value <= distribution.high
 
 
 def family_score(summary: Mapping[str, Any]) -> float:
@@ -369,11 +378,13 @@ def run_family_study(
     if holds_lock:
         for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
             study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
-    if not study.trials:  # the base physics with each joint model, as references
-        for model, fields in JOINT_MODELS.items():
-            reference = reference_params(replace(physics, **fields))
-            if reference is not None:
-                study.enqueue_trial(reference, user_attrs={"reference": f"base config, {model} joint"})
+    failed = optuna.trial.TrialState.FAIL
+    measured = {t.user_attrs.get("reference") for t in study.get_trials(deepcopy=False) if t.state != failed}
+    for model, fields in JOINT_MODELS.items():  # the base physics with each joint model, as references
+        label = f"base config, {model} joint"
+        reference = reference_params(replace(physics, **fields))
+        if reference is not None and label not in measured:  # again where a killed process lost it
+            study.enqueue_trial(reference, user_attrs={"reference": label})
     done = len(study.trials)
     study.sampler = optuna.samplers.TPESampler(seed=settings.seed + done,
                                                n_startup_trials=max(settings.startup_trials - done, 0))
