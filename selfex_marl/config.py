@@ -129,8 +129,8 @@ class CreatureConfig:
     and the bend on the ground is locked) or ``"Y"`` (vertical: it bends on the ground
     and cannot arch). Used only with ``joint="universal"``."""
     bend_limit: float | None = None
-    """Largest angle between two neighbours' chain axes, in degrees (a tendon limit,
-    whatever the joint); ``None`` (default): only the faces' collisions limit it (near
+    """Largest angle between two neighbours' chain axes, in degrees (a tendon limit, on
+    a ball or universal joint; refused with the twist joint, which does not bend); ``None`` (default): only the faces' collisions limit it (near
     23° for the paper's gap)."""
     joint_stiffness: float = 0.0
     """Spring of the relative rotation of two neighbours back to the straight chain
@@ -228,6 +228,8 @@ class CreatureConfig:
             _check(value in choices, name, value, f"must be one of {list(choices)}")
         if self.bend_limit is not None:
             check_fields(self, {"bend_limit": ("float", 1.0, 179.0)})
+            _check(self.joint != "twist", "bend_limit", self.bend_limit,
+                   "a twist joint does not bend: leave it None with joint='twist'")
         for name in ("floor_solref", "cube_solref"):
             time_constant, damping_ratio = getattr(self, name)
             _check(time_constant >= 2 * self.timestep, name, getattr(self, name),

@@ -20,7 +20,7 @@ from selfex_marl.cli.arguments import (
 )
 from selfex_marl.cli.storage import open_storage, sqlite_path, study_lock
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import calibration, physics_family
+from selfex_marl.experiments import calibration, physics_family, physics_figures, physics_map
 from selfex_marl.experiments.calibration import DEFAULT_CONDITIONS, DEFAULT_STORAGE, DEFAULT_STUDY_NAME
 from selfex_marl.experiments.calibration_report import (
     NoFiniteTrial,
@@ -43,13 +43,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         examples=["selfex calibrate --trials 50",
                   "selfex calibrate --space family --trials 1000 --workers 2 --storage sqlite:///family.db",
                   "selfex calibrate --trials 0   # report the stored study",
-                  "selfex calibrate --evaluate --intervals 50 --conditions 20 --seed 1 --drawn-starts --workers 2"],
+                  "selfex calibrate --evaluate --intervals 50 --conditions 20 --seed 1 --drawn-starts --workers 2",
+                  "selfex calibrate --map --conditions 3 --intervals 25 --workers 2 --figure map.png"],
     )
     mode = parser.add_mutually_exclusive_group(required=True)
     mode.add_argument("--trials", type=non_negative_int,
                       help="trials to add to the study (0: report the stored study)")
     mode.add_argument("--evaluate", action="store_true",
                       help="score the current constants (defaults and --physics) instead of searching")
+    mode.add_argument("--map", action="store_true",
+                      help="the knob map: each knob of the physics family, one at a time from the current "
+                           "physics, and how it moves each pattern (--conditions starts x --intervals)")
     parser.add_argument("--sensitivity", type=float, metavar="STEP",
                         help="with --evaluate: also each searched constant times 1 ± STEP (e.g. 0.05)")
     parser.add_argument("--vary", nargs="+", metavar="FIELD",
@@ -75,6 +79,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=non_negative_int, default=0,
                         help="seeds the sampler, the jittered starts and the environment")
     parser.add_argument("--json", metavar="PATH", type=path_argument, help="write the report here")
+    parser.add_argument("--figure", metavar="PNG", type=path_argument,
+                        help="with --map: draw the map here; with --space family: the search's convergence")
     add_executor_arguments(parser)
     parser.set_defaults(handler=main)
 
@@ -115,6 +121,33 @@ def _print_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
     print(f"trial {trial.number}: {params}: {outcome}; best {study.best_value:.4f}", flush=True)
 
 
+def _write(args: argparse.Namespace, report: dict[str, Any], physics: CreatureConfig, draw: Any) -> None:
+    """Writes ``--json`` and, with ``--figure``, ``draw(figure, report)``."""
+    if args.json is not None:
+        write_result(args.json, report, physics)
+        print(f"wrote {args.json}")
+    if args.figure is not None:
+        draw(args.figure, report)
+        print(f"wrote {args.figure}")
+
+
+def _map(args: argparse.Namespace, physics: CreatureConfig) -> int:
+    """``selfex calibrate --map``: :func:`~selfex_marl.experiments.physics_map.knob_map`, row by row."""
+    check_distinct_outputs({"--json": args.json, "--figure": args.figure})
+    for path, option in ((args.json, "--json"), (args.figure, "--figure")):
+        if path is not None:
+            ensure_writable(path, option)
+    with _executor(args) as running:
+        print(f"the knob map: {args.conditions} starts x {args.intervals} intervals, seed {args.seed}; each "
+              "pattern's mean (change against the physics itself), τ, Type2 − Type4 and the common shift", flush=True)
+        result = physics_map.knob_map(physics, args.conditions, args.intervals, args.seed, running,
+                                      progress=lambda line: print(line, flush=True))
+    print()
+    print(physics_map.format_map(result))
+    _write(args, result, physics, physics_figures.plot_knob_map)
+    return 0
+
+
 def _executor(args: argparse.Namespace) -> Any:
     """The executor ``--workers``/``--ray`` ask for; without either, the patterns run here one after another."""
     return executor_from(args) if args.workers or args.ray else nullcontext()
@@ -126,16 +159,21 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     options) comes before the first trial."""
     if not args.evaluate and (args.sensitivity is not None or args.vary or args.drawn_starts):
         raise ValueError("--sensitivity, --vary and --drawn-starts need --evaluate")
-    if args.evaluate and args.space == "family":
-        raise ValueError("--evaluate scores the physics as given (--physics); --space family is for --trials")
+    if (args.evaluate or args.map) and args.space == "family":
+        raise ValueError("--evaluate and --map take the physics as given (--physics); --space family is for --trials")
+    if args.figure is not None and not (args.map or args.space == "family"):
+        raise ValueError("--figure needs --map or --space family")
+    if args.map:
+        return _map(args, physics)
     if args.study_name is None:
         args.study_name = physics_family.DEFAULT_STUDY_NAME if args.space == "family" else DEFAULT_STUDY_NAME
     settings = calibration.Settings(intervals=args.intervals, conditions=args.conditions, seed=args.seed,
                                     plain=not args.drawn_starts)
     database = None if args.evaluate else sqlite_path(args.storage)
-    check_distinct_outputs({"--storage": database, "--json": args.json})
-    if args.json is not None:
-        ensure_writable(args.json, "--json")
+    check_distinct_outputs({"--storage": database, "--json": args.json, "--figure": args.figure})
+    for path, option in ((args.json, "--json"), (args.figure, "--figure")):
+        if path is not None:
+            ensure_writable(path, option)
     if args.evaluate:
         with _executor(args) as running:
             report = calibration.evaluate(physics, settings, running, sensitivity=args.sensitivity, vary=args.vary)
@@ -155,9 +193,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
                 report["storage"] = args.storage
                 print()
                 print(format_family_report(report))
-                if args.json is not None:
-                    write_result(args.json, report, physics)
-                    print(f"wrote {args.json}")
+                _write(args, report, physics, physics_figures.plot_family_convergence)
                 return 0
             try:
                 report = calibration.calibrate(

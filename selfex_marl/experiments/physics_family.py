@@ -409,7 +409,8 @@ def family_report(study: optuna.Study) -> dict[str, Any]:
 
     Returns:
         ``{"study_name", "settings", "trials", "complete", "pruned", "physics_errors",
-        "seconds", "best", "best_per_joint": {model: best}, "convergence": [[trial, best]]}``,
+        "seconds", "best", "best_per_joint": {model: best}, "convergence": [[trial, best]],
+        "scored": [[trial, joint model, score]]}``,
         each best ``{"trial", "score", "meets_goal", "params", "physics", **summary}``;
         a joint model no trial completed is absent.
     """
@@ -442,4 +443,5 @@ def family_report(study: optuna.Study) -> dict[str, Any]:
         "seconds": sum(t.user_attrs.get("seconds", 0.0) for t in finished),
         "best": entry(min(complete, key=lambda t: (t.value, t.number))) if complete else None,
         "best_per_joint": best_per_joint, "convergence": convergence,
+        "scored": [[t.number, t.params.get("joint_model"), t.value] for t in complete],
     }

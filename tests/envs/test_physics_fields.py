@@ -20,6 +20,7 @@ from selfex_marl.envs.creature_model import build_model
     ({"joint_stiffness": -1.0}, "joint_stiffness"),
     ({"bend_limit": 0.0}, "bend_limit"),
     ({"bend_limit": 200.0}, "bend_limit"),
+    ({"bend_limit": 10.0, "joint": "twist"}, "bend_limit"),
     ({"floor_solref": (0.005, 1.0)}, "floor_solref"),  # shorter than two time steps
     ({"cube_solref": (0.02, 0.0)}, "cube_solref"),
     ({"cube_solref": (0.02,)}, "cube_solref"),
