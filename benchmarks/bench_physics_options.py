@@ -1,7 +1,8 @@
 """The model's numerical settings, measured: each variant changes one thing from the defaults.
 
 For each variant: CPU µs per physics step at each length (pattern Type2, median of
-``--repeats``), the largest gap between the two anchors of any joint seen at any step
+``--repeats``), the same per simulated second of the shortest (a longer time step
+makes fewer steps), the largest gap between the two anchors of any joint seen at any step
 while each of the five patterns plays (10 cubes), and whether the physics blew up.
 Writes the table to stdout and, with ``--json``, the numbers to a file
 (``docs/physics.md`` quotes ``docs/results/physics/options.json``).
@@ -13,7 +14,6 @@ Writes the table to stdout and, with ``--json``, the numbers to a file
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from dataclasses import replace
@@ -26,6 +26,7 @@ import numpy as np
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import build_model
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
+from selfex_marl.runtime.io import write_result
 
 Tweak = Callable[[mujoco.MjModel], None]
 
@@ -52,6 +53,19 @@ VARIANTS: dict[str, tuple[Tweak | None, dict]] = {
     "MuJoCo's default solref/solimp on the links": (_soft_links, {}),
     "no viscosity": (None, {"viscosity": 0.0}),
     "no dampers (joint_damping 0)": (None, {"joint_damping": 0.0}),
+    # the physics family (CreatureConfig fields; docs/physics.md)
+    "joint twist": (None, {"joint": "twist"}),
+    "joint universal, axis Z": (None, {"joint": "universal", "universal_axis": "Z"}),
+    "joint universal, axis Y": (None, {"joint": "universal", "universal_axis": "Y"}),
+    "bend_limit 15": (None, {"bend_limit": 15.0}),
+    "joint_stiffness 5": (None, {"joint_stiffness": 5.0}),
+    "condim 4": (None, {"condim": 4}),
+    "condim 6": (None, {"condim": 6}),
+    "noslip_iterations 4": (None, {"noslip_iterations": 4}),
+    "cone elliptic, impratio 5": (None, {"cone": "elliptic", "impratio": 5.0}),
+    "soft floor (floor_solref 0.1 s)": (None, {"floor_solref": (0.1, 1.0)}),
+    "timestep 0.02 s (contacts 0.04 s)": (None, {"timestep": 0.02, "floor_solref": (0.04, 1.0),
+                                                 "cube_solref": (0.04, 1.0)}),
 }
 
 
@@ -81,8 +95,9 @@ def anchor_gap(config: CreatureConfig, tweak: Tweak | None, intervals: int) -> t
     """Largest anchor gap (cube edges) over the five patterns, and whether all stayed finite."""
     model = build(config, tweak)
     data = mujoco.MjData(model)
-    b1, b2 = model.eq_obj1id, model.eq_obj2id
-    local1, local2 = model.eq_data[:, :3], model.eq_data[:, 3:6]
+    connect = model.eq_type == mujoco.mjtEq.mjEQ_CONNECT  # the anchors; a universal joint's tendon is not one
+    b1, b2 = model.eq_obj1id[connect], model.eq_obj2id[connect]
+    local1, local2 = model.eq_data[connect, :3], model.eq_data[connect, 3:6]
     worst, finite = 0.0, True
     for name in PATTERN_NAMES:
         forces = pattern_actions(name, config.n_units)
@@ -107,19 +122,24 @@ def main() -> None:
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     header = " | ".join(f"µs/step at {n}" for n in args.units)
-    print(f"| variant | {header} | max anchor gap (edges) | finite |")
-    print("|---|" + "---:|" * len(args.units) + "---:|---|")
+    print(f"| variant | {header} | ms per simulated s at {args.units[0]} | × default | max anchor gap (edges) "
+          "| finite |")
+    print("|---|" + "---:|" * (len(args.units) + 3) + "---|")
+    default = None
     rows = {}
     for label, (tweak, fields) in VARIANTS.items():
         costs = {n: step_cost(replace(CreatureConfig(n_units=n), **fields), tweak, args.intervals, args.repeats)
                  for n in args.units}
         gap, finite = anchor_gap(replace(CreatureConfig(), **fields), tweak, args.intervals)
-        rows[label] = {"us_per_step": costs, "max_anchor_gap": gap, "finite": finite}
+        per_second = costs[args.units[0]] / replace(CreatureConfig(), **fields).timestep / 1e3
+        default = per_second if default is None else default
+        rows[label] = {"us_per_step": costs, "ms_per_simulated_second": per_second,
+                       "ratio_to_default": per_second / default, "max_anchor_gap": gap, "finite": finite}
         cells = " | ".join(f"{costs[n]:.0f}" for n in args.units)
-        print(f"| {label} | {cells} | {gap:.5f} | {finite} |", flush=True)
+        print(f"| {label} | {cells} | {per_second:.1f} | {per_second / default:.2f} | {gap:.5f} | {finite} |",
+              flush=True)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"units": args.units, "intervals": args.intervals, "variants": rows}, indent=2))
+        write_result(args.json, {"units": args.units, "intervals": args.intervals, "variants": rows}, CreatureConfig())
         print(f"wrote {args.json}")
 
 

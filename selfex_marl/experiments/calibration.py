@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 import optuna
 
-from selfex_marl.config import CreatureConfig
+from selfex_marl.config import CreatureConfig, settings_changes
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.starts import PLAIN_START, StartCondition, draw_start
 from selfex_marl.experiments.calibration_report import best_report
@@ -434,8 +434,7 @@ def run_study(
                          f"{type(stored).__name__}); use another --study-name or storage")
     if stored is None:
         study.set_user_attr("settings", recorded)
-    elif stored != recorded:
-        changed = sorted(k for k in recorded if stored.get(k) != recorded[k])
+    elif changed := settings_changes(stored, recorded):
         raise ValueError(
             f"study {study_name!r} in {where} was run with other {', '.join(changed)} "
             f"({ {k: stored.get(k) for k in changed} }); use another --study-name or storage"

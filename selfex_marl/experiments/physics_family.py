@@ -38,7 +38,7 @@ from typing import Any
 
 import optuna
 
-from selfex_marl.config import CreatureConfig
+from selfex_marl.config import CreatureConfig, settings_changes
 from selfex_marl.envs.starts import StartCondition
 from selfex_marl.experiments.calibration import (
     PAPER_TARGETS,
@@ -347,8 +347,7 @@ def open_study(storage: str | optuna.storages.BaseStorage | None, physics: Creat
                          "or storage")
     if stored is None:
         study.set_user_attr("settings", recorded)
-    elif stored != recorded:
-        changed = sorted(k for k in recorded if stored.get(k) != recorded[k])
+    elif changed := settings_changes(stored, recorded):
         raise ValueError(f"study {study_name!r} in {where} was run with other {', '.join(changed)} "
                          f"({ {k: stored.get(k) for k in changed} }); use another --study-name or storage")
     check_study_versions(study, f"study {study_name!r} in {where}", allow_version_mix)

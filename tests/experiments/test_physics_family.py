@@ -271,3 +271,28 @@ def test_cli_refuses_bad_family_options(tmp_path):
     assert result.returncode == 2 and "--rungs" in result.stderr
     result = _selfex("calibrate", "--space", "family", "--evaluate")
     assert result.returncode != 0 and "--space family is for --trials" in result.stderr
+
+
+def test_a_config_field_added_since_the_study_began_resumes_at_its_default(fake, tmp_path):
+    storage = f"sqlite:///{tmp_path / 'family.db'}"
+    study = run_family_study(1, storage, CreatureConfig(), TINY)
+    settings = study.user_attrs["settings"]
+    del settings["config"]["observe_neighbours"]  # as if the field were added after the study began
+    study.set_user_attr("settings", settings)
+    assert len(run_family_study(1, storage, CreatureConfig(), TINY).trials) >= 2
+    with pytest.raises(ValueError, match="config"):
+        run_family_study(1, storage, CreatureConfig(observe_neighbours=1), TINY)
+
+
+def test_settings_changes_by_hand():
+    from selfex_marl.config import settings_changes
+
+    config = {"n_units": 10, "reward": "paper"}
+    assert settings_changes({"seed": 0, "config": config}, {"seed": 0, "config": config}) == []
+    assert settings_changes({"seed": 0, "config": config}, {"seed": 1, "config": config}) == ["seed"]
+    assert settings_changes({"config": config}, {"config": {**config, "observe_neighbours": 0}}) == []  # new, default
+    assert settings_changes({"config": config}, {"config": {**config, "no_such_field": 0}}) == ["config"]
+    assert settings_changes({"config": config}, {"config": {**config, "observe_neighbours": 2}}) == ["config"]
+    assert settings_changes({"config": config}, {"config": {"n_units": 10}}) == ["config"]  # a field gone
+    assert settings_changes({"config": config}, {"config": {**config, "n_units": 5}}) == ["config"]
+    assert settings_changes({"rungs": ["1x1"]}, {}) == ["rungs"]
