@@ -1,8 +1,9 @@
 """The model's numerical settings, measured: each variant changes one thing from the defaults.
 
 For each variant: CPU µs per physics step at each length (pattern Type2, median of
-``--repeats``), the same per simulated second of the shortest (a longer time step
-makes fewer steps), the largest gap between the two anchors of any joint seen at any step
+``--repeats``); its cost per simulated second over the default's (a longer time step
+makes fewer steps), the median over ``--repeats`` pairs run back to back, default then
+variant, so the ratio holds on a loaded machine; the largest gap between the two anchors of any joint seen at any step
 while each of the five patterns plays (10 cubes), and whether the physics blew up.
 Writes the table to stdout and, with ``--json``, the numbers to a file
 (``docs/physics.md`` quotes ``docs/results/physics/options.json``).
@@ -76,19 +77,29 @@ def build(config: CreatureConfig, tweak: Tweak | None) -> mujoco.MjModel:
     return model
 
 
-def step_cost(config: CreatureConfig, tweak: Tweak | None, intervals: int, repeats: int) -> float:
+def step_times(config: CreatureConfig, tweak: Tweak | None, intervals: int) -> float:
+    """CPU µs per physics step of one run of ``intervals`` intervals of pattern Type2."""
     model = build(config, tweak)
     data = mujoco.MjData(model)
     forces = pattern_actions("Type2", config.n_units)
-    times = []
+    start = time.process_time()
+    for step in range(2 * intervals):
+        data.ctrl[:] = forces[:, step % 2].ravel()
+        mujoco.mj_step(model, data, nstep=config.steps_per_phase)
+    return (time.process_time() - start) / (2 * intervals * config.steps_per_phase) * 1e6
+
+
+def paired_cost(config: CreatureConfig, tweak: Tweak | None, intervals: int, repeats: int) -> tuple[float, float]:
+    """The variant's µs per step (median of ``repeats``) and the median, over pairs run one
+    after the other (default, variant, default, variant ...), of its cost per simulated
+    second over the default's, so that a change in the machine's load hits both alike."""
+    default = CreatureConfig(n_units=config.n_units)
+    times, ratios = [], []
     for _ in range(repeats):
-        mujoco.mj_resetData(model, data)
-        start = time.process_time()
-        for step in range(2 * intervals):
-            data.ctrl[:] = forces[:, step % 2].ravel()
-            mujoco.mj_step(model, data, nstep=config.steps_per_phase)
-        times.append((time.process_time() - start) / (2 * intervals * config.steps_per_phase) * 1e6)
-    return statistics.median(times)
+        base = step_times(default, None, intervals) / default.timestep
+        times.append(step_times(config, tweak, intervals))
+        ratios.append(times[-1] / config.timestep / base)
+    return statistics.median(times), statistics.median(ratios)
 
 
 def anchor_gap(config: CreatureConfig, tweak: Tweak | None, intervals: int) -> tuple[float, bool]:
@@ -122,22 +133,20 @@ def main() -> None:
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     header = " | ".join(f"µs/step at {n}" for n in args.units)
-    print(f"| variant | {header} | ms per simulated s at {args.units[0]} | × default | max anchor gap (edges) "
-          "| finite |")
-    print("|---|" + "---:|" * (len(args.units) + 3) + "---|")
-    default = None
+    ratios = " | ".join(f"× default at {n}" for n in args.units)
+    print(f"| variant | {header} | {ratios} | max anchor gap (edges) | finite |")
+    print("|---|" + "---:|" * (2 * len(args.units) + 1) + "---|")
     rows = {}
     for label, (tweak, fields) in VARIANTS.items():
-        costs = {n: step_cost(replace(CreatureConfig(n_units=n), **fields), tweak, args.intervals, args.repeats)
-                 for n in args.units}
+        measured = {n: paired_cost(replace(CreatureConfig(n_units=n), **fields), tweak, args.intervals, args.repeats)
+                    for n in args.units}
         gap, finite = anchor_gap(replace(CreatureConfig(), **fields), tweak, args.intervals)
-        per_second = costs[args.units[0]] / replace(CreatureConfig(), **fields).timestep / 1e3
-        default = per_second if default is None else default
-        rows[label] = {"us_per_step": costs, "ms_per_simulated_second": per_second,
-                       "ratio_to_default": per_second / default, "max_anchor_gap": gap, "finite": finite}
-        cells = " | ".join(f"{costs[n]:.0f}" for n in args.units)
-        print(f"| {label} | {cells} | {per_second:.1f} | {per_second / default:.2f} | {gap:.5f} | {finite} |",
-              flush=True)
+        rows[label] = {"us_per_step": {n: m[0] for n, m in measured.items()},
+                       "per_simulated_second_over_default": {n: m[1] for n, m in measured.items()},
+                       "max_anchor_gap": gap, "finite": finite}
+        cells = " | ".join(f"{measured[n][0]:.0f}" for n in args.units)
+        over = " | ".join(f"{measured[n][1]:.2f}" for n in args.units)
+        print(f"| {label} | {cells} | {over} | {gap:.5f} | {finite} |", flush=True)
     if args.json:
         write_result(args.json, {"units": args.units, "intervals": args.intervals, "variants": rows}, CreatureConfig())
         print(f"wrote {args.json}")
