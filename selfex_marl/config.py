@@ -29,6 +29,8 @@ CONES = ("pyramidal", "elliptic")
 """MuJoCo's friction cones."""
 INTEGRATORS = ("implicitfast", "Euler", "implicit", "RK4")
 """MuJoCo's integrators, by their MJCF names."""
+MAX_MESSAGE_WIDTH = 64
+"""The widest message of the environment's channel, per neighbour."""
 MUJOCO_SOLREF = (0.02, 1.0)
 """MuJoCo's default ``solref``: a contact's time constant (s) and damping ratio."""
 MUJOCO_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
@@ -187,6 +189,13 @@ class CreatureConfig:
     each hop ``k``, the pose of cube ``i - k`` and of cube ``i + k`` relative to cube ``i``,
     in its own frame, zeros and a presence flag of 0 past the chain's ends
     (``selfex_marl.observation``). 0 (default, the paper's): only the cube itself."""
+    message_width: int = 0
+    """The environment's message channel (0..:data:`MAX_MESSAGE_WIDTH`): with ``w > 0``
+    each agent's action is its force followed by ``w`` floats to its neighbour towards
+    ``unit_0`` and ``w`` to the other one, clipped to [-1, 1], and its next observation
+    ends with the ``2 w`` floats its two neighbours sent it in the step before (zeros at a
+    chain end and after a reset). Messages cost no energy. 0 (default, the paper's): no
+    channel; the cubes of SelfEx and ``learned`` talk on the runner's bus instead."""
     reset_noise_scale: float = 0.0
     """How far a ``reset`` moves the start from the plain straight chain, in [0, 1]: each
     jitter of ``envs/starts.py`` (the whole creature's yaw, its shift, each cube's yaw) is
@@ -241,7 +250,8 @@ class CreatureConfig:
             _check(0 < dmin <= dmax < 1, name, getattr(self, name), "needs 0 < dmin <= dmax < 1")
             _check(width > 0 and 0 < midpoint < 1 and power >= 1, name, getattr(self, name),
                    "needs width > 0, midpoint in (0, 1) and power >= 1")
-        check_fields(self, {"observe_neighbours": ("int", 0, self.n_units - 1)})  # n_units checked first
+        check_fields(self, {"observe_neighbours": ("int", 0, self.n_units - 1),  # n_units checked first
+                            "message_width": ("int", 0, MAX_MESSAGE_WIDTH)})
         _check(self.reward in REWARDS, "reward", self.reward, f"must be one of {list(REWARDS)}")
         steps = self.t_eval / 2 / self.timestep
         _check(abs(steps - round(steps)) < 1e-6 and round(steps) >= 1, "t_eval", self.t_eval,

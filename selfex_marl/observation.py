@@ -42,9 +42,42 @@ def phase_of(observation: NDArray[np.float64]) -> int:
     return 0 if observation[CLOCK_INDEX] > 0 else 1
 
 
-def observation_size(observe_neighbours: int) -> int:
-    """Length of an observation of a cube that observes ``observe_neighbours`` hops either side."""
-    return OBS_SIZE + 2 * observe_neighbours * NEIGHBOUR_SIZE
+def observation_size(observe_neighbours: int, message_width: int = 0) -> int:
+    """Length of an observation of a cube that observes ``observe_neighbours`` hops either
+    side and hears ``message_width`` floats from each neighbour."""
+    return OBS_SIZE + 2 * observe_neighbours * NEIGHBOUR_SIZE + 2 * message_width
+
+
+FORCE = slice(0, 3)
+"""In an action: the force at the cube's centre, in its own frame."""
+
+
+def action_size(message_width: int) -> int:
+    """Length of an action: the force, then ``message_width`` floats to each neighbour."""
+    return 3 + 2 * message_width
+
+
+def sent_slot(side: int, message_width: int) -> slice:
+    """In an action: the message to the neighbour towards ``unit_0`` (``side`` -1) or to the
+    other one (``side`` +1)."""
+    start = 3 + (side > 0) * message_width
+    return slice(start, start + message_width)
+
+
+def received_slot(side: int, observe_neighbours: int, message_width: int) -> slice:
+    """In an observation: the message last heard from the neighbour towards ``unit_0``
+    (``side`` -1) or from the other one (``side`` +1), after the neighbour slots."""
+    start = observation_size(observe_neighbours) + (side > 0) * message_width
+    return slice(start, start + message_width)
+
+
+def with_silence(force: NDArray, message_width: int) -> NDArray:
+    """An action of ``force`` that says nothing on the environment's channel (zeros after
+    it, in its dtype); ``force`` itself without a channel."""
+    if not message_width:
+        return force
+    force = np.asarray(force)
+    return np.concatenate([force, np.zeros(2 * message_width, dtype=force.dtype)])
 
 
 def neighbour_slot(hop: int, side: int) -> slice:

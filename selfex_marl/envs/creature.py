@@ -35,6 +35,7 @@ from selfex_marl.observation import (
     ORIENTATION,
     PHASES,
     POSITION,
+    action_size,
     neighbour_slot,
     observation_size,
 )
@@ -62,8 +63,9 @@ class CreatureEnv(ParallelEnv):
         the arena; with ``config.reset_noise_scale > 0`` a start drawn from the seed
         (:func:`~selfex_marl.envs.starts.draw_start`); or ``options["start"]``.
 
-    Observation (per agent, ``float64``, shape ``(14 + 16 k,)`` for
-    ``k = config.observe_neighbours``, default 0), within finite bounds
+    Observation (per agent, ``float64``, shape ``(14 + 16 k + 2 w,)`` for
+    ``k = config.observe_neighbours`` and ``w = config.message_width``, both 0 by
+    default), within finite bounds
     (:func:`observation_bounds`) and clipped to them; world axes are MuJoCo's (z up; the
     paper's ground plane XZ is MuJoCo's xy, see :mod:`selfex_marl.envs.frames`):
 
@@ -80,12 +82,20 @@ class CreatureEnv(ParallelEnv):
                 its centre relative to the cube's (3) and its orientation (4, ``w >= 0``),
                 both in the cube's own frame, then 1 (it exists) or 0 (past the
                 chain's end: the whole slot is 0)
+        last    ``2 w`` floats: the message the neighbour towards ``unit_0``
+        2w      sent this cube in the step before, then the other neighbour's
+                (:func:`~selfex_marl.observation.received_slot`; zeros at a
+                chain end and after a reset)
         ======  ==========================================================
 
-    Action (per agent): ``Box(-1, 1, (3,), float32)``, the force at the cube's centre in
-    its own frame, with the paper's labels: X along the chain, Y up at rest, Z = X × Y.
-    An L1 norm ``|mx|+|my|+|mz|`` above 1 is scaled down to 1 (the paper's ``M_g <= 1``).
-    A force of 1 is ``force_scale`` newtons.
+    Action (per agent): ``Box(-1, 1, (3 + 2 w,), float32)``: first the force at the
+    cube's centre in its own frame, with the paper's labels: X along the chain, Y up at
+    rest, Z = X × Y. An L1 norm ``|mx|+|my|+|mz|`` above 1 is scaled down to 1 (the
+    paper's ``M_g <= 1``). A force of 1 is ``force_scale`` newtons. Then, with the
+    channel on, ``w`` floats to the neighbour towards ``unit_0`` and ``w`` to the other
+    one (:func:`~selfex_marl.observation.sent_slot`), clipped to [-1, 1]; a message past
+    a chain end goes nowhere. The environment delivers each only to that neighbour:
+    the chain is the channel's one topology. Messages cost no energy.
 
     Reward (per agent): eq. 1(b)'s fitness of the interval, ``ΔS / (1 + EnC)``, paid at
     the interval's N step (0 at a P step): ``ΔS`` the cube's displacement over the
@@ -94,7 +104,8 @@ class CreatureEnv(ParallelEnv):
 
     Infos (per agent; empty after ``reset``): ``phase`` ("P"/"N") and ``interval`` of the
     step just taken, ``energy`` (the L1 norm of the force applied this phase) and
-    ``applied_force``; after each N step also ``delta_s`` (the paper's Euclidean ΔS of the
+    ``applied_force``; with the channel on, ``message_sent`` (the ``2 w`` floats sent this
+    step, after clipping; the receivers read them in their next observation); after each N step also ``delta_s`` (the paper's Euclidean ΔS of the
     interval, whatever ``reward`` says) and ``interval_energy`` (P + N); ``perturbation``
     (the angular impulse, world frame, N·m·s) when one hit the cube; after a blow-up only
     ``phase``, ``interval`` and ``physics_error``.
@@ -143,7 +154,7 @@ class CreatureEnv(ParallelEnv):
         ])
         self._obs_low, self._obs_high = observation_bounds(self.config)
         self._observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float64)
-        self._action_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
+        self._action_space = spaces.Box(-1.0, 1.0, (action_size(self.config.message_width),), dtype=np.float32)
         self.observation_spaces = {a: self._observation_space for a in self.possible_agents}
         self.action_spaces = {a: self._action_space for a in self.possible_agents}
         self.state_space = spaces.Box(
@@ -154,7 +165,9 @@ class CreatureEnv(ParallelEnv):
         self._step_count = 0
         self.start = PLAIN_START
         """Where the current episode started (:meth:`reset`)."""
-        self._observations = np.zeros((n, observation_size(self.config.observe_neighbours)))
+        self._observations = np.zeros((n, observation_size(self.config.observe_neighbours, self.config.message_width)))
+        self._heard = np.zeros((n, 2 * self.config.message_width))
+        """What each cube heard from its two neighbours in the last step (the observation's tail)."""
         self._interval_start = np.zeros((n, 3))
         self._phase_energy = np.zeros(n)
         self._frame_renderer: FrameRenderer | None = None
@@ -210,6 +223,7 @@ class CreatureEnv(ParallelEnv):
         mujoco.mj_forward(self.model, self.data)
         self.agents = list(self.possible_agents)
         self._step_count = 0
+        self._heard[:] = 0.0
         self._observations = self._read_observations(CLOCK_VALUES[0])
         self._interval_start = self.unit_positions()
         self._phase_energy = np.zeros(self.config.n_units)
@@ -232,7 +246,7 @@ class CreatureEnv(ParallelEnv):
         """
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        forces = self._validated_forces(actions)
+        forces, messages = self._validated_actions(actions)
         phase, interval = self._step_count % 2, self._step_count // 2
         try:
             perturbations, error = self._simulate(forces)
@@ -242,11 +256,12 @@ class CreatureEnv(ParallelEnv):
         self._step_count += 1
         if error is not None:
             return self._blow_up(error, phase, interval)
+        self._deliver(messages)
         self._observations = self._read_observations(self.clock)
         end = self.unit_positions()
         energy = np.abs(forces).sum(axis=1)
         rewards = self._rewards(phase, end, energy)
-        infos = self._infos(phase, interval, forces, energy, end, perturbations)
+        infos = self._infos(phase, interval, forces, energy, end, perturbations, messages)
         if phase == 1:
             self._interval_start = end
         self._phase_energy = energy
@@ -333,20 +348,32 @@ class CreatureEnv(ParallelEnv):
             raise ValueError(f"options['start'] must be a StartCondition with 0 or {n} cube_yaws, got {start!r}")
         return start
 
-    def _validated_forces(self, actions: Mapping[str, Any]) -> NDArray[np.float64]:
-        """Checks every action and returns the forces (n, 3) to apply, L1-limited to 1."""
+    def _validated_actions(self, actions: Mapping[str, Any]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Checks every action and returns the forces (n, 3) to apply, L1-limited to 1, and
+        the messages (n, 2 w) to deliver, clipped to [-1, 1]."""
         if not isinstance(actions, Mapping):
             raise ValueError(f"actions must be a mapping from agent id to action, got {type(actions).__name__}")
-        forces = np.zeros((self.config.n_units, 3))
+        size = action_size(self.config.message_width)
+        vectors = np.zeros((self.config.n_units, size))
         for agent, action in actions.items():
             i = self._agent_index(agent)
             if agent not in self.agents:
                 raise ValueError(f"agent {agent!r} is not live in this episode")
-            forces[i] = _real_vector(agent, action)
+            vectors[i] = _real_vector(agent, action, size)
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"no action for live agent(s) {missing}")
-        return limit_l1(forces)
+        return limit_l1(vectors[:, :3]), np.clip(vectors[:, 3:], -1.0, 1.0)
+
+    def _deliver(self, messages: NDArray[np.float64]) -> None:
+        """Each cube hears what its chain neighbours sent it this step (the channel's only topology)."""
+        w = self.config.message_width
+        if not w:
+            return
+        to_lower, to_upper = messages[:, :w], messages[:, w:]  # the action's sent_slot(-1) and sent_slot(+1)
+        self._heard[:] = 0.0
+        self._heard[1:, :w] = to_upper[:-1]  # from the neighbour towards unit_0, what it sent up
+        self._heard[:-1, w:] = to_lower[1:]  # from the other neighbour, what it sent down
 
 
     def _rewards(self, phase: int, end: NDArray[np.float64], energy: NDArray[np.float64]) -> dict[str, float]:
@@ -366,7 +393,8 @@ class CreatureEnv(ParallelEnv):
         return {a: float(fitness[self._index[a]]) for a in self.agents}
 
     def _infos(self, phase: int, interval: int, forces: NDArray[np.float64], energy: NDArray[np.float64],
-               end: NDArray[np.float64], perturbations: dict[int, NDArray[np.float64]]) -> dict[str, dict[str, Any]]:
+               end: NDArray[np.float64], perturbations: dict[int, NDArray[np.float64]],
+               messages: NDArray[np.float64]) -> dict[str, dict[str, Any]]:
         """Each agent's info for the step just taken (see the class doc)."""
         interval_done = phase == 1
         delta_s = np.linalg.norm(end - self._interval_start, axis=1) if interval_done else None
@@ -377,6 +405,8 @@ class CreatureEnv(ParallelEnv):
                 "phase": PHASES[phase], "interval": interval, "energy": float(energy[i]),
                 "applied_force": forces[i].copy(),
             }
+            if self.config.message_width:
+                info["message_sent"] = messages[i].copy()
             if interval_done:
                 info["delta_s"] = float(delta_s[i])
                 info["interval_energy"] = float(self._phase_energy[i] + energy[i])
@@ -481,9 +511,11 @@ class CreatureEnv(ParallelEnv):
         obs[:, LINEAR_VELOCITY] = linear
         obs[:, ANGULAR_VELOCITY] = angular
         obs[:, CLOCK_INDEX] = clock
-        obs[:, OBS_SIZE:] = neighbour_poses(
+        neighbours_end = observation_size(self.config.observe_neighbours)
+        obs[:, OBS_SIZE:neighbours_end] = neighbour_poses(
             self.data.xpos[ids], self.data.xquat[ids], self.config.observe_neighbours,
         ).reshape(len(ids), -1)
+        obs[:, neighbours_end:] = self._heard
         return np.clip(obs, self._obs_low, self._obs_high, out=obs)  # within the documented bounds
 
     def _observation_dict(self) -> dict[str, NDArray[np.float64]]:
@@ -497,8 +529,8 @@ class CreatureEnv(ParallelEnv):
         self._viewer.sync()
 
 
-def _real_vector(agent: str, action: Any) -> NDArray[np.float64]:
-    """Returns ``action`` as a finite float64 vector of shape (3,), or raises naming ``agent``.
+def _real_vector(agent: str, action: Any, size: int = 3) -> NDArray[np.float64]:
+    """Returns ``action`` as a finite float64 vector of shape (size,), or raises naming ``agent``.
 
     Only booleans, integers and floats are accepted: a complex, string or object array is
     refused rather than cast (a cast would drop an imaginary part or parse text).
@@ -510,8 +542,9 @@ def _real_vector(agent: str, action: Any) -> NDArray[np.float64]:
     if array.dtype.kind not in "biuf":
         raise ValueError(f"action for {agent!r} must hold real numbers (bool, int or float), "
                          f"got dtype {array.dtype}: {reprlib.repr(action)}")
-    if array.shape != (3,):
-        raise ValueError(f"action for {agent!r} has shape {array.shape}; expected (3,)")
+    if array.shape != (size,):
+        channel = f" (the force, then 2 x {(size - 3) // 2} message floats)" if size > 3 else ""
+        raise ValueError(f"action for {agent!r} has shape {array.shape}; expected ({size},){channel}")
     with np.errstate(over="ignore"):  # a float128 beyond float64's range becomes inf: refused below
         vector = array.astype(np.float64)
     if not np.all(np.isfinite(vector)):
@@ -581,10 +614,11 @@ def observation_bounds(physics: CreatureConfig) -> tuple[NDArray[np.float64], ND
     velocities within :data:`LINEAR_VELOCITY_LIMIT` cube edges per second and
     :data:`ANGULAR_VELOCITY_LIMIT` rad/s. A neighbour ``k`` hops away: each coordinate
     within ``k`` times the distance of two neighbours' centres (``cube_edge + gap``), plus
-    a gap for the links' give; its quaternion in [-1, 1], its presence flag in [0, 1].
+    a gap for the links' give; its quaternion in [-1, 1], its presence flag in [0, 1]. A
+    message heard in [-1, 1].
     """
     reach = physics.arena_half + physics.n_units * (physics.cube_edge + physics.gap)
-    high = np.empty(observation_size(physics.observe_neighbours))
+    high = np.empty(observation_size(physics.observe_neighbours, physics.message_width))
     high[ORIENTATION] = 1.0
     high[POSITION] = reach
     high[LINEAR_VELOCITY] = LINEAR_VELOCITY_LIMIT * physics.cube_edge
@@ -595,6 +629,7 @@ def observation_bounds(physics: CreatureConfig) -> tuple[NDArray[np.float64], ND
             slot = high[neighbour_slot(hop, side)]  # a view
             slot[:] = 1.0  # orientation and presence
             slot[NEIGHBOUR_POSITION] = hop * (physics.cube_edge + physics.gap) + physics.gap
+    high[observation_size(physics.observe_neighbours):] = 1.0  # what the neighbours said, clipped to [-1, 1]
     low = -high
-    low[OBS_SIZE + NEIGHBOUR_PRESENT::NEIGHBOUR_SIZE] = 0.0
+    low[OBS_SIZE + NEIGHBOUR_PRESENT:observation_size(physics.observe_neighbours):NEIGHBOUR_SIZE] = 0.0
     return low, high

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.observation import ORIENTATION
+from selfex_marl.observation import ORIENTATION, with_silence
 from selfex_marl.patterns import pattern_actions
 
 
@@ -53,7 +53,8 @@ def play_pattern(env: CreatureEnv, name: str, *, seed: int,
     while env.agents:
         orientations = np.stack([observations[a][ORIENTATION] for a in agents])
         for phase in (0, 1):
-            observations, _, _, _, infos = env.step({a: forces[i, phase] for i, a in enumerate(env.agents)})
+            observations, _, _, _, infos = env.step({a: with_silence(forces[i, phase], env.config.message_width)
+                                                     for i, a in enumerate(env.agents)})
             error = next((info["physics_error"] for info in infos.values() if "physics_error" in info), None)
             if error:
                 raise PatternBlowUp(name, interval, error)

@@ -26,6 +26,7 @@ import numpy as np
 from selfex_marl.agents.link import EndInterval, Failure, Observe
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
+from selfex_marl.observation import with_silence
 from selfex_marl.processes import ctrl_c_at_once
 from selfex_marl.runtime.metrics import EpisodeMetrics
 from selfex_marl.runtime.observer import EpisodeObserver
@@ -91,7 +92,9 @@ class EpisodeRunner:
                 if env.phase == 0:
                     await self._begin_interval(interval)
                 replies = await self._ask({a: Observe(observations[a]) for a in env.agents}, interval)
-                actions = {a: replies[a].force if a in replies else _PASSIVE_FORCE.copy() for a in env.agents}
+                width = env.config.message_width  # the controllers talk on the bus: silent on the env's channel
+                actions = {a: with_silence(replies[a].force if a in replies else _PASSIVE_FORCE, width)
+                           for a in env.agents}
                 observations, _, _, _, infos = env.step(actions)
                 result.positions.append(env.unit_positions())
                 result.metrics.add_step(infos)
