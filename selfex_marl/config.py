@@ -297,23 +297,25 @@ class CreatureConfig:
         return cls(**kwargs)  # type: ignore[arg-type]
 
 
-def settings_changes(stored: Mapping[str, Any], recorded: Mapping[str, Any]) -> list[str]:
+def settings_changes(stored: Mapping[str, Any], recorded: Mapping[str, Any], config: str = "config") -> list[str]:
     """The keys of a study's settings that differ between the ones it stored and today's.
 
-    ``"config"`` (a :class:`CreatureConfig`'s fields as JSON gives them back) is compared
-    field by field, and a field the stored one lacks counts as unchanged when today's
-    value is its default: a field added to the config since the study began, at its
-    default, is the physics the study ran (every new field's default keeps the old model,
-    bit for bit). Such a field at another value, or a field the stored config has and
-    today's lacks, is a change.
+    ``config`` names the entry that holds a :class:`CreatureConfig`'s fields as JSON gives
+    them back; it is compared field by field, and a field the stored one lacks counts as
+    unchanged when today's value is its default: a field added to the config since the
+    study began, at its default, is the physics the study ran (every new field's default
+    keeps the old model, bit for bit). Such a field at another value, or a field the
+    stored config has and today's lacks, is a change. Today's settings are compared as
+    JSON gives them back (a tuple as a list).
     """
-    changed = sorted(k for k in {*stored, *recorded} if k != "config" and stored.get(k) != recorded.get(k))
-    if "config" in stored or "config" in recorded:
-        old, new = stored.get("config"), recorded.get("config")
+    recorded = json.loads(json.dumps(recorded))
+    changed = sorted(k for k in {*stored, *recorded} if k != config and stored.get(k) != recorded.get(k))
+    if config in stored or config in recorded:
+        old, new = stored.get(config), recorded.get(config)
         if not isinstance(old, Mapping) or not isinstance(new, Mapping):
-            return sorted([*changed, "config"])
+            return sorted([*changed, config])
         defaults = json.loads(json.dumps({f.name: f.default for f in fields(CreatureConfig)}))
         if any(k not in new or (old[k] != new[k]) for k in old) or any(
                 k not in old and new[k] != defaults.get(k, object()) for k in new):
-            changed = sorted([*changed, "config"])
+            changed = sorted([*changed, config])
     return changed

@@ -91,3 +91,73 @@ def test_the_reader_sees_function_local_imports(tmp_path):
     module = tmp_path / "m.py"
     module.write_text("def f():\n    from selfex_marl.telemetry import recorder\n    import rerun\n")
     assert {"selfex_marl.telemetry", "selfex_marl.telemetry.recorder", "rerun"} <= imports_of(module)
+
+
+def module_name(path: Path) -> str:
+    """``selfex_marl.experiments.search`` for ``.../experiments/search.py`` (a package for its ``__init__``)."""
+    parts = ("selfex_marl", *path.relative_to(PACKAGE).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+NAMES = {module_name(path): path for path in MODULES}
+
+
+def module_graph() -> dict[str, set[str]]:
+    """Each module of the package and the modules of the package it imports (``from a import b``
+    counts ``a.b`` when that is a module, else ``a``)."""
+    graph: dict[str, set[str]] = {name: set() for name in NAMES}
+    for path, name in EDGES:
+        if name in NAMES:
+            graph[module_name(path)].add(name)
+    for name in graph:
+        graph[name].discard(name)
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        for target in graph[node]:
+            if target not in index:
+                visit(target)
+                low[node] = min(low[node], low[target])
+            elif target in stack:
+                low[node] = min(low[node], index[target])
+        if low[node] == index[node]:
+            component = []
+            while True:
+                member = stack.pop()
+                component.append(member)
+                if member == node:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for node in sorted(graph):
+        if node not in index:
+            visit(node)
+    return found
+
+
+def test_no_import_loop_between_modules():
+    """No module imports, through any chain, one that imports it back (function-local imports count)."""
+    # a package's __init__ importing its own modules is not a loop of the code's design
+    loops = [c for c in cycles(module_graph()) if not _package_and_its_modules(c)]
+    assert not loops
+
+
+def _package_and_its_modules(component: list[str]) -> bool:
+    packages = [n for n in component if NAMES[n].name == "__init__.py"]
+    return len(packages) == 1 and all(n == packages[0] or n.startswith(packages[0] + ".") for n in component)
+
+
+def test_the_loop_finder_finds_a_loop():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []

@@ -19,7 +19,7 @@ from selfex_marl.cli.arguments import (
 )
 from selfex_marl.cli.storage import open_storage, sqlite_path, study_lock
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import search
+from selfex_marl.experiments import search, search_space
 from selfex_marl.experiments.constrained import ReportSettings
 from selfex_marl.experiments.run_store import prepare_out
 from selfex_marl.experiments.upper_bound import read_best
@@ -38,10 +38,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                   "selfex search --trials 200 --seeds 0,1,2 --holdout-seeds 10-19 --out out/pareto --workers 2",
                   "selfex search --trials 200 --out out/search --ray auto   # on a Ray cluster (docs/scaling.md)"],
     )
-    parser.add_argument("--objective", choices=search.OBJECTIVES, default="pareto",
+    parser.add_argument("--objective", choices=search_space.OBJECTIVES, default="pareto",
                         help="pareto: EnC_tot down and avgΔS up; constrained: --measure up under the headline's "
                              "EnC_tot <= 1.02 × the cheapest pattern's")
-    parser.add_argument("--measure", choices=search.MEASURES, default="avg_delta_s",
+    parser.add_argument("--measure", choices=search_space.MEASURES, default="avg_delta_s",
                         help="constrained: the measure maximised")
     parser.add_argument("--trials", type=positive_int, required=True, help="completed trials wanted in the study")
     parser.add_argument("--seeds", type=seed_list, help="training seeds (pareto: 0,1,2; constrained: 100-104)")
@@ -86,7 +86,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     prepare_out(args.out, args.allow_version_mix)
     storage = open_storage(storage_url)
     with (exclusive_lock(args.out / search.LOCK_FILE, f"--out {str(args.out)!r}"),
-          study_lock(storage_url, search.study_name(args.objective))):
+          study_lock(storage_url, search_space.study_name(args.objective))):
         executor = executor_from(args)  # a Ray address nobody answers at is refused here, before any work
         try:
             with executor:

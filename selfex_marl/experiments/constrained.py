@@ -28,7 +28,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import matplotlib
 
@@ -41,14 +41,12 @@ from tqdm import tqdm  # noqa: E402
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
 from selfex_marl.experiments import verdict  # noqa: E402
 from selfex_marl.experiments.run_store import RunSpec, load_record, run_specs  # noqa: E402
+from selfex_marl.experiments.search_space import Settings, config_of  # noqa: E402
 from selfex_marl.experiments.statistics import mean_interval  # noqa: E402
 from selfex_marl.experiments.tables import run_measures  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 from selfex_marl.runtime.executor import Executor  # noqa: E402
 from selfex_marl.runtime.io import write_result, write_text, write_with_sidecar  # noqa: E402
-
-if TYPE_CHECKING:
-    from selfex_marl.experiments.search import Settings
 
 MEASURE_TITLES = {"avg_delta_s": "avgΔS", "net_travel": "net travel", "energy": "EnC_tot"}
 
@@ -207,8 +205,6 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, report: Rep
     Raises:
         ValueError: no trial is complete.
     """
-    from selfex_marl.experiments.search import config_of
-
     objective = settings.objective
     measure = objective.measure
     complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))

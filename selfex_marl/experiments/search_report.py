@@ -24,7 +24,7 @@ import math
 import sys
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import matplotlib
 
@@ -36,12 +36,10 @@ from tqdm import tqdm  # noqa: E402
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
 from selfex_marl.experiments.paper import TABLE_2  # noqa: E402
 from selfex_marl.experiments.run_store import load_record, run_specs, RunSpec  # noqa: E402
+from selfex_marl.experiments.search_space import SPACE, Settings, config_of, run_path, summarise  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 from selfex_marl.runtime.executor import Executor  # noqa: E402
-from selfex_marl.runtime.io import write_result, write_text, write_with_sidecar  # noqa: E402
-
-if TYPE_CHECKING:
-    from selfex_marl.experiments.search import Settings
+from selfex_marl.runtime.io import write_result, write_with_sidecar  # noqa: E402
 
 ENERGY_MARGIN = 0.02
 """The headline allows EnC_tot up to 2 % above the cheapest pattern's."""
@@ -63,8 +61,6 @@ def judge(stats: dict[str, Any], target: dict[str, float]) -> dict[str, Any]:
 
 
 def _stats(records: list[dict[str, Any]]) -> dict[str, Any]:
-    from selfex_marl.experiments.search import summarise
-
     return summarise(records)
 
 
@@ -78,8 +74,6 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
     Raises:
         ValueError: the study has no completed trial.
     """
-    from selfex_marl.experiments.search import config_of, run_path
-
     front = sorted(study.best_trials, key=lambda t: (t.values[0], -t.values[1], t.number))
     if not front:
         raise ValueError("the study has no completed trial: nothing to report")
@@ -152,8 +146,6 @@ CSV_STATS = ("energy_mean", "energy_std", "avg_delta_s_mean", "avg_delta_s_std")
 
 def format_csv(rows: list[dict[str, Any]]) -> str:
     """``pareto.csv``: one line per front configuration."""
-    from selfex_marl.experiments.search import SPACE
-
     names = [p.name for p in SPACE] + ["k_ext"]  # what the search varies
     header = ["trial", *names, *(f"train_{s}" for s in CSV_STATS), *(f"holdout_{s}" for s in CSV_STATS),
               "meets_headline", "shortfall"]

@@ -20,7 +20,7 @@ from selfex_marl.cli import main
 from tests.cli.conftest import refused
 from selfex_marl.cli.arguments import read_best_selfex
 from selfex_marl.config import ConfigError, CreatureConfig
-from selfex_marl.experiments import search, upper_bound
+from selfex_marl.experiments import search, search_space, upper_bound
 from selfex_marl.experiments.calibration import Settings, run_study
 from selfex_marl.runtime.pre_experiment import PreExperimentConfig, cache_key, run_pre_experiment
 from selfex_marl.runtime import executor as executors
@@ -40,8 +40,8 @@ def search_argv(out: Path, *extra: str) -> list[str]:
             "--workers", "1", "--out", str(out), *extra]
 
 
-def settings_of(physics: CreatureConfig = CreatureConfig(n_units=3)) -> search.Settings:
-    return search.Settings(physics, (0,), (1,), 1, "key", "code")
+def settings_of(physics: CreatureConfig = CreatureConfig(n_units=3)) -> search_space.Settings:
+    return search_space.Settings(physics, (0,), (1,), 1, "key", "code")
 
 
 # row: --storage nonsense://x, a truncated or random-bytes sqlite file (search as calibrate)
@@ -57,10 +57,10 @@ def test_search_refuses_a_bad_storage_like_calibrate(tmp_path, capsys, no_pre_ex
 # row: a foreign study named selfex-search; a study whose settings attribute is a string
 def test_a_study_of_another_shape_is_refused_before_any_trial():
     storage = optuna.storages.InMemoryStorage()
-    optuna.create_study(storage=storage, study_name=search.STUDY_NAME, direction="minimize")
+    optuna.create_study(storage=storage, study_name=search_space.STUDY_NAME, direction="minimize")
     with pytest.raises(ValueError, match=r"is not a search \(its objectives are \['minimize'\]\)"):
         search.open_study(storage, settings_of(), 0)
-    assert optuna.load_study(study_name=search.STUDY_NAME, storage=storage).trials == []
+    assert optuna.load_study(study_name=search_space.STUDY_NAME, storage=storage).trials == []
 
 
 def test_a_told_value_optuna_refuses_fails_the_trial():
@@ -80,7 +80,7 @@ def test_a_told_value_optuna_refuses_fails_the_trial():
 @given(stored=JSON)
 def test_any_settings_attribute_is_refused_or_matches(stored):
     storage = optuna.storages.InMemoryStorage()
-    optuna.create_study(directions=["minimize", "maximize"], study_name=search.STUDY_NAME,
+    optuna.create_study(directions=["minimize", "maximize"], study_name=search_space.STUDY_NAME,
                         storage=storage).set_user_attr("settings", stored)
     try:
         opened = search.open_study(storage, settings_of(), 0)
@@ -126,7 +126,7 @@ def test_a_storage_on_a_report_file_is_refused(tmp_path, capsys, no_pre_experime
 def test_a_requeue_cut_short_and_repeated_asks_each_trial_once():
     study = optuna.create_study(directions=["minimize", "maximize"])
     trial = study.ask()
-    params = {p.name: p.suggest(trial) for p in search.SPACE}
+    params = {p.name: p.suggest(trial) for p in search_space.SPACE}
     tell = study.tell
 
     def interrupted(*args, **kwargs):  # the second Ctrl-C lands between the enqueue and the tell
@@ -140,7 +140,7 @@ def test_a_requeue_cut_short_and_repeated_asks_each_trial_once():
     assert len(waiting) == 1 and waiting[0].user_attrs[search.REQUEUED_FROM] == trial.number
     assert study.trials[0].state == optuna.trial.TrialState.FAIL
     again = study.ask()
-    assert {p.name: p.suggest(again) for p in search.SPACE} == params
+    assert {p.name: p.suggest(again) for p in search_space.SPACE} == params
 
 
 # row: two search runs on one --out, or on one study
@@ -151,9 +151,9 @@ def test_a_second_search_on_one_out_or_one_study_is_refused(tmp_path, capsys, no
         line = refused(capsys, *search_argv(out))
     assert f"--out {str(out)!r} is in use by another process (pid {os.getpid()})" in line
     db = tmp_path / "shared.db"
-    with exclusive_lock(tmp_path / f".shared.db.{search.STUDY_NAME}.lock", "held by the test"):
+    with exclusive_lock(tmp_path / f".shared.db.{search_space.STUDY_NAME}.lock", "held by the test"):
         line = refused(capsys, *search_argv(tmp_path / "other", "--storage", f"sqlite:///{db}"))
-    assert f"study {search.STUDY_NAME!r} in --storage 'sqlite:///{db}' is in use by another process" in line
+    assert f"study {search_space.STUDY_NAME!r} in --storage 'sqlite:///{db}' is in use by another process" in line
 
 
 def test_a_second_calibrate_adding_trials_to_one_study_is_refused(tmp_path, capsys):

@@ -10,7 +10,7 @@ import pytest
 
 from selfex_marl.agents import SelfExConfig
 from selfex_marl.cli.arguments import read_best_selfex
-from selfex_marl.experiments import constrained, search
+from selfex_marl.experiments import constrained, search, search_space
 from selfex_marl.experiments.constrained import ReportSettings
 from tests.experiments.test_search import selfex
 
@@ -24,21 +24,21 @@ def told(values_energies: list[tuple[float, float]], limit: float, std: float = 
         trial = study.ask()
         trial.suggest_float("x", 0, 1)
         trial.set_user_attr("train", {"energy_mean": energy, "avg_delta_s_std": std, "seeds": [0, 1, 2, 3]})
-        trial.set_constraint(search.CONSTRAINT, energy - limit)
+        trial.set_constraint(search_space.CONSTRAINT, energy - limit)
         study.tell(trial, value)
     return study
 
 
 def test_the_objective_names_its_study_and_refuses_nonsense() -> None:
-    assert search.Objective().study_name == "selfex-search"
-    assert search.Objective("constrained", "net_travel", 10.2).study_name == "selfex-search-constrained"
-    assert search.Objective("constrained", energy_limit=10.2).directions == [optuna.study.StudyDirection.MAXIMIZE]
+    assert search_space.Objective().study_name == "selfex-search"
+    assert search_space.Objective("constrained", "net_travel", 10.2).study_name == "selfex-search-constrained"
+    assert search_space.Objective("constrained", energy_limit=10.2).directions == [optuna.study.StudyDirection.MAXIMIZE]
     with pytest.raises(ValueError, match="objective must be one of"):
-        search.Objective("fastest")
+        search_space.Objective("fastest")
     with pytest.raises(ValueError, match="measure must be one of"):
-        search.Objective("constrained", "speed", 10.0)
+        search_space.Objective("constrained", "speed", 10.0)
     with pytest.raises(ValueError, match="finite energy limit"):
-        search.Objective("constrained")
+        search_space.Objective("constrained")
 
 
 def test_convergence_tracks_the_best_feasible_score_only() -> None:
@@ -114,7 +114,7 @@ def test_tiny_constrained_search_picks_on_validation_and_reports_on_test(tiny) -
     out, _, result = tiny
     study = optuna.load_study(study_name="selfex-search-constrained", storage=f"sqlite:///{out / 'study.db'}")
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    assert len(complete) == 3 and all(search.CONSTRAINT in t.constraints for t in complete)
+    assert len(complete) == 3 and all(search_space.CONSTRAINT in t.constraints for t in complete)
     limit = study.user_attrs["settings"]["objective"]["energy_limit"]
     assert limit == pytest.approx(1.02 * 3.0)  # the cheapest 3-unit pattern spends 1 per unit
     best = json.loads((out / "best.json").read_text())

@@ -13,18 +13,18 @@ import optuna
 import pytest
 
 from selfex_marl.agents import SelfExConfig
-from selfex_marl.experiments import search
+from selfex_marl.experiments import search, search_space
 from selfex_marl.experiments.search_report import headline, judge
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def test_k_ext_follows_k_int_and_the_default_lies_in_the_space() -> None:
-    config = search.config_of({"k_int": 0.25, "k_p": 2.0})
+    config = search_space.config_of({"k_int": 0.25, "k_p": 2.0})
     assert (config.k_int, config.k_ext, config.k_p) == (0.25, 0.75, 2.0)
-    params = search.params_of(SelfExConfig())
-    assert search.in_space(params) and search.config_of(params) == SelfExConfig()  # 0.45 + 0.55 = 1
-    assert not search.in_space({**params, "tie_on": "A"}) and not search.in_space({**params, "k_p": 50.0})
+    params = search_space.params_of(SelfExConfig())
+    assert search_space.in_space(params) and search_space.config_of(params) == SelfExConfig()  # 0.45 + 0.55 = 1
+    assert not search_space.in_space({**params, "tie_on": "A"}) and not search_space.in_space({**params, "k_p": 50.0})
 
 
 def test_headline_by_hand() -> None:
@@ -44,11 +44,11 @@ def test_headline_by_hand() -> None:
 def test_unfinished_trials_are_failed_and_asked_again() -> None:
     study = optuna.create_study(directions=["minimize", "maximize"])
     trial = study.ask()
-    params = {p.name: p.suggest(trial) for p in search.SPACE}
+    params = {p.name: p.suggest(trial) for p in search_space.SPACE}
     assert search.requeue_unfinished(study) == 1
     assert study.trials[0].state == optuna.trial.TrialState.FAIL
     again = study.ask()
-    assert {p.name: p.suggest(again) for p in search.SPACE} == params
+    assert {p.name: p.suggest(again) for p in search_space.SPACE} == params
 
 
 def selfex(*args: str, cache: Path) -> subprocess.CompletedProcess:
@@ -72,10 +72,10 @@ def tiny(tmp_path_factory):
 
 def test_tiny_search_writes_the_front(tiny) -> None:
     out, _, result = tiny
-    study = optuna.load_study(study_name=search.STUDY_NAME, storage=f"sqlite:///{out / 'study.db'}")
+    study = optuna.load_study(study_name=search_space.STUDY_NAME, storage=f"sqlite:///{out / 'study.db'}")
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(complete) == 3 and complete[0].user_attrs["reference"] == "default config"
-    assert search.config_of(complete[0].params) == SelfExConfig()
+    assert search_space.config_of(complete[0].params) == SelfExConfig()
     rows = list(csv.DictReader((out / "pareto.csv").open()))
     assert rows and {"trial", "tie_on", "k_ext", "train_energy_mean", "holdout_avg_delta_s_std",
                      "meets_headline"} <= set(rows[0])
