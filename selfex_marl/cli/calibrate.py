@@ -61,10 +61,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--space", choices=("constants", "family"), default="constants",
                         help="what --trials searches: the five calibrated constants (default) or the whole "
                              "physics family (joint model, contacts, solver options and the constants)")
-    parser.add_argument("--rungs", type=_rungs, default=physics_family.DEFAULT_RUNGS,
+    parser.add_argument("--rungs", type=_rungs, default=",".join(map(str, physics_family.DEFAULT_RUNGS)),
                         metavar="SxI,...",
-                        help="with --space family: the fidelities, starts x intervals, lowest first "
-                             "(default %(default)s); a trial goes on to the next only if among the best quarter")
+                        help="with --space family: the fidelities, starts x intervals, lowest first; a trial "
+                             "goes on to the next only if among the best quarter")
     parser.add_argument("--drawn-starts", action="store_true",
                         help="with --evaluate: every start drawn from --seed, none the plain one (starts a "
                              "search from the plain start and seed 0 never saw)")

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.config import CreatureConfig
+from selfex_marl.config import CreatureConfig, settings_changes
 from selfex_marl.experiments import ensemble_table, tables, verdict
 from selfex_marl.experiments.calibration import SEARCH_SPACE
 from selfex_marl.experiments.rows import BEST_ROW, PATTERN_ROWS, SELFEX_ROW, plan_runs
@@ -202,7 +202,8 @@ def gather(out: Path, ran: Sequence[dict[str, Any]], ensemble: Sequence[Member],
             continue
         if data.get("mujoco") == mujoco and data.get("key") in now:
             continue
-        if data.get("plan") != plan(selfex, settings) or physics.get(data.get("key")) != data.get("physics"):
+        if data.get("plan") != plan(selfex, settings) or data.get("key") not in physics or settings_changes(
+                {"config": data.get("physics")}, {"config": physics[data["key"]]}):
             left_out.append(f"{path}: made with other settings, physics or sources than this command's")
             continue
         found.append(data)

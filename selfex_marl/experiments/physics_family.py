@@ -32,6 +32,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
@@ -361,8 +362,9 @@ def run_family_study(
 ) -> optuna.Study:
     """Runs ``trials`` more trials of the family search; returns the study (resumed if stored).
 
-    The sampler (TPE) and the pruner are seeded from the settings' seed plus the trials
-    already stored, as the calibration's, so a resumed search does not replay its start.
+    The sampler (TPE, multivariate, grouped by the conditional branches) and the pruner
+    are seeded from the settings' seed plus the trials already stored, as the
+    calibration's, so a resumed search does not replay its start.
 
     Args:
         holds_lock: this process holds the study, so a trial still marked running is a
@@ -385,8 +387,12 @@ def run_family_study(
         if reference is not None and label not in measured:  # again where a killed process lost it
             study.enqueue_trial(reference, user_attrs={"reference": label})
     done = len(study.trials)
-    study.sampler = optuna.samplers.TPESampler(seed=settings.seed + done,
-                                               n_startup_trials=max(settings.startup_trials - done, 0))
+    # multivariate with groups: TPE models the dimensions that are asked together jointly
+    # (a joint model's bend limit with its time step ...), each conditional branch on its own
+    with warnings.catch_warnings():  # optuna marks both options experimental
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        study.sampler = optuna.samplers.TPESampler(seed=settings.seed + done, multivariate=True, group=True,
+                                                   n_startup_trials=max(settings.startup_trials - done, 0))
     study.pruner = optuna.pruners.PercentilePruner(settings.keep_percentile, n_startup_trials=settings.startup_trials,
                                                    n_warmup_steps=0)
     if trials:

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.config import CreatureConfig
+from selfex_marl.config import CreatureConfig, settings_changes
 from selfex_marl.experiments import figures
 from selfex_marl.experiments.rows import varied
 from selfex_marl.experiments.run_store import CODE_PATHS, LONG, RunSpec, load_record, prepare_out, run_all
@@ -190,8 +190,8 @@ def rebuild(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: 
                          f"--stuck-threshold {settings.stuck_threshold:g}; that needs the runs")
     expected = settings.stored(physics, selfex)
     if "settings" in stored:
-        differs = [f"{name} ({flags})" for name, flags in _FLAGS.items()
-                   if stored["settings"].get(name) != expected[name]]
+        changed = settings_changes(stored["settings"], expected, config="physics")
+        differs = [f"{name} ({flags})" for name, flags in _FLAGS.items() if name in changed]
         if differs:
             raise ValueError(f"{str(path)!r} was made with other {', '.join(differs)}")
     seeds = {label: [row.get("seed") for row in rows] for label, rows in stored["per_run"].items()}
