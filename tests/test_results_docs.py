@@ -39,10 +39,40 @@ def quoted() -> dict[str, list[str]]:
                            *ensemble_figures(), *ensemble_rows(),
                            *(stuck_share(folder, "SelfEx default") for folder in ("walls", "walls24"))],
         "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx default")],
+        "docs/calibration.md": [*knob_map_rows(), *family_rows()],
+        "docs/physics.md": [*option_rows()],
         "docs/reproduction.md": [f"{_json('upper_bound.json')['best']['avg_delta_s']:.3f}",
                                  f"trial {_json('search/best.json')['trial']}", *reproduce_rows(), *headline_figures(),
                                  *fixed_mix_figures(), *fixed_mix_run(), *ensemble_figures()[:3]],
     }
+
+
+def knob_map_rows() -> list[str]:
+    """The knob map's table (physics/knob_map.json), as ``format_map`` renders it."""
+    from selfex_marl.experiments.physics_map import format_map
+
+    return [line for line in format_map(_json("physics/knob_map.json")).splitlines() if line.startswith("| ")]
+
+
+def family_rows() -> list[str]:
+    """The family search (physics/family.json): its trial count and each joint model's best, as the
+    report prints them; and each evaluation on 20 unseen starts (physics/evaluate_*.json): its rows."""
+    from selfex_marl.experiments.calibration_report import format_family_report, format_summary
+
+    report = _json("physics/family.json")
+    rows = [line for line in format_family_report(report).splitlines() if line.endswith(("| no |", "| yes |"))]
+    evaluations = sorted((RESULTS / "physics").glob("evaluate_*.json"))
+    for path in evaluations:
+        rows += [line for line in format_summary(json.loads(path.read_text())) if line.startswith("| Type")]
+    return [f"{report['trials']} trials", *rows]
+
+
+def option_rows() -> list[str]:
+    """Each variant's costs and anchor gap in physics/options.json, as docs/physics.md's table gives them."""
+    variants = _json("physics/options.json")["variants"]
+    return [f"| {v['us_per_step']['10']:.0f} | {v['us_per_step']['80']:.0f} | "
+            f"{v['per_simulated_second_over_default']['10']:.2f} | {v['per_simulated_second_over_default']['80']:.2f} | "
+            f"{v['max_anchor_gap']:.5f} |" for v in variants.values()]
 
 
 def fixed_mix_figures() -> list[str]:
@@ -175,7 +205,8 @@ def reproduce_rows() -> list[str]:
     return rows[:8]
 
 
-@pytest.mark.parametrize("doc", ["docs/selfex.md", "README.md", "docs/reproduction.md"])
+@pytest.mark.parametrize("doc", ["docs/selfex.md", "README.md", "docs/reproduction.md", "docs/calibration.md",
+                                 "docs/physics.md"])
 def test_docs_quote_the_committed_results(doc: str) -> None:
     text = _read(doc)
     missing = [figure for figure in quoted()[doc] if figure not in text]
