@@ -65,6 +65,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         metavar="SxI,...",
                         help="with --space family: the fidelities, starts x intervals, lowest first; a trial "
                              "goes on to the next only if among the best quarter")
+    parser.add_argument("--joints", type=_joints, metavar="NAME,...",
+                        help="with --space family: search inside these joint models only ("
+                             f"{', '.join(physics_family.JOINT_MODELS)}; default: all, one study across them)")
     parser.add_argument("--drawn-starts", action="store_true",
                         help="with --evaluate: every start drawn from --seed, none the plain one (starts a "
                              "search from the plain start and seed 0 never saw)")
@@ -90,6 +93,15 @@ def _rungs(text: str) -> tuple[physics_family.Rung, ...]:
         return physics_family.parse_rungs(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _joints(text: str) -> tuple[str, ...]:
+    names = tuple(name.strip() for name in text.split(","))
+    try:
+        physics_family.FamilySettings(joints=names)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return names
 
 
 def _print_family_trial(study: optuna.Study, trial: optuna.trial.FrozenTrial) -> None:
@@ -159,6 +171,8 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     options) comes before the first trial."""
     if not args.evaluate and (args.sensitivity is not None or args.vary or args.drawn_starts):
         raise ValueError("--sensitivity, --vary and --drawn-starts need --evaluate")
+    if args.joints and args.space != "family":
+        raise ValueError("--joints needs --space family")
     if (args.evaluate or args.map) and args.space == "family":
         raise ValueError("--evaluate and --map take the physics as given (--physics); --space family is for --trials")
     if args.figure is not None and not (args.map or args.space == "family"):
@@ -184,7 +198,8 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
         # a report (--trials 0) only reads; adding trials holds the study, so a second run is refused
         with study_lock(args.storage, args.study_name) if args.trials else nullcontext(), _executor(args) as running:
             if args.space == "family":
-                family = physics_family.FamilySettings(rungs=args.rungs, seed=args.seed)
+                family = physics_family.FamilySettings(rungs=args.rungs, seed=args.seed,
+                                                       joints=args.joints or tuple(physics_family.JOINT_MODELS))
                 study = physics_family.run_family_study(
                     args.trials, storage, physics, family, running, study_name=args.study_name,
                     callbacks=[_print_family_trial], holds_lock=bool(args.trials),

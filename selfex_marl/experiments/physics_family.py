@@ -129,6 +129,9 @@ class FamilySettings:
     startup_trials: int = 30
     """Trials scored on every rung before any is pruned (and before TPE takes over from
     random sampling)."""
+    joints: tuple[str, ...] = tuple(JOINT_MODELS)
+    """The joint models searched (names of :data:`JOINT_MODELS`): all of them, or a search
+    inside one or some."""
 
     def __post_init__(self) -> None:
         if not self.rungs:
@@ -139,6 +142,9 @@ class FamilySettings:
             raise ValueError(f"keep_percentile must be in (0, 100], got {self.keep_percentile!r}")
         if not isinstance(self.startup_trials, int) or self.startup_trials < 0:
             raise ValueError(f"startup_trials must be an int >= 0, got {self.startup_trials!r}")
+        unknown = [j for j in self.joints if j not in JOINT_MODELS]
+        if not self.joints or unknown or len(set(self.joints)) != len(self.joints):
+            raise ValueError(f"joints must be distinct names of {list(JOINT_MODELS)}, got {list(self.joints)}")
 
     def starts(self, n_units: int) -> tuple[StartCondition, ...]:
         """Every rung's starts: the plain one, then drawn from the seed (a rung takes the first ones)."""
@@ -147,9 +153,10 @@ class FamilySettings:
     def stored(self, physics: CreatureConfig) -> dict[str, Any]:
         """What, besides a trial's parameters, its scores depend on: a resumed study must match."""
         fixed = {k: v for k, v in asdict(physics).items() if k not in _SET_BY_THE_SEARCH}
-        return {"space": "family", "rungs": [str(r) for r in self.rungs], "seed": self.seed,
-                "keep_percentile": self.keep_percentile, "startup_trials": self.startup_trials,
-                "config": json.loads(json.dumps(fixed))}
+        stored = {"space": "family", "rungs": [str(r) for r in self.rungs], "seed": self.seed,
+                  "keep_percentile": self.keep_percentile, "startup_trials": self.startup_trials,
+                  "config": json.loads(json.dumps(fixed))}
+        return stored if self.joints == tuple(JOINT_MODELS) else {**stored, "joints": list(self.joints)}
 
 
 def _log(trial: optuna.Trial, name: str, low: float, high: float) -> float:
@@ -162,8 +169,10 @@ def _solimp(hardness: float) -> tuple[float, float, float, float, float]:
     return (hardness, min(round(hardness + 0.05, 9), 0.999), 0.001, 0.5, 2.0)
 
 
-def suggest_physics(trial: optuna.Trial, base: CreatureConfig) -> CreatureConfig:
-    """The candidate physics of ``trial``: :data:`FAMILY_SPACE` on top of ``base``.
+def suggest_physics(trial: optuna.Trial, base: CreatureConfig,
+                    joints: Sequence[str] = tuple(JOINT_MODELS)) -> CreatureConfig:
+    """The candidate physics of ``trial``: :data:`FAMILY_SPACE` on top of ``base``, the joint
+    model one of ``joints``.
 
     Conditional dimensions are asked only where they act: the bend limit where it is on
     (never for the twist joint, which does not bend), ``impratio`` with elliptic cones, the
@@ -171,7 +180,7 @@ def suggest_physics(trial: optuna.Trial, base: CreatureConfig) -> CreatureConfig
     constants are asked in time steps (2 to 20), so that no candidate is one MuJoCo would
     silently stiffen.
     """
-    joint = trial.suggest_categorical("joint_model", list(JOINT_MODELS))
+    joint = trial.suggest_categorical("joint_model", list(joints))
     timestep = trial.suggest_categorical("timestep", [0.005, 0.01, 0.02])
     fields: dict[str, Any] = {
         **JOINT_MODELS[joint],
@@ -307,7 +316,7 @@ def make_objective(physics: CreatureConfig, settings: FamilySettings, executor: 
 
     def objective(trial: optuna.Trial) -> float:
         began = time.perf_counter()
-        candidate = suggest_physics(trial, physics)
+        candidate = suggest_physics(trial, physics, settings.joints)
         trial.set_user_attr("physics", json.loads(json.dumps(
             {k: v for k, v in asdict(candidate).items() if k in _SET_BY_THE_SEARCH - {"max_intervals", "reward"}})))
         score = PHYSICS_ERROR_PENALTY
@@ -381,7 +390,8 @@ def run_family_study(
             study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
     failed = optuna.trial.TrialState.FAIL
     measured = {t.user_attrs.get("reference") for t in study.get_trials(deepcopy=False) if t.state != failed}
-    for model, fields in JOINT_MODELS.items():  # the base physics with each joint model, as references
+    for model in settings.joints:  # the base physics with each joint model, as references
+        fields = JOINT_MODELS[model]
         label = f"base config, {model} joint"
         reference = reference_params(replace(physics, **fields))
         if reference is not None and label not in measured:  # again where a killed process lost it

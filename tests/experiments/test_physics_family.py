@@ -296,3 +296,29 @@ def test_settings_changes_by_hand():
     assert settings_changes({"config": config}, {"config": {"n_units": 10}}) == ["config"]  # a field gone
     assert settings_changes({"config": config}, {"config": {**config, "n_units": 5}}) == ["config"]
     assert settings_changes({"rungs": ["1x1"]}, {}) == ["rungs"]
+
+
+def test_a_search_inside_one_joint_model_samples_only_it(fake, tmp_path):
+    storage = f"sqlite:///{tmp_path / 'family.db'}"
+    twist = replace(TINY, joints=("twist",))
+    study = run_family_study(8, storage, CreatureConfig(), twist, study_name="twist")
+    assert {t.params["joint_model"] for t in study.trials} == {"twist"}
+    assert study.trials[0].user_attrs["reference"] == "base config, twist joint"
+    assert study.user_attrs["settings"]["joints"] == ["twist"]
+    with pytest.raises(ValueError, match="joints"):
+        run_family_study(1, storage, CreatureConfig(), TINY, study_name="twist")
+    # the default (every joint model) stores no joints entry, as studies made before the option
+    assert "joints" not in run_family_study(0, storage, CreatureConfig(), TINY).user_attrs["settings"]
+
+
+@pytest.mark.parametrize("joints", [(), ("hinge",), ("ball", "ball")])
+def test_bad_joint_lists_are_refused(joints):
+    with pytest.raises(ValueError, match="joints"):
+        FamilySettings(joints=joints)
+
+
+def test_cli_refuses_bad_joints():
+    result = _selfex("calibrate", "--space", "family", "--trials", "1", "--joints", "ball,hinge")
+    assert result.returncode == 2 and "--joints" in result.stderr and "hinge" in result.stderr
+    result = _selfex("calibrate", "--trials", "1", "--joints", "ball")
+    assert result.returncode != 0 and "--joints needs --space family" in result.stderr

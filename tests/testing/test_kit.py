@@ -17,9 +17,19 @@ from selfex_marl.runtime import EpisodeRunner, InProcessPool
 from selfex_marl.testing import DecentralisationError, check_decentralised, reachable
 
 HERE = Path(__file__).parent
-sys.path.insert(0, str(HERE))
-import breakers  # noqa: E402 - importable by name for the agent processes too
-import cheats  # noqa: E402
+HELPERS = ("breakers", "cheats")
+"""This folder's controllers that break or cheat, importable by name while a test runs."""
+
+
+@pytest.fixture(autouse=True)
+def helpers_on_path(monkeypatch):
+    """Puts this folder on ``sys.path`` for the test only, and forgets its modules after it."""
+    monkeypatch.syspath_prepend(str(HERE))
+    before = set(sys.modules)
+    yield
+    for name in HELPERS:
+        if name not in before:
+            sys.modules.pop(name, None)
 
 SMALL = 4  # the units of conftest's small pre-experiment
 
@@ -76,17 +86,17 @@ def test_the_report_names_each_check_skipped_and_why():
 
 
 @pytest.mark.parametrize(("factory", "check", "says"), [
-    (breakers.make_holding_a_neighbour, "references",
+    ("breakers:make_holding_a_neighbour", "references",
      r"unit_0 can reach another agent, unit_1 \(PingAgent\), via unit_0\.peer"),
-    (breakers.make_messaging_a_non_neighbour, "run",
+    ("breakers:make_messaging_a_non_neighbour", "run",
      r"unit_0 -> 'unit_2': refused a Ping: not a chain neighbour \(neighbours: \['unit_1'\]\)"),
-    (breakers.make_hiding_a_refused_send, "traffic",
+    ("breakers:make_hiding_a_refused_send", "traffic",
      r"the bus refused 2 send\(s\); the first: unit_0 -> 'unit_2': refused a Ping: not a chain neighbour"),
-    (breakers.make_sending_an_undeclared_type, "run",
+    ("breakers:make_sending_an_undeclared_type", "run",
      r"refused a Gossip; only the declared message types \(Ping \(1\); exact types\)"),
-    (breakers.make_sharing_a_list, "references",
+    ("breakers:make_sharing_a_list", "references",
      r"unit_0 and unit_1 share state: a mutable list that both reach, via unit_0\.log and unit_1\.log"),
-    (breakers.make_unseeded, "determinism", r"two runs with seed 0 differ: the trajectories, the measures \(to_json\); the first difference at "
+    ("breakers:make_unseeded", "determinism", r"two runs with seed 0 differ: the trajectories, the measures \(to_json\); the first difference at "
      r"interval 0: unit_\d's position after phase P"),
 ])
 def test_a_controller_that_breaks_a_rule_fails_saying_what_it_did(factory, check, says):
@@ -96,17 +106,17 @@ def test_a_controller_that_breaks_a_rule_fails_saying_what_it_did(factory, check
 
 
 @pytest.mark.parametrize(("factory", "check", "says"), [
-    (cheats.make_class_attribute, "references",
+    ("cheats:make_class_attribute", "references",
      r"unit_0 and unit_1 share state: a mutable dict that both reach, via unit_0\.__class__\.board and "
      r"unit_1\.__class__\.board"),
-    (cheats.make_weakref, "references",
+    ("cheats:make_weakref", "references",
      r"unit_2 can reach another agent, unit_0 \(WeakPeeker\), via unit_2\.source<weakref>\(\)"),
-    (cheats.make_shared_buffer, "references",
+    ("cheats:make_shared_buffer", "references",
      r"unit_0 and unit_1 share state: a mutable ndarray that both reach, via unit_0\.board\.base and "
      r"unit_1\.board\.base"),
-    (cheats.make_oversized_relay, "run",
+    ("cheats:make_oversized_relay", "run",
      r"refused a Relay of 2144 bytes, more than Relay\.MAX_BYTES = 1024"),
-    (cheats.make_module_dict, "jitter",  # unit_2 reads unit_0's number before or after unit_0 wrote it
+    ("cheats:make_module_dict", "jitter",  # unit_2 reads unit_0's number before or after unit_0 wrote it
      r"delayed by a random 0 to 0\.5 s differs: the trajectories, .*; the first difference at interval 0: "
      r"unit_2's position after phase P, x: .*This usually means a timing channel"),
 ])
@@ -117,10 +127,10 @@ def test_a_controller_that_cheats_is_caught_in_process(factory, check, says):
 
 
 def test_a_timing_channel_is_caught_by_the_jitter_run():
-    check_decentralised(cheats.make_timing_channel, n_units=3, intervals=2, transport="inprocess", jitter=0)
+    check_decentralised("cheats:make_timing_channel", n_units=3, intervals=2, transport="inprocess", jitter=0)
     with pytest.raises(DecentralisationError, match=r"\[jitter\] .* differs: the trajectories, .*; the first "
                                                     r"difference at interval 1: unit_2's position"):
-        check_decentralised(cheats.make_timing_channel, n_units=3, intervals=2, transport="inprocess")
+        check_decentralised("cheats:make_timing_channel", n_units=3, intervals=2, transport="inprocess")
 
 
 def test_state_shared_outside_messages_shows_over_tcp_naming_where_and_why(importable):

@@ -12,7 +12,18 @@ from selfex_marl.testing import check_decentralised
 
 HERE = Path(__file__).parent
 EXAMPLE = HERE.parent.parent / "examples" / "phase_oscillator"
-sys.path[:0] = [str(HERE), str(EXAMPLE)]
+
+
+@pytest.fixture(autouse=True)
+def on_path(monkeypatch):
+    """``cheats`` and the example importable by name in this process, for the test only."""
+    for folder in (EXAMPLE, HERE):
+        monkeypatch.syspath_prepend(str(folder))
+    before = set(sys.modules)
+    yield
+    for name in ("cheats", "phase_oscillator"):
+        if name not in before:
+            sys.modules.pop(name, None)
 
 RUN = ("--physics", "n_units=3", "run", "--intervals", "2", "--transport", "tcp", "--verify")
 
