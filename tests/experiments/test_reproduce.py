@@ -6,6 +6,7 @@ import csv
 import json
 import os
 import signal
+import shutil
 import subprocess
 import sys
 import time
@@ -140,8 +141,10 @@ def test_summary_and_obstacles(tiny):
     assert all(f"| {name} | 6 |" in text for name in ("SelfEx", *PATTERN_NAMES))
 
 
-def test_resume_recomputes_only_the_missing_run(tiny, cache):
-    out, _ = tiny
+def test_resume_recomputes_only_the_missing_run(tiny, cache, tmp_path):
+    shared, _ = tiny
+    out = tmp_path / "out"  # a copy: the other tests read the shared reproduce as it was made
+    shutil.copytree(shared, out)
     runs = out / "runs"
     missing = runs / "SelfEx-table-seed1.json"
     before = json.loads(missing.read_text())

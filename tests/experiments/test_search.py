@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -88,8 +89,10 @@ def test_tiny_search_writes_the_front(tiny) -> None:
     assert "on the front" in result.stdout
 
 
-def test_rerun_resumes_to_more_trials_without_rerunning_runs(tiny) -> None:
-    out, cache, _ = tiny
+def test_rerun_resumes_to_more_trials_without_rerunning_runs(tiny, tmp_path) -> None:
+    shared, cache, _ = tiny
+    out = tmp_path / "out"  # a copy: the other tests read the shared search as it was made
+    shutil.copytree(shared, out)
     runs = out / "runs"
     before = {p.name: p.stat().st_mtime_ns for p in runs.glob("*.json")}
     result = selfex(*TINY, "--trials", "4", "--out", str(out), cache=cache)
