@@ -32,8 +32,8 @@ C, S = math.sqrt(0.5), math.sqrt(0.5)  # cos 45°, sin 45°
 
 # -- PettingZoo's suites with each option on ----------------------------------------------
 
-@pytest.mark.parametrize("options", OPTIONS, ids=str)
-def test_pettingzoo_suites_pass_with_the_option_on(options):
+def pettingzoo_suites(**options) -> None:
+    """PettingZoo's API, seed and ``max_cycles`` tests on a 3-cube creature with ``options``."""
     parallel_api_test(creature_v0.parallel_env(n_units=3, max_intervals=4, **options), num_cycles=10)
     api_test(creature_v0.env(n_units=3, max_intervals=4, **options), num_cycles=10)
     config = dict(n_units=3, max_intervals=3, perturbation_probability=0.5, **options)
@@ -41,6 +41,11 @@ def test_pettingzoo_suites_pass_with_the_option_on(options):
     seed_test(lambda: creature_v0.env(**config), 6)
     max_cycles_test(SimpleNamespace(parallel_env=partial(creature_v0.parallel_env, n_units=3, **options),
                                     env=partial(creature_v0.env, n_units=3, **options)))
+
+
+@pytest.mark.parametrize("options", OPTIONS, ids=str)
+def test_pettingzoo_suites_pass_with_the_option_on(options):
+    pettingzoo_suites(**options)
 
 
 @pytest.mark.parametrize("options", OPTIONS, ids=str)

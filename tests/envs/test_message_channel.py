@@ -2,13 +2,9 @@
 
 from __future__ import annotations
 
-from functools import partial
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 import supersuit as ss
-from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, parallel_seed_test, seed_test
 from pettingzoo.utils.conversions import aec_to_parallel, parallel_to_aec
 
 from selfex_marl.config import MAX_MESSAGE_WIDTH, ConfigError, CreatureConfig
@@ -24,6 +20,7 @@ from selfex_marl.observation import (
 )
 from selfex_marl.patterns import pattern_actions
 from selfex_marl.runtime.runner import run_episode
+from tests.envs.test_env_options import pettingzoo_suites
 
 W = 2
 
@@ -140,13 +137,7 @@ def test_a_bad_action_is_refused_before_anything_moves(bad, match):
 
 @pytest.mark.parametrize("options", [{"message_width": 4}, {"message_width": 2, "observe_neighbours": 1}], ids=str)
 def test_pettingzoo_suites_pass_with_the_channel_on(options):
-    parallel_api_test(creature_v0.parallel_env(n_units=3, max_intervals=4, **options), num_cycles=10)
-    api_test(creature_v0.env(n_units=3, max_intervals=4, **options), num_cycles=10)
-    config = dict(n_units=3, max_intervals=3, perturbation_probability=0.5, **options)
-    parallel_seed_test(lambda: creature_v0.parallel_env(**config), 6)
-    seed_test(lambda: creature_v0.env(**config), 6)
-    max_cycles_test(SimpleNamespace(parallel_env=partial(creature_v0.parallel_env, n_units=3, **options),
-                                    env=partial(creature_v0.env, n_units=3, **options)))
+    pettingzoo_suites(**options)
 
 
 def test_pettingzoo_conversions_keep_the_messages():
