@@ -208,7 +208,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
                 report["storage"] = args.storage
                 print()
                 print(format_family_report(report))
-                _write(args, report, physics, physics_figures.plot_family_convergence)
+                _write(args, report, physics, physics_figures.plot_family_search)
                 return 0
             try:
                 report = calibration.calibrate(

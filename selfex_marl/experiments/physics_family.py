@@ -425,7 +425,8 @@ def family_report(study: optuna.Study) -> dict[str, Any]:
     Returns:
         ``{"study_name", "settings", "trials", "complete", "pruned", "physics_errors",
         "seconds", "best", "best_per_joint": {model: best}, "convergence": [[trial, best]],
-        "scored": [[trial, joint model, score]]}``,
+        "scored": [[trial, joint model, score, largest relative error, τ]]}`` (the last
+        for every trial scored on the last rung),
         each best ``{"trial", "score", "meets_goal", "params", "physics", **summary}``;
         a joint model no trial completed is absent.
     """
@@ -458,5 +459,7 @@ def family_report(study: optuna.Study) -> dict[str, Any]:
         "seconds": sum(t.user_attrs.get("seconds", 0.0) for t in finished),
         "best": entry(min(complete, key=lambda t: (t.value, t.number))) if complete else None,
         "best_per_joint": best_per_joint, "convergence": convergence,
-        "scored": [[t.number, t.params.get("joint_model"), t.value] for t in complete],
+        "scored": [[t.number, t.params.get("joint_model"), t.value,
+                    t.user_attrs[f"rung{last}"]["max_relative_error"], t.user_attrs[f"rung{last}"]["kendall_tau"]]
+                   for t in complete],
     }

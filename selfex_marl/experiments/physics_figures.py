@@ -1,4 +1,4 @@
-"""The physics family's figures, as PNG: the knob map and the family search's convergence.
+"""The physics family's figures, as PNG: the knob map and the family search.
 
 matplotlib for the reasons of ``figures.py`` (static, headless, the same pixels from the
 committed JSON on any machine).
@@ -17,10 +17,14 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
 
 from selfex_marl.experiments.calibration import PAPER_TARGETS  # noqa: E402
 from selfex_marl.experiments.physics_family import GOAL_RELATIVE_ERROR, GOAL_TAU, JOINT_MODELS, TAU_WEIGHT  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
+
+COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
+"""One per joint model, in :data:`JOINT_MODELS`' order."""
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -68,12 +72,11 @@ def goal_score() -> float:
     return abs(math.log(1 - GOAL_RELATIVE_ERROR)) + TAU_WEIGHT * (1 - GOAL_TAU)
 
 
-def plot_family_convergence(path: Path, report: Mapping[str, Any]) -> Path:
+def _convergence(ax: plt.Axes, report: Mapping[str, Any]) -> None:
     """Each scored trial's family score by joint model, the best so far, and the goal's edge."""
-    fig, ax = plt.subplots(figsize=(7.5, 4))
     scored = report.get("scored", [])
-    for model, colour in zip(JOINT_MODELS, ("tab:blue", "tab:orange", "tab:green", "tab:red")):
-        points = [(trial, score) for trial, of_model, score in scored if of_model == model]
+    for model, colour in zip(JOINT_MODELS, COLOURS):
+        points = [(trial, score) for trial, of_model, score, *_ in scored if of_model == model]
         if points:
             x, y = zip(*points)
             ax.scatter(x, y, s=9, color=colour, alpha=0.7, label=f"{model} (last rung)")
@@ -85,7 +88,37 @@ def plot_family_convergence(path: Path, report: Mapping[str, Any]) -> Path:
     ax.set_xlabel(f"trial ({report['trials']}: {report['complete']} scored on the last rung, "
                   f"{report['pruned']} pruned, {report['physics_errors']} blew up)")
     ax.set_ylabel("family score (lower is better)")
-    ax.set_title(f"physics family search: {report['seconds'] / 3600:.1f} h of trial time, "
+    ax.set_title(f"the search: {report['seconds'] / 3600:.1f} h of trial time, "
                  f"rungs {', '.join(report['settings'].get('rungs', []))}", fontsize=10)
     ax.legend(fontsize=8, loc="upper right")
+
+
+def _tradeoff(ax: plt.Axes, report: Mapping[str, Any]) -> None:
+    """Every candidate scored on the last rung as its largest relative error (log scale)
+    against its Kendall τ, by joint model, and the goal's box (±20 %, τ ≥ 0.6)."""
+    scored = [row for row in report.get("scored", []) if row[4] is not None]
+    jitter = np.random.default_rng(0)
+    for model, colour in zip(JOINT_MODELS, COLOURS):
+        points = [(tau, error) for _, of_model, _, error, tau in scored if of_model == model]
+        if points:
+            x, y = zip(*points)
+            ax.scatter(np.array(x) + jitter.uniform(-0.03, 0.03, len(x)), y, s=10, color=colour, alpha=0.6,
+                       label=model)
+    ax.add_patch(Rectangle((GOAL_TAU, 1e-3), 1.05 - GOAL_TAU, GOAL_RELATIVE_ERROR - 1e-3, color="tab:purple",
+                           alpha=0.2, label="the goal"))
+    ax.set_yscale("log")
+    ax.set_xlim(-1.05, 1.05)
+    ax.set_ylim(0.05, max([row[3] for row in scored] + [1.0]) * 1.2)
+    ax.set_xlabel("Kendall τ-b against Table 2 (jittered ±0.03 to show ties)")
+    ax.set_ylabel("largest relative error of a pattern's mean")
+    ax.set_title(f"fit against order: {len(scored)} candidates on the last rung", fontsize=10)
+    ax.legend(fontsize=8, loc="upper left")
+
+
+def plot_family_search(path: Path, report: Mapping[str, Any]) -> Path:
+    """The family search (:func:`~selfex_marl.experiments.physics_family.family_report`):
+    its convergence beside every scored candidate's fit against its order."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(14, 4.5))
+    _convergence(left, report)
+    _tradeoff(right, report)
     return _save(fig, path)

@@ -13,7 +13,7 @@ import pytest
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.experiments import physics_map
 from selfex_marl.experiments.calibration import PAPER_TARGETS, CalibrationPhysicsError
-from selfex_marl.experiments.physics_figures import goal_score, plot_family_convergence, plot_knob_map
+from selfex_marl.experiments.physics_figures import goal_score, plot_family_search, plot_knob_map
 from selfex_marl.experiments.physics_map import KNOB_VARIANTS, format_map, knob_map, variant_physics
 from selfex_marl.patterns import PATTERN_NAMES
 
@@ -100,8 +100,8 @@ def test_the_figures_draw(fake, tmp_path):
     assert plot_knob_map(tmp_path / "map" / "knobs.png", result).stat().st_size > 10_000
     report = {"trials": 3, "complete": 2, "pruned": 1, "physics_errors": 0, "seconds": 90.0,
               "settings": {"rungs": ["1x1"]}, "convergence": [[0, 0.9], [1, 0.5], [2, 0.5]],
-              "scored": [[0, "ball", 0.9], [1, "twist", 0.5]]}
-    assert plot_family_convergence(tmp_path / "convergence.png", report).stat().st_size > 10_000
+              "scored": [[0, "ball", 0.9, 1.2, -0.3], [1, "twist", 0.5, 0.4, None]]}
+    assert plot_family_search(tmp_path / "convergence.png", report).stat().st_size > 10_000
     # the goal's edge: every pattern 20 % low and τ = 0.6
     assert goal_score() == pytest.approx(-math.log(0.8) + 0.25 * 0.4)
 
