@@ -38,7 +38,7 @@ def quoted() -> dict[str, list[str]]:
                            *walls_rows(), *verdict_rows(), *headline_figures(), *constrained_figures(),
                            *ensemble_figures(), *ensemble_rows(),
                            *(stuck_share(folder, "SelfEx default") for folder in ("walls", "walls24"))],
-        "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx default")],
+        "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx default"), *physics_figures()],
         "docs/calibration.md": [*knob_map_rows(), *family_rows()],
         "docs/physics.md": [*option_rows()],
         "docs/reproduction.md": [f"{_json('upper_bound.json')['best']['avg_delta_s']:.3f}",
@@ -65,6 +65,16 @@ def family_rows() -> list[str]:
     for path in evaluations:
         rows += [line for line in format_summary(json.loads(path.read_text())) if line.startswith("| Type")]
     return [f"{report['trials']} trials", *rows]
+
+
+def physics_figures() -> list[str]:
+    """What the README says of the physics: the default's Type2 and Type4 on unseen starts, its τ,
+    and the family search's size."""
+    default = _json("physics/evaluate_default.json")
+    rows = [f"{default['patterns'][n]['mean']:.3f} [{default['patterns'][n]['interval']['low']:.3f}, "
+            f"{default['patterns'][n]['interval']['high']:.3f}]" for n in ("Type2", "Type4")]
+    return [*rows, f"τ {default['kendall_tau']:+.2f}".replace("-", "−"),
+            f"{_json('physics/family.json')['trials']} candidates"]
 
 
 def option_rows() -> list[str]:
