@@ -83,7 +83,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="seeds the sampler, the jittered starts and the environment")
     parser.add_argument("--json", metavar="PATH", type=path_argument, help="write the report here")
     parser.add_argument("--figure", metavar="PNG", type=path_argument,
-                        help="with --map: draw the map here; with --space family: the search's convergence")
+                        help="with --map: draw the map here; with --space family: the search (its convergence "
+                             "and every candidate's fit against its order)")
     add_executor_arguments(parser)
     parser.set_defaults(handler=main)
 
@@ -143,12 +144,17 @@ def _write(args: argparse.Namespace, report: dict[str, Any], physics: CreatureCo
         print(f"wrote {args.figure}")
 
 
-def _map(args: argparse.Namespace, physics: CreatureConfig) -> int:
-    """``selfex calibrate --map``: :func:`~selfex_marl.experiments.physics_map.knob_map`, row by row."""
-    check_distinct_outputs({"--json": args.json, "--figure": args.figure})
+def _check_outputs(args: argparse.Namespace, database: Any = None) -> None:
+    """Refuses, before anything runs, two outputs at one path or an output that cannot be written."""
+    check_distinct_outputs({"--storage": database, "--json": args.json, "--figure": args.figure})
     for path, option in ((args.json, "--json"), (args.figure, "--figure")):
         if path is not None:
             ensure_writable(path, option)
+
+
+def _map(args: argparse.Namespace, physics: CreatureConfig) -> int:
+    """``selfex calibrate --map``: :func:`~selfex_marl.experiments.physics_map.knob_map`, row by row."""
+    _check_outputs(args)
     with _executor(args) as running:
         print(f"the knob map: {args.conditions} starts x {args.intervals} intervals, seed {args.seed}; each "
               "pattern's mean (change against the physics itself), τ, Type2 − Type4 and the common shift", flush=True)
@@ -184,10 +190,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     settings = calibration.Settings(intervals=args.intervals, conditions=args.conditions, seed=args.seed,
                                     plain=not args.drawn_starts)
     database = None if args.evaluate else sqlite_path(args.storage)
-    check_distinct_outputs({"--storage": database, "--json": args.json, "--figure": args.figure})
-    for path, option in ((args.json, "--json"), (args.figure, "--figure")):
-        if path is not None:
-            ensure_writable(path, option)
+    _check_outputs(args, database)
     if args.evaluate:
         with _executor(args) as running:
             report = calibration.evaluate(physics, settings, running, sensitivity=args.sensitivity, vary=args.vary)
