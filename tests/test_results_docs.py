@@ -55,12 +55,15 @@ def knob_map_rows() -> list[str]:
 
 
 def family_rows() -> list[str]:
-    """The family search (physics/family.json): its trial count and each joint model's best, as the
-    report prints them; and each evaluation on 20 unseen starts (physics/evaluate_*.json): its rows."""
+    """The family searches (physics/family*.json): the first's trial count and each one's best per
+    joint model, as the report prints them; and each evaluation on 20 unseen starts
+    (physics/evaluate_*.json): its rows."""
     from selfex_marl.experiments.calibration_report import format_family_report, format_summary
 
     report = _json("physics/family.json")
-    rows = [line for line in format_family_report(report).splitlines() if line.endswith(("| no |", "| yes |"))]
+    rows = [line for name in ("family", "family_twist", "family_universal_z")
+            for line in format_family_report(_json(f"physics/{name}.json")).splitlines()
+            if line.endswith(("| no |", "| yes |"))]
     evaluations = sorted((RESULTS / "physics").glob("evaluate_*.json"))
     for path in evaluations:
         rows += [line for line in format_summary(json.loads(path.read_text())) if line.startswith("| Type")]
@@ -74,7 +77,8 @@ def physics_figures() -> list[str]:
     rows = [f"{default['patterns'][n]['mean']:.3f} [{default['patterns'][n]['interval']['low']:.3f}, "
             f"{default['patterns'][n]['interval']['high']:.3f}]" for n in ("Type2", "Type4")]
     return [*rows, f"τ {default['kendall_tau']:+.2f}".replace("-", "−"),
-            f"{_json('physics/family.json')['trials']} candidates"]
+            f"{sum(_json(f'physics/{n}.json')['trials'] for n in ('family', 'family_twist', 'family_universal_z'))} "
+            "trials in three studies"]
 
 
 def option_rows() -> list[str]:
