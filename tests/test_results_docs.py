@@ -58,16 +58,25 @@ def family_rows() -> list[str]:
     """The family searches (physics/family*.json): the first's trial count and each one's best per
     joint model, as the report prints them; and each evaluation on 20 unseen starts
     (physics/evaluate_*.json): its rows."""
-    from selfex_marl.experiments.calibration_report import format_family_report, format_summary
+    from selfex_marl.experiments.calibration_report import format_family_report
 
     report = _json("physics/family.json")
     rows = [line for name in ("family", "family_twist", "family_universal_z")
             for line in format_family_report(_json(f"physics/{name}.json")).splitlines()
             if line.endswith(("| no |", "| yes |"))]
-    evaluations = sorted((RESULTS / "physics").glob("evaluate_*.json"))
-    for path in evaluations:
-        rows += [line for line in format_summary(json.loads(path.read_text())) if line.startswith("| Type")]
-    return [f"{report['trials']} trials", *rows]
+    return [f"{report['trials']} trials", *rows, *evaluation_rows()]
+
+
+def evaluation_rows() -> list[str]:
+    """One row per physics/evaluate_NAME.json: each pattern's mean [95 % interval], τ, the largest error."""
+    rows = []
+    for path in sorted((RESULTS / "physics").glob("evaluate_*.json")):
+        report = json.loads(path.read_text())
+        cells = " | ".join(f"{p['mean']:.3f} [{p['interval']['low']:.3f}, {p['interval']['high']:.3f}]"
+                           for p in report["patterns"].values())
+        rows.append(f"| {path.stem.removeprefix('evaluate_')} | {cells} | {report['kendall_tau']:+.2f} | "
+                    f"{report['max_relative_error']:.0%} |")
+    return rows
 
 
 def physics_figures() -> list[str]:
