@@ -273,13 +273,17 @@ def measure_over(
     """:func:`measure_patterns` from each of ``conditions``, in order.
 
     Args:
-        executor: measures the starts at once (same values); None measures them here, one
-            after another.
+        executor: measures every (start, pattern) episode at once, one task each (same
+            values); None measures them here, one after another.
     """
     if executor is None:
         return [measure_patterns(physics, intervals, condition, seed) for condition in conditions]
-    futures = [executor.submit(measure_patterns, physics, intervals, condition, seed) for condition in conditions]
-    return [future.result() for future in futures]
+    futures = [executor.submit(measure_patterns, physics, intervals, condition, seed, (name,))
+               for condition in conditions for name in PATTERN_NAMES]
+    per_condition: list[dict[str, float]] = [{} for _ in conditions]
+    for k, future in enumerate(futures):
+        per_condition[k // len(PATTERN_NAMES)].update(future.result())
+    return per_condition
 
 
 def robust_error(per_condition: Sequence[Mapping[str, float]], targets: Mapping[str, float]) -> float:

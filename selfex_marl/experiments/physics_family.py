@@ -19,7 +19,7 @@ a few intervals from the plain start first, then more starts and intervals, then
 Table 2's 50 intervals over five starts. After each rung but the last, optuna's
 ``PercentilePruner`` stops the trial unless its score is among the best quarter of the
 trials that reached that rung; only the last rung's score is a trial's value. Each rung
-runs its (start, pattern) episodes on the shared executor at once.
+runs its (start, pattern) episodes on the shared executor at once (``measure_over``).
 
 Why optuna again: its TPE sampler takes categorical, conditional and continuous
 dimensions together (a bend limit only where it is on, ``impratio`` only with elliptic
@@ -45,11 +45,10 @@ from selfex_marl.experiments.calibration import (
     PAPER_TARGETS,
     PHYSICS_ERROR_PENALTY,
     CalibrationPhysicsError,
-    measure_patterns,
+    measure_over,
     start_conditions,
     summarise,
 )
-from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.provenance import check_study_versions
 from selfex_marl.runtime.executor import Executor
 
@@ -288,21 +287,6 @@ def meets_goal(summary: Mapping[str, Any]) -> bool:
     return summary["max_relative_error"] <= GOAL_RELATIVE_ERROR and tau is not None and tau >= GOAL_TAU
 
 
-def _measure_rung(physics: CreatureConfig, rung: Rung, starts: Sequence[StartCondition], seed: int,
-                  executor: Executor | None) -> list[dict[str, float]]:
-    """Every pattern from each of the rung's starts, one (start, pattern) episode a task."""
-    jobs = [(k, name) for k in range(rung.conditions) for name in PATTERN_NAMES]
-    if executor is None:
-        values = [measure_patterns(physics, rung.intervals, starts[k], seed, (n,)) for k, n in jobs]
-    else:
-        futures = [executor.submit(measure_patterns, physics, rung.intervals, starts[k], seed, (n,)) for k, n in jobs]
-        values = [future.result() for future in futures]
-    per_start: list[dict[str, float]] = [{} for _ in range(rung.conditions)]
-    for (k, _), value in zip(jobs, values):
-        per_start[k].update(value)
-    return per_start
-
-
 def make_objective(physics: CreatureConfig, settings: FamilySettings, executor: Executor | None = None,
                    ) -> Callable[[optuna.Trial], float]:
     """The optuna objective: a candidate scored rung by rung, pruned between rungs.
@@ -322,7 +306,7 @@ def make_objective(physics: CreatureConfig, settings: FamilySettings, executor: 
         score = PHYSICS_ERROR_PENALTY
         for step, rung in enumerate(settings.rungs):
             try:
-                per_start = _measure_rung(candidate, rung, starts, settings.seed, executor)
+                per_start = measure_over(candidate, rung.intervals, starts[:rung.conditions], settings.seed, executor)
             except CalibrationPhysicsError as exc:
                 trial.set_user_attr("physics_error", str(exc))
                 return PHYSICS_ERROR_PENALTY

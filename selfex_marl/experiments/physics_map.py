@@ -23,7 +23,7 @@ from selfex_marl.envs.starts import StartCondition
 from selfex_marl.experiments.calibration import (
     PAPER_TARGETS,
     CalibrationPhysicsError,
-    measure_patterns,
+    measure_over,
     start_conditions,
     summarise,
 )
@@ -84,21 +84,11 @@ def variant_physics(physics: CreatureConfig, fields: Mapping[str, Any]) -> Creat
 
 def _measure(physics: CreatureConfig, intervals: int, starts: Sequence[StartCondition], seed: int,
              executor: Executor | None) -> list[dict[str, float]] | str:
-    """Each pattern from each start, one (start, pattern) episode a task; a blow-up's message instead."""
-    jobs = [(start, name) for start in starts for name in PATTERN_NAMES]
+    """Each pattern from each start (:func:`~selfex_marl.experiments.calibration.measure_over`); a blow-up's message instead."""
     try:
-        if executor is None:
-            values = [measure_patterns(physics, intervals, start, seed, (name,)) for start, name in jobs]
-        else:
-            futures = [executor.submit(measure_patterns, physics, intervals, start, seed, (name,))
-                       for start, name in jobs]
-            values = [future.result() for future in futures]
+        return measure_over(physics, intervals, starts, seed, executor)
     except CalibrationPhysicsError as exc:
         return str(exc)
-    per_start: list[dict[str, float]] = [{} for _ in starts]
-    for k, value in enumerate(values):
-        per_start[k // len(PATTERN_NAMES)].update(value)
-    return per_start
 
 
 def shifts(summary: Mapping[str, Any], base: Mapping[str, Any]) -> dict[str, float]:

@@ -13,7 +13,7 @@ import optuna
 import pytest
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import physics_family
+from selfex_marl.experiments import calibration, physics_family
 from selfex_marl.experiments.calibration import PAPER_TARGETS, PHYSICS_ERROR_PENALTY, CalibrationPhysicsError
 from selfex_marl.experiments.calibration import run_study, Settings
 from selfex_marl.experiments.physics_family import (
@@ -42,7 +42,7 @@ def _fake_measure(physics, intervals, condition=None, seed=0, names=PATTERN_NAME
 
 @pytest.fixture
 def fake(monkeypatch):
-    monkeypatch.setattr(physics_family, "measure_patterns", _fake_measure)
+    monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
 
 
 # -- rungs and settings -------------------------------------------------------------------
@@ -183,7 +183,7 @@ def test_a_blow_up_scores_the_penalty_and_is_counted(monkeypatch):
     def blow_up(physics, intervals, condition=None, seed=0, names=PATTERN_NAMES):
         raise CalibrationPhysicsError("Type3: physics blow-up")
 
-    monkeypatch.setattr(physics_family, "measure_patterns", blow_up)
+    monkeypatch.setattr(calibration, "measure_patterns", blow_up)
     study = run_family_study(2, None, CreatureConfig(), TINY)
     finished = [t for t in study.trials if t.state.is_finished()]  # two references still wait
     assert [t.value for t in finished] == [PHYSICS_ERROR_PENALTY] * 2
@@ -221,8 +221,6 @@ def test_resuming_with_other_settings_is_refused(fake, tmp_path):
 
 
 def test_a_constants_study_is_not_resumed_as_a_family_one(tmp_path, monkeypatch):
-    from selfex_marl.experiments import calibration
-
     monkeypatch.setattr(calibration, "measure_patterns", lambda *a, **k: dict(PAPER_TARGETS))
     storage = f"sqlite:///{tmp_path / 'mixed.db'}"
     run_study(1, storage, CreatureConfig(), Settings(intervals=1, seed=0), study_name="s")

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from selfex_marl.config import ConfigError, CreatureConfig
-from selfex_marl.experiments import physics_map
+from selfex_marl.experiments import calibration, physics_map
 from selfex_marl.experiments.calibration import PAPER_TARGETS, CalibrationPhysicsError
 from selfex_marl.experiments.physics_figures import goal_score, plot_family_search, plot_knob_map
 from selfex_marl.experiments.physics_map import KNOB_VARIANTS, format_map, knob_map, variant_physics
@@ -28,7 +28,7 @@ def _fake_measure(physics, intervals, condition=None, seed=0, names=PATTERN_NAME
 
 @pytest.fixture
 def fake(monkeypatch):
-    monkeypatch.setattr(physics_map, "measure_patterns", _fake_measure)
+    monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
 
 
 def test_every_variant_is_a_valid_physics_on_the_default():
@@ -83,7 +83,7 @@ def test_knob_map_measures_each_variant_against_the_base(fake):
 def test_a_base_that_blows_up_is_reported(monkeypatch):
     def blow_up(*args, **kwargs):
         raise CalibrationPhysicsError("Type2: physics blow-up")
-    monkeypatch.setattr(physics_map, "measure_patterns", blow_up)
+    monkeypatch.setattr(calibration, "measure_patterns", blow_up)
     with pytest.raises(CalibrationPhysicsError, match="the physics itself: Type2"):
         knob_map(CreatureConfig(), conditions=1, intervals=1)
 
