@@ -297,6 +297,12 @@ class CreatureConfig:
         return cls(**kwargs)  # type: ignore[arg-type]
 
 
+def default_fields() -> dict[str, Any]:
+    """:class:`CreatureConfig`'s defaults as JSON gives them back (a vector as a list), to
+    compare with a config read from a result or a study."""
+    return json.loads(json.dumps({f.name: f.default for f in fields(CreatureConfig)}))
+
+
 def settings_changes(stored: Mapping[str, Any], recorded: Mapping[str, Any], config: str = "config") -> list[str]:
     """The keys of a study's settings that differ between the ones it stored and today's.
 
@@ -314,7 +320,7 @@ def settings_changes(stored: Mapping[str, Any], recorded: Mapping[str, Any], con
         old, new = stored.get(config), recorded.get(config)
         if not isinstance(old, Mapping) or not isinstance(new, Mapping):
             return sorted([*changed, config])
-        defaults = json.loads(json.dumps({f.name: f.default for f in fields(CreatureConfig)}))
+        defaults = default_fields()
         if any(k not in new or (old[k] != new[k]) for k in old) or any(
                 k not in old and new[k] != defaults.get(k, object()) for k in new):
             changed = sorted([*changed, config])

@@ -31,6 +31,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from selfex_marl import config
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import PAPER_TO_MUJOCO
 from selfex_marl.envs.links import add_link
@@ -38,11 +39,10 @@ from selfex_marl.envs.links import add_link
 AXES = ("x", "y", "z")
 """The paper's axis labels, in the order of an action vector."""
 WALLS = ("wall_east", "wall_west", "wall_north", "wall_south")
-INTEGRATORS = {
-    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST, "Euler": mujoco.mjtIntegrator.mjINT_EULER,
-    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT, "RK4": mujoco.mjtIntegrator.mjINT_RK4,
-}
-CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+INTEGRATORS = {name: getattr(mujoco.mjtIntegrator, f"mjINT_{name.upper()}") for name in config.INTEGRATORS}
+"""The config's integrator names, as MuJoCo's enum."""
+CONES = {name: getattr(mujoco.mjtCone, f"mjCONE_{name.upper()}") for name in config.CONES}
+"""The config's friction cones, as MuJoCo's enum."""
 
 
 def unit_name(index: int) -> str:

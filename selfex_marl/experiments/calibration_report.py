@@ -8,12 +8,11 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import asdict
 from typing import Any
 
 import optuna
 
-from selfex_marl.config import CreatureConfig
+from selfex_marl.config import default_fields
 
 
 class NoFiniteTrial(ValueError):
@@ -62,7 +61,7 @@ def reproduce_command(report: Mapping[str, Any]) -> str:
     depends on.
     """
     settings = report.get("settings") or {}
-    defaults = json.loads(json.dumps(asdict(CreatureConfig())))  # vectors as the study stored them
+    defaults = default_fields()  # vectors as the study stored them
     config = json.loads(json.dumps(settings.get("config", {})))
     fixed = {k: v for k, v in config.items() if defaults.get(k) != v}
     flags = physics_flags({**fixed, **report["params"]})
@@ -130,10 +129,10 @@ def format_evaluation(report: Mapping[str, Any]) -> str:
 def family_command(best: Mapping[str, Any], conditions: int = 20, seed: int = 1) -> str:
     """The ``selfex calibrate --evaluate`` line that scores a family candidate on Table 2's 50
     intervals from ``conditions`` drawn starts the search never saw (seed ``seed``)."""
-    defaults = json.loads(json.dumps(asdict(CreatureConfig())))
-    changed = {k: v for k, v in best["physics"].items() if defaults.get(k) != v}
-    return (f"selfex {physics_flags(changed)} calibrate --evaluate --intervals 50 --conditions {conditions} "
-            f"--seed {seed} --drawn-starts").replace("  ", " ")
+    defaults = default_fields()
+    flags = physics_flags({k: v for k, v in best["physics"].items() if defaults.get(k) != v})
+    tail = f"calibrate --evaluate --intervals 50 --conditions {conditions} --seed {seed} --drawn-starts"
+    return " ".join(part for part in ("selfex", flags, tail) if part)
 
 
 def format_family_report(report: Mapping[str, Any]) -> str:
