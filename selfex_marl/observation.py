@@ -54,13 +54,13 @@ FORCE = slice(0, 3)
 
 def action_size(message_width: int) -> int:
     """Length of an action: the force, then ``message_width`` floats to each neighbour."""
-    return 3 + 2 * message_width
+    return FORCE.stop + 2 * message_width
 
 
 def sent_slot(side: int, message_width: int) -> slice:
     """In an action: the message to the neighbour towards ``unit_0`` (``side`` -1) or to the
     other one (``side`` +1)."""
-    start = 3 + (side > 0) * message_width
+    start = FORCE.stop + (side > 0) * message_width
     return slice(start, start + message_width)
 
 

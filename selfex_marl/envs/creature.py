@@ -32,12 +32,14 @@ from selfex_marl.observation import (
     NEIGHBOUR_PRESENT,
     NEIGHBOUR_SIZE,
     OBS_SIZE,
+    FORCE,
     ORIENTATION,
     PHASES,
     POSITION,
     action_size,
     neighbour_slot,
     observation_size,
+    sent_slot,
 )
 
 _INSTABILITY_WARNINGS = (
@@ -363,14 +365,15 @@ class CreatureEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"no action for live agent(s) {missing}")
-        return limit_l1(vectors[:, :3]), np.clip(vectors[:, 3:], -1.0, 1.0)
+        return limit_l1(vectors[:, FORCE]), np.clip(vectors[:, FORCE.stop:], -1.0, 1.0)
 
     def _deliver(self, messages: NDArray[np.float64]) -> None:
         """Each cube hears what its chain neighbours sent it this step (the channel's only topology)."""
         w = self.config.message_width
         if not w:
             return
-        to_lower, to_upper = messages[:, :w], messages[:, w:]  # the action's sent_slot(-1) and sent_slot(+1)
+        to_lower, to_upper = (messages[:, slot.start - FORCE.stop:slot.stop - FORCE.stop]  # the action's, less the force
+                              for slot in (sent_slot(-1, w), sent_slot(+1, w)))
         self._heard[:] = 0.0
         self._heard[1:, :w] = to_upper[:-1]  # from the neighbour towards unit_0, what it sent up
         self._heard[:-1, w:] = to_lower[1:]  # from the other neighbour, what it sent down

@@ -41,7 +41,9 @@ def _times(xz: np.ndarray) -> np.ndarray:
     return np.arange(len(xz)) / 2.0
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def save_figure(fig: plt.Figure, path: Path) -> Path:
+    """Writes ``fig`` as a PNG at ``path`` (its folder made if missing) and closes it."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path
@@ -71,7 +73,7 @@ def figure5(path: Path, patterns: dict[str, dict[str, Any]], selfex: dict[str, A
     ax.legend(loc="upper left")
     ax.set_title(f"Figure 5: {int(t[-1])}-interval trajectories of the creature's centre\n"
                  f"(an illustration: one start, seed {selfex['spec']['seed']})")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _draw_arena(ax: plt.Axes, arena_size: float, edge: float) -> None:
@@ -115,7 +117,7 @@ def figure6(path: Path, record: dict[str, Any], arena_size: float, edge: float) 
     _draw_run(ax, record, edge, snapshots=8, colourbar=True)
     ax.set_title(f"Figure 6: SelfEx over {record['result']['intervals']} intervals (walls in red)\n"
                  f"(an illustration: one start, seed {record['spec']['seed']})")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def figure6_all(path: Path, records: Sequence[dict[str, Any]], arena_size: float, edge: float) -> Path:
@@ -132,7 +134,7 @@ def figure6_all(path: Path, records: Sequence[dict[str, Any]], arena_size: float
     seeds = sorted({record["spec"]["seed"] for record in records})
     fig.suptitle(f"Long runs in the arena, one start each (seed {', '.join(map(str, seeds))}): an illustration "
                  "(colour: time, red x: a unit touches a wall)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 PATTERN_STYLES = {  # Figure 7's patterns: the cheapest, then the costliest two
@@ -197,7 +199,7 @@ def figure7(path: Path, selfex: Sequence[dict[str, Any]], patterns: dict[str, di
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=9, frameon=False,
                bbox_to_anchor=(0.5, -0.02))
     fig.tight_layout(rect=(0, 0.07, 1, 1))
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def paths_by_controller(path: Path, records: dict[str, Sequence[dict[str, Any]]], arena_size: float,
@@ -222,7 +224,7 @@ def paths_by_controller(path: Path, records: dict[str, Sequence[dict[str, Any]]]
     for ax in list(axes.flat)[len(records):]:
         ax.set_visible(False)
     fig.suptitle("Paths of the creature's centre (dot: end, red x: a unit touches a wall)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 MEASURE_NAMES = {"avg_delta_s": "avgΔS", "net_travel": "net travel"}
@@ -256,4 +258,4 @@ def plot_convergence(path: Path, result: dict[str, Any]) -> Path:
     ax.set_title(f"best fixed mix found ({result['mode']}, {len(result['starts'])} starts): "
                  f"{result['stop']['reason'].split(':')[0]} after {n}", fontsize=10)
     ax.legend(fontsize=8, loc="best")
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -20,19 +20,12 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
 from selfex_marl.experiments.calibration import PAPER_TARGETS  # noqa: E402
+from selfex_marl.experiments.figures import save_figure  # noqa: E402
 from selfex_marl.experiments.physics_family import GOAL_RELATIVE_ERROR, GOAL_TAU, JOINT_MODELS, TAU_WEIGHT  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 
 COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
 """One per joint model, in :data:`JOINT_MODELS`' order."""
-
-
-def _save(fig: plt.Figure, path: Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    return path
 
 
 def plot_knob_map(path: Path, result: Mapping[str, Any]) -> Path:
@@ -64,7 +57,7 @@ def plot_knob_map(path: Path, result: Mapping[str, Any]) -> Path:
     paper = ", ".join(f"{PAPER_TARGETS[n]:.2f}" for n in PATTERN_NAMES)
     ax.set_title(f"one knob at a time from: {means}\n({settings['conditions']} starts x {settings['intervals']} "
                  f"intervals; Table 2: {paper})", fontsize=9)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def goal_score() -> float:
@@ -121,4 +114,4 @@ def plot_family_search(path: Path, report: Mapping[str, Any]) -> Path:
     fig, (left, right) = plt.subplots(1, 2, figsize=(14, 4.5))
     _convergence(left, report)
     _tradeoff(right, report)
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -19,7 +19,7 @@ def record(energy):
 def drawn(monkeypatch, tmp_path):
     """Draws Figure 7 and hands back the matplotlib figure instead of closing it."""
     kept = {}
-    monkeypatch.setattr(figures, "_save", lambda fig, path: kept.setdefault("fig", fig))
+    monkeypatch.setattr(figures, "save_figure", lambda fig, path: kept.setdefault("fig", fig))
     patterns = {"Type3": record([10.0] * 20), "Type2": record([15.0] * 20), "Type5": record([15.0] * 20)}
 
     def draw(runs: int):
