@@ -32,6 +32,16 @@ CONES = ("pyramidal", "elliptic")
 """MuJoCo's friction cones."""
 INTEGRATORS = ("implicitfast", "Euler", "implicit", "RK4")
 """MuJoCo's integrators, by their MJCF names."""
+ENGINES = ("mujoco", "bullet")
+"""The physics engines behind the environment: see :attr:`CreatureConfig.engine`."""
+BULLET_FIELDS = ("bullet_restitution", "bullet_linear_damping", "bullet_angular_damping", "bullet_solver_iterations")
+"""The fields only the Bullet engine reads."""
+MUJOCO_FIELDS = ("scale_friction", "bend_limit", "floor_solref", "floor_solimp", "cube_solref", "cube_solimp",
+                 "cone", "impratio", "noslip_iterations", "integrator")
+"""The fields only the MuJoCo engine reads (Bullet has no soft contacts, tendons or
+MuJoCo's solver options; the universal joint is refused apart)."""
+MAX_BULLET_FRICTION = 10.0
+"""Bullet clamps the product of two bodies' friction coefficients to this."""
 MAX_MESSAGE_WIDTH = 64
 """The widest message of the environment's channel, per neighbour."""
 MUJOCO_SOLREF = (0.02, 1.0)
@@ -199,6 +209,20 @@ class CreatureConfig:
     ends with the ``2 w`` floats its two neighbours sent it in the step before (zeros at a
     chain end and after a reset). Messages cost no energy. 0 (default, the paper's): no
     channel; the cubes of SelfEx and ``learned`` talk on the runner's bus instead."""
+    engine: str = "mujoco"
+    """The physics engine (``envs/engine.py``): ``"mujoco"`` (soft contacts, a convex
+    optimisation) or ``"bullet"`` (PyBullet: hard contacts and sequential impulses, the
+    family of the paper's jinngine; the ``bullet`` extra). Each refuses a field it does
+    not read set away from its default (:data:`MUJOCO_FIELDS`, :data:`BULLET_FIELDS`)."""
+    bullet_restitution: float = 0.0
+    """Bullet only: the cubes' restitution (0: contacts do not bounce, as MuJoCo's)."""
+    bullet_linear_damping: float = 0.0
+    """Bullet only: its linear damping, a fraction of the velocity taken away per second
+    (Bullet's own default 0.04 is turned off: the drag is :attr:`viscosity`'s)."""
+    bullet_angular_damping: float = 0.0
+    """Bullet only: its angular damping (as :attr:`bullet_linear_damping`)."""
+    bullet_solver_iterations: int = 50
+    """Bullet only: the sequential-impulse solver's iterations per step (Bullet's default)."""
     reset_noise_scale: float = 0.0
     """How far a ``reset`` moves the start from the plain straight chain, in [0, 1]: each
     jitter of ``envs/starts.py`` (the whole creature's yaw, its shift, each cube's yaw) is
@@ -233,8 +257,12 @@ class CreatureConfig:
             "rolling_friction": ("float", 0.0, None),
             "impratio": ("float", 1e-3, 1e3),
             "noslip_iterations": ("int", 0, 1000),
+            "bullet_restitution": ("float", 0.0, 1.0),
+            "bullet_linear_damping": ("float", 0.0, 1.0),
+            "bullet_angular_damping": ("float", 0.0, 1.0),
+            "bullet_solver_iterations": ("int", 1, 1000),
         })
-        for name, choices in (("joint", JOINTS), ("universal_axis", UNIVERSAL_AXES), ("condim", CONDIMS),
+        for name, choices in (("engine", ENGINES), ("joint", JOINTS), ("universal_axis", UNIVERSAL_AXES), ("condim", CONDIMS),
                               ("cone", CONES), ("integrator", INTEGRATORS)):
             value = getattr(self, name)
             _check(value in choices, name, value, f"must be one of {list(choices)}")
@@ -242,9 +270,10 @@ class CreatureConfig:
             check_fields(self, {"bend_limit": ("float", 1.0, 179.0)})
             _check(self.joint != "twist", "bend_limit", self.bend_limit,
                    "a twist joint does not bend: leave it None with joint='twist'")
+        self._check_engine_fields()
         for name in ("floor_solref", "cube_solref"):
             time_constant, damping_ratio = getattr(self, name)
-            _check(time_constant >= 2 * self.timestep, name, getattr(self, name),
+            _check(self.engine != "mujoco" or time_constant >= 2 * self.timestep, name, getattr(self, name),
                    f"its time constant must be >= 2 time steps ({2 * self.timestep} s): MuJoCo would "
                    "silently stiffen a shorter one")
             _check(0 < damping_ratio <= 10, name, getattr(self, name), "its damping ratio must be in (0, 10]")
@@ -264,6 +293,24 @@ class CreatureConfig:
         length = self.n_units * self.cube_edge * (1 + self.gap_fraction)
         _check(length < self.arena_side - 2 * self.cube_edge, "arena_size", self.arena_size,
                f"must leave room for a chain of length {length:.2f} plus a cube either side")
+
+    def _check_engine_fields(self) -> None:
+        """Refuses a field the chosen engine does not read, set away from its default."""
+        ignored = BULLET_FIELDS if self.engine == "mujoco" else MUJOCO_FIELDS
+        defaults = {f.name: f.default for f in fields(self)}
+        for name in ignored:
+            _check(getattr(self, name) == defaults[name], name, getattr(self, name),
+                   f"engine={self.engine!r} does not read it: leave it at {defaults[name]!r}")
+        if self.engine != "bullet":
+            return
+        _check(self.joint != "universal", "joint", self.joint,
+               "engine='bullet' has no universal joint (PyBullet's constraints are point-to-point, fixed, "
+               "gear and prismatic): use 'ball' or 'twist'")
+        for name in ("friction", "floor_friction"):
+            _check(getattr(self, name) <= MAX_BULLET_FRICTION, name, getattr(self, name),
+                   f"Bullet clamps a contact's friction to {MAX_BULLET_FRICTION}")
+        _check(self.friction > 0 or self.floor_friction == 0, "friction", self.friction,
+               "Bullet multiplies two bodies' coefficients: cubes without friction make the floor's 0 too")
 
     @property
     def gap(self) -> float:

@@ -25,6 +25,9 @@ from selfex_marl import __version__
 
 NUMERIC_PACKAGES = ("mujoco", "numpy")
 """The libraries whose version changes the numbers: part of every cache and run key."""
+ENGINE_PACKAGES = {"bullet": "pybullet"}
+"""The package of each engine besides MuJoCo (``CreatureConfig.engine``): part of the keys
+of that engine's runs, and of every provenance where it is installed."""
 
 _PACKAGE_ROOT = Path(__file__).resolve().parent
 _command: list[str] | None = None
@@ -40,9 +43,18 @@ class VersionMismatch(ValueError):
     """A resumed result was made with other versions of :data:`NUMERIC_PACKAGES`."""
 
 
-def versions() -> dict[str, str]:
-    """``{package: version}`` of :data:`NUMERIC_PACKAGES`, as installed."""
-    return {name: _version(name) for name in NUMERIC_PACKAGES}
+def versions(engine: str = "mujoco") -> dict[str, str]:
+    """``{package: version}`` of :data:`NUMERIC_PACKAGES`, as installed, and of ``engine``'s
+    package if it is not MuJoCo (a Bullet run's key names PyBullet's version)."""
+    found = {name: _version(name) for name in NUMERIC_PACKAGES}
+    if engine in ENGINE_PACKAGES:
+        found[ENGINE_PACKAGES[engine]] = _version(ENGINE_PACKAGES[engine])
+    return found
+
+
+def _installed_engines() -> dict[str, str]:
+    """The other engines' packages that are installed, with their versions."""
+    return {name: v for name in ENGINE_PACKAGES.values() if (v := _version(name)) != "not installed"}
 
 
 @functools.cache  # what is installed does not change while a process runs; keys ask it for every run
@@ -95,6 +107,7 @@ def provenance(*configs: Any) -> dict[str, Any]:
         "git": _git(),
         "python": platform.python_version(),
         **versions(),
+        **_installed_engines(),
         "platform": platform.platform(),
         "cpu": cpu_model(),
         "config_digest": config_digest(*configs),
@@ -119,7 +132,9 @@ def check_versions(recorded: dict[str, Any] | None, what: str, allow_mix: bool =
     if recorded is None:
         differs = ["no versions recorded"]
     else:
-        differs = [f"{name} {recorded.get(name, 'unknown')} (now {now[name]})" for name in NUMERIC_PACKAGES
+        now.update(_installed_engines())
+        both = [*NUMERIC_PACKAGES, *(name for name in ENGINE_PACKAGES.values() if name in recorded and name in now)]
+        differs = [f"{name} {recorded.get(name, 'unknown')} (now {now[name]})" for name in both
                    if recorded.get(name) != now[name]]
     if differs:
         raise VersionMismatch(

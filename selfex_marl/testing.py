@@ -56,6 +56,7 @@ from selfex_marl.agents.controller import ControllerFactory, UnitAgent
 from selfex_marl.runtime.registry import Controller, resolve_controller
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
+from selfex_marl.envs.engine import Engine
 from selfex_marl.messaging.bus import ChainTopology, Mailbox, MessageBus, Transport
 from selfex_marl.messaging.schema import MessageSet, WireMessage
 from selfex_marl.runtime.compare import first_difference
@@ -420,9 +421,11 @@ def _path(seen: dict[int, tuple[object, int | None, str]], target: int) -> str:
 def _forbidden_kind(obj: object) -> str | None:
     if isinstance(obj, CreatureEnv):
         return "the environment"
+    if isinstance(obj, Engine):
+        return f"the physics engine ({type(obj).__name__})"
     module = type(obj).__module__ or ""
-    if module.startswith("mujoco"):
-        return f"a MuJoCo object ({type(obj).__name__})"
+    if module.startswith(("mujoco", "pybullet")):
+        return f"a physics engine's object ({type(obj).__name__})"
     if isinstance(obj, (EpisodeRunner, InProcessPool, MessageBus)):
         return f"the runtime's {type(obj).__name__}"
     return None

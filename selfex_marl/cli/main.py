@@ -115,6 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help, or a bad argument (argparse printed why): return its status
         return int(exc.code or 0)
     from selfex_marl.config import ConfigError, CreatureConfig  # numpy: not for --help
+    from selfex_marl.envs.engines import EngineMissing
     from selfex_marl.provenance import set_command
 
     set_command(["selfex", *argv])
@@ -127,7 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             physics = CreatureConfig.from_kwargs(**dict(args.physics))
             args.selfex_config = _selfex_config(args)
             return args.handler(args, physics)
-    except (ConfigError, ValueError, OSError) as exc:
+    except (ConfigError, ValueError, OSError, EngineMissing) as exc:
         print(f"selfex {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as interrupt:

@@ -6,19 +6,18 @@ and episode end; docs/environment.md has the same as tables, with the paper's wo
 from __future__ import annotations
 
 import reprlib
-from typing import Any, Callable, Mapping
+from typing import Any, Mapping
 
-import mujoco
 import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.envs.creature_model import build_model, unit_name
+from selfex_marl.envs.creature_model import unit_name
+from selfex_marl.envs.engine import Engine, SubstepHook
+from selfex_marl.envs.engines import make_engine
 from selfex_marl.envs.frames import ground_xz
-from selfex_marl.envs.rendering import FrameRenderer, HumanViewer
-from selfex_marl.envs.scale_friction import ScaleFriction
 from selfex_marl.envs.starts import PLAIN_START, StartCondition, draw_start
 from selfex_marl.observation import (
     ANGULAR_VELOCITY,
@@ -41,13 +40,6 @@ from selfex_marl.observation import (
     observation_size,
     sent_slot,
 )
-
-_INSTABILITY_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC,
-)
-CHUNK_STEPS = 100
-"""Most physics steps per call into MuJoCo (about 7 ms for 10 cubes): the signal latency."""
-
 
 class CreatureEnv(ParallelEnv):
     """A chain of cubes on a walled floor; one PettingZoo agent per cube.
@@ -114,10 +106,14 @@ class CreatureEnv(ParallelEnv):
 
     Episode end: no termination. Truncation after ``max_cycles`` steps (default
     ``2 * max_intervals``), or at once when the physics blows up (MuJoCo warned of a bad
-    position, velocity or acceleration, or the state is not finite): then reward 0,
-    ``physics_error`` in every info, and the last finite observations.
+    position, velocity or acceleration; Bullet gave a cube an absurd speed; or the state
+    is not finite): then reward 0, ``physics_error`` in every info, and the last finite
+    observations.
 
     :meth:`state` is every cube's first 13 entries (no neighbours), then the clock.
+
+    Physics: ``config.engine``, MuJoCo (default) or Bullet, behind :attr:`engine`
+    (``envs/engine.py``); :attr:`model` and :attr:`data` are MuJoCo's own.
     """
 
     metadata = {"name": "creature_v0", "render_modes": ["human", "rgb_array"], "render_fps": 1.0}
@@ -135,7 +131,9 @@ class CreatureEnv(ParallelEnv):
                 config's ``max_intervals`` (``2 * max_intervals`` cycles).
 
         Raises:
-            ValueError: an unknown ``render_mode`` or a ``max_cycles`` that is not a positive int.
+            ValueError: an unknown ``render_mode`` (``"human"`` needs MuJoCo) or a
+                ``max_cycles`` that is not a positive int.
+            EngineMissing: ``config.engine``'s package is not installed.
         """
         self.config = config if config is not None else CreatureConfig()
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -145,15 +143,15 @@ class CreatureEnv(ParallelEnv):
         self.max_cycles = max_cycles if max_cycles is not None else 2 * self.config.max_intervals
         self.metadata = {**self.metadata, "render_fps": 1.0 / (self.config.t_eval / 2)}
         self.render_mode = render_mode
-        self.model = build_model(self.config)
-        self.data = mujoco.MjData(self.model)
+        if render_mode == "human" and self.config.engine != "mujoco":
+            raise ValueError(f"render_mode='human' needs engine='mujoco' (its viewer); "
+                             f"engine={self.config.engine!r} renders 'rgb_array' frames only")
+        self.engine: Engine = make_engine(self.config)
+        """The physics (``envs/engine.py``): ``config.engine`` names it."""
         n = self.config.n_units
         self.possible_agents = [unit_name(i) for i in range(n)]
         self.agents: list[str] = []
         self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
-        self._body_ids = np.array([
-            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, a) for a in self.possible_agents
-        ])
         self._obs_low, self._obs_high = observation_bounds(self.config)
         self._observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float64)
         self._action_space = spaces.Box(-1.0, 1.0, (action_size(self.config.message_width),), dtype=np.float32)
@@ -172,13 +170,8 @@ class CreatureEnv(ParallelEnv):
         """What each cube heard from its two neighbours in the last step (the observation's tail)."""
         self._interval_start = np.zeros((n, 3))
         self._phase_energy = np.zeros(n)
-        self._frame_renderer: FrameRenderer | None = None
-        self._viewer: HumanViewer | None = None
-        self._substep_hook: Callable[[mujoco.MjData], None] | None = None
+        self._substep_hook: SubstepHook | None = None
         self._substep_every = 1
-        self._scale_friction = (
-            ScaleFriction(self.model, self.config, self._body_ids) if self.config.scale_friction > 0 else None
-        )
 
     # -- PettingZoo API -------------------------------------------------------------
 
@@ -220,9 +213,7 @@ class CreatureEnv(ParallelEnv):
             scale = self.config.reset_noise_scale
             start = draw_start(self.np_random, self.config.n_units, scale) if scale > 0 else PLAIN_START
         self.start = start
-        mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[:] = start.qpos(self.model.qpos0, self.config.cube_edge)
-        mujoco.mj_forward(self.model, self.data)
+        self.engine.reset(start)
         self.agents = list(self.possible_agents)
         self._step_count = 0
         self._heard[:] = 0.0
@@ -244,7 +235,7 @@ class CreatureEnv(ParallelEnv):
             RuntimeError: the episode is over (call ``reset``).
 
         An exception inside the physics (``KeyboardInterrupt`` between two chunks, see
-        :meth:`_advance`) ends the episode too: the next ``step`` asks for a ``reset``.
+        ``MujocoEngine``'s chunks) ends the episode too: the next ``step`` asks for a ``reset``.
         """
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
@@ -283,28 +274,41 @@ class CreatureEnv(ParallelEnv):
     def render(self) -> NDArray[np.uint8] | None:
         """Returns an HxWx3 ``uint8`` frame in ``rgb_array`` mode; syncs the viewer in ``human`` mode."""
         if self.render_mode == "rgb_array":
-            if self._frame_renderer is None:
-                self._frame_renderer = FrameRenderer(self.model)
-            return self._frame_renderer.render(self.data)
+            return self.engine.render()
         if self.render_mode == "human":
             self._render_human()
         return None
 
     def close(self) -> None:
-        """Releases the renderer and the viewer."""
-        if self._frame_renderer is not None:
-            self._frame_renderer.close()
-            self._frame_renderer = None
-        if self._viewer is not None:
-            self._viewer.close()
-            self._viewer = None
+        """Releases the renderer, the viewer and the engine's own resources."""
+        self.engine.close()
 
-    def set_substep_hook(self, hook: Callable[[mujoco.MjData], None] | None, every: int = 1) -> None:
-        """Calls ``hook(data)`` every ``every`` physics steps inside each phase, e.g. to log poses.
+    @property
+    def model(self):
+        """MuJoCo's ``MjModel`` of the creature (``engine="mujoco"`` only)."""
+        return self._mujoco().model
 
-        The physics is unchanged: a phase runs the same ``mj_step`` sequence, in chunks.
-        After ``mj_step``, ``data.xpos`` and the like are one physics step behind ``qpos``;
-        a hook may call ``mj_kinematics`` (derived quantities only) but must not change the
+    @property
+    def data(self):
+        """MuJoCo's ``MjData`` of the creature (``engine="mujoco"`` only)."""
+        return self._mujoco().data
+
+    def _mujoco(self):
+        if self.engine.name != "mujoco":
+            raise AttributeError(f"engine={self.engine.name!r} has no MuJoCo model or data; "
+                                 "read the creature through env.engine (envs/engine.py)")
+        return self.engine
+
+    @property
+    def sim_time(self) -> float:
+        """Simulated time since the last reset (s)."""
+        return self.engine.time
+
+    def set_substep_hook(self, hook: SubstepHook | None, every: int = 1) -> None:
+        """Calls ``hook(time)`` every ``every`` physics steps inside each phase, with the
+        simulated time, e.g. to log poses (:meth:`unit_poses` with ``refresh=True``).
+
+        The physics is unchanged: a phase runs the same steps. A hook must not change the
         state. ``None`` removes the hook.
 
         Raises:
@@ -432,92 +436,41 @@ class CreatureEnv(ParallelEnv):
     def _simulate(self, forces: NDArray[np.float64]) -> tuple[dict[int, NDArray[np.float64]], str | None]:
         """Applies ``forces`` for one phase of physics; returns the perturbations applied (by
         unit index) and the blow-up, if any."""
-        warnings_before, phase_start = self._instability_warnings(), self.data.time
-        self.data.ctrl[:] = forces.ravel()
-        steps = self.config.steps_per_phase
         cfg = self.config
         perturbations = {}
-        if cfg.perturbation_probability == 0.0 or self.np_random.random() >= cfg.perturbation_probability:
-            self._advance(steps)
-        else:
+        if cfg.perturbation_probability > 0.0 and self.np_random.random() < cfg.perturbation_probability:
             unit = int(self.np_random.integers(cfg.n_units))
             direction = self.np_random.normal(size=3)
-            impulse = cfg.perturbation_strength * direction / np.linalg.norm(direction)
-            body = self._body_ids[unit]
-            self.data.xfrc_applied[body, 3:] = impulse / cfg.timestep  # an angular impulse over one step
-            self._advance(1)
-            self.data.xfrc_applied[body, 3:] = 0.0
-            self._advance(steps - 1)
-            perturbations[unit] = impulse
-        return perturbations, self._physics_error(warnings_before, phase_start)
-
-    def _advance(self, steps: int) -> None:
-        """Runs ``steps`` physics steps, calling the substep hook every ``every`` of them.
-
-        MuJoCo runs at most :data:`CHUNK_STEPS` steps per call, so that Python handles
-        a signal (Ctrl-C, a SIGTERM handler) within a chunk's time even in a long phase.
-        ``mj_step(nstep=k)`` is ``k`` single steps: chunking changes nothing, bit for bit.
-        """
-        every = self._substep_every if self._substep_hook is not None else steps
-        done = 0
-        while done < steps:
-            chunk = min(CHUNK_STEPS, every - done % every, steps - done)
-            if self._scale_friction is None:  # the one place the physics advances
-                mujoco.mj_step(self.model, self.data, nstep=chunk)
-            else:
-                self._scale_friction.step(self.model, self.data, chunk)
-            done += chunk
-            if self._substep_hook is not None and done % every == 0 and done < steps:
-                self._substep_hook(self.data)  # the phase's end is the step's own observation
-
-    def _instability_warnings(self) -> int:
-        """Counts MuJoCo's warnings that it reset an unstable simulation."""
-        return sum(self.data.warning[w].number for w in _INSTABILITY_WARNINGS)
-
-    def _physics_error(self, warnings_before: int, phase_start: float) -> str | None:
-        where = f"in the phase starting at t={phase_start:.3f} s"
-        if self._instability_warnings() > warnings_before:
-            return f"physics blow-up: MuJoCo warned of a bad position, velocity or acceleration {where}"
-        if not (np.all(np.isfinite(self.data.qpos)) and np.all(np.isfinite(self.data.qvel))):
-            return f"physics blow-up: non-finite state {where}"
-        return None
+            perturbations[unit] = cfg.perturbation_strength * direction / np.linalg.norm(direction)
+        hit = next(iter(perturbations.items()), None)
+        return perturbations, self.engine.run_phase(forces, hit, self._substep_hook, self._substep_every)
 
     def unit_positions(self) -> NDArray[np.float64]:
         """Each cube's centre, shape (n_units, 3), MuJoCo axes (z up); a copy."""
-        return self.data.xpos[self._body_ids].copy()
+        return self.engine.poses()[0]
 
     def unit_poses(self, *, refresh: bool = False) -> tuple[NDArray[np.float64], ...]:
         """Each cube's centre (n_units, 3) and orientation (n_units, 4; w, x, y, z), and the
         creature's centre of mass (3,), MuJoCo axes; copies.
 
         Args:
-            refresh: recompute the derived kinematics first (``mj_kinematics``, ``mj_comPos``),
-                as a substep hook must: ``mj_step`` leaves them one step behind. The state
-                is unchanged.
+            refresh: bring the derived quantities up to date first, as a substep hook
+                must (MuJoCo's ``mj_step`` leaves them one step behind). The state is unchanged.
         """
-        if refresh:
-            mujoco.mj_kinematics(self.model, self.data)
-            mujoco.mj_comPos(self.model, self.data)
-        ids = self._body_ids
-        # the world's subtree holds every cube (free bodies of the world), the only massive bodies
-        return self.data.xpos[ids].copy(), self.data.xquat[ids].copy(), self.data.subtree_com[0].copy()
+        return self.engine.poses(refresh=refresh)
 
     def _read_observations(self, clock: float) -> NDArray[np.float64]:
-        mujoco.mj_forward(self.model, self.data)  # mj_step leaves xpos/cvel one step behind qpos
-        ids = self._body_ids
-        angular = self.data.cvel[ids, :3]
-        offset = self.data.xpos[ids] - self.data.subtree_com[self.model.body_rootid[ids]]
-        linear = self.data.cvel[ids, 3:] + np.cross(angular, offset)
-        obs = np.empty((len(ids), len(self._obs_low)))
-        obs[:, ORIENTATION] = self.data.xquat[ids]
-        obs[:, POSITION] = self.data.xpos[ids]
-        obs[:, LINEAR_VELOCITY] = linear
-        obs[:, ANGULAR_VELOCITY] = angular
+        now = self.engine.kinematics()
+        obs = np.empty((self.config.n_units, len(self._obs_low)))
+        obs[:, ORIENTATION] = now.quaternions
+        obs[:, POSITION] = now.positions
+        obs[:, LINEAR_VELOCITY] = now.linear
+        obs[:, ANGULAR_VELOCITY] = now.angular
         obs[:, CLOCK_INDEX] = clock
         neighbours_end = observation_size(self.config.observe_neighbours)
         obs[:, OBS_SIZE:neighbours_end] = neighbour_poses(
-            self.data.xpos[ids], self.data.xquat[ids], self.config.observe_neighbours,
-        ).reshape(len(ids), -1)
+            now.positions, now.quaternions, self.config.observe_neighbours,
+        ).reshape(self.config.n_units, -1)
         obs[:, neighbours_end:] = self._heard
         return np.clip(obs, self._obs_low, self._obs_high, out=obs)  # within the documented bounds
 
@@ -525,11 +478,8 @@ class CreatureEnv(ParallelEnv):
         return {a: self._observations[self._index[a]].copy() for a in self.agents}
 
     def _render_human(self) -> None:
-        if self.render_mode != "human":
-            return
-        if self._viewer is None:
-            self._viewer = HumanViewer(self.model, self.data, self.metadata["render_fps"])
-        self._viewer.sync()
+        if self.render_mode == "human":
+            self.engine.render_human(self.metadata["render_fps"])
 
 
 def _real_vector(agent: str, action: Any, size: int = 3) -> NDArray[np.float64]:

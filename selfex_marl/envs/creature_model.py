@@ -74,43 +74,69 @@ def _friction(physics: CreatureConfig, sliding: float) -> list[float]:
     return [sliding, physics.torsional_friction, physics.rolling_friction]
 
 
-def _add_arena(spec: mujoco.MjSpec, physics: CreatureConfig) -> None:
-    world = spec.worldbody
+FLOOR_RGBA = (0.85, 0.85, 0.8, 1.0)
+WALL_RGBA = (0.8, 0.2, 0.2, 1.0)
+
+
+def cube_rgba(index: int) -> tuple[float, float, float, float]:
+    """A cube's colour: two blues, alternating along the chain."""
+    return (0.2, 0.45, 0.8, 1.0) if index % 2 else (0.3, 0.6, 0.9, 1.0)
+
+
+def floor_half_extent(physics: CreatureConfig) -> float:
+    """Half the side of the floor as drawn (one edge past the walls' inner faces)."""
+    return physics.arena_half + 1
+
+
+def wall_boxes(physics: CreatureConfig) -> list[tuple[str, list[float], list[float]]]:
+    """The four walls as ``(name, centre, half sizes)``, world frame."""
     half = physics.arena_half
-    contact = {"friction": _friction(physics, physics.floor_friction), "priority": 1, "condim": physics.condim,
-               "solref": list(physics.floor_solref), "solimp": list(physics.floor_solimp)}
-    world.add_light(name="sun", pos=[0, 0, 30], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
-    world.add_geom(
-        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half + 1, half + 1, 0.1],
-        rgba=[0.85, 0.85, 0.8, 1], **contact,
-    )
     thickness = 0.5 * physics.cube_edge
     height = physics.wall_height / 2
     along = half + 2 * thickness
-    for name, pos, size in (
+    return [
         ("wall_east", [half + thickness, 0, height], [thickness, along, height]),
         ("wall_west", [-half - thickness, 0, height], [thickness, along, height]),
         ("wall_north", [0, half + thickness, height], [along, thickness, height]),
         ("wall_south", [0, -half - thickness, height], [along, thickness, height]),
-    ):
+    ]
+
+
+def chain_centres(physics: CreatureConfig) -> list[list[float]]:
+    """Every cube's centre at the plain start: the chain straight along x, centred, on the floor."""
+    edge, pitch = physics.cube_edge, physics.cube_edge + physics.gap
+    start_x = -(physics.n_units - 1) * pitch / 2  # the chain is centred in the arena
+    return [[start_x + i * pitch, 0.0, edge / 2] for i in range(physics.n_units)]
+
+
+def _add_arena(spec: mujoco.MjSpec, physics: CreatureConfig) -> None:
+    world = spec.worldbody
+    half = floor_half_extent(physics)
+    contact = {"friction": _friction(physics, physics.floor_friction), "priority": 1, "condim": physics.condim,
+               "solref": list(physics.floor_solref), "solimp": list(physics.floor_solimp)}
+    world.add_light(name="sun", pos=[0, 0, 30], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    world.add_geom(
+        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half, half, 0.1],
+        rgba=list(FLOOR_RGBA), **contact,
+    )
+    for name, pos, size in wall_boxes(physics):
         world.add_geom(
             name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size,
-            rgba=[0.8, 0.2, 0.2, 1], **contact,
+            rgba=list(WALL_RGBA), **contact,
         )
 
 
 def _add_chain(spec: mujoco.MjSpec, physics: CreatureConfig) -> None:
-    edge, pitch = physics.cube_edge, physics.cube_edge + physics.gap
-    start_x = -(physics.n_units - 1) * pitch / 2  # the chain is centred in the arena
-    for i in range(physics.n_units):
+    edge = physics.cube_edge
+    for i, centre in enumerate(chain_centres(physics)):
         name = unit_name(i)
-        body = spec.worldbody.add_body(name=name, pos=[start_x + i * pitch, 0.0, edge / 2])
+        body = spec.worldbody.add_body(name=name, pos=centre)
         body.add_freejoint(name=name)
         body.add_geom(
             name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[edge / 2] * 3,
             mass=physics.cube_mass, friction=_friction(physics, physics.friction), condim=physics.condim,
             solref=list(physics.cube_solref), solimp=list(physics.cube_solimp),
-            rgba=[0.2, 0.45, 0.8, 1] if i % 2 else [0.3, 0.6, 0.9, 1],
+            rgba=list(cube_rgba(i)),
         )
         body.add_site(name=name, size=[edge / 10] * 3)
         for axis_index, axis in enumerate(AXES):

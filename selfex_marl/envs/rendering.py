@@ -1,4 +1,5 @@
-"""Rendering of the creature: offscreen RGB frames and MuJoCo's passive viewer.
+"""Rendering of the creature: offscreen RGB frames and MuJoCo's passive viewer, and the
+camera's framing, which the Bullet engine's frames share.
 
 Kept apart from the environment so that ``creature.py`` only simulates.
 """
@@ -34,12 +35,30 @@ class ChainCamera:
         camera.lookat[:] = data.xpos[self._body_ids].mean(axis=0)
 
 
+CAMERA_ELEVATION = -35.0
+"""The camera looks down at this angle (degrees)."""
+CAMERA_AZIMUTH = 120.0
+"""... along this direction about the vertical (degrees from +x)."""
+
+
+def chain_camera_distance(n_units: int) -> float:
+    """The camera's distance from the chain's centre: it grows with the chain's length."""
+    return 4.0 + 1.6 * (n_units + 1) ** 0.8
+
+
+def camera_eye(lookat: NDArray[np.float64], distance: float) -> NDArray[np.float64]:
+    """Where a MuJoCo free camera aimed at ``lookat`` from ``distance`` at the framing's angles sits."""
+    elevation, azimuth = np.radians(CAMERA_ELEVATION), np.radians(CAMERA_AZIMUTH)
+    forward = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+    return np.asarray(lookat, dtype=np.float64) - distance * forward
+
+
 def set_framing(camera: mujoco.MjvCamera, n_units: int) -> None:
     """Sets a free camera's distance and angles for a chain of ``n_units`` cubes."""
     camera.type = mujoco.mjtCamera.mjCAMERA_FREE
-    camera.distance = 4.0 + 1.6 * (n_units + 1) ** 0.8
-    camera.elevation = -35.0
-    camera.azimuth = 120.0
+    camera.distance = chain_camera_distance(n_units)
+    camera.elevation = CAMERA_ELEVATION
+    camera.azimuth = CAMERA_AZIMUTH
 
 
 def _unit_body_ids(model: mujoco.MjModel) -> list[int]:

@@ -88,14 +88,18 @@ class SearchRange:
     """Sample on a log scale (for constants whose effect goes with their order of magnitude)."""
     why: str = ""
     """Why this range."""
+    choices: tuple = ()
+    """A categorical field's values (``low`` and ``high`` are then their least and greatest)."""
 
     def suggest(self, trial: optuna.Trial) -> float:
         """Returns optuna's suggestion for this field in ``trial``."""
+        if self.choices:
+            return trial.suggest_categorical(self.name, self.choices)
         return trial.suggest_float(self.name, self.low, self.high, log=self.log)
 
     def contains(self, value: float) -> bool:
-        """Whether ``value`` lies in the range."""
-        return self.low <= value <= self.high
+        """Whether ``value`` lies in the range (is one of the choices)."""
+        return value in self.choices if self.choices else self.low <= value <= self.high
 
 
 SEARCH_SPACE: tuple[SearchRange, ...] = (
@@ -126,6 +130,32 @@ SEARCH_SPACE: tuple[SearchRange, ...] = (
 )
 """The constants searched, with their ranges. ``cube_mass`` and ``timestep`` are fixed
 (see the module docstring)."""
+
+BULLET_SEARCH_SPACE: tuple[SearchRange, ...] = (
+    SearchRange("bullet_restitution", 0.0, 0.5, why="how much a contact bounces (0: not at all, as MuJoCo's)"),
+    SearchRange("bullet_linear_damping", 0.0, 0.3, why="Bullet's own velocity damping, besides the viscosity"),
+    SearchRange("bullet_angular_damping", 0.0, 0.3, why="Bullet's own spin damping, besides the viscosity"),
+    SearchRange("bullet_solver_iterations", 10, 150, choices=(10, 50, 150),
+                why="iterations of the sequential-impulse solver: how hard a contact is at a step"),
+    SearchRange("timestep", 0.005, 0.02, choices=(0.005, 0.01, 0.02),
+                why="jinngine ran at tens of milliseconds; Bullet's hard contacts stay stable there"),
+    SearchRange("torsional_friction", 0.001, 0.1, log=True, why="spinning friction on the floor (condim 4 and 6)"),
+    SearchRange("rolling_friction", 1e-5, 0.01, log=True, why="rolling friction on the floor (condim 6)"),
+)
+"""What a Bullet calibration searches besides :data:`SEARCH_SPACE`: Bullet's own knobs,
+the time step (on Bullet it is a physical reading, the paper's engine's step, not only a
+numerical setting), and the floor's spinning and rolling friction where ``condim`` turns
+them on."""
+
+
+def search_space(physics: CreatureConfig) -> tuple[SearchRange, ...]:
+    """The fields a calibration of ``physics`` searches: :data:`SEARCH_SPACE`, and on the
+    Bullet engine :data:`BULLET_SEARCH_SPACE` less the friction ``condim`` leaves off."""
+    if physics.engine != "bullet":
+        return SEARCH_SPACE
+    off = {"torsional_friction"} if physics.condim < 4 else set()
+    off |= {"rolling_friction"} if physics.condim < 6 else set()
+    return SEARCH_SPACE + tuple(r for r in BULLET_SEARCH_SPACE if r.name not in off)
 
 
 DEFAULT_CONDITIONS = 3
@@ -165,7 +195,7 @@ class Settings:
     def stored(self, physics: CreatureConfig) -> dict[str, Any]:
         """What, besides the searched constants, determines a score: a study records it, and a
         resumed one must match it (``"config"``: the fixed physics fields, as JSON gives them back)."""
-        searched = {r.name for r in SEARCH_SPACE}
+        searched = {r.name for r in search_space(physics)}
         fixed = {k: v for k, v in asdict(physics).items() if k not in searched and k not in _NOT_MEASURED}
         stored = {"intervals": self.intervals, "seed": self.seed, "conditions": self.conditions,
                   "config": json.loads(json.dumps(fixed))}
@@ -368,9 +398,10 @@ def make_objective(physics: CreatureConfig, settings: Settings, executor: Execut
     """
 
     starts = settings.starts(physics.n_units)
+    space = search_space(physics)
 
     def objective(trial: optuna.Trial) -> float:
-        params = {r.name: r.suggest(trial) for r in SEARCH_SPACE}
+        params = {r.name: r.suggest(trial) for r in space}
         try:
             per_condition = measure_over(replace(physics, **params), settings.intervals, starts, settings.seed,
                                          executor)
@@ -448,8 +479,9 @@ def run_study(
         for trial in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
             study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
     if not study.trials:
-        reference = {r.name: float(getattr(physics, r.name)) for r in SEARCH_SPACE}
-        if all(r.contains(reference[r.name]) for r in SEARCH_SPACE):
+        space = search_space(physics)
+        reference = {r.name: getattr(physics, r.name) for r in space}
+        if all(r.contains(reference[r.name]) for r in space):
             study.enqueue_trial(reference, user_attrs={"reference": "base config"})
     study.sampler = optuna.samplers.TPESampler(seed=settings.seed + len(study.trials))
     if trials:
@@ -495,7 +527,8 @@ def evaluate(
     """
     if sensitivity is not None and not 0 < sensitivity < 1:
         raise ValueError(f"sensitivity must be in (0, 1), got {sensitivity}")
-    searched = [r.name for r in SEARCH_SPACE]
+    space = search_space(physics)
+    searched = [r.name for r in space if not r.choices]  # a categorical field has no ± step
     unknown = sorted(set(vary or ()) - set(searched))
     if unknown:
         raise ValueError(f"cannot vary {unknown}: the searched constants are {searched}")
@@ -504,7 +537,7 @@ def evaluate(
     def scored(constants: CreatureConfig) -> dict[str, Any]:
         return summarise(measure_over(constants, settings.intervals, starts, settings.seed, executor))
 
-    params = {r.name: getattr(physics, r.name) for r in SEARCH_SPACE}
+    params = {r.name: getattr(physics, r.name) for r in space}
     shown = {**params, "scale_friction": physics.scale_friction}  # not searched, but what it does is reported
     report: dict[str, Any] = {"params": shown, "settings": settings.stored(physics), **scored(physics)}
     if sensitivity is not None:
@@ -514,6 +547,6 @@ def evaluate(
                 sign: scored(replace(physics, **{name: value * factor}))
                 for sign, factor in (("-", 1 - sensitivity), ("+", 1 + sensitivity))
             }
-            for name, value in params.items() if not vary or name in vary
+            for name, value in params.items() if name in searched and (not vary or name in vary)
         }
     return report

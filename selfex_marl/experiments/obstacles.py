@@ -4,7 +4,7 @@ The paper shows obstacle avoidance with one picture (Figure 6: "the creature man
 to step back from walls"). We count it instead, for any run:
 
 * a *contact step* is an environment step (one clock phase) after which at least one
-  unit geom touches a wall geom (MuJoCo's contact list, read after the step);
+  unit geom touches a wall geom (the engine's contact list, read after the step);
 * an interval is *touching* if either of its two steps is a contact step, and *at the
   wall* if it is touching or some unit ends one of its steps within ``near`` (default
   one cube edge) of a wall;
@@ -14,7 +14,7 @@ to step back from walls"). We count it instead, for any run:
 * an *outside step* ends with a unit's centre past a wall's inner face (it went through
   or over a wall: a physics problem, never avoidance); such steps are not at the wall.
 
-Why phase ends only: the environment runs a phase of physics in one ``mj_step`` call, so
+Why phase ends only: the environment runs a phase of physics at once, so
 an observer sees the world at phase ends. A touch that starts and ends inside one phase
 is missed; the "within one edge" test catches most of those.
 
@@ -28,7 +28,6 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from selfex_marl.envs.contacts import WallContacts
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.runtime import EpisodeObserver
 
@@ -52,8 +51,7 @@ class WallContactObserver(EpisodeObserver):
         self.clearance: list[float] = []
 
     def on_reset(self, env: CreatureEnv) -> None:
-        model = env.model
-        self._wall_contacts = WallContacts(model, env.config.n_units).find
+        self._wall_contacts = env.engine.wall_contacts
         self._half = env.config.arena_half
         self._edge = env.config.cube_edge
         self.contact.clear()
@@ -61,8 +59,7 @@ class WallContactObserver(EpisodeObserver):
         self.clearance.clear()
 
     def on_step(self, env: CreatureEnv, infos: dict[str, dict[str, Any]]) -> None:
-        data = env.data
-        touching = {unit for unit, _ in self._wall_contacts(data)[1]}
+        touching = {unit for unit, _ in self._wall_contacts()[1]}
         self.contact.append(bool(touching))
         self.units_in_contact.append(len(touching))
         xy = env.unit_positions()[:, :2]

@@ -111,7 +111,8 @@ class RunSpec:
             "physics": asdict(replace(self.physics, max_intervals=self.intervals)),
             "selfex": asdict(self.selfex) if self.selfex is not None else None,
             "pre_experiment": self.pre_experiment_key,
-            "format": RECORD_FORMAT, "version": __version__, "code": self.code, "versions": versions(),
+            "format": RECORD_FORMAT, "version": __version__, "code": self.code,
+            "versions": versions(self.physics.engine),
             **({"forces": self.forces} if self.forces is not None else {}),
             **({"controller_code": self.controller_code} if self.controller_code else {}),
         }

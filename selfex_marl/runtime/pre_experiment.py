@@ -114,7 +114,7 @@ def cache_key(physics: CreatureConfig, settings: PreExperimentConfig, selfex: Se
     blob = json.dumps({
         "physics": physics_fields, "settings": asdict(settings),
         "antibodies_per_pattern": selfex.antibodies_per_pattern, "code": code_digest(CODE_PATHS),
-        "versions": versions(),
+        "versions": versions(physics.engine),
     }, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 

@@ -30,7 +30,6 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-import mujoco
 import numpy as np
 import rerun as rr
 from rerun.components import ColorBatch, TensorData, TensorDataBatch
@@ -39,7 +38,6 @@ from numpy.typing import NDArray
 from selfex_marl.agents.controller import IMMUNE_STATE
 from selfex_marl.agents.link import IntervalReport
 from selfex_marl.config import CreatureConfig, check_fields
-from selfex_marl.envs.contacts import WallContacts
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.creature_model import WALLS, unit_name
 from selfex_marl.messaging.messages import Message, Stimulation, Suppression
@@ -307,17 +305,16 @@ class RunRecorder(EpisodeObserver):
         """Logs the static scene and the pose at reset."""
         if tuple(env.possible_agents) != self.agents:
             raise ValueError(f"the env's agents {env.possible_agents} are not the recorder's {list(self.agents)}")
-        model = env.model
         if env.config != self.physics:
             self._log_config(env.config)
-        log_scene(self._recording, model, self.agents)
+        log_scene(self._recording, env.engine.scene(), self.agents)
         every = substep_every(env.config, self.settings)
         if every is not None:
             env.set_substep_hook(self._on_substep, every)
             self._hooked_env = env
-        self._wall_contacts = WallContacts(model, len(self.agents)).find
         self._perturbations_on = env.config.perturbation_probability > 0.0
-        self._time, self._phase, self._interval = float(env.data.time), 0, 0
+        self._wall_contacts = env.engine.wall_contacts
+        self._time, self._phase, self._interval = env.sim_time, 0, 0
         pose = env.unit_poses()
         self._poses.add(self._time, 0, 0, position=pose[0], quaternion=pose[1], centre=pose[2])
         self._centre_path.append(pose[2])
@@ -326,7 +323,7 @@ class RunRecorder(EpisodeObserver):
     def on_step(self, env: CreatureEnv, infos: dict[str, dict[str, Any]]) -> None:
         """Buffers the step's pose, per-unit energy, wall contacts and perturbations."""
         start_time, start_phase = self._time, self._phase
-        self._time, self._phase = float(env.data.time), env.steps  # the env's step counter, not one of ours
+        self._time, self._phase = env.sim_time, env.steps  # the env's step counter, not one of ours
         first = next(iter(infos.values()))
         self._interval = interval = int(first["interval"])
         if "physics_error" in first:  # the state is not to be trusted: log why and nothing else
@@ -339,7 +336,7 @@ class RunRecorder(EpisodeObserver):
             self._pending_pose = None
         else:
             self._pending_pose = (self._time, self._phase, interval, pose)
-        count, touching = self._wall_contacts(env.data)
+        count, touching = self._wall_contacts()
         self._steps.add(self._time, self._phase, interval,
                         energy=[infos[a]["energy"] for a in self.agents], contacts=count)
         for unit, wall in sorted(touching - self._touching):
@@ -394,10 +391,10 @@ class RunRecorder(EpisodeObserver):
         details = ", ".join(f"{key} {value}" for key, value in event.items())
         self._text(entities.FAULTS, f"fault: {details}", "ERROR")
 
-    def _on_substep(self, data: mujoco.MjData) -> None:
+    def _on_substep(self, time: float) -> None:
         """Buffers a pose from inside a phase (the env's substep hook)."""
         position, quaternion, centre = self._hooked_env.unit_poses(refresh=True)
-        self._poses.add(float(data.time), self._phase, self._phase // 2,
+        self._poses.add(time, self._phase, self._phase // 2,
                         position=position, quaternion=quaternion, centre=centre)
         self._centre_path.append(centre)
 

@@ -18,7 +18,8 @@ from pettingzoo.test import (
 
 from selfex_marl.config import ConfigError, CreatureConfig
 from selfex_marl.envs import creature_v0
-from selfex_marl.envs.creature import CHUNK_STEPS, CLOCK_INDEX, OBS_SIZE, CreatureEnv
+from selfex_marl.envs.creature import CLOCK_INDEX, OBS_SIZE, CreatureEnv
+from selfex_marl.envs.mujoco_engine import CHUNK_STEPS
 from selfex_marl.patterns import PATTERN_NAMES, TABLE_1_ENERGY, pattern_actions
 
 
@@ -529,9 +530,10 @@ def test_substep_hook_sees_the_inside_of_a_phase_and_changes_no_physics():
         env = creature_v0.parallel_env(n_units=3, max_intervals=2, perturbation_probability=0.5)
         times = []
         if hook_every:
-            def hook(data):
-                mujoco.mj_kinematics(env.model, data)  # allowed: derived quantities only
-                times.append(data.time)
+            def hook(time):
+                mujoco.mj_kinematics(env.model, env.data)  # allowed: derived quantities only
+                assert time == env.data.time == env.sim_time
+                times.append(time)
             env.set_substep_hook(hook, hook_every)
         env.reset(seed=1)
         forces = pattern_actions("Type5", 3)
@@ -550,4 +552,4 @@ def test_substep_hook_sees_the_inside_of_a_phase_and_changes_no_physics():
 def test_substep_hook_every_must_be_positive():
     env = creature_v0.parallel_env(n_units=2)
     with pytest.raises(ValueError, match="every"):
-        env.set_substep_hook(lambda data: None, 0)
+        env.set_substep_hook(lambda time: None, 0)

@@ -118,9 +118,9 @@ def max_anchor_gap(env, actions_of_step, steps):
     """Runs ``steps`` env steps; returns the largest anchor gap seen at any physics step."""
     worst = [0.0]
 
-    def hook(data):
-        mujoco.mj_kinematics(env.model, data)
-        points = anchors(env.model, data)
+    def hook(time):
+        mujoco.mj_kinematics(env.model, env.data)
+        points = anchors(env.model, env.data)
         worst[0] = max(worst[0], float(np.linalg.norm(points[:, 0] - points[:, 1], axis=1).max()))
 
     env.set_substep_hook(hook, every=5)

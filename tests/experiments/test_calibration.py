@@ -321,3 +321,35 @@ def test_the_reward_field_does_not_block_resuming(monkeypatch, tmp_path):
     assert len(study.trials) == 2
     with pytest.raises(ValueError, match="conditions"):
         run_study(1, storage, CreatureConfig(), Settings(intervals=3, conditions=2, seed=0), study_name="s")
+
+
+# -- the Bullet engine's calibration ---------------------------------------------------------
+
+def test_a_bullet_calibration_searches_bullets_knobs_and_the_friction_condim_turns_on():
+    base = {r.name for r in calibration.SEARCH_SPACE}
+    assert {r.name for r in calibration.search_space(CreatureConfig())} == base
+    plain = {r.name for r in calibration.search_space(CreatureConfig(engine="bullet"))}
+    assert plain == base | {"bullet_restitution", "bullet_linear_damping", "bullet_angular_damping",
+                            "bullet_solver_iterations", "timestep"}
+    rolling = {r.name for r in calibration.search_space(CreatureConfig(engine="bullet", condim=6))}
+    assert rolling == plain | {"torsional_friction", "rolling_friction"}
+
+
+def test_a_bullet_study_runs_its_reference_first_and_resumes(monkeypatch, tmp_path):
+    monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
+    storage = f"sqlite:///{tmp_path / 'bullet.db'}"
+    physics = CreatureConfig(engine="bullet")
+    run_study(3, storage, physics, Settings(intervals=3, seed=1), study_name="b")
+    study = run_study(3, storage, physics, Settings(intervals=3, seed=1), study_name="b")
+    assert len(study.trials) == 6
+    assert study.trials[0].params["bullet_solver_iterations"] == 50 and study.trials[0].params["timestep"] == 0.005
+    assert all(t.params["timestep"] in (0.005, 0.01, 0.02) for t in study.trials)
+    with pytest.raises(ValueError, match="config"):  # a MuJoCo study is not resumed as a Bullet one
+        run_study(1, storage, CreatureConfig(), Settings(intervals=3, seed=1), study_name="b")
+
+
+def test_a_bullet_evaluation_varies_only_the_continuous_fields(monkeypatch):
+    monkeypatch.setattr(calibration, "measure_patterns", _fake_measure)
+    report = calibration.evaluate(CreatureConfig(engine="bullet"), Settings(intervals=3, conditions=1), sensitivity=0.1)
+    assert report["params"]["bullet_solver_iterations"] == 50
+    assert "timestep" not in report["sensitivity"] and "bullet_restitution" in report["sensitivity"]
