@@ -29,10 +29,11 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import os
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 from selfex_marl.agents.controller import UnitAgent, build_agents
 from selfex_marl.agents.link import (
@@ -51,9 +52,12 @@ from selfex_marl.distributed.connection import (
     RefusalLog,
     stderr_line,
 )
+from selfex_marl.distributed.handshake import await_challenge, dial
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
+from selfex_marl.distributed.tls import Tls
 from selfex_marl.distributed.wire import (
     Hello,
+    format_address,
     Ready,
     ReportEnvelope,
     Setup,
@@ -248,49 +252,86 @@ class LossTolerantMailbox:
             unregister()
 
 
-async def run_agent(args: argparse.Namespace, unit_agent: UnitAgent, messages: MessageSet, secret: bytes) -> int:
-    """Connects, links to the neighbours, serves; returns the exit status.
+@dataclass(frozen=True)
+class UnitSettings:
+    """What one agent process needs before the environment's ``Setup``: who it is and where things are."""
 
-    ``secret`` (the run's, read from standard input) makes the proofs of its ``Hello`` and
-    ``PeerHello``s and checks its neighbours' (:mod:`~selfex_marl.distributed.auth`).
+    agent: str
+    """This agent's id, e.g. ``unit_3``."""
+    controller: str
+    """The controller's name; the environment refuses another than its own."""
+    env: tuple[str, int]
+    """Where the environment listens."""
+    listen: tuple[str, int] = (HOST, 0)
+    """Where this agent's neighbour listener binds (port 0: any free port)."""
+    advertise: tuple[str, int] | None = None
+    """Where its neighbours reach that listener (None: the listener's address; an unspecified
+    host, ``0.0.0.0``, becomes this host's address towards the environment)."""
+    connect_timeout: float = 10.0
+    """Seconds to reach the environment, to get its ``Setup``, and to link to the neighbours."""
+    idle_timeout: float = 300.0
+    """Seconds a link may carry no frame before it counts as lost."""
+    max_frame: int = DEFAULT_MAX_SIZE
+    """Largest accepted frame payload, bytes."""
+    local_options: dict[str, Any] = field(default_factory=dict)
+    """Options of this host that replace the environment's (e.g. where the repertoire file is here)."""
+
+
+async def run_agent(settings: UnitSettings, secret: bytes, tls: Tls | None = None) -> int:
+    """Connects, gets the run's ``Setup``, builds its unit, links to the neighbours, serves; returns the exit status.
+
+    ``secret`` (the run's) makes the proofs of its ``Hello`` and ``PeerHello``s and checks
+    its listeners' ``Challenge``s (:mod:`~selfex_marl.distributed.auth`); ``tls``, when
+    given, wraps every connection.
     """
-    agent = args.agent
-    transport = TcpTransport(agent, secret, messages=messages, max_frame=args.max_frame,
-                             handshake_timeout=args.connect_timeout, idle_timeout=args.idle_timeout,
-                             record=args.record)
-    link = None
+    agent, timeout = settings.agent, settings.connect_timeout
+    transport = link = None  # transport: the neighbour links' (its listener first)
+
+    def connection() -> FrameConnection:
+        return FrameConnection(max_size=settings.max_frame, idle_timeout=settings.idle_timeout)
+
     try:
-        port = await transport.listen()
-        async with asyncio.timeout(args.connect_timeout):
-            _, connection = await asyncio.get_running_loop().create_connection(
-                lambda: FrameConnection(max_size=args.max_frame, idle_timeout=args.idle_timeout), HOST, args.env_port)
-        link = AgentLink(agent, connection)
-        await link.reply(Hello(agent, os.getpid(), port, hello_proof(secret, agent, os.getpid(), port)))
-        async with asyncio.timeout(args.connect_timeout):
-            setup = await link.read()
+        env_connection = await dial(*settings.env, connection, None if tls is None else tls.client, timeout)
+        nonce, binding = await await_challenge(env_connection, secret, timeout, "the environment")
+        transport = TcpTransport(agent, secret, max_frame=settings.max_frame, handshake_timeout=timeout,
+                                 idle_timeout=settings.idle_timeout, tls=tls)
+        port = await transport.listen(*settings.listen)
+        host, port = settings.advertise or (settings.listen[0], port)
+        if host in ("0.0.0.0", "::"):  # bound to every address: name the one the environment sees
+            host = env_connection.transport.get_extra_info("sockname")[0]
+        link = AgentLink(agent, env_connection)
+        pid = os.getpid()
+        await link.reply(Hello(agent, pid, settings.controller, host, port,
+                               hello_proof(secret, nonce, binding, agent, pid, host, port)))
+        setup = await link.read()  # bounded by the idle timeout: the environment waits for every unit
         if not isinstance(setup, Setup):
             stderr_line(f"{agent}: expected Setup from the environment, got {type(setup).__name__}")
             return 1
         try:
             topology = ChainTopology(setup.agents)
-            if list(setup.agents) != args.agents:
-                raise ValueError(f"Setup gives the chain {list(setup.agents)}, "
-                                 f"this process was started for {args.agents}")
-            if topology.index(agent) != args.unit:
-                raise ValueError(f"{agent} is at position {topology.index(agent)} of the chain, not {args.unit}")
+            if agent not in setup.agents:
+                raise ValueError(f"Setup gives the chain {list(setup.agents)}, without {agent}")
             neighbours = topology.neighbours(agent)
             if set(setup.peers) != set(neighbours):
-                raise ValueError(f"Setup gives ports for {sorted(setup.peers)}, the neighbours are {list(neighbours)}")
-            higher = {nb: setup.peers[nb] for nb in neighbours if topology.index(nb) > args.unit}
-            lower = [nb for nb in neighbours if topology.index(nb) < args.unit]
-            await transport.connect(higher, lower, args.connect_timeout)
+                raise ValueError(f"Setup gives addresses for {sorted(setup.peers)}, "
+                                 f"the neighbours are {list(neighbours)}")
+            factory = resolve_controller(settings.controller).factory
+            agents, messages = build_agents(factory, [agent], topology, setup.seed,
+                                            {**setup.options, **settings.local_options},
+                                            name=f"controller {settings.controller!r}")
+            transport.configure(messages, setup.record)
+            index = topology.index(agent)
+            higher = {nb: setup.peers[nb] for nb in neighbours if topology.index(nb) > index}
+            lower = [nb for nb in neighbours if topology.index(nb) < index]
+            await transport.connect(higher, lower, timeout)
         except (PeerTimeout, ValueError, OSError) as exc:
             await link.reply(Failure(agent, f"{type(exc).__name__}: {exc}"))
             return 1
+        unit_agent = agents[agent]
         take_dropped = dict
         if messages.types:
-            bus = MessageBus(setup.agents, messages=messages, timeout=args.neighbour_timeout, transport=transport)
-            mailbox = LossTolerantMailbox(bus.mailbox(agent), transport, args.neighbour_timeout,
+            bus = MessageBus(setup.agents, messages=messages, timeout=setup.neighbour_timeout, transport=transport)
+            mailbox = LossTolerantMailbox(bus.mailbox(agent), transport, setup.neighbour_timeout,
                                           unit_agent.neighbour_lost)
             unit_agent.connect(mailbox)
             link.before_end_interval, take_dropped = mailbox.drop_lost, mailbox.take_dropped
@@ -302,13 +343,14 @@ async def run_agent(args: argparse.Namespace, unit_agent: UnitAgent, messages: M
             return 1
         return 0
     except TimeoutError:
-        stderr_line(f"{agent}: the environment did not answer within {args.connect_timeout:g} s")
+        stderr_line(f"{agent}: the environment at {format_address(settings.env)} did not answer within {timeout:g} s")
         return 1
-    except (ConnectionError, OSError) as exc:
-        stderr_line(f"{agent}: lost the environment: {exc}")
+    except (ConnectionError, OSError) as exc:  # HandshakeError is a ConnectionError
+        stderr_line(f"{agent}: lost the environment at {format_address(settings.env)}: {exc}")
         return 1
     finally:
-        transport.close("agent process ends")
+        if transport is not None:
+            transport.close("agent process ends")
         if link is not None:
             link.close()
 
@@ -319,14 +361,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env-port", type=int, required=True, help="port of the environment on 127.0.0.1")
     parser.add_argument("--agent", required=True, help="this agent's id, e.g. unit_3")
-    parser.add_argument("--unit", type=int, required=True, help="its index in the chain")
-    parser.add_argument("--agents", type=lambda text: text.split(","), required=True,
-                        help="the chain's agent ids, comma-separated, in chain order")
     parser.add_argument("--controller", default="selfex", help="the controller's name (as selfex run --controller)")
-    parser.add_argument("--options", default="{}", help="the controller's options, a JSON object")
-    parser.add_argument("--seed", type=int, required=True, help="the run's seed")
-    parser.add_argument("--record", action="store_true", help="report every message sent")
-    parser.add_argument("--neighbour-timeout", type=float, default=5.0, help="s to wait for a neighbour's messages")
     parser.add_argument("--connect-timeout", type=float, default=10.0, help="s to connect and link at start")
     parser.add_argument("--idle-timeout", type=float, default=300.0, help="s without a frame before a link is lost")
     parser.add_argument("--max-frame", type=int, default=DEFAULT_MAX_SIZE, help="largest accepted frame, bytes")
@@ -335,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the agent process."""
+    """Entry point of the agent process the environment spawns."""
     args = build_parser().parse_args(argv)
     die_with_parent(args.parent_pid)
     try:
@@ -343,18 +378,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         stderr_line(f"{args.agent}: {exc}")
         return 2
+    settings = UnitSettings(args.agent, args.controller, (HOST, args.env_port), connect_timeout=args.connect_timeout,
+                            idle_timeout=args.idle_timeout, max_frame=args.max_frame)
     try:
-        topology = ChainTopology(args.agents)
-        if topology.index(args.agent) != args.unit:
-            raise ValueError(f"{args.agent} is at position {topology.index(args.agent)} of the chain, not {args.unit}")
-        factory = resolve_controller(args.controller).factory
-        agents, messages = build_agents(factory, [args.agent], topology, args.seed, json.loads(args.options),
-                                        name=f"controller {args.controller!r}")
-    except Exception as exc:  # noqa: BLE001 - whatever the factory raised, named, with exit status 2
-        stderr_line(f"{args.agent}: cannot build its unit: {type(exc).__name__}: {exc}")
-        return 2
-    try:
-        return asyncio.run(run_agent(args, agents[args.agent], messages, secret))
+        return asyncio.run(run_agent(settings, secret))
     except KeyboardInterrupt:
         return 130
 

@@ -72,10 +72,13 @@ class FrameConnection(asyncio.Protocol):
             (default ``16 * max_size``).
         deadline: ``(seconds, reason)``: abort with ``reason`` that long after the connection
             is made unless :meth:`cancel_deadline` is called first (a handshake's bound).
+        greeting: bytes written as soon as the connection is made (a listener's ``Challenge``).
     """
 
     def __init__(self, *, max_size: int = DEFAULT_MAX_SIZE, idle_timeout: float = 300.0,
-                 max_buffer: int | None = None, deadline: tuple[float, str] | None = None) -> None:
+                 max_buffer: int | None = None, deadline: tuple[float, str] | None = None,
+                 greeting: bytes = b"") -> None:
+        self._greeting = greeting
         self.max_size, self.idle_timeout = max_size, idle_timeout
         self.max_buffer = 16 * max_size if max_buffer is None else max_buffer
         self._deadline_spec = deadline
@@ -129,6 +132,8 @@ class FrameConnection(asyncio.Protocol):
         self._timer = self._loop.call_later(self.idle_timeout, self._check_idle)
         if self._deadline_spec is not None:
             self._deadline = self._loop.call_later(self._deadline_spec[0], self.abort, self._deadline_spec[1])
+        if self._greeting:
+            transport.write(self._greeting)  # type: ignore[attr-defined]
 
     def data_received(self, data: bytes) -> None:
         for payload in self._decoder.feed(data):

@@ -37,6 +37,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from selfex_marl.agents.controller import build_agents
@@ -52,9 +53,12 @@ from selfex_marl.distributed.connection import (
     stderr_line,
 )
 from selfex_marl.distributed.faults import Fault, check_faults
+from selfex_marl.distributed.handshake import greeting
 from selfex_marl.distributed.tcp_transport import HOST
+from selfex_marl.distributed.tls import Tls
 from selfex_marl.distributed.wire import (
     Hello,
+    format_address,
     Ready,
     ReportEnvelope,
     Setup,
@@ -219,19 +223,26 @@ class AgentProcesses:
         return [proc.pid for proc in self.procs.values() if proc.poll() is None]
 
 
-def agent_command(
-    agent: str, unit: int, *, env_port: int, agents: Sequence[str], controller: str, options: Mapping[str, Any],
-    seed: int, record: bool, neighbour_timeout: float, connect_timeout: float, idle_timeout: float, max_frame: int,
-) -> list[str]:
-    """The command line that starts one agent process."""
-    command = [
+def agent_command(agent: str, *, env_port: int, controller: str, connect_timeout: float, idle_timeout: float,
+                  max_frame: int) -> list[str]:
+    """The command line that starts one agent process (the rest of the run comes in its ``Setup``)."""
+    return [
         sys.executable, "-m", "selfex_marl.distributed.agent_process", "--env-port", str(env_port),
-        "--agent", agent, "--unit", str(unit), "--agents", ",".join(agents), "--controller", controller,
-        "--options", json.dumps(options), "--seed", str(seed), "--neighbour-timeout", repr(neighbour_timeout),
-        "--connect-timeout", repr(connect_timeout), "--idle-timeout", repr(idle_timeout),
-        "--max-frame", str(max_frame), "--parent-pid", str(os.getpid()),
+        "--agent", agent, "--controller", controller, "--connect-timeout", repr(connect_timeout),
+        "--idle-timeout", repr(idle_timeout), "--max-frame", str(max_frame), "--parent-pid", str(os.getpid()),
     ]
-    return command + (["--record"] if record else [])
+
+
+@dataclass(frozen=True)
+class Listen:
+    """Where a run whose units join from other hosts listens, and what they must prove and encrypt with."""
+
+    address: tuple[str, int]
+    """The environment's address, ``(host, port)``."""
+    secret: bytes
+    """The secret every unit holds (:func:`~selfex_marl.distributed.auth.read_secret_file`)."""
+    tls: Tls
+    """The environment's certificate (every connection of such a run is TLS)."""
 
 
 class ProcessPool:
@@ -260,6 +271,8 @@ class ProcessPool:
             :func:`agent_command` (tests use it to start a peer that never connects).
         on_listening: called with the environment's port once it listens (tests).
         log: where refusals, losses and passive agents are reported, one line each (stderr).
+        listen: wait for units that join (``selfex unit --join``) at this address instead of
+            starting processes (no ``faults`` then: the environment cannot kill them).
     """
 
     def __init__(
@@ -269,7 +282,11 @@ class ProcessPool:
         stop_timeout: float = 3.0, max_frame: int = DEFAULT_MAX_SIZE,
         command_for: Callable[[str, int, int], list[str]] | None = None,
         on_listening: Callable[[int], None] | None = None, log: Callable[[str], None] = stderr_line,
+        listen: Listen | None = None,
     ) -> None:
+        if listen is not None and faults:
+            raise ValueError("--inject-fault needs the units spawned by the run: drop --listen")
+        self.listen = listen
         self.controller = controller
         self.options = dict(options or {})
         try:
@@ -294,7 +311,6 @@ class ProcessPool:
         self._traffic: list[Message] = []
         self._events: list[dict[str, Any]] = []
         self._topology: ChainTopology | None = None
-        self._seed = 0
 
     # ----- startup ----------------------------------------------------------------------
 
@@ -306,25 +322,35 @@ class ProcessPool:
                 (every process is stopped first).
         """
         loop = asyncio.get_running_loop()
-        self._topology, self._seed = ChainTopology(agents), seed
+        self._topology = ChainTopology(agents)
         factory = resolve_controller(self.controller).factory
         _, self.messages = build_agents(factory, self._topology.agents, self._topology, seed, self.options,
                                         name=f"controller {self.controller!r}")
         self._links, self._traffic, self._events, self.processes = {}, [], [], None
-        self._secret = new_secret()  # a new one every run: a proof from another run is worthless
+        # spawned: a new secret every run, so a proof from another run is worthless
+        self._secret = new_secret() if self.listen is None else self.listen.secret
         self._hellos = {a: loop.create_future() for a in agents}
-        server = await loop.create_server(self._accepted, HOST, 0)
+        if self.listen is None:
+            server = await loop.create_server(self._accepted, HOST, 0)
+        else:
+            server = await loop.create_server(self._accepted, *self.listen.address, ssl=self.listen.tls.server,
+                                              ssl_handshake_timeout=self.handshake_timeout)
         try:
             port = server.sockets[0].getsockname()[1]
             if self._on_listening is not None:
                 self._on_listening(port)
-            self.processes = AgentProcesses({a: self._command(a, i, port) for i, a in enumerate(agents)},
-                                            self._secret)
+            if self.listen is None:
+                self.processes = AgentProcesses({a: self._command(a, i, port) for i, a in enumerate(agents)},
+                                                self._secret)
+            else:
+                self.log(f"environment: waiting {self.connect_timeout:g} s for {agents[0]}..{agents[-1]} to join at "
+                         f"{format_address((self.listen.address[0], port))} (TLS)")
             hellos = await self._await_hellos()
             server.close()
             for agent in agents:
-                peers = {nb: hellos[nb].port for nb in self._topology.neighbours(agent)}
-                self._links[agent].commands.put_nowait(Setup(tuple(agents), peers))
+                peers = {nb: (hellos[nb].host, hellos[nb].port) for nb in self._topology.neighbours(agent)}
+                self._links[agent].commands.put_nowait(Setup(
+                    tuple(agents), peers, seed, self.options, self.record, self.neighbour_timeout))
             await self._await_ready()
         except BaseException as exc:
             server.close()
@@ -338,17 +364,17 @@ class ProcessPool:
     def _command(self, agent: str, unit: int, port: int) -> list[str]:
         if self._command_for is not None:
             return self._command_for(agent, unit, port)
-        return agent_command(
-            agent, unit, env_port=port, agents=self._topology.agents, controller=self.controller,
-            options=self.options, seed=self._seed, record=self.record, neighbour_timeout=self.neighbour_timeout,
-            connect_timeout=self.connect_timeout, idle_timeout=self.idle_timeout, max_frame=self.max_frame,
-        )
+        return agent_command(agent, env_port=port, controller=self.controller, connect_timeout=self.connect_timeout,
+                             idle_timeout=self.idle_timeout, max_frame=self.max_frame)
 
     def _accepted(self) -> FrameConnection:
-        """A new connection: it has ``handshake_timeout`` to say Hello from a process of this run,
-        with the proof of the run's secret (:mod:`~selfex_marl.distributed.auth`)."""
+        """A new connection: greeted with a ``Challenge``, it has ``handshake_timeout`` to answer with
+        a Hello of an agent of this run, with the proof of the run's secret over that challenge
+        (:mod:`~selfex_marl.distributed.auth`), from the process the run started (when it did)."""
+        binding = "" if self.listen is None else self.listen.tls.own_binding
+        nonce, challenge = greeting(self._secret, binding)
         connection = FrameConnection(
-            max_size=self.max_frame, idle_timeout=self.idle_timeout,
+            max_size=self.max_frame, idle_timeout=self.idle_timeout, greeting=challenge,
             deadline=(self.handshake_timeout, f"no Hello within {self.handshake_timeout:g} s"),
         )
 
@@ -359,11 +385,17 @@ class ProcessPool:
             future = self._hellos.get(hello.agent)
             if future is None or future.done():
                 raise WireError(f"{hello.agent!r} is not an agent of this run, or is connected already")
-            if not matches(hello_proof(self._secret, hello.agent, hello.pid, hello.port), hello.proof):
+            proof = hello_proof(self._secret, nonce, binding, hello.agent, hello.pid, hello.host, hello.port)
+            if not matches(proof, hello.proof):
                 raise WireError(f"a Hello as {hello.agent!r} without proof of this run's secret")
-            pid = self.processes.procs[hello.agent].pid if self.processes else None
-            if hello.pid != pid:
-                raise WireError(f"{hello.agent!r} claims pid {hello.pid}, its process is {pid}")
+            if hello.controller != self.controller:
+                raise WireError(f"{hello.agent!r} runs controller {hello.controller!r}, this run {self.controller!r}")
+            if self.listen is None:
+                pid = self.processes.procs[hello.agent].pid if self.processes else None
+                if hello.pid != pid:
+                    raise WireError(f"{hello.agent!r} claims pid {hello.pid}, its process is {pid}")
+            else:
+                self.log(f"environment: {hello.agent} joined from {format_address(connection.peer[:2])}")
             connection.cancel_deadline()
             self._links[hello.agent] = EnvLink(hello.agent, connection, on_report=self._on_report, log=self._refuse,
                                                messages=self.messages)
@@ -379,7 +411,7 @@ class ProcessPool:
             waiting = [a for a, f in self._hellos.items() if not f.done()]
             if not waiting:
                 return {a: f.result() for a, f in self._hellos.items()}
-            for agent in waiting:
+            for agent in waiting if self.processes is not None else ():
                 status = self.processes.exited(agent)
                 if status is not None:
                     raise TcpStartupError(

@@ -3,13 +3,16 @@
 Each agent process builds one :class:`TcpTransport` for its own agent and a
 :class:`~selfex_marl.messaging.bus.MessageBus` over it, so the Mailbox's validation
 (exact types, own sender, neighbours only, wire round trip) is the same as in-process.
-Only 127.0.0.1 is used.
+A spawned agent uses 127.0.0.1 in plaintext; a unit that joined from another host
+listens on its own address, over TLS (:mod:`~selfex_marl.distributed.tls`).
 
 Connecting: every agent listens (:meth:`TcpTransport.listen`); the environment tells it
-its neighbours' ports; the agent dials its higher-index neighbour and accepts its
-lower-index one (:meth:`TcpTransport.connect`). A link starts with a ``PeerHello``
-naming the caller; a connection that does not send one within ``handshake_timeout``, or
-names an agent that is not an expected neighbour, is refused and closed.
+where its neighbours listen; the agent dials its higher-index neighbour and accepts its
+lower-index one (:meth:`TcpTransport.connect`). The listener greets the caller with a
+``Challenge``, the caller checks it and answers with a ``PeerHello`` naming itself, with
+the proof over that nonce (:mod:`~selfex_marl.distributed.handshake`); a connection that
+does not answer within ``handshake_timeout``, names an agent that is not an expected
+neighbour, or has no valid proof, is refused and closed.
 
 On a link (a :class:`~selfex_marl.distributed.connection.FrameConnection`), each frame is
 decoded with its :class:`~selfex_marl.messaging.schema.MessageSet` as it arrives and
@@ -37,6 +40,8 @@ from selfex_marl.distributed.connection import (
     accept_handshake,
     stderr_line,
 )
+from selfex_marl.distributed.handshake import await_challenge, dial, greeting
+from selfex_marl.distributed.tls import Tls
 from selfex_marl.distributed.wire import PeerHello, decode_peer_hello, encode
 from selfex_marl.messaging.bus import BusClosed, Inbox, TopologyError
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, encode_payload
@@ -64,15 +69,18 @@ class TcpTransport:
         idle_timeout: seconds a link may stay without a frame before it counts as lost.
         record: keep every message sent for :meth:`take_sent`.
         log: where refusals are reported, one line each (stderr by default).
+        tls: listen and dial over TLS (None: plaintext, on 127.0.0.1 only).
     """
 
     def __init__(
         self, agent: str, secret: bytes, *, messages: MessageSet = SELFEX_MESSAGES,
         max_frame: int = DEFAULT_MAX_SIZE, handshake_timeout: float = 5.0, idle_timeout: float = 300.0,
-        record: bool = False, log: Callable[[str], None] = stderr_line,
+        record: bool = False, log: Callable[[str], None] = stderr_line, tls: Tls | None = None,
     ) -> None:
         self.agent = agent
         self._secret = secret
+        self._tls = tls
+        self._binding = "" if tls is None else tls.own_binding
         self.max_frame = max_frame
         self.handshake_timeout = handshake_timeout
         self.idle_timeout = idle_timeout
@@ -84,7 +92,7 @@ class TcpTransport:
         self._inbox = Inbox(agent, messages)
         self._links: dict[str, FrameConnection] = {}
         self._expected: dict[str, asyncio.Future[None]] | None = None  # None until connect() knows them
-        self._early: list[tuple[FrameConnection, PeerHello, Callable[[str], None]]] = []  # before connect()
+        self._early: list[tuple[FrameConnection, str, PeerHello, Callable[[str], None]]] = []  # before connect()
         self._handshaking: set[FrameConnection] = set()
         self._lost: dict[str, str] = {}
         self._loss_callbacks: list[Callable[[], None]] = []
@@ -93,6 +101,11 @@ class TcpTransport:
         self._flush_scheduled = False
         self._server: asyncio.Server | None = None
         self._closed: str | None = None
+
+    def configure(self, messages: MessageSet, record: bool) -> None:
+        """Sets the message types and recording, once the run's ``Setup`` named them (before :meth:`connect`)."""
+        self._messages, self._record = messages, record
+        self._inbox = Inbox(self.agent, messages)
 
     def _connection(self) -> FrameConnection:
         return FrameConnection(max_size=self.max_frame, idle_timeout=self.idle_timeout)
@@ -158,13 +171,14 @@ class TcpTransport:
 
     # ----- connecting -------------------------------------------------------------------
 
-    async def listen(self) -> int:
-        """Starts the neighbour listener on 127.0.0.1; returns its port."""
-        self._server = await asyncio.get_running_loop().create_server(self._accepted, HOST, 0)
+    async def listen(self, host: str = HOST, port: int = 0) -> int:
+        """Starts the neighbour listener on ``host:port`` (0: any free port); returns its port."""
+        extra = {} if self._tls is None else {"ssl": self._tls.server, "ssl_handshake_timeout": self.handshake_timeout}
+        self._server = await asyncio.get_running_loop().create_server(self._accepted, host, port, **extra)
         return self._server.sockets[0].getsockname()[1]
 
-    async def connect(self, dial: Mapping[str, int], accept: Collection[str], timeout: float) -> None:
-        """Dials the neighbours in ``dial`` (id -> port) and waits for those in ``accept``.
+    async def connect(self, to_dial: Mapping[str, tuple[str, int]], accept: Collection[str], timeout: float) -> None:
+        """Dials the neighbours in ``to_dial`` (id -> (host, port)) and waits for those in ``accept``.
 
         Stops the listener once every link is up.
 
@@ -174,23 +188,21 @@ class TcpTransport:
         loop = asyncio.get_running_loop()
         self._expected = {neighbour: loop.create_future() for neighbour in accept}
         early, self._early = self._early, []
-        for connection, hello, refuse in early:
-            self._on_hello(connection, hello, refuse)
+        for connection, nonce, hello, refuse in early:
+            self._on_hello(connection, nonce, hello, refuse)
+        client = None if self._tls is None else self._tls.client
         try:
             async with asyncio.timeout(timeout):
-                for neighbour, port in dial.items():
-                    while True:
-                        try:
-                            _, connection = await loop.create_connection(self._connection, HOST, port)
-                            break
-                        except ConnectionRefusedError:  # bounded by the timeout around us
-                            await asyncio.sleep(0.05)
-                    connection.write(encode(PeerHello(self.agent, peer_proof(self._secret, self.agent, neighbour))))
+                for neighbour, (host, port) in to_dial.items():
+                    connection = await dial(host, port, self._connection, client, timeout)
+                    nonce, binding = await await_challenge(connection, self._secret, timeout, neighbour)
+                    proof = peer_proof(self._secret, nonce, binding, self.agent, neighbour)
+                    connection.write(encode(PeerHello(self.agent, proof)))
                     self._attach(neighbour, connection)
                 if self._expected:  # wait() does not cancel them on the timeout, unlike gather()
                     await asyncio.wait(list(self._expected.values()))
         except TimeoutError:
-            missing = sorted([n for n in dial if n not in self._links]
+            missing = sorted([n for n in to_dial if n not in self._links]
                              + [n for n, f in self._expected.items() if not f.done()])
             raise PeerTimeout(f"{self.agent}: neighbour(s) {missing} did not connect within {timeout:g} s") from None
         finally:
@@ -199,8 +211,9 @@ class TcpTransport:
 
     def _accepted(self) -> FrameConnection:
         """A new incoming connection: it has ``handshake_timeout`` to say who it is and be linked."""
+        nonce, challenge = greeting(self._secret, self._binding)
         connection = FrameConnection(
-            max_size=self.max_frame, idle_timeout=self.idle_timeout,
+            max_size=self.max_frame, idle_timeout=self.idle_timeout, greeting=challenge,
             deadline=(self.handshake_timeout, f"not linked within {self.handshake_timeout:g} s"),
         )
         self._handshaking.add(connection)
@@ -209,9 +222,9 @@ class TcpTransport:
             hello = decode_peer_hello(payload)
             if self._expected is None:  # a neighbour may call before our own Setup arrived
                 connection.hold()  # its later frames wait for connect()
-                self._early.append((connection, hello, refuse))
+                self._early.append((connection, nonce, hello, refuse))
             else:
-                self._on_hello(connection, hello, refuse)
+                self._on_hello(connection, nonce, hello, refuse)
 
         def on_end() -> None:
             self._handshaking.discard(connection)
@@ -220,12 +233,13 @@ class TcpTransport:
         accept_handshake(connection, who=self.agent, on_first=on_first, report=self._refuse, on_end=on_end)
         return connection
 
-    def _on_hello(self, connection: FrameConnection, hello: PeerHello, refuse: Callable[[str], None]) -> None:
+    def _on_hello(self, connection: FrameConnection, nonce: str, hello: PeerHello,
+                  refuse: Callable[[str], None]) -> None:
         future = self._expected.get(hello.agent)
         if future is None or future.done():
             refuse(f"{hello.agent!r} is not an expected neighbour of {self.agent} (or is linked already)")
             return
-        if not matches(peer_proof(self._secret, hello.agent, self.agent), hello.proof):
+        if not matches(peer_proof(self._secret, nonce, self._binding, hello.agent, self.agent), hello.proof):
             refuse(f"a PeerHello as {hello.agent!r} without proof of this run's secret")
             return
         connection.cancel_deadline()

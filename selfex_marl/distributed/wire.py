@@ -15,7 +15,10 @@ code   kind            direction    body
 1      Observe         env->agent   14 × f64: the observation
 2      EndInterval     env->agent   i64 interval, f64 ΔS, f64 energy, 14 × f64 observation
 3      Stop            env->agent   empty
-4      Setup           env->agent   JSON: agents (chain order), peers (neighbour id -> port)
+4      Setup           env->agent   JSON: agents (chain order), peers (neighbour id -> [host, port]),
+                                    seed, options (the controller's), record, neighbour_timeout
+5      Challenge       listener->   JSON: nonce, proof (the first frame on every accepted
+                       caller       connection, the environment's and a neighbour's; auth.py)
 11     Action          agent->env   3 × f32: the force
 12     IntervalReport  agent->env   binary (:data:`_REPORT_HEAD`): interval, the
                                     IntervalReport fields, the messages sent this interval
@@ -23,7 +26,8 @@ code   kind            direction    body
                                     ``dropped`` (JSON: neighbour id -> why its link was
                                     given up during this interval; empty when none)
 13     Failure         agent->env   JSON: agent, error
-14     Hello           agent->env   JSON: agent, pid, port (its neighbour listener), proof (auth.py)
+14     Hello           agent->env   JSON: agent, pid, controller, host and port (its neighbour
+                                    listener), proof (auth.py)
 15     Ready           agent->env   empty
 21     PeerHello       agent->agent JSON: agent, proof (the first frame on a neighbour link; auth.py)
 ====== =============== ============ =======================================================
@@ -72,23 +76,43 @@ class WireError(FrameError):
 
 
 @dataclass(frozen=True, slots=True)
+class Challenge:
+    """A listener's first frame on an accepted connection: prove yourself for this nonce."""
+
+    nonce: str
+    proof: str
+    """:func:`~selfex_marl.distributed.auth.challenge_proof` of the nonce and the listener's certificate."""
+
+
+@dataclass(frozen=True, slots=True)
 class Hello:
     """An agent process introduces itself to the environment."""
 
     agent: str
     pid: int
+    controller: str
+    """The controller it runs (the environment refuses another)."""
+    host: str
     port: int
-    """Port of its neighbour listener on 127.0.0.1."""
+    """Where its neighbour listener is reached."""
     proof: str = ""
-    """:func:`~selfex_marl.distributed.auth.hello_proof` of the three fields with the run's secret."""
+    """:func:`~selfex_marl.distributed.auth.hello_proof` of the challenge and the fields with the run's secret."""
 
 
 @dataclass(frozen=True, slots=True)
 class Setup:
-    """The environment tells an agent the chain and where its neighbours listen."""
+    """The environment tells an agent the chain, where its neighbours listen, and the run."""
 
     agents: tuple[str, ...]
-    peers: dict[str, int]
+    peers: dict[str, tuple[str, int]]
+    """Neighbour id -> (host, port) of its listener."""
+    seed: int = 0
+    options: dict[str, Any] = field(default_factory=dict)
+    """The controller's options, what its factory gets."""
+    record: bool = False
+    """Report every message sent."""
+    neighbour_timeout: float = 5.0
+    """Seconds to wait for a neighbour's messages before dropping it."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,12 +141,32 @@ class ReportEnvelope:
     """Neighbour id -> why the agent gave up its link during this interval."""
 
 
+def format_address(address: tuple[str, int]) -> str:
+    """``HOST:PORT``, with an IPv6 host in brackets."""
+    host, port = address
+    return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+
+
+def parse_address(text: str) -> tuple[str, int]:
+    """Reads ``HOST:PORT`` (an IPv6 host in brackets).
+
+    Raises:
+        ValueError: not of that form, or a port outside 1-65535 (the message names the text).
+    """
+    host, sep, port = text.strip().rpartition(":")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"expected HOST:PORT with a port in 1-65535, got {text!r}")
+    return host, int(port)
+
+
 # ----- encoding ----------------------------------------------------------------------
 
-OBSERVE, END_INTERVAL, STOP, SETUP = 1, 2, 3, 4
+OBSERVE, END_INTERVAL, STOP, SETUP, CHALLENGE = 1, 2, 3, 4, 5
 ACTION, INTERVAL_REPORT, FAILURE, HELLO, READY = 11, 12, 13, 14, 15
 PEER_HELLO = 21
-KIND_NAMES = {OBSERVE: "Observe", END_INTERVAL: "EndInterval", STOP: "Stop", SETUP: "Setup", ACTION: "Action",
+KIND_NAMES = {OBSERVE: "Observe", END_INTERVAL: "EndInterval", STOP: "Stop", SETUP: "Setup",
+              CHALLENGE: "Challenge", ACTION: "Action",
               INTERVAL_REPORT: "IntervalReport", FAILURE: "Failure", HELLO: "Hello", READY: "Ready",
               PEER_HELLO: "PeerHello"}
 _OBSERVATION = struct.Struct(f"<{OBS_SIZE}d")
@@ -165,7 +209,7 @@ def _pack_report(envelope: ReportEnvelope) -> bytes:
                      *(_SENT_LENGTH.pack(len(m)) + m for m in sent), dropped])
 
 
-def encode(item: Command | Reply | Hello | Setup | Ready | PeerHello | ReportEnvelope) -> bytes:
+def encode(item: Command | Reply | Challenge | Hello | Setup | Ready | PeerHello | ReportEnvelope) -> bytes:
     """Returns the frame of one envelope (see the module docstring for the layout).
 
     Raises:
@@ -190,9 +234,14 @@ def encode(item: Command | Reply | Hello | Setup | Ready | PeerHello | ReportEnv
     elif isinstance(item, Failure):
         payload = _json(FAILURE, {"agent": item.agent, "error": item.error})
     elif isinstance(item, Hello):
-        payload = _json(HELLO, {"agent": item.agent, "pid": item.pid, "port": item.port, "proof": item.proof})
+        payload = _json(HELLO, {"agent": item.agent, "pid": item.pid, "controller": item.controller,
+                                "host": item.host, "port": item.port, "proof": item.proof})
     elif isinstance(item, Setup):
-        payload = _json(SETUP, {"agents": list(item.agents), "peers": dict(item.peers)})
+        payload = _json(SETUP, {"agents": list(item.agents), "peers": {k: list(v) for k, v in item.peers.items()},
+                                "seed": item.seed, "options": item.options, "record": item.record,
+                                "neighbour_timeout": item.neighbour_timeout})
+    elif isinstance(item, Challenge):
+        payload = _json(CHALLENGE, {"nonce": item.nonce, "proof": item.proof})
     elif isinstance(item, PeerHello):
         payload = _json(PEER_HELLO, {"agent": item.agent, "proof": item.proof})
     else:
@@ -207,7 +256,9 @@ _TO_ENV = (ACTION, INTERVAL_REPORT, FAILURE, HELLO, READY)
 _BINARY_SIZES = {OBSERVE: _OBSERVATION.size, END_INTERVAL: _END_INTERVAL.size, STOP: 0, ACTION: _FORCE.size,
                  READY: 0}
 _FIELDS: dict[int, tuple[str, ...]] = {
-    SETUP: ("agents", "peers"), HELLO: ("agent", "pid", "port", "proof"), FAILURE: ("agent", "error"),
+    SETUP: ("agents", "peers", "seed", "options", "record", "neighbour_timeout"),
+    HELLO: ("agent", "pid", "controller", "host", "port", "proof"), FAILURE: ("agent", "error"),
+    CHALLENGE: ("nonce", "proof"),
     PEER_HELLO: ("agent", "proof"),
 }
 def _kind(payload: bytes, allowed: tuple[int, ...], direction: str) -> tuple[int, bytes]:
@@ -326,8 +377,28 @@ def decode_to_agent(payload: bytes) -> Setup | Command:
         return Stop()
     f = _parse_json(kind, body, "env->agent")
     agents = tuple(_typed("Setup", "agents", a, str) for a in _typed("Setup", "agents", f["agents"], list))
-    peers = _typed("Setup", "peers", f["peers"], dict)
-    return Setup(agents, {_typed("Setup", "peers", k, str): _port("Setup", "peers", v) for k, v in peers.items()})
+    peers = {}
+    for name, address in _typed("Setup", "peers", f["peers"], dict).items():
+        if not (isinstance(address, list) and len(address) == 2):
+            raise WireError(f"Setup.peers[{name!r}] must be [host, port], got {address!r}")
+        peers[_typed("Setup", "peers", name, str)] = (_typed("Setup", "peers", address[0], str),
+                                                      _port("Setup", "peers", address[1]))
+    timeout = float(_typed("Setup", "neighbour_timeout", f["neighbour_timeout"], (int, float)))
+    if not timeout > 0:
+        raise WireError(f"Setup.neighbour_timeout must be > 0, got {timeout}")
+    return Setup(agents, peers, _typed("Setup", "seed", f["seed"], int), _typed("Setup", "options", f["options"], dict),
+                 _typed("Setup", "record", f["record"], bool), timeout)
+
+
+def decode_challenge(payload: bytes) -> Challenge:
+    """Decodes the first frame a listener sends (the environment's or a neighbour's).
+
+    Raises:
+        WireError: anything but a well-formed ``Challenge``.
+    """
+    kind, body = _kind(payload, (CHALLENGE,), "handshake")
+    f = _parse_json(kind, body, "handshake")
+    return Challenge(_typed("Challenge", "nonce", f["nonce"], str), _typed("Challenge", "proof", f["proof"], str))
 
 
 def decode_to_env(
@@ -350,6 +421,7 @@ def decode_to_env(
     if kind == FAILURE:
         return Failure(_typed("Failure", "agent", f["agent"], str), _typed("Failure", "error", f["error"], str))
     return Hello(_typed("Hello", "agent", f["agent"], str), _typed("Hello", "pid", f["pid"], int),
+                 _typed("Hello", "controller", f["controller"], str), _typed("Hello", "host", f["host"], str),
                  _port("Hello", "port", f["port"]), _typed("Hello", "proof", f["proof"], str))
 
 

@@ -32,7 +32,7 @@ from selfex_marl.distributed.process_pool import (
     run_controller_tcp,
 )
 from selfex_marl.distributed.faults import Fault
-from selfex_marl.distributed.wire import Hello, encode
+from selfex_marl.distributed.wire import Hello, decode_challenge, encode
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.runtime import EpisodeObserver, EpisodeRunner, run_episode
 
@@ -97,16 +97,17 @@ def test_strangers_at_the_environments_port_are_refused_and_the_run_is_unchanged
             with socket.create_connection(("127.0.0.1", port), timeout=2) as sock:
                 sock.sendall(data)
                 sock.settimeout(2)
-                replies.append(sock.recv(16))  # b"" once the environment closed it
+                replies.append(read_all(sock))  # the Challenge, then b"" once the environment closed it
 
-        for payload in [b"\x0e{bad}", b'\x0e{"agent": 7, "pid": 1, "port": 9, "proof": ""}', b"\x03", b"\xff"]:
+        for payload in [b"\x0e{bad}", b'\x0e{"agent": 7, "pid": 1, "controller": "selfex", "host": "", "port": 9, '
+                        b'"proof": ""}', b"\x03", b"\xff"]:
             send(struct.pack(">I", len(payload)) + payload)
-        send(encode(Hello("unit_0", 1, 9)))  # a well-formed Hello, from the wrong process
+        send(encode(Hello("unit_0", 1, "selfex", "127.0.0.1", 9)))  # a well-formed Hello, from the wrong process
         send(struct.pack(">I", 1 << 31))  # oversized
         while pool.processes is None:
             time.sleep(0.01)
         # the issue's attack: unit_3's real pid (as /proc shows it), but no proof of the run's secret
-        send(encode(Hello("unit_3", pool.processes.procs["unit_3"].pid, 9, proof="0" * 64)))
+        send(encode(Hello("unit_3", pool.processes.procs["unit_3"].pid, "selfex", "127.0.0.1", 9, proof="0" * 64)))
 
     errors = []
     env = CreatureEnv(PHYSICS)
@@ -117,12 +118,23 @@ def test_strangers_at_the_environments_port_are_refused_and_the_run_is_unchanged
     assert json.dumps(result.to_json()) == json.dumps(inprocess.to_json())
     assert [m.to_bytes() for m in result.traffic] == [m.to_bytes() for m in inprocess.traffic]
     refused = [e for e in pool.errors if "refused a connection" in e]
-    assert len(refused) == 7 and replies == [b""] * 7
+    assert len(refused) == 7 and len(replies) == 7
+    assert all(decode_challenge(reply[4:]) and len(reply) == 4 + struct.unpack(">I", reply[:4])[0]
+               for reply in replies)  # a challenge each, a new one each time, and nothing else
+    assert len({reply for reply in replies}) == 7
     for text in ["malformed agent->env Hello frame", "Hello.agent must be str",
                  "a Hello as 'unit_0' without proof of this run's secret",
                  "unknown agent->env frame kind 3 (Stop)", "kind 255 (not a kind of this protocol)",
                  "more than max_size"]:
         assert any(text in e for e in refused), text
+
+
+def read_all(sock: socket.socket) -> bytes:
+    """What a socket receives until the other end closes it."""
+    data = b""
+    while chunk := sock.recv(4096):
+        data += chunk
+    return data
 
 
 def sleeper(agent, unit, port):
@@ -135,9 +147,8 @@ def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre, startup
     def command_for(agent, unit, port):
         if agent == "unit_1":
             return sleeper(agent, unit, port)
-        return agent_command(agent, unit, env_port=port, agents=env.possible_agents, controller="selfex",
-                             options=pool.options, seed=0, record=False, neighbour_timeout=1.0,
-                             connect_timeout=startup_window, idle_timeout=10.0, max_frame=1 << 20)
+        return agent_command(agent, env_port=port, controller="selfex", connect_timeout=startup_window,
+                             idle_timeout=10.0, max_frame=1 << 20)
 
     pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, connect_timeout=startup_window,
                        command_for=command_for)
@@ -153,10 +164,9 @@ def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre, startup
 def test_an_agent_that_exits_before_connecting_is_named(pre, startup_window):
     env = CreatureEnv(PHYSICS)
 
-    def command_for(agent, unit, port):  # this process cannot build its unit: it exits with status 2
-        return agent_command(agent, unit, env_port=port, agents=env.possible_agents, controller="selfex",
-                             options={"repertoires": "/nonexistent/pre_experiment.npz"}, seed=0, record=False,
-                             neighbour_timeout=1.0, connect_timeout=20, idle_timeout=10.0, max_frame=1 << 20)
+    def command_for(agent, unit, port):  # this process cannot start: it exits with status 2
+        return [*agent_command(agent, env_port=port, controller="selfex", connect_timeout=20, idle_timeout=10.0,
+                               max_frame=1 << 20), "--no-such-option"]
 
     pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, connect_timeout=20, command_for=command_for)
     start = time.monotonic()

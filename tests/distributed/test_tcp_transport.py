@@ -14,9 +14,10 @@ from selfex_marl.agents.link import Action, Failure
 from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.distributed.auth import peer_proof
 from selfex_marl.distributed.connection import FrameConnection
+from selfex_marl.distributed.handshake import greeting
 from selfex_marl.distributed.process_pool import EnvLink
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
-from selfex_marl.distributed.wire import PeerHello, Setup, encode
+from selfex_marl.distributed.wire import PeerHello, Setup, decode_challenge, encode
 from selfex_marl.messaging.bus import ChainTopology, Inbox
 from selfex_marl.messaging.framing import FrameDecoder, encode_payload
 from selfex_marl.messaging.messages import Stimulation, Suppression, message_from_bytes
@@ -25,9 +26,16 @@ from selfex_marl.runtime.pool import AgentLost
 SECRET = bytes(range(32))  # the run's secret, as the environment would hand it over
 
 
-def hello(caller: str, callee: str = "unit_1") -> PeerHello:
-    """``caller``'s PeerHello to ``callee``, with the proof of :data:`SECRET`."""
-    return PeerHello(caller, peer_proof(SECRET, caller, callee))
+def hello(caller: str, nonce: str, callee: str = "unit_1") -> PeerHello:
+    """``caller``'s PeerHello to ``callee`` (in plaintext), with the proof of :data:`SECRET` over ``nonce``."""
+    return PeerHello(caller, peer_proof(SECRET, nonce, "", caller, callee))
+
+
+async def call(port: int) -> tuple[asyncio.StreamReader, asyncio.StreamWriter, str]:
+    """Dials a neighbour listener on ``port`` as a raw stream; returns it and its Challenge's nonce."""
+    reader, writer = await asyncio.open_connection(HOST, port)
+    (length,) = struct.unpack(">I", await asyncio.wait_for(reader.readexactly(4), 5.0))
+    return reader, writer, decode_challenge(await reader.readexactly(length)).nonce
 
 
 def message_frame(message) -> bytes:
@@ -78,19 +86,22 @@ def test_malformed_unknown_and_oversized_frames_are_refused_and_the_receiver_sti
         port = await transport.listen()
         upper_links = []
 
-        async def upper(reader, writer):  # plays unit_2: reads the PeerHello, then talks
+        upper_nonce, challenge = greeting(SECRET, "")
+
+        async def upper(reader, writer):  # plays unit_2: its Challenge, reads the PeerHello, then talks
+            writer.write(challenge)
             upper_links.append((reader, writer))
 
         server = await asyncio.start_server(upper, HOST, 0)
         upper_port = server.sockets[0].getsockname()[1]
-        lower_reader, lower_writer = await asyncio.open_connection(HOST, port)
-        lower_writer.write(encode(hello("unit_0")))
-        await transport.connect({"unit_2": upper_port}, ["unit_0"], timeout=2.0)
+        lower_reader, lower_writer, nonce = await call(port)
+        lower_writer.write(encode(hello("unit_0", nonce)))
+        await transport.connect({"unit_2": (HOST, upper_port)}, ["unit_0"], timeout=2.0)
 
         # on the unit_0 link: each bad frame is refused, the link goes on
         unknown = bytearray(signal("unit_0", "unit_1").to_bytes())
         unknown[3] = 9  # the type code: neither Stimulation (1) nor Suppression (2)
-        for bad in [b"{garbage", bytes(unknown), encode(hello("unit_0"))[4:],
+        for bad in [b"{garbage", bytes(unknown), encode(hello("unit_0", nonce))[4:],
                     signal("unit_2", "unit_1").to_bytes(),  # forged sender on unit_0's link
                     signal("unit_0", "unit_3").to_bytes()]:  # not for unit_1
             lower_writer.write(encode_payload(bad))
@@ -107,7 +118,7 @@ def test_malformed_unknown_and_oversized_frames_are_refused_and_the_receiver_sti
 
         # on the unit_2 link: an oversized frame leaves the stream mid-frame, so that link closes
         (upper_reader, upper_writer), = upper_links
-        assert (await upper_reader.readexactly(len(encode(hello("unit_1", "unit_2")))))
+        assert (await upper_reader.readexactly(len(encode(hello("unit_1", upper_nonce, "unit_2")))))
         upper_writer.write(struct.pack(">I", 1 << 30))
         await upper_writer.drain()
         await wait_for(lambda: "unit_2" in transport.lost)
@@ -136,19 +147,27 @@ def test_a_stranger_is_refused_without_harm():
         transport = TcpTransport("unit_1", SECRET, handshake_timeout=0.3, log=errors.append)
         port = await transport.listen()
         connect = asyncio.ensure_future(transport.connect({}, ["unit_0"], timeout=3.0))
-        strangers = [hello("unit_7"), PeerHello("unit_0"), PeerHello("unit_0", peer_proof(b"x" * 32, "unit_0", "unit_1")),
-                     hello("unit_0", "unit_2"), None]  # non-neighbour, no proof, other secret, proof for another
+        replayed = None
+        strangers = [  # each gets its own Challenge, the nonce it must prove itself for
+            lambda nonce: hello("unit_7", nonce),  # not a neighbour
+            lambda nonce: PeerHello("unit_0"),  # no proof
+            lambda nonce: PeerHello("unit_0", peer_proof(b"x" * 32, nonce, "", "unit_0", "unit_1")),  # other secret
+            lambda nonce: hello("unit_0", nonce, "unit_2"),  # a proof for another callee
+            lambda nonce: replayed,  # a PeerHello copied from an earlier connection
+            None,  # silent
+        ]
         for n, stranger in enumerate(strangers, start=1):
-            _, writer = await asyncio.open_connection(HOST, port)
+            _, writer, nonce = await call(port)
+            replayed = replayed or hello("unit_0", nonce)  # seen on the wire, never sent on this connection
             if stranger is not None:
-                writer.write(encode(stranger))
+                writer.write(encode(stranger(nonce)))
             await wait_for(lambda: len(errors) == n)
             writer.close()
         assert "'unit_7' is not an expected neighbour" in errors[0]
-        assert all("a PeerHello as 'unit_0' without proof of this run's secret" in e for e in errors[1:4])
-        assert "not linked within 0.3 s" in errors[4]
-        _, writer = await asyncio.open_connection(HOST, port)
-        writer.write(encode(hello("unit_0")))
+        assert all("a PeerHello as 'unit_0' without proof of this run's secret" in e for e in errors[1:5])
+        assert "not linked within 0.3 s" in errors[5]
+        _, writer, nonce = await call(port)
+        writer.write(encode(hello("unit_0", nonce)))
         await asyncio.wait_for(connect, 2.0)  # the real neighbour still gets in
         transport.close("test over")
         writer.close()
@@ -254,8 +273,8 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
         port = await transport.listen()
         ends = {}
         for neighbour in ("unit_0", "unit_2"):
-            reader, writer = await asyncio.open_connection(HOST, port)
-            writer.write(encode(hello(neighbour)))
+            reader, writer, nonce = await call(port)
+            writer.write(encode(hello(neighbour, nonce)))
             ends[neighbour] = (reader, writer)
         await transport.connect({}, ["unit_0", "unit_2"], timeout=2.0)
         bus = MessageBus(["unit_0", "unit_1", "unit_2"], timeout=0.3, transport=transport)

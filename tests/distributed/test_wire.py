@@ -17,12 +17,14 @@ from selfex_marl.agents.link import (
 )
 from selfex_marl.distributed.faults import Fault, check_faults, parse_fault
 from selfex_marl.distributed.wire import (
+    Challenge,
     Hello,
     PeerHello,
     Ready,
     ReportEnvelope,
     Setup,
     WireError,
+    decode_challenge,
     decode_peer_hello,
     decode_to_agent,
     decode_to_env,
@@ -72,10 +74,12 @@ def test_replies_round_trip_exactly():
     assert decode_to_env(payload(ReportEnvelope(0, IntervalReport()))).report == IntervalReport()
     failure = Failure("unit_1", "ZeroDivisionError: x")
     assert decode_to_env(payload(failure)) == failure
-    assert decode_to_env(payload(Hello("unit_1", 1234, 40000, "ab" * 32))) == Hello("unit_1", 1234, 40000, "ab" * 32)
+    hello = Hello("unit_1", 1234, "selfex", "10.0.0.2", 40000, "ab" * 32)
+    assert decode_to_env(payload(hello)) == hello
     assert decode_to_env(payload(Ready())) == Ready()
-    setup = decode_to_agent(payload(Setup(("unit_0", "unit_1"), {"unit_0": 5000})))
-    assert setup == Setup(("unit_0", "unit_1"), {"unit_0": 5000})
+    setup = Setup(("unit_0", "unit_1"), {"unit_0": ("10.0.0.1", 5000)}, 7, {"gain": 2}, True, 2.5)
+    assert decode_to_agent(payload(setup)) == setup
+    assert decode_challenge(payload(Challenge("n" * 32, "p" * 64))) == Challenge("n" * 32, "p" * 64)
     assert decode_peer_hello(payload(PeerHello("unit_3", "cd" * 32))) == PeerHello("unit_3", "cd" * 32)
 
 
@@ -87,6 +91,10 @@ def report_body(**changes) -> bytes:
                      "n_parents", "n_actions", "n_sent", "n_dropped"], struct.unpack_from("<qqbBBqIIIIII", body)))
     head.update(changes)
     return b"\x0c" + struct.pack("<qqbBBqIIIIII", *head.values()) + body[struct.calcsize("<qqbBBqIIIIII"):]
+
+
+SETUP_HEAD = b'\x04{"seed": 0, "options": {}, "record": false, "neighbour_timeout": 1, '
+HELLO_HEAD = b'\x0e{"agent": "unit_1", "controller": "selfex", "host": "h", '
 
 
 @pytest.mark.parametrize("bad, match", [
@@ -102,8 +110,9 @@ def report_body(**changes) -> bytes:
     (b"\x04{not json", "malformed env->agent Setup frame"),
     (b"\x04[1, 2]", "must be a JSON object"),
     (b'\x04{"agents": [], "peers": {}, "now": true}', "unexpected \\['now'\\]"),
-    (b'\x04{"agents": [1], "peers": {}}', "Setup.agents must be str"),
-    (b'\x04{"agents": [], "peers": {"unit_1": 0}}', "must be a TCP port"),
+    (SETUP_HEAD + b'"agents": [1], "peers": {}}', "Setup.agents must be str"),
+    (SETUP_HEAD + b'"agents": [], "peers": {"unit_1": ["h", 0]}}', "must be a TCP port"),
+    (SETUP_HEAD + b'"agents": [], "peers": {"unit_1": 80}}', r"Setup.peers\['unit_1'\] must be \[host, port\]"),
     (b"\x04" + b"[" * 100000 + b"]" * 100000, "malformed"),
 ])
 def test_bad_env_frames_are_refused_with_a_clear_error(bad, match):
@@ -114,10 +123,10 @@ def test_bad_env_frames_are_refused_with_a_clear_error(bad, match):
 @pytest.mark.parametrize("bad, match", [
     (b"\x01" + bytes(112), "unknown agent->env frame kind 1 \\(Observe\\)"),
     (b"\x0b" + bytes(8), "Action body has 12 bytes, got 8"),
-    (b'\x0e{"agent": "unit_1", "pid": 1, "port": 70000, "proof": ""}', "must be a TCP port"),
-    (b'\x0e{"agent": "unit_1", "pid": true, "port": 7000, "proof": ""}', "Hello.pid must be int"),
-    (b'\x0e{"agent": "unit_1", "pid": 1, "port": 7000, "proof": 5}', "Hello.proof must be str"),
-    (b'\x0e{"agent": "unit_1", "pid": 1, "port": 7000}', "missing \\['proof'\\]"),
+    (HELLO_HEAD + b'"pid": 1, "port": 70000, "proof": ""}', "must be a TCP port"),
+    (HELLO_HEAD + b'"pid": true, "port": 7000, "proof": ""}', "Hello.pid must be int"),
+    (HELLO_HEAD + b'"pid": 1, "port": 7000, "proof": 5}', "Hello.proof must be str"),
+    (HELLO_HEAD + b'"pid": 1, "port": 7000}', "missing \\['proof'\\]"),
     (b'\x0d{"agent": "unit_1"}', "missing \\['error'\\]"),
     (b"\x0c" + bytes(10), f"IntervalReport body has at least {struct.calcsize('<qqbBBqIIIIII')} bytes, got 10"),
     (report_body(n_conc=3), "announces more bytes"),

@@ -98,9 +98,10 @@ def _samples() -> list[bytes]:
     observation = np.linspace(-1.0, 1.0, wire.OBS_SIZE)
     return [wire.encode(item)[HEADER.size:] for item in (
         Observe(observation), EndInterval(2, 0.5, 1.0, observation), Stop(),
-        wire.Setup(("unit_0", "unit_1"), {"unit_1": 4001}), Action(np.array([0.5, 0.0, -0.25])),
+        wire.Setup(("unit_0", "unit_1"), {"unit_1": ("127.0.0.1", 4001)}), Action(np.array([0.5, 0.0, -0.25])),
         wire.ReportEnvelope(1, IntervalReport(), (Stimulation("unit_0", "unit_1", 1, "signal"),)),
-        Failure("unit_0", "x"), wire.Hello("unit_0", 12, 4000), wire.Ready(), wire.PeerHello("unit_0"),
+        Failure("unit_0", "x"), wire.Hello("unit_0", 12, "selfex", "127.0.0.1", 4000), wire.Ready(), wire.PeerHello("unit_0"),
+        wire.Challenge("ab" * 16, "cd" * 32),
     )]
 
 
@@ -119,7 +120,7 @@ def refused_cleanly(decode, payload: bytes) -> None:
 @given(st.binary(max_size=200), st.sampled_from(sorted(wire.KIND_NAMES)))
 def test_random_envelopes_never_crash_a_receiver(body, kind):
     for payload in (body, bytes([kind]) + body):
-        for decode in (wire.decode_to_env, wire.decode_to_agent, wire.decode_peer_hello):
+        for decode in (wire.decode_to_env, wire.decode_to_agent, wire.decode_peer_hello, wire.decode_challenge):
             refused_cleanly(decode, payload)
 
 
@@ -130,5 +131,5 @@ def test_mutated_envelopes_never_crash_a_receiver(sample, data):
     at = data.draw(st.integers(0, len(payload) - 1))
     payload[at] = data.draw(st.integers(0, 255))
     payload = payload[: data.draw(st.integers(0, len(payload)))] + data.draw(st.binary(max_size=4))
-    for decode in (wire.decode_to_env, wire.decode_to_agent, wire.decode_peer_hello):
+    for decode in (wire.decode_to_env, wire.decode_to_agent, wire.decode_peer_hello, wire.decode_challenge):
         refused_cleanly(decode, bytes(payload))
