@@ -38,6 +38,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("demo", "the quick start: the five patterns and SelfEx side by side, SelfEx recorded"),
     "baselines": ("baselines", "run the five pre-coded patterns (Table 2's rows)"),
     "run": ("run", "run one episode of a controller (SelfEx, a pattern, your own), measured interval by interval"),
+    "unit": ("unit", "one unit's agent, joining a run on another host (selfex run --transport tcp --listen)"),
     "check-decentralised": ("check_decentralised", "check that a controller is decentralised (references, traffic, round trips, determinism, jitter, tcp)"),
     "pre-experiment": ("pre_experiment", "run (or find cached) the pre-experimental phase"),
     "calibrate": ("calibrate", "search the physics constants so the patterns match Table 2's avgΔS"),

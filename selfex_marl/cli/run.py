@@ -20,7 +20,10 @@ from selfex_marl.cli.arguments import (
 )
 from selfex_marl.cli.output import IntervalPrinter, print_summary, print_verification, write_messages
 from selfex_marl.config import CreatureConfig
-from selfex_marl.distributed.process_pool import run_controller_tcp
+from selfex_marl.cli.tcp import listen_argument, positive_seconds
+from selfex_marl.distributed.auth import create_secret_file, read_secret_file
+from selfex_marl.distributed.process_pool import Listen, run_controller_tcp
+from selfex_marl.distributed.tls import tls_config
 from selfex_marl.distributed.twin import check_transport, compare_with_twin
 from selfex_marl.runtime import CONTROLLERS, EpisodeObserver, run_episode
 from selfex_marl.runtime.io import ensure_writable, write_result
@@ -41,7 +44,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                   "selfex run --controller Type3 --intervals 20 --json out/type3.json",
                   "selfex run --controller mypackage.controller:make_agents --controller-config '{\"gain\": 2}'",
                   "selfex run --transport tcp --inject-fault kill:unit_4@3",
-                  "selfex run --controller mypackage.controller:make_agents --transport tcp --verify"],
+                  "selfex run --controller mypackage.controller:make_agents --transport tcp --verify",
+                  "selfex run --transport tcp --listen 192.0.2.10:7000 --secret-file run.secret --json run.json"],
     )
     parser.add_argument("--controller", metavar="NAME", default="selfex",
                         help=f"a built-in ({', '.join(c for c in CONTROLLERS if c != OPEN_LOOP)}: one SelfEx "
@@ -69,6 +73,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--inject-fault", metavar="KIND:AGENT@INTERVAL", action="append", default=[],
                         help="tcp only, repeatable: e.g. kill:unit_4@3 kills unit_4's process at the start of "
                              "interval 3; the unit turns passive and the run goes on")
+    parser.add_argument("--listen", metavar="HOST:PORT", type=listen_argument,
+                        help="tcp only: start no agent process; wait at HOST:PORT (over TLS) for the units to join "
+                             "from any host (selfex unit --join HOST:PORT, docs/distributed.md)")
+    parser.add_argument("--secret-file", metavar="FILE", type=Path,
+                        help="with --listen: the secret the units must prove they hold; made (mode 0600) if absent, "
+                             "then copy it to every unit's host")
+    parser.add_argument("--cert", metavar="PEM", type=path_argument,
+                        help="with --listen: the environment's TLS certificate (with --key)")
+    parser.add_argument("--key", metavar="PEM", type=path_argument,
+                        help="with --listen: its private key (none given: the run makes a certificate)")
+    parser.add_argument("--wait", metavar="S", type=positive_seconds, default=600.0,
+                        help="with --listen: seconds to wait for every unit to join and link")
+    parser.add_argument("--unit-timeout", metavar="S", type=positive_seconds, default=15.0,
+                        help="with --listen: seconds a unit may stay silent during the run before it is lost "
+                             "(passive from then on, as a killed unit)")
     parser.add_argument("--verify", action="store_true",
                         help="tcp only: replay the run in-process (same controller, config and seed) and compare "
                              "the trajectories, every message, the reports and the measures; exit 3 if they differ")
@@ -80,6 +99,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     physics = replace(physics, max_intervals=args.intervals)
     controller = resolve_controller(args.controller)  # an unknown or broken controller stops here
     faults = check_transport(args.transport, args.inject_fault, args.verify, physics)
+    listen = listening(args, faults)
     outputs = {f"--{option}": getattr(args, option) for option in ("json", "messages", "rrd")}
     check_distinct_outputs(outputs)
     for option, path in outputs.items():
@@ -97,7 +117,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
 
             observers.append(telemetry.enter_context(
                 RunRecorder(args.rrd, physics, controller=args.controller, seed=args.seed, options=options)))
-        run = partial(run_controller_tcp, faults=faults) if args.transport == "tcp" else run_episode
+        run = partial(run_controller_tcp, faults=faults, **listen) if args.transport == "tcp" else run_episode
         result = run(args.controller, physics, args.seed, options=options,
                      record_messages=bool(args.messages or args.rrd or args.verify), observers=observers)
     print_summary(args.controller, result)
@@ -112,3 +132,30 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     if args.verify:  # the run against its in-process twin
         return print_verification(result, compare_with_twin(result, args.controller, physics, args.seed, options))
     return 0
+
+
+def listening(args: argparse.Namespace, faults: list) -> dict[str, object]:
+    """The pool options of ``--listen`` (none without it): its address, secret and TLS.
+
+    Raises:
+        ValueError: ``--listen`` without tcp, without ``--secret-file``, with faults, or its
+            options without it; a secret file or certificate that cannot be used.
+    """
+    given = [f"--{name.replace('_', '-')}" for name in ("secret_file", "cert", "key") if getattr(args, name)]
+    if args.listen is None:
+        if given:
+            raise ValueError(f"{', '.join(given)} need --listen")
+        return {}
+    if args.transport != "tcp":
+        raise ValueError("--listen needs --transport tcp")
+    if args.secret_file is None:
+        raise ValueError("--listen needs --secret-file FILE (made if absent, then copied to every unit's host)")
+    if faults:
+        raise ValueError("--inject-fault needs the units spawned by the run: drop --listen")
+    if args.secret_file.exists():
+        secret = read_secret_file(args.secret_file)
+    else:
+        secret = create_secret_file(args.secret_file)
+        print(f"wrote a new secret to {args.secret_file} (mode 0600): copy it to every unit's host")
+    tls = tls_config(args.listen[0], args.cert, args.key)
+    return {"listen": Listen(args.listen, secret, tls, unit_timeout=args.unit_timeout), "connect_timeout": args.wait}

@@ -268,7 +268,9 @@ class UnitSettings:
     """Where its neighbours reach that listener (None: the listener's address; an unspecified
     host, ``0.0.0.0``, becomes this host's address towards the environment)."""
     connect_timeout: float = 10.0
-    """Seconds to reach the environment, to get its ``Setup``, and to link to the neighbours."""
+    """Seconds to reach the environment, and to link to the neighbours."""
+    setup_timeout: float | None = None
+    """Seconds to wait for the ``Setup``, which comes when every unit has joined (None: ``idle_timeout``)."""
     idle_timeout: float = 300.0
     """Seconds a link may carry no frame before it counts as lost."""
     max_frame: int = DEFAULT_MAX_SIZE
@@ -287,23 +289,24 @@ async def run_agent(settings: UnitSettings, secret: bytes, tls: Tls | None = Non
     agent, timeout = settings.agent, settings.connect_timeout
     transport = link = None  # transport: the neighbour links' (its listener first)
 
-    def connection() -> FrameConnection:
-        return FrameConnection(max_size=settings.max_frame, idle_timeout=settings.idle_timeout)
+    def env_connection() -> FrameConnection:
+        return FrameConnection(max_size=settings.max_frame, idle_timeout=settings.setup_timeout or settings.idle_timeout)
 
     try:
-        env_connection = await dial(*settings.env, connection, None if tls is None else tls.client, timeout)
-        nonce, binding = await await_challenge(env_connection, secret, timeout, "the environment")
+        env = await dial(*settings.env, env_connection, None if tls is None else tls.client, timeout)
+        nonce, binding = await await_challenge(env, secret, timeout, "the environment")
         transport = TcpTransport(agent, secret, max_frame=settings.max_frame, handshake_timeout=timeout,
                                  idle_timeout=settings.idle_timeout, tls=tls)
         port = await transport.listen(*settings.listen)
         host, port = settings.advertise or (settings.listen[0], port)
         if host in ("0.0.0.0", "::"):  # bound to every address: name the one the environment sees
-            host = env_connection.transport.get_extra_info("sockname")[0]
-        link = AgentLink(agent, env_connection)
+            host = env.transport.get_extra_info("sockname")[0]
+        link = AgentLink(agent, env)
         pid = os.getpid()
         await link.reply(Hello(agent, pid, settings.controller, host, port,
                                hello_proof(secret, nonce, binding, agent, pid, host, port)))
-        setup = await link.read()  # bounded by the idle timeout: the environment waits for every unit
+        setup = await link.read()  # bounded by setup_timeout: the environment waits for every unit
+        env.set_idle_timeout(settings.idle_timeout)
         if not isinstance(setup, Setup):
             stderr_line(f"{agent}: expected Setup from the environment, got {type(setup).__name__}")
             return 1

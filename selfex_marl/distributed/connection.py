@@ -116,6 +116,14 @@ class FrameConnection(asyncio.Protocol):
         """Keeps the frames that arrive from now on until :meth:`set_handlers` (``on_end`` stays)."""
         self._on_frame = None
 
+    def set_idle_timeout(self, seconds: float) -> None:
+        """Bounds the silence from now on by ``seconds`` (e.g. shorter once a long wait to start is over)."""
+        self.idle_timeout = seconds
+        self._last = self._loop.time()
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = self._loop.call_later(seconds, self._check_idle)
+
     def cancel_deadline(self) -> None:
         """The handshake is done: no abort at the deadline."""
         if self._deadline is not None:

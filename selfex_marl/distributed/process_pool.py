@@ -114,7 +114,7 @@ class EnvLink:
         self.replies = FutureQueue()
         self._refuse = RefusalLog(log)
         self.errors = self._refuse.lines
-        self._connection, self._on_report = connection, on_report
+        self.connection, self._on_report = connection, on_report
         connection.set_handlers(self._on_frame, self._on_end)
 
     def _on_frame(self, payload: bytes) -> None:
@@ -133,13 +133,13 @@ class EnvLink:
         self.replies.put_nowait(reply)
 
     def _on_end(self, reason: str) -> None:
-        if self._connection.bad_frame is not None:
+        if self.connection.bad_frame is not None:
             self._refuse(f"environment: refused a frame from {self.agent}: {reason}; closing its link")
         self.replies.put_nowait(AgentLost(self.agent, reason))
 
     def close(self) -> None:
         """Closes the connection."""
-        self._connection.close()
+        self.connection.close()
 
 
 class AgentProcesses:
@@ -243,6 +243,9 @@ class Listen:
     """The secret every unit holds (:func:`~selfex_marl.distributed.auth.read_secret_file`)."""
     tls: Tls
     """The environment's certificate (every connection of such a run is TLS)."""
+    unit_timeout: float = 15.0
+    """Seconds a unit's link may stay silent once the run started before the unit is lost
+    (passive from then on; keep it below the runner's ``reply_timeout``, above ``neighbour_timeout``)."""
 
 
 class ProcessPool:
@@ -347,6 +350,9 @@ class ProcessPool:
                          f"{format_address((self.listen.address[0], port))} (TLS)")
             hellos = await self._await_hellos()
             server.close()
+            if self.listen is not None:  # the wait for the others is over: a silent unit is now a lost one
+                for link in self._links.values():
+                    link.connection.set_idle_timeout(self.listen.unit_timeout)
             for agent in agents:
                 peers = {nb: (hellos[nb].host, hellos[nb].port) for nb in self._topology.neighbours(agent)}
                 self._links[agent].commands.put_nowait(Setup(

@@ -147,16 +147,17 @@ def format_address(address: tuple[str, int]) -> str:
     return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
 
 
-def parse_address(text: str) -> tuple[str, int]:
-    """Reads ``HOST:PORT`` (an IPv6 host in brackets).
+def parse_address(text: str, *, any_port: bool = False) -> tuple[str, int]:
+    """Reads ``HOST:PORT`` (an IPv6 host in brackets); ``any_port``: port 0 (any free one) too.
 
     Raises:
         ValueError: not of that form, or a port outside 1-65535 (the message names the text).
     """
     host, sep, port = text.strip().rpartition(":")
     host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"expected HOST:PORT with a port in 1-65535, got {text!r}")
+    low = 0 if any_port else 1
+    if not sep or not host or not port.isdigit() or not low <= int(port) < 65536:
+        raise ValueError(f"expected HOST:PORT with a port in {low}-65535, got {text!r}")
     return host, int(port)
 
 
