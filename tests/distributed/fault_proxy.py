@@ -130,22 +130,20 @@ class FaultProxy:
             self._writers.discard(client_writer)
             return
         self._writers.add(target_writer)
-        pumps = [asyncio.ensure_future(self._pump(client_reader, target_writer)),
-                 asyncio.ensure_future(self._pump(target_reader, client_writer))]
+        pumps = [asyncio.ensure_future(self._pump(client_reader, target_writer, client_writer)),
+                 asyncio.ensure_future(self._pump(target_reader, client_writer, target_writer))]
         try:
-            done, pending = await asyncio.wait(pumps, return_when=asyncio.FIRST_EXCEPTION)
-            if any(not p.cancelled() and p.exception() is not None for p in done):
-                for pump in pending:  # a reset one way resets the other too
-                    pump.cancel()
             await asyncio.gather(*pumps, return_exceptions=True)
         finally:
             for writer in (client_writer, target_writer):
                 self._writers.discard(writer)
                 writer.transport.abort()
 
-    async def _pump(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        """Moves one direction's bytes, each chunk at its due time; passes the end of stream on."""
-        queue: asyncio.Queue[tuple[float, bytes]] = asyncio.Queue()
+    async def _pump(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+                    reader_end: asyncio.StreamWriter) -> None:
+        """Moves one direction's bytes, each chunk at its due time; passes the end of stream (or a
+        reset) on in its turn, so a partition holds it too."""
+        queue: asyncio.Queue[tuple[float, bytes | None]] = asyncio.Queue()  # None: reset
         loop = asyncio.get_running_loop()
 
         async def deliver() -> None:
@@ -155,6 +153,9 @@ class FaultProxy:
                 if self._half_open:
                     await asyncio.Event().wait()  # never: the peer's host is gone
                 await asyncio.sleep(max(0.0, due - loop.time()))
+                if data is None:
+                    writer.transport.abort()
+                    return
                 if not data:
                     writer.write_eof()
                     return
@@ -165,14 +166,19 @@ class FaultProxy:
         last = 0.0
         try:
             while True:
-                data = await reader.read(65536)
+                try:
+                    data = await reader.read(65536)
+                except OSError:
+                    data = None
                 due = max(last, loop.time() + self.latency + self._random.uniform(0.0, self.jitter))
-                if self.bandwidth:
-                    due = max(due, last) + len(data) / self.bandwidth
+                if self.bandwidth and data:
+                    due += len(data) / self.bandwidth
                 last = due
                 queue.put_nowait((due, data))
                 if not data:
                     break
             await delivering
+        except OSError:  # the writer's end is gone: reset the reader's too
+            reader_end.transport.abort()
         finally:
             delivering.cancel()
