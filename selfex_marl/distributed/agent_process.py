@@ -349,7 +349,7 @@ async def run_agent(settings: UnitSettings, secret: bytes, tls: Tls | None = Non
         stderr_line(f"{agent}: the environment at {format_address(settings.env)} did not answer within {timeout:g} s")
         return 1
     except (ConnectionError, OSError) as exc:  # HandshakeError is a ConnectionError
-        stderr_line(f"{agent}: lost the environment at {format_address(settings.env)}: {exc}")
+        stderr_line(f"{agent}: lost the environment at {format_address(settings.env)}: {type(exc).__name__}: {exc}")
         return 1
     finally:
         if transport is not None:

@@ -30,8 +30,8 @@ def greeting(secret: bytes, binding: str) -> tuple[str, bytes]:
 
 async def dial(host: str, port: int, make: Callable[[], FrameConnection], tls: ssl.SSLContext | None,
                timeout: float) -> FrameConnection:
-    """Connects to ``host:port`` (over TLS when ``tls`` is given); retries a refused connection
-    (the listener may not be up yet) until ``timeout``.
+    """Connects to ``host:port`` (over TLS when ``tls`` is given); retries a refused or reset
+    connection (the listener, or the route to it, may not be up yet) until ``timeout``.
 
     Raises:
         TimeoutError: no connection within ``timeout``.
@@ -44,7 +44,7 @@ async def dial(host: str, port: int, make: Callable[[], FrameConnection], tls: s
             try:
                 _, connection = await loop.create_connection(make, host, port, **extra)
                 return connection
-            except ConnectionRefusedError:
+            except (ConnectionError, ssl.SSLEOFError):  # refused, or reset by a proxy whose target is not up
                 await asyncio.sleep(0.05)
 
 
