@@ -114,6 +114,8 @@ class AgentLink:
         self._connection = connection
         self._frames = FutureQueue()
         self._interval = -1
+        self.lost: str | None = None
+        """Why the link to the environment ended without a ``Stop`` (None while it has not)."""
         connection.set_handlers(self._frames.put_nowait, lambda reason: self._frames.put_nowait(_Ended(reason)))
 
     async def read(self) -> Setup | Command:
@@ -124,6 +126,7 @@ class AgentLink:
         while True:
             payload = await self._frames.get()
             if isinstance(payload, _Ended):
+                self.lost = payload.reason
                 if payload.reason != "the connection closed":  # a normal end says nothing
                     self._refuse(f"{self.agent}: gave up the environment link: {payload.reason}")
                 self._frames.put_nowait(payload)  # every later read ends too
@@ -344,7 +347,7 @@ async def run_agent(settings: UnitSettings, secret: bytes, tls: Tls | None = Non
             await unit_agent.serve(link)
         except Exception:  # noqa: BLE001 - serve() has reported it to the environment
             return 1
-        return 0
+        return 0 if link.lost is None else 1
     except TimeoutError:
         stderr_line(f"{agent}: the environment at {format_address(settings.env)} did not answer within {timeout:g} s")
         return 1

@@ -120,6 +120,12 @@ class FaultProxy:
     # ----- forwarding -------------------------------------------------------------------
 
     async def _accepted(self, client_reader: asyncio.StreamReader, client_writer: asyncio.StreamWriter) -> None:
+        try:
+            await self._forward(client_reader, client_writer)
+        except asyncio.CancelledError:  # the proxy closes
+            pass
+
+    async def _forward(self, client_reader: asyncio.StreamReader, client_writer: asyncio.StreamWriter) -> None:
         self.connections += 1
         self._writers.add(client_writer)
         try:

@@ -137,3 +137,41 @@ def test_ten_hosts_over_tls_through_20ms_of_jittered_latency_give_the_inprocess_
     assert [p.wait(30) for p in run.unit_processes.values()] == [0] * 10
     assert "(TLS)" in run.env_lines[0]
     assert without_provenance(run.result()) == without_provenance(inprocess_json(tmp_path, 10, pre10.cache_path, 10))
+
+
+def test_a_partitioned_unit_is_dropped_as_a_killed_one_and_stays_out_when_it_heals(tmp_path, pre, creature):
+    """unit_2 cut off for longer than the neighbours' timeout (5 s) and the run's --unit-timeout (7 s)."""
+    run = creature(4, pre.cache_path)
+    run.start_env(8, "--unit-timeout", "7")
+    for k in range(4):
+        run.start_unit(k, "--timeout", "20")
+    run.wait_for_line("interval    1")
+    run.partition(2)
+    run.wait_for_line("unit_2 is passive", timeout=60)
+    run.heal(2)
+    assert run.env.wait(120) == 0, run.env_lines[-10:]
+    faults = run.result()["faults"]
+    lost = [f for f in faults if f["kind"] == "lost"]
+    assert [f["agent"] for f in lost] == ["unit_2"] and 2 <= lost[0]["interval"] <= 3
+    assert {(f["agent"], f["neighbour"]) for f in faults if f["kind"] == "neighbour_lost"} == {
+        ("unit_1", "unit_2"), ("unit_3", "unit_2")}
+    assert run.result()["intervals"] == 8  # every interval measured
+    unit_2 = run.unit_processes["unit_2"]
+    assert unit_2.wait(30) == 1  # healed, it finds its links closed: it stays out and exits
+    assert [run.unit_processes[u].wait(30) for u in ("unit_0", "unit_1", "unit_3")] == [0, 0, 0]
+
+
+def test_when_the_environments_host_vanishes_every_unit_exits_within_its_timeout(tmp_path, pre, creature):
+    run = creature(4, pre.cache_path)
+    run.start_env(50)
+    for k in range(4):
+        run.start_unit(k, "--timeout", "3")
+    run.wait_for_line("interval    1")
+    for proxy in run.env_proxies:  # the host is gone without a word: no FIN, no RST ever arrives
+        proxy.half_open()
+    run.env.kill()
+    start = time.monotonic()
+    statuses = [p.wait(30) for p in run.unit_processes.values()]
+    assert statuses == [1] * 4 and time.monotonic() - start < 3 + 5  # their timeout, and the machine's lag
+    assert all("gave up the environment link: no frame within 3 s" in p.stderr.read()
+               for p in run.unit_processes.values())
