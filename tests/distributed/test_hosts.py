@@ -10,10 +10,14 @@ namespaces cannot be made (they can as root on this project's machines and CI).
 from __future__ import annotations
 
 import json
+import socket
+import ssl
+import struct
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -175,3 +179,98 @@ def test_when_the_environments_host_vanishes_every_unit_exits_within_its_timeout
     assert statuses == [1] * 4 and time.monotonic() - start < 3 + 5  # their timeout, and the machine's lag
     assert all("gave up the environment link: no frame within 3 s" in p.stderr.read()
                for p in run.unit_processes.values())
+
+
+def attack(hosts: Hosts, attempts) -> Callable[[], object]:
+    """Runs ``attempts()`` in a thread on the hub (where the proxies are); returns what waits for its result."""
+    out: list = []
+
+    def in_hub() -> None:
+        hosts.enter_hub()
+        try:
+            out.append(attempts())
+        except Exception as exc:  # noqa: BLE001 - raised again in the test's thread
+            out.append(exc)
+
+    def result() -> object:
+        thread.join(90)
+        if isinstance(out[0], Exception):
+            raise out[0]
+        return out[0]
+
+    thread = threading.Thread(target=in_hub)
+    thread.start()
+    return result
+
+
+def challenged(sock) -> str:
+    """Reads a listener's Challenge off ``sock``; returns its nonce."""
+    from selfex_marl.distributed.wire import decode_challenge
+
+    head = sock.recv(4)
+    (length,) = struct.unpack(">I", head)
+    body = b""
+    while len(body) < length:
+        body += sock.recv(length - len(body))
+    return decode_challenge(body).nonce
+
+
+def test_strangers_are_refused_and_the_run_goes_on_with_the_honest_units(tmp_path, pre, creature):
+    """A plaintext client, a replayed Hello, a non-neighbour peer, a wrong secret, a name taken twice."""
+    from selfex_marl.distributed.auth import hello_proof, peer_proof, read_secret_file
+    from selfex_marl.distributed.tls import binding as cert_binding
+    from selfex_marl.distributed.wire import Hello, PeerHello, encode
+
+    run = creature(4, pre.cache_path)
+    secret = read_secret_file(run.secret)
+    run.start_env(3)
+    for k in (0, 2, 3):  # unit_1 later: till then unit_2's listener waits for it
+        run.start_unit(k)
+    run.wait_for_line("unit_2 joined")
+
+    def attempts() -> list[bytes]:
+        tls = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+        tls.check_hostname, tls.verify_mode = False, ssl.CERT_NONE
+        ends = []
+        with socket.create_connection((HUB_ADDRESS, ENV_PROXY + 1), timeout=10) as plain:  # plaintext at TLS
+            plain.sendall(encode(Hello("unit_1", 1, "selfex", "h", 1, "0" * 64)))
+            try:
+                ends.append(plain.recv(64))
+            except ConnectionResetError:
+                ends.append(b"")
+        with tls.wrap_socket(socket.create_connection((HUB_ADDRESS, ENV_PROXY + 1), timeout=10)) as sock:
+            nonce = challenged(sock)  # seen, and a Hello proved for it, never sent on this connection
+            binding = cert_binding(sock.getpeercert(binary_form=True))
+            replayed = encode(Hello("unit_1", 1, "selfex", "h", 1,
+                                    hello_proof(secret, nonce, binding, "unit_1", 1, "h", 1)))
+        with tls.wrap_socket(socket.create_connection((HUB_ADDRESS, ENV_PROXY + 1), timeout=10)) as sock:
+            challenged(sock)  # a new nonce: the replayed proof is for another
+            sock.sendall(replayed)
+            ends.append(sock.recv(64))
+        return ends
+
+    def peer_attempt() -> bytes:  # unit_2's neighbour listener: unit_3 is no lower neighbour of it
+        tls = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+        tls.check_hostname, tls.verify_mode = False, ssl.CERT_NONE
+        with tls.wrap_socket(socket.create_connection((HUB_ADDRESS, LISTENER_PROXY + 2), timeout=60)) as sock:
+            nonce = challenged(sock)
+            binding = cert_binding(sock.getpeercert(binary_form=True))
+            sock.sendall(encode(PeerHello("unit_3", peer_proof(secret, nonce, binding, "unit_3", "unit_2"))))
+            return sock.recv(64)  # refused once unit_2 knows its neighbours (its Setup)
+
+    assert attack(run.hosts, attempts)() == [b""] * 2  # each closed without a word
+    peer = attack(run.hosts, peer_attempt)
+    wrong = tmp_path / "wrong.secret"
+    create_secret_file(wrong)
+    assert run.start_unit(1, "--timeout", "5", secret=wrong).wait(60) == 1
+    assert run.start_unit(1, "--timeout", "5", name="unit_0").wait(60) == 1  # unit_0 joined already
+    run.start_unit(1)
+    assert run.env.wait(120) == 0, run.env_lines[-10:]
+    assert [p.wait(30) for p in run.unit_processes.values()] == [0] * 4
+    assert peer() == b""
+    assert without_provenance(run.result()) == without_provenance(inprocess_json(tmp_path, 4, pre.cache_path, 3))
+    said = "".join(run.env_lines)
+    assert said.count("a Hello as 'unit_1' without proof of this run's secret") == 1  # the replay
+    assert "'unit_0' is not an agent of this run, or is connected already" in said
+    unit_2 = run.unit_processes["unit_2"].stderr.read()
+    assert "'unit_3' is not an expected neighbour of unit_2" in unit_2
