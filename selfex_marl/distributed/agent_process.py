@@ -1,16 +1,16 @@
 """One agent in its own OS process: ``python -m selfex_marl.distributed.agent_process``.
 
-The process resolves its controller by name (``--controller``: a built-in, an entry
-point, ``module:factory``) and builds its own unit with the controller's factory, given
-only its own id, the chain, the run's seed and the controller's options (``--options``,
-JSON), exactly as the in-process pool calls it (SelfEx: its lymphnode from the
-pre-experiment cache file named in the options, its seed stream
-``SeedSequence(seed).spawn(n)[unit]``). Then it reads the run's secret from its standard
-input (:mod:`~selfex_marl.distributed.auth`) and:
+The environment spawns it (``main``: the secret on its standard input, 127.0.0.1,
+plaintext), or ``selfex unit`` runs it on another host (:func:`run_agent` with a secret
+file and TLS); both then run :func:`run_agent`:
 
-1. listens for its neighbours on 127.0.0.1 and connects to the environment (``Hello``,
-   with the proof of the secret);
-2. gets ``Setup`` (the chain and its neighbours' ports), links to its neighbours
+1. connects to the environment, checks its ``Challenge``, listens for its neighbours and
+   sends its ``Hello`` with the proof (:mod:`~selfex_marl.distributed.auth`);
+2. gets ``Setup`` (the chain, its neighbours' addresses, the seed and the controller's
+   options), builds its own unit with the controller's factory (resolved by name:
+   a built-in, an entry point, ``module:factory``) exactly as the in-process pool calls
+   it (SelfEx: its lymphnode from the pre-experiment file named in the options, its
+   seed stream ``SeedSequence(seed).spawn(n)[unit]``), links to its neighbours
    (:class:`~selfex_marl.distributed.tcp_transport.TcpTransport`), answers ``Ready``;
 3. serves the environment's commands with :meth:`~selfex_marl.agents.unit_agents.UnitAgent.serve`
    until ``Stop``, the end of the environment's stream, or ``idle_timeout`` without a command.
@@ -21,8 +21,8 @@ and the agent hears of it through :meth:`UnitAgent.neighbour_lost` (SelfEx drops
 from its lymphnode).
 
 It imports no physics. Exit status: 0 after ``Stop``, 1 on a failure (reported to the
-environment first when possible), 2 on bad arguments, no secret on standard input or a
-unit that cannot be built.
+environment first when possible, a unit that cannot be built included) or a lost
+environment, 2 on bad arguments or no secret on standard input.
 """
 
 from __future__ import annotations
