@@ -27,11 +27,13 @@ def frames() -> list[bytes]:
     )
     envelopes = [
         Observe(observation), EndInterval(3, 0.125, 2.0, observation), Stop(),
-        wire.Setup(("unit_0", "unit_1", "unit_2"), {"unit_0": 4000, "unit_2": 4002}),
+        wire.Setup(("unit_0", "unit_1", "unit_2"), {"unit_0": ("127.0.0.1", 4000), "unit_2": ("10.0.0.2", 4002)},
+                   3, {"repertoires": "pre.npz"}, True, 5.0),
         Action(np.array([1.0, -0.5, 0.25], dtype=np.float32)),
         wire.ReportEnvelope(5, report, tuple(messages[:3]), {"unit_2": "closed"}),
         wire.ReportEnvelope(0, IntervalReport()),
-        Failure("unit_1", "boom"), wire.Hello("unit_1", 1234, 40000), wire.Ready(), wire.PeerHello("unit_0"),
+        Failure("unit_1", "boom"), wire.Hello("unit_1", 1234, "selfex", "127.0.0.1", 40000), wire.Ready(),
+        wire.PeerHello("unit_0"), wire.Challenge("ab" * 16, "cd" * 32),
     ]
     return [wire.encode(item) for item in envelopes] + [encode_payload(m.to_bytes()) for m in messages]
 
