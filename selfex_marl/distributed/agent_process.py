@@ -1,16 +1,16 @@
 """One agent in its own OS process: ``python -m selfex_marl.distributed.agent_process``.
 
-The process resolves its controller by name (``--controller``: a built-in, an entry
-point, ``module:factory``) and builds its own unit with the controller's factory, given
-only its own id, the chain, the run's seed and the controller's options (``--options``,
-JSON), exactly as the in-process pool calls it (SelfEx: its lymphnode from the
-pre-experiment cache file named in the options, its seed stream
-``SeedSequence(seed).spawn(n)[unit]``). Then it reads the run's secret from its standard
-input (:mod:`~selfex_marl.distributed.auth`) and:
+The environment spawns it (``main``: the secret on its standard input, 127.0.0.1,
+plaintext), or ``selfex unit`` runs it on another host (:func:`run_agent` with a secret
+file and TLS); both then run :func:`run_agent`:
 
-1. listens for its neighbours on 127.0.0.1 and connects to the environment (``Hello``,
-   with the proof of the secret);
-2. gets ``Setup`` (the chain and its neighbours' ports), links to its neighbours
+1. connects to the environment, checks its ``Challenge``, listens for its neighbours and
+   sends its ``Hello`` with the proof (:mod:`~selfex_marl.distributed.auth`);
+2. gets ``Setup`` (the chain, its neighbours' addresses, the seed and the controller's
+   options), builds its own unit with the controller's factory (resolved by name:
+   a built-in, an entry point, ``module:factory``) exactly as the in-process pool calls
+   it (SelfEx: its lymphnode from the pre-experiment file named in the options, its
+   seed stream ``SeedSequence(seed).spawn(n)[unit]``), links to its neighbours
    (:class:`~selfex_marl.distributed.tcp_transport.TcpTransport`), answers ``Ready``;
 3. serves the environment's commands with :meth:`~selfex_marl.agents.unit_agents.UnitAgent.serve`
    until ``Stop``, the end of the environment's stream, or ``idle_timeout`` without a command.
@@ -21,18 +21,19 @@ and the agent hears of it through :meth:`UnitAgent.neighbour_lost` (SelfEx drops
 from its lymphnode).
 
 It imports no physics. Exit status: 0 after ``Stop``, 1 on a failure (reported to the
-environment first when possible), 2 on bad arguments, no secret on standard input or a
-unit that cannot be built.
+environment first when possible, a unit that cannot be built included) or a lost
+environment, 2 on bad arguments or no secret on standard input.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import os
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 from selfex_marl.agents.controller import UnitAgent, build_agents
 from selfex_marl.agents.link import (
@@ -51,9 +52,12 @@ from selfex_marl.distributed.connection import (
     RefusalLog,
     stderr_line,
 )
+from selfex_marl.distributed.handshake import await_challenge, dial
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
+from selfex_marl.distributed.tls import Tls
 from selfex_marl.distributed.wire import (
     Hello,
+    format_address,
     Ready,
     ReportEnvelope,
     Setup,
@@ -110,6 +114,8 @@ class AgentLink:
         self._connection = connection
         self._frames = FutureQueue()
         self._interval = -1
+        self.lost: str | None = None
+        """Why the link to the environment ended without a ``Stop`` (None while it has not)."""
         connection.set_handlers(self._frames.put_nowait, lambda reason: self._frames.put_nowait(_Ended(reason)))
 
     async def read(self) -> Setup | Command:
@@ -120,6 +126,7 @@ class AgentLink:
         while True:
             payload = await self._frames.get()
             if isinstance(payload, _Ended):
+                self.lost = payload.reason
                 if payload.reason != "the connection closed":  # a normal end says nothing
                     self._refuse(f"{self.agent}: gave up the environment link: {payload.reason}")
                 self._frames.put_nowait(payload)  # every later read ends too
@@ -248,49 +255,89 @@ class LossTolerantMailbox:
             unregister()
 
 
-async def run_agent(args: argparse.Namespace, unit_agent: UnitAgent, messages: MessageSet, secret: bytes) -> int:
-    """Connects, links to the neighbours, serves; returns the exit status.
+@dataclass(frozen=True)
+class UnitSettings:
+    """What one agent process needs before the environment's ``Setup``: who it is and where things are."""
 
-    ``secret`` (the run's, read from standard input) makes the proofs of its ``Hello`` and
-    ``PeerHello``s and checks its neighbours' (:mod:`~selfex_marl.distributed.auth`).
+    agent: str
+    """This agent's id, e.g. ``unit_3``."""
+    controller: str
+    """The controller's name; the environment refuses another than its own."""
+    env: tuple[str, int]
+    """Where the environment listens."""
+    listen: tuple[str, int] = (HOST, 0)
+    """Where this agent's neighbour listener binds (port 0: any free port)."""
+    advertise: tuple[str, int] | None = None
+    """Where its neighbours reach that listener (None: the listener's address; an unspecified
+    host, ``0.0.0.0``, becomes this host's address towards the environment)."""
+    connect_timeout: float = 10.0
+    """Seconds to reach the environment, and to link to the neighbours."""
+    setup_timeout: float | None = None
+    """Seconds to wait for the ``Setup``, which comes when every unit has joined (None: ``idle_timeout``)."""
+    idle_timeout: float = 300.0
+    """Seconds a link may carry no frame before it counts as lost."""
+    max_frame: int = DEFAULT_MAX_SIZE
+    """Largest accepted frame payload, bytes."""
+    local_options: dict[str, Any] = field(default_factory=dict)
+    """Options of this host that replace the environment's (e.g. where the repertoire file is here)."""
+
+
+async def run_agent(settings: UnitSettings, secret: bytes, tls: Tls | None = None) -> int:
+    """Connects, gets the run's ``Setup``, builds its unit, links to the neighbours, serves; returns the exit status.
+
+    ``secret`` (the run's) makes the proofs of its ``Hello`` and ``PeerHello``s and checks
+    its listeners' ``Challenge``s (:mod:`~selfex_marl.distributed.auth`); ``tls``, when
+    given, wraps every connection.
     """
-    agent = args.agent
-    transport = TcpTransport(agent, secret, messages=messages, max_frame=args.max_frame,
-                             handshake_timeout=args.connect_timeout, idle_timeout=args.idle_timeout,
-                             record=args.record)
-    link = None
+    agent, timeout = settings.agent, settings.connect_timeout
+    transport = link = None  # transport: the neighbour links' (its listener first)
+
+    def env_connection() -> FrameConnection:
+        return FrameConnection(max_size=settings.max_frame, idle_timeout=settings.setup_timeout or settings.idle_timeout)
+
     try:
-        port = await transport.listen()
-        async with asyncio.timeout(args.connect_timeout):
-            _, connection = await asyncio.get_running_loop().create_connection(
-                lambda: FrameConnection(max_size=args.max_frame, idle_timeout=args.idle_timeout), HOST, args.env_port)
-        link = AgentLink(agent, connection)
-        await link.reply(Hello(agent, os.getpid(), port, hello_proof(secret, agent, os.getpid(), port)))
-        async with asyncio.timeout(args.connect_timeout):
-            setup = await link.read()
+        env = await dial(*settings.env, env_connection, None if tls is None else tls.client, timeout)
+        nonce, binding = await await_challenge(env, secret, timeout, "the environment")
+        transport = TcpTransport(agent, secret, max_frame=settings.max_frame, handshake_timeout=timeout,
+                                 idle_timeout=settings.idle_timeout, tls=tls)
+        port = await transport.listen(*settings.listen)
+        host, port = settings.advertise or (settings.listen[0], port)
+        if host in ("0.0.0.0", "::"):  # bound to every address: name the one the environment sees
+            host = env.transport.get_extra_info("sockname")[0]
+        link = AgentLink(agent, env)
+        pid = os.getpid()
+        await link.reply(Hello(agent, pid, settings.controller, host, port,
+                               hello_proof(secret, nonce, binding, agent, pid, host, port)))
+        setup = await link.read()  # bounded by setup_timeout: the environment waits for every unit
+        env.set_idle_timeout(settings.idle_timeout)
         if not isinstance(setup, Setup):
             stderr_line(f"{agent}: expected Setup from the environment, got {type(setup).__name__}")
             return 1
         try:
             topology = ChainTopology(setup.agents)
-            if list(setup.agents) != args.agents:
-                raise ValueError(f"Setup gives the chain {list(setup.agents)}, "
-                                 f"this process was started for {args.agents}")
-            if topology.index(agent) != args.unit:
-                raise ValueError(f"{agent} is at position {topology.index(agent)} of the chain, not {args.unit}")
+            if agent not in setup.agents:
+                raise ValueError(f"Setup gives the chain {list(setup.agents)}, without {agent}")
             neighbours = topology.neighbours(agent)
             if set(setup.peers) != set(neighbours):
-                raise ValueError(f"Setup gives ports for {sorted(setup.peers)}, the neighbours are {list(neighbours)}")
-            higher = {nb: setup.peers[nb] for nb in neighbours if topology.index(nb) > args.unit}
-            lower = [nb for nb in neighbours if topology.index(nb) < args.unit]
-            await transport.connect(higher, lower, args.connect_timeout)
+                raise ValueError(f"Setup gives addresses for {sorted(setup.peers)}, "
+                                 f"the neighbours are {list(neighbours)}")
+            factory = resolve_controller(settings.controller).factory
+            agents, messages = build_agents(factory, [agent], topology, setup.seed,
+                                            {**setup.options, **settings.local_options},
+                                            name=f"controller {settings.controller!r}")
+            transport.configure(messages, setup.record)
+            index = topology.index(agent)
+            higher = {nb: setup.peers[nb] for nb in neighbours if topology.index(nb) > index}
+            lower = [nb for nb in neighbours if topology.index(nb) < index]
+            await transport.connect(higher, lower, timeout)
         except (PeerTimeout, ValueError, OSError) as exc:
             await link.reply(Failure(agent, f"{type(exc).__name__}: {exc}"))
             return 1
+        unit_agent = agents[agent]
         take_dropped = dict
         if messages.types:
-            bus = MessageBus(setup.agents, messages=messages, timeout=args.neighbour_timeout, transport=transport)
-            mailbox = LossTolerantMailbox(bus.mailbox(agent), transport, args.neighbour_timeout,
+            bus = MessageBus(setup.agents, messages=messages, timeout=setup.neighbour_timeout, transport=transport)
+            mailbox = LossTolerantMailbox(bus.mailbox(agent), transport, setup.neighbour_timeout,
                                           unit_agent.neighbour_lost)
             unit_agent.connect(mailbox)
             link.before_end_interval, take_dropped = mailbox.drop_lost, mailbox.take_dropped
@@ -300,15 +347,16 @@ async def run_agent(args: argparse.Namespace, unit_agent: UnitAgent, messages: M
             await unit_agent.serve(link)
         except Exception:  # noqa: BLE001 - serve() has reported it to the environment
             return 1
-        return 0
+        return 0 if link.lost is None else 1
     except TimeoutError:
-        stderr_line(f"{agent}: the environment did not answer within {args.connect_timeout:g} s")
+        stderr_line(f"{agent}: the environment at {format_address(settings.env)} did not answer within {timeout:g} s")
         return 1
-    except (ConnectionError, OSError) as exc:
-        stderr_line(f"{agent}: lost the environment: {exc}")
+    except (ConnectionError, OSError) as exc:  # HandshakeError is a ConnectionError
+        stderr_line(f"{agent}: lost the environment at {format_address(settings.env)}: {type(exc).__name__}: {exc}")
         return 1
     finally:
-        transport.close("agent process ends")
+        if transport is not None:
+            transport.close("agent process ends")
         if link is not None:
             link.close()
 
@@ -319,14 +367,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env-port", type=int, required=True, help="port of the environment on 127.0.0.1")
     parser.add_argument("--agent", required=True, help="this agent's id, e.g. unit_3")
-    parser.add_argument("--unit", type=int, required=True, help="its index in the chain")
-    parser.add_argument("--agents", type=lambda text: text.split(","), required=True,
-                        help="the chain's agent ids, comma-separated, in chain order")
     parser.add_argument("--controller", default="selfex", help="the controller's name (as selfex run --controller)")
-    parser.add_argument("--options", default="{}", help="the controller's options, a JSON object")
-    parser.add_argument("--seed", type=int, required=True, help="the run's seed")
-    parser.add_argument("--record", action="store_true", help="report every message sent")
-    parser.add_argument("--neighbour-timeout", type=float, default=5.0, help="s to wait for a neighbour's messages")
     parser.add_argument("--connect-timeout", type=float, default=10.0, help="s to connect and link at start")
     parser.add_argument("--idle-timeout", type=float, default=300.0, help="s without a frame before a link is lost")
     parser.add_argument("--max-frame", type=int, default=DEFAULT_MAX_SIZE, help="largest accepted frame, bytes")
@@ -335,7 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the agent process."""
+    """Entry point of the agent process the environment spawns."""
     args = build_parser().parse_args(argv)
     die_with_parent(args.parent_pid)
     try:
@@ -343,18 +384,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         stderr_line(f"{args.agent}: {exc}")
         return 2
+    settings = UnitSettings(args.agent, args.controller, (HOST, args.env_port), connect_timeout=args.connect_timeout,
+                            idle_timeout=args.idle_timeout, max_frame=args.max_frame)
     try:
-        topology = ChainTopology(args.agents)
-        if topology.index(args.agent) != args.unit:
-            raise ValueError(f"{args.agent} is at position {topology.index(args.agent)} of the chain, not {args.unit}")
-        factory = resolve_controller(args.controller).factory
-        agents, messages = build_agents(factory, [args.agent], topology, args.seed, json.loads(args.options),
-                                        name=f"controller {args.controller!r}")
-    except Exception as exc:  # noqa: BLE001 - whatever the factory raised, named, with exit status 2
-        stderr_line(f"{args.agent}: cannot build its unit: {type(exc).__name__}: {exc}")
-        return 2
-    try:
-        return asyncio.run(run_agent(args, agents[args.agent], messages, secret))
+        return asyncio.run(run_agent(settings, secret))
     except KeyboardInterrupt:
         return 130
 
