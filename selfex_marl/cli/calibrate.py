@@ -183,6 +183,9 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
         raise ValueError("--evaluate and --map take the physics as given (--physics); --space family is for --trials")
     if args.figure is not None and not (args.map or args.space == "family"):
         raise ValueError("--figure needs --map or --space family")
+    if physics.engine != "mujoco" and (args.map or args.space == "family"):
+        raise ValueError(f"--space family and --map are MuJoCo's physics family; with engine={physics.engine!r}, "
+                         "--space constants (the default) searches that engine's own knobs")
     if args.map:
         return _map(args, physics)
     if args.study_name is None:

@@ -250,3 +250,11 @@ def test_the_decentralisation_kit_passes_on_bullet_in_process_and_over_tcp():
 
     report = check_decentralised("Type4", n_units=3, intervals=2, jitter=0, physics=CreatureConfig(**BULLET))
     assert report.checks == ["references", "traffic", "round trip", "determinism", "tcp"]
+
+
+@pytest.mark.parametrize("argv", [["calibrate", "--space", "family", "--trials", "1"], ["calibrate", "--map"]])
+def test_the_mujoco_family_search_and_map_are_refused_on_bullet(argv, capsys, tmp_path):
+    from selfex_marl.cli import main
+
+    assert main(["--physics", "engine=bullet", *argv, "--storage", f"sqlite:///{tmp_path / 'x.db'}"]) == 2
+    assert "--space constants (the default) searches that engine's own knobs" in capsys.readouterr().err
