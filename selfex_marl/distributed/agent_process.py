@@ -52,7 +52,7 @@ from selfex_marl.distributed.connection import (
     RefusalLog,
     stderr_line,
 )
-from selfex_marl.distributed.handshake import await_challenge, dial
+from selfex_marl.distributed.handshake import CertificateRefused, await_challenge, dial
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
 from selfex_marl.distributed.tls import Tls
 from selfex_marl.distributed.wire import (
@@ -350,6 +350,9 @@ async def run_agent(settings: UnitSettings, secret: bytes, tls: Tls | None = Non
         return 0 if link.lost is None else 1
     except TimeoutError:
         stderr_line(f"{agent}: the environment at {format_address(settings.env)} did not answer within {timeout:g} s")
+        return 1
+    except CertificateRefused as exc:
+        stderr_line(f"{agent}: refused the environment: {exc}")
         return 1
     except (ConnectionError, OSError) as exc:  # HandshakeError is a ConnectionError
         stderr_line(f"{agent}: lost the environment at {format_address(settings.env)}: {type(exc).__name__}: {exc}")

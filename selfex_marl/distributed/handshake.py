@@ -22,6 +22,10 @@ class HandshakeError(ConnectionError):
     """The listener called did not prove it belongs to the run, or did not answer in time."""
 
 
+class CertificateRefused(HandshakeError):
+    """The listener called presented a certificate that the caller's ``--ca`` does not vouch for."""
+
+
 def greeting(secret: bytes, binding: str) -> tuple[str, bytes]:
     """A fresh nonce and the ``Challenge`` frame a listener sends with it."""
     nonce = new_nonce()
@@ -35,6 +39,7 @@ async def dial(host: str, port: int, make: Callable[[], FrameConnection], tls: s
 
     Raises:
         TimeoutError: no connection within ``timeout``.
+        CertificateRefused: the listener's certificate fails the ``--ca`` check (chain or host name).
         OSError: the address cannot be reached otherwise (unknown host, TLS refused).
     """
     loop = asyncio.get_running_loop()
@@ -44,6 +49,9 @@ async def dial(host: str, port: int, make: Callable[[], FrameConnection], tls: s
             try:
                 _, connection = await loop.create_connection(make, host, port, **extra)
                 return connection
+            except ssl.SSLCertVerificationError as exc:
+                raise CertificateRefused(f"{host}:{port} presented a certificate that --ca does not vouch for: "
+                                         f"{exc.verify_message}") from None
             except (ConnectionError, ssl.SSLEOFError):  # refused, or reset by a proxy whose target is not up
                 await asyncio.sleep(0.05)
 

@@ -85,6 +85,9 @@ def tls_config(host: str, cert: Path | None = None, key: Path | None = None, ca:
     """
     if (cert is None) != (key is None):
         raise TlsError("give both --cert and --key, or neither (then the run makes its own)")
+    for option, path in (("--cert", cert), ("--key", key), ("--ca", ca)):
+        if path is not None:
+            _check_readable(option, Path(path))
     server = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
     server.minimum_version = ssl.TLSVersion.TLSv1_2
     with tempfile.TemporaryDirectory(prefix="selfex-tls-") as made:  # the key is read, then removed
@@ -107,3 +110,12 @@ def tls_config(host: str, cert: Path | None = None, key: Path | None = None, ca:
         except (OSError, ssl.SSLError) as exc:
             raise TlsError(f"--ca {str(ca)!r} cannot be used: {exc}") from None
     return Tls(server, client, binding(der))
+
+
+def _check_readable(option: str, path: Path) -> None:
+    """Raises TlsError naming ``option`` and ``path`` when the file cannot be opened for reading."""
+    try:
+        with path.open("rb"):
+            pass
+    except OSError as exc:
+        raise TlsError(f"{option} {str(path)!r} cannot be read: {exc.strerror or exc}") from None

@@ -24,9 +24,9 @@ import pytest
 
 from tests.distributed.fault_proxy import FaultProxy
 from tests.distributed.hosts import HUB_ADDRESS, Hosts, netns_unavailable
+from tests.distributed.runs import inprocess_json
 from tests.golden_compare import without_provenance
 
-from selfex_marl.cli.main import main
 from selfex_marl.config import CreatureConfig
 from selfex_marl.distributed.auth import create_secret_file
 from selfex_marl.runtime.pre_experiment import PreExperimentConfig, run_pre_experiment
@@ -115,13 +115,6 @@ def pre10(tmp_path_factory):
     """A short pre-experiment of a 10-unit creature."""
     return run_pre_experiment(CreatureConfig(n_units=10), settings=PreExperimentConfig(intervals_per_pattern=10),
                               cache_dir=tmp_path_factory.mktemp("cache10"))
-
-
-def inprocess_json(folder: Path, n: int, cache: Path, intervals: int) -> dict:
-    out = folder / "inprocess.json"
-    assert main(["--physics", f"n_units={n}", "run", "--repertoires", str(cache), "--intervals", str(intervals),
-                 "--json", str(out)]) == 0
-    return json.loads(out.read_text())
 
 
 @pytest.fixture
