@@ -19,9 +19,21 @@ Two figures per size, medians over interleaved pairs:
 The machine's load average is printed: other work on it inflates the wall figures of the
 tcp runs most (11+ processes must be scheduled per phase).
 
-Target: tcp adds <= 5 ms wall per interval at 10 units. The last line is the 10-unit figure.
+Then, at 10 units, the runs whose units join (``selfex unit --join``, every connection
+TLS), interleaved round by round with an in-process run and a spawned (plaintext) tcp run
+of the same seed, each checked equal to the in-process result: over 127.0.0.1; across
+network namespaces (the environment in the hub of ``tests/distributed/hosts.py``, each
+unit in its own, over veth pairs and a bridge); and there with every connection through a
+``tests/distributed/fault_proxy.py`` adding 20 ms each way (the proxies run in this
+process, so that row's CPU figure includes them). A run that joins is always TLS, so a
+plaintext run across namespaces does not exist: the loopback rows split the TLS cost from
+the namespaces'. The namespace rows need root (``CAP_SYS_ADMIN``, ``CAP_NET_ADMIN``) and
+are skipped, saying why, without it.
 
-    .venv/bin/python benchmarks/bench_tcp.py [--units 10 20 50] [--intervals 30] [--pairs 3]
+Targets: tcp adds <= 5 ms wall per interval at 10 units; TLS adds <= 20 % to the spawned
+tcp run's overhead. The last line is the TLS figure (or, with ``--no-tls``, the 10-unit tcp one).
+
+    .venv/bin/python benchmarks/bench_tcp.py [--units 10 20 50] [--intervals 30] [--pairs 3] [--no-tls]
 """
 
 from __future__ import annotations
@@ -29,20 +41,33 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import psutil
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.distributed.process_pool import ProcessPool
+from selfex_marl.distributed.auth import create_secret_file, read_secret_file
+from selfex_marl.distributed.process_pool import Listen, ProcessPool
+from selfex_marl.distributed.tls import tls_config
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.runtime.pre_experiment import (
     PreExperimentConfig,
     run_pre_experiment,
 )
 from selfex_marl.runtime import EpisodeObserver, EpisodeRunner, run_episode
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the test hosts and proxy live under tests/
+from tests.distributed.fault_proxy import FaultProxy  # noqa: E402
+from tests.distributed.hosts import HUB_ADDRESS, Hosts, netns_unavailable  # noqa: E402
+
+CLI = [sys.executable, "-m", "selfex_marl.cli"]
+PORT = 7000  # with the proxies: every host listens here, the proxies in the hub at 7000 + 100 * kind + unit
+ENV_PROXY, LISTENER_PROXY = 7200, 7100
 
 
 class _OutsideStepClock(EpisodeObserver):
@@ -121,11 +146,121 @@ def timed_pair(config: CreatureConfig, pre, seed: int) -> dict[str, float]:
             "fixed": total - (tcp.end_at - tcp.reset_at)}  # start, connect, link; Stop and exit
 
 
+def timed_joined(config: CreatureConfig, pre, seed: int, secret_file: Path, address: tuple[str, int],
+                 unit_command: Callable[[int, int], list[str]]) -> tuple[_OutsideStepClock, dict]:
+    """Times one run whose units join over TLS: the environment here, listening at ``address``;
+    ``unit_command(k, port)`` is unit k's command line, the environment listening on ``port``."""
+    units: list[subprocess.Popen] = []
+    lines: list[str] = []
+    listen = Listen(address, read_secret_file(secret_file), tls_config(address[0]))
+    pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, listen=listen, connect_timeout=120,
+                       log=lines.append, on_listening=lambda port: units.extend(
+                           subprocess.Popen(unit_command(k, port), stdout=subprocess.DEVNULL)
+                           for k in range(config.n_units)))
+    clock = _OutsideStepClock(lambda: [p.pid for p in units])  # ip netns exec execs the unit: the same pid
+    env = CreatureEnv(config)
+    try:
+        result = EpisodeRunner(env, pool, observers=[clock]).run("selfex", seed)
+    finally:
+        env.close()
+        for process in units:
+            try:
+                process.wait(30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+    assert result.failure is None, (result.failure, lines[-5:])
+    return clock, result.to_json()
+
+
+def unit_argv(k: int, join: str, secret_file: Path, pre, listen: str, advertise: str | None = None) -> list[str]:
+    """``selfex unit`` for unit k of the benchmark's creature."""
+    return [*CLI, "unit", "--join", join, "--unit", f"unit_{k}", "--secret-file", str(secret_file),
+            "--repertoires", str(pre.cache_path), "--listen", listen, *(["--advertise", advertise] if advertise else [])]
+
+
+def transports(intervals: int, pairs: int, cache_dir: Path) -> float:
+    """The 10-unit rows of every transport, interleaved; returns TLS's share of the spawned tcp overhead (CPU)."""
+    n = 10
+    config = physics(n, intervals)
+    pre = run_pre_experiment(config, settings=PreExperimentConfig(intervals_per_pattern=10), cache_dir=cache_dir)
+    secret_file = cache_dir / "bench.secret"
+    if not secret_file.exists():
+        create_secret_file(secret_file)
+    why_not = netns_unavailable()
+    hosts = proxies = None
+    if why_not is None:
+        hosts = Hosts([f"unit_{k}" for k in range(n)])
+        address = hosts.addresses
+        proxies = [FaultProxy((HUB_ADDRESS, ENV_PROXY + k), (HUB_ADDRESS, PORT), latency=0.02, seed=k,
+                              in_thread=hosts.enter_hub).start() for k in range(n)]
+        proxies += [FaultProxy((HUB_ADDRESS, LISTENER_PROXY + k), (address[f"unit_{k}"], PORT), latency=0.02,
+                               seed=n + k, in_thread=hosts.enter_hub).start() for k in range(n)]
+    runs: dict[str, list[tuple[float, float]]] = {}
+
+    def keep(mode: str, clock: _OutsideStepClock, result: dict, reference: dict) -> None:
+        assert result == reference, f"{mode}: the run differs from the in-process one"
+        runs.setdefault(mode, []).append(clock.per_interval())
+
+    try:
+        for seed in range(pairs):
+            clock = _OutsideStepClock()
+            reference = run_episode("selfex", config, seed, options={"repertoires": pre.repertoires},
+                                    observers=[clock]).to_json()
+            runs.setdefault("in-process", []).append(clock.per_interval())
+            env, pool = CreatureEnv(config), ProcessPool("selfex", {"repertoires": str(pre.cache_path)})
+            clock = _OutsideStepClock(lambda: [p.pid for p in pool.processes.procs.values()])
+            keep("tcp, spawned, plaintext, 127.0.0.1", clock, EpisodeRunner(env, pool, observers=[clock])
+                 .run("selfex", seed).to_json(), reference)
+            env.close()
+            keep("tcp, joined, TLS, 127.0.0.1", *timed_joined(
+                config, pre, seed, secret_file, ("127.0.0.1", 0),
+                lambda k, port: unit_argv(k, f"127.0.0.1:{port}", secret_file, pre, "127.0.0.1:0")), reference)
+            if hosts is None:
+                continue
+            with hosts.in_hub():  # the environment's sockets in the hub; the units each on a host of its own
+                keep("tcp, joined, TLS, namespaces", *timed_joined(
+                    config, pre, seed, secret_file, (HUB_ADDRESS, 0), lambda k, port: hosts.command(
+                        f"unit_{k}", unit_argv(k, f"{HUB_ADDRESS}:{port}", secret_file, pre,
+                                               f"{address[f'unit_{k}']}:0"))), reference)
+                keep("tcp, joined, TLS, namespaces, 20 ms", *timed_joined(
+                    config, pre, seed, secret_file, (HUB_ADDRESS, PORT), lambda k, port: hosts.command(
+                        f"unit_{k}", unit_argv(k, f"{HUB_ADDRESS}:{ENV_PROXY + k}", secret_file, pre,
+                                               f"{address[f'unit_{k}']}:{PORT}",
+                                               f"{HUB_ADDRESS}:{LISTENER_PROXY + k}"))), reference)
+    finally:
+        for proxy in proxies or []:
+            proxy.close()
+        if hosts is not None:
+            hosts.close()
+    print(f"\n10 units, {pairs} interleaved rounds, each run equal to the in-process one; ms per interval "
+          f"outside env.step, medians (overhead: over in-process)")
+    print(f"{'transport':<38} {'wall':>8} {'overhead':>8} {'CPU':>8} {'overhead':>8}   wall per round")
+    medians = {mode: (statistics.median(w for w, _ in r) * 1e3, statistics.median(c for _, c in r) * 1e3)
+               for mode, r in runs.items()}
+    base_wall, base_cpu = medians["in-process"]
+    for mode, (wall, cpu) in medians.items():
+        print(f"{mode:<38} {wall:>8.2f} {wall - base_wall:>8.2f} {cpu:>8.2f} {cpu - base_cpu:>8.2f}   "
+              + ", ".join(f"{w * 1e3:.1f}" for w, _ in runs[mode]))
+    if why_not is not None:
+        print(f"namespace rows skipped: {why_not}")
+    print(f"load average now {os.getloadavg()[0]:.1f}")
+    plain_wall, plain_cpu = medians["tcp, spawned, plaintext, 127.0.0.1"]
+    tls_wall, tls_cpu = medians["tcp, joined, TLS, 127.0.0.1"]
+    wall_share = (tls_wall - plain_wall) / (plain_wall - base_wall)
+    cpu_share = (tls_cpu - plain_cpu) / (plain_cpu - base_cpu)
+    verdict = "meets" if cpu_share <= 0.20 else "misses"
+    print(f"TLS over 127.0.0.1 adds {cpu_share:+.0%} CPU ({tls_cpu - plain_cpu:+.2f} ms) and {wall_share:+.0%} wall "
+          f"({tls_wall - plain_wall:+.2f} ms) to the tcp overhead at 10 units ({verdict} the 20 % target, on CPU)")
+    return cpu_share
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--units", type=int, nargs="+", default=[10, 20, 50])
+    parser.add_argument("--units", type=int, nargs="*", default=[10, 20, 50])
     parser.add_argument("--intervals", type=int, default=30)
     parser.add_argument("--pairs", type=int, default=3)
+    parser.add_argument("--no-tls", action="store_true", help="skip the 10-unit rows of the runs that join")
     parser.add_argument("--cache-dir", type=Path, default=Path(tempfile.gettempdir()) / "selfex-bench-tcp")
     args = parser.parse_args()
     print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}; {args.intervals} intervals per run, "
@@ -155,6 +290,8 @@ def main() -> None:
         verdict = "meets" if wall <= 5.0 else "misses"
         print(f"tcp overhead at 10 units: {wall:.2f} ms wall per interval ({verdict} the 5 ms target), "
               f"{cpu:.2f} ms CPU")
+    if not args.no_tls:
+        transports(args.intervals, args.pairs, args.cache_dir)
 
 
 if __name__ == "__main__":

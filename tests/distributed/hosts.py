@@ -10,15 +10,23 @@ CI): :func:`netns_unavailable` says why not where they are missing.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import shutil
 import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 HUB_ADDRESS = "10.77.0.1"
 _CLONE_NEWNET = 0x40000000
+
+
+def _setns(path: str) -> None:
+    """Moves the calling thread into the network namespace that ``path`` names."""
+    with open(path) as handle:
+        if ctypes.CDLL(None, use_errno=True).setns(handle.fileno(), _CLONE_NEWNET) != 0:
+            raise OSError(ctypes.get_errno(), f"setns into {path} failed")
 
 
 def _ip(*args: str) -> subprocess.CompletedProcess:
@@ -91,9 +99,18 @@ class Hosts:
 
     def enter_hub(self) -> None:
         """Moves the calling thread (only it) into the hub's network namespace."""
-        with open(f"/run/netns/{self.hub}") as handle:
-            if ctypes.CDLL(None, use_errno=True).setns(handle.fileno(), _CLONE_NEWNET) != 0:
-                raise OSError(ctypes.get_errno(), "setns into the hub failed")
+        _setns(f"/run/netns/{self.hub}")
+
+    @contextlib.contextmanager
+    def in_hub(self) -> Iterator[None]:
+        """The calling thread in the hub's network namespace for the block, then back in its own."""
+        home = os.open("/proc/thread-self/ns/net", os.O_RDONLY)
+        try:
+            self.enter_hub()
+            yield
+        finally:
+            _setns(f"/proc/self/fd/{home}")
+            os.close(home)
 
     def close(self) -> None:
         for namespace in reversed(self._made):
