@@ -411,38 +411,48 @@ class ProcessPool:
         return connection
 
     async def _await_hellos(self) -> dict[str, Hello]:
-        """Waits until every agent said Hello; fails fast when a process exits first."""
+        """Waits until every agent said Hello; fails fast when a process exits first.
+
+        The deadline is ``connect_timeout`` after the last Hello, not after the start: on a
+        loaded machine the processes' imports take turns on the cores, and the agents keep
+        connecting one by one however long all of them take; one that never does still
+        fails the start within ``connect_timeout`` of the last progress.
+        """
         deadline = time.monotonic() + self.connect_timeout
+        pending = len(self._hellos)
         while True:
             waiting = [a for a, f in self._hellos.items() if not f.done()]
             if not waiting:
                 return {a: f.result() for a, f in self._hellos.items()}
+            if len(waiting) < pending:
+                pending, deadline = len(waiting), time.monotonic() + self.connect_timeout
             for agent in waiting if self.processes is not None else ():
                 status = self.processes.exited(agent)
                 if status is not None:
                     raise TcpStartupError(
                         f"{agent}'s process exited with status {status} before connecting (its stderr says why)")
             if time.monotonic() >= deadline:
-                raise TcpStartupError(
-                    f"agent(s) {waiting} did not connect to the environment within {self.connect_timeout:g} s")
+                raise TcpStartupError(f"agent(s) {waiting} did not connect to the environment within "
+                                      f"{self.connect_timeout:g} s of the last one that did")
             await asyncio.wait([self._hellos[a] for a in waiting], timeout=0.05)
 
     async def _await_ready(self) -> None:
-        """Waits for every agent's Ready; a Failure or a lost link fails the start."""
+        """Waits for every agent's Ready, each within ``connect_timeout`` of the one before (as
+        the Hellos); a Failure or a lost link fails the start."""
         problems = []
         try:
-            async with asyncio.timeout(self.connect_timeout):
-                for agent, link in self._links.items():
+            for agent, link in self._links.items():
+                async with asyncio.timeout(self.connect_timeout):
                     reply = await link.replies.get()
-                    if isinstance(reply, Failure):
-                        problems.append(f"{agent}: {reply.error}")
-                    elif isinstance(reply, AgentLost):
-                        problems.append(f"{agent}: its link ended ({reply.reason})")
-                    elif not isinstance(reply, Ready):
-                        problems.append(f"{agent}: expected Ready, got {type(reply).__name__}")
+                if isinstance(reply, Failure):
+                    problems.append(f"{agent}: {reply.error}")
+                elif isinstance(reply, AgentLost):
+                    problems.append(f"{agent}: its link ended ({reply.reason})")
+                elif not isinstance(reply, Ready):
+                    problems.append(f"{agent}: expected Ready, got {type(reply).__name__}")
         except TimeoutError:
             raise TcpStartupError(
-                f"the agents did not link to their neighbours within {self.connect_timeout:g} s; "
+                f"the agents did not link to their neighbours within {self.connect_timeout:g} s of the last Ready; "
                 f"{'; '.join(problems) or 'none reported a problem'}"
             ) from None
         if problems:

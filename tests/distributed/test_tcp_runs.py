@@ -161,6 +161,31 @@ def test_a_peer_that_never_connects_fails_the_start_in_bounded_time(pre, startup
     env.close()
 
 
+def test_agents_that_connect_one_by_one_slower_than_the_timeout_in_all_still_start(pre, inprocess, startup_window):
+    """A loaded machine: the agents' starts take turns, all of them longer than ``connect_timeout``.
+
+    The timeout is measured (``startup_window``: what this machine takes now to start
+    agents); each agent starts 0.6 of it after the one before, so the last connects after
+    1.8 windows and more, each within a window of the one before: the deadline runs
+    from the last progress, and the run is the in-process one.
+    """
+    env = CreatureEnv(PHYSICS)
+    stagger = 0.6 * startup_window
+
+    def command_for(agent, unit, port):
+        command = agent_command(agent, env_port=port, controller="selfex", connect_timeout=startup_window,
+                                idle_timeout=300.0, max_frame=1 << 20)  # the pool's: the first waits for Setup
+        return ["sh", "-c", f'sleep {unit * stagger:.3f}; exec "$@"', "sh", *command]  # exec: the pid stays
+
+    pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, connect_timeout=startup_window,
+                       command_for=command_for)
+    start = time.monotonic()
+    result = EpisodeRunner(env, pool).run("selfex", 3)
+    env.close()
+    assert time.monotonic() - start > 3 * stagger > startup_window
+    assert result.failure is None and result.to_json() == inprocess.to_json()
+
+
 def test_an_agent_that_exits_before_connecting_is_named(pre, startup_window):
     env = CreatureEnv(PHYSICS)
 
