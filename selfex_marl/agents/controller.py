@@ -18,7 +18,9 @@ Each agent subclasses :class:`UnitAgent` and overrides:
   -1 phase N);
 * :meth:`UnitAgent.end_interval` (optional): the end of an interval, with the unit's own
   ΔS and energy (:class:`~selfex_marl.agents.link.EndInterval`); an agent that talks
-  sends to and receives from its neighbours here, through :attr:`UnitAgent.mailbox`.
+  sends to and receives from its neighbours here, through :attr:`UnitAgent.mailbox`;
+* :meth:`UnitAgent.step` (optional): one phase, around ``act``; an agent that talks in
+  every phase exchanges here instead.
 
 An agent that talks declares the message types it exchanges in ``MESSAGES`` (a
 :class:`~selfex_marl.messaging.schema.MessageSet`); the runner builds the bus from that
@@ -88,6 +90,15 @@ class UnitAgent(ABC):
                 clock is ``observation[CLOCK_INDEX]``.
         """
 
+    async def step(self, command: Observe) -> NDArray[np.float32]:
+        """Returns the force for one phase: :meth:`act`'s on ``command.observation``.
+
+        An agent that talks in every phase, not only at an interval's end, overrides it to
+        receive and send through :attr:`mailbox` around ``act``
+        (:class:`~selfex_marl.agents.env_policy.EnvPolicyAgent` does).
+        """
+        return self.act(command.observation)
+
     async def end_interval(self, command: EndInterval) -> IntervalReport | None:
         """Adapts at the end of an interval; exchanges messages here if the agent talks.
 
@@ -143,7 +154,7 @@ class UnitAgent(ABC):
                 if isinstance(command, Stop):
                     return
                 if isinstance(command, Observe):
-                    await link.reply(Action(checked_force(self.act(command.observation))))
+                    await link.reply(Action(checked_force(await self.step(command))))
                 else:
                     report = await self.end_interval(command)
                     if report is not None and not isinstance(report, IntervalReport):

@@ -33,7 +33,7 @@ import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,12 +54,18 @@ MAX_WIDTH = 16
 
 @dataclass(frozen=True, slots=True)
 class Signal(WireMessage):
-    """A cube's message to one neighbour at the end of an interval: ``width`` floats in [-1, 1]."""
+    """A cube's message to one neighbour: ``width`` floats in [-1, 1].
+
+    ``round`` is the phase of ``interval`` after which it was sent: ``learned`` sends once,
+    at the interval's end (``"N"``); a policy trained on the environment's channel
+    (:mod:`selfex_marl.agents.env_policy`) sends in every phase.
+    """
 
     CODE: ClassVar[int] = 1
     sender: str
     receiver: str
     interval: int
+    round: Literal["P", "N"]
     values: tuple[float, ...]
 
 
@@ -192,8 +198,9 @@ class LearnedAgent(UnitAgent):
         outgoing = {self.lower: to_lower, self.upper: to_upper}
         for neighbour in self.mailbox.neighbours:
             values = np.zeros(self.policy.width) if self.mute else outgoing[neighbour]
-            await self.mailbox.send(Signal(self.agent_id, neighbour, command.interval, tuple(map(float, values))))
-        for message in await self.mailbox.receive(command.interval):
+            await self.mailbox.send(Signal(self.agent_id, neighbour, command.interval, "N",
+                                          tuple(map(float, values))))
+        for message in await self.mailbox.receive(command.interval, "N"):
             if len(message.values) != self.policy.width:
                 raise ValueError(f"{message.sender} sent {len(message.values)} values; this policy's width is "
                                  f"{self.policy.width}")

@@ -2,7 +2,11 @@
 
 Every phase each live agent gets its own observation (with the clock) and answers a
 force; at the end of every interval each gets its own ΔS and energy, and SelfEx agents
-exchange stimulation and suppression with their neighbours before adapting. Pattern
+exchange stimulation and suppression with their neighbours before adapting. Agents talk
+on the bus only: with the environment's channel on (``message_width > 0``) the runner
+sends silence on it and gives each agent its observation without the channel's tail, as
+if the width were 0 (an env-trained policy fills the tail from the bus,
+:mod:`selfex_marl.agents.env_policy`). Pattern
 controllers run through the same runner, so their results are comparable. Where the
 agents live (asyncio tasks, OS processes) is the pool's business
 (:mod:`selfex_marl.runtime.pool`); the loop is the same.
@@ -26,7 +30,7 @@ import numpy as np
 from selfex_marl.agents.link import EndInterval, Failure, Observe
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
-from selfex_marl.observation import with_silence
+from selfex_marl.observation import observation_size, with_silence
 from selfex_marl.processes import ctrl_c_at_once
 from selfex_marl.runtime.metrics import EpisodeMetrics
 from selfex_marl.runtime.observer import EpisodeObserver
@@ -87,12 +91,13 @@ class EpisodeRunner:
             result.positions.append(env.unit_positions())
             for observer in self.observers:
                 observer.on_reset(env)
+            # the controllers talk on the bus: the env's channel is silent, and no agent sees its tail
+            width, own = env.config.message_width, observation_size(env.config.observe_neighbours)
             while env.agents:
                 interval = env.interval  # the env counts the steps; the runner reads it
                 if env.phase == 0:
                     await self._begin_interval(interval)
-                replies = await self._ask({a: Observe(observations[a]) for a in env.agents}, interval)
-                width = env.config.message_width  # the controllers talk on the bus: silent on the env's channel
+                replies = await self._ask({a: Observe(observations[a][:own]) for a in env.agents}, interval)
                 actions = {a: with_silence(replies[a].force if a in replies else _PASSIVE_FORCE, width)
                            for a in env.agents}
                 observations, _, _, _, infos = env.step(actions)
@@ -106,7 +111,8 @@ class EpisodeRunner:
                 if "delta_s" in first:
                     interval = first["interval"]
                     reports = await self._ask({
-                        a: EndInterval(interval, infos[a]["delta_s"], infos[a]["interval_energy"], observations[a])
+                        a: EndInterval(interval, infos[a]["delta_s"], infos[a]["interval_energy"],
+                                       observations[a][:own])
                         for a in infos
                     }, interval)
                     result.reports.append(reports)

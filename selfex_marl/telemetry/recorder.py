@@ -138,8 +138,8 @@ def message_arrows(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.uint8]]:
     """Returns one arrow per message, from the sender's cube towards the receiver's.
 
-    Arrows float above the cubes (the signal round lower, the amounts round higher)
-    and are shifted to the right of their direction (stimulation nearer, suppression
+    Arrows float above the cubes (the first round of an interval lower: SelfEx's signal
+    round, a ``Signal`` sent in phase P; the later one higher) and are shifted to the right of their direction (stimulation nearer, suppression
     further), so messages between the same two cubes do not overlap.
 
     Args:
@@ -155,13 +155,13 @@ def message_arrows(
     senders = np.array([index[m.sender] for m in messages], dtype=np.int64)
     receivers = np.array([index[m.receiver] for m in messages], dtype=np.int64)
     stimulation = np.array([isinstance(m, Stimulation) for m in messages], dtype=bool)
-    signal = np.array([getattr(m, "round", None) == "signal" for m in messages], dtype=bool)
+    first = np.array([getattr(m, "round", None) in ("signal", "P") for m in messages], dtype=bool)
     start = positions[senders]
     along = positions[receivers] - start
     side = np.cross(along, up)
     norm = np.linalg.norm(side, axis=1, keepdims=True)
     side = np.where(norm > 1e-9, side / np.maximum(norm, 1e-12), np.array([0.0, 1.0, 0.0]))
-    lift = edge * np.where(signal, 0.8, 1.1)[:, None]
+    lift = edge * np.where(first, 0.8, 1.1)[:, None]
     shift = edge * np.where(stimulation, 0.12, 0.28)[:, None]
     origins = start + 0.2 * along + shift * side + lift * up
     vectors = 0.6 * along

@@ -62,7 +62,7 @@ def test_the_factory_builds_each_cube_its_own_copy_and_ends_have_one_neighbour()
 
 def test_the_signal_round_trips_exactly():
     messages = MessageSet((Signal,))
-    signal = Signal("unit_0", "unit_1", 7, (0.1, -1.0, 1 / 3, 2.5e-300))
+    signal = Signal("unit_0", "unit_1", 7, "N", (0.1, -1.0, 1 / 3, 2.5e-300))
     assert messages.from_bytes(signal.to_bytes()) == signal
     assert messages.from_dict(json.loads(json.dumps(signal.to_dict()))) == signal
 

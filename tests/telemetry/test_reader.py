@@ -13,8 +13,9 @@ import rerun as rr
 from selfex_marl.agents.link import IntervalReport
 from selfex_marl.config import CreatureConfig
 from selfex_marl.provenance import versions
+from selfex_marl.runtime import run_episode
 from selfex_marl.runtime.metrics import EpisodeMetrics
-from selfex_marl.telemetry import NotARecordingError, RunRecorder, open_recording
+from selfex_marl.telemetry import NotARecordingError, RunRecorder, entities, open_recording
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "telemetry.md"
 
@@ -113,3 +114,25 @@ def test_the_docs_example_runs(recorded, capsys):
     assert "out/demo/selfex.rrd" in example
     exec(example.replace("out/demo/selfex.rrd", str(recorded.recorder.path)), {})
     assert "unit_2" in capsys.readouterr().out
+
+
+def test_an_env_trained_policy_on_the_bus_is_drawn_and_read_back(tmp_path, rrd_reader, monkeypatch):
+    """Its per-phase Signals: one arrow each, in the interval's row, lifted by phase, and back from the file."""
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "agents"))  # env_policies
+    physics, controller = CreatureConfig(n_units=3, max_intervals=2, message_width=2), "env_policies:make_agents"
+    path = tmp_path / "env_policy.rrd"
+    with RunRecorder(path, physics, controller=controller, seed=0) as recorder:
+        result = run_episode(controller, physics, 0, record_messages=True, observers=[recorder])
+    assert len(result.traffic) == 2 * 2 * 4  # intervals x phases x (2 links x 2 ways)
+    recording = open_recording(path)
+    assert recording.messages == [json.loads(json.dumps(message.to_dict())) for message in result.traffic]
+    assert {(m["type"], m["round"]) for m in recording.messages} == {("Signal", "P"), ("Signal", "N")}
+    drawn = rrd_reader(path)
+    origins = drawn.column(entities.MESSAGES, "Arrows3D:origins")
+    assert [len(row) for row in origins] == [8, 8]  # one row per interval, one arrow per message
+    heights = {m["round"]: [] for m in recording.messages}
+    for row, interval in zip(origins, (0, 1)):
+        for origin, message in zip(row, [m for m in recording.messages if m["interval"] == interval]):
+            heights[message["round"]].append(origin[2])
+    assert max(heights["P"]) < min(heights["N"])  # a phase's arrows do not hide the other's
+    assert len({c for row in drawn.column(entities.MESSAGES, "Arrows3D:colors") for c in row}) == 1  # not SelfEx's

@@ -1,0 +1,52 @@
+"""Policies of the environment's channel (width 2) for the tests, importable by name in agent processes.
+
+``env_policies:make_agents`` talks; ``make_wrong_length`` answers the old 3 floats;
+``make_deaf`` ignores what it hears; ``make_nan_message`` puts a NaN in ``unit_1``'s message towards ``unit_0``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from selfex_marl.agents.env_policy import EnvPolicyController
+from selfex_marl.observation import action_size, observation_size
+
+WIDTH = 2
+
+
+def linear_policy(agent_id, options):
+    """A fixed float32 tanh-linear map whose force leans on what it heard (the received tail) as much as on the rest."""
+    size = observation_size(0, WIDTH)
+    weights = np.random.default_rng(7).normal(0, 0.5, (action_size(WIDTH), size)).astype(np.float32)
+    weights[:, -2 * WIDTH:] *= 8  # messages matter: a path that drops them drifts at once
+
+    def policy(observation):
+        return np.tanh(weights @ observation.astype(np.float32))
+
+    return policy
+
+
+def deaf_policy(agent_id, options):
+    policy = linear_policy(agent_id, options)
+    return lambda observation: policy(np.concatenate([observation[:-2 * WIDTH], np.zeros(2 * WIDTH)]))
+
+
+def wrong_length(agent_id, options):
+    return lambda observation: np.zeros(3, np.float32)
+
+
+def nan_message(agent_id, options):
+    policy = linear_policy(agent_id, options)
+
+    def bad(observation):
+        action = policy(observation)
+        action[3] = np.nan if agent_id == "unit_1" else action[3]
+        return action
+
+    return bad
+
+
+make_agents = EnvPolicyController(linear_policy, WIDTH)
+make_deaf = EnvPolicyController(deaf_policy, WIDTH)
+make_wrong_length = EnvPolicyController(wrong_length, WIDTH)
+make_nan_message = EnvPolicyController(nan_message, WIDTH)
