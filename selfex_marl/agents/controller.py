@@ -19,7 +19,7 @@ Each agent subclasses :class:`UnitAgent` and overrides:
 * :meth:`UnitAgent.end_interval` (optional): the end of an interval, with the unit's own
   ΔS and energy (:class:`~selfex_marl.agents.link.EndInterval`); an agent that talks
   sends to and receives from its neighbours here, through :attr:`UnitAgent.mailbox`;
-* :meth:`UnitAgent.step` (optional): one phase, around ``act``; an agent that talks in
+* :meth:`UnitAgent.on_observe` (optional): one phase, around ``act``; an agent that talks in
   every phase exchanges here instead.
 
 An agent that talks declares the message types it exchanges in ``MESSAGES`` (a
@@ -90,7 +90,7 @@ class UnitAgent(ABC):
                 clock is ``observation[CLOCK_INDEX]``.
         """
 
-    async def step(self, command: Observe) -> NDArray[np.float32]:
+    async def on_observe(self, command: Observe) -> NDArray[np.float32]:
         """Returns the force for one phase: :meth:`act`'s on ``command.observation``.
 
         An agent that talks in every phase, not only at an interval's end, overrides it to
@@ -154,7 +154,7 @@ class UnitAgent(ABC):
                 if isinstance(command, Stop):
                     return
                 if isinstance(command, Observe):
-                    await link.reply(Action(checked_force(await self.step(command))))
+                    await link.reply(Action(checked_force(await self.on_observe(command))))
                 else:
                     report = await self.end_interval(command)
                     if report is not None and not isinstance(report, IntervalReport):

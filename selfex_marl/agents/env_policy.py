@@ -74,7 +74,7 @@ class EnvPolicyAgent(UnitAgent):
                          for side, neighbour in self.sides.items() if neighbour is not None}
         return action[FORCE]
 
-    async def step(self, command: Observe) -> NDArray[np.float64]:
+    async def on_observe(self, command: Observe) -> NDArray[np.float64]:
         """Hears the phase before, acts, and sends this phase's messages (module docstring)."""
         interval, phase = divmod(self.steps, 2)
         if self.steps and self.width:

@@ -9,19 +9,23 @@ from __future__ import annotations
 import numpy as np
 
 from selfex_marl.agents.env_policy import EnvPolicyController
-from selfex_marl.observation import action_size, observation_size
+from selfex_marl.observation import action_size
 
 WIDTH = 2
 
 
 def linear_policy(agent_id, options):
-    """A fixed float32 tanh-linear map whose force leans on what it heard (the received tail) as much as on the rest."""
-    size = observation_size(0, WIDTH)
-    weights = np.random.default_rng(7).normal(0, 0.5, (action_size(WIDTH), size)).astype(np.float32)
-    weights[:, -2 * WIDTH:] *= 8  # messages matter: a path that drops them drifts at once
+    """A fixed float32 tanh-linear map whose force leans on what it heard (the received tail) as much as on the rest.
+
+    Its weights fit the first observation's length (so any ``observe_neighbours``)."""
+    weights = []
 
     def policy(observation):
-        return np.tanh(weights @ observation.astype(np.float32))
+        if not weights:
+            w = np.random.default_rng(7).normal(0, 0.5, (action_size(WIDTH), observation.size)).astype(np.float32)
+            w[:, -2 * WIDTH:] *= 8  # messages matter: a path that drops them drifts at once
+            weights.append(w)
+        return np.tanh(weights[0] @ observation.astype(np.float32))
 
     return policy
 

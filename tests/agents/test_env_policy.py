@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -63,14 +64,15 @@ def signals(traffic):
     return sorted((m.interval, m.round, m.sender, m.receiver, m.values) for m in traffic)
 
 
-def test_the_runner_and_the_env_agree_step_for_step():
-    positions, sent = env_direct(PHYSICS, seed=2)
-    result = run_episode("env_policies:make_agents", PHYSICS, seed=2, record_messages=True)
+@pytest.mark.parametrize("physics", [PHYSICS, replace(PHYSICS, observe_neighbours=1)], ids=["own", "neighbours"])
+def test_the_runner_and_the_env_agree_step_for_step(physics):
+    positions, sent = env_direct(physics, seed=2)
+    result = run_episode("env_policies:make_agents", physics, seed=2, record_messages=True)
     assert result.failure is None
     assert np.array_equal(np.stack(result.positions), positions)
-    agents = [f"unit_{i}" for i in range(PHYSICS.n_units)]
-    assert signals(result.traffic) == expected_signals(sent, agents, PHYSICS.message_width)
-    assert len(result.traffic) == 2 * PHYSICS.max_intervals * 2 * (PHYSICS.n_units - 1)
+    agents = [f"unit_{i}" for i in range(physics.n_units)]
+    assert signals(result.traffic) == expected_signals(sent, agents, physics.message_width)
+    assert len(result.traffic) == 2 * physics.max_intervals * 2 * (physics.n_units - 1)
     assert all(np.all(m != 0) for m in sent[0].values())  # they do talk
 
 
