@@ -1,7 +1,7 @@
 """Policies of the environment's channel (width 2) for the tests, importable by name in agent processes.
 
 ``env_policies:make_agents`` talks; ``make_wrong_length`` answers the old 3 floats;
-``make_deaf`` ignores what it hears; ``make_nan_message`` puts a NaN in ``unit_1``'s message towards ``unit_0``.
+``make_silent`` is a policy of width 0; ``make_deaf`` ignores what it hears; ``make_nan_message`` puts a NaN in ``unit_1``'s message towards ``unit_0``.
 """
 
 from __future__ import annotations
@@ -30,6 +30,10 @@ def linear_policy(agent_id, options):
     return policy
 
 
+def silent_policy(agent_id, options):
+    return lambda observation: np.tanh(3 * observation[4:7]).astype(np.float32)  # from its own position
+
+
 def deaf_policy(agent_id, options):
     policy = linear_policy(agent_id, options)
     return lambda observation: policy(np.concatenate([observation[:-2 * WIDTH], np.zeros(2 * WIDTH)]))
@@ -51,6 +55,7 @@ def nan_message(agent_id, options):
 
 
 make_agents = EnvPolicyController(linear_policy, WIDTH)
+make_silent = EnvPolicyController(silent_policy, 0)
 make_deaf = EnvPolicyController(deaf_policy, WIDTH)
 make_wrong_length = EnvPolicyController(wrong_length, WIDTH)
 make_nan_message = EnvPolicyController(nan_message, WIDTH)

@@ -41,7 +41,7 @@ def env_direct(physics, seed, name="env_policies:make_agents"):
     while env.agents:
         observations, _, _, _, infos = env.step({a: policies[a](observations[a]) for a in env.agents})
         positions.append(env.unit_positions())
-        sent.append({a: info["message_sent"] for a, info in infos.items()})
+        sent.append({a: info.get("message_sent") for a, info in infos.items()})
     env.close()
     return np.stack(positions), sent
 
@@ -74,6 +74,13 @@ def test_the_runner_and_the_env_agree_step_for_step(physics):
     assert signals(result.traffic) == expected_signals(sent, agents, physics.message_width)
     assert len(result.traffic) == 2 * physics.max_intervals * 2 * (physics.n_units - 1)
     assert all(np.all(m != 0) for m in sent[0].values())  # they do talk
+
+
+def test_a_policy_trained_without_the_channel_runs_silent():
+    physics = CreatureConfig(n_units=3, max_intervals=2)
+    positions, _ = env_direct(physics, seed=0, name="env_policies:make_silent")
+    result = run_episode("env_policies:make_silent", physics, seed=0, record_messages=True)
+    assert np.array_equal(np.stack(result.positions), positions) and result.traffic == ()
 
 
 def test_what_is_heard_steers_the_creature():
