@@ -19,7 +19,7 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.runtime.executor import LocalExecutor, RayExecutor
 from selfex_marl.runtime.pre_experiment import run_pre_experiment
-from selfex_marl.experiments.run_store import run_specs, RunSpec
+from selfex_marl.experiments.common.run_store import run_specs, RunSpec
 
 
 def batch(runs: int, intervals: int, first_seed: int) -> list[RunSpec]:

@@ -4,6 +4,8 @@ Floors, lowest first: the shared modules (``config``, ``patterns``, ``observatio
 ``provenance``);
 ``envs`` (the world) and ``messaging``; ``agents``; ``runtime``; ``distributed`` and
 ``telemetry``; ``experiments`` and ``testing`` (the decentralisation kit); ``cli``. A module may import its own floor and those below.
+Inside ``experiments``, each study (a sub-package or a one-module study) stands on ``experiments.common``
+and imports no other study.
 """
 
 from __future__ import annotations
@@ -87,6 +89,34 @@ def test_no_two_subpackages_import_each_other():
     assert not [(a, b) for a, b in pairs if (b, a) in pairs]
 
 
+def room(path_or_name: Path | str) -> str | None:
+    """The room of ``experiments`` a module is in (a study's name, or ``common``), if any."""
+    if isinstance(path_or_name, Path):
+        parts = path_or_name.relative_to(PACKAGE).with_suffix("").parts
+    else:
+        parts = tuple(path_or_name.split(".")[1:])
+    return parts[1] if len(parts) > 1 and parts[0] == "experiments" and parts[1] != "__init__" else None
+
+
+ROOM_EDGES = {(room(path), target) for path, name in EDGES
+              if room(path) and (target := room(name)) and target != room(path)}
+
+
+def test_the_shared_experiments_floor_imports_no_study():
+    assert not [target for source, target in ROOM_EDGES if source == "common"]
+
+
+def test_no_study_imports_another_study():
+    assert not [(source, target) for source, target in ROOM_EDGES if "common" not in (source, target)]
+
+
+def test_rooms_are_read_from_paths_and_names():
+    assert room(PACKAGE / "experiments" / "walls" / "study.py") == "walls"
+    assert room(PACKAGE / "experiments" / "demo.py") == "demo"
+    assert room("selfex_marl.experiments.common.statistics") == "common"
+    assert room("selfex_marl.experiments") is None and room(PACKAGE / "experiments" / "__init__.py") is None
+
+
 def test_the_reader_sees_function_local_imports(tmp_path):
     module = tmp_path / "m.py"
     module.write_text("def f():\n    from selfex_marl.telemetry import recorder\n    import rerun\n")
@@ -94,7 +124,7 @@ def test_the_reader_sees_function_local_imports(tmp_path):
 
 
 def module_name(path: Path) -> str:
-    """``selfex_marl.experiments.search`` for ``.../experiments/search.py`` (a package for its ``__init__``)."""
+    """``selfex_marl.experiments.search.study`` for ``.../experiments/search/study.py`` (a package for its ``__init__``)."""
     parts = ("selfex_marl", *path.relative_to(PACKAGE).with_suffix("").parts)
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 

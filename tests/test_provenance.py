@@ -12,8 +12,8 @@ from selfex_marl import provenance
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.runtime.pre_experiment import PreExperimentConfig, cache_key
-from selfex_marl.experiments.run_store import prepare_out
-from selfex_marl.experiments.run_store import RunSpec
+from selfex_marl.experiments.common.run_store import prepare_out
+from selfex_marl.experiments.common.run_store import RunSpec
 from selfex_marl.runtime.io import sidecar, write_result, write_with_sidecar
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from selfex_marl.experiments import upper_bound
+from selfex_marl.experiments.fixed_mix import study as fixed_mix
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
@@ -49,7 +49,7 @@ def quoted() -> dict[str, list[str]]:
 
 def knob_map_rows() -> list[str]:
     """The knob map's table (physics/knob_map.json), as ``format_map`` renders it."""
-    from selfex_marl.experiments.physics_map import format_map
+    from selfex_marl.experiments.calibration.knob_map import format_map
 
     return [line for line in format_map(_json("physics/knob_map.json")).splitlines() if line.startswith("| ")]
 
@@ -58,7 +58,7 @@ def family_rows() -> list[str]:
     """The family searches (physics/family*.json): the first's trial count and each one's best per
     joint model, as the report prints them; and each evaluation on 20 unseen starts
     (physics/evaluate_*.json): its rows."""
-    from selfex_marl.experiments.calibration_report import format_family_report
+    from selfex_marl.experiments.calibration.report import format_family_report
 
     report = _json("physics/family.json")
     rows = [line for name in ("family", "family_twist", "family_universal_z")
@@ -268,7 +268,7 @@ def test_the_committed_fixed_mix_stopped_by_its_rule_and_its_curve_is_its_json()
     assert curve[-1]["best"] == best[found["objective"]] and len(best["per_start"]["avg_delta_s"]) == len(
         found["starts"]) >= 3
     values = [p["best"] for p in curve]
-    stalled = upper_bound.stalled(values, best[f"{found['objective']}_se"], found["min_evaluations"])
+    stalled = fixed_mix.stalled(values, best[f"{found['objective']}_se"], found["min_evaluations"])
     assert (found["stop"]["reason"] == "stalled") == stalled
     assert found["stop"]["reason"] == "stalled" or found["evaluations"] == found["max_evaluations"]
 

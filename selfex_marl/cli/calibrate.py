@@ -20,9 +20,12 @@ from selfex_marl.cli.arguments import (
 )
 from selfex_marl.cli.storage import open_storage, sqlite_path, study_lock
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import calibration, physics_family, physics_figures, physics_map
-from selfex_marl.experiments.calibration import DEFAULT_CONDITIONS, DEFAULT_STORAGE, DEFAULT_STUDY_NAME
-from selfex_marl.experiments.calibration_report import (
+from selfex_marl.experiments.calibration import constants as calibration
+from selfex_marl.experiments.calibration import family as physics_family
+from selfex_marl.experiments.calibration import figures as physics_figures
+from selfex_marl.experiments.calibration import knob_map as physics_map
+from selfex_marl.experiments.calibration.constants import DEFAULT_CONDITIONS, DEFAULT_STORAGE, DEFAULT_STUDY_NAME
+from selfex_marl.experiments.calibration.report import (
     NoFiniteTrial,
     format_evaluation,
     format_family_report,
@@ -153,7 +156,7 @@ def _check_outputs(args: argparse.Namespace, database: Any = None) -> None:
 
 
 def _map(args: argparse.Namespace, physics: CreatureConfig) -> int:
-    """``selfex calibrate --map``: :func:`~selfex_marl.experiments.physics_map.knob_map`, row by row."""
+    """``selfex calibrate --map``: :func:`~selfex_marl.experiments.calibration.knob_map.knob_map`, row by row."""
     _check_outputs(args)
     with _executor(args) as running:
         print(f"the knob map: {args.conditions} starts x {args.intervals} intervals, seed {args.seed}; each "
@@ -172,8 +175,8 @@ def _executor(args: argparse.Namespace) -> Any:
 
 
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
-    """Runs ``selfex calibrate`` (:func:`~selfex_marl.experiments.calibration.calibrate` or
-    :func:`~selfex_marl.experiments.calibration.evaluate`); every check (storage, paths,
+    """Runs ``selfex calibrate`` (:func:`~selfex_marl.experiments.calibration.constants.calibrate` or
+    :func:`~selfex_marl.experiments.calibration.constants.evaluate`); every check (storage, paths,
     options) comes before the first trial."""
     if not args.evaluate and (args.sensitivity is not None or args.vary or args.drawn_starts):
         raise ValueError("--sensitivity, --vary and --drawn-starts need --evaluate")

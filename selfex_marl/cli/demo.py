@@ -20,7 +20,7 @@ from selfex_marl.cli.progress import IntervalProgress, progress_bar
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.baselines import format_table
 from selfex_marl.experiments.demo import CONTROLLERS, run_demo
-from selfex_marl.experiments.paper import TABLE_2_SELFEX_STD
+from selfex_marl.experiments.common.paper import TABLE_2_SELFEX_STD
 from selfex_marl.runtime.registry import resolve_controller
 from selfex_marl.runtime.io import ensure_writable, write_result, write_text
 

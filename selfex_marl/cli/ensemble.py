@@ -1,4 +1,4 @@
-"""``selfex ensemble``: the command line of :mod:`selfex_marl.experiments.ensemble`."""
+"""``selfex ensemble``: the command line of :mod:`selfex_marl.experiments.ensemble.study`."""
 
 from __future__ import annotations
 
@@ -18,7 +18,8 @@ from selfex_marl.cli.arguments import (
 )
 from selfex_marl.cli.arguments import read_best_selfex
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import ensemble
+from selfex_marl.experiments.calibration.constants import SEARCH_SPACE
+from selfex_marl.experiments.ensemble import study as ensemble
 from selfex_marl.processes import describe, exit_status
 from selfex_marl.runtime.io import PACKAGE_ROOT
 
@@ -56,7 +57,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
-    """Runs ``selfex ensemble`` (:func:`~selfex_marl.experiments.ensemble.run`) and prints its table."""
+    """Runs ``selfex ensemble`` (:func:`~selfex_marl.experiments.ensemble.study.run`) and prints its table."""
     if not (math.isfinite(args.start_noise) and 0 <= args.start_noise <= 1):
         raise ValueError(f"--start-noise must be a number in [0, 1], got {args.start_noise}")
     if any(name == "reset_noise_scale" for name, _ in args.physics):
@@ -64,7 +65,8 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     candidates = args.candidates or sorted(CANDIDATES.glob("candidate50_*.json"))
     if not candidates:
         raise ValueError(f"no calibration candidates in {CANDIDATES}: pass --candidates FILE ...")
-    members = ensemble.members(replace(physics, reset_noise_scale=args.start_noise), candidates)
+    members = ensemble.members(replace(physics, reset_noise_scale=args.start_noise), candidates,
+                               [searched.name for searched in SEARCH_SPACE])
     keys = [m.key for m in members]
     unknown = sorted(set(args.members or []) - set(keys))
     if unknown:

@@ -1,4 +1,4 @@
-"""``selfex fixed-mix`` (earlier ``selfex upper-bound``): the command line of :mod:`selfex_marl.experiments.upper_bound`."""
+"""``selfex fixed-mix`` (earlier ``selfex upper-bound``): the command line of :mod:`selfex_marl.experiments.fixed_mix.study`."""
 
 from __future__ import annotations
 
@@ -19,8 +19,8 @@ from selfex_marl.cli.arguments import (
     with_start_noise,
 )
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import upper_bound
-from selfex_marl.experiments.run_store import prepare_out
+from selfex_marl.experiments.fixed_mix import study as fixed_mix
+from selfex_marl.experiments.common.run_store import prepare_out
 from selfex_marl.processes import describe, exit_status
 
 
@@ -28,22 +28,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``fixed-mix`` command."""
     parser = add_command(
         subparsers, "fixed-mix",
-        description=upper_bound.__doc__,
+        description=fixed_mix.__doc__,
         examples=["selfex fixed-mix --out out/fixed-mix --starts 100-104 --intervals 25 --workers 2",
                   "selfex fixed-mix --out out/fixed-mix-on --start docs/results/upper_bound.json   # from an earlier mix",
                   "selfex fixed-mix --out out/fixed-mix-travel --objective net_travel",
                   "selfex fixed-mix --out out/fixed-mix-forces --mode forces --start out/fixed-mix/fixed_mix.json"],
     )
-    parser.add_argument("--mode", choices=upper_bound.MODES, default="columns", help="what each unit's controller is")
-    parser.add_argument("--objective", choices=upper_bound.OBJECTIVES, default="avg_delta_s",
+    parser.add_argument("--mode", choices=fixed_mix.MODES, default="columns", help="what each unit's controller is")
+    parser.add_argument("--objective", choices=fixed_mix.OBJECTIVES, default="avg_delta_s",
                         help="what is maximised, as a mean over the starts (the other is reported beside it)")
     parser.add_argument("--starts", type=seed_list, metavar="SEEDS",
-                        default=f"{upper_bound.DEFAULT_STARTS[0]}-{upper_bound.DEFAULT_STARTS[-1]}",
+                        default=f"{fixed_mix.DEFAULT_STARTS[0]}-{fixed_mix.DEFAULT_STARTS[-1]}",
                         help="the seeds of the starts every candidate plays from, e.g. 100-104 or 0,3,7")
     add_start_noise(parser)
     parser.add_argument("--evaluations", type=positive_int, default=300,
                         help="candidates evaluated at most (each from every start); it stops sooner when it stalls")
-    parser.add_argument("--min-evaluations", type=non_negative_int, default=upper_bound.MIN_EVALUATIONS,
+    parser.add_argument("--min-evaluations", type=non_negative_int, default=fixed_mix.MIN_EVALUATIONS,
                         help="candidates evaluated before the stopping rule is checked")
     parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per run")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="seeds CMA-ES")
@@ -62,7 +62,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     physics = with_start_noise(args, physics)
     if args.min_evaluations > args.evaluations:
         raise ValueError(f"--min-evaluations ({args.min_evaluations}) must be <= --evaluations ({args.evaluations})")
-    start = None if args.start is None else upper_bound.read_best(args.start, physics.n_units, "--start")
+    start = None if args.start is None else fixed_mix.read_best(args.start, physics.n_units, "--start")
     if start is not None and args.mode == "columns" and start["assignment"] is None:
         raise ValueError(f"--start {str(args.start)!r}: its best is free forces, not a mix of Table 1's columns; "
                          "give --mode forces")
@@ -72,7 +72,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
               f"{','.join(map(str, args.starts))} at start noise {args.start_noise:g}): at most "
               f"{args.evaluations} evaluations on {executor.describe()}")
         try:
-            result = upper_bound.search(
+            result = fixed_mix.search(
                 physics, executor, runs_dir, mode=args.mode, objective=args.objective, starts=args.starts,
                 evaluations=args.evaluations, min_evaluations=args.min_evaluations, intervals=args.intervals,
                 seed=args.seed, start=None if start is None else start["forces"], cache_dir=args.cache_dir)
@@ -80,7 +80,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
             print(f"{describe(interrupt)}: the runs so far are in {runs_dir}; the same command resumes",
                   file=sys.stderr)
             return exit_status(interrupt)
-    paths = upper_bound.write_outputs(args.out, result, physics)
+    paths = fixed_mix.write_outputs(args.out, result, physics)
     best, stop = result["best"], result["stop"]
     print(f"best fixed mix found: EnC_tot {best['energy']:.2f}, avgΔS {best['avg_delta_s']:.4f} "
           f"± {best['avg_delta_s_se']:.4f}, net travel {best['net_travel']:.4f} ± {best['net_travel_se']:.4f} "

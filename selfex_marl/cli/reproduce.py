@@ -1,10 +1,12 @@
-"""``selfex reproduce``: the command line of :mod:`selfex_marl.experiments.reproduce`."""
+"""``selfex reproduce``: the command line of :mod:`selfex_marl.experiments.reproduce.study`."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from selfex_marl.cli.arguments import (
     add_cache_dir,
@@ -13,13 +15,16 @@ from selfex_marl.cli.arguments import (
     add_start_noise,
     executor_from,
     path_argument,
+    non_negative_int,
     positive_int,
     read_best_selfex,
     with_start_noise,
 )
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import reproduce, upper_bound
-from selfex_marl.experiments.rows import extra_rows
+from selfex_marl.runtime.executor import Executor
+from selfex_marl.experiments.reproduce import study as reproduce
+from selfex_marl.experiments.fixed_mix import study as fixed_mix
+from selfex_marl.experiments.common.rows import extra_rows
 from selfex_marl.processes import describe, exit_status
 
 
@@ -44,7 +49,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_executor_arguments(parser)
     parser.add_argument("--stuck-threshold", type=float, default=0.05,
                         help="avgΔS (cube edges) below which an interval at a wall counts as stuck")
-    parser.add_argument("--fixed-mix-evaluations", "--upper-bound-evaluations", type=int, default=120,
+    parser.add_argument("--fixed-mix-evaluations", "--upper-bound-evaluations", type=non_negative_int, default=120,
                         help="evaluations at most of the offline CMA-ES search (selfex fixed-mix's, over the starts of "
                              "seeds 100-104, until it stalls) for Table 2's fixed-mix row, unless --fixed-mix gives "
                              "one (0 and no --fixed-mix: no row)")
@@ -56,15 +61,28 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=main)
 
 
+def mix_search(args: argparse.Namespace, physics: CreatureConfig) -> Callable[[Executor, Path], Any]:
+    """``selfex fixed-mix``'s search for the fixed-mix row (at most ``--fixed-mix-evaluations``, each
+    ``--intervals`` long), writing its outputs to ``--out``; returns the best mix's forces."""
+    def search(executor: Executor, runs_dir: Path) -> Any:
+        found = fixed_mix.search(physics, executor, runs_dir, intervals=args.intervals,
+                                 evaluations=args.fixed_mix_evaluations,
+                                 min_evaluations=min(fixed_mix.MIN_EVALUATIONS, args.fixed_mix_evaluations),
+                                 cache_dir=args.cache_dir)
+        fixed_mix.write_outputs(args.out, found, physics)
+        return found["best"]["forces"]
+    return search
+
+
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
-    """Runs ``selfex reproduce`` (:func:`~selfex_marl.experiments.reproduce.reproduce`) and prints its tables."""
+    """Runs ``selfex reproduce`` (:func:`~selfex_marl.experiments.reproduce.study.reproduce`) and prints its tables."""
     physics = with_start_noise(args, physics)
     settings = reproduce.Settings(
         runs=args.runs, intervals=args.intervals, long_intervals=args.long_intervals,
-        stuck_threshold=args.stuck_threshold, fixed_mix_evaluations=args.fixed_mix_evaluations,
-        best=None if args.best is None else read_best_selfex(args.best),
-        mix=None if args.fixed_mix is None else upper_bound.read_best(args.fixed_mix, physics.n_units,
-                                                                      "--fixed-mix")["forces"],
+        stuck_threshold=args.stuck_threshold, best=None if args.best is None else read_best_selfex(args.best),
+        mix=None if args.fixed_mix is None else fixed_mix.read_best(args.fixed_mix, physics.n_units,
+                                                                    "--fixed-mix")["forces"],
+        find_mix=mix_search(args, physics) if args.fixed_mix_evaluations > 0 else None,
         extra=extra_rows(args.controller), cache_dir=args.cache_dir)  # every input checked before any work
     try:
         summary = reproduce.reproduce(args.out, physics, args.selfex_config, settings, executor_from(args),

@@ -1,4 +1,4 @@
-"""``selfex search``: the command line of :mod:`selfex_marl.experiments.search`."""
+"""``selfex search``: the command line of :mod:`selfex_marl.experiments.search.study`."""
 
 from __future__ import annotations
 
@@ -19,10 +19,11 @@ from selfex_marl.cli.arguments import (
 )
 from selfex_marl.cli.storage import open_storage, sqlite_path, study_lock
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import search, search_space
-from selfex_marl.experiments.constrained import ReportSettings
-from selfex_marl.experiments.run_store import prepare_out
-from selfex_marl.experiments.upper_bound import read_best
+from selfex_marl.experiments.search import study as search
+from selfex_marl.experiments.search import space as search_space
+from selfex_marl.experiments.search.constrained import ReportSettings
+from selfex_marl.experiments.common.run_store import prepare_out
+from selfex_marl.experiments.fixed_mix.study import read_best
 from selfex_marl.processes import describe, exit_status
 from selfex_marl.runtime.io import exclusive_lock
 

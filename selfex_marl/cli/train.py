@@ -1,4 +1,4 @@
-"""``selfex train``: the command line of :mod:`selfex_marl.experiments.learned`."""
+"""``selfex train``: the command line of :mod:`selfex_marl.experiments.learned.train`."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 from selfex_marl.cli.arguments import add_command, add_executor_arguments, executor_from, positive_int
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import learned
+from selfex_marl.experiments.learned import train as learned
 from selfex_marl.processes import describe, exit_status
 from selfex_marl.runtime.io import write_result
 

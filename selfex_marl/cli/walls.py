@@ -1,4 +1,4 @@
-"""``selfex walls``: the command line of :mod:`selfex_marl.experiments.walls`."""
+"""``selfex walls``: the command line of :mod:`selfex_marl.experiments.walls.study`."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from selfex_marl.cli.arguments import (
     seed_list,
 )
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import walls
+from selfex_marl.experiments.walls import study as walls
 from selfex_marl.processes import describe, exit_status
 
 
@@ -44,8 +44,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
-    """Runs ``selfex walls`` (:func:`~selfex_marl.experiments.walls.walls`, or
-    :func:`~selfex_marl.experiments.walls.rebuild`) and prints its table."""
+    """Runs ``selfex walls`` (:func:`~selfex_marl.experiments.walls.study.walls`, or
+    :func:`~selfex_marl.experiments.walls.study.rebuild`) and prints its table."""
     settings = walls.Settings(seeds=args.seeds, intervals=args.intervals, stuck_threshold=args.stuck_threshold,
                               best=None if args.best is None else read_best_selfex(args.best),
                               cache_dir=args.cache_dir)

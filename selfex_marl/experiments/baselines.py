@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.runtime.metrics import EpisodeMetrics
-from selfex_marl.experiments.paper import TABLE_2
+from selfex_marl.experiments.common.paper import TABLE_2
 from selfex_marl.runtime import EpisodeObserver, run_episode
 
 

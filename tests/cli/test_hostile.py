@@ -20,8 +20,10 @@ from selfex_marl.cli import main
 from tests.cli.conftest import refused
 from selfex_marl.cli.arguments import read_best_selfex
 from selfex_marl.config import ConfigError, CreatureConfig
-from selfex_marl.experiments import search, search_space, upper_bound
-from selfex_marl.experiments.calibration import Settings, run_study
+from selfex_marl.experiments.search import study as search
+from selfex_marl.experiments.search import space as search_space
+from selfex_marl.experiments.fixed_mix import study as fixed_mix
+from selfex_marl.experiments.calibration.constants import Settings, run_study
 from selfex_marl.runtime.pre_experiment import PreExperimentConfig, cache_key, run_pre_experiment
 from selfex_marl.runtime import executor as executors
 from selfex_marl.runtime.io import exclusive_lock
@@ -288,7 +290,7 @@ def test_any_upper_bound_json_gives_its_best_or_a_named_refusal(tmp_path, best, 
     path = tmp_path / "upper_bound.json"
     path.write_text(json.dumps({"best": best}))
     try:
-        read = upper_bound.read_best(path, 3, "--start")
+        read = fixed_mix.read_best(path, 3, "--start")
     except ValueError as exc:
         assert str(exc).startswith(f"--start {str(path)!r}")
     else:

@@ -15,8 +15,9 @@ import pytest
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.starts import CUBE_YAW_JITTER, SHIFT_JITTER, YAW_JITTER
-from selfex_marl.experiments import calibration, calibration_report
-from selfex_marl.experiments.calibration import (
+from selfex_marl.experiments.calibration import constants as calibration
+from selfex_marl.experiments.calibration import report as calibration_report
+from selfex_marl.experiments.calibration.constants import (
     PAPER_TARGETS,
     PHYSICS_ERROR_PENALTY,
     SEARCH_SPACE,
@@ -26,8 +27,8 @@ from selfex_marl.experiments.calibration import (
     Settings,
     run_study,
 )
-from selfex_marl.experiments.calibration_report import physics_flags, reproduce_command
-from selfex_marl.experiments.paper import TABLE_2
+from selfex_marl.experiments.calibration.report import physics_flags, reproduce_command
+from selfex_marl.experiments.common.paper import TABLE_2
 from selfex_marl.patterns import PATTERN_NAMES
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -238,20 +239,6 @@ def test_measure_over_on_an_executor_gives_the_same_values() -> None:
 
 
 # -- robust scoring: starts, ranking, evaluation --------------------------------------------
-
-def test_kendall_tau_hand_values():
-    assert calibration.kendall_tau([1, 2, 3], [10, 20, 30]) == pytest.approx(1.0)
-    assert calibration.kendall_tau([1, 2, 3], [30, 20, 10]) == pytest.approx(-1.0)
-    # pairs (0,1) concordant, (0,2) concordant, (1,2) discordant: (2 - 1) / 3
-    assert calibration.kendall_tau([1, 2, 3], [1, 3, 2]) == pytest.approx(1 / 3)
-    # Table 2's tie (Type2 = Type3): tau-b's denominator sqrt(10 * 9)
-    tau = calibration.kendall_tau([5, 4, 3, 2, 1], [0.26, 0.21, 0.21, 0.33, 0.25])
-    assert tau == pytest.approx((4 - 5) / math.sqrt(9 * 10))  # 4 concordant, 5 discordant, 1 tie in b
-    with pytest.raises(ValueError, match="ties"):
-        calibration.kendall_tau([1, 1], [1, 2])
-    with pytest.raises(ValueError, match="length"):
-        calibration.kendall_tau([1, 2], [1, 2, 3])
-
 
 def test_start_conditions_are_the_plain_start_then_small_seeded_jitters():
     starts = calibration.start_conditions(4, seed=3, n_units=10)

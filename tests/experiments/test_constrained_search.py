@@ -10,8 +10,10 @@ import pytest
 
 from selfex_marl.agents import SelfExConfig
 from selfex_marl.cli.arguments import read_best_selfex
-from selfex_marl.experiments import constrained, search, search_space
-from selfex_marl.experiments.constrained import ReportSettings
+from selfex_marl.experiments.search import constrained
+from selfex_marl.experiments.search import study as search
+from selfex_marl.experiments.search import space as search_space
+from selfex_marl.experiments.search.constrained import ReportSettings
 from tests.experiments.test_search import selfex
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)

@@ -15,13 +15,18 @@ import pytest
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import ensemble, ensemble_table, verdict
-from selfex_marl.experiments.calibration import SEARCH_SPACE, kendall_tau
+from selfex_marl.experiments.ensemble import study as ensemble
+from selfex_marl.experiments.ensemble import report as ensemble_report
+from selfex_marl.experiments.common import verdict
+from selfex_marl.experiments.calibration.constants import SEARCH_SPACE
+from selfex_marl.experiments.common.statistics import kendall_tau
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.provenance import versions
 
 ROOT = Path(__file__).parents[2]
 BEST = ROOT / "docs" / "results" / "search" / "best.json"
+CALIBRATED = [searched.name for searched in SEARCH_SPACE]
+"""The constants the command line varies: the calibration's searched ones."""
 CANDIDATES = sorted((ROOT / "docs" / "results" / "calibration").glob("candidate50_*.json"))
 PAPER_ORDER = ("Type4", "Type1", "Type5", "Type2", "Type3")  # Table 2's avgΔS, largest first (2 = 3)
 
@@ -32,7 +37,7 @@ def test_the_ensemble_holds_the_defaults_the_candidates_and_each_step(tmp_path):
     same.write_text(json.dumps({"params": {"force_scale": base.force_scale, "friction": base.friction}}))
     other = tmp_path / "candidate50_B.json"
     other.write_text(json.dumps({"params": {"force_scale": 21.5, "friction": base.friction}}))
-    found = ensemble.members(base, [same, other])
+    found = ensemble.members(base, [same, other], CALIBRATED)
     assert [m.key for m in found[:2]] == ["defaults", "candidate-B"]
     assert found[0].name == "defaults (= candidate A)" and found[0].physics == base
     assert found[1].changes == (("force_scale", 21.5),) and found[1].physics.force_scale == 21.5
@@ -45,7 +50,7 @@ def test_the_ensemble_holds_the_defaults_the_candidates_and_each_step(tmp_path):
 
 
 def test_the_committed_candidate_a_is_the_defaults():
-    found = ensemble.members(CreatureConfig(), CANDIDATES)
+    found = ensemble.members(CreatureConfig(), CANDIDATES, CALIBRATED)
     assert found[0].name == "defaults (= candidate A)"
     assert [m.key for m in found[1:4]] == ["candidate-B", "candidate-C", "candidate-D"]
 
@@ -55,7 +60,7 @@ def test_a_bad_candidate_is_named(tmp_path, content):
     path = tmp_path / "candidate50_X.json"
     path.write_text(content)
     with pytest.raises(ValueError, match="candidate50_X.json"):
-        ensemble.members(CreatureConfig(), [path])
+        ensemble.members(CreatureConfig(), [path], CALIBRATED)
 
 
 def test_vectorised_tau_counts_ties_as_kendall_tau_does():
@@ -68,26 +73,26 @@ def test_vectorised_tau_counts_ties_as_kendall_tau_does():
             expected.append(kendall_tau(list(row), target))
         except ValueError:
             expected.append(np.nan)
-    np.testing.assert_allclose(ensemble_table.taus(means, target), expected, equal_nan=True)
+    np.testing.assert_allclose(ensemble_report.taus(means, target), expected, equal_nan=True)
 
 
 def test_ranking_orders_by_mean_and_brackets_tau():
     rng = np.random.default_rng(0)
     centre = {"Type1": 0.26, "Type2": 0.21, "Type3": 0.20, "Type4": 0.33, "Type5": 0.25}
     values = {name: list(mean + 0.002 * rng.standard_normal(20)) for name, mean in centre.items()}
-    found = ensemble_table.ranking(values, resamples=2000)
+    found = ensemble_report.ranking(values, resamples=2000)
     assert found["ranking"] == ["Type4", "Type1", "Type5", "Type2", "Type3"]
     tau = found["kendall_tau"]
     assert tau["mean"] == pytest.approx(kendall_tau([float(np.mean(values[n])) for n in PATTERN_NAMES],
                                                     [0.26, 0.21, 0.21, 0.33, 0.25]))
     assert tau["low"] <= tau["mean"] <= tau["high"]
-    assert ensemble_table.ranking(values, resamples=2000) == found  # seeded
+    assert ensemble_report.ranking(values, resamples=2000) == found  # seeded
 
 
 def test_reversed_ranking_is_tau_near_minus_one_and_one_pattern_has_none():
     reverse = {name: [1.0 - 2 * i / 10] * 3 for i, name in enumerate(reversed(PAPER_ORDER))}
-    assert ensemble_table.ranking(reverse)["kendall_tau"]["mean"] < -0.9
-    assert ensemble_table.ranking({"Type1": [0.2, 0.3]}) == {"ranking": ["Type1"], "kendall_tau": None}
+    assert ensemble_report.ranking(reverse)["kendall_tau"]["mean"] < -0.9
+    assert ensemble_report.ranking({"Type1": [0.2, 0.3]}) == {"ranking": ["Type1"], "kendall_tau": None}
 
 
 def _entry(key: str, selfex_shift: float, mujoco: str = "4.1.0") -> dict:
@@ -101,23 +106,23 @@ def _entry(key: str, selfex_shift: float, mujoco: str = "4.1.0") -> dict:
     stats = {name: {"avg_delta_s_mean": float(np.mean(r["avg_delta_s"])), "avg_delta_s_low": min(r["avg_delta_s"]),
                     "avg_delta_s_high": max(r["avg_delta_s"])} for name, r in runs.items()}
     return {"key": key, "name": key, "mujoco": mujoco, "rows": stats,
-            **ensemble_table.ranking({n: runs[n]["avg_delta_s"] for n in PATTERN_NAMES}, resamples=500),
+            **ensemble_report.ranking({n: runs[n]["avg_delta_s"] for n in PATTERN_NAMES}, resamples=500),
             "verdict": verdict.verdict(runs, ["SelfEx", "SelfEx-best"], list(PATTERN_NAMES)), "compute_seconds": 1.0}
 
 
 def test_answers_and_conclusions_say_when_the_verdict_depends_on_the_physics():
     above, below = _entry("defaults", +0.05), _entry("viscosity-plus5", -0.05)
-    answers = ensemble_table.answers([above, below])
+    answers = ensemble_report.answers([above, below])
     assert answers[0]["SelfEx"]["headline"] == verdict.HOLDS and answers[1]["SelfEx"]["headline"] == verdict.FAILS
     assert answers[1]["SelfEx"]["beats_on_avg_delta_s"]["Type4"] == verdict.FAILS
     assert answers[1]["SelfEx"]["beats_on_avg_delta_s"]["Type1"] == verdict.HOLDS
     assert "SelfEx-best" not in answers[0] and answers[0]["farthest_pattern"] == "Type4"
-    found = ensemble_table.conclusions([above, below])
+    found = ensemble_report.conclusions([above, below])
     assert found["depends_on_physics"]["SelfEx"] == {"headline": True, "beats_on_avg_delta_s": ["Type4"]}
     assert found["rows"]["SelfEx"]["headline"] == {verdict.HOLDS: 1, verdict.FAILS: 1}
-    same = ensemble_table.conclusions([above, _entry("friction-plus5", +0.06)])
+    same = ensemble_report.conclusions([above, _entry("friction-plus5", +0.06)])
     assert same["depends_on_physics"]["SelfEx"] == {"headline": False, "beats_on_avg_delta_s": []}
-    assert "is the same on every physics" in "\n".join(ensemble_table.summary_lines(same))
+    assert "is the same on every physics" in "\n".join(ensemble_report.summary_lines(same))
 
 
 def test_the_table_has_a_line_per_physics_and_selfex_row():
@@ -125,8 +130,8 @@ def test_the_table_has_a_line_per_physics_and_selfex_row():
               "members": [_entry("defaults", +0.05), _entry("defaults", -0.05, mujoco="4.2.0")],
               "compute_seconds": 2.0, "wall_seconds": 3.0, "left_out": ["x/member.json: made with other settings"],
               "not_run": ["viscosity +5% (2.52)"]}
-    result["conclusions"] = ensemble_table.conclusions(result["members"])
-    text = ensemble_table.format_table(result)
+    result["conclusions"] = ensemble_report.conclusions(result["members"])
+    text = ensemble_report.format_table(result)
     lines = [line for line in text.splitlines() if line.startswith("| defaults")]
     assert len(lines) == 2 and "| 4.1.0 | 4 > 1 > 5 > 2 > 3 |" in lines[0] and "| 4.2.0 |" in lines[1]
     assert "↑" in lines[0] and "↓" in lines[1] and lines[0].endswith("| holds |")
@@ -141,7 +146,7 @@ def _member_file(folder: Path, entry: dict) -> None:
 
 
 def test_gather_adds_earlier_and_other_versions_members_made_with_the_same_plan_and_physics(tmp_path):
-    found = ensemble.members(CreatureConfig(), [])
+    found = ensemble.members(CreatureConfig(), [], CALIBRATED)
     selfex, settings = SelfExConfig(), ensemble.Settings(runs=3)
     plan = ensemble.plan(selfex, settings)
     mine = versions()["mujoco"]
@@ -184,7 +189,7 @@ def test_a_tiny_ensemble_end_to_end_and_its_rerun_reuses_every_run(tmp_path):
     assert first.returncode == 0, first.stderr
     result = json.loads((out / "ensemble.json").read_text())
     assert [m["key"] for m in result["members"]] == ["viscosity-plus5"]
-    assert len(result["not_run"]) == len(ensemble.members(CreatureConfig(), CANDIDATES)) - 1
+    assert len(result["not_run"]) == len(ensemble.members(CreatureConfig(), CANDIDATES, CALIBRATED)) - 1
     assert result["runs_computed"] == 7 * 2 and result["provenance"]["mujoco"] == versions()["mujoco"]
     for member in result["members"]:
         assert set(member["rows"]) == {*PATTERN_NAMES, "SelfEx", "SelfEx-best"}

@@ -8,7 +8,7 @@ matplotlib.use("Agg")
 
 import pytest  # noqa: E402
 
-from selfex_marl.experiments import figures  # noqa: E402
+from selfex_marl.experiments.common import figures  # noqa: E402
 
 
 def record(energy):

@@ -8,7 +8,7 @@ import pytest
 
 from selfex_marl.agents.learned import load_policy
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.learned import TrainSettings, score, train
+from selfex_marl.experiments.learned.train import TrainSettings, score, train
 from selfex_marl.runtime.executor import LocalExecutor
 from selfex_marl.testing import check_decentralised
 

@@ -13,10 +13,11 @@ import optuna
 import pytest
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import calibration, physics_family
-from selfex_marl.experiments.calibration import PAPER_TARGETS, PHYSICS_ERROR_PENALTY, CalibrationPhysicsError
-from selfex_marl.experiments.calibration import run_study, Settings
-from selfex_marl.experiments.physics_family import (
+from selfex_marl.experiments.calibration import constants as calibration
+from selfex_marl.experiments.calibration import family as physics_family
+from selfex_marl.experiments.calibration.constants import PAPER_TARGETS, PHYSICS_ERROR_PENALTY, CalibrationPhysicsError
+from selfex_marl.experiments.calibration.constants import run_study, Settings
+from selfex_marl.experiments.calibration.family import (
     JOINT_MODELS,
     FamilySettings,
     Rung,

@@ -11,10 +11,11 @@ from pathlib import Path
 import pytest
 
 from selfex_marl.config import ConfigError, CreatureConfig
-from selfex_marl.experiments import calibration, physics_map
-from selfex_marl.experiments.calibration import PAPER_TARGETS, CalibrationPhysicsError
-from selfex_marl.experiments.physics_figures import goal_score, plot_family_search, plot_knob_map
-from selfex_marl.experiments.physics_map import KNOB_VARIANTS, format_map, knob_map, variant_physics
+from selfex_marl.experiments.calibration import constants as calibration
+from selfex_marl.experiments.calibration import knob_map as physics_map
+from selfex_marl.experiments.calibration.constants import PAPER_TARGETS, CalibrationPhysicsError
+from selfex_marl.experiments.calibration.figures import goal_score, plot_family_search, plot_knob_map
+from selfex_marl.experiments.calibration.knob_map import KNOB_VARIANTS, format_map, knob_map, variant_physics
 from selfex_marl.patterns import PATTERN_NAMES
 
 

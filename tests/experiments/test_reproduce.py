@@ -24,15 +24,15 @@ from selfex_marl.agents.config import SelfExConfig  # noqa: E402
 from selfex_marl.config import CreatureConfig  # noqa: E402
 from selfex_marl.envs.creature import CreatureEnv  # noqa: E402
 from selfex_marl import cli  # noqa: E402
-from selfex_marl.experiments.obstacles import (  # noqa: E402
+from selfex_marl.experiments.common.obstacles import (  # noqa: E402
     WallContactObserver,
     flag_runs,
     interval_flags,
     stuck_intervals,
     summarise,
 )
-from selfex_marl.experiments.rows import ROWS, extra_rows, plan_runs
-from selfex_marl.experiments.run_store import load_record  # noqa: E402
+from selfex_marl.experiments.common.rows import ROWS, extra_rows, plan_runs
+from selfex_marl.experiments.common.run_store import load_record  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 
 ROOT = Path(__file__).parents[2]

@@ -14,8 +14,9 @@ import optuna
 import pytest
 
 from selfex_marl.agents import SelfExConfig
-from selfex_marl.experiments import search, search_space
-from selfex_marl.experiments.search_report import headline, judge
+from selfex_marl.experiments.search import study as search
+from selfex_marl.experiments.search import space as search_space
+from selfex_marl.experiments.search.pareto import headline, judge
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

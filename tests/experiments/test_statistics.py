@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from selfex_marl.experiments.statistics import difference_interval, mean_interval, permutation_p, ratio_interval
-from selfex_marl.experiments.tables import net_travel
+from selfex_marl.experiments.common import statistics
+from selfex_marl.experiments.common.statistics import difference_interval, mean_interval, permutation_p, ratio_interval
+from selfex_marl.experiments.common.tables import net_travel
 
 
 def test_a_mean_interval_holds_the_mean_and_narrows_with_more_runs():
@@ -85,3 +86,17 @@ def test_a_ratio_interval_pools_the_runs_and_leaves_out_resamples_without_a_deno
         ratio_interval([0, 0], [0, 0])
     with pytest.raises(ValueError, match="one denominator per numerator"):
         ratio_interval([1, 2], [3])
+
+
+def test_kendall_tau_hand_values():
+    assert statistics.kendall_tau([1, 2, 3], [10, 20, 30]) == pytest.approx(1.0)
+    assert statistics.kendall_tau([1, 2, 3], [30, 20, 10]) == pytest.approx(-1.0)
+    # pairs (0,1) concordant, (0,2) concordant, (1,2) discordant: (2 - 1) / 3
+    assert statistics.kendall_tau([1, 2, 3], [1, 3, 2]) == pytest.approx(1 / 3)
+    # Table 2's tie (Type2 = Type3): tau-b's denominator sqrt(10 * 9)
+    tau = statistics.kendall_tau([5, 4, 3, 2, 1], [0.26, 0.21, 0.21, 0.33, 0.25])
+    assert tau == pytest.approx((4 - 5) / math.sqrt(9 * 10))  # 4 concordant, 5 discordant, 1 tie in b
+    with pytest.raises(ValueError, match="ties"):
+        statistics.kendall_tau([1, 1], [1, 2])
+    with pytest.raises(ValueError, match="length"):
+        statistics.kendall_tau([1, 2], [1, 2, 3])

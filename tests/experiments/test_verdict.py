@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from selfex_marl.experiments.verdict import FAILS, HOLDS, UNDECIDED, compare, format_verdict, headline, verdict
+from selfex_marl.experiments.common.verdict import FAILS, HOLDS, UNDECIDED, compare, format_verdict, headline, verdict
 
 
 def runs(energy, avg_delta_s, net_travel=None):

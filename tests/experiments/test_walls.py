@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from selfex_marl.experiments.walls import Settings, summarise
+from selfex_marl.experiments.walls.study import Settings, summarise
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -14,7 +14,7 @@ from selfex_marl.agents import SelfExConfig
 from selfex_marl.config import CreatureConfig
 from selfex_marl.cli.arguments import LOCAL_RAY, add_executor_arguments, executor_from
 from selfex_marl.runtime.executor import LocalExecutor, RayExecutor
-from selfex_marl.experiments.run_store import run_specs, RunSpec
+from selfex_marl.experiments.common.run_store import run_specs, RunSpec
 
 PHYSICS = CreatureConfig(n_units=4)  # the shared small pre-experiment's creature
 

@@ -14,6 +14,7 @@ Choices, fixed here so every table states the same thing:
 * **One-sided p**: a permutation test of the difference of means. Pool both groups,
   shuffle :data:`RESAMPLES` times, and count the shuffles whose difference is at least
   the observed one; ``p = (count + 1) / (RESAMPLES + 1)`` (so never 0).
+* **Agreement of two rankings**: Kendall's τ-b (:func:`kendall_tau`), ties counted as τ-b does.
 
 Every function takes a ``seed`` for its :class:`numpy.random.Generator`: the same data
 and seed give the same interval and p, bit for bit.
@@ -21,6 +22,7 @@ and seed give the same interval and p, bit for bit.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -125,3 +127,31 @@ def permutation_p(a: Sequence[float], b: Sequence[float], seed: int = 0, resampl
     # a tolerance, so that a shuffle equal to the observed difference up to rounding counts
     count = int(np.sum(shuffled >= observed - 1e-12 * max(1.0, abs(observed))))
     return (count + 1) / (resamples + 1)
+
+
+def kendall_tau(a: Sequence[float], b: Sequence[float]) -> float:
+    """Kendall's τ-b rank correlation of two equally long sequences (ties counted as in τ-b).
+
+    Raises:
+        ValueError: the lengths differ or are below 2, or one sequence is all ties.
+    """
+    if len(a) != len(b) or len(a) < 2:
+        raise ValueError(f"need two sequences of the same length >= 2, got {len(a)} and {len(b)}")
+    concordant = discordant = ties_a = ties_b = 0
+    for i in range(len(a)):
+        for j in range(i + 1, len(a)):
+            da, db = np.sign(a[i] - a[j]), np.sign(b[i] - b[j])
+            if da == 0 and db == 0:
+                continue
+            if da == 0:
+                ties_a += 1
+            elif db == 0:
+                ties_b += 1
+            elif da == db:
+                concordant += 1
+            else:
+                discordant += 1
+    denominator = math.sqrt((concordant + discordant + ties_a) * (concordant + discordant + ties_b))
+    if denominator == 0:
+        raise ValueError("one sequence is all ties: τ is undefined")
+    return (concordant - discordant) / denominator

@@ -29,8 +29,8 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from selfex_marl.experiments.statistics import mean_interval  # noqa: E402
-from selfex_marl.experiments.tables import centroid_xz  # noqa: E402
+from selfex_marl.experiments.common.statistics import mean_interval  # noqa: E402
+from selfex_marl.experiments.common.tables import centroid_xz  # noqa: E402
 
 SELFEX_COLOUR = "tab:blue"
 WALL_COLOUR = "tab:red"

@@ -5,7 +5,7 @@ open readings (:data:`SPACE`): minimise the mean EnC_tot, maximise the mean avgÎ
 the training seeds (``--seeds``), every run ``--intervals`` intervals. Then every
 Pareto-optimal trial, and the default configuration, run on the held-out seeds
 (``--holdout-seeds``), and the patterns once (they are deterministic): ``DIR/pareto.csv``,
-``DIR/front.png`` and ``DIR/best.json`` (:mod:`~selfex_marl.experiments.search_report`).
+``DIR/front.png`` and ``DIR/best.json`` (:mod:`~selfex_marl.experiments.search.pareto`).
 
 Resumable and Ctrl-C safe: the study lives in ``--storage`` (default
 ``sqlite:///DIR/study.db``) and every run in ``DIR/runs/`` (a run file whose key still
@@ -32,10 +32,11 @@ from tqdm import tqdm
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig, settings_changes
-from selfex_marl.experiments import constrained, search_report
-from selfex_marl.experiments.constrained import ReportSettings
-from selfex_marl.experiments.run_store import CODE_PATHS, load_record, play_run, RunSpec
-from selfex_marl.experiments.search_space import (
+from selfex_marl.experiments.search import constrained
+from selfex_marl.experiments.search import pareto as pareto_report
+from selfex_marl.experiments.search.constrained import ReportSettings
+from selfex_marl.experiments.common.run_store import CODE_PATHS, load_record, play_run, RunSpec
+from selfex_marl.experiments.search.space import (
     CONSTRAINT,
     SPACE,
     Objective,
@@ -243,10 +244,10 @@ class Lane:
 
 def run(out: Path, physics: CreatureConfig, lane: Lane, storage: optuna.storages.BaseStorage, where: str,
         executor: Executor, allow_version_mix: bool = False, progress: bool = True) -> str:
-    """The search end to end, in an ``out`` that :func:`~selfex_marl.experiments.run_store.prepare_out`
+    """The search end to end, in an ``out`` that :func:`~selfex_marl.experiments.common.run_store.prepare_out`
     made and on a study the caller holds (:func:`~selfex_marl.cli.storage.study_lock`):
-    trials, then the report (:mod:`~selfex_marl.experiments.search_report` for a Pareto search,
-    :mod:`~selfex_marl.experiments.constrained` for a constrained one). Returns the report's summary.
+    trials, then the report (:mod:`~selfex_marl.experiments.search.pareto` for a Pareto search,
+    :mod:`~selfex_marl.experiments.search.constrained` for a constrained one). Returns the report's summary.
 
     Raises:
         KeyboardInterrupt: finished trials and runs are kept; the same call resumes.
@@ -268,5 +269,5 @@ def run(out: Path, physics: CreatureConfig, lane: Lane, storage: optuna.storages
     if lane.objective == "constrained":
         return constrained.write_report(out, study, settings, lane.report, executor, runs_dir, lane.cache_dir,
                                         patterns, progress)
-    return search_report.write_report(out, study, settings, executor, runs_dir, lane.cache_dir, lane.upper_bound,
+    return pareto_report.write_report(out, study, settings, executor, runs_dir, lane.cache_dir, lane.upper_bound,
                                       progress)

@@ -30,10 +30,11 @@ from typing import Any, Sequence
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig, settings_changes
-from selfex_marl.experiments import ensemble_table, tables, verdict
-from selfex_marl.experiments.calibration import SEARCH_SPACE
-from selfex_marl.experiments.rows import BEST_ROW, PATTERN_ROWS, SELFEX_ROW, plan_runs
-from selfex_marl.experiments.run_store import CODE_PATHS, TABLE, RunSpec, load_record, prepare_out, remove_stale, run_all
+from selfex_marl.experiments.ensemble import report as ensemble_report
+from selfex_marl.experiments.common import tables
+from selfex_marl.experiments.common import verdict
+from selfex_marl.experiments.common.rows import BEST_ROW, PATTERN_ROWS, SELFEX_ROW, plan_runs
+from selfex_marl.experiments.common.run_store import CODE_PATHS, TABLE, RunSpec, load_record, prepare_out, remove_stale, run_all
 from selfex_marl.provenance import provenance, versions
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import code_digest, ensure_writable, exclusive_lock, write_json, write_result, write_text
@@ -101,10 +102,10 @@ def read_candidate(path: Path) -> dict[str, float]:
     return params
 
 
-def members(base: CreatureConfig, candidates: Sequence[Path], step: float = STEP) -> list[Member]:
+def members(base: CreatureConfig, candidates: Sequence[Path], varied: Sequence[str], step: float = STEP) -> list[Member]:
     """The ensemble around ``base``: itself, each candidate (named by the letter after its file
-    name's last ``_``; one equal to an earlier member is merged into it), each searched
-    constant times ``1 − step`` and ``1 + step``.
+    name's last ``_``; one equal to an earlier member is merged into it), each constant of
+    ``varied`` (the command line gives the calibration's searched ones) times ``1 − step`` and ``1 + step``.
 
     Raises:
         ValueError: a candidate file is unreadable (:func:`read_candidate`).
@@ -120,11 +121,11 @@ def members(base: CreatureConfig, candidates: Sequence[Path], step: float = STEP
         changes = tuple((k, v) for k, v in params.items() if getattr(base, k) != v)
         found.append(Member(f"candidate-{letter}", f"candidate {letter}", physics, changes))
     percent = f"{100 * step:g}%"
-    for searched in SEARCH_SPACE:
+    for name in varied:
         for sign, word, mark in ((-1, "minus", "−"), (1, "plus", "+")):
-            value = round(getattr(base, searched.name) * (1 + sign * step), 6)
-            found.append(Member(f"{searched.name}-{word}{100 * step:g}", f"{searched.name} {mark}{percent} ({value:g})",
-                                replace(base, **{searched.name: value}), ((searched.name, value),)))
+            value = round(getattr(base, name) * (1 + sign * step), 6)
+            found.append(Member(f"{name}-{word}{100 * step:g}", f"{name} {mark}{percent} ({value:g})",
+                                replace(base, **{name: value}), ((name, value),)))
     return found
 
 
@@ -179,7 +180,7 @@ def summarise(member: Member, records: Sequence[dict[str, Any]], selfex: SelfExC
         "key": member.key, "name": member.name, "changes": dict(member.changes), "mujoco": versions()["mujoco"],
         "physics": asdict(member.physics), "plan": plan(selfex, settings),
         "rows": {row.label: tables.row_stats(row, by_label[row.label], edge) for row in rows},
-        **ensemble_table.ranking({name: measures[name]["avg_delta_s"] for name in patterns if name in measures}),
+        **ensemble_report.ranking({name: measures[name]["avg_delta_s"] for name in patterns if name in measures}),
         "verdict": verdict.verdict(measures, [SELFEX_ROW.label, BEST_ROW.label], patterns),
         "compute_seconds": round(sum(r.get("wall_seconds", 0.0) for r in records), 1),
     }
@@ -256,14 +257,14 @@ def run(out: Path, chosen: Sequence[Member], ensemble: Sequence[Member], selfex:
     result = {
         "settings": {**plan(selfex, settings), "start_noise": ensemble[0].physics.reset_noise_scale,
                      "executor": executor.describe()},
-        "members": entries, "answers": ensemble_table.answers(entries),
+        "members": entries, "answers": ensemble_report.answers(entries),
         "not_run": [m.name for m in ensemble if m.key not in here_now],
-        "conclusions": ensemble_table.conclusions(entries), "left_out": left_out,
+        "conclusions": ensemble_report.conclusions(entries), "left_out": left_out,
         "compute_seconds": round(sum(e["compute_seconds"] for e in entries), 1),
         "wall_seconds": round(time.perf_counter() - started, 1), "runs_computed": computed, "errors": errors,
     }
     write_result(out / "ensemble.json", result, ensemble[0].physics, selfex)
-    write_text(out / "ensemble.md", ensemble_table.format_table(result))
+    write_text(out / "ensemble.md", ensemble_report.format_table(result))
     return result
 
 

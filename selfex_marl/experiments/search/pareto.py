@@ -34,9 +34,9 @@ import optuna  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
-from selfex_marl.experiments.paper import TABLE_2  # noqa: E402
-from selfex_marl.experiments.run_store import load_record, run_specs, RunSpec  # noqa: E402
-from selfex_marl.experiments.search_space import SPACE, Settings, config_of, run_path, summarise  # noqa: E402
+from selfex_marl.experiments.common.paper import TABLE_2  # noqa: E402
+from selfex_marl.experiments.common.run_store import load_record, run_specs, RunSpec  # noqa: E402
+from selfex_marl.experiments.search.space import SPACE, Settings, config_of, run_path, summarise  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 from selfex_marl.runtime.executor import Executor  # noqa: E402
 from selfex_marl.runtime.io import write_result, write_with_sidecar  # noqa: E402
@@ -68,7 +68,7 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
                  cache_dir: Path | None, upper_bound: dict[str, Any] | None = None, progress: bool = True) -> str:
     """Runs the held-out seeds of the front, writes the three files; returns a short text summary.
 
-    ``upper_bound`` is :func:`~selfex_marl.experiments.upper_bound.read_best` of an
+    ``upper_bound`` is :func:`~selfex_marl.experiments.fixed_mix.study.read_best` of an
     ``fixed_mix.json`` (or an earlier ``upper_bound.json``): the best fixed mix found, plotted beside the front (or None).
 
     Raises:

@@ -10,7 +10,7 @@ Three sets of seeds (each seed its own start), kept apart:
   (:func:`pick`), or, when none is feasible there, the one with the smallest excess energy;
 * **test** (``--test-seeds``): the pick, the default and the patterns, reported as means
   with 95 % bootstrap intervals, and the headline judged on intervals
-  (:mod:`~selfex_marl.experiments.verdict`).
+  (:mod:`~selfex_marl.experiments.common.verdict`).
 
 Validation and test runs are ``--report-intervals`` long (Table 2's length), training runs
 ``--intervals``. Files under ``--out``: ``best.json`` (the pick: ``"selfex"`` is what
@@ -39,11 +39,11 @@ import optuna  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
-from selfex_marl.experiments import verdict  # noqa: E402
-from selfex_marl.experiments.run_store import RunSpec, load_record, run_specs  # noqa: E402
-from selfex_marl.experiments.search_space import Settings, config_of  # noqa: E402
-from selfex_marl.experiments.statistics import mean_interval  # noqa: E402
-from selfex_marl.experiments.tables import run_measures  # noqa: E402
+from selfex_marl.experiments.common import verdict  # noqa: E402
+from selfex_marl.experiments.common.run_store import RunSpec, load_record, run_specs  # noqa: E402
+from selfex_marl.experiments.search.space import Settings, config_of  # noqa: E402
+from selfex_marl.experiments.common.statistics import mean_interval  # noqa: E402
+from selfex_marl.experiments.common.tables import run_measures  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 from selfex_marl.runtime.executor import Executor  # noqa: E402
 from selfex_marl.runtime.io import write_result, write_text, write_with_sidecar  # noqa: E402
@@ -105,7 +105,7 @@ def play(specs: Sequence[RunSpec], executor: Executor, runs_dir: Path, cache_dir
 
 def pattern_measures(settings: Settings, seeds: Sequence[int], intervals: int, executor: Executor, runs_dir: Path,
                      cache_dir: Path | None, progress: bool = True) -> dict[str, dict[str, list[float]]]:
-    """Per pattern, per measure, one value per seed (:func:`~selfex_marl.experiments.tables.run_measures`)."""
+    """Per pattern, per measure, one value per seed (:func:`~selfex_marl.experiments.common.tables.run_measures`)."""
     specs = [_pattern_spec(settings, name, seed, intervals) for name in PATTERN_NAMES for seed in seeds]
     records = play(specs, executor, runs_dir, cache_dir, "patterns", progress)
     edge = settings.physics.cube_edge
@@ -114,7 +114,7 @@ def pattern_measures(settings: Settings, seeds: Sequence[int], intervals: int, e
 
 
 def energy_limit(patterns: dict[str, dict[str, list[float]]]) -> float:
-    """The headline's budget: :data:`~selfex_marl.experiments.verdict.ENERGY_FACTOR` × the cheapest pattern's mean EnC_tot."""
+    """The headline's budget: :data:`~selfex_marl.experiments.common.verdict.ENERGY_FACTOR` × the cheapest pattern's mean EnC_tot."""
     return verdict.ENERGY_FACTOR * min(float(np.mean(p["energy"])) for p in patterns.values())
 
 

@@ -1,9 +1,9 @@
 """Tables of ``selfex reproduce``: Table 2 beside the paper's, the ablations, the walls.
 
-Inputs are the run records written by :mod:`selfex_marl.experiments.run_store`.
+Inputs are the run records written by :mod:`selfex_marl.experiments.common.run_store`.
 Lengths are reported in cube edges. Each row gives, per measure, the mean over its runs
 and the 95 % percentile-bootstrap interval of that mean
-(:func:`~selfex_marl.experiments.statistics.mean_interval`), and σ, the sample standard
+(:func:`~selfex_marl.experiments.common.statistics.mean_interval`), and σ, the sample standard
 deviation over runs (ddof = 1), beside the paper's σ.
 """
 
@@ -19,11 +19,11 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import obstacles
-from selfex_marl.experiments.statistics import mean_interval
+from selfex_marl.experiments.common import obstacles
+from selfex_marl.experiments.common.statistics import mean_interval
 from selfex_marl.runtime.io import write_text, write_with_sidecar
-from selfex_marl.experiments.paper import TABLE_2, TABLE_2_SELFEX_STD
-from selfex_marl.experiments.rows import ABLATION_ROWS, BEST_ROW, FIXED_MIX_ROW, PATTERN_ROWS, SELFEX_ROW, Row
+from selfex_marl.experiments.common.paper import TABLE_2, TABLE_2_SELFEX_STD
+from selfex_marl.experiments.common.rows import ABLATION_ROWS, BEST_ROW, FIXED_MIX_ROW, PATTERN_ROWS, SELFEX_ROW, Row
 
 MEASURES = ("energy", "avg_delta_s", "net_travel")
 """The per-run measures every row reports: EnC_tot, avgΔS and net travel, per interval."""
@@ -61,7 +61,7 @@ def net_travel(record: dict[str, Any], edge: float) -> float:
 
 
 def at_wall_fraction(record: dict[str, Any]) -> float:
-    """Share of the run's intervals spent at a wall (see :mod:`~selfex_marl.experiments.obstacles`)."""
+    """Share of the run's intervals spent at a wall (see :mod:`~selfex_marl.experiments.common.obstacles`)."""
     per_interval = record["result"]["per_interval"]["avg_delta_s"]
     if not per_interval:
         return math.nan

@@ -20,7 +20,7 @@ from typing import Any
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.starts import StartCondition
-from selfex_marl.experiments.calibration import (
+from selfex_marl.experiments.calibration.constants import (
     PAPER_TARGETS,
     CalibrationPhysicsError,
     measure_over,
@@ -84,7 +84,7 @@ def variant_physics(physics: CreatureConfig, fields: Mapping[str, Any]) -> Creat
 
 def _measure(physics: CreatureConfig, intervals: int, starts: Sequence[StartCondition], seed: int,
              executor: Executor | None) -> list[dict[str, float]] | str:
-    """Each pattern from each start (:func:`~selfex_marl.experiments.calibration.measure_over`); a blow-up's message instead."""
+    """Each pattern from each start (:func:`~selfex_marl.experiments.calibration.constants.measure_over`); a blow-up's message instead."""
     try:
         return measure_over(physics, intervals, starts, seed, executor)
     except CalibrationPhysicsError as exc:

@@ -2,7 +2,7 @@
 
 A row is a pattern, SelfEx (its paper constants, the best searched ones, an ablation),
 the best fixed mix found of Table 1's pieces, or another controller; :func:`plan_runs` turns
-the rows into :class:`~selfex_marl.experiments.run_store.RunSpec` s on the same starts ×
+the rows into :class:`~selfex_marl.experiments.common.run_store.RunSpec` s on the same starts ×
 seeds.
 """
 
@@ -14,7 +14,7 @@ import numpy as np
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.run_store import LONG, TABLE, RunSpec, controller_code
+from selfex_marl.experiments.common.run_store import LONG, TABLE, RunSpec, controller_code
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.runtime.registry import BUILTIN, resolve_controller
 

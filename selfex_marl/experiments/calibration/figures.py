@@ -1,6 +1,6 @@
 """The physics family's figures, as PNG: the knob map and the family search.
 
-matplotlib for the reasons of ``figures.py`` (static, headless, the same pixels from the
+matplotlib for the reasons of ``common/figures.py`` (static, headless, the same pixels from the
 committed JSON on any machine).
 """
 
@@ -19,9 +19,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from selfex_marl.experiments.calibration import PAPER_TARGETS  # noqa: E402
-from selfex_marl.experiments.figures import save_figure  # noqa: E402
-from selfex_marl.experiments.physics_family import GOAL_RELATIVE_ERROR, GOAL_TAU, JOINT_MODELS, TAU_WEIGHT  # noqa: E402
+from selfex_marl.experiments.calibration.constants import PAPER_TARGETS  # noqa: E402
+from selfex_marl.experiments.common.figures import save_figure  # noqa: E402
+from selfex_marl.experiments.calibration.family import GOAL_RELATIVE_ERROR, GOAL_TAU, JOINT_MODELS, TAU_WEIGHT  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 
 COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
@@ -29,7 +29,7 @@ COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red")
 
 
 def plot_knob_map(path: Path, result: Mapping[str, Any]) -> Path:
-    """A heat map of :func:`~selfex_marl.experiments.physics_map.knob_map`: one row per
+    """A heat map of :func:`~selfex_marl.experiments.calibration.knob_map.knob_map`: one row per
     variant, one column per pattern, the colour its shift ``ln(mean / the physics' own)``,
     the cell its change in percent; a row that blew up or is invalid is grey."""
     rows = result["rows"]
@@ -109,7 +109,7 @@ def _tradeoff(ax: plt.Axes, report: Mapping[str, Any]) -> None:
 
 
 def plot_family_search(path: Path, report: Mapping[str, Any]) -> Path:
-    """The family search (:func:`~selfex_marl.experiments.physics_family.family_report`):
+    """The family search (:func:`~selfex_marl.experiments.calibration.family.family_report`):
     its convergence beside every scored candidate's fit against its order."""
     fig, (left, right) = plt.subplots(1, 2, figsize=(14, 4.5))
     _convergence(left, report)

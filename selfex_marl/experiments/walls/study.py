@@ -3,12 +3,12 @@
 "the creature ... is able to step back from walls" (Figure 6) was one run. Here the
 default configuration and the search's best (``best.json``) each play long runs on
 several seeds, beside each pattern (deterministic from the plain start: one run), with
-the measures of :mod:`~selfex_marl.experiments.obstacles`: visits to a wall, escapes (a
+the measures of :mod:`~selfex_marl.experiments.common.obstacles`: visits to a wall, escapes (a
 visit that ends before the run does), stuck intervals (at a wall with avgΔS below the
 threshold).
 
 Every number that compares controllers is a mean over a controller's runs with its 95 %
-bootstrap interval (:mod:`~selfex_marl.experiments.statistics`); the escape rate
+bootstrap interval (:mod:`~selfex_marl.experiments.common.statistics`); the escape rate
 (escapes per visit) and the stuck share (stuck per at-wall interval) pool a controller's
 runs, their intervals from resampling the runs.
 
@@ -30,11 +30,11 @@ from typing import Any, Sequence
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig, settings_changes
-from selfex_marl.experiments import figures
-from selfex_marl.experiments.rows import varied
-from selfex_marl.experiments.run_store import CODE_PATHS, LONG, RunSpec, load_record, prepare_out, run_all
-from selfex_marl.experiments.statistics import mean_interval, ratio_interval
-from selfex_marl.experiments.tables import header_lines, interval_cell, obstacle_stats
+from selfex_marl.experiments.common import figures
+from selfex_marl.experiments.common.rows import varied
+from selfex_marl.experiments.common.run_store import CODE_PATHS, LONG, RunSpec, load_record, prepare_out, run_all
+from selfex_marl.experiments.common.statistics import mean_interval, ratio_interval
+from selfex_marl.experiments.common.tables import header_lines, interval_cell, obstacle_stats
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import code_digest, write_result, write_text

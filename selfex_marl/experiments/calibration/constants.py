@@ -5,7 +5,7 @@ project searches for MuJoCo constants under which the five pre-coded patterns of
 move the creature by about Table 2's amounts (avgΔS 0.26, 0.21, 0.21, 0.33, 0.25 cube
 edges per interval). This module is the study: :class:`Settings` (how constants are
 scored), :func:`calibrate` (the search, resumable) and :func:`evaluate` (one set of
-constants); :mod:`~selfex_marl.experiments.calibration_report` formats what they return.
+constants); :mod:`~selfex_marl.experiments.calibration.report` formats what they return.
 
 Why optuna: it is a well-kept, widely used library for exactly this kind of black-box
 search over a few continuous constants; its TPE sampler spends the budget where the fit
@@ -51,9 +51,9 @@ import optuna
 from selfex_marl.config import CreatureConfig, settings_changes
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.envs.starts import PLAIN_START, StartCondition, draw_start
-from selfex_marl.experiments.calibration_report import best_report
-from selfex_marl.experiments.paper import TABLE_2
-from selfex_marl.experiments.statistics import mean_interval
+from selfex_marl.experiments.calibration.report import best_report
+from selfex_marl.experiments.common.paper import TABLE_2
+from selfex_marl.experiments.common.statistics import kendall_tau, mean_interval
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.provenance import check_study_versions
 from selfex_marl.runtime.pattern_play import PatternBlowUp, play_pattern
@@ -325,34 +325,6 @@ def robust_error(per_condition: Sequence[Mapping[str, float]], targets: Mapping[
     return sum(calibration_error(m, targets) for m in per_condition) / len(per_condition)
 
 
-def kendall_tau(a: Sequence[float], b: Sequence[float]) -> float:
-    """Kendall's τ-b rank correlation of two equally long sequences (ties counted as in τ-b).
-
-    Raises:
-        ValueError: the lengths differ or are below 2, or one sequence is all ties.
-    """
-    if len(a) != len(b) or len(a) < 2:
-        raise ValueError(f"need two sequences of the same length >= 2, got {len(a)} and {len(b)}")
-    concordant = discordant = ties_a = ties_b = 0
-    for i in range(len(a)):
-        for j in range(i + 1, len(a)):
-            da, db = np.sign(a[i] - a[j]), np.sign(b[i] - b[j])
-            if da == 0 and db == 0:
-                continue
-            if da == 0:
-                ties_a += 1
-            elif db == 0:
-                ties_b += 1
-            elif da == db:
-                concordant += 1
-            else:
-                discordant += 1
-    denominator = math.sqrt((concordant + discordant + ties_a) * (concordant + discordant + ties_b))
-    if denominator == 0:
-        raise ValueError("one sequence is all ties: τ is undefined")
-    return (concordant - discordant) / denominator
-
-
 def summarise(per_condition: Sequence[Mapping[str, float]], targets: Mapping[str, float] = PAPER_TARGETS) -> dict[str, Any]:
     """Per-pattern mean, range, relative and log error over the starts, and the ranking.
 
@@ -495,7 +467,7 @@ def calibrate(
     holds_lock: bool = False, allow_version_mix: bool = False,
 ) -> dict[str, Any]:
     """:func:`run_study`, then the best trial's report
-    (:func:`~selfex_marl.experiments.calibration_report.best_report`).
+    (:func:`~selfex_marl.experiments.calibration.report.best_report`).
 
     Raises:
         NoFiniteTrial: the study has no completed trial without a physics blow-up.

@@ -59,10 +59,10 @@ from tqdm import tqdm
 from selfex_marl.agents.unit_agents import OPEN_LOOP
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import limit_l1
-from selfex_marl.experiments.figures import plot_convergence
-from selfex_marl.experiments.rows import varied
-from selfex_marl.experiments.run_store import CODE_PATHS, RunSpec, load_record, run_specs
-from selfex_marl.experiments.tables import net_travel
+from selfex_marl.experiments.common.figures import plot_convergence
+from selfex_marl.experiments.common.rows import varied
+from selfex_marl.experiments.common.run_store import CODE_PATHS, RunSpec, load_record, run_specs
+from selfex_marl.experiments.common.tables import net_travel
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import code_digest, write_result, write_with_sidecar

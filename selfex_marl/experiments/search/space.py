@@ -2,9 +2,9 @@
 (:data:`SPACE`), the objective (:class:`Objective`), the settings (:class:`Settings`), the
 run files and the means over seeds.
 
-The search (:mod:`~selfex_marl.experiments.search`) and its two reports
-(:mod:`~selfex_marl.experiments.search_report` for a Pareto search,
-:mod:`~selfex_marl.experiments.constrained` for a constrained one) stand on this module,
+The search (:mod:`~selfex_marl.experiments.search.study`) and its two reports
+(:mod:`~selfex_marl.experiments.search.pareto` for a Pareto search,
+:mod:`~selfex_marl.experiments.search.constrained` for a constrained one) stand on this module,
 which imports none of them.
 """
 
@@ -28,8 +28,8 @@ from selfex_marl.agents.config import (
     SelfExConfig,
 )
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.run_store import RunSpec
-from selfex_marl.experiments.tables import net_travel
+from selfex_marl.experiments.common.run_store import RunSpec
+from selfex_marl.experiments.common.tables import net_travel
 
 DIRECTIONS = [optuna.study.StudyDirection.MINIMIZE, optuna.study.StudyDirection.MAXIMIZE]
 """EnC_tot down, avgΔS up."""

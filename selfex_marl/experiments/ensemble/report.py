@@ -1,10 +1,10 @@
 """The ensemble's table: per physics, the patterns' ranking and τ against Table 2, and SelfEx
 against each pattern; and whether the verdict depends on the physics.
 
-Pure functions of ``member.json`` contents (:func:`~selfex_marl.experiments.ensemble.summarise`).
+Pure functions of ``member.json`` contents (:func:`~selfex_marl.experiments.ensemble.study.summarise`).
 A SelfEx row *beats* a pattern when the 95 % interval of their difference of avgΔS lies above 0
 (↑), *loses* when it lies below (↓), and *ties* otherwise (=), as
-:func:`~selfex_marl.experiments.verdict.judge` judges it.
+:func:`~selfex_marl.experiments.common.verdict.judge` judges it.
 """
 
 from __future__ import annotations
@@ -14,11 +14,10 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from selfex_marl.experiments import statistics
-from selfex_marl.experiments.calibration import kendall_tau
-from selfex_marl.experiments.paper import TABLE_2
-from selfex_marl.experiments.statistics import Interval
-from selfex_marl.experiments.verdict import ENERGY_FACTOR, FAILS, HOLDS, UNDECIDED, judge
+from selfex_marl.experiments.common import statistics
+from selfex_marl.experiments.common.paper import TABLE_2
+from selfex_marl.experiments.common.statistics import Interval, kendall_tau
+from selfex_marl.experiments.common.verdict import ENERGY_FACTOR, FAILS, HOLDS, UNDECIDED, judge
 from selfex_marl.patterns import PATTERN_NAMES
 
 MARKS = {HOLDS: "↑", FAILS: "↓", UNDECIDED: "="}
@@ -29,7 +28,7 @@ PART_NAMES = {"headline": "the headline", "avg_delta_s_above_every_pattern": "av
 
 def taus(means: np.ndarray, target: Sequence[float]) -> np.ndarray:
     """Kendall's τ-b of each row of ``means`` (resamples × patterns) against ``target``, as
-    :func:`~selfex_marl.experiments.calibration.kendall_tau` counts ties; NaN where a row is all ties."""
+    :func:`~selfex_marl.experiments.common.statistics.kendall_tau` counts ties; NaN where a row is all ties."""
     i, j = np.triu_indices(len(target), 1)
     target = np.asarray(target, dtype=float)
     a, b = np.sign(means[:, i] - means[:, j]), np.sign(target[i] - target[j])

@@ -40,7 +40,7 @@ from tqdm import tqdm
 from selfex_marl.agents.learned import Policy, save_policy
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import ground_xz
-from selfex_marl.experiments.tables import centre_travel
+from selfex_marl.experiments.common.tables import centre_travel
 from selfex_marl.provenance import provenance
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.runner import run_episode

@@ -8,9 +8,9 @@ plain start, where the patterns are deterministic and run once):
 * the five patterns, T intervals each;
 * SelfEx with its default constants (Table 2, Figures 5 and 7), and with the constants of
   a ``best.json`` of ``selfex search`` (``--best FILE``);
-* the best fixed mix found of Table 1's columns (``--fixed-mix`` a ``fixed_mix.json``, or the
-  offline search run here, ``--fixed-mix-evaluations``, over the starts of seeds 100-104,
-  apart from the rows' seeds);
+* the best fixed mix found of Table 1's columns (``--fixed-mix`` a ``fixed_mix.json``, or
+  ``selfex fixed-mix``'s offline search, which the command line hands in and this runs first,
+  ``--fixed-mix-evaluations``, over the starts of seeds 100-104, apart from the rows' seeds);
 * three ablations the paper does not have: the internal network only (``k_ext=0``), the
   external network only (``k_int=0``), no mutation; each changes one SelfEx constant,
   and ``selfex --selfex FIELD=VALUE`` sets the others;
@@ -40,15 +40,18 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments import figures, tables, upper_bound, verdict
-from selfex_marl.experiments.rows import BEST_ROW, PATTERN_ROWS, SELFEX_ROW, Row, plan_runs, varied
-from selfex_marl.experiments.run_store import (
+from selfex_marl.experiments.common import figures
+from selfex_marl.experiments.common import tables
+from selfex_marl.experiments.common import verdict
+from selfex_marl.experiments.common.rows import BEST_ROW, PATTERN_ROWS, SELFEX_ROW, Row, plan_runs, varied
+from selfex_marl.experiments.common.run_store import (
     CODE_PATHS,
     LONG,
     TABLE,
@@ -85,12 +88,13 @@ class Settings:
     """Intervals of the long runs (Figure 6, the walls)."""
     stuck_threshold: float = 0.05
     """avgΔS (cube edges) below which an interval at a wall counts as stuck."""
-    fixed_mix_evaluations: int = 120
-    """Evaluations at most of the offline search for the fixed-mix row when ``mix`` is None (0: no row)."""
     best: SelfExConfig | None = None
     """The best searched SelfEx constants (a ``SelfEx-best`` row), if any."""
     mix: Any = None
     """The (n, 2, 3) forces of the fixed-mix row, if given instead of searched."""
+    find_mix: Callable[[Executor, Path], Any] | None = None
+    """When ``mix`` is None: the search for the fixed-mix row's forces, run on the reproduction's
+    executor and run folder (the command line hands in ``selfex fixed-mix``'s; None: no row)."""
     extra: tuple[Row, ...] = ()
     """Rows of other controllers."""
     cache_dir: Path | None = None
@@ -102,8 +106,6 @@ class Settings:
                 raise ValueError(f"{name} must be an int >= 1, got {getattr(self, name)!r}")
         if not (math.isfinite(self.stuck_threshold) and self.stuck_threshold >= 0):
             raise ValueError(f"--stuck-threshold must be a finite number >= 0, got {self.stuck_threshold}")
-        if self.fixed_mix_evaluations < 0:
-            raise ValueError(f"--fixed-mix-evaluations must be >= 0, got {self.fixed_mix_evaluations}")
 
 
 def reproduce(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: Settings, executor: Executor,
@@ -127,14 +129,9 @@ def reproduce(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings
             settings.best, run_pre_experiment(physics, settings.best, cache_dir=settings.cache_dir).key)
         with executor:
             mix = settings.mix
-            if mix is None and settings.fixed_mix_evaluations > 0:  # on starts apart from the rows' seeds
-                found = upper_bound.search(physics, executor, runs_dir, intervals=settings.intervals,
-                                           evaluations=settings.fixed_mix_evaluations,
-                                           min_evaluations=min(upper_bound.MIN_EVALUATIONS,
-                                                               settings.fixed_mix_evaluations),
-                                           cache_dir=settings.cache_dir)
-                upper_bound.write_outputs(out, found, physics)
-                mix = found["best"]["forces"]
+            if mix is None and settings.find_mix is not None:
+                LOG.info("no fixed mix given: searching one first")
+                mix = settings.find_mix(executor, runs_dir)
             specs = plan_runs(physics, selfex, settings.runs, settings.intervals, settings.long_intervals, pre.key,
                               code_digest(CODE_PATHS), settings.extra, best, mix)
             records: dict[str, dict[str, Any]] = {}

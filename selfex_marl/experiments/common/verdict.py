@@ -4,7 +4,7 @@ The headline (Table 2): SelfEx's avgΔS is above every pattern's while its EnC_t
 most :data:`ENERGY_FACTOR` times the cheapest pattern's. For each SelfEx row (the default
 constants, the best searched ones) and each pattern, on avgΔS, net travel and EnC_tot:
 the difference of means (SelfEx − pattern), its 95 % bootstrap interval and a one-sided
-permutation p (:mod:`~selfex_marl.experiments.statistics`; avgΔS and net travel: "SelfEx
+permutation p (:mod:`~selfex_marl.experiments.common.statistics`; avgΔS and net travel: "SelfEx
 is larger", EnC_tot: "SelfEx is smaller").
 
 Each part of the headline is judged on the intervals: it **holds** when every interval
@@ -20,8 +20,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from selfex_marl.experiments import statistics
-from selfex_marl.experiments.statistics import difference_interval, permutation_p
+from selfex_marl.experiments.common import statistics
+from selfex_marl.experiments.common.statistics import difference_interval, permutation_p
 
 ENERGY_FACTOR = 1.02
 """SelfEx may spend this much more than the cheapest pattern and still meet the headline."""

@@ -1,6 +1,6 @@
 """``selfex calibrate --space family``: the whole physics family searched against Table 2.
 
-The five constants of ``calibration.SEARCH_SPACE`` are one joint model's knobs; the
+The five constants of ``constants.SEARCH_SPACE`` are one joint model's knobs; the
 ranking of the patterns stays the paper's turned round whatever they are. This study
 searches the family: the joint model (ball, twist, universal about either second axis),
 its bend limit and spring, the contacts' softness (``solref``/``solimp``, floor and cubes
@@ -24,7 +24,7 @@ runs its (start, pattern) episodes on the shared executor at once (``measure_ove
 Why optuna again: its TPE sampler takes categorical, conditional and continuous
 dimensions together (a bend limit only where it is on, ``impratio`` only with elliptic
 cones), its pruners are multi-fidelity as it is, and its storage makes the search
-resumable (the calibration's reasons, ``calibration.py``).
+resumable (the calibration's reasons, ``constants.py``).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ import optuna
 
 from selfex_marl.config import CreatureConfig, settings_changes
 from selfex_marl.envs.starts import StartCondition
-from selfex_marl.experiments.calibration import (
+from selfex_marl.experiments.calibration.constants import (
     PAPER_TARGETS,
     PHYSICS_ERROR_PENALTY,
     CalibrationPhysicsError,
@@ -294,7 +294,7 @@ def make_objective(physics: CreatureConfig, settings: FamilySettings, executor: 
     Each trial stores, per rung reached, its summary (``rung0``, ``rung1`` ...: per-pattern
     means, the largest relative error, τ), its physics fields (``physics``) and its wall
     time (``seconds``); a blow-up stores ``physics_error`` and scores
-    :data:`~selfex_marl.experiments.calibration.PHYSICS_ERROR_PENALTY`.
+    :data:`~selfex_marl.experiments.calibration.constants.PHYSICS_ERROR_PENALTY`.
     """
     starts = settings.starts(physics.n_units)
 

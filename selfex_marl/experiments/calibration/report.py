@@ -1,7 +1,7 @@
 """The calibration's report: the best trial of a study, and the text ``selfex calibrate`` prints.
 
 The study itself (the search space, the objective, the starts) is
-:mod:`selfex_marl.experiments.calibration`.
+:mod:`selfex_marl.experiments.calibration.constants`.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ class NoFiniteTrial(ValueError):
 
 
 def best_report(study: optuna.Study) -> dict[str, Any]:
-    """Returns the best finite trial's constants and summary (:func:`~selfex_marl.experiments.calibration.summarise`), as plain data.
+    """Returns the best finite trial's constants and summary (:func:`~selfex_marl.experiments.calibration.constants.summarise`), as plain data.
 
     Raises:
         NoFiniteTrial: the study has no completed trial without a physics blow-up.
@@ -75,7 +75,7 @@ def tau_text(value: float | None) -> str:
 
 
 def format_summary(report: Mapping[str, Any]) -> list[str]:
-    """The per-pattern table and the ranking of a :func:`~selfex_marl.experiments.calibration.summarise`-like report."""
+    """The per-pattern table and the ranking of a :func:`~selfex_marl.experiments.calibration.constants.summarise`-like report."""
     starts = len(report.get("per_condition", ()))
     lines = [
         f"| MP | avgΔS (mean [95 % interval] over {starts} starts) | min-max over starts | paper | rel. error "
@@ -136,7 +136,7 @@ def family_command(best: Mapping[str, Any], conditions: int = 20, seed: int = 1)
 
 
 def format_family_report(report: Mapping[str, Any]) -> str:
-    """Formats :func:`~selfex_marl.experiments.physics_family.family_report` for the terminal."""
+    """Formats :func:`~selfex_marl.experiments.calibration.family.family_report` for the terminal."""
     settings = report.get("settings") or {}
     lines = [
         f"study {report['study_name']!r}: {report['trials']} trials, rungs {', '.join(settings.get('rungs', []))} "

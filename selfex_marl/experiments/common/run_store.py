@@ -3,7 +3,7 @@
 Every run is described by a :class:`RunSpec`, a plain value that crosses to a worker
 process. A worker (:func:`play_run`, on any :class:`~selfex_marl.runtime.executor.Executor`)
 plays it through :func:`~selfex_marl.runtime.runner.run_episode` with a
-:class:`~selfex_marl.experiments.obstacles.WallContactObserver`; :func:`run_specs` writes
+:class:`~selfex_marl.experiments.common.obstacles.WallContactObserver`; :func:`run_specs` writes
 its JSON file (atomically) the moment it comes back. The file stores a key, a digest of
 everything the result depends on, so a later command reuses exactly the files whose key
 still matches and reruns the others. :func:`prepare_out` readies an ``--out`` folder
@@ -31,7 +31,7 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.runtime.registry import BUILTIN, resolve_controller
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.frames import ground_xz
-from selfex_marl.experiments.obstacles import WallContactObserver
+from selfex_marl.experiments.common.obstacles import WallContactObserver
 from selfex_marl.provenance import check_versions, provenance, versions
 from selfex_marl.runtime import run_episode
 from selfex_marl.runtime.executor import Executor
@@ -43,7 +43,7 @@ RECORD_FORMAT = 1
 CODE_PATHS = (
     "config.py", "patterns.py", "observation.py", "envs", "agents", "messaging",
     "runtime",
-    "experiments/obstacles.py", "experiments/run_store.py",
+    "experiments/common/obstacles.py", "experiments/common/run_store.py",
 )
 """The package sources a run executes (relative to the package): their digest is part of
 a run's key, so editing the simulation or SelfEx invalidates saved runs, and editing the

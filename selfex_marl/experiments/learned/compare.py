@@ -1,6 +1,6 @@
 """The learned controller against SelfEx, the phase oscillator and the patterns, over jittered starts.
 
-``python -m selfex_marl.experiments.learned_compare --out DIR`` (the example oscillator
+``python -m selfex_marl.experiments.learned.compare --out DIR`` (the example oscillator
 must be importable: ``PYTHONPATH=examples/phase_oscillator``) runs
 
 * at every chain length of ``--lengths`` (the policy trained on 10 cubes, not retrained):
@@ -10,7 +10,7 @@ must be importable: ``PYTHONPATH=examples/phase_oscillator``) runs
 
 each over the seeds ``0 .. --seeds - 1`` with jittered starts (``reset_noise_scale``
 ``--start-noise``), and writes ``DIR/comparison.json`` (every run, and each row's mean
-with its 95 % bootstrap interval, :func:`~selfex_marl.experiments.statistics.mean_interval`)
+with its 95 % bootstrap interval, :func:`~selfex_marl.experiments.common.statistics.mean_interval`)
 and ``DIR/comparison.md``.
 """
 
@@ -26,8 +26,8 @@ from typing import Any
 from tqdm import tqdm
 
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.learned import measure_run
-from selfex_marl.experiments.statistics import mean_interval
+from selfex_marl.experiments.learned.train import measure_run
+from selfex_marl.experiments.common.statistics import mean_interval
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.provenance import set_command
 from selfex_marl.runtime.executor import make_executor
@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--training", nargs="*", default=[], metavar="LABEL=FILE",
                         help="training.json files whose curves go into DIR/training.png")
     args = parser.parse_args(argv)
-    set_command(["python", "-m", "selfex_marl.experiments.learned_compare", *(argv or sys.argv[1:])])
+    set_command(["python", "-m", "selfex_marl.experiments.learned.compare", *(argv or sys.argv[1:])])
     lengths = [int(n) for n in args.lengths.split(",")]
     base = replace(CreatureConfig(), max_intervals=args.intervals, reset_noise_scale=args.start_noise)
     rows = plan(args.policy, args.silent, lengths)
