@@ -12,6 +12,7 @@ import pytest
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import limit_l1
+from selfex_marl.experiments.common import statistics
 from selfex_marl.experiments.fixed_mix import study as fixed_mix
 from selfex_marl.patterns import PATTERN_NAMES, TABLE_1_ENERGY, pattern_actions
 from selfex_marl.runtime.executor import LocalExecutor
@@ -58,30 +59,30 @@ def test_forces_decode_scales_a_controller_over_the_budget_down_to_it() -> None:
 def test_the_last_quarters_improvement_by_hand() -> None:
     # 8 evaluations: the last quarter is evaluations 7-8, compared with the best after 6 (0.26)
     best = [0.10, 0.20, 0.25, 0.25, 0.26, 0.26, 0.26, 0.30]
-    assert fixed_mix.improvement_over_last_quarter(best) == pytest.approx(0.04)
+    assert statistics.improvement_over_last_quarter(best) == pytest.approx(0.04)
     # 7 evaluations: ceil(7/4) = 2, so against the best after 5 (0.26): no gain
-    assert fixed_mix.improvement_over_last_quarter(best[:7]) == 0.0
+    assert statistics.improvement_over_last_quarter(best[:7]) == 0.0
     # 5 evaluations: ceil(5/4) = 2, the best after 3 is 0.25, after 5 0.26
-    assert fixed_mix.improvement_over_last_quarter(best[:5]) == pytest.approx(0.01)
+    assert statistics.improvement_over_last_quarter(best[:5]) == pytest.approx(0.01)
     # nothing feasible before the last quarter: an infinite gain; nothing feasible at all: undefined
-    assert fixed_mix.improvement_over_last_quarter([-math.inf, -math.inf, -math.inf, 0.1]) == math.inf
-    assert fixed_mix.improvement_over_last_quarter([0.2]) == math.inf
-    assert math.isnan(fixed_mix.improvement_over_last_quarter([-math.inf] * 4))
+    assert statistics.improvement_over_last_quarter([-math.inf, -math.inf, -math.inf, 0.1]) == math.inf
+    assert statistics.improvement_over_last_quarter([0.2]) == math.inf
+    assert math.isnan(statistics.improvement_over_last_quarter([-math.inf] * 4))
 
 
 def test_it_stalls_when_the_last_quarter_gains_no_more_than_the_noise() -> None:
     best = [0.10, 0.20, 0.25, 0.25, 0.26, 0.26, 0.26, 0.30]
-    assert not fixed_mix.stalled(best, noise=0.03, min_evaluations=0)  # gained 0.04 > 0.03
-    assert fixed_mix.stalled(best, noise=0.05, min_evaluations=0)  # 0.04 <= 0.05
-    assert not fixed_mix.stalled(best, noise=0.05, min_evaluations=9)  # too few evaluations to judge
-    assert fixed_mix.stalled(best[:7], noise=0.0, min_evaluations=7)  # no gain, and no noise: one start
-    assert not fixed_mix.stalled([-math.inf] * 8, noise=0.0, min_evaluations=0)  # nothing feasible yet
+    assert not statistics.stalled(best, noise=0.03, min_evaluations=0)  # gained 0.04 > 0.03
+    assert statistics.stalled(best, noise=0.05, min_evaluations=0)  # 0.04 <= 0.05
+    assert not statistics.stalled(best, noise=0.05, min_evaluations=9)  # too few evaluations to judge
+    assert statistics.stalled(best[:7], noise=0.0, min_evaluations=7)  # no gain, and no noise: one start
+    assert not statistics.stalled([-math.inf] * 8, noise=0.0, min_evaluations=0)  # nothing feasible yet
 
 
 def test_the_standard_error_by_hand() -> None:
     # values 1, 2, 3: σ (ddof 1) = 1, over √3
-    assert fixed_mix.standard_error([1.0, 2.0, 3.0]) == pytest.approx(1 / math.sqrt(3))
-    assert fixed_mix.standard_error([0.4]) == 0.0
+    assert statistics.standard_error([1.0, 2.0, 3.0]) == pytest.approx(1 / math.sqrt(3))
+    assert statistics.standard_error([0.4]) == 0.0
 
 
 def record(avg_delta_s: float, start_x: float, end_x: float, intervals: int = 2) -> dict:

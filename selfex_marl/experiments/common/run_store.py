@@ -236,15 +236,18 @@ def remove_stale(runs: Path) -> None:
 
 
 def run_all(todo: list[tuple[RunSpec, Path]], executor: Executor, cache_dir: Path | None, done: int,
-            total: int, label: str = "runs") -> tuple[dict[str, dict[str, Any]], list[str]]:
-    """Runs ``todo`` on ``executor`` with a progress bar; returns records by file name, and errors.
+            total: int, label: str = "runs", progress: bool = True) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """Runs ``todo`` on ``executor`` with a progress bar on stderr (``done`` of ``total`` already on
+    disk; none when ``progress`` is False), every study's one way to play runs; returns records by
+    file name, and errors.
 
     Raises:
         KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
     """
     if not todo:
         return {}, []
-    bar = tqdm(total=total, initial=done, desc=label, unit="run", file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(total=total, initial=done, desc=label, unit="run", file=sys.stderr, disable=not progress,
+               dynamic_ncols=True)
 
     def progress(spec: RunSpec, record: dict[str, Any] | None) -> None:
         if record is None:

@@ -14,6 +14,9 @@ Choices, fixed here so every table states the same thing:
 * **One-sided p**: a permutation test of the difference of means. Pool both groups,
   shuffle :data:`RESAMPLES` times, and count the shuffles whose difference is at least
   the observed one; ``p = (count + 1) / (RESAMPLES + 1)`` (so never 0).
+* **Stall of a search** (:func:`stalled`; the fixed-mix search stops on it, the constrained
+  search reports it): the best value's gain over the last quarter of the evaluations
+  (``ceil(n/4)`` of ``n``) at most the noise of that best value.
 * **Agreement of two rankings**: Kendall's τ-b (:func:`kendall_tau`), ties counted as τ-b does.
 
 Every function takes a ``seed`` for its :class:`numpy.random.Generator`: the same data
@@ -155,3 +158,25 @@ def kendall_tau(a: Sequence[float], b: Sequence[float]) -> float:
     if denominator == 0:
         raise ValueError("one sequence is all ties: τ is undefined")
     return (concordant - discordant) / denominator
+
+
+def standard_error(values: Sequence[float]) -> float:
+    """σ (ddof = 1) over √len of ``values``: the noise of their mean; 0 for one value."""
+    return float(np.std(values, ddof=1) / math.sqrt(len(values))) if len(values) > 1 else 0.0
+
+
+def improvement_over_last_quarter(best: Sequence[float]) -> float:
+    """``best[-1] − best[n − ceil(n/4) − 1]``, ``best[k−1]`` the best value after ``k`` evaluations
+    (−inf while none was feasible): what the last quarter of the evaluations added; inf when
+    nothing feasible came before it, NaN when nothing is feasible yet."""
+    n = len(best)
+    before = best[n - math.ceil(n / 4) - 1] if n > 1 else -math.inf
+    if best[-1] == -math.inf:
+        return math.nan
+    return best[-1] - before
+
+
+def stalled(best: Sequence[float], noise: float, min_evaluations: int) -> bool:
+    """The stall rule of the searches: at least ``min_evaluations`` evaluated and the last
+    quarter's improvement (:func:`improvement_over_last_quarter`) at most ``noise``."""
+    return len(best) >= max(min_evaluations, 1) and improvement_over_last_quarter(best) <= noise

@@ -27,7 +27,8 @@ not searched on); its score is the mean over the starts. At ``reset_noise_scale=
 candidate over the energy budget is not simulated (its energy is known from its forces)
 and scores below every feasible one; it is not counted as an evaluation.
 
-**Stopping** (:func:`stalled`). After each CMA-ES generation, once ``min_evaluations``
+**Stopping** (:func:`~selfex_marl.experiments.common.statistics.stalled`, the searches' one
+stall rule). After each CMA-ES generation, once ``min_evaluations``
 candidates were evaluated (default 100, so that the last quarter holds at least 25
 evaluations, about six generations at this dimension): with ``best(k)`` the best feasible mean after ``k``
 evaluations and ``n`` evaluated so far, the search stops when
@@ -45,7 +46,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -62,6 +62,7 @@ from selfex_marl.envs.creature import limit_l1
 from selfex_marl.experiments.common.figures import plot_convergence
 from selfex_marl.experiments.common.rows import varied
 from selfex_marl.experiments.common.run_store import CODE_PATHS, RunSpec, load_record, run_specs
+from selfex_marl.experiments.common.statistics import improvement_over_last_quarter, stalled, standard_error
 from selfex_marl.experiments.common.tables import net_travel
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
 from selfex_marl.runtime.executor import Executor
@@ -114,28 +115,6 @@ def decode(x: NDArray[np.float64], mode: str, n_units: int) -> Candidate:
     forces = limit_l1(np.array(x, dtype=np.float64).reshape(n_units, 2, 3))
     energy = energy_of(forces)
     return Candidate(forces * (ENERGY_BUDGET / energy) if energy > ENERGY_BUDGET else forces, None)
-
-
-def standard_error(values: Sequence[float]) -> float:
-    """σ (ddof = 1) over √len of ``values``: the noise of their mean; 0 for one value."""
-    return float(np.std(values, ddof=1) / math.sqrt(len(values))) if len(values) > 1 else 0.0
-
-
-def improvement_over_last_quarter(best: Sequence[float]) -> float:
-    """``best[-1] − best[n − ceil(n/4) − 1]``, ``best[k−1]`` the best value after ``k`` evaluations
-    (−inf while none was feasible): what the last quarter of the evaluations added; inf when
-    nothing feasible came before it, NaN when nothing is feasible yet."""
-    n = len(best)
-    before = best[n - math.ceil(n / 4) - 1] if n > 1 else -math.inf
-    if best[-1] == -math.inf:
-        return math.nan
-    return best[-1] - before
-
-
-def stalled(best: Sequence[float], noise: float, min_evaluations: int) -> bool:
-    """The stopping rule (the module's docstring): at least ``min_evaluations`` evaluated and
-    the last quarter's improvement (:func:`improvement_over_last_quarter`) at most ``noise``."""
-    return len(best) >= max(min_evaluations, 1) and improvement_over_last_quarter(best) <= noise
 
 
 def measure(records: Sequence[dict[str, Any]], edge: float) -> dict[str, Any]:

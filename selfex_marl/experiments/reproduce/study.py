@@ -24,7 +24,8 @@ judged on intervals), ``obstacles.md``, ``figure5.png``, ``figure6.png``,
 
 Runs go to a process pool (``--workers``, default all cores) or to Ray (``--ray
 [ADDRESS]``, docs/scaling.md). The pre-experiment runs
-once, here, before the pool starts; workers read its cache. A run whose file exists and
+once, here, before the pool starts (once for the default and the best constants when they
+share it); workers read its cache. A run whose file exists and
 holds the same key (a digest of physics, SelfEx constants, seed, length, pre-experiment
 and the sources that run it) is not run again, so an interrupted reproduction resumes
 where it stopped; edit the simulation or SelfEx sources and the key changes, so those
@@ -63,7 +64,7 @@ from selfex_marl.experiments.common.run_store import (
 )
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import code_digest, exclusive_lock, write_result, write_text
-from selfex_marl.runtime.pre_experiment import run_pre_experiment
+from selfex_marl.runtime.pre_experiment import PreExperimentConfig, cache_key, run_pre_experiment
 
 LOG = logging.getLogger(__name__)
 
@@ -108,6 +109,14 @@ class Settings:
             raise ValueError(f"--stuck-threshold must be a finite number >= 0, got {self.stuck_threshold}")
 
 
+def best_pre_experiment(physics: CreatureConfig, settings: Settings, key: str) -> str:
+    """The pre-experiment key of ``settings.best``: the default constants' ``key`` when it is the
+    same pre-experiment (prepared once), else its own, prepared here."""
+    if cache_key(physics, PreExperimentConfig(), settings.best) == key:
+        return key
+    return run_pre_experiment(physics, settings.best, cache_dir=settings.cache_dir).key
+
+
 def reproduce(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: Settings, executor: Executor,
               *, allow_version_mix: bool = False) -> dict[str, Any]:
     """Runs (or reuses) every run of the reproduction under ``out`` and writes its tables,
@@ -125,8 +134,7 @@ def reproduce(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings
         remove_stale(runs_dir)
         pre = run_pre_experiment(physics, selfex, cache_dir=settings.cache_dir)
         LOG.info("pre-experiment: %s, %s", "cached" if pre.from_cache else "ran now", pre.cache_path)
-        best = None if settings.best is None else (
-            settings.best, run_pre_experiment(physics, settings.best, cache_dir=settings.cache_dir).key)
+        best = None if settings.best is None else (settings.best, best_pre_experiment(physics, settings, pre.key))
         with executor:
             mix = settings.mix
             if mix is None and settings.find_mix is not None:

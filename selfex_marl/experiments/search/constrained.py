@@ -24,7 +24,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -36,13 +35,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import optuna  # noqa: E402
-from tqdm import tqdm  # noqa: E402
 
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
 from selfex_marl.experiments.common import verdict  # noqa: E402
-from selfex_marl.experiments.common.run_store import RunSpec, load_record, run_specs  # noqa: E402
-from selfex_marl.experiments.search.space import Settings, config_of  # noqa: E402
-from selfex_marl.experiments.common.statistics import mean_interval  # noqa: E402
+from selfex_marl.experiments.common.run_store import RunSpec, load_record, run_all  # noqa: E402
+from selfex_marl.experiments.search.space import Settings, config_of, run_path  # noqa: E402
+from selfex_marl.experiments.common.statistics import improvement_over_last_quarter, mean_interval, stalled  # noqa: E402
 from selfex_marl.experiments.common.tables import run_measures  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 from selfex_marl.runtime.executor import Executor  # noqa: E402
@@ -90,16 +88,13 @@ def play(specs: Sequence[RunSpec], executor: Executor, runs_dir: Path, cache_dir
     Raises:
         RuntimeError: a run failed (the others are kept on disk).
     """
-    paths = [runs_dir / f"{spec.label}-seed{spec.seed}-{spec.key}.json" for spec in specs]
+    paths = [run_path(runs_dir, spec) for spec in specs]
     records = {path: load_record(path, spec.key) for spec, path in zip(specs, paths)}
     todo = [(spec, path) for spec, path in zip(specs, paths) if records[path] is None]
-    bar = tqdm(total=len(specs), initial=len(specs) - len(todo), desc=desc, unit="run", file=sys.stderr,
-               disable=not progress or not todo, dynamic_ncols=True)
-    computed, errors = run_specs(executor, todo, cache_dir, lambda spec, record: bar.update(1))
-    bar.close()
+    computed, errors = run_all(todo, executor, cache_dir, len(specs) - len(todo), len(specs), desc, progress)
     if errors:
         raise RuntimeError(f"{len(errors)} {desc} run(s) failed, first: {errors[0]}")
-    records.update(computed)
+    records.update((runs_dir / name, record) for name, record in computed.items())
     return [records[path] for path in paths]
 
 
@@ -160,20 +155,20 @@ def convergence(trials: Sequence[optuna.trial.FrozenTrial], measure: str) -> lis
 
 
 def stall(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Whether more trials would help: the best feasible score's gain over the last quarter of
-    trials, against the noise of that best score (its standard error over the training runs,
-    σ/√runs). ``stalled`` when the gain is below the noise.
+    """Whether more trials would help, by the searches' one stall rule
+    (:func:`~selfex_marl.experiments.common.statistics.stalled`): the best feasible score's gain
+    over the last quarter of trials against the noise of that best score (its standard error over
+    the training runs, σ/√runs; unknown, so never stalled, with one run).
     """
     if not rows or not math.isfinite(rows[-1]["best_feasible"]):
         return {"trials": len(rows), "stalled": False, "gain_last_quarter": math.nan, "noise": math.nan}
     final = rows[-1]
-    at = rows[len(rows) - max(1, len(rows) // 4) - 1] if len(rows) > 1 else final
-    before = at["best_feasible"] if math.isfinite(at["best_feasible"]) else -math.inf
+    best = [r["best_feasible"] if math.isfinite(r["best_feasible"]) else -math.inf for r in rows]
     best_row = next(r for r in rows if r["feasible"] and r["value"] == final["best_feasible"])
     noise = best_row["std"] / math.sqrt(best_row["runs"]) if best_row["runs"] > 1 else math.nan
-    gain = final["best_feasible"] - before
-    return {"trials": len(rows), "from_trial": at["trial"], "gain_last_quarter": gain, "noise": noise,
-            "stalled": bool(math.isfinite(noise) and gain < noise)}
+    return {"trials": len(rows), "from_trial": rows[len(rows) - math.ceil(len(rows) / 4) - 1]["trial"],
+            "gain_last_quarter": improvement_over_last_quarter(best), "noise": noise,
+            "stalled": bool(math.isfinite(noise) and stalled(best, noise, 1))}
 
 
 def pick(candidates: Sequence[dict[str, Any]], limit: float, measure: str) -> dict[str, Any]:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -31,11 +30,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import optuna  # noqa: E402
-from tqdm import tqdm  # noqa: E402
 
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
 from selfex_marl.experiments.common.paper import TABLE_2  # noqa: E402
-from selfex_marl.experiments.common.run_store import load_record, run_specs, RunSpec  # noqa: E402
+from selfex_marl.experiments.common.run_store import load_record, run_all, RunSpec  # noqa: E402
 from selfex_marl.experiments.search.space import SPACE, Settings, config_of, run_path, summarise  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 from selfex_marl.runtime.executor import Executor  # noqa: E402
@@ -97,11 +95,8 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
         plan[name] = [path]
     records = {path: load_record(path, spec.key) for path, spec in wanted.items()}
     todo = [(spec, path) for path, spec in wanted.items() if records[path] is None]
-    bar = tqdm(total=len(wanted), initial=len(wanted) - len(todo), desc="held-out", unit="run", file=sys.stderr,
-               disable=not progress, dynamic_ncols=True)
-    computed, errors = run_specs(executor, todo, cache_dir, lambda spec, record: bar.update(1))
-    bar.close()
-    records.update(computed)
+    computed, errors = run_all(todo, executor, cache_dir, len(wanted) - len(todo), len(wanted), "held-out", progress)
+    records.update((runs_dir / name, record) for name, record in computed.items())
     if errors:
         raise RuntimeError(f"{len(errors)} held-out run(s) failed, first: {errors[0]}")
 
