@@ -21,7 +21,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -31,12 +30,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import optuna  # noqa: E402
-from tqdm import tqdm  # noqa: E402
 
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
-from selfex_marl.experiments.paper import TABLE_2  # noqa: E402
-from selfex_marl.experiments.run_store import load_record, run_specs, RunSpec  # noqa: E402
-from selfex_marl.experiments.search_space import SPACE, Settings, config_of, run_path, summarise  # noqa: E402
+from selfex_marl.experiments.common.paper import TABLE_2  # noqa: E402
+from selfex_marl.experiments.common.run_store import load_record, run_all, RunSpec  # noqa: E402
+from selfex_marl.experiments.search.space import SPACE, Settings, config_of, run_path, summarise  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 from selfex_marl.runtime.executor import Executor  # noqa: E402
 from selfex_marl.runtime.io import write_result, write_with_sidecar  # noqa: E402
@@ -68,7 +66,7 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
                  cache_dir: Path | None, upper_bound: dict[str, Any] | None = None, progress: bool = True) -> str:
     """Runs the held-out seeds of the front, writes the three files; returns a short text summary.
 
-    ``upper_bound`` is :func:`~selfex_marl.experiments.upper_bound.read_best` of an
+    ``upper_bound`` is :func:`~selfex_marl.experiments.fixed_mix.study.read_best` of an
     ``fixed_mix.json`` (or an earlier ``upper_bound.json``): the best fixed mix found, plotted beside the front (or None).
 
     Raises:
@@ -97,11 +95,8 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
         plan[name] = [path]
     records = {path: load_record(path, spec.key) for path, spec in wanted.items()}
     todo = [(spec, path) for path, spec in wanted.items() if records[path] is None]
-    bar = tqdm(total=len(wanted), initial=len(wanted) - len(todo), desc="held-out", unit="run", file=sys.stderr,
-               disable=not progress, dynamic_ncols=True)
-    computed, errors = run_specs(executor, todo, cache_dir, lambda spec, record: bar.update(1))
-    bar.close()
-    records.update(computed)
+    computed, errors = run_all(todo, executor, cache_dir, len(wanted) - len(todo), len(wanted), "held-out", progress)
+    records.update((runs_dir / name, record) for name, record in computed.items())
     if errors:
         raise RuntimeError(f"{len(errors)} held-out run(s) failed, first: {errors[0]}")
 
