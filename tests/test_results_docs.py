@@ -38,9 +38,10 @@ def quoted() -> dict[str, list[str]]:
                            *walls_rows(), *verdict_rows(), *headline_figures(), *constrained_figures(),
                            *ensemble_figures(), *ensemble_rows(),
                            *(stuck_share(folder, "SelfEx default") for folder in ("walls", "walls24"))],
-        "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx default"), *physics_figures()],
+        "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx default"), *physics_figures(),
+                      *engine_figures()],
         "docs/calibration.md": [*knob_map_rows(), *family_rows()],
-        "docs/physics.md": [*option_rows()],
+        "docs/physics.md": [*option_rows(), *evaluation_rows("engines")],
         "docs/reproduction.md": [f"{_json('upper_bound.json')['best']['avg_delta_s']:.3f}",
                                  f"trial {_json('search/best.json')['trial']}", *reproduce_rows(), *headline_figures(),
                                  *fixed_mix_figures(), *fixed_mix_run(), *ensemble_figures()[:3]],
@@ -67,10 +68,10 @@ def family_rows() -> list[str]:
     return [f"{report['trials']} trials", *rows, *evaluation_rows()]
 
 
-def evaluation_rows() -> list[str]:
-    """One row per physics/evaluate_NAME.json: each pattern's mean [95 % interval], τ, the largest error."""
+def evaluation_rows(folder: str = "physics") -> list[str]:
+    """One row per FOLDER/evaluate_NAME.json: each pattern's mean [95 % interval], τ, the largest error."""
     rows = []
-    for path in sorted((RESULTS / "physics").glob("evaluate_*.json")):
+    for path in sorted((RESULTS / folder).glob("evaluate_*.json")):
         report = json.loads(path.read_text())
         cells = " | ".join(f"{p['mean']:.3f} [{p['interval']['low']:.3f}, {p['interval']['high']:.3f}]"
                            for p in report["patterns"].values())
@@ -88,6 +89,16 @@ def physics_figures() -> list[str]:
     return [*rows, f"τ {default['kendall_tau']:+.2f}".replace("-", "−"),
             f"{sum(_json(f'physics/{n}.json')['trials'] for n in ('family', 'family_twist', 'family_universal_z'))} "
             "trials in three studies"]
+
+
+def engine_figures() -> list[str]:
+    """What the README says of the second engine: Type2's and Type4's means on Bullet, ball and twist joints."""
+    rows = []
+    for name in ("bullet", "bullet_twist"):
+        patterns = _json(f"engines/evaluate_{name}.json")["patterns"]
+        rows += [f"{patterns[n]['mean']:.3f} [{patterns[n]['interval']['low']:.3f}, {patterns[n]['interval']['high']:.3f}]"
+                 for n in ("Type2", "Type4")]
+    return rows
 
 
 def option_rows() -> list[str]:
