@@ -26,7 +26,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--method", choices=METHODS, default="cma", help="how the shared weights are searched")
     parser.add_argument("--out", type=Path, required=True,
-                        help="output folder: policy.npz, training.json, checkpoint.pkl (resumed from)")
+                        help="output folder: policy.npz, training.json, checkpoint.npz (resumed from)")
     parser.add_argument("--generations", type=positive_int, default=40, help="CMA-ES generations in all")
     parser.add_argument("--popsize", type=positive_int, default=10, help="candidates per generation")
     parser.add_argument("--episodes", type=positive_int, default=2, help="episodes per candidate (jittered starts)")
@@ -54,7 +54,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
         try:
             record = learned.train(physics, settings, args.generations, executor, args.out)
         except KeyboardInterrupt as interrupt:
-            print(f"{describe(interrupt)}: the finished generations are in {args.out / 'checkpoint.pkl'}; "
+            print(f"{describe(interrupt)}: the finished generations are in {args.out / learned.CHECKPOINT}; "
                   "the same command resumes", file=sys.stderr)
             return exit_status(interrupt)
     write_result(args.out / "training.json", record, physics, settings)

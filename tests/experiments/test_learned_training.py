@@ -1,14 +1,21 @@
-"""A training step of the learned controller on a tiny budget, its resumption, and its decentralisation."""
+"""A training step of the learned controller on a tiny budget, its resumption, its checkpoint's refusals
+(truncated, tampered, pickled), and its decentralisation."""
 
 from __future__ import annotations
 
+import os
+import pickle
+import re
+import shutil
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from selfex_marl.agents.learned import load_policy
 from selfex_marl.config import CreatureConfig
-from selfex_marl.experiments.learned.train import TrainSettings, score, train
+from selfex_marl.experiments.learned.train import (
+    CHECKPOINT, OLD_CHECKPOINT, CheckpointError, TrainSettings, score, train)
 from selfex_marl.runtime.executor import LocalExecutor
 from selfex_marl.testing import check_decentralised
 
@@ -24,6 +31,8 @@ def test_a_tiny_training_writes_a_policy_and_resumes_to_the_same_result(tmp_path
     assert first["generations"] == 1 and resumed["generations"] == 2
     assert resumed["history"] == straight["history"]
     policy, meta = load_policy(tmp_path / "a" / "policy.npz")
+    unbroken, _ = load_policy(tmp_path / "b" / "policy.npz")
+    assert all(np.array_equal(getattr(policy, k), getattr(unbroken, k)) for k in ("w1", "b1", "w2", "b2"))
     assert policy.width == 2 and meta["generations"] == 2 and "provenance" in meta
     assert meta["objective"]["measure"] == "net_travel" and meta["training_seeds"] == [1000]
     with pytest.raises(ValueError, match="other settings"):
@@ -39,3 +48,80 @@ def test_the_score_penalises_energy_over_the_cheapest_pattern():
 
 def test_the_learned_controller_is_decentralised_over_tcp():
     check_decentralised("learned", n_units=3, intervals=2, transport="tcp")
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A finished tiny training of 2 generations: its folder."""
+    out = tmp_path_factory.mktemp("trained")
+    with LocalExecutor(1) as executor:
+        train(PHYSICS, TINY, 2, executor, out, progress=False)
+    return out
+
+
+def _rewrite(out, **changes):
+    with np.load(out / CHECKPOINT, allow_pickle=False) as data:
+        arrays = {name: data[name] for name in data.files}
+    for name, change in changes.items():
+        arrays[name] = change(arrays.get(name))
+    with open(out / CHECKPOINT, "wb") as file:
+        np.savez(file, **arrays)
+
+
+def _reseeded_key(key):
+    key = key.copy()
+    key[0] = np.random.RandomState(7).get_state()[1]
+    return key
+
+
+CORRUPTIONS = {
+    "truncated": (lambda out: (out / CHECKPOINT).write_bytes((out / CHECKPOINT).read_bytes()[:700]),
+                  "not a readable checkpoint"),
+    "empty": (lambda out: (out / CHECKPOINT).write_bytes(b""), "not a readable checkpoint"),
+    "a NaN score": (lambda out: _rewrite(out, scores=lambda a: np.where(a == a.max(), np.nan, a)), "not finite"),
+    "scores of another shape": (lambda out: _rewrite(out, scores=lambda a: a[:, :2]), "scores is float64 of shape"),
+    "a random state of another type": (lambda out: _rewrite(out, random_key=lambda a: a.astype(np.float64)),
+                                       "random_key is float64"),
+    "another score": (lambda out: _rewrite(out, scores=lambda a: a + 1e-9), "does not match its scores"),
+    "another random state": (lambda out: _rewrite(out, random_key=_reseeded_key),
+                             "replaying generation 1 does not give the candidates"),
+    "meta that is not JSON": (lambda out: _rewrite(out, meta=lambda a: np.array("{not json")), "not JSON"),
+    "a pickled object array": (lambda out: _rewrite(out, meta=lambda a: np.array([{"a": 1}], dtype=object)),
+                               "not a readable checkpoint"),
+    "an extra array": (lambda out: _rewrite(out, weights=lambda a: np.zeros(3)), "missing or unexpected"),
+}
+
+
+@pytest.mark.parametrize("corruption", CORRUPTIONS)
+def test_a_bad_checkpoint_is_refused_naming_the_file_and_nothing_is_changed(trained, tmp_path, corruption):
+    out = tmp_path / "out"
+    shutil.copytree(trained, out)
+    corrupt, reason = CORRUPTIONS[corruption]
+    corrupt(out)
+    before = {path.name: path.read_bytes() for path in out.iterdir()}
+    with pytest.raises(CheckpointError, match=re.escape(str(out / CHECKPOINT))) as refusal:
+        train(PHYSICS, TINY, 3, LocalExecutor(1), out, progress=False)
+    assert reason in str(refusal.value)
+    assert {path.name: path.read_bytes() for path in out.iterdir()} == before
+
+
+class _Payload:
+    """Unpickling it makes the folder ``marker``: proof that a file was unpickled."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return os.mkdir, (str(self.marker),)
+
+
+@pytest.mark.parametrize("name", [OLD_CHECKPOINT, CHECKPOINT])
+def test_a_pickle_checkpoint_is_refused_and_never_unpickled(tmp_path, name):
+    out, marker = tmp_path / "out", tmp_path / "unpickled"
+    out.mkdir()
+    (out / name).write_bytes(pickle.dumps({"es": _Payload(marker)}))
+    with pytest.raises(CheckpointError, match=re.escape(str(out / name))) as refusal:
+        train(PHYSICS, TINY, 1, LocalExecutor(1), out, progress=False)
+    assert not marker.exists()
+    assert ("old pickle format" in str(refusal.value) and "start over" in str(refusal.value)
+            if name == OLD_CHECKPOINT else "not a readable checkpoint" in str(refusal.value))

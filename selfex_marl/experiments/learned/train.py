@@ -16,19 +16,26 @@ gain in travel (a few tenths of an edge) pays for a whole unit of energy over th
 budget, so it acts as a constraint. The training seeds are 1000, 1001, ...: none of the
 seeds the evaluations use.
 
-A checkpoint (``checkpoint.pkl``: the CMA-ES state, numpy's random state cma draws from,
-the history and the best candidate) is written after every generation, so Ctrl-C loses
-at most the generation under way and the same command resumes where it stopped (a
-larger ``--generations`` goes on from there). The policy file carries its provenance:
+A checkpoint (``checkpoint.npz``: data only, read with ``allow_pickle=False``) is written
+after every generation, so Ctrl-C loses at most the generation under way and the same
+command resumes where it stopped (a larger ``--generations`` goes on from there). It
+holds each generation's scores and numpy's random state before it (cma draws from
+numpy's global generator), a digest of the candidates each generation asked for, the
+curve and the best candidate's runs; a resume rebuilds CMA-ES by replaying its asks and
+tells on a fresh object, so it continues bit for bit as an uninterrupted run, and a file
+that does not replay to its own digests and scores is refused. The policy file carries its provenance:
 versions, the settings, the objective, generations and seeds.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
-import pickle
 import sys
+import zipfile
+import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -54,6 +61,17 @@ FAILED = -10.0
 TRAINING_SEEDS = 1000
 """The first training seed; evaluations use seeds below it."""
 OBJECTIVES = ("net_travel", "avg_delta_s")
+CHECKPOINT = "checkpoint.npz"
+"""The checkpoint's name in the output folder."""
+OLD_CHECKPOINT = "checkpoint.pkl"
+"""The pickle checkpoint of earlier versions: refused, never loaded."""
+CHECKPOINT_FORMAT = "selfex-cma-checkpoint/1"
+MT_STATE = 624
+"""The length of MT19937's key, numpy's legacy global generator."""
+
+
+class CheckpointError(ValueError):
+    """A checkpoint refused: unreadable, tampered, of the old format or of other settings."""
 
 
 @dataclass(frozen=True)
@@ -101,54 +119,45 @@ def score(runs: Sequence[Mapping[str, Any]], objective: str) -> float:
 
 def train(physics: CreatureConfig, settings: TrainSettings, generations: int, executor: Executor, out: Path,
           progress: bool = True, on_generation: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
-    """Runs (or resumes, from ``out/checkpoint.pkl``) CMA-ES to ``generations`` generations; writes
+    """Runs (or resumes, from ``out/checkpoint.npz``) CMA-ES to ``generations`` generations; writes
     ``out/policy.npz`` and returns the training record (settings, history, best).
 
     Raises:
-        ValueError: a bad setting, or a checkpoint made with other settings or another creature.
+        ValueError: a bad setting.
+        CheckpointError: a checkpoint made with other settings or another creature, unreadable,
+            tampered, or of the old pickle format (nothing in ``out`` is changed then).
     """
-    import cma
-
     if settings.objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {settings.objective!r}")
     if min(settings.popsize, settings.episodes, settings.intervals, settings.hidden, generations) < 1:
         raise ValueError("popsize, episodes, intervals, hidden and generations must be >= 1")
     physics = replace(physics, max_intervals=settings.intervals, reset_noise_scale=settings.start_noise)
     out.mkdir(parents=True, exist_ok=True)
-    checkpoint = out / "checkpoint.pkl"
-    state = _resume(checkpoint, settings, physics)
+    state = _resume(out, settings, physics)
     if state is None:
-        size = Policy.size(settings.hidden, settings.width)
-        x0 = np.random.default_rng(settings.seed).normal(0.0, 0.1, size)
-        es = cma.CMAEvolutionStrategy(x0, settings.sigma, {"popsize": settings.popsize, "seed": settings.seed + 1,
-                                                           "CMA_diagonal": True, "verbose": -9})
         state = {"settings": asdict(settings), "physics": asdict(physics), "generation": 0, "history": [],
-                 "best": None, "es": es, "numpy_random": np.random.get_state()}
-    else:
-        np.random.set_state(state["numpy_random"])
+                 "best": None, "es": _new_strategy(settings), "scores": [], "random": [], "asked": []}
     es = state["es"]
     bar = tqdm(total=generations, initial=min(state["generation"], generations), desc="train (cma)",
                unit="gen", file=sys.stderr, disable=not progress, dynamic_ncols=True)
     try:
         while state["generation"] < generations:
+            state["random"].append(np.random.get_state())
             xs = es.ask()
             futures = [executor.submit(evaluate_candidate, x.tolist(), settings, physics) for x in xs]
             runs = [f.result() for f in futures]
             scores = [score(r, settings.objective) for r in runs]
-            es.tell(xs, [-s for s in scores])
+            _tell(state, xs, scores)
             top = int(np.argmax(scores))
-            if state["best"] is None or scores[top] > state["best"]["score"]:
-                state["best"] = {"score": scores[top], "generation": state["generation"] + 1,
-                                 "weights": xs[top].tolist(), "runs": runs[top]}
-            row = {"generation": state["generation"] + 1, "episodes": len(xs) * settings.episodes,
+            if state["best"]["generation"] == state["generation"]:
+                state["best"]["runs"] = runs[top]
+            row = {"generation": state["generation"], "episodes": len(xs) * settings.episodes,
                    "best_score": scores[top], "mean_score": float(np.mean(scores)),
                    "best_so_far": state["best"]["score"],
                    **{f"best_{k}": float(np.mean([r[k] for r in runs[top]])) for k in
                       ("energy", "avg_delta_s", "net_travel")}}
             state["history"].append(row)
-            state["generation"] += 1
-            state["numpy_random"] = np.random.get_state()
-            _write_checkpoint(checkpoint, state)
+            _write_checkpoint(out / CHECKPOINT, state)
             bar.update(1)
             bar.set_postfix(best=f"{state['best']['score']:.3f}")
             if on_generation is not None:
@@ -177,18 +186,145 @@ def finish(out: Path, state: dict[str, Any], physics: CreatureConfig) -> dict[st
     return record
 
 
+def _new_strategy(settings: TrainSettings) -> Any:
+    """A fresh CMA-ES of ``settings`` (it seeds numpy's global generator, which it draws from)."""
+    import cma
+
+    x0 = np.random.default_rng(settings.seed).normal(0.0, 0.1, Policy.size(settings.hidden, settings.width))
+    return cma.CMAEvolutionStrategy(x0, settings.sigma, {"popsize": settings.popsize, "seed": settings.seed + 1,
+                                                         "CMA_diagonal": True, "verbose": -9})
+
+
+def _tell(state: dict[str, Any], xs: list[np.ndarray], scores: list[float]) -> None:
+    """Tells CMA-ES one generation's scores and records them, its candidates' digest and the best so far."""
+    state["es"].tell(xs, [-s for s in scores])
+    state["scores"].append(scores)
+    state["asked"].append(_digest(xs))
+    state["generation"] += 1
+    top = int(np.argmax(scores))
+    if state["best"] is None or scores[top] > state["best"]["score"]:
+        state["best"] = {"score": scores[top], "generation": state["generation"], "weights": xs[top].tolist(),
+                         "runs": None}
+
+
+def _digest(xs: list[np.ndarray]) -> str:
+    return hashlib.sha256(np.asarray(xs, dtype=np.float64).tobytes()).hexdigest()
+
+
 def _write_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_bytes(pickle.dumps(state))
+    """Writes ``state`` as arrays and JSON, atomically; numpy's random state now is the last row."""
+    import cma
+
+    meta = {"format": CHECKPOINT_FORMAT, "cma": cma.__version__, "settings": state["settings"],
+            "physics": state["physics"], "history": state["history"], "asked": state["asked"],
+            "best_runs": state["best"]["runs"]}
+    randoms = [*state["random"], np.random.get_state()]
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("wb") as file:
+        np.savez(file, meta=np.array(json.dumps(meta)), scores=np.array(state["scores"], dtype=np.float64),
+                 random_key=np.stack([r[1] for r in randoms]).astype(np.uint32),
+                 random_pos=np.array([r[2] for r in randoms], dtype=np.int64),
+                 random_has_gauss=np.array([r[3] for r in randoms], dtype=np.int64),
+                 random_gauss=np.array([r[4] for r in randoms], dtype=np.float64))
     os.replace(tmp, path)
 
 
-def _resume(path: Path, settings: TrainSettings, physics: CreatureConfig) -> dict[str, Any] | None:
+def _resume(out: Path, settings: TrainSettings, physics: CreatureConfig) -> dict[str, Any] | None:
+    """The training state of ``out``'s checkpoint (None: there is none), CMA-ES rebuilt by replay.
+
+    Raises:
+        CheckpointError: naming the file and what is wrong with it.
+    """
+    import cma
+
+    if (out / OLD_CHECKPOINT).exists():
+        raise CheckpointError(
+            f"{out / OLD_CHECKPOINT} is a checkpoint of the old pickle format, which is never loaded (unpickling "
+            "runs whatever code a file holds); start over: delete it, or train into another --out (it cannot be "
+            "converted: it lacks the scores of every candidate, which a resume replays)")
+    path = out / CHECKPOINT
     if not path.exists():
         return None
-    state = pickle.loads(path.read_bytes())
-    if state["settings"] != asdict(settings) or state["physics"] != asdict(physics):
-        changed = sorted(k for k in asdict(settings) if state["settings"].get(k) != asdict(settings)[k])
-        raise ValueError(f"{path} was made with other settings ({', '.join(changed) or 'the creature'}); "
-                         "train into another --out, or delete the checkpoint to start again")
+    arrays = _read_checkpoint(path)
+    try:
+        meta = json.loads(str(arrays["meta"]))
+    except ValueError as exc:
+        raise CheckpointError(f"{path}: its meta is not JSON ({exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint")
+    if meta.get("cma") != cma.__version__:
+        raise CheckpointError(f"{path} was made with cma {meta.get('cma')}, this is cma {cma.__version__}: "
+                              "resume with that version, or delete the checkpoint to start again")
+    if meta.get("settings") != _as_json(asdict(settings)) or meta.get("physics") != _as_json(asdict(physics)):
+        stored = meta.get("settings") if isinstance(meta.get("settings"), dict) else {}
+        changed = sorted(k for k, v in _as_json(asdict(settings)).items() if stored.get(k) != v)
+        raise CheckpointError(f"{path} was made with other settings ({', '.join(changed) or 'the creature'}); "
+                              "train into another --out, or delete the checkpoint to start again")
+    scores = _checked(path, arrays, "scores", np.float64, (-1, settings.popsize))
+    generations = len(scores)
+    random_key = _checked(path, arrays, "random_key", np.uint32, (generations + 1, MT_STATE))
+    random_pos = _checked(path, arrays, "random_pos", np.int64, (generations + 1,))
+    random_has_gauss = _checked(path, arrays, "random_has_gauss", np.int64, (generations + 1,))
+    random_gauss = _checked(path, arrays, "random_gauss", np.float64, (generations + 1,))
+    if generations < 1 or ((random_pos < 0) | (random_pos > MT_STATE)).any() or not np.isin(
+            random_has_gauss, (0, 1)).all():
+        raise CheckpointError(f"{path}: no generation, or numpy random states out of range")
+    history, asked, best_runs = meta.get("history"), meta.get("asked"), meta.get("best_runs")
+    if not (isinstance(history, list) and isinstance(asked, list) and len(history) == len(asked) == generations
+            and all(isinstance(row, dict) for row in history)):
+        raise CheckpointError(f"{path}: its history and digests do not list its {generations} generations")
+    if not (isinstance(best_runs, list) and len(best_runs) == settings.episodes
+            and all(isinstance(run, dict) for run in best_runs)):
+        raise CheckpointError(f"{path}: the best candidate's runs are not {settings.episodes} runs")
+    state = {"settings": asdict(settings), "physics": asdict(physics), "generation": 0, "history": history,
+             "best": None, "es": _new_strategy(settings), "scores": [], "random": [], "asked": []}
+    randoms = [("MT19937", random_key[k], int(random_pos[k]), int(random_has_gauss[k]), float(random_gauss[k]))
+               for k in range(generations + 1)]
+    for k in range(generations):
+        values = scores[k].tolist()
+        if (history[k].get("generation"), history[k].get("best_score"), history[k].get("mean_score")) != (
+                k + 1, max(values), float(np.mean(values))):
+            raise CheckpointError(f"{path}: generation {k + 1}'s row of the history does not match its scores")
+        np.random.set_state(randoms[k])
+        state["random"].append(np.random.get_state())
+        xs = state["es"].ask()
+        if _digest(xs) != asked[k]:
+            raise CheckpointError(f"{path}: replaying generation {k + 1} does not give the candidates it "
+                                  "evaluated (a tampered score or random state)")
+        _tell(state, xs, values)
+    np.random.set_state(randoms[generations])
+    state["best"]["runs"] = best_runs
     return state
+
+
+def _read_checkpoint(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of ``path``, exactly the checkpoint's and no pickled object among them."""
+    names = {"meta", "scores", "random_key", "random_pos", "random_has_gauss", "random_gauss"}
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if set(data.files) != names:
+                raise CheckpointError(f"{path}: arrays {sorted(set(data.files) ^ names)} missing or unexpected")
+            return {name: data[name] for name in names}
+    except CheckpointError:
+        raise
+    except (OSError, ValueError, TypeError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        raise CheckpointError(f"{path} is not a readable checkpoint (truncated, or not an .npz of arrays: "
+                              f"{type(exc).__name__}); delete it to start again") from None
+
+
+def _checked(path: Path, arrays: Mapping[str, np.ndarray], name: str, dtype: type,
+             shape: tuple[int, ...]) -> np.ndarray:
+    """``arrays[name]``, refused unless of ``dtype`` and ``shape`` (-1: any length) and finite."""
+    array = arrays[name]
+    if array.dtype != dtype or array.ndim != len(shape) or any(
+            want not in (-1, got) for want, got in zip(shape, array.shape)):
+        raise CheckpointError(f"{path}: {name} is {array.dtype} of shape {array.shape}, not "
+                              f"{np.dtype(dtype)} of shape {tuple('any' if n == -1 else n for n in shape)}")
+    if array.dtype.kind == "f" and not np.isfinite(array).all():
+        raise CheckpointError(f"{path}: {name} holds values that are not finite")
+    return array
+
+
+def _as_json(value: Any) -> Any:
+    """``value`` as JSON gives it back (tuples as lists), to compare with a checkpoint's."""
+    return json.loads(json.dumps(value))
