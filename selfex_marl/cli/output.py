@@ -19,10 +19,11 @@ class IntervalPrinter(EpisodeObserver):
 
 
 def print_summary(controller: str, result: EpisodeResult) -> None:
-    """Prints a run's means, mutations, faults, and why it stopped early if it did."""
+    """Prints a run's means, net travel, mutations, faults, and why it stopped early if it did."""
     summary = result.metrics.summary()
     print(f"{controller}: {result.metrics.intervals} intervals, mean EnC_tot {summary['energy']:.3f}, "
-          f"mean avgΔS {summary['avg_delta_s']:.4f}, mutations α {result.mutations['alpha']} β {result.mutations['beta']}")
+          f"mean avgΔS {summary['avg_delta_s']:.4f}, net travel {result.net_travel:.4f} edges per interval, "
+          f"mutations α {result.mutations['alpha']} β {result.mutations['beta']}")
     for event in result.faults:
         print("fault: " + ", ".join(f"{key} {value}" for key, value in event.items()))
     for problem in (result.failure, result.metrics.physics_error):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -54,3 +55,16 @@ class EpisodeMetrics:
         if not self.intervals:
             return {"energy": float("nan"), "avg_delta_s": float("nan")}
         return {"energy": float(np.mean(self.energy)), "avg_delta_s": float(np.mean(self.avg_delta_s))}
+
+
+def centre_travel(unit_xz: Any, intervals: int, edge: float) -> float:
+    """Net travel: the straight-line distance of the creature's centre (the mean of its cubes,
+    in the paper's XZ plane; ``unit_xz`` per step, (steps, n, 2)) from the start to the end of
+    ``intervals`` intervals, per interval (cube edges); NaN for none.
+
+    avgΔS counts every unit's displacement, wiggling included; this counts progress only.
+    """
+    if not intervals:
+        return math.nan
+    xz = np.asarray(unit_xz, dtype=float).mean(axis=1)
+    return float(np.linalg.norm(xz[2 * intervals] - xz[0]) / edge / intervals)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -9,8 +10,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from selfex_marl.agents.link import IntervalReport
+from selfex_marl.envs.frames import ground_xz
 from selfex_marl.messaging.messages import Message
-from selfex_marl.runtime.metrics import EpisodeMetrics
+from selfex_marl.runtime.metrics import EpisodeMetrics, centre_travel
 
 
 @dataclass
@@ -20,6 +22,8 @@ class EpisodeResult:
     controller: str
     seed: int
     metrics: EpisodeMetrics
+    cube_edge: float
+    """The length net travel is counted in."""
     positions: list[NDArray[np.float64]] = field(default_factory=list)
     """Each cube's centre (n, 3), MuJoCo axes, at reset and after every step."""
     reports: list[dict[str, IntervalReport]] = field(default_factory=list)
@@ -33,6 +37,14 @@ class EpisodeResult:
         # and the full dataclass repr of thousands of arrays cost ~0.1 s per run
         return (f"EpisodeResult(controller={self.controller!r}, seed={self.seed}, "
                 f"intervals={self.metrics.intervals}, failure={self.failure!r})")
+
+    @property
+    def net_travel(self) -> float:
+        """The centre's straight-line progress on the ground plane per finished interval, in cube edges
+        (:func:`~selfex_marl.runtime.metrics.centre_travel`); NaN when no interval finished."""
+        if not self.metrics.intervals:
+            return math.nan
+        return centre_travel(ground_xz(np.stack(self.positions)), self.metrics.intervals, self.cube_edge)
 
     @property
     def mutations(self) -> dict[str, int]:
@@ -50,6 +62,7 @@ class EpisodeResult:
             "intervals": self.metrics.intervals,
             "energy": summary["energy"],
             "avg_delta_s": summary["avg_delta_s"],
+            "net_travel": self.net_travel,
             "per_interval": {"energy": self.metrics.energy, "avg_delta_s": self.metrics.avg_delta_s},
             "mutations": self.mutations,
             "failure": self.failure,

@@ -84,7 +84,7 @@ class EpisodeRunner:
 
     async def _run(self, controller: str, seed: int) -> EpisodeResult:
         env = self.env
-        result = EpisodeResult(controller, seed, EpisodeMetrics(tuple(env.possible_agents)))
+        result = EpisodeResult(controller, seed, EpisodeMetrics(tuple(env.possible_agents)), env.config.cube_edge)
         self._links = await self.pool.start(env.possible_agents, seed)
         try:
             observations, _ = env.reset(seed=seed)

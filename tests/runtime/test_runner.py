@@ -18,6 +18,7 @@ import pytest
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.link import IntervalReport, Stop
 from selfex_marl.agents.unit_agents import PatternFactory, UnitAgent, make_selfex_agents
+from selfex_marl.cli import main
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.messaging.bus import ChainTopology
@@ -123,7 +124,8 @@ def test_cli_run_end_to_end(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "pre-experiment: ran now" in result.stdout and "interval    2" in result.stdout
     data = json.loads(out.read_text())
-    assert set(data) >= {"controller", "seed", "intervals", "energy", "avg_delta_s", "per_interval", "mutations"}
+    assert set(data) >= {"controller", "seed", "intervals", "energy", "avg_delta_s", "net_travel", "per_interval",
+                         "mutations"}
     assert data["controller"] == "selfex" and data["seed"] == 1 and data["intervals"] == 3
     assert set(data["mutations"]) == {"alpha", "beta"}
     lines = [json.loads(line) for line in messages.read_text().splitlines()]
@@ -207,3 +209,17 @@ def test_any_pool_drives_the_runner_and_an_agent_it_ends_is_passive_from_then_on
         if step >= 2:
             np.testing.assert_array_equal(forces["unit_1"], np.zeros(3))
     assert np.any(seen.forces[0]["unit_1"] != 0)  # before the fault it played its part
+
+
+@pytest.mark.parametrize("controller", ["Type1", "Type2", "Type3", "Type4", "Type5", "learned"])
+def test_run_prints_and_writes_net_travel_as_computed_by_hand_from_the_trajectory(controller, tmp_path, capsys):
+    out, intervals = tmp_path / "run.json", 3
+    assert main(["--physics", "n_units=3", "run", "--controller", controller, "--intervals", str(intervals),
+                 "--seed", "1", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    positions = run_episode(controller, replace(CreatureConfig(), n_units=3, max_intervals=intervals), 1).positions
+    centre = np.mean(positions, axis=1)[:, :2]  # MuJoCo's ground plane is x-y, the paper's X-Z
+    by_hand = float(np.hypot(*(centre[-1] - centre[0]))) / CreatureConfig().cube_edge / intervals
+    assert len(positions) == 2 * intervals + 1 and by_hand > 0
+    assert json.loads(out.read_text())["net_travel"] == pytest.approx(by_hand, rel=1e-12)
+    assert f"net travel {by_hand:.4f} edges per interval" in printed

@@ -22,6 +22,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.common import obstacles
 from selfex_marl.experiments.common.statistics import mean_interval
 from selfex_marl.runtime.io import write_text, write_with_sidecar
+from selfex_marl.runtime.metrics import centre_travel
 from selfex_marl.experiments.common.paper import TABLE_2, TABLE_2_SELFEX_STD
 from selfex_marl.experiments.common.rows import ABLATION_ROWS, BEST_ROW, FIXED_MIX_ROW, PATTERN_ROWS, SELFEX_ROW, Row
 
@@ -40,19 +41,6 @@ CSV_FIELDS = (
 def centroid_xz(record: dict[str, Any]) -> np.ndarray:
     """The creature's centre (mean of its cubes) in the paper's XZ plane, per step (steps, 2)."""
     return np.asarray(record["unit_xz"], dtype=float).mean(axis=1)
-
-
-def centre_travel(unit_xz: Any, intervals: int, edge: float) -> float:
-    """Straight-line distance of the creature's centre (the mean of its cubes, in the paper's
-    XZ plane; ``unit_xz`` per step, (steps, n, 2)) from the start to the end of ``intervals``
-    intervals, per interval (cube edges); NaN for none.
-
-    avgΔS counts every unit's displacement, wiggling included; this counts progress only.
-    """
-    if not intervals:
-        return math.nan
-    xz = np.asarray(unit_xz, dtype=float).mean(axis=1)
-    return float(np.linalg.norm(xz[2 * intervals] - xz[0]) / edge / intervals)
 
 
 def net_travel(record: dict[str, Any], edge: float) -> float:

@@ -46,8 +46,6 @@ from tqdm import tqdm
 
 from selfex_marl.agents.learned import Policy, save_policy
 from selfex_marl.config import CreatureConfig
-from selfex_marl.envs.frames import ground_xz
-from selfex_marl.experiments.common.tables import centre_travel
 from selfex_marl.provenance import provenance
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.runner import run_episode
@@ -93,10 +91,8 @@ def measure_run(controller: str, options: Mapping[str, Any], physics: CreatureCo
     """One in-process episode: its EnC_tot, avgΔS and net travel per interval, and its failure."""
     result = run_episode(controller, physics, seed, options=dict(options))
     summary = result.metrics.summary()
-    intervals = result.metrics.intervals
-    travel = centre_travel(ground_xz(np.stack(result.positions)), intervals, physics.cube_edge)
-    return {"seed": seed, "n_units": physics.n_units, "intervals": intervals, "energy": summary["energy"],
-            "avg_delta_s": summary["avg_delta_s"], "net_travel": travel,
+    return {"seed": seed, "n_units": physics.n_units, "intervals": result.metrics.intervals,
+            "energy": summary["energy"], "avg_delta_s": summary["avg_delta_s"], "net_travel": result.net_travel,
             "failed": bool(result.failure or result.metrics.physics_error)}
 
 
