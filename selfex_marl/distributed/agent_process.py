@@ -168,15 +168,20 @@ class LossTolerantMailbox:
     longer lists it, a message to it is dropped by the transport, and the agent's
     ``neighbour_lost`` hook is called once. A receive waits until every remaining
     neighbour's messages are in, a link is lost (then it drops that neighbour and waits
-    for the rest), or the bus timeout passes (then it drops the neighbours that stayed
-    silent, closing their links).
+    for the rest), or the link of a neighbour whose messages are missing has carried
+    nothing for ``silence_timeout`` since the receive began (then it drops that neighbour,
+    closing its link). While it waits it sends a ``KeepAlive`` on every live link every
+    ``silence_timeout / KEEP_ALIVES_PER_TIMEOUT``: a neighbour waiting for this agent's
+    next round, while this agent waits for a silent one, does not give up on it too.
 
     Args:
         mailbox: the agent's mailbox on the bus over ``transport``.
         transport: the agent's tcp transport.
-        silence_timeout: the bus timeout: how long a receive waits before dropping the silent neighbours.
+        silence_timeout: how long the link of a neighbour awaited may stay silent before it is dropped.
         on_lost: called with each neighbour dropped (the agent's hook).
     """
+
+    KEEP_ALIVES_PER_TIMEOUT = 4
 
     def __init__(self, mailbox: Mailbox, transport: TcpTransport, silence_timeout: float,
                  on_lost: Callable[[str], None]) -> None:
@@ -185,6 +190,7 @@ class LossTolerantMailbox:
         self._mailbox, self._transport, self._on_lost = mailbox, transport, on_lost
         self._live = list(mailbox.neighbours)
         self._dropped: dict[str, str] = {}
+        self._beat: asyncio.TimerHandle | None = None
 
     @property
     def neighbours(self) -> tuple[str, ...]:
@@ -208,6 +214,12 @@ class LossTolerantMailbox:
     async def send(self, message: Message) -> None:
         await self._mailbox.send(message)  # to a lost neighbour: dropped by the transport
 
+    def _keep_alive(self) -> None:
+        """Sends a ``KeepAlive`` on every live link, and again a period later (until the receive ends)."""
+        self._transport.keep_alive()
+        period = self.silence_timeout / self.KEEP_ALIVES_PER_TIMEOUT
+        self._beat = asyncio.get_running_loop().call_later(period, self._keep_alive)
+
     async def receive(self, interval: int, round: Round | None = None, count: int | None = None) -> tuple[Message, ...]:
         """Waits for the (interval, round) messages of the neighbours still linked.
 
@@ -224,7 +236,9 @@ class LossTolerantMailbox:
             per_neighbour = 0
         else:
             raise ValueError(f"{self.agent}: count {count} is not a whole number per neighbour ({live} neighbours)")
-        task = asyncio.current_task()
+        loop, task = asyncio.get_running_loop(), asyncio.current_task()
+        start = loop.time()
+        check = start + self.silence_timeout  # no link can have been silent that long before
         state = {"waiting": False, "interrupted": False}
 
         def interrupt() -> None:  # a link was lost while we wait: stop, drop it, wait for the others
@@ -232,26 +246,36 @@ class LossTolerantMailbox:
                 state["interrupted"] = True
                 task.cancel()
 
+        def silent_since(neighbour: str) -> float:
+            return max(start, self._transport.heard(neighbour))
+
         unregister = self._transport.on_loss(interrupt)
+        self._beat = loop.call_later(self.silence_timeout / self.KEEP_ALIVES_PER_TIMEOUT, self._keep_alive)
         try:
             while True:
                 self.drop_lost()
                 state["interrupted"], state["waiting"] = False, True
                 try:
-                    return await self._mailbox.receive(interval, round, per_neighbour * len(self._live))
+                    return await self._mailbox.receive(interval, round, per_neighbour * len(self._live),
+                                                       timeout=max(0.0, check - loop.time()))
                 except asyncio.CancelledError:
                     if not state["interrupted"] or task.uncancel() > 0:  # cancelled from outside: pass it on
                         raise
                 except DeliveryTimeout as exc:
                     state["waiting"] = False
                     arrived = [sender for sender, _ in exc.arrived]
-                    for neighbour in self._live:
-                        if arrived.count(neighbour) < per_neighbour:
+                    awaited = [nb for nb in self._live if arrived.count(nb) < per_neighbour]
+                    now = loop.time()
+                    for neighbour in awaited:
+                        if now - silent_since(neighbour) >= self.silence_timeout:
                             self._transport.drop(neighbour, f"silent for {self.silence_timeout:g} s in interval "
                                                             f"{interval} round {round!r}")
+                    heard = [silent_since(nb) for nb in awaited if nb not in self._transport.lost]
+                    check = min(heard, default=now) + self.silence_timeout
                 finally:
                     state["waiting"] = False
         finally:
+            self._beat.cancel()
             unregister()
 
 

@@ -204,6 +204,11 @@ class FrameConnection(asyncio.Protocol):
             self.transport.close()
 
     @property
+    def last_frame(self) -> float:
+        """The event loop's time of the last complete frame read (of the connection's start before any)."""
+        return self._last
+
+    @property
     def closing(self) -> bool:
         """Whether the connection is closing or closed."""
         return self.transport is None or self.transport.is_closing()

@@ -16,14 +16,16 @@ neighbour, or has no valid proof, is refused and closed.
 
 On a link (a :class:`~selfex_marl.distributed.connection.FrameConnection`), each frame is
 decoded with its :class:`~selfex_marl.messaging.schema.MessageSet` as it arrives and
-put into the agent's inbox. A payload that is not a message, or a message with a sender
+put into the agent's inbox, except a ``KeepAlive`` (:meth:`TcpTransport.keep_alive`),
+which only makes the link's :meth:`TcpTransport.heard` recent: it is no message, so the
+bus never sees it and no record holds it. A payload that is not a message, or a message with a sender
 or receiver other than the link's, is refused (logged in :attr:`TcpTransport.errors`) and
 the link goes on; an oversized frame leaves the stream inside a frame, so the link is
 closed and the neighbour counted as lost.
 
 Losing a neighbour: end of stream, a frame error that desynchronises the stream, no frame
 within ``idle_timeout``, a peer that does not read, or :meth:`TcpTransport.drop` (a
-neighbour that stayed silent through a whole receive). A lost neighbour's connection is
+neighbour whose link stayed silent while the agent waited for its messages). A lost neighbour's connection is
 closed, so the other end notices too; messages to it are dropped, not delivered and not
 logged, and the callbacks registered with :meth:`TcpTransport.on_loss` are called.
 """
@@ -42,13 +44,14 @@ from selfex_marl.distributed.connection import (
 )
 from selfex_marl.distributed.handshake import await_challenge, dial, greeting
 from selfex_marl.distributed.tls import Tls
-from selfex_marl.distributed.wire import PeerHello, decode_peer_hello, encode
+from selfex_marl.distributed.wire import KeepAlive, PeerHello, decode_peer_hello, encode, is_keep_alive
 from selfex_marl.messaging.bus import BusClosed, Inbox, TopologyError
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, encode_payload
 from selfex_marl.messaging.messages import SELFEX_MESSAGES, Message, MessageError
 from selfex_marl.messaging.schema import MessageSet
 
 HOST = "127.0.0.1"
+_KEEP_ALIVE = encode(KeepAlive())
 
 
 class PeerTimeout(TimeoutError):
@@ -156,6 +159,16 @@ class TcpTransport:
             if receiver not in self._lost:
                 self._links[receiver].write(b"".join(frames))  # a link that fails reports its end itself
 
+    def keep_alive(self) -> None:
+        """Writes a ``KeepAlive`` on every link not lost: this agent is alive, waiting for messages."""
+        for neighbour, connection in self._links.items():
+            if neighbour not in self._lost:
+                connection.write(_KEEP_ALIVE)
+
+    def heard(self, neighbour: str) -> float:
+        """The event loop's time of the last frame from ``neighbour`` (a message or a ``KeepAlive``)."""
+        return self._links[neighbour].last_frame
+
     def close(self, reason: str) -> None:
         """Closes the inbox with ``reason``, every link and the listener."""
         if self._closed is None:
@@ -255,8 +268,10 @@ class TcpTransport:
     # ----- reading ----------------------------------------------------------------------
 
     def _on_message(self, neighbour: str, payload: bytes) -> None:
-        """Puts one frame from ``neighbour`` into the inbox, or refuses it (the link goes on)."""
+        """Puts one frame from ``neighbour`` into the inbox, or refuses it (the link goes on); skips a ``KeepAlive``."""
         try:
+            if is_keep_alive(payload):
+                return
             message = self._messages.from_bytes(payload)
             if message.sender != neighbour or message.receiver != self.agent:
                 raise MessageError(

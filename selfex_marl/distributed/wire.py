@@ -2,8 +2,10 @@
 
 Every connection carries the frames of :mod:`selfex_marl.messaging.framing`: a 4-byte
 big-endian payload length, then the payload. Neighbour links carry, after one
-``PeerHello``, only :class:`~selfex_marl.messaging.messages.Stimulation` and
-:class:`~selfex_marl.messaging.messages.Suppression` exactly as ``to_bytes`` writes them.
+``PeerHello``, the controller's messages (SelfEx's
+:class:`~selfex_marl.messaging.messages.Stimulation` and
+:class:`~selfex_marl.messaging.messages.Suppression`) exactly as ``to_bytes`` writes them,
+and ``KeepAlive`` frames (transport, never messages: they only show the link is alive).
 The link between the environment and an agent carries the commands and replies of
 :mod:`selfex_marl.agents.link` plus three startup envelopes. An envelope's payload is one
 kind byte, then a body whose layout the kind fixes: little-endian binary for the ones of
@@ -30,6 +32,7 @@ code   kind            direction    body
                                     listener), proof (auth.py)
 15     Ready           agent->env   empty
 21     PeerHello       agent->agent JSON: agent, proof (the first frame on a neighbour link; auth.py)
+22     KeepAlive       agent->agent empty (while the agent waits for its neighbours' messages)
 ====== =============== ============ =======================================================
 
 Floats travel as their IEEE bytes, so an observation, a ΔS or a concentration arrives bit
@@ -130,6 +133,11 @@ class PeerHello:
 
 
 @dataclass(frozen=True, slots=True)
+class KeepAlive:
+    """Sent on every neighbour link while an agent waits for messages: it is alive, only waiting."""
+
+
+@dataclass(frozen=True, slots=True)
 class ReportEnvelope:
     """An :class:`IntervalReport` with what the environment logs besides it."""
 
@@ -165,11 +173,11 @@ def parse_address(text: str, *, any_port: bool = False) -> tuple[str, int]:
 
 OBSERVE, END_INTERVAL, STOP, SETUP, CHALLENGE = 1, 2, 3, 4, 5
 ACTION, INTERVAL_REPORT, FAILURE, HELLO, READY = 11, 12, 13, 14, 15
-PEER_HELLO = 21
+PEER_HELLO, KEEP_ALIVE = 21, 22
 KIND_NAMES = {OBSERVE: "Observe", END_INTERVAL: "EndInterval", STOP: "Stop", SETUP: "Setup",
               CHALLENGE: "Challenge", ACTION: "Action",
               INTERVAL_REPORT: "IntervalReport", FAILURE: "Failure", HELLO: "Hello", READY: "Ready",
-              PEER_HELLO: "PeerHello"}
+              PEER_HELLO: "PeerHello", KEEP_ALIVE: "KeepAlive"}
 _OBSERVATION = struct.Struct(f"<{OBS_SIZE}d")
 _END_INTERVAL = struct.Struct(f"<qdd{OBS_SIZE}d")
 _FORCE = struct.Struct("<3f")
@@ -210,7 +218,7 @@ def _pack_report(envelope: ReportEnvelope) -> bytes:
                      *(_SENT_LENGTH.pack(len(m)) + m for m in sent), dropped])
 
 
-def encode(item: Command | Reply | Challenge | Hello | Setup | Ready | PeerHello | ReportEnvelope) -> bytes:
+def encode(item: Command | Reply | Challenge | Hello | Setup | Ready | PeerHello | KeepAlive | ReportEnvelope) -> bytes:
     """Returns the frame of one envelope (see the module docstring for the layout).
 
     Raises:
@@ -232,6 +240,8 @@ def encode(item: Command | Reply | Challenge | Hello | Setup | Ready | PeerHello
         payload = bytes((STOP,))
     elif isinstance(item, Ready):
         payload = bytes((READY,))
+    elif isinstance(item, KeepAlive):
+        payload = bytes((KEEP_ALIVE,))
     elif isinstance(item, Failure):
         payload = _json(FAILURE, {"agent": item.agent, "error": item.error})
     elif isinstance(item, Hello):
@@ -255,13 +265,15 @@ def encode(item: Command | Reply | Challenge | Hello | Setup | Ready | PeerHello
 _TO_AGENT = (OBSERVE, END_INTERVAL, STOP, SETUP)
 _TO_ENV = (ACTION, INTERVAL_REPORT, FAILURE, HELLO, READY)
 _BINARY_SIZES = {OBSERVE: _OBSERVATION.size, END_INTERVAL: _END_INTERVAL.size, STOP: 0, ACTION: _FORCE.size,
-                 READY: 0}
+                 READY: 0, KEEP_ALIVE: 0}
 _FIELDS: dict[int, tuple[str, ...]] = {
     SETUP: ("agents", "peers", "seed", "options", "record", "neighbour_timeout"),
     HELLO: ("agent", "pid", "controller", "host", "port", "proof"), FAILURE: ("agent", "error"),
     CHALLENGE: ("nonce", "proof"),
     PEER_HELLO: ("agent", "proof"),
 }
+
+
 def _kind(payload: bytes, allowed: tuple[int, ...], direction: str) -> tuple[int, bytes]:
     """Returns the kind byte and the body; checks the kind and, for a binary body, its size."""
     if not payload:
@@ -435,3 +447,15 @@ def decode_peer_hello(payload: bytes) -> PeerHello:
     kind, body = _kind(payload, (PEER_HELLO,), "neighbour handshake")
     f = _parse_json(kind, body, "neighbour handshake")
     return PeerHello(_typed("PeerHello", "agent", f["agent"], str), _typed("PeerHello", "proof", f["proof"], str))
+
+
+def is_keep_alive(payload: bytes) -> bool:
+    """Whether a frame of a neighbour link is a ``KeepAlive`` (else it should be a message).
+
+    Raises:
+        WireError: a ``KeepAlive`` with a body.
+    """
+    if payload[:1] != bytes((KEEP_ALIVE,)):  # a message begins with its magic, b"SX"
+        return False
+    _kind(payload, (KEEP_ALIVE,), "neighbour")
+    return True

@@ -392,28 +392,30 @@ class Mailbox:
         return _wire_copy(message)
 
     async def receive(
-        self, interval: int, round: str | None = None, count: int | None = None
+        self, interval: int, round: str | None = None, count: int | None = None, *, timeout: float | None = None
     ) -> tuple[Message, ...]:
         """Waits for the ``count`` messages of (interval, round) addressed to the owner.
 
         Messages of later rounds that arrive first are kept until asked for. Rounds must
         be received in order (interval by interval, in the order of the declared rounds,
         e.g. signal before amounts). ``round`` is ``None`` for message types without a
-        round; ``count`` is one message per neighbour when omitted.
+        round; ``count`` is one message per neighbour when omitted; ``timeout`` is the
+        bus timeout when omitted (after a timeout the messages that arrived stay, for a
+        receive of the same round to wait on).
 
         Returns:
             The messages sorted by sender chain index, then type name (``Stimulation``
             before ``Suppression``), whatever order they arrived in.
 
         Raises:
-            DeliveryTimeout: not all arrived within the bus timeout.
+            DeliveryTimeout: not all arrived within the timeout.
             BusClosed: the bus was or gets closed, or an agent failed.
             MessageError: a round received already or skipped, or more than ``count``
                 messages.
         """
         if count is None:
             count = len(self.neighbours)
-        batch = await self._inbox.take(interval, round, count, self._bus.timeout)
+        batch = await self._inbox.take(interval, round, count, self._bus.timeout if timeout is None else timeout)
         index = self._bus.topology.index
         return tuple(sorted(batch, key=lambda m: (index(m.sender), m.TYPE)))
 

@@ -17,7 +17,7 @@ from selfex_marl.distributed.connection import FrameConnection
 from selfex_marl.distributed.handshake import greeting
 from selfex_marl.distributed.process_pool import EnvLink
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
-from selfex_marl.distributed.wire import PeerHello, Setup, decode_challenge, encode
+from selfex_marl.distributed.wire import PeerHello, Setup, decode_challenge, encode, is_keep_alive
 from selfex_marl.messaging.bus import ChainTopology, Inbox
 from selfex_marl.messaging.framing import FrameDecoder, encode_payload
 from selfex_marl.messaging.messages import Stimulation, Suppression, message_from_bytes
@@ -44,13 +44,13 @@ def message_frame(message) -> bytes:
 
 
 async def read_messages(reader: asyncio.StreamReader, count: int, timeout: float) -> list:
-    """Reads ``count`` framed messages from a raw stream (the decoder the connections use)."""
+    """Reads ``count`` framed messages from a raw stream (the decoder the connections use), skipping KeepAlives."""
     decoder, payloads = FrameDecoder(), []
     async with asyncio.timeout(timeout):
         while len(payloads) < count:
             data = await reader.read(65536)
             assert data, "the stream ended"
-            payloads += decoder.feed(data)
+            payloads += [p for p in decoder.feed(data) if not is_keep_alive(p)]
     assert len(payloads) == count and decoder.pending == 0
     return [message_from_bytes(p) for p in payloads]
 
@@ -302,7 +302,8 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
         reader, _ = ends["unit_0"]
         got = await read_messages(reader, 3, timeout=1.0)  # unit_1's signal and amounts...
         assert [g.round for g in got] == ["signal", "amounts", "amounts"]
-        assert await reader.read() == b""  # ...then it closed the link: unit_0 notices too
+        rest = FrameDecoder().feed(await reader.read())  # ...then it closed the link: unit_0 notices too
+        assert all(is_keep_alive(p) for p in rest)
         # the next interval goes on with unit_2 alone
         writer.write(message_frame(Suppression("unit_2", "unit_1", 1, "signal", antibody=1, delta=0.3,
                                               antibody_count=50)))
@@ -314,5 +315,59 @@ def test_a_silent_neighbour_is_dropped_after_the_bus_timeout_and_the_node_carrie
         transport.close("test over")
         for _, w in ends.values():
             w.close()
+
+    asyncio.run(main())
+
+
+def test_a_unit_waiting_for_a_silent_neighbour_is_not_dropped_by_its_other_neighbour():
+    """The timeout cascade along a chain, without namespaces: unit_2 goes silent (its link carries
+    nothing, as a stopped or cut-off unit's); unit_1 waits the silence timeout for it before it
+    sends its next round, then wakes late, as on a loaded machine; unit_0 waits for that round
+    from nearly the same moment, and must not drop unit_1, whose KeepAlives say it is alive."""
+    from selfex_marl.distributed.agent_process import LossTolerantMailbox
+    from selfex_marl.messaging.bus import MessageBus
+
+    silence, late = 1.0, 0.3
+    chain = ["unit_0", "unit_1", "unit_2"]
+
+    def amounts(sender: str, receiver: str) -> Stimulation:
+        return Stimulation(sender, receiver, 0, "amounts", amounts=(0.5,))
+
+    async def main():
+        transports = {a: TcpTransport(a, SECRET, log=lambda line: None) for a in chain}
+        ports = {a: await t.listen() for a, t in transports.items()}
+        await asyncio.gather(*(transports[a].connect({higher: (HOST, ports[higher]) for higher in chain[i + 1:i + 2]},
+                                                     chain[max(i - 1, 0):i], timeout=5.0) for i, a in enumerate(chain)))
+        lost = {"unit_0": [], "unit_1": []}  # unit_2 only listens: it never sends a frame
+        mailboxes = {a: LossTolerantMailbox(MessageBus(chain, timeout=silence, transport=transports[a]).mailbox(a),
+                                            transports[a], silence, lost[a].append) for a in lost}
+
+        async def unit_0():
+            mailbox = mailboxes["unit_0"]
+            await mailbox.send(signal("unit_0", "unit_1"))
+            await mailbox.receive(0, "signal")
+            await mailbox.send(amounts("unit_0", "unit_1"))
+            return await mailbox.receive(0, "amounts")  # unit_1 sends them only after its wait for unit_2
+
+        async def unit_1():
+            mailbox = mailboxes["unit_1"]
+            for neighbour in ("unit_0", "unit_2"):
+                await mailbox.send(signal("unit_1", neighbour))
+            start = time.monotonic()
+            await mailbox.receive(0, "signal")  # unit_2's never comes
+            waited = time.monotonic() - start
+            await asyncio.sleep(late)  # a late wake-up
+            await mailbox.send(amounts("unit_1", "unit_0"))
+            await mailbox.receive(0, "amounts")
+            return waited
+
+        lag = reference_timer(silence)
+        got, waited = await asyncio.wait_for(asyncio.gather(unit_0(), unit_1()), 10.0)
+        assert lost == {"unit_0": [], "unit_1": ["unit_2"]}
+        assert [m.sender for m in got] == ["unit_1"] and mailboxes["unit_0"].neighbours == ("unit_1",)
+        assert mailboxes["unit_1"].take_dropped() == {"unit_2": "silent for 1 s in interval 0 round 'signal'"}
+        assert silence <= waited < silence + 0.5 + lag()  # the silent one is still dropped in time
+        for transport in transports.values():
+            transport.close("test over")
 
     asyncio.run(main())

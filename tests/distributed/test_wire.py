@@ -19,6 +19,7 @@ from selfex_marl.distributed.faults import Fault, check_faults, parse_fault
 from selfex_marl.distributed.wire import (
     Challenge,
     Hello,
+    KeepAlive,
     PeerHello,
     Ready,
     ReportEnvelope,
@@ -29,6 +30,7 @@ from selfex_marl.distributed.wire import (
     decode_to_agent,
     decode_to_env,
     encode,
+    is_keep_alive,
 )
 from selfex_marl.messaging.messages import Stimulation, Suppression
 
@@ -144,6 +146,17 @@ def test_bad_agent_frames_are_refused(bad, match):
         decode_to_env(bad)
     with pytest.raises(WireError, match="neighbour handshake"):
         decode_peer_hello(b"\x0e{}")
+
+
+def test_a_keep_alive_is_one_kind_byte_told_from_a_message_and_never_an_env_frame():
+    assert payload(KeepAlive()) == b"\x16" and is_keep_alive(b"\x16")
+    assert not is_keep_alive(Stimulation("unit_0", "unit_1", 0, "signal", antibody=1, delta=0.5,
+                                         antibody_count=50).to_bytes())
+    with pytest.raises(WireError, match="KeepAlive body has 0 bytes, got 1"):
+        is_keep_alive(b"\x16\x00")
+    for decode, direction in [(decode_to_agent, "env->agent"), (decode_to_env, "agent->env")]:
+        with pytest.raises(WireError, match=f"unknown {direction} frame kind 22 \\(KeepAlive\\)"):
+            decode(b"\x16")
 
 
 def test_fault_specs_parse_and_are_checked():

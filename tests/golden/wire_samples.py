@@ -33,7 +33,7 @@ def frames() -> list[bytes]:
         wire.ReportEnvelope(5, report, tuple(messages[:3]), {"unit_2": "closed"}),
         wire.ReportEnvelope(0, IntervalReport()),
         Failure("unit_1", "boom"), wire.Hello("unit_1", 1234, "selfex", "127.0.0.1", 40000), wire.Ready(),
-        wire.PeerHello("unit_0"), wire.Challenge("ab" * 16, "cd" * 32),
+        wire.PeerHello("unit_0"), wire.Challenge("ab" * 16, "cd" * 32), wire.KeepAlive(),
     ]
     return [wire.encode(item) for item in envelopes] + [encode_payload(m.to_bytes()) for m in messages]
 
