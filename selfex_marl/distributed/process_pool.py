@@ -263,8 +263,9 @@ class ProcessPool:
         record: collect every message for :attr:`EpisodeResult.traffic`.
         faults: faults to inject, checked against the run by
             :func:`~selfex_marl.distributed.faults.check_faults`.
-        neighbour_timeout: seconds an agent waits for a neighbour's messages before it
-            drops that neighbour; keep it below the runner's ``reply_timeout``.
+        neighbour_timeout: seconds a neighbour's link may carry nothing (no message, no
+            ``KeepAlive``) while an agent waits for its messages before the agent drops
+            that neighbour; keep it below the runner's ``reply_timeout``.
         connect_timeout: seconds for every agent to connect, and again to link up.
         handshake_timeout: seconds a new connection has to send its ``Hello``.
         idle_timeout: seconds a link may carry nothing before it counts as lost.

@@ -115,7 +115,7 @@ class Setup:
     record: bool = False
     """Report every message sent."""
     neighbour_timeout: float = 5.0
-    """Seconds to wait for a neighbour's messages before dropping it."""
+    """Seconds the link of a neighbour whose messages are awaited may stay silent before it is dropped."""
 
 
 @dataclass(frozen=True, slots=True)
