@@ -86,11 +86,12 @@ class TcpStartupError(ConnectionError):
 class _CommandSink:
     """``put_nowait`` of a queue, writing the command to the agent's connection at once."""
 
-    def __init__(self, connection: FrameConnection) -> None:
-        self._connection = connection
+    def __init__(self, connection: FrameConnection, on_command: Callable[[Any], None]) -> None:
+        self._connection, self._on_command = connection, on_command
 
     def put_nowait(self, command: Any) -> None:
         self._connection.write(encode(command))
+        self._on_command(command)
 
 
 class EnvLink:
@@ -100,8 +101,8 @@ class EnvLink:
     interval report's annotations (messages sent, neighbours dropped) go to ``on_report``.
     A frame that is malformed or of an unknown kind is refused (logged) and skipped; one
     that desynchronises the stream (oversized, truncated), no frame for the connection's
-    idle timeout, or the end of the stream, ends the link with a :class:`~selfex_marl.runtime.pool.AgentLost` in
-    :attr:`replies`.
+    idle timeout, no reply within :meth:`answer_within`'s bound, or the end of the stream,
+    ends the link with a :class:`~selfex_marl.runtime.pool.AgentLost` in :attr:`replies`.
     """
 
     def __init__(
@@ -110,14 +111,32 @@ class EnvLink:
     ) -> None:
         self._messages = messages
         self.agent = agent
-        self.commands = _CommandSink(connection)
+        self.commands = _CommandSink(connection, self._on_command)
         self.replies = FutureQueue()
+        self._reply_within: float | None = None
+        self._reply_deadline: asyncio.TimerHandle | None = None
         self._refuse = RefusalLog(log)
         self.errors = self._refuse.lines
         self.connection, self._on_report = connection, on_report
         connection.set_handlers(self._on_frame, self._on_end)
 
+    def answer_within(self, seconds: float) -> None:
+        """From now on the agent is lost when it leaves a command unanswered for ``seconds``.
+
+        Only while it owes a reply: an agent that answered everything and waits for the
+        next command (while the environment waits for another agent) is not silent.
+        """
+        self._reply_within = seconds
+
+    def _on_command(self, command: Any) -> None:
+        if self._reply_within is not None and not isinstance(command, Stop) and self._reply_deadline is None:
+            self._reply_deadline = asyncio.get_running_loop().call_later(
+                self._reply_within, self.connection.abort, f"no reply within {self._reply_within:g} s")
+
     def _on_frame(self, payload: bytes) -> None:
+        if self._reply_deadline is not None:  # every frame from an agent is a reply
+            self._reply_deadline.cancel()
+            self._reply_deadline = None
         try:
             reply = decode_to_env(payload, self._messages)
             if isinstance(reply, Hello):
@@ -133,6 +152,8 @@ class EnvLink:
         self.replies.put_nowait(reply)
 
     def _on_end(self, reason: str) -> None:
+        if self._reply_deadline is not None:
+            self._reply_deadline.cancel()
         if self.connection.bad_frame is not None:
             self._refuse(f"environment: refused a frame from {self.agent}: {reason}; closing its link")
         self.replies.put_nowait(AgentLost(self.agent, reason))
@@ -244,8 +265,9 @@ class Listen:
     tls: Tls
     """The environment's certificate (every connection of such a run is TLS)."""
     unit_timeout: float = 15.0
-    """Seconds a unit's link may stay silent once the run started before the unit is lost
-    (passive from then on; keep it below the runner's ``reply_timeout``, above ``neighbour_timeout``)."""
+    """Seconds a unit may leave a command unanswered once the run started (before: its link
+    silent, from the last ``Hello`` to its ``Ready``) before it is lost (passive from then
+    on; keep it below the runner's ``reply_timeout``, above ``neighbour_timeout``)."""
 
 
 class ProcessPool:
@@ -359,6 +381,10 @@ class ProcessPool:
                 self._links[agent].commands.put_nowait(Setup(
                     tuple(agents), peers, seed, self.options, self.record, self.neighbour_timeout))
             await self._await_ready()
+            if self.listen is not None:  # the run starts: a unit is lost when it does not answer
+                for link in self._links.values():
+                    link.connection.set_idle_timeout(self.idle_timeout)
+                    link.answer_within(self.listen.unit_timeout)
         except BaseException as exc:
             server.close()
             await self._shutdown(grace=0.0)  # nobody was told to stop: no point waiting

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from selfex_marl.agents.config import SelfExConfig
-from selfex_marl.agents.link import Action, Failure
+from selfex_marl.agents.link import Action, Failure, Observe
 from selfex_marl.agents.lymphnode import Lymphnode
 from selfex_marl.distributed.auth import peer_proof
 from selfex_marl.distributed.connection import FrameConnection
@@ -209,6 +209,35 @@ def test_the_env_link_refuses_bad_frames_and_reports_a_lost_agent():
         assert isinstance(lost, AgentLost) and "more than max_size=4096" in lost.reason
         assert "closing its link" in errors[3]
         assert await agent_reader.read() == b""  # the environment closed it
+        link.close()
+        agent_writer.close()
+        server.close()
+
+    asyncio.run(main())
+
+
+def test_a_joined_unit_is_lost_for_a_command_it_leaves_unanswered_not_for_waiting_for_one():
+    """The environment's side of the partition cascade: while it waits for a silent unit, the
+    others, which answered everything, say nothing; that is no reason to lose them."""
+    async def main():
+        accepted = asyncio.get_running_loop().create_future()
+        server = await asyncio.start_server(lambda r, w: accepted.set_result((r, w)), HOST, 0)
+        _, connection = await asyncio.get_running_loop().create_connection(
+            lambda: FrameConnection(), HOST, server.sockets[0].getsockname()[1])
+        agent_reader, agent_writer = await accepted
+        link = EnvLink("unit_3", connection, on_report=lambda *a: None, log=lambda line: None)
+        link.answer_within(0.3)
+        force = np.array([0.0, 1.0, 0.0], np.float32)
+        observation = np.zeros(14)
+        link.commands.put_nowait(Observe(observation))
+        agent_writer.write(encode(Action(force)))
+        assert isinstance(await asyncio.wait_for(link.replies.get(), 2.0), Action)
+        await asyncio.sleep(0.6)  # owes nothing: waits for the next command
+        link.commands.put_nowait(Observe(observation))  # and leaves it unanswered
+        start, lag = time.monotonic(), reference_timer(0.3)
+        lost = await asyncio.wait_for(link.replies.get(), 10.0)
+        assert isinstance(lost, AgentLost) and lost.reason == "no reply within 0.3 s"
+        assert 0.25 < time.monotonic() - start < 1.2 + lag()
         link.close()
         agent_writer.close()
         server.close()
