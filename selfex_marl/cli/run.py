@@ -86,8 +86,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--wait", metavar="S", type=positive_seconds, default=600.0,
                         help="with --listen: seconds to wait for every unit to join and link")
     parser.add_argument("--unit-timeout", metavar="S", type=positive_seconds, default=15.0,
-                        help="with --listen: seconds a unit may stay silent during the run before it is lost "
-                             "(passive from then on, as a killed unit)")
+                        help="with --listen: seconds a unit may leave a command unanswered during the run before it "
+                             "is lost (passive from then on, as a killed unit)")
     parser.add_argument("--verify", action="store_true",
                         help="tcp only: replay the run in-process (same controller, config and seed) and compare "
                              "the trajectories, every message, the reports and the measures; exit 3 if they differ")
