@@ -98,7 +98,25 @@ def engine_figures() -> list[str]:
         patterns = _json(f"engines/evaluate_{name}.json")["patterns"]
         rows += [f"{patterns[n]['mean']:.3f} [{patterns[n]['interval']['low']:.3f}, {patterns[n]['interval']['high']:.3f}]"
                  for n in ("Type2", "Type4")]
-    return rows
+    return [*rows, *bullet_verdict_figures()]
+
+
+def bullet_verdict_figures() -> list[str]:
+    """The headline on Bullet (engines/reproduce-bullet): SelfEx's EnC_tot and avgΔS, Type2's, the
+    search's best's avgΔS, and SelfEx's shortfall against Type2, as the README gives them."""
+    import csv
+
+    with (RESULTS / "engines/reproduce-bullet/table2.csv").open() as table:
+        rows = {row["label"]: row for row in csv.DictReader(table) if row["section"] == "table2"}
+
+    def cell(label: str, measure: str, digits: int) -> str:
+        row = rows[label]
+        return (f"{float(row[measure + '_mean']):.{digits}f} [{float(row[measure + '_low']):.{digits}f}, "
+                f"{float(row[measure + '_high']):.{digits}f}]")
+
+    lead = _json("engines/reproduce-bullet/verdict.json")["headline"]["SelfEx"]["avg_delta_s_lead_over_best_pattern"]
+    return [cell("SelfEx", "energy", 2), cell("SelfEx", "avg_delta_s", 3), cell("Type2", "avg_delta_s", 3),
+            cell("SelfEx-best", "avg_delta_s", 3), f"{-lead['mean']:.3f} [{-lead['high']:.3f}, {-lead['low']:.3f}]"]
 
 
 def option_rows() -> list[str]:
