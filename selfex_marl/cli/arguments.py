@@ -208,6 +208,17 @@ def seed_list(text: str) -> tuple[int, ...]:
     return tuple(seeds)
 
 
+def seed_text(seeds: Sequence[int]) -> str:
+    """``seeds`` as :func:`seed_list` reads them, each run of consecutive seeds as ``LOW-HIGH``."""
+    runs: list[list[int]] = []
+    for seed in seeds:
+        if runs and seed == runs[-1][-1] + 1:
+            runs[-1][1:] = [seed]
+        else:
+            runs.append([seed])
+    return ",".join("-".join(map(str, run)) for run in runs)
+
+
 def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
     """Adds ``--workers`` and ``--ray [ADDRESS]`` (see :mod:`selfex_marl.runtime.executor`)."""
     parser.add_argument("--workers", type=positive_int, default=None,

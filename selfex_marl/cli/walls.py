@@ -6,15 +6,17 @@ import argparse
 import sys
 from pathlib import Path
 
+from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli.arguments import (
     add_cache_dir,
     add_command,
     add_executor_arguments,
     executor_from,
-    positive_int,
     read_best_selfex,
     seed_list,
+    seed_text,
 )
+from selfex_marl.cli.settings import Reads, add_settings, settings_from
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.walls import study as walls
 from selfex_marl.processes import describe, exit_status
@@ -28,11 +30,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         examples=["selfex walls --best out/search/best.json --seeds 10-19 --out out/walls --workers 2",
                   "selfex walls --best out/search/best.json --out out/walls --report-only   # the report again"],
     )
-    parser.add_argument("--best", type=Path, help="a best.json of selfex search: its constants run too, as 'SelfEx best'")
-    parser.add_argument("--seeds", type=seed_list, default="10-19", help="seeds")
-    parser.add_argument("--intervals", type=positive_int, default=190, help="intervals per run")
-    parser.add_argument("--stuck-threshold", type=float, default=0.05,
-                        help="avgΔS (cube edges) below which an interval at a wall counts as stuck")
+    add_settings(parser, walls.Settings, {"best": Reads(_best), "seeds": Reads(seed_list, seed_text),
+                                          "intervals": Reads(int), "stuck_threshold": Reads(float)})
     add_cache_dir(parser)
     parser.add_argument("--out", type=Path, required=True, help="output folder: walls.md, walls.json, walls.png, runs/")
     parser.add_argument("--report-only", action="store_true",
@@ -43,12 +42,18 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=main)
 
 
+def _best(text: str) -> SelfExConfig:
+    """``--best``: the constants of a best.json (:func:`~selfex_marl.cli.arguments.read_best_selfex`)."""
+    try:
+        return read_best_selfex(Path(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex walls`` (:func:`~selfex_marl.experiments.walls.study.walls`, or
     :func:`~selfex_marl.experiments.walls.study.rebuild`) and prints its table."""
-    settings = walls.Settings(seeds=args.seeds, intervals=args.intervals, stuck_threshold=args.stuck_threshold,
-                              best=None if args.best is None else read_best_selfex(args.best),
-                              cache_dir=args.cache_dir)
+    settings = settings_from(walls.Settings, args)
     if args.report_only:
         walls.rebuild(args.out, physics, args.selfex_config, settings)
     else:

@@ -54,22 +54,26 @@ _FLAGS = {"seeds": "--seeds", "intervals": "--intervals", "selfex": "--best, --s
 
 @dataclass(frozen=True)
 class Settings:
-    """What ``selfex walls`` runs: its options.
+    """What ``selfex walls`` runs: its options (each field's docstring, first paragraph, is its ``--help``).
 
     Raises:
         ValueError: naming the first setting out of range.
     """
 
     seeds: tuple[int, ...] = tuple(range(10, 20))
-    """The SelfEx seeds (and the patterns', when a seed changes their run)."""
+    """Seeds.
+
+    The SelfEx seeds (and the patterns', when a seed changes their run)."""
     intervals: int = 190
     """Intervals per run."""
     stuck_threshold: float = 0.05
     """avgΔS (cube edges) below which an interval at a wall counts as stuck."""
     best: SelfExConfig | None = None
-    """The best searched SelfEx constants (a ``SelfEx best`` row), if any."""
+    """A best.json of selfex search: its constants run too, as 'SelfEx best'.
+
+    The field holds those constants (None: no such row)."""
     cache_dir: Path | None = None
-    """The pre-experiment's cache folder (None: the default)."""
+    """The pre-experiment's cache folder (None: the default; ``--cache-dir``, as every command's)."""
 
     def __post_init__(self) -> None:
         seeds = self.seeds
