@@ -16,15 +16,15 @@ from selfex_marl.cli.arguments import (
     executor_from,
     non_negative_int,
     path_argument,
-    positive_int,
 )
+from selfex_marl.cli.settings import Reads, add_settings, settings_from
 from selfex_marl.cli.storage import open_storage, sqlite_path, study_lock
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.calibration import constants as calibration
 from selfex_marl.experiments.calibration import family as physics_family
 from selfex_marl.experiments.calibration import figures as physics_figures
 from selfex_marl.experiments.calibration import knob_map as physics_map
-from selfex_marl.experiments.calibration.constants import DEFAULT_CONDITIONS, DEFAULT_STORAGE, DEFAULT_STUDY_NAME
+from selfex_marl.experiments.calibration.constants import DEFAULT_STORAGE, DEFAULT_STUDY_NAME
 from selfex_marl.experiments.calibration.report import (
     NoFiniteTrial,
     format_evaluation,
@@ -64,10 +64,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--space", choices=("constants", "family"), default="constants",
                         help="what --trials searches: the five calibrated constants (default) or the whole "
                              "physics family (joint model, contacts, solver options and the constants)")
-    parser.add_argument("--rungs", type=_rungs, default=",".join(map(str, physics_family.DEFAULT_RUNGS)),
-                        metavar="SxI,...",
-                        help="with --space family: the fidelities, starts x intervals, lowest first; a trial "
-                             "goes on to the next only if among the best quarter")
+    add_settings(parser, physics_family.FamilySettings, {"rungs": Reads(_rungs, _rungs_text, "SxI,...")},
+                 context="with --space family: ")
     parser.add_argument("--joints", type=_joints, metavar="NAME,...",
                         help="with --space family: search inside these joint models only ("
                              f"{', '.join(physics_family.JOINT_MODELS)}; default: all, one study across them)")
@@ -79,11 +77,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--study-name",
                         help=f"study name inside the storage (default {DEFAULT_STUDY_NAME!r}, with --space family "
                              f"{physics_family.DEFAULT_STUDY_NAME!r})")
-    parser.add_argument("--intervals", type=positive_int, default=25, help="intervals per pattern and start")
-    parser.add_argument("--conditions", type=positive_int, default=DEFAULT_CONDITIONS,
-                        help="starts each trial is scored over, the plain one first")
-    parser.add_argument("--seed", type=non_negative_int, default=0,
-                        help="seeds the sampler, the jittered starts and the environment")
+    add_settings(parser, calibration.Settings, {name: Reads(int) for name in ("intervals", "conditions", "seed")})
     parser.add_argument("--json", metavar="PATH", type=path_argument, help="write the report here")
     parser.add_argument("--figure", metavar="PNG", type=path_argument,
                         help="with --map: draw the map here; with --space family: the search (its convergence "
@@ -97,6 +91,10 @@ def _rungs(text: str) -> tuple[physics_family.Rung, ...]:
         return physics_family.parse_rungs(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _rungs_text(rungs: tuple[physics_family.Rung, ...]) -> str:
+    return ",".join(map(str, rungs))
 
 
 def _joints(text: str) -> tuple[str, ...]:
@@ -193,8 +191,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
         return _map(args, physics)
     if args.study_name is None:
         args.study_name = physics_family.DEFAULT_STUDY_NAME if args.space == "family" else DEFAULT_STUDY_NAME
-    settings = calibration.Settings(intervals=args.intervals, conditions=args.conditions, seed=args.seed,
-                                    plain=not args.drawn_starts)
+    settings = settings_from(calibration.Settings, args, plain=not args.drawn_starts)
     database = None if args.evaluate else sqlite_path(args.storage)
     _check_outputs(args, database)
     if args.evaluate:
@@ -207,8 +204,8 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
         # a report (--trials 0) only reads; adding trials holds the study, so a second run is refused
         with study_lock(args.storage, args.study_name) if args.trials else nullcontext(), _executor(args) as running:
             if args.space == "family":
-                family = physics_family.FamilySettings(rungs=args.rungs, seed=args.seed,
-                                                       joints=args.joints or tuple(physics_family.JOINT_MODELS))
+                family = settings_from(physics_family.FamilySettings, args,
+                                       joints=args.joints or tuple(physics_family.JOINT_MODELS))
                 study = physics_family.run_family_study(
                     args.trials, storage, physics, family, running, study_name=args.study_name,
                     callbacks=[_print_family_trial], holds_lock=bool(args.trials),

@@ -167,7 +167,8 @@ _NOT_MEASURED = ("max_intervals", "reward")
 
 @dataclass(frozen=True)
 class Settings:
-    """How a calibration scores a set of constants: ``selfex calibrate``'s options.
+    """How a calibration scores a set of constants: ``selfex calibrate``'s options (each field's
+    docstring, first paragraph, is its ``--help``).
 
     Raises:
         ValueError: naming the first setting out of range.
@@ -176,7 +177,9 @@ class Settings:
     intervals: int = 25
     """Intervals per pattern and start."""
     conditions: int = DEFAULT_CONDITIONS
-    """Starts each set of constants is scored over, the plain one first."""
+    """Starts each trial is scored over, the plain one first.
+
+    A trial: a set of constants, searched or evaluated."""
     seed: int = 0
     """Seeds the sampler, the jittered starts and the environment."""
     plain: bool = True

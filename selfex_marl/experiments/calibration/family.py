@@ -112,14 +112,18 @@ def parse_rungs(text: str) -> tuple[Rung, ...]:
 
 @dataclass(frozen=True)
 class FamilySettings:
-    """How the family search scores a candidate: ``selfex calibrate --space family``'s options.
+    """How the family search scores a candidate: ``selfex calibrate --space family``'s options
+    (each field's docstring, first paragraph, is its ``--help``).
 
     Raises:
         ValueError: naming the first setting out of range.
     """
 
     rungs: tuple[Rung, ...] = DEFAULT_RUNGS
-    """The fidelities, lowest first; the last one's score is a trial's value."""
+    """The fidelities, starts x intervals, lowest first; a trial goes on to the next only if among
+    the best quarter.
+
+    The last one's score is a trial's value; "the best quarter" is :attr:`keep_percentile`'s default."""
     seed: int = 0
     """Seeds the sampler, the jittered starts and the environment."""
     keep_percentile: float = 25.0
