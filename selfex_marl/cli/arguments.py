@@ -194,6 +194,14 @@ def read_best_selfex(path: Path) -> SelfExConfig:
         raise ValueError(f"--best {str(path)!r}: {exc}") from None
 
 
+def best_selfex(text: str) -> SelfExConfig:
+    """An argparse ``type``: ``--best``, the constants of a best.json (:func:`read_best_selfex`)."""
+    try:
+        return read_best_selfex(Path(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def seed_list(text: str) -> tuple[int, ...]:
     """An argparse ``type``: ``0,1,2`` or ``10-19`` (or both, comma-separated), distinct ints >= 0."""
     seeds: list[int] = []

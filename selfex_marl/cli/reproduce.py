@@ -13,13 +13,13 @@ from selfex_marl.cli.arguments import (
     add_command,
     add_executor_arguments,
     add_start_noise,
+    best_selfex,
     executor_from,
     path_argument,
     non_negative_int,
-    positive_int,
-    read_best_selfex,
     with_start_noise,
 )
+from selfex_marl.cli.settings import Reads, add_settings, settings_from
 from selfex_marl.config import CreatureConfig
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.experiments.reproduce import study as reproduce
@@ -36,19 +36,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         examples=["selfex reproduce --out out/reproduce", "selfex reproduce --out out/quick --runs 2 --intervals 10 "
                   "--long-intervals 20   # a few minutes"],
     )
-    parser.add_argument("--runs", type=positive_int, default=20, help="starts × seeds 0..RUNS-1 of every row")
+    add_settings(parser, reproduce.Settings, {"runs": Reads(int)})
     add_start_noise(parser)
-    parser.add_argument("--best", type=Path, metavar="FILE",
-                        help="a best.json of selfex search: its SelfEx constants get a row ('SelfEx-best')")
+    add_settings(parser, reproduce.Settings, {"best": Reads(best_selfex, metavar="FILE")})
     parser.add_argument("--fixed-mix", type=Path, metavar="FILE",
                         help="a fixed_mix.json of selfex fixed-mix: its best mix found gets a row, instead of "
                              "searching one here")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per Table 2 run")
-    parser.add_argument("--long-intervals", type=positive_int, default=190,
-                        help="intervals of the long runs: Figure 6 and the walls")
+    add_settings(parser, reproduce.Settings, {"intervals": Reads(int), "long_intervals": Reads(int)})
     add_executor_arguments(parser)
-    parser.add_argument("--stuck-threshold", type=float, default=0.05,
-                        help="avgΔS (cube edges) below which an interval at a wall counts as stuck")
+    add_settings(parser, reproduce.Settings, {"stuck_threshold": Reads(float)})
     parser.add_argument("--fixed-mix-evaluations", "--upper-bound-evaluations", type=non_negative_int, default=120,
                         help="evaluations at most of the offline CMA-ES search (selfex fixed-mix's, over the starts of "
                              "seeds 100-104, until it stalls) for Table 2's fixed-mix row, unless --fixed-mix gives "
@@ -77,13 +73,12 @@ def mix_search(args: argparse.Namespace, physics: CreatureConfig) -> Callable[[E
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex reproduce`` (:func:`~selfex_marl.experiments.reproduce.study.reproduce`) and prints its tables."""
     physics = with_start_noise(args, physics)
-    settings = reproduce.Settings(
-        runs=args.runs, intervals=args.intervals, long_intervals=args.long_intervals,
-        stuck_threshold=args.stuck_threshold, best=None if args.best is None else read_best_selfex(args.best),
+    settings = settings_from(
+        reproduce.Settings, args,
         mix=None if args.fixed_mix is None else fixed_mix.read_best(args.fixed_mix, physics.n_units,
                                                                     "--fixed-mix")["forces"],
         find_mix=mix_search(args, physics) if args.fixed_mix_evaluations > 0 else None,
-        extra=extra_rows(args.controller), cache_dir=args.cache_dir)  # every input checked before any work
+        extra=extra_rows(args.controller))  # every input checked before any work
     try:
         summary = reproduce.reproduce(args.out, physics, args.selfex_config, settings, executor_from(args),
                                       allow_version_mix=args.allow_version_mix)

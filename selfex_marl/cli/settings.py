@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import functools
 import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -33,6 +34,7 @@ class Reads:
     """The value's name in ``--help`` (None: the option's name in capitals)."""
 
 
+@functools.cache
 def field_docs(cls: type) -> dict[str, str]:
     """The docstring of each field of dataclass ``cls`` that has one, read from its module's source."""
     tree = ast.parse(Path(sys.modules[cls.__module__].__file__).read_text())
@@ -51,14 +53,16 @@ def help_of(doc: str) -> str:
 
 
 def _checked(cls: type, name: str, parse: Callable[[str], Any]) -> Callable[[str], Any]:
-    """``parse``, then the value refused with ``cls``'s own message if ``cls`` refuses it."""
+    """``parse``, then the value refused with ``cls``'s own message if ``cls`` refuses it (the
+    field's name that begins it left to argparse's "argument --NAME:")."""
+    option = f"--{name.replace('_', '-')}"
 
     def read(text: str) -> Any:
         value = parse(text)
         try:
             cls(**{name: value})
         except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
+            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{option} ").removeprefix(f"{name} ")) from None
         return value
 
     read.__name__ = getattr(parse, "__name__", name)  # argparse's "invalid int value: ..."

@@ -6,13 +6,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli.arguments import (
     add_cache_dir,
     add_command,
     add_executor_arguments,
+    best_selfex,
     executor_from,
-    read_best_selfex,
     seed_list,
     seed_text,
 )
@@ -30,7 +29,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         examples=["selfex walls --best out/search/best.json --seeds 10-19 --out out/walls --workers 2",
                   "selfex walls --best out/search/best.json --out out/walls --report-only   # the report again"],
     )
-    add_settings(parser, walls.Settings, {"best": Reads(_best), "seeds": Reads(seed_list, seed_text),
+    add_settings(parser, walls.Settings, {"best": Reads(best_selfex), "seeds": Reads(seed_list, seed_text),
                                           "intervals": Reads(int), "stuck_threshold": Reads(float)})
     add_cache_dir(parser)
     parser.add_argument("--out", type=Path, required=True, help="output folder: walls.md, walls.json, walls.png, runs/")
@@ -40,14 +39,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                              "is left as it is)")
     add_executor_arguments(parser)
     parser.set_defaults(handler=main)
-
-
-def _best(text: str) -> SelfExConfig:
-    """``--best``: the constants of a best.json (:func:`~selfex_marl.cli.arguments.read_best_selfex`)."""
-    try:
-        return read_best_selfex(Path(text))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:

@@ -26,7 +26,7 @@ def test_an_option_has_its_fields_docstring_and_default():
 
 
 def test_a_value_is_checked_by_the_dataclass():
-    with pytest.raises(argparse.ArgumentError, match="--intervals must be an int >= 1, got 0"):
+    with pytest.raises(argparse.ArgumentError, match="argument --intervals: must be an int >= 1, got 0"):
         parser().parse_args(["--intervals", "0"])
 
 

@@ -195,7 +195,7 @@ def test_bad_arguments_and_unwritable_out_are_refused_before_running(tmp_path, c
     blocker = tmp_path / "file"
     blocker.write_text("x")
     for args, message in (
-        (("reproduce", "--runs", "0", "--out", str(tmp_path / "a")), "argument --runs: must be >= 1"),
+        (("reproduce", "--runs", "0", "--out", str(tmp_path / "a")), "argument --runs: must be an int >= 1"),
         (("reproduce", "--long-intervals", "0", "--out", str(tmp_path / "a")), "--long-intervals"),
         (("reproduce", "--stuck-threshold", "-1", "--out", str(tmp_path / "a")), "--stuck-threshold"),
         (("reproduce", "--out", str(blocker)), "not a folder"),

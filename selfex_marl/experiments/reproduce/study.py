@@ -75,22 +75,24 @@ LOCK_FILE = ".reproduce.lock"
 @dataclass(frozen=True)
 class Settings:
     """What a reproduction runs: ``selfex reproduce``'s options (the starts are the physics'
-    ``reset_noise_scale``).
+    ``reset_noise_scale``; each field's docstring, first paragraph, is its ``--help``).
 
     Raises:
         ValueError: naming the first setting out of range.
     """
 
     runs: int = 20
-    """Starts × seeds 0..runs-1 of every row."""
+    """Starts × seeds 0..RUNS-1 of every row."""
     intervals: int = 50
     """Intervals per Table 2 run."""
     long_intervals: int = 190
-    """Intervals of the long runs (Figure 6, the walls)."""
+    """Intervals of the long runs: Figure 6 and the walls."""
     stuck_threshold: float = 0.05
     """avgΔS (cube edges) below which an interval at a wall counts as stuck."""
     best: SelfExConfig | None = None
-    """The best searched SelfEx constants (a ``SelfEx-best`` row), if any."""
+    """A best.json of selfex search: its SelfEx constants get a row ('SelfEx-best').
+
+    The field holds those constants (None: no such row)."""
     mix: Any = None
     """The (n, 2, 3) forces of the fixed-mix row, if given instead of searched."""
     find_mix: Callable[[Executor, Path], Any] | None = None
