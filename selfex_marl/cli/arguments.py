@@ -194,6 +194,14 @@ def read_best_selfex(path: Path) -> SelfExConfig:
         raise ValueError(f"--best {str(path)!r}: {exc}") from None
 
 
+def best_selfex(text: str) -> SelfExConfig:
+    """An argparse ``type``: ``--best``, the constants of a best.json (:func:`read_best_selfex`)."""
+    try:
+        return read_best_selfex(Path(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def seed_list(text: str) -> tuple[int, ...]:
     """An argparse ``type``: ``0,1,2`` or ``10-19`` (or both, comma-separated), distinct ints >= 0."""
     seeds: list[int] = []
@@ -206,6 +214,17 @@ def seed_list(text: str) -> tuple[int, ...]:
     if not seeds or min(seeds) < 0 or len(set(seeds)) != len(seeds):
         raise argparse.ArgumentTypeError(f"seeds must be distinct ints >= 0, got {text!r}")
     return tuple(seeds)
+
+
+def seed_text(seeds: Sequence[int]) -> str:
+    """``seeds`` as :func:`seed_list` reads them, each run of consecutive seeds as ``LOW-HIGH``."""
+    runs: list[list[int]] = []
+    for seed in seeds:
+        if runs and seed == runs[-1][-1] + 1:
+            runs[-1][1:] = [seed]
+        else:
+            runs.append([seed])
+    return ",".join("-".join(map(str, run)) for run in runs)
 
 
 def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
