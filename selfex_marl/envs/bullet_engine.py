@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import (
-    FLOOR_RGBA, WALL_RGBA, WALLS, chain_centres, cube_rgba, floor_half_extent, unit_name, wall_boxes,
+    FLOOR_RGBA, WALL_RGBA, chain_centres, cube_rgba, floor_half_extent, unit_name, wall_boxes,
 )
 from selfex_marl.envs.engine import Engine, Kinematics, SceneBox, SubstepHook
 from selfex_marl.envs.frames import PAPER_TO_MUJOCO
@@ -86,13 +86,6 @@ FLOOR_SLAB = 0.005
 """Half thickness of the slab drawn for the floor plane (a recording, a frame)."""
 FIELD_OF_VIEW = 45.0
 """The frames' vertical field of view (degrees): MuJoCo's free camera's."""
-
-
-def version() -> str:
-    """PyBullet's version, as the package index names it."""
-    from importlib import metadata
-
-    return metadata.version("pybullet")
 
 
 class BulletEngine(Engine):

@@ -1,18 +1,18 @@
 """The physics engine behind :class:`~selfex_marl.envs.creature.CreatureEnv`: what the
-environment asks of one, and the choice between them (``CreatureConfig.engine``).
+environment asks of one (``envs/engines.py`` builds the one ``CreatureConfig.engine`` names).
 
 The environment owns everything PettingZoo sees (agents, spaces, the clock, actions,
 rewards, infos, energy and ΔS); an engine owns the bodies. It builds the creature and
 its arena from a :class:`~selfex_marl.config.CreatureConfig`, puts the chain at a start,
 runs one clock phase of physics under given forces, and reads back poses, velocities
 and wall contacts, all in MuJoCo's world axes (z up; ``envs/frames.py``) and with
-``(w, x, y, z)`` quaternions, whatever the engine's own conventions. ``envs/engines.py``
-builds the one a config names.
+``(w, x, y, z)`` quaternions, whatever the engine's own conventions.
 
 Two engines: ``"mujoco"`` (``envs/mujoco_engine.py``, soft contacts solved as a convex
 optimisation; the default) and ``"bullet"`` (``envs/bullet_engine.py``, PyBullet: hard
 contacts and sequential impulses, the family of the paper's jinngine). Each refuses a
-field it does not read (:data:`~selfex_marl.config.ENGINE_FIELDS`).
+field it does not read (:data:`~selfex_marl.config.MUJOCO_FIELDS`,
+:data:`~selfex_marl.config.BULLET_FIELDS`).
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ from typing import Callable, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.starts import StartCondition
 
 SubstepHook = Callable[[float], None]

@@ -258,7 +258,8 @@ def test_cli_tcp_equals_in_process_refuses_bad_faults_and_ctrl_c_leaves_no_orpha
         assert error in capsys.readouterr().err
 
     run = subprocess.Popen(cli("--transport", "tcp", "--intervals", "500", cache=cache), stdout=subprocess.PIPE,
-                           stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                           stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # a background shell may ignore SIGINT
     try:
         line = ""
         while "interval    1" not in line:

@@ -34,7 +34,8 @@ except KeyboardInterrupt:
 
 def interrupt_a_long_phase(sig, *args):
     """Starts a step of a very long phase, sends ``sig``; returns (exit code, seconds to exit, stdout)."""
-    child = subprocess.Popen([sys.executable, "-c", LONG_PHASE, *args], stdout=subprocess.PIPE, text=True)
+    child = subprocess.Popen([sys.executable, "-c", LONG_PHASE, *args], stdout=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # a background shell may ignore SIGINT
     try:
         assert child.stdout.readline() == "stepping\n"
         time.sleep(0.5)  # inside the phase's physics
@@ -107,7 +108,8 @@ def test_a_signal_stops_selfex_run_within_a_second_in_a_long_phase(sig, status):
     psutil = pytest.importorskip("psutil")
     command = [sys.executable, "-m", "selfex_marl.cli", "--physics", "t_eval=3600", "--physics", "timestep=0.0001", "run",
                "--controller", "Type1", "--intervals", "1"]
-    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    child = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # a background shell may ignore SIGINT
     try:
         process = psutil.Process(child.pid)
         deadline = time.monotonic() + 60

@@ -167,7 +167,8 @@ def test_sigint_keeps_finished_runs_and_a_rerun_completes(tmp_path, cache):
             "--long-intervals", "24", "--workers", "1", "--upper-bound-evaluations", "0", "--out", str(out))
     env = {**os.environ, "SELFEX_CACHE_DIR": str(cache)}
     process = subprocess.Popen([sys.executable, "-m", "selfex_marl.cli", *args],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # a background shell may ignore SIGINT
     deadline = time.monotonic() + 120
     while not list((out / "runs").glob("*.json")) and time.monotonic() < deadline:
         time.sleep(0.05)
