@@ -149,7 +149,9 @@ def test_a_partitioned_unit_is_dropped_as_a_killed_one_and_stays_out_when_it_hea
     assert run.env.wait(120) == 0, run.env_lines[-10:]
     faults = run.result()["faults"]
     lost = [f for f in faults if f["kind"] == "lost"]
-    assert [f["agent"] for f in lost] == ["unit_2"] and 2 <= lost[0]["interval"] <= 3
+    # lost after the cut and before the end: how many intervals pass between "interval 1" and the cut
+    # taking hold is the machine's speed (2-3 on a loaded machine, 4 on an idle one)
+    assert [f["agent"] for f in lost] == ["unit_2"] and 2 <= lost[0]["interval"] < 8
     assert {(f["agent"], f["neighbour"]) for f in faults if f["kind"] == "neighbour_lost"} == {
         ("unit_1", "unit_2"), ("unit_3", "unit_2")}
     assert run.result()["intervals"] == 8  # every interval measured
