@@ -20,6 +20,8 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import CreatureEnv
 from selfex_marl.patterns import pattern_actions
 
+from bench_scaling import per_cube_step  # benchmarks/ is on the path of a script run from it
+
 ENGINES = ("mujoco", "bullet")
 
 
@@ -35,11 +37,6 @@ def time_pattern(config: CreatureConfig, pattern: str, clock) -> float:
     seconds = clock() - start
     env.close()
     return seconds
-
-
-def per_cube_step(seconds: float, config: CreatureConfig) -> float:
-    """µs per physics step per cube."""
-    return seconds / (2 * config.max_intervals * config.steps_per_phase) / config.n_units * 1e6
 
 
 def main() -> None:

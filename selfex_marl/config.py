@@ -9,6 +9,7 @@ and are given to the precision that matters (two or three digits).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Mapping
@@ -297,7 +298,7 @@ class CreatureConfig:
     def _check_engine_fields(self) -> None:
         """Refuses a field the chosen engine does not read, set away from its default."""
         ignored = BULLET_FIELDS if self.engine == "mujoco" else MUJOCO_FIELDS
-        defaults = {f.name: f.default for f in fields(self)}
+        defaults = _field_defaults()
         for name in ignored:
             _check(getattr(self, name) == defaults[name], name, getattr(self, name),
                    f"engine={self.engine!r} does not read it: leave it at {defaults[name]!r}")
@@ -344,10 +345,16 @@ class CreatureConfig:
         return cls(**kwargs)  # type: ignore[arg-type]
 
 
+@functools.cache
+def _field_defaults() -> dict[str, Any]:
+    """:class:`CreatureConfig`'s defaults by field name (read once: a config is built often)."""
+    return {f.name: f.default for f in fields(CreatureConfig)}
+
+
 def default_fields() -> dict[str, Any]:
     """:class:`CreatureConfig`'s defaults as JSON gives them back (a vector as a list), to
     compare with a config read from a result or a study."""
-    return json.loads(json.dumps({f.name: f.default for f in fields(CreatureConfig)}))
+    return json.loads(json.dumps(_field_defaults()))
 
 
 def settings_changes(stored: Mapping[str, Any], recorded: Mapping[str, Any], config: str = "config") -> list[str]:

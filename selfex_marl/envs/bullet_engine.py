@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature_model import (
-    FLOOR_RGBA, WALL_RGBA, chain_centres, cube_rgba, floor_half_extent, unit_name, wall_boxes,
+    FLOOR_RGBA, FLOOR_SLAB, WALL_RGBA, chain_centres, cube_rgba, floor_half_extent, unit_name, wall_boxes,
 )
 from selfex_marl.envs.engine import Engine, Kinematics, SceneBox, SubstepHook
 from selfex_marl.envs.frames import PAPER_TO_MUJOCO
@@ -82,8 +82,6 @@ GRAVITY = (0.0, 0.0, -9.81)
 """MuJoCo's default gravity, z up."""
 SPEED_LIMIT = 1e4
 """A cube faster than this (m/s or rad/s) is a blow-up: Bullet has no instability warning."""
-FLOOR_SLAB = 0.005
-"""Half thickness of the slab drawn for the floor plane (a recording, a frame)."""
 FIELD_OF_VIEW = 45.0
 """The frames' vertical field of view (degrees): MuJoCo's free camera's."""
 

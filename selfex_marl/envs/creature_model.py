@@ -75,6 +75,8 @@ def _friction(physics: CreatureConfig, sliding: float) -> list[float]:
 
 
 FLOOR_RGBA = (0.85, 0.85, 0.8, 1.0)
+FLOOR_SLAB = 0.005
+"""Half thickness of the slab drawn for the floor plane (a recording, a Bullet frame)."""
 WALL_RGBA = (0.8, 0.2, 0.2, 1.0)
 
 

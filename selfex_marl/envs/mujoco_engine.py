@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.contacts import WallContacts
-from selfex_marl.envs.creature_model import WALLS, build_model, unit_name
+from selfex_marl.envs.creature_model import FLOOR_SLAB, WALLS, build_model, unit_name
 from selfex_marl.envs.engine import Engine, Kinematics, SceneBox, SubstepHook
 from selfex_marl.envs.rendering import FrameRenderer, HumanViewer
 from selfex_marl.envs.scale_friction import ScaleFriction
@@ -20,8 +20,6 @@ _INSTABILITY_WARNINGS = (
 )
 CHUNK_STEPS = 100
 """Most physics steps per call into MuJoCo (about 7 ms for 10 cubes): the signal latency."""
-FLOOR_SLAB = 0.005
-"""Half thickness of the slab a recording draws for the floor plane."""
 
 
 class MujocoEngine(Engine):
