@@ -21,6 +21,12 @@ force (tanh, then scaled down to L1 norm 1 when above it, the environment's rule
 force's energy is its L1 norm), the message to the neighbour towards ``unit_0`` and the
 one to the other neighbour (tanh each, in [-1, 1]).
 
+Energy budget: a policy with a ``budget`` (energy per cube and interval, e.g. 1, the
+cheapest pattern's: Type3's EnC_tot 10 on 10 cubes) can never spend more, by
+construction: each cube counts what it has spent since its interval began (phase P), and
+scales its force down to what is left (:func:`within_budget`), so phase N gets the rest
+of what phase P did not use. Without one, each phase may spend 1 (2 per interval).
+
 Timing: ``act`` runs the network in every phase on the messages last received; at the
 end of every interval the network runs on the end-of-interval observation, the cube
 sends its message outputs to its neighbours (one :class:`Signal` each) and keeps what it
@@ -30,6 +36,7 @@ receives for the next interval. A policy of width 0 sends nothing (no message ty
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,7 +48,7 @@ from numpy.typing import NDArray
 from selfex_marl.agents.controller import UnitAgent
 from selfex_marl.messaging.bus import ChainTopology
 from selfex_marl.messaging.schema import NO_MESSAGES, MessageSet, WireMessage
-from selfex_marl.observation import ANGULAR_VELOCITY, CLOCK_INDEX, LINEAR_VELOCITY, ORIENTATION
+from selfex_marl.observation import ANGULAR_VELOCITY, CLOCK_INDEX, LINEAR_VELOCITY, ORIENTATION, phase_of
 
 INPUTS_BASE = 4 + 3 + 3 + 1 + 2
 """Inputs besides the messages: orientation, linear and angular velocity, clock, two presence flags."""
@@ -50,6 +57,24 @@ ANGULAR_SCALE = 5.0
 """Angular velocities are divided by this (rad/s) before the network sees them."""
 MAX_WIDTH = 16
 """The widest message a policy may declare."""
+BUDGET_MARGIN = 1e-6
+"""How far under what is left a force scaled down is aimed (relative), so that its float32
+rounding can never take a cube's interval over the budget."""
+
+
+def within_budget(force: NDArray, allowance: float) -> NDArray[np.float32]:
+    """``force`` as the float32 action the environment gets, scaled down if its energy (L1
+    norm, as the environment counts it from the float32 action) is above ``allowance``.
+
+    The result's energy is at most ``allowance``: scaled, it aims ``BUDGET_MARGIN`` under,
+    which float32 rounding (a relative 2⁻²⁴ per component) cannot undo.
+    """
+    action = np.asarray(force, dtype=np.float32)
+    energy = float(np.abs(action, dtype=np.float64).sum())
+    if energy <= allowance:
+        return action
+    scale = max(0.0, allowance) / energy * (1.0 - BUDGET_MARGIN)
+    return (np.asarray(force, dtype=np.float64) * scale).astype(np.float32)
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,16 +94,34 @@ class Signal(WireMessage):
     values: tuple[float, ...]
 
 
-class Policy:
-    """The shared network: weights ``w1`` (hidden, inputs), ``b1`` (hidden), ``w2`` (outputs, hidden), ``b2``.
+def check_budget(budget: float | None) -> float | None:
+    """``budget`` as a float (None: no budget).
 
     Raises:
-        ValueError: shapes that do not fit one another, a width outside 0..MAX_WIDTH, or a weight that is not finite.
+        ValueError: a budget that is not a finite number > 0.
+    """
+    if budget is None:
+        return None
+    if isinstance(budget, bool) or not isinstance(budget, (int, float, np.floating)) or not (
+            math.isfinite(budget) and budget > 0):
+        raise ValueError(f"the energy budget must be a finite number > 0 (energy per cube and interval), got {budget!r}")
+    return float(budget)
+
+
+class Policy:
+    """The shared network: weights ``w1`` (hidden, inputs), ``b1`` (hidden), ``w2`` (outputs, hidden), ``b2``;
+    ``budget``, the energy per cube and interval it may spend (None: 1 per phase).
+
+    Raises:
+        ValueError: shapes that do not fit one another, a width outside 0..MAX_WIDTH, a weight that is not
+            finite, or a budget that is not a number > 0.
     """
 
-    def __init__(self, w1: NDArray, b1: NDArray, w2: NDArray, b2: NDArray, width: int) -> None:
+    def __init__(self, w1: NDArray, b1: NDArray, w2: NDArray, b2: NDArray, width: int,
+                 budget: float | None = None) -> None:
         self.w1, self.b1, self.w2, self.b2 = (np.array(a, dtype=np.float64) for a in (w1, b1, w2, b2))
         self.width = int(width)
+        self.budget = check_budget(budget)
         if not 0 <= self.width <= MAX_WIDTH:
             raise ValueError(f"message width must be in 0..{MAX_WIDTH}, got {width}")
         hidden = self.b1.shape[0] if self.b1.ndim == 1 else -1
@@ -109,7 +152,7 @@ class Policy:
         return hidden * (inputs + 1) + outputs * (hidden + 1)
 
     @classmethod
-    def from_flat(cls, flat: Sequence[float], hidden: int, width: int) -> Policy:
+    def from_flat(cls, flat: Sequence[float], hidden: int, width: int, budget: float | None = None) -> Policy:
         """The policy whose weights are ``flat`` (w1, b1, w2, b2, each row by row), as :meth:`flat` gives them.
 
         Raises:
@@ -122,7 +165,7 @@ class Policy:
         inputs, outputs = INPUTS_BASE + 2 * width, FORCE_OUTPUTS + 2 * width
         cuts = np.cumsum([hidden * inputs, hidden, outputs * hidden])
         w1, b1, w2, b2 = np.split(flat, cuts)
-        return cls(w1.reshape(hidden, inputs), b1, w2.reshape(outputs, hidden), b2, width)
+        return cls(w1.reshape(hidden, inputs), b1, w2.reshape(outputs, hidden), b2, width, budget)
 
     def flat(self) -> NDArray[np.float64]:
         return np.concatenate([self.w1.ravel(), self.b1, self.w2.ravel(), self.b2])
@@ -141,15 +184,19 @@ class Policy:
         return force, out[FORCE_OUTPUTS:FORCE_OUTPUTS + self.width], out[FORCE_OUTPUTS + self.width:]
 
     def to_config(self) -> dict[str, Any]:
-        """The policy as a controller options (JSON-ready: it crosses to agent processes over tcp)."""
-        return {"hidden": self.hidden, "width": self.width, "weights": self.flat().tolist()}
+        """The policy as a controller options (JSON-ready: it crosses to agent processes over tcp; ``"budget"``
+        only if it has one)."""
+        budget = {} if self.budget is None else {"budget": self.budget}
+        return {"hidden": self.hidden, "width": self.width, "weights": self.flat().tolist(), **budget}
 
 
 def save_policy(path: str | Path, policy: Policy, meta: Mapping[str, Any]) -> None:
-    """Writes ``policy`` to an ``.npz`` with ``meta`` (provenance, objective, ...) as a JSON text array ``meta``."""
+    """Writes ``policy`` to an ``.npz`` with ``meta`` (provenance, objective, ...) as a JSON text array ``meta``
+    (and its budget as ``budget``, if it has one)."""
+    budget = {} if policy.budget is None else {"budget": np.array(policy.budget)}
     with open(path, "wb") as file:
         np.savez(file, w1=policy.w1, b1=policy.b1, w2=policy.w2, b2=policy.b2, width=np.array(policy.width),
-                 meta=np.array([json.dumps(meta, sort_keys=True)]))
+                 meta=np.array([json.dumps(meta, sort_keys=True)]), **budget)
 
 
 def load_policy(path: str | Path) -> tuple[Policy, dict[str, Any]]:
@@ -162,9 +209,10 @@ def load_policy(path: str | Path) -> tuple[Policy, dict[str, Any]]:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in ("w1", "b1", "w2", "b2", "width")}
             meta = json.loads(str(data["meta"][0])) if "meta" in data.files else {}
-    except (OSError, KeyError, ValueError) as exc:
+            budget = float(data["budget"]) if "budget" in data.files else None
+    except (OSError, KeyError, ValueError, TypeError) as exc:
         raise ValueError(f"policy {str(path)!r} cannot be read: {exc}") from None
-    return Policy(arrays["w1"], arrays["b1"], arrays["w2"], arrays["b2"], int(arrays["width"])), meta
+    return Policy(arrays["w1"], arrays["b1"], arrays["w2"], arrays["b2"], int(arrays["width"]), budget), meta
 
 
 class LearnedAgent(UnitAgent):
@@ -181,6 +229,8 @@ class LearnedAgent(UnitAgent):
         self.neighbours = tuple(a for a in (self.lower, self.upper) if a is not None)
         zeros = np.zeros(policy.width)
         self.received = {a: zeros for a in self.neighbours}
+        self.spent = 0.0
+        """Energy spent since this cube's interval began (phase P), counted only under a budget."""
 
     def _input(self, observation: NDArray) -> NDArray:
         zeros = np.zeros(self.policy.width)
@@ -189,7 +239,14 @@ class LearnedAgent(UnitAgent):
                                     self.received.get(self.upper, zeros))
 
     def act(self, observation: NDArray) -> NDArray[np.float32]:
-        return self.policy.forward(self._input(observation))[0].astype(np.float32)
+        force = self.policy.forward(self._input(observation))[0]
+        if self.policy.budget is None:
+            return force.astype(np.float32)
+        if phase_of(observation) == 0:
+            self.spent = 0.0
+        action = within_budget(force, self.policy.budget - self.spent)
+        self.spent += float(np.abs(action, dtype=np.float64).sum())
+        return action
 
     async def end_interval(self, command) -> None:
         if not self.policy.width:
@@ -221,17 +278,17 @@ class SilentLearnedAgent(LearnedAgent):
 def make_learned_agents(agent_ids: Sequence[str], topology: ChainTopology, seed: int,
                         options: Mapping[str, Any]) -> dict[str, UnitAgent]:
     """The factory: one agent per cube, all running the policy of ``options``
-    (``"hidden"``, ``"width"``, ``"weights"``: :meth:`Policy.to_config`; ``"mute"``: send zeros).
+    (``"hidden"``, ``"width"``, ``"weights"``, ``"budget"``: :meth:`Policy.to_config`; ``"mute"``: send zeros).
 
     The policy is deterministic: ``seed`` changes nothing but the start the env draws.
 
     Raises:
-        ValueError: no weights in ``options``, or weights of another shape.
+        ValueError: no weights in ``options``, weights of another shape, or a bad budget.
     """
     if "weights" not in options:
         raise ValueError("the learned controller needs a policy: options 'policy' (a file) or 'weights'")
-    hidden, width = int(options["hidden"]), int(options["width"])
+    hidden, width, budget = int(options["hidden"]), int(options["width"]), options.get("budget")
     kind = LearnedAgent if width else SilentLearnedAgent
     # each cube its own copy of the weights: no state shared between agents
-    return {a: kind(a, topology, Policy.from_flat(options["weights"], hidden, width), bool(options.get("mute", False)))
-            for a in agent_ids}
+    return {a: kind(a, topology, Policy.from_flat(options["weights"], hidden, width, budget),
+                    bool(options.get("mute", False))) for a in agent_ids}

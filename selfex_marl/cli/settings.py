@@ -62,7 +62,10 @@ def _checked(cls: type, name: str, parse: Callable[[str], Any]) -> Callable[[str
         try:
             cls(**{name: value})
         except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{option} ").removeprefix(f"{name} ")) from None
+            message = str(exc)
+            for prefix in (f"{option}: ", f"{option} ", f"{name} "):
+                message = message.removeprefix(prefix)
+            raise argparse.ArgumentTypeError(message) from None
         return value
 
     read.__name__ = getattr(parse, "__name__", name)  # argparse's "invalid int value: ..."

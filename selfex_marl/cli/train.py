@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from selfex_marl.cli.arguments import add_command, add_executor_arguments, executor_from, positive_int
+from selfex_marl.cli.settings import Reads, add_settings, settings_from
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.learned import train as learned
 from selfex_marl.processes import describe, exit_status
@@ -16,41 +17,46 @@ from selfex_marl.runtime.io import write_result
 METHODS = ("cma",)
 
 
+def _budget(text: str) -> float | None:
+    """``--energy-budget``: a number, or ``none``."""
+    return None if text.strip().lower() == "none" else float(text)
+
+
+def _budget_text(budget: float | None) -> str:
+    return "none" if budget is None else f"{budget:g}"
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``train`` command."""
     parser = add_command(
         subparsers, "train",
         description=learned.__doc__,
-        examples=["selfex train --method cma --out out/learned --generations 40 --workers 2",
-                  "selfex train --method cma --out out/learned-silent --width 0 --generations 40 --workers 2"],
+        examples=["selfex train --method cma --out out/learned --generations 100 --workers 2",
+                  "selfex train --method cma --out out/learned-silent --width 0 --generations 100 --workers 2",
+                  "selfex train --out out/tiny --generations 2 --popsize 4 --episodes 1 --intervals 5   # a smoke test"],
     )
     parser.add_argument("--method", choices=METHODS, default="cma", help="how the shared weights are searched")
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder: policy.npz, training.json, checkpoint.npz (resumed from)")
-    parser.add_argument("--generations", type=positive_int, default=40, help="CMA-ES generations in all")
-    parser.add_argument("--popsize", type=positive_int, default=10, help="candidates per generation")
-    parser.add_argument("--episodes", type=positive_int, default=2, help="episodes per candidate (jittered starts)")
-    parser.add_argument("--intervals", type=positive_int, default=20, help="intervals per episode")
-    parser.add_argument("--hidden", type=positive_int, default=4, help="hidden tanh units of the network")
-    parser.add_argument("--width", type=int, default=4, help="floats per message (0: a policy that never talks)")
-    parser.add_argument("--sigma", type=float, default=0.15, help="CMA-ES's initial step size")
-    parser.add_argument("--start-noise", type=float, default=1.0, help="the starts' jitter (reset_noise_scale)")
-    parser.add_argument("--objective", choices=learned.OBJECTIVES, default="net_travel",
-                        help="what the score rewards, energy held to the cheapest pattern's by a penalty")
-    parser.add_argument("--seed", type=int, default=0, help="seeds the initial weights and CMA-ES")
+    parser.add_argument("--generations", type=positive_int, default=100, help="CMA-ES generations in all")
+    add_settings(parser, learned.TrainSettings, {
+        "popsize": Reads(int), "episodes": Reads(int), "intervals": Reads(int), "hidden": Reads(int),
+        "width": Reads(int), "sigma": Reads(float), "start_noise": Reads(float, metavar="SCALE"),
+        "objective": Reads(str, metavar="{" + ",".join(learned.OBJECTIVES) + "}"),
+        "energy_budget": Reads(_budget, _budget_text, metavar="E"), "seed": Reads(int)})
     add_executor_arguments(parser)
     parser.set_defaults(handler=main)
 
 
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex train``."""
-    settings = learned.TrainSettings(
-        hidden=args.hidden, width=args.width, popsize=args.popsize, episodes=args.episodes,
-        intervals=args.intervals, sigma=args.sigma, seed=args.seed, start_noise=args.start_noise,
-        objective=args.objective)
+    settings = settings_from(learned.TrainSettings, args)
     with executor_from(args) as executor:
-        print(f"train (cma): {args.generations} generations x {args.popsize} candidates x {args.episodes} "
-              f"episodes of {args.intervals} intervals, {physics.n_units} cubes, on {executor.describe()}")
+        budget = ("no budget" if settings.energy_budget is None
+                  else f"at most {settings.energy_budget:g} energy per cube and interval")
+        print(f"train (cma): {args.generations} generations x {settings.population} candidates x "
+              f"{settings.episodes} episodes of {settings.intervals} intervals, {physics.n_units} cubes, {budget}, "
+              f"on {executor.describe()}")
         try:
             record = learned.train(physics, settings, args.generations, executor, args.out)
         except KeyboardInterrupt as interrupt:

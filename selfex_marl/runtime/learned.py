@@ -4,8 +4,9 @@ Every cube runs the same small network (:mod:`selfex_marl.agents.learned`). Its 
 reads the policy file the options names (``"policy"``: a path; default: the policy
 committed with the package, :data:`DEFAULT_POLICY`) and puts its weights into the options,
 so the agents of a tcp run get them with the rest of it. ``"mute": true`` zeroes every
-message the cubes send (the talking ablation); weights given inline (``"hidden"``,
-``"width"``, ``"weights"``, as training passes them) are used as they are.
+message the cubes send (the talking ablation); ``"budget"`` (energy per cube and interval,
+or null for none) runs the policy under another budget than its file's; weights given
+inline (``"hidden"``, ``"width"``, ``"weights"``, as training passes them) are used as they are.
 """
 
 from __future__ import annotations
@@ -15,21 +16,22 @@ from pathlib import Path
 from typing import Any
 
 from selfex_marl.agents.controller import UnitAgent
-from selfex_marl.agents.learned import load_policy, make_learned_agents
+from selfex_marl.agents.learned import check_budget, load_policy, make_learned_agents
 from selfex_marl.config import CreatureConfig
 from selfex_marl.messaging.bus import ChainTopology
 
 DEFAULT_POLICY = Path(__file__).with_name("policies") / "learned.npz"
 """The policy ``selfex run --controller learned`` runs unless the options names another
 (trained on 10 cubes; docs/learned.md says how and how well it does)."""
-KEYS = frozenset({"policy", "mute", "hidden", "width", "weights"})
+KEYS = frozenset({"policy", "mute", "hidden", "width", "weights", "budget"})
 
 
 def policy_config(options: Mapping[str, Any]) -> dict[str, Any]:
-    """``options`` with the weights of its policy file inline (nothing read if they are there already).
+    """``options`` with the weights (and budget) of its policy file inline (nothing read if the weights are
+    there already; a ``"budget"`` given wins over the file's).
 
     Raises:
-        ValueError: an unknown key, or a policy file that cannot be read or is not a policy.
+        ValueError: an unknown key, a bad budget, or a policy file that cannot be read or is not a policy.
     """
     unknown = sorted(set(options) - KEYS)
     if unknown:
@@ -38,7 +40,9 @@ def policy_config(options: Mapping[str, Any]) -> dict[str, Any]:
     if "weights" not in options:
         path = Path(options.get("policy") or DEFAULT_POLICY)
         policy, _ = load_policy(path)
-        options.update(policy.to_config(), policy=str(path))
+        options = {**policy.to_config(), **options, "policy": str(path)}
+    if options.get("budget") is not None:
+        options["budget"] = check_budget(options["budget"])
     options["mute"] = bool(options.get("mute", False))
     return options
 

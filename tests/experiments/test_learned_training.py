@@ -125,3 +125,34 @@ def test_a_pickle_checkpoint_is_refused_and_never_unpickled(tmp_path, name):
     assert not marker.exists()
     assert ("old pickle format" in str(refusal.value) and "start over" in str(refusal.value)
             if name == OLD_CHECKPOINT else "not a readable checkpoint" in str(refusal.value))
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("hidden", 0, "--hidden must be an int >= 1"), ("popsize", 1, "--popsize must be an int >= 2"),
+    ("width", 17, "--width must be an int in 0..16"), ("sigma", float("nan"), "--sigma must be a finite number"),
+    ("start_noise", 1.5, "--start-noise must be a number in"), ("objective", "far", "--objective must be one of"),
+    ("energy_budget", 0.0, "--energy-budget: the energy budget must be"), ("seed", -1, "--seed must be an int >= 0")])
+def test_a_bad_training_setting_is_refused_naming_it(field, value, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        TrainSettings(**{field: value})
+
+
+def test_the_population_is_cma_es_own_for_the_dimension_unless_given():
+    assert TrainSettings().population == 18  # 143 weights at 4 hidden and width 4: 4 + ⌊3 ln 143 = 14.9⌋
+    assert replace(TrainSettings(), popsize=7).population == 7
+
+
+def test_a_training_under_its_budget_never_spends_more_and_its_policy_keeps_the_budget(tmp_path):
+    settings = replace(TINY, energy_budget=0.5)
+    with LocalExecutor(1) as executor:
+        record = train(PHYSICS, settings, 1, executor, tmp_path, progress=False)
+    assert all(run["energy"] <= 0.5 * PHYSICS.n_units for run in record["best"]["runs"])
+    assert load_policy(tmp_path / "policy.npz")[0].budget == 0.5
+    assert record["objective"]["energy_budget"] == 0.5
+
+
+def test_the_train_command_reads_its_options_from_the_settings(capsys):
+    from tests.cli.conftest import refused
+
+    assert "--width" in refused(capsys, "train", "--out", "x", "--width", "-1")
+    assert "energy budget" in refused(capsys, "train", "--out", "x", "--energy-budget", "nan")

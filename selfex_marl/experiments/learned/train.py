@@ -13,8 +13,12 @@ start to end per interval (cube edges; ``--objective avg_delta_s`` uses avgΔS i
 ``EnC_tot / n`` the energy per cube and interval, ``e₀ = 1`` the cheapest pattern's
 (Type3: EnC_tot 10 on 10 cubes) and ``λ = 1``: a penalty steep enough that no plausible
 gain in travel (a few tenths of an edge) pays for a whole unit of energy over the
-budget, so it acts as a constraint. The training seeds are 1000, 1001, ...: none of the
-seeds the evaluations use.
+budget, so it acts as a constraint. With ``energy_budget`` (the default, 1 = ``e₀``) the
+policy cannot spend more than its budget at all, by construction (each cube scales its
+force down to what is left of its interval's budget: :mod:`selfex_marl.agents.learned`),
+so the penalty is never paid and EnC_tot ≤ n·e₀ holds on every horizon, not only the
+training's. The training seeds are 1000, 1001, ...: none of the seeds the evaluations use.
+The population is CMA-ES's own for the dimension (``4 + ⌊3 ln N⌋``) unless ``popsize`` says.
 
 A checkpoint (``checkpoint.npz``: data only, read with ``allow_pickle=False``) is written
 after every generation, so Ctrl-C loses at most the generation under way and the same
@@ -44,7 +48,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from selfex_marl.agents.learned import Policy, save_policy
+from selfex_marl.agents.learned import MAX_WIDTH, Policy, check_budget, save_policy
 from selfex_marl.config import CreatureConfig
 from selfex_marl.provenance import provenance
 from selfex_marl.runtime.executor import Executor
@@ -72,19 +76,77 @@ class CheckpointError(ValueError):
     """A checkpoint refused: unreadable, tampered, of the old format or of other settings."""
 
 
+def default_popsize(dimension: int) -> int:
+    """CMA-ES's own population size for ``dimension`` weights, ``4 + ⌊3 ln N⌋`` (Hansen's default)."""
+    return 4 + int(3 * math.log(dimension))
+
+
 @dataclass(frozen=True)
 class TrainSettings:
-    """What ``selfex train --method cma`` was asked for (the checkpoint must match it to resume)."""
+    """What ``selfex train --method cma`` was asked for: its options (each field's docstring, first
+    paragraph, is its ``--help``); the checkpoint must match them to resume.
+
+    Raises:
+        ValueError: naming the first setting out of range.
+    """
 
     hidden: int = 4
+    """Hidden tanh units of the network."""
     width: int = 4
-    popsize: int = 10
-    episodes: int = 2
-    intervals: int = 20
+    """Floats per message (0: a policy that never talks)."""
+    popsize: int | None = None
+    """Candidates per generation (none given: CMA-ES's own for the dimension, 4 + ⌊3 ln N⌋)."""
+    episodes: int = 3
+    """Episodes per candidate (jittered starts, training seeds 1000, 1001, ...)."""
+    intervals: int = 50
+    """Intervals per episode (Table 2's 50)."""
     sigma: float = 0.15
+    """CMA-ES's initial step size."""
     seed: int = 0
+    """Seeds the initial weights and CMA-ES."""
     start_noise: float = 1.0
+    """The starts' jitter (reset_noise_scale)."""
     objective: str = "net_travel"
+    """What the score rewards (net_travel or avg_delta_s), over the energy penalty."""
+    energy_budget: float | None = ENERGY_PER_UNIT
+    """Energy per cube and interval the policy can never exceed, by construction ('none': only the penalty holds it).
+
+    Each cube scales its force down to what is left of its interval's budget
+    (:func:`selfex_marl.agents.learned.within_budget`); the default, 1, is the cheapest
+    pattern's (Type3's EnC_tot 10 on 10 cubes), so EnC_tot ≤ n_units on every horizon."""
+
+    def __post_init__(self) -> None:
+        for name in ("hidden", "episodes", "intervals"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"--{name} must be an int >= 1, got {value!r}")
+        if self.popsize is not None and (isinstance(self.popsize, bool) or not isinstance(self.popsize, int)
+                                         or self.popsize < 2):
+            raise ValueError(f"--popsize must be an int >= 2 (CMA-ES needs two candidates), got {self.popsize!r}")
+        if isinstance(self.width, bool) or not isinstance(self.width, int) or not 0 <= self.width <= MAX_WIDTH:
+            raise ValueError(f"--width must be an int in 0..{MAX_WIDTH}, got {self.width!r}")
+        if not (isinstance(self.sigma, (int, float)) and math.isfinite(self.sigma) and self.sigma > 0):
+            raise ValueError(f"--sigma must be a finite number > 0, got {self.sigma!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"--seed must be an int >= 0, got {self.seed!r}")
+        if not (isinstance(self.start_noise, (int, float)) and 0 <= self.start_noise <= 1):
+            raise ValueError(f"--start-noise must be a number in [0, 1], got {self.start_noise!r}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"--objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
+        try:
+            check_budget(self.energy_budget)
+        except ValueError as exc:
+            raise ValueError(f"--energy-budget: {exc}") from None
+
+    @property
+    def population(self) -> int:
+        """Candidates per generation: ``popsize``, or CMA-ES's own for the policy's size."""
+        return self.popsize or default_popsize(Policy.size(self.hidden, self.width))
+
+    def options(self, weights: Sequence[float]) -> dict[str, Any]:
+        """The ``learned`` controller's options for a candidate's ``weights``."""
+        budget = {} if self.energy_budget is None else {"budget": float(self.energy_budget)}
+        return {"hidden": self.hidden, "width": self.width, "weights": list(weights), **budget}
 
 
 def measure_run(controller: str, options: Mapping[str, Any], physics: CreatureConfig, seed: int) -> dict[str, Any]:
@@ -98,7 +160,7 @@ def measure_run(controller: str, options: Mapping[str, Any], physics: CreatureCo
 
 def evaluate_candidate(weights: list[float], settings: TrainSettings, physics: CreatureConfig) -> list[dict[str, Any]]:
     """The training episodes of one candidate (an executor task)."""
-    options = {"hidden": settings.hidden, "width": settings.width, "weights": weights}
+    options = settings.options(weights)
     return [measure_run("learned", options, physics, TRAINING_SEEDS + k) for k in range(settings.episodes)]
 
 
@@ -123,10 +185,8 @@ def train(physics: CreatureConfig, settings: TrainSettings, generations: int, ex
         CheckpointError: a checkpoint made with other settings or another creature, unreadable,
             tampered, or of the old pickle format (nothing in ``out`` is changed then).
     """
-    if settings.objective not in OBJECTIVES:
-        raise ValueError(f"objective must be one of {OBJECTIVES}, got {settings.objective!r}")
-    if min(settings.popsize, settings.episodes, settings.intervals, settings.hidden, generations) < 1:
-        raise ValueError("popsize, episodes, intervals, hidden and generations must be >= 1")
+    if generations < 1:
+        raise ValueError(f"generations must be >= 1, got {generations}")
     physics = replace(physics, max_intervals=settings.intervals, reset_noise_scale=settings.start_noise)
     out.mkdir(parents=True, exist_ok=True)
     state = _resume(out, settings, physics)
@@ -170,6 +230,7 @@ def finish(out: Path, state: dict[str, Any], physics: CreatureConfig) -> dict[st
         "method": "cma (separable CMA-ES, the cma package)",
         "settings": state["settings"], "generations": state["generation"],
         "objective": {"measure": settings.objective, "energy_per_unit": ENERGY_PER_UNIT, "penalty": PENALTY,
+                      "energy_budget": settings.energy_budget, "population": settings.population,
                       "formula": f"mean over episodes of {settings.objective} - {PENALTY:g} * "
                                  f"max(0, EnC_tot / n_units - {ENERGY_PER_UNIT:g})"},
         "training_seeds": list(range(TRAINING_SEEDS, TRAINING_SEEDS + settings.episodes)),
@@ -177,7 +238,7 @@ def finish(out: Path, state: dict[str, Any], physics: CreatureConfig) -> dict[st
         "best": {k: v for k, v in state["best"].items() if k != "weights"},
         "history": state["history"],
     }
-    policy = Policy.from_flat(state["best"]["weights"], settings.hidden, settings.width)
+    policy = Policy.from_flat(state["best"]["weights"], settings.hidden, settings.width, settings.energy_budget)
     save_policy(out / "policy.npz", policy, {**record, "provenance": provenance(physics, settings)})
     return record
 
@@ -187,7 +248,7 @@ def _new_strategy(settings: TrainSettings) -> Any:
     import cma
 
     x0 = np.random.default_rng(settings.seed).normal(0.0, 0.1, Policy.size(settings.hidden, settings.width))
-    return cma.CMAEvolutionStrategy(x0, settings.sigma, {"popsize": settings.popsize, "seed": settings.seed + 1,
+    return cma.CMAEvolutionStrategy(x0, settings.sigma, {"popsize": settings.population, "seed": settings.seed + 1,
                                                          "CMA_diagonal": True, "verbose": -9})
 
 
@@ -256,7 +317,7 @@ def _resume(out: Path, settings: TrainSettings, physics: CreatureConfig) -> dict
         changed = sorted(k for k, v in _as_json(asdict(settings)).items() if stored.get(k) != v)
         raise CheckpointError(f"{path} was made with other settings ({', '.join(changed) or 'the creature'}); "
                               "train into another --out, or delete the checkpoint to start again")
-    scores = _checked(path, arrays, "scores", np.float64, (-1, settings.popsize))
+    scores = _checked(path, arrays, "scores", np.float64, (-1, settings.population))
     generations = len(scores)
     random_key = _checked(path, arrays, "random_key", np.uint32, (generations + 1, MT_STATE))
     random_pos = _checked(path, arrays, "random_pos", np.int64, (generations + 1,))
