@@ -37,3 +37,17 @@ def test_demo_compares_patterns_and_selfex_and_records_selfex(tmp_path):
     (recording,) = reader.recordings()
     assert recording.application_id == entities.APPLICATION_ID
     assert {chunk.entity_path for chunk in reader.stream()} >= {entities.IMMUNE_HEAT_MAP, entities.MESSAGES}
+
+
+def test_demo_on_bullet_prints_the_patterns_and_selfex_beside_table_2_and_names_the_engine(tmp_path):
+    out = tmp_path / "demo"
+    result = subprocess.run(
+        [sys.executable, "-m", "selfex_marl.cli", "--physics", "engine=bullet", "--physics", "n_units=3", "demo",
+         "--intervals", "2", "--seed", "1", "--out", str(out), "--cache-dir", str(tmp_path / "cache")],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    for name in (*PATTERN_NAMES, "SelfEx"):
+        assert f"| {name} |" in result.stdout
+    provenance = json.loads((out / "results.json").read_text())["provenance"]
+    assert "pybullet" in provenance and "engine=bullet" in provenance["command"]
