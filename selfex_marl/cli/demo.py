@@ -24,6 +24,10 @@ from selfex_marl.experiments.common.paper import TABLE_2_SELFEX_STD
 from selfex_marl.runtime.registry import resolve_controller
 from selfex_marl.runtime.io import ensure_writable, write_result, write_text
 
+ENGINE_NAMES = {"mujoco": "MuJoCo", "bullet": "Bullet"}
+"""How the header names each engine."""
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``demo`` command."""
     parser = add_command(
@@ -55,7 +59,8 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     rrd, table_path, json_path = (ensure_writable(args.out / name, "--out")
                                   for name in ("selfex.rrd", "table.md", "results.json"))
     print(f"selfex demo: Table 1's five patterns and SelfEx, {args.intervals} intervals each "
-          f"({args.intervals * physics.t_eval:g} s simulated), seed {args.seed}, {physics.n_units} units")
+          f"({args.intervals * physics.t_eval:g} s simulated), seed {args.seed}, {physics.n_units} units, "
+          f"on {ENGINE_NAMES[physics.engine]}")
     options = {name: controller_options(resolve_controller(name), args, strict=False) for name in CONTROLLERS}
     with progress_bar(args.intervals * len(CONTROLLERS), "demo") as bar:
         result = run_demo(physics, options, intervals=args.intervals, seed=args.seed, rrd=rrd,

@@ -49,5 +49,6 @@ def test_demo_on_bullet_prints_the_patterns_and_selfex_beside_table_2_and_names_
     assert result.returncode == 0, result.stderr
     for name in (*PATTERN_NAMES, "SelfEx"):
         assert f"| {name} |" in result.stdout
+    assert result.stdout.splitlines()[0].endswith("3 units, on Bullet")
     provenance = json.loads((out / "results.json").read_text())["provenance"]
     assert "pybullet" in provenance and "engine=bullet" in provenance["command"]
