@@ -146,7 +146,7 @@ def test_resume_recomputes_only_the_missing_run(tiny, cache, tmp_path):
     out = tmp_path / "out"  # a copy: the other tests read the shared reproduce as it was made
     shutil.copytree(shared, out)
     runs = out / "runs"
-    missing = runs / "SelfEx-table-seed1.json"
+    (missing,) = runs.glob("SelfEx-table-seed1-*.json")
     before = json.loads(missing.read_text())
     missing.unlink()
     mtimes = {p.name: p.stat().st_mtime_ns for p in runs.glob("*.json")}
@@ -154,7 +154,7 @@ def test_resume_recomputes_only_the_missing_run(tiny, cache, tmp_path):
     assert result.returncode == 0, result.stderr
     assert "29 reused" in result.stdout and "1 to compute" in result.stdout
     assert [line for line in result.stdout.splitlines() if line.startswith("computing")] == [
-        "computing SelfEx-table-seed1.json"]
+        f"computing {missing.name}"]
     assert {p.name: p.stat().st_mtime_ns for p in runs.glob("*.json") if p != missing} == mtimes
     after = json.loads(missing.read_text())
     before.pop("wall_seconds"), after.pop("wall_seconds")
@@ -237,7 +237,8 @@ def test_run_keys_follow_what_the_result_depends_on(tmp_path, monkeypatch):
     extra = extra_rows(["breakers:make_polite"])
     with_extra = plan_runs(physics, selfex_config, 2, 4, 6, "prekey", extra=extra)
     assert [s.file_name for s in with_extra if s.label == "breakers-make_polite"] == [
-        "breakers-make_polite-table-seed0.json", "breakers-make_polite-table-seed1.json"]
+        f"breakers-make_polite-table-seed{s.seed}-{s.key}.json" for s in with_extra if s.label == "breakers-make_polite"]
+    assert [s.seed for s in with_extra if s.label == "breakers-make_polite"] == [0, 1]
     other = next(s for s in with_extra if s.label == "breakers-make_polite")
     assert other.controller_code and other.key != replace(other, controller_code="edited").key
     perturbed = plan_runs(replace(physics, perturbation_probability=0.5), selfex_config, 2, 4, 6, "k")

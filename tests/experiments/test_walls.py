@@ -49,7 +49,7 @@ def test_tiny_walls_run(tmp_path) -> None:
     text = (out / "walls.md").read_text()
     assert "| SelfEx best | 2 |" in text and "`tie_on=stimulus`" in text
     assert (out / "walls.png").read_bytes()[:8] == PNG_MAGIC
-    assert len(list((out / "runs").glob("walls-*.json"))) == 2 * 2 + 5
+    assert len(list((out / "runs").glob("*-long-seed*-*.json"))) == 2 * 2 + 5  # run_store.run_name
     assert summary["means"]["SelfEx best"]["visits"].keys() == {"mean", "low", "high"}
 
     # the report again from walls.json alone: the same table, the runs' provenance kept

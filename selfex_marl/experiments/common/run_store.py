@@ -6,8 +6,11 @@ plays it through :func:`~selfex_marl.runtime.runner.run_episode` with a
 :class:`~selfex_marl.experiments.common.obstacles.WallContactObserver`; :func:`run_specs` writes
 its JSON file (atomically) the moment it comes back. The file stores a key, a digest of
 everything the result depends on, so a later command reuses exactly the files whose key
-still matches and reruns the others. :func:`prepare_out` readies an ``--out`` folder
-(refusing one made with other versions), :func:`run_all` runs a list with a progress bar.
+still matches and reruns the others. Every study names its run files one way,
+:func:`run_path` (``LABEL-LENGTH-seedSEED-KEY.json``: runs of one row and seed but other
+settings, e.g. a search's trials, sit side by side). :func:`prepare_out` readies an ``--out``
+folder (refusing one made with other versions, renaming the run files of an earlier naming:
+:func:`adopt_earlier_names`), :func:`run_all` runs a list with a progress bar.
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ from __future__ import annotations
 import hashlib
 import inspect
 import json
+import logging
+import re
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -37,6 +42,8 @@ from selfex_marl.runtime import run_episode
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import ensure_writable, write_json
 
+LOG = logging.getLogger(__name__)
+
 RECORD_FORMAT = 1
 """Bumped whenever what a run file holds changes, so old files are recomputed."""
 
@@ -51,6 +58,13 @@ tables, the figures or unrelated modules does not."""
 
 TABLE = "table"
 LONG = "long"
+RUN_NAME = re.compile(r"-(table|long)-seed[0-9]+-[0-9a-f]{20}\.json$")
+"""How the name of a run file (:func:`run_name`) ends."""
+
+
+def run_name(label: str, length: str, seed: int, key: str) -> str:
+    """The name of a run file, every study's: ``LABEL-LENGTH-seedSEED-KEY.json`` (``KEY``: :attr:`RunSpec.key`)."""
+    return f"{label}-{length}-seed{seed}-{key}.json"
 
 
 def controller_code(name: str) -> str:
@@ -100,8 +114,8 @@ class RunSpec:
 
     @property
     def file_name(self) -> str:
-        """The run file's name under ``runs/``."""
-        return f"{self.label}-{self.length}-seed{self.seed}.json"
+        """The run file's name under ``runs/`` (:func:`run_name`)."""
+        return run_name(self.label, self.length, self.seed, self.key)
 
     def describe(self) -> dict[str, Any]:
         """Everything the result depends on, as JSON-ready values (the numeric libraries' versions too)."""
@@ -122,6 +136,11 @@ class RunSpec:
         """A digest of :meth:`describe`: equal keys, equal results."""
         blob = json.dumps(self.describe(), sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def run_path(runs_dir: Path, spec: RunSpec) -> Path:
+    """Where the run file of ``spec`` is under ``runs_dir``: every study's one naming (:func:`run_name`)."""
+    return runs_dir / spec.file_name
 
 
 def load_record(path: Path, key: str) -> dict[str, Any] | None:
@@ -226,7 +245,45 @@ def prepare_out(out: Path, allow_version_mix: bool = False) -> Path:
     ensure_writable(runs / ".probe.json", "--out")
     if not stamp.exists():
         write_json(stamp, {"provenance": provenance()})
+    adopt_earlier_names(runs)
     return runs
+
+
+def adopt_earlier_names(runs: Path) -> int:
+    """Renames the run files of ``runs`` named as before the one naming to :func:`run_name`; returns how many.
+
+    The studies named their run files five ways (``walls-LABEL-seedSEED-KEY.json``,
+    ``LABEL-seedSEED-KEY.json``, ``LABEL-KEY.json``, ``fixed-mix-KEY.json``,
+    ``LABEL-LENGTH-seedSEED.json``); a file holds its spec and key, so its name follows from
+    it, and an earlier folder's runs are reused as they were. A file under its new name already
+    (the same key: the same run) is dropped; one that is no run record is left as it is.
+    Each file is read once: a renamed one has the new name's ending (:data:`RUN_NAME`).
+    """
+    renamed = 0
+    for path in sorted(runs.glob("*.json")):
+        if path.name.startswith(".") or RUN_NAME.search(path.name):
+            continue
+        try:
+            record = json.loads(path.read_text())
+            spec, key = record["spec"], record["key"]
+            label, length, seed = spec["label"], spec["length"], spec["seed"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if not (isinstance(label, str) and "/" not in label and length in (TABLE, LONG)
+                and isinstance(seed, int) and isinstance(key, str) and re.fullmatch("[0-9a-f]{20}", key)):
+            continue
+        target = runs / run_name(label, length, seed, key)
+        try:
+            if target.exists():
+                path.unlink()
+            else:
+                path.rename(target)
+        except FileNotFoundError:  # another command renamed it first
+            continue
+        renamed += 1
+    if renamed:
+        LOG.info("%d run files in %s renamed to LABEL-LENGTH-seedSEED-KEY.json, the one naming", renamed, runs)
+    return renamed
 
 
 def remove_stale(runs: Path) -> None:

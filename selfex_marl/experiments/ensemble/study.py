@@ -34,7 +34,9 @@ from selfex_marl.experiments.ensemble import report as ensemble_report
 from selfex_marl.experiments.common import tables
 from selfex_marl.experiments.common import verdict
 from selfex_marl.experiments.common.rows import BEST_ROW, PATTERN_ROWS, SELFEX_ROW, plan_runs
-from selfex_marl.experiments.common.run_store import CODE_PATHS, TABLE, RunSpec, load_record, prepare_out, remove_stale, run_all
+from selfex_marl.experiments.common.run_store import (
+    CODE_PATHS, TABLE, RunSpec, load_record, prepare_out, remove_stale, run_all, run_path,
+)
 from selfex_marl.provenance import provenance, versions
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import code_digest, ensure_writable, exclusive_lock, write_json, write_result, write_text
@@ -240,9 +242,9 @@ def run(out: Path, chosen: Sequence[Member], ensemble: Sequence[Member], selfex:
                 specs = _specs(m, selfex, settings, pre[m.key, 0], pre.get((m.key, 1)), code)
                 records, todo = {}, []
                 for spec in specs:
-                    record = load_record(folders[m.key] / spec.file_name, spec.key)
+                    record = load_record(run_path(folders[m.key], spec), spec.key)
                     if record is None:
-                        todo.append((spec, folders[m.key] / spec.file_name))
+                        todo.append((spec, run_path(folders[m.key], spec)))
                     else:
                         records[spec.file_name] = record
                 LOG.info("%s (%d of %d): %d runs, %d reused", m.name, number, len(chosen), len(specs), len(records))

@@ -62,7 +62,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.envs.creature import limit_l1
 from selfex_marl.experiments.common.figures import plot_convergence
 from selfex_marl.experiments.common.rows import varied
-from selfex_marl.experiments.common.run_store import CODE_PATHS, RunSpec, load_record, run_specs
+from selfex_marl.experiments.common.run_store import CODE_PATHS, RunSpec, load_record, run_path, run_specs
 from selfex_marl.experiments.common.statistics import improvement_over_last_quarter, stalled, standard_error
 from selfex_marl.experiments.common.tables import net_travel
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
@@ -215,7 +215,7 @@ def search(
                 if c.energy > ENERGY_BUDGET + 1e-9:
                     scores[key] = 1.0 + c.energy - ENERGY_BUDGET
                 elif len(curve) + len(todo) < evaluations:
-                    todo[key] = (c, [(spec, runs_dir / f"{LABEL}-{spec.key}.json") for spec in
+                    todo[key] = (c, [(spec, run_path(runs_dir, spec)) for spec in
                                      _specs(c, physics, intervals, code, starts)])
             cached = {path: load_record(path, spec.key) for _, runs in todo.values() for spec, path in runs}
             bar.update(sum(record is not None for record in cached.values()))

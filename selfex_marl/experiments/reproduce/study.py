@@ -61,6 +61,7 @@ from selfex_marl.experiments.common.run_store import (
     prepare_out,
     remove_stale,
     run_all,
+    run_path,
 )
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import code_digest, exclusive_lock, write_result, write_text
@@ -147,9 +148,9 @@ def reproduce(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings
             records: dict[str, dict[str, Any]] = {}
             todo: list[tuple[RunSpec, Path]] = []
             for spec in specs:
-                record = load_record(runs_dir / spec.file_name, spec.key)
+                record = load_record(run_path(runs_dir, spec), spec.key)
                 if record is None:
-                    todo.append((spec, runs_dir / spec.file_name))
+                    todo.append((spec, run_path(runs_dir, spec)))
                 else:
                     records[spec.file_name] = record
             reused = len(records)

@@ -38,8 +38,8 @@ import optuna  # noqa: E402
 
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
 from selfex_marl.experiments.common import verdict  # noqa: E402
-from selfex_marl.experiments.common.run_store import RunSpec, load_record, run_all  # noqa: E402
-from selfex_marl.experiments.search.space import Settings, config_of, run_path  # noqa: E402
+from selfex_marl.experiments.common.run_store import RunSpec, load_record, run_all, run_path  # noqa: E402
+from selfex_marl.experiments.search.space import Settings, config_of  # noqa: E402
 from selfex_marl.experiments.common.statistics import improvement_over_last_quarter, mean_interval, stalled  # noqa: E402
 from selfex_marl.experiments.common.tables import run_measures  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402

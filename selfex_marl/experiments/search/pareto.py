@@ -33,8 +33,8 @@ import optuna  # noqa: E402
 
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
 from selfex_marl.experiments.common.paper import TABLE_2  # noqa: E402
-from selfex_marl.experiments.common.run_store import load_record, run_all, RunSpec  # noqa: E402
-from selfex_marl.experiments.search.space import SPACE, Settings, config_of, run_path, summarise  # noqa: E402
+from selfex_marl.experiments.common.run_store import RunSpec, load_record, run_all, run_path  # noqa: E402
+from selfex_marl.experiments.search.space import SPACE, Settings, config_of, summarise  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 from selfex_marl.runtime.executor import Executor  # noqa: E402
 from selfex_marl.runtime.io import write_result, write_with_sidecar  # noqa: E402
@@ -90,7 +90,7 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
             wanted[path] = spec
             plan[key].append(path)
     for name, spec in pattern_specs.items():
-        path = runs_dir / f"{name}-{spec.key}.json"
+        path = run_path(runs_dir, spec)
         wanted[path] = spec
         plan[name] = [path]
     records = {path: load_record(path, spec.key) for path, spec in wanted.items()}

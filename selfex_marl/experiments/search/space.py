@@ -1,6 +1,6 @@
 """What a search of SelfEx's constants is over, and what its runs share: the space
-(:data:`SPACE`), the objective (:class:`Objective`), the settings (:class:`Settings`), the
-run files and the means over seeds.
+(:data:`SPACE`), the objective (:class:`Objective`), the settings (:class:`Settings`) and
+the means over seeds.
 
 The search (:mod:`~selfex_marl.experiments.search.study`) and its two reports
 (:mod:`~selfex_marl.experiments.search.pareto` for a Pareto search,
@@ -170,10 +170,6 @@ class Settings:
         if self.objective.constrained:
             stored["objective"] = asdict(self.objective)
         return json.loads(json.dumps(stored))
-
-
-def run_path(runs_dir: Path, spec: RunSpec) -> Path:
-    return runs_dir / f"{spec.label}-seed{spec.seed}-{spec.key}.json"
 
 
 def summarise(records: Sequence[dict[str, Any]], edge: float = 1.0) -> dict[str, Any]:

@@ -35,7 +35,7 @@ from selfex_marl.config import CreatureConfig, settings_changes
 from selfex_marl.experiments.search import constrained
 from selfex_marl.experiments.search import pareto as pareto_report
 from selfex_marl.experiments.search.constrained import ReportSettings
-from selfex_marl.experiments.common.run_store import CODE_PATHS, load_record, play_run, RunSpec
+from selfex_marl.experiments.common.run_store import CODE_PATHS, RunSpec, load_record, play_run, run_path
 from selfex_marl.experiments.search.space import (
     CONSTRAINT,
     SPACE,
@@ -43,7 +43,6 @@ from selfex_marl.experiments.search.space import (
     Settings,
     config_of,
     params_of,
-    run_path,
     summarise,
 )
 from selfex_marl.runtime.executor import Executor

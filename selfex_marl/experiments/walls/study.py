@@ -32,7 +32,7 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig, settings_changes
 from selfex_marl.experiments.common import figures
 from selfex_marl.experiments.common.rows import varied
-from selfex_marl.experiments.common.run_store import CODE_PATHS, LONG, RunSpec, load_record, prepare_out, run_all
+from selfex_marl.experiments.common.run_store import CODE_PATHS, LONG, RunSpec, load_record, prepare_out, run_all, run_path
 from selfex_marl.experiments.common.statistics import mean_interval, ratio_interval
 from selfex_marl.experiments.common.tables import header_lines, interval_cell, obstacle_stats
 from selfex_marl.patterns import PATTERN_NAMES
@@ -114,10 +114,6 @@ def plan(physics: CreatureConfig, rows: dict[str, tuple[SelfExConfig, str]], set
         runs[name] = [RunSpec(name, name, seed, settings.intervals, LONG, physics, None, None, code)
                       for seed in seeds[name]]
     return runs
-
-
-def run_path(runs_dir: Path, spec: RunSpec) -> Path:
-    return runs_dir / f"walls-{spec.label}-seed{spec.seed}-{spec.key}.json"
 
 
 def measure(executor: Executor, runs: dict[str, list[RunSpec]], runs_dir: Path,
