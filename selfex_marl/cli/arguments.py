@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.cli.help import COMMANDS, HelpFormatter, aliases_of, plain
-from selfex_marl.config import ConfigError, CreatureConfig
+from selfex_marl.cli.settings import Reads, add_settings
+from selfex_marl.config import ConfigError
 from selfex_marl.runtime.pre_experiment import CACHE_ENV
 from selfex_marl.runtime.io import writes_in_place
 from selfex_marl.runtime.registry import Controller
@@ -160,24 +160,25 @@ def read_selfex_fields(path: Path, option: str, *, bare: bool) -> dict[str, Any]
                      + ("" if not bare else ", and not an object of SelfEx fields"))
 
 
-def add_start_noise(parser: argparse.ArgumentParser) -> None:
-    """Adds ``--start-noise``, the starts' jitter (see :func:`with_start_noise`)."""
-    parser.add_argument("--start-noise", type=float, default=1.0, metavar="SCALE",
-                        help="the starts' jitter (CreatureConfig.reset_noise_scale): 1, the calibration's, each seed "
-                             "its own start; 0, the paper's plain start for every seed")
+START_NOISE = Reads(float, metavar="SCALE")
+"""How ``--start-noise`` reads: the field ``start_noise`` of every study's settings that sets the
+starts (:class:`~selfex_marl.experiments.common.starts.StartNoise`, where its help is written)."""
 
 
-def with_start_noise(args: argparse.Namespace, physics: CreatureConfig) -> CreatureConfig:
-    """``physics`` with ``--start-noise`` as its ``reset_noise_scale``.
+def add_start_noise(parser: argparse.ArgumentParser, settings: type) -> None:
+    """Adds ``--start-noise``, the field ``start_noise`` of ``settings`` (a
+    :class:`~selfex_marl.experiments.common.starts.StartNoise`): its help, default and check are there."""
+    add_settings(parser, settings, {"start_noise": START_NOISE})
+
+
+def check_start_noise_alone(args: argparse.Namespace) -> None:
+    """Refuses ``--physics reset_noise_scale`` beside a command that sets the starts with ``--start-noise``.
 
     Raises:
-        ValueError: ``--start-noise`` outside [0, 1], or ``--physics reset_noise_scale`` given too.
+        ValueError: naming the command and what to drop.
     """
-    if not (math.isfinite(args.start_noise) and 0 <= args.start_noise <= 1):
-        raise ValueError(f"--start-noise must be a number in [0, 1], got {args.start_noise}")
     if any(name == "reset_noise_scale" for name, _ in args.physics):
         raise ValueError(f"{args.command} sets the starts with --start-noise; drop --physics reset_noise_scale")
-    return replace(physics, reset_noise_scale=args.start_noise)
 
 
 def read_best_selfex(path: Path) -> SelfExConfig:

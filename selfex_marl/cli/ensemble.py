@@ -3,20 +3,20 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 from selfex_marl.cli.arguments import (
     add_cache_dir,
     add_command,
     add_executor_arguments,
+    add_start_noise,
+    best_selfex,
+    check_start_noise_alone,
     executor_from,
     path_argument,
-    positive_int,
 )
-from selfex_marl.cli.arguments import read_best_selfex
+from selfex_marl.cli.settings import Reads, add_settings, settings_from
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.calibration.constants import SEARCH_SPACE
 from selfex_marl.experiments.ensemble import study as ensemble
@@ -35,12 +35,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                   "selfex ensemble --out out/ensemble --members defaults,candidate-B --runs 10   # two physics",
                   "selfex --physics n_units=3 ensemble --out out/tiny --runs 2 --intervals 2 --members defaults"],
     )
-    parser.add_argument("--runs", type=positive_int, default=20, help="starts × seeds 0..RUNS-1 of every row")
-    parser.add_argument("--intervals", type=positive_int, default=20, help="intervals per run")
-    parser.add_argument("--start-noise", type=float, default=1.0, metavar="SCALE",
-                        help="the starts' jitter (CreatureConfig.reset_noise_scale), as selfex reproduce's")
-    parser.add_argument("--best", type=Path, metavar="FILE",
-                        help="a best.json of selfex search: its SelfEx constants get a row ('SelfEx-best')")
+    add_settings(parser, ensemble.Settings, {"runs": Reads(int), "intervals": Reads(int)})
+    add_start_noise(parser, ensemble.Settings)
+    add_settings(parser, ensemble.Settings, {"best": Reads(best_selfex, metavar="FILE")})
     parser.add_argument("--members", metavar="KEY,...", type=lambda text: [k for k in text.split(",") if k],
                         help="run only these physics (default: all; their keys are listed when one is wrong)")
     parser.add_argument("--candidates", type=Path, nargs="+", metavar="FILE",
@@ -58,22 +55,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex ensemble`` (:func:`~selfex_marl.experiments.ensemble.study.run`) and prints its table."""
-    if not (math.isfinite(args.start_noise) and 0 <= args.start_noise <= 1):
-        raise ValueError(f"--start-noise must be a number in [0, 1], got {args.start_noise}")
-    if any(name == "reset_noise_scale" for name, _ in args.physics):
-        raise ValueError("ensemble sets the starts with --start-noise; drop --physics reset_noise_scale")
+    check_start_noise_alone(args)
+    settings = settings_from(ensemble.Settings, args)
     candidates = args.candidates or sorted(CANDIDATES.glob("candidate50_*.json"))
     if not candidates:
         raise ValueError(f"no calibration candidates in {CANDIDATES}: pass --candidates FILE ...")
-    members = ensemble.members(replace(physics, reset_noise_scale=args.start_noise), candidates,
-                               [searched.name for searched in SEARCH_SPACE])
+    members = ensemble.members(settings.on(physics), candidates, [searched.name for searched in SEARCH_SPACE])
     keys = [m.key for m in members]
     unknown = sorted(set(args.members or []) - set(keys))
     if unknown:
         raise ValueError(f"--members: unknown {unknown}; the physics are {', '.join(keys)}")
     chosen = [m for m in members if args.members is None or m.key in args.members]
-    settings = ensemble.Settings(runs=args.runs, intervals=args.intervals, cache_dir=args.cache_dir,
-                                 best=None if args.best is None else read_best_selfex(args.best))
     verdict = None if args.verdict is None else ensemble.read_verdict(args.verdict)  # checked before any run
     try:
         result = ensemble.run(args.out, chosen, members, args.selfex_config, settings, executor_from(args),

@@ -11,13 +11,13 @@ from selfex_marl.cli.arguments import (
     add_command,
     add_executor_arguments,
     add_start_noise,
+    check_start_noise_alone,
     executor_from,
-    non_negative_int,
     path_argument,
-    positive_int,
     seed_list,
-    with_start_noise,
+    seed_text,
 )
+from selfex_marl.cli.settings import Reads, add_settings, settings_from
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.fixed_mix import study as fixed_mix
 from selfex_marl.experiments.common.run_store import prepare_out
@@ -34,19 +34,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                   "selfex fixed-mix --out out/fixed-mix-travel --objective net_travel",
                   "selfex fixed-mix --out out/fixed-mix-forces --mode forces --start out/fixed-mix/fixed_mix.json"],
     )
-    parser.add_argument("--mode", choices=fixed_mix.MODES, default="columns", help="what each unit's controller is")
-    parser.add_argument("--objective", choices=fixed_mix.OBJECTIVES, default="avg_delta_s",
-                        help="what is maximised, as a mean over the starts (the other is reported beside it)")
-    parser.add_argument("--starts", type=seed_list, metavar="SEEDS",
-                        default=f"{fixed_mix.DEFAULT_STARTS[0]}-{fixed_mix.DEFAULT_STARTS[-1]}",
-                        help="the seeds of the starts every candidate plays from, e.g. 100-104 or 0,3,7")
-    add_start_noise(parser)
-    parser.add_argument("--evaluations", type=positive_int, default=300,
-                        help="candidates evaluated at most (each from every start); it stops sooner when it stalls")
-    parser.add_argument("--min-evaluations", type=non_negative_int, default=fixed_mix.MIN_EVALUATIONS,
-                        help="candidates evaluated before the stopping rule is checked")
-    parser.add_argument("--intervals", type=positive_int, default=50, help="intervals per run")
-    parser.add_argument("--seed", type=non_negative_int, default=0, help="seeds CMA-ES")
+    add_settings(parser, fixed_mix.Settings, {"mode": Reads(str, choices=fixed_mix.MODES),
+                                              "objective": Reads(str, choices=fixed_mix.OBJECTIVES),
+                                              "starts": Reads(seed_list, seed_text, "SEEDS")})
+    add_start_noise(parser, fixed_mix.Settings)
+    add_settings(parser, fixed_mix.Settings, {name: Reads(int) for name in
+                                              ("evaluations", "min_evaluations", "intervals", "seed")})
     parser.add_argument("--start", type=Path, metavar="FILE",
                         help="CMA-ES starts from the best mix of this fixed_mix.json (or an earlier upper_bound.json), "
                              "run first (none given: every unit Type3)")
@@ -58,24 +51,23 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
-    """Runs ``selfex fixed-mix``; every input is checked before the first run."""
-    physics = with_start_noise(args, physics)
-    if args.min_evaluations > args.evaluations:
-        raise ValueError(f"--min-evaluations ({args.min_evaluations}) must be <= --evaluations ({args.evaluations})")
+    """Runs ``selfex fixed-mix`` (:func:`~selfex_marl.experiments.fixed_mix.study.search`); every input is
+    checked before the first run."""
+    check_start_noise_alone(args)
+    settings = settings_from(fixed_mix.Settings, args)
+    physics = settings.on(physics)
     start = None if args.start is None else fixed_mix.read_best(args.start, physics.n_units, "--start")
-    if start is not None and args.mode == "columns" and start["assignment"] is None:
+    if start is not None and settings.mode == "columns" and start["assignment"] is None:
         raise ValueError(f"--start {str(args.start)!r}: its best is free forces, not a mix of Table 1's columns; "
                          "give --mode forces")
     runs_dir = prepare_out(args.out, args.allow_version_mix)
     with executor_from(args) as executor:
-        print(f"best fixed mix ({args.mode}, maximising mean {args.objective} over starts "
-              f"{','.join(map(str, args.starts))} at start noise {args.start_noise:g}): at most "
-              f"{args.evaluations} evaluations on {executor.describe()}")
+        print(f"best fixed mix ({settings.mode}, maximising mean {settings.objective} over starts "
+              f"{','.join(map(str, settings.starts))} at start noise {settings.start_noise:g}): at most "
+              f"{settings.evaluations} evaluations on {executor.describe()}")
         try:
-            result = fixed_mix.search(
-                physics, executor, runs_dir, mode=args.mode, objective=args.objective, starts=args.starts,
-                evaluations=args.evaluations, min_evaluations=args.min_evaluations, intervals=args.intervals,
-                seed=args.seed, start=None if start is None else start["forces"], cache_dir=args.cache_dir)
+            result = fixed_mix.search(physics, executor, runs_dir, settings,
+                                      start=None if start is None else start["forces"])
         except KeyboardInterrupt as interrupt:
             print(f"{describe(interrupt)}: the runs so far are in {runs_dir}; the same command resumes",
                   file=sys.stderr)

@@ -14,10 +14,10 @@ from selfex_marl.cli.arguments import (
     add_executor_arguments,
     add_start_noise,
     best_selfex,
+    check_start_noise_alone,
     executor_from,
     path_argument,
     non_negative_int,
-    with_start_noise,
 )
 from selfex_marl.cli.settings import Reads, add_settings, settings_from
 from selfex_marl.config import CreatureConfig
@@ -37,7 +37,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                   "--long-intervals 20   # a few minutes"],
     )
     add_settings(parser, reproduce.Settings, {"runs": Reads(int)})
-    add_start_noise(parser)
+    add_start_noise(parser, reproduce.Settings)
     add_settings(parser, reproduce.Settings, {"best": Reads(best_selfex, metavar="FILE")})
     parser.add_argument("--fixed-mix", type=Path, metavar="FILE",
                         help="a fixed_mix.json of selfex fixed-mix: its best mix found gets a row, instead of "
@@ -59,20 +59,23 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def mix_search(args: argparse.Namespace, physics: CreatureConfig) -> Callable[[Executor, Path], Any]:
     """``selfex fixed-mix``'s search for the fixed-mix row (at most ``--fixed-mix-evaluations``, each
-    ``--intervals`` long), writing its outputs to ``--out``; returns the best mix's forces."""
+    ``--intervals`` long, from starts jittered by ``--start-noise``), writing its outputs to ``--out``;
+    returns the best mix's forces."""
+    settings = fixed_mix.Settings(start_noise=args.start_noise, intervals=args.intervals,
+                                  evaluations=args.fixed_mix_evaluations,
+                                  min_evaluations=min(fixed_mix.MIN_EVALUATIONS, args.fixed_mix_evaluations),
+                                  cache_dir=args.cache_dir)
+
     def search(executor: Executor, runs_dir: Path) -> Any:
-        found = fixed_mix.search(physics, executor, runs_dir, intervals=args.intervals,
-                                 evaluations=args.fixed_mix_evaluations,
-                                 min_evaluations=min(fixed_mix.MIN_EVALUATIONS, args.fixed_mix_evaluations),
-                                 cache_dir=args.cache_dir)
-        fixed_mix.write_outputs(args.out, found, physics)
+        found = fixed_mix.search(physics, executor, runs_dir, settings)
+        fixed_mix.write_outputs(args.out, found, settings.on(physics))
         return found["best"]["forces"]
     return search
 
 
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex reproduce`` (:func:`~selfex_marl.experiments.reproduce.study.reproduce`) and prints its tables."""
-    physics = with_start_noise(args, physics)
+    check_start_noise_alone(args)
     settings = settings_from(
         reproduce.Settings, args,
         mix=None if args.fixed_mix is None else fixed_mix.read_best(args.fixed_mix, physics.n_units,

@@ -42,8 +42,8 @@ def search_argv(out: Path, *extra: str) -> list[str]:
             "--workers", "1", "--out", str(out), *extra]
 
 
-def settings_of(physics: CreatureConfig = CreatureConfig(n_units=3)) -> search_space.Settings:
-    return search_space.Settings(physics, (0,), (1,), 1, "key", "code")
+def settings_of(physics: CreatureConfig = CreatureConfig(n_units=3)) -> search_space.Runs:
+    return search_space.Runs(physics, (0,), (1,), 1, "key", "code")
 
 
 # row: --storage nonsense://x, a truncated or random-bytes sqlite file (search as calibrate)
@@ -255,7 +255,7 @@ def test_fixed_mix_checks_start_before_any_work(tmp_path, capsys, forces, messag
     (("--starts", "3-1"), "seeds must be distinct ints >= 0, got '3-1'"),
     (("--starts", "1,1"), "seeds must be distinct ints >= 0, got '1,1'"),
     (("--starts", "x"), "expected seeds like 0,1,2 or 10-19, got 'x'"),
-    (("--start-noise", "2"), "--start-noise must be a number in [0, 1], got 2.0"),
+    (("--start-noise", "2"), "argument --start-noise: must be a number in [0, 1], got 2.0"),
     (("--evaluations", "5", "--min-evaluations", "6"), "--min-evaluations (6) must be <= --evaluations (5)"),
     (("--start", "{tmp}/nowhere.json"), "--start '{tmp}/nowhere.json' cannot be read: No such file"),
     (("--start", "{tmp}/upper_bound.json"), "its best is free forces, not a mix of Table 1's columns; give --mode forces"),

@@ -13,7 +13,6 @@ from selfex_marl.cli.arguments import read_best_selfex
 from selfex_marl.experiments.search import constrained
 from selfex_marl.experiments.search import study as search
 from selfex_marl.experiments.search import space as search_space
-from selfex_marl.experiments.search.constrained import ReportSettings
 from tests.experiments.test_search import selfex
 
 optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -89,13 +88,21 @@ def test_the_pick_is_the_best_within_the_validation_limit_else_the_cheapest() ->
 
 
 def test_the_three_seed_sets_must_be_apart() -> None:
-    ReportSettings((5, 6), (7, 8), 50).check((0, 1))
+    def settings(**values):
+        return search_space.Settings(objective="constrained", **values)
+
+    settings(seeds=(0, 1), validation_seeds=(5, 6), test_seeds=(7, 8))
     with pytest.raises(ValueError, match="--seeds and --test-seeds must be apart, both have \\[1\\]"):
-        ReportSettings((5, 6), (1, 8), 50).check((0, 1))
+        settings(seeds=(0, 1), validation_seeds=(5, 6), test_seeds=(1, 8))
     with pytest.raises(ValueError, match="--validation-seeds and --test-seeds"):
-        ReportSettings((5, 6), (6,), 50).check((0,))
+        settings(seeds=(0,), validation_seeds=(5, 6), test_seeds=(6,))
+    with pytest.raises(ValueError, match="--seeds and --test-seeds"):  # the default training seeds, 100-104
+        settings(test_seeds=(104,))
     with pytest.raises(ValueError, match="--finalists"):
-        ReportSettings((5,), (6,), 50, finalists=0).check((0,))
+        settings(seeds=(0,), validation_seeds=(5,), test_seeds=(6,), finalists=0)
+    with pytest.raises(ValueError, match="--holdout-seeds must not repeat training seeds: \\[0\\]"):
+        search_space.Settings(seeds=(0,), holdout_seeds=(0, 9))  # pareto: the front's seeds apart instead
+    assert search_space.Settings(objective="constrained", seeds=(0,), holdout_seeds=(0,), test_seeds=(1,))
 
 
 TINY = ("--physics", "n_units=3", "search", "--objective", "constrained", "--seeds", "0,1", "--validation-seeds",
@@ -142,7 +149,7 @@ def test_tiny_constrained_search_resumes_without_rerunning(tiny) -> None:
 @pytest.mark.parametrize("args, message", [
     (("--seeds", "0,1", "--test-seeds", "1-3"), "--seeds and --test-seeds must be apart"),
     (("--validation-seeds", "0-19"), "--validation-seeds and --test-seeds must be apart"),
-    (("--start-noise", "2"), "--start-noise must be a number in [0, 1]"),
+    (("--start-noise", "2"), "argument --start-noise: must be a number in [0, 1], got 2.0"),
 ])
 def test_bad_constrained_settings_are_refused_before_any_work(tmp_path, args, message) -> None:
     result = selfex("--physics", "n_units=3", "search", "--objective", "constrained", "--trials", "1", *args,

@@ -203,7 +203,7 @@ def test_bad_arguments_and_unwritable_out_are_refused_before_running(tmp_path, c
         (("reproduce", "--out", str(blocker / "sub")), "cannot be written"),
         (("reproduce", "--controller", "nope", "--out", str(tmp_path / "a")), "unknown controller 'nope'"),
         (("reproduce", "--controller", "Type1", "--out", str(tmp_path / "a")), "has its own row already"),
-        (("reproduce", "--start-noise", "2", "--out", str(tmp_path / "a")), "--start-noise must be a number in [0, 1]"),
+        (("reproduce", "--start-noise", "2", "--out", str(tmp_path / "a")), "argument --start-noise: must be a number in [0, 1]"),
         (("--physics", "reset_noise_scale=0.5", "reproduce", "--out", str(tmp_path / "a")), "--start-noise"),
         (("reproduce", "--fixed-mix", str(blocker), "--out", str(tmp_path / "a")), "--fixed-mix"),
         (("reproduce", "--best", str(blocker), "--out", str(tmp_path / "a")), "--best"),

@@ -109,10 +109,10 @@ def test_forces_search_runs_its_start_first_and_never_ends_below_it(tmp_path) ->
     start = fixed_mix.mix_forces(np.full(4, PATTERN_NAMES.index("Type2")), 4)  # EnC_tot 8 <= 10
     (tmp_path / "alone").mkdir()
     with LocalExecutor(2) as executor:
-        result = fixed_mix.search(physics, executor, tmp_path, mode="forces", evaluations=3, min_evaluations=3,
-                                    intervals=2, start=start, progress=False)
-        alone = fixed_mix.search(physics, executor, tmp_path / "alone", mode="forces", evaluations=1,
-                                   min_evaluations=1, intervals=2, start=start, progress=False)
+        result = fixed_mix.search(physics, executor, tmp_path, fixed_mix.Settings(
+            mode="forces", evaluations=3, min_evaluations=3, intervals=2, start_noise=0.0), start=start, progress=False)
+        alone = fixed_mix.search(physics, executor, tmp_path / "alone", fixed_mix.Settings(
+            mode="forces", evaluations=1, min_evaluations=1, intervals=2, start_noise=0.0), start=start, progress=False)
     np.testing.assert_array_equal(alone["best"]["forces"], start)  # one run: the start itself
     assert result["best"]["avg_delta_s"] >= alone["best"]["avg_delta_s"]
     assert result["best"]["energy"] <= fixed_mix.ENERGY_BUDGET + 1e-9
@@ -122,8 +122,8 @@ def test_forces_search_runs_its_start_first_and_never_ends_below_it(tmp_path) ->
 def test_a_columns_search_runs_its_start_first(tmp_path) -> None:
     start = fixed_mix.mix_forces(np.array([1, 0, 2, 3]), 4)  # Type2, Type1, Type3, Type4: EnC_tot 5
     with LocalExecutor(2) as executor:
-        result = fixed_mix.search(JITTERED, executor, tmp_path, starts=(0, 1), start=start, evaluations=2,
-                                    min_evaluations=2, intervals=1, progress=False)
+        result = fixed_mix.search(JITTERED, executor, tmp_path, fixed_mix.Settings(
+            starts=(0, 1), evaluations=2, min_evaluations=2, intervals=1), start=start, progress=False)
     assert result["convergence"][0]["best_energy"] == fixed_mix.energy_of(start) == 5.0  # the start, first
     with pytest.raises(ValueError, match="not a mix of Table 1's columns"):
         fixed_mix.search(JITTERED, LocalExecutor(1), tmp_path, start=np.full((4, 2, 3), 0.1))
@@ -131,11 +131,10 @@ def test_a_columns_search_runs_its_start_first(tmp_path) -> None:
 
 def test_a_search_over_starts_plays_every_candidate_from_each_and_replays_from_its_runs(tmp_path) -> None:
     with LocalExecutor(2) as executor:
-        result = fixed_mix.search(JITTERED, executor, tmp_path, starts=(3, 5), evaluations=3, min_evaluations=3,
-                                    intervals=2, progress=False)
+        settings = fixed_mix.Settings(starts=(3, 5), evaluations=3, min_evaluations=3, intervals=2)
+        result = fixed_mix.search(JITTERED, executor, tmp_path, settings, progress=False)
         files = {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("*.json")}
-        again = fixed_mix.search(JITTERED, executor, tmp_path, starts=(3, 5), evaluations=3, min_evaluations=3,
-                                   intervals=2, progress=False)
+        again = fixed_mix.search(JITTERED, executor, tmp_path, settings, progress=False)
     assert result["evaluations"] == 3 and len(files) == 6  # 3 candidates x 2 starts
     best = result["best"]
     assert best["energy"] <= fixed_mix.ENERGY_BUDGET and best["assignment"] and len(best["runs"]) == 2
@@ -153,8 +152,8 @@ def test_a_search_over_starts_plays_every_candidate_from_each_and_replays_from_i
 def test_the_search_stops_when_it_stalls_and_says_so(tmp_path) -> None:
     # at most 30 evaluations, judged from the first: a mix that the next quarter does not beat stops it
     with LocalExecutor(2) as executor:
-        result = fixed_mix.search(JITTERED, executor, tmp_path, starts=(0, 1), evaluations=30, min_evaluations=1,
-                                    intervals=1, progress=False)
+        result = fixed_mix.search(JITTERED, executor, tmp_path, fixed_mix.Settings(
+            starts=(0, 1), evaluations=30, min_evaluations=1, intervals=1), progress=False)
     stop = result["stop"]
     assert stop["reason"] == "stalled" and result["evaluations"] < 30
     assert stop["improvement_over_last_quarter"] <= stop["noise"] == result["best"]["avg_delta_s_se"]
@@ -162,20 +161,23 @@ def test_the_search_stops_when_it_stalls_and_says_so(tmp_path) -> None:
 
 def test_net_travel_can_be_the_objective(tmp_path) -> None:
     with LocalExecutor(2) as executor:
-        result = fixed_mix.search(JITTERED, executor, tmp_path, objective="net_travel", starts=(0, 1),
-                                    evaluations=3, min_evaluations=3, intervals=2, progress=False)
+        result = fixed_mix.search(JITTERED, executor, tmp_path, fixed_mix.Settings(
+            objective="net_travel", starts=(0, 1), evaluations=3, min_evaluations=3, intervals=2), progress=False)
     assert result["objective"] == "net_travel"
     assert result["convergence"][-1]["best"] == result["best"]["net_travel"]
     assert max(p["value"] for p in result["convergence"] if p["value"] is not None) == result["best"]["net_travel"]
 
 
 @pytest.mark.parametrize(("kwargs", "message"), [
-    ({"mode": "random"}, "mode"),
-    ({"objective": "speed"}, "objective must be one of"),
-    ({"starts": ()}, "starts must be distinct seeds"),
-    ({"starts": (1, 1)}, "starts must be distinct seeds"),
+    ({"mode": "random"}, "--mode must be one of"),
+    ({"objective": "speed"}, "--objective must be one of"),
+    ({"starts": ()}, "--starts must be distinct seeds"),
+    ({"starts": (1, 1)}, "--starts must be distinct seeds"),
+    ({"evaluations": 0}, "--evaluations must be an int >= 1, got 0"),
+    ({"seed": -1}, "--seed must be an int >= 0, got -1"),
+    ({"start_noise": 1.5}, r"--start-noise must be a number in \[0, 1\], got 1.5"),
     ({"evaluations": 5, "min_evaluations": 6}, r"--min-evaluations \(6\) must be <= --evaluations \(5\)"),
 ])
-def test_bad_settings_are_named(tmp_path, kwargs, message) -> None:
+def test_bad_settings_are_named(kwargs, message) -> None:
     with pytest.raises(ValueError, match=message):
-        fixed_mix.search(CreatureConfig(n_units=4), LocalExecutor(1), tmp_path, **kwargs)
+        fixed_mix.Settings(**kwargs)

@@ -33,6 +33,7 @@ from selfex_marl.config import CreatureConfig, settings_changes
 from selfex_marl.experiments.ensemble import report as ensemble_report
 from selfex_marl.experiments.common import tables
 from selfex_marl.experiments.common import verdict
+from selfex_marl.experiments.common.starts import StartNoise
 from selfex_marl.experiments.common.rows import BEST_ROW, PATTERN_ROWS, SELFEX_ROW, plan_runs
 from selfex_marl.experiments.common.run_store import (
     CODE_PATHS, TABLE, RunSpec, load_record, prepare_out, remove_stale, run_all, run_path,
@@ -65,22 +66,28 @@ class Member:
 
 
 @dataclass(frozen=True)
-class Settings:
-    """What runs per member: ``selfex ensemble``'s options.
+class Settings(StartNoise):
+    """What runs per member: ``selfex ensemble``'s options (each field's docstring, first paragraph,
+    is its ``--help``). The members start as ``start_noise`` says
+    (:class:`~selfex_marl.experiments.common.starts.StartNoise`): :func:`members` of ``settings.on(base)``.
 
     Raises:
         ValueError: naming the first setting out of range.
     """
 
     runs: int = 20
-    """Starts × seeds 0..runs-1 of every row."""
+    """Starts × seeds 0..RUNS-1 of every row."""
     intervals: int = 20
     """Intervals per run."""
     best: SelfExConfig | None = None
-    """The best searched SelfEx constants (a SelfEx-best row), if any."""
+    """A best.json of selfex search: its SelfEx constants get a row ('SelfEx-best').
+
+    The field holds those constants (None: no such row)."""
     cache_dir: Path | None = None
+    """The pre-experiment's cache folder (None: the default; ``--cache-dir``, as every command's)."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for name in ("runs", "intervals"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name} must be an int >= 1, got {getattr(self, name)!r}")
@@ -222,10 +229,14 @@ def run(out: Path, chosen: Sequence[Member], ensemble: Sequence[Member], selfex:
     Raises:
         OSError: ``out`` is a file or cannot be written.
         BlockingIOError: another ensemble holds ``out``'s lock.
+        ValueError: a member does not start as ``settings.start_noise`` says.
         VersionMismatch: a member's folder was made with other versions (unless ``allow_version_mix``).
         KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
     """
     started = time.perf_counter()
+    if settings.start_noise is not None and any(m.physics != settings.on(m.physics) for m in ensemble):
+        raise ValueError(f"the members must start at start noise {settings.start_noise:g}: make them "
+                         "with members(settings.on(base), ...)")
     here = out / f"mujoco-{versions()['mujoco']}"
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"--out {str(out)!r} exists and is not a folder")

@@ -20,12 +20,13 @@ and the first candidate run, so the result is never worse than it; without one t
 starts from every unit playing Type3.
 
 **Scoring.** An evaluation plays a candidate from every start of ``starts`` (seeds drawn
-by the physics' ``reset_noise_scale``, as ``selfex reproduce``'s rows; default seeds
-100-104, apart from reproduce's seeds 0..R-1, so Table 2 plays the mix on starts it was
-not searched on); its score is the mean over the starts. At ``reset_noise_scale=0``
-(and no perturbations) every seed is the plain start, so one run scores a candidate. A
-candidate over the energy budget is not simulated (its energy is known from its forces)
-and scores below every feasible one; it is not counted as an evaluation.
+at ``start_noise``, the physics' ``reset_noise_scale``, as ``selfex reproduce``'s rows;
+default seeds 100-104, apart from reproduce's seeds 0..R-1, so Table 2 plays the mix on
+starts it was not searched on); its score is the mean over the starts. At
+``reset_noise_scale=0`` (and no perturbations) every seed is the plain start, so one run
+scores a candidate. A candidate over the energy budget is not simulated (its energy is
+known from its forces) and scores below every feasible one; it is not counted as an
+evaluation.
 
 **Stopping** (:func:`~selfex_marl.experiments.common.statistics.stalled`, the searches' one
 stall rule). After each CMA-ES generation, once ``min_evaluations``
@@ -63,6 +64,7 @@ from selfex_marl.envs.creature import limit_l1
 from selfex_marl.experiments.common.figures import plot_convergence
 from selfex_marl.experiments.common.rows import varied
 from selfex_marl.experiments.common.run_store import CODE_PATHS, RunSpec, load_record, run_path, run_specs
+from selfex_marl.experiments.common.starts import StartNoise
 from selfex_marl.experiments.common.statistics import improvement_over_last_quarter, stalled, standard_error
 from selfex_marl.experiments.common.tables import net_travel
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
@@ -82,6 +84,56 @@ STALL_RULE = ("stop after a generation, once min_evaluations were evaluated, whe
               "<= the standard error over the starts of the best candidate's mean")
 CONVERGENCE_FIELDS = ("evaluation", "generation", "value", "best", "best_se", "best_avg_delta_s",
                       "best_net_travel", "best_energy")
+
+
+@dataclass(frozen=True)
+class Settings(StartNoise):
+    """What ``selfex fixed-mix`` searches: its options (each field's docstring, first paragraph, is its
+    ``--help``); the starts' jitter is ``start_noise`` (:class:`~selfex_marl.experiments.common.starts.StartNoise`).
+
+    Raises:
+        ValueError: naming the first setting out of range, or ``min_evaluations`` above ``evaluations``.
+    """
+
+    mode: str = "columns"
+    """What each unit's controller is."""
+    objective: str = "avg_delta_s"
+    """What is maximised, as a mean over the starts (the other is reported beside it)."""
+    starts: tuple[int, ...] = DEFAULT_STARTS
+    """The seeds of the starts every candidate plays from, e.g. 100-104 or 0,3,7."""
+    evaluations: int = 300
+    """Candidates evaluated at most (each from every start); it stops sooner when it stalls.
+
+    Infeasible or repeated candidates are free."""
+    min_evaluations: int = MIN_EVALUATIONS
+    """Candidates evaluated before the stopping rule is checked."""
+    intervals: int = 50
+    """Intervals per run."""
+    seed: int = 0
+    """Seeds CMA-ES."""
+    cache_dir: Path | None = None
+    """The pre-experiment's cache folder (None: the default; ``--cache-dir``, as every command's)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.mode not in MODES:
+            raise ValueError(f"--mode must be one of {MODES}, got {self.mode!r}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"--objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        starts = self.starts
+        if not starts or len(set(starts)) != len(starts) or not all(isinstance(s, int) and s >= 0 for s in starts):
+            raise ValueError(f"--starts must be distinct seeds >= 0, got {list(starts)}")
+        for name, low in (("evaluations", 1), ("min_evaluations", 0), ("intervals", 1), ("seed", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"--{name.replace('_', '-')} must be an int >= {low}, got {value!r}")
+        self.relations()
+
+    def relations(self) -> None:
+        """Refuses more ``min_evaluations`` than ``evaluations``."""
+        if self.min_evaluations > self.evaluations:
+            raise ValueError(f"--min-evaluations ({self.min_evaluations}) must be <= --evaluations "
+                             f"({self.evaluations})")
 
 
 def mix_forces(assignment: NDArray[np.integer], n_units: int) -> NDArray[np.float64]:
@@ -136,44 +188,29 @@ def _specs(candidate: Candidate, physics: CreatureConfig, intervals: int, code: 
 
 
 def search(
-    physics: CreatureConfig, executor: Executor, runs_dir: Path, *, mode: str = "columns",
-    objective: str = "avg_delta_s", starts: Sequence[int] = DEFAULT_STARTS, evaluations: int = 300,
-    min_evaluations: int = MIN_EVALUATIONS, intervals: int = 50, seed: int = 0,
-    start: NDArray[np.float64] | None = None, cache_dir: Path | None = None, progress: bool = True,
+    physics: CreatureConfig, executor: Executor, runs_dir: Path, settings: Settings = Settings(), *,
+    start: NDArray[np.float64] | None = None, progress: bool = True,
 ) -> dict[str, Any]:
     """Runs the CMA-ES search until it stalls; returns the best feasible mix, its convergence and why it stopped.
 
     Args:
-        physics: the creature; its ``reset_noise_scale`` jitters the starts.
+        physics: the creature; it starts as ``settings.start_noise`` says (:meth:`Settings.on`).
         executor: where the runs go; a generation's feasible candidates run in parallel, every start at once.
         runs_dir: run files, reused when their key matches.
-        mode: ``"columns"`` or ``"forces"``.
-        objective: ``"avg_delta_s"`` or ``"net_travel"``, maximised as a mean over the starts.
-        starts: the seeds of the starts every candidate plays from.
-        evaluations: candidates evaluated at most (infeasible or repeated candidates are free).
-        min_evaluations: candidates evaluated before the stopping rule is checked.
+        settings: what is searched, how long, from which starts.
         start: the (n, 2, 3) forces to start from and run first (default: all units Type3); in
             ``columns`` mode a mix of Table 1's columns.
-        seed: seeds CMA-ES.
 
     Raises:
-        ValueError: a bad mode, objective, count or start list, or a ``columns`` start that is no mix;
+        ValueError: a ``columns`` start that is no mix;
         RuntimeError: no feasible candidate was found.
     """
     import cma
 
-    if mode not in MODES:
-        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    if objective not in OBJECTIVES:
-        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
-    if evaluations < 1 or intervals < 1 or min_evaluations < 0:
-        raise ValueError(f"evaluations and intervals must be >= 1 and min_evaluations >= 0, "
-                         f"got {evaluations}, {intervals}, {min_evaluations}")
-    if min_evaluations > evaluations:
-        raise ValueError(f"--min-evaluations ({min_evaluations}) must be <= --evaluations ({evaluations})")
-    if not starts or len(set(starts)) != len(starts) or min(starts) < 0:
-        raise ValueError(f"starts must be distinct seeds >= 0, got {list(starts)}")
-    starts = tuple(starts) if varied(physics) else tuple(starts[:1])  # every seed is the plain start: one run
+    mode, objective, intervals = settings.mode, settings.objective, settings.intervals
+    evaluations, min_evaluations, cache_dir = settings.evaluations, settings.min_evaluations, settings.cache_dir
+    physics = settings.on(physics)
+    starts = settings.starts if varied(physics) else settings.starts[:1]  # every seed is the plain start: one run
     n, edge = physics.n_units, physics.cube_edge
     worst = 1.0 + 2.0 * n  # above every score: 1 + (EnC_tot − 10) < 1 + 2n
     physics = replace(physics, max_intervals=intervals)
@@ -190,7 +227,7 @@ def search(
     else:
         x0 = np.asarray(start, dtype=float).reshape(-1)
         sigma0, options = 0.2, {}  # no box: decode's L1 limit bounds each phase (a box would move the start)
-    es = cma.CMAEvolutionStrategy(x0, sigma0, {**options, "seed": seed + 1, "verbose": -9})
+    es = cma.CMAEvolutionStrategy(x0, sigma0, {**options, "seed": settings.seed + 1, "verbose": -9})
     es.inject([x0], force=True)  # the start is run first: the search can only improve on it
     scores: dict[tuple, float] = {}
     best: dict[str, Any] | None = None
@@ -249,7 +286,7 @@ def search(
     assignment = _assignment(best["forces"])
     return {
         "mode": mode, "objective": objective, "starts": list(starts), "start_noise": physics.reset_noise_scale,
-        "intervals": intervals, "seed": seed, "energy_budget": ENERGY_BUDGET,
+        "intervals": intervals, "seed": settings.seed, "energy_budget": ENERGY_BUDGET,
         "evaluations": len(curve), "max_evaluations": evaluations, "min_evaluations": min_evaluations,
         "generations": generation, "errors": errors,
         "stop": {"reason": reason, "rule": STALL_RULE,

@@ -51,6 +51,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.common import figures
 from selfex_marl.experiments.common import tables
 from selfex_marl.experiments.common import verdict
+from selfex_marl.experiments.common.starts import StartNoise
 from selfex_marl.experiments.common.rows import BEST_ROW, PATTERN_ROWS, SELFEX_ROW, Row, plan_runs, varied
 from selfex_marl.experiments.common.run_store import (
     CODE_PATHS,
@@ -74,9 +75,10 @@ LOCK_FILE = ".reproduce.lock"
 
 
 @dataclass(frozen=True)
-class Settings:
-    """What a reproduction runs: ``selfex reproduce``'s options (the starts are the physics'
-    ``reset_noise_scale``; each field's docstring, first paragraph, is its ``--help``).
+class Settings(StartNoise):
+    """What a reproduction runs: ``selfex reproduce``'s options (each field's docstring, first
+    paragraph, is its ``--help``); the starts' jitter is ``start_noise``
+    (:class:`~selfex_marl.experiments.common.starts.StartNoise`), the physics' ``reset_noise_scale``.
 
     Raises:
         ValueError: naming the first setting out of range.
@@ -105,6 +107,7 @@ class Settings:
     """The pre-experiment's cache folder (None: the default)."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for name in ("runs", "intervals", "long_intervals"):
             if not isinstance(getattr(self, name), int) or getattr(self, name) < 1:
                 raise ValueError(f"{name} must be an int >= 1, got {getattr(self, name)!r}")
@@ -132,6 +135,7 @@ def reproduce(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings
         KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
     """
     started = time.perf_counter()
+    physics = settings.on(physics)
     runs_dir = prepare_out(out, allow_version_mix)
     with exclusive_lock(out / LOCK_FILE, f"--out {str(out)!r}"):
         remove_stale(runs_dir)

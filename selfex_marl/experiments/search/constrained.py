@@ -1,6 +1,6 @@
 """The constrained search's report (``selfex search --objective constrained``): pick on validation, report on test.
 
-Three sets of seeds (each seed its own start), kept apart:
+Three sets of seeds (each seed its own start), kept apart (``Settings.relations``):
 
 * **training** (``--seeds``): every trial's score, the mean avgΔS (or net travel) under
   mean EnC_tot <= 1.02 × the cheapest pattern's on the same seeds (:func:`energy_limit`);
@@ -25,7 +25,7 @@ import csv
 import io
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,7 @@ import optuna  # noqa: E402
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
 from selfex_marl.experiments.common import verdict  # noqa: E402
 from selfex_marl.experiments.common.run_store import RunSpec, load_record, run_all, run_path  # noqa: E402
-from selfex_marl.experiments.search.space import Settings, config_of  # noqa: E402
+from selfex_marl.experiments.search.space import Runs, Settings, config_of  # noqa: E402
 from selfex_marl.experiments.common.statistics import improvement_over_last_quarter, mean_interval, stalled  # noqa: E402
 from selfex_marl.experiments.common.tables import run_measures  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
@@ -49,36 +49,14 @@ from selfex_marl.runtime.io import write_result, write_text, write_with_sidecar 
 MEASURE_TITLES = {"avg_delta_s": "avgΔS", "net_travel": "net travel", "energy": "EnC_tot"}
 
 
-@dataclass(frozen=True)
-class ReportSettings:
-    """The seeds and length of the validation and test phases."""
-
-    validation_seeds: tuple[int, ...]
-    test_seeds: tuple[int, ...]
-    intervals: int
-    finalists: int = 10
-
-    def check(self, training: Sequence[int]) -> None:
-        """Raises ValueError when two of the three seed sets share a seed, or ``finalists`` < 1."""
-        sets = {"--seeds": set(training), "--validation-seeds": set(self.validation_seeds),
-                "--test-seeds": set(self.test_seeds)}
-        names = list(sets)
-        for i, a in enumerate(names):
-            for b in names[i + 1:]:
-                if shared := sorted(sets[a] & sets[b]):
-                    raise ValueError(f"{a} and {b} must be apart, both have {shared}")
-        if self.finalists < 1:
-            raise ValueError(f"--finalists must be at least 1, got {self.finalists}")
+def _pattern_spec(runs: Runs, name: str, seed: int, intervals: int) -> RunSpec:
+    return RunSpec(name, name, seed, intervals, "table", replace(runs.physics, max_intervals=intervals),
+                   None, None, runs.code)
 
 
-def _pattern_spec(settings: Settings, name: str, seed: int, intervals: int) -> RunSpec:
-    return RunSpec(name, name, seed, intervals, "table", replace(settings.physics, max_intervals=intervals),
-                   None, None, settings.code)
-
-
-def _selfex_spec(settings: Settings, config: SelfExConfig, seed: int, intervals: int) -> RunSpec:
-    return replace(settings.spec(config, seed), intervals=intervals,
-                   physics=replace(settings.physics, max_intervals=intervals))
+def _selfex_spec(runs: Runs, config: SelfExConfig, seed: int, intervals: int) -> RunSpec:
+    return replace(runs.spec(config, seed), intervals=intervals,
+                   physics=replace(runs.physics, max_intervals=intervals))
 
 
 def play(specs: Sequence[RunSpec], executor: Executor, runs_dir: Path, cache_dir: Path | None, desc: str,
@@ -98,12 +76,12 @@ def play(specs: Sequence[RunSpec], executor: Executor, runs_dir: Path, cache_dir
     return [records[path] for path in paths]
 
 
-def pattern_measures(settings: Settings, seeds: Sequence[int], intervals: int, executor: Executor, runs_dir: Path,
+def pattern_measures(runs: Runs, seeds: Sequence[int], intervals: int, executor: Executor, runs_dir: Path,
                      cache_dir: Path | None, progress: bool = True) -> dict[str, dict[str, list[float]]]:
     """Per pattern, per measure, one value per seed (:func:`~selfex_marl.experiments.common.tables.run_measures`)."""
-    specs = [_pattern_spec(settings, name, seed, intervals) for name in PATTERN_NAMES for seed in seeds]
+    specs = [_pattern_spec(runs, name, seed, intervals) for name in PATTERN_NAMES for seed in seeds]
     records = play(specs, executor, runs_dir, cache_dir, "patterns", progress)
-    edge = settings.physics.cube_edge
+    edge = runs.physics.cube_edge
     return {name: run_measures(records[i * len(seeds):(i + 1) * len(seeds)], edge)
             for i, name in enumerate(PATTERN_NAMES)}
 
@@ -185,10 +163,10 @@ def intervals_of(measures: dict[str, list[float]]) -> dict[str, dict[str, float]
     return {name: mean_interval(values).as_dict() for name, values in measures.items()}
 
 
-def write_report(out: Path, study: optuna.Study, settings: Settings, report: ReportSettings, executor: Executor,
-                 runs_dir: Path, cache_dir: Path | None, training_patterns: dict[str, dict[str, list[float]]],
-                 progress: bool = True) -> str:
-    """Runs the validation and test phases, writes the four files; returns a short summary.
+def write_report(out: Path, study: optuna.Study, runs: Runs, settings: Settings, executor: Executor,
+                 runs_dir: Path, training_patterns: dict[str, dict[str, list[float]]], progress: bool = True) -> str:
+    """Runs the validation and test phases (``settings``: their seeds, length and finalists), writes
+    the four files; returns a short summary.
 
     ``training_patterns`` are :func:`pattern_measures` on the training seeds and length (the
     runs the energy limit came from), drawn beside the convergence.
@@ -200,7 +178,7 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, report: Rep
     Raises:
         ValueError: no trial is complete.
     """
-    objective = settings.objective
+    objective = runs.objective
     measure = objective.measure
     complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
     rows = convergence(complete, measure)
@@ -209,17 +187,17 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, report: Rep
     ranked = sorted(complete, key=lambda t: rank(t, objective.energy_limit))
     feasible = [t for t in ranked if is_feasible(t)]
     default = SelfExConfig()
-    finalists = [(t.number, config_of(t.params)) for t in distinct(ranked)[:report.finalists]]
+    finalists = [(t.number, config_of(t.params)) for t in distinct(ranked)[:settings.finalists]]
     if all(config != default for _, config in finalists):
         finalists.append(("default", default))
-    edge = settings.physics.cube_edge
-    validation_patterns = pattern_measures(settings, report.validation_seeds, report.intervals, executor, runs_dir,
-                                           cache_dir, progress)
+    edge = runs.physics.cube_edge
+    validation_patterns = pattern_measures(runs, settings.validation_seeds, settings.report_intervals, executor,
+                                           runs_dir, settings.cache_dir, progress)
     limit = energy_limit(validation_patterns)
-    specs = [_selfex_spec(settings, config, seed, report.intervals)
-             for _, config in finalists for seed in report.validation_seeds]
-    records = play(specs, executor, runs_dir, cache_dir, "validation", progress)
-    n = len(report.validation_seeds)
+    specs = [_selfex_spec(runs, config, seed, settings.report_intervals)
+             for _, config in finalists for seed in settings.validation_seeds]
+    records = play(specs, executor, runs_dir, settings.cache_dir, "validation", progress)
+    n = len(settings.validation_seeds)
     by_trial = {t.number: t for t in complete}
     candidates = []
     for i, (number, config) in enumerate(finalists):
@@ -228,26 +206,27 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, report: Rep
         candidates.append({"trial": number, "selfex": asdict(config), "train": train,
                            "validation": intervals_of(measures)})
     chosen = pick(candidates, limit, measure)
-    test_patterns = pattern_measures(settings, report.test_seeds, report.intervals, executor, runs_dir, cache_dir,
-                                     progress)
+    test_patterns = pattern_measures(runs, settings.test_seeds, settings.report_intervals, executor, runs_dir,
+                                     settings.cache_dir, progress)
     picked = default if chosen["trial"] == "default" else config_of(by_trial[chosen["trial"]].params)
-    specs = [_selfex_spec(settings, config, seed, report.intervals)
-             for config in (default, picked) for seed in report.test_seeds]
-    records = play(specs, executor, runs_dir, cache_dir, "test", progress)
-    m = len(report.test_seeds)
-    runs = {**test_patterns, "SelfEx": run_measures(records[:m], edge), "SelfEx-best": run_measures(records[m:], edge)}
-    tested = verdict.verdict(runs, ["SelfEx", "SelfEx-best"], PATTERN_NAMES)
+    specs = [_selfex_spec(runs, config, seed, settings.report_intervals)
+             for config in (default, picked) for seed in settings.test_seeds]
+    records = play(specs, executor, runs_dir, settings.cache_dir, "test", progress)
+    m = len(settings.test_seeds)
+    measured = {**test_patterns, "SelfEx": run_measures(records[:m], edge),
+                "SelfEx-best": run_measures(records[m:], edge)}
+    tested = verdict.verdict(measured, ["SelfEx", "SelfEx-best"], PATTERN_NAMES)
     summary = {
         "objective": asdict(objective), "trials": len(complete),
         "failed_trials": len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.FAIL,))),
-        "feasible_trials": len(feasible), "seeds": list(settings.seeds), "intervals": settings.intervals,
-        "validation_seeds": list(report.validation_seeds), "test_seeds": list(report.test_seeds),
-        "report_intervals": report.intervals, "validation_energy_limit": limit,
+        "feasible_trials": len(feasible), "seeds": list(runs.seeds), "intervals": runs.intervals,
+        "validation_seeds": list(settings.validation_seeds), "test_seeds": list(settings.test_seeds),
+        "report_intervals": settings.report_intervals, "validation_energy_limit": limit,
         "convergence": stall(rows),
     }
-    best = {**chosen, "test": {"intervals": {name: intervals_of(v) for name, v in runs.items()}, "verdict": tested},
-            "finalists": candidates, "search": summary}
-    stored = {**settings.stored(), "report": asdict(report)}
+    best = {**chosen, "test": {"intervals": {name: intervals_of(v) for name, v in measured.items()},
+                               "verdict": tested}, "finalists": candidates, "search": summary}
+    stored = {**runs.stored(), "report": settings.stored_report()}
     write_result(out / "best.json", best, stored)
     write_with_sidecar(out / "convergence.csv", format_convergence(rows), stored)
     plot_convergence(out / "convergence.png", rows, objective, training_patterns, measure)

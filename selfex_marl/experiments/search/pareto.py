@@ -34,7 +34,7 @@ import optuna  # noqa: E402
 from selfex_marl.agents.config import SelfExConfig  # noqa: E402
 from selfex_marl.experiments.common.paper import TABLE_2  # noqa: E402
 from selfex_marl.experiments.common.run_store import RunSpec, load_record, run_all, run_path  # noqa: E402
-from selfex_marl.experiments.search.space import SPACE, Settings, config_of, summarise  # noqa: E402
+from selfex_marl.experiments.search.space import SPACE, Runs, config_of, summarise  # noqa: E402
 from selfex_marl.patterns import PATTERN_NAMES  # noqa: E402
 from selfex_marl.runtime.executor import Executor  # noqa: E402
 from selfex_marl.runtime.io import write_result, write_with_sidecar  # noqa: E402
@@ -62,7 +62,7 @@ def _stats(records: list[dict[str, Any]]) -> dict[str, Any]:
     return summarise(records)
 
 
-def write_report(out: Path, study: optuna.Study, settings: Settings, executor: Executor, runs_dir: Path,
+def write_report(out: Path, study: optuna.Study, runs: Runs, executor: Executor, runs_dir: Path,
                  cache_dir: Path | None, upper_bound: dict[str, Any] | None = None, progress: bool = True) -> str:
     """Runs the held-out seeds of the front, writes the three files; returns a short text summary.
 
@@ -77,15 +77,15 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
         raise ValueError("the study has no completed trial: nothing to report")
     configs = {t.number: config_of(t.params) for t in front}
     default = SelfExConfig()
-    pattern_specs = {name: RunSpec(name, name, 0, settings.intervals, "table",
-                                   replace(settings.physics, max_intervals=settings.intervals), None, None,
-                                   settings.code) for name in PATTERN_NAMES}
+    pattern_specs = {name: RunSpec(name, name, 0, runs.intervals, "table",
+                                   replace(runs.physics, max_intervals=runs.intervals), None, None,
+                                   runs.code) for name in PATTERN_NAMES}
     wanted: dict[Path, RunSpec] = {}
     plan: dict[Any, list[Path]] = {}
     for key, config in [*configs.items(), ("default", default)]:
         plan[key] = []
-        for seed in settings.holdout_seeds:
-            spec = settings.spec(config, seed)
+        for seed in runs.holdout_seeds:
+            spec = runs.spec(config, seed)
             path = run_path(runs_dir, spec)
             wanted[path] = spec
             plan[key].append(path)
@@ -116,21 +116,21 @@ def write_report(out: Path, study: optuna.Study, settings: Settings, executor: E
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     summary = {
         "trials": len(complete), "failed_trials": sum(1 for t in study.trials if t.state == optuna.trial.TrialState.FAIL),
-        "seeds": list(settings.seeds), "holdout_seeds": list(settings.holdout_seeds), "intervals": settings.intervals,
+        "seeds": list(runs.seeds), "holdout_seeds": list(runs.holdout_seeds), "intervals": runs.intervals,
         "front_size": len(rows), "meeting_headline": len(meeting),
         "patterns": {name: {k: s[k] for k in ("energy_mean", "avg_delta_s_mean")} for name, s in patterns.items()},
         "default": {"train": default_train, "holdout": default_holdout, "headline": judge(default_holdout, target)},
         "upper_bound": upper_bound and {k: upper_bound[k] for k in ("energy", "avg_delta_s", "assignment")},
     }
-    write_with_sidecar(out / "pareto.csv", format_csv(rows), settings.stored())
-    write_result(out / "best.json", {**best, "target": target, "search": summary}, settings.stored())
+    write_with_sidecar(out / "pareto.csv", format_csv(rows), runs.stored())
+    write_result(out / "best.json", {**best, "target": target, "search": summary}, runs.stored())
     plot_front(out / "front.png", complete, rows, patterns, default_holdout, upper_bound, target)
     verdict = ("meets the headline on the held-out seeds" if best["headline"]["meets"] else
                f"misses the headline by {100 * best['headline']['energy_excess']:.1f} % energy and "
                f"{100 * best['headline']['avg_delta_s_gap']:.1f} % avgΔS")
     h = best["holdout"]
     return (f"{len(complete)} trials, {len(rows)} on the front, {len(meeting)} meet the headline on "
-            f"{len(settings.holdout_seeds)} held-out seeds.\nbest: trial {best['trial']}, held-out EnC_tot "
+            f"{len(runs.holdout_seeds)} held-out seeds.\nbest: trial {best['trial']}, held-out EnC_tot "
             f"{h['energy_mean']:.2f} ± {h['energy_std']:.2f}, avgΔS {h['avg_delta_s_mean']:.3f} ± "
             f"{h['avg_delta_s_std']:.3f}: {verdict} (EnC_tot <= {target['energy_limit']:.2f}, avgΔS > "
             f"{target['best_pattern_avg_delta_s']:.3f}).\nwrote {out}/pareto.csv, front.png, best.json")

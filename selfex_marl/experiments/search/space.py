@@ -1,6 +1,8 @@
 """What a search of SelfEx's constants is over, and what its runs share: the space
-(:data:`SPACE`), the objective (:class:`Objective`), the settings (:class:`Settings`) and
-the means over seeds.
+(:data:`SPACE`), the objective (:class:`Objective`), the command's settings
+(:class:`Settings`, ``selfex search``'s options), what every run of a search shares
+(:class:`Runs`, made of the settings once the pre-experiment and the objective's energy
+limit are known) and the means over seeds.
 
 The search (:mod:`~selfex_marl.experiments.search.study`) and its two reports
 (:mod:`~selfex_marl.experiments.search.pareto` for a Pareto search,
@@ -29,6 +31,7 @@ from selfex_marl.agents.config import (
 )
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.common.run_store import RunSpec
+from selfex_marl.experiments.common.starts import StartNoise
 from selfex_marl.experiments.common.tables import net_travel
 
 DIRECTIONS = [optuna.study.StudyDirection.MINIMIZE, optuna.study.StudyDirection.MAXIMIZE]
@@ -100,6 +103,8 @@ def in_space(params: dict[str, Any]) -> bool:
 
 OBJECTIVES = ("pareto", "constrained")
 MEASURES = ("avg_delta_s", "net_travel")
+DEFAULT_SEEDS = {"pareto": (0, 1, 2), "constrained": tuple(range(100, 105))}
+"""The training seeds of each objective when ``--seeds`` is not given."""
 CONSTRAINT = "energy_excess"
 """A constrained trial's constraint (``Trial.set_constraint``): mean EnC_tot − the energy limit, feasible when <= 0."""
 
@@ -145,9 +150,111 @@ class Objective:
         return [optuna.study.StudyDirection.MAXIMIZE] if self.constrained else DIRECTIONS
 
 
+def _check_seeds(option: str, seeds: Any) -> None:
+    if (not isinstance(seeds, tuple) or not seeds or len(set(seeds)) != len(seeds)
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
+        raise ValueError(f"{option} must be distinct ints >= 0, got {seeds!r}")
+
+
 @dataclass(frozen=True)
-class Settings:
-    """What every run of a search shares."""
+class Settings(StartNoise):
+    """What one ``selfex search`` is asked for: its options (each field's docstring, first
+    paragraph, is its ``--help``), the seeds, lengths and finalists of the constrained search's
+    validation and test phases among them.
+
+    Raises:
+        ValueError: naming the first setting out of range, or seed sets that must be apart and
+            are not (:meth:`relations`).
+    """
+
+    objective: str = "pareto"
+    """Pareto: EnC_tot down and avgΔS up; constrained: --measure up under the headline's EnC_tot <= 1.02 × the cheapest pattern's."""
+    measure: str = "avg_delta_s"
+    """Constrained: the measure maximised."""
+    trials: int = 1
+    """Completed trials wanted in the study."""
+    seeds: tuple[int, ...] | None = None
+    """Training seeds (pareto: 0,1,2; constrained: 100-104).
+
+    None: :data:`DEFAULT_SEEDS` of the objective (:attr:`training_seeds`)."""
+    holdout_seeds: tuple[int, ...] = tuple(range(10, 20))
+    """Pareto: seeds of the front."""
+    validation_seeds: tuple[int, ...] = tuple(range(200, 210))
+    """Constrained: the pick's seeds."""
+    test_seeds: tuple[int, ...] = tuple(range(20))
+    """Constrained: the report's seeds."""
+    finalists: int = 10
+    """Constrained: trials run on validation."""
+    report_intervals: int = 50
+    """Constrained: intervals of the validation and test runs."""
+    start_noise: float | None = None
+    """None given: pareto, --physics's; constrained, 1."""
+    intervals: int = 50
+    """Intervals per training run."""
+    sampler_seed: int = 0
+    """Seeds TPE."""
+    upper_bound: dict[str, Any] | None = None
+    """Pareto: the best fixed mix found, plotted beside the front (``fixed_mix.read_best`` of a
+    ``fixed_mix.json``, ``--upper-bound``; None: none)."""
+    cache_dir: Path | None = None
+    """The pre-experiment's cache folder (None: the default; ``--cache-dir``, as every command's)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"--objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        if self.measure not in MEASURES:
+            raise ValueError(f"--measure must be one of {MEASURES}, got {self.measure!r}")
+        if self.seeds is not None:
+            _check_seeds("--seeds", self.seeds)
+        for name in ("holdout_seeds", "validation_seeds", "test_seeds"):
+            _check_seeds(f"--{name.replace('_', '-')}", getattr(self, name))
+        for name in ("trials", "finalists", "report_intervals", "intervals"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be an int >= 1, got {value!r}")
+        if isinstance(self.sampler_seed, bool) or not isinstance(self.sampler_seed, int):
+            raise ValueError(f"--sampler-seed must be an int, got {self.sampler_seed!r}")
+        self.relations()
+
+    def relations(self) -> None:
+        """Refuses hold-out seeds (pareto) that repeat training seeds, or (constrained) two of the
+        training, validation and test seeds that share a seed."""
+        seeds = self.training_seeds
+        if self.objective == "pareto":
+            if shared := sorted(set(seeds) & set(self.holdout_seeds)):
+                raise ValueError(f"--holdout-seeds must not repeat training seeds: {shared}")
+            return
+        sets = {"--seeds": set(seeds), "--validation-seeds": set(self.validation_seeds),
+                "--test-seeds": set(self.test_seeds)}
+        names = list(sets)
+        for i, a in enumerate(names):
+            for b in names[i + 1:]:
+                if shared := sorted(sets[a] & sets[b]):
+                    raise ValueError(f"{a} and {b} must be apart, both have {shared}")
+
+    @property
+    def training_seeds(self) -> tuple[int, ...]:
+        """``seeds``, or the objective's default ones."""
+        return self.seeds if self.seeds is not None else DEFAULT_SEEDS[self.objective]
+
+    def on(self, physics: CreatureConfig) -> CreatureConfig:
+        """``physics`` starting at ``start_noise``; none given, a Pareto search keeps the physics'
+        ``reset_noise_scale`` and a constrained one starts at 1, each seed its own start."""
+        if self.start_noise is None and self.objective == "constrained":
+            return replace(physics, reset_noise_scale=1.0)
+        return super().on(physics)
+
+    def stored_report(self) -> dict[str, Any]:
+        """What a constrained search's report files record of its validation and test phases."""
+        return {"validation_seeds": self.validation_seeds, "test_seeds": self.test_seeds,
+                "intervals": self.report_intervals, "finalists": self.finalists}
+
+
+@dataclass(frozen=True)
+class Runs:
+    """What every run of a search shares: the physics, seeds and length, the pre-experiment and
+    the sources that run it, and the objective (with its energy limit, once measured)."""
 
     physics: CreatureConfig
     seeds: tuple[int, ...]

@@ -23,7 +23,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -34,12 +34,12 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig, settings_changes
 from selfex_marl.experiments.search import constrained
 from selfex_marl.experiments.search import pareto as pareto_report
-from selfex_marl.experiments.search.constrained import ReportSettings
 from selfex_marl.experiments.common.run_store import CODE_PATHS, RunSpec, load_record, play_run, run_path
 from selfex_marl.experiments.search.space import (
     CONSTRAINT,
     SPACE,
     Objective,
+    Runs,
     Settings,
     config_of,
     params_of,
@@ -59,7 +59,7 @@ REQUEUED_FROM = "requeued_from"
 """User attribute of a trial asked again: the number of the trial cut short."""
 
 
-def open_study(storage: str | optuna.storages.BaseStorage, settings: Settings, seed: int,
+def open_study(storage: str | optuna.storages.BaseStorage, runs: Runs, seed: int,
                allow_version_mix: bool = False) -> optuna.Study:
     """Creates or loads the study; checks a loaded one is a search run with the same settings and versions.
 
@@ -76,7 +76,7 @@ def open_study(storage: str | optuna.storages.BaseStorage, settings: Settings, s
         VersionMismatch: it was made with other MuJoCo or numpy versions (unless ``allow_version_mix``).
     """
     where = storage if isinstance(storage, str) else getattr(storage, "url", "the storage")
-    objective = settings.objective
+    objective = runs.objective
     name = objective.study_name
     study = optuna.create_study(storage=storage, study_name=name,
                                 directions=[d.name.lower() for d in objective.directions], load_if_exists=True)
@@ -85,11 +85,11 @@ def open_study(storage: str | optuna.storages.BaseStorage, settings: Settings, s
                          f"{[d.name.lower() for d in study.directions]}); use another --out or --storage")
     stored = study.user_attrs.get("settings")
     if stored is None:
-        study.set_user_attr("settings", settings.stored())
+        study.set_user_attr("settings", runs.stored())
     elif not isinstance(stored, dict):
         raise ValueError(f"study {name!r} in {where} is not a search (its settings are a "
                          f"{type(stored).__name__}); use another --out or --storage")
-    elif changed := settings_changes(stored, settings.stored(), config="physics"):
+    elif changed := settings_changes(stored, runs.stored(), config="physics"):
         raise ValueError(f"the study in {where} was run with other {', '.join(changed)}; "
                          f"use another --out or --storage")
     check_study_versions(study, f"the study in {storage}", allow_version_mix)
@@ -134,7 +134,7 @@ class _Trial:
         return len(self.records) + len(self.errors) == len(self.specs)
 
 
-def optimise(study: optuna.Study, settings: Settings, executor: Executor, runs_dir: Path, trials: int,
+def optimise(study: optuna.Study, runs: Runs, executor: Executor, runs_dir: Path, trials: int,
              cache_dir: Path | None, progress: bool = True) -> int:
     """Adds trials until ``trials`` are complete; returns how many this call completed.
 
@@ -154,8 +154,8 @@ def optimise(study: optuna.Study, settings: Settings, executor: Executor, runs_d
                 trial = study.ask()
                 config = config_of({p.name: p.suggest(trial) for p in SPACE})
                 entry = _Trial(trial, config, [])
-                for seed in settings.seeds:
-                    spec = settings.spec(config, seed)
+                for seed in runs.seeds:
+                    spec = runs.spec(config, seed)
                     path = run_path(runs_dir, spec)
                     entry.specs.append((spec, path))
                     record = load_record(path, spec.key)
@@ -182,7 +182,7 @@ def optimise(study: optuna.Study, settings: Settings, executor: Executor, runs_d
                 finished = [entry for entry in flying.values() if entry.done]
             for entry in finished:
                 del flying[entry.trial.number]
-                if _tell(study, settings, entry):
+                if _tell(study, runs, entry):
                     done += 1  # counted here: reading every trial back after each one grows with the study
                 else:
                     failed += 1
@@ -198,7 +198,7 @@ def optimise(study: optuna.Study, settings: Settings, executor: Executor, runs_d
     return done - start
 
 
-def _tell(study: optuna.Study, settings: Settings, entry: _Trial) -> bool:
+def _tell(study: optuna.Study, runs: Runs, entry: _Trial) -> bool:
     """Tells the study the trial's means (True), or that it failed (False)."""
     broken = [f"seed {seed}: {why}" for seed, r in entry.records.items() if (why := _broken(r))]
     errors = entry.errors + broken
@@ -207,9 +207,9 @@ def _tell(study: optuna.Study, settings: Settings, entry: _Trial) -> bool:
         study.tell(entry.trial, state=optuna.trial.TrialState.FAIL)
         tqdm.write(f"trial {entry.trial.number} failed: {errors[0]}", file=sys.stderr)
         return False
-    stats = summarise([entry.records[spec.seed] for spec, _ in entry.specs], settings.physics.cube_edge)
+    stats = summarise([entry.records[spec.seed] for spec, _ in entry.specs], runs.physics.cube_edge)
     entry.trial.set_user_attr("train", stats)
-    objective = settings.objective
+    objective = runs.objective
     if objective.constrained:
         entry.trial.set_constraint(CONSTRAINT, stats["energy_mean"] - objective.energy_limit)
         told = study.tell(entry.trial, stats[f"{objective.measure}_mean"])
@@ -225,48 +225,33 @@ LOCK_FILE = ".search.lock"
 """Under ``--out``: held (``flock``) while a search writes there; a second one is refused."""
 
 
-@dataclass(frozen=True)
-class Lane:
-    """What one ``selfex search`` is asked for (the CLI checks it and builds it)."""
-
-    objective: str
-    measure: str
-    seeds: tuple[int, ...]
-    holdout_seeds: tuple[int, ...]
-    intervals: int
-    trials: int
-    sampler_seed: int
-    report: ReportSettings
-    upper_bound: dict[str, Any] | None = None
-    cache_dir: Path | None = None
-
-
-def run(out: Path, physics: CreatureConfig, lane: Lane, storage: optuna.storages.BaseStorage, where: str,
+def run(out: Path, physics: CreatureConfig, settings: Settings, storage: optuna.storages.BaseStorage, where: str,
         executor: Executor, allow_version_mix: bool = False, progress: bool = True) -> str:
     """The search end to end, in an ``out`` that :func:`~selfex_marl.experiments.common.run_store.prepare_out`
     made and on a study the caller holds (:func:`~selfex_marl.cli.storage.study_lock`):
     trials, then the report (:mod:`~selfex_marl.experiments.search.pareto` for a Pareto search,
-    :mod:`~selfex_marl.experiments.search.constrained` for a constrained one). Returns the report's summary.
+    :mod:`~selfex_marl.experiments.search.constrained` for a constrained one). ``physics`` starts as
+    ``settings.start_noise`` says (:meth:`Settings.on`). Returns the report's summary.
 
     Raises:
         KeyboardInterrupt: finished trials and runs are kept; the same call resumes.
     """
     runs_dir = out / "runs"  # made by run_store.prepare_out, before the caller locked --out
-    pre = run_pre_experiment(physics, SelfExConfig(), cache_dir=lane.cache_dir)
-    settings = Settings(physics, lane.seeds, lane.holdout_seeds, lane.intervals, pre.key, code_digest(CODE_PATHS))
-    if lane.objective == "constrained":
-        patterns = constrained.pattern_measures(settings, lane.seeds, lane.intervals, executor, runs_dir,
-                                                lane.cache_dir, progress)
-        settings = replace(settings, objective=Objective("constrained", lane.measure,
-                                                         constrained.energy_limit(patterns)))
+    physics = settings.on(physics)
+    seeds = settings.training_seeds
+    pre = run_pre_experiment(physics, SelfExConfig(), cache_dir=settings.cache_dir)
+    runs = Runs(physics, seeds, settings.holdout_seeds, settings.intervals, pre.key, code_digest(CODE_PATHS))
+    if settings.objective == "constrained":
+        patterns = constrained.pattern_measures(runs, seeds, settings.intervals, executor, runs_dir,
+                                                settings.cache_dir, progress)
+        runs = replace(runs, objective=Objective("constrained", settings.measure, constrained.energy_limit(patterns)))
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = open_study(storage, settings, lane.sampler_seed, allow_version_mix)
-    print(f"search ({lane.objective}): {lane.trials} trials x {len(settings.seeds)} seeds x {lane.intervals} "
+    study = open_study(storage, runs, settings.sampler_seed, allow_version_mix)
+    print(f"search ({settings.objective}): {settings.trials} trials x {len(seeds)} seeds x {settings.intervals} "
           f"intervals on {executor.describe()}; study {where}")
-    added = optimise(study, settings, executor, runs_dir, lane.trials, lane.cache_dir, progress)
+    added = optimise(study, runs, executor, runs_dir, settings.trials, settings.cache_dir, progress)
     print(f"{added} trials completed now")
-    if lane.objective == "constrained":
-        return constrained.write_report(out, study, settings, lane.report, executor, runs_dir, lane.cache_dir,
-                                        patterns, progress)
-    return pareto_report.write_report(out, study, settings, executor, runs_dir, lane.cache_dir, lane.upper_bound,
-                                      progress)
+    if settings.objective == "constrained":
+        return constrained.write_report(out, study, runs, settings, executor, runs_dir, patterns, progress)
+    return pareto_report.write_report(out, study, runs, executor, runs_dir, settings.cache_dir,
+                                      settings.upper_bound, progress)
