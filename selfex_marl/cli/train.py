@@ -7,7 +7,14 @@ import json
 import sys
 from pathlib import Path
 
-from selfex_marl.cli.arguments import add_command, add_executor_arguments, executor_from, positive_int
+from selfex_marl.cli.arguments import (
+    add_command,
+    add_executor_arguments,
+    add_start_noise,
+    check_start_noise_alone,
+    executor_from,
+    positive_int,
+)
 from selfex_marl.cli.settings import Reads, add_settings, settings_from
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.learned import train as learned
@@ -41,8 +48,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--generations", type=positive_int, default=100, help="CMA-ES generations in all")
     add_settings(parser, learned.TrainSettings, {
         "popsize": Reads(int), "episodes": Reads(int), "intervals": Reads(int), "hidden": Reads(int),
-        "width": Reads(int), "sigma": Reads(float), "start_noise": Reads(float, metavar="SCALE"),
-        "objective": Reads(str, metavar="{" + ",".join(learned.OBJECTIVES) + "}"),
+        "width": Reads(int), "sigma": Reads(float)})
+    add_start_noise(parser, learned.TrainSettings)
+    add_settings(parser, learned.TrainSettings, {
+        "objective": Reads(str, choices=learned.OBJECTIVES),
         "energy_budget": Reads(_budget, _budget_text, metavar="E"), "seed": Reads(int)})
     add_executor_arguments(parser)
     parser.set_defaults(handler=main)
@@ -50,6 +59,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     """Runs ``selfex train``."""
+    check_start_noise_alone(args)
     settings = settings_from(learned.TrainSettings, args)
     with executor_from(args) as executor:
         budget = ("no budget" if settings.energy_budget is None

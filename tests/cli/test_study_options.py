@@ -1,4 +1,4 @@
-"""selfex search, ensemble, fixed-mix and reproduce take their options from their studies' settings:
+"""selfex search, ensemble, fixed-mix, reproduce and train take their options from their studies' settings:
 help from each field's docstring, default from the field, a bad value refused naming the option."""
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.common.starts import StartNoise
 from selfex_marl.experiments.ensemble import study as ensemble
 from selfex_marl.experiments.fixed_mix import study as fixed_mix
+from selfex_marl.experiments.learned import train
 from selfex_marl.experiments.reproduce import study as reproduce
 from selfex_marl.experiments.search import space as search
 from tests.cli.conftest import refused
@@ -29,6 +30,8 @@ STUDIES = {
                                        "intervals", "seed")),
     "reproduce": (reproduce.Settings, ("runs", "start_noise", "best", "intervals", "long_intervals",
                                        "stuck_threshold")),
+    "train": (train.TrainSettings, ("hidden", "width", "popsize", "episodes", "intervals", "sigma", "seed",
+                                    "start_noise", "objective", "energy_budget")),
 }
 """Each command, its study's settings and the fields that are its options."""
 START_NOISE_HELP = ("the starts' jitter (CreatureConfig.reset_noise_scale): 1, the calibration's, each seed its own "
@@ -78,7 +81,7 @@ def test_start_noise_is_one_option_written_once_in_start_noise():
         assert issubclass(cls, StartNoise) and ("start_noise" not in field_docs(cls)) == (command != "search")
         action = actions(command)["start_noise"]
         assert action.metavar == "SCALE" and " ".join(action.help.split()).startswith(START_NOISE_HELP)
-    assert [actions(c)["start_noise"].default for c in STUDIES] == [None, "1.0", "1.0", "1.0"]
+    assert [actions(c)["start_noise"].default for c in STUDIES] == [None, "1.0", "1.0", "1.0", "1.0"]
 
 
 def test_search_needs_trials_and_lists_the_choices():

@@ -50,6 +50,7 @@ from tqdm import tqdm
 
 from selfex_marl.agents.learned import MAX_WIDTH, Policy, check_budget, save_policy
 from selfex_marl.config import CreatureConfig
+from selfex_marl.experiments.common.starts import StartNoise
 from selfex_marl.provenance import provenance
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.runner import run_episode
@@ -82,9 +83,10 @@ def default_popsize(dimension: int) -> int:
 
 
 @dataclass(frozen=True)
-class TrainSettings:
+class TrainSettings(StartNoise):
     """What ``selfex train --method cma`` was asked for: its options (each field's docstring, first
-    paragraph, is its ``--help``); the checkpoint must match them to resume.
+    paragraph, is its ``--help``; ``start_noise``, the starts' jitter, is :class:`StartNoise`'s); the
+    checkpoint must match them to resume.
 
     Raises:
         ValueError: naming the first setting out of range.
@@ -104,8 +106,6 @@ class TrainSettings:
     """CMA-ES's initial step size."""
     seed: int = 0
     """Seeds the initial weights and CMA-ES."""
-    start_noise: float = 1.0
-    """The starts' jitter (reset_noise_scale)."""
     objective: str = "net_travel"
     """What the score rewards (net_travel or avg_delta_s), over the energy penalty."""
     energy_budget: float | None = ENERGY_PER_UNIT
@@ -116,6 +116,9 @@ class TrainSettings:
     pattern's (Type3's EnC_tot 10 on 10 cubes), so EnC_tot ≤ n_units on every horizon."""
 
     def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.start_noise is None:
+            raise ValueError("--start-noise must be a number in [0, 1], got None (a training draws its own starts)")
         for name in ("hidden", "episodes", "intervals"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -129,8 +132,6 @@ class TrainSettings:
             raise ValueError(f"--sigma must be a finite number > 0, got {self.sigma!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"--seed must be an int >= 0, got {self.seed!r}")
-        if not (isinstance(self.start_noise, (int, float)) and 0 <= self.start_noise <= 1):
-            raise ValueError(f"--start-noise must be a number in [0, 1], got {self.start_noise!r}")
         if self.objective not in OBJECTIVES:
             raise ValueError(f"--objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         try:
@@ -187,7 +188,7 @@ def train(physics: CreatureConfig, settings: TrainSettings, generations: int, ex
     """
     if generations < 1:
         raise ValueError(f"generations must be >= 1, got {generations}")
-    physics = replace(physics, max_intervals=settings.intervals, reset_noise_scale=settings.start_noise)
+    physics = replace(settings.on(physics), max_intervals=settings.intervals)
     out.mkdir(parents=True, exist_ok=True)
     state = _resume(out, settings, physics)
     if state is None:
