@@ -98,7 +98,7 @@ def engine_figures() -> list[str]:
         patterns = _json(f"engines/evaluate_{name}.json")["patterns"]
         rows += [f"{patterns[n]['mean']:.3f} [{patterns[n]['interval']['low']:.3f}, {patterns[n]['interval']['high']:.3f}]"
                  for n in ("Type2", "Type4")]
-    return [*rows, *bullet_verdict_figures()]
+    return [*rows, *bullet_verdict_figures(), *bullet_calibrated_figures()]
 
 
 def bullet_verdict_figures() -> list[str]:
@@ -117,6 +117,34 @@ def bullet_verdict_figures() -> list[str]:
     lead = _json("engines/reproduce-bullet/verdict.json")["headline"]["SelfEx"]["avg_delta_s_lead_over_best_pattern"]
     return [cell("SelfEx", "energy", 2), cell("SelfEx", "avg_delta_s", 3), cell("Type2", "avg_delta_s", 3),
             cell("SelfEx-best", "avg_delta_s", 3), f"{-lead['mean']:.3f} [{-lead['high']:.3f}, {-lead['low']:.3f}]"]
+
+
+def bullet_calibrated_figures() -> list[str]:
+    """The README's table of the headline on Bullet's calibrated physics
+    (engines/reproduce-bullet-calibrated): Type4's avgΔS, and per SelfEx row its avgΔS, its lead
+    over Type4, its EnC_tot and its margin under the limit."""
+    import csv
+
+    folder = "engines/reproduce-bullet-calibrated"
+    with (RESULTS / folder / "table2.csv").open() as table:
+        rows = {row["label"]: row for row in csv.DictReader(table) if row["section"] == "table2"}
+    headline = _json(f"{folder}/verdict.json")["headline"]
+
+    def cell(label: str, measure: str, digits: int) -> str:
+        row = rows[label]
+        return (f"{float(row[measure + '_mean']):.{digits}f} [{float(row[measure + '_low']):.{digits}f}, "
+                f"{float(row[measure + '_high']):.{digits}f}]")
+
+    def signed(value: dict, digits: int) -> str:
+        return f"{value['mean']:+.{digits}f} [{value['low']:+.{digits}f}, {value['high']:+.{digits}f}]"
+
+    figures = [cell("Type4", "avg_delta_s", 3)]
+    for label, name in (("SelfEx", "the paper's constants"), ("SelfEx-best", "Bullet's own search's best")):
+        assert headline[label]["best_pattern"] == "Type4"
+        figures.append(f"| {name} | {cell(label, 'avg_delta_s', 3)} | "
+                       f"{signed(headline[label]['avg_delta_s_lead_over_best_pattern'], 3)} | "
+                       f"{cell(label, 'energy', 2)} | {signed(headline[label]['energy_margin'], 2)} |")
+    return figures
 
 
 def option_rows() -> list[str]:
