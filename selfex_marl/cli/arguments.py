@@ -106,6 +106,21 @@ def add_command(subparsers: argparse._SubParsersAction, name: str, *, examples: 
     )
 
 
+def add_controller(parser: argparse.ArgumentParser, *, required: bool = False) -> None:
+    """Adds ``--controller NAME`` and ``--controller-config JSON``: which controller runs and its options
+    (``selfex run``'s, and every command that runs one controller as it does)."""
+    from selfex_marl.agents.unit_agents import OPEN_LOOP
+    from selfex_marl.runtime import CONTROLLERS
+
+    parser.add_argument("--controller", metavar="NAME", required=required, default=None if required else "selfex",
+                        help=f"a built-in ({', '.join(c for c in CONTROLLERS if c != OPEN_LOOP)}; selfex: a SelfEx "
+                             "lymphnode per unit, TypeK: a pattern of Table 1, learned: the network of "
+                             "docs/learned.md), an installed entry point in the group selfex_marl.controllers, "
+                             "or package.module:factory (see docs/controllers.md)")
+    parser.add_argument("--controller-config", metavar="JSON", type=json_object, default={},
+                        help="the controller's options, a JSON object (what its factory gets as options)")
+
+
 def add_cache_dir(parser: argparse.ArgumentParser) -> None:
     """Adds ``--cache-dir``, the pre-experiment's cache folder."""
     parser.add_argument("--cache-dir", type=path_argument, metavar="DIR",

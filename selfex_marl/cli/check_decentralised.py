@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from selfex_marl.cli.arguments import add_cache_dir, add_command, controller_options, json_object, positive_int
+from selfex_marl.cli.arguments import add_cache_dir, add_command, add_controller, controller_options, positive_int
 from selfex_marl.config import CreatureConfig
 from selfex_marl.runtime.registry import resolve_controller
 from selfex_marl.testing import TRANSPORTS, DecentralisationError, check_decentralised
@@ -20,10 +20,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         examples=["selfex check-decentralised --controller selfex",
                   "selfex check-decentralised --controller mypackage.controller:make_agents --transport inprocess"],
     )
-    parser.add_argument("--controller", metavar="NAME", required=True,
-                        help="as selfex run --controller: a built-in, an entry point, or package.module:factory")
-    parser.add_argument("--controller-config", metavar="JSON", type=json_object, default={},
-                        help="the controller's options, a JSON object")
+    add_controller(parser, required=True)
     parser.add_argument("--units", type=int, default=3, help="units of the creature (>= 3)")
     parser.add_argument("--intervals", type=positive_int, default=3, help="intervals per run")
     parser.add_argument("--transport", choices=TRANSPORTS, default="tcp",

@@ -11,9 +11,9 @@ from pathlib import Path
 from selfex_marl.cli.arguments import (
     add_cache_dir,
     add_command,
+    add_controller,
     check_distinct_outputs,
     controller_options,
-    json_object,
     non_negative_int,
     path_argument,
     positive_int,
@@ -25,10 +25,9 @@ from selfex_marl.distributed.auth import create_secret_file, read_secret_file
 from selfex_marl.distributed.process_pool import Listen, run_controller_tcp
 from selfex_marl.distributed.tls import tls_config
 from selfex_marl.distributed.twin import check_transport, compare_with_twin
-from selfex_marl.runtime import CONTROLLERS, EpisodeObserver, run_episode
+from selfex_marl.runtime import EpisodeObserver, run_episode
 from selfex_marl.runtime.io import ensure_writable, write_result
 from selfex_marl.runtime.registry import resolve_controller
-from selfex_marl.agents.unit_agents import OPEN_LOOP
 
 TRANSPORTS = ("inprocess", "tcp")
 
@@ -47,12 +46,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                   "selfex run --controller mypackage.controller:make_agents --transport tcp --verify",
                   "selfex run --transport tcp --listen 192.0.2.10:7000 --secret-file run.secret --json run.json"],
     )
-    parser.add_argument("--controller", metavar="NAME", default="selfex",
-                        help=f"a built-in ({', '.join(c for c in CONTROLLERS if c != OPEN_LOOP)}: one SelfEx "
-                             "lymphnode per unit, or a pattern of Table 1), an installed entry point in the group "
-                             "selfex_marl.controllers, or package.module:factory (see docs/controllers.md)")
-    parser.add_argument("--controller-config", metavar="JSON", type=json_object, default={},
-                        help="the controller's options, a JSON object (what its factory gets as options)")
+    add_controller(parser)
     parser.add_argument("--intervals", type=positive_int, default=50,
                         help="intervals to run, each T_eval = 2 s simulated")
     parser.add_argument("--seed", type=non_negative_int, default=0,
