@@ -19,9 +19,11 @@ Two figures per size, medians over interleaved pairs:
 The machine's load average is printed: other work on it inflates the wall figures of the
 tcp runs most (11+ processes must be scheduled per phase).
 
-Then, at 10 units, the runs whose units join (``selfex unit --join``, every connection
-TLS), interleaved round by round with an in-process run and a spawned (plaintext) tcp run
-of the same seed, each checked equal to the in-process result: over 127.0.0.1; across
+Then, at 10 units, a spawned tcp run over TLS (``ProcessPool(tls=True)``: the same processes,
+every connection encrypted; TLS alone, the target's figure) and the runs whose units join
+(``selfex unit --join``, every connection TLS), interleaved round by round with an
+in-process run and a spawned plaintext tcp run of the same seed, each checked equal to the
+in-process result: the joined runs over 127.0.0.1; across
 network namespaces (the environment in the hub of ``tests/distributed/hosts.py``, each
 unit in its own, over veth pairs and a bridge); and there with every connection through a
 ``tests/distributed/fault_proxy.py`` adding 20 ms each way (the proxies run in this
@@ -31,7 +33,8 @@ the namespaces'. The namespace rows need root (``CAP_SYS_ADMIN``, ``CAP_NET_ADMI
 are skipped, saying why, without it.
 
 Targets: tcp adds <= 5 ms wall per interval at 10 units; TLS adds <= 20 % to the spawned
-tcp run's overhead. The last line is the TLS figure (or, with ``--no-tls``, the 10-unit tcp one).
+tcp run's overhead (the spawned TLS run against the spawned plaintext one). The last line is
+the TLS figure (or, with ``--no-tls``, the 10-unit tcp one).
 
     .venv/bin/python benchmarks/bench_tcp.py [--units 10 20 50] [--intervals 30] [--pairs 3] [--no-tls]
 """
@@ -213,6 +216,11 @@ def transports(intervals: int, pairs: int, cache_dir: Path) -> float:
             keep("tcp, spawned, plaintext, 127.0.0.1", clock, EpisodeRunner(env, pool, observers=[clock])
                  .run("selfex", seed).to_json(), reference)
             env.close()
+            env, pool = CreatureEnv(config), ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, tls=True)
+            clock = _OutsideStepClock(lambda: [p.pid for p in pool.processes.procs.values()])
+            keep("tcp, spawned, TLS, 127.0.0.1", clock, EpisodeRunner(env, pool, observers=[clock])
+                 .run("selfex", seed).to_json(), reference)
+            env.close()
             keep("tcp, joined, TLS, 127.0.0.1", *timed_joined(
                 config, pre, seed, secret_file, ("127.0.0.1", 0),
                 lambda k, port: unit_argv(k, f"127.0.0.1:{port}", secret_file, pre, "127.0.0.1:0")), reference)
@@ -246,12 +254,14 @@ def transports(intervals: int, pairs: int, cache_dir: Path) -> float:
         print(f"namespace rows skipped: {why_not}")
     print(f"load average now {os.getloadavg()[0]:.1f}")
     plain_wall, plain_cpu = medians["tcp, spawned, plaintext, 127.0.0.1"]
-    tls_wall, tls_cpu = medians["tcp, joined, TLS, 127.0.0.1"]
-    wall_share = (tls_wall - plain_wall) / (plain_wall - base_wall)
-    cpu_share = (tls_cpu - plain_cpu) / (plain_cpu - base_cpu)
-    verdict = "meets" if cpu_share <= 0.20 else "misses"
-    print(f"TLS over 127.0.0.1 adds {cpu_share:+.0%} CPU ({tls_cpu - plain_cpu:+.2f} ms) and {wall_share:+.0%} wall "
-          f"({tls_wall - plain_wall:+.2f} ms) to the tcp overhead at 10 units ({verdict} the 20 % target, on CPU)")
+    for mode in ("tcp, joined, TLS, 127.0.0.1", "tcp, spawned, TLS, 127.0.0.1"):  # the last: TLS alone
+        tls_wall, tls_cpu = medians[mode]
+        wall_share = (tls_wall - plain_wall) / (plain_wall - base_wall)
+        cpu_share = (tls_cpu - plain_cpu) / (plain_cpu - base_cpu)
+        verdict = "meets" if cpu_share <= 0.20 else "misses"
+        print(f"{mode} over the spawned plaintext run: {cpu_share:+.0%} CPU ({tls_cpu - plain_cpu:+.2f} ms) and "
+              f"{wall_share:+.0%} wall ({tls_wall - plain_wall:+.2f} ms) on the tcp overhead at 10 units"
+              + (f" ({verdict} the 20 % target, on CPU)" if "spawned" in mode else ""))
     return cpu_share
 
 

@@ -54,7 +54,7 @@ from selfex_marl.distributed.connection import (
 )
 from selfex_marl.distributed.handshake import CertificateRefused, await_challenge, dial
 from selfex_marl.distributed.tcp_transport import HOST, PeerTimeout, TcpTransport
-from selfex_marl.distributed.tls import Tls
+from selfex_marl.distributed.tls import Tls, tls_config
 from selfex_marl.distributed.wire import (
     Hello,
     format_address,
@@ -399,6 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--idle-timeout", type=float, default=300.0, help="s without a frame before a link is lost")
     parser.add_argument("--max-frame", type=int, default=DEFAULT_MAX_SIZE, help="largest accepted frame, bytes")
     parser.add_argument("--parent-pid", type=int, default=0, help="exit at once if this is not our parent")
+    parser.add_argument("--tls", action="store_true", help="every connection over TLS (a certificate made here)")
     return parser
 
 
@@ -414,7 +415,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     settings = UnitSettings(args.agent, args.controller, (HOST, args.env_port), connect_timeout=args.connect_timeout,
                             idle_timeout=args.idle_timeout, max_frame=args.max_frame)
     try:
-        return asyncio.run(run_agent(settings, secret))
+        return asyncio.run(run_agent(settings, secret, tls_config(HOST) if args.tls else None))
     except KeyboardInterrupt:
         return 130
 

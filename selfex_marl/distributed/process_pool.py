@@ -55,7 +55,7 @@ from selfex_marl.distributed.connection import (
 from selfex_marl.distributed.faults import Fault, check_faults
 from selfex_marl.distributed.handshake import greeting
 from selfex_marl.distributed.tcp_transport import HOST
-from selfex_marl.distributed.tls import Tls
+from selfex_marl.distributed.tls import Tls, tls_config
 from selfex_marl.distributed.wire import (
     Hello,
     format_address,
@@ -245,12 +245,14 @@ class AgentProcesses:
 
 
 def agent_command(agent: str, *, env_port: int, controller: str, connect_timeout: float, idle_timeout: float,
-                  max_frame: int) -> list[str]:
-    """The command line that starts one agent process (the rest of the run comes in its ``Setup``)."""
+                  max_frame: int, tls: bool = False) -> list[str]:
+    """The command line that starts one agent process (the rest of the run comes in its ``Setup``;
+    ``tls``: every connection of it over TLS)."""
     return [
         sys.executable, "-m", "selfex_marl.distributed.agent_process", "--env-port", str(env_port),
         "--agent", agent, "--controller", controller, "--connect-timeout", repr(connect_timeout),
         "--idle-timeout", repr(idle_timeout), "--max-frame", str(max_frame), "--parent-pid", str(os.getpid()),
+        *(["--tls"] if tls else []),
     ]
 
 
@@ -299,6 +301,9 @@ class ProcessPool:
         log: where refusals, losses and passive agents are reported, one line each (stderr).
         listen: wait for units that join (``selfex unit --join``) at this address instead of
             starting processes (no ``faults`` then: the environment cannot kill them).
+        tls: the processes it starts, on 127.0.0.1, connect over TLS too (each side makes its
+            own certificate, as a run whose units join does): what TLS alone costs on one
+            machine (``benchmarks/bench_tcp.py``). A run with ``listen`` is always TLS.
     """
 
     def __init__(
@@ -308,11 +313,13 @@ class ProcessPool:
         stop_timeout: float = 3.0, max_frame: int = DEFAULT_MAX_SIZE,
         command_for: Callable[[str, int, int], list[str]] | None = None,
         on_listening: Callable[[int], None] | None = None, log: Callable[[str], None] = stderr_line,
-        listen: Listen | None = None,
+        listen: Listen | None = None, tls: bool = False,
     ) -> None:
         if listen is not None and faults:
             raise ValueError("--inject-fault needs the units spawned by the run: drop --listen")
         self.listen = listen
+        self.tls = tls or listen is not None
+        self._tls: Tls | None = None if listen is None else listen.tls
         self.controller = controller
         self.options = dict(options or {})
         try:
@@ -356,11 +363,11 @@ class ProcessPool:
         # spawned: a new secret every run, so a proof from another run is worthless
         self._secret = new_secret() if self.listen is None else self.listen.secret
         self._hellos = {a: loop.create_future() for a in agents}
-        if self.listen is None:
-            server = await loop.create_server(self._accepted, HOST, 0)
-        else:
-            server = await loop.create_server(self._accepted, *self.listen.address, ssl=self.listen.tls.server,
-                                              ssl_handshake_timeout=self.handshake_timeout)
+        if self.tls and self._tls is None:
+            self._tls = tls_config(HOST)
+        tls = {} if self._tls is None else {"ssl": self._tls.server, "ssl_handshake_timeout": self.handshake_timeout}
+        address = (HOST, 0) if self.listen is None else self.listen.address
+        server = await loop.create_server(self._accepted, *address, **tls)
         try:
             port = server.sockets[0].getsockname()[1]
             if self._on_listening is not None:
@@ -398,13 +405,13 @@ class ProcessPool:
         if self._command_for is not None:
             return self._command_for(agent, unit, port)
         return agent_command(agent, env_port=port, controller=self.controller, connect_timeout=self.connect_timeout,
-                             idle_timeout=self.idle_timeout, max_frame=self.max_frame)
+                             idle_timeout=self.idle_timeout, max_frame=self.max_frame, tls=self.tls)
 
     def _accepted(self) -> FrameConnection:
         """A new connection: greeted with a ``Challenge``, it has ``handshake_timeout`` to answer with
         a Hello of an agent of this run, with the proof of the run's secret over that challenge
         (:mod:`~selfex_marl.distributed.auth`), from the process the run started (when it did)."""
-        binding = "" if self.listen is None else self.listen.tls.own_binding
+        binding = "" if self._tls is None else self._tls.own_binding
         nonce, challenge = greeting(self._secret, binding)
         connection = FrameConnection(
             max_size=self.max_frame, idle_timeout=self.idle_timeout, greeting=challenge,

@@ -308,3 +308,33 @@ def test_tcp_reads_the_same_expected_seeding_as_in_process(pre):
     local = run_episode("selfex", physics, 1, options={"selfex": config, "repertoires": seeded.repertoires})
     tcp = run_controller_tcp("selfex", physics, 1, {"selfex": asdict(config), "repertoires": str(pre.cache_path)})
     assert json.dumps(tcp.to_json()) == json.dumps(local.to_json())
+
+
+def test_spawned_units_over_tls_give_the_inprocess_run_and_refuse_a_plaintext_client(pre, inprocess):
+    """``ProcessPool(tls=True)``: the spawned processes encrypt every link (what TLS alone costs,
+    bench_tcp.py), and a client that speaks plaintext to the environment gets no frame back,
+    only the TLS layer's refusal."""
+    replies = []
+
+    def plaintext_client(port: int) -> None:
+        with socket.create_connection(("127.0.0.1", port), timeout=5) as sock:
+            sock.sendall(encode(Hello("unit_0", 1, "selfex", "127.0.0.1", 9)))
+            sock.settimeout(5)
+            replies.append(read_all(sock))
+
+    clients = []
+
+    def start_client(port: int) -> None:
+        clients.append(threading.Thread(target=plaintext_client, args=(port,)))
+        clients[-1].start()
+
+    env = CreatureEnv(PHYSICS)
+    pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, record=True, tls=True,
+                       on_listening=start_client)
+    result = EpisodeRunner(env, pool).run("selfex", 3)
+    env.close()
+    for client in clients:
+        client.join(10)
+    assert json.dumps(result.to_json()) == json.dumps(inprocess.to_json())
+    assert [m.to_bytes() for m in result.traffic] == [m.to_bytes() for m in inprocess.traffic]
+    assert len(replies) == 1 and (not replies[0] or replies[0][0] == 0x15)  # nothing, or a TLS alert record
