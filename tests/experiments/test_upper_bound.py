@@ -171,8 +171,8 @@ def test_net_travel_can_be_the_objective(tmp_path) -> None:
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"mode": "random"}, "--mode must be one of"),
     ({"objective": "speed"}, "--objective must be one of"),
-    ({"starts": ()}, "--starts must be distinct seeds"),
-    ({"starts": (1, 1)}, "--starts must be distinct seeds"),
+    ({"starts": ()}, "--starts must be distinct ints >= 0"),
+    ({"starts": (1, 1)}, "--starts must be distinct ints >= 0"),
     ({"evaluations": 0}, "--evaluations must be an int >= 1, got 0"),
     ({"seed": -1}, "--seed must be an int >= 0, got -1"),
     ({"start_noise": 1.5}, r"--start-noise must be a number in \[0, 1\], got 1.5"),

@@ -1,4 +1,5 @@
-"""The starts' jitter: the one setting every study that draws its starts shares (``--start-noise``).
+"""The starts: the one setting every study that draws its starts shares (``--start-noise``), and the
+check of a study's seeds (:func:`check_seeds`).
 
 A study's settings inherit :class:`StartNoise`, so the option is written once, here: its
 help, its default and its check (``selfex_marl.cli.settings`` makes ``--start-noise`` of it).
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 from selfex_marl.config import CreatureConfig
 
@@ -36,3 +38,14 @@ class StartNoise:
     def on(self, physics: CreatureConfig) -> CreatureConfig:
         """``physics`` starting as :attr:`start_noise` says (its ``reset_noise_scale``)."""
         return physics if self.start_noise is None else replace(physics, reset_noise_scale=float(self.start_noise))
+
+
+def check_seeds(option: str, seeds: Any) -> None:
+    """Refuses ``seeds`` unless they are a non-empty tuple of distinct ints >= 0 (each seed one start).
+
+    Raises:
+        ValueError: naming ``option`` (e.g. ``"--seeds"``) and the seeds given.
+    """
+    if (not isinstance(seeds, tuple) or not seeds or len(set(seeds)) != len(seeds)
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
+        raise ValueError(f"{option} must be distinct ints >= 0, got {seeds!r}")

@@ -64,7 +64,7 @@ from selfex_marl.envs.creature import limit_l1
 from selfex_marl.experiments.common.figures import plot_convergence
 from selfex_marl.experiments.common.rows import varied
 from selfex_marl.experiments.common.run_store import CODE_PATHS, RunSpec, load_record, run_path, run_specs
-from selfex_marl.experiments.common.starts import StartNoise
+from selfex_marl.experiments.common.starts import StartNoise, check_seeds
 from selfex_marl.experiments.common.statistics import improvement_over_last_quarter, stalled, standard_error
 from selfex_marl.experiments.common.tables import net_travel
 from selfex_marl.patterns import PATTERN_NAMES, pattern_actions
@@ -120,9 +120,7 @@ class Settings(StartNoise):
             raise ValueError(f"--mode must be one of {MODES}, got {self.mode!r}")
         if self.objective not in OBJECTIVES:
             raise ValueError(f"--objective must be one of {OBJECTIVES}, got {self.objective!r}")
-        starts = self.starts
-        if not starts or len(set(starts)) != len(starts) or not all(isinstance(s, int) and s >= 0 for s in starts):
-            raise ValueError(f"--starts must be distinct seeds >= 0, got {list(starts)}")
+        check_seeds("--starts", self.starts)
         for name, low in (("evaluations", 1), ("min_evaluations", 0), ("intervals", 1), ("seed", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:

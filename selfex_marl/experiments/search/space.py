@@ -31,7 +31,7 @@ from selfex_marl.agents.config import (
 )
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.common.run_store import RunSpec
-from selfex_marl.experiments.common.starts import StartNoise
+from selfex_marl.experiments.common.starts import StartNoise, check_seeds
 from selfex_marl.experiments.common.tables import net_travel
 
 DIRECTIONS = [optuna.study.StudyDirection.MINIMIZE, optuna.study.StudyDirection.MAXIMIZE]
@@ -150,12 +150,6 @@ class Objective:
         return [optuna.study.StudyDirection.MAXIMIZE] if self.constrained else DIRECTIONS
 
 
-def _check_seeds(option: str, seeds: Any) -> None:
-    if (not isinstance(seeds, tuple) or not seeds or len(set(seeds)) != len(seeds)
-            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds)):
-        raise ValueError(f"{option} must be distinct ints >= 0, got {seeds!r}")
-
-
 @dataclass(frozen=True)
 class Settings(StartNoise):
     """What one ``selfex search`` is asked for: its options (each field's docstring, first
@@ -206,9 +200,9 @@ class Settings(StartNoise):
         if self.measure not in MEASURES:
             raise ValueError(f"--measure must be one of {MEASURES}, got {self.measure!r}")
         if self.seeds is not None:
-            _check_seeds("--seeds", self.seeds)
+            check_seeds("--seeds", self.seeds)
         for name in ("holdout_seeds", "validation_seeds", "test_seeds"):
-            _check_seeds(f"--{name.replace('_', '-')}", getattr(self, name))
+            check_seeds(f"--{name.replace('_', '-')}", getattr(self, name))
         for name in ("trials", "finalists", "report_intervals", "intervals"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

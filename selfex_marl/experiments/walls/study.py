@@ -33,6 +33,7 @@ from selfex_marl.config import CreatureConfig, settings_changes
 from selfex_marl.experiments.common import figures
 from selfex_marl.experiments.common.rows import varied
 from selfex_marl.experiments.common.run_store import CODE_PATHS, LONG, RunSpec, load_record, prepare_out, run_all, run_path
+from selfex_marl.experiments.common.starts import check_seeds
 from selfex_marl.experiments.common.statistics import mean_interval, ratio_interval
 from selfex_marl.experiments.common.tables import header_lines, interval_cell, obstacle_stats
 from selfex_marl.patterns import PATTERN_NAMES
@@ -76,9 +77,7 @@ class Settings:
     """The pre-experiment's cache folder (None: the default; ``--cache-dir``, as every command's)."""
 
     def __post_init__(self) -> None:
-        seeds = self.seeds
-        if not seeds or len(set(seeds)) != len(seeds) or not all(isinstance(s, int) and s >= 0 for s in seeds):
-            raise ValueError(f"--seeds must be distinct ints >= 0, got {seeds!r}")
+        check_seeds("--seeds", self.seeds)
         if not isinstance(self.intervals, int) or self.intervals < 1:
             raise ValueError(f"--intervals must be an int >= 1, got {self.intervals!r}")
         if not (math.isfinite(self.stuck_threshold) and self.stuck_threshold >= 0):
