@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 
 from selfex_marl.experiments.common import statistics
-from selfex_marl.experiments.common.statistics import difference_interval, mean_interval, permutation_p, ratio_interval
+from selfex_marl.experiments.common.statistics import (
+    crossed_difference_interval,
+    crossed_interval,
+    difference_interval,
+    mean_interval,
+    paired_difference_interval,
+    permutation_p,
+    ratio_interval,
+)
 from selfex_marl.experiments.common.tables import net_travel
 
 
@@ -100,3 +108,41 @@ def test_kendall_tau_hand_values():
         statistics.kendall_tau([1, 1], [1, 2])
     with pytest.raises(ValueError, match="length"):
         statistics.kendall_tau([1, 2], [1, 2, 3])
+
+
+def test_a_paired_difference_resamples_the_pairs_by_hand():
+    # differences 1 and 0: a resample's mean is 0 (both 0, 1/4), 0.5 (1/2) or 1 (1/4), so the 2.5th
+    # and 97.5th percentiles are 0 and 1
+    assert paired_difference_interval([1.0, 0.0], [0.0, 0.0]).as_dict() == {"mean": 0.5, "low": 0.0, "high": 1.0}
+    # what the starts share cancels: b is a minus 0.5 on every start, a point, where unpaired groups spread
+    a = [1.0, 2.0, 3.0, 4.0]
+    assert paired_difference_interval(a, [x - 0.5 for x in a]).as_dict() == {"mean": 0.5, "low": 0.5, "high": 0.5}
+    unpaired = difference_interval(a, [x - 0.5 for x in a])
+    assert unpaired.mean == 0.5 and unpaired.low < -0.5 and unpaired.high > 1.5
+    with pytest.raises(ValueError, match="as many values in a as in b, got 2 and 3"):
+        paired_difference_interval([1.0, 2.0], [1.0, 2.0, 3.0])
+
+
+def test_an_interval_over_training_seeds_and_starts_by_hand():
+    # two policies, each the same on both starts (1 and 3): a resample draws both rows 1 (1/4), both 3 (1/4)
+    # or one of each (1/2), its mean 1, 3 or 2: the interval is [1, 3] about the mean of the policies' means
+    assert crossed_interval([[1.0, 1.0], [3.0, 3.0]]).as_dict() == {"mean": 2.0, "low": 1.0, "high": 3.0}
+    # the starts resampled too: policies that agree, starts that differ
+    assert crossed_interval([[1.0, 3.0], [1.0, 3.0]]).as_dict() == {"mean": 2.0, "low": 1.0, "high": 3.0}
+    # one policy: the bootstrap over its starts, mean_interval's
+    assert crossed_interval([[0.1, 0.4, 0.2]]).low == pytest.approx(mean_interval([0.1, 0.4, 0.2]).low, abs=0.02)
+    with pytest.raises(ValueError, match="non-empty table"):
+        crossed_interval([1.0, 2.0])
+
+
+def test_a_crossed_difference_keeps_the_starts_paired():
+    # every start 1 apart: whatever starts are drawn, for both tables at once, the difference is 1
+    assert crossed_difference_interval([[1.0, 2.0, 5.0]], [[0.0, 1.0, 4.0]]).as_dict() == pytest.approx({
+        "mean": 1.0, "low": 1.0, "high": 1.0})
+    unpaired = difference_interval([1.0, 2.0, 5.0], [0.0, 1.0, 4.0])  # the starts resampled apart: wide
+    assert unpaired.low < 0 and unpaired.high > 2
+    # the policies of a: 1 and 3 on every start, against 0: as crossed_interval of a, shifted by 0
+    assert crossed_difference_interval([[1.0, 1.0], [3.0, 3.0]], [[0.0, 0.0]]).as_dict() == {
+        "mean": 2.0, "low": 1.0, "high": 3.0}
+    with pytest.raises(ValueError, match="same starts"):
+        crossed_difference_interval([[1.0, 2.0]], [[1.0]])

@@ -11,6 +11,16 @@ Choices, fixed here so every table states the same thing:
   sum to 0 (no visit drawn) are left out, so the interval is conditional on there being one.
 * **Interval of a difference of means** (``a − b``): the same, resampling each group on
   its own (the groups are independent runs, unpaired).
+* **Interval of a paired difference** (:func:`paired_difference_interval`: ``a[i]`` and
+  ``b[i]`` from the same start): the percentile bootstrap of the per-pair differences
+  ``a[i] − b[i]``, the pairs resampled, so what the starts share cancels.
+* **Interval over training seeds and starts** (:func:`crossed_interval`, and
+  :func:`crossed_difference_interval` for two groups on the same starts): a table of
+  values, one row per policy (training seed) and one column per start, every policy on
+  every start. Each resample draws the rows with replacement and, apart, the columns with
+  replacement (the same columns for every row, and for both groups of a difference, so
+  the starts stay paired), and takes the mean of the drawn cells; the estimate is the
+  mean of the table, the mean over policies of each policy's mean over the starts.
 * **One-sided p**: a permutation test of the difference of means. Pool both groups,
   shuffle :data:`RESAMPLES` times, and count the shuffles whose difference is at least
   the observed one; ``p = (count + 1) / (RESAMPLES + 1)`` (so never 0).
@@ -110,6 +120,67 @@ def difference_interval(a: Sequence[float], b: Sequence[float], seed: int = 0,
     first, second = _sample(a, "a"), _sample(b, "b")
     rng = np.random.default_rng(seed)
     differences = _resampled_means(rng, first, resamples) - _resampled_means(rng, second, resamples)
+    return Interval(float(first.mean() - second.mean()), *_bounds(differences))
+
+
+def paired_difference_interval(a: Sequence[float], b: Sequence[float], seed: int = 0,
+                               resamples: int = RESAMPLES) -> Interval:
+    """``mean(a − b)`` over pairs (``a[i]`` and ``b[i]`` from the same start) and its 95 %
+    percentile-bootstrap interval: the per-pair differences resampled (:func:`mean_interval` of them).
+
+    Raises:
+        ValueError: a list is empty or holds a non-finite number, or the lists differ in length.
+    """
+    first, second = _sample(a, "a"), _sample(b, "b")
+    if first.size != second.size:
+        raise ValueError(f"a paired difference needs as many values in a as in b, got {first.size} and {second.size}")
+    return mean_interval(first - second, seed, resamples)
+
+
+def _table(values: Sequence[Sequence[float]], name: str) -> np.ndarray:
+    array = np.asarray(values, dtype=np.float64)
+    if array.ndim != 2 or array.size == 0:
+        raise ValueError(f"{name}: need a non-empty table (policies x starts), got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name}: every value must be finite, got {array.tolist()}")
+    return array
+
+
+def _crossed_means(rng: np.random.Generator, table: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """Each resample's mean of ``table`` over rows drawn here and the given ``columns`` (resamples, starts)."""
+    rows = rng.integers(0, table.shape[0], size=(columns.shape[0], table.shape[0]))
+    return table[rows[:, :, None], columns[:, None, :]].mean(axis=(1, 2))
+
+
+def crossed_interval(values: Sequence[Sequence[float]], seed: int = 0, resamples: int = RESAMPLES) -> Interval:
+    """The mean of a table of policies (rows) × starts (columns) and its 95 % percentile-bootstrap
+    interval over both: rows and columns resampled apart (the module's docstring).
+
+    Raises:
+        ValueError: the table is empty, ragged or holds a non-finite number.
+    """
+    table = _table(values, "values")
+    rng = np.random.default_rng(seed)
+    columns = rng.integers(0, table.shape[1], size=(resamples, table.shape[1]))
+    return Interval(float(table.mean()), *_bounds(_crossed_means(rng, table, columns)))
+
+
+def crossed_difference_interval(a: Sequence[Sequence[float]], b: Sequence[Sequence[float]], seed: int = 0,
+                                resamples: int = RESAMPLES) -> Interval:
+    """``mean(a) − mean(b)`` of two tables of policies × the same starts (column ``j`` of both
+    from start ``j``) and its 95 % percentile-bootstrap interval: each table's rows resampled on
+    their own, the columns drawn once per resample for both (the starts paired).
+
+    Raises:
+        ValueError: a table is empty, ragged or holds a non-finite number, or the tables'
+            starts (columns) differ in number.
+    """
+    first, second = _table(a, "a"), _table(b, "b")
+    if first.shape[1] != second.shape[1]:
+        raise ValueError(f"both tables need the same starts (columns), got {first.shape[1]} and {second.shape[1]}")
+    rng = np.random.default_rng(seed)
+    columns = rng.integers(0, first.shape[1], size=(resamples, first.shape[1]))
+    differences = _crossed_means(rng, first, columns) - _crossed_means(rng, second, columns)
     return Interval(float(first.mean() - second.mean()), *_bounds(differences))
 
 
