@@ -44,6 +44,9 @@ class Reads:
     """The values the option takes, listed in ``--help`` (None: any the dataclass accepts)."""
     required: bool = False
     """The command line asks for the value (the field's default is for callers of the study)."""
+    repeat: bool = False
+    """The option may be given again and again, each value one item of the field's tuple
+    (``--arm A=... --arm B=...``); each item is checked alone as a tuple of that one item."""
 
 
 @functools.cache
@@ -80,15 +83,16 @@ def _alone(cls: type) -> type:
     return type(cls.__name__, (cls,), {"relations": lambda self: None, "__module__": cls.__module__})
 
 
-def _checked(cls: type, name: str, parse: Callable[[str], Any]) -> Callable[[str], Any]:
+def _checked(cls: type, name: str, parse: Callable[[str], Any], repeat: bool = False) -> Callable[[str], Any]:
     """``parse``, then the value refused with ``cls``'s own message if ``cls`` refuses it alone (the
-    field's name that begins it left to argparse's "argument --NAME:")."""
+    field's name that begins it left to argparse's "argument --NAME:"); ``repeat``: the value is
+    one item of the field's tuple, checked as the tuple of it alone."""
     option = f"--{name.replace('_', '-')}"
 
     def read(text: str) -> Any:
         value = parse(text)
         try:
-            _alone(cls)(**{name: value})
+            _alone(cls)(**{name: (value,) if repeat else value})
         except ValueError as exc:
             message = str(exc)
             for prefix in (f"{option}: ", f"{option} ", f"{name} "):
@@ -110,6 +114,11 @@ def add_settings(parser: argparse.ArgumentParser, cls: type, reads: Mapping[str,
     """
     defaults = {field.name: field.default for field in dataclasses.fields(cls)}
     for name, how in reads.items():
+        if how.repeat:  # given n times: a list of n items (none given: empty, the field's default then)
+            parser.add_argument(f"--{name.replace('_', '-')}", dest=name, action="append",
+                                type=_checked(cls, name, how.parse, repeat=True), default=[], metavar=how.metavar,
+                                choices=how.choices, required=how.required, help=context + option_help(cls, name))
+            continue
         default = None if how.required or defaults[name] is None else how.show(defaults[name])
         parser.add_argument(f"--{name.replace('_', '-')}", dest=name, type=_checked(cls, name, how.parse),
                             default=default, metavar=how.metavar, choices=how.choices, required=how.required,
@@ -118,10 +127,17 @@ def add_settings(parser: argparse.ArgumentParser, cls: type, reads: Mapping[str,
 
 def settings_from(cls: type, args: argparse.Namespace, **values: Any) -> Any:
     """``cls`` made from the options that are its fields (those ``args`` has), ``values`` over them:
-    every check of ``cls``, its ``relations()`` too.
+    every check of ``cls``, its ``relations()`` too. A repeated option's list is the field's tuple
+    (none given: the field's default).
 
     Raises:
         ValueError: ``cls`` refuses the settings (``selfex`` prints why, exit 2).
     """
-    given = {field.name: getattr(args, field.name) for field in dataclasses.fields(cls) if hasattr(args, field.name)}
+    given = {}
+    for field in dataclasses.fields(cls):
+        if hasattr(args, field.name):
+            value = getattr(args, field.name)
+            if isinstance(value, list):  # a repeated option (add_settings's Reads(repeat=True))
+                value = tuple(value) if value else field.default
+            given[field.name] = value
     return cls(**{**given, **values})
