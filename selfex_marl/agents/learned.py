@@ -37,6 +37,8 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
+import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -210,7 +212,7 @@ def load_policy(path: str | Path) -> tuple[Policy, dict[str, Any]]:
             arrays = {k: data[k] for k in ("w1", "b1", "w2", "b2", "width")}
             meta = json.loads(str(data["meta"][0])) if "meta" in data.files else {}
             budget = float(data["budget"]) if "budget" in data.files else None
-    except (OSError, KeyError, ValueError, TypeError) as exc:
+    except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise ValueError(f"policy {str(path)!r} cannot be read: {exc}") from None
     return Policy(arrays["w1"], arrays["b1"], arrays["w2"], arrays["b2"], int(arrays["width"]), budget), meta
 

@@ -48,6 +48,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "fixed-mix": ("fixed_mix", "offline CMA-ES search for the best fixed mix of Table 1's pieces at EnC_tot <= 10, "
                   "over several starts, until it stalls"),
     "train": ("train", "train the learned modular controller (one network per cube, talking to its neighbours) by CMA-ES"),
+    "compare-learned": ("compare_learned", "the learned policies on the same starts: the energy budget, what talking "
+                        "is worth, against every other controller, at every length (resumable)"),
     "walls": ("walls", "obstacle avoidance over seeds: SelfEx (default and best config) beside each pattern"),
 }
 """Each sub-command: its module under ``selfex_marl.cli`` (imported only when it runs, or for its
