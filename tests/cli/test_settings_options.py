@@ -38,3 +38,14 @@ def test_help_keeps_a_word_with_capitals(doc):
 @pytest.mark.parametrize("seeds", [(10, 11, 12), (0, 2, 3, 7), (5,)])
 def test_seed_text_reads_back(seeds):
     assert seed_list(seed_text(seeds)) == seeds
+
+
+def test_a_repeated_option_is_one_item_of_the_fields_tuple_each_time():
+    from selfex_marl.experiments.walls.study import Settings as Walls
+
+    made = argparse.ArgumentParser(exit_on_error=False)
+    add_settings(made, Walls, {"seeds": Reads(int, repeat=True)})
+    assert settings_from(Walls, made.parse_args(["--seeds", "3", "--seeds", "5"])).seeds == (3, 5)
+    assert settings_from(Walls, made.parse_args([])) == Walls()  # none given: the field's default
+    with pytest.raises(argparse.ArgumentError, match="argument --seeds: must be distinct ints >= 0, got \\(-1,\\)"):
+        made.parse_args(["--seeds", "-1"])  # each item checked alone, as the tuple of it

@@ -4,6 +4,7 @@ help from each field's docstring, default from the field, a bad value refused na
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import pytest
 
@@ -13,13 +14,13 @@ from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.common.starts import StartNoise
 from selfex_marl.experiments.ensemble import study as ensemble
 from selfex_marl.experiments.fixed_mix import study as fixed_mix
-from selfex_marl.experiments.learned import train
+from selfex_marl.experiments.learned import comparison, train
 from selfex_marl.experiments.reproduce import study as reproduce
 from selfex_marl.experiments.search import space as search
 from tests.cli.conftest import refused
 
 SMALL = ("--physics", "n_units=3")
-REQUIRED = {"search": ("--trials", "1")}
+REQUIRED = {"search": ("--trials", "1"), "compare-learned": ("--arm", "a=p.npz")}
 """What a command needs besides --out."""
 STUDIES = {
     "search": (search.Settings, ("objective", "measure", "trials", "seeds", "holdout_seeds", "validation_seeds",
@@ -32,6 +33,8 @@ STUDIES = {
                                        "stuck_threshold")),
     "train": (train.TrainSettings, ("hidden", "width", "popsize", "episodes", "intervals", "sigma", "seed",
                                     "start_noise", "objective", "energy_budget")),
+    "compare-learned": (comparison.Settings, ("arm", "seeds", "intervals", "budget_intervals", "energy_limit",
+                                              "lengths", "start_noise", "best", "oscillator")),
 }
 """Each command, its study's settings and the fields that are its options."""
 START_NOISE_HELP = ("the starts' jitter (CreatureConfig.reset_noise_scale): 1, the calibration's, each seed its own "
@@ -55,7 +58,8 @@ def test_each_option_has_its_fields_docstring_and_default(command):
     for name in names:
         assert found[name].option_strings == [f"--{name.replace('_', '-')}"]
         assert found[name].help == option_help(cls, name) and found[name].help
-    required = {"trials": 1} if command == "search" else {}
+    required = {"search": {"trials": 1},
+                "compare-learned": {"arm": (comparison.Arm("a", (Path("p.npz"),)),)}}.get(command, {})
     assert settings_from(cls, parsed(command)) == cls(**required)  # every default the field's
 
 
@@ -81,7 +85,7 @@ def test_start_noise_is_one_option_written_once_in_start_noise():
         assert issubclass(cls, StartNoise) and ("start_noise" not in field_docs(cls)) == (command != "search")
         action = actions(command)["start_noise"]
         assert action.metavar == "SCALE" and " ".join(action.help.split()).startswith(START_NOISE_HELP)
-    assert [actions(c)["start_noise"].default for c in STUDIES] == [None, "1.0", "1.0", "1.0", "1.0"]
+    assert [actions(c)["start_noise"].default for c in STUDIES] == [None, "1.0", "1.0", "1.0", "1.0", "1.0"]
 
 
 def test_search_needs_trials_and_lists_the_choices():
@@ -89,6 +93,15 @@ def test_search_needs_trials_and_lists_the_choices():
     assert found["trials"].required and found["trials"].default is None
     assert found["objective"].choices == search.OBJECTIVES and found["measure"].choices == search.MEASURES
     assert actions("fixed-mix")["mode"].choices == fixed_mix.MODES
+
+
+def test_compare_learned_needs_an_arm_and_takes_one_per_option():
+    found = actions("compare-learned")
+    assert found["arm"].required and found["arm"].default == [] and found["arm"].metavar == "NAME=FILES"
+    args = parsed("compare-learned", "--arm", "b=q.npz,r.npz", "--lengths", "none", "--oscillator", "none")
+    settings = settings_from(comparison.Settings, args)
+    assert [arm.text() for arm in settings.arms] == ["a=p.npz", "b=q.npz,r.npz"]
+    assert settings.lengths == () and settings.oscillator is None
 
 
 @pytest.mark.parametrize(("argv", "message"), [
