@@ -1,5 +1,10 @@
 """The learned controller against SelfEx, the phase oscillator and the patterns, over jittered starts.
 
+The earlier comparison, of one policy per arm: ``docs/results/learned/comparison.json`` was
+made by it (its command line names it). ``selfex compare-learned``
+(:mod:`~selfex_marl.experiments.learned.comparison`) is the comparison of arms of several
+training seeds, resumable, with paired differences.
+
 ``python -m selfex_marl.experiments.learned.compare --out DIR`` (the example oscillator
 must be importable: ``PYTHONPATH=examples/phase_oscillator``) runs
 
