@@ -181,8 +181,19 @@ def test_a_paired_difference_by_hand():
     assert (d["mean"], d["low"], d["high"], d["starts"]) == pytest.approx((0.15, 0.1, 0.2, 2))
 
 
-def _loaded(arm: str, label: str, width: int) -> LoadedPolicy:
-    return LoadedPolicy(arm, f"{arm} seed {label}", f"{arm}-train{label}", Path("p.npz"), width, {})
+def _loaded(arm: str, label: str, width: int, **training) -> LoadedPolicy:
+    return LoadedPolicy(arm, f"{arm} seed {label}", f"{arm}-train{label}", Path("p.npz"), width, {}, training)
+
+
+def test_the_arms_trainings_are_compared_field_by_field():
+    alike = {"generations": 100, "population": 18, "episodes_run": 5400}
+    same = comparison.fairness([_loaded("talk", "0", 4, **alike), _loaded("quiet", "0", 0, **alike)])
+    assert same == {"same_training": True, "differs_in": {}}
+    # CMA-ES's own population for 71 weights is 16, for 143 it is 18: the silent arm runs fewer episodes
+    other = comparison.fairness([_loaded("talk", "0", 4, **alike), _loaded("talk", "1", 4, **alike),
+                                 _loaded("quiet", "0", 0, **{**alike, "population": 16, "episodes_run": 4800})])
+    assert other == {"same_training": False, "differs_in": {"population": {"talk": [18], "quiet": [16]},
+                                                            "episodes_run": {"talk": [5400], "quiet": [4800]}}}
 
 
 def test_the_summaries_of_each_item_by_hand():
@@ -251,7 +262,7 @@ def test_a_tiny_comparison_writes_its_files_and_resumes(tmp_path, policies):
     assert result["runs_computed"] == 2 * (15 + 4 + 6) and result["runs_reused"] == 0
     assert len(list((out / "runs").glob("*.json"))) == 50
     assert [p["label"] for p in result["policies"]] == ["talk seed 0", "talk seed 1", "quiet seed 0", "quiet seed 1"]
-    assert result["fairness"] == {"same_training": True, "differs_in": []}
+    assert result["fairness"] == {"same_training": True, "differs_in": {}}
     assert list(result["comparison"]["comparators"]) == ["SelfEx", "SelfEx-best", "fixed-mix", "Type1", "Type2",
                                                          "Type3", "Type4", "Type5", "oscillator"]
     assert set(result["ablation"]["muted"]) == {"talk seed 0", "talk seed 1"}

@@ -334,8 +334,15 @@ def check_oscillator(settings: Settings) -> None:
 
 
 def fairness(policies: Sequence[LoadedPolicy]) -> dict[str, Any]:
-    """Whether every policy was trained alike (:data:`TRAINING_FIELDS`; the width and seed apart)."""
-    differ = sorted(name for name in TRAINING_FIELDS if len({json.dumps(p.training.get(name)) for p in policies}) > 1)
+    """Whether every policy was trained alike (:data:`TRAINING_FIELDS`; the width and seed apart), and
+    where not, each differing field's values per arm (CMA-ES's own population depends on the number
+    of weights, so arms of other widths differ in population and episodes run unless ``--popsize``
+    was given)."""
+    differ: dict[str, dict[str, list[Any]]] = {}
+    for name in TRAINING_FIELDS:
+        if len({json.dumps(p.training.get(name)) for p in policies}) > 1:
+            differ[name] = {arm: sorted({p.training.get(name) for p in policies if p.arm == arm}, key=str)
+                            for arm in dict.fromkeys(p.arm for p in policies)}
     return {"same_training": not differ, "differs_in": differ}
 
 
@@ -633,10 +640,13 @@ def format_markdown(summary: Mapping[str, Any], policies: Sequence[LoadedPolicy]
                      f"{p.options.get('budget', 'none')} | {shown['generations']} | {shown['population']} | "
                      f"{shown['episodes']} × {shown['intervals']} | {shown['episodes_run']} | "
                      f"{p.curve_source or '—'} |")
-    lines += ["", ("Every policy was trained alike (" + ", ".join(TRAINING_FIELDS) + "), the width and the seed apart."
-                   if fair["same_training"] else
-                   f"**Not a fair ablation**: the policies were trained differently in {', '.join(fair['differs_in'])}."),
-              "",
+    if fair["same_training"]:
+        lines += ["", "Every policy was trained alike (" + ", ".join(TRAINING_FIELDS) + "), the width and the seed apart."]
+    else:
+        differs = "; ".join(f"{name}: " + ", ".join(f"{arm} {'/'.join(map(str, values))}" for arm, values in by_arm.items())
+                            for name, by_arm in fair["differs_in"].items())
+        lines += ["", f"**The trainings differ** (besides the width and the seed) in {differs}."]
+    lines += ["",
               f"## What talking is worth ({n_units} cubes, {T} intervals)", "",
               "Each policy: the mean over the starts [its interval]. Each arm: the mean of its policies' means "
               "[policies and starts resampled]; its spread: each policy's mean (and their standard deviation).", "",
