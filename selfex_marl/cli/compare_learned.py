@@ -103,6 +103,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     mix = None if args.fixed_mix is None else fixed_mix.read_best(args.fixed_mix, physics.n_units,
                                                                   "--fixed-mix")["forces"]
     settings = settings_from(comparison.Settings, args, mix=mix)
+    comparison.check_inputs(physics, settings)  # before the executor starts (Ray connects when made)
     try:
         result = comparison.compare(args.out, physics, args.selfex_config, settings, executor_from(args),
                                     allow_version_mix=args.allow_version_mix)

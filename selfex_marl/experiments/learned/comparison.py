@@ -763,6 +763,21 @@ def curve_figure(policies: Sequence[LoadedPolicy], path: Path) -> bool:
     return True
 
 
+def check_inputs(physics: CreatureConfig, settings: Settings) -> list[LoadedPolicy]:
+    """Every input read and checked, nothing run: the policies (:func:`load_arms`), the oscillator
+    (:func:`check_oscillator`), the fixed mix's creature; returns the policies.
+
+    Raises:
+        ValueError: naming the option and what is wrong.
+    """
+    policies = load_arms(settings)
+    check_oscillator(settings)
+    if settings.mix is not None and np.asarray(settings.mix).shape != (physics.n_units, 2, 3):
+        raise ValueError(f"--fixed-mix: its forces are for {np.asarray(settings.mix).shape[0]} cubes, this creature "
+                         f"has {physics.n_units}")
+    return policies
+
+
 def compare(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: Settings, executor: Executor,
             *, allow_version_mix: bool = False) -> dict[str, Any]:
     """Reads every policy (refusing a bad one before anything runs), runs (or reuses) every run under
@@ -779,11 +794,7 @@ def compare(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: 
     """
     started = time.perf_counter()
     physics = settings.on(physics)
-    policies = load_arms(settings)
-    check_oscillator(settings)
-    if settings.mix is not None and np.asarray(settings.mix).shape != (physics.n_units, 2, 3):
-        raise ValueError(f"--fixed-mix: its forces are for {np.asarray(settings.mix).shape[0]} cubes, this creature "
-                         f"has {physics.n_units}")
+    policies = check_inputs(physics, settings)
     for name in ("comparison.json", "comparison.md", "training.png"):
         ensure_writable(out / name, "--out")
     runs_dir = prepare_out(out, allow_version_mix)
