@@ -3,7 +3,6 @@ differences by hand, and a tiny comparison end to end that resumes from its run 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -131,9 +130,9 @@ def test_a_test_seed_that_trained_the_policy_is_refused(tmp_path, capsys, nothin
     assert "--seeds [1000] are training seeds of --arm a" in line and "never saw" in line
 
 
-def test_an_oscillator_that_cannot_be_imported_is_refused_saying_how(tmp_path, capsys, nothing_runs, policies):
-    if importlib.util.find_spec("phase_oscillator") is not None:
-        pytest.skip("the example oscillator is importable here")
+def test_an_oscillator_that_cannot_be_imported_is_refused_saying_how(tmp_path, capsys, monkeypatch, nothing_runs,
+                                                                    policies):
+    monkeypatch.setitem(sys.modules, "phase_oscillator", None)  # not importable, whatever sys.path holds
     line = refused(capsys, "--physics", "n_units=3", "compare-learned", "--arm",
                    f"a={policies / 'width2-seed0' / 'policy.npz'}", "--out", str(tmp_path / "o"))
     assert "--oscillator phase_oscillator:make_agents" in line and "PYTHONPATH=examples/phase_oscillator" in line
