@@ -188,7 +188,7 @@ def test_the_arms_trainings_are_compared_field_by_field():
     alike = {"generations": 100, "population": 18, "episodes_run": 5400}
     same = comparison.fairness([_loaded("talk", "0", 4, **alike), _loaded("quiet", "0", 0, **alike)])
     assert same == {"same_training": True, "differs_in": {}}
-    # CMA-ES's own population for 71 weights is 16, for 143 it is 18: the silent arm runs fewer episodes
+    # CMA-ES's own population for 71 weights is 16, for 143 it is 18: without --popsize the silent arm runs fewer
     other = comparison.fairness([_loaded("talk", "0", 4, **alike), _loaded("talk", "1", 4, **alike),
                                  _loaded("quiet", "0", 0, **{**alike, "population": 16, "episodes_run": 4800})])
     assert other == {"same_training": False, "differs_in": {"population": {"talk": [18], "quiet": [16]},

@@ -74,7 +74,7 @@ from selfex_marl.experiments.common.run_store import (
     run_all,
     run_path,
 )
-from selfex_marl.experiments.common.starts import StartNoise
+from selfex_marl.experiments.common.starts import StartNoise, check_seeds
 from selfex_marl.experiments.common.statistics import (
     crossed_difference_interval,
     crossed_interval,
@@ -133,11 +133,6 @@ class Arm:
         return f"{self.name}={','.join(map(str, self.policies))}"
 
 
-def _seeds_ok(seeds: Any) -> bool:
-    return (isinstance(seeds, tuple) and len(seeds) > 0 and len(set(seeds)) == len(seeds)
-            and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds))
-
-
 @dataclass(frozen=True)
 class Settings(StartNoise):
     """What ``selfex compare-learned`` runs: its options (each field's docstring, first paragraph,
@@ -177,8 +172,7 @@ class Settings(StartNoise):
         super().__post_init__()
         if not isinstance(self.arm, tuple) or not all(isinstance(arm, Arm) for arm in self.arm):
             raise ValueError(f"--arm: arms must be NAME=FILE[,FILE...], got {self.arm!r}")
-        if not _seeds_ok(self.seeds):
-            raise ValueError(f"--seeds must be distinct ints >= 0, got {self.seeds!r}")
+        check_seeds("--seeds", self.seeds)
         for name in ("intervals", "budget_intervals"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -337,7 +331,7 @@ def fairness(policies: Sequence[LoadedPolicy]) -> dict[str, Any]:
     """Whether every policy was trained alike (:data:`TRAINING_FIELDS`; the width and seed apart), and
     where not, each differing field's values per arm (CMA-ES's own population depends on the number
     of weights, so arms of other widths differ in population and episodes run unless ``--popsize``
-    was given)."""
+    gave them one; the population compared is the one the training used, not the option)."""
     differ: dict[str, dict[str, list[Any]]] = {}
     for name in TRAINING_FIELDS:
         if len({json.dumps(p.training.get(name)) for p in policies}) > 1:
