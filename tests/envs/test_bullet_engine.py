@@ -258,3 +258,22 @@ def test_the_mujoco_family_search_and_map_are_refused_on_bullet(argv, capsys, tm
 
     assert main(["--physics", "engine=bullet", *argv, "--storage", f"sqlite:///{tmp_path / 'x.db'}"]) == 2
     assert "--space constants (the default) searches that engine's own knobs" in capsys.readouterr().err
+
+
+def test_calibrate_on_bullet_searches_bullets_own_knobs_and_names_the_engine(tmp_path, capsys):
+    """``selfex --physics engine=bullet calibrate``: one trial over Bullet's search space, its report's
+    provenance naming PyBullet, and the command that reproduces the best naming the engine."""
+    import json
+
+    from selfex_marl.cli import main
+    from selfex_marl.experiments.calibration.constants import search_space
+
+    report = tmp_path / "calibration.json"
+    assert main(["--physics", "engine=bullet", "--physics", "n_units=3", "calibrate", "--trials", "1",
+                 "--intervals", "2", "--conditions", "1", "--workers", "1",
+                 "--storage", f"sqlite:///{tmp_path / 'study.db'}", "--json", str(report)]) == 0
+    assert "--physics engine=bullet" in capsys.readouterr().out
+    data = json.loads(report.read_text())
+    searched = {r.name for r in search_space(CreatureConfig(engine="bullet"))}  # condim 3: no spin or roll
+    assert set(data["params"]) == searched and {"bullet_restitution", "timestep", "force_scale"} <= searched
+    assert data["settings"]["config"]["engine"] == "bullet" and "pybullet" in data["provenance"]
