@@ -66,6 +66,27 @@ def _name_or_none(text: str) -> str | None:
     return None if text.strip().lower() == "none" else text
 
 
+def condition_list(text: str) -> tuple[str, ...]:
+    """``--robustness fault,perturbed,walls`` (or ``none``)."""
+    if text.strip().lower() == "none":
+        return ()
+    return tuple(part.strip() for part in text.split(","))
+
+
+def condition_text(conditions: tuple[str, ...]) -> str:
+    return ",".join(conditions) or "none"
+
+
+def arena_argument(text: str) -> float | None:
+    """``--small-arena 24`` (cube edges), or ``none``: the walls study's small arena."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a side in cube edges, or none, got {text!r}") from None
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``compare-learned`` command."""
     parser = add_command(
@@ -76,7 +97,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                   "--fixed-mix docs/results/upper_bound.json --out out/learned --workers 2   "
                   "# with PYTHONPATH=examples/phase_oscillator",
                   "selfex --physics n_units=3 compare-learned --arm a=p.npz --seeds 0,1 --intervals 2 "
-                  "--budget-intervals 3 --lengths 3 --oscillator none --out out/tiny   # a smoke test"],
+                  "--budget-intervals 3 --lengths 3 --oscillator none --robustness none --out out/tiny   # a smoke test",
+                  "selfex --physics n_units=3 compare-learned --arm a=p.npz --seeds 0,1 --intervals 3 "
+                  "--budget-intervals 3 --lengths none --oscillator none --fault-unit 1 --fault-interval 1 "
+                  "--out out/tiny   # the smoke test with the robustness section"],
     )
     add_settings(parser, comparison.Settings, {"arm": Reads(arm_argument, metavar="NAME=FILES", required=True,
                                                             repeat=True),
@@ -86,6 +110,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_start_noise(parser, comparison.Settings)
     add_settings(parser, comparison.Settings, {"best": Reads(best_selfex, metavar="FILE"),
                                                "oscillator": Reads(_name_or_none, metavar="NAME")})
+    add_settings(parser, comparison.Settings, {
+        "robustness": Reads(condition_list, condition_text, metavar="CONDITIONS"), "fault_unit": Reads(int),
+        "fault_interval": Reads(int), "perturbation_probability": Reads(float),
+        "perturbation_strength": Reads(float), "small_arena": Reads(arena_argument, metavar="EDGES")})
     parser.add_argument("--fixed-mix", type=Path, metavar="FILE",
                         help="a fixed_mix.json of selfex fixed-mix (or docs/results/upper_bound.json): its best mix "
                              "found runs too, on the creature's length")

@@ -33,6 +33,27 @@ from selfex_marl.runtime import EpisodeObserver
 
 OUTSIDE = -0.5
 """A clearance below this (cube edges) puts a unit's centre past a wall's inner face."""
+SMALL_ARENA_MARGIN = 6.0
+"""The small arena's walls are this many cube edges from the straight chain's ends: the arena of 24
+edges that ``selfex --physics arena_size=24 walls`` ran at 10 cubes (``docs/selfex.md``)."""
+
+
+def small_arena(physics: Any) -> float:
+    """The side of the small arena for ``physics``'s creature (a
+    :class:`~selfex_marl.config.CreatureConfig`): the straight chain's length (as the config measures
+    it) plus :data:`SMALL_ARENA_MARGIN` edges either side; 24 edges for 10 cubes."""
+    chain = physics.n_units * physics.cube_edge * (1 + physics.gap_fraction)
+    return round(chain + 2 * SMALL_ARENA_MARGIN * physics.cube_edge, 6)
+
+
+def at_wall_share(record: dict[str, Any], edge: float) -> float | None:
+    """The share of a run's finished intervals spent at a wall (:func:`summarise`'s ``at_wall``), from
+    its run file's ``walls`` and per-interval avgΔS (None: no interval finished)."""
+    per_interval = [v / edge for v in record["result"]["per_interval"]["avg_delta_s"]]
+    if not per_interval:
+        return None
+    walls = record["walls"]
+    return summarise(walls["contact"], walls["clearance"], per_interval, 0.0)["at_wall_intervals"] / len(per_interval)
 
 
 class WallContactObserver(EpisodeObserver):

@@ -55,6 +55,8 @@ CODE_PATHS = (
 """The package sources a run executes (relative to the package): their digest is part of
 a run's key, so editing the simulation or SelfEx invalidates saved runs, and editing the
 tables, the figures or unrelated modules does not."""
+TCP_CODE_PATHS = (*CODE_PATHS, "distributed")
+"""The sources a run with faults (over tcp, :attr:`RunSpec.faults`) executes besides: its ``code``."""
 
 TABLE = "table"
 LONG = "long"
@@ -102,6 +104,11 @@ class RunSpec:
     """Per unit, the (P, N) forces of an open-loop controller (``controller="open-loop"``)."""
     controller_code: str = ""
     """:func:`controller_code` of a controller outside the package."""
+    faults: tuple[str, ...] = ()
+    """Faults injected, each ``KIND:AGENT@INTERVAL`` (``kill:unit_4@10``,
+    :func:`~selfex_marl.distributed.faults.parse_fault`): a run with any is played over tcp, one
+    process per unit (:func:`~selfex_marl.distributed.process_pool.run_controller_tcp`), and keyed
+    by them, so it is never reused as a run without them (its ``code``: :data:`TCP_CODE_PATHS`'s)."""
 
     def options(self, cache_dir: str | None = None) -> dict[str, Any]:
         """The controller's options: SelfEx's constants and the pre-experiment's cache folder,
@@ -129,6 +136,7 @@ class RunSpec:
             "versions": versions(self.physics.engine),
             **({"forces": self.forces} if self.forces is not None else {}),
             **({"controller_code": self.controller_code} if self.controller_code else {}),
+            **({"faults": list(self.faults), "transport": "tcp"} if self.faults else {}),
         }
 
     @property
@@ -162,8 +170,15 @@ def play_run(spec: RunSpec, cache_dir: str | None) -> dict[str, Any]:
     """
     started = time.perf_counter()
     walls = WallContactObserver()
-    result = run_episode(spec.controller, replace(spec.physics, max_intervals=spec.intervals), spec.seed,
-                         options=spec.options(cache_dir), observers=[walls])
+    physics = replace(spec.physics, max_intervals=spec.intervals)
+    if spec.faults:  # over tcp, one process per unit: the environment kills the processes the faults hit
+        from selfex_marl.distributed.faults import parse_fault
+        from selfex_marl.distributed.process_pool import run_controller_tcp
+
+        result = run_controller_tcp(spec.controller, physics, spec.seed, spec.options(cache_dir), observers=[walls],
+                                    faults=[parse_fault(text) for text in spec.faults], log=LOG.info)
+    else:
+        result = run_episode(spec.controller, physics, spec.seed, options=spec.options(cache_dir), observers=[walls])
     unit_xz = np.round(ground_xz(np.stack(result.positions)), 5)
     return {
         "key": spec.key,

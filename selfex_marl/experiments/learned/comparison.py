@@ -18,7 +18,17 @@ the same test starts: seeds ``--seeds`` (0-19), each its own jittered start
   left out);
 * the energy budget's check: every policy for ``--budget-intervals`` (200), same starts;
 * at each of ``--lengths`` cubes (5, 10, 20, 40, 80): every policy (not retrained),
-  SelfEx and the oscillator.
+  SelfEx and the oscillator;
+* robustness (``--robustness``, all three by default; ``none``: left out), on the
+  creature of ``--physics`` for ``--intervals``, every policy and SelfEx (the constants
+  of ``--selfex``): ``fault``, a lost neighbour: over tcp, one process per unit, unit
+  ``--fault-unit``'s (4) process killed at the start of interval ``--fault-interval``
+  (10), as ``selfex run --transport tcp --inject-fault kill:unit_4@10``; ``perturbed``:
+  perturbations on (``--perturbation-probability`` 0.1 per clock phase, of
+  ``--perturbation-strength``, the config's default 2); ``walls``: the small arena of
+  ``selfex walls`` (``--small-arena``; by default its walls 6 edges from the straight
+  chain's ends: 24 edges at 10 cubes), with the share of intervals at a wall. Each
+  beside the same policy's undisturbed run on the same starts: the paired difference.
 
 Intervals (95 %, percentile bootstrap, 10 000 resamples:
 :mod:`~selfex_marl.experiments.common.statistics`):
@@ -33,7 +43,9 @@ Intervals (95 %, percentile bootstrap, 10 000 resamples:
 * a policy − a comparator, and a policy − itself muted: the per-start differences
   resampled (paired;
   :func:`~selfex_marl.experiments.common.statistics.paired_difference_interval`);
-  an arm − itself muted: the per-policy, per-start differences, crossed.
+  an arm − itself muted: the per-policy, per-start differences, crossed;
+* a policy (or SelfEx) under a robustness condition − itself undisturbed: the per-start
+  differences resampled (paired); an arm's: the per-policy, per-start differences, crossed.
 
 A start where a run failed (a physics blow-up) is left out of every comparison that
 needs it (the starts each one used are recorded). Runs are cached under ``OUT/runs`` by
@@ -61,11 +73,13 @@ import numpy as np
 
 from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.agents.learned import load_policy
-from selfex_marl.config import CreatureConfig
+from selfex_marl.config import ConfigError, CreatureConfig
+from selfex_marl.experiments.common.obstacles import at_wall_share, small_arena
 from selfex_marl.experiments.common.run_store import (
     CODE_PATHS,
     LONG,
     TABLE,
+    TCP_CODE_PATHS,
     RunSpec,
     controller_code,
     load_record,
@@ -103,6 +117,9 @@ SELFEX, BEST, MIX, OSC = "SelfEx", "SelfEx-best", "fixed-mix", "oscillator"
 """Run labels of the comparators that are not patterns."""
 TITLES = {SELFEX: "SelfEx", BEST: "SelfEx, constrained search's best", MIX: "best fixed mix found",
           OSC: "phase oscillator", **{name: name for name in PATTERN_NAMES}}
+CONDITIONS = {"fault": "a lost neighbour", "perturbed": "perturbations on", "walls": "the small arena"}
+"""The robustness section's conditions (``--robustness``), in the order run and reported."""
+DEFAULT_PERTURBATION_STRENGTH: float = CreatureConfig.__dataclass_fields__["perturbation_strength"].default
 TRAINING_FIELDS = ("generations", "population", "episodes", "intervals", "objective", "energy_budget", "hidden",
                    "sigma", "start_noise", "episodes_run")
 """What a fair ablation holds equal between its policies (the width and the seed apart)."""
@@ -167,6 +184,22 @@ class Settings(StartNoise):
     """The (n, 2, 3) forces of the best fixed mix found (the command line reads ``--fixed-mix``; None: no row)."""
     cache_dir: Path | None = None
     """SelfEx's pre-experiment cache folder (None: the default)."""
+    robustness: tuple[str, ...] = tuple(CONDITIONS)
+    """The robustness section's conditions, comma-separated: fault (a lost neighbour over tcp), perturbed (perturbations on), walls (the small arena); 'none': no such section.
+
+    Each runs every policy and SelfEx from the same starts, beside their undisturbed runs."""
+    fault_unit: int = 4
+    """The unit whose process the fault condition kills (unit_4, as --inject-fault kill:unit_4@10); below the creature's cubes."""
+    fault_interval: int = 10
+    """The interval at whose start the fault condition kills it (0: before the first observation); below --intervals."""
+    perturbation_probability: float = 0.1
+    """The perturbed condition's chance, per clock phase, of an angular impulse on one random unit (in (0, 1])."""
+    perturbation_strength: float = DEFAULT_PERTURBATION_STRENGTH
+    """The perturbed condition's impulse (N·m·s; the config's default).
+
+    Where ``--physics`` sets perturbations itself, the undisturbed runs have them too."""
+    small_arena: float | None = None
+    """The walls condition's arena side (cube edges; default, none: the walls study's small arena, its walls 6 edges from the straight chain's ends, 24 at 10 cubes)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -186,6 +219,26 @@ class Settings(StartNoise):
             raise ValueError(f"--lengths must be distinct ints in 2..100 (cubes), or none, got {lengths!r}")
         if self.oscillator is not None and (not isinstance(self.oscillator, str) or not self.oscillator.strip()):
             raise ValueError(f"--oscillator must be a controller's name, or none, got {self.oscillator!r}")
+        conditions = self.robustness
+        if not isinstance(conditions, tuple) or len(set(conditions)) != len(conditions) or not set(conditions) <= set(
+                CONDITIONS):
+            raise ValueError(f"--robustness must be distinct conditions of {', '.join(CONDITIONS)}, or none, "
+                             f"got {conditions!r}")
+        for name in ("fault_unit", "fault_interval"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be an int >= 0, got {value!r}")
+        chance = self.perturbation_probability
+        if isinstance(chance, bool) or not isinstance(chance, (int, float)) or not 0 < chance <= 1:
+            raise ValueError(f"--perturbation-probability must be a number in (0, 1], got {chance!r}")
+        strength = self.perturbation_strength
+        if isinstance(strength, bool) or not isinstance(strength, (int, float)) or not (
+                math.isfinite(strength) and strength > 0):
+            raise ValueError(f"--perturbation-strength must be a finite number > 0, got {strength!r}")
+        side = self.small_arena
+        if side is not None and (isinstance(side, bool) or not isinstance(side, (int, float))
+                                 or not (math.isfinite(side) and side > 0)):
+            raise ValueError(f"--small-arena must be a finite number > 0 (cube edges), or none, got {side!r}")
         self.relations()
 
     @property
@@ -203,6 +256,43 @@ class Settings(StartNoise):
         files = [path for arm in self.arms for path in arm.policies]
         if len(set(files)) != len(files):
             raise ValueError(f"--arm: a policy file is in two arms: {sorted({str(p) for p in files if files.count(p) > 1})}")
+        if "fault" in self.robustness and self.fault_interval >= self.intervals:
+            raise ValueError(f"--fault-interval {self.fault_interval} is not inside a run of --intervals "
+                             f"{self.intervals} (0..{self.intervals - 1}); or leave the fault out with --robustness")
+
+    def fault(self) -> str:
+        """The fault condition's fault, as ``--inject-fault`` reads it: ``kill:unit_4@10``."""
+        return f"kill:unit_{self.fault_unit}@{self.fault_interval}"
+
+    def condition_physics(self, physics: CreatureConfig, condition: str) -> CreatureConfig:
+        """The creature of a robustness condition (``fault``'s is ``physics``: the fault is the run's).
+
+        Raises:
+            ValueError: naming ``--small-arena`` where the arena cannot hold the creature.
+        """
+        if condition == "perturbed":
+            return replace(physics, perturbation_probability=float(self.perturbation_probability),
+                           perturbation_strength=float(self.perturbation_strength))
+        if condition == "walls":
+            side = small_arena(physics) if self.small_arena is None else float(self.small_arena)
+            try:
+                return replace(physics, arena_size=side * physics.cube_edge)
+            except ConfigError as exc:
+                raise ValueError(f"--small-arena {side:g}: {exc}") from None
+        return physics
+
+    def check_creature(self, physics: CreatureConfig) -> None:
+        """The robustness settings against the creature: the fault's unit one of its cubes, the arena
+        big enough for it.
+
+        Raises:
+            ValueError: naming ``--fault-unit`` or ``--small-arena``.
+        """
+        if "fault" in self.robustness and self.fault_unit >= physics.n_units:
+            raise ValueError(f"--fault-unit {self.fault_unit}: the creature has {physics.n_units} cubes, unit_0.."
+                             f"unit_{physics.n_units - 1}; or leave the fault out with --robustness")
+        if "walls" in self.robustness:
+            self.condition_physics(physics, "walls")
 
     def stored(self) -> dict[str, Any]:
         """The settings as ``comparison.json`` records them."""
@@ -210,7 +300,10 @@ class Settings(StartNoise):
                 "intervals": self.intervals, "budget_intervals": self.budget_intervals,
                 "energy_limit": self.energy_limit, "lengths": list(self.lengths), "start_noise": self.start_noise,
                 "best": None if self.best is None else asdict(self.best), "oscillator": self.oscillator,
-                "fixed_mix": None if self.mix is None else np.asarray(self.mix).tolist()}
+                "fixed_mix": None if self.mix is None else np.asarray(self.mix).tolist(),
+                "robustness": list(self.robustness), "fault_unit": self.fault_unit,
+                "fault_interval": self.fault_interval, "perturbation_probability": self.perturbation_probability,
+                "perturbation_strength": self.perturbation_strength, "small_arena": self.small_arena}
 
 
 @dataclass(frozen=True)
@@ -361,18 +454,23 @@ def plan(physics: CreatureConfig, selfex: SelfExConfig, settings: Settings, poli
     """
     n0, T = physics.n_units, settings.intervals
     groups: dict[Group, list[RunSpec]] = {}
+    tcp_code = code_digest(TCP_CODE_PATHS) if "fault" in settings.robustness else ""  # the fault's runs' code
 
     def add(row: str, controller: str, n: int, intervals: int, *, row_selfex: SelfExConfig | None = None,
-            forces: Any = None, policy: Mapping[str, Any] | None = None) -> None:
+            forces: Any = None, policy: Mapping[str, Any] | None = None, condition: str | None = None) -> None:
         group = Group(row, n, intervals)
         if group in groups:
             return
         length = TABLE if intervals == T else LONG
         at = replace(physics, n_units=n, max_intervals=intervals)
+        faults: tuple[str, ...] = ()
+        if condition is not None:
+            at = settings.condition_physics(at, condition)
+            faults = (settings.fault(),) if condition == "fault" else ()
         key = pre_keys[(row, n)] if row_selfex is not None else None
         common = dict(label=f"{row}-n{n}", controller=controller, intervals=intervals, length=length, physics=at,
-                      selfex=row_selfex, pre_experiment_key=key, code=code, forces=forces,
-                      controller_code=controller_code(controller))
+                      selfex=row_selfex, pre_experiment_key=key, code=tcp_code if faults else code, forces=forces,
+                      controller_code=controller_code(controller), faults=faults)
         groups[group] = [PolicyRun(seed=seed, policy=json.dumps(dict(policy), sort_keys=True), **common)
                          if policy is not None else RunSpec(seed=seed, **common) for seed in settings.seeds]
 
@@ -399,7 +497,16 @@ def plan(physics: CreatureConfig, selfex: SelfExConfig, settings: Settings, poli
         add(SELFEX, "selfex", n, T, row_selfex=selfex)
         if settings.oscillator is not None:
             add(OSC, settings.oscillator, n, T)
+    for condition in settings.robustness:
+        for p in policies:
+            add(condition_row(p.run_label, condition), "learned", n0, T, policy=p.options, condition=condition)
+        add(condition_row(SELFEX, condition), "selfex", n0, T, row_selfex=selfex, condition=condition)
     return groups
+
+
+def condition_row(row: str, condition: str) -> str:
+    """The run label of ``row`` under a robustness condition: ``ROW-CONDITION``."""
+    return f"{row}-{condition}"
 
 
 def pre_experiments(physics: CreatureConfig, selfex: SelfExConfig, settings: Settings) -> dict[tuple[str, int], str]:
@@ -408,19 +515,27 @@ def pre_experiments(physics: CreatureConfig, selfex: SelfExConfig, settings: Set
             for n in dict.fromkeys((physics.n_units, *settings.lengths))}
     if settings.best is not None:
         keys[(BEST, physics.n_units)] = run_pre_experiment(physics, settings.best, cache_dir=settings.cache_dir).key
+    for condition in settings.robustness:  # the small arena's is its own (the perturbations are not in its key)
+        keys[(condition_row(SELFEX, condition), physics.n_units)] = run_pre_experiment(
+            settings.condition_physics(physics, condition), selfex, cache_dir=settings.cache_dir).key
     return keys
 
 
-def run_values(record: Mapping[str, Any], edge: float) -> dict[str, Any]:
-    """A run file's measures: EnC_tot, avgΔS and net travel per interval (cube edges; None where undefined)."""
+def run_values(record: Mapping[str, Any], edge: float, walls: bool = False) -> dict[str, Any]:
+    """A run file's measures: EnC_tot, avgΔS and net travel per interval (cube edges; None where undefined);
+    a run with faults, the agents killed (``killed``); ``walls``: the share of its intervals at a wall
+    (``at_wall``, :func:`~selfex_marl.experiments.common.obstacles.at_wall_share`)."""
     result = record["result"]
 
     def number(value: Any, scale: float = 1.0) -> float | None:
         return None if value is None or not math.isfinite(float(value)) else float(value) / scale
 
+    killed = [event["agent"] for event in result.get("faults", []) if event.get("kind") == "kill"]
     return {"seed": record["spec"]["seed"], "energy": number(result["energy"]),
             "avg_delta_s": number(result["avg_delta_s"], edge), "net_travel": number(result["net_travel"]),
-            "intervals": result["intervals"], "failed": bool(result["failure"] or result["physics_error"])}
+            "intervals": result["intervals"], "failed": bool(result["failure"] or result["physics_error"]),
+            **({"killed": killed} if record["spec"].get("faults") else {}),
+            **({"at_wall": at_wall_share(record, edge)} if walls else {})}
 
 
 def measure(executor: Executor, groups: Mapping[Group, list[RunSpec]], runs_dir: Path,
@@ -518,7 +633,8 @@ def paired(a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]]) -> di
 
 def muted_difference(rows: Sequence[Sequence[Mapping[str, Any]]],
                      muted: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
-    """An arm minus itself muted: each policy's per-start differences, policies and starts resampled apart."""
+    """An arm minus itself muted (or under a robustness condition minus itself undisturbed): each policy's
+    per-start differences, policies and starts resampled apart."""
     out = {}
     for m in MEASURES:
         talking = np.stack([_column(r, m) for r in rows])
@@ -529,9 +645,10 @@ def muted_difference(rows: Sequence[Sequence[Mapping[str, Any]]],
 
 
 def summarise(runs: Mapping[Group, Sequence[Mapping[str, Any]]], policies: Sequence[LoadedPolicy],
-              settings: Settings, n_units: int) -> dict[str, Any]:
+              settings: Settings, n_units: int, arena: float | None = None) -> dict[str, Any]:
     """Every summary of ``comparison.json`` from the runs' measures (:func:`run_values`) per group:
-    the ablation (item 3), the comparison (item 4), the budget (item 1) and the lengths (item 5)."""
+    the ablation (item 3), the comparison (item 4), the budget (item 1), the lengths (item 5) and the
+    robustness (item 6; ``arena``: the walls condition's side, cube edges, as recorded)."""
     T = settings.intervals
     arms = list(dict.fromkeys(p.arm for p in policies))
     of_arm = {arm: [p for p in policies if p.arm == arm] for arm in arms}
@@ -575,7 +692,56 @@ def summarise(runs: Mapping[Group, Sequence[Mapping[str, Any]]], policies: Seque
         rows = {p.label: one_row(at(p.run_label, n)) for p in policies}
         rows.update({TITLES[row]: one_row(at(row, n)) for row in (SELFEX, OSC) if Group(row, n, T) in runs})
         lengths[str(n)] = {"arms": {arm: arm_row(arm_runs(arm, n)) for arm in arms}, "rows": rows}
-    return {"ablation": ablation, "comparison": comparison, "budget": budget, "lengths": lengths}
+    robustness = {condition: robust(runs, policies, settings, n_units, condition, arena)
+                  for condition in settings.robustness}
+    return {"ablation": ablation, "comparison": comparison, "budget": budget, "lengths": lengths,
+            "robustness": robustness}
+
+
+def _share(rows: Sequence[Sequence[Mapping[str, Any]]]) -> dict[str, Any] | None:
+    """The mean share of intervals at a wall over one row's starts (one row: its interval over the starts)
+    or over an arm's policies' (several: policies and starts resampled apart); None where no run has one."""
+    (table,), starts = _complete(np.stack([_column(r, "at_wall") for r in rows]))
+    if not starts:
+        return None
+    return _interval(mean_interval(table[0]) if len(rows) == 1 else crossed_interval(table), starts)
+
+
+def robust(runs: Mapping[Group, Sequence[Mapping[str, Any]]], policies: Sequence[LoadedPolicy], settings: Settings,
+           n_units: int, condition: str, arena: float | None = None) -> dict[str, Any]:
+    """One robustness condition's summary: each policy, each arm and SelfEx under it (:func:`one_row`,
+    :func:`arm_row`), each minus itself undisturbed on the same starts (``minus_undisturbed``: a row's
+    per-start differences resampled, :func:`paired`; an arm's per-policy, per-start differences, policies
+    and starts resampled apart); the walls' share of intervals at a wall (``at_wall``) and its arena's side
+    (``arena``, cube edges); the fault's runs in which it happened (``faulted``)."""
+    T = settings.intervals
+
+    def at(row: str) -> Sequence[Mapping[str, Any]]:
+        return runs[Group(row, n_units, T)]
+
+    def row_of(row: str) -> dict[str, Any]:
+        under = at(condition_row(row, condition))
+        out = {**one_row(under), "minus_undisturbed": paired(under, at(row))}
+        if condition == "walls":
+            out["at_wall"] = _share([under])
+        if condition == "fault":
+            out["faulted"] = sum(bool(r.get("killed")) for r in under)
+        return out
+
+    arms = list(dict.fromkeys(p.arm for p in policies))
+    arm_rows = {}
+    for arm in arms:
+        own = [p.run_label for p in policies if p.arm == arm]
+        under = [at(condition_row(label, condition)) for label in own]
+        arm_rows[arm] = {**arm_row(under), "minus_undisturbed": muted_difference(under, [at(label) for label in own]),
+                         **({"at_wall": _share(under)} if condition == "walls" else {})}
+    what = {"fault": {"fault": settings.fault(), "transport": "tcp"},
+            "perturbed": {"perturbation_probability": settings.perturbation_probability,
+                          "perturbation_strength": settings.perturbation_strength},
+            "walls": {"arena_size": arena}}[condition]
+    return {"title": CONDITIONS[condition], **what, "arms": arm_rows,
+            "policies": {p.label: {"arm": p.arm, **row_of(p.run_label)} for p in policies},
+            "selfex": {"title": TITLES[SELFEX], **row_of(SELFEX)}}
 
 
 # --- the report ------------------------------------------------------------------------------------------------
@@ -608,7 +774,7 @@ def _spread(arm: Mapping[str, Any], m: str) -> str:
 
 def format_markdown(summary: Mapping[str, Any], policies: Sequence[LoadedPolicy], settings: Settings,
                     n_units: int, header: Sequence[str], fair: Mapping[str, Any]) -> str:
-    """``comparison.md``: the policies, then items 3, 4, 1 and 5, each table saying what its cells are."""
+    """``comparison.md``: the policies, then items 3, 4, 1, 5 and 6, each table saying what its cells are."""
     T, S = settings.intervals, len(settings.seeds)
     measures = "| EnC_tot | avgΔS | net travel |"
     rule = "---:|---:|---:|"
@@ -712,7 +878,62 @@ def format_markdown(summary: Mapping[str, Any], policies: Sequence[LoadedPolicy]
                              f"{_per_cube(row, int(n))} |")
             for label, row in section["rows"].items():
                 lines.append(f"| {n} | {label} | {_cells(row)} | {_per_cube(row, int(n))} |")
+    if summary["robustness"]:
+        lines += robustness_lines(summary["robustness"], policies, n_units, T)
     return "\n".join(lines) + "\n"
+
+
+def robustness_lines(robustness: Mapping[str, Any], policies: Sequence[LoadedPolicy], n_units: int,
+                     T: int) -> list[str]:
+    """``comparison.md``'s Robustness section: per condition, each arm, policy and SelfEx under it and
+    minus itself undisturbed."""
+    lines = ["", f"## Robustness ({n_units} cubes, {T} intervals)", "",
+             "Every policy and SelfEx from the same starts under each condition, beside its own undisturbed run "
+             "(the tables above): the mean [its interval] under the condition, and Δ, the condition's run minus "
+             "the undisturbed one on the same start (a row's per-start differences resampled; an arm's per-policy, "
+             "per-start differences, its policies and the starts resampled apart). How far it keeps moving: the "
+             "net travel, and its Δ."]
+    heads = {"fault": lambda c: f"### A lost neighbour: {c['fault']} over tcp",
+             "perturbed": lambda c: f"### Perturbations on: probability {c['perturbation_probability']:g} per "
+                                    f"clock phase, strength {c['perturbation_strength']:g}",
+             "walls": lambda c: f"### The small arena: {c['arena_size']:g} edges a side"}
+    notes = {"fault": "The fault kills the unit's process at the start of that interval (as `selfex run --transport "
+                      "tcp --inject-fault` does): from then on it is passive (zero force), its neighbours drop it; "
+                      "the run goes on. *Faulted*: the runs in which the kill happened.",
+             "perturbed": "An angular impulse on one random unit, at that chance per clock phase.",
+             "walls": "The walls study's small arena (`selfex walls`). *At wall*: the share of the intervals at a "
+                      "wall (a unit touching it or within one edge, as `selfex walls` counts it)."}
+    for condition, c in robustness.items():
+        extra = {"fault": " faulted |", "walls": " at wall, % |"}.get(condition, "")
+        lines += ["", heads[condition](c), "", notes[condition], "",
+                  f"| controller | EnC_tot | avgΔS | net travel | Δ EnC_tot | Δ avgΔS | Δ net travel |{extra}",
+                  "|---|" + "---:|" * (6 + bool(extra))]
+
+        def tail(row: Mapping[str, Any]) -> str:
+            if condition == "fault":
+                return f" {row['faulted']}/{row['runs']} |" if "faulted" in row else " |"
+            if condition == "walls":
+                return f" {_cell(row.get('at_wall'), 0, scale=100)} |"
+            return ""
+
+        for arm, row in c["arms"].items():
+            lines.append(f"| **{arm}** (mean of {row['policies']}) | {_cells(row)} | "
+                         f"{_cells(row['minus_undisturbed'], True)} |{tail(row)}")
+        for p in policies:
+            row = c["policies"][p.label]
+            lines.append(f"| {p.label} | {_cells(row)} | {_cells(row['minus_undisturbed'], True)} |{tail(row)}")
+        row = c["selfex"]
+        lines.append(f"| {row['title']} | {_cells(row)} | {_cells(row['minus_undisturbed'], True)} |{tail(row)}")
+    return lines
+
+
+def robustness_text(settings: Settings, arena: float | None) -> str:
+    """The robustness conditions run, in words (``comparison.md``'s header)."""
+    words = {"fault": f"a lost neighbour ({settings.fault()}, over tcp)",
+             "perturbed": f"perturbations on (probability {settings.perturbation_probability:g} per phase, "
+                          f"strength {settings.perturbation_strength:g})",
+             "walls": f"the small arena ({arena:g} edges)" if arena is not None else ""}
+    return "; ".join(words[c] for c in settings.robustness) or "not run (--robustness none)"
 
 
 def _per_cube(row: Mapping[str, Any], n: int) -> str:
@@ -759,13 +980,15 @@ def curve_figure(policies: Sequence[LoadedPolicy], path: Path) -> bool:
 
 def check_inputs(physics: CreatureConfig, settings: Settings) -> list[LoadedPolicy]:
     """Every input read and checked, nothing run: the policies (:func:`load_arms`), the oscillator
-    (:func:`check_oscillator`), the fixed mix's creature; returns the policies.
+    (:func:`check_oscillator`), the fixed mix's creature, the robustness settings against the creature
+    (:meth:`Settings.check_creature`); returns the policies.
 
     Raises:
         ValueError: naming the option and what is wrong.
     """
     policies = load_arms(settings)
     check_oscillator(settings)
+    settings.check_creature(physics)
     if settings.mix is not None and np.asarray(settings.mix).shape != (physics.n_units, 2, 3):
         raise ValueError(f"--fixed-mix: its forces are for {np.asarray(settings.mix).shape[0]} cubes, this creature "
                          f"has {physics.n_units}")
@@ -799,9 +1022,12 @@ def compare(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: 
         with executor:
             where = executor.describe()
             records, reused, computed = measure(executor, groups, runs_dir, settings.cache_dir)
-        values = {group: [run_values(r, physics.cube_edge) | {"file": spec.file_name}
+        walls_rows = {condition_row(row, "walls") for row in (SELFEX, *(p.run_label for p in policies))}
+        values = {group: [run_values(r, physics.cube_edge, group.row in walls_rows) | {"file": spec.file_name}
                           for r, spec in zip(records[group], groups[group])] for group in groups}
-        summary = summarise(values, policies, settings, physics.n_units)
+        arena = (settings.condition_physics(physics, "walls").arena_side / physics.cube_edge
+                 if "walls" in settings.robustness else None)
+        summary = summarise(values, policies, settings, physics.n_units, arena)
         fair = fairness(policies)
         described = {"test starts": f"seeds {_seed_text(settings.seeds)}, jittered (reset_noise_scale "
                                     f"{physics.reset_noise_scale:g})",
@@ -810,6 +1036,7 @@ def compare(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings: 
                      "SelfExConfig": ", ".join(f"`{k}={v}`" for k, v in asdict(selfex).items()
                                                if v != getattr(SelfExConfig(), k)) or "the paper's constants",
                      "oscillator": settings.oscillator or "not run (--oscillator none)",
+                     "robustness": robustness_text(settings, arena),
                      "runs": f"{sum(len(s) for s in groups.values())} ({computed} computed, {reused} reused), on {where}"}
         curves = curve_figure(policies, out / "training.png")
         result = {
