@@ -9,13 +9,17 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from selfex_marl.agents.learned import Policy, save_policy
 from selfex_marl.cli import main
+from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.learned import comparison
+from selfex_marl.experiments.common.obstacles import small_arena
+from selfex_marl.experiments.common.run_store import RunSpec, load_record, play_run, run_path
 from selfex_marl.experiments.learned.comparison import Arm, Group, LoadedPolicy, Settings, arm_row, paired, summarise
 from selfex_marl.runtime import pre_experiment
 from tests.conftest import ROOT
@@ -77,6 +81,14 @@ def one_arm(name: str = "a", *files: str) -> tuple[Arm, ...]:
     ({"energy_limit": math.nan}, "--energy-limit"), ({"energy_limit": 0.0}, "--energy-limit"),
     ({"lengths": (1,)}, "--lengths"), ({"lengths": (5, 5)}, "--lengths"), ({"lengths": (101,)}, "--lengths"),
     ({"oscillator": " "}, "--oscillator"), ({"start_noise": 2.0}, "--start-noise"),
+    ({"robustness": ("bogus",)}, "--robustness"), ({"robustness": ("fault", "fault")}, "--robustness"),
+    ({"fault_unit": -1}, "--fault-unit"), ({"fault_interval": -1}, "--fault-interval"),
+    ({"fault_interval": 50}, "--fault-interval 50 is not inside a run of --intervals 50"),
+    ({"perturbation_probability": 0.0}, "--perturbation-probability"),
+    ({"perturbation_probability": 1.5}, "--perturbation-probability"),
+    ({"perturbation_strength": 0.0}, "--perturbation-strength"),
+    ({"perturbation_strength": math.inf}, "--perturbation-strength"),
+    ({"small_arena": 0.0}, "--small-arena"), ({"small_arena": math.nan}, "--small-arena"),
 ])
 def test_settings_refuse_a_bad_value_naming_its_option(values, option):
     with pytest.raises(ValueError, match=option.replace("[", r"\[")):
@@ -106,6 +118,13 @@ def test_an_arm_is_a_word_and_files():
     (("--arm", "a=p.npz", "--lengths", "five"), "argument --lengths: expected cube counts like 5,10,20 or none"),
     (("--arm", "a=p.npz", "--start-noise", "3"), "argument --start-noise: must be a number in [0, 1], got 3.0"),
     (("--arm", "a=p.npz", "--arm", "a=q.npz"), "--arm: arm names must be distinct, got ['a', 'a']"),
+    (("--arm", "a=p.npz", "--robustness", "fault,nap"), "argument --robustness: must be distinct conditions of "
+                                                          "fault, perturbed, walls, or none"),
+    (("--arm", "a=p.npz", "--fault-unit", "-1"), "argument --fault-unit: must be an int >= 0, got -1"),
+    (("--arm", "a=p.npz", "--perturbation-probability", "0"), "argument --perturbation-probability: must be a "
+                                                               "number in (0, 1]"),
+    (("--arm", "a=p.npz", "--small-arena", "wide"), "argument --small-arena: expected a side in cube edges"),
+    (("--arm", "a=p.npz", "--intervals", "5"), "--fault-interval 10 is not inside a run of --intervals 5 (0..4)"),
 ])
 def test_the_command_refuses_a_bad_option_naming_it(tmp_path, capsys, nothing_runs, argv, message):
     assert message in refused(capsys, "--physics", "n_units=3", "compare-learned", *argv, "--out", str(tmp_path / "o"))
@@ -199,7 +218,7 @@ def test_the_summaries_of_each_item_by_hand():
     talk = [_loaded("talk", "0", 4), _loaded("talk", "1", 4)]
     quiet = [_loaded("quiet", "0", 0)]
     settings = Settings(arm=(Arm("talk", (Path("a"), Path("b"))), Arm("quiet", (Path("c"),))), seeds=(0, 1),
-                        lengths=(), oscillator=None, budget_intervals=3, intervals=2)
+                        lengths=(), oscillator=None, budget_intervals=3, intervals=2, robustness=())
     T = 2
     runs = {Group("talk-train0", 3, T): runs_of(net_travel=[0.4, 0.6]),
             Group("talk-train1", 3, T): runs_of(net_travel=[0.6, 0.8]),
@@ -231,17 +250,120 @@ def test_the_summaries_of_each_item_by_hand():
     assert budget["horizons"]["2"]["holds"] is False  # EnC_tot 10 on 3 cubes
     assert budget["horizons"]["3"]["holds"] is True
     assert budget["horizons"]["3"]["policies"]["talk seed 0"]["energy_max"] == pytest.approx(3.05)
+    assert summary["robustness"] == {}
+
+
+def test_the_robustness_summaries_by_hand():
+    talk = [_loaded("talk", "0", 0), _loaded("talk", "1", 0)]  # silent: no muted rows
+    settings = Settings(arm=(Arm("talk", (Path("a"), Path("b"))),), seeds=(0, 1), lengths=(), oscillator=None,
+                        budget_intervals=2, intervals=2, robustness=("fault", "walls"), fault_interval=1)
+    T = 2
+    runs = {Group("talk-train0", 3, T): runs_of(net_travel=[0.4, 0.6]),
+            Group("talk-train1", 3, T): runs_of(net_travel=[0.6, 0.8]),
+            Group("SelfEx", 3, T): runs_of(net_travel=[0.2, 0.4]),
+            # the lost neighbour: 0.1 and 0.2 less for seed 0, 0.3 less on both starts for seed 1
+            Group("talk-train0-fault", 3, T): [r | {"killed": ["unit_1"]} for r in runs_of(net_travel=[0.3, 0.4])],
+            Group("talk-train1-fault", 3, T): [r | {"killed": ["unit_1"]} for r in runs_of(net_travel=[0.3, 0.5])],
+            Group("SelfEx-fault", 3, T): [r | {"killed": k} for r, k in zip(runs_of(net_travel=[0.2, 0.1]),
+                                                                         (["unit_1"], []))],
+            # the small arena: at a wall half the intervals of seed 0's runs, none of seed 1's
+            **{Group(f"{row}-walls", 3, T): [r | {"at_wall": w} for r, w in zip(runs_of(net_travel=[0.4, 0.6]),
+                                                                                 (0.5, 0.0))]
+               for row in ("talk-train0", "talk-train1", "SelfEx")}}
+    robustness = summarise(runs, talk, settings, 3, arena=15.6)["robustness"]
+    assert list(robustness) == ["fault", "walls"]
+    fault, walls = robustness["fault"], robustness["walls"]
+    assert fault["fault"] == "kill:unit_4@1" and fault["transport"] == "tcp" and walls["arena_size"] == 15.6
+    seed0 = fault["policies"]["talk seed 0"]["minus_undisturbed"]["net_travel"]  # −0.1 and −0.2, paired
+    assert (seed0["mean"], seed0["low"], seed0["high"]) == pytest.approx((-0.15, -0.2, -0.1))
+    assert fault["policies"]["talk seed 1"]["minus_undisturbed"]["net_travel"]["mean"] == pytest.approx(-0.3)
+    assert fault["arms"]["talk"]["minus_undisturbed"]["net_travel"]["mean"] == pytest.approx(-0.225)
+    assert fault["arms"]["talk"]["net_travel"]["mean"] == pytest.approx(0.375)
+    assert fault["selfex"]["minus_undisturbed"]["net_travel"]["mean"] == pytest.approx(-0.15)
+    assert (fault["policies"]["talk seed 0"]["faulted"], fault["selfex"]["faulted"]) == (2, 1)
+    assert walls["policies"]["talk seed 0"]["minus_undisturbed"]["net_travel"]["mean"] == pytest.approx(0.0)
+    assert walls["selfex"]["at_wall"] == pytest.approx({"mean": 0.25, "low": 0.0, "high": 0.5, "starts": 2})
+    assert walls["arms"]["talk"]["at_wall"]["mean"] == pytest.approx(0.25)
+    assert "at_wall" not in fault["selfex"] and "faulted" not in walls["selfex"]
+
+
+def test_the_small_arena_is_the_walls_studys():
+    assert small_arena(CreatureConfig()) == 24.0  # docs/selfex.md: selfex --physics arena_size=24 walls
+    assert small_arena(CreatureConfig(n_units=3)) == pytest.approx(15.6)  # the walls 6 edges from the chain's ends
+    settings = Settings(arm=one_arm())
+    assert settings.condition_physics(CreatureConfig(), "walls").arena_side == 24.0
+    assert settings.condition_physics(CreatureConfig(), "perturbed").perturbation_probability == 0.1
+    assert settings.condition_physics(CreatureConfig(), "fault") == CreatureConfig()
+    assert settings.fault() == "kill:unit_4@10"
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (("--seeds", "0,1", "--intervals", "20"), "--fault-unit 4: the creature has 3 cubes, unit_0..unit_2"),
+    (("--seeds", "0,1", "--intervals", "20", "--fault-unit", "1", "--small-arena", "4"), "--small-arena 4: "),
+])
+def test_robustness_settings_that_do_not_fit_the_creature_are_refused(tmp_path, capsys, nothing_runs, policies,
+                                                                       argv, message):
+    line = refused(capsys, "--physics", "n_units=3", "compare-learned", "--arm",
+                   f"a={policies / 'width2-seed0' / 'policy.npz'}", "--oscillator", "none", *argv,
+                   "--out", str(tmp_path / "o"))
+    assert message in line, line
+    assert not (tmp_path / "o").exists()
+    # left out, they are not checked
+    assert comparison.check_inputs(CreatureConfig(n_units=3), Settings(
+        arm=(Arm("a", (policies / "width2-seed0" / "policy.npz",)),), oscillator=None, robustness=("perturbed",)))
+
+
+def test_a_fault_run_is_keyed_apart_and_never_reused_as_a_plain_run(tmp_path, monkeypatch, policies):
+    """A cached plain run is not reused for the fault's run of the same policy, start and creature."""
+    physics = CreatureConfig(n_units=3)
+    settings = Settings(arm=(Arm("a", (policies / "width2-seed0" / "policy.npz",)),), seeds=(0, 1), intervals=2,
+                        budget_intervals=2, lengths=(), oscillator=None, robustness=("fault",), fault_unit=1,
+                        fault_interval=1)
+    loaded = comparison.check_inputs(physics, settings)
+    groups = comparison.plan(physics, comparison.SelfExConfig(), settings, loaded,
+                             {("SelfEx", 3): "k", ("SelfEx-fault", 3): "k"}, "code")
+    plain, fault = groups[Group("a-train0", 3, 2)], groups[Group("a-train0-fault", 3, 2)]
+    for p, f in zip(plain, fault):
+        assert f.faults == ("kill:unit_1@1",) and p.faults == ()
+        assert f.describe()["faults"] == ["kill:unit_1@1"] and f.describe()["transport"] == "tcp"
+        assert "faults" not in p.describe() and f.key != p.key and f.code != p.code  # the tcp code in its key
+        assert (f.seed, f.physics, f.policy) == (p.seed, p.physics, p.policy)
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    for spec in plain:  # the plain runs on disk, and a copy of each where the fault's would be
+        record = play_run(spec, None)
+        run_path(runs, spec).write_text(json.dumps(record))
+        run_path(runs, same_seed(spec, fault)).write_text(json.dumps(record))
+    assert all(load_record(run_path(runs, f), f.key) is None for f in fault)
+    submitted = []
+
+    def capture(todo, *args, **kwargs):
+        submitted.extend(spec for spec, _ in todo)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(comparison, "run_all", capture)
+    with pytest.raises(KeyboardInterrupt):
+        comparison.measure(SimpleNamespace(describe=lambda: "nowhere"), {g: groups[g] for g in (Group("a-train0", 3, 2), Group("a-train0-fault", 3, 2))},
+                           runs, None)
+    assert submitted == fault  # the plain runs reused, the fault's run
+
+
+def same_seed(plain: RunSpec, fault: list[RunSpec]) -> RunSpec:
+    """The fault's spec of the same seed as ``plain``."""
+    return next(f for f in fault if f.seed == plain.seed)
 
 
 # --- end to end ---------------------------------------------------------------------------------------------
 
 
 def run_command(tmp_path: Path, policies: Path, *extra: str) -> subprocess.CompletedProcess:
+    """The tiny comparison, its robustness section left out (``--robustness none``)."""
     env = {**os.environ, "SELFEX_CACHE_DIR": str(tmp_path / "cache"),
            "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "examples" / "phase_oscillator")])}
     command = [sys.executable, "-m", "selfex_marl.cli", "--physics", "n_units=3", "compare-learned",
                "--arm", f"talk={policies}/width2-seed*/policy.npz", "--arm", f"quiet={policies}/width0-seed*/policy.npz",
-               *TINY, "--lengths", "3,4", "--workers", "2", "--out", str(tmp_path / "out"), *extra]
+               *TINY, "--lengths", "3,4", "--workers", "2", "--out", str(tmp_path / "out"), "--robustness", "none",
+               *extra]
     return subprocess.run(command, capture_output=True, text=True, timeout=600, env=env, cwd=tmp_path)
 
 
@@ -277,6 +399,8 @@ def test_a_tiny_comparison_writes_its_files_and_resumes(tmp_path, policies):
     for heading in ("## The policies", "## What talking is worth", "## Against every other controller",
                     "### talk − each comparator", "## The energy budget", "## One policy for any length"):
         assert heading in text
+    assert "## Robustness" not in text and result["robustness"] == {} and result["settings"]["robustness"] == []
+    assert "not run (--robustness none)" in text
     assert "| talk − quiet |" in text and "| talk − talk muted |" in text and "| best fixed mix found |" in text
     assert (out / "training.png").read_bytes()[:8] == PNG_MAGIC
     assert "width0-seed1/policy.npz (its meta)" in text
@@ -298,3 +422,51 @@ def test_a_tiny_comparison_writes_its_files_and_resumes(tmp_path, policies):
     assert retrained["runs_computed"] == 2 * 3 + 1  # its 3 groups (3 cubes, the budget, 4 cubes) and the lost run
     assert retrained["ablation"]["policies"]["quiet seed 1"] != result["ablation"]["policies"]["quiet seed 1"]
     assert retrained["ablation"]["policies"]["quiet seed 0"] == result["ablation"]["policies"]["quiet seed 0"]
+
+
+def test_a_tiny_comparison_with_its_robustness_section(tmp_path, policies):
+    """One arm of two policies and SelfEx, each with a lost neighbour over tcp, perturbations on and the small
+    arena, into comparison.json and comparison.md; the same command again reuses every run."""
+    env = {**os.environ, "SELFEX_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(ROOT)}
+    command = [sys.executable, "-m", "selfex_marl.cli", "--physics", "n_units=3", "compare-learned",
+               "--arm", f"talk={policies}/width2-seed*/policy.npz", "--seeds", "0,1", "--intervals", "3",
+               "--budget-intervals", "3", "--lengths", "none", "--oscillator", "none", "--fault-unit", "1",
+               "--fault-interval", "1", "--perturbation-probability", "0.5", "--workers", "2",
+               "--out", str(tmp_path / "out")]
+    first = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env, cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    out = tmp_path / "out"
+    result = json.loads((out / "comparison.json").read_text())
+    # 2 policies, 2 muted, SelfEx, 5 patterns (10 rows; the budget's horizon is the same); 3 conditions of 3 rows
+    assert result["runs_computed"] == 2 * (10 + 3 * 3)
+    robustness = result["robustness"]
+    assert list(robustness) == ["fault", "perturbed", "walls"]
+    assert result["settings"]["robustness"] == ["fault", "perturbed", "walls"]
+    fault = robustness["fault"]
+    assert fault["fault"] == "kill:unit_1@1" and set(fault["policies"]) == {"talk seed 0", "talk seed 1"}
+    assert all(row["faulted"] == 2 for row in (*fault["policies"].values(), fault["selfex"]))
+    # the killed unit spends nothing from interval 1 on: less energy than undisturbed on every start
+    assert fault["selfex"]["minus_undisturbed"]["energy"]["high"] < 0
+    assert fault["arms"]["talk"]["minus_undisturbed"]["energy"]["high"] < 0
+    assert robustness["perturbed"]["perturbation_probability"] == 0.5
+    assert robustness["walls"]["arena_size"] == pytest.approx(15.6)
+    for condition in robustness.values():
+        for row in (*condition["policies"].values(), condition["selfex"], *condition["arms"].values()):
+            assert {"energy", "avg_delta_s", "net_travel"} <= set(row["minus_undisturbed"])
+            assert row["net_travel"]["starts"] == 2
+    assert 0 <= robustness["walls"]["selfex"]["at_wall"]["mean"] <= 1
+    files = {r["row"]: r["runs"] for r in result["runs"]}
+    assert all(run["killed"] == ["unit_1"] for run in files["talk-train0-fault"])
+    faulted = [json.loads((out / "runs" / run["file"]).read_text())["spec"] for run in files["SelfEx-fault"]]
+    assert all(spec["faults"] == ["kill:unit_1@1"] and spec["transport"] == "tcp" for spec in faulted)
+    text = (out / "comparison.md").read_text()
+    for heading in ("## Robustness (3 cubes, 3 intervals)", "### A lost neighbour: kill:unit_1@1 over tcp",
+                    "### Perturbations on: probability 0.5", "### The small arena: 15.6 edges a side"):
+        assert heading in text
+    assert "| Δ net travel | faulted |" in text and "| Δ net travel | at wall, % |" in text
+
+    again = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env, cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    resumed = json.loads((out / "comparison.json").read_text())
+    assert (resumed["runs_computed"], resumed["runs_reused"]) == (0, 2 * 19)
+    assert resumed["robustness"] == robustness
