@@ -34,7 +34,9 @@ STUDIES = {
     "train": (train.TrainSettings, ("hidden", "width", "popsize", "episodes", "intervals", "sigma", "seed",
                                     "start_noise", "objective", "energy_budget")),
     "compare-learned": (comparison.Settings, ("arm", "seeds", "intervals", "budget_intervals", "energy_limit",
-                                              "lengths", "start_noise", "best", "oscillator")),
+                                              "lengths", "start_noise", "best", "oscillator", "robustness",
+                                              "fault_unit", "fault_interval", "perturbation_probability",
+                                              "perturbation_strength", "small_arena")),
 }
 """Each command, its study's settings and the fields that are its options."""
 START_NOISE_HELP = ("the starts' jitter (CreatureConfig.reset_noise_scale): 1, the calibration's, each seed its own "
@@ -102,6 +104,11 @@ def test_compare_learned_needs_an_arm_and_takes_one_per_option():
     settings = settings_from(comparison.Settings, args)
     assert [arm.text() for arm in settings.arms] == ["a=p.npz", "b=q.npz,r.npz"]
     assert settings.lengths == () and settings.oscillator is None
+    assert settings.robustness == ("fault", "perturbed", "walls") and settings.small_arena is None
+    args = parsed("compare-learned", "--robustness", "none", "--small-arena", "30")
+    assert settings_from(comparison.Settings, args).robustness == () and args.small_arena == 30.0
+    assert parsed("compare-learned", "--robustness", "walls,fault").robustness == ("walls", "fault")
+    assert parsed("compare-learned", "--small-arena", "none").small_arena is None
 
 
 @pytest.mark.parametrize(("argv", "message"), [
