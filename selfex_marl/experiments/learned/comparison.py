@@ -118,7 +118,8 @@ SELFEX, BEST, MIX, OSC = "SelfEx", "SelfEx-best", "fixed-mix", "oscillator"
 TITLES = {SELFEX: "SelfEx", BEST: "SelfEx, constrained search's best", MIX: "best fixed mix found",
           OSC: "phase oscillator", **{name: name for name in PATTERN_NAMES}}
 CONDITIONS = {"fault": "a lost neighbour", "perturbed": "perturbations on", "walls": "the small arena"}
-"""The robustness section's conditions (``--robustness``: all, in this order, by default; run and reported in the order given)."""
+"""The robustness section's conditions (``--robustness``: all, in this order, by default; run and reported
+in the order given)."""
 DEFAULT_PERTURBATION_STRENGTH: float = CreatureConfig.__dataclass_fields__["perturbation_strength"].default
 TRAINING_FIELDS = ("generations", "population", "episodes", "intervals", "objective", "energy_budget", "hidden",
                    "sigma", "start_noise", "episodes_run")
