@@ -95,3 +95,15 @@ def test_walls_reuses_the_runs_of_a_folder_named_before(tmp_path):
     assert {label: [r["key"] for r in found] for label, found in records.items()} == {
         label: [spec.key for spec in specs] for label, specs in runs.items()}
     assert not list(runs_dir.glob("walls-*.json"))
+
+
+def test_a_run_with_faults_is_keyed_by_them_and_a_plain_runs_key_is_as_before(tmp_path):
+    plain = spec_of("Type1")
+    faulted = replace(plain, faults=("kill:unit_1@1",))
+    assert "faults" not in plain.describe() and "transport" not in plain.describe()  # earlier runs' keys unchanged
+    assert faulted.describe() == {**plain.describe(), "faults": ["kill:unit_1@1"], "transport": "tcp"}
+    assert len({plain.key, faulted.key, replace(plain, faults=("kill:unit_2@1",)).key}) == 3
+    path = run_path(tmp_path, plain)
+    path.write_text(json.dumps(record_of(plain)))
+    assert load_record(path, faulted.key) is None and load_record(path, plain.key) is not None
+    assert run_path(tmp_path, faulted) != path

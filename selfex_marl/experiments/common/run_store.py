@@ -2,7 +2,8 @@
 
 Every run is described by a :class:`RunSpec`, a plain value that crosses to a worker
 process. A worker (:func:`play_run`, on any :class:`~selfex_marl.runtime.executor.Executor`)
-plays it through :func:`~selfex_marl.runtime.runner.run_episode` with a
+plays it through :func:`~selfex_marl.runtime.runner.run_episode` (a spec with faults, over tcp:
+:attr:`RunSpec.faults`) with a
 :class:`~selfex_marl.experiments.common.obstacles.WallContactObserver`; :func:`run_specs` writes
 its JSON file (atomically) the moment it comes back. The file stores a key, a digest of
 everything the result depends on, so a later command reuses exactly the files whose key
