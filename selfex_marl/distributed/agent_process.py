@@ -35,7 +35,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from selfex_marl.agents.controller import UnitAgent, build_agents
+from selfex_marl.agents.controller import build_agents
 from selfex_marl.agents.link import (
     Command,
     EndInterval,
@@ -73,7 +73,6 @@ from selfex_marl.messaging.bus import (
 )
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE
 from selfex_marl.messaging.messages import Message, Round
-from selfex_marl.messaging.schema import MessageSet
 from selfex_marl.processes import die_with_parent
 
 

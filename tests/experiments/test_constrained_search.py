@@ -11,7 +11,6 @@ import pytest
 from selfex_marl.agents import SelfExConfig
 from selfex_marl.cli.arguments import read_best_selfex
 from selfex_marl.experiments.search import constrained
-from selfex_marl.experiments.search import study as search
 from selfex_marl.experiments.search import space as search_space
 from tests.experiments.test_search import selfex
 

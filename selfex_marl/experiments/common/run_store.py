@@ -23,7 +23,7 @@ import logging
 import re
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Future, as_completed
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -161,6 +161,21 @@ def load_record(path: Path, key: str) -> dict[str, Any] | None:
     if not isinstance(record, dict) or record.get("key") != key:
         return None
     return record
+
+
+def split_cached(specs: Iterable[RunSpec], runs_dir: Path) -> tuple[dict[str, dict[str, Any]], list[tuple[RunSpec, Path]]]:
+    """The records of ``specs`` already under ``runs_dir`` (by file name, their key matching), and the
+    specs still to run with the path each one's record goes to (:func:`run_all`'s list)."""
+    records: dict[str, dict[str, Any]] = {}
+    todo: list[tuple[RunSpec, Path]] = []
+    for spec in specs:
+        path = run_path(runs_dir, spec)
+        record = load_record(path, spec.key)
+        if record is None:
+            todo.append((spec, path))
+        else:
+            records[path.name] = record
+    return records, todo
 
 
 def play_run(spec: RunSpec, cache_dir: str | None) -> dict[str, Any]:

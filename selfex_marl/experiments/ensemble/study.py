@@ -36,7 +36,13 @@ from selfex_marl.experiments.common import verdict
 from selfex_marl.experiments.common.starts import StartNoise
 from selfex_marl.experiments.common.rows import BEST_ROW, PATTERN_ROWS, SELFEX_ROW, plan_runs
 from selfex_marl.experiments.common.run_store import (
-    CODE_PATHS, TABLE, RunSpec, load_record, prepare_out, remove_stale, run_all, run_path,
+    CODE_PATHS,
+    TABLE,
+    RunSpec,
+    prepare_out,
+    remove_stale,
+    run_all,
+    split_cached,
 )
 from selfex_marl.provenance import provenance, versions
 from selfex_marl.runtime.executor import Executor
@@ -251,13 +257,7 @@ def run(out: Path, chosen: Sequence[Member], ensemble: Sequence[Member], selfex:
             pre = _pre_experiments(chosen, configs, settings, executor)
             for number, m in enumerate(chosen, 1):
                 specs = _specs(m, selfex, settings, pre[m.key, 0], pre.get((m.key, 1)), code)
-                records, todo = {}, []
-                for spec in specs:
-                    record = load_record(run_path(folders[m.key], spec), spec.key)
-                    if record is None:
-                        todo.append((spec, run_path(folders[m.key], spec)))
-                    else:
-                        records[spec.file_name] = record
+                records, todo = split_cached(specs, folders[m.key])
                 LOG.info("%s (%d of %d): %d runs, %d reused", m.name, number, len(chosen), len(specs), len(records))
                 new, failed = run_all(todo, executor, settings.cache_dir, len(records), len(specs), m.key)
                 records.update(new)

@@ -82,11 +82,10 @@ from selfex_marl.experiments.common.run_store import (
     TCP_CODE_PATHS,
     RunSpec,
     controller_code,
-    load_record,
     prepare_out,
     remove_stale,
     run_all,
-    run_path,
+    split_cached,
 )
 from selfex_marl.experiments.common.starts import StartNoise, check_seeds
 from selfex_marl.experiments.common.statistics import (
@@ -548,15 +547,7 @@ def measure(executor: Executor, groups: Mapping[Group, list[RunSpec]], runs_dir:
         RuntimeError: a run failed to run (the others are saved).
         KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
     """
-    records: dict[str, dict[str, Any]] = {}
-    todo: list[tuple[RunSpec, Path]] = []
-    for spec in (spec for specs in groups.values() for spec in specs):
-        path = run_path(runs_dir, spec)
-        record = load_record(path, spec.key)
-        if record is None:
-            todo.append((spec, path))
-        else:
-            records[path.name] = record
+    records, todo = split_cached((spec for specs in groups.values() for spec in specs), runs_dir)
     total = sum(len(specs) for specs in groups.values())
     reused = len(records)
     LOG.info("compare-learned: %d runs: %d reused from %s, %d to compute on %s", total, reused, runs_dir, len(todo),
@@ -844,7 +835,7 @@ def format_markdown(summary: Mapping[str, Any], policies: Sequence[LoadedPolicy]
     lines += ["", "Paired differences, learned − comparator, on the same starts: an arm's policies and the starts "
               "resampled (the starts drawn once for both); a policy's per-start differences resampled.", ""]
     for arm, against in comparison["arm_minus"].items():
-        lines += [f"### {arm} − each comparator", "", f"| comparator | Δ EnC_tot | Δ avgΔS | Δ net travel |",
+        lines += [f"### {arm} − each comparator", "", "| comparator | Δ EnC_tot | Δ avgΔS | Δ net travel |",
                   f"|---|{rule}"]
         lines += [f"| {TITLES[row]} | {_cells(d, True)} |" for row, d in against.items()]
         lines.append("")

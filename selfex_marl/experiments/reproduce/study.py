@@ -58,11 +58,10 @@ from selfex_marl.experiments.common.run_store import (
     LONG,
     TABLE,
     RunSpec,
-    load_record,
     prepare_out,
     remove_stale,
     run_all,
-    run_path,
+    split_cached,
 )
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import code_digest, exclusive_lock, write_result, write_text
@@ -149,14 +148,7 @@ def reproduce(out: Path, physics: CreatureConfig, selfex: SelfExConfig, settings
                 mix = settings.find_mix(executor, runs_dir)
             specs = plan_runs(physics, selfex, settings.runs, settings.intervals, settings.long_intervals, pre.key,
                               code_digest(CODE_PATHS), settings.extra, best, mix)
-            records: dict[str, dict[str, Any]] = {}
-            todo: list[tuple[RunSpec, Path]] = []
-            for spec in specs:
-                record = load_record(run_path(runs_dir, spec), spec.key)
-                if record is None:
-                    todo.append((spec, run_path(runs_dir, spec)))
-                else:
-                    records[spec.file_name] = record
+            records, todo = split_cached(specs, runs_dir)
             reused = len(records)
             LOG.info("%d runs: %d reused from %s, %d to compute on %s", len(specs), reused, runs_dir, len(todo),
                      executor.describe())

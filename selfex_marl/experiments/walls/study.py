@@ -32,7 +32,15 @@ from selfex_marl.agents.config import SelfExConfig
 from selfex_marl.config import CreatureConfig, settings_changes
 from selfex_marl.experiments.common import figures
 from selfex_marl.experiments.common.rows import varied
-from selfex_marl.experiments.common.run_store import CODE_PATHS, LONG, RunSpec, load_record, prepare_out, run_all, run_path
+from selfex_marl.experiments.common.run_store import (
+    CODE_PATHS,
+    LONG,
+    RunSpec,
+    prepare_out,
+    run_all,
+    run_path,
+    split_cached,
+)
 from selfex_marl.experiments.common.starts import check_seeds
 from selfex_marl.experiments.common.statistics import mean_interval, ratio_interval
 from selfex_marl.experiments.common.tables import header_lines, interval_cell, obstacle_stats
@@ -123,15 +131,7 @@ def measure(executor: Executor, runs: dict[str, list[RunSpec]], runs_dir: Path,
         RuntimeError: a run failed (the others are saved).
         KeyboardInterrupt: after stopping the executor; every run finished before is on disk.
     """
-    records: dict[str, dict[str, Any]] = {}
-    todo: list[tuple[RunSpec, Path]] = []
-    for spec in (spec for specs in runs.values() for spec in specs):
-        path = run_path(runs_dir, spec)
-        record = load_record(path, spec.key)
-        if record is None:
-            todo.append((spec, path))
-        else:
-            records[path.name] = record
+    records, todo = split_cached((spec for specs in runs.values() for spec in specs), runs_dir)
     total = sum(len(specs) for specs in runs.values())
     LOG.info("walls: %d runs: %d reused from %s, %d to compute on %s", total, len(records), runs_dir, len(todo),
              executor.describe())
