@@ -277,3 +277,23 @@ def test_calibrate_on_bullet_searches_bullets_own_knobs_and_names_the_engine(tmp
     searched = {r.name for r in search_space(CreatureConfig(engine="bullet"))}  # condim 3: no spin or roll
     assert set(data["params"]) == searched and {"bullet_restitution", "timestep", "force_scale"} <= searched
     assert data["settings"]["config"]["engine"] == "bullet" and "pybullet" in data["provenance"]
+
+
+def test_an_ensemble_on_bullet_is_filed_and_shown_under_pybullets_version(tmp_path, capsys):
+    """``selfex --physics engine=bullet ensemble``: its members under ``pybullet-VERSION/``, its table's
+    version column "engine" naming PyBullet (a MuJoCo ensemble keeps ``mujoco-VERSION/`` and "MuJoCo")."""
+    import json
+
+    from selfex_marl.cli import main
+    from selfex_marl.provenance import versions
+
+    version = versions("bullet")["pybullet"]
+    out = tmp_path / "ensemble"
+    assert main(["--physics", "engine=bullet", "--physics", "n_units=3", "ensemble", "--out", str(out), "--runs", "1",
+                 "--intervals", "2", "--members", "defaults", "--workers", "1",
+                 "--cache-dir", str(tmp_path / "cache")]) == 0
+    assert (out / f"pybullet-{version}" / "defaults" / "member.json").is_file()
+    assert not list(out.glob("mujoco-*"))
+    assert "| physics | engine |" in (out / "ensemble.md").read_text()
+    (member,) = json.loads((out / "ensemble.json").read_text())["members"]
+    assert member["mujoco"] == f"pybullet {version}"

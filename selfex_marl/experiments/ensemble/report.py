@@ -153,6 +153,12 @@ def summary_lines(found: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+def engine_column(entries: Sequence[Mapping[str, Any]]) -> str:
+    """The table's version column: "MuJoCo" when every member ran on MuJoCo (its versions), else "engine"
+    (each cell then names its package, e.g. ``pybullet 3.2.7``)."""
+    return "MuJoCo" if all(" " not in str(e["mujoco"]) for e in entries) else "engine"
+
+
 def format_table(result: Mapping[str, Any]) -> str:
     """``ensemble.md``: the settings, one table (a line per physics and SelfEx row), the
     conclusions, the physics not run yet and the files left out."""
@@ -171,7 +177,7 @@ def format_table(result: Mapping[str, Any]) -> str:
         f"- SelfEx-best: {'the constants of --best' if settings['best'] else 'not run (no --best)'}",
         f"- compute: {result['compute_seconds']:.0f} s summed over runs; this command: {result['wall_seconds']:.0f} s "
         f"on {settings['executor']}", "",
-        "| physics | MuJoCo | patterns by avgΔS | τ vs Table 2 | SelfEx | avgΔS | "
+        f"| physics | {engine_column(result['members'])} | patterns by avgΔS | τ vs Table 2 | SelfEx | avgΔS | "
         + " | ".join(f"− {name}" for name in PATTERN_NAMES) + " | energy margin | headline |",
         "|---|---|---|---|---|---:|" + "---:|" * len(PATTERN_NAMES) + "---:|---|",
     ]

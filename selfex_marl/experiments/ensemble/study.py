@@ -9,7 +9,7 @@ runs the members under the MuJoCo it finds, so run it again on the same ``--out`
 under another version (``scripts/selfex-mujoco VERSION ensemble ...``) and the table
 holds both.
 
-Per member, under ``--out DIR/mujoco-VERSION/MEMBER/``, the rows the verdict needs
+Per member, under ``--out DIR/mujoco-VERSION/MEMBER/`` (on Bullet ``pybullet-VERSION/``), the rows the verdict needs
 (the five patterns, SelfEx, and with ``--best`` SelfEx-best) run over the same starts ×
 seeds as in ``selfex reproduce``, with the same run files and keys: an interrupted
 ensemble resumes, and a rerun computes only the runs whose key changed. Then
@@ -44,7 +44,7 @@ from selfex_marl.experiments.common.run_store import (
     run_all,
     split_cached,
 )
-from selfex_marl.provenance import provenance, versions
+from selfex_marl.provenance import ENGINE_PACKAGES, provenance, versions
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.io import code_digest, ensure_writable, exclusive_lock, write_json, write_result, write_text
 from selfex_marl.runtime.pre_experiment import PreExperimentConfig, cache_key, run_pre_experiment
@@ -55,6 +55,21 @@ STEP = 0.05
 """The relative step of each calibrated constant."""
 LOCK_FILE = ".ensemble.lock"
 MEMBER_FILE = "member.json"
+
+
+def engine_version(physics: CreatureConfig) -> str:
+    """The version a member's runs are filed and shown under: MuJoCo's (``4.1.0``; a MuJoCo
+    version is the ensemble's other axis), or on another engine its package's (``pybullet 3.2.7``)."""
+    if physics.engine not in ENGINE_PACKAGES:
+        return versions()["mujoco"]
+    package = ENGINE_PACKAGES[physics.engine]
+    return f"{package} {versions(physics.engine)[package]}"
+
+
+def version_folder(physics: CreatureConfig) -> str:
+    """The folder under ``--out`` of the members run under :func:`engine_version` (``mujoco-4.1.0``, ``pybullet-3.2.7``)."""
+    version = engine_version(physics)
+    return version.replace(" ", "-") if " " in version else f"mujoco-{version}"
 ROW_LABELS = (*(row.label for row in PATTERN_ROWS), SELFEX_ROW.label, BEST_ROW.label)
 
 
@@ -192,7 +207,8 @@ def summarise(member: Member, records: Sequence[dict[str, Any]], selfex: SelfExC
     measures = {row.label: tables.run_measures(by_label[row.label], edge) for row in rows}
     patterns = [row.label for row in PATTERN_ROWS]
     return {
-        "key": member.key, "name": member.name, "changes": dict(member.changes), "mujoco": versions()["mujoco"],
+        "key": member.key, "name": member.name, "changes": dict(member.changes),
+        "mujoco": engine_version(member.physics),
         "physics": asdict(member.physics), "plan": plan(selfex, settings),
         "rows": {row.label: tables.row_stats(row, by_label[row.label], edge) for row in rows},
         **ensemble_report.ranking({name: measures[name]["avg_delta_s"] for name in patterns if name in measures}),
@@ -208,9 +224,9 @@ def gather(out: Path, ran: Sequence[dict[str, Any]], ensemble: Sequence[Member],
     :func:`members` orders them; and one line per file left out."""
     order = {m.key: i for i, m in enumerate(ensemble)}
     physics = {m.key: asdict(m.physics) for m in ensemble}
-    mujoco, now = versions()["mujoco"], {entry["key"] for entry in ran}
+    mujoco, now = engine_version(ensemble[0].physics), {entry["key"] for entry in ran}
     found, left_out = list(ran), []
-    for path in sorted(out.glob(f"mujoco-*/*/{MEMBER_FILE}")):
+    for path in sorted(out.glob(f"*/*/{MEMBER_FILE}")):
         try:
             data = json.loads(path.read_text())
         except (OSError, ValueError) as exc:
@@ -243,7 +259,7 @@ def run(out: Path, chosen: Sequence[Member], ensemble: Sequence[Member], selfex:
     if settings.start_noise is not None and any(m.physics != settings.on(m.physics) for m in ensemble):
         raise ValueError(f"the members must start at start noise {settings.start_noise:g}: make them "
                          "with members(settings.on(base), ...)")
-    here = out / f"mujoco-{versions()['mujoco']}"
+    here = out / version_folder(ensemble[0].physics)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"--out {str(out)!r} exists and is not a folder")
     ensure_writable(out / "ensemble.json", "--out")
@@ -266,7 +282,7 @@ def run(out: Path, chosen: Sequence[Member], ensemble: Sequence[Member], selfex:
                 write_result(folders[m.key].parent / MEMBER_FILE, summary, m.physics, selfex)
                 ran.append(summary)
     entries, left_out = gather(out, ran, ensemble, selfex, settings)
-    here_now = {e["key"] for e in entries if e["mujoco"] == versions()["mujoco"]}
+    here_now = {e["key"] for e in entries if e["mujoco"] == engine_version(ensemble[0].physics)}
     result = {
         "settings": {**plan(selfex, settings), "start_noise": ensemble[0].physics.reset_noise_scale,
                      "executor": executor.describe()},
