@@ -1,7 +1,7 @@
 """Every committed result names what made it, and was made with the locked MuJoCo and numpy.
 
 A JSON file holds a ``"provenance"`` entry; a CSV, text or log file a ``NAME.provenance.json``
-sidecar; a policy (``.npz``) a ``"provenance"`` in its ``meta`` JSON text; an optuna study (``.db``) a ``"provenance"`` user attribute on each study; a Markdown
+sidecar; a policy or a training checkpoint (``.npz``) a ``"provenance"`` in its ``meta`` JSON text; an optuna study (``.db``) a ``"provenance"`` user attribute on each study; a Markdown
 table or a figure is the rendering of a JSON file beside it, which holds provenance.
 """
 
@@ -37,9 +37,11 @@ def provenances(path: Path) -> list[dict]:
     """The provenance records that cover ``path`` (empty if none)."""
     if path.suffix == ".json":
         return [json.loads(path.read_text()).get("provenance") or {}]
-    if path.suffix == ".npz":  # a policy: its meta, a JSON text array, holds the provenance
+    if path.suffix == ".npz":  # a policy or a training checkpoint: its meta, a JSON text (array), holds it
         with np.load(path, allow_pickle=False) as data:
-            return [json.loads(str(data["meta"][0])).get("provenance") or {}] if "meta" in data.files else []
+            if "meta" not in data.files:
+                return []
+            return [json.loads(str(data["meta"].reshape(-1)[0])).get("provenance") or {}]
     if path.suffix == ".db":
         with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
             studies = db.execute("SELECT study_id FROM studies").fetchall()

@@ -68,7 +68,8 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
               f"{settings.episodes} episodes of {settings.intervals} intervals, {physics.n_units} cubes, {budget}, "
               f"on {executor.describe()}")
         try:
-            record = learned.train(physics, settings, args.generations, executor, args.out)
+            record = learned.train(physics, settings, args.generations, executor, args.out,
+                                   allow_version_mix=args.allow_version_mix)
         except KeyboardInterrupt as interrupt:
             print(f"{describe(interrupt)}: the finished generations are in {args.out / learned.CHECKPOINT}; "
                   "the same command resumes", file=sys.stderr)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import re
@@ -12,10 +13,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from selfex_marl import provenance as provenance_module
 from selfex_marl.agents.learned import load_policy
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.learned.train import (
     CHECKPOINT, OLD_CHECKPOINT, CheckpointError, TrainSettings, score, train)
+from selfex_marl.provenance import NUMERIC_PACKAGES, VersionMismatch, versions
 from selfex_marl.runtime.executor import LocalExecutor
 from selfex_marl.testing import check_decentralised
 
@@ -103,6 +106,32 @@ def test_a_bad_checkpoint_is_refused_naming_the_file_and_nothing_is_changed(trai
         train(PHYSICS, TINY, 3, LocalExecutor(1), out, progress=False)
     assert reason in str(refusal.value)
     assert {path.name: path.read_bytes() for path in out.iterdir()} == before
+
+
+def _without_provenance(meta):
+    record = json.loads(str(meta))
+    del record["provenance"]
+    return np.array(json.dumps(record))
+
+
+def test_a_checkpoint_names_its_versions_and_one_of_other_versions_is_not_resumed(trained, tmp_path, monkeypatch):
+    with np.load(trained / CHECKPOINT, allow_pickle=False) as data:
+        made_with = json.loads(str(data["meta"]))["provenance"]
+    assert {name: made_with[name] for name in NUMERIC_PACKAGES} == versions()
+    out, unrecorded = tmp_path / "out", tmp_path / "unrecorded"
+    shutil.copytree(trained, out)
+    shutil.copytree(trained, unrecorded)
+    _rewrite(unrecorded, meta=_without_provenance)
+    with pytest.raises(VersionMismatch, match=re.escape(str(unrecorded / CHECKPOINT)) + ".*no versions recorded"):
+        train(PHYSICS, TINY, 3, LocalExecutor(1), unrecorded, progress=False)
+    real = provenance_module._version
+    monkeypatch.setattr(provenance_module, "_version", lambda name: "9.9.9" if name == "mujoco" else real(name))
+    before = {path.name: path.read_bytes() for path in out.iterdir()}
+    with pytest.raises(VersionMismatch, match=r"mujoco .* \(now 9\.9\.9\)"):
+        train(PHYSICS, TINY, 3, LocalExecutor(1), out, progress=False)
+    assert {path.name: path.read_bytes() for path in out.iterdir()} == before
+    record = train(PHYSICS, TINY, 3, LocalExecutor(1), out, progress=False, allow_version_mix=True)
+    assert record["generations"] == 3
 
 
 class _Payload:

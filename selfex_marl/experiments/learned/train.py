@@ -27,8 +27,11 @@ holds each generation's scores and numpy's random state before it (cma draws fro
 numpy's global generator), a digest of the candidates each generation asked for, the
 curve and the best candidate's runs; a resume rebuilds CMA-ES by replaying its asks and
 tells on a fresh object, so it continues bit for bit as an uninterrupted run, and a file
-that does not replay to its own digests and scores is refused. The policy file carries its provenance:
-versions, the settings, the objective, generations and seeds.
+that does not replay to its own digests and scores is refused. The checkpoint and the
+policy file carry their provenance (the policy's also the settings, the objective,
+generations and seeds), and a checkpoint made with other versions of MuJoCo or numpy (or
+none recorded) is not resumed unless mixing is allowed: its scores would not be this
+machine's.
 """
 
 from __future__ import annotations
@@ -51,7 +54,7 @@ from tqdm import tqdm
 from selfex_marl.agents.learned import MAX_WIDTH, Policy, check_budget, save_policy
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.common.starts import StartNoise
-from selfex_marl.provenance import provenance
+from selfex_marl.provenance import check_versions, provenance
 from selfex_marl.runtime.executor import Executor
 from selfex_marl.runtime.runner import run_episode
 
@@ -177,7 +180,8 @@ def score(runs: Sequence[Mapping[str, Any]], objective: str) -> float:
 
 
 def train(physics: CreatureConfig, settings: TrainSettings, generations: int, executor: Executor, out: Path,
-          progress: bool = True, on_generation: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+          progress: bool = True, on_generation: Callable[[dict[str, Any]], None] | None = None,
+          allow_version_mix: bool = False) -> dict[str, Any]:
     """Runs (or resumes, from ``out/checkpoint.npz``) CMA-ES to ``generations`` generations; writes
     ``out/policy.npz`` and returns the training record (settings, history, best).
 
@@ -185,12 +189,15 @@ def train(physics: CreatureConfig, settings: TrainSettings, generations: int, ex
         ValueError: a bad setting.
         CheckpointError: a checkpoint made with other settings or another creature, unreadable,
             tampered, or of the old pickle format (nothing in ``out`` is changed then).
+        VersionMismatch: a checkpoint made with other numeric versions, or none recorded
+            (unless ``allow_version_mix``; nothing in ``out`` is changed then).
     """
     if generations < 1:
         raise ValueError(f"generations must be >= 1, got {generations}")
     physics = replace(settings.on(physics), max_intervals=settings.intervals)
     out.mkdir(parents=True, exist_ok=True)
-    state = _resume(out, settings, physics)
+    state = _resume(out, settings, physics, allow_version_mix)
+    made_with = provenance(physics, settings)
     if state is None:
         state = {"settings": asdict(settings), "physics": asdict(physics), "generation": 0, "history": [],
                  "best": None, "es": _new_strategy(settings), "scores": [], "random": [], "asked": []}
@@ -214,7 +221,7 @@ def train(physics: CreatureConfig, settings: TrainSettings, generations: int, ex
                    **{f"best_{k}": float(np.mean([r[k] for r in runs[top]])) for k in
                       ("energy", "avg_delta_s", "net_travel")}}
             state["history"].append(row)
-            _write_checkpoint(out / CHECKPOINT, state)
+            _write_checkpoint(out / CHECKPOINT, state, made_with)
             bar.update(1)
             bar.set_postfix(best=f"{state['best']['score']:.3f}")
             if on_generation is not None:
@@ -269,11 +276,13 @@ def _digest(xs: list[np.ndarray]) -> str:
     return hashlib.sha256(np.asarray(xs, dtype=np.float64).tobytes()).hexdigest()
 
 
-def _write_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    """Writes ``state`` as arrays and JSON, atomically; numpy's random state now is the last row."""
+def _write_checkpoint(path: Path, state: dict[str, Any], made_with: dict[str, Any]) -> None:
+    """Writes ``state`` and its provenance ``made_with`` as arrays and JSON, atomically; numpy's
+    random state now is the last row."""
     import cma
 
-    meta = {"format": CHECKPOINT_FORMAT, "cma": cma.__version__, "settings": state["settings"],
+    meta = {"format": CHECKPOINT_FORMAT, "cma": cma.__version__, "provenance": made_with,
+            "settings": state["settings"],
             "physics": state["physics"], "history": state["history"], "asked": state["asked"],
             "best_runs": state["best"]["runs"]}
     randoms = [*state["random"], np.random.get_state()]
@@ -287,11 +296,13 @@ def _write_checkpoint(path: Path, state: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def _resume(out: Path, settings: TrainSettings, physics: CreatureConfig) -> dict[str, Any] | None:
+def _resume(out: Path, settings: TrainSettings, physics: CreatureConfig,
+            allow_version_mix: bool = False) -> dict[str, Any] | None:
     """The training state of ``out``'s checkpoint (None: there is none), CMA-ES rebuilt by replay.
 
     Raises:
         CheckpointError: naming the file and what is wrong with it.
+        VersionMismatch: made with other numeric versions (unless ``allow_version_mix``).
     """
     import cma
 
@@ -310,6 +321,8 @@ def _resume(out: Path, settings: TrainSettings, physics: CreatureConfig) -> dict
         raise CheckpointError(f"{path}: its meta is not JSON ({exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint")
+    made_with = meta.get("provenance")
+    check_versions(made_with if isinstance(made_with, dict) else None, str(path), allow_version_mix)
     if meta.get("cma") != cma.__version__:
         raise CheckpointError(f"{path} was made with cma {meta.get('cma')}, this is cma {cma.__version__}: "
                               "resume with that version, or delete the checkpoint to start again")
