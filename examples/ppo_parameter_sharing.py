@@ -23,8 +23,12 @@ Usage (needs the ``rl`` extra: ``pip install -e '.[rl]'``; see the README for a 
 
 trains once with ``reward="planar"`` and once with ``reward="paper"``, then measures each
 learned policy (deterministic actions), a policy that lifts every unit, the five patterns
-and SelfEx with the project's own measures, EnC_tot and avgΔS, and the height reached
-(docs/marl.md shows the results).
+and SelfEx with the project's own measures, EnC_tot, avgΔS and net travel, and the height
+reached (docs/marl.md shows the results). ``--message-width W`` turns the environment's
+neighbour channel on (each action ends with ``2 W`` message floats, each observation with
+what the neighbours sent); ``--energy-budget E`` holds every cube to ``E`` per interval
+(:class:`~selfex_marl.envs.energy_budget.EnergyBudget`), in training and evaluation.
+``examples/ppo_messages.py`` trains with and without messages, several seeds each.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ import sys
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import supersuit as ss
@@ -45,11 +49,15 @@ from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
 from selfex_marl.config import CreatureConfig
+from selfex_marl.energy import check_budget
 from selfex_marl.envs.creature import CreatureEnv
+from selfex_marl.envs.energy_budget import EnergyBudget
+from selfex_marl.envs.frames import ground_xz
+from selfex_marl.observation import FORCE, action_size
 from selfex_marl.runtime.pre_experiment import run_pre_experiment
 from selfex_marl.patterns import PATTERN_NAMES
 from selfex_marl.runtime.io import write_json
-from selfex_marl.runtime.metrics import EpisodeMetrics
+from selfex_marl.runtime.metrics import EpisodeMetrics, centre_travel
 from selfex_marl.runtime.observer import EpisodeObserver
 from selfex_marl.runtime.runner import run_episode
 
@@ -87,19 +95,27 @@ class TimeLimitAwareVecEnv(SB3VecEnvWrapper):
         return observations, rewards, np.logical_or(terminations, truncations), infos
 
 
-def make_agents_vec_env(config: CreatureConfig, creatures: int) -> TimeLimitAwareVecEnv:
+def make_env(config: CreatureConfig, energy_budget: float | None = None):
+    """The creature's ParallelEnv, held to ``energy_budget`` per cube and interval (None: no budget)."""
+    env = CreatureEnv(config)
+    return env if energy_budget is None else EnergyBudget(env, energy_budget)
+
+
+def make_agents_vec_env(config: CreatureConfig, creatures: int,
+                        energy_budget: float | None = None) -> TimeLimitAwareVecEnv:
     """``creatures`` copies of the creature as one SB3 vector env of ``n_units x creatures`` agents."""
-    vec = ss.pettingzoo_env_to_vec_env_v1(CreatureEnv(config))
+    vec = ss.pettingzoo_env_to_vec_env_v1(make_env(config, energy_budget))
     return TimeLimitAwareVecEnv(ss.concat_vec_envs_v1(vec, creatures, num_cpus=0, base_class="gymnasium"))
 
 
-def make_training_env(config: CreatureConfig, creatures: int, gamma: float) -> VecNormalize:
+def make_training_env(config: CreatureConfig, creatures: int, gamma: float,
+                      energy_budget: float | None = None) -> VecNormalize:
     """:func:`make_agents_vec_env` with episode statistics and normalised observations and rewards.
 
     The normalisation (SB3's ``VecNormalize``, running statistics) matters here: positions
     span the arena while velocities stay under an edge per second.
     """
-    return VecNormalize(VecMonitor(make_agents_vec_env(config, creatures)), gamma=gamma)
+    return VecNormalize(VecMonitor(make_agents_vec_env(config, creatures, energy_budget)), gamma=gamma)
 
 
 class LearningCurve(BaseCallback):
@@ -121,12 +137,12 @@ class LearningCurve(BaseCallback):
 
 
 def train(config: CreatureConfig, timesteps: int, seed: int, creatures: int = 2,
-          **ppo_options: Any) -> tuple[PPO, LearningCurve, float]:
+          energy_budget: float | None = None, **ppo_options: Any) -> tuple[PPO, LearningCurve, float]:
     """Trains one shared policy; returns it, its learning curve and agent-steps per second."""
     torch.set_num_threads(1)  # deterministic, and fair on a shared machine
     options = dict(n_steps=100, batch_size=500, n_epochs=10, learning_rate=3e-4, gamma=0.99, ent_coef=0.0)
     options.update(ppo_options)
-    env = make_training_env(config, creatures, options["gamma"])
+    env = make_training_env(config, creatures, options["gamma"], energy_budget)
     model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **options)
     curve = LearningCurve()
     start = time.perf_counter()
@@ -142,7 +158,7 @@ def vec_env_speed(config: CreatureConfig, steps: int, creatures: int = 2) -> flo
     rng = np.random.default_rng(0)
     start = time.perf_counter()
     for _ in range(steps):
-        vec.step_async(rng.uniform(-1, 1, (vec.num_envs, 3)).astype(np.float32))
+        vec.step_async(rng.uniform(-1, 1, (vec.num_envs, action_size(config.message_width))).astype(np.float32))
         vec.step_wait()
     rate = steps * vec.num_envs / (time.perf_counter() - start)
     vec.close()
@@ -159,28 +175,34 @@ class HeightObserver(EpisodeObserver):
         self.highest = max(self.highest, float(env.unit_positions()[:, 2].max() / env.config.cube_edge))
 
 
-def evaluate_policy(act: Callable[[np.ndarray], np.ndarray], config: CreatureConfig) -> dict[str, float]:
-    """One episode of a policy; EnC_tot, avgΔS, the height reached, and each reward's return.
+def evaluate_policy(act: Callable[[np.ndarray], np.ndarray], config: CreatureConfig, seed: int = 0,
+                    energy_budget: float | None = None, rewards: Sequence[str] = REWARDS) -> dict[str, float]:
+    """One episode of a policy from start ``seed``; EnC_tot, avgΔS, net travel, the height
+    reached, and the return under each of ``rewards``.
 
-    ``act`` maps the live agents' observations (agents x 14) to their actions. The episode
-    runs in one env per reward, in lockstep: the reward does not change the physics, so
-    both see the same trajectory, and each reports its own return (mean over agents).
+    ``act`` maps the live agents' observations (agents x observation size) to their actions.
+    The episode runs in one env per reward, in lockstep: the reward does not change the
+    physics, so all see the same trajectory, and each reports its own return (mean over
+    agents).
     """
-    envs = {reward: CreatureEnv(replace(config, reward=reward)) for reward in REWARDS}
-    observations = {reward: env.reset(seed=0)[0] for reward, env in envs.items()}
-    returns = dict.fromkeys(REWARDS, 0.0)
-    first = envs[REWARDS[0]]
+    envs = {reward: make_env(replace(config, reward=reward), energy_budget) for reward in rewards}
+    observations = {reward: env.reset(seed=seed)[0] for reward, env in envs.items()}
+    returns = dict.fromkeys(rewards, 0.0)
+    first = envs[rewards[0]]
     metrics, height = EpisodeMetrics(tuple(first.possible_agents)), HeightObserver()
+    positions = [first.unwrapped.unit_positions()]
     while first.agents:
-        actions = dict(zip(first.agents, act(np.stack([observations[REWARDS[0]][a] for a in first.agents]))))
+        actions = dict(zip(first.agents, act(np.stack([observations[rewards[0]][a] for a in first.agents]))))
         for reward, env in envs.items():
-            observations[reward], rewards, _, _, infos = env.step(actions)
-            returns[reward] += float(np.mean(list(rewards.values())))
+            observations[reward], paid, _, _, infos = env.step(actions)
+            returns[reward] += float(np.mean(list(paid.values())))
         metrics.add_step(infos)
-        height.on_step(first, infos)
+        height.on_step(first.unwrapped, infos)
+        positions.append(first.unwrapped.unit_positions())
     for env in envs.values():
         env.close()
-    return {**metrics.summary(), "highest": height.highest, "intervals": metrics.intervals,
+    travel = centre_travel(ground_xz(np.stack(positions)), metrics.intervals, config.cube_edge)
+    return {**metrics.summary(), "net_travel": travel, "highest": height.highest, "intervals": metrics.intervals,
             **{f"return_{reward}": value for reward, value in returns.items()}}
 
 
@@ -190,16 +212,20 @@ def ppo_actor(model: PPO) -> Callable[[np.ndarray], np.ndarray]:
     return lambda batch: model.predict(normalise(batch), deterministic=True)[0]
 
 
-def lift(batch: np.ndarray) -> np.ndarray:
-    """Every unit pushes paper +Y (up) with all its force: the flying the Euclidean reward pays for."""
-    return np.tile(np.array([0.0, 1.0, 0.0], np.float32), (len(batch), 1))
+def lift(batch: np.ndarray, message_width: int = 0) -> np.ndarray:
+    """Every unit pushes paper +Y (up) with all its force, and sends nothing: the flying the
+    Euclidean reward pays for."""
+    action = np.zeros(action_size(message_width), np.float32)
+    action[FORCE] = (0.0, 1.0, 0.0)
+    return np.tile(action, (len(batch), 1))
 
 
 def evaluate_controller(name: str, config: CreatureConfig, seed: int, repertoires=None) -> dict[str, float]:
     """One episode of a pattern or SelfEx through the project's runner, with the same measures."""
     height = HeightObserver()
     result = run_episode(name, config, seed, options={"repertoires": repertoires}, observers=[height])
-    return {**result.metrics.summary(), "highest": height.highest, "intervals": result.metrics.intervals}
+    return {**result.metrics.summary(), "net_travel": result.net_travel, "highest": height.highest,
+            "intervals": result.metrics.intervals}
 
 
 def plot_curves(curves: dict[str, list[dict[str, float]]], path: Path) -> None:
@@ -228,14 +254,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--train-intervals", type=int, default=25, help="training episode length (default 25)")
     parser.add_argument("--eval-intervals", type=int, default=50, help="evaluation episode length (default 50)")
     parser.add_argument("--selfex-seeds", type=int, default=3, help="SelfEx runs, seeds 0.. (default 3)")
+    parser.add_argument("--message-width", type=int, default=0,
+                        help="the env's neighbour channel: W floats to each neighbour (default 0: none)")
+    parser.add_argument("--energy-budget", type=float, default=None,
+                        help="energy per cube and interval the policies may spend (default: no budget)")
     parser.add_argument("--figure", type=Path, default=Path("docs/figures/ppo_learning_curve.png"))
     parser.add_argument("--json", type=Path, default=Path("docs/marl-results.json"))
     args = parser.parse_args(argv)
 
-    physics = CreatureConfig()
+    try:
+        physics = CreatureConfig(message_width=args.message_width)
+        budget = check_budget(args.energy_budget)
+    except ValueError as exc:  # a ConfigError naming the field, or the budget's
+        parser.error(str(exc))
     command = sys.argv[1:] if argv is None else argv
     results: dict[str, Any] = {"command": " ".join(["python examples/ppo_parameter_sharing.py", *command]),
-                               "physics": asdict(physics),
+                               "physics": asdict(physics), "energy_budget": budget,
                                "timesteps": args.timesteps, "seed": args.seed, "policies": {}, "controllers": {}}
     curves = {}
     evaluation = replace(physics, max_intervals=args.eval_intervals)
@@ -243,23 +277,25 @@ def main(argv: list[str] | None = None) -> int:
     print(f"vector env alone: {results['env_agent_steps_per_second']:.0f} agent-steps/s", flush=True)
     for reward in REWARDS:
         model, curve, rate = train(replace(physics, reward=reward, max_intervals=args.train_intervals),
-                                   args.timesteps, args.seed)
+                                   args.timesteps, args.seed, energy_budget=budget)
         curves[reward] = curve.points
-        measured = evaluate_policy(ppo_actor(model), evaluation)
+        measured = evaluate_policy(ppo_actor(model), evaluation, energy_budget=budget)
         results["policies"][reward] = {**measured, "agent_steps_per_second": rate, "curve": curve.points}
         print(f"PPO reward={reward}: {rate:.0f} agent-steps/s; EnC_tot {measured['energy']:.2f}, "
               f"avgΔS {measured['avg_delta_s']:.3f}, highest {measured['highest']:.1f} edges", flush=True)
-    results["policies"]["lift"] = evaluate_policy(lift, evaluation)
+    results["policies"]["lift"] = evaluate_policy(lambda batch: lift(batch, args.message_width), evaluation,
+                                                  energy_budget=budget)
+    patterns = replace(evaluation, message_width=0)  # the runner's controllers talk on its bus, not the env's
     for name in PATTERN_NAMES:
-        results["controllers"][name] = evaluate_controller(name, evaluation, 0)
-    repertoires = run_pre_experiment(evaluation).repertoires
-    selfex = [evaluate_controller("selfex", evaluation, seed, repertoires) for seed in range(args.selfex_seeds)]
+        results["controllers"][name] = evaluate_controller(name, patterns, 0)
+    repertoires = run_pre_experiment(patterns).repertoires
+    selfex = [evaluate_controller("selfex", patterns, seed, repertoires) for seed in range(args.selfex_seeds)]
     results["controllers"]["SelfEx"] = {key: float(np.mean([run[key] for run in selfex])) for key in selfex[0]}
     results["controllers"]["SelfEx"]["seeds"] = args.selfex_seeds
     for name, row in {**results["policies"], **results["controllers"]}.items():
         returns = "".join(f", return {r} {row[f'return_{r}']:.2f}" for r in REWARDS if f"return_{r}" in row)
         print(f"{name}: EnC_tot {row['energy']:.2f}, avgΔS {row['avg_delta_s']:.3f}, "
-              f"highest {row['highest']:.1f} edges{returns}")
+              f"net travel {row['net_travel']:.3f}, highest {row['highest']:.1f} edges{returns}")
     plot_curves(curves, args.figure)
     write_json(args.json, results)
     return 0

@@ -1,6 +1,6 @@
 """The package's layering, read from every module's imports (function-local ones too).
 
-Floors, lowest first: the shared modules (``config``, ``patterns``, ``observation``, ``processes``,
+Floors, lowest first: the shared modules (``config``, ``energy``, ``patterns``, ``observation``, ``processes``,
 ``provenance``);
 ``envs`` (the world) and ``messaging``; ``agents``; ``runtime``; ``distributed`` and
 ``telemetry``; ``experiments`` and ``testing`` (the decentralisation kit); ``cli``. A module may import its own floor and those below.
@@ -17,7 +17,7 @@ import selfex_marl
 
 PACKAGE = Path(selfex_marl.__file__).parent
 FLOOR = {
-    "config": 0, "patterns": 0, "observation": 0, "processes": 0, "provenance": 0, "__init__": 0,
+    "config": 0, "energy": 0, "patterns": 0, "observation": 0, "processes": 0, "provenance": 0, "__init__": 0,
     "envs": 1, "messaging": 1,
     "agents": 2,
     "runtime": 3,

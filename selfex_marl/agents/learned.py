@@ -24,8 +24,8 @@ one to the other neighbour (tanh each, in [-1, 1]).
 Energy budget: a policy with a ``budget`` (energy per cube and interval, e.g. 1, the
 cheapest pattern's: Type3's EnC_tot 10 on 10 cubes) can never spend more, by
 construction: each cube counts what it has spent since its interval began (phase P), and
-scales its force down to what is left (:func:`within_budget`), so phase N gets the rest
-of what phase P did not use. Without one, each phase may spend 1 (2 per interval).
+scales its force down to what is left (:func:`selfex_marl.energy.within_budget`), so
+phase N gets the rest of what phase P did not use. Without one, each phase may spend 1 (2 per interval).
 
 Timing: ``act`` runs the network in every phase on the messages last received; at the
 end of every interval the network runs on the end-of-interval observation, the cube
@@ -36,7 +36,6 @@ receives for the next interval. A policy of width 0 sends nothing (no message ty
 from __future__ import annotations
 
 import json
-import math
 import zipfile
 import zlib
 from collections.abc import Mapping, Sequence
@@ -48,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from selfex_marl.agents.controller import UnitAgent
+from selfex_marl.energy import check_budget, within_budget
 from selfex_marl.messaging.bus import ChainTopology
 from selfex_marl.messaging.schema import NO_MESSAGES, MessageSet, WireMessage
 from selfex_marl.observation import ANGULAR_VELOCITY, CLOCK_INDEX, LINEAR_VELOCITY, ORIENTATION, phase_of
@@ -59,26 +59,6 @@ ANGULAR_SCALE = 5.0
 """Angular velocities are divided by this (rad/s) before the network sees them."""
 MAX_WIDTH = 16
 """The widest message a policy may declare."""
-BUDGET_MARGIN = 1e-6
-"""How far under what is left a force scaled down is aimed (relative), so that its float32
-rounding can never take a cube's interval over the budget."""
-
-
-def within_budget(force: NDArray, allowance: float) -> NDArray[np.float32]:
-    """``force`` as the float32 action the environment gets, scaled down if its energy (L1
-    norm, as the environment counts it from the float32 action) is above ``allowance``.
-
-    The result's energy is at most ``allowance``: scaled, it aims ``BUDGET_MARGIN`` under,
-    which float32 rounding (a relative 2⁻²⁴ per component) cannot undo.
-    """
-    action = np.asarray(force, dtype=np.float32)
-    energy = float(np.abs(action, dtype=np.float64).sum())
-    if energy <= allowance:
-        return action
-    scale = max(0.0, allowance) / energy * (1.0 - BUDGET_MARGIN)
-    return (np.asarray(force, dtype=np.float64) * scale).astype(np.float32)
-
-
 @dataclass(frozen=True, slots=True)
 class Signal(WireMessage):
     """A cube's message to one neighbour: ``width`` floats in [-1, 1].
@@ -94,20 +74,6 @@ class Signal(WireMessage):
     interval: int
     round: Literal["P", "N"]
     values: tuple[float, ...]
-
-
-def check_budget(budget: float | None) -> float | None:
-    """``budget`` as a float (None: no budget).
-
-    Raises:
-        ValueError: a budget that is not a finite number > 0.
-    """
-    if budget is None:
-        return None
-    if isinstance(budget, bool) or not isinstance(budget, (int, float, np.floating)) or not (
-            math.isfinite(budget) and budget > 0):
-        raise ValueError(f"the energy budget must be a finite number > 0 (energy per cube and interval), got {budget!r}")
-    return float(budget)
 
 
 class Policy:

@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from selfex_marl.agents.controller import UnitAgent
-from selfex_marl.agents.learned import check_budget, load_policy, make_learned_agents
+from selfex_marl.agents.learned import load_policy, make_learned_agents
+from selfex_marl.energy import check_budget
 from selfex_marl.config import CreatureConfig
 from selfex_marl.messaging.bus import ChainTopology
 

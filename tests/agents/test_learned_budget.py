@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from selfex_marl.agents.learned import LearnedAgent, Policy, load_policy, save_policy, within_budget
+from selfex_marl.agents.learned import LearnedAgent, Policy, load_policy, save_policy
+from selfex_marl.energy import within_budget
 from selfex_marl.config import CreatureConfig
 from selfex_marl.messaging import ChainTopology
 from selfex_marl.observation import CLOCK_INDEX, OBS_SIZE

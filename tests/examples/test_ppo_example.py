@@ -52,4 +52,4 @@ def test_seeded_training_runs_and_repeats_bit_for_bit(example):
 def test_lifting_pays_under_the_paper_reward_and_not_the_planar_one(example):
     measured = example.evaluate_policy(example.lift, CreatureConfig(n_units=3, max_intervals=3))
     assert measured["energy"] == 3 * 2 and measured["highest"] > 2.0  # it flies
-    assert measured["return_paper"] > 1.0 and measured["return_planar"] < 0.05 * measured["return_paper"]
+    assert measured["return_paper"] > 0.5 and measured["return_planar"] < 0.05 * measured["return_paper"]

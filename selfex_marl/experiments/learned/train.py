@@ -51,7 +51,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from selfex_marl.agents.learned import MAX_WIDTH, Policy, check_budget, save_policy
+from selfex_marl.agents.learned import MAX_WIDTH, Policy, save_policy
+from selfex_marl.energy import check_budget
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.common.starts import StartNoise
 from selfex_marl.provenance import check_versions, provenance
@@ -115,7 +116,7 @@ class TrainSettings(StartNoise):
     """Energy per cube and interval the policy can never exceed, by construction ('none': only the penalty holds it).
 
     Each cube scales its force down to what is left of its interval's budget
-    (:func:`selfex_marl.agents.learned.within_budget`); the default, 1, is the cheapest
+    (:func:`selfex_marl.energy.within_budget`); the default, 1, is the cheapest
     pattern's (Type3's EnC_tot 10 on 10 cubes), so EnC_tot ≤ n_units on every horizon."""
 
     def __post_init__(self) -> None:
