@@ -124,8 +124,13 @@ def summarise(trainings: dict[str, dict[str, Any]], others: dict[str, list[dict[
     return {"rows": rows, "differences": differences}
 
 
+def _number(value: float, digits: int) -> str:
+    return f"{round(value, digits) + 0.0:.{digits}f}"  # + 0.0: no "-0.00"
+
+
 def _cell(interval: dict[str, float], digits: int) -> str:
-    return f"{interval['mean']:.{digits}f} [{interval['low']:.{digits}f}, {interval['high']:.{digits}f}]"
+    return (f"{_number(interval['mean'], digits)} [{_number(interval['low'], digits)}, "
+            f"{_number(interval['high'], digits)}]")
 
 
 def markdown(summary: dict[str, Any], settings: dict[str, Any]) -> str:
@@ -133,9 +138,11 @@ def markdown(summary: dict[str, Any], settings: dict[str, Any]) -> str:
     lines = [f"Every controller from the same {settings['starts']} test starts (seeds 0-{settings['starts'] - 1}, "
              f"jittered), {settings['intervals']} intervals; 95 % bootstrap intervals (a PPO width: its "
              f"{len(settings['seeds'])} training seeds and the starts resampled apart).", "",
-             "| controller | policies | EnC_tot | avgΔS | net travel (edges per interval) |", "|---|---:|---:|---:|---:|"]
+             "| controller | training seeds | EnC_tot | avgΔS | net travel (edges per interval) |",
+             "|---|---:|---:|---:|---:|"]
     for name, row in summary["rows"].items():
-        lines.append(f"| {name} | {row['policies']} | {_cell(row['energy'], 2)} | {_cell(row['avg_delta_s'], 3)} | "
+        seeds = row["policies"] if name.startswith(("PPO", "learned")) else "—"
+        lines.append(f"| {name} | {seeds} | {_cell(row['energy'], 2)} | {_cell(row['avg_delta_s'], 3)} | "
                      f"{_cell(row['net_travel'], 3)} |")
     lines += ["", "Paired differences (the same starts):", "",
               "| difference | EnC_tot | avgΔS | net travel |", "|---|---:|---:|---:|"]

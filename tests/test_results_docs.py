@@ -41,11 +41,19 @@ def quoted() -> dict[str, list[str]]:
         "README.md": [*verdict, *headline_figures(), stuck_share("walls24", "SelfEx default"), *physics_figures(),
                       *engine_figures()],
         "docs/calibration.md": [*knob_map_rows(), *family_rows()],
+        "docs/marl.md": ppo_messages_rows(),
         "docs/physics.md": [*option_rows(), *evaluation_rows("engines")],
         "docs/reproduction.md": [f"{_json('upper_bound.json')['best']['avg_delta_s']:.3f}",
                                  f"trial {_json('search/best.json')['trial']}", *reproduce_rows(), *headline_figures(),
                                  *fixed_mix_figures(), *fixed_mix_run(), *ensemble_figures()[:3]],
     }
+
+
+def ppo_messages_rows() -> list[str]:
+    """The table of marl/ppo-messages/summary.md (every controller's row), and its paired difference
+    of the two message widths, as examples/ppo_messages.py wrote them."""
+    lines = (RESULTS / "marl" / "ppo-messages" / "summary.md").read_text().splitlines()
+    return [line for line in lines if line.startswith("| ") and ("−" not in line or "width 4 − PPO, width 0" in line)]
 
 
 def knob_map_rows() -> list[str]:
