@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 
 import numpy as np
@@ -53,3 +54,35 @@ def test_lifting_pays_under_the_paper_reward_and_not_the_planar_one(example):
     measured = example.evaluate_policy(example.lift, CreatureConfig(n_units=3, max_intervals=3))
     assert measured["energy"] == 3 * 2 and measured["highest"] > 2.0  # it flies
     assert measured["return_paper"] > 0.5 and measured["return_planar"] < 0.05 * measured["return_paper"]
+
+
+@pytest.fixture(scope="module")
+def messages_study():
+    spec = importlib.util.spec_from_file_location("ppo_messages", EXAMPLE.with_name("ppo_messages.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_messages_study_holds_the_budget_writes_its_tables_and_resumes(messages_study, tmp_path, capsys):
+    argv = ["--out", str(tmp_path), "--timesteps", "100", "--widths", "0", "2", "--seeds", "0", "--starts", "2",
+            "--intervals", "2", "--train-intervals", "1"]
+    assert messages_study.main(argv) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary["rows"]) == {"PPO, width 0", "PPO, width 2", "Type1", "Type2", "Type3", "Type4", "Type5",
+                                    "SelfEx"}
+    assert all(summary["rows"][f"PPO, width {w}"]["energy"]["high"] <= 10 * 1.0 for w in (0, 2))  # 10 cubes, 1 each
+    assert "PPO, width 2 − PPO, width 0" in summary["differences"]
+    assert (tmp_path / "summary.md").read_text().count("| PPO, width") >= 2 and (tmp_path / "curves.png").exists()
+    capsys.readouterr()
+    assert messages_study.main(argv) == 0  # resumed: nothing trained again
+    assert "training width" not in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        messages_study.main([*argv[:3], "200", *argv[4:]])  # another budget in the same folder: refused
+
+
+@pytest.mark.parametrize("bad", [["--energy-budget", "0"], ["--widths", "-1"], ["--starts", "1"], ["--seeds", "0", "0"]])
+def test_the_messages_study_refuses_bad_settings(messages_study, tmp_path, bad):
+    with pytest.raises(SystemExit):
+        messages_study.main(["--out", str(tmp_path), *bad])
+    assert not any(tmp_path.iterdir())
