@@ -80,6 +80,9 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     print(f"best (generation {best['generation']}): score {best['score']:.4f}; on its training episodes "
           f"EnC_tot {sum(r['energy'] for r in runs) / len(runs):.2f}, "
           f"net travel {sum(r['net_travel'] for r in runs) / len(runs):.4f}")
+    if record["episodes_per_second"] is not None:
+        print(f"{record['timed_generations']} generations timed: {record['wall_seconds']:.0f} s of wall time, "
+              f"{record['episodes_per_second']:.2f} episodes per second")
     print(f"wrote {args.out / 'policy.npz'} and {args.out / 'training.json'}")
     print(json.dumps({"use": f"selfex run --controller learned --controller-config "
                              f"'{{\"policy\": \"{args.out / 'policy.npz'}\"}}'"}))

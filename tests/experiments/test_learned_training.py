@@ -42,6 +42,18 @@ def test_a_tiny_training_writes_a_policy_and_resumes_to_the_same_result(tmp_path
         train(PHYSICS, replace(TINY, width=3), 3, LocalExecutor(1), tmp_path / "a", progress=False)
 
 
+def test_the_training_reports_its_wall_time_and_a_checkpoint_without_one_still_resumes(trained, tmp_path):
+    with np.load(trained / CHECKPOINT, allow_pickle=False) as data:
+        seconds = json.loads(str(data["meta"]))["seconds"]
+    assert len(seconds) == 2 and all(t > 0 for t in seconds)
+    out = tmp_path / "out"
+    shutil.copytree(trained, out)
+    _rewrite(out, meta=lambda meta: np.array(json.dumps({**json.loads(str(meta)), "seconds": None})))
+    record = train(PHYSICS, TINY, 3, LocalExecutor(1), out, progress=False)
+    assert record["timed_generations"] == 1 and record["wall_seconds"] > 0
+    assert record["episodes_per_second"] == pytest.approx(TINY.population * TINY.episodes / record["wall_seconds"])
+
+
 def test_the_score_penalises_energy_over_the_cheapest_pattern():
     run = {"n_units": 10, "net_travel": 0.2, "avg_delta_s": 0.3, "failed": False}
     assert score([{**run, "energy": 10.0}], "net_travel") == pytest.approx(0.2)

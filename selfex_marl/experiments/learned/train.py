@@ -41,6 +41,7 @@ import json
 import math
 import os
 import sys
+import time
 import zipfile
 import zlib
 from collections.abc import Callable, Mapping, Sequence
@@ -201,18 +202,20 @@ def train(physics: CreatureConfig, settings: TrainSettings, generations: int, ex
     made_with = provenance(physics, settings)
     if state is None:
         state = {"settings": asdict(settings), "physics": asdict(physics), "generation": 0, "history": [],
-                 "best": None, "es": _new_strategy(settings), "scores": [], "random": [], "asked": []}
+                 "best": None, "es": _new_strategy(settings), "scores": [], "random": [], "asked": [], "seconds": []}
     es = state["es"]
     bar = tqdm(total=generations, initial=min(state["generation"], generations), desc="train (cma)",
                unit="gen", file=sys.stderr, disable=not progress, dynamic_ncols=True)
     try:
         while state["generation"] < generations:
+            started = time.perf_counter()
             state["random"].append(np.random.get_state())
             xs = es.ask()
             futures = [executor.submit(evaluate_candidate, x.tolist(), settings, physics) for x in xs]
             runs = [f.result() for f in futures]
             scores = [score(r, settings.objective) for r in runs]
             _tell(state, xs, scores)
+            state["seconds"].append(time.perf_counter() - started)
             top = int(np.argmax(scores))
             if state["best"]["generation"] == state["generation"]:
                 state["best"]["runs"] = runs[top]
@@ -244,12 +247,23 @@ def finish(out: Path, state: dict[str, Any], physics: CreatureConfig) -> dict[st
                                  f"max(0, EnC_tot / n_units - {ENERGY_PER_UNIT:g})"},
         "training_seeds": list(range(TRAINING_SEEDS, TRAINING_SEEDS + settings.episodes)),
         "cma_seed": settings.seed + 1, "episodes_run": sum(r["episodes"] for r in state["history"]),
+        **_speed(state, settings),
         "best": {k: v for k, v in state["best"].items() if k != "weights"},
         "history": state["history"],
     }
     policy = Policy.from_flat(state["best"]["weights"], settings.hidden, settings.width, settings.energy_budget)
     save_policy(out / "policy.npz", policy, {**record, "provenance": provenance(physics, settings)})
     return record
+
+
+def _speed(state: dict[str, Any], settings: TrainSettings) -> dict[str, Any]:
+    """The wall time of the generations whose time was recorded (a checkpoint of an earlier version
+    recorded none) and their episodes per second."""
+    timed = [t for t in state["seconds"] if t is not None]
+    seconds = float(sum(timed))
+    episodes = len(timed) * settings.population * settings.episodes
+    return {"wall_seconds": seconds, "timed_generations": len(timed),
+            "episodes_per_second": episodes / seconds if seconds > 0 else None}
 
 
 def _new_strategy(settings: TrainSettings) -> Any:
@@ -285,6 +299,7 @@ def _write_checkpoint(path: Path, state: dict[str, Any], made_with: dict[str, An
     meta = {"format": CHECKPOINT_FORMAT, "cma": cma.__version__, "provenance": made_with,
             "settings": state["settings"],
             "physics": state["physics"], "history": state["history"], "asked": state["asked"],
+            "seconds": state["seconds"],
             "best_runs": state["best"]["runs"]}
     randoms = [*state["random"], np.random.get_state()]
     tmp = path.with_name(path.name + ".tmp")
@@ -349,7 +364,8 @@ def _resume(out: Path, settings: TrainSettings, physics: CreatureConfig,
             and all(isinstance(run, dict) for run in best_runs)):
         raise CheckpointError(f"{path}: the best candidate's runs are not {settings.episodes} runs")
     state = {"settings": asdict(settings), "physics": asdict(physics), "generation": 0, "history": history,
-             "best": None, "es": _new_strategy(settings), "scores": [], "random": [], "asked": []}
+             "best": None, "es": _new_strategy(settings), "scores": [], "random": [], "asked": [],
+             "seconds": _recorded_seconds(meta.get("seconds"), generations)}
     randoms = [("MT19937", random_key[k], int(random_pos[k]), int(random_has_gauss[k]), float(random_gauss[k]))
                for k in range(generations + 1)]
     for k in range(generations):
@@ -367,6 +383,15 @@ def _resume(out: Path, settings: TrainSettings, physics: CreatureConfig,
     np.random.set_state(randoms[generations])
     state["best"]["runs"] = best_runs
     return state
+
+
+def _recorded_seconds(seconds: Any, generations: int) -> list[float | None]:
+    """Each generation's wall time as a checkpoint recorded it (None where it did not: an earlier
+    version's, or not numbers); the timing is a report, never part of the replay."""
+    if not (isinstance(seconds, list) and len(seconds) == generations):
+        return [None] * generations
+    return [float(t) if isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t) and t >= 0
+            else None for t in seconds]
 
 
 def _read_checkpoint(path: Path) -> dict[str, np.ndarray]:
