@@ -4,9 +4,9 @@ The cheapest pattern, Type3, spends 1 per cube per interval (EnC_tot 10 on 10 cu
 the paper's claim is travel at less energy. A learner that only sees eq. 1(b)'s reward,
 ``ΔS / (1 + EnC)``, trades energy for distance and may spend more. :class:`EnergyBudget`
 makes it impossible instead: each cube's force is scaled down to what is left of its
-interval's budget (:func:`selfex_marl.energy.within_budget`), so phase N gets what phase P left, and
-``EnC_tot <= n_units * per_interval`` on every horizon. The learned controller of
-:mod:`selfex_marl.agents.learned` holds its budget with the same function.
+interval's budget (:func:`selfex_marl.energy.within_budget`), so phase N gets what phase P
+left, and ``EnC_tot <= n_units * per_interval`` on every horizon. The learned controller
+of :mod:`selfex_marl.agents.learned` holds its budget with the same function.
 
     env = EnergyBudget(creature_v0.parallel_env(reward="planar"), per_interval=1.0)
 """
@@ -22,14 +22,15 @@ from selfex_marl.energy import check_budget, within_budget
 from selfex_marl.envs.creature import limit_l1
 from selfex_marl.observation import FORCE
 
+
 class EnergyBudget(BaseParallelWrapper):
     """The creature's ParallelEnv with each cube's energy per interval at most ``per_interval``.
 
     Each step, each cube's force (the first three entries of its action, first limited to an
     L1 norm of 1 as the environment limits it; message floats, with the channel on, are
-    left alone) is scaled down to what is left of the cube's
-    budget for the interval, counted from the energy the environment reports
-    (``info["energy"]``); the count starts again after each N step. Spaces, observations,
+    left alone) is scaled down to what is left of the cube's budget for the interval,
+    counted from the energy the environment reports (``info["energy"]``); the count starts
+    again after each N step. Spaces, observations,
     rewards and infos are the environment's; ``infos[agent]["budget_left"]`` says what is
     left of the interval's budget after the step (``per_interval`` again after an N step).
     An action the environment would refuse (a wrong shape, a NaN, an unknown agent) is
@@ -73,4 +74,4 @@ class EnergyBudget(BaseParallelWrapper):
             return action
         force = limit_l1(array[FORCE].astype(np.float64))  # the env's own limit first, then the budget
         budgeted = within_budget(force, self.per_interval - self._spent[agent])
-        return np.concatenate([budgeted, array[FORCE.stop:].astype(np.float32)])
+        return np.concatenate([budgeted, array[FORCE.stop:]])  # the messages as given
