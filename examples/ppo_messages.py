@@ -8,8 +8,8 @@ cheapest pattern's energy (``--energy-budget``, 1 per cube and interval, by cons
 (``--widths``; 0: silent, W: W floats to each neighbour through the environment's
 channel) and training seed (``--seeds``), every training on the same number of
 agent-steps, from jittered starts (``reset_noise_scale`` 1, PPO seeds 1000 + seed). Then
-every policy (deterministic actions), the ``learned`` controller (``--learned``, a policy
-file), the five patterns and SelfEx run from the same test starts (seeds 0 to
+every policy (deterministic actions), the ``learned`` controller (``--learned``, its
+policy files, one per training seed), the five patterns and SelfEx run from the same test starts (seeds 0 to
 ``--starts`` - 1, each its own jittered start) for ``--intervals`` intervals, and it
 reports EnC_tot, avgΔS and net travel with 95 % percentile-bootstrap intervals: a width's
 over its training seeds and the starts resampled apart; the difference of two widths,
@@ -19,8 +19,9 @@ and of each width to another controller, with the starts paired
 Resumable: each training writes ``OUT/width{W}-seed{S}.json`` (its curve and its runs) as
 it ends, and a rerun with the same budget, starts and horizon skips the ones there (other
 ``--widths`` or ``--seeds`` add trainings); the comparators' runs go to
-``OUT/comparators.json``, kept while the starts, horizon and ``--learned`` stay; the tables to ``OUT/summary.json`` and ``OUT/summary.md``, the
-learning curves to ``OUT/curves.png``.
+``OUT/comparators.json``, kept while the starts, horizon and ``--learned`` stay; the
+tables to ``OUT/summary.json`` and ``OUT/summary.md``, the learning curves to
+``OUT/curves.png``.
 
     python examples/ppo_messages.py --out docs/results/marl/ppo-messages --timesteps 150000 \\
         --widths 0 4 --seeds 0 1 2 --starts 20 --learned docs/results/learned/policy.npz
@@ -81,32 +82,34 @@ def one_training(width: int, seed: int, args: argparse.Namespace) -> dict[str, A
             "curve": curve.points, "runs": runs}
 
 
-def comparators(args: argparse.Namespace) -> dict[str, list[dict[str, Any]]]:
-    """The learned controller, the patterns and SelfEx from the same test starts (the runner's
-    controllers talk on its bus, so the environment's channel is off for them)."""
+def comparators(args: argparse.Namespace) -> dict[str, list[list[dict[str, Any]]]]:
+    """The patterns, SelfEx and the learned policies from the same test starts, each a list of its
+    policies' runs (one for a pattern or SelfEx; the runner's controllers talk on its bus, so the
+    environment's channel is off for them)."""
     config = physics(0, args.intervals)
     starts = range(args.starts)
-    out = {name: [evaluate_controller(name, config, start) for start in starts] for name in PATTERN_NAMES}
+    out = {name: [[evaluate_controller(name, config, start) for start in starts]] for name in PATTERN_NAMES}
     repertoires = run_pre_experiment(config).repertoires
-    out["SelfEx"] = [evaluate_controller("selfex", config, start, repertoires) for start in starts]
-    if args.learned is not None:
-        out["learned (CMA-ES)"] = []
-        for start in starts:
-            result = run_episode("learned", config, start, options={"policy": str(args.learned)})
-            out["learned (CMA-ES)"].append({**result.metrics.summary(), "net_travel": result.net_travel,
-                                            "intervals": result.metrics.intervals})
+    out["SelfEx"] = [[evaluate_controller("selfex", config, start, repertoires) for start in starts]]
+    if args.learned:
+        out["learned (CMA-ES)"] = [[_learned_run(config, start, path) for start in starts] for path in args.learned]
     return out
+
+
+def _learned_run(config: CreatureConfig, start: int, policy: Path) -> dict[str, Any]:
+    result = run_episode("learned", config, start, options={"policy": str(policy)})
+    return {**result.metrics.summary(), "net_travel": result.net_travel, "intervals": result.metrics.intervals}
 
 
 def _table(runs_per_policy: list[list[dict[str, Any]]], measure: str) -> np.ndarray:
     return np.array([[run[measure] for run in runs] for runs in runs_per_policy], dtype=float)
 
 
-def summarise(trainings: dict[str, dict[str, Any]], others: dict[str, list[dict[str, Any]]],
+def summarise(trainings: dict[str, dict[str, Any]], others: dict[str, list[list[dict[str, Any]]]],
               widths: list[int]) -> dict[str, Any]:
     """Each width's measures over its seeds and starts, each comparator's, and the paired differences."""
     groups = {f"PPO, width {w}": [t["runs"] for t in trainings.values() if t["width"] == w] for w in widths}
-    groups.update({name: [runs] for name, runs in others.items()})
+    groups.update(others)
     rows = {name: {m: crossed_interval(_table(g, m)).as_dict() for m in MEASURES} | {"policies": len(g)}
             for name, g in groups.items()}
     for w in widths:
@@ -185,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--train-intervals", type=int, default=25, help="training episode length (default 25)")
     parser.add_argument("--energy-budget", type=float, default=1.0,
                         help="energy per cube and interval (default 1: the cheapest pattern's)")
-    parser.add_argument("--learned", type=Path, default=None, help="a learned controller's policy file to compare")
+    parser.add_argument("--learned", type=Path, nargs="+", default=[],
+                        help="the learned controller's policy files to compare (one per training seed)")
     args = parser.parse_args(argv)
     try:
         args.energy_budget = check_budget(args.energy_budget)
@@ -195,13 +199,15 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError("--timesteps, --intervals and --train-intervals must be >= 1 and --starts >= 2")
         if len(set(args.widths)) != len(args.widths) or len(set(args.seeds)) != len(args.seeds):
             raise ValueError("--widths and --seeds must be distinct")
-        if args.learned is not None and not args.learned.is_file():
-            raise ValueError(f"--learned {args.learned}: no such policy file")
+        for policy in args.learned:
+            if not policy.is_file():
+                raise ValueError(f"--learned {policy}: no such policy file")
     except ValueError as exc:
         parser.error(str(exc))
     set_command(["python examples/ppo_messages.py", *(sys.argv[1:] if argv is None else argv)])
     args.out.mkdir(parents=True, exist_ok=True)
-    settings = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "out"}
+    settings = {k: v for k, v in vars(args).items() if k != "out"}
+    settings["learned"] = [str(policy) for policy in args.learned]
     trained_on = {k: settings[k] for k in ("timesteps", "starts", "intervals", "train_intervals", "energy_budget")}
     compared_on = {k: settings[k] for k in ("starts", "intervals", "learned")}
     base = physics(0, args.intervals)

@@ -65,12 +65,15 @@ def messages_study():
 
 
 def test_the_messages_study_holds_the_budget_writes_its_tables_and_resumes(messages_study, tmp_path, capsys):
+    learned = [str(EXAMPLE.parents[1] / "docs" / "results" / "learned" / name)
+               for name in ("policy.npz", "policy_silent.npz")]
     argv = ["--out", str(tmp_path), "--timesteps", "100", "--widths", "0", "2", "--seeds", "0", "--starts", "2",
-            "--intervals", "2", "--train-intervals", "1"]
+            "--intervals", "2", "--train-intervals", "1", "--learned", *learned]
     assert messages_study.main(argv) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert set(summary["rows"]) == {"PPO, width 0", "PPO, width 2", "Type1", "Type2", "Type3", "Type4", "Type5",
-                                    "SelfEx"}
+                                    "SelfEx", "learned (CMA-ES)"}
+    assert summary["rows"]["learned (CMA-ES)"]["policies"] == 2
     assert all(summary["rows"][f"PPO, width {w}"]["energy"]["high"] <= 10 * 1.0 for w in (0, 2))  # 10 cubes, 1 each
     assert "PPO, width 2 − PPO, width 0" in summary["differences"]
     assert (tmp_path / "summary.md").read_text().count("| PPO, width") >= 2 and (tmp_path / "curves.png").exists()
