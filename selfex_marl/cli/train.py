@@ -33,6 +33,23 @@ def _budget_text(budget: float | None) -> str:
     return "none" if budget is None else f"{budget:g}"
 
 
+def _modified(path: Path) -> int | None:
+    """``path``'s modification time in ns (None: there is none)."""
+    try:
+        return path.stat().st_mtime_ns
+    except OSError:
+        return None
+
+
+def _stored_record(path: Path) -> dict | None:
+    """The training record in ``path`` without its provenance (None: no readable one)."""
+    try:
+        stored = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return {k: v for k, v in stored.items() if k != "provenance"} if isinstance(stored, dict) else None
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Registers the ``train`` command."""
     parser = add_command(
@@ -67,6 +84,7 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
         print(f"train (cma): {args.generations} generations x {settings.population} candidates x "
               f"{settings.episodes} episodes of {settings.intervals} intervals, {physics.n_units} cubes, {budget}, "
               f"on {executor.describe()}")
+        policy_before = _modified(args.out / "policy.npz")
         try:
             record = learned.train(physics, settings, args.generations, executor, args.out,
                                    allow_version_mix=args.allow_version_mix)
@@ -74,7 +92,10 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
             print(f"{describe(interrupt)}: the finished generations are in {args.out / learned.CHECKPOINT}; "
                   "the same command resumes", file=sys.stderr)
             return exit_status(interrupt)
-    write_result(args.out / "training.json", record, physics, settings)
+    written = [args.out / "policy.npz"] if _modified(args.out / "policy.npz") != policy_before else []
+    if _stored_record(args.out / "training.json") != json.loads(json.dumps(record)):
+        write_result(args.out / "training.json", record, physics, settings)
+        written.append(args.out / "training.json")
     best = record["best"]
     runs = best["runs"]
     print(f"best (generation {best['generation']}): score {best['score']:.4f}; on its training episodes "
@@ -83,7 +104,8 @@ def main(args: argparse.Namespace, physics: CreatureConfig) -> int:
     if record["episodes_per_second"] is not None:
         print(f"{record['timed_generations']} generations timed: {record['wall_seconds']:.0f} s of wall time, "
               f"{record['episodes_per_second']:.2f} episodes per second")
-    print(f"wrote {args.out / 'policy.npz'} and {args.out / 'training.json'}")
+    print(f"wrote {' and '.join(map(str, written))}" if written
+          else f"{args.out} holds this training, finished: nothing written")
     print(json.dumps({"use": f"selfex run --controller learned --controller-config "
                              f"'{{\"policy\": \"{args.out / 'policy.npz'}\"}}'"}))
     return 0

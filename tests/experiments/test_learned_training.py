@@ -197,3 +197,17 @@ def test_the_train_command_reads_its_options_from_the_settings(capsys):
 
     assert "--width" in refused(capsys, "train", "--out", "x", "--width", "-1")
     assert "energy budget" in refused(capsys, "train", "--out", "x", "--energy-budget", "nan")
+
+
+def test_a_finished_training_run_again_writes_nothing(tmp_path, capsys):
+    from selfex_marl.cli import main
+
+    out = tmp_path / "out"
+    argv = ["--physics", "n_units=3", "train", "--out", str(out), "--generations", "1", "--popsize", "3",
+            "--episodes", "1", "--intervals", "2", "--hidden", "2", "--width", "2"]
+    assert main(argv) == 0
+    assert "wrote" in capsys.readouterr().out
+    before = {path.name: (path.read_bytes(), path.stat().st_mtime_ns) for path in out.iterdir()}
+    assert main(argv) == 0
+    assert "nothing written" in capsys.readouterr().out
+    assert {path.name: (path.read_bytes(), path.stat().st_mtime_ns) for path in out.iterdir()} == before

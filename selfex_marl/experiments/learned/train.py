@@ -200,6 +200,7 @@ def train(physics: CreatureConfig, settings: TrainSettings, generations: int, ex
     out.mkdir(parents=True, exist_ok=True)
     state = _resume(out, settings, physics, allow_version_mix)
     made_with = provenance(physics, settings)
+    finished = state is not None and state["generation"] >= generations and (out / "policy.npz").exists()
     if state is None:
         state = {"settings": asdict(settings), "physics": asdict(physics), "generation": 0, "history": [],
                  "best": None, "es": _new_strategy(settings), "scores": [], "random": [], "asked": [], "seconds": []}
@@ -232,11 +233,12 @@ def train(physics: CreatureConfig, settings: TrainSettings, generations: int, ex
                 on_generation(row)
     finally:
         bar.close()
-    return finish(out, state, physics)
+    return finish(out, state, physics, write=not finished)
 
 
-def finish(out: Path, state: dict[str, Any], physics: CreatureConfig) -> dict[str, Any]:
-    """Writes the best candidate as ``out/policy.npz`` (with its provenance); returns the training record."""
+def finish(out: Path, state: dict[str, Any], physics: CreatureConfig, write: bool = True) -> dict[str, Any]:
+    """Writes the best candidate as ``out/policy.npz`` (with its provenance) unless ``write`` is
+    false (a finished training resumed: its policy stays as it was); returns the training record."""
     settings = TrainSettings(**state["settings"])
     record = {
         "method": "cma (separable CMA-ES, the cma package)",
@@ -252,7 +254,8 @@ def finish(out: Path, state: dict[str, Any], physics: CreatureConfig) -> dict[st
         "history": state["history"],
     }
     policy = Policy.from_flat(state["best"]["weights"], settings.hidden, settings.width, settings.energy_budget)
-    save_policy(out / "policy.npz", policy, {**record, "provenance": provenance(physics, settings)})
+    if write:
+        save_policy(out / "policy.npz", policy, {**record, "provenance": provenance(physics, settings)})
     return record
 
 
