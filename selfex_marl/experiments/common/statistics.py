@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -60,13 +60,18 @@ class Interval:
         return {"mean": self.mean, "low": self.low, "high": self.high}
 
 
-def _sample(values: Sequence[float], name: str) -> np.ndarray:
+def _finite(values: Any, name: str, ndim: int, what: str) -> np.ndarray:
+    """``values`` as a float array, refused unless non-empty, of ``ndim`` dimensions and finite."""
     array = np.asarray(values, dtype=np.float64)
-    if array.ndim != 1 or array.size == 0:
-        raise ValueError(f"{name}: need a non-empty list of numbers, got shape {array.shape}")
+    if array.ndim != ndim or array.size == 0:
+        raise ValueError(f"{name}: need a non-empty {what}, got shape {array.shape}")
     if not np.all(np.isfinite(array)):
         raise ValueError(f"{name}: every value must be finite, got {array.tolist()}")
     return array
+
+
+def _sample(values: Sequence[float], name: str) -> np.ndarray:
+    return _finite(values, name, 1, "list of numbers")
 
 
 def _bounds(estimates: np.ndarray) -> tuple[float, float]:
@@ -138,12 +143,7 @@ def paired_difference_interval(a: Sequence[float], b: Sequence[float], seed: int
 
 
 def _table(values: Sequence[Sequence[float]], name: str) -> np.ndarray:
-    array = np.asarray(values, dtype=np.float64)
-    if array.ndim != 2 or array.size == 0:
-        raise ValueError(f"{name}: need a non-empty table (policies x starts), got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name}: every value must be finite, got {array.tolist()}")
-    return array
+    return _finite(values, name, 2, "table (policies x starts)")
 
 
 def _crossed_means(rng: np.random.Generator, table: np.ndarray, columns: np.ndarray) -> np.ndarray:
