@@ -9,7 +9,8 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from selfex_marl.config import CreatureConfig  # noqa: E402 - after MUJOCO_GL is set
+from selfex_marl import provenance as provenance_module  # noqa: E402 - after MUJOCO_GL is set
+from selfex_marl.config import CreatureConfig  # noqa: E402
 from selfex_marl.runtime.pre_experiment import (  # noqa: E402
     PreExperimentConfig,
     run_pre_experiment,
@@ -49,3 +50,9 @@ def small_pre_experiment(tmp_path_factory):
         CreatureConfig(n_units=SMALL_CREATURE_UNITS), settings=PreExperimentConfig(intervals_per_pattern=10),
         cache_dir=tmp_path_factory.mktemp("cache"),
     )
+
+
+def pretend(monkeypatch, package: str) -> None:
+    """Pretends ``package`` is installed at version 9.9.9."""
+    real = provenance_module._version
+    monkeypatch.setattr(provenance_module, "_version", lambda name: "9.9.9" if name == package else real(name))

@@ -15,12 +15,7 @@ from selfex_marl.runtime.pre_experiment import PreExperimentConfig, cache_key
 from selfex_marl.experiments.common.run_store import prepare_out
 from selfex_marl.experiments.common.run_store import RunSpec
 from selfex_marl.runtime.io import sidecar, write_result, write_with_sidecar
-
-
-def pretend(monkeypatch, package: str) -> None:
-    """Pretends ``package`` is installed at version 9.9.9."""
-    real = provenance._version
-    monkeypatch.setattr(provenance, "_version", lambda name: "9.9.9" if name == package else real(name))
+from tests.conftest import pretend
 
 
 def test_provenance_names_versions_machine_and_config():

@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 from selfex_marl.agents.learned import Policy, save_policy
-from selfex_marl.cli import main
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.learned import comparison
 from selfex_marl.experiments.common.obstacles import small_arena
 from selfex_marl.experiments.common.run_store import RunSpec, load_record, play_run, run_path
 from selfex_marl.experiments.learned.comparison import Arm, Group, LoadedPolicy, Settings, arm_row, paired, summarise
 from selfex_marl.runtime import pre_experiment
+from tests.cli.conftest import refused
 from tests.conftest import ROOT
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -59,13 +59,6 @@ def nothing_runs(monkeypatch):
         raise AssertionError("work started before the refusal")
     monkeypatch.setattr(pre_experiment, "record_patterns", refuse)
     monkeypatch.setattr(comparison, "run_all", refuse)
-
-
-def refused(capsys, *argv: str) -> str:
-    assert main(list(argv)) == 2
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    return err.strip().splitlines()[-1]
 
 
 def one_arm(name: str = "a", *files: str) -> tuple[Arm, ...]:

@@ -13,7 +13,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from selfex_marl import provenance as provenance_module
 from selfex_marl.agents.learned import load_policy
 from selfex_marl.config import CreatureConfig
 from selfex_marl.experiments.learned.train import (
@@ -21,6 +20,7 @@ from selfex_marl.experiments.learned.train import (
 from selfex_marl.provenance import NUMERIC_PACKAGES, VersionMismatch, versions
 from selfex_marl.runtime.executor import LocalExecutor
 from selfex_marl.testing import check_decentralised
+from tests.conftest import pretend
 
 TINY = TrainSettings(hidden=2, width=2, popsize=3, episodes=1, intervals=2)
 PHYSICS = replace(CreatureConfig(), n_units=3)
@@ -136,8 +136,7 @@ def test_a_checkpoint_names_its_versions_and_one_of_other_versions_is_not_resume
     _rewrite(unrecorded, meta=_without_provenance)
     with pytest.raises(VersionMismatch, match=re.escape(str(unrecorded / CHECKPOINT)) + ".*no versions recorded"):
         train(PHYSICS, TINY, 3, LocalExecutor(1), unrecorded, progress=False)
-    real = provenance_module._version
-    monkeypatch.setattr(provenance_module, "_version", lambda name: "9.9.9" if name == "mujoco" else real(name))
+    pretend(monkeypatch, "mujoco")
     before = {path.name: path.read_bytes() for path in out.iterdir()}
     with pytest.raises(VersionMismatch, match=r"mujoco .* \(now 9\.9\.9\)"):
         train(PHYSICS, TINY, 3, LocalExecutor(1), out, progress=False)
