@@ -117,13 +117,12 @@ def summarise(trainings: dict[str, dict[str, Any]], others: dict[str, list[list[
         rows[f"PPO, width {w}"]["seed_means"] = {
             m: [float(np.mean([run[m] for run in t["runs"]])) for t in per_seed] for m in MEASURES}
     differences = {}
-    for w in widths:
+    for i, w in enumerate(widths):  # each width against the narrower ones given before it, then every comparator
         name = f"PPO, width {w}"
-        for other in groups:
-            if other != name and (not other.startswith("PPO") or widths.index(w) > widths.index(int(other.split()[-1]))):
-                differences[f"{name} − {other}"] = {
-                    m: crossed_difference_interval(_table(groups[name], m), _table(groups[other], m)).as_dict()
-                    for m in MEASURES}
+        for other in [f"PPO, width {v}" for v in widths[:i]] + list(others):
+            differences[f"{name} − {other}"] = {
+                m: crossed_difference_interval(_table(groups[name], m), _table(groups[other], m)).as_dict()
+                for m in MEASURES}
     return {"rows": rows, "differences": differences}
 
 
