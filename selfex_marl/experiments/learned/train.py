@@ -202,8 +202,7 @@ def train(physics: CreatureConfig, settings: TrainSettings, generations: int, ex
     made_with = provenance(physics, settings)
     finished = state is not None and state["generation"] >= generations and (out / "policy.npz").exists()
     if state is None:
-        state = {"settings": asdict(settings), "physics": asdict(physics), "generation": 0, "history": [],
-                 "best": None, "es": _new_strategy(settings), "scores": [], "random": [], "asked": [], "seconds": []}
+        state = _fresh_state(settings, physics)
     es = state["es"]
     bar = tqdm(total=generations, initial=min(state["generation"], generations), desc="train (cma)",
                unit="gen", file=sys.stderr, disable=not progress, dynamic_ncols=True)
@@ -233,12 +232,13 @@ def train(physics: CreatureConfig, settings: TrainSettings, generations: int, ex
                 on_generation(row)
     finally:
         bar.close()
-    return finish(out, state, physics, write=not finished)
+    return finish(out, state, made_with, write=not finished)
 
 
-def finish(out: Path, state: dict[str, Any], physics: CreatureConfig, write: bool = True) -> dict[str, Any]:
-    """Writes the best candidate as ``out/policy.npz`` (with its provenance) unless ``write`` is
-    false (a finished training resumed: its policy stays as it was); returns the training record."""
+def finish(out: Path, state: dict[str, Any], made_with: dict[str, Any], write: bool = True) -> dict[str, Any]:
+    """Writes the best candidate as ``out/policy.npz`` with its provenance ``made_with`` unless
+    ``write`` is false (a finished training resumed: its policy stays as it was); returns the
+    training record."""
     settings = TrainSettings(**state["settings"])
     record = {
         "method": "cma (separable CMA-ES, the cma package)",
@@ -255,8 +255,17 @@ def finish(out: Path, state: dict[str, Any], physics: CreatureConfig, write: boo
     }
     policy = Policy.from_flat(state["best"]["weights"], settings.hidden, settings.width, settings.energy_budget)
     if write:
-        save_policy(out / "policy.npz", policy, {**record, "provenance": provenance(physics, settings)})
+        save_policy(out / "policy.npz", policy, {**record, "provenance": made_with})
     return record
+
+
+def _fresh_state(settings: TrainSettings, physics: CreatureConfig, history: list | None = None,
+                 seconds: list | None = None) -> dict[str, Any]:
+    """A training state at generation 0 (a resume replays its generations onto it): a fresh CMA-ES,
+    and the curve and timing a checkpoint recorded, if any."""
+    return {"settings": asdict(settings), "physics": asdict(physics), "generation": 0,
+            "history": [] if history is None else history, "best": None, "es": _new_strategy(settings),
+            "scores": [], "random": [], "asked": [], "seconds": [] if seconds is None else seconds}
 
 
 def _speed(state: dict[str, Any], settings: TrainSettings) -> dict[str, Any]:
@@ -366,9 +375,8 @@ def _resume(out: Path, settings: TrainSettings, physics: CreatureConfig,
     if not (isinstance(best_runs, list) and len(best_runs) == settings.episodes
             and all(isinstance(run, dict) for run in best_runs)):
         raise CheckpointError(f"{path}: the best candidate's runs are not {settings.episodes} runs")
-    state = {"settings": asdict(settings), "physics": asdict(physics), "generation": 0, "history": history,
-             "best": None, "es": _new_strategy(settings), "scores": [], "random": [], "asked": [],
-             "seconds": _recorded_seconds(meta.get("seconds"), generations)}
+    state = _fresh_state(settings, physics, history=history,
+                         seconds=_recorded_seconds(meta.get("seconds"), generations))
     randoms = [("MT19937", random_key[k], int(random_pos[k]), int(random_has_gauss[k]), float(random_gauss[k]))
                for k in range(generations + 1)]
     for k in range(generations):
