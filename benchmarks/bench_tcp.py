@@ -211,16 +211,13 @@ def transports(intervals: int, pairs: int, cache_dir: Path) -> float:
             reference = run_episode("selfex", config, seed, options={"repertoires": pre.repertoires},
                                     observers=[clock]).to_json()
             runs.setdefault("in-process", []).append(clock.per_interval())
-            env, pool = CreatureEnv(config), ProcessPool("selfex", {"repertoires": str(pre.cache_path)})
-            clock = _OutsideStepClock(lambda: [p.pid for p in pool.processes.procs.values()])
-            keep("tcp, spawned, plaintext, 127.0.0.1", clock, EpisodeRunner(env, pool, observers=[clock])
-                 .run("selfex", seed).to_json(), reference)
-            env.close()
-            env, pool = CreatureEnv(config), ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, tls=True)
-            clock = _OutsideStepClock(lambda: [p.pid for p in pool.processes.procs.values()])
-            keep("tcp, spawned, TLS, 127.0.0.1", clock, EpisodeRunner(env, pool, observers=[clock])
-                 .run("selfex", seed).to_json(), reference)
-            env.close()
+            for tls in (False, True) if seed % 2 == 0 else (True, False):  # the order alternates
+                env = CreatureEnv(config)
+                pool = ProcessPool("selfex", {"repertoires": str(pre.cache_path)}, tls=tls)
+                clock = _OutsideStepClock(lambda: [p.pid for p in pool.processes.procs.values()])
+                keep(f"tcp, spawned, {'TLS' if tls else 'plaintext'}, 127.0.0.1", clock,
+                     EpisodeRunner(env, pool, observers=[clock]).run("selfex", seed).to_json(), reference)
+                env.close()
             keep("tcp, joined, TLS, 127.0.0.1", *timed_joined(
                 config, pre, seed, secret_file, ("127.0.0.1", 0),
                 lambda k, port: unit_argv(k, f"127.0.0.1:{port}", secret_file, pre, "127.0.0.1:0")), reference)
@@ -254,6 +251,10 @@ def transports(intervals: int, pairs: int, cache_dir: Path) -> float:
         print(f"namespace rows skipped: {why_not}")
     print(f"load average now {os.getloadavg()[0]:.1f}")
     plain_wall, plain_cpu = medians["tcp, spawned, plaintext, 127.0.0.1"]
+    paired = [(t - p) * 1e3 for (_, t), (_, p) in zip(runs["tcp, spawned, TLS, 127.0.0.1"],
+                                                       runs["tcp, spawned, plaintext, 127.0.0.1"])]
+    print("spawned TLS minus plaintext, CPU ms per interval, round by round: "
+          + ", ".join(f"{d:+.2f}" for d in paired) + f" (median {statistics.median(paired):+.2f})")
     for mode in ("tcp, joined, TLS, 127.0.0.1", "tcp, spawned, TLS, 127.0.0.1"):  # the last: TLS alone
         tls_wall, tls_cpu = medians[mode]
         wall_share = (tls_wall - plain_wall) / (plain_wall - base_wall)
