@@ -15,6 +15,7 @@ from collections.abc import Callable
 from selfex_marl.distributed.auth import challenge_proof, matches, new_nonce
 from selfex_marl.distributed.connection import FrameConnection
 from selfex_marl.distributed.tls import peer_binding
+from selfex_marl.distributed.tls_transport import connect
 from selfex_marl.distributed.wire import Challenge, WireError, decode_challenge, encode
 
 
@@ -42,12 +43,10 @@ async def dial(host: str, port: int, make: Callable[[], FrameConnection], tls: s
         CertificateRefused: the listener's certificate fails the ``--ca`` check (chain or host name).
         OSError: the address cannot be reached otherwise (unknown host, TLS refused).
     """
-    loop = asyncio.get_running_loop()
-    extra = {} if tls is None else {"ssl": tls, "server_hostname": host, "ssl_handshake_timeout": timeout}
     async with asyncio.timeout(timeout):
         while True:
             try:
-                _, connection = await loop.create_connection(make, host, port, **extra)
+                _, connection = await connect(make, host, port, tls, timeout)
                 return connection
             except ssl.SSLCertVerificationError as exc:
                 raise CertificateRefused(f"{host}:{port} presented a certificate that --ca does not vouch for: "

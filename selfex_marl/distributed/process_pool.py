@@ -56,6 +56,7 @@ from selfex_marl.distributed.faults import Fault, check_faults
 from selfex_marl.distributed.handshake import greeting
 from selfex_marl.distributed.tcp_transport import HOST
 from selfex_marl.distributed.tls import Tls, tls_config
+from selfex_marl.distributed import tls_transport
 from selfex_marl.distributed.wire import (
     Hello,
     format_address,
@@ -365,9 +366,9 @@ class ProcessPool:
         self._hellos = {a: loop.create_future() for a in agents}
         if self.tls and self._tls is None:
             self._tls = tls_config(HOST)
-        tls = {} if self._tls is None else {"ssl": self._tls.server, "ssl_handshake_timeout": self.handshake_timeout}
         address = (HOST, 0) if self.listen is None else self.listen.address
-        server = await loop.create_server(self._accepted, *address, **tls)
+        server = await tls_transport.listen(self._accepted, *address,
+                                            None if self._tls is None else self._tls.server, self.handshake_timeout)
         try:
             port = server.sockets[0].getsockname()[1]
             if self._on_listening is not None:

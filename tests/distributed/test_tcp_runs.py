@@ -130,10 +130,13 @@ def test_strangers_at_the_environments_port_are_refused_and_the_run_is_unchanged
 
 
 def read_all(sock: socket.socket) -> bytes:
-    """What a socket receives until the other end closes it."""
+    """What a socket receives until the other end closes it (or resets it: what it sent was not read)."""
     data = b""
-    while chunk := sock.recv(4096):
-        data += chunk
+    try:
+        while chunk := sock.recv(4096):
+            data += chunk
+    except ConnectionResetError:
+        pass
     return data
 
 
