@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import functools
 import socket
 import ssl
 from collections.abc import Callable
@@ -189,23 +190,23 @@ class TlsServer:
                 return
             except OSError:  # out of file descriptors, say: the caller's timeouts tell
                 return
-            task = self._loop.create_task(self._serve(conn))
+            try:
+                _tune(conn)
+                tls = self._context.wrap_socket(conn, server_side=True, do_handshake_on_connect=False)
+            except OSError:  # the client already gone
+                conn.close()
+                continue
+            task = self._loop.create_task(_handshake(tls, self._handshake_timeout))
             self._handshakes.add(task)
-            task.add_done_callback(self._handshakes.discard)
+            task.add_done_callback(functools.partial(self._handshaken, tls))
 
-    async def _serve(self, conn: socket.socket) -> None:
-        _tune(conn)
-        try:
-            tls = self._context.wrap_socket(conn, server_side=True, do_handshake_on_connect=False)
-        except OSError:  # the client already gone
-            conn.close()
-            return
-        try:
-            await _handshake(tls, self._handshake_timeout)
-        except (OSError, TimeoutError, asyncio.CancelledError):  # SSLError is an OSError
-            tls.close()
-            return
-        TlsTransport(self._loop, tls, self._factory())
+    def _handshaken(self, tls: ssl.SSLSocket, task: asyncio.Task[None]) -> None:
+        """The handshake's end: a connection, or (refused, timed out, the listener closed) a closed socket."""
+        self._handshakes.discard(task)
+        if task.cancelled() or task.exception() is not None:
+            tls.close()  # a task cancelled before it ran never saw the socket: closed here in every case
+        else:
+            TlsTransport(self._loop, tls, self._factory())
 
 
 async def connect(factory: ProtocolFactory, host: str, port: int, context: ssl.SSLContext | None,

@@ -184,6 +184,13 @@ def test_connecting_to_a_closed_port_is_refused_and_close_ends_handshakes_in_fli
         assert await waiting == b"" and not server.sockets
         await until(lambda: not server._handshakes)
 
+        server = await listen(Recorder, HOST, 0, tls.server, 60.0)
+        with socket.create_connection((HOST, server.sockets[0].getsockname()[1]), timeout=5) as sock:
+            server._accept_ready()  # accepted, its handshake task made but not yet run...
+            server.close()  # ...and cancelled: the socket is closed all the same
+            await until(lambda: not server._handshakes)
+            assert sock.recv(1) == b""
+
     asyncio.run(main())
 
 
