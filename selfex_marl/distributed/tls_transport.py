@@ -3,8 +3,8 @@
 asyncio's own TLS (``loop.create_connection(ssl=...)``, ``loop.create_server(ssl=...)``)
 passes every record through ``SSLProtocol``, a pure-Python layer that copies the bytes
 between the socket transport and two memory BIOs around a C ``SSLObject``. The links of a
-run carry small frames one at a time (a process wakes for each), so that layer, not the
-cipher, was most of what TLS cost (``docs/distributed.md``, *Cost*). Here the socket
+run carry small frames one at a time (a process wakes for each), and that layer was about
+half of what TLS cost them (``docs/distributed.md``, *Cost*). Here the socket
 itself is an ``ssl.SSLSocket``, non-blocking, watched by the event loop's selector: a
 readable socket costs one ``recv`` (OpenSSL reads and decrypts the record in C) and a
 frame one ``send``.
