@@ -44,7 +44,7 @@ from selfex_marl.distributed.connection import (
 )
 from selfex_marl.distributed.handshake import await_challenge, dial, greeting
 from selfex_marl.distributed.tls import Tls
-from selfex_marl.distributed.tls_transport import TlsServer, listen
+from selfex_marl.distributed import tls_transport
 from selfex_marl.distributed.wire import KeepAlive, PeerHello, decode_peer_hello, encode, is_keep_alive
 from selfex_marl.messaging.bus import BusClosed, Inbox, TopologyError
 from selfex_marl.messaging.framing import DEFAULT_MAX_SIZE, encode_payload
@@ -103,7 +103,7 @@ class TcpTransport:
         self._sent: list[Message] = []
         self._outgoing: dict[str, list[bytes]] = {}
         self._flush_scheduled = False
-        self._server: asyncio.Server | TlsServer | None = None
+        self._server: asyncio.Server | tls_transport.TlsServer | None = None
         self._closed: str | None = None
 
     def configure(self, messages: MessageSet, record: bool) -> None:
@@ -187,8 +187,8 @@ class TcpTransport:
 
     async def listen(self, host: str = HOST, port: int = 0) -> int:
         """Starts the neighbour listener on ``host:port`` (0: any free port); returns its port."""
-        self._server = await listen(self._accepted, host, port, None if self._tls is None else self._tls.server,
-                                    self.handshake_timeout)
+        self._server = await tls_transport.listen(self._accepted, host, port,
+                                                  None if self._tls is None else self._tls.server, self.handshake_timeout)
         return self._server.sockets[0].getsockname()[1]
 
     async def connect(self, to_dial: Mapping[str, tuple[str, int]], accept: Collection[str], timeout: float) -> None:
